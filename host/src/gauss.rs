@@ -59,9 +59,7 @@ impl Gaussian2 {
     pub fn is_spd(&self) -> bool {
         let c = &self.cov;
         let scale = c[(0, 0)].abs().max(c[(1, 1)].abs()).max(1e-300);
-        (c[(0, 1)] - c[(1, 0)]).abs() <= 1e-12 * scale
-            && c[(0, 0)] > 0.0
-            && c.determinant() > 0.0
+        (c[(0, 1)] - c[(1, 0)]).abs() <= 1e-12 * scale && c[(0, 0)] > 0.0 && c.determinant() > 0.0
     }
 }
 
@@ -147,7 +145,10 @@ mod tests {
 
     #[test]
     fn pdf_integrates_to_one() {
-        let g = Gaussian2::new(Vector2::new(0.3, -0.2), Matrix2::new(0.04, 0.01, 0.01, 0.02));
+        let g = Gaussian2::new(
+            Vector2::new(0.3, -0.2),
+            Matrix2::new(0.04, 0.01, 0.01, 0.02),
+        );
         let h = 0.005;
         let mut s = 0.0;
         for i in -200..200 {

@@ -18,6 +18,9 @@
 
 #![deny(unsafe_code)]
 
+pub mod cli;
+pub mod figures;
 pub mod gauss;
 pub mod geometry;
 pub mod rig;
+pub mod width;

@@ -1,6 +1,13 @@
 //! `glance`: the command-line front end. See `glance --help`.
 
-fn main() {
-    eprintln!("glance: no subcommands yet");
-    std::process::exit(2);
+use std::process::ExitCode;
+
+fn main() -> ExitCode {
+    match glance::cli::run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("glance: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
 }

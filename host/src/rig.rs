@@ -8,8 +8,8 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::Pose;
 use crate::gauss::Gaussian2;
+use crate::geometry::Pose;
 
 /// Parameters of a rectified, parallel stereo rig (SPEC §1 defaults).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -182,8 +182,10 @@ mod tests {
         let (ul, ur) = rig.project(&Vector2::new(-0.7, 2.2)).unwrap();
         let j = rig.jacobian(ul, ur);
         let h = 1e-6;
-        let dl = (rig.triangulate(ul + h, ur).unwrap() - rig.triangulate(ul - h, ur).unwrap()) / (2.0 * h);
-        let dr = (rig.triangulate(ul, ur + h).unwrap() - rig.triangulate(ul, ur - h).unwrap()) / (2.0 * h);
+        let dl = (rig.triangulate(ul + h, ur).unwrap() - rig.triangulate(ul - h, ur).unwrap())
+            / (2.0 * h);
+        let dr = (rig.triangulate(ul, ur + h).unwrap() - rig.triangulate(ul, ur - h).unwrap())
+            / (2.0 * h);
         assert!((j.column(0) - dl).norm() < 1e-6);
         assert!((j.column(1) - dr).norm() < 1e-6);
     }

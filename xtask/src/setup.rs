@@ -85,7 +85,8 @@ fn remembered_route() -> Option<Route> {
 fn remember(route: Route) -> Result<(), String> {
     let f = route_file();
     if let Some(dir) = f.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     }
     std::fs::write(&f, route.name()).map_err(|e| format!("cannot write {}: {e}", f.display()))
 }
@@ -108,7 +109,9 @@ pub fn route() -> Result<Route, String> {
     match remembered_route() {
         Some(Route::Rustup) if rustup_has_target() => Ok(Route::Rustup),
         Some(Route::Debian) if debian_route_works() => Ok(Route::Debian),
-        _ => Err("no working route to build for thumbv7em-none-eabihf: run `cargo xtask setup`".into()),
+        _ => Err(
+            "no working route to build for thumbv7em-none-eabihf: run `cargo xtask setup`".into(),
+        ),
     }
 }
 
@@ -180,7 +183,9 @@ pub fn run() -> Result<Route, String> {
             return Err("rustfmt/clippy missing: run `rustup component add rustfmt clippy`".into());
         }
     } else {
-        return Err("rustfmt/clippy missing and no rustup: install them with your toolchain".into());
+        return Err(
+            "rustfmt/clippy missing and no rustup: install them with your toolchain".into(),
+        );
     }
 
     step(&format!("system packages: {}", SYSTEM_PACKAGES.join(" ")));
@@ -220,7 +225,10 @@ pub fn run() -> Result<Route, String> {
     };
     if remembered_route() != Some(route) {
         remember(route)?;
-        note(&format!("remembered route `{}` in .xtask/route", route.name()));
+        note(&format!(
+            "remembered route `{}` in .xtask/route",
+            route.name()
+        ));
     }
 
     for extra in crate::setup_extra::STEPS {

@@ -57,7 +57,10 @@ fn parse_result(line: &str, t: &mut Totals) {
     t.suites += 1;
     for part in rest.split(';') {
         let words: Vec<&str> = part.split_whitespace().collect();
-        let n = words.iter().find_map(|w| w.parse::<u64>().ok()).unwrap_or(0);
+        let n = words
+            .iter()
+            .find_map(|w| w.parse::<u64>().ok())
+            .unwrap_or(0);
         if part.contains(" passed") {
             t.passed += n;
         } else if part.contains(" failed") {
@@ -82,7 +85,9 @@ fn host_tests(extra: &[String]) -> Result<Totals, String> {
         .env("GLANCE_SKIP_LOG", &skip_log)
         .stdout(Stdio::piped());
     println!("xtask: $ {}", sh::show(&c));
-    let mut child = c.spawn().map_err(|e| format!("cannot start cargo test: {e}"))?;
+    let mut child = c
+        .spawn()
+        .map_err(|e| format!("cannot start cargo test: {e}"))?;
     let mut totals = Totals::default();
     if let Some(out) = child.stdout.take() {
         for line in BufReader::new(out).lines().map_while(Result::ok) {
@@ -115,7 +120,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
     step("format: host workspace");
     sh::run(cargo().current_dir(&root).args(["fmt", "--all", "--check"]))?;
     step("format: boards workspace");
-    sh::run(cargo().current_dir(root.join("boards")).args(["fmt", "--all", "--check"]))?;
+    sh::run(
+        cargo()
+            .current_dir(root.join("boards"))
+            .args(["fmt", "--all", "--check"]),
+    )?;
 
     step("clippy: host workspace");
     sh::run(cargo().current_dir(&root).args([
@@ -132,7 +141,10 @@ pub fn run(args: &[String]) -> Result<(), String> {
     thumb_libs(route)?;
 
     step("clippy: boards workspace");
-    sh::run(&mut boards_cargo(route, &["clippy", "--release", "--", "-D", "warnings"]))?;
+    sh::run(&mut boards_cargo(
+        route,
+        &["clippy", "--release", "--", "-D", "warnings"],
+    ))?;
     step("build: every board");
     sh::run(&mut boards_cargo(route, &["build", "--release"]))?;
 
@@ -143,7 +155,10 @@ pub fn run(args: &[String]) -> Result<(), String> {
         t.suites, t.passed, t.failed, t.ignored
     );
     // The closing line CI reads.
-    println!("glance: {} passed, {} failed, {} skipped", t.passed, t.failed, t.ignored);
+    println!(
+        "glance: {} passed, {} failed, {} skipped",
+        t.passed, t.failed, t.ignored
+    );
     if t.failed > 0 {
         return Err(format!("{} test(s) failed", t.failed));
     }

@@ -8,7 +8,10 @@ use cortex_m_semihosting::{debug, hprintln};
 
 #[entry]
 fn main() -> ! {
-    hprintln!("glance mps2-an386: protocol v{}", glance_protocol::PROTOCOL_VERSION);
+    hprintln!(
+        "glance mps2-an386: protocol v{}",
+        glance_protocol::PROTOCOL_VERSION
+    );
     debug::exit(debug::EXIT_SUCCESS);
     loop {
         cortex_m::asm::wfi();

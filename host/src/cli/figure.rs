@@ -1,0 +1,27 @@
+//! `glance figure N --out FILE`: the paper's figures as SVG.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+/// Arguments of `glance figure`.
+#[derive(Debug, Args)]
+pub struct FigureArgs {
+    /// Which figure of the paper: 3, 5 or 9.
+    pub number: u32,
+    /// Where to write the SVG.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Write the requested figure.
+pub fn run(args: FigureArgs) -> Result<(), String> {
+    match args.number {
+        3 => crate::figures::fig3::write(&args.out),
+        5 => crate::figures::fig5::write(&args.out),
+        9 => crate::figures::fig9::write(&args.out),
+        n => Err(format!(
+            "no figure {n}: glance draws figures 3, 5 and 9 (and plans with `glance plan --svg`)"
+        )),
+    }
+}

@@ -1,0 +1,5 @@
+//! The paper's figures as SVG (plotters' SVG backend).
+
+pub mod fig3;
+pub mod fig5;
+pub mod fig9;
