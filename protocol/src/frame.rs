@@ -1,0 +1,653 @@
+//! Framing: how one message becomes bytes on the serial link and back.
+//!
+//! This module owns the frame layout, the COBS byte stuffing, the CRC and
+//! the receive-side [`FrameDecoder`]. It does no I/O: senders encode into a
+//! caller's buffer ([`encode_frame`], [`FrameEncoder`]) and receivers push
+//! whatever byte chunks their link delivered ([`FrameDecoder::push`],
+//! [`FrameDecoder::feed`]).
+//!
+//! # Layout
+//!
+//! Before stuffing, a frame is
+//!
+//! ```text
+//! +-----+-----------+---------------------+-------------------+
+//! | tag | seq       | body                | CRC-32            |
+//! | u8  | u16 LE    | postcard, 0.. bytes | u32 LE            |
+//! +-----+-----------+---------------------+-------------------+
+//! ```
+//!
+//! - `tag`: which message (see [`crate::message`] for the numbering);
+//! - `seq`: the sender's frame counter, +1 per frame (wrapping), so the
+//!   receiver can count lost frames ([`DecoderStats::seq_gaps`]);
+//!   observation sequence numbers travel in the bodies;
+//! - `body`: the postcard encoding of the message's payload;
+//! - CRC-32/ISO-HDLC (the zlib/Ethernet CRC) of `tag`, `seq` and `body`.
+//!
+//! That is COBS-encoded (consistent overhead byte stuffing: no `0x00`
+//! inside, one byte of overhead per 254) and terminated by one `0x00`.
+//! A sender starts every connection with a lone `0x00`
+//! ([`CONNECTION_PREAMBLE`]) so that a half-received frame left over on the
+//! other side is terminated and dropped, not glued to the first real frame.
+//! Empty frames (two delimiters in a row) are ignored.
+//!
+//! # Receiving
+//!
+//! [`FrameDecoder`] accumulates at most `N` stuffed bytes. At a `0x00` it
+//! decodes the COBS, checks length, CRC, tag and body, and yields
+//! `Ok(Frame)` or one typed [`FrameError`]; every outcome is counted in
+//! [`DecoderStats`]. A frame longer than `N` yields
+//! [`FrameError::TooLong`] the moment it overflows and everything up to
+//! the next `0x00` is discarded — the tail of an oversized frame is never
+//! decoded, and even if it were, its CRC and tag would have to check. The
+//! decoder never panics and needs no allocation.
+//!
+//! # Worked example
+//!
+//! `Pong { nonce: 0x1234_5678 }` as frame `seq = 0x0102`:
+//!
+//! ```text
+//! raw:   07                  tag PONG
+//!        02 01               seq 0x0102, little-endian
+//!        f8 ac d1 91 01      body: varint(0x12345678)
+//!        a5 ab 17 f9         CRC-32 0xf917aba5 of the 8 bytes above, LE
+//! COBS:  0e 07 02 01 f8 ac d1 91 01 a5 ab 17 f9   (no zero: one block of 13, code 0x0e)
+//! wire:  0e 07 02 01 f8 ac d1 91 01 a5 ab 17 f9 00
+//! ```
+//!
+//! and `Capture { seq: 0 }` as frame `seq = 0`, which shows the stuffing
+//! of zeros:
+//!
+//! ```text
+//! raw:   82 00 00 00 8d 51 d3 0f     tag, seq 0, body varint(0), CRC 0x0fd3518d
+//! wire:  02 82 01 01 05 8d 51 d3 0f 00
+//! ```
+//!
+//! Both are golden vectors, checked here and in the tests:
+//!
+//! ```
+//! use glance_protocol::{encode_frame, BoardMessage, FrameDecoder, HostMessage, Pong};
+//! let mut buf = [0u8; 64];
+//! let pong = BoardMessage::Pong(Pong { nonce: 0x1234_5678 });
+//! let wire = encode_frame(0x0102, &pong, &mut buf).unwrap();
+//! assert_eq!(
+//!     wire,
+//!     &[0x0e, 0x07, 0x02, 0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01, 0xa5, 0xab, 0x17, 0xf9, 0x00]
+//! );
+//! let wire2 = [0x02, 0x82, 0x01, 0x01, 0x05, 0x8d, 0x51, 0xd3, 0x0f, 0x00];
+//! assert_eq!(encode_frame(0, &HostMessage::Capture { seq: 0 }, &mut buf).unwrap(), &wire2);
+//!
+//! // Decoding: garbage, the connection preamble, then the frame in two chunks.
+//! let mut dec = FrameDecoder::<BoardMessage>::new();
+//! let mut got = Vec::new();
+//! dec.push(&[0x13, 0x37, 0x00, 0x00, 0x0e, 0x07, 0x02], |r| got.push(r));
+//! dec.push(&[0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01, 0xa5, 0xab, 0x17, 0xf9, 0x00], |r| got.push(r));
+//! assert!(got[0].is_err()); // the garbage
+//! let frame = got[1].as_ref().unwrap();
+//! assert_eq!((frame.seq, &frame.message), (0x0102, &pong));
+//! assert_eq!(dec.stats().frames, 1);
+//! ```
+
+use core::fmt;
+use core::marker::PhantomData;
+
+use crc::{Crc, Digest, CRC_32_ISO_HDLC};
+use serde::Serialize;
+
+use crate::message::WireMessage;
+use crate::version::VersionMismatch;
+use crate::MAX_FRAME_LEN;
+
+/// The frame delimiter.
+pub const DELIMITER: u8 = 0x00;
+/// What a sender writes first on every new connection (see module docs).
+pub const CONNECTION_PREAMBLE: [u8; 1] = [DELIMITER];
+/// Bytes of `tag` + `seq`.
+pub const HEADER_LEN: usize = 3;
+/// Bytes of the CRC.
+pub const CRC_LEN: usize = 4;
+
+/// The frame CRC: CRC-32/ISO-HDLC.
+static CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+
+/// Why a frame could not be built or was rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum FrameError {
+    /// (Encoding) the output buffer is too small for the frame.
+    BufferTooSmall,
+    /// More bytes than the decoder's buffer arrived without a delimiter;
+    /// the rest of that frame is discarded.
+    TooLong,
+    /// The COBS stuffing is invalid (a block runs past the frame's end, or
+    /// the frame is not in canonical form).
+    Cobs,
+    /// Fewer bytes than a header and a CRC (a truncated frame).
+    TooShort,
+    /// The CRC does not match.
+    BadCrc,
+    /// The CRC checks but the tag is not a message of this direction.
+    UnknownTag(u8),
+    /// The CRC and tag check but the body does not decode (or has
+    /// trailing bytes); carries the tag.
+    Malformed(u8),
+    /// A `Hello` announced an incompatible protocol version.
+    VersionMismatch(VersionMismatch),
+}
+
+impl FrameError {
+    /// A stable number for this error kind (for
+    /// [`ErrorCode::FRAME`](crate::ErrorCode::FRAME) reports): 1
+    /// `BufferTooSmall`, 2 `TooLong`, 3 `Cobs`, 4 `TooShort`, 5 `BadCrc`,
+    /// 6 `UnknownTag`, 7 `Malformed`, 8 `VersionMismatch`.
+    pub fn code(&self) -> u8 {
+        match self {
+            FrameError::BufferTooSmall => 1,
+            FrameError::TooLong => 2,
+            FrameError::Cobs => 3,
+            FrameError::TooShort => 4,
+            FrameError::BadCrc => 5,
+            FrameError::UnknownTag(_) => 6,
+            FrameError::Malformed(_) => 7,
+            FrameError::VersionMismatch(_) => 8,
+        }
+    }
+}
+
+impl fmt::Display for FrameError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FrameError::BufferTooSmall => f.write_str("frame does not fit the output buffer"),
+            FrameError::TooLong => f.write_str("frame too long for the receive buffer; skipped"),
+            FrameError::Cobs => f.write_str("frame has invalid COBS stuffing"),
+            FrameError::TooShort => f.write_str("frame shorter than header and CRC"),
+            FrameError::BadCrc => f.write_str("frame CRC mismatch"),
+            FrameError::UnknownTag(t) => write!(f, "unknown message tag 0x{t:02x}"),
+            FrameError::Malformed(t) => write!(f, "malformed body of message tag 0x{t:02x}"),
+            FrameError::VersionMismatch(v) => v.fmt(f),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for FrameError {}
+
+/// A received message with its frame sequence number.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Frame<M> {
+    /// The sender's frame counter.
+    pub seq: u16,
+    /// The message.
+    pub message: M,
+}
+
+/// Streams a frame into a buffer: CRC over the raw bytes and COBS
+/// stuffing on the fly, so no second buffer is needed. Used through
+/// [`encode_frame`].
+#[doc(hidden)]
+pub struct BodyWriter<'b> {
+    buf: &'b mut [u8],
+    /// Where the current block's code byte goes.
+    code_pos: usize,
+    /// Where the next data byte goes.
+    pos: usize,
+    /// The current block's code (1 + data bytes so far).
+    code: u8,
+    /// The buffer ran out; everything after is dropped.
+    full: bool,
+    digest: Digest<'static, u32>,
+}
+
+impl<'b> BodyWriter<'b> {
+    fn new(buf: &'b mut [u8]) -> Self {
+        Self {
+            full: buf.is_empty(),
+            buf,
+            code_pos: 0,
+            pos: 1,
+            code: 1,
+            digest: CRC32.digest(),
+        }
+    }
+
+    fn set(&mut self, at: usize, byte: u8) {
+        match self.buf.get_mut(at) {
+            Some(slot) => *slot = byte,
+            None => self.full = true,
+        }
+    }
+
+    fn close_block(&mut self) {
+        self.set(self.code_pos, self.code);
+        self.code_pos = self.pos;
+        self.pos = self.pos.saturating_add(1);
+        self.code = 1;
+    }
+
+    /// COBS-stuff one byte (not added to the CRC).
+    fn stuff(&mut self, byte: u8) {
+        if self.full {
+            return;
+        }
+        if byte == 0 {
+            self.close_block();
+        } else {
+            self.set(self.pos, byte);
+            self.pos = self.pos.saturating_add(1);
+            self.code += 1;
+            if self.code == 0xFF {
+                self.close_block();
+            }
+        }
+    }
+
+    /// One raw frame byte: into the CRC and the output.
+    fn push(&mut self, byte: u8) {
+        self.digest.update(&[byte]);
+        self.stuff(byte);
+    }
+
+    /// Append the postcard encoding of `value` to the body.
+    pub(crate) fn serialize<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), FrameError> {
+        postcard::serialize_with_flavor(value, Sink(self)).map_err(|_| FrameError::BufferTooSmall)
+    }
+
+    /// Append the CRC, close the last block and the frame; the frame's
+    /// length including the delimiter.
+    fn finish(mut self) -> Result<usize, FrameError> {
+        let crc = self.digest.clone().finalize();
+        for byte in crc.to_le_bytes() {
+            self.stuff(byte);
+        }
+        self.set(self.code_pos, self.code);
+        self.set(self.pos, DELIMITER);
+        if self.full {
+            Err(FrameError::BufferTooSmall)
+        } else {
+            Ok(self.pos + 1)
+        }
+    }
+}
+
+/// postcard output flavor that feeds a [`BodyWriter`].
+struct Sink<'w, 'b>(&'w mut BodyWriter<'b>);
+
+impl postcard::ser_flavors::Flavor for Sink<'_, '_> {
+    type Output = ();
+
+    fn try_push(&mut self, byte: u8) -> postcard::Result<()> {
+        self.0.push(byte);
+        if self.0.full {
+            Err(postcard::Error::SerializeBufferFull)
+        } else {
+            Ok(())
+        }
+    }
+
+    fn finalize(self) -> postcard::Result<()> {
+        Ok(())
+    }
+}
+
+/// Encode `msg` as one complete frame (stuffed, `0x00`-terminated) with
+/// frame sequence number `seq` into `buf`; returns the bytes to send.
+/// [`MAX_FRAME_LEN`] bytes are always enough.
+pub fn encode_frame<'b, M: WireMessage>(
+    seq: u16,
+    msg: &M,
+    buf: &'b mut [u8],
+) -> Result<&'b [u8], FrameError> {
+    let mut w = BodyWriter::new(&mut *buf);
+    w.push(msg.tag());
+    for byte in seq.to_le_bytes() {
+        w.push(byte);
+    }
+    msg.write_body(&mut w)?;
+    let len = w.finish()?;
+    let buf: &'b [u8] = buf;
+    buf.get(..len).ok_or(FrameError::BufferTooSmall)
+}
+
+/// Encode a frame into a new `Vec` (host helper).
+#[cfg(feature = "std")]
+pub fn encode_frame_vec<M: WireMessage>(
+    seq: u16,
+    msg: &M,
+) -> Result<std::vec::Vec<u8>, FrameError> {
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    encode_frame(seq, msg, &mut buf).map(|b| b.to_vec())
+}
+
+/// A sender's side of a connection: numbers frames consecutively.
+///
+/// ```
+/// use glance_protocol::{FrameEncoder, HostMessage, CONNECTION_PREAMBLE, MAX_FRAME_LEN};
+/// let mut enc = FrameEncoder::new();
+/// let mut buf = [0u8; MAX_FRAME_LEN];
+/// let mut link = Vec::new();
+/// link.extend_from_slice(&CONNECTION_PREAMBLE);
+/// link.extend_from_slice(enc.encode(&HostMessage::Ping { nonce: 7 }, &mut buf).unwrap());
+/// assert_eq!(enc.next_seq(), 1);
+/// ```
+#[derive(Clone, Debug, Default)]
+pub struct FrameEncoder {
+    next_seq: u16,
+}
+
+impl FrameEncoder {
+    /// Frames numbered from 0.
+    pub const fn new() -> Self {
+        Self { next_seq: 0 }
+    }
+
+    /// The sequence number the next frame gets.
+    pub fn next_seq(&self) -> u16 {
+        self.next_seq
+    }
+
+    /// Encode `msg` as the next frame; the counter advances only on success.
+    pub fn encode<'b, M: WireMessage>(
+        &mut self,
+        msg: &M,
+        buf: &'b mut [u8],
+    ) -> Result<&'b [u8], FrameError> {
+        let out = encode_frame(self.next_seq, msg, buf)?;
+        self.next_seq = self.next_seq.wrapping_add(1);
+        Ok(out)
+    }
+}
+
+/// Undo COBS stuffing in place; the decoded length. `data` holds one
+/// frame without its delimiter. Rejects zeros inside, blocks that run past
+/// the end, and non-canonical endings (a final block of code `0xFF`,
+/// which the encoder never produces), so that one byte sequence is the only
+/// encoding of its content.
+fn cobs_decode_in_place(data: &mut [u8]) -> Result<usize, FrameError> {
+    let len = data.len();
+    let (mut read, mut write) = (0usize, 0usize);
+    while read < len {
+        let code = *data.get(read).ok_or(FrameError::Cobs)?;
+        if code == 0 {
+            return Err(FrameError::Cobs);
+        }
+        read += 1;
+        let n = code as usize - 1;
+        let end = read.checked_add(n).ok_or(FrameError::Cobs)?;
+        if end > len {
+            return Err(FrameError::Cobs);
+        }
+        // write < read always (each block has one code byte), so this
+        // copies backwards within bounds.
+        data.copy_within(read..end, write);
+        write += n;
+        read = end;
+        if read < len {
+            if code != 0xFF {
+                *data.get_mut(write).ok_or(FrameError::Cobs)? = 0;
+                write += 1;
+            }
+        } else if code == 0xFF {
+            return Err(FrameError::Cobs);
+        }
+    }
+    Ok(write)
+}
+
+/// Decode one frame from its stuffed bytes (without the `0x00`; `encoded`
+/// is overwritten). [`FrameDecoder`] does this for every frame; this is
+/// the stateless core.
+pub fn decode_frame<M: WireMessage>(encoded: &mut [u8]) -> Result<Frame<M>, FrameError> {
+    let len = cobs_decode_in_place(encoded)?;
+    let raw = encoded.get(..len).ok_or(FrameError::Cobs)?;
+    if raw.len() < HEADER_LEN + CRC_LEN {
+        return Err(FrameError::TooShort);
+    }
+    let (content, crc) = raw.split_at(raw.len() - CRC_LEN);
+    let mut crc_bytes = [0u8; CRC_LEN];
+    crc_bytes.copy_from_slice(crc);
+    if CRC32.checksum(content) != u32::from_le_bytes(crc_bytes) {
+        return Err(FrameError::BadCrc);
+    }
+    let (header, body) = content.split_at(HEADER_LEN);
+    let (tag, seq) = match header {
+        [tag, lo, hi] => (*tag, u16::from_le_bytes([*lo, *hi])),
+        _ => return Err(FrameError::TooShort),
+    };
+    let message = M::read_body(tag, body)?;
+    Ok(Frame { seq, message })
+}
+
+/// What a [`FrameDecoder`] has seen. Counts saturate at `u32::MAX`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct DecoderStats {
+    /// Messages delivered.
+    pub frames: u32,
+    /// Empty frames (back-to-back delimiters, e.g. the preamble); not errors.
+    pub empty: u32,
+    /// [`FrameError::TooLong`] frames.
+    pub too_long: u32,
+    /// [`FrameError::Cobs`] frames.
+    pub cobs: u32,
+    /// [`FrameError::TooShort`] frames.
+    pub too_short: u32,
+    /// [`FrameError::BadCrc`] frames.
+    pub bad_crc: u32,
+    /// [`FrameError::UnknownTag`] frames.
+    pub unknown_tag: u32,
+    /// [`FrameError::Malformed`] frames.
+    pub malformed: u32,
+    /// [`FrameError::VersionMismatch`] frames.
+    pub version_mismatch: u32,
+    /// CRC-valid frames whose `seq` did not follow the previous one (lost
+    /// frames, or the sender restarted).
+    pub seq_gaps: u32,
+    /// Bytes thrown away after a [`FrameError::TooLong`].
+    pub bytes_discarded: u32,
+}
+
+impl DecoderStats {
+    /// All rejected frames.
+    pub fn errors(&self) -> u32 {
+        [
+            self.too_long,
+            self.cobs,
+            self.too_short,
+            self.bad_crc,
+            self.unknown_tag,
+            self.malformed,
+            self.version_mismatch,
+        ]
+        .iter()
+        .fold(0u32, |a, b| a.saturating_add(*b))
+    }
+
+    fn count(&mut self, e: &FrameError) {
+        let c = match e {
+            FrameError::BufferTooSmall => return,
+            FrameError::TooLong => &mut self.too_long,
+            FrameError::Cobs => &mut self.cobs,
+            FrameError::TooShort => &mut self.too_short,
+            FrameError::BadCrc => &mut self.bad_crc,
+            FrameError::UnknownTag(_) => &mut self.unknown_tag,
+            FrameError::Malformed(_) => &mut self.malformed,
+            FrameError::VersionMismatch(_) => &mut self.version_mismatch,
+        };
+        *c = c.saturating_add(1);
+    }
+}
+
+/// Receive side: turns arbitrary byte chunks into messages of type `M`
+/// ([`BoardMessage`](crate::BoardMessage) on the host,
+/// [`HostMessage`](crate::HostMessage) on a board), buffering at most `N`
+/// stuffed bytes of one frame (default [`MAX_FRAME_LEN`], enough for every
+/// message).
+pub struct FrameDecoder<M, const N: usize = MAX_FRAME_LEN> {
+    buf: [u8; N],
+    len: usize,
+    /// Discarding the rest of an oversized frame.
+    skipping: bool,
+    last_seq: Option<u16>,
+    stats: DecoderStats,
+    _message: PhantomData<fn() -> M>,
+}
+
+impl<M: WireMessage, const N: usize> Default for FrameDecoder<M, N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<M: WireMessage, const N: usize> FrameDecoder<M, N> {
+    /// An empty decoder.
+    pub const fn new() -> Self {
+        Self {
+            buf: [0; N],
+            len: 0,
+            skipping: false,
+            last_seq: None,
+            stats: DecoderStats {
+                frames: 0,
+                empty: 0,
+                too_long: 0,
+                cobs: 0,
+                too_short: 0,
+                bad_crc: 0,
+                unknown_tag: 0,
+                malformed: 0,
+                version_mismatch: 0,
+                seq_gaps: 0,
+                bytes_discarded: 0,
+            },
+            _message: PhantomData,
+        }
+    }
+
+    /// The counts so far.
+    pub fn stats(&self) -> &DecoderStats {
+        &self.stats
+    }
+
+    /// Drop any partial frame and forget the last sequence number (after
+    /// reopening a link); the counts are kept.
+    pub fn reset(&mut self) {
+        self.len = 0;
+        self.skipping = false;
+        self.last_seq = None;
+    }
+
+    /// Take one byte; at a frame's end, its outcome.
+    pub fn feed_byte(&mut self, byte: u8) -> Option<Result<Frame<M>, FrameError>> {
+        if byte != DELIMITER {
+            if self.skipping {
+                self.stats.bytes_discarded = self.stats.bytes_discarded.saturating_add(1);
+                return None;
+            }
+            return match self.buf.get_mut(self.len) {
+                Some(slot) => {
+                    *slot = byte;
+                    self.len += 1;
+                    None
+                }
+                None => {
+                    self.skipping = true;
+                    self.stats.bytes_discarded = self
+                        .stats
+                        .bytes_discarded
+                        .saturating_add(self.len as u32)
+                        .saturating_add(1);
+                    self.len = 0;
+                    self.stats.count(&FrameError::TooLong);
+                    Some(Err(FrameError::TooLong))
+                }
+            };
+        }
+        if self.skipping {
+            self.skipping = false;
+            return None;
+        }
+        let len = core::mem::take(&mut self.len);
+        if len == 0 {
+            self.stats.empty = self.stats.empty.saturating_add(1);
+            return None;
+        }
+        let result = match self.buf.get_mut(..len) {
+            Some(encoded) => decode_frame::<M>(encoded),
+            None => Err(FrameError::TooLong),
+        };
+        match &result {
+            Ok(frame) => {
+                self.stats.frames = self.stats.frames.saturating_add(1);
+                self.track_seq(frame.seq);
+            }
+            Err(e) => {
+                self.stats.count(e);
+                // A frame whose CRC checked still tells us the sequence.
+                if matches!(
+                    e,
+                    FrameError::UnknownTag(_)
+                        | FrameError::Malformed(_)
+                        | FrameError::VersionMismatch(_)
+                ) {
+                    if let Some(seq) = self.crc_checked_seq() {
+                        self.track_seq(seq);
+                    }
+                }
+            }
+        }
+        Some(result)
+    }
+
+    /// The seq of the frame just decoded in place (CRC known good).
+    fn crc_checked_seq(&self) -> Option<u16> {
+        match self.buf.get(1..3) {
+            Some([lo, hi]) => Some(u16::from_le_bytes([*lo, *hi])),
+            _ => None,
+        }
+    }
+
+    fn track_seq(&mut self, seq: u16) {
+        if let Some(last) = self.last_seq {
+            if seq != last.wrapping_add(1) {
+                self.stats.seq_gaps = self.stats.seq_gaps.saturating_add(1);
+            }
+        }
+        self.last_seq = Some(seq);
+    }
+
+    /// Take a chunk of bytes, calling `f` with each frame's outcome.
+    pub fn push(&mut self, bytes: &[u8], mut f: impl FnMut(Result<Frame<M>, FrameError>)) {
+        for &byte in bytes {
+            if let Some(r) = self.feed_byte(byte) {
+                f(r);
+            }
+        }
+    }
+
+    /// Take a chunk of bytes as an iterator over frame outcomes (bytes not
+    /// consumed when the iterator is dropped are lost).
+    pub fn feed<'d, 'b>(&'d mut self, bytes: &'b [u8]) -> Feed<'d, 'b, M, N> {
+        Feed { decoder: self, bytes }
+    }
+}
+
+/// Iterator returned by [`FrameDecoder::feed`].
+pub struct Feed<'d, 'b, M, const N: usize> {
+    decoder: &'d mut FrameDecoder<M, N>,
+    bytes: &'b [u8],
+}
+
+impl<M: WireMessage, const N: usize> Iterator for Feed<'_, '_, M, N> {
+    type Item = Result<Frame<M>, FrameError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while let Some((&byte, rest)) = self.bytes.split_first() {
+            self.bytes = rest;
+            if let Some(r) = self.decoder.feed_byte(byte) {
+                return Some(r);
+            }
+        }
+        None
+    }
+}

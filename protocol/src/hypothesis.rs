@@ -1,0 +1,506 @@
+//! The compact stereo hypothesis: a weight, a mean `(X, Z)` and a 2×2
+//! covariance in the camera frame (SPEC §1, §3), in about 12 bytes.
+//!
+//! This module owns the quantisation; [`WireHypothesis::encode`] and
+//! [`WireHypothesis::decode`] are the only ways in and out.
+//!
+//! # Encoding
+//!
+//! The covariance is sent as `σ_X`, `σ_Z` and the correlation `ρ`, so the
+//! decoded matrix `[[σ_X², ρσ_Xσ_Z], [ρσ_Xσ_Z, σ_Z²]]` is symmetric
+//! positive-definite by construction (`σ > 0`, `|ρ| < 1`, checked on every
+//! wire value, also in `f32` arithmetic).
+//!
+//! | field    | wire type (postcard)  | quantity and scale                                | range                         | precision                        |
+//! |----------|-----------------------|---------------------------------------------------|-------------------------------|----------------------------------|
+//! | weight   | 2 raw bytes, LE `u16` | `w = q / 65535`                                   | `[0, 1]`                      | ±7.7·10⁻⁶ absolute               |
+//! | X        | varint `i32`          | millimetres                                       | ±2147 km                      | ±0.5 mm                          |
+//! | Z        | varint `u32`          | millimetres (`Z ≥ 0`: in front of the rig)        | 0 – 4295 km                   | ±0.5 mm                          |
+//! | σ_X, σ_Z | varint `u16`          | `σ = 2^(q/256 − 24)` m                            | 2⁻²⁴ m (60 nm) – 2²⁰ m        | ±0.136 % relative (step 0.27 %)  |
+//! | ρ        | varint `i16`          | `ρ = tanh(q / 512)`, `|q| ≤ 3072`                 | `|ρ| ≤ tanh 6 = 0.99998771`   | `1−ρ²` ±0.1 % relative           |
+//!
+//! Notes on the choices:
+//! - Log-quantised σ gives the same *relative* precision from a tenth of a
+//!   millimetre to metres; σ below 2⁻²⁴ m is raised to 2⁻²⁴ m.
+//! - Stereo covariances are long thin ellipses along the viewing ray
+//!   (`ρ = s / √(d² + s²)` for equal edge variances, `|ρ|` ≈ 0.9998 at the
+//!   edge of the default rig's field of view at 12 m). Quantising
+//!   `atanh ρ` instead of `ρ` keeps the minor axis
+//!   (`∝ √(1−ρ²)`) within 0.05 % however thin the ellipse; `|ρ|` above
+//!   `tanh 6` is clamped, which only widens the minor axis (conservative).
+//! - Varints: on the default rig (`|X| < 8.19 m`, `Z < 16.38 m`,
+//!   σ codes below 16384) every field but the weight takes 2 bytes, so a
+//!   hypothesis is 12 bytes (11 when `|X| < 64 mm`); the test
+//!   `tests::default_rig_average_size` measures the average on realistic
+//!   mixtures.
+//!
+//! # Example
+//! ```
+//! use glance_protocol::WireHypothesis;
+//! let h = WireHypothesis::encode(0.75, [0.42, 3.0], [[4e-4, 1e-4], [1e-4, 2.5e-3]]).unwrap();
+//! let (w, mu, cov) = h.decode();
+//! assert!((w - 0.75).abs() < 1e-4);
+//! assert!((mu[0] - 0.42).abs() < 5e-4 && (mu[1] - 3.0).abs() < 5e-4);
+//! assert!((cov[0][0].sqrt() / 0.02 - 1.0).abs() < 0.01);
+//! assert_eq!(cov[0][1], cov[1][0]);
+//! assert_eq!(postcard::to_slice(&h, &mut [0u8; 16]).unwrap().len(), 12);
+//! ```
+
+use core::fmt;
+
+use serde::{Deserialize, Serialize};
+
+/// Steps per octave of the σ code.
+pub const SIGMA_STEPS_PER_OCTAVE: u16 = 256;
+/// σ of code 0 is `2^-SIGMA_MIN_EXP2` metres.
+pub const SIGMA_MIN_EXP2: u16 = 24;
+/// Largest valid σ code (σ = 2²⁰ m).
+pub const SIGMA_CODE_MAX: u16 = (SIGMA_MIN_EXP2 + 20) * SIGMA_STEPS_PER_OCTAVE;
+/// Steps per unit of `atanh ρ` in the ρ code.
+pub const RHO_STEPS: i16 = 512;
+/// Largest valid `|ρ code|` (`atanh ρ = 6`).
+pub const RHO_CODE_MAX: i16 = 6 * RHO_STEPS;
+
+/// Tolerance on inputs that are slightly out of range from `f32`
+/// rounding: a weight in `[-1e-3, 1 + 1e-3]` is clamped to `[0, 1]`, a
+/// correlation `|ρ| ≤ 1 + 1e-3` is clamped to the largest code.
+pub const ROUNDING_TOLERANCE: f32 = 1e-3;
+
+/// Why a hypothesis could not be encoded.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum EncodeError {
+    /// A weight, mean or covariance entry is NaN or infinite.
+    NonFinite,
+    /// The weight is outside `[0, 1]` (beyond rounding tolerance).
+    BadWeight,
+    /// The mean is outside the representable range (`Z < 0`, or beyond
+    /// ±2147 km).
+    MeanOutOfRange,
+    /// The covariance is not symmetric positive-definite (a variance
+    /// `≤ 0` or `|ρ| > 1`), or a σ exceeds 2²⁰ m.
+    NotPositiveDefinite,
+}
+
+impl fmt::Display for EncodeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            EncodeError::NonFinite => "hypothesis has a non-finite value",
+            EncodeError::BadWeight => "hypothesis weight is outside [0, 1]",
+            EncodeError::MeanOutOfRange => "hypothesis mean is out of range (Z < 0 or too far)",
+            EncodeError::NotPositiveDefinite => {
+                "hypothesis covariance is not positive-definite or too large"
+            }
+        })
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for EncodeError {}
+
+/// One stereo hypothesis in wire form (see the module docs for the
+/// quantisation). Construct with [`WireHypothesis::encode`]; every value
+/// that deserialises is valid and decodes to an SPD covariance.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(into = "Raw", try_from = "Raw")]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct WireHypothesis {
+    weight: u16,
+    x_mm: i32,
+    z_mm: u32,
+    sigma_x: u16,
+    sigma_z: u16,
+    rho: i16,
+}
+
+/// The serde shape: the weight as two raw bytes (a varint would take 3
+/// bytes for weights above 0.25), the rest as postcard varints.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+struct Raw([u8; 2], i32, u32, u16, u16, i16);
+
+impl From<WireHypothesis> for Raw {
+    fn from(h: WireHypothesis) -> Self {
+        Raw(
+            h.weight.to_le_bytes(),
+            h.x_mm,
+            h.z_mm,
+            h.sigma_x,
+            h.sigma_z,
+            h.rho,
+        )
+    }
+}
+
+/// A wire hypothesis with a code outside its valid range.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InvalidCode;
+
+impl fmt::Display for InvalidCode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("hypothesis code out of range")
+    }
+}
+
+impl TryFrom<Raw> for WireHypothesis {
+    type Error = InvalidCode;
+    fn try_from(r: Raw) -> Result<Self, InvalidCode> {
+        if r.3 > SIGMA_CODE_MAX || r.4 > SIGMA_CODE_MAX || r.5.unsigned_abs() > RHO_CODE_MAX as u16
+        {
+            return Err(InvalidCode);
+        }
+        Ok(WireHypothesis {
+            weight: u16::from_le_bytes(r.0),
+            x_mm: r.1,
+            z_mm: r.2,
+            sigma_x: r.3,
+            sigma_z: r.4,
+            rho: r.5,
+        })
+    }
+}
+
+fn sigma_code(sigma: f32) -> Result<u16, EncodeError> {
+    // sigma > 0 and finite here.
+    let q = libm::roundf((libm::log2f(sigma) + SIGMA_MIN_EXP2 as f32) * SIGMA_STEPS_PER_OCTAVE as f32);
+    if q > SIGMA_CODE_MAX as f32 {
+        return Err(EncodeError::NotPositiveDefinite);
+    }
+    Ok(if q < 0.0 { 0 } else { q as u16 })
+}
+
+fn sigma_value(code: u16) -> f32 {
+    let code = code.min(SIGMA_CODE_MAX);
+    libm::exp2f(code as f32 / SIGMA_STEPS_PER_OCTAVE as f32 - SIGMA_MIN_EXP2 as f32)
+}
+
+fn mm(x: f32) -> f32 {
+    libm::roundf(x * 1000.0)
+}
+
+impl WireHypothesis {
+    /// Quantise a hypothesis: `weight` in `[0, 1]`, `mean = [X, Z]` in
+    /// metres (camera frame, `Z ≥ 0`), `cov` the 2×2 covariance of
+    /// `(X, Z)` in m² (symmetric positive-definite; the off-diagonal used
+    /// is the mean of `cov[0][1]` and `cov[1][0]`).
+    pub fn encode(weight: f32, mean: [f32; 2], cov: [[f32; 2]; 2]) -> Result<Self, EncodeError> {
+        let finite = weight.is_finite()
+            && mean.iter().all(|v| v.is_finite())
+            && cov.iter().flatten().all(|v| v.is_finite());
+        if !finite {
+            return Err(EncodeError::NonFinite);
+        }
+        if !(-ROUNDING_TOLERANCE..=1.0 + ROUNDING_TOLERANCE).contains(&weight) {
+            return Err(EncodeError::BadWeight);
+        }
+        let weight = libm::roundf(weight.clamp(0.0, 1.0) * 65535.0) as u16;
+
+        let (x, z) = (mm(mean[0]), mm(mean[1]));
+        // i32::MAX as f32 rounds up to 2^31, hence the strict bound.
+        if !(x >= i32::MIN as f32 && x < i32::MAX as f32) || !(0.0..u32::MAX as f32).contains(&z) {
+            return Err(EncodeError::MeanOutOfRange);
+        }
+
+        let (vx, vz) = (cov[0][0], cov[1][1]);
+        if vx <= 0.0 || vz <= 0.0 {
+            return Err(EncodeError::NotPositiveDefinite);
+        }
+        let (sx, sz) = (libm::sqrtf(vx), libm::sqrtf(vz));
+        let sigma_x = sigma_code(sx)?;
+        let sigma_z = sigma_code(sz)?;
+        // Correlation in f64-free form: the product can overflow f32 only
+        // for σ beyond 2^64, excluded above.
+        let cxz = 0.5 * cov[0][1] + 0.5 * cov[1][0];
+        let rho = cxz / (sx * sz);
+        if !rho.is_finite() || rho.abs() > 1.0 + ROUNDING_TOLERANCE {
+            return Err(EncodeError::NotPositiveDefinite);
+        }
+        let max_t = RHO_CODE_MAX as f32 / RHO_STEPS as f32;
+        let rho_lim = libm::tanhf(max_t);
+        let t = libm::atanhf(rho.clamp(-rho_lim, rho_lim)).clamp(-max_t, max_t);
+        let rho = (libm::roundf(t * RHO_STEPS as f32) as i16).clamp(-RHO_CODE_MAX, RHO_CODE_MAX);
+
+        Ok(WireHypothesis {
+            weight,
+            x_mm: x as i32,
+            z_mm: z as u32,
+            sigma_x,
+            sigma_z,
+            rho,
+        })
+    }
+
+    /// The weight in `[0, 1]`.
+    pub fn weight(&self) -> f32 {
+        self.weight as f32 / 65535.0
+    }
+
+    /// The mean `[X, Z]`, metres, camera frame.
+    pub fn mean(&self) -> [f32; 2] {
+        [self.x_mm as f32 / 1000.0, self.z_mm as f32 / 1000.0]
+    }
+
+    /// `(σ_X, σ_Z, ρ)`: standard deviations (m) and correlation (`|ρ| < 1`).
+    pub fn sigmas(&self) -> (f32, f32, f32) {
+        let rho = self.rho.clamp(-RHO_CODE_MAX, RHO_CODE_MAX);
+        (
+            sigma_value(self.sigma_x),
+            sigma_value(self.sigma_z),
+            libm::tanhf(rho as f32 / RHO_STEPS as f32),
+        )
+    }
+
+    /// `(weight, [X, Z] in m, covariance in m²)`; the covariance is
+    /// symmetric positive-definite.
+    pub fn decode(&self) -> (f32, [f32; 2], [[f32; 2]; 2]) {
+        let (sx, sz, rho) = self.sigmas();
+        let c = rho * sx * sz;
+        (self.weight(), self.mean(), [[sx * sx, c], [c, sz * sz]])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    extern crate std;
+    use std::vec::Vec;
+
+    /// splitmix64, deterministic.
+    struct Rng(u64);
+    impl Rng {
+        fn next_u64(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^ (z >> 31)
+        }
+        fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+            lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+        }
+    }
+
+    /// SPEC §3 covariance of the point `(X, Z)` on the default rig, with
+    /// each column's variance from a fit over `n` rows evaluated at the
+    /// fit's centre plus an offset `dv` (SPEC §2.4), in f64.
+    fn spec_cov(x: f64, z: f64, n: f64, dv: f64) -> [[f64; 2]; 2] {
+        let (f, cx, b) = (320.0, 159.5, 0.15);
+        let sigma_e2 = 1.0 / 12.0;
+        let ul = cx + f * (x + b / 2.0) / z;
+        let ur = cx + f * (x - b / 2.0) / z;
+        let d = ul - ur;
+        let s = ul + ur - 2.0 * cx;
+        // S_vv for n consecutive rows: n(n²-1)/12.
+        let svv = n * (n * n - 1.0) / 12.0;
+        let var = sigma_e2 * (1.0 / n + dv * dv / svv);
+        let j = [
+            [b * (d - s) / (2.0 * d * d), b * (d + s) / (2.0 * d * d)],
+            [-f * b / (d * d), f * b / (d * d)],
+        ];
+        let mut c = [[0.0; 2]; 2];
+        for (r, row) in c.iter_mut().enumerate() {
+            for (k, out) in row.iter_mut().enumerate() {
+                *out = j[r][0] * var * j[k][0] + j[r][1] * var * j[k][1];
+            }
+        }
+        c
+    }
+
+    fn to_f32(c: [[f64; 2]; 2]) -> [[f32; 2]; 2] {
+        [
+            [c[0][0] as f32, c[0][1] as f32],
+            [c[1][0] as f32, c[1][1] as f32],
+        ]
+    }
+
+    /// Eigenvalues of a symmetric 2×2 matrix, ascending (the small one
+    /// from the determinant, which keeps its precision for thin ellipses).
+    fn eig(c: [[f64; 2]; 2]) -> (f64, f64) {
+        let m = 0.5 * (c[0][0] + c[1][1]);
+        let r = (0.25 * (c[0][0] - c[1][1]).powi(2) + c[0][1] * c[0][1]).sqrt();
+        let det = c[0][0] * c[1][1] - c[0][1] * c[1][0];
+        (det / (m + r), m + r)
+    }
+
+    fn widen(c: [[f32; 2]; 2]) -> [[f64; 2]; 2] {
+        [
+            [c[0][0] as f64, c[0][1] as f64],
+            [c[1][0] as f64, c[1][1] as f64],
+        ]
+    }
+
+    fn check(weight: f32, mean: [f32; 2], sx: f64, sz: f64, rho: f64) {
+        let cxz = rho * sx * sz;
+        let cov32 = to_f32([[sx * sx, cxz], [cxz, sz * sz]]);
+        // The reference is what the encoder was given: the f32 matrix.
+        let cov = widen(cov32);
+        let (sx, sz) = (cov[0][0].sqrt(), cov[1][1].sqrt());
+        let h = WireHypothesis::encode(weight, mean, cov32).unwrap();
+        let (w, mu, dc) = h.decode();
+        assert!((w - weight).abs() <= 1.0 / 65535.0, "weight {w} vs {weight}");
+        for k in 0..2 {
+            assert!(
+                (mu[k] as f64 - mean[k] as f64).abs() < 1e-3,
+                "mean {mu:?} vs {mean:?}"
+            );
+        }
+        let dsx = (dc[0][0] as f64).sqrt();
+        let dsz = (dc[1][1] as f64).sqrt();
+        assert!((dsx / sx - 1.0).abs() < 0.01, "σX {dsx} vs {sx}");
+        assert!((dsz / sz - 1.0).abs() < 0.01, "σZ {dsz} vs {sz}");
+        assert_eq!(dc[0][1], dc[1][0]);
+        let dcf = widen(dc);
+        assert!(dcf[0][0] * dcf[1][1] - dcf[0][1] * dcf[0][1] > 0.0);
+        // Principal axes within 1 % as long as ρ is inside the clamp.
+        if rho.abs() < 0.99998 {
+            let (a0, a1) = eig(cov);
+            let (b0, b1) = eig(dcf);
+            assert!(
+                ((b0 / a0).sqrt() - 1.0).abs() < 0.01,
+                "minor axis {b0} vs {a0}"
+            );
+            assert!(((b1 / a1).sqrt() - 1.0).abs() < 0.01);
+        }
+    }
+
+    #[test]
+    fn precision_over_default_rig_range() {
+        let mut rng = Rng(1);
+        for _ in 0..20_000 {
+            let z = rng.uniform(0.5, 12.0);
+            let x = z * rng.uniform(-0.5, 0.5);
+            // σ from 0.1 mm to 2 m, log-uniform.
+            let sx = 10f64.powf(rng.uniform(-4.0, 0.301));
+            let sz = 10f64.powf(rng.uniform(-4.0, 0.301));
+            let rho = rng.uniform(-0.9999, 0.9999);
+            let w = rng.uniform(0.0, 1.0) as f32;
+            check(w, [x as f32, z as f32], sx, sz, rho);
+        }
+    }
+
+    #[test]
+    fn precision_on_spec_covariances() {
+        let mut rng = Rng(2);
+        for _ in 0..20_000 {
+            let z = rng.uniform(0.5, 12.0);
+            let x = z * rng.uniform(-0.49, 0.49);
+            let n = rng.uniform(20.0, 200.0).floor();
+            let dv = rng.uniform(-0.5, 0.5) * n;
+            let c = spec_cov(x, z, n, dv);
+            let (sx, sz) = (c[0][0].sqrt(), c[1][1].sqrt());
+            check(1.0, [x as f32, z as f32], sx, sz, c[0][1] / (sx * sz));
+        }
+    }
+
+    #[test]
+    fn every_code_decodes_spd() {
+        // Every ρ code against the smallest, largest and a spread of σ codes.
+        let sigmas = [0u16, 1, 2560, 6400, 11263, SIGMA_CODE_MAX];
+        for rho in -RHO_CODE_MAX..=RHO_CODE_MAX {
+            for &a in &sigmas {
+                for &b in &sigmas {
+                    let h = WireHypothesis {
+                        weight: 0,
+                        x_mm: 0,
+                        z_mm: 0,
+                        sigma_x: a,
+                        sigma_z: b,
+                        rho,
+                    };
+                    let (_, _, c) = h.decode();
+                    assert!(c.iter().flatten().all(|v| v.is_finite()));
+                    assert!(c[0][0] > 0.0 && c[1][1] > 0.0);
+                    let det = c[0][0] as f64 * c[1][1] as f64 - (c[0][1] as f64).powi(2);
+                    assert!(det > 0.0, "rho {rho} a {a} b {b}");
+                    // Also SPD in f32 arithmetic (what a firmware-side user sees).
+                    assert!(c[0][0] * c[1][1] - c[0][1] * c[1][0] > 0.0);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn invalid_codes_do_not_deserialise() {
+        let good = Raw([0, 0], 0, 0, 10, 10, 0);
+        let mut buf = [0u8; 32];
+        for bad in [
+            Raw([0, 0], 0, 0, SIGMA_CODE_MAX + 1, 10, 0),
+            Raw([0, 0], 0, 0, 10, u16::MAX, 0),
+            Raw([0, 0], 0, 0, 10, 10, RHO_CODE_MAX + 1),
+            Raw([0, 0], 0, 0, 10, 10, i16::MIN),
+        ] {
+            let bytes = postcard::to_slice(&bad, &mut buf).unwrap();
+            assert!(postcard::from_bytes::<WireHypothesis>(bytes).is_err());
+        }
+        let bytes = postcard::to_slice(&good, &mut buf).unwrap();
+        assert!(postcard::from_bytes::<WireHypothesis>(bytes).is_ok());
+    }
+
+    #[test]
+    fn encode_errors() {
+        let cov = [[1e-4, 0.0], [0.0, 1e-4]];
+        let e = |w, m, c| WireHypothesis::encode(w, m, c).unwrap_err();
+        assert_eq!(e(f32::NAN, [0.0, 1.0], cov), EncodeError::NonFinite);
+        assert_eq!(e(0.5, [0.0, f32::INFINITY], cov), EncodeError::NonFinite);
+        assert_eq!(e(1.5, [0.0, 1.0], cov), EncodeError::BadWeight);
+        assert_eq!(e(-0.1, [0.0, 1.0], cov), EncodeError::BadWeight);
+        assert_eq!(e(0.5, [0.0, -1.0], cov), EncodeError::MeanOutOfRange);
+        assert_eq!(e(0.5, [3e6, 1.0], cov), EncodeError::MeanOutOfRange);
+        assert_eq!(
+            e(0.5, [0.0, 1.0], [[0.0, 0.0], [0.0, 1.0]]),
+            EncodeError::NotPositiveDefinite
+        );
+        assert_eq!(
+            e(0.5, [0.0, 1.0], [[1.0, 1.1], [1.1, 1.0]]),
+            EncodeError::NotPositiveDefinite
+        );
+        assert_eq!(
+            e(0.5, [0.0, 1.0], [[1e14, 0.0], [0.0, 1.0]]),
+            EncodeError::NotPositiveDefinite
+        );
+        // Rounding noise is tolerated and clamped.
+        let h = WireHypothesis::encode(1.0000001, [0.0, 1.0], [[1.0, 1.0000001], [1.0, 1.0]]);
+        let (w, _, c) = h.unwrap().decode();
+        assert_eq!(w, 1.0);
+        assert!(c[0][0] * c[1][1] - c[0][1] * c[1][0] > 0.0);
+        // σ below the smallest code is raised to it.
+        let (_, _, c) = WireHypothesis::encode(0.5, [0.0, 1.0], [[1e-20, 0.0], [0.0, 1.0]])
+            .unwrap()
+            .decode();
+        assert_eq!(c[0][0], sigma_value(0) * sigma_value(0));
+    }
+
+    /// Realistic default-rig mixtures: random points in the field of view
+    /// at 0.5–12 m, SPEC §3 covariances with σ_e² = 1/12 and fits over
+    /// 20–200 rows, 1–4 hypotheses per mixture. Reports and bounds the
+    /// average encoded size of a hypothesis.
+    #[test]
+    fn default_rig_average_size() {
+        let mut rng = Rng(3);
+        let mut buf = [0u8; 64];
+        let (mut bytes, mut count) = (0usize, 0usize);
+        let mut sizes = Vec::new();
+        for _ in 0..5_000 {
+            let k = 1 + (rng.next_u64() % 4) as usize;
+            let mut ws: Vec<f64> = (0..k).map(|_| rng.uniform(0.05, 1.0)).collect();
+            let total: f64 = ws.iter().sum();
+            ws.iter_mut().for_each(|w| *w /= total);
+            let n = rng.uniform(20.0, 200.0).floor();
+            for w in ws {
+                let z = rng.uniform(0.5, 12.0);
+                let x = z * rng.uniform(-0.49, 0.49);
+                let c = spec_cov(x, z, n, 0.0);
+                let h = WireHypothesis::encode(w as f32, [x as f32, z as f32], to_f32(c)).unwrap();
+                let len = postcard::to_slice(&h, &mut buf).unwrap().len();
+                bytes += len;
+                count += 1;
+                sizes.push(len);
+            }
+        }
+        let avg = bytes as f64 / count as f64;
+        std::println!(
+            "default rig: {count} hypotheses, average {avg:.3} bytes, max {}",
+            sizes.iter().max().unwrap()
+        );
+        assert!(avg <= 16.0, "average {avg} bytes per hypothesis");
+    }
+}

@@ -1,0 +1,595 @@
+//! The messages: what a board tells the host ([`BoardMessage`]) and what the
+//! host asks of a board ([`HostMessage`]).
+//!
+//! This module owns the message *contents* and their tags; [`crate::frame`]
+//! owns how a message becomes bytes on the link.
+//!
+//! # Tags (append-only)
+//!
+//! Every frame carries an explicit one-byte tag ([`tag`]) that names the
+//! message; the body is the postcard encoding of the variant's payload
+//! struct, never of the enum itself (postcard would number serde enum
+//! variants by declaration order, which makes reordering a silent break).
+//!
+//! | tag    | direction    | message                                   |
+//! |--------|--------------|-------------------------------------------|
+//! | `0x01` | board → host | [`BoardMessage::Hello`]                   |
+//! | `0x02` | board → host | [`BoardMessage::ObservationBegin`]        |
+//! | `0x03` | board → host | [`BoardMessage::Mixture`]                 |
+//! | `0x04` | board → host | [`BoardMessage::ObservationEnd`]          |
+//! | `0x05` | board → host | [`BoardMessage::Log`]                     |
+//! | `0x06` | board → host | [`BoardMessage::Error`]                   |
+//! | `0x07` | board → host | [`BoardMessage::Pong`]                    |
+//! | `0x81` | host → board | [`HostMessage::Configure`]                |
+//! | `0x82` | host → board | [`HostMessage::Capture`]                  |
+//! | `0x83` | host → board | [`HostMessage::Ping`]                     |
+//! | `0x84` | host → board | [`HostMessage::Reset`]                    |
+//! | `0x85` | host → board | [`HostMessage::Identify`]                 |
+//!
+//! Rules that keep the wire stable:
+//! - tags are never reused or renumbered; `0x00` is reserved;
+//!   board → host tags are below `0x80`, host → board tags at or above, so
+//!   a frame sent the wrong way (a loopback) is an `UnknownTag`, never a
+//!   misread message;
+//! - a new message gets the next free tag; an older peer skips it as
+//!   [`FrameError::UnknownTag`](crate::FrameError::UnknownTag) (counted) and
+//!   stays in sync, so adding a message does not need a version bump;
+//! - changing any existing body (adding, removing or retyping a field)
+//!   bumps [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION); new fields are
+//!   appended at the end of a struct. Bodies are decoded strictly: trailing
+//!   bytes are [`Malformed`](crate::FrameError::Malformed);
+//! - the first field of [`Hello`] is the protocol version, a postcard
+//!   varint `u16`, and stays so forever: the decoder reads it before the
+//!   rest and reports [`VersionMismatch`](crate::VersionMismatch) instead
+//!   of a confusing `Malformed`;
+//! - the one serde enum on the wire ([`Polarity`]) keeps its declaration
+//!   order (its postcard form is the variant index).
+//!
+//! Units: SI (metres) for positions, pixels and rows for image geometry,
+//! as SPEC §1 says; fixed-point fields say their scale in their name
+//! (`_q6` = ×64, `_q12` = ×4096, `_q4` = ×16) and have `f32` accessors.
+
+use heapless::{String, Vec};
+use serde::{de::DeserializeOwned, Deserialize, Serialize};
+
+use crate::frame::{BodyWriter, FrameError};
+use crate::hypothesis::WireHypothesis;
+use crate::version::check_version;
+use crate::{MAX_BOARD_NAME, MAX_HYPOTHESES, MAX_LOG};
+
+/// Frame tags, one per message (see the module docs for the rules).
+pub mod tag {
+    /// [`BoardMessage::Hello`](super::BoardMessage::Hello).
+    pub const HELLO: u8 = 0x01;
+    /// [`BoardMessage::ObservationBegin`](super::BoardMessage::ObservationBegin).
+    pub const OBSERVATION_BEGIN: u8 = 0x02;
+    /// [`BoardMessage::Mixture`](super::BoardMessage::Mixture).
+    pub const MIXTURE: u8 = 0x03;
+    /// [`BoardMessage::ObservationEnd`](super::BoardMessage::ObservationEnd).
+    pub const OBSERVATION_END: u8 = 0x04;
+    /// [`BoardMessage::Log`](super::BoardMessage::Log).
+    pub const LOG: u8 = 0x05;
+    /// [`BoardMessage::Error`](super::BoardMessage::Error).
+    pub const ERROR: u8 = 0x06;
+    /// [`BoardMessage::Pong`](super::BoardMessage::Pong).
+    pub const PONG: u8 = 0x07;
+    /// [`HostMessage::Configure`](super::HostMessage::Configure).
+    pub const CONFIGURE: u8 = 0x81;
+    /// [`HostMessage::Capture`](super::HostMessage::Capture).
+    pub const CAPTURE: u8 = 0x82;
+    /// [`HostMessage::Ping`](super::HostMessage::Ping).
+    pub const PING: u8 = 0x83;
+    /// [`HostMessage::Reset`](super::HostMessage::Reset).
+    pub const RESET: u8 = 0x84;
+    /// [`HostMessage::Identify`](super::HostMessage::Identify).
+    pub const IDENTIFY: u8 = 0x85;
+}
+
+/// A board's firmware version (semantic versioning).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct FirmwareVersion {
+    /// Major version.
+    pub major: u16,
+    /// Minor version.
+    pub minor: u16,
+    /// Patch version.
+    pub patch: u16,
+}
+
+/// The board's stereo rig (SPEC §1), in SI units and pixels. The host
+/// builds its rig model from these instead of assuming the defaults.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct RigParams {
+    /// Focal length, pixels.
+    pub f: f32,
+    /// Principal point column, pixels.
+    pub cx: f32,
+    /// Principal point row, pixels.
+    pub cy: f32,
+    /// Baseline `b`, metres (left centre at `X = -b/2`, right at `+b/2`).
+    pub baseline: f32,
+    /// Image width, pixels.
+    pub width: u16,
+    /// Image height, rows.
+    pub height: u16,
+    /// Height of the optical centres above the floor, metres.
+    pub mount_height: f32,
+    /// Variance of one edge point's horizontal position, px² (SPEC §2.4).
+    pub sigma_e2: f32,
+    /// Smallest disparity the matcher accepts, pixels.
+    pub d_min: f32,
+    /// Largest disparity the matcher accepts, pixels.
+    pub d_max: f32,
+}
+
+impl Default for RigParams {
+    /// The default rig of SPEC §1 (320×240, f = 320 px, b = 0.15 m,
+    /// σ_e² = 1/12 px², disparities 4–96 px).
+    fn default() -> Self {
+        Self {
+            f: 320.0,
+            cx: 159.5,
+            cy: 119.5,
+            baseline: 0.15,
+            width: 320,
+            height: 240,
+            mount_height: 0.5,
+            sigma_e2: 1.0 / 12.0,
+            d_min: 4.0,
+            d_max: 96.0,
+        }
+    }
+}
+
+/// What the board's firmware was built to hold. Exceeding any of these is
+/// counted in [`Counters`], never a failure.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Capacities {
+    /// Longest image row the firmware accepts, pixels.
+    pub max_width: u16,
+    /// Edge points kept per row and image.
+    pub max_edges_per_row: u16,
+    /// Active chains (segments being linked) per image.
+    pub max_chains: u16,
+    /// Finished segments per image and observation.
+    pub max_segments: u16,
+    /// Hypotheses per mixture (`K` upper bound, at most [`MAX_HYPOTHESES`]).
+    pub max_hypotheses: u8,
+}
+
+/// `Hello`: the board introduces itself (on start-up and on
+/// [`HostMessage::Identify`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Hello {
+    /// The protocol version the board speaks. Always the first field.
+    pub protocol_version: u16,
+    /// Human-readable board name, e.g. `"qemu-mps2-an386"`.
+    pub board: String<MAX_BOARD_NAME>,
+    /// The firmware's version.
+    pub firmware: FirmwareVersion,
+    /// The rig the board sees through.
+    pub rig: RigParams,
+    /// The firmware's capacities.
+    pub capacities: Capacities,
+}
+
+/// The firmware's tunables in wire form (SPEC §2–§3). The firmware maps
+/// them onto its configuration and answers a bad value with an
+/// [`ErrorReport`] of code [`ErrorCode::BAD_CONFIG`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Thresholds {
+    /// Gradient threshold `T_g` on `|g|`, grey levels.
+    pub t_g: u16,
+    /// Gap `G`: rows a chain may skip and still be linked.
+    pub g: u16,
+    /// `N_min`: fewest edge points for a segment.
+    pub n_min: u16,
+    /// `c_max`: largest `|slope|` of a segment, px per row.
+    pub c_max: f32,
+    /// `r_max`: largest RMS residual of a segment's line fit, px.
+    pub r_max: f32,
+    /// Smallest disparity of a candidate, px.
+    pub d_min: f32,
+    /// Largest disparity of a candidate, px.
+    pub d_max: f32,
+    /// `ρ_min`: smallest vertical overlap ratio of a candidate, in `[0, 1]`.
+    pub rho_min: f32,
+    /// `Δc_max`: largest slope difference of a candidate, px per row.
+    pub dc_max: f32,
+    /// `σ_c`: width of the slope-similarity term of the weight, px per row.
+    pub sigma_c: f32,
+    /// `σ_k`: width of the log-contrast-ratio term of the weight.
+    pub sigma_k: f32,
+    /// `K`: hypotheses kept per mixture (at most [`MAX_HYPOTHESES`]).
+    pub k: u8,
+}
+
+/// `ObservationBegin`: the board starts sending the mixtures of one capture.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ObservationBegin {
+    /// The sequence number of the [`HostMessage::Capture`] this answers.
+    pub seq: u16,
+    /// The camera controller's frame number of the image pair.
+    pub frame_id: u32,
+}
+
+/// The polarity of a vertical segment: the sign of the horizontal gradient
+/// `g(u) = I(u+1) - I(u-1)` along it. Wire form: the declaration index
+/// (`Rising` = 0, `Falling` = 1); never reorder.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Polarity {
+    /// `g > 0`: dark on the left, bright on the right.
+    #[default]
+    Rising,
+    /// `g < 0`: bright on the left, dark on the right.
+    Falling,
+}
+
+/// A left segment's image geometry (SPEC §2.3): the line
+/// `u = a + c (v - v̄)` over rows `v_top..=v_bot`, in fixed point.
+///
+/// | field         | unit            | scale | resolution   |
+/// |---------------|-----------------|-------|--------------|
+/// | `v_top, v_bot`| row             | 1     | 1 row        |
+/// | `n`           | edge points     | 1     | 1            |
+/// | `v_mean_q6`   | row             | ×64   | 1/64 row     |
+/// | `a_q6`        | pixel (column)  | ×64   | 1/64 px      |
+/// | `c_q12`       | px per row      | ×4096 | 1/4096       |
+/// | `contrast_q4` | grey level      | ×16   | 1/16         |
+///
+/// [`SegmentGeometry::new`] rounds and saturates (NaN becomes 0); the
+/// accessors return `f32`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct SegmentGeometry {
+    /// Topmost row of the segment.
+    pub v_top: u16,
+    /// Bottom row of the segment (inclusive).
+    pub v_bot: u16,
+    /// Number of edge points (rows) in the fit.
+    pub n: u16,
+    /// Mean row `v̄` of the fit, ×64.
+    pub v_mean_q6: u32,
+    /// Column `a` at `v̄`, ×64.
+    pub a_q6: i32,
+    /// Slope `c = du/dv`, ×4096.
+    pub c_q12: i32,
+    /// Mean contrast `|g|`, ×16.
+    pub contrast_q4: u16,
+    /// Gradient sign.
+    pub polarity: Polarity,
+}
+
+fn round_to_i32(x: f32) -> i32 {
+    // `as` saturates and maps NaN to 0.
+    libm::roundf(x) as i32
+}
+
+impl SegmentGeometry {
+    /// From floating-point values: rows, fit mean `v̄` (row), column `a` at
+    /// `v̄` (px), slope `c` (px/row), mean contrast (grey levels).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        v_top: u16,
+        v_bot: u16,
+        n: u16,
+        v_mean: f32,
+        a: f32,
+        c: f32,
+        contrast: f32,
+        polarity: Polarity,
+    ) -> Self {
+        Self {
+            v_top,
+            v_bot,
+            n,
+            v_mean_q6: libm::roundf(v_mean * 64.0) as u32,
+            a_q6: round_to_i32(a * 64.0),
+            c_q12: round_to_i32(c * 4096.0),
+            contrast_q4: libm::roundf(contrast * 16.0) as u16,
+            polarity,
+        }
+    }
+
+    /// Mean row `v̄` of the fit.
+    pub fn v_mean(&self) -> f32 {
+        self.v_mean_q6 as f32 / 64.0
+    }
+
+    /// Column `a` at `v̄`, pixels.
+    pub fn a(&self) -> f32 {
+        self.a_q6 as f32 / 64.0
+    }
+
+    /// Slope `c`, pixels per row.
+    pub fn c(&self) -> f32 {
+        self.c_q12 as f32 / 4096.0
+    }
+
+    /// Mean contrast, grey levels.
+    pub fn contrast(&self) -> f32 {
+        self.contrast_q4 as f32 / 16.0
+    }
+
+    /// Column at row `v`: `a + c (v - v̄)`, pixels.
+    pub fn column_at(&self, v: f32) -> f32 {
+        self.a() + self.c() * (v - self.v_mean())
+    }
+}
+
+/// `Mixture`: one left segment and its stereo hypotheses (SPEC §3), in the
+/// camera frame. An unambiguous segment has one hypothesis of weight 1.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Mixture {
+    /// Index of this left segment within the observation, from 0.
+    pub segment_index: u16,
+    /// The left segment's image geometry.
+    pub segment: SegmentGeometry,
+    /// Up to `K` hypotheses, best first; weights sum to about 1.
+    pub hypotheses: Vec<WireHypothesis, MAX_HYPOTHESES>,
+}
+
+/// Counts of everything the firmware dropped, clipped or rejected during
+/// one observation. Capacity overflows are faults worth reporting; the
+/// `rejected` and `unmatched` counts are normal filtering, kept because
+/// they explain what the host does not see. Fields are appended, never
+/// reordered (and appending one bumps the protocol version).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Counters {
+    /// Row pairs processed.
+    pub rows: u32,
+    /// Rows rejected because their length was not the image width.
+    pub rows_bad_length: u32,
+    /// Edge points dropped because a row's edge buffer was full.
+    pub edge_points_dropped: u32,
+    /// Chains dropped because the active-chain table was full.
+    pub chains_dropped: u32,
+    /// Segments dropped because the segment table was full.
+    pub segments_dropped: u32,
+    /// Chains rejected as too short (`n < N_min`).
+    pub rejected_short: u32,
+    /// Chains rejected as too slanted (`|c| > c_max`).
+    pub rejected_slanted: u32,
+    /// Chains rejected for their fit residual (`> r_max`).
+    pub rejected_residual: u32,
+    /// Segments accepted in the left image.
+    pub segments_left: u32,
+    /// Segments accepted in the right image.
+    pub segments_right: u32,
+    /// Left segments without any stereo candidate (no mixture sent).
+    pub unmatched: u32,
+    /// Candidates beyond the `K` best, clipped from their mixture.
+    pub candidates_clipped: u32,
+    /// Hypotheses that could not be encoded (out of range, not SPD).
+    pub hypotheses_unencodable: u32,
+    /// Mixtures not sent (encoding or transmit buffer failure).
+    pub mixtures_unsent: u32,
+}
+
+/// `ObservationEnd`: the last message of one capture.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ObservationEnd {
+    /// The capture's sequence number (as in [`ObservationBegin::seq`]).
+    pub seq: u16,
+    /// Number of [`Mixture`] messages sent for this capture.
+    pub mixtures_sent: u16,
+    /// What was dropped, clipped or rejected.
+    pub counters: Counters,
+}
+
+/// `Log`: a chunk of the board's defmt log stream (raw defmt frames; the
+/// host decodes them with the ELF's defmt table).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Log {
+    /// Raw defmt bytes.
+    pub data: Vec<u8, MAX_LOG>,
+}
+
+/// An error code a board reports. A number, not an enum, so that new codes
+/// never disturb old ones; the known codes are associated constants.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ErrorCode(pub u16);
+
+impl ErrorCode {
+    /// An internal invariant failed (the firmware recovered).
+    pub const INTERNAL: ErrorCode = ErrorCode(1);
+    /// A [`HostMessage::Configure`] value was refused; `detail` is the
+    /// index of the first bad field in declaration order of [`Thresholds`].
+    pub const BAD_CONFIG: ErrorCode = ErrorCode(2);
+    /// A capture was requested while one is running; `detail` is the
+    /// running capture's sequence number.
+    pub const BUSY: ErrorCode = ErrorCode(3);
+    /// The camera controller failed or delivered a bad row; `detail` is
+    /// the row.
+    pub const CAMERA: ErrorCode = ErrorCode(4);
+    /// A host frame was rejected; `detail` is
+    /// [`FrameError::code`](crate::FrameError::code).
+    pub const FRAME: ErrorCode = ErrorCode(5);
+}
+
+/// `Error`: the board reports a problem it recovered from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ErrorReport {
+    /// What went wrong.
+    pub code: ErrorCode,
+    /// Code-specific detail (see the [`ErrorCode`] constants).
+    pub detail: u32,
+}
+
+/// `Pong`: the answer to [`HostMessage::Ping`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Pong {
+    /// The ping's nonce, echoed.
+    pub nonce: u32,
+}
+
+/// Board → host messages.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum BoardMessage {
+    /// Tag `0x01`: the board introduces itself.
+    Hello(Hello),
+    /// Tag `0x02`: an observation starts.
+    ObservationBegin(ObservationBegin),
+    /// Tag `0x03`: one left segment's mixture.
+    Mixture(Mixture),
+    /// Tag `0x04`: an observation ends.
+    ObservationEnd(ObservationEnd),
+    /// Tag `0x05`: defmt log bytes.
+    Log(Log),
+    /// Tag `0x06`: a reported error.
+    Error(ErrorReport),
+    /// Tag `0x07`: the answer to a ping.
+    Pong(Pong),
+}
+
+/// Host → board messages.
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum HostMessage {
+    /// Tag `0x81`: set the firmware's tunables (no reply unless refused).
+    Configure(Thresholds),
+    /// Tag `0x82`: capture one image pair and send its observation, tagged
+    /// with `seq`.
+    Capture {
+        /// Sequence number echoed in `ObservationBegin`/`ObservationEnd`.
+        seq: u16,
+    },
+    /// Tag `0x83`: answer with a `Pong` carrying `nonce`.
+    Ping {
+        /// Any value; echoed.
+        nonce: u32,
+    },
+    /// Tag `0x84`: drop any capture in progress, restore the default
+    /// configuration, and send `Hello`.
+    Reset,
+    /// Tag `0x85`: send `Hello` (nothing else changes).
+    Identify,
+}
+
+mod sealed {
+    pub trait Sealed {}
+    impl Sealed for super::BoardMessage {}
+    impl Sealed for super::HostMessage {}
+}
+
+/// A message that travels in a frame: [`BoardMessage`] or [`HostMessage`].
+/// Sealed; see [`crate::frame`] for how to encode and decode one.
+pub trait WireMessage: Sized + sealed::Sealed {
+    /// This message's frame tag.
+    fn tag(&self) -> u8;
+
+    /// Write the postcard body into a frame being built.
+    #[doc(hidden)]
+    fn write_body(&self, w: &mut BodyWriter<'_>) -> Result<(), FrameError>;
+
+    /// Decode a body for `tag`.
+    #[doc(hidden)]
+    fn read_body(tag: u8, body: &[u8]) -> Result<Self, FrameError>;
+}
+
+fn de<T: DeserializeOwned>(tag: u8, body: &[u8]) -> Result<T, FrameError> {
+    match postcard::take_from_bytes::<T>(body) {
+        Ok((value, [])) => Ok(value),
+        _ => Err(FrameError::Malformed(tag)),
+    }
+}
+
+impl WireMessage for BoardMessage {
+    fn tag(&self) -> u8 {
+        match self {
+            BoardMessage::Hello(_) => tag::HELLO,
+            BoardMessage::ObservationBegin(_) => tag::OBSERVATION_BEGIN,
+            BoardMessage::Mixture(_) => tag::MIXTURE,
+            BoardMessage::ObservationEnd(_) => tag::OBSERVATION_END,
+            BoardMessage::Log(_) => tag::LOG,
+            BoardMessage::Error(_) => tag::ERROR,
+            BoardMessage::Pong(_) => tag::PONG,
+        }
+    }
+
+    fn write_body(&self, w: &mut BodyWriter<'_>) -> Result<(), FrameError> {
+        match self {
+            BoardMessage::Hello(m) => w.serialize(m),
+            BoardMessage::ObservationBegin(m) => w.serialize(m),
+            BoardMessage::Mixture(m) => w.serialize(m),
+            BoardMessage::ObservationEnd(m) => w.serialize(m),
+            BoardMessage::Log(m) => w.serialize(m),
+            BoardMessage::Error(m) => w.serialize(m),
+            BoardMessage::Pong(m) => w.serialize(m),
+        }
+    }
+
+    fn read_body(t: u8, body: &[u8]) -> Result<Self, FrameError> {
+        Ok(match t {
+            tag::HELLO => {
+                // The version comes first and is read on its own, so that a
+                // board speaking another version gets a clear answer even
+                // when the rest of its Hello no longer parses.
+                let (board, _) = postcard::take_from_bytes::<u16>(body)
+                    .map_err(|_| FrameError::Malformed(t))?;
+                check_version(board).map_err(FrameError::VersionMismatch)?;
+                BoardMessage::Hello(de(t, body)?)
+            }
+            tag::OBSERVATION_BEGIN => BoardMessage::ObservationBegin(de(t, body)?),
+            tag::MIXTURE => BoardMessage::Mixture(de(t, body)?),
+            tag::OBSERVATION_END => BoardMessage::ObservationEnd(de(t, body)?),
+            tag::LOG => BoardMessage::Log(de(t, body)?),
+            tag::ERROR => BoardMessage::Error(de(t, body)?),
+            tag::PONG => BoardMessage::Pong(de(t, body)?),
+            other => return Err(FrameError::UnknownTag(other)),
+        })
+    }
+}
+
+impl WireMessage for HostMessage {
+    fn tag(&self) -> u8 {
+        match self {
+            HostMessage::Configure(_) => tag::CONFIGURE,
+            HostMessage::Capture { .. } => tag::CAPTURE,
+            HostMessage::Ping { .. } => tag::PING,
+            HostMessage::Reset => tag::RESET,
+            HostMessage::Identify => tag::IDENTIFY,
+        }
+    }
+
+    fn write_body(&self, w: &mut BodyWriter<'_>) -> Result<(), FrameError> {
+        match self {
+            HostMessage::Configure(m) => w.serialize(m),
+            HostMessage::Capture { seq } => w.serialize(seq),
+            HostMessage::Ping { nonce } => w.serialize(nonce),
+            HostMessage::Reset | HostMessage::Identify => Ok(()),
+        }
+    }
+
+    fn read_body(t: u8, body: &[u8]) -> Result<Self, FrameError> {
+        Ok(match t {
+            tag::CONFIGURE => HostMessage::Configure(de(t, body)?),
+            tag::CAPTURE => HostMessage::Capture { seq: de(t, body)? },
+            tag::PING => HostMessage::Ping { nonce: de(t, body)? },
+            tag::RESET => {
+                de::<()>(t, body)?;
+                HostMessage::Reset
+            }
+            tag::IDENTIFY => {
+                de::<()>(t, body)?;
+                HostMessage::Identify
+            }
+            other => return Err(FrameError::UnknownTag(other)),
+        })
+    }
+}

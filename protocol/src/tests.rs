@@ -1,0 +1,1 @@
+//! Frame-level tests: round trips, golden vectors, corruption, resync.
