@@ -50,17 +50,17 @@
 //! raw:   07                  tag PONG
 //!        02 01               seq 0x0102, little-endian
 //!        f8 ac d1 91 01      body: varint(0x12345678)
-//!        a5 ab 17 f9         CRC-32 0xf917aba5 of the 8 bytes above, LE
-//! COBS:  0e 07 02 01 f8 ac d1 91 01 a5 ab 17 f9   (no zero: one block of 13, code 0x0e)
-//! wire:  0e 07 02 01 f8 ac d1 91 01 a5 ab 17 f9 00
+//!        17 7d cb df         CRC-32 0xdfcb7d17 of the 8 bytes above, LE
+//! COBS:  0d 07 02 01 f8 ac d1 91 01 17 7d cb df   (no zero: one block of 12, code 0x0d)
+//! wire:  0d 07 02 01 f8 ac d1 91 01 17 7d cb df 00
 //! ```
 //!
 //! and `Capture { seq: 0 }` as frame `seq = 0`, which shows the stuffing
 //! of zeros:
 //!
 //! ```text
-//! raw:   82 00 00 00 8d 51 d3 0f     tag, seq 0, body varint(0), CRC 0x0fd3518d
-//! wire:  02 82 01 01 05 8d 51 d3 0f 00
+//! raw:   82 00 00 00 ac a1 14 66     tag, seq 0, body varint(0), CRC 0x6614a1ac
+//! wire:  02 82 01 01 05 ac a1 14 66 00
 //! ```
 //!
 //! Both are golden vectors, checked here and in the tests:
@@ -72,16 +72,16 @@
 //! let wire = encode_frame(0x0102, &pong, &mut buf).unwrap();
 //! assert_eq!(
 //!     wire,
-//!     &[0x0e, 0x07, 0x02, 0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01, 0xa5, 0xab, 0x17, 0xf9, 0x00]
+//!     &[0x0d, 0x07, 0x02, 0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01, 0x17, 0x7d, 0xcb, 0xdf, 0x00]
 //! );
-//! let wire2 = [0x02, 0x82, 0x01, 0x01, 0x05, 0x8d, 0x51, 0xd3, 0x0f, 0x00];
+//! let wire2 = [0x02, 0x82, 0x01, 0x01, 0x05, 0xac, 0xa1, 0x14, 0x66, 0x00];
 //! assert_eq!(encode_frame(0, &HostMessage::Capture { seq: 0 }, &mut buf).unwrap(), &wire2);
 //!
 //! // Decoding: garbage, the connection preamble, then the frame in two chunks.
 //! let mut dec = FrameDecoder::<BoardMessage>::new();
 //! let mut got = Vec::new();
-//! dec.push(&[0x13, 0x37, 0x00, 0x00, 0x0e, 0x07, 0x02], |r| got.push(r));
-//! dec.push(&[0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01, 0xa5, 0xab, 0x17, 0xf9, 0x00], |r| got.push(r));
+//! dec.push(&[0x13, 0x37, 0x00, 0x00, 0x0d, 0x07, 0x02], |r| got.push(r));
+//! dec.push(&[0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01, 0x17, 0x7d, 0xcb, 0xdf, 0x00], |r| got.push(r));
 //! assert!(got[0].is_err()); // the garbage
 //! let frame = got[1].as_ref().unwrap();
 //! assert_eq!((frame.seq, &frame.message), (0x0102, &pong));
@@ -200,7 +200,7 @@ pub struct BodyWriter<'b> {
 }
 
 impl<'b> BodyWriter<'b> {
-    fn new(buf: &'b mut [u8]) -> Self {
+    pub(crate) fn new(buf: &'b mut [u8]) -> Self {
         Self {
             full: buf.is_empty(),
             buf,
@@ -243,7 +243,7 @@ impl<'b> BodyWriter<'b> {
     }
 
     /// One raw frame byte: into the CRC and the output.
-    fn push(&mut self, byte: u8) {
+    pub(crate) fn push(&mut self, byte: u8) {
         self.digest.update(&[byte]);
         self.stuff(byte);
     }
@@ -255,7 +255,7 @@ impl<'b> BodyWriter<'b> {
 
     /// Append the CRC, close the last block and the frame; the frame's
     /// length including the delimiter.
-    fn finish(mut self) -> Result<usize, FrameError> {
+    pub(crate) fn finish(mut self) -> Result<usize, FrameError> {
         let crc = self.digest.clone().finalize();
         for byte in crc.to_le_bytes() {
             self.stuff(byte);
@@ -628,7 +628,10 @@ impl<M: WireMessage, const N: usize> FrameDecoder<M, N> {
     /// Take a chunk of bytes as an iterator over frame outcomes (bytes not
     /// consumed when the iterator is dropped are lost).
     pub fn feed<'d, 'b>(&'d mut self, bytes: &'b [u8]) -> Feed<'d, 'b, M, N> {
-        Feed { decoder: self, bytes }
+        Feed {
+            decoder: self,
+            bytes,
+        }
     }
 }
 

@@ -161,7 +161,8 @@ impl TryFrom<Raw> for WireHypothesis {
 
 fn sigma_code(sigma: f32) -> Result<u16, EncodeError> {
     // sigma > 0 and finite here.
-    let q = libm::roundf((libm::log2f(sigma) + SIGMA_MIN_EXP2 as f32) * SIGMA_STEPS_PER_OCTAVE as f32);
+    let q =
+        libm::roundf((libm::log2f(sigma) + SIGMA_MIN_EXP2 as f32) * SIGMA_STEPS_PER_OCTAVE as f32);
     if q > SIGMA_CODE_MAX as f32 {
         return Err(EncodeError::NotPositiveDefinite);
     }
@@ -227,6 +228,19 @@ impl WireHypothesis {
             sigma_z,
             rho,
         })
+    }
+
+    /// From raw codes (tests only); `None` for codes out of range.
+    #[cfg(test)]
+    pub(crate) fn from_codes(
+        weight: u16,
+        x_mm: i32,
+        z_mm: u32,
+        sigma_x: u16,
+        sigma_z: u16,
+        rho: i16,
+    ) -> Option<Self> {
+        WireHypothesis::try_from(Raw(weight.to_le_bytes(), x_mm, z_mm, sigma_x, sigma_z, rho)).ok()
     }
 
     /// The weight in `[0, 1]`.
@@ -336,7 +350,10 @@ mod tests {
         let (sx, sz) = (cov[0][0].sqrt(), cov[1][1].sqrt());
         let h = WireHypothesis::encode(weight, mean, cov32).unwrap();
         let (w, mu, dc) = h.decode();
-        assert!((w - weight).abs() <= 1.0 / 65535.0, "weight {w} vs {weight}");
+        assert!(
+            (w - weight).abs() <= 1.0 / 65535.0,
+            "weight {w} vs {weight}"
+        );
         for k in 0..2 {
             assert!(
                 (mu[k] as f64 - mean[k] as f64).abs() < 1e-3,

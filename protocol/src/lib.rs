@@ -86,12 +86,12 @@ pub const MAX_LOG: usize = 192;
 /// accepts everything a conforming peer sends.
 pub const MAX_FRAME_LEN: usize = 256;
 
+#[cfg(feature = "std")]
+pub use frame::encode_frame_vec;
 pub use frame::{
     decode_frame, encode_frame, DecoderStats, Feed, Frame, FrameDecoder, FrameEncoder, FrameError,
     CONNECTION_PREAMBLE, DELIMITER,
 };
-#[cfg(feature = "std")]
-pub use frame::encode_frame_vec;
 pub use hypothesis::{EncodeError, WireHypothesis};
 pub use message::{
     BoardMessage, Capacities, Counters, ErrorCode, ErrorReport, FirmwareVersion, Hello,

@@ -540,8 +540,8 @@ impl WireMessage for BoardMessage {
                 // The version comes first and is read on its own, so that a
                 // board speaking another version gets a clear answer even
                 // when the rest of its Hello no longer parses.
-                let (board, _) = postcard::take_from_bytes::<u16>(body)
-                    .map_err(|_| FrameError::Malformed(t))?;
+                let (board, _) =
+                    postcard::take_from_bytes::<u16>(body).map_err(|_| FrameError::Malformed(t))?;
                 check_version(board).map_err(FrameError::VersionMismatch)?;
                 BoardMessage::Hello(de(t, body)?)
             }
@@ -580,7 +580,9 @@ impl WireMessage for HostMessage {
         Ok(match t {
             tag::CONFIGURE => HostMessage::Configure(de(t, body)?),
             tag::CAPTURE => HostMessage::Capture { seq: de(t, body)? },
-            tag::PING => HostMessage::Ping { nonce: de(t, body)? },
+            tag::PING => HostMessage::Ping {
+                nonce: de(t, body)?,
+            },
             tag::RESET => {
                 de::<()>(t, body)?;
                 HostMessage::Reset
