@@ -29,10 +29,10 @@
 //!   (`∝ √(1−ρ²)`) within 0.05 % however thin the ellipse; `|ρ|` above
 //!   `tanh 6` is clamped, which only widens the minor axis (conservative).
 //! - Varints: on the default rig (`|X| < 8.19 m`, `Z < 16.38 m`,
-//!   σ codes below 16384) every field but the weight takes 2 bytes, so a
-//!   hypothesis is 12 bytes (11 when `|X| < 64 mm`); the test
-//!   `tests::default_rig_average_size` measures the average on realistic
-//!   mixtures.
+//!   σ codes below 16384) every field takes at most 2 bytes, so a
+//!   hypothesis is at most 12 bytes (11 when `|X| < 64 mm` or
+//!   `|ρ| < 0.124`); the test `tests::default_rig_average_size` measures
+//!   the average on realistic mixtures (11.96 bytes).
 //!
 //! # Example
 //! ```
@@ -43,7 +43,8 @@
 //! assert!((mu[0] - 0.42).abs() < 5e-4 && (mu[1] - 3.0).abs() < 5e-4);
 //! assert!((cov[0][0].sqrt() / 0.02 - 1.0).abs() < 0.01);
 //! assert_eq!(cov[0][1], cov[1][0]);
-//! assert_eq!(postcard::to_slice(&h, &mut [0u8; 16]).unwrap().len(), 12);
+//! // 11 bytes: the small correlation code takes one varint byte.
+//! assert_eq!(postcard::to_slice(&h, &mut [0u8; 16]).unwrap().len(), 11);
 //! ```
 
 use core::fmt;
@@ -197,7 +198,9 @@ impl WireHypothesis {
 
         let (x, z) = (mm(mean[0]), mm(mean[1]));
         // i32::MAX as f32 rounds up to 2^31, hence the strict bound.
-        if !(x >= i32::MIN as f32 && x < i32::MAX as f32) || !(0.0..u32::MAX as f32).contains(&z) {
+        let x_ok = (i32::MIN as f32..i32::MAX as f32).contains(&x);
+        let z_ok = (0.0..u32::MAX as f32).contains(&z);
+        if !(x_ok && z_ok) {
             return Err(EncodeError::MeanOutOfRange);
         }
 

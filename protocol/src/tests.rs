@@ -426,14 +426,11 @@ proptest! {
         let stream: Vec<u8> = chunks.concat();
         let mut dec = FrameDecoder::<BoardMessage>::new();
         let got = decode_all(&mut dec, &stream);
-        for r in &got {
-            if let Ok(frame) = r {
-                let wire = encode(frame.seq, &frame.message);
-                let found = (0..stream.len()).any(|i| {
-                    (i == 0 || stream[i - 1] == 0) && stream[i..].starts_with(&wire)
-                });
-                prop_assert!(found, "delivered a frame not in the input: {:?}", frame);
-            }
+        for frame in got.iter().flatten() {
+            let wire = encode(frame.seq, &frame.message);
+            let found = (0..stream.len())
+                .any(|i| (i == 0 || stream[i - 1] == 0) && stream[i..].starts_with(&wire));
+            prop_assert!(found, "delivered a frame not in the input: {:?}", frame);
         }
         let s = dec.stats();
         prop_assert_eq!(s.frames as usize, oks(&got));
