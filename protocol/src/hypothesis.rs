@@ -489,27 +489,66 @@ mod tests {
         assert_eq!(c[0][0], sigma_value(0) * sigma_value(0));
     }
 
-    /// Realistic default-rig mixtures: random points in the field of view
-    /// at 0.5–12 m, SPEC §3 covariances with σ_e² = 1/12 and fits over
-    /// 20–200 rows, 1–4 hypotheses per mixture. Reports and bounds the
-    /// average encoded size of a hypothesis.
+    /// SPEC §3 triangulation and covariance from image columns on the
+    /// default rig, with per-column variances (px²): `(mean, cov)`.
+    fn triangulate(ul: f64, ur: f64, var_l: f64, var_r: f64) -> ([f64; 2], [[f64; 2]; 2]) {
+        let (f, cx, b) = (320.0, 159.5, 0.15);
+        let d = ul - ur;
+        let s = ul + ur - 2.0 * cx;
+        let j = [
+            [b * (d - s) / (2.0 * d * d), b * (d + s) / (2.0 * d * d)],
+            [-f * b / (d * d), f * b / (d * d)],
+        ];
+        let mut c = [[0.0; 2]; 2];
+        for (r, row) in c.iter_mut().enumerate() {
+            for (k, out) in row.iter_mut().enumerate() {
+                *out = j[r][0] * var_l * j[k][0] + j[r][1] * var_r * j[k][1];
+            }
+        }
+        ([b * s / (2.0 * d), f * b / d], c)
+    }
+
+    /// Realistic default-rig mixtures: a left segment at a random column,
+    /// 1–4 candidate right segments at disparities that put the point at
+    /// 0.5–12 m (d = 4–96 px), each column's variance from a fit over
+    /// 20–200 rows with σ_e² = 1/12 px² evaluated within the fit
+    /// (SPEC §2.4), SPEC §3 triangulation and covariance, weights
+    /// normalised. Reports and bounds the average encoded size of a
+    /// hypothesis.
     #[test]
     fn default_rig_average_size() {
         let mut rng = Rng(3);
         let mut buf = [0u8; 64];
         let (mut bytes, mut count) = (0usize, 0usize);
         let mut sizes = Vec::new();
-        for _ in 0..5_000 {
+        let var = |n: f64, dv: f64| {
+            let svv = n * (n * n - 1.0) / 12.0;
+            (1.0 / 12.0) * (1.0 / n + dv * dv / svv)
+        };
+        while count < 10_000 {
+            let ul = rng.uniform(4.0, 319.0);
             let k = 1 + (rng.next_u64() % 4) as usize;
             let mut ws: Vec<f64> = (0..k).map(|_| rng.uniform(0.05, 1.0)).collect();
             let total: f64 = ws.iter().sum();
             ws.iter_mut().for_each(|w| *w /= total);
-            let n = rng.uniform(20.0, 200.0).floor();
+            let n_l = rng.uniform(20.0, 200.0).floor();
             for w in ws {
                 let z = rng.uniform(0.5, 12.0);
-                let x = z * rng.uniform(-0.49, 0.49);
-                let c = spec_cov(x, z, n, 0.0);
-                let h = WireHypothesis::encode(w as f32, [x as f32, z as f32], to_f32(c)).unwrap();
+                let ur = ul - 48.0 / z;
+                if ur < 0.0 {
+                    continue;
+                }
+                let n_r = rng.uniform(20.0, 200.0).floor();
+                let v_l = var(n_l, rng.uniform(-0.5, 0.5) * n_l);
+                let v_r = var(n_r, rng.uniform(-0.5, 0.5) * n_r);
+                let (mu, c) = triangulate(ul, ur, v_l, v_r);
+                assert!((mu[1] - z).abs() < 1e-9);
+                let h = WireHypothesis::encode(w as f32, [mu[0] as f32, mu[1] as f32], to_f32(c))
+                    .unwrap();
+                // The codec's precision holds on these too.
+                let (_, dmu, dc) = h.decode();
+                assert!((dmu[0] as f64 - mu[0]).abs() < 1e-3);
+                assert!(((dc[1][1] as f64 / c[1][1]).sqrt() - 1.0).abs() < 0.01);
                 let len = postcard::to_slice(&h, &mut buf).unwrap().len();
                 bytes += len;
                 count += 1;

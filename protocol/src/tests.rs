@@ -921,3 +921,16 @@ fn segment_geometry_fixed_point() {
         (0, i32::MAX, i32::MIN, 0)
     );
 }
+
+#[cfg(feature = "std")]
+#[test]
+fn std_helpers() {
+    let m = sample_board_messages()[3].clone();
+    assert_eq!(encode_frame_vec(11, &m).unwrap(), encode(11, &m));
+    let e: std::boxed::Box<dyn std::error::Error> = std::boxed::Box::new(FrameError::BadCrc);
+    assert_eq!(std::format!("{e}"), "frame CRC mismatch");
+    let v: &dyn std::error::Error = &VersionMismatch { host: 1, board: 2 };
+    assert!(std::format!("{v}").contains("board speaks version 2"));
+    let h: &dyn std::error::Error = &EncodeError::BadWeight;
+    assert!(!std::format!("{h}").is_empty());
+}
