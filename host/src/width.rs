@@ -209,22 +209,26 @@ mod tests {
             let w = Width { mean, var };
             let o = outcome(&w, obs, robot);
             assert!((o.passable + o.impassable + o.undecided - 1.0).abs() < 1e-12);
-            // Numerical integration of N(w0, σ_w1²) over the three regions.
-            let (mut pp, mut pi) = (0.0, 0.0);
-            let n = 200_000;
-            let lo = mean - 10.0 * o.mean_sigma;
-            let h = 20.0 * o.mean_sigma / n as f64;
-            for i in 0..n {
-                let x = lo + (i as f64 + 0.5) * h;
-                let z = (x - mean) / o.mean_sigma;
-                let dens =
-                    (-0.5 * z * z).exp() / (o.mean_sigma * (2.0 * core::f64::consts::PI).sqrt());
-                if x > o.band_high {
-                    pp += dens * h;
-                } else if x < o.band_low {
-                    pi += dens * h;
+            // Composite Simpson integration of N(w0, σ_w1²) over each region.
+            let sw = o.mean_sigma;
+            let dens = |x: f64| {
+                let z = (x - mean) / sw;
+                (-0.5 * z * z).exp() / (sw * (2.0 * core::f64::consts::PI).sqrt())
+            };
+            let simpson = |a: f64, b: f64| {
+                if b <= a {
+                    return 0.0;
                 }
-            }
+                let n = 20_000;
+                let h = (b - a) / n as f64;
+                let mut s = dens(a) + dens(b);
+                for i in 1..n {
+                    s += dens(a + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+                }
+                s * h / 3.0
+            };
+            let pp = simpson(o.band_high, mean + 12.0 * sw);
+            let pi = simpson(mean - 12.0 * sw, o.band_low);
             assert!((pp - o.passable).abs() < 1e-6, "{pp} vs {}", o.passable);
             assert!((pi - o.impassable).abs() < 1e-6, "{pi} vs {}", o.impassable);
         }
