@@ -11,6 +11,9 @@
 //!    crates are built with `RUSTC=/usr/bin/rustc RUSTC_BOOTSTRAP=1
 //!    /usr/bin/cargo -Z build-std=core,compiler_builtins
 //!    -Z build-std-features=compiler-builtins-mem`, linked by `ld.lld-19`.
+//!
+//! `GLANCE_THUMB_ROUTE=rustup|debian` forces a route (to exercise the
+//! fallback on a machine where rustup works).
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -104,9 +107,24 @@ fn debian_route_works() -> bool {
         && installed(&["rust-web-src"]).is_empty()
 }
 
-/// The route to use now: the remembered one if it still works, else none.
+/// The route forced by `GLANCE_THUMB_ROUTE=rustup|debian`, if any (used to
+/// exercise the fallback on a machine where rustup works).
+fn forced_route() -> Option<Route> {
+    match std::env::var("GLANCE_THUMB_ROUTE").ok()?.as_str() {
+        "rustup" => Some(Route::Rustup),
+        "debian" => Some(Route::Debian),
+        _ => None,
+    }
+}
+
+/// The route to use now: the remembered one if it still works (and is not
+/// overridden by `GLANCE_THUMB_ROUTE`), else none.
 pub fn route() -> Result<Route, String> {
-    match remembered_route() {
+    let remembered = remembered_route();
+    if forced_route().is_some() && forced_route() != remembered {
+        return Err("GLANCE_THUMB_ROUTE asks for another route: run `cargo xtask setup`".into());
+    }
+    match remembered {
         Some(Route::Rustup) if rustup_has_target() => Ok(Route::Rustup),
         Some(Route::Debian) if debian_route_works() => Ok(Route::Debian),
         _ => Err(
@@ -200,10 +218,11 @@ pub fn run() -> Result<Route, String> {
     let route = if let Ok(r) = route() {
         note(&format!("in place (route `{}`)", r.name()));
         r
-    } else if rustup_has_target() {
+    } else if forced_route() != Some(Route::Debian) && rustup_has_target() {
         note("installed in the rustup toolchain");
         Route::Rustup
-    } else if sh::have("rustup")
+    } else if forced_route() != Some(Route::Debian)
+        && sh::have("rustup")
         && sh::run_with_timeout(
             Command::new("rustup").args(["target", "add", THUMB]),
             Duration::from_secs(180),
