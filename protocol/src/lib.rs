@@ -51,7 +51,7 @@
 //! ```
 //!
 //! # Features
-//! - `std`: `std::error::Error` for the error types, [`encode_frame_vec`].
+//! - `std`: `std::error::Error` for the error types, `encode_frame_vec` (encode into a new `Vec`).
 //! - `defmt`: `defmt::Format` for every wire type.
 //!
 //! # Fuzzing

@@ -32,7 +32,7 @@
 //!   a frame sent the wrong way (a loopback) is an `UnknownTag`, never a
 //!   misread message;
 //! - a new message gets the next free tag; an older peer skips it as
-//!   [`FrameError::UnknownTag`](crate::FrameError::UnknownTag) (counted) and
+//!   [`FrameError::UnknownTag`] (counted) and
 //!   stays in sync, so adding a message does not need a version bump;
 //! - changing any existing body (adding, removing or retyping a field)
 //!   bumps [`PROTOCOL_VERSION`](crate::PROTOCOL_VERSION); new fields are

@@ -32,8 +32,8 @@ fn check<M: WireMessage + PartialEq + core::fmt::Debug>(data: &[u8], chunk_seed:
     let mut buf = [0u8; MAX_FRAME_LEN];
     for frame in results.iter().flatten() {
         let wire = encode_frame(frame.seq, &frame.message, &mut buf).expect("re-encode");
-        let found = (0..data.len())
-            .any(|i| (i == 0 || data[i - 1] == 0) && data[i..].starts_with(wire));
+        let found =
+            (0..data.len()).any(|i| (i == 0 || data[i - 1] == 0) && data[i..].starts_with(wire));
         assert!(found, "delivered a frame not present in the input");
         let mut again = wire[..wire.len() - 1].to_vec();
         let back = decode_frame::<M>(&mut again).expect("decode of re-encoding");
