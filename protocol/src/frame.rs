@@ -200,7 +200,7 @@ pub struct BodyWriter<'b> {
 }
 
 impl<'b> BodyWriter<'b> {
-    pub(crate) fn new(buf: &'b mut [u8]) -> Self {
+    fn new(buf: &'b mut [u8]) -> Self {
         Self {
             full: buf.is_empty(),
             buf,
@@ -243,7 +243,7 @@ impl<'b> BodyWriter<'b> {
     }
 
     /// One raw frame byte: into the CRC and the output.
-    pub(crate) fn push(&mut self, byte: u8) {
+    fn push(&mut self, byte: u8) {
         self.digest.update(&[byte]);
         self.stuff(byte);
     }
@@ -255,7 +255,7 @@ impl<'b> BodyWriter<'b> {
 
     /// Append the CRC, close the last block and the frame; the frame's
     /// length including the delimiter.
-    pub(crate) fn finish(mut self) -> Result<usize, FrameError> {
+    fn finish(mut self) -> Result<usize, FrameError> {
         let crc = self.digest.clone().finalize();
         for byte in crc.to_le_bytes() {
             self.stuff(byte);
@@ -304,6 +304,26 @@ pub fn encode_frame<'b, M: WireMessage>(
         w.push(byte);
     }
     msg.write_body(&mut w)?;
+    let len = w.finish()?;
+    let buf: &'b [u8] = buf;
+    buf.get(..len).ok_or(FrameError::BufferTooSmall)
+}
+
+/// Encode a frame with any `tag` and raw `body` bytes (valid stuffing and
+/// CRC, whatever the content): for tests and tools that need to send
+/// unknown tags or malformed bodies. A frame needs at most
+/// `body.len() + 9 + body.len() / 254` bytes.
+pub fn encode_raw_frame<'b>(
+    tag: u8,
+    seq: u16,
+    body: &[u8],
+    buf: &'b mut [u8],
+) -> Result<&'b [u8], FrameError> {
+    let mut w = BodyWriter::new(&mut *buf);
+    w.push(tag);
+    for &byte in seq.to_le_bytes().iter().chain(body) {
+        w.push(byte);
+    }
     let len = w.finish()?;
     let buf: &'b [u8] = buf;
     buf.get(..len).ok_or(FrameError::BufferTooSmall)

@@ -11,7 +11,6 @@ use std::vec::Vec;
 use heapless::{String, Vec as HVec};
 use proptest::prelude::*;
 
-use crate::frame::BodyWriter;
 use crate::hypothesis::{RHO_CODE_MAX, SIGMA_CODE_MAX};
 use crate::message::tag;
 use crate::*;
@@ -26,16 +25,7 @@ fn encode<M: WireMessage>(seq: u16, m: &M) -> Vec<u8> {
 /// A frame with an arbitrary tag and body (valid CRC and stuffing).
 fn raw_frame(t: u8, seq: u16, body: &[u8]) -> Vec<u8> {
     let mut buf = [0u8; 1024];
-    let mut w = BodyWriter::new(&mut buf);
-    w.push(t);
-    for b in seq.to_le_bytes() {
-        w.push(b);
-    }
-    for &b in body {
-        w.push(b);
-    }
-    let n = w.finish().unwrap();
-    buf[..n].to_vec()
+    encode_raw_frame(t, seq, body, &mut buf).unwrap().to_vec()
 }
 
 fn decode_all<M: WireMessage>(
@@ -440,6 +430,30 @@ proptest! {
         let _ = decode_all(&mut host, &stream);
     }
 
+    /// CRC-valid frames with any tag and body: never a panic; whatever
+    /// decodes re-encodes within `MAX_FRAME_LEN` and decodes to the same
+    /// bytes again.
+    #[test]
+    fn arbitrary_bodies(
+        t in prop_oneof![any::<u8>(), proptest::sample::select(vec![1u8, 2, 3, 4, 5, 6, 7, 0x81, 0x82, 0x83, 0x84, 0x85])],
+        body in proptest::collection::vec(any::<u8>(), 0..300)) {
+        let wire = raw_frame(t, 3, &body);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let mut copy = wire[..wire.len() - 1].to_vec();
+        if let Ok(f) = decode_frame::<BoardMessage>(&mut copy) {
+            prop_assert!(t < 0x80);
+            let again = encode_frame(f.seq, &f.message, &mut buf).unwrap().to_vec();
+            let mut c2 = again[..again.len() - 1].to_vec();
+            let back = decode_frame::<BoardMessage>(&mut c2).unwrap();
+            prop_assert_eq!(encode(back.seq, &back.message), again);
+        }
+        let mut copy = wire[..wire.len() - 1].to_vec();
+        if let Ok(f) = decode_frame::<HostMessage>(&mut copy) {
+            prop_assert!(t >= 0x80);
+            prop_assert!(encode_frame(f.seq, &f.message, &mut buf).is_ok());
+        }
+    }
+
     /// Pure noise never yields a message.
     #[test]
     fn noise_yields_nothing(noise in proptest::collection::vec(any::<u8>(), 0..2000)) {
@@ -461,6 +475,10 @@ fn golden_vectors() {
     assert_eq!(
         encode(0, &HostMessage::Capture { seq: 0 }),
         [0x02, 0x82, 0x01, 0x01, 0x05, 0xac, 0xa1, 0x14, 0x66, 0x00]
+    );
+    assert_eq!(
+        raw_frame(0x07, 0x0102, &[0xf8, 0xac, 0xd1, 0x91, 0x01]),
+        encode(0x0102, &pong)
     );
     // Raw layout of a Pong before stuffing: tag, seq LE, body, CRC LE.
     let raw = [0x07, 0x02, 0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01];
