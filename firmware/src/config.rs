@@ -1,0 +1,139 @@
+//! Configuration of the stereo core: the rig (camera model and the
+//! quantization-error model) and the thresholds of extraction and matching,
+//! in one [`Config`] (SPEC §1–§3).
+//!
+//! All defaults are for the default rig of SPEC §1 (320×240 8-bit grey,
+//! `f = 320 px`, `cx = 159.5`, `cy = 119.5`, `b = 0.15 m`). Columns `u` and
+//! rows `v` are pixels with the centre of pixel `k` at coordinate `k`
+//! (so `cx = 159.5` is the centre of a 320-pixel row).
+
+/// Parameters of the rectified, parallel stereo rig as the firmware uses them
+/// (f32; the host keeps an f64 twin in `glance_host::rig::Rig`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Rig {
+    /// Focal length, pixels.
+    pub f: f32,
+    /// Principal point column, pixels.
+    pub cx: f32,
+    /// Principal point row, pixels.
+    pub cy: f32,
+    /// Baseline (distance between the optical centres), metres.
+    pub baseline: f32,
+    /// Per-edge-point variance of the horizontal position, px²: the
+    /// quantization error of the sub-pixel detector (SPEC §2.4).
+    ///
+    /// Default [`SIGMA_E2`](crate::edge::SIGMA_E2), measured by the test
+    /// `edge::tests::sigma_e2_measured_on_synthetic_edges`. A segment uses
+    /// `max(sigma_e2, s²)` per edge, where `s²` is the variance of its own
+    /// fit residuals (see [`Segment::var_edge`](crate::segment::Segment::var_edge)).
+    pub sigma_e2: f32,
+}
+
+impl Rig {
+    /// The default rig (SPEC §1).
+    pub const DEFAULT: Rig = Rig {
+        f: 320.0,
+        cx: 159.5,
+        cy: 119.5,
+        baseline: 0.15,
+        sigma_e2: crate::edge::SIGMA_E2,
+    };
+}
+
+impl Default for Rig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// Thresholds of segment extraction (SPEC §2) and stereo matching (SPEC §3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Thresholds {
+    /// Gradient threshold `T_g` on `|g(u)| = |I(u+1) − I(u−1)|`, grey levels
+    /// (default 16; values below 1 act as 1).
+    pub t_g: u8,
+    /// Largest gap `G`, rows, a chain may bridge (default 2).
+    pub gap: u8,
+    /// Smallest number of edge points `N_min` of a segment (default 10).
+    pub n_min: u16,
+    /// Largest slope `|c|` of an accepted segment, px per row (default 0.08).
+    pub c_max: f32,
+    /// Largest RMS fit residual of an accepted segment, px (default 0.5).
+    pub r_max: f32,
+    /// Smallest disparity `d_min`, px (default 4; sets the largest range,
+    /// `f b / d_min` = 12 m for the default rig).
+    pub d_min: f32,
+    /// Largest disparity `d_max`, px (default 96; sets the smallest range,
+    /// 0.5 m for the default rig).
+    pub d_max: f32,
+    /// Smallest vertical overlap ratio `ρ_min` (overlap rows / rows of the
+    /// longer segment) of a candidate match (default 0.5).
+    pub rho_min: f32,
+    /// Largest slope difference `Δc_max = |c_l − c_r|` of a candidate match,
+    /// px per row (default 0.1).
+    pub dc_max: f32,
+    /// Largest contrast ratio `max(k_l/k_r, k_r/k_l)` of a candidate match
+    /// (default 2.0).
+    pub k_ratio_max: f32,
+    /// Scale `σ_c` of the direction similarity `exp(−Δc²/2σ_c²)`, px per row
+    /// (default 0.03).
+    pub sigma_c: f32,
+    /// Scale `σ_k` of the contrast similarity `exp(−ln(k_l/k_r)²/2σ_k²)`
+    /// (default 0.25).
+    pub sigma_k: f32,
+    /// Hypotheses kept per mixture, `K` (default 4, at most
+    /// [`MAX_HYPOTHESES`](crate::MAX_HYPOTHESES); 0 acts as 1).
+    pub k: u8,
+}
+
+impl Thresholds {
+    /// Defaults for the default rig.
+    pub const DEFAULT: Thresholds = Thresholds {
+        t_g: 16,
+        gap: 2,
+        n_min: 10,
+        c_max: 0.08,
+        r_max: 0.5,
+        d_min: 4.0,
+        d_max: 96.0,
+        rho_min: 0.5,
+        dc_max: 0.1,
+        k_ratio_max: 2.0,
+        sigma_c: 0.03,
+        sigma_k: 0.25,
+        k: 4,
+    };
+
+    /// `K` clamped to `1..=MAX_HYPOTHESES`.
+    pub fn k_clamped(&self) -> usize {
+        (self.k as usize).clamp(1, crate::MAX_HYPOTHESES)
+    }
+}
+
+impl Default for Thresholds {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// Everything the stereo core needs to know: rig and thresholds. Capacities
+/// (image width, chains, segments) are const generics of
+/// [`StereoCore`](crate::StereoCore), not configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Config {
+    /// Camera model and quantization-error model.
+    pub rig: Rig,
+    /// Extraction and matching thresholds.
+    pub thresholds: Thresholds,
+}
+
+impl Config {
+    /// Defaults for the default rig (SPEC §1).
+    pub const DEFAULT: Config = Config {
+        rig: Rig::DEFAULT,
+        thresholds: Thresholds::DEFAULT,
+    };
+}

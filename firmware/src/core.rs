@@ -1,0 +1,285 @@
+//! The streaming stereo pipeline: rows in, mixtures out (SPEC §2–§3).
+//!
+//! ```text
+//! begin(frame_id) ─► push_rows(left, right) × H ─► finish(sink) ─► Summary
+//!                      │ edges → chains → segments   │ match every left segment,
+//!                      │ (per camera, per row)       │ one Mixture each into `sink`
+//! ```
+//!
+//! [`StereoCore`] owns all memory (no heap): two [`Linker`]s sized by the
+//! const generics. It is `const`-constructible for a `static` on a board and
+//! [`begin`](StereoCore::begin) resets it in place, so no large temporary is
+//! ever built on a small stack.
+
+use crate::config::{Config, Thresholds};
+use crate::edge::EdgeScanner;
+use crate::matching::{match_segment, Mixture};
+use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
+
+/// Receiver of the mixtures of a frame (a frame writer on a board, a
+/// collector in tests and on the host).
+pub trait MixtureSink {
+    /// Error of the sink (e.g. the serial writer's).
+    type Error;
+    /// Take one mixture.
+    fn mixture(&mut self, m: &Mixture) -> Result<(), Self::Error>;
+}
+
+/// A sink that collects up to `N` mixtures (tests, host tools).
+impl<const N: usize> MixtureSink for heapless::Vec<Mixture, N> {
+    type Error = Mixture;
+    fn mixture(&mut self, m: &Mixture) -> Result<(), Mixture> {
+        self.push(m.clone())
+    }
+}
+
+/// A sink that forwards to a closure.
+pub struct FnSink<F>(pub F);
+
+impl<E, F: FnMut(&Mixture) -> Result<(), E>> MixtureSink for FnSink<F> {
+    type Error = E;
+    fn mixture(&mut self, m: &Mixture) -> Result<(), E> {
+        (self.0)(m)
+    }
+}
+
+/// Why a pair of rows was refused. Nothing panics; every refusal is also
+/// counted in [`Counters`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum RowError {
+    /// A row's length is not the core's width `W` (lengths given).
+    WrongLength {
+        /// Length of the left row, bytes.
+        left: usize,
+        /// Length of the right row, bytes.
+        right: usize,
+    },
+    /// No frame is open ([`StereoCore::begin`] was not called).
+    NotStarted,
+    /// The frame already has [`MAX_ROWS`] rows.
+    TooManyRows,
+}
+
+/// Counters of one frame (reported in `ObservationEnd`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Counters {
+    /// Row pairs accepted.
+    pub rows: u32,
+    /// Row pairs refused for a wrong length.
+    pub rows_bad_length: u32,
+    /// Row pairs refused beyond [`MAX_ROWS`] or outside a frame.
+    pub rows_refused: u32,
+    /// Left camera linker counters.
+    pub left: LinkCounters,
+    /// Right camera linker counters.
+    pub right: LinkCounters,
+    /// Candidate matches that passed the gates but were not among the `K`
+    /// best.
+    pub candidates_dropped: u32,
+    /// Mixtures the sink refused.
+    pub sink_errors: u32,
+}
+
+impl Counters {
+    /// Total of all overflow counters (chains, segments), both cameras.
+    pub fn overflows(&self) -> u32 {
+        self.left
+            .chain_overflow
+            .saturating_add(self.left.segment_overflow)
+            .saturating_add(self.right.chain_overflow)
+            .saturating_add(self.right.segment_overflow)
+    }
+}
+
+/// What [`StereoCore::finish`] reports about a frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Summary {
+    /// Frame identifier given to [`StereoCore::begin`].
+    pub frame_id: u32,
+    /// Segments found in the left image.
+    pub segments_left: u16,
+    /// Segments found in the right image.
+    pub segments_right: u16,
+    /// Mixtures emitted (one per left segment, including those the sink
+    /// refused).
+    pub mixtures: u16,
+    /// Hypotheses in the emitted mixtures.
+    pub hypotheses: u32,
+    /// Frame counters.
+    pub counters: Counters,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum State {
+    Idle,
+    Open,
+}
+
+/// The stereo core for `W`-pixel rows, at most `C` active chains and `S`
+/// segments per camera. See the crate docs for the data flow.
+#[derive(Clone, Debug)]
+pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
+    config: Config,
+    left: Linker<C, S>,
+    right: Linker<C, S>,
+    frame_id: u32,
+    v: u32,
+    state: State,
+    counters: Counters,
+}
+
+impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
+    const CHECK: () = assert!(W >= 3 && W <= MAX_WIDTH, "row width must be 3..=4096");
+
+    /// A new core (cheap and `const`: usable in a `static`).
+    pub const fn new(config: Config) -> Self {
+        #[allow(clippy::let_unit_value)]
+        let _ = Self::CHECK;
+        Self {
+            config,
+            left: Linker::new(),
+            right: Linker::new(),
+            frame_id: 0,
+            v: 0,
+            state: State::Idle,
+            counters: Counters {
+                rows: 0,
+                rows_bad_length: 0,
+                rows_refused: 0,
+                left: LinkCounters {
+                    edges: 0,
+                    chain_overflow: 0,
+                    chains: 0,
+                    segment_overflow: 0,
+                },
+                right: LinkCounters {
+                    edges: 0,
+                    chain_overflow: 0,
+                    chains: 0,
+                    segment_overflow: 0,
+                },
+                candidates_dropped: 0,
+                sink_errors: 0,
+            },
+        }
+    }
+
+    /// Row width, pixels.
+    pub const WIDTH: usize = W;
+
+    /// Current configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Replace the configuration (takes effect for the next row).
+    pub fn set_config(&mut self, config: Config) {
+        self.config = config;
+    }
+
+    /// Replace the thresholds only.
+    pub fn set_thresholds(&mut self, thresholds: Thresholds) {
+        self.config.thresholds = thresholds;
+    }
+
+    /// Open frame `frame_id`: forget the previous frame (in place).
+    pub fn begin(&mut self, frame_id: u32) {
+        self.left.reset();
+        self.right.reset();
+        self.frame_id = frame_id;
+        self.v = 0;
+        self.state = State::Open;
+        self.counters = Counters::default();
+    }
+
+    /// Push the next row pair (top to bottom). Both rows must be `W` bytes.
+    pub fn push_rows(&mut self, left: &[u8], right: &[u8]) -> Result<(), RowError> {
+        if self.state != State::Open {
+            self.counters.rows_refused = self.counters.rows_refused.saturating_add(1);
+            return Err(RowError::NotStarted);
+        }
+        if left.len() != W || right.len() != W {
+            self.counters.rows_bad_length = self.counters.rows_bad_length.saturating_add(1);
+            return Err(RowError::WrongLength {
+                left: left.len(),
+                right: right.len(),
+            });
+        }
+        if self.v as usize >= MAX_ROWS {
+            self.counters.rows_refused = self.counters.rows_refused.saturating_add(1);
+            return Err(RowError::TooManyRows);
+        }
+        let v = self.v as u16;
+        let th = &self.config.thresholds;
+        let se2 = self.config.rig.sigma_e2;
+        self.left
+            .push_row(v, EdgeScanner::new(left, th.t_g), th, se2);
+        self.right
+            .push_row(v, EdgeScanner::new(right, th.t_g), th, se2);
+        self.v += 1;
+        self.counters.rows = self.counters.rows.saturating_add(1);
+        Ok(())
+    }
+
+    /// Close the frame: finish all chains, match every left segment and
+    /// hand one [`Mixture`] per left segment to `sink`, then report. A sink
+    /// error is counted and the remaining mixtures are still offered.
+    /// Calling `finish` without an open frame reports an empty frame.
+    pub fn finish<M: MixtureSink>(&mut self, sink: &mut M) -> Summary {
+        let th = self.config.thresholds;
+        let se2 = self.config.rig.sigma_e2;
+        if self.state == State::Open {
+            self.left.flush(&th, se2);
+            self.right.flush(&th, se2);
+        }
+        self.state = State::Idle;
+        let mut summary = Summary {
+            frame_id: self.frame_id,
+            segments_left: self.left.segments().len() as u16,
+            segments_right: self.right.segments().len() as u16,
+            ..Summary::default()
+        };
+        let rights = self.right.segments();
+        for (i, l) in self.left.segments().iter().enumerate() {
+            let m = match_segment(&self.config, i as u16, l, rights);
+            let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
+            self.counters.candidates_dropped =
+                self.counters.candidates_dropped.saturating_add(dropped);
+            summary.mixtures = summary.mixtures.saturating_add(1);
+            summary.hypotheses = summary.hypotheses.saturating_add(m.hypotheses.len() as u32);
+            if sink.mixture(&m).is_err() {
+                self.counters.sink_errors = self.counters.sink_errors.saturating_add(1);
+            }
+        }
+        self.counters.left = self.left.counters();
+        self.counters.right = self.right.counters();
+        summary.counters = self.counters;
+        summary
+    }
+
+    /// Left segments of the current (or last finished) frame.
+    pub fn left_segments(&self) -> &[Segment] {
+        self.left.segments()
+    }
+
+    /// Right segments of the current (or last finished) frame.
+    pub fn right_segments(&self) -> &[Segment] {
+        self.right.segments()
+    }
+
+    /// Counters so far in the current frame.
+    pub fn counters(&self) -> Counters {
+        let mut c = self.counters;
+        c.left = self.left.counters();
+        c.right = self.right.counters();
+        c
+    }
+
+    /// Rows pushed into the current frame.
+    pub fn rows(&self) -> u32 {
+        self.v
+    }
+}

@@ -1,0 +1,269 @@
+//! Stereo matching of segments and the mixtures it produces (SPEC §3).
+//!
+//! For a left segment `l`, every right segment `r` of the same polarity is a
+//! candidate when, with `[v0, v1]` the rows both cover and
+//! `v_m = (v0 + v1)/2`:
+//! - the overlap ratio `ρ = (v1 − v0 + 1) / max(rows_l, rows_r) >= ρ_min`,
+//! - the disparity `d = u_l(v_m) − u_r(v_m)` lies in `[d_min, d_max]`,
+//! - `|c_l − c_r| <= Δc_max` and `max(k_l/k_r, k_r/k_l) <= k_ratio_max`.
+//!
+//! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`; the `K`
+//! best (ties: lower right index first) are kept and weighted
+//! `w = s / Σ_kept s` (normalising over all candidates and then
+//! renormalising over the kept ones gives the same weights).
+//!
+//! Triangulation: `Z = f b / d`, `X = b s / (2 d)`, `s = u_l + u_r − 2 cx`;
+//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3.
+//!
+//! **Overlap approximation.** SPEC §2.4 asks for the column of each segment
+//! from its edges in the overlap rows. The firmware keeps only whole-segment
+//! sums, so it evaluates each segment's *whole* fit at `v_m`, with the exact
+//! variance of that estimate, `σ² (1/n + (v_m − v̄)²/S_vv)`. For a straight
+//! edge this estimate is unbiased and at least as precise as the
+//! overlap-only fit (it uses more edge points), and its stated variance is
+//! its true variance; the test `tests::partial_overlap_variance_is_truthful`
+//! checks that on a partly occluded edge. What it does not capture is a
+//! segment that bends outside the overlap.
+
+use crate::config::Config;
+use crate::edge::Polarity;
+use crate::segment::Segment;
+use crate::MAX_HYPOTHESES;
+
+/// One match hypothesis: a weighted 2-D Gaussian floor position in the
+/// camera frame (`X` right, `Z` forward, metres).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Hypothesis {
+    /// Weight in `(0, 1]`; the weights of a mixture sum to 1.
+    pub weight: f32,
+    /// Mean `[X, Z]`, metres.
+    pub mean: [f32; 2],
+    /// Covariance `[[XX, XZ], [XZ, ZZ]]`, m².
+    pub cov: [[f32; 2]; 2],
+    /// The image measurement behind it.
+    pub image: ImageMatch,
+}
+
+/// Image-side numbers of a hypothesis (for evaluation and debugging).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct ImageMatch {
+    /// Index of the right segment in this frame's right segment list.
+    pub right: u16,
+    /// Row `v_m` at which both columns are evaluated.
+    pub v_m: f32,
+    /// Left column `u_l(v_m)`, px.
+    pub u_left: f32,
+    /// Right column `u_r(v_m)`, px.
+    pub u_right: f32,
+    /// Variance of `u_l`, px².
+    pub var_left: f32,
+    /// Variance of `u_r`, px².
+    pub var_right: f32,
+    /// Overlap ratio `ρ`.
+    pub rho: f32,
+    /// Unnormalised score `s`.
+    pub score: f32,
+}
+
+impl ImageMatch {
+    /// Disparity `d = u_l − u_r`, px.
+    pub fn disparity(&self) -> f32 {
+        self.u_left - self.u_right
+    }
+
+    /// Variance of the disparity, px² (`σ_l² + σ_r²`).
+    pub fn var_disparity(&self) -> f32 {
+        self.var_left + self.var_right
+    }
+}
+
+/// Image geometry of a left segment, as carried by its mixture.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct SegmentGeometry {
+    /// First row (inclusive).
+    pub v_top: u16,
+    /// Last row (inclusive).
+    pub v_bot: u16,
+    /// Column of the fit at the mean row, px.
+    pub u: f32,
+    /// Mean row `v̄`.
+    pub v_mean: f32,
+    /// Slope, px per row.
+    pub slope: f32,
+    /// Mean contrast, grey levels.
+    pub contrast: f32,
+    /// Gradient polarity.
+    pub polarity: Polarity,
+    /// Number of edge points.
+    pub n: u16,
+}
+
+impl From<&Segment> for SegmentGeometry {
+    fn from(s: &Segment) -> Self {
+        Self {
+            v_top: s.v_top,
+            v_bot: s.v_bot,
+            u: s.u_mean,
+            v_mean: s.v_mean,
+            slope: s.slope,
+            contrast: s.contrast,
+            polarity: s.polarity,
+            n: s.n,
+        }
+    }
+}
+
+/// The observation of one left segment: its geometry and up to
+/// [`MAX_HYPOTHESES`] hypotheses (none if it has no candidate match).
+#[derive(Clone, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Mixture {
+    /// Index of the left segment in this frame's left segment list.
+    pub index: u16,
+    /// Image geometry of the left segment.
+    pub geometry: SegmentGeometry,
+    /// Hypotheses, best score first.
+    pub hypotheses: heapless::Vec<Hypothesis, MAX_HYPOTHESES>,
+    /// Candidates that passed all gates (kept ones included).
+    pub candidates: u16,
+}
+
+impl Mixture {
+    /// Sum of the weights (1 unless there are no hypotheses).
+    pub fn weight_sum(&self) -> f32 {
+        self.hypotheses.iter().map(|h| h.weight).sum()
+    }
+}
+
+/// Triangulate columns `(u_l, u_r)` with variances `(var_l, var_r)`:
+/// mean `[X, Z]` (m) and covariance (m²), or `None` if `d <= 0`.
+pub fn triangulate(
+    cfg: &Config,
+    ul: f32,
+    ur: f32,
+    var_l: f32,
+    var_r: f32,
+) -> Option<([f32; 2], [[f32; 2]; 2])> {
+    let rig = &cfg.rig;
+    let d = ul - ur;
+    let positive = d > 0.0; // false for NaN too
+    if !positive {
+        return None;
+    }
+    let s = ul + ur - 2.0 * rig.cx;
+    let b = rig.baseline;
+    let z = rig.f * b / d;
+    let x = b * s / (2.0 * d);
+    let d2 = d * d;
+    let j00 = b * (d - s) / (2.0 * d2);
+    let j01 = b * (d + s) / (2.0 * d2);
+    let j10 = -rig.f * b / d2;
+    let j11 = rig.f * b / d2;
+    let cxx = j00 * j00 * var_l + j01 * j01 * var_r;
+    let cxz = j00 * j10 * var_l + j01 * j11 * var_r;
+    let czz = j10 * j10 * var_l + j11 * j11 * var_r;
+    Some(([x, z], [[cxx, cxz], [cxz, czz]]))
+}
+
+/// Build the mixture of left segment `l` against all right segments.
+pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
+    let th = &cfg.thresholds;
+    let k_keep = th.k_clamped();
+    let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
+    let mut candidates: u16 = 0;
+    let ln_kmax = libm::logf(th.k_ratio_max.max(1.0));
+    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
+    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
+    for (ri, r) in rights.iter().enumerate() {
+        if r.polarity != l.polarity {
+            continue;
+        }
+        let v0 = l.v_top.max(r.v_top);
+        let v1 = l.v_bot.min(r.v_bot);
+        if v1 < v0 {
+            continue;
+        }
+        let overlap = (v1 - v0) as f32 + 1.0;
+        let longer = l.rows().max(r.rows()) as f32;
+        let rho = overlap / longer;
+        let ok = rho >= th.rho_min; // NaN thresholds reject
+        if !ok {
+            continue;
+        }
+        let dc = l.slope - r.slope;
+        let ok = libm::fabsf(dc) <= th.dc_max;
+        if !ok {
+            continue;
+        }
+        if !(l.contrast > 0.0 && r.contrast > 0.0) {
+            continue;
+        }
+        let lk = libm::logf(l.contrast / r.contrast);
+        let ok = libm::fabsf(lk) <= ln_kmax;
+        if !ok {
+            continue;
+        }
+        let v_m = 0.5 * (v0 as f32 + v1 as f32);
+        let ul = l.u_at(v_m);
+        let ur = r.u_at(v_m);
+        let d = ul - ur;
+        if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
+            continue;
+        }
+        candidates = candidates.saturating_add(1);
+        let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+        // Insert into the sorted top-K (descending score, stable).
+        let pos = kept
+            .iter()
+            .position(|h| h.image.score < score)
+            .unwrap_or(kept.len());
+        if pos >= k_keep {
+            continue;
+        }
+        let var_l = l.var_at(v_m);
+        let var_r = r.var_at(v_m);
+        let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) else {
+            continue;
+        };
+        let h = Hypothesis {
+            weight: 0.0,
+            mean,
+            cov,
+            image: ImageMatch {
+                right: ri.min(u16::MAX as usize) as u16,
+                v_m,
+                u_left: ul,
+                u_right: ur,
+                var_left: var_l,
+                var_right: var_r,
+                rho,
+                score,
+            },
+        };
+        if kept.len() >= k_keep {
+            kept.pop();
+        }
+        if kept.insert(pos, h).is_err() {
+            // Unreachable: a slot was freed above.
+            continue;
+        }
+    }
+    let total: f32 = kept.iter().map(|h| h.image.score).sum();
+    let uniform = 1.0 / kept.len().max(1) as f32;
+    for h in kept.iter_mut() {
+        h.weight = if total > 0.0 {
+            h.image.score / total
+        } else {
+            uniform
+        };
+    }
+    Mixture {
+        index,
+        geometry: SegmentGeometry::from(l),
+        hypotheses: kept,
+        candidates,
+    }
+}
