@@ -20,6 +20,12 @@ pub struct Rig {
     pub cy: f32,
     /// Baseline (distance between the optical centres), metres.
     pub baseline: f32,
+    /// Image height, rows (reported in `Hello`; the core itself takes any
+    /// number of rows up to [`MAX_ROWS`](crate::MAX_ROWS)).
+    pub height: u16,
+    /// Height of the optical centres above the floor, metres (reported in
+    /// `Hello`).
+    pub mount_height: f32,
     /// Per-edge-point variance of the horizontal position, px²: the
     /// quantization error of the sub-pixel detector (SPEC §2.4).
     ///
@@ -37,6 +43,8 @@ impl Rig {
         cx: 159.5,
         cy: 119.5,
         baseline: 0.15,
+        height: 240,
+        mount_height: 0.5,
         sigma_e2: crate::edge::SIGMA_E2,
     };
 }
@@ -74,14 +82,12 @@ pub struct Thresholds {
     /// Largest slope difference `Δc_max = |c_l − c_r|` of a candidate match,
     /// px per row (default 0.1).
     pub dc_max: f32,
-    /// Largest contrast ratio `max(k_l/k_r, k_r/k_l)` of a candidate match
-    /// (default 2.0).
-    pub k_ratio_max: f32,
     /// Scale `σ_c` of the direction similarity `exp(−Δc²/2σ_c²)`, px per row
     /// (default 0.03).
     pub sigma_c: f32,
     /// Scale `σ_k` of the contrast similarity `exp(−ln(k_l/k_r)²/2σ_k²)`
-    /// (default 0.25).
+    /// (default 0.25). It also gates: a candidate needs
+    /// `|ln(k_l/k_r)| <= 3 σ_k` (a contrast ratio of at most 2.1 by default).
     pub sigma_k: f32,
     /// Hypotheses kept per mixture, `K` (default 4, at most
     /// [`MAX_HYPOTHESES`](crate::MAX_HYPOTHESES); 0 acts as 1).
@@ -100,7 +106,6 @@ impl Thresholds {
         d_max: 96.0,
         rho_min: 0.5,
         dc_max: 0.1,
-        k_ratio_max: 2.0,
         sigma_c: 0.03,
         sigma_k: 0.25,
         k: 4,

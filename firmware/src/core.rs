@@ -78,6 +78,9 @@ pub struct Counters {
     /// Candidate matches that passed the gates but were not among the `K`
     /// best.
     pub candidates_dropped: u32,
+    /// Left segments without any candidate match (their mixture has no
+    /// hypothesis).
+    pub unmatched: u32,
     /// Mixtures the sink refused.
     pub sink_errors: u32,
 }
@@ -149,19 +152,10 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
                 rows: 0,
                 rows_bad_length: 0,
                 rows_refused: 0,
-                left: LinkCounters {
-                    edges: 0,
-                    chain_overflow: 0,
-                    chains: 0,
-                    segment_overflow: 0,
-                },
-                right: LinkCounters {
-                    edges: 0,
-                    chain_overflow: 0,
-                    chains: 0,
-                    segment_overflow: 0,
-                },
+                left: LinkCounters::ZERO,
+                right: LinkCounters::ZERO,
                 candidates_dropped: 0,
+                unmatched: 0,
                 sink_errors: 0,
             },
         }
@@ -248,6 +242,9 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
             self.counters.candidates_dropped =
                 self.counters.candidates_dropped.saturating_add(dropped);
+            if m.hypotheses.is_empty() {
+                self.counters.unmatched = self.counters.unmatched.saturating_add(1);
+            }
             summary.mixtures = summary.mixtures.saturating_add(1);
             summary.hypotheses = summary.hypotheses.saturating_add(m.hypotheses.len() as u32);
             if sink.mixture(&m).is_err() {

@@ -26,15 +26,10 @@ pub const SUBPIXEL: i32 = 256;
 /// [`Segment::var_edge`](crate::segment::Segment::var_edge).
 pub const SIGMA_E2: f32 = 3.0e-5;
 
-/// Sign of the gradient at an edge point.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-#[cfg_attr(feature = "defmt", derive(defmt::Format))]
-pub enum Polarity {
-    /// Dark to bright, left to right (`g > 0`).
-    Rising,
-    /// Bright to dark, left to right (`g < 0`).
-    Falling,
-}
+/// Sign of the gradient at an edge point (the wire type, so segments and
+/// mixtures need no conversion): `Rising` is `g > 0`, dark to bright left
+/// to right.
+pub use glance_protocol::Polarity;
 
 /// One edge point of a row.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

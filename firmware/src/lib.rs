@@ -68,6 +68,7 @@ pub mod segment;
 pub mod testkit;
 #[cfg(test)]
 mod tests;
+pub mod wire;
 
 pub use crate::config::{Config, Rig, Thresholds};
 pub use crate::core::{Counters, FnSink, MixtureSink, RowError, StereoCore, Summary};

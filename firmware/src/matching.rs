@@ -5,7 +5,7 @@
 //! `v_m = (v0 + v1)/2`:
 //! - the overlap ratio `ρ = (v1 − v0 + 1) / max(rows_l, rows_r) >= ρ_min`,
 //! - the disparity `d = u_l(v_m) − u_r(v_m)` lies in `[d_min, d_max]`,
-//! - `|c_l − c_r| <= Δc_max` and `max(k_l/k_r, k_r/k_l) <= k_ratio_max`.
+//! - `|c_l − c_r| <= Δc_max` and `|ln(k_l/k_r)| <= 3 σ_k` (contrasts `k`).
 //!
 //! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`; the `K`
 //! best (ties: lower right index first) are kept and weighted
@@ -174,7 +174,7 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    let ln_kmax = libm::logf(th.k_ratio_max.max(1.0));
+    let ln_kmax = 3.0 * th.sigma_k;
     let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
     let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
     for (ri, r) in rights.iter().enumerate() {

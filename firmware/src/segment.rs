@@ -86,11 +86,11 @@ impl Chain {
         self.v_last = v;
     }
 
-    /// Fit and test the chain; `None` if it is not an acceptable segment.
-    fn segment(&self, th: &Thresholds, sigma_e2: f32) -> Option<Segment> {
+    /// Fit and test the chain.
+    fn segment(&self, th: &Thresholds, sigma_e2: f32) -> Result<Segment, Reject> {
         let n = self.n;
         if n < th.n_min.max(3) as u32 {
-            return None;
+            return Err(Reject::Short);
         }
         let ni = n as i128;
         let (sv, su) = (self.sv as i128, self.su as i128);
@@ -99,7 +99,7 @@ impl Chain {
         let nsuv = ni * self.suv as i128 - su * sv;
         let nsuu = ni * self.suu as i128 - su * su;
         if nsvv <= 0 {
-            return None;
+            return Err(Reject::Short);
         }
         // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0.
         let rss_num = (nsuu * nsvv - nsuv * nsuv).max(0);
@@ -109,13 +109,18 @@ impl Chain {
         let c = (nsuv as f32 / nsvv as f32) / scale;
         let rss = (rss_num as f32 / (nsvv as f32 * nf)) / (scale * scale);
         let rms = libm::sqrtf(rss / nf);
-        if !(libm::fabsf(c) <= th.c_max && rms <= th.r_max) {
-            return None;
+        let vertical = libm::fabsf(c) <= th.c_max; // NaN thresholds reject
+        if !vertical {
+            return Err(Reject::Slanted);
+        }
+        let straight = rms <= th.r_max;
+        if !straight {
+            return Err(Reject::Residual);
         }
         let v_mean = self.v_first as f32 + self.sv as f32 / nf;
         let u_mean = (self.u_first as f32 + self.su as f32 / nf) / scale;
         let s2 = rss / (nf - 2.0);
-        Some(Segment {
+        Ok(Segment {
             v_top: self.v_first,
             v_bot: self.v_last,
             n: n.min(u16::MAX as u32) as u16,
@@ -196,6 +201,33 @@ pub struct LinkCounters {
     pub chains: u32,
     /// Accepted segments dropped because all `S` slots were in use.
     pub segment_overflow: u32,
+    /// Chains rejected as too short (`n < N_min`).
+    pub rejected_short: u32,
+    /// Chains rejected as too slanted (`|c| > c_max`).
+    pub rejected_slanted: u32,
+    /// Chains rejected for their fit residual (`> r_max`).
+    pub rejected_residual: u32,
+}
+
+impl LinkCounters {
+    /// All zero (`const`).
+    pub const ZERO: LinkCounters = LinkCounters {
+        edges: 0,
+        chain_overflow: 0,
+        chains: 0,
+        segment_overflow: 0,
+        rejected_short: 0,
+        rejected_slanted: 0,
+        rejected_residual: 0,
+    };
+}
+
+/// Why a finished chain is not a segment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Reject {
+    Short,
+    Slanted,
+    Residual,
 }
 
 /// Linker and segment store of one camera: at most `C` active chains, `S`
@@ -259,12 +291,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             free_len: C,
             segments: [EMPTY_SEGMENT; S],
             seg_len: 0,
-            counters: LinkCounters {
-                edges: 0,
-                chain_overflow: 0,
-                chains: 0,
-                segment_overflow: 0,
-            },
+            counters: LinkCounters::ZERO,
         }
     }
 
@@ -296,13 +323,22 @@ impl<const C: usize, const S: usize> Linker<C, S> {
 
     fn finish_chain(&mut self, idx: usize, th: &Thresholds, sigma_e2: f32) {
         self.counters.chains = self.counters.chains.saturating_add(1);
-        if let Some(seg) = self.chains.get(idx).and_then(|c| c.segment(th, sigma_e2)) {
-            if let Some(slot) = self.segments.get_mut(self.seg_len) {
-                *slot = seg;
-                self.seg_len += 1;
-            } else {
-                self.counters.segment_overflow = self.counters.segment_overflow.saturating_add(1);
+        let c = &mut self.counters;
+        match self.chains.get(idx).map(|ch| ch.segment(th, sigma_e2)) {
+            Some(Ok(seg)) => {
+                if let Some(slot) = self.segments.get_mut(self.seg_len) {
+                    *slot = seg;
+                    self.seg_len += 1;
+                } else {
+                    c.segment_overflow = c.segment_overflow.saturating_add(1);
+                }
             }
+            Some(Err(Reject::Short)) => c.rejected_short = c.rejected_short.saturating_add(1),
+            Some(Err(Reject::Slanted)) => c.rejected_slanted = c.rejected_slanted.saturating_add(1),
+            Some(Err(Reject::Residual)) => {
+                c.rejected_residual = c.rejected_residual.saturating_add(1)
+            }
+            None => {}
         }
         if let Some(f) = self.free.get_mut(self.free_len) {
             *f = idx as u16;

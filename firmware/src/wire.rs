@@ -1,0 +1,536 @@
+//! The firmware's side of the link (`glance-protocol`): configuration from
+//! `Configure`, `Hello` contents, mixtures and counters in wire form, and a
+//! [`MixtureSink`] that writes frames to any [`embedded_io::Write`].
+//!
+//! A board's capture, in full:
+//!
+//! ```
+//! use glance_firmware::{wire, Config, Qvga};
+//! use glance_protocol::{BoardMessage, FrameEncoder, ObservationBegin};
+//!
+//! let mut core = Qvga::new(Config::DEFAULT); // a `static` on a board
+//! let mut buf = [0u8; 1024];
+//! let mut uart: &mut [u8] = &mut buf; // any embedded_io::Write
+//! let mut enc = FrameEncoder::new();
+//! let (seq, frame_id) = (7, 1234);
+//! wire::send(&mut uart, &mut enc, &BoardMessage::ObservationBegin(ObservationBegin { seq, frame_id }))
+//!     .unwrap();
+//! core.begin(frame_id);
+//! let row = [128u8; 320];
+//! for _ in 0..240 {
+//!     let _ = core.push_rows(&row, &row); // errors are counted, not fatal
+//! }
+//! let mut sink = wire::FrameSink::new(&mut uart, &mut enc);
+//! let summary = core.finish(&mut sink);
+//! let end = sink.observation_end(seq, &summary);
+//! wire::send(&mut uart, &mut enc, &BoardMessage::ObservationEnd(end)).unwrap();
+//! assert_eq!(end.mixtures_sent, 0);
+//! ```
+
+use glance_protocol as proto;
+use glance_protocol::{BoardMessage, FrameEncoder, FrameError, MAX_FRAME_LEN};
+
+use crate::config::{Config, Thresholds};
+use crate::core::{MixtureSink, StereoCore, Summary};
+use crate::matching::Mixture;
+use crate::segment::MAX_ROWS;
+use crate::MAX_HYPOTHESES;
+
+/// A `Configure` value the firmware refuses: `field` is the index of the
+/// first bad field in declaration order of [`proto::Thresholds`] (the
+/// `detail` of an [`proto::ErrorCode::BAD_CONFIG`] report).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct BadConfig {
+    /// Index of the first bad field (0 = `t_g`, …, 11 = `k`).
+    pub field: u32,
+}
+
+impl BadConfig {
+    /// The error report to send back.
+    pub fn report(&self) -> proto::ErrorReport {
+        proto::ErrorReport {
+            code: proto::ErrorCode::BAD_CONFIG,
+            detail: self.field,
+        }
+    }
+}
+
+fn finite_pos(x: f32) -> bool {
+    x.is_finite() && x > 0.0
+}
+
+fn finite_nonneg(x: f32) -> bool {
+    x.is_finite() && x >= 0.0
+}
+
+impl Thresholds {
+    /// From the wire, validated: `1 <= t_g <= 255`, `g <= 255`,
+    /// `3 <= n_min <= MAX_ROWS`, `c_max >= 0`, `r_max > 0`,
+    /// `0 < d_min < d_max`, `0 <= ρ_min <= 1`, `Δc_max >= 0`, `σ_c > 0`,
+    /// `σ_k > 0` (all finite), `1 <= k <= MAX_HYPOTHESES`.
+    pub fn from_wire(t: &proto::Thresholds) -> Result<Thresholds, BadConfig> {
+        let checks = [
+            (1..=255).contains(&t.t_g),
+            t.g <= 255,
+            t.n_min >= 3 && (t.n_min as usize) <= MAX_ROWS,
+            finite_nonneg(t.c_max),
+            finite_pos(t.r_max),
+            finite_pos(t.d_min),
+            t.d_max.is_finite() && t.d_max > t.d_min,
+            finite_nonneg(t.rho_min) && t.rho_min <= 1.0,
+            finite_nonneg(t.dc_max),
+            finite_pos(t.sigma_c),
+            finite_pos(t.sigma_k),
+            t.k >= 1 && t.k as usize <= MAX_HYPOTHESES,
+        ];
+        if let Some(i) = checks.iter().position(|ok| !ok) {
+            return Err(BadConfig { field: i as u32 });
+        }
+        Ok(Thresholds {
+            t_g: t.t_g as u8,
+            gap: t.g as u8,
+            n_min: t.n_min,
+            c_max: t.c_max,
+            r_max: t.r_max,
+            d_min: t.d_min,
+            d_max: t.d_max,
+            rho_min: t.rho_min,
+            dc_max: t.dc_max,
+            sigma_c: t.sigma_c,
+            sigma_k: t.sigma_k,
+            k: t.k,
+        })
+    }
+
+    /// To the wire.
+    pub fn to_wire(&self) -> proto::Thresholds {
+        proto::Thresholds {
+            t_g: self.t_g as u16,
+            g: self.gap as u16,
+            n_min: self.n_min,
+            c_max: self.c_max,
+            r_max: self.r_max,
+            d_min: self.d_min,
+            d_max: self.d_max,
+            rho_min: self.rho_min,
+            dc_max: self.dc_max,
+            sigma_c: self.sigma_c,
+            sigma_k: self.sigma_k,
+            k: self.k,
+        }
+    }
+}
+
+impl Config {
+    /// Apply the host's `Configure`: all thresholds or none (on error
+    /// nothing changes).
+    pub fn apply(&mut self, t: &proto::Thresholds) -> Result<(), BadConfig> {
+        self.thresholds = Thresholds::from_wire(t)?;
+        Ok(())
+    }
+
+    /// The rig as reported in `Hello`, for rows of `width` pixels.
+    pub fn rig_params(&self, width: u16) -> proto::RigParams {
+        let r = &self.rig;
+        proto::RigParams {
+            f: r.f,
+            cx: r.cx,
+            cy: r.cy,
+            baseline: r.baseline,
+            width,
+            height: r.height,
+            mount_height: r.mount_height,
+            sigma_e2: r.sigma_e2,
+            d_min: self.thresholds.d_min,
+            d_max: self.thresholds.d_max,
+        }
+    }
+}
+
+impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
+    /// Capacities for `Hello`. Edge points are streamed from the row into
+    /// the linker, so there is no per-row edge buffer: `max_edges_per_row`
+    /// is the width and `edge_points_dropped` is always 0.
+    pub fn capacities(&self) -> proto::Capacities {
+        let sat = |x: usize| x.min(u16::MAX as usize) as u16;
+        proto::Capacities {
+            max_width: sat(W),
+            max_edges_per_row: sat(W),
+            max_chains: sat(C),
+            max_segments: sat(S),
+            max_hypotheses: MAX_HYPOTHESES as u8,
+        }
+    }
+
+    /// The `Hello` of a board called `board` (truncated to
+    /// [`proto::MAX_BOARD_NAME`] bytes at a character boundary).
+    pub fn hello(&self, board: &str, firmware: proto::FirmwareVersion) -> proto::Hello {
+        let mut name = heapless::String::new();
+        for ch in board.chars() {
+            if name.push(ch).is_err() {
+                break;
+            }
+        }
+        proto::Hello {
+            protocol_version: proto::PROTOCOL_VERSION,
+            board: name,
+            firmware,
+            rig: self.config().rig_params(W.min(u16::MAX as usize) as u16),
+            capacities: self.capacities(),
+        }
+    }
+}
+
+impl Mixture {
+    /// The wire form and the number of hypotheses that could not be
+    /// encoded (dropped; the others are renormalised to sum to 1).
+    pub fn to_wire(&self) -> (proto::Mixture, u32) {
+        let g = &self.geometry;
+        let mut out = proto::Mixture {
+            segment_index: self.index,
+            segment: proto::SegmentGeometry::new(
+                g.v_top, g.v_bot, g.n, g.v_mean, g.u, g.slope, g.contrast, g.polarity,
+            ),
+            hypotheses: heapless::Vec::new(),
+        };
+        let encodable =
+            |h: &crate::Hypothesis| proto::WireHypothesis::encode(h.weight, h.mean, h.cov).is_ok();
+        let kept: f32 = self
+            .hypotheses
+            .iter()
+            .filter(|h| encodable(h))
+            .map(|h| h.weight)
+            .sum();
+        let mut bad = 0u32;
+        for h in &self.hypotheses {
+            let w = if kept > 0.0 {
+                h.weight / kept
+            } else {
+                h.weight
+            };
+            match proto::WireHypothesis::encode(w.clamp(0.0, 1.0), h.mean, h.cov) {
+                Ok(wh) if out.hypotheses.push(wh).is_ok() => {}
+                _ => bad += 1,
+            }
+        }
+        (out, bad)
+    }
+}
+
+impl Summary {
+    /// The frame's counters in wire form; `unencodable` and `unsent` come
+    /// from the sink (see [`FrameSink`]).
+    pub fn wire_counters(&self, unencodable: u32, unsent: u32) -> proto::Counters {
+        let c = &self.counters;
+        let (l, r) = (&c.left, &c.right);
+        proto::Counters {
+            rows: c.rows,
+            rows_bad_length: c.rows_bad_length,
+            edge_points_dropped: 0,
+            chains_dropped: l.chain_overflow.saturating_add(r.chain_overflow),
+            segments_dropped: l.segment_overflow.saturating_add(r.segment_overflow),
+            rejected_short: l.rejected_short.saturating_add(r.rejected_short),
+            rejected_slanted: l.rejected_slanted.saturating_add(r.rejected_slanted),
+            rejected_residual: l.rejected_residual.saturating_add(r.rejected_residual),
+            segments_left: self.segments_left as u32,
+            segments_right: self.segments_right as u32,
+            unmatched: c.unmatched,
+            candidates_clipped: c.candidates_dropped,
+            hypotheses_unencodable: unencodable,
+            mixtures_unsent: unsent,
+        }
+    }
+}
+
+/// Why a message could not be sent.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum SendError<E> {
+    /// Encoding failed (cannot happen for messages within the protocol's
+    /// limits).
+    Frame(FrameError),
+    /// The writer failed.
+    Io(E),
+}
+
+/// Encode `msg` as the next frame of `encoder` and write it all to `w`
+/// (a 256-byte buffer on the stack).
+pub fn send<T: embedded_io::Write>(
+    w: &mut T,
+    encoder: &mut FrameEncoder,
+    msg: &BoardMessage,
+) -> Result<(), SendError<T::Error>> {
+    let mut buf = [0u8; MAX_FRAME_LEN];
+    let bytes = encoder.encode(msg, &mut buf).map_err(SendError::Frame)?;
+    w.write_all(bytes).map_err(SendError::Io)
+}
+
+/// A [`MixtureSink`] that sends every mixture with at least one hypothesis
+/// as a `Mixture` frame (left segments without a candidate are only
+/// counted, as `unmatched`), and keeps what `ObservationEnd` needs.
+pub struct FrameSink<'a, T> {
+    writer: &'a mut T,
+    encoder: &'a mut FrameEncoder,
+    /// `Mixture` frames written.
+    pub sent: u16,
+    /// Hypotheses dropped because they could not be encoded.
+    pub unencodable: u32,
+    /// Mixtures not sent (nothing encodable, or the writer failed).
+    pub unsent: u32,
+}
+
+impl<'a, T: embedded_io::Write> FrameSink<'a, T> {
+    /// A sink writing to `writer`, numbering frames with `encoder`.
+    pub fn new(writer: &'a mut T, encoder: &'a mut FrameEncoder) -> Self {
+        Self {
+            writer,
+            encoder,
+            sent: 0,
+            unencodable: 0,
+            unsent: 0,
+        }
+    }
+
+    /// The `ObservationEnd` for capture `seq` after
+    /// [`StereoCore::finish`] returned `summary` into this sink.
+    pub fn observation_end(&self, seq: u16, summary: &Summary) -> proto::ObservationEnd {
+        proto::ObservationEnd {
+            seq,
+            mixtures_sent: self.sent,
+            counters: summary.wire_counters(self.unencodable, self.unsent),
+        }
+    }
+}
+
+impl<T: embedded_io::Write> MixtureSink for FrameSink<'_, T> {
+    type Error = SendError<T::Error>;
+
+    fn mixture(&mut self, m: &Mixture) -> Result<(), Self::Error> {
+        if m.hypotheses.is_empty() {
+            return Ok(());
+        }
+        let (wm, bad) = m.to_wire();
+        self.unencodable = self.unencodable.saturating_add(bad);
+        if wm.hypotheses.is_empty() {
+            self.unsent = self.unsent.saturating_add(1);
+            return Ok(());
+        }
+        match send(self.writer, self.encoder, &BoardMessage::Mixture(wm)) {
+            Ok(()) => {
+                self.sent = self.sent.saturating_add(1);
+                Ok(())
+            }
+            Err(e) => {
+                self.unsent = self.unsent.saturating_add(1);
+                Err(e)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testkit::{Bar, Camera, Scene, SplitMix64};
+    use crate::Qvga;
+    use glance_protocol::{FrameDecoder, HostMessage};
+    use std::vec::Vec;
+
+    /// A writer into a fixed buffer that can be told to fail.
+    struct Uart {
+        bytes: Vec<u8>,
+        fail_after: usize,
+    }
+
+    #[derive(Debug)]
+    struct Broken;
+    impl core::fmt::Display for Broken {
+        fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+            f.write_str("broken pipe")
+        }
+    }
+    impl core::error::Error for Broken {}
+    impl embedded_io::Error for Broken {
+        fn kind(&self) -> embedded_io::ErrorKind {
+            embedded_io::ErrorKind::BrokenPipe
+        }
+    }
+    impl embedded_io::ErrorType for Uart {
+        type Error = Broken;
+    }
+    impl embedded_io::Write for Uart {
+        fn write(&mut self, buf: &[u8]) -> Result<usize, Broken> {
+            if self.bytes.len() + buf.len() > self.fail_after {
+                return Err(Broken);
+            }
+            self.bytes.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> Result<(), Broken> {
+            Ok(())
+        }
+    }
+
+    fn capture(core: &mut Qvga, uart: &mut Uart) -> (Summary, proto::ObservationEnd) {
+        let rig = core.config().rig;
+        let mut scene = Scene::<3> {
+            bars: heapless::Vec::new(),
+            background: 80.0,
+            noise: 2.0,
+            mount_height: 0.5,
+        };
+        for (x, z, i) in [
+            (-0.6f32, 4.0f32, 170.0f32),
+            (0.1, 3.0, 20.0),
+            (0.7, 2.0, 200.0),
+        ] {
+            let _ = scene.bars.push(Bar {
+                x,
+                z,
+                half_width: 0.08,
+                height: 1.5,
+                intensity: i,
+            });
+        }
+        let mut rng = SplitMix64::new(1);
+        let (mut l, mut r) = ([0u8; 320], [0u8; 320]);
+        let mut enc = FrameEncoder::new();
+        send(
+            uart,
+            &mut enc,
+            &BoardMessage::ObservationBegin(proto::ObservationBegin {
+                seq: 3,
+                frame_id: 9,
+            }),
+        )
+        .unwrap();
+        core.begin(9);
+        for v in 0..240 {
+            scene.render_row(&rig, Camera::Left, v, &mut l, &mut rng);
+            scene.render_row(&rig, Camera::Right, v, &mut r, &mut rng);
+            core.push_rows(&l, &r).unwrap();
+        }
+        let mut sink = FrameSink::new(uart, &mut enc);
+        let summary = core.finish(&mut sink);
+        let end = sink.observation_end(3, &summary);
+        let _ = send(uart, &mut enc, &BoardMessage::ObservationEnd(end));
+        (summary, end)
+    }
+
+    #[test]
+    fn observation_round_trips_through_frames() {
+        let mut core = Qvga::new(Config::DEFAULT);
+        let mut uart = Uart {
+            bytes: Vec::new(),
+            fail_after: usize::MAX,
+        };
+        let (summary, end) = capture(&mut core, &mut uart);
+        assert_eq!(summary.mixtures, 6);
+        assert_eq!(end.mixtures_sent, 6);
+        assert_eq!(end.counters.segments_left, 6);
+        assert_eq!(end.counters.rows, 240);
+        let mut dec = FrameDecoder::<BoardMessage>::new();
+        let msgs: Vec<BoardMessage> = dec.feed(&uart.bytes).map(|f| f.unwrap().message).collect();
+        assert_eq!(msgs.len(), 8);
+        assert!(
+            matches!(msgs[0], BoardMessage::ObservationBegin(b) if b.seq == 3 && b.frame_id == 9)
+        );
+        assert_eq!(msgs[7], BoardMessage::ObservationEnd(end));
+        let segs = core.left_segments();
+        for m in &msgs[1..7] {
+            let BoardMessage::Mixture(m) = m else {
+                panic!("{m:?}")
+            };
+            let s = segs[m.segment_index as usize];
+            assert!((m.segment.a() - s.u_mean).abs() < 1.0 / 64.0);
+            assert_eq!(m.segment.polarity, s.polarity);
+            let w: f32 = m.hypotheses.iter().map(|h| h.weight()).sum();
+            assert!((w - 1.0).abs() < 0.01);
+            let (_, mean, _) = m.hypotheses[0].decode();
+            assert!(mean[1] > 1.5 && mean[1] < 4.5);
+        }
+    }
+
+    #[test]
+    fn writer_failure_is_counted_not_fatal() {
+        let mut core = Qvga::new(Config::DEFAULT);
+        let mut uart = Uart {
+            bytes: Vec::new(),
+            fail_after: 200,
+        };
+        let (summary, end) = capture(&mut core, &mut uart);
+        assert!(end.counters.mixtures_unsent > 0);
+        assert_eq!(summary.counters.sink_errors, end.counters.mixtures_unsent);
+        assert_eq!(end.mixtures_sent as u32 + end.counters.mixtures_unsent, 6);
+    }
+
+    #[test]
+    fn configure_applies_or_names_the_bad_field() {
+        let mut cfg = Config::DEFAULT;
+        let mut t = Thresholds::DEFAULT.to_wire();
+        assert_eq!(Thresholds::from_wire(&t), Ok(Thresholds::DEFAULT));
+        t.t_g = 30;
+        t.k = 2;
+        cfg.apply(&t).unwrap();
+        assert_eq!((cfg.thresholds.t_g, cfg.thresholds.k), (30, 2));
+        let bad: [(usize, fn(&mut proto::Thresholds)); 6] = [
+            (0, |t| t.t_g = 0),
+            (2, |t| t.n_min = 1),
+            (4, |t| t.r_max = f32::NAN),
+            (6, |t| t.d_max = 1.0),
+            (7, |t| t.rho_min = 1.5),
+            (11, |t| t.k = 5),
+        ];
+        for (field, f) in bad {
+            let mut t = Thresholds::DEFAULT.to_wire();
+            f(&mut t);
+            let before = cfg;
+            assert_eq!(
+                cfg.apply(&t),
+                Err(BadConfig {
+                    field: field as u32
+                })
+            );
+            assert_eq!(cfg, before);
+            assert_eq!(
+                BadConfig {
+                    field: field as u32
+                }
+                .report()
+                .code,
+                proto::ErrorCode::BAD_CONFIG
+            );
+        }
+        // What the host sends decodes to what the firmware applies.
+        let msg = HostMessage::Configure(t);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let bytes = FrameEncoder::new().encode(&msg, &mut buf).unwrap().to_vec();
+        let mut dec = FrameDecoder::<HostMessage>::new();
+        let got: Vec<_> = dec.feed(&bytes).collect();
+        let Ok(f) = &got[0] else { panic!() };
+        let HostMessage::Configure(t2) = f.message else {
+            panic!()
+        };
+        let mut fresh = Config::DEFAULT;
+        assert!(fresh.apply(&t2).is_ok());
+        assert_eq!(fresh.thresholds.t_g, 30);
+    }
+
+    #[test]
+    fn hello_reports_rig_and_capacities() {
+        let core = Qvga::new(Config::DEFAULT);
+        let h = core.hello(
+            "qemu-mps2-an386-with-a-very-long-name",
+            proto::FirmwareVersion::default(),
+        );
+        assert_eq!(h.board.len(), proto::MAX_BOARD_NAME);
+        assert_eq!(h.rig.width, 320);
+        assert_eq!(h.rig.height, 240);
+        assert_eq!(h.rig.sigma_e2, crate::SIGMA_E2);
+        assert_eq!(h.capacities.max_chains as usize, crate::QVGA_CHAINS);
+        assert_eq!(h.capacities.max_hypotheses, 4);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        assert!(glance_protocol::encode_frame(0, &BoardMessage::Hello(h), &mut buf).is_ok());
+    }
+}
