@@ -474,7 +474,8 @@ mod tests {
         t.k = 2;
         cfg.apply(&t).unwrap();
         assert_eq!((cfg.thresholds.t_g, cfg.thresholds.k), (30, 2));
-        let bad: [(usize, fn(&mut proto::Thresholds)); 6] = [
+        type Spoil = fn(&mut proto::Thresholds);
+        let bad: [(usize, Spoil); 6] = [
             (0, |t| t.t_g = 0),
             (2, |t| t.n_min = 1),
             (4, |t| t.r_max = f32::NAN),
