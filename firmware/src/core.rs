@@ -12,7 +12,7 @@
 //! ever built on a small stack.
 
 use crate::config::{Config, Thresholds};
-use crate::edge::EdgeScanner;
+use crate::edge::{scan_row, EdgePoint, Polarity};
 use crate::matching::{match_segment, Mixture};
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
@@ -86,10 +86,13 @@ pub struct Counters {
 }
 
 impl Counters {
-    /// Total of all overflow counters (chains, segments), both cameras.
+    /// Total of all overflow counters (edges, chains, segments), both
+    /// cameras.
     pub fn overflows(&self) -> u32 {
         self.left
-            .chain_overflow
+            .edges_dropped
+            .saturating_add(self.right.edges_dropped)
+            .saturating_add(self.left.chain_overflow)
             .saturating_add(self.left.segment_overflow)
             .saturating_add(self.right.chain_overflow)
             .saturating_add(self.right.segment_overflow)
@@ -128,6 +131,10 @@ pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
     config: Config,
     left: Linker<C, S>,
     right: Linker<C, S>,
+    /// Scratch: the edge points of the row being linked. A row cannot
+    /// link more than `C` edge points (each continues or starts a distinct
+    /// chain), so `C` slots lose nothing that linking would keep.
+    edges: [EdgePoint; C],
     frame_id: u32,
     v: u32,
     state: State,
@@ -145,6 +152,11 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             config,
             left: Linker::new(),
             right: Linker::new(),
+            edges: [EdgePoint {
+                u_fx: 0,
+                contrast: 0,
+                polarity: Polarity::Rising,
+            }; C],
             frame_id: 0,
             v: 0,
             state: State::Idle,
@@ -209,10 +221,14 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         let v = self.v as u16;
         let th = &self.config.thresholds;
         let se2 = self.config.rig.sigma_e2;
+        let (n, dropped) = scan_row(left, th.t_g, &mut self.edges);
+        let edges = self.edges.get(..n).unwrap_or(&[]);
         self.left
-            .push_row(v, EdgeScanner::new(left, th.t_g), th, se2);
+            .push_row(v, edges.iter().copied(), th, se2, dropped);
+        let (n, dropped) = scan_row(right, th.t_g, &mut self.edges);
+        let edges = self.edges.get(..n).unwrap_or(&[]);
         self.right
-            .push_row(v, EdgeScanner::new(right, th.t_g), th, se2);
+            .push_row(v, edges.iter().copied(), th, se2, dropped);
         self.v += 1;
         self.counters.rows = self.counters.rows.saturating_add(1);
         Ok(())

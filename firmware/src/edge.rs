@@ -125,64 +125,161 @@ impl Iterator for EdgeScanner<'_> {
             };
             let u = start + pos;
             self.u = u + 1;
-            let gc = grad(row, u);
-            // Neighbours signed along the polarity (not |g|): folding the
-            // small neighbour values by `abs` would bias the sub-pixel
-            // position under noise.
-            let sign = if gc > 0 { 1 } else { -1 };
-            let ac = gc * sign;
-            let al = if u >= 2 { grad(row, u - 1) * sign } else { 0 };
-            let ar = if u + 2 < n {
-                grad(row, u + 1) * sign
-            } else {
-                0
-            };
-            if ac > al && ac >= ar {
-                // Sub-pixel: centroid of the four signed samples around the
-                // pair of largest central samples (p, p+1). On an
-                // area-sampled step the support of g is 3 pixels and lies
-                // inside this window whichever of the two the noise made
-                // the maximum, so the estimate is exact without noise and
-                // has no jump at the pair boundary; its noise bias is
-                // second order, `≤ 0.5 σ_n²/C²` px (a 3-point parabola on
-                // the maximum has a bias about 5 times larger).
-                let p = if ar > al { u } else { u - 1 };
-                let s = |k: usize| -> i32 {
-                    if k >= 1 && k + 1 < n {
-                        grad(row, k) * sign
-                    } else {
-                        0
-                    }
-                };
-                let (s0, s1, s2, s3) = (s(p.wrapping_sub(1)), s(p), s(p + 1), s(p + 2));
-                let den = s0 + s1 + s2 + s3;
-                // Rounded (not truncated) division: truncation would bias
-                // every column by −1/512 px.
-                let delta = if den * 2 > ac {
-                    let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
-                    (2 * num + den)
-                        .div_euclid(2 * den)
-                        .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
-                        + (p as i32 - u as i32) * SUBPIXEL
-                } else {
-                    // Degenerate window (neighbouring edges of opposite
-                    // sign): parabola through the maximum.
-                    let den = al - 2 * ac + ar;
-                    let num = (al - ar) * (SUBPIXEL / 2);
-                    (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
-                };
-                return Some(EdgePoint {
-                    u_fx: u as i32 * SUBPIXEL + delta,
-                    contrast: ac as u16,
-                    polarity: if gc > 0 {
-                        Polarity::Rising
-                    } else {
-                        Polarity::Falling
-                    },
-                });
+            if let Some(e) = edge_at(row, u) {
+                return Some(e);
             }
         }
     }
+}
+
+/// The edge point at column `u` if `u` is a local maximum of `|g|` (the
+/// caller has checked `|g(u)| >= T_g`); `None` otherwise or if `u` is not
+/// in `1..=len−2`.
+#[inline(never)]
+fn edge_at(row: &[u8], u: usize) -> Option<EdgePoint> {
+    let n = row.len();
+    if u == 0 || u + 1 >= n {
+        return None;
+    }
+    let gc = grad(row, u);
+    // Neighbours signed along the polarity (not |g|): folding the
+    // small neighbour values by `abs` would bias the sub-pixel
+    // position under noise.
+    let sign = if gc > 0 { 1 } else { -1 };
+    let ac = gc * sign;
+    let al = if u >= 2 { grad(row, u - 1) * sign } else { 0 };
+    let ar = if u + 2 < n {
+        grad(row, u + 1) * sign
+    } else {
+        0
+    };
+    if !(ac > al && ac >= ar) {
+        return None;
+    }
+    // Sub-pixel: centroid of the four signed samples around the
+    // pair of largest central samples (p, p+1). On an
+    // area-sampled step the support of g is 3 pixels and lies
+    // inside this window whichever of the two the noise made
+    // the maximum, so the estimate is exact without noise and
+    // has no jump at the pair boundary; its noise bias is
+    // second order, `≤ 0.5 σ_n²/C²` px (a 3-point parabola on
+    // the maximum has a bias about 5 times larger).
+    let p = if ar > al { u } else { u - 1 };
+    let s = |k: usize| -> i32 {
+        if k >= 1 && k + 1 < n {
+            grad(row, k) * sign
+        } else {
+            0
+        }
+    };
+    let (s0, s1, s2, s3) = (s(p.wrapping_sub(1)), s(p), s(p + 1), s(p + 2));
+    let den = s0 + s1 + s2 + s3;
+    // Rounded (not truncated) division: truncation would bias
+    // every column by −1/512 px.
+    let delta = if den * 2 > ac {
+        let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
+        (2 * num + den)
+            .div_euclid(2 * den)
+            .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
+            + (p as i32 - u as i32) * SUBPIXEL
+    } else {
+        // Degenerate window (neighbouring edges of opposite
+        // sign): parabola through the maximum.
+        let den = al - 2 * ac + ar;
+        let num = (al - ar) * (SUBPIXEL / 2);
+        (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
+    };
+    Some(EdgePoint {
+        u_fx: u as i32 * SUBPIXEL + delta,
+        contrast: ac as u16,
+        polarity: if gc > 0 {
+            Polarity::Rising
+        } else {
+            Polarity::Falling
+        },
+    })
+}
+
+/// Splat a byte into the four lanes of a word.
+const fn splat(b: u8) -> u32 {
+    (b as u32) * 0x0101_0101
+}
+
+/// Exact `|g(u)| >= t` test of one column (same arithmetic as the
+/// [`EdgeScanner`]).
+#[inline(always)]
+fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
+    (b as i32 - a as i32 + t - 1) as u32 > span
+}
+
+/// Find all edge points of `row` (exactly those [`EdgeScanner`] yields, in
+/// the same order) into `out`; returns how many were stored and how many
+/// did not fit.
+///
+/// The hot loop tests four columns per step with 32-bit word arithmetic
+/// ("SIMD within a register", safe Rust): with `A` = bytes `I(u−1..u+3)`
+/// and `B` = bytes `I(u+1..u+5)`, it computes per byte lane the halved
+/// difference `|B/2 − A/2|` (minus at most 1) and flags the group if any
+/// lane reaches `⌈(T_g−1)/2⌉ − 1`. That never misses a column with
+/// `|g| >= T_g`; flagged groups are then checked column by column with the
+/// exact test, and only passing columns get the local-maximum test and the
+/// sub-pixel fit. About a dozen instructions per four pixels on a
+/// Cortex-M4 in flat regions.
+pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
+    let n = row.len();
+    let mut len = 0usize;
+    let mut dropped = 0u32;
+    if n < 3 {
+        return (0, 0);
+    }
+    let t = t_g.max(1) as i32;
+    let span = (2 * t - 2) as u32;
+    let h = ((t - 1 + 1) / 2 - 1).max(0) as u8; // ⌈(t−1)/2⌉ − 1
+    let bias = splat(128 - h.min(127));
+    const HI: u32 = 0x8080_8080;
+    const LO7: u32 = 0x7f7f_7f7f;
+    let mut push = |e: EdgePoint, len: &mut usize| {
+        if let Some(slot) = out.get_mut(*len) {
+            *slot = e;
+            *len += 1;
+        } else {
+            dropped = dropped.saturating_add(1);
+        }
+    };
+    let mut u = 1usize;
+    // Groups u..u+3 need bytes u−1..=u+4.
+    while u + 5 <= n {
+        let Some(w) = row.get(u - 1..u + 5) else {
+            break;
+        };
+        let a = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+        let b = u32::from_le_bytes([w[2], w[3], w[4], w[5]]);
+        let z = (((a >> 1) & LO7) | HI) - ((b >> 1) & LO7);
+        let s = !z & HI;
+        let m = s - (s >> 7);
+        let e = (z ^ m) & LO7;
+        if (e + bias) & HI != 0 {
+            for k in 0..4 {
+                if passes(w[k], w[k + 2], t, span) {
+                    if let Some(edge) = edge_at(row, u + k) {
+                        push(edge, &mut len);
+                    }
+                }
+            }
+        }
+        u += 4;
+    }
+    while u + 1 < n {
+        if let (Some(&a), Some(&b)) = (row.get(u - 1), row.get(u + 1)) {
+            if passes(a, b, t, span) {
+                if let Some(edge) = edge_at(row, u) {
+                    push(edge, &mut len);
+                }
+            }
+        }
+        u += 1;
+    }
+    (len, dropped)
 }
 
 #[cfg(test)]
@@ -206,6 +303,59 @@ mod tests {
         assert_eq!(e.len(), 1);
         assert_eq!(e[0].polarity, Polarity::Falling);
         assert!(e[0].contrast >= 150);
+    }
+
+    /// The word-parallel scanner finds exactly what the plain iterator
+    /// finds, on random, stepped, saturated and flat rows, at thresholds
+    /// 0..=255, and counts what does not fit.
+    #[test]
+    fn scan_row_matches_reference_scanner() {
+        let mut rng = SplitMix64::new(77);
+        let mut out = [EdgePoint {
+            u_fx: 0,
+            contrast: 0,
+            polarity: Polarity::Rising,
+        }; 400];
+        for case in 0..3000usize {
+            let n = (rng.next_u64() % 330) as usize;
+            let mut buf = [0u8; 330];
+            let row = &mut buf[..n];
+            let kind = case % 4;
+            let mut level = rng.range(0.0, 255.0);
+            for p in row.iter_mut() {
+                *p = match kind {
+                    0 => rng.next_u64() as u8,
+                    1 => {
+                        if rng.uniform() < 0.05 {
+                            level = rng.range(0.0, 255.0);
+                        }
+                        (level + 3.0 * rng.gauss()).clamp(0.0, 255.0) as u8
+                    }
+                    2 => {
+                        if rng.next_u64() & 1 == 0 {
+                            0
+                        } else {
+                            255
+                        }
+                    }
+                    _ => 100 + (rng.next_u64() % 5) as u8,
+                };
+            }
+            let t = if case % 7 == 0 {
+                (rng.next_u64() % 256) as u8
+            } else {
+                [1u8, 2, 3, 8, 15, 16, 17, 40][case % 8]
+            };
+            let want: std::vec::Vec<EdgePoint> = EdgeScanner::new(row, t).collect();
+            let cap = if case % 5 == 0 { 3 } else { out.len() };
+            let (len, dropped) = scan_row(row, t, &mut out[..cap]);
+            assert_eq!(
+                &out[..len],
+                &want[..len.min(want.len())],
+                "case {case} t {t}"
+            );
+            assert_eq!(len + dropped as usize, want.len(), "case {case}");
+        }
     }
 
     #[test]

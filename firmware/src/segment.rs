@@ -195,6 +195,8 @@ impl Segment {
 pub struct LinkCounters {
     /// Edge points found.
     pub edges: u32,
+    /// Edge points dropped because the row's edge buffer was full.
+    pub edges_dropped: u32,
     /// Edge points dropped because all `C` chains were in use.
     pub chain_overflow: u32,
     /// Chains finished (accepted or not).
@@ -213,6 +215,7 @@ impl LinkCounters {
     /// All zero (`const`).
     pub const ZERO: LinkCounters = LinkCounters {
         edges: 0,
+        edges_dropped: 0,
         chain_overflow: 0,
         chains: 0,
         segment_overflow: 0,
@@ -361,14 +364,18 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         }
     }
 
-    /// Link the edge points of row `v` (increasing column order).
+    /// Link the edge points of row `v` (increasing column order);
+    /// `dropped` edge points of this row did not fit the caller's buffer.
     pub fn push_row(
         &mut self,
         v: u16,
         edges: impl Iterator<Item = EdgePoint>,
         th: &Thresholds,
         sigma_e2: f32,
+        dropped: u32,
     ) {
+        self.counters.edges_dropped = self.counters.edges_dropped.saturating_add(dropped);
+        self.counters.edges = self.counters.edges.saturating_add(dropped);
         let tol = SUBPIXEL; // ±1 px
         let mut i = 0usize;
         let mut next_len = 0usize;

@@ -357,7 +357,8 @@ fn adversarial_rows_never_panic_and_report_overflows() {
         core.push_rows(&l, &r).unwrap();
     }
     let s = small.finish(&mut sink);
-    assert!(s.counters.left.chain_overflow > 0 && s.counters.right.chain_overflow > 0);
+    assert!(s.counters.left.edges_dropped > 0 && s.counters.right.edges_dropped > 0);
+    assert!(s.counters.left.chain_overflow > 0);
     let s2 = core.finish(&mut sink);
     assert!(s2.counters.left.edges > 10_000);
     println!(
@@ -378,7 +379,7 @@ fn adversarial_rows_never_panic_and_report_overflows() {
         "stripes: {:?}, {} mixtures ({} refused by the sink)",
         s.counters, s.mixtures, s.counters.sink_errors
     );
-    assert!(s.counters.left.chain_overflow > 0);
+    assert!(s.counters.left.edges_dropped > 0);
     assert!(s.counters.left.segment_overflow > 0);
     assert!(s.counters.sink_errors > 0);
     // Wrong lengths and rows outside a frame.

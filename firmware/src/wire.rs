@@ -149,14 +149,13 @@ impl Config {
 }
 
 impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
-    /// Capacities for `Hello`. Edge points are streamed from the row into
-    /// the linker, so there is no per-row edge buffer: `max_edges_per_row`
-    /// is the width and `edge_points_dropped` is always 0.
+    /// Capacities for `Hello` (the row's edge buffer has `C` slots, see
+    /// [`StereoCore`]).
     pub fn capacities(&self) -> proto::Capacities {
         let sat = |x: usize| x.min(u16::MAX as usize) as u16;
         proto::Capacities {
             max_width: sat(W),
-            max_edges_per_row: sat(W),
+            max_edges_per_row: sat(C),
             max_chains: sat(C),
             max_segments: sat(S),
             max_hypotheses: MAX_HYPOTHESES as u8,
@@ -227,7 +226,7 @@ impl Summary {
         proto::Counters {
             rows: c.rows,
             rows_bad_length: c.rows_bad_length,
-            edge_points_dropped: 0,
+            edge_points_dropped: l.edges_dropped.saturating_add(r.edges_dropped),
             chains_dropped: l.chain_overflow.saturating_add(r.chain_overflow),
             segments_dropped: l.segment_overflow.saturating_add(r.segment_overflow),
             rejected_short: l.rejected_short.saturating_add(r.rejected_short),
