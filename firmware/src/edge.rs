@@ -212,6 +212,56 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
     (b as i32 - a as i32 + t - 1) as u32 > span
 }
 
+const HI: u32 = 0x8080_8080;
+const LO7: u32 = 0x7f7f_7f7f;
+
+/// Little-endian word of `row[i..i+4]` (one unaligned 32-bit load).
+#[inline(always)]
+fn word(row: &[u8], i: usize) -> Option<u32> {
+    row.get(i..)
+        .and_then(|s| s.first_chunk::<4>())
+        .map(|w| u32::from_le_bytes(*w))
+}
+
+/// Non-zero iff some column of the group whose words are `a` = `I(u−1..u+3)`
+/// and `b` = `I(u+1..u+5)` may have `|g| >= T_g` (see [`scan_row`]).
+#[inline(always)]
+fn flag(a: u32, b: u32, bias: u32) -> u32 {
+    let z = (((a >> 1) & LO7) | HI) - ((b >> 1) & LO7);
+    let s = !z & HI;
+    let m = s - (s >> 7);
+    (((z ^ m) & LO7) + bias) & HI
+}
+
+/// The first group start `>= u` (in steps of 4) that is flagged, or the
+/// first one that does not fit the row. Kept small so the constants stay
+/// in registers; two groups per iteration.
+#[inline(never)]
+fn skip_flat(row: &[u8], mut u: usize, bias: u32) -> usize {
+    loop {
+        let (Some(a0), Some(b0), Some(a1), Some(b1)) = (
+            word(row, u.wrapping_sub(1)),
+            word(row, u + 1),
+            word(row, u + 3),
+            word(row, u + 5),
+        ) else {
+            break;
+        };
+        if flag(a0, b0, bias) | flag(a1, b1, bias) != 0 {
+            if flag(a0, b0, bias) != 0 {
+                return u;
+            }
+            return u + 4;
+        }
+        u += 8;
+    }
+    // Fewer than 8 columns left: one group, if it fits.
+    match (word(row, u.wrapping_sub(1)), word(row, u + 1)) {
+        (Some(a), Some(b)) if flag(a, b, bias) == 0 => u + 4,
+        _ => u,
+    }
+}
+
 /// Find all edge points of `row` (exactly those [`EdgeScanner`] yields, in
 /// the same order) into `out`; returns how many were stored and how many
 /// did not fit.
@@ -236,8 +286,6 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let span = (2 * t - 2) as u32;
     let h = ((t - 1 + 1) / 2 - 1).max(0) as u8; // ⌈(t−1)/2⌉ − 1
     let bias = splat(128 - h.min(127));
-    const HI: u32 = 0x8080_8080;
-    const LO7: u32 = 0x7f7f_7f7f;
     let mut push = |e: EdgePoint, len: &mut usize| {
         if let Some(slot) = out.get_mut(*len) {
             *slot = e;
@@ -249,21 +297,15 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let mut u = 1usize;
     // Groups u..u+3 need bytes u−1..=u+4.
     while u + 5 <= n {
-        let Some(w) = row.get(u - 1..u + 5) else {
+        u = skip_flat(row, u, bias);
+        let (Some(a), Some(b)) = (word(row, u - 1), word(row, u + 1)) else {
             break;
         };
-        let a = u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
-        let b = u32::from_le_bytes([w[2], w[3], w[4], w[5]]);
-        let z = (((a >> 1) & LO7) | HI) - ((b >> 1) & LO7);
-        let s = !z & HI;
-        let m = s - (s >> 7);
-        let e = (z ^ m) & LO7;
-        if (e + bias) & HI != 0 {
-            for k in 0..4 {
-                if passes(w[k], w[k + 2], t, span) {
-                    if let Some(edge) = edge_at(row, u + k) {
-                        push(edge, &mut len);
-                    }
+        for k in 0..4 {
+            let (ak, bk) = ((a >> (8 * k)) as u8, (b >> (8 * k)) as u8);
+            if passes(ak, bk, t, span) {
+                if let Some(edge) = edge_at(row, u + k) {
+                    push(edge, &mut len);
                 }
             }
         }
