@@ -238,15 +238,12 @@ fn flag(a: u32, b: u32, bias: u32) -> u32 {
 /// in registers; two groups per iteration.
 #[inline(never)]
 fn skip_flat(row: &[u8], mut u: usize, bias: u32) -> usize {
-    loop {
-        let (Some(a0), Some(b0), Some(a1), Some(b1)) = (
-            word(row, u.wrapping_sub(1)),
-            word(row, u + 1),
-            word(row, u + 3),
-            word(row, u + 5),
-        ) else {
-            break;
-        };
+    while let (Some(a0), Some(b0), Some(a1), Some(b1)) = (
+        word(row, u.wrapping_sub(1)),
+        word(row, u + 1),
+        word(row, u + 3),
+        word(row, u + 5),
+    ) {
         if flag(a0, b0, bias) | flag(a1, b1, bias) != 0 {
             if flag(a0, b0, bias) != 0 {
                 return u;
