@@ -156,6 +156,14 @@ fn edge_at(row: &[u8], u: usize) -> Option<EdgePoint> {
     if !(ac > al && ac >= ar) {
         return None;
     }
+    Some(subpixel(row, u, sign, ac, al, ar))
+}
+
+/// The edge point at local maximum `u` with gradient sign `sign`, signed
+/// `|g(u)| = ac` and signed neighbours `al`, `ar`.
+#[inline(never)]
+fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgePoint {
+    let n = row.len();
     // Sub-pixel: centroid of the four signed samples around the
     // pair of largest central samples (p, p+1). On an
     // area-sampled step the support of g is 3 pixels and lies
@@ -189,15 +197,15 @@ fn edge_at(row: &[u8], u: usize) -> Option<EdgePoint> {
         let num = (al - ar) * (SUBPIXEL / 2);
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
-    Some(EdgePoint {
+    EdgePoint {
         u_fx: u as i32 * SUBPIXEL + delta,
         contrast: ac as u16,
-        polarity: if gc > 0 {
+        polarity: if sign > 0 {
             Polarity::Rising
         } else {
             Polarity::Falling
         },
-    })
+    }
 }
 
 /// Splat a byte into the four lanes of a word.
@@ -295,14 +303,30 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     // Groups u..u+3 need bytes u−1..=u+4.
     while u + 5 <= n {
         u = skip_flat(row, u, bias);
-        let (Some(a), Some(b)) = (word(row, u - 1), word(row, u + 1)) else {
+        if u + 5 > n {
+            break;
+        }
+        // g at u−1..=u+4 (0 outside 1..=n−2), local maxima among u..u+3;
+        // g(u..u+3) straight from the two words.
+        let (Some(wa), Some(wb)) = (word(row, u - 1), word(row, u + 1)) else {
             break;
         };
+        let byte = |w: u32, k: usize| ((w >> (8 * k)) & 0xff) as i32;
+        let g = [
+            if u >= 2 { grad(row, u - 1) } else { 0 },
+            byte(wb, 0) - byte(wa, 0),
+            byte(wb, 1) - byte(wa, 1),
+            byte(wb, 2) - byte(wa, 2),
+            byte(wb, 3) - byte(wa, 3),
+            if u + 6 <= n { grad(row, u + 4) } else { 0 },
+        ];
         for k in 0..4 {
-            let (ak, bk) = ((a >> (8 * k)) as u8, (b >> (8 * k)) as u8);
-            if passes(ak, bk, t, span) {
-                if let Some(edge) = edge_at(row, u + k) {
-                    push(edge, &mut len);
+            let (prev, cur, next) = (g[k], g[k + 1], g[k + 2]);
+            if (cur + t - 1) as u32 > span {
+                let sign = if cur > 0 { 1 } else { -1 };
+                let (ac, al, ar) = (cur * sign, prev * sign, next * sign);
+                if ac > al && ac >= ar {
+                    push(subpixel(row, u + k, sign, ac, al, ar), &mut len);
                 }
             }
         }

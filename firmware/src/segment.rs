@@ -72,16 +72,17 @@ impl Chain {
 
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
-        // so every sum below fits its type with a wide margin.
-        let dv = v.saturating_sub(self.v_first) as u64;
-        let du = (e.u_fx - self.u_first) as i64;
-        self.n = self.n.saturating_add(1);
-        self.sv = self.sv.saturating_add(dv as u32);
-        self.svv = self.svv.saturating_add(dv * dv);
-        self.su = self.su.saturating_add(du);
-        self.suv = self.suv.saturating_add(du * dv as i64);
-        self.suu = self.suu.saturating_add(du * du);
-        self.sk = self.sk.saturating_add(e.contrast as u32);
+        // so every sum below fits its type with a wide margin and wrapping
+        // arithmetic is exact (and cheap on a Cortex-M4).
+        let dv = v.saturating_sub(self.v_first) as u32;
+        let du = e.u_fx.wrapping_sub(self.u_first);
+        self.n = self.n.wrapping_add(1);
+        self.sv = self.sv.wrapping_add(dv);
+        self.svv = self.svv.wrapping_add((dv * dv) as u64);
+        self.su = self.su.wrapping_add(du as i64);
+        self.suv = self.suv.wrapping_add(du as i64 * dv as i64);
+        self.suu = self.suu.wrapping_add(du as i64 * du as i64);
+        self.sk = self.sk.wrapping_add(e.contrast as u32);
         self.u_last = e.u_fx;
         self.v_last = v;
     }
@@ -244,6 +245,7 @@ pub struct Linker<const C: usize, const S: usize> {
     key: [i32; C],
     order_len: usize,
     next: [u16; C],
+    next_key: [i32; C],
     free: [u16; C],
     free_len: usize,
     segments: [Segment; S],
@@ -290,6 +292,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             key: [0; C],
             order_len: 0,
             next: [0; C],
+            next_key: [0; C],
             free,
             free_len: C,
             segments: [EMPTY_SEGMENT; S],
@@ -358,8 +361,19 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let missed = v.saturating_sub(c.v_last);
         if missed > th.gap as u16 {
             self.finish_chain(idx, th, sigma_e2);
-        } else if let Some(slot) = self.next.get_mut(*next_len) {
+        } else {
+            let key = c.u_last;
+            self.push_next(idx, key, next_len);
+        }
+    }
+
+    fn push_next(&mut self, idx: usize, key: i32, next_len: &mut usize) {
+        if let (Some(slot), Some(k)) = (
+            self.next.get_mut(*next_len),
+            self.next_key.get_mut(*next_len),
+        ) {
             *slot = idx as u16;
+            *k = key;
             *next_len += 1;
         }
     }
@@ -379,8 +393,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let tol = SUBPIXEL; // ±1 px
         let mut i = 0usize;
         let mut next_len = 0usize;
+        let mut found = 0u32;
         for e in edges {
-            self.counters.edges = self.counters.edges.saturating_add(1);
+            found = found.wrapping_add(1);
             // Chains entirely left of the window can no longer be continued.
             while i < self.order_len {
                 let (Some(&k), Some(&idx)) = (self.key.get(i), self.order.get(i)) else {
@@ -417,12 +432,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             } else if self.free_len > 0 {
                 self.free_len -= 1;
                 let idx = self.free.get(self.free_len).copied().unwrap_or(0) as usize;
-                if let (Some(c), Some(slot)) =
-                    (self.chains.get_mut(idx), self.next.get_mut(next_len))
-                {
+                if let Some(c) = self.chains.get_mut(idx) {
                     *c = Chain::start(&e, v);
-                    *slot = idx as u16;
-                    next_len += 1;
+                    self.push_next(idx, e.u_fx, &mut next_len);
                 }
             } else {
                 self.counters.chain_overflow = self.counters.chain_overflow.saturating_add(1);
@@ -435,35 +447,23 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             self.carry(idx as usize, &mut next_len, v, th, sigma_e2);
             i += 1;
         }
+        self.counters.edges = self.counters.edges.saturating_add(found);
         // Insertion sort by last column (nearly sorted: O(n)).
-        let next = match self.next.get_mut(..next_len) {
-            Some(n) => n,
-            None => &mut [],
-        };
-        for a in 1..next.len() {
+        let n = next_len.min(C);
+        let (next, keys) = (&mut self.next[..n], &mut self.next_key[..n]);
+        for a in 1..n {
+            let (idx, key) = (next[a], keys[a]);
             let mut b = a;
-            while b > 0 {
-                let ka = self
-                    .chains
-                    .get(next[b - 1] as usize)
-                    .map_or(0, |c| c.u_last);
-                let kb = self.chains.get(next[b] as usize).map_or(0, |c| c.u_last);
-                if ka <= kb {
-                    break;
-                }
-                next.swap(b - 1, b);
+            while b > 0 && keys[b - 1] > key {
+                next[b] = next[b - 1];
+                keys[b] = keys[b - 1];
                 b -= 1;
             }
+            next[b] = idx;
+            keys[b] = key;
         }
-        for (k, (&idx, (o, key))) in next
-            .iter()
-            .zip(self.order.iter_mut().zip(self.key.iter_mut()))
-            .enumerate()
-        {
-            *o = idx;
-            *key = self.chains.get(idx as usize).map_or(0, |c| c.u_last);
-            let _ = k;
-        }
+        self.order[..n].copy_from_slice(next);
+        self.key[..n].copy_from_slice(keys);
         self.order_len = next_len;
     }
 
