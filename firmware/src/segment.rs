@@ -70,6 +70,7 @@ impl Chain {
         }
     }
 
+    #[inline(always)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
@@ -327,6 +328,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         self.order_len
     }
 
+    #[inline(never)]
     fn finish_chain(&mut self, idx: usize, th: &Thresholds, sigma_e2: f32) {
         self.counters.chains = self.counters.chains.saturating_add(1);
         let c = &mut self.counters;
@@ -354,6 +356,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
 
     /// Keep an unmatched or matched chain for the next row, or finish it if
     /// it has missed more than `G` rows.
+    #[inline(always)]
     fn carry(&mut self, idx: usize, next_len: &mut usize, v: u16, th: &Thresholds, sigma_e2: f32) {
         let Some(c) = self.chains.get(idx) else {
             return;
