@@ -6,6 +6,8 @@
 //!
 //! Later subcommands (`qemu`, `bench`) live in their own modules.
 
+mod bench_firmware;
+mod qemu;
 mod setup;
 mod setup_extra;
 mod sh;
@@ -19,6 +21,10 @@ usage: cargo xtask <command>
 commands:
   setup              install toolchain components, the thumb target, system packages
   test               setup, then fmt, clippy, thumb builds, board builds, all tests
+  qemu [ELF] [--rows FILE] [--scene NAME]
+                     run the firmware on QEMU mps2-an386, UART0 on a pty (path printed)
+  bench firmware [--json] [--scene NAME]
+                     instructions per pixel, flash, static RAM, bytes per hypothesis
 ";
 
 fn main() -> ExitCode {
@@ -26,6 +32,10 @@ fn main() -> ExitCode {
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup::run().map(|_| ()),
         Some("test") => test::run(&args[1..]),
+        Some("qemu") => qemu::run(&args[1..]),
+        Some("bench") if args.get(1).map(String::as_str) == Some("firmware") => {
+            bench_firmware::run(&args[2..])
+        }
         Some("-h" | "--help" | "help") | None => {
             print!("{USAGE}");
             Ok(())

@@ -1,18 +1,88 @@
-//! glance on QEMU's mps2-an386 board (skeleton: reports the protocol version
-//! over semihosting and exits).
+//! glance on QEMU's mps2-an386 board (Cortex-M4F).
+//!
+//! * UART0 (CMSDK APB UART at 0x4000_4000) is the serial link to the host
+//!   and carries `glance-protocol` frames (`link.rs`).
+//! * Camera rows come from a host file through semihosting (`rows.rs`,
+//!   which documents the format); its path is on the semihosting command
+//!   line as `rows=PATH`.
+//! * defmt logs go out on UART1 (`log.rs`).
+//! * A panic or a HardFault is reported (defmt and semihosting stderr) and
+//!   ends QEMU through semihosting with a failing exit code.
+//!
+//! Command line words (QEMU `-semihosting-config enable=on,target=native,arg=...`):
+//! `rows=PATH` (the row file), `bench` (run the benchmark over every frame
+//! of the row file, print one `glance-bench ...` line on semihosting stdout
+//! and exit, see `bench.rs`), `panic` / `fault` (self-tests of the failure
+//! path).
 #![no_std]
 #![no_main]
 
-use cortex_m_rt::entry;
+mod bench;
+mod log;
+mod rows;
+mod semihost;
+mod timer;
+mod uart;
+
+use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::{debug, hprintln};
+
+/// Pixels per camera row on this board (SPEC §1 default rig).
+pub const WIDTH: usize = 320;
+/// Rows per frame on this board.
+pub const HEIGHT: u16 = 240;
 
 #[entry]
 fn main() -> ! {
-    hprintln!(
-        "glance mps2-an386: protocol v{}",
+    log::init();
+    let cmdline = semihost::Cmdline::get();
+    defmt::info!(
+        "glance mps2-an386: protocol v{=u16}",
         glance_protocol::PROTOCOL_VERSION
     );
-    debug::exit(debug::EXIT_SUCCESS);
+    if cmdline.has("panic") {
+        panic!("panic requested on the command line");
+    }
+    if cmdline.has("fault") {
+        // Read from an address with nothing behind it: a BusFault that
+        // escalates to HardFault (the fault handlers are not enabled).
+        // SAFETY: deliberately faulting; never returns.
+        let v = unsafe { core::ptr::read_volatile(0xF000_0000 as *const u32) };
+        defmt::error!("fault self-test read {=u32} without faulting", v);
+        exit(false);
+    }
+    // SAFETY: timer 0 is used only here.
+    let ticks = unsafe { timer::Ticks::start() };
+    let rows = match cmdline.value("rows") {
+        Some(path) => match rows::RowSource::<WIDTH>::open(path, Some(HEIGHT)) {
+            Ok(r) => Some(r),
+            Err(e) => {
+                defmt::error!("row file {=str}: {}", path, e);
+                hprintln!("glance: cannot use row file {}: {:?}", path, e);
+                None
+            }
+        },
+        None => None,
+    };
+    if cmdline.has("bench") {
+        let Some(rows) = rows else {
+            hprintln!("glance-bench: error: no usable rows=PATH");
+            exit(false);
+        };
+        let ok = bench::run(rows, &ticks);
+        exit(ok);
+    }
+    defmt::warn!("link mode not implemented yet");
+    exit(false)
+}
+
+/// End the QEMU run through semihosting with a passing or failing code.
+pub fn exit(ok: bool) -> ! {
+    debug::exit(if ok {
+        debug::EXIT_SUCCESS
+    } else {
+        debug::EXIT_FAILURE
+    });
     loop {
         cortex_m::asm::wfi();
     }
@@ -20,9 +90,26 @@ fn main() -> ! {
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {
-    hprintln!("panic: {}", info);
-    debug::exit(debug::EXIT_FAILURE);
-    loop {
-        cortex_m::asm::wfi();
+    cortex_m::interrupt::disable();
+    if let Some(loc) = info.location() {
+        defmt::error!("panic at {=str}:{=u32}", loc.file(), loc.line());
+    } else {
+        defmt::error!("panic");
     }
+    hprintln!("glance: panic: {}", info);
+    exit(false)
+}
+
+#[exception]
+unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
+    defmt::error!("HardFault at pc={=u32:#x} lr={=u32:#x}", ef.pc(), ef.lr());
+    hprintln!("glance: HardFault: {:?}", ef);
+    exit(false)
+}
+
+#[exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    defmt::error!("unexpected exception {=i16}", irqn);
+    hprintln!("glance: unexpected exception {}", irqn);
+    exit(false)
 }

@@ -1,19 +1,101 @@
-//! glance on an STM32F4 board (skeleton: links the firmware and idles).
+//! glance on a NUCLEO-F446RE (STM32F446RE, Cortex-M4F at 180 MHz).
+//!
+//! * USART2 (PA2 TX, PA3 RX, AF7) is the serial link to the host through
+//!   the ST-LINK virtual COM port, at [`LINK_BAUD`].
+//! * Camera rows arrive on DCMI by DMA, one side-by-side stereo line at a
+//!   time (`dcmi.rs` documents the interface).
+//! * Logs go out with defmt over RTT (`probe-rs run` shows them).
+//!
+//! See `boards/stm32f4/README.md` for wiring and flashing.
 #![no_std]
 #![no_main]
 
-use cortex_m_rt::entry;
+mod dcmi;
+mod usart;
+
+use cortex_m_rt::{entry, exception, ExceptionFrame};
+use defmt_rtt as _;
+use stm32f4xx_hal::{pac, prelude::*, rcc::Config, serial};
+
+/// Baud rate of the host link (the ST-LINK/V2-1 VCP handles up to 2 Mbaud).
+pub const LINK_BAUD: u32 = 921_600;
+/// Polls of the DMA flags before a missing camera line is reported.
+const LINE_TIMEOUT_POLLS: u32 = 2_000_000;
 
 #[entry]
 fn main() -> ! {
-    let _version = glance_protocol::PROTOCOL_VERSION;
+    let Some(dp) = pac::Peripherals::take() else {
+        defmt::panic!("peripherals taken twice");
+    };
+    // DCMI and DMA2 clocks (AHB2 and AHB1).
+    dp.RCC.ahb1enr().modify(|_, w| w.dma2en().set_bit());
+    dp.RCC.ahb2enr().modify(|_, w| w.dcmien().set_bit());
+    let mut rcc = dp.RCC.freeze(Config::hsi().sysclk(180.MHz()));
+    let gpioa = dp.GPIOA.split(&mut rcc);
+    let gpiob = dp.GPIOB.split(&mut rcc);
+    let gpioc = dp.GPIOC.split(&mut rcc);
+
+    // DCMI pins, AF13 (STM32F446RE LQFP64, datasheet table 11).
+    let _hsync = gpioa.pa4.into_alternate::<13>();
+    let _pixclk = gpioa.pa6.into_alternate::<13>();
+    let _vsync = gpiob.pb7.into_alternate::<13>();
+    let _d0 = gpioc.pc6.into_alternate::<13>();
+    let _d1 = gpioc.pc7.into_alternate::<13>();
+    let _d2 = gpioc.pc8.into_alternate::<13>();
+    let _d3 = gpioc.pc9.into_alternate::<13>();
+    let _d4 = gpioc.pc11.into_alternate::<13>();
+    let _d5 = gpiob.pb6.into_alternate::<13>();
+    let _d6 = gpiob.pb8.into_alternate::<13>();
+    let _d7 = gpiob.pb9.into_alternate::<13>();
+    let mut camera = dcmi::Dcmi::new(dp.DCMI, dp.DMA2, LINE_TIMEOUT_POLLS);
+
+    let link = match dp.USART2.serial(
+        (gpioa.pa2, gpioa.pa3),
+        serial::Config::default().baudrate(LINK_BAUD.bps()),
+        &mut rcc,
+    ) {
+        Ok(s) => s,
+        Err(_) => defmt::panic!("USART2 configuration rejected"),
+    };
+    let (tx, rx) = link.split();
+    let mut link = usart::Usart { tx, rx };
+    defmt::info!(
+        "glance stm32f4 (NUCLEO-F446RE): protocol v{=u16}",
+        glance_protocol::PROTOCOL_VERSION
+    );
+    let _ = (&mut link, &mut camera);
     loop {
         cortex_m::asm::wfi();
     }
 }
 
 #[panic_handler]
-fn panic(_info: &core::panic::PanicInfo) -> ! {
+fn panic(info: &core::panic::PanicInfo) -> ! {
+    cortex_m::interrupt::disable();
+    if let Some(loc) = info.location() {
+        defmt::error!("panic at {=str}:{=u32}", loc.file(), loc.line());
+    } else {
+        defmt::error!("panic");
+    }
+    // A breakpoint stops `probe-rs run`, which then exits with an error.
+    cortex_m::asm::bkpt();
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+#[exception]
+unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
+    defmt::error!("HardFault at pc={=u32:#x}", ef.pc());
+    cortex_m::asm::bkpt();
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+#[defmt::panic_handler]
+fn defmt_panic() -> ! {
+    cortex_m::asm::bkpt();
     loop {
         cortex_m::asm::wfi();
     }

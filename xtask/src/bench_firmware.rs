@@ -1,0 +1,203 @@
+//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF]`: the
+//! firmware core's cost on the Cortex-M4 target.
+//!
+//! The mps2-an386 board is run in QEMU with `-icount shift=0,align=off,sleep=off`
+//! (every guest instruction advances virtual time by exactly 1 ns) and the
+//! board's `bench` command line word. The board streams every frame of a
+//! row file (a real stereo pair from the stereo data folder, scaled to
+//! 320×240 grey) through the firmware core, reading CMSDK timer 0 (25 MHz,
+//! so 40 instructions per tick) around `push_rows` and around `finish`,
+//! encodes every mixture into protocol frames (counting bytes, not sending
+//! them), and prints one line `glance-bench key=value ...` on semihosting
+//! stdout. It also times a calibration loop of known length (2 instructions
+//! per iteration); this command checks that loop against the 40 instructions
+//! per tick conversion (within 1 %) before it reports anything, so a QEMU
+//! whose timer or icount behaves differently fails loudly.
+//!
+//! Reported (JSON with `--json`):
+//! * `instructions_per_pixel`: pipeline instructions (`push_rows` + `finish`)
+//!   per pixel per camera, i.e. divided by `2·W·H·frames`. Target ≤ 8.
+//! * `instructions_per_pixel_rows`, `..._finish`: the two parts.
+//! * `flash_bytes`: vector table + code + read-only data + `.data` image.
+//! * `static_ram_bytes`: `.data` + `.bss` + `.uninit` (no heap exists; the
+//!   stack is separate and reported as `stack_bytes_reserved`, the RAM
+//!   left above the statics is not counted). Target ≤ 32 KiB.
+//! * `bytes_per_hypothesis`: wire bytes of all mixture frames (COBS framed,
+//!   with CRC) divided by the hypotheses they carry.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::process::Command;
+
+use crate::qemu::{self, Link, QemuRun};
+use crate::sh::{self, step};
+
+/// Instructions per timer tick under `-icount shift=0` with the 25 MHz
+/// timer clock.
+const INSTRUCTIONS_PER_TICK: f64 = 40.0;
+/// Instructions per iteration of the board's calibration loop
+/// (`subs r0, #1; bne 1b`).
+const CALIB_INSTRUCTIONS_PER_ITERATION: f64 = 2.0;
+
+fn field(kv: &BTreeMap<String, String>, key: &str) -> Result<f64, String> {
+    kv.get(key)
+        .ok_or_else(|| format!("board bench line lacks `{key}`"))?
+        .parse::<f64>()
+        .map_err(|e| format!("board bench field `{key}`: {e}"))
+}
+
+/// Parse `glance-bench k=v k=v ...` from the board's output.
+fn parse_bench_line(out: &str) -> Result<BTreeMap<String, String>, String> {
+    let line = out
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("glance-bench "))
+        .ok_or_else(|| format!("the board printed no `glance-bench` line; it printed:\n{out}"))?;
+    if let Some(err) = line.strip_prefix("error: ") {
+        return Err(format!("board: {err}"));
+    }
+    Ok(line
+        .split_whitespace()
+        .filter_map(|w| w.split_once('='))
+        .map(|(k, v)| (k.to_string(), v.to_string()))
+        .collect())
+}
+
+/// Run the benchmark and print its figures.
+pub fn run(args: &[String]) -> Result<(), String> {
+    let mut json = false;
+    let mut scene = qemu::DEFAULT_SCENE.to_string();
+    let mut elf = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--json" => json = true,
+            "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
+            "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
+            other => return Err(format!("unknown option `{other}`")),
+        }
+    }
+    let elf = match elf {
+        Some(e) => e,
+        None => {
+            step("build: mps2-an386 board (release)");
+            qemu::build_board()?
+        }
+    };
+    step(&format!(
+        "row file: `{scene}` from {} scaled to 320x240 grey",
+        qemu::stereo_dir().display()
+    ));
+    let pair = qemu::board_pair(&scene)?;
+    let work = sh::root().join("target").join("bench-firmware");
+    let rows = work.join(format!("{scene}.rows"));
+    qemu::write_rows_file(&rows, &[pair])?;
+    let rows = std::fs::canonicalize(&rows).map_err(|e| format!("{}: {e}", rows.display()))?;
+
+    let q = QemuRun {
+        elf: elf.clone(),
+        link: Link::Null,
+        defmt_log: Some(work.join("defmt.bin")),
+        words: vec!["bench".into(), format!("rows={}", rows.display())],
+        icount: true,
+    };
+    let mut cmd: Command = q.command()?;
+    step("QEMU mps2-an386 with -icount shift=0,align=off,sleep=off");
+    println!("xtask: $ {}", sh::show(&cmd));
+    let out = cmd
+        .output()
+        .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    if !out.status.success() {
+        return Err(format!(
+            "the board failed ({}):\n{stdout}{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let kv = parse_bench_line(&stdout)?;
+
+    let calib_iter = field(&kv, "calib_iterations")?;
+    let calib_ticks = field(&kv, "calib_ticks")?;
+    let measured_ipt = calib_iter * CALIB_INSTRUCTIONS_PER_ITERATION / calib_ticks;
+    if (measured_ipt / INSTRUCTIONS_PER_TICK - 1.0).abs() > 0.01 {
+        return Err(format!(
+            "timer calibration: {measured_ipt:.3} instructions per tick, expected {INSTRUCTIONS_PER_TICK} (is -icount shift=0 in effect?)"
+        ));
+    }
+    let frames = field(&kv, "frames")?;
+    let (w, h) = (field(&kv, "width")?, field(&kv, "height")?);
+    let pixels_per_camera = frames * w * h;
+    let rows_instr = field(&kv, "rows_ticks")? * INSTRUCTIONS_PER_TICK;
+    let finish_instr = field(&kv, "finish_ticks")? * INSTRUCTIONS_PER_TICK;
+    let per_px = |i: f64| i / (2.0 * pixels_per_camera);
+    let hypotheses = field(&kv, "hypotheses")?;
+    let mixtures = field(&kv, "mixtures")?;
+    let wire_bytes = field(&kv, "mixture_wire_bytes")?;
+    let sizes = qemu::elf_sizes(&elf)?;
+    let static_ram = sizes.data + sizes.bss + sizes.uninit;
+    let stack = field(&kv, "stack_bytes_reserved").unwrap_or(f64::NAN);
+
+    let report = serde_json::json!({
+        "board": "mps2-an386 (QEMU, Cortex-M4F)",
+        "scene": scene,
+        "frames": frames,
+        "width": w,
+        "height": h,
+        "counter": "CMSDK APB timer 0 at 25 MHz under -icount shift=0 (40 instructions per tick)",
+        "calibration_instructions_per_tick": measured_ipt,
+        "instructions_per_pixel": per_px(rows_instr + finish_instr),
+        "instructions_per_pixel_rows": per_px(rows_instr),
+        "instructions_per_pixel_finish": per_px(finish_instr),
+        "instructions_per_frame": (rows_instr + finish_instr) / frames,
+        "flash_bytes": sizes.flash,
+        "static_ram_bytes": static_ram,
+        "data_bytes": sizes.data,
+        "bss_bytes": sizes.bss,
+        "stack_bytes_reserved": stack,
+        "heap_bytes": 0,
+        "mixtures": mixtures,
+        "hypotheses": hypotheses,
+        "mixture_wire_bytes": wire_bytes,
+        "bytes_per_hypothesis": if hypotheses > 0.0 { wire_bytes / hypotheses } else { f64::NAN },
+        "bytes_per_mixture": if mixtures > 0.0 { wire_bytes / mixtures } else { f64::NAN },
+        "board_fields": kv,
+        "targets": {
+            "instructions_per_pixel_max": 8,
+            "static_ram_bytes_max": 32768,
+        },
+    });
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+        );
+    } else {
+        println!(
+            "firmware on mps2-an386: {:.2} instructions/pixel/camera (rows {:.2}, finish {:.2}); flash {} B; static RAM {} B; {:.1} bytes/hypothesis ({} mixtures, {} hypotheses)",
+            per_px(rows_instr + finish_instr),
+            per_px(rows_instr),
+            per_px(finish_instr),
+            sizes.flash,
+            static_ram,
+            wire_bytes / hypotheses.max(1.0),
+            mixtures,
+            hypotheses
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bench_line_is_found_and_parsed() {
+        let out = "glance: hello\nglance-bench frames=1 width=320 rows_ticks=17\n";
+        let kv = parse_bench_line(out).expect("parsed");
+        assert_eq!(field(&kv, "rows_ticks").ok(), Some(17.0));
+        assert!(field(&kv, "missing").is_err());
+        assert!(parse_bench_line("nothing here").is_err());
+        assert!(parse_bench_line("glance-bench error: no rows").is_err());
+    }
+}

@@ -1,0 +1,538 @@
+//! `cargo xtask qemu [ELF] [--rows FILE] [--scene NAME]`: run the firmware on
+//! QEMU's mps2-an386 board with UART0 on a pseudo-terminal.
+//!
+//! QEMU runs with `-display none -monitor none`, UART0 as `-serial pty`
+//! (the protocol link; this command prints the pty path as
+//! `glance: link on /dev/pts/N` as soon as QEMU names it), UART1 as a file
+//! carrying the board's defmt stream (decoded here with `defmt-decoder` and
+//! the ELF, and printed as `defmt: ...` lines), and semihosting on, with the
+//! board's command line `rows=FILE`. Without `ELF` the board is built in
+//! release first; without `--rows` a row file is made from a real stereo
+//! pair (`--scene`, default `tsukuba`) scaled to 320×240 grey.
+//!
+//! Also the shared pieces of `bench firmware`: locating the stereo data,
+//! PNG decoding to grey, area resampling, the row file format (see
+//! `boards/mps2-an386/src/rows.rs`), the QEMU command line, the ELF's
+//! section sizes.
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::setup::{self, THUMB};
+use crate::sh::{self, step};
+use crate::test::boards_cargo;
+
+/// The mps2-an386 board's ELF, relative to the repository root.
+pub const ELF_REL: &str = "boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386";
+/// The board's row width and frame height (SPEC §1 default rig).
+pub const BOARD_W: usize = 320;
+/// Rows per frame on the board.
+pub const BOARD_H: usize = 240;
+/// Stereo pair used when none is named.
+pub const DEFAULT_SCENE: &str = "tsukuba";
+
+/// Magic of the row file (format version 1).
+pub const ROWS_MAGIC: [u8; 8] = *b"GLROWS\0\x01";
+
+/// An 8-bit grey image, row-major, `u` fastest.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grey {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height` bytes.
+    pub pixels: Vec<u8>,
+}
+
+/// The stereo data folder: `GLANCE_STEREO_DATA`, else `../shared/data/stereo`
+/// relative to the repository root.
+pub fn stereo_dir() -> PathBuf {
+    std::env::var_os("GLANCE_STEREO_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            sh::root()
+                .join("..")
+                .join("shared")
+                .join("data")
+                .join("stereo")
+        })
+}
+
+/// Decode a PNG (grey, grey+alpha, RGB, RGBA or palette; 8 or 16 bit) to
+/// 8-bit grey (ITU-R BT.601 luma for colour).
+pub fn grey_png(path: &Path) -> Result<Grey, String> {
+    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut dec = png::Decoder::new(std::io::BufReader::new(file));
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    let channels = match info.color_type {
+        png::ColorType::Grayscale => 1,
+        png::ColorType::GrayscaleAlpha => 2,
+        png::ColorType::Rgb => 3,
+        png::ColorType::Rgba => 4,
+        png::ColorType::Indexed => return Err(format!("{}: palette not expanded", path.display())),
+    };
+    if info.bit_depth != png::BitDepth::Eight {
+        return Err(format!("{}: unexpected bit depth", path.display()));
+    }
+    let data = buf.get(..w * h * channels).ok_or("short PNG frame")?;
+    let pixels = data
+        .chunks_exact(channels)
+        .map(|p| match channels {
+            1 | 2 => p[0],
+            _ => {
+                let y = 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
+                y.round().clamp(0.0, 255.0) as u8
+            }
+        })
+        .collect();
+    Ok(Grey {
+        width: w,
+        height: h,
+        pixels,
+    })
+}
+
+/// Weights of an area resampling of `n_in` samples onto `n_out`: for every
+/// output sample, `(first input index, weights)`; weights sum to 1.
+fn area_weights(n_in: usize, n_out: usize) -> Vec<(usize, Vec<f64>)> {
+    let scale = n_in as f64 / n_out as f64;
+    (0..n_out)
+        .map(|o| {
+            let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
+            let first = a.floor() as usize;
+            let last = (b.ceil() as usize).min(n_in);
+            let w: Vec<f64> = (first..last)
+                .map(|i| ((i + 1) as f64).min(b) - (i as f64).max(a))
+                .map(|c| c.max(0.0) / scale)
+                .collect();
+            (first, w)
+        })
+        .collect()
+}
+
+/// Resample `img` to `w × h` by area averaging (separable box filter with
+/// exact fractional coverage). Rows stay rows, so a rectified pair stays
+/// rectified (disparities scale by `w / img.width`).
+pub fn resample(img: &Grey, w: usize, h: usize) -> Grey {
+    let wx = area_weights(img.width, w);
+    let wy = area_weights(img.height, h);
+    let mut tmp = vec![0f64; w * img.height];
+    for y in 0..img.height {
+        let row = &img.pixels[y * img.width..(y + 1) * img.width];
+        for (x, (first, ws)) in wx.iter().enumerate() {
+            tmp[y * w + x] = ws
+                .iter()
+                .enumerate()
+                .map(|(k, wk)| wk * f64::from(row[first + k]))
+                .sum();
+        }
+    }
+    let mut pixels = vec![0u8; w * h];
+    for (y, (first, ws)) in wy.iter().enumerate() {
+        for x in 0..w {
+            let v: f64 = ws
+                .iter()
+                .enumerate()
+                .map(|(k, wk)| wk * tmp[(first + k) * w + x])
+                .sum();
+            pixels[y * w + x] = v.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    Grey {
+        width: w,
+        height: h,
+        pixels,
+    }
+}
+
+/// Load the pair `scene` from the stereo folder, scaled to the board's
+/// 320×240 grey.
+pub fn board_pair(scene: &str) -> Result<(Grey, Grey), String> {
+    let dir = stereo_dir().join(scene);
+    let left = grey_png(&dir.join("left.png"))?;
+    let right = grey_png(&dir.join("right.png"))?;
+    Ok((
+        resample(&left, BOARD_W, BOARD_H),
+        resample(&right, BOARD_W, BOARD_H),
+    ))
+}
+
+/// Write a row file (format of `boards/mps2-an386/src/rows.rs`) holding
+/// `frames` stereo frames of equal size.
+pub fn write_rows_file(path: &Path, frames: &[(Grey, Grey)]) -> Result<(), String> {
+    let (w, h) = match frames.first() {
+        Some((l, _)) => (l.width, l.height),
+        None => return Err("no frame to write".into()),
+    };
+    let mut out = Vec::with_capacity(16 + frames.len() * 2 * w * h);
+    out.extend_from_slice(&ROWS_MAGIC);
+    out.extend_from_slice(
+        &u16::try_from(w)
+            .map_err(|_| "width too large")?
+            .to_le_bytes(),
+    );
+    out.extend_from_slice(
+        &u16::try_from(h)
+            .map_err(|_| "height too large")?
+            .to_le_bytes(),
+    );
+    out.extend_from_slice(&(frames.len() as u32).to_le_bytes());
+    for (l, r) in frames {
+        if (l.width, l.height, r.width, r.height) != (w, h, w, h) {
+            return Err("frames differ in size".into());
+        }
+        for v in 0..h {
+            out.extend_from_slice(&l.pixels[v * w..(v + 1) * w]);
+            out.extend_from_slice(&r.pixels[v * w..(v + 1) * w]);
+        }
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    }
+    std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// How UART0 (the protocol link) is wired.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Link {
+    /// A pseudo-terminal (`-serial pty`).
+    Pty,
+    /// Nothing (`-serial null`).
+    Null,
+}
+
+/// One QEMU run of the mps2-an386 board.
+#[derive(Clone, Debug)]
+pub struct QemuRun {
+    /// The board ELF (`-kernel`).
+    pub elf: PathBuf,
+    /// UART0's wiring.
+    pub link: Link,
+    /// Where UART1's defmt stream goes (`-serial file:...`), or nowhere.
+    pub defmt_log: Option<PathBuf>,
+    /// Words of the board's semihosting command line (`rows=...`, `bench`).
+    pub words: Vec<String>,
+    /// Deterministic instruction counting (`-icount shift=0,align=off,sleep=off`).
+    pub icount: bool,
+}
+
+/// QEMU's `-opt a=b,c=d` syntax: a comma inside a value is written twice.
+fn qemu_escape(s: &str) -> String {
+    s.replace(',', ",,")
+}
+
+impl QemuRun {
+    /// The QEMU command for this run.
+    pub fn command(&self) -> Result<Command, String> {
+        let mut c = Command::new("qemu-system-arm");
+        c.args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+            .args(["-display", "none", "-monitor", "none"]);
+        c.args([
+            "-serial",
+            match self.link {
+                Link::Pty => "pty",
+                Link::Null => "null",
+            },
+        ]);
+        match &self.defmt_log {
+            Some(p) => c.arg("-serial").arg(format!("file:{}", p.display())),
+            None => c.args(["-serial", "null"]),
+        };
+        let mut semi = String::from("enable=on,target=native,arg=glance");
+        for w in &self.words {
+            if w.chars().any(char::is_whitespace) {
+                return Err(format!(
+                    "board argument `{w}` contains white space (the board splits its command line at spaces)"
+                ));
+            }
+            semi.push_str(",arg=");
+            semi.push_str(&qemu_escape(w));
+        }
+        c.args(["-semihosting-config", &semi]);
+        if self.icount {
+            c.args(["-icount", "shift=0,align=off,sleep=off"]);
+        }
+        c.arg("-kernel").arg(&self.elf);
+        Ok(c)
+    }
+}
+
+/// Read QEMU's stdout until it names the pty (`char device redirected to
+/// /dev/pts/N (label serial0)`), within `limit`. Returns the path and the
+/// lines read before it.
+pub fn wait_for_pty(
+    stdout: &mut BufReader<std::process::ChildStdout>,
+    limit: Duration,
+) -> Result<String, String> {
+    let start = Instant::now();
+    let mut line = String::new();
+    while start.elapsed() < limit {
+        line.clear();
+        let n = stdout
+            .read_line(&mut line)
+            .map_err(|e| format!("reading QEMU's output: {e}"))?;
+        if n == 0 {
+            return Err("QEMU ended before naming its pty".into());
+        }
+        if let Some(rest) = line.trim().strip_prefix("char device redirected to ") {
+            if let Some(path) = rest.split_whitespace().next() {
+                return Ok(path.to_string());
+            }
+        }
+        print!("{line}");
+    }
+    Err("QEMU did not name its pty in time".into())
+}
+
+/// Sizes of an ELF's allocated sections, in bytes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ElfSizes {
+    /// What is programmed into flash: vector table, code, read-only data and
+    /// the initial values of `.data`.
+    pub flash: u64,
+    /// `.data` (initialised statics).
+    pub data: u64,
+    /// `.bss` (zeroed statics).
+    pub bss: u64,
+    /// `.uninit` (statics left uninitialised).
+    pub uninit: u64,
+}
+
+/// Read the section sizes of `elf`.
+pub fn elf_sizes(elf: &Path) -> Result<ElfSizes, String> {
+    use object::{Object, ObjectSection, SectionFlags};
+    let bytes = std::fs::read(elf).map_err(|e| format!("{}: {e}", elf.display()))?;
+    let file = object::File::parse(&*bytes).map_err(|e| format!("{}: {e}", elf.display()))?;
+    let mut s = ElfSizes::default();
+    for sec in file.sections() {
+        let name = sec.name().unwrap_or("");
+        let alloc = match sec.flags() {
+            SectionFlags::Elf { sh_flags } => sh_flags & u64::from(object::elf::SHF_ALLOC) != 0,
+            _ => false,
+        };
+        if !alloc {
+            continue;
+        }
+        match name {
+            ".data" => {
+                s.data += sec.size();
+                s.flash += sec.size();
+            }
+            ".bss" => s.bss += sec.size(),
+            ".uninit" => s.uninit += sec.size(),
+            _ if sec.kind() == object::SectionKind::UninitializedData => s.bss += sec.size(),
+            _ => s.flash += sec.size(),
+        }
+    }
+    Ok(s)
+}
+
+/// Decode a defmt byte stream with the ELF's table; one string per log
+/// frame (`LEVEL message`). Undecodable bytes end the decoding with a note.
+pub fn decode_defmt(elf_bytes: &[u8], stream: &[u8]) -> Result<Vec<String>, String> {
+    let table = defmt_decoder::Table::parse(elf_bytes)
+        .map_err(|e| format!("defmt table: {e}"))?
+        .ok_or("the ELF has no defmt table")?;
+    let mut dec = table.new_stream_decoder();
+    dec.received(stream);
+    let mut out = Vec::new();
+    loop {
+        match dec.decode() {
+            Ok(frame) => out.push(format!(
+                "{} {}",
+                frame
+                    .level()
+                    .map(|l| l.as_str().to_uppercase())
+                    .unwrap_or_else(|| "PRINT".into()),
+                frame.display_message()
+            )),
+            Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
+            Err(defmt_decoder::DecodeError::Malformed) => {
+                out.push("(malformed defmt data)".into());
+                break;
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Build the mps2-an386 board in release and return its ELF.
+pub fn build_board() -> Result<PathBuf, String> {
+    let route = setup::route()?;
+    sh::run(&mut boards_cargo(
+        route,
+        &[
+            "build",
+            "--release",
+            "-p",
+            "glance-board-mps2-an386",
+            "--target",
+            THUMB,
+        ],
+    ))?;
+    Ok(sh::root().join(ELF_REL))
+}
+
+fn kill(child: &mut Child) {
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// `cargo xtask qemu [ELF] [--rows FILE] [--scene NAME]`.
+pub fn run(args: &[String]) -> Result<(), String> {
+    let mut elf = None;
+    let mut rows = None;
+    let mut scene = DEFAULT_SCENE.to_string();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--rows" => rows = Some(PathBuf::from(it.next().ok_or("--rows needs a FILE")?)),
+            "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
+            s if s.starts_with('-') => return Err(format!("unknown option `{s}`")),
+            s => elf = Some(PathBuf::from(s)),
+        }
+    }
+    let elf = match elf {
+        Some(e) => e,
+        None => {
+            step("build: mps2-an386 board");
+            build_board()?
+        }
+    };
+    let work = sh::root().join("target").join("qemu");
+    let rows = match rows {
+        Some(r) => r,
+        None => {
+            let path = work.join(format!("{scene}.rows"));
+            step(&format!("row file from the `{scene}` pair, 320x240 grey"));
+            let pair = board_pair(&scene)?;
+            write_rows_file(&path, &[pair])?;
+            path
+        }
+    };
+    let rows = std::fs::canonicalize(&rows).map_err(|e| format!("{}: {e}", rows.display()))?;
+    std::fs::create_dir_all(&work).map_err(|e| format!("{}: {e}", work.display()))?;
+    let log = work.join("defmt.bin");
+    let _ = std::fs::remove_file(&log);
+    let elf_bytes = std::fs::read(&elf).map_err(|e| format!("{}: {e}", elf.display()))?;
+    let q = QemuRun {
+        elf: elf.clone(),
+        link: Link::Pty,
+        defmt_log: Some(log.clone()),
+        words: vec![format!("rows={}", rows.display())],
+        icount: false,
+    };
+    let mut cmd = q.command()?;
+    step("QEMU mps2-an386 (stop with Ctrl-C)");
+    println!("xtask: $ {}", sh::show(&cmd));
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
+    let Some(stdout) = child.stdout.take() else {
+        kill(&mut child);
+        return Err("no QEMU stdout".into());
+    };
+    let mut stdout = BufReader::new(stdout);
+    let pty = match wait_for_pty(&mut stdout, Duration::from_secs(10)) {
+        Ok(p) => p,
+        Err(e) => {
+            kill(&mut child);
+            return Err(e);
+        }
+    };
+    println!("glance: link on {pty}");
+    // Forward semihosting output while following the defmt log.
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 512];
+        let mut out = std::io::stdout();
+        while let Ok(n) = stdout.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            let _ = std::io::Write::write_all(&mut out, &buf[..n]);
+        }
+    });
+    let mut shown = 0;
+    loop {
+        let done = child.try_wait().map_err(|e| e.to_string())?;
+        let stream = std::fs::read(&log).unwrap_or_default();
+        if let Ok(lines) = decode_defmt(&elf_bytes, &stream) {
+            for l in lines.iter().skip(shown) {
+                println!("defmt: {l}");
+            }
+            shown = shown.max(lines.len());
+        }
+        if let Some(status) = done {
+            return if status.success() {
+                Ok(())
+            } else {
+                Err(format!("QEMU ended with {status}"))
+            };
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn area_weights_cover_the_input_once() {
+        let w = area_weights(384, 320);
+        let mut cover = vec![0f64; 384];
+        for (first, ws) in &w {
+            let scale = 384.0 / 320.0;
+            for (k, wk) in ws.iter().enumerate() {
+                cover[first + k] += wk * scale;
+            }
+        }
+        assert!(cover.iter().all(|c| (c - 1.0).abs() < 1e-9), "{cover:?}");
+        assert!(w
+            .iter()
+            .all(|(_, ws)| (ws.iter().sum::<f64>() - 1.0).abs() < 1e-9));
+    }
+
+    #[test]
+    fn resample_keeps_a_constant_and_a_step() {
+        let img = Grey {
+            width: 6,
+            height: 3,
+            pixels: vec![10, 10, 10, 200, 200, 200].repeat(3),
+        };
+        let r = resample(&img, 3, 3);
+        assert_eq!(r.pixels, vec![10, 105, 200].repeat(3));
+    }
+
+    #[test]
+    fn qemu_command_escapes_commas_and_refuses_spaces() {
+        let q = QemuRun {
+            elf: "x.elf".into(),
+            link: Link::Null,
+            defmt_log: None,
+            words: vec!["rows=/a,b".into()],
+            icount: true,
+        };
+        let c = q.command().expect("command");
+        let args: Vec<String> = c.get_args().map(|a| a.to_string_lossy().into()).collect();
+        assert!(args.contains(&"enable=on,target=native,arg=glance,arg=rows=/a,,b".to_string()));
+        assert!(args.contains(&"shift=0,align=off,sleep=off".to_string()));
+        let bad = QemuRun {
+            words: vec!["rows=/a b".into()],
+            ..q
+        };
+        assert!(bad.command().is_err());
+    }
+}
