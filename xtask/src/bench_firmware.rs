@@ -19,9 +19,9 @@
 //!   per pixel per camera, i.e. divided by `2·W·H·frames`. Target ≤ 8.
 //! * `instructions_per_pixel_rows`, `..._finish`: the two parts.
 //! * `flash_bytes`: vector table + code + read-only data + `.data` image.
-//! * `static_ram_bytes`: `.data` + `.bss` + `.uninit` (no heap exists; the
-//!   stack is separate and reported as `stack_bytes_reserved`, the RAM
-//!   left above the statics is not counted). Target ≤ 32 KiB.
+//! * `static_ram_bytes`: `.data` + `.bss` + `.uninit` (no heap exists).
+//!   Target ≤ 32 KiB. The stack is separate: `stack_bytes_used` is its
+//!   high-water mark over the run (painted stack, `boards/mps2-an386/src/stack.rs`).
 //! * `bytes_per_hypothesis`: wire bytes of all mixture frames (COBS framed,
 //!   with CRC) divided by the hypotheses they carry.
 
@@ -135,7 +135,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let wire_bytes = field(&kv, "mixture_wire_bytes")?;
     let sizes = qemu::elf_sizes(&elf)?;
     let static_ram = sizes.data + sizes.bss + sizes.uninit;
-    let stack = field(&kv, "stack_bytes_reserved").unwrap_or(f64::NAN);
+    let stack = field(&kv, "stack_bytes_used").unwrap_or(f64::NAN);
 
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
@@ -153,7 +153,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "static_ram_bytes": static_ram,
         "data_bytes": sizes.data,
         "bss_bytes": sizes.bss,
-        "stack_bytes_reserved": stack,
+        "stack_bytes_used": stack,
         "heap_bytes": 0,
         "mixtures": mixtures,
         "hypotheses": hypotheses,

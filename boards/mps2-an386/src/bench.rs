@@ -1,8 +1,149 @@
-//! Benchmark mode placeholder (filled once the firmware core lands).
+//! Benchmark mode (`bench` on the command line): every frame of the row
+//! file through the firmware core, timed with CMSDK timer 0.
+//!
+//! Timed: each `push_rows` call, and `finish` with a sink that converts and
+//! frames every mixture into a buffer exactly as the link does (bytes are
+//! counted, not sent: the UART's speed is not the core's cost). Not timed:
+//! reading the rows from the host file. The output is one line on
+//! semihosting stdout that `cargo xtask bench firmware` parses:
+//!
+//! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
+//! rows_ticks=.. finish_ticks=.. segments_left=.. segments_right=.. mixtures=..
+//! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=..`
+
+use cortex_m_semihosting::hprintln;
+use glance_board_link::wire::{mixture_to_wire, SinkStats};
+use glance_firmware::{Mixture as CoreMixture, MixtureSink, Qvga};
+use glance_protocol::{encode_frame, BoardMessage, MAX_FRAME_LEN};
+
 use crate::rows::RowSource;
 use crate::timer::Ticks;
 use crate::WIDTH;
 
-pub fn run(_rows: RowSource<WIDTH>, _ticks: &Ticks) -> bool {
-    false
+/// Iterations of the calibration loop (2 instructions each).
+const CALIB_ITERATIONS: u32 = 1_000_000;
+
+/// Time `CALIB_ITERATIONS` iterations of `subs r0, #1; bne 1b`.
+fn calibrate(ticks: &Ticks) -> u32 {
+    let t0 = ticks.now();
+    // SAFETY: a register-only countdown loop.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "subs {n}, #1",
+            "bne 2b",
+            n = inout(reg) CALIB_ITERATIONS => _,
+            options(nomem, nostack),
+        );
+    }
+    ticks.now().wrapping_sub(t0)
+}
+
+/// Frames mixtures into a buffer and counts what would be sent.
+struct CountingSink {
+    buf: [u8; MAX_FRAME_LEN],
+    seq: u16,
+    stats: SinkStats,
+}
+
+impl MixtureSink for CountingSink {
+    type Error = ();
+    fn mixture(&mut self, m: &CoreMixture) -> Result<(), ()> {
+        let (wire, bad) = mixture_to_wire(m);
+        self.stats.hypotheses_unencodable += bad;
+        let Some(wire) = wire else {
+            self.stats.unmatched += 1;
+            return Ok(());
+        };
+        let n = wire.hypotheses.len() as u32;
+        match encode_frame(self.seq, &BoardMessage::Mixture(wire), &mut self.buf) {
+            Ok(bytes) => {
+                self.stats.wire_bytes += bytes.len() as u32;
+                self.stats.mixtures_sent += 1;
+                self.stats.hypotheses_sent += n;
+                self.seq = self.seq.wrapping_add(1);
+                Ok(())
+            }
+            Err(_) => {
+                self.stats.mixtures_unsent += 1;
+                Err(())
+            }
+        }
+    }
+}
+
+/// Run the benchmark; prints the result line. False on a row-file error.
+pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
+    let calib_ticks = calibrate(ticks);
+    let mut left = [0u8; WIDTH];
+    let mut right = [0u8; WIDTH];
+    let (mut rows_ticks, mut finish_ticks) = (0u64, 0u64);
+    let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
+    let mut sink = CountingSink {
+        buf: [0; MAX_FRAME_LEN],
+        seq: 0,
+        stats: SinkStats::default(),
+    };
+    let frames = rows.frames();
+    for _ in 0..frames {
+        let k = match rows.start_frame() {
+            Ok(k) => k,
+            Err(e) => {
+                defmt::error!("bench: {}", e);
+                hprintln!("glance-bench error: row file: {:?}", e);
+                return false;
+            }
+        };
+        core.begin(k);
+        loop {
+            match rows.next_row(&mut left, &mut right) {
+                Ok(Some(_)) => {}
+                Ok(None) => break,
+                Err(e) => {
+                    hprintln!("glance-bench error: row file: {:?}", e);
+                    return false;
+                }
+            }
+            let t0 = ticks.now();
+            let r = core.push_rows(&left, &right);
+            rows_ticks += u64::from(ticks.now().wrapping_sub(t0));
+            if r.is_err() {
+                hprintln!("glance-bench error: row refused");
+                return false;
+            }
+        }
+        let t0 = ticks.now();
+        let summary = core.finish(&mut sink);
+        finish_ticks += u64::from(ticks.now().wrapping_sub(t0));
+        seg_l += u32::from(summary.segments_left);
+        seg_r += u32::from(summary.segments_right);
+        overflows += summary.counters.overflows();
+        defmt::info!(
+            "bench frame {=u32}: {=u16} left / {=u16} right segments, {=u16} mixtures",
+            k,
+            summary.segments_left,
+            summary.segments_right,
+            summary.mixtures
+        );
+    }
+    let s = sink.stats;
+    hprintln!(
+        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={}",
+        frames,
+        WIDTH,
+        rows.height(),
+        CALIB_ITERATIONS,
+        calib_ticks,
+        rows_ticks,
+        finish_ticks,
+        seg_l,
+        seg_r,
+        s.mixtures_sent,
+        s.hypotheses_sent,
+        s.wire_bytes,
+        s.unmatched,
+        overflows,
+        crate::stack::used()
+    );
+    true
 }

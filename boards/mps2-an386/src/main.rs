@@ -21,6 +21,7 @@ mod bench;
 mod log;
 mod rows;
 mod semihost;
+mod stack;
 mod timer;
 mod uart;
 
@@ -32,8 +33,36 @@ pub const WIDTH: usize = 320;
 /// Rows per frame on this board.
 pub const HEIGHT: u16 = 240;
 
+/// The firmware core: in a `static` (about 20 KiB), never on the stack.
+static mut CORE: glance_firmware::Qvga =
+    glance_firmware::Qvga::new(glance_firmware::Config::DEFAULT);
+
+/// The row file as the board's camera controller.
+struct FileCamera(Option<rows::RowSource<WIDTH>>);
+
+impl glance_board_link::Camera<WIDTH> for FileCamera {
+    type Error = rows::RowsError;
+    fn start_frame(&mut self) -> Result<u32, rows::RowsError> {
+        self.0
+            .as_mut()
+            .ok_or(rows::RowsError::NoPath)?
+            .start_frame()
+    }
+    fn next_row(
+        &mut self,
+        left: &mut [u8; WIDTH],
+        right: &mut [u8; WIDTH],
+    ) -> Result<Option<u16>, rows::RowsError> {
+        self.0
+            .as_mut()
+            .ok_or(rows::RowsError::NoPath)?
+            .next_row(left, right)
+    }
+}
+
 #[entry]
 fn main() -> ! {
+    stack::paint();
     log::init();
     let cmdline = semihost::Cmdline::get();
     defmt::info!(
@@ -64,15 +93,31 @@ fn main() -> ! {
         },
         None => None,
     };
+    // SAFETY: the only reference ever taken to CORE; `main` never returns.
+    let core = unsafe { &mut *core::ptr::addr_of_mut!(CORE) };
     if cmdline.has("bench") {
         let Some(rows) = rows else {
-            hprintln!("glance-bench: error: no usable rows=PATH");
+            hprintln!("glance-bench error: no usable rows=PATH");
             exit(false);
         };
-        let ok = bench::run(rows, &ticks);
+        let ok = bench::run(core, rows, &ticks);
         exit(ok);
     }
-    defmt::warn!("link mode not implemented yet");
+    // SAFETY: UART0 is used only by the link.
+    let mut link = unsafe { uart::Uart::new(uart::UART0_BASE, 16, Some(uart::UART0_RX_IRQ)) };
+    let mut camera = FileCamera(rows);
+    let mut board = glance_board_link::Board::new(
+        core,
+        glance_board_link::BoardInfo {
+            name: "qemu-mps2-an386",
+            height: HEIGHT,
+            mount_height: 0.5,
+        },
+    );
+    defmt::info!("waiting for the host on UART0");
+    let glance_board_link::LinkError(e) = board.serve(&mut link, &mut camera);
+    defmt::error!("link failed: {}", defmt::Debug2Format(&e));
+    hprintln!("glance: link failed: {:?}", e);
     exit(false)
 }
 

@@ -3,7 +3,7 @@
 //! The timer is a 32-bit down-counter clocked by the board's 25 MHz APB
 //! clock. Under QEMU with `-icount shift=0` every guest instruction advances
 //! virtual time by exactly 2^0 = 1 ns, so one timer tick is 40 instructions
-//! ([`INSTRUCTIONS_PER_TICK`]). The benchmark checks this conversion against
+//! (1e9 ns/s / 25e6 ticks/s). The benchmark checks this conversion against
 //! a calibration loop of known length (`bench::calibrate`). Cortex-M4's
 //! DWT `CYCCNT` is not modelled by QEMU 7.2 (it reads 0), and SysTick
 //! shares the same 25 MHz clock, so this timer is the finest counter there
@@ -15,10 +15,6 @@ const BASE: usize = 0x4000_0000;
 const CTRL: usize = 0x0;
 const VALUE: usize = 0x4;
 const RELOAD: usize = 0x8;
-
-/// Guest instructions per timer tick with `-icount shift=0` and a 25 MHz
-/// timer clock: 1e9 ns/s / 25e6 ticks/s.
-pub const INSTRUCTIONS_PER_TICK: u32 = 40;
 
 /// The running timer.
 pub struct Ticks(());

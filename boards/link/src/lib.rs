@@ -1,0 +1,320 @@
+//! The board side of the glance serial link, shared by every board.
+//!
+//! [`Board::serve`] is the request loop: it reads host frames from any
+//! `embedded_io::Read + Write` link, answers `Identify`/`Reset` with
+//! `Hello`, `Ping` with `Pong`, applies `Configure`, and for `Capture` pulls
+//! one stereo frame from a [`Camera`] row by row through the firmware core
+//! and streams `ObservationBegin`, one `Mixture` per matched left segment,
+//! and `ObservationEnd`. [`wire`] converts the firmware's types to the
+//! protocol's.
+//!
+//! The loop never panics on link data: bad frames are answered with an
+//! `Error` frame (`ErrorCode::FRAME`) and counted; camera failures end the
+//! capture with `Error` (`ErrorCode::CAMERA`) and an `ObservationEnd`.
+//! It does not depend on any MCU, so the host tests build it too.
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod wire;
+
+use glance_firmware::{Config, StereoCore};
+use glance_protocol::{
+    BoardMessage, Capacities, ErrorCode, ErrorReport, FirmwareVersion, FrameDecoder, FrameEncoder,
+    Hello, HostMessage, ObservationBegin, ObservationEnd, Pong, RigParams, CONNECTION_PREAMBLE,
+    MAX_FRAME_LEN, PROTOCOL_VERSION,
+};
+
+macro_rules! info {
+    ($($t:tt)*) => {{
+        #[cfg(feature = "defmt")]
+        defmt::info!($($t)*);
+    }};
+}
+macro_rules! warn {
+    ($($t:tt)*) => {{
+        #[cfg(feature = "defmt")]
+        defmt::warn!($($t)*);
+    }};
+}
+
+/// A camera controller that delivers stereo frames row by row.
+pub trait Camera<const W: usize> {
+    /// The controller's error.
+    type Error;
+    /// Start a frame; returns the controller's frame number.
+    fn start_frame(&mut self) -> Result<u32, Self::Error>;
+    /// The next row pair of the frame, top to bottom, into `left` and
+    /// `right`; its row index, or `None` after the last row.
+    fn next_row(
+        &mut self,
+        left: &mut [u8; W],
+        right: &mut [u8; W],
+    ) -> Result<Option<u16>, Self::Error>;
+}
+
+/// What a board says about itself in `Hello`.
+#[derive(Clone, Copy, Debug)]
+pub struct BoardInfo {
+    /// Board name (at most `MAX_BOARD_NAME` bytes; longer names are cut).
+    pub name: &'static str,
+    /// Rows per frame of the camera.
+    pub height: u16,
+    /// Height of the optical centres above the floor, metres.
+    pub mount_height: f32,
+}
+
+/// The firmware version of this crate.
+pub const FIRMWARE_VERSION: FirmwareVersion = FirmwareVersion {
+    major: 0,
+    minor: 1,
+    patch: 0,
+};
+
+/// A board's link: the firmware core, the frame encoder and decoder.
+pub struct Board<'c, const W: usize, const C: usize, const S: usize> {
+    core: &'c mut StereoCore<W, C, S>,
+    info: BoardInfo,
+    enc: FrameEncoder,
+    dec: FrameDecoder<HostMessage>,
+    buf: [u8; MAX_FRAME_LEN],
+    connected: bool,
+    frames_rejected: u32,
+}
+
+/// Why [`Board::serve`] returned: the link itself failed.
+#[derive(Debug)]
+pub struct LinkError<E>(pub E);
+
+impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
+    /// A board around `core` (which the board keeps in a `static`).
+    pub fn new(core: &'c mut StereoCore<W, C, S>, info: BoardInfo) -> Self {
+        Board {
+            core,
+            info,
+            enc: FrameEncoder::new(),
+            dec: FrameDecoder::new(),
+            buf: [0; MAX_FRAME_LEN],
+            connected: false,
+            frames_rejected: 0,
+        }
+    }
+
+    /// Host frames rejected so far (bad CRC, malformed, unknown tag, ...).
+    pub fn frames_rejected(&self) -> u32 {
+        self.frames_rejected
+    }
+
+    /// The `Hello` of this board with its current configuration.
+    pub fn hello(&self) -> Hello {
+        let cfg = self.core.config();
+        let mut name = heapless::String::new();
+        for ch in self.info.name.chars() {
+            if name.push(ch).is_err() {
+                break;
+            }
+        }
+        Hello {
+            protocol_version: PROTOCOL_VERSION,
+            board: name,
+            firmware: FIRMWARE_VERSION,
+            rig: RigParams {
+                f: cfg.rig.f,
+                cx: cfg.rig.cx,
+                cy: cfg.rig.cy,
+                baseline: cfg.rig.baseline,
+                width: W as u16,
+                height: self.info.height,
+                mount_height: self.info.mount_height,
+                sigma_e2: cfg.rig.sigma_e2,
+                d_min: cfg.thresholds.d_min,
+                d_max: cfg.thresholds.d_max,
+            },
+            capacities: Capacities {
+                max_width: W as u16,
+                max_edges_per_row: C as u16,
+                max_chains: C as u16,
+                max_segments: S as u16,
+                max_hypotheses: glance_firmware::MAX_HYPOTHESES as u8,
+            },
+        }
+    }
+
+    /// Serve the host forever (returns only if the link fails). Waits for
+    /// the host's first byte before sending anything: bytes sent before the
+    /// host opens its end may be lost.
+    pub fn serve<L, Cam>(&mut self, link: &mut L, camera: &mut Cam) -> LinkError<L::Error>
+    where
+        L: embedded_io::Read + embedded_io::Write,
+        Cam: Camera<W>,
+    {
+        let mut rx = [0u8; 64];
+        loop {
+            let n = match link.read(&mut rx) {
+                Ok(n) => n,
+                Err(e) => return LinkError(e),
+            };
+            if !self.connected && n > 0 {
+                self.connected = true;
+                info!("host connected");
+                if let Err(e) = link.write_all(&CONNECTION_PREAMBLE) {
+                    return LinkError(e);
+                }
+            }
+            let mut k = 0;
+            while let Some(&byte) = rx.get(k).filter(|_| k < n) {
+                k += 1;
+                let Some(result) = self.dec.feed_byte(byte) else {
+                    continue;
+                };
+                let r = match result {
+                    Ok(frame) => self.handle(frame.message, link, camera),
+                    Err(e) => {
+                        self.frames_rejected = self.frames_rejected.saturating_add(1);
+                        warn!("host frame rejected (code {=u8})", e.code());
+                        self.send(
+                            link,
+                            &BoardMessage::Error(ErrorReport {
+                                code: ErrorCode::FRAME,
+                                detail: u32::from(e.code()),
+                            }),
+                        )
+                    }
+                };
+                if let Err(e) = r {
+                    return LinkError(e);
+                }
+            }
+        }
+    }
+
+    fn send<L: embedded_io::Write>(
+        &mut self,
+        link: &mut L,
+        msg: &BoardMessage,
+    ) -> Result<(), L::Error> {
+        match self.enc.encode(msg, &mut self.buf) {
+            Ok(bytes) => link.write_all(bytes),
+            // Every message fits MAX_FRAME_LEN (protocol tests); should one
+            // not, it is dropped rather than sent corrupt.
+            Err(_) => Ok(()),
+        }
+    }
+
+    fn handle<L, Cam>(
+        &mut self,
+        msg: HostMessage,
+        link: &mut L,
+        camera: &mut Cam,
+    ) -> Result<(), L::Error>
+    where
+        L: embedded_io::Read + embedded_io::Write,
+        Cam: Camera<W>,
+    {
+        match msg {
+            HostMessage::Identify => {
+                info!("identify");
+                let hello = self.hello();
+                self.send(link, &BoardMessage::Hello(hello))
+            }
+            HostMessage::Reset => {
+                info!("reset");
+                self.core.set_config(Config::DEFAULT);
+                let hello = self.hello();
+                self.send(link, &BoardMessage::Hello(hello))
+            }
+            HostMessage::Ping { nonce } => self.send(link, &BoardMessage::Pong(Pong { nonce })),
+            HostMessage::Configure(t) => match wire::thresholds_from_wire(&t) {
+                Ok(th) => {
+                    info!("configured");
+                    self.core.set_thresholds(th);
+                    Ok(())
+                }
+                Err(field) => {
+                    warn!("configuration refused: field {=u32}", field);
+                    self.send(
+                        link,
+                        &BoardMessage::Error(ErrorReport {
+                            code: ErrorCode::BAD_CONFIG,
+                            detail: field,
+                        }),
+                    )
+                }
+            },
+            HostMessage::Capture { seq } => self.capture(seq, link, camera),
+        }
+    }
+
+    /// One capture: rows from the camera through the core, mixtures out.
+    fn capture<L, Cam>(&mut self, seq: u16, link: &mut L, camera: &mut Cam) -> Result<(), L::Error>
+    where
+        L: embedded_io::Write,
+        Cam: Camera<W>,
+    {
+        let mut left = [0u8; W];
+        let mut right = [0u8; W];
+        let frame_id = match camera.start_frame() {
+            Ok(id) => id,
+            Err(_) => {
+                return self.send(
+                    link,
+                    &BoardMessage::Error(ErrorReport {
+                        code: ErrorCode::CAMERA,
+                        detail: 0,
+                    }),
+                )
+            }
+        };
+        self.send(
+            link,
+            &BoardMessage::ObservationBegin(ObservationBegin { seq, frame_id }),
+        )?;
+        self.core.begin(frame_id);
+        let mut camera_failed = None;
+        loop {
+            match camera.next_row(&mut left, &mut right) {
+                Ok(Some(_)) => {
+                    // Refusals are counted by the core and reported below.
+                    let _ = self.core.push_rows(&left, &right);
+                }
+                Ok(None) => break,
+                Err(_) => {
+                    camera_failed = Some(self.core.rows());
+                    break;
+                }
+            }
+        }
+        if let Some(row) = camera_failed {
+            warn!("camera failed at row {=u32}", row);
+            self.send(
+                link,
+                &BoardMessage::Error(ErrorReport {
+                    code: ErrorCode::CAMERA,
+                    detail: row,
+                }),
+            )?;
+        }
+        let mut sink = wire::FrameSink {
+            link: &mut *link,
+            enc: &mut self.enc,
+            buf: &mut self.buf,
+            stats: wire::SinkStats::default(),
+            error: None,
+        };
+        let summary = self.core.finish(&mut sink);
+        let stats = sink.stats;
+        if let Some(e) = sink.error.take() {
+            return Err(e);
+        }
+        info!(
+            "capture {=u16}: {=u16} left, {=u16} right segments, {=u16} mixtures sent",
+            seq, summary.segments_left, summary.segments_right, stats.mixtures_sent
+        );
+        let end = ObservationEnd {
+            seq,
+            mixtures_sent: stats.mixtures_sent,
+            counters: wire::counters(&summary, &stats),
+        };
+        self.send(link, &BoardMessage::ObservationEnd(end))
+    }
+}
