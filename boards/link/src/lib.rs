@@ -5,8 +5,8 @@
 //! `Hello`, `Ping` with `Pong`, applies `Configure`, and for `Capture` pulls
 //! one stereo frame from a [`Camera`] row by row through the firmware core
 //! and streams `ObservationBegin`, one `Mixture` per matched left segment,
-//! and `ObservationEnd`. [`wire`] converts the firmware's types to the
-//! protocol's.
+//! and `ObservationEnd`. The conversions to wire types and the frame sink
+//! are the firmware's (`glance_firmware::wire`).
 //!
 //! The loop never panics on link data: bad frames are answered with an
 //! `Error` frame (`ErrorCode::FRAME`) and counted; camera failures end the
@@ -16,13 +16,10 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
-pub mod wire;
-
-use glance_firmware::{Config, StereoCore};
+use glance_firmware::{wire, Config, StereoCore};
 use glance_protocol::{
-    BoardMessage, Capacities, ErrorCode, ErrorReport, FirmwareVersion, FrameDecoder, FrameEncoder,
-    Hello, HostMessage, ObservationBegin, ObservationEnd, Pong, RigParams, CONNECTION_PREAMBLE,
-    MAX_FRAME_LEN, PROTOCOL_VERSION,
+    BoardMessage, ErrorCode, ErrorReport, FirmwareVersion, FrameDecoder, FrameEncoder, Hello,
+    HostMessage, ObservationBegin, Pong, CONNECTION_PREAMBLE, MAX_FRAME_LEN,
 };
 
 macro_rules! info {
@@ -53,15 +50,12 @@ pub trait Camera<const W: usize> {
     ) -> Result<Option<u16>, Self::Error>;
 }
 
-/// What a board says about itself in `Hello`.
+/// What a board says about itself in `Hello` (the rig comes from the
+/// core's configuration).
 #[derive(Clone, Copy, Debug)]
 pub struct BoardInfo {
     /// Board name (at most `MAX_BOARD_NAME` bytes; longer names are cut).
     pub name: &'static str,
-    /// Rows per frame of the camera.
-    pub height: u16,
-    /// Height of the optical centres above the floor, metres.
-    pub mount_height: f32,
 }
 
 /// The firmware version of this crate.
@@ -107,37 +101,7 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
 
     /// The `Hello` of this board with its current configuration.
     pub fn hello(&self) -> Hello {
-        let cfg = self.core.config();
-        let mut name = heapless::String::new();
-        for ch in self.info.name.chars() {
-            if name.push(ch).is_err() {
-                break;
-            }
-        }
-        Hello {
-            protocol_version: PROTOCOL_VERSION,
-            board: name,
-            firmware: FIRMWARE_VERSION,
-            rig: RigParams {
-                f: cfg.rig.f,
-                cx: cfg.rig.cx,
-                cy: cfg.rig.cy,
-                baseline: cfg.rig.baseline,
-                width: W as u16,
-                height: self.info.height,
-                mount_height: self.info.mount_height,
-                sigma_e2: cfg.rig.sigma_e2,
-                d_min: cfg.thresholds.d_min,
-                d_max: cfg.thresholds.d_max,
-            },
-            capacities: Capacities {
-                max_width: W as u16,
-                max_edges_per_row: C as u16,
-                max_chains: C as u16,
-                max_segments: S as u16,
-                max_hypotheses: glance_firmware::MAX_HYPOTHESES as u8,
-            },
-        }
+        self.core.hello(self.info.name, FIRMWARE_VERSION)
     }
 
     /// Serve the host forever (returns only if the link fails). Waits for
@@ -224,23 +188,20 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
                 self.send(link, &BoardMessage::Hello(hello))
             }
             HostMessage::Ping { nonce } => self.send(link, &BoardMessage::Pong(Pong { nonce })),
-            HostMessage::Configure(t) => match wire::thresholds_from_wire(&t) {
-                Ok(th) => {
-                    info!("configured");
-                    self.core.set_thresholds(th);
-                    Ok(())
+            HostMessage::Configure(t) => {
+                let mut cfg = *self.core.config();
+                match cfg.apply(&t) {
+                    Ok(()) => {
+                        info!("configured");
+                        self.core.set_config(cfg);
+                        Ok(())
+                    }
+                    Err(bad) => {
+                        warn!("configuration refused: field {=u32}", bad.field);
+                        self.send(link, &BoardMessage::Error(bad.report()))
+                    }
                 }
-                Err(field) => {
-                    warn!("configuration refused: field {=u32}", field);
-                    self.send(
-                        link,
-                        &BoardMessage::Error(ErrorReport {
-                            code: ErrorCode::BAD_CONFIG,
-                            detail: field,
-                        }),
-                    )
-                }
-            },
+            }
             HostMessage::Capture { seq } => self.capture(seq, link, camera),
         }
     }
@@ -294,27 +255,13 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
                 }),
             )?;
         }
-        let mut sink = wire::FrameSink {
-            link: &mut *link,
-            enc: &mut self.enc,
-            buf: &mut self.buf,
-            stats: wire::SinkStats::default(),
-            error: None,
-        };
+        let mut sink = wire::FrameSink::new(&mut *link, &mut self.enc);
         let summary = self.core.finish(&mut sink);
-        let stats = sink.stats;
-        if let Some(e) = sink.error.take() {
-            return Err(e);
-        }
+        let end = sink.observation_end(seq, &summary);
         info!(
             "capture {=u16}: {=u16} left, {=u16} right segments, {=u16} mixtures sent",
-            seq, summary.segments_left, summary.segments_right, stats.mixtures_sent
+            seq, summary.segments_left, summary.segments_right, end.mixtures_sent
         );
-        let end = ObservationEnd {
-            seq,
-            mixtures_sent: stats.mixtures_sent,
-            counters: wire::counters(&summary, &stats),
-        };
         self.send(link, &BoardMessage::ObservationEnd(end))
     }
 }

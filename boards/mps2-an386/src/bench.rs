@@ -12,9 +12,8 @@
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=..`
 
 use cortex_m_semihosting::hprintln;
-use glance_board_link::wire::{mixture_to_wire, SinkStats};
-use glance_firmware::{Mixture as CoreMixture, MixtureSink, Qvga};
-use glance_protocol::{encode_frame, BoardMessage, MAX_FRAME_LEN};
+use glance_firmware::{wire::FrameSink, Qvga};
+use glance_protocol::FrameEncoder;
 
 use crate::rows::RowSource;
 use crate::timer::Ticks;
@@ -39,36 +38,23 @@ fn calibrate(ticks: &Ticks) -> u32 {
     ticks.now().wrapping_sub(t0)
 }
 
-/// Frames mixtures into a buffer and counts what would be sent.
-struct CountingSink {
-    buf: [u8; MAX_FRAME_LEN],
-    seq: u16,
-    stats: SinkStats,
+/// An `embedded_io::Write` that counts bytes and drops them.
+#[derive(Default)]
+struct CountingWriter {
+    bytes: u32,
 }
 
-impl MixtureSink for CountingSink {
-    type Error = ();
-    fn mixture(&mut self, m: &CoreMixture) -> Result<(), ()> {
-        let (wire, bad) = mixture_to_wire(m);
-        self.stats.hypotheses_unencodable += bad;
-        let Some(wire) = wire else {
-            self.stats.unmatched += 1;
-            return Ok(());
-        };
-        let n = wire.hypotheses.len() as u32;
-        match encode_frame(self.seq, &BoardMessage::Mixture(wire), &mut self.buf) {
-            Ok(bytes) => {
-                self.stats.wire_bytes += bytes.len() as u32;
-                self.stats.mixtures_sent += 1;
-                self.stats.hypotheses_sent += n;
-                self.seq = self.seq.wrapping_add(1);
-                Ok(())
-            }
-            Err(_) => {
-                self.stats.mixtures_unsent += 1;
-                Err(())
-            }
-        }
+impl embedded_io::ErrorType for CountingWriter {
+    type Error = core::convert::Infallible;
+}
+
+impl embedded_io::Write for CountingWriter {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
+        self.bytes = self.bytes.saturating_add(buf.len() as u32);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> Result<(), Self::Error> {
+        Ok(())
     }
 }
 
@@ -79,11 +65,9 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let mut right = [0u8; WIDTH];
     let (mut rows_ticks, mut finish_ticks) = (0u64, 0u64);
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
-    let mut sink = CountingSink {
-        buf: [0; MAX_FRAME_LEN],
-        seq: 0,
-        stats: SinkStats::default(),
-    };
+    let mut writer = CountingWriter::default();
+    let mut enc = FrameEncoder::new();
+    let (mut mixtures, mut hypotheses, mut unmatched) = (0u32, 0u32, 0u32);
     let frames = rows.frames();
     for _ in 0..frames {
         let k = match rows.start_frame() {
@@ -112,9 +96,15 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
                 return false;
             }
         }
+        let mut sink = FrameSink::new(&mut writer, &mut enc);
         let t0 = ticks.now();
         let summary = core.finish(&mut sink);
         finish_ticks += u64::from(ticks.now().wrapping_sub(t0));
+        mixtures += u32::from(sink.sent);
+        // Hypotheses on the wire: those of the sent mixtures (a mixture
+        // without hypotheses is not sent; unencodable ones are dropped).
+        hypotheses += summary.hypotheses.saturating_sub(sink.unencodable);
+        unmatched += summary.counters.unmatched;
         seg_l += u32::from(summary.segments_left);
         seg_r += u32::from(summary.segments_right);
         overflows += summary.counters.overflows();
@@ -126,7 +116,6 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
             summary.mixtures
         );
     }
-    let s = sink.stats;
     hprintln!(
         "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={}",
         frames,
@@ -138,10 +127,10 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
         finish_ticks,
         seg_l,
         seg_r,
-        s.mixtures_sent,
-        s.hypotheses_sent,
-        s.wire_bytes,
-        s.unmatched,
+        mixtures,
+        hypotheses,
+        writer.bytes,
+        unmatched,
         overflows,
         crate::stack::used()
     );

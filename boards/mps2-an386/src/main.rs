@@ -110,8 +110,6 @@ fn main() -> ! {
         core,
         glance_board_link::BoardInfo {
             name: "qemu-mps2-an386",
-            height: HEIGHT,
-            mount_height: 0.5,
         },
     );
     defmt::info!("waiting for the host on UART0");
@@ -132,6 +130,16 @@ pub fn exit(ok: bool) -> ! {
         cortex_m::asm::wfi();
     }
 }
+
+extern "C" {
+    fn DefaultHandler();
+}
+
+/// The 32 external interrupt vectors of mps2-an386, all to `DefaultHandler`
+/// (no interrupt is ever taken: UART0's receive line only wakes `WFI`).
+#[used]
+#[link_section = ".vector_table.interrupts"]
+static __INTERRUPTS: [unsafe extern "C" fn(); 32] = [DefaultHandler; 32];
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo) -> ! {

@@ -61,6 +61,7 @@ pub struct Dcmi {
     dcmi: pac::DCMI,
     dma: pac::DMA2,
     next_row: u16,
+    frames: u32,
     lines_lost: u32,
     /// Polls of the flag register before `next_row` gives up.
     timeout_polls: u32,
@@ -93,6 +94,7 @@ impl Dcmi {
             dcmi,
             dma,
             next_row: 0,
+            frames: 0,
             lines_lost: 0,
             timeout_polls,
         }
@@ -114,8 +116,8 @@ impl Dcmi {
     }
 
     /// Arm the DMA (double buffer, one line per buffer) and DCMI for one
-    /// frame.
-    pub fn start_frame(&mut self) {
+    /// frame; returns the frame's number (frames started since power-up).
+    pub fn start_frame(&mut self) -> u32 {
         let st = self.dma.st(STREAM);
         st.cr().modify(|_, w| w.en().disabled());
         while st.cr().read().en().is_enabled() {}
@@ -160,6 +162,8 @@ impl Dcmi {
             .cr()
             .modify(|r, w| unsafe { w.bits(r.bits() | DCMI_CR_CAPTURE) });
         self.next_row = 0;
+        self.frames = self.frames.wrapping_add(1);
+        self.frames
     }
 
     /// Wait for the next line of the frame and copy it out; `None` after

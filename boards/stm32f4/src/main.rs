@@ -63,9 +63,41 @@ fn main() -> ! {
         "glance stm32f4 (NUCLEO-F446RE): protocol v{=u16}",
         glance_protocol::PROTOCOL_VERSION
     );
-    let _ = (&mut link, &mut camera);
+    // SAFETY: the only reference ever taken to CORE; `main` never returns.
+    let core = unsafe { &mut *core::ptr::addr_of_mut!(CORE) };
+    let mut board = glance_board_link::Board::new(
+        core,
+        glance_board_link::BoardInfo {
+            name: "nucleo-f446re",
+        },
+    );
     loop {
-        cortex_m::asm::wfi();
+        let glance_board_link::LinkError(e) = board.serve(&mut link, &mut camera);
+        // A USART reception error (framing, noise, overrun): keep serving;
+        // the frame decoder resynchronises at the next delimiter.
+        defmt::warn!(
+            "link: {}; camera lines lost so far: {=u32}",
+            e,
+            camera.lines_lost()
+        );
+    }
+}
+
+/// The firmware core: in a `static`, never on the stack.
+static mut CORE: glance_firmware::Qvga =
+    glance_firmware::Qvga::new(glance_firmware::Config::DEFAULT);
+
+impl glance_board_link::Camera<{ dcmi::W }> for dcmi::Dcmi {
+    type Error = dcmi::CameraError;
+    fn start_frame(&mut self) -> Result<u32, dcmi::CameraError> {
+        Ok(dcmi::Dcmi::start_frame(self))
+    }
+    fn next_row(
+        &mut self,
+        left: &mut [u8; dcmi::W],
+        right: &mut [u8; dcmi::W],
+    ) -> Result<Option<u16>, dcmi::CameraError> {
+        dcmi::Dcmi::next_row(self, left, right)
     }
 }
 
