@@ -1,1 +1,3 @@
 //! Shared helpers for the end-to-end tests in `tests/tests/`.
+
+pub mod qemu;

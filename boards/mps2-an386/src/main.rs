@@ -62,6 +62,9 @@ impl glance_board_link::Camera<WIDTH> for FileCamera {
 
 #[entry]
 fn main() -> ! {
+    // No interrupt is ever taken on this board: PRIMASK stays set, and
+    // UART0's receive interrupt only wakes `WFI` (see `uart.rs`).
+    cortex_m::interrupt::disable();
     stack::paint();
     log::init();
     let cmdline = semihost::Cmdline::get();

@@ -15,9 +15,10 @@
 //!
 //! [`Uart`] implements `embedded_io::{Read, Write, ReadReady, WriteReady}`.
 //! `read` blocks until at least one byte has arrived; while waiting the core
-//! sleeps in `WFI` (the RX interrupt is enabled in the UART and the NVIC but
-//! taken with interrupts masked, so it only wakes the core), which keeps an
-//! idle QEMU from spinning a host CPU.
+//! sleeps in `WFI`: the RX interrupt is enabled in the UART and the NVIC,
+//! but the board keeps PRIMASK set (interrupts masked) for its whole life,
+//! so a pending interrupt only wakes the core and is cleared here, never
+//! taken. That keeps an idle QEMU from spinning a host CPU.
 
 use core::ptr::{read_volatile, write_volatile};
 

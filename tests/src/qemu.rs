@@ -1,0 +1,423 @@
+//! Talking to the firmware on QEMU's mps2-an386 board from a test.
+//!
+//! * [`board_elf`]: the board ELF that `cargo xtask test` builds before the
+//!   tests (`boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386`).
+//! * [`stereo_pair_320x240`]: a real stereo pair from the stereo data folder
+//!   as 8-bit grey, area-resampled to the board's 320×240 (the same
+//!   conversion `cargo xtask bench firmware` uses).
+//! * [`write_rows_file`]: the board's row file (format documented in
+//!   `boards/mps2-an386/src/rows.rs`: 16-byte header `GLROWS\0\x01`, u16
+//!   width, u16 height, u32 frames, then per row `[left W | right W]`).
+//! * [`QemuBoard`]: QEMU started with UART0 on a pty (`serialport` opens it
+//!   raw), UART1's defmt stream in a file, and the row file on the board's
+//!   semihosting command line; killed on drop.
+//! * [`decode_defmt`]: the defmt log, decoded with the ELF's table.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use glance_protocol::{
+    encode_frame_vec, BoardMessage, FrameDecoder, HostMessage, CONNECTION_PREAMBLE,
+};
+
+/// Board image size.
+pub const W: usize = 320;
+/// Board image height.
+pub const H: usize = 240;
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    here.parent().map(Path::to_path_buf).unwrap_or(here)
+}
+
+/// The mps2-an386 ELF, if it has been built.
+pub fn board_elf() -> Option<PathBuf> {
+    let p = repo_root().join("boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386");
+    p.is_file().then_some(p)
+}
+
+/// Whether `qemu-system-arm` can be started.
+pub fn have_qemu() -> bool {
+    Command::new("qemu-system-arm")
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+/// Record a skipped test in `GLANCE_SKIP_LOG` (and on stderr).
+pub fn skip(test: &str, reason: &str) {
+    eprintln!("{test}: skipped: {reason}");
+    if let Some(log) = std::env::var_os("GLANCE_SKIP_LOG") {
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)
+        {
+            let _ = writeln!(f, "{test}: {reason}");
+        }
+    }
+}
+
+/// The stereo data folder (`GLANCE_STEREO_DATA`, else `../shared/data/stereo`).
+pub fn stereo_dir() -> PathBuf {
+    std::env::var_os("GLANCE_STEREO_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join("../shared/data/stereo"))
+}
+
+/// An 8-bit grey image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Grey {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, rows.
+    pub height: usize,
+    /// Row-major pixels.
+    pub pixels: Vec<u8>,
+}
+
+impl Grey {
+    /// Row `v`.
+    pub fn row(&self, v: usize) -> &[u8] {
+        &self.pixels[v * self.width..(v + 1) * self.width]
+    }
+}
+
+/// Decode a PNG to 8-bit grey (BT.601 luma for colour).
+pub fn grey_png(path: &Path) -> Result<Grey, String> {
+    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut dec = png::Decoder::new(BufReader::new(file));
+    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
+    let mut reader = dec
+        .read_info()
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let (w, h) = (info.width as usize, info.height as usize);
+    let ch = match info.color_type {
+        png::ColorType::Grayscale => 1,
+        png::ColorType::GrayscaleAlpha => 2,
+        png::ColorType::Rgb => 3,
+        png::ColorType::Rgba => 4,
+        png::ColorType::Indexed => return Err("palette not expanded".into()),
+    };
+    let data = buf.get(..w * h * ch).ok_or("short PNG frame")?;
+    let pixels = data
+        .chunks_exact(ch)
+        .map(|p| {
+            if ch < 3 {
+                p[0]
+            } else {
+                let y = 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
+                y.round().clamp(0.0, 255.0) as u8
+            }
+        })
+        .collect();
+    Ok(Grey {
+        width: w,
+        height: h,
+        pixels,
+    })
+}
+
+fn area_weights(n_in: usize, n_out: usize) -> Vec<(usize, Vec<f64>)> {
+    let scale = n_in as f64 / n_out as f64;
+    (0..n_out)
+        .map(|o| {
+            let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
+            let first = a.floor() as usize;
+            let last = (b.ceil() as usize).min(n_in);
+            let w = (first..last)
+                .map(|i| (((i + 1) as f64).min(b) - (i as f64).max(a)).max(0.0) / scale)
+                .collect();
+            (first, w)
+        })
+        .collect()
+}
+
+/// Area-average `img` to `w × h` (same as `xtask/src/qemu.rs`).
+pub fn resample(img: &Grey, w: usize, h: usize) -> Grey {
+    let wx = area_weights(img.width, w);
+    let wy = area_weights(img.height, h);
+    let mut tmp = vec![0f64; w * img.height];
+    for y in 0..img.height {
+        let row = img.row(y);
+        for (x, (first, ws)) in wx.iter().enumerate() {
+            tmp[y * w + x] = ws
+                .iter()
+                .enumerate()
+                .map(|(k, c)| c * f64::from(row[first + k]))
+                .sum();
+        }
+    }
+    let mut pixels = vec![0u8; w * h];
+    for (y, (first, ws)) in wy.iter().enumerate() {
+        for x in 0..w {
+            let v: f64 = ws
+                .iter()
+                .enumerate()
+                .map(|(k, c)| c * tmp[(first + k) * w + x])
+                .sum();
+            pixels[y * w + x] = v.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    Grey {
+        width: w,
+        height: h,
+        pixels,
+    }
+}
+
+/// The pair `scene` (`left.png`, `right.png`) as 320×240 grey, or why not.
+pub fn stereo_pair_320x240(scene: &str) -> Result<(Grey, Grey), String> {
+    let dir = stereo_dir().join(scene);
+    let l = grey_png(&dir.join("left.png"))?;
+    let r = grey_png(&dir.join("right.png"))?;
+    Ok((resample(&l, W, H), resample(&r, W, H)))
+}
+
+/// Write a row file holding one stereo frame.
+pub fn write_rows_file(path: &Path, left: &Grey, right: &Grey) -> std::io::Result<()> {
+    let mut out = Vec::with_capacity(16 + 2 * left.pixels.len());
+    out.extend_from_slice(b"GLROWS\0\x01");
+    out.extend_from_slice(&(left.width as u16).to_le_bytes());
+    out.extend_from_slice(&(left.height as u16).to_le_bytes());
+    out.extend_from_slice(&1u32.to_le_bytes());
+    for v in 0..left.height {
+        out.extend_from_slice(left.row(v));
+        out.extend_from_slice(right.row(v));
+    }
+    std::fs::write(path, out)
+}
+
+/// A running QEMU board with its link open.
+pub struct QemuBoard {
+    child: Child,
+    port: Box<dyn serialport::SerialPort>,
+    decoder: FrameDecoder<BoardMessage>,
+    seq: u16,
+    /// UART1's defmt stream file.
+    pub defmt_log: PathBuf,
+    /// The pty QEMU named.
+    pub pty: String,
+}
+
+impl QemuBoard {
+    /// Start the board on `elf` with the semihosting words `words`
+    /// (e.g. `rows=/path`), UART1's log into `defmt_log`.
+    pub fn start(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
+        let mut semi = String::from("enable=on,target=native,arg=glance");
+        for w in words {
+            semi.push_str(",arg=");
+            semi.push_str(&w.replace(',', ",,"));
+        }
+        let mut child = Command::new("qemu-system-arm")
+            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+            .args(["-display", "none", "-monitor", "none"])
+            .args(["-serial", "pty"])
+            .arg("-serial")
+            .arg(format!("file:{}", defmt_log.display()))
+            .args(["-semihosting-config", &semi])
+            .arg("-kernel")
+            .arg(elf)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
+        let stdout = child.stdout.take().ok_or("no QEMU stdout")?;
+        let mut stdout = BufReader::new(stdout);
+        let mut pty = None;
+        let mut line = String::new();
+        while pty.is_none() {
+            line.clear();
+            if stdout.read_line(&mut line).map_err(|e| e.to_string())? == 0 {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err("QEMU ended before naming its pty".into());
+            }
+            pty = line
+                .trim()
+                .strip_prefix("char device redirected to ")
+                .and_then(|r| r.split_whitespace().next())
+                .map(str::to_owned);
+        }
+        // Keep draining QEMU's stdout (semihosting output) so it never blocks.
+        std::thread::spawn(move || {
+            let mut sink = Vec::new();
+            let _ = stdout.read_to_end(&mut sink);
+            if !sink.is_empty() {
+                eprint!("{}", String::from_utf8_lossy(&sink));
+            }
+        });
+        let pty = pty.unwrap_or_default();
+        let port = match serialport::new(&pty, 115_200)
+            .timeout(Duration::from_millis(50))
+            .open()
+        {
+            Ok(p) => p,
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(format!("cannot open {pty}: {e}"));
+            }
+        };
+        Ok(QemuBoard {
+            child,
+            port,
+            decoder: FrameDecoder::new(),
+            seq: 0,
+            defmt_log: defmt_log.to_path_buf(),
+            pty,
+        })
+    }
+
+    /// Write raw bytes to the link.
+    pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), String> {
+        self.port.write_all(bytes).map_err(|e| e.to_string())?;
+        self.port.flush().map_err(|e| e.to_string())
+    }
+
+    /// Send the connection preamble.
+    pub fn connect(&mut self) -> Result<(), String> {
+        self.send_raw(&CONNECTION_PREAMBLE)
+    }
+
+    /// Send one host message.
+    pub fn send(&mut self, msg: &HostMessage) -> Result<(), String> {
+        let bytes = encode_frame_vec(self.seq, msg).map_err(|e| format!("{e:?}"))?;
+        self.seq = self.seq.wrapping_add(1);
+        self.send_raw(&bytes)
+    }
+
+    /// Receive board messages until `stop` says so or `limit` passes.
+    /// Frame errors fail the call (the board must send clean frames).
+    pub fn receive_until(
+        &mut self,
+        limit: Duration,
+        mut stop: impl FnMut(&BoardMessage) -> bool,
+    ) -> Result<Vec<BoardMessage>, String> {
+        let start = Instant::now();
+        let mut out = Vec::new();
+        let mut buf = [0u8; 512];
+        while start.elapsed() < limit {
+            let n = match self.port.read(&mut buf) {
+                Ok(n) => n,
+                Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
+                Err(e) => return Err(format!("reading the pty: {e}")),
+            };
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Err(format!("QEMU ended with {status}"));
+            }
+            let mut failed = None;
+            let mut done = false;
+            for r in self.decoder.feed(&buf[..n]) {
+                match r {
+                    Ok(frame) => {
+                        done |= stop(&frame.message);
+                        out.push(frame.message);
+                    }
+                    Err(e) => failed = Some(format!("bad frame from the board: {e:?}")),
+                }
+            }
+            if let Some(e) = failed {
+                return Err(e);
+            }
+            if done {
+                return Ok(out);
+            }
+        }
+        Err(format!(
+            "no reply within {limit:?}; received so far: {out:?}"
+        ))
+    }
+
+    /// Stop QEMU and return its exit status, if it had ended.
+    pub fn stop(mut self) -> Option<std::process::ExitStatus> {
+        let ended = self.child.try_wait().ok().flatten();
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        ended
+    }
+}
+
+impl Drop for QemuBoard {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Decode a defmt stream with `elf`'s table: one `LEVEL message` string
+/// per log frame.
+pub fn decode_defmt(elf: &Path, stream: &[u8]) -> Result<Vec<String>, String> {
+    let bytes = std::fs::read(elf).map_err(|e| e.to_string())?;
+    let table = defmt_decoder::Table::parse(&bytes)
+        .map_err(|e| e.to_string())?
+        .ok_or("no defmt table in the ELF")?;
+    let mut dec = table.new_stream_decoder();
+    dec.received(stream);
+    let mut out = Vec::new();
+    loop {
+        match dec.decode() {
+            Ok(f) => out.push(format!(
+                "{} {}",
+                f.level()
+                    .map(|l| l.as_str().to_uppercase())
+                    .unwrap_or_default(),
+                f.display_message()
+            )),
+            Err(defmt_decoder::DecodeError::UnexpectedEof) => return Ok(out),
+            Err(defmt_decoder::DecodeError::Malformed) => {
+                return Err("malformed defmt stream".into())
+            }
+        }
+    }
+}
+
+/// Run QEMU to completion on `elf` with `words` (no link) and return its
+/// exit status and stdout, within `limit`.
+pub fn run_to_exit(
+    elf: &Path,
+    words: &[String],
+    limit: Duration,
+) -> Result<(std::process::ExitStatus, String), String> {
+    let mut semi = String::from("enable=on,target=native,arg=glance");
+    for w in words {
+        semi.push_str(",arg=");
+        semi.push_str(w);
+    }
+    let mut child = Command::new("qemu-system-arm")
+        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+        .args(["-display", "none", "-monitor", "none"])
+        .args(["-serial", "null", "-serial", "null"])
+        .args(["-semihosting-config", &semi])
+        .arg("-kernel")
+        .arg(elf)
+        .stdout(Stdio::piped())
+        .spawn()
+        .map_err(|e| e.to_string())?;
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
+            let mut out = String::new();
+            if let Some(mut s) = child.stdout.take() {
+                let _ = s.read_to_string(&mut out);
+            }
+            return Ok((status, out));
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err("QEMU did not exit in time".into());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

@@ -1,0 +1,240 @@
+//! The firmware on QEMU's mps2-an386 board, end to end over its UART.
+//!
+//! Needs the board ELF (built by `cargo xtask test` before the tests),
+//! `qemu-system-arm` and the stereo data; without them each test records
+//! itself as skipped in `GLANCE_SKIP_LOG` and returns.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use glance_firmware::{wire::FrameSink, Config, Qvga};
+use glance_protocol::{
+    BoardMessage, ErrorCode, FrameDecoder, FrameEncoder, HostMessage, Mixture, ObservationEnd,
+};
+use glance_tests::qemu::{self, QemuBoard};
+
+/// The pair every test feeds the board (384×288, exactly 1.2× the board's
+/// 320×240 in both axes).
+const SCENE: &str = "tsukuba";
+/// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a
+/// loaded 2-core machine).
+const FIRST_REPLY: Duration = Duration::from_secs(10);
+/// Time for a whole capture's stream.
+const CAPTURE: Duration = Duration::from_secs(30);
+
+struct Setup {
+    elf: PathBuf,
+    dir: PathBuf,
+}
+
+fn setup(test: &str) -> Option<Setup> {
+    let Some(elf) = qemu::board_elf() else {
+        qemu::skip(test, "board ELF not built (run `cargo xtask test`)");
+        return None;
+    };
+    if !qemu::have_qemu() {
+        qemu::skip(test, "qemu-system-arm not installed");
+        return None;
+    }
+    let dir = std::env::temp_dir().join(format!("glance-qemu-{test}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).ok()?;
+    Some(Setup { elf, dir })
+}
+
+/// An `embedded_io::Write` into a `Vec` (the host-native run's "UART").
+struct VecWriter(Vec<u8>);
+
+impl embedded_io::ErrorType for VecWriter {
+    type Error = core::convert::Infallible;
+}
+
+impl embedded_io::Write for VecWriter {
+    fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
+        self.0.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> Result<(), Self::Error> {
+        Ok(())
+    }
+}
+
+/// The host-native run of the same core on the same rows: its mixtures and
+/// `ObservationEnd`, decoded from the frames its `FrameSink` wrote.
+fn host_native(
+    left: &qemu::Grey,
+    right: &qemu::Grey,
+    seq: u16,
+    frame_id: u32,
+) -> (Vec<Mixture>, ObservationEnd) {
+    let mut core = Box::new(Qvga::new(Config::DEFAULT));
+    core.begin(frame_id);
+    for v in 0..left.height {
+        core.push_rows(left.row(v), right.row(v))
+            .expect("rows of the board width");
+    }
+    let mut out = VecWriter(Vec::new());
+    let mut enc = FrameEncoder::new();
+    let mut sink = FrameSink::new(&mut out, &mut enc);
+    let summary = core.finish(&mut sink);
+    let end = sink.observation_end(seq, &summary);
+    let mut dec = FrameDecoder::<BoardMessage>::new();
+    let mixtures = dec
+        .feed(&out.0)
+        .map(|f| match f.expect("host-native frames decode").message {
+            BoardMessage::Mixture(m) => m,
+            other => panic!("unexpected host-native message {other:?}"),
+        })
+        .collect();
+    (mixtures, end)
+}
+
+#[test]
+fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
+    let test = "qemu_board_streams_the_host_native_mixtures_of_a_real_pair";
+    let Some(s) = setup(test) else { return };
+    let (left, right) = match qemu::stereo_pair_320x240(SCENE) {
+        Ok(p) => p,
+        Err(e) => return qemu::skip(test, &format!("stereo data: {e}")),
+    };
+    let rows = s.dir.join("pair.rows");
+    qemu::write_rows_file(&rows, &left, &right).expect("write the row file");
+    let log = s.dir.join("defmt.bin");
+    let mut board = QemuBoard::start(&s.elf, &[format!("rows={}", rows.display())], &log)
+        .expect("QEMU starts and names its pty");
+
+    // Handshake.
+    board.connect().expect("preamble");
+    board.send(&HostMessage::Identify).expect("identify");
+    let got = board
+        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Hello(_)))
+        .expect("Hello");
+    let Some(BoardMessage::Hello(hello)) = got.last() else {
+        panic!("no Hello in {got:?}");
+    };
+    assert_eq!(hello.protocol_version, glance_protocol::PROTOCOL_VERSION);
+    assert_eq!(hello.board.as_str(), "qemu-mps2-an386");
+    assert_eq!((hello.rig.width, hello.rig.height), (320, 240));
+    assert_eq!(hello.rig, Config::DEFAULT.rig_params(320));
+
+    // Capture.
+    let seq = 7;
+    board.send(&HostMessage::Capture { seq }).expect("capture");
+    let stream = board
+        .receive_until(CAPTURE, |m| matches!(m, BoardMessage::ObservationEnd(_)))
+        .expect("a whole observation");
+    let begin = stream
+        .iter()
+        .find_map(|m| match m {
+            BoardMessage::ObservationBegin(b) => Some(*b),
+            _ => None,
+        })
+        .expect("ObservationBegin");
+    assert_eq!(begin.seq, seq);
+    let board_mixtures: Vec<Mixture> = stream
+        .iter()
+        .filter_map(|m| match m {
+            BoardMessage::Mixture(x) => Some(x.clone()),
+            _ => None,
+        })
+        .collect();
+    let Some(BoardMessage::ObservationEnd(board_end)) = stream.last() else {
+        panic!("stream does not end with ObservationEnd");
+    };
+    assert!(
+        !stream.iter().any(|m| matches!(m, BoardMessage::Error(_))),
+        "the board reported an error: {stream:?}"
+    );
+
+    let (native, native_end) = host_native(&left, &right, seq, begin.frame_id);
+    assert!(
+        native.len() >= 10,
+        "a real pair should give many matched segments, got {}",
+        native.len()
+    );
+    assert_eq!(board_mixtures.len(), native.len(), "mixture count");
+    for (k, (b, n)) in board_mixtures.iter().zip(&native).enumerate() {
+        assert_eq!(b, n, "mixture {k} differs between the board and the host");
+    }
+    assert_eq!(*board_end, native_end, "ObservationEnd differs");
+    assert_eq!(usize::from(board_end.mixtures_sent), board_mixtures.len());
+    assert_eq!(board_end.counters.rows, 240);
+
+    // The defmt log on UART1 decodes with the ELF and tells the story.
+    let lines = qemu::decode_defmt(&s.elf, &std::fs::read(&log).unwrap_or_default())
+        .expect("defmt stream decodes");
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("INFO") && l.contains("capture 7")),
+        "defmt log lacks the capture line: {lines:?}"
+    );
+    drop(board);
+    let _ = std::fs::remove_dir_all(&s.dir);
+}
+
+#[test]
+fn qemu_board_survives_garbage_bad_config_and_answers_ping() {
+    let test = "qemu_board_survives_garbage_bad_config_and_answers_ping";
+    let Some(s) = setup(test) else { return };
+    let log = s.dir.join("defmt.bin");
+    // No row file: captures must fail cleanly, not hang.
+    let mut board = QemuBoard::start(&s.elf, &[], &log).expect("QEMU starts");
+    board.connect().expect("preamble");
+    // Garbage, then a frame with a broken CRC.
+    board
+        .send_raw(&[0x13, 0x37, 0xff, 0x00, 0x05, 0x83, 0x01, 0x01, 0x99, 0x00])
+        .expect("garbage");
+    let got = board
+        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Error(_)))
+        .expect("an Error for the bad frames");
+    assert!(got
+        .iter()
+        .any(|m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::FRAME)));
+    // A bad configuration (K = 0) is refused with its field index.
+    let mut t = Config::DEFAULT.thresholds.to_wire();
+    t.k = 0;
+    board.send(&HostMessage::Configure(t)).expect("configure");
+    let got = board
+        .receive_until(
+            FIRST_REPLY,
+            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
+        )
+        .expect("BAD_CONFIG");
+    let Some(BoardMessage::Error(e)) = got.last() else {
+        panic!("{got:?}")
+    };
+    assert_eq!(e.detail, 11, "K is field 11 of Thresholds");
+    // A capture without a camera reports a camera error.
+    board
+        .send(&HostMessage::Capture { seq: 1 })
+        .expect("capture");
+    board
+        .receive_until(
+            FIRST_REPLY,
+            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::CAMERA),
+        )
+        .expect("CAMERA error");
+    // And the board still answers.
+    board
+        .send(&HostMessage::Ping { nonce: 0xC0FFEE })
+        .expect("ping");
+    let got = board
+        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Pong(_)))
+        .expect("Pong");
+    assert!(matches!(got.last(), Some(BoardMessage::Pong(p)) if p.nonce == 0xC0FFEE));
+    drop(board);
+    let _ = std::fs::remove_dir_all(&s.dir);
+}
+
+#[test]
+fn qemu_board_panic_and_hard_fault_end_qemu_with_failure() {
+    let test = "qemu_board_panic_and_hard_fault_end_qemu_with_failure";
+    let Some(s) = setup(test) else { return };
+    for (word, says) in [("panic", "glance: panic"), ("fault", "glance: HardFault")] {
+        let (status, out) = qemu::run_to_exit(&s.elf, &[word.to_string()], Duration::from_secs(30))
+            .expect("QEMU runs to its exit");
+        assert!(!status.success(), "{word}: QEMU exited with {status}");
+        assert!(out.contains(says), "{word}: output lacks `{says}`: {out}");
+    }
+    let _ = std::fs::remove_dir_all(&s.dir);
+}
