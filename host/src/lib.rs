@@ -9,7 +9,7 @@
 //! | module | owns |
 //! |---|---|
 //! | [`geometry`], [`gauss`], [`rig`] | frames, poses, Gaussians and mixtures, the stereo quantization model |
-//! | `fusion`, `visibility`, `disambiguation` | the world map of features and its Bayesian update (SPEC §4–§5) |
+//! | [`fusion`], [`visibility`], [`disambiguation`] | the world map of features and its Bayesian update (SPEC §4); what a viewpoint sees (field of view, disparity range, occlusion by [`visibility::Obstacle`]s); viewpoints that resolve a false match and the search area (SPEC §5) |
 //! | `width`, `planner`, `scene` | eq. 5, the AND/OR tree and branch and bound (SPEC §6) |
 //! | `sim`, `emulator` | the simulated world, cameras and board |
 //! | `link`, `daemon`, `demo` | the serial link, the planning daemon, the demo loop |
@@ -19,8 +19,11 @@
 #![deny(unsafe_code)]
 
 pub mod cli;
+pub mod disambiguation;
 pub mod figures;
+pub mod fusion;
 pub mod gauss;
 pub mod geometry;
 pub mod rig;
+pub mod visibility;
 pub mod width;

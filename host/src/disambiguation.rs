@@ -1,0 +1,371 @@
+//! Viewpoints that resolve a matching ambiguity (SPEC §5, paper §3.4).
+//!
+//! A feature seen from a first viewpoint has a true position `T` and a false
+//! one `F` (unknown which is which, so every hypothesis is taken as `T` in
+//! turn). Seen again from a viewpoint with optical centres `L2, R2`, a false
+//! match — if one occurs again — pairs `T`'s left segment with a wrong right
+//! segment (it lies on the ray `L2→T`) or `T`'s right segment with a wrong
+//! left one (on `R2→T`), in front of `T` or behind it: the four cases
+//! [`Case`] `F'_1..F'_4`.
+//!
+//! For each case this module slides `F'` along its half-line **in disparity**:
+//! on the ray `L2→T` the left column `u_l(T)` is fixed and the false right
+//! column is `u_l − d`; on `R2→T` the right column `u_r(T)` is fixed and the
+//! false left column is `u_r + d`. `d` ranges over the matcher's disparity
+//! range `[d_min, d_max]` with the false column inside its image; the front
+//! half-line is `d > d_T`, the one behind `d < d_T`. At every position the
+//! covariance of `F'` follows from the quantization model at that viewpoint
+//! ([`Rig::covariance`], edge variance `σ_e² / n` with `n` the rows `T`'s
+//! segment covers there, [`Rig::expected_rows`]); the squared Mahalanobis
+//! distance (eq. 4) to `F` is minimised over `d` (a grid of
+//! [`DisambiguationModel::disparity_step`], refined by golden section).
+//!
+//! The viewpoint **resolves** the pair when the minimum over the four cases
+//! exceeds the χ²(2) threshold and both hypotheses are visible
+//! ([`crate::visibility`]). The **search area** is the set of viewpoints of a
+//! lattice that resolve every ordered pair of a feature's hypotheses.
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use crate::gauss::{Feature, Gaussian2, CHI2_2_99};
+use crate::geometry::Pose;
+use crate::rig::Rig;
+use crate::visibility::{is_visible, Obstacle};
+
+/// The four half-lines on which a false match of the second observation can
+/// lie (paper Fig. 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Case {
+    /// `F'_1`: on the ray from the left centre `L2` through `T`, in front of
+    /// `T` (larger disparity).
+    LeftFront,
+    /// `F'_2`: on the ray `L2→T`, behind `T` (smaller disparity).
+    LeftBehind,
+    /// `F'_3`: on the ray from the right centre `R2` through `T`, in front.
+    RightFront,
+    /// `F'_4`: on the ray `R2→T`, behind `T`.
+    RightBehind,
+}
+
+impl Case {
+    /// The four cases in the order `F'_1..F'_4`.
+    pub const ALL: [Case; 4] = [
+        Case::LeftFront,
+        Case::LeftBehind,
+        Case::RightFront,
+        Case::RightBehind,
+    ];
+}
+
+/// The closest a false match of one [`Case`] can come to `F`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CaseMinimum {
+    /// Which half-line.
+    pub case: Case,
+    /// Minimum squared Mahalanobis distance (eq. 4) between `F'` and `F`;
+    /// `+∞` when the half-line holds no position inside the disparity range
+    /// and the image.
+    pub distance2: f64,
+    /// The false position `F'` (world frame) at the minimum, with its
+    /// predicted covariance; `None` when the half-line is empty.
+    pub position: Option<Gaussian2>,
+}
+
+/// The rig and the knobs of the check.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DisambiguationModel {
+    /// The stereo rig (intrinsics, baseline, disparity range, `σ_e²`).
+    pub rig: Rig,
+    /// Height of the segment's bottom above the floor (m), for its row count.
+    pub z_bottom: f64,
+    /// Height of the segment's top above the floor (m).
+    pub z_top: f64,
+    /// Threshold on the squared Mahalanobis distance (χ²(2) quantile).
+    pub threshold: f64,
+    /// Grid step in disparity (px) before the golden-section refinement.
+    pub disparity_step: f64,
+}
+
+impl Default for DisambiguationModel {
+    fn default() -> Self {
+        Self::new(Rig::default())
+    }
+}
+
+impl DisambiguationModel {
+    /// The check for `rig`, segments from the floor to 1.5 m, the 0.99
+    /// χ²(2) threshold and a 0.25 px disparity grid.
+    pub fn new(rig: Rig) -> Self {
+        Self {
+            rig,
+            z_bottom: 0.0,
+            z_top: 1.5,
+            threshold: CHI2_2_99,
+            disparity_step: 0.25,
+        }
+    }
+
+    /// The minimum distance of each case `F'_1..F'_4` for true position `t`
+    /// (world, m) and false hypothesis `f` (world Gaussian) seen from
+    /// `viewpoint`. `None` when `t` is behind the rig or covers no image rows.
+    pub fn case_minima(
+        &self,
+        viewpoint: &Pose,
+        t: &Vector2<f64>,
+        f: &Gaussian2,
+    ) -> Option<[CaseMinimum; 4]> {
+        let rig = &self.rig;
+        let tc = viewpoint.world_to_camera(t);
+        let (ul, ur) = rig.project(&tc)?;
+        let rows = rig.expected_rows(tc.y, self.z_bottom, self.z_top);
+        if rows < 1.0 {
+            return None;
+        }
+        let var = rig.sigma_e2 / rows;
+        let dt = ul - ur;
+        let last = rig.width as f64 - 1.0;
+        let dist = |left_ray: bool, d: f64| match self
+            .false_match_cols(viewpoint, ul, ur, var, left_ray, d)
+        {
+            Some(g) => g.mahalanobis2(f),
+            None => f64::INFINITY,
+        };
+        let mut out = [CaseMinimum {
+            case: Case::LeftFront,
+            distance2: f64::INFINITY,
+            position: None,
+        }; 4];
+        for (k, case) in Case::ALL.into_iter().enumerate() {
+            let left_ray = matches!(case, Case::LeftFront | Case::LeftBehind);
+            let front = matches!(case, Case::LeftFront | Case::RightFront);
+            // The false column must stay in its image: u_l − d ≥ 0 on the
+            // left ray, u_r + d ≤ width − 1 on the right ray.
+            let d_image = if left_ray { ul } else { last - ur };
+            let (lo, hi) = if front {
+                (dt.max(rig.d_min), rig.d_max.min(d_image))
+            } else {
+                (rig.d_min, dt.min(rig.d_max).min(d_image))
+            };
+            out[k].case = case;
+            if hi < lo || hi.is_nan() || lo.is_nan() || hi <= 0.0 {
+                continue;
+            }
+            let d = minimise(|d| dist(left_ray, d), lo, hi, self.disparity_step);
+            out[k].distance2 = dist(left_ray, d);
+            out[k].position = self.false_match_cols(viewpoint, ul, ur, var, left_ray, d);
+        }
+        Some(out)
+    }
+
+    /// The predicted observation of a real segment at world point `t` from
+    /// `viewpoint` (world-frame Gaussian, quantization model). `None` when it
+    /// is behind the rig or covers no rows.
+    pub fn true_match(&self, viewpoint: &Pose, t: &Vector2<f64>) -> Option<Gaussian2> {
+        self.rig
+            .predict_world(viewpoint, t, self.z_bottom, self.z_top)
+    }
+
+    /// A false match of the segment at world point `t` seen from
+    /// `viewpoint`, at disparity `disparity` (px): on the ray from the left
+    /// centre through `t` when `left_ray` (the left column of `t` paired with
+    /// a wrong right column `u_l − d`), else on the ray from the right
+    /// centre (right column of `t`, wrong left column `u_r + d`). World-frame
+    /// Gaussian with the quantization-model covariance for `t`'s row count.
+    /// `None` when `t` cannot be seen or `disparity ≤ 0`.
+    pub fn false_match(
+        &self,
+        viewpoint: &Pose,
+        t: &Vector2<f64>,
+        left_ray: bool,
+        disparity: f64,
+    ) -> Option<Gaussian2> {
+        let tc = viewpoint.world_to_camera(t);
+        let (ul, ur) = self.rig.project(&tc)?;
+        let rows = self.rig.expected_rows(tc.y, self.z_bottom, self.z_top);
+        if rows < 1.0 {
+            return None;
+        }
+        self.false_match_cols(
+            viewpoint,
+            ul,
+            ur,
+            self.rig.sigma_e2 / rows,
+            left_ray,
+            disparity,
+        )
+    }
+
+    fn false_match_cols(
+        &self,
+        viewpoint: &Pose,
+        ul: f64,
+        ur: f64,
+        var: f64,
+        left_ray: bool,
+        d: f64,
+    ) -> Option<Gaussian2> {
+        let (a, b) = if left_ray { (ul, ul - d) } else { (ur + d, ur) };
+        let p = self.rig.triangulate(a, b)?;
+        let cov = viewpoint.covariance_to_world(&self.rig.covariance(a, b, var, var));
+        Some(Gaussian2::new(viewpoint.camera_to_world(&p), cov))
+    }
+
+    /// The smallest of [`Self::case_minima`] (squared Mahalanobis), `+∞`
+    /// when no false match can occur, `None` as there.
+    pub fn min_distance2(&self, viewpoint: &Pose, t: &Vector2<f64>, f: &Gaussian2) -> Option<f64> {
+        self.case_minima(viewpoint, t, f)
+            .map(|c| c.iter().map(|m| m.distance2).fold(f64::INFINITY, f64::min))
+    }
+
+    /// Whether `viewpoint` resolves the ambiguity between true position `t`
+    /// and false hypothesis `f` (one ordering): `t` and `f`'s mean visible
+    /// and every case's minimum above the threshold.
+    pub fn resolves_pair(
+        &self,
+        viewpoint: &Pose,
+        t: &Vector2<f64>,
+        f: &Gaussian2,
+        obstacles: &[Obstacle],
+    ) -> bool {
+        is_visible(&self.rig, viewpoint, t, obstacles)
+            && is_visible(&self.rig, viewpoint, &f.mean, obstacles)
+            && self
+                .min_distance2(viewpoint, t, f)
+                .is_some_and(|d| d > self.threshold)
+    }
+
+    /// Whether `viewpoint` resolves the ambiguity of `feature`: every
+    /// hypothesis, taken as the true one in turn, against every other as
+    /// the false one. An unambiguous feature is trivially resolved if seen.
+    pub fn resolves(&self, viewpoint: &Pose, feature: &Feature, obstacles: &[Obstacle]) -> bool {
+        let hs = &feature.hypotheses;
+        if hs.len() == 1 {
+            return is_visible(&self.rig, viewpoint, &hs[0].position.mean, obstacles);
+        }
+        hs.iter().enumerate().all(|(i, t)| {
+            hs.iter().enumerate().all(|(j, f)| {
+                i == j || self.resolves_pair(viewpoint, &t.position.mean, &f.position, obstacles)
+            })
+        }) && !hs.is_empty()
+    }
+
+    /// The search area: for every viewpoint, whether it resolves `feature`.
+    pub fn search_area(
+        &self,
+        viewpoints: &[Pose],
+        feature: &Feature,
+        obstacles: &[Obstacle],
+    ) -> Vec<bool> {
+        viewpoints
+            .iter()
+            .map(|v| self.resolves(v, feature, obstacles))
+            .collect()
+    }
+}
+
+/// Minimise `g` on `[lo, hi]`: a grid of spacing ≤ `step`, then golden
+/// section between the neighbours of the best grid point.
+fn minimise(g: impl Fn(f64) -> f64, lo: f64, hi: f64, step: f64) -> f64 {
+    let n = (((hi - lo) / step.max(1e-6)).ceil() as usize).clamp(1, 100_000);
+    let h = (hi - lo) / n as f64;
+    let (mut best, mut best_v) = (lo, g(lo));
+    for i in 1..=n {
+        let x = lo + i as f64 * h;
+        let v = g(x);
+        if v < best_v {
+            best = x;
+            best_v = v;
+        }
+    }
+    let (mut a, mut b) = ((best - h).max(lo), (best + h).min(hi));
+    let r = 0.5 * (5f64.sqrt() - 1.0);
+    let mut c = b - r * (b - a);
+    let mut d = a + r * (b - a);
+    let (mut gc, mut gd) = (g(c), g(d));
+    for _ in 0..40 {
+        if gc < gd {
+            b = d;
+            d = c;
+            gd = gc;
+            c = b - r * (b - a);
+            gc = g(c);
+        } else {
+            a = c;
+            c = d;
+            gc = gd;
+            d = a + r * (b - a);
+            gd = g(d);
+        }
+    }
+    let x = 0.5 * (a + b);
+    if g(x) < best_v {
+        x
+    } else {
+        best
+    }
+}
+
+/// A rectangular lattice of candidate viewpoint positions (world frame, m).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Lattice {
+    /// Smallest `x`.
+    pub x0: f64,
+    /// Largest `x`.
+    pub x1: f64,
+    /// Smallest `y`.
+    pub y0: f64,
+    /// Largest `y`.
+    pub y1: f64,
+    /// Spacing, metres (> 0).
+    pub step: f64,
+}
+
+impl Lattice {
+    /// Number of columns and rows.
+    pub fn dims(&self) -> (usize, usize) {
+        let n = |a: f64, b: f64| (((b - a) / self.step).floor().max(0.0) as usize) + 1;
+        (n(self.x0, self.x1), n(self.y0, self.y1))
+    }
+
+    /// The lattice positions, row by row (`y` outer, `x` inner).
+    pub fn positions(&self) -> Vec<Vector2<f64>> {
+        let (nx, ny) = self.dims();
+        (0..ny)
+            .flat_map(|j| {
+                (0..nx).map(move |i| {
+                    Vector2::new(
+                        self.x0 + i as f64 * self.step,
+                        self.y0 + j as f64 * self.step,
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// The lattice positions as poses looking at `target`.
+    pub fn poses_looking_at(&self, target: &Vector2<f64>) -> Vec<Pose> {
+        self.positions()
+            .into_iter()
+            .map(|p| Pose::looking_at(p, *target))
+            .collect()
+    }
+}
+
+/// The weighted mean of a feature's hypotheses (world frame, m): where a
+/// viewpoint aims to look at it.
+pub fn aim_point(feature: &Feature) -> Vector2<f64> {
+    let s: f64 = feature.hypotheses.iter().map(|h| h.weight).sum();
+    if s > 0.0 {
+        feature
+            .hypotheses
+            .iter()
+            .map(|h| h.position.mean * (h.weight / s))
+            .sum()
+    } else {
+        Vector2::zeros()
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,238 @@
+use super::*;
+use crate::gauss::Hypothesis;
+use crate::visibility::optical_centres;
+use core::f64::consts::FRAC_PI_2;
+
+/// The first observation of the tests: rig at the origin looking along +y,
+/// a real segment at T = (0.3, 3.0), and a false match of T's left segment
+/// with a wrong right segment 4 px further right (so F lies on the ray
+/// L1→T, in front of T).
+pub(crate) struct Scene {
+    pub model: DisambiguationModel,
+    pub first: Pose,
+    pub t: Vector2<f64>,
+    pub true_obs: Gaussian2,
+    pub false_obs: Gaussian2,
+}
+
+pub(crate) fn scene() -> Scene {
+    let model = DisambiguationModel::default();
+    let first = Pose::new(0.0, 0.0, FRAC_PI_2);
+    let t = Vector2::new(0.3, 3.0);
+    let tc = first.world_to_camera(&t);
+    let (ul, ur) = model.rig.project(&tc).unwrap();
+    let true_obs = model.true_match(&first, &t).unwrap();
+    let false_obs = model.false_match(&first, &t, true, ul - ur + 4.0).unwrap();
+    Scene {
+        model,
+        first,
+        t,
+        true_obs,
+        false_obs,
+    }
+}
+
+impl Scene {
+    pub fn feature(&self) -> Feature {
+        Feature {
+            id: 0,
+            hypotheses: vec![
+                Hypothesis {
+                    weight: 0.6,
+                    position: self.true_obs,
+                },
+                Hypothesis {
+                    weight: 0.4,
+                    position: self.false_obs,
+                },
+            ],
+        }
+    }
+
+    /// A viewpoint whose left optical centre lies on the line L1→T, a
+    /// fraction `s` of the way from L1 to T, heading along that line.
+    pub fn on_first_left_ray(&self, s: f64) -> Pose {
+        let (l1, _) = optical_centres(&self.model.rig, &self.first);
+        let l2 = l1 + (self.t - l1) * s;
+        let dir = self.t - l1;
+        let theta = dir.y.atan2(dir.x);
+        let probe = Pose::new(0.0, 0.0, theta);
+        // Centre = left centre + (b/2) camera +X.
+        let c = l2 + probe.rotation().column(0) * (self.model.rig.baseline / 2.0);
+        Pose::new(c.x, c.y, theta)
+    }
+
+    /// A viewpoint off to the side, looking at T.
+    pub fn lateral(&self) -> Pose {
+        Pose::looking_at(Vector2::new(1.8, 0.8), self.t)
+    }
+}
+
+#[test]
+fn false_match_lies_on_the_left_ray_in_front() {
+    let s = scene();
+    let (l1, _) = optical_centres(&s.model.rig, &s.first);
+    let a = s.t - l1;
+    let b = s.false_obs.mean - l1;
+    assert!((a.x * b.y - a.y * b.x).abs() < 1e-9, "F on L1→T");
+    assert!(b.norm() < a.norm() - 0.3, "F in front of T");
+}
+
+#[test]
+fn viewpoint_on_the_line_through_first_centre_and_t_does_not_resolve() {
+    let s = scene();
+    for frac in [0.3, 0.5, -0.3] {
+        let v = s.on_first_left_ray(frac);
+        let minima = s.model.case_minima(&v, &s.t, &s.false_obs).unwrap();
+        let best = minima
+            .iter()
+            .min_by(|a, b| a.distance2.total_cmp(&b.distance2))
+            .unwrap();
+        // A repeated false match can fall right onto F.
+        assert!(best.distance2 < 1e-3, "{frac}: {}", best.distance2);
+        assert!(matches!(best.case, Case::LeftFront | Case::LeftBehind));
+        assert!(!s.model.resolves_pair(&v, &s.t, &s.false_obs, &[]));
+        assert!(!s.model.resolves(&v, &s.feature(), &[]));
+    }
+}
+
+#[test]
+fn lateral_viewpoint_resolves_both_orderings() {
+    let s = scene();
+    let v = s.lateral();
+    let d = s.model.min_distance2(&v, &s.t, &s.false_obs).unwrap();
+    assert!(d > 10.0 * CHI2_2_99, "{d}");
+    let d = s
+        .model
+        .min_distance2(&v, &s.false_obs.mean, &s.true_obs)
+        .unwrap();
+    assert!(d > 10.0 * CHI2_2_99, "{d}");
+    assert!(s.model.resolves(&v, &s.feature(), &[]));
+}
+
+#[test]
+fn case_minima_lie_on_their_half_lines() {
+    let s = scene();
+    let v = s.lateral();
+    let (l2, r2) = optical_centres(&s.model.rig, &v);
+    let minima = s.model.case_minima(&v, &s.t, &s.false_obs).unwrap();
+    assert_eq!(minima.map(|m| m.case), Case::ALL);
+    for m in minima {
+        let p = m.position.unwrap().mean;
+        let c = match m.case {
+            Case::LeftFront | Case::LeftBehind => l2,
+            _ => r2,
+        };
+        let a = s.t - c;
+        let b = p - c;
+        assert!(
+            (a.x * b.y - a.y * b.x).abs() < 1e-9 * a.norm() * b.norm().max(1.0),
+            "{:?} off its ray",
+            m.case
+        );
+        assert!(a.dot(&b) > 0.0);
+        match m.case {
+            Case::LeftFront | Case::RightFront => assert!(b.norm() <= a.norm() + 1e-9),
+            _ => assert!(b.norm() >= a.norm() - 1e-9),
+        }
+        assert!(m.position.unwrap().is_spd());
+    }
+}
+
+#[test]
+fn minimum_matches_a_dense_scan() {
+    let s = scene();
+    let rig = &s.model.rig;
+    for v in [s.lateral(), Pose::looking_at(Vector2::new(-1.0, 1.0), s.t)] {
+        let tc = v.world_to_camera(&s.t);
+        let (ul, ur) = rig.project(&tc).unwrap();
+        let dt = ul - ur;
+        let minima = s.model.case_minima(&v, &s.t, &s.false_obs).unwrap();
+        for (m, left) in [
+            (minima[0], true),
+            (minima[1], true),
+            (minima[2], false),
+            (minima[3], false),
+        ] {
+            let front = matches!(m.case, Case::LeftFront | Case::RightFront);
+            let (lo, hi) = if front {
+                (dt, rig.d_max)
+            } else {
+                (rig.d_min, dt)
+            };
+            let mut brute = f64::INFINITY;
+            let n = 20_000;
+            for i in 0..=n {
+                let d = lo + (hi - lo) * i as f64 / n as f64;
+                if let Some(g) = s.model.false_match(&v, &s.t, left, d) {
+                    // Stay in the image, as the check does.
+                    let ok = if left {
+                        ul - d >= 0.0
+                    } else {
+                        ur + d <= rig.width as f64 - 1.0
+                    };
+                    if ok {
+                        brute = brute.min(g.mahalanobis2(&s.false_obs));
+                    }
+                }
+            }
+            assert!(
+                m.distance2 <= brute * (1.0 + 1e-6) + 1e-9,
+                "{:?}: {} vs brute {}",
+                m.case,
+                m.distance2,
+                brute
+            );
+            assert!(m.distance2 >= brute * (1.0 - 1e-3) - 1e-9);
+        }
+    }
+}
+
+#[test]
+fn unseen_features_are_not_resolved() {
+    let s = scene();
+    let v = s.lateral();
+    // A wall between the viewpoint and T.
+    let wall = Obstacle::segment(Vector2::new(0.8, 1.0), Vector2::new(1.6, 2.6));
+    assert!(!s.model.resolves(&v, &s.feature(), &[wall]));
+    // Looking away.
+    let away = Pose::new(v.x, v.y, v.theta + FRAC_PI_2);
+    assert!(!s.model.resolves(&away, &s.feature(), &[]));
+    // Beyond the maximum range.
+    let far = Pose::looking_at(Vector2::new(0.3, 3.0 - 1.1 * s.model.rig.max_range()), s.t);
+    assert!(!s.model.resolves(&far, &s.feature(), &[]));
+}
+
+#[test]
+fn search_area_over_a_lattice() {
+    let s = scene();
+    let feature = s.feature();
+    let lattice = Lattice {
+        x0: -2.0,
+        x1: 2.0,
+        y0: -1.0,
+        y1: 2.0,
+        step: 0.25,
+    };
+    let (nx, ny) = lattice.dims();
+    assert_eq!((nx, ny), (17, 13));
+    let poses = lattice.poses_looking_at(&aim_point(&feature));
+    let area = s.model.search_area(&poses, &feature, &[]);
+    assert_eq!(area.len(), nx * ny);
+    let inside = area.iter().filter(|&&b| b).count();
+    // Most of the lattice resolves a 4 px false match, not all of it.
+    assert!(inside > area.len() / 2, "{inside}");
+    // Not all of it: the first viewpoint itself (which saw the ambiguity)
+    // is outside, and so are lattice points from which F or T leave the
+    // field of view.
+    assert!(inside < area.len());
+    let origin = poses
+        .iter()
+        .position(|p| p.x.abs() < 1e-9 && p.y.abs() < 1e-9)
+        .unwrap();
+    assert!(!area[origin]);
+    for (p, &ok) in poses.iter().zip(&area) {
+        assert_eq!(ok, s.model.resolves(p, &feature, &[]));
+    }
+    assert!(s.model.resolves(&s.lateral(), &feature, &[]));
+}

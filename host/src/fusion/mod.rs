@@ -1,0 +1,341 @@
+//! The world map of features and its Bayesian update by observations
+//! (SPEC §4). See `docs/fusion.md` for the model in prose.
+//!
+//! This module owns [`WorldMap`] (world-frame features, each a mixture of
+//! hypotheses), the [`Observation`] it consumes (camera-frame mixtures of one
+//! capture plus the capture pose), and the update rule [`WorldMap::fuse`]:
+//!
+//! 1. **Transform** each observed hypothesis to the world frame with the
+//!    capture pose ([`Observation::to_world`]).
+//! 2. **Gate**: an observed hypothesis `j` and a map hypothesis `i` may be the
+//!    same point when `d_m = (μ_i − ν_j)ᵀ (Σ_i + S_j)⁻¹ (μ_i − ν_j) <` the
+//!    χ²(2) 0.99 quantile [`CHI2_2_99`] = 9.21.
+//! 3. **Associate** each observed mixture with at most one feature and each
+//!    feature with at most one mixture: greedily by decreasing evidence
+//!    `Σ_{gated (i,j)} w_i v_j N(μ_i − ν_j; 0, Σ_i + S_j)`.
+//! 4. **Fuse** an associated pair by the product of the two mixtures (Bayes
+//!    with a flat prior): every gated pair `(i, j)` becomes a hypothesis with
+//!    the information-form fused Gaussian ([`fuse_gaussians`]) and weight
+//!    `∝ w_i v_j N(μ_i − ν_j; 0, Σ_i + S_j)`. Pairs outside the gate are
+//!    inconsistent (one point cannot be at both places) and get weight 0.
+//! 5. **Refute or keep** a map hypothesis that no observed hypothesis
+//!    confirms: if the viewpoint can see it ([`crate::visibility`]: field of
+//!    view, disparity range, not occluded), the true match would have been
+//!    among the observed hypotheses, so it loses its weight (weight 0). If the
+//!    viewpoint cannot see it, the observation says nothing about it: it keeps
+//!    its Gaussian and its prior weight, and the confirmed pairs share the
+//!    rest of the mass `1 − Σ w_unseen`.
+//! 6. **Prune** hypotheses below [`PRUNE_EPSILON`], keep at most
+//!    [`MAX_HYPOTHESES`], renormalise.
+//! 7. Observed mixtures associated with no feature become **new features**.
+//!    Features associated with no mixture (out of view, occluded or missed
+//!    by the detector) are **left as they were**.
+//!
+//! With every hypothesis visible the rule is symmetric in map and
+//! observation, so fusing two observations in either order gives the same
+//! map (tested).
+
+mod observation;
+
+pub use observation::{Observation, ObservedHypothesis, ObservedMixture, SegmentGeometry};
+
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+
+use crate::gauss::{Feature, Gaussian2, Hypothesis, CHI2_2_99};
+use crate::rig::Rig;
+use crate::visibility::{is_visible, Obstacle};
+
+/// Hypotheses whose weight falls below this after an update are pruned and
+/// the rest renormalised. 10⁻³ keeps any hypothesis the planner would branch
+/// on (a 0.1 % chance costs at most 0.1 % of a detour) and drops refuted ones.
+pub const PRUNE_EPSILON: f64 = 1e-3;
+
+/// At most this many hypotheses are kept per feature (the heaviest).
+pub const MAX_HYPOTHESES: usize = 8;
+
+/// Tunables of the update; [`Default`] gives the documented constants.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FusionConfig {
+    /// Mahalanobis gate (χ²(2) quantile), dimensionless.
+    pub gate: f64,
+    /// Pruning threshold on weights.
+    pub epsilon: f64,
+    /// Largest mixture kept per feature.
+    pub max_hypotheses: usize,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            gate: CHI2_2_99,
+            epsilon: PRUNE_EPSILON,
+            max_hypotheses: MAX_HYPOTHESES,
+        }
+    }
+}
+
+/// Gaussian fusion in information form (SPEC §4):
+/// `Σ = (Σ_a⁻¹ + Σ_b⁻¹)⁻¹`, `μ = Σ (Σ_a⁻¹ μ_a + Σ_b⁻¹ μ_b)`. The result is
+/// symmetrised. `None` when a covariance is singular.
+pub fn fuse_gaussians(a: &Gaussian2, b: &Gaussian2) -> Option<Gaussian2> {
+    let ia = a.cov.try_inverse()?;
+    let ib = b.cov.try_inverse()?;
+    let info = ia + ib;
+    let cov = info.try_inverse()?;
+    let cov = (cov + cov.transpose()) * 0.5;
+    let mean = cov * (ia * a.mean + ib * b.mean);
+    Some(Gaussian2::new(mean, cov))
+}
+
+/// The likelihood that `a` and `b` are the same point:
+/// `N(μ_a − μ_b; 0, Σ_a + Σ_b)` (1/m²).
+pub fn pair_likelihood(a: &Gaussian2, b: &Gaussian2) -> f64 {
+    Gaussian2::new(Vector2::zeros(), a.cov + b.cov).pdf(&(a.mean - b.mean))
+}
+
+/// A feature of the map with what the map knows about it besides its mixture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MapFeature {
+    /// The mixture, world frame; weights sum to 1.
+    pub feature: Feature,
+    /// Heights above the floor `(z_bottom, z_top)` (m) of the segment, from
+    /// the image geometry of the last observation that reported it.
+    pub heights: Option<(f64, f64)>,
+    /// How many observations have been fused into it.
+    pub observations: u32,
+}
+
+/// What one [`WorldMap::fuse`] did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FusionReport {
+    /// `(mixture index, feature id)` of every association.
+    pub associated: Vec<(usize, u32)>,
+    /// Ids of the features created for unassociated mixtures.
+    pub created: Vec<u32>,
+    /// Visible map hypotheses that no observed hypothesis confirmed.
+    pub refuted: usize,
+    /// Unseen map hypotheses kept unchanged in associated features.
+    pub kept_unseen: usize,
+    /// Hypotheses pruned below ε or beyond the cap.
+    pub pruned: usize,
+}
+
+/// The world-frame map of features (SPEC §4).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct WorldMap {
+    /// The features, in creation order.
+    pub features: Vec<MapFeature>,
+    /// Update tunables.
+    pub config: FusionConfig,
+    next_id: u32,
+}
+
+impl WorldMap {
+    /// An empty map with the default [`FusionConfig`].
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// An empty map with the given tunables.
+    pub fn with_config(config: FusionConfig) -> Self {
+        Self {
+            config,
+            ..Self::default()
+        }
+    }
+
+    /// The features' mixtures, in creation order.
+    pub fn features(&self) -> impl Iterator<Item = &Feature> + '_ {
+        self.features.iter().map(|f| &f.feature)
+    }
+
+    /// The feature with this id.
+    pub fn feature(&self, id: u32) -> Option<&MapFeature> {
+        self.features.iter().find(|f| f.feature.id == id)
+    }
+
+    /// Insert a feature (world frame) as it is, e.g. from a scene's prior
+    /// map; returns its id. Weights are pruned and renormalised.
+    pub fn insert(&mut self, hypotheses: Vec<Hypothesis>, heights: Option<(f64, f64)>) -> u32 {
+        let id = self.next_id;
+        self.next_id = self.next_id.wrapping_add(1);
+        let mut feature = Feature { id, hypotheses };
+        prune(&mut feature, &self.config);
+        self.features.push(MapFeature {
+            feature,
+            heights,
+            observations: 1,
+        });
+        id
+    }
+
+    /// Fuse one observation into the map (the rule in the module docs).
+    /// Visibility of map hypotheses is judged for `rig` at the observation's
+    /// pose among `obstacles`.
+    pub fn fuse(&mut self, obs: &Observation, rig: &Rig, obstacles: &[Obstacle]) -> FusionReport {
+        let cfg = self.config;
+        let mut report = FusionReport::default();
+        let world: Vec<Vec<Hypothesis>> = obs
+            .mixtures
+            .iter()
+            .map(|m| obs.world_hypotheses(m))
+            .collect();
+
+        // Evidence of every (mixture, feature) pair with a gated hypothesis pair.
+        let mut evidence: Vec<(f64, usize, usize)> = Vec::new();
+        for (mi, hs) in world.iter().enumerate() {
+            for (fi, f) in self.features.iter().enumerate() {
+                let e: f64 = pairs(&f.feature.hypotheses, hs, cfg.gate)
+                    .map(|(_, _, _, l)| l)
+                    .sum();
+                if e > 0.0 {
+                    evidence.push((e, mi, fi));
+                }
+            }
+        }
+        evidence.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let mut mixture_taken = vec![false; world.len()];
+        let mut feature_taken = vec![false; self.features.len()];
+        for &(_, mi, fi) in &evidence {
+            if mixture_taken[mi] || feature_taken[fi] {
+                continue;
+            }
+            mixture_taken[mi] = true;
+            feature_taken[fi] = true;
+            let mf = &mut self.features[fi];
+            update_feature(
+                &mut mf.feature,
+                &world[mi],
+                obs,
+                rig,
+                obstacles,
+                &cfg,
+                &mut report,
+            );
+            mf.observations = mf.observations.saturating_add(1);
+            if let Some(h) = heights_of(&obs.mixtures[mi], &world[mi], obs, rig) {
+                mf.heights = Some(h);
+            }
+            report.associated.push((mi, mf.feature.id));
+        }
+
+        for (mi, hs) in world.iter().enumerate() {
+            if mixture_taken[mi] || hs.is_empty() {
+                continue;
+            }
+            let heights = heights_of(&obs.mixtures[mi], hs, obs, rig);
+            let id = self.insert(hs.clone(), heights);
+            report.created.push(id);
+        }
+        report.associated.sort_unstable();
+        report
+    }
+}
+
+/// Gated pairs `(i, j, fused, likelihood × weights)` between map hypotheses
+/// `a` and observed hypotheses `b`.
+fn pairs<'a>(
+    a: &'a [Hypothesis],
+    b: &'a [Hypothesis],
+    gate: f64,
+) -> impl Iterator<Item = (usize, usize, Gaussian2, f64)> + 'a {
+    a.iter().enumerate().flat_map(move |(i, ha)| {
+        b.iter().enumerate().filter_map(move |(j, hb)| {
+            if ha.position.mahalanobis2(&hb.position) >= gate {
+                return None;
+            }
+            let fused = fuse_gaussians(&ha.position, &hb.position)?;
+            let l = ha.weight * hb.weight * pair_likelihood(&ha.position, &hb.position);
+            (l > 0.0 && l.is_finite()).then_some((i, j, fused, l))
+        })
+    })
+}
+
+/// Steps 4–6 of the module docs for one associated (feature, mixture) pair.
+fn update_feature(
+    feature: &mut Feature,
+    observed: &[Hypothesis],
+    obs: &Observation,
+    rig: &Rig,
+    obstacles: &[Obstacle],
+    cfg: &FusionConfig,
+    report: &mut FusionReport,
+) {
+    let gated: Vec<_> = pairs(&feature.hypotheses, observed, cfg.gate).collect();
+    let mut confirmed = vec![false; feature.hypotheses.len()];
+    for &(i, _, _, _) in &gated {
+        confirmed[i] = true;
+    }
+    let mut unseen: Vec<Hypothesis> = Vec::new();
+    for (i, h) in feature.hypotheses.iter().enumerate() {
+        if confirmed[i] {
+            continue;
+        }
+        if is_visible(rig, &obs.pose, &h.position.mean, obstacles) {
+            report.refuted += 1;
+        } else {
+            unseen.push(*h);
+        }
+    }
+    report.kept_unseen += unseen.len();
+    let unseen_mass: f64 = unseen.iter().map(|h| h.weight).sum();
+    let confirmed_mass = (1.0 - unseen_mass).max(0.0);
+    let total: f64 = gated.iter().map(|p| p.3).sum();
+    let mut next: Vec<Hypothesis> = gated
+        .iter()
+        .map(|&(_, _, position, l)| Hypothesis {
+            weight: if total > 0.0 {
+                confirmed_mass * l / total
+            } else {
+                0.0
+            },
+            position,
+        })
+        .collect();
+    next.extend(unseen);
+    feature.hypotheses = next;
+    report.pruned += prune(feature, cfg);
+}
+
+/// Drop hypotheses below ε (after normalising), keep the heaviest
+/// `max_hypotheses`, renormalise. Returns how many were dropped. A feature
+/// whose weights are all zero keeps its hypotheses, equally weighted.
+fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
+    let before = feature.hypotheses.len();
+    feature
+        .hypotheses
+        .retain(|h| h.weight.is_finite() && h.weight >= 0.0 && h.position.is_spd());
+    let s: f64 = feature.hypotheses.iter().map(|h| h.weight).sum();
+    if s.is_nan() || s <= 0.0 {
+        let n = feature.hypotheses.len() as f64;
+        for h in &mut feature.hypotheses {
+            h.weight = 1.0 / n;
+        }
+    }
+    feature.normalize();
+    feature.hypotheses.retain(|h| h.weight >= cfg.epsilon);
+    feature
+        .hypotheses
+        .sort_by(|a, b| b.weight.total_cmp(&a.weight));
+    feature.hypotheses.truncate(cfg.max_hypotheses.max(1));
+    feature.normalize();
+    before - feature.hypotheses.len()
+}
+
+/// Heights of the segment behind mixture `m` at the depth of its heaviest
+/// hypothesis, if the mixture reports image geometry.
+fn heights_of(
+    m: &ObservedMixture,
+    world: &[Hypothesis],
+    obs: &Observation,
+    rig: &Rig,
+) -> Option<(f64, f64)> {
+    let seg = m.segment?;
+    let best = world.iter().max_by(|a, b| a.weight.total_cmp(&b.weight))?;
+    let z = obs.pose.world_to_camera(&best.position.mean).y;
+    (z > 0.0).then(|| seg.heights(rig, z))
+}
+
+#[cfg(test)]
+mod tests;
