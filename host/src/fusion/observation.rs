@@ -102,6 +102,31 @@ impl ObservedMixture {
     }
 }
 
+impl SegmentGeometry {
+    /// The image geometry of a wire segment (`glance_protocol`), pixels.
+    pub fn from_wire(s: &glance_protocol::SegmentGeometry) -> Self {
+        let mid = 0.5 * (s.v_top as f32 + s.v_bot as f32);
+        Self {
+            v_top: s.v_top as f64,
+            v_bottom: s.v_bot as f64,
+            column: s.column_at(mid) as f64,
+            slope: s.c() as f64,
+            contrast: s.contrast() as f64,
+        }
+    }
+}
+
+impl ObservedMixture {
+    /// A mixture received from the board: its hypotheses through
+    /// [`ObservedMixture::from_decoded`] (garbage dropped, renormalised) and
+    /// its segment geometry. `None` when no usable hypothesis remains.
+    pub fn from_wire(m: &glance_protocol::Mixture) -> Option<Self> {
+        let mut out = Self::from_decoded(m.hypotheses.iter().map(|h| h.decode()))?;
+        out.segment = Some(SegmentGeometry::from_wire(&m.segment));
+        Some(out)
+    }
+}
+
 /// One capture: the robot pose at capture and the mixtures of its segments.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
@@ -198,6 +223,46 @@ mod tests {
         assert!(
             ObservedMixture::from_decoded([(1.0f32, [0.0f32, 1.0], [[0.0f32; 2]; 2])]).is_none()
         );
+    }
+
+    #[test]
+    fn wire_mixture_converts() {
+        use glance_protocol::{Mixture, Polarity, WireHypothesis};
+        let mut m = Mixture {
+            segment_index: 3,
+            segment: glance_protocol::SegmentGeometry::new(
+                40,
+                160,
+                121,
+                100.0,
+                150.25,
+                0.01,
+                35.0,
+                Polarity::Rising,
+            ),
+            ..Default::default()
+        };
+        let cov = [[4e-6f32, 1e-6], [1e-6, 9e-4]];
+        for (w, x, z) in [(0.7f32, 0.1f32, 2.0f32), (0.3, 0.05, 1.6)] {
+            let h = WireHypothesis::encode(w, [x, z], cov).unwrap();
+            m.hypotheses.push(h).unwrap();
+        }
+        let o = ObservedMixture::from_wire(&m).unwrap();
+        assert_eq!(o.hypotheses.len(), 2);
+        let s: f64 = o.hypotheses.iter().map(|h| h.weight).sum();
+        assert!((s - 1.0).abs() < 1e-9);
+        for (h, (w, x, z)) in o.hypotheses.iter().zip([(0.7, 0.1, 2.0), (0.3, 0.05, 1.6)]) {
+            assert!((h.weight - w).abs() < 1e-3);
+            assert!((h.position.mean - Vector2::new(x, z)).norm() < 2e-3);
+            assert!(h.position.is_spd());
+            assert!((h.position.cov[(1, 1)] - 9e-4).abs() < 1e-4);
+        }
+        let seg = o.segment.unwrap();
+        assert_eq!((seg.v_top, seg.v_bottom), (40.0, 160.0));
+        assert!((seg.column - 150.25).abs() < 0.05);
+        // A mixture with no hypotheses is refused.
+        m.hypotheses.clear();
+        assert!(ObservedMixture::from_wire(&m).is_none());
     }
 
     #[test]
