@@ -236,3 +236,42 @@ fn search_area_over_a_lattice() {
     }
     assert!(s.model.resolves(&s.lateral(), &feature, &[]));
 }
+
+#[test]
+fn three_hypotheses_need_every_ordering() {
+    let s = scene();
+    let mut f = s.feature();
+    // A second false match, on the right ray behind T.
+    let (ul, ur) = s.model.rig.project(&s.first.world_to_camera(&s.t)).unwrap();
+    let far = s
+        .model
+        .false_match(&s.first, &s.t, false, ul - ur - 3.0)
+        .unwrap();
+    f.hypotheses.push(Hypothesis {
+        weight: 0.1,
+        position: far,
+    });
+    let v = s.lateral();
+    let all_pairs = (0..3).all(|i| {
+        (0..3).all(|j| {
+            i == j
+                || s.model.resolves_pair(
+                    &v,
+                    &f.hypotheses[i].position.mean,
+                    &f.hypotheses[j].position,
+                    &[],
+                )
+        })
+    });
+    assert_eq!(s.model.resolves(&v, &f, &[]), all_pairs);
+    assert!(all_pairs);
+    // The viewpoint with its right centre on R1→T cannot refute the new one.
+    let (_, r1) = optical_centres(&s.model.rig, &s.first);
+    let dir = s.t - r1;
+    let theta = dir.y.atan2(dir.x);
+    let r2 = r1 + dir * 0.4;
+    let c = r2 - Pose::new(0.0, 0.0, theta).rotation().column(0) * (s.model.rig.baseline / 2.0);
+    let v = Pose::new(c.x, c.y, theta);
+    assert!(!s.model.resolves_pair(&v, &s.t, &far, &[]));
+    assert!(!s.model.resolves(&v, &f, &[]));
+}

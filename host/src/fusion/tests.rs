@@ -363,3 +363,56 @@ fn unseen_hypotheses_are_left_as_they_were() {
     assert_eq!(map.features[0], map0.features[0]);
     assert_eq!(map.features.len(), 2);
 }
+
+#[test]
+fn fused_uncertainty_is_truthful() {
+    // Pixel noise drawn from the quantization model, two views, fused: the
+    // normalised estimation error squared of the result follows χ²(2).
+    let rig = Rig::default();
+    let mut rng = Mix(42);
+    let mut gauss = || {
+        let (u1, u2) = (rng.next().max(1e-300), rng.next());
+        (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
+    };
+    let t = Vector2::new(0.2, 3.0);
+    let poses = [
+        Pose::new(0.0, 0.0, FRAC_PI_2),
+        Pose::looking_at(Vector2::new(1.5, 0.5), t),
+    ];
+    let trials = 400;
+    let mut nees = 0.0;
+    let mut missed = 0;
+    for _ in 0..trials {
+        let mut map = WorldMap::new();
+        for p in &poses {
+            let tc = p.world_to_camera(&t);
+            let (ul, ur) = rig.project(&tc).unwrap();
+            let var = rig.sigma_e2 / rig.expected_rows(tc.y, 0.0, 0.3);
+            let (nl, nr) = (ul + gauss() * var.sqrt(), ur + gauss() * var.sqrt());
+            let g = Gaussian2::new(
+                rig.triangulate(nl, nr).unwrap(),
+                rig.covariance(nl, nr, var, var),
+            );
+            map.fuse(
+                &Observation::new(*p, vec![ObservedMixture::new([(1.0, g)])]),
+                &rig,
+                &[],
+            );
+        }
+        // The 0.99 gate rejects about 1 % of true pairs.
+        if map.features.len() != 1 {
+            missed += 1;
+            continue;
+        }
+        let h = map.features[0].feature.hypotheses[0].position;
+        let e = h.mean - t;
+        nees += (e.transpose() * h.cov.try_inverse().unwrap() * e)[(0, 0)];
+    }
+    assert!(
+        missed <= trials / 30,
+        "{missed} of {trials} true pairs gated out"
+    );
+    let trials = trials - missed;
+    let mean = nees / trials as f64;
+    assert!((1.7..2.3).contains(&mean), "mean NEES {mean}");
+}
