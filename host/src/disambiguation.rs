@@ -17,8 +17,12 @@
 //! covariance of `F'` follows from the quantization model at that viewpoint
 //! ([`Rig::covariance`], edge variance `σ_e² / n` with `n` the rows `T`'s
 //! segment covers there, [`Rig::expected_rows`]); the squared Mahalanobis
-//! distance (eq. 4) to `F` is minimised over `d` (a grid of
-//! [`DisambiguationModel::disparity_step`], refined by golden section).
+//! distance (eq. 4) to `F` is minimised over `d`: from seeds every
+//! [`DisambiguationModel::seed_step`] px, each step jumps to the exact
+//! minimum over the whole line for the covariance at the current point
+//! (the covariance varies slowly along the ray, the distance can vary
+//! fast: the valley near `F` is a few hundredths of a pixel wide), clamped
+//! to the half-line.
 //!
 //! The viewpoint **resolves** the pair when the minimum over the four cases
 //! exceeds the χ²(2) threshold and both hypotheses are visible
@@ -83,8 +87,9 @@ pub struct DisambiguationModel {
     pub z_top: f64,
     /// Threshold on the squared Mahalanobis distance (χ²(2) quantile).
     pub threshold: f64,
-    /// Grid step in disparity (px) before the golden-section refinement.
-    pub disparity_step: f64,
+    /// Spacing (px) of the seeds in disparity from which the minimum along
+    /// each half-line is searched.
+    pub seed_step: f64,
 }
 
 impl Default for DisambiguationModel {
@@ -95,14 +100,14 @@ impl Default for DisambiguationModel {
 
 impl DisambiguationModel {
     /// The check for `rig`, segments from the floor to 1.5 m, the 0.99
-    /// χ²(2) threshold and a 0.25 px disparity grid.
+    /// χ²(2) threshold and seeds every 4 px of disparity.
     pub fn new(rig: Rig) -> Self {
         Self {
             rig,
             z_bottom: 0.0,
             z_top: 1.5,
             threshold: CHI2_2_99,
-            disparity_step: 0.25,
+            seed_step: 4.0,
         }
     }
 
@@ -151,7 +156,52 @@ impl DisambiguationModel {
             if hi < lo || hi.is_nan() || lo.is_nan() || hi <= 0.0 {
                 continue;
             }
-            let d = minimise(|d| dist(left_ray, d), lo, hi, self.disparity_step);
+            // The half-line in the world: optical centre `a` plus camera
+            // depth `Z` times `u`; disparity `d = f b / Z`.
+            let (cx, col) = if left_ray {
+                (-rig.baseline / 2.0, ul)
+            } else {
+                (rig.baseline / 2.0, ur)
+            };
+            let a = viewpoint.camera_to_world(&Vector2::new(cx, 0.0));
+            let u = viewpoint.rotation() * Vector2::new((col - rig.cx) / rig.f, 1.0);
+            // From a seed, jump to the exact minimum over the whole line for
+            // the covariance at the current point, and repeat: the
+            // covariance varies slowly along the ray, the distance does not.
+            let line_min = |d0: f64| {
+                let mut d = d0;
+                for _ in 0..3 {
+                    let Some(g) = self.false_match_cols(viewpoint, ul, ur, var, left_ray, d) else {
+                        break;
+                    };
+                    let Some(ci) = (g.cov + f.cov).try_inverse() else {
+                        break;
+                    };
+                    let den = (u.transpose() * ci * u)[(0, 0)];
+                    if den.is_nan() || den <= 0.0 {
+                        break;
+                    }
+                    let z = (u.transpose() * ci * (f.mean - a))[(0, 0)] / den;
+                    d = if z > 0.0 {
+                        (rig.f * rig.baseline / z).clamp(lo, hi)
+                    } else {
+                        hi
+                    };
+                }
+                d
+            };
+            let n = (((hi - lo) / self.seed_step.max(1e-3)).ceil() as usize).clamp(1, 10_000);
+            let mut best = (f64::INFINITY, lo);
+            for i in 0..=n {
+                let seed = lo + (hi - lo) * i as f64 / n as f64;
+                for d in [seed, line_min(seed)] {
+                    let v = dist(left_ray, d);
+                    if v < best.0 {
+                        best = (v, d);
+                    }
+                }
+            }
+            let d = best.1;
             out[k].distance2 = dist(left_ray, d);
             out[k].position = self.false_match_cols(viewpoint, ul, ur, var, left_ray, d);
         }
@@ -261,48 +311,6 @@ impl DisambiguationModel {
             .iter()
             .map(|v| self.resolves(v, feature, obstacles))
             .collect()
-    }
-}
-
-/// Minimise `g` on `[lo, hi]`: a grid of spacing ≤ `step`, then golden
-/// section between the neighbours of the best grid point.
-fn minimise(g: impl Fn(f64) -> f64, lo: f64, hi: f64, step: f64) -> f64 {
-    let n = (((hi - lo) / step.max(1e-6)).ceil() as usize).clamp(1, 100_000);
-    let h = (hi - lo) / n as f64;
-    let (mut best, mut best_v) = (lo, g(lo));
-    for i in 1..=n {
-        let x = lo + i as f64 * h;
-        let v = g(x);
-        if v < best_v {
-            best = x;
-            best_v = v;
-        }
-    }
-    let (mut a, mut b) = ((best - h).max(lo), (best + h).min(hi));
-    let r = 0.5 * (5f64.sqrt() - 1.0);
-    let mut c = b - r * (b - a);
-    let mut d = a + r * (b - a);
-    let (mut gc, mut gd) = (g(c), g(d));
-    for _ in 0..40 {
-        if gc < gd {
-            b = d;
-            d = c;
-            gd = gc;
-            c = b - r * (b - a);
-            gc = g(c);
-        } else {
-            a = c;
-            c = d;
-            gc = gd;
-            d = a + r * (b - a);
-            gd = g(d);
-        }
-    }
-    let x = 0.5 * (a + b);
-    if g(x) < best_v {
-        x
-    } else {
-        best
     }
 }
 
