@@ -156,18 +156,27 @@ impl WorldMap {
     }
 
     /// Insert a feature (world frame) as it is, e.g. from a scene's prior
-    /// map; returns its id. Weights are pruned and renormalised.
-    pub fn insert(&mut self, hypotheses: Vec<Hypothesis>, heights: Option<(f64, f64)>) -> u32 {
+    /// map; returns its id. Hypotheses with non-finite values or a covariance
+    /// that is not symmetric positive definite are dropped, weights pruned
+    /// and renormalised; `None` (and nothing inserted) when none remains.
+    pub fn insert(
+        &mut self,
+        hypotheses: Vec<Hypothesis>,
+        heights: Option<(f64, f64)>,
+    ) -> Option<u32> {
         let id = self.next_id;
-        self.next_id = self.next_id.wrapping_add(1);
         let mut feature = Feature { id, hypotheses };
         prune(&mut feature, &self.config);
+        if feature.hypotheses.is_empty() {
+            return None;
+        }
+        self.next_id = self.next_id.wrapping_add(1);
         self.features.push(MapFeature {
             feature,
             heights,
             observations: 1,
         });
-        id
+        Some(id)
     }
 
     /// Fuse one observation into the map (the rule in the module docs).
@@ -225,8 +234,9 @@ impl WorldMap {
                 continue;
             }
             let heights = heights_of(&obs.mixtures[mi], hs, obs, rig);
-            let id = self.insert(hs.clone(), heights);
-            report.created.push(id);
+            if let Some(id) = self.insert(hs.clone(), heights) {
+                report.created.push(id);
+            }
         }
         report.associated.sort_unstable();
         report
@@ -242,7 +252,8 @@ fn pairs<'a>(
 ) -> impl Iterator<Item = (usize, usize, Gaussian2, f64)> + 'a {
     a.iter().enumerate().flat_map(move |(i, ha)| {
         b.iter().enumerate().filter_map(move |(j, hb)| {
-            if ha.position.mahalanobis2(&hb.position) >= gate {
+            let m = ha.position.mahalanobis2(&hb.position);
+            if m.is_nan() || m >= gate {
                 return None;
             }
             let fused = fuse_gaussians(&ha.position, &hb.position)?;
@@ -303,9 +314,12 @@ fn update_feature(
 /// whose weights are all zero keeps its hypotheses, equally weighted.
 fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
     let before = feature.hypotheses.len();
-    feature
-        .hypotheses
-        .retain(|h| h.weight.is_finite() && h.weight >= 0.0 && h.position.is_spd());
+    feature.hypotheses.retain(|h| {
+        h.weight.is_finite()
+            && h.weight >= 0.0
+            && h.position.mean.iter().all(|x| x.is_finite())
+            && h.position.is_spd()
+    });
     let s: f64 = feature.hypotheses.iter().map(|h| h.weight).sum();
     if s.is_nan() || s <= 0.0 {
         let n = feature.hypotheses.len() as f64;

@@ -104,7 +104,7 @@ fn map_update_matches_closed_form() {
     let b1 = Gaussian2::isotropic(Vector2::new(0.0, 3.0), 0.05);
     let b2 = Gaussian2::isotropic(Vector2::new(0.0, 2.0), 0.10);
     let mut map = WorldMap::new();
-    map.insert(
+    let _ = map.insert(
         vec![
             Hypothesis {
                 weight: 0.5,
@@ -415,4 +415,26 @@ fn fused_uncertainty_is_truthful() {
     let trials = trials - missed;
     let mean = nees / trials as f64;
     assert!((1.7..2.3).contains(&mean), "mean NEES {mean}");
+}
+
+#[test]
+fn garbage_mixtures_create_nothing_and_touch_nothing() {
+    let (map0, model, first, _, _, _) = first_map();
+    let mut map = map0.clone();
+    let nan = Gaussian2::new(Vector2::new(f64::NAN, 2.0), Matrix2::identity() * 1e-4);
+    let neg = Gaussian2::new(Vector2::new(0.3, 3.0), Matrix2::new(1e-4, 0.0, 0.0, -1e-4));
+    let inf = Gaussian2::new(Vector2::new(0.3, f64::INFINITY), Matrix2::identity() * 1e-4);
+    let obs = Observation::new(
+        first,
+        vec![
+            ObservedMixture::new([(1.0, nan)]),
+            ObservedMixture::new([(1.0, neg)]),
+            ObservedMixture::new([(0.5, inf), (f64::NAN, nan)]),
+            ObservedMixture::new([]),
+        ],
+    );
+    let r = map.fuse(&obs, &model.rig, &[]);
+    assert!(r.created.is_empty() && r.associated.is_empty(), "{r:?}");
+    assert_eq!(map, map0);
+    assert_eq!(map.insert(vec![], None), None);
 }
