@@ -188,7 +188,11 @@ impl WorldMap {
         let world: Vec<Vec<Hypothesis>> = obs
             .mixtures
             .iter()
-            .map(|m| obs.world_hypotheses(m))
+            .map(|m| {
+                let mut hs = obs.world_hypotheses(m);
+                hs.retain(valid);
+                hs
+            })
             .collect();
 
         // Evidence of every (mixture, feature) pair with a gated hypothesis pair.
@@ -314,12 +318,7 @@ fn update_feature(
 /// whose weights are all zero keeps its hypotheses, equally weighted.
 fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
     let before = feature.hypotheses.len();
-    feature.hypotheses.retain(|h| {
-        h.weight.is_finite()
-            && h.weight >= 0.0
-            && h.position.mean.iter().all(|x| x.is_finite())
-            && h.position.is_spd()
-    });
+    feature.hypotheses.retain(valid);
     let s: f64 = feature.hypotheses.iter().map(|h| h.weight).sum();
     if s.is_nan() || s <= 0.0 {
         let n = feature.hypotheses.len() as f64;
@@ -335,6 +334,16 @@ fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
     feature.hypotheses.truncate(cfg.max_hypotheses.max(1));
     feature.normalize();
     before - feature.hypotheses.len()
+}
+
+/// A usable hypothesis: finite, non-negative weight, finite mean, symmetric
+/// positive definite covariance. Anything else is dropped before fusion.
+fn valid(h: &Hypothesis) -> bool {
+    h.weight.is_finite()
+        && h.weight >= 0.0
+        && h.position.mean.iter().all(|x| x.is_finite())
+        && h.position.cov.iter().all(|x| x.is_finite())
+        && h.position.is_spd()
 }
 
 /// Heights of the segment behind mixture `m` at the depth of its heaviest
