@@ -111,6 +111,16 @@ impl DisambiguationModel {
         }
     }
 
+    /// The check for a segment spanning `heights = (z_bottom, z_top)` metres
+    /// above the floor, e.g. [`crate::fusion::MapFeature::heights_or_default`].
+    pub fn with_heights(rig: Rig, heights: (f64, f64)) -> Self {
+        Self {
+            z_bottom: heights.0,
+            z_top: heights.1,
+            ..Self::new(rig)
+        }
+    }
+
     /// The minimum distance of each case `F'_1..F'_4` for true position `t`
     /// (world, m) and false hypothesis `f` (world Gaussian) seen from
     /// `viewpoint`. `None` when `t` is behind the rig or covers no image rows.

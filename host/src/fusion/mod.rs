@@ -43,6 +43,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::gauss::{Feature, Gaussian2, Hypothesis, CHI2_2_99};
+use crate::geometry::Pose;
 use crate::rig::Rig;
 use crate::visibility::{is_visible, Obstacle};
 
@@ -104,6 +105,42 @@ pub struct MapFeature {
     pub heights: Option<(f64, f64)>,
     /// How many observations have been fused into it.
     pub observations: u32,
+}
+
+/// Heights `(z_bottom, z_top)` (m) assumed for a feature whose segment
+/// geometry was never reported: floor to 1.5 m.
+pub const DEFAULT_HEIGHTS: (f64, f64) = (0.0, 1.5);
+
+impl MapFeature {
+    /// The segment's heights above the floor, or [`DEFAULT_HEIGHTS`].
+    pub fn heights_or_default(&self) -> (f64, f64) {
+        self.heights.unwrap_or(DEFAULT_HEIGHTS)
+    }
+
+    /// For the planner: the predicted world-frame observation of each
+    /// hypothesis (in order) from `pose`, by the quantization model of `rig`
+    /// for this segment's heights; `None` for a hypothesis the viewpoint
+    /// does not see (field of view, disparity range, occlusion).
+    pub fn predict(
+        &self,
+        rig: &Rig,
+        pose: &Pose,
+        obstacles: &[Obstacle],
+    ) -> Vec<Option<Gaussian2>> {
+        let (zb, zt) = self.heights_or_default();
+        self.feature
+            .hypotheses
+            .iter()
+            .map(|h| {
+                let p = h.position.mean;
+                if is_visible(rig, pose, &p, obstacles) {
+                    rig.predict_world(pose, &p, zb, zt)
+                } else {
+                    None
+                }
+            })
+            .collect()
+    }
 }
 
 /// What one [`WorldMap::fuse`] did.

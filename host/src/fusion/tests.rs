@@ -438,3 +438,39 @@ fn garbage_mixtures_create_nothing_and_touch_nothing() {
     assert_eq!(map, map0);
     assert_eq!(map.insert(vec![], None), None);
 }
+
+#[test]
+fn prediction_for_the_planner() {
+    let (map, model, first, t, tg, fg) = first_map();
+    let f = &map.features[0];
+    assert_eq!(f.heights_or_default(), DEFAULT_HEIGHTS);
+    let v = Pose::looking_at(Vector2::new(1.8, 0.8), t);
+    let p = f.predict(&model.rig, &v, &[]);
+    assert_eq!(p.len(), 2);
+    // The heaviest hypothesis first (T), predicted at its mean with the
+    // quantization model at v.
+    let want = model.rig.predict_world(&v, &tg.mean, 0.0, 1.5).unwrap();
+    assert_eq!(p[0], Some(want));
+    assert!(p[1].is_some_and(|g| (g.mean - fg.mean).norm() < 1e-12));
+    // Looking away: nothing is predicted.
+    let away = Pose::new(first.x, first.y, -FRAC_PI_2);
+    assert!(f
+        .predict(&model.rig, &away, &[])
+        .iter()
+        .all(Option::is_none));
+    // Segment geometry reported: its heights are stored and used.
+    let mut map = WorldMap::new();
+    let mut m = mixture(&first, &[(1.0, tg)]);
+    let z = first.world_to_camera(&t).y;
+    let rig = model.rig;
+    m.segment = Some(SegmentGeometry {
+        v_top: rig.cy - rig.f * (1.0 - rig.mount_height) / z,
+        v_bottom: rig.cy + rig.f * rig.mount_height / z,
+        column: 100.0,
+        slope: 0.0,
+        contrast: 30.0,
+    });
+    map.fuse(&Observation::new(first, vec![m]), &rig, &[]);
+    let (zb, zt) = map.features[0].heights_or_default();
+    assert!(zb.abs() < 1e-9 && (zt - 1.0).abs() < 1e-9, "{zb} {zt}");
+}
