@@ -22,5 +22,7 @@ pub mod cli;
 pub mod figures;
 pub mod gauss;
 pub mod geometry;
+pub mod planner;
 pub mod rig;
+pub mod scene;
 pub mod width;

@@ -1,12 +1,59 @@
-//! `glance plan` (arguments and handler).
+//! `glance plan SCENE [--json] [--svg FILE] [--exhaustive] [--budget-ms N]`:
+//! plan from a scene file and print the plan (text or JSON).
+
+use std::path::PathBuf;
+use std::time::Duration;
 
 use clap::Args;
 
+use crate::planner::{plan, PlannerOptions};
+use crate::scene::Scene;
+
 /// Arguments of `glance plan`.
 #[derive(Debug, Args)]
-pub struct PlanArgs {}
+pub struct PlanArgs {
+    /// The scene file (TOML; see `host/scenes/`).
+    pub scene: PathBuf,
+    /// Print the plan as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Also draw the plan on the top view (SVG), as in the paper's Fig. 11.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+    /// Turn pruning off (verification; slow on large scenes).
+    #[arg(long)]
+    pub exhaustive: bool,
+    /// Anytime budget in milliseconds: return the incumbent when it runs out.
+    #[arg(long)]
+    pub budget_ms: Option<u64>,
+    /// Slices of the undecided band of eq. 5.
+    #[arg(long, default_value_t = 3)]
+    pub undecided_nodes: usize,
+}
 
 /// Run `glance plan`.
-pub fn run(_args: PlanArgs) -> Result<(), String> {
-    Err("`glance plan` is not implemented yet".into())
+pub fn run(args: PlanArgs) -> Result<(), String> {
+    let scene = Scene::load(&args.scene).map_err(|e| e.to_string())?;
+    let problem = scene
+        .problem()
+        .map_err(|e| format!("{}: {e}", args.scene.display()))?;
+    let options = PlannerOptions {
+        exhaustive: args.exhaustive,
+        budget: args.budget_ms.map(Duration::from_millis),
+        undecided_nodes: args.undecided_nodes,
+        check_bounds: false,
+    };
+    let p = plan(&problem, &options);
+    if args.json {
+        println!("{}", p.to_json());
+    } else {
+        print!("scene {}\n{}", scene.name, p.to_text());
+    }
+    if let Some(out) = &args.svg {
+        crate::figures::plan_svg::write(&problem, &p, out)?;
+        if !args.json {
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
 }

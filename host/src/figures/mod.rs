@@ -3,3 +3,4 @@
 pub mod fig3;
 pub mod fig5;
 pub mod fig9;
+pub mod plan_svg;

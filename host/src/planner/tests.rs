@@ -1,0 +1,313 @@
+//! Planner tests: optimality against exhaustive search, admissibility of
+//! every lower bound, and known answers.
+
+use nalgebra::{Matrix2, Vector2};
+
+use super::*;
+use crate::gauss::{Feature, Gaussian2, Hypothesis};
+use crate::geometry::Pose;
+use crate::rig::Rig;
+use crate::scene::Scene;
+
+/// splitmix64: a tiny deterministic PRNG for the random scenes.
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn feature(rng: &mut SplitMix, id: u32, at: Vector2<f64>) -> Feature {
+    let sx = rng.uniform(0.01, 0.06);
+    let sy = rng.uniform(0.02, 0.1);
+    let cov = Matrix2::new(sx * sx, 0.0, 0.0, sy * sy);
+    let mut hyps = vec![Hypothesis {
+        weight: 1.0,
+        position: Gaussian2::new(at, cov),
+    }];
+    if rng.uniform(0.0, 1.0) < 0.5 {
+        // A false match nearer or farther along the sight line.
+        let w = rng.uniform(0.2, 0.5);
+        hyps[0].weight = 1.0 - w;
+        let k = rng.uniform(0.8, 1.2);
+        let dx = rng.uniform(-0.2, 0.2);
+        hyps.push(Hypothesis {
+            weight: w,
+            position: Gaussian2::new(Vector2::new(at.x * k + dx, at.y * k), cov),
+        });
+    }
+    Feature {
+        id,
+        hypotheses: hyps,
+    }
+}
+
+/// A small random problem: one or two gaps, features possibly ambiguous,
+/// a 35-point lattice.
+fn random_problem(seed: u64) -> PlanningProblem {
+    let mut rng = SplitMix(seed);
+    let two = rng.uniform(0.0, 1.0) < 0.5;
+    let y = rng.uniform(3.0, 4.5);
+    let robot = RobotModel {
+        width: 0.55,
+        speed: 0.4,
+        observation_time: rng.uniform(0.5, 5.0),
+    };
+    let w1 = rng.uniform(0.35, 0.9);
+    let x0 = rng.uniform(-1.0, 0.0);
+    let mut features = vec![
+        feature(&mut rng, 1, Vector2::new(x0, y)),
+        feature(&mut rng, 2, Vector2::new(x0 + w1, y)),
+    ];
+    let goal = Vector2::new(0.0, y + 3.0);
+    let mut gaps = vec![Gap {
+        name: "g1".into(),
+        features: [1, 2],
+        route: vec![Vector2::new(x0 + w1 / 2.0, y), goal],
+    }];
+    if two {
+        let w2 = rng.uniform(0.35, 0.9);
+        features.push(feature(&mut rng, 3, Vector2::new(x0 + w1 + w2, y)));
+        gaps.push(Gap {
+            name: "g2".into(),
+            features: [2, 3],
+            route: vec![Vector2::new(x0 + w1 + w2 / 2.0, y), goal],
+        });
+    }
+    let viewpoints = PlanningProblem::lattice((-1.5, 1.5), (0.5, 2.5), 0.5, &[], 0.0);
+    let mut p = PlanningProblem::from_map(
+        Pose::new(0.0, 0.0, core::f64::consts::FRAC_PI_2),
+        features,
+        gaps,
+        Detour::Cost(rng.uniform(22.0, 45.0)),
+        robot,
+        Rig::default(),
+        viewpoints,
+        1 + (rng.next() % 2) as u32,
+    )
+    .expect("random problem is valid");
+    p.rig.sigma_e2 = rng.uniform(0.5, 8.0);
+    p
+}
+
+fn opts(exhaustive: bool) -> PlannerOptions {
+    PlannerOptions {
+        exhaustive,
+        undecided_nodes: 2,
+        ..PlannerOptions::default()
+    }
+}
+
+#[test]
+fn branch_and_bound_equals_exhaustive_on_random_scenes() {
+    let mut observing = 0;
+    for seed in 0..60u64 {
+        let p = random_problem(seed);
+        let bb = plan(&p, &opts(false));
+        let ex = plan(&p, &opts(true));
+        assert!(bb.proven_optimal && ex.proven_optimal);
+        let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
+        assert!(
+            rel <= 1e-9,
+            "seed {seed}: B&B {} vs exhaustive {}",
+            bb.expected_cost,
+            ex.expected_cost
+        );
+        // The plan's value is what the reconstructed tree says.
+        assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+        if matches!(bb.root, PlanNode::Observe { .. }) {
+            observing += 1;
+        }
+    }
+    // The scenes exercise the search, not just terminal actions.
+    assert!(observing >= 10, "only {observing} scenes observe");
+}
+
+#[test]
+fn every_lower_bound_is_below_the_exact_value() {
+    let mut checked = 0;
+    for seed in 100..160u64 {
+        let p = random_problem(seed);
+        let r = plan(
+            &p,
+            &PlannerOptions {
+                check_bounds: true,
+                undecided_nodes: 2,
+                ..PlannerOptions::default()
+            },
+        );
+        assert_eq!(
+            r.stats.bound_violations, 0,
+            "seed {seed}: bound above exact by {}",
+            r.stats.max_bound_excess
+        );
+        checked += r.stats.bounds_computed;
+    }
+    assert!(checked > 1000, "only {checked} bounds checked");
+}
+
+#[test]
+fn root_bounds_are_admissible_and_the_optimum_is_their_minimum() {
+    let p = random_problem(7);
+    let tables = Tables::build(
+        &p,
+        &MinimalObservability {
+            rig: &p.rig,
+            obstacles: &p.obstacles,
+            segment: p.segment,
+        },
+    );
+    let cfg = search::SearchConfig {
+        exhaustive: true,
+        undecided_nodes: 2,
+        deadline: None,
+        check_bounds: false,
+    };
+    let mut s = search::Search::new(&tables, cfg, p.max_observations as usize);
+    let root = s.root();
+    let cands = s.root_candidates_exact(&root);
+    let (terminal, _) = s.best_terminal(&root, root.pos as usize);
+    let best = cands.iter().map(|c| c.3).fold(terminal, f64::min);
+    for &(v, g, b, exact) in &cands {
+        assert!(
+            b <= exact + 1e-9 * exact,
+            "candidate ({v}, {g}): {b} > {exact}"
+        );
+    }
+    let opt = plan(&p, &opts(false)).expected_cost;
+    assert!((opt - best).abs() <= 1e-9 * best, "{opt} vs {best}");
+}
+
+fn scene(text: &str) -> PlanningProblem {
+    Scene::from_toml_str(text).unwrap().problem().unwrap()
+}
+
+#[test]
+fn clearly_wider_gap_goes_through() {
+    let r = plan(
+        &scene(include_str!("../../scenes/wide.toml")),
+        &PlannerOptions::default(),
+    );
+    assert!(
+        matches!(r.root, PlanNode::GoThrough { gap: 0, .. }),
+        "{}",
+        r.to_text()
+    );
+}
+
+#[test]
+fn clearly_narrower_gap_takes_the_detour() {
+    let r = plan(
+        &scene(include_str!("../../scenes/narrow.toml")),
+        &PlannerOptions::default(),
+    );
+    assert!(matches!(r.root, PlanNode::Detour { .. }), "{}", r.to_text());
+}
+
+#[test]
+fn undecided_gap_with_cheap_observation_observes_first() {
+    let r = plan(
+        &scene(include_str!("../../scenes/undecided.toml")),
+        &PlannerOptions::default(),
+    );
+    assert!(
+        matches!(r.root, PlanNode::Observe { gap: 0, .. }),
+        "{}",
+        r.to_text()
+    );
+    assert!(r.expected_cost < r.initial_incumbent);
+}
+
+#[test]
+fn raising_observation_time_never_adds_observations() {
+    for base in [
+        include_str!("../../scenes/undecided.toml"),
+        include_str!("../../scenes/fig9.toml"),
+    ] {
+        let mut p = scene(base);
+        // A coarser lattice keeps the test fast.
+        p.viewpoints.retain(|v| {
+            ((v.x * 10.0).round() as i64) % 5 == 0 && ((v.y * 10.0).round() as i64) % 5 == 0
+        });
+        let mut last = f64::INFINITY;
+        let mut seen_observe = false;
+        for t_obs in [0.25, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0] {
+            p.robot.observation_time = t_obs;
+            let r = plan(&p, &PlannerOptions::default());
+            let n = r.root.expected_observations();
+            assert!(n <= last + 1e-9, "t_obs {t_obs}: {n} observations > {last}");
+            seen_observe |= n > 0.0;
+            last = n;
+        }
+        assert!(seen_observe);
+        assert_eq!(last, 0.0, "a 32 s observation should never pay");
+    }
+}
+
+#[test]
+fn budget_returns_the_incumbent_flagged() {
+    let p = scene(include_str!("../../scenes/fig11.toml"));
+    let r = plan(
+        &p,
+        &PlannerOptions {
+            budget: Some(std::time::Duration::from_millis(0)),
+            ..PlannerOptions::default()
+        },
+    );
+    assert!(!r.proven_optimal);
+    assert!(r.expected_cost <= r.initial_incumbent);
+    assert!(r.to_text().contains("NOT proven optimal"));
+}
+
+#[test]
+fn json_has_next_move_branches_and_statistics() {
+    let r = plan(
+        &scene(include_str!("../../scenes/undecided.toml")),
+        &PlannerOptions::default(),
+    );
+    let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
+    assert_eq!(v["root"]["action"], "observe");
+    let branches = v["root"]["branches"].as_array().unwrap();
+    let total: f64 = branches
+        .iter()
+        .map(|b| b["probability"].as_f64().unwrap())
+        .sum();
+    assert!((total - 1.0).abs() < 1e-9, "{total}");
+    assert!(
+        v["stats"]["candidates_by_depth"].as_array().unwrap()[0]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
+    assert!(v["expected_cost"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn undecided_slices_keep_probability_and_stay_in_the_band() {
+    let (w0, sw, lo, hi) = (0.58, 0.05, 0.52, 0.58);
+    for n in [1, 2, 3, 5, 8] {
+        let m = search::undecided_nodes(w0, sw, lo, hi, n, 0.55, 0.01);
+        assert_eq!(m.len(), n);
+        assert!(m.windows(2).all(|w| w[0] <= w[1]), "{m:?}");
+        assert!(m.iter().all(|x| (lo..=hi).contains(x)), "{m:?}");
+    }
+}
+
+#[test]
+fn normal_quantile_inverts_the_cdf() {
+    for p in [1e-10, 1e-4, 0.02, 0.3, 0.5, 0.77, 0.99, 1.0 - 1e-9] {
+        let x = search::normal_quantile(p);
+        assert!(
+            (crate::width::normal_cdf(x) - p).abs() < 1e-12 * p.max(1e-3),
+            "{p}"
+        );
+    }
+}

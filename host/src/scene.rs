@@ -1,0 +1,609 @@
+//! Scene files: a planning problem as TOML (the reference scenarios live in
+//! `host/scenes/`).
+//!
+//! Owns the file format, its parsing (serde, unknown fields rejected) and
+//! its validation: a bad file is rejected with an error that names the
+//! field and why, e.g. `gaps[1].features[0].hypotheses[2].weight: must be
+//! in [0, 1]`. All coordinates are world-frame metres (SPEC §1), times are
+//! seconds, angles degrees (`*_deg`).
+//!
+//! ```toml
+//! name = "fig9"
+//! max_observations = 2          # further observations allowed in a plan
+//! goal = [0.0, 10.0]
+//!
+//! [robot]
+//! start = [-2.5, 0.0]           # where the robot is now
+//! heading_deg = 90.0
+//! width = 0.55                  # W of eq. 5
+//! speed = 0.4                   # m/s
+//! observation_time = 3.0        # s
+//! # capture = [-2.5, 0.0]       # where the mixtures were seen (default: start)
+//!
+//! [segment]                     # heights of the vertical segments (m)
+//! bottom = 0.0
+//! top = 1.0
+//!
+//! [rig]                         # optional; any glance::rig::Rig field
+//! sigma_e2 = 0.0833
+//!
+//! [[obstacles]]
+//! polygon = [[-3.0, 5.0], [-0.4, 5.0], [-0.4, 6.0], [-3.0, 6.0]]
+//!
+//! [[gaps]]
+//! name = "gap"
+//! route = [[0.0, 5.0], [0.0, 10.0]]   # through the gap to the goal
+//! [[gaps.features]]
+//! id = 1
+//! [[gaps.features.hypotheses]]
+//! weight = 1.0
+//! mean = [-0.4, 5.0]
+//! cov = [[0.006, 0.0], [0.0, 0.02]]   # or: sigma = 0.05 (isotropic)
+//! [[gaps.features]]
+//! id = 2                               # a feature shared with another gap
+//! # may give only its id here and its hypotheses in one other gap
+//!
+//! [detour]
+//! route = [[-3.5, 4.5], [-3.5, 6.5], [0.0, 10.0]]   # or: cost = 40.0
+//!
+//! [viewpoints]                  # the candidate lattice
+//! x = [-3.0, 3.0]
+//! y = [0.0, 4.5]
+//! spacing = 0.1
+//! # clearance = 0.3             # from obstacles (default: robot width / 2)
+//! ```
+
+use std::path::Path;
+
+use nalgebra::{Matrix2, Vector2};
+use serde::Deserialize;
+
+use crate::gauss::{Feature, Gaussian2, Hypothesis};
+use crate::geometry::Pose;
+use crate::planner::{Detour, Gap, Obstacle, PlanningProblem, ProblemError, RobotModel};
+use crate::rig::Rig;
+
+/// A scene file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Scene name.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Further observations a plan may make.
+    pub max_observations: u32,
+    /// Goal (m).
+    pub goal: [f64; 2],
+    /// Robot.
+    pub robot: SceneRobot,
+    /// Segment heights.
+    #[serde(default)]
+    pub segment: SceneSegment,
+    /// Rig (defaults of SPEC §1 for missing fields).
+    #[serde(default)]
+    pub rig: Rig,
+    /// Obstacles.
+    #[serde(default)]
+    pub obstacles: Vec<SceneObstacle>,
+    /// Gaps.
+    pub gaps: Vec<SceneGap>,
+    /// Detour.
+    pub detour: SceneDetour,
+    /// Candidate viewpoints.
+    pub viewpoints: SceneViewpoints,
+}
+
+/// `[robot]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneRobot {
+    /// Start position (m).
+    pub start: [f64; 2],
+    /// Start heading (degrees counter-clockwise from +x).
+    pub heading_deg: f64,
+    /// Robot width (m).
+    #[serde(default = "default_width")]
+    pub width: f64,
+    /// Speed (m/s).
+    #[serde(default = "default_speed")]
+    pub speed: f64,
+    /// Observation time (s).
+    #[serde(default = "default_obs_time")]
+    pub observation_time: f64,
+    /// Where the current mixtures were captured (default: start).
+    #[serde(default)]
+    pub capture: Option<[f64; 2]>,
+    /// Heading at capture (degrees; default: `heading_deg`).
+    #[serde(default)]
+    pub capture_heading_deg: Option<f64>,
+}
+
+fn default_width() -> f64 {
+    RobotModel::default().width
+}
+fn default_speed() -> f64 {
+    RobotModel::default().speed
+}
+fn default_obs_time() -> f64 {
+    RobotModel::default().observation_time
+}
+
+/// `[segment]`: heights of the vertical segments above the floor (m).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneSegment {
+    /// Bottom (m).
+    pub bottom: f64,
+    /// Top (m).
+    pub top: f64,
+}
+
+impl Default for SceneSegment {
+    fn default() -> Self {
+        Self {
+            bottom: 0.0,
+            top: 1.0,
+        }
+    }
+}
+
+/// `[[obstacles]]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneObstacle {
+    /// Optional name.
+    #[serde(default)]
+    pub name: String,
+    /// Vertices (m).
+    pub polygon: Vec<[f64; 2]>,
+}
+
+/// `[[gaps]]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneGap {
+    /// Name.
+    #[serde(default)]
+    pub name: String,
+    /// The two features bounding the gap.
+    pub features: Vec<SceneFeature>,
+    /// Waypoints through the gap to the goal (m).
+    pub route: Vec<[f64; 2]>,
+}
+
+/// `[[gaps.features]]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFeature {
+    /// Feature id (a feature shared by two gaps has the same id in both).
+    pub id: u32,
+    /// The mixture; may be empty when given under another gap.
+    #[serde(default)]
+    pub hypotheses: Vec<SceneHypothesis>,
+}
+
+/// `[[gaps.features.hypotheses]]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneHypothesis {
+    /// Weight in `[0, 1]`; a feature's weights sum to 1.
+    pub weight: f64,
+    /// Mean (m).
+    pub mean: [f64; 2],
+    /// Covariance (m²), symmetric positive definite.
+    #[serde(default)]
+    pub cov: Option<[[f64; 2]; 2]>,
+    /// Isotropic standard deviation (m), instead of `cov`.
+    #[serde(default)]
+    pub sigma: Option<f64>,
+}
+
+/// `[detour]`: a route or a fixed cost.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneDetour {
+    /// Waypoints (m).
+    #[serde(default)]
+    pub route: Option<Vec<[f64; 2]>>,
+    /// Fixed time from the start (s).
+    #[serde(default)]
+    pub cost: Option<f64>,
+}
+
+/// `[viewpoints]`: the candidate lattice.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SceneViewpoints {
+    /// `[x_min, x_max]` (m).
+    pub x: [f64; 2],
+    /// `[y_min, y_max]` (m).
+    pub y: [f64; 2],
+    /// Lattice spacing (m).
+    pub spacing: f64,
+    /// Minimum distance to obstacles (m; default robot width / 2).
+    #[serde(default)]
+    pub clearance: Option<f64>,
+}
+
+/// Why a scene file was rejected.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    /// The file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML or not the scene schema (the message names the key).
+    #[error("{0}")]
+    Parse(String),
+    /// A field has a bad value.
+    #[error("{0}")]
+    Invalid(#[from] ProblemError),
+}
+
+fn invalid(field: impl Into<String>, reason: impl Into<String>) -> SceneError {
+    SceneError::Invalid(ProblemError {
+        field: field.into(),
+        reason: reason.into(),
+    })
+}
+
+fn v2(p: &[f64; 2]) -> Vector2<f64> {
+    Vector2::new(p[0], p[1])
+}
+
+fn finite2(path: &str, p: &[f64; 2]) -> Result<(), SceneError> {
+    if p[0].is_finite() && p[1].is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(path, "must be finite"))
+    }
+}
+
+impl Scene {
+    /// Parse a scene from TOML text (schema errors name the key).
+    pub fn from_toml_str(text: &str) -> Result<Scene, SceneError> {
+        toml::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))
+    }
+
+    /// Read and parse a scene file.
+    pub fn load(path: &Path) -> Result<Scene, SceneError> {
+        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&text)
+    }
+
+    /// Validate and build the planning problem.
+    pub fn problem(&self) -> Result<PlanningProblem, SceneError> {
+        let r = &self.robot;
+        finite2("robot.start", &r.start)?;
+        finite2("goal", &self.goal)?;
+        if !r.heading_deg.is_finite() {
+            return Err(invalid("robot.heading_deg", "must be finite"));
+        }
+        let pose = Pose::new(r.start[0], r.start[1], r.heading_deg.to_radians());
+        let capture = Pose::new(
+            r.capture.unwrap_or(r.start)[0],
+            r.capture.unwrap_or(r.start)[1],
+            r.capture_heading_deg.unwrap_or(r.heading_deg).to_radians(),
+        );
+        let robot = RobotModel {
+            width: r.width,
+            speed: r.speed,
+            observation_time: r.observation_time,
+        };
+
+        // Features, defined inline in the gaps.
+        let mut features: Vec<Feature> = Vec::new();
+        let mut gaps = Vec::new();
+        for (gi, g) in self.gaps.iter().enumerate() {
+            if g.features.len() != 2 {
+                return Err(invalid(
+                    format!("gaps[{gi}].features"),
+                    format!(
+                        "a gap is bounded by exactly two features, found {}",
+                        g.features.len()
+                    ),
+                ));
+            }
+            for (fi, f) in g.features.iter().enumerate() {
+                let path = format!("gaps[{gi}].features[{fi}]");
+                if f.hypotheses.is_empty() {
+                    continue;
+                }
+                let mut hyps = Vec::new();
+                for (hi, h) in f.hypotheses.iter().enumerate() {
+                    let hp = format!("{path}.hypotheses[{hi}]");
+                    if !(h.weight.is_finite() && (0.0..=1.0).contains(&h.weight)) {
+                        return Err(invalid(format!("{hp}.weight"), "must be in [0, 1]"));
+                    }
+                    finite2(&format!("{hp}.mean"), &h.mean)?;
+                    let cov = match (h.cov, h.sigma) {
+                        (Some(_), Some(_)) => {
+                            return Err(invalid(hp, "give either `cov` or `sigma`, not both"))
+                        }
+                        (None, None) => {
+                            return Err(invalid(format!("{hp}.cov"), "missing (or give `sigma`)"))
+                        }
+                        (None, Some(s)) => {
+                            if !(s > 0.0 && s.is_finite()) {
+                                return Err(invalid(
+                                    format!("{hp}.sigma"),
+                                    "must be a positive number of metres",
+                                ));
+                            }
+                            Matrix2::identity() * s * s
+                        }
+                        (Some(c), None) => Matrix2::new(c[0][0], c[0][1], c[1][0], c[1][1]),
+                    };
+                    let g2 = Gaussian2::new(v2(&h.mean), cov);
+                    if !g2.is_spd() {
+                        return Err(invalid(
+                            format!("{hp}.cov"),
+                            "must be symmetric positive definite",
+                        ));
+                    }
+                    hyps.push(Hypothesis {
+                        weight: h.weight,
+                        position: g2,
+                    });
+                }
+                let sum: f64 = hyps.iter().map(|h| h.weight).sum();
+                if (sum - 1.0).abs() > 1e-6 {
+                    return Err(invalid(
+                        format!("{path}.hypotheses"),
+                        format!("weights must sum to 1 (they sum to {sum})"),
+                    ));
+                }
+                if features.iter().any(|x| x.id == f.id) {
+                    return Err(invalid(
+                        format!("{path}.hypotheses"),
+                        format!(
+                            "feature {} already has hypotheses under another gap; give only its id here",
+                            f.id
+                        ),
+                    ));
+                }
+                features.push(Feature {
+                    id: f.id,
+                    hypotheses: hyps,
+                });
+            }
+        }
+        for (gi, g) in self.gaps.iter().enumerate() {
+            for (fi, f) in g.features.iter().enumerate() {
+                if !features.iter().any(|x| x.id == f.id) {
+                    return Err(invalid(
+                        format!("gaps[{gi}].features[{fi}].hypotheses"),
+                        format!("feature {} has no hypotheses in any gap", f.id),
+                    ));
+                }
+            }
+            for (k, p) in g.route.iter().enumerate() {
+                finite2(&format!("gaps[{gi}].route[{k}]"), p)?;
+            }
+            gaps.push(Gap {
+                name: if g.name.is_empty() {
+                    format!("gap {gi}")
+                } else {
+                    g.name.clone()
+                },
+                features: [g.features[0].id, g.features[1].id],
+                route: g.route.iter().map(v2).collect(),
+            });
+        }
+
+        let detour = match (&self.detour.route, self.detour.cost) {
+            (Some(r), None) => {
+                for (k, p) in r.iter().enumerate() {
+                    finite2(&format!("detour.route[{k}]"), p)?;
+                }
+                Detour::Route(r.iter().map(v2).collect())
+            }
+            (None, Some(c)) => Detour::Cost(c),
+            (Some(_), Some(_)) => {
+                return Err(invalid("detour", "give either `route` or `cost`, not both"))
+            }
+            (None, None) => return Err(invalid("detour", "needs `route` or `cost`")),
+        };
+
+        let obstacles: Vec<Obstacle> = self
+            .obstacles
+            .iter()
+            .map(|o| Obstacle {
+                polygon: o.polygon.iter().map(v2).collect(),
+            })
+            .collect();
+
+        let vp = &self.viewpoints;
+        finite2("viewpoints.x", &vp.x)?;
+        finite2("viewpoints.y", &vp.y)?;
+        if vp.x[1] < vp.x[0] {
+            return Err(invalid(
+                "viewpoints.x",
+                "must be [min, max] with min <= max",
+            ));
+        }
+        if vp.y[1] < vp.y[0] {
+            return Err(invalid(
+                "viewpoints.y",
+                "must be [min, max] with min <= max",
+            ));
+        }
+        if !(vp.spacing > 0.0 && vp.spacing.is_finite()) {
+            return Err(invalid(
+                "viewpoints.spacing",
+                "must be a positive number of metres",
+            ));
+        }
+        let count =
+            ((vp.x[1] - vp.x[0]) / vp.spacing + 1.0) * ((vp.y[1] - vp.y[0]) / vp.spacing + 1.0);
+        if count > 200_000.0 {
+            return Err(invalid(
+                "viewpoints.spacing",
+                format!("the lattice would have {count:.0} points; at most 200000"),
+            ));
+        }
+        let clearance = vp.clearance.unwrap_or(r.width / 2.0);
+        if !(clearance >= 0.0 && clearance.is_finite()) {
+            return Err(invalid(
+                "viewpoints.clearance",
+                "must be a non-negative number of metres",
+            ));
+        }
+        let viewpoints = PlanningProblem::lattice(
+            (vp.x[0], vp.x[1]),
+            (vp.y[0], vp.y[1]),
+            vp.spacing,
+            &obstacles,
+            clearance,
+        );
+        if viewpoints.is_empty() {
+            return Err(invalid(
+                "viewpoints",
+                "the lattice has no point clear of obstacles",
+            ));
+        }
+
+        let problem = PlanningProblem {
+            pose,
+            capture,
+            goal: v2(&self.goal),
+            robot,
+            rig: self.rig,
+            segment: (self.segment.bottom, self.segment.top),
+            features,
+            gaps,
+            detour,
+            obstacles,
+            viewpoints,
+            max_observations: self.max_observations,
+        };
+        problem.validate()?;
+        Ok(problem)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = include_str!("../scenes/wide.toml");
+
+    fn err_of(text: &str) -> String {
+        match Scene::from_toml_str(text).and_then(|s| s.problem()) {
+            Ok(_) => panic!("accepted a bad scene"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn reference_scenes_load() {
+        for (name, text) in [
+            ("wide", GOOD),
+            ("narrow", include_str!("../scenes/narrow.toml")),
+            ("undecided", include_str!("../scenes/undecided.toml")),
+            ("fig9", include_str!("../scenes/fig9.toml")),
+            ("fig11", include_str!("../scenes/fig11.toml")),
+        ] {
+            let s = Scene::from_toml_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let p = s.problem().unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(!p.viewpoints.is_empty(), "{name}");
+        }
+        let p = Scene::from_toml_str(include_str!("../scenes/fig11.toml"))
+            .unwrap()
+            .problem()
+            .unwrap();
+        assert!(p.viewpoints.len() >= 1000, "{}", p.viewpoints.len());
+        assert_eq!(p.gaps.len(), 2);
+        assert_eq!(p.features.iter().filter(|f| f.is_ambiguous()).count(), 3);
+        assert!(p.max_observations <= 3);
+    }
+
+    #[test]
+    fn weight_out_of_range_names_the_field() {
+        let bad = GOOD.replacen("weight = 1.0", "weight = 1.5", 1);
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with("gaps[0].features[0].hypotheses[0].weight: must be in [0, 1]"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn weights_not_summing_to_one_name_the_mixture() {
+        let bad = GOOD.replacen("weight = 1.0", "weight = 0.5", 2);
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with("gaps[0].features[0].hypotheses: weights must sum to 1"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn bad_covariance_names_the_field() {
+        let bad = GOOD.replacen("sigma = 0.03", "cov = [[0.01, 0.02], [0.02, 0.01]]", 1);
+        let e = err_of(&bad);
+        assert!(
+            e.contains("hypotheses[0].cov: must be symmetric positive definite"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unknown_field_is_rejected_by_name() {
+        let bad = GOOD.replacen("[robot]\n", "[robot]\nwheels = 4\n", 1);
+        let e = err_of(&bad);
+        assert!(e.contains("wheels"), "{e}");
+    }
+
+    #[test]
+    fn negative_speed_names_the_field() {
+        let bad = GOOD.replacen("speed = 0.4", "speed = -1.0", 1);
+        assert!(err_of(&bad).starts_with("robot.speed:"), "{}", err_of(&bad));
+    }
+
+    #[test]
+    fn detour_needs_route_or_cost() {
+        let bad = GOOD.replacen("cost = 40.0", "", 1);
+        assert!(
+            err_of(&bad).starts_with("detour: needs"),
+            "{}",
+            err_of(&bad)
+        );
+    }
+
+    #[test]
+    fn gap_with_unknown_feature_is_rejected() {
+        let bad = GOOD.replacen("id = 2", "id = 1", 1);
+        let e = err_of(&bad);
+        assert!(e.contains("gaps[0].features"), "{e}");
+    }
+
+    #[test]
+    fn zero_spacing_names_the_field() {
+        let bad = GOOD.replacen("spacing = 0.25", "spacing = 0.0", 1);
+        assert!(
+            err_of(&bad).starts_with("viewpoints.spacing:"),
+            "{}",
+            err_of(&bad)
+        );
+    }
+
+    #[test]
+    fn missing_field_is_named() {
+        let bad = GOOD.replacen("max_observations = 2\n", "", 1);
+        assert!(
+            err_of(&bad).contains("max_observations"),
+            "{}",
+            err_of(&bad)
+        );
+    }
+}
