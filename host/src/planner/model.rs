@@ -624,12 +624,43 @@ pub struct Tables {
     pub obs_var: Vec<f64>,
     /// Eq. 5 outcome of the first observation, same index as `obs_var`.
     pub first: Vec<Outcome>,
+    /// The viewpoint grid for region pruning.
+    pub cells: Vec<Cell>,
+    /// Per gap: first waypoint of the route and the route's length (m).
+    pub gap_routes: Vec<(Vector2<f64>, f64)>,
+    /// The detour: `Ok((first waypoint, length))` (m) or `Err(cost)` (s)
+    /// from the start.
+    pub detour_kind: Result<(Vector2<f64>, f64), f64>,
     /// Robot width (m).
     pub robot_width: f64,
     /// Speed (m/s).
     pub speed: f64,
     /// Observation time (s).
     pub t_obs: f64,
+}
+
+/// A cell of the viewpoint grid used for region pruning.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    /// Lower-left corner of the members' bounding box (m).
+    pub lo: Vector2<f64>,
+    /// Upper-right corner (m).
+    pub hi: Vector2<f64>,
+    /// Viewpoint indices in the cell.
+    pub members: Vec<usize>,
+    /// Per gap, the number of members valid for it when neither, the
+    /// first, the second or both of its features must be resolved
+    /// (index `need_a | need_b << 1`).
+    pub counts: Vec<[u32; 4]>,
+    /// Smallest predicted width observation variance (m²) over the members,
+    /// per `(g, ha, hb)`: index `(g * H + ha) * H + hb`, `H = MAX_HYPOTHESES`.
+    pub min_var: Vec<f64>,
+}
+
+fn box_distance(lo: &Vector2<f64>, hi: &Vector2<f64>, p: &Vector2<f64>) -> f64 {
+    let dx = (lo.x - p.x).max(0.0).max(p.x - hi.x);
+    let dy = (lo.y - p.y).max(0.0).max(p.y - hi.y);
+    (dx * dx + dy * dy).sqrt()
 }
 
 /// Index into the per-(viewpoint, gap, ha, hb) tables.
@@ -780,7 +811,90 @@ impl Tables {
                 valid[i] = ok;
             }
         }
+        // Viewpoint grid: about 25 viewpoints per cell.
+        let mut cells = Vec::new();
+        if n_v > 0 {
+            let (mut lo, mut hi) = (pos[0], pos[0]);
+            for p in &pos[..n_v] {
+                lo = lo.inf(p);
+                hi = hi.sup(p);
+            }
+            let area = ((hi.x - lo.x) * (hi.y - lo.y)).max(1e-6);
+            let side = (area * 25.0 / n_v as f64).sqrt().max(1e-3);
+            let nx = (((hi.x - lo.x) / side).floor() as usize + 1).min(1024);
+            let ny = (((hi.y - lo.y) / side).floor() as usize + 1).min(1024);
+            let mut grid: Vec<Vec<usize>> = vec![Vec::new(); nx * ny];
+            for (v, p) in pos[..n_v].iter().enumerate() {
+                let ix = (((p.x - lo.x) / side) as usize).min(nx - 1);
+                let iy = (((p.y - lo.y) / side) as usize).min(ny - 1);
+                grid[iy * nx + ix].push(v);
+            }
+            for members in grid.into_iter().filter(|m| !m.is_empty()) {
+                let (mut clo, mut chi) = (pos[members[0]], pos[members[0]]);
+                for &v in &members {
+                    clo = clo.inf(&pos[v]);
+                    chi = chi.sup(&pos[v]);
+                }
+                let mut counts = vec![[0u32; 4]; n_g];
+                for &v in &members {
+                    for (g, [fa, fb]) in gap_features.iter().enumerate() {
+                        let i = v * n_g + g;
+                        if !valid[i] {
+                            continue;
+                        }
+                        for need in 0..4u32 {
+                            let mut m = 0u32;
+                            if need & 1 != 0 {
+                                m |= 1 << fa;
+                            }
+                            if need & 2 != 0 {
+                                m |= 1 << fb;
+                            }
+                            if m & !resolves[i] == 0 {
+                                counts[g][need as usize] += 1;
+                            }
+                        }
+                    }
+                }
+                let h2 = MAX_HYPOTHESES * MAX_HYPOTHESES;
+                let mut min_var = vec![f64::INFINITY; n_g * h2];
+                for &v in &members {
+                    for g in 0..n_g {
+                        for k in 0..h2 {
+                            let x = obs_var[(v * n_g + g) * h2 + k];
+                            if x.is_finite() && x < min_var[g * h2 + k] {
+                                min_var[g * h2 + k] = x;
+                            }
+                        }
+                    }
+                }
+                cells.push(Cell {
+                    lo: clo,
+                    hi: chi,
+                    members,
+                    counts,
+                    min_var,
+                });
+            }
+        }
+        let gap_routes = problem
+            .gaps
+            .iter()
+            .map(|g| {
+                (
+                    g.route.first().copied().unwrap_or_default(),
+                    polyline_length(&g.route),
+                )
+            })
+            .collect();
+        let detour_kind = match &problem.detour {
+            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), polyline_length(r))),
+            Detour::Cost(c) => Err(*c),
+        };
         Tables {
+            cells,
+            gap_routes,
+            detour_kind,
             n_v,
             pos,
             gap_features,
@@ -806,6 +920,23 @@ impl Tables {
         let per_v = self.n_g() * MAX_HYPOTHESES * MAX_HYPOTHESES;
         let g = (k % per_v) / (MAX_HYPOTHESES * MAX_HYPOTHESES);
         self.prior[g][ha * MAX_HYPOTHESES + hb]
+    }
+
+    /// Lower bounds over a cell of the motion time from `p` and of the
+    /// terminal costs (s): `(motion, detour, through per gap)`.
+    pub fn cell_costs(&self, cell: &Cell, p: Pos) -> (f64, f64, Vec<f64>) {
+        let s = self.speed;
+        let m = box_distance(&cell.lo, &cell.hi, &self.pos[p]) / s;
+        let det = match self.detour_kind {
+            Ok((first, len)) => (box_distance(&cell.lo, &cell.hi, &first) + len) / s,
+            Err(c) => c + box_distance(&cell.lo, &cell.hi, &self.pos[self.n_v]) / s,
+        };
+        let thr = self
+            .gap_routes
+            .iter()
+            .map(|(first, len)| (box_distance(&cell.lo, &cell.hi, first) + len) / s)
+            .collect();
+        (m, det, thr)
     }
 
     /// Number of gaps.

@@ -600,8 +600,20 @@ impl<'a> Search<'a> {
     pub fn eval_worlds_with(&self, worlds: &[World], p: Pos, over: Option<(usize, f64)>) -> f64 {
         let t = self.t;
         let n_g = t.n_g();
-        let det = t.detour[p];
-        let thr = &t.through[p * n_g..(p + 1) * n_g];
+        self.eval_worlds_costs(worlds, t.detour[p], &t.through[p * n_g..(p + 1) * n_g], over)
+    }
+
+    /// [`Self::eval_worlds_with`] on explicit terminal costs (s): the detour
+    /// `det` and the drive through each gap `thr`. Nondecreasing in every
+    /// cost, so lower bounds of the costs give a lower bound.
+    pub fn eval_worlds_costs(
+        &self,
+        worlds: &[World],
+        det: f64,
+        thr: &[f64],
+        over: Option<(usize, f64)>,
+    ) -> f64 {
+        let t = self.t;
         let mut total = 0.0;
         for w in worlds {
             let mut direct = det;
@@ -787,6 +799,46 @@ impl<'a> Search<'a> {
             self.slice_cache.borrow_mut().insert(k, qs.clone());
         }
         qs
+    }
+
+    /// Lower bound of the expected cost after observing target `g`, for any
+    /// viewpoint whose terminal costs are at least `det` and `thr`, any
+    /// observation variance: the perfect-sensor probability caps the
+    /// passable branch (passable ≤ undecided with cap 1 ≤ impassable).
+    fn cell_bound(
+        &self,
+        progs: &[TargetCombo],
+        g: usize,
+        cell: &super::model::Cell,
+        det: f64,
+        thr: &[f64],
+    ) -> f64 {
+        let t = self.t;
+        let mut e = 0.0;
+        for c in progs {
+            let x = match c.settled {
+                Some(true) => self.eval_worlds_costs(&c.pass, det, thr, None),
+                Some(false) => self.eval_worlds_costs(&c.imp, det, thr, None),
+                None => {
+                    // P_passable falls as the observation variance grows, so
+                    // the cell's smallest variance caps it (and so does p*).
+                    let var = cell.min_var
+                        [(g * MAX_HYPOTHESES + c.ha) * MAX_HYPOTHESES + c.hb];
+                    let prior = c
+                        .measured
+                        .unwrap_or(t.prior[g][c.ha * MAX_HYPOTHESES + c.hb]);
+                    let cap = if var.is_finite() {
+                        outcome(&prior, var, t.robot_width).passable.min(c.p_star)
+                    } else {
+                        c.p_star
+                    };
+                    cap * self.eval_worlds_costs(&c.pass, det, thr, None)
+                        + (1.0 - cap) * self.eval_worlds_costs(&c.und, det, thr, Some((g, 1.0)))
+                }
+            };
+            e += c.weight * x;
+        }
+        e
     }
 
     /// Candidate bound from prebuilt programs; `None` when the cheap
@@ -1046,7 +1098,46 @@ impl<'a> Search<'a> {
         let mut cands: Vec<(f64, usize, usize)> = Vec::new();
         let mut n_cand = 0u64;
         let mut n_pruned = 0u64;
-        for v in 0..t.n_v {
+        // Region pruning: a whole cell of the viewpoint grid is skipped when
+        // a lower bound over the cell (distances to the cell's box, the
+        // most optimistic resolution of hypotheses) reaches the cut-off.
+        let mut members: Vec<usize> = Vec::with_capacity(t.n_v);
+        if exhaustive {
+            members.extend(0..t.n_v);
+        } else {
+            let mut cell_progs: Vec<Option<Vec<TargetCombo>>> = vec![None; n_g];
+            for cell in &t.cells {
+                let count = |g: usize| -> u64 {
+                    if status[g] != GapStatus::Undecided {
+                        return 0;
+                    }
+                    let [fa, fb] = t.gap_features[g];
+                    let need = ((unresolved >> fa) & 1) | (((unresolved >> fb) & 1) << 1);
+                    cell.counts[g][need as usize] as u64
+                };
+                let n_here: u64 = (0..n_g).map(count).sum();
+                if n_here == 0 {
+                    continue;
+                }
+                let (m_lb, det_lb, thr_lb) = t.cell_costs(cell, p);
+                let mut lb = f64::INFINITY;
+                for g in 0..n_g {
+                    if count(g) == 0 {
+                        continue;
+                    }
+                    let prog = cell_progs[g]
+                        .get_or_insert_with(|| self.target_programs(s, g, unresolved));
+                    lb = lb.min(self.cell_bound(prog, g, cell, det_lb, &thr_lb));
+                }
+                if m_lb + t.t_obs + lb >= cutoff0 {
+                    n_cand += n_here;
+                    n_pruned += n_here;
+                } else {
+                    members.extend_from_slice(&cell.members);
+                }
+            }
+        }
+        for &v in &members {
             let mut valid_here = 0u64;
             for g in 0..n_g {
                 let i = v * n_g + g;
