@@ -6,6 +6,7 @@
 //!
 //! Later subcommands (`qemu`, `bench`) live in their own modules.
 
+mod bench_planner;
 mod setup;
 mod setup_extra;
 mod sh;
@@ -19,6 +20,7 @@ usage: cargo xtask <command>
 commands:
   setup              install toolchain components, the thumb target, system packages
   test               setup, then fmt, clippy, thumb builds, board builds, all tests
+  bench planner      planner benchmark (--json for the machine-readable report)
 ";
 
 fn main() -> ExitCode {
@@ -26,6 +28,12 @@ fn main() -> ExitCode {
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup::run().map(|_| ()),
         Some("test") => test::run(&args[1..]),
+        Some("bench") => match args.get(1).map(String::as_str) {
+            Some("planner") => bench_planner::run(&args[2..]),
+            _ => Err(format!(
+                "usage: cargo xtask bench planner [--json]\n{USAGE}"
+            )),
+        },
         Some("-h" | "--help" | "help") | None => {
             print!("{USAGE}");
             Ok(())

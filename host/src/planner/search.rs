@@ -600,7 +600,12 @@ impl<'a> Search<'a> {
     pub fn eval_worlds_with(&self, worlds: &[World], p: Pos, over: Option<(usize, f64)>) -> f64 {
         let t = self.t;
         let n_g = t.n_g();
-        self.eval_worlds_costs(worlds, t.detour[p], &t.through[p * n_g..(p + 1) * n_g], over)
+        self.eval_worlds_costs(
+            worlds,
+            t.detour[p],
+            &t.through[p * n_g..(p + 1) * n_g],
+            over,
+        )
     }
 
     /// [`Self::eval_worlds_with`] on explicit terminal costs (s): the detour
@@ -822,8 +827,7 @@ impl<'a> Search<'a> {
                 None => {
                     // P_passable falls as the observation variance grows, so
                     // the cell's smallest variance caps it (and so does p*).
-                    let var = cell.min_var
-                        [(g * MAX_HYPOTHESES + c.ha) * MAX_HYPOTHESES + c.hb];
+                    let var = cell.min_var[(g * MAX_HYPOTHESES + c.ha) * MAX_HYPOTHESES + c.hb];
                     let prior = c
                         .measured
                         .unwrap_or(t.prior[g][c.ha * MAX_HYPOTHESES + c.hb]);
@@ -1125,8 +1129,8 @@ impl<'a> Search<'a> {
                     if count(g) == 0 {
                         continue;
                     }
-                    let prog = cell_progs[g]
-                        .get_or_insert_with(|| self.target_programs(s, g, unresolved));
+                    let prog =
+                        cell_progs[g].get_or_insert_with(|| self.target_programs(s, g, unresolved));
                     lb = lb.min(self.cell_bound(prog, g, cell, det_lb, &thr_lb));
                 }
                 if m_lb + t.t_obs + lb >= cutoff0 {

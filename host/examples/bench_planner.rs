@@ -1,0 +1,223 @@
+//! Planner benchmark (run by `cargo xtask bench planner [--json]`).
+//!
+//! For the reference scenes `fig9` and `fig11`: median wall time of several
+//! runs, expected cost, the exhaustive expected cost where it finishes
+//! within a budget (else `null`), candidates and fraction pruned per depth.
+//! Then scaling rows over candidates (100 → 10 000), depth (1 → 4) and
+//! targets (1 → 4) on generated Fig. 11-like scenes. Rows whose search hit
+//! the per-row budget are reported on stderr.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use glance::gauss::{Feature, Gaussian2, Hypothesis};
+use glance::geometry::Pose;
+use glance::planner::{plan, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
+use glance::rig::Rig;
+use glance::scene::Scene;
+use nalgebra::{Matrix2, Vector2};
+use serde_json::json;
+
+fn cpu_time() -> f64 {
+    // Thread CPU time (s): the "one core" cost on a shared machine.
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own.
+    #[allow(unsafe_code)]
+    let r = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if r == 0 {
+        ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    } else {
+        0.0
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        0.0
+    } else {
+        v[v.len() / 2]
+    }
+}
+
+/// Median wall and CPU milliseconds of `runs` plans, and the last plan.
+fn timed(p: &PlanningProblem, o: &PlannerOptions, runs: usize) -> (f64, f64, Plan) {
+    let (mut walls, mut cpus) = (Vec::new(), Vec::new());
+    let mut last = None;
+    for _ in 0..runs.max(1) {
+        let (w0, c0) = (Instant::now(), cpu_time());
+        let r = plan(p, o);
+        walls.push(w0.elapsed().as_secs_f64() * 1e3);
+        cpus.push((cpu_time() - c0) * 1e3);
+        last = Some(r);
+    }
+    let last = last.unwrap_or_else(|| plan(p, o));
+    (median(walls), median(cpus), last)
+}
+
+/// A Fig. 11-like scene with `targets` gaps side by side, about
+/// `candidates` viewpoints and `depth` observations.
+fn scaling_problem(candidates: usize, depth: u32, targets: usize) -> PlanningProblem {
+    let y = 4.0;
+    let widths = [0.62, 1.0, 0.6, 0.9];
+    let mut xs = vec![-1.2];
+    for k in 0..targets {
+        let last = *xs.last().unwrap_or(&0.0);
+        xs.push(last + widths[k % widths.len()] + if k % 2 == 0 { 0.0 } else { 0.6 });
+    }
+    let cov = Matrix2::new(0.0016, 0.0, 0.0, 0.0064);
+    let mut features = Vec::new();
+    let mut gaps = Vec::new();
+    let goal = Vector2::new(0.0, 8.5);
+    let mut id = 1;
+    for k in 0..targets {
+        let a = Vector2::new(xs[k] + if k % 2 == 1 { 0.6 } else { 0.0 }, y);
+        let b = Vector2::new(a.x + widths[k % widths.len()], y);
+        for (j, p) in [a, b].iter().enumerate() {
+            let ambiguous = (k + j) % 2 == 0;
+            let hyps = if ambiguous {
+                vec![
+                    Hypothesis {
+                        weight: 0.65,
+                        position: Gaussian2::new(*p, cov),
+                    },
+                    Hypothesis {
+                        weight: 0.35,
+                        position: Gaussian2::new(p + Vector2::new(0.15, 0.3), cov),
+                    },
+                ]
+            } else {
+                vec![Hypothesis {
+                    weight: 1.0,
+                    position: Gaussian2::new(*p, cov),
+                }]
+            };
+            features.push(Feature {
+                id,
+                hypotheses: hyps,
+            });
+            id += 1;
+        }
+        let mid = Vector2::new((a.x + b.x) / 2.0, y);
+        gaps.push(Gap {
+            name: format!("gap {k}"),
+            features: [id - 2, id - 1],
+            route: vec![mid, Vector2::new(mid.x, 7.5), goal],
+        });
+    }
+    let area = 5.0 * 2.8;
+    let spacing = (area / candidates as f64).sqrt();
+    let viewpoints = PlanningProblem::lattice((-2.5, 2.5), (0.5, 3.3), spacing, &[], 0.0);
+    let rig = Rig {
+        sigma_e2: 4.0,
+        ..Rig::default()
+    };
+    let mut p = PlanningProblem::from_map(
+        Pose::new(0.0, 0.0, core::f64::consts::FRAC_PI_2),
+        features,
+        gaps,
+        Detour::Route(vec![Vector2::new(4.5, 3.5), Vector2::new(4.5, 8.0), goal]),
+        RobotModel::default(),
+        rig,
+        viewpoints,
+        depth,
+    )
+    .unwrap_or_else(|e| panic!("scaling scene: {e}"));
+    p.segment = (0.0, 0.8);
+    p
+}
+
+fn main() {
+    let json_out = std::env::args().any(|a| a == "--json");
+    let quick = std::env::args().any(|a| a == "--quick");
+    let runs = if quick { 1 } else { 5 };
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut scenes = Vec::new();
+    for name in ["fig9", "fig11"] {
+        let path = dir.join(format!("{name}.toml"));
+        let problem = Scene::load(&path)
+            .and_then(|s| s.problem())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let (wall, cpu, r) = timed(&problem, &PlannerOptions::default(), runs);
+        let ex = plan(
+            &problem,
+            &PlannerOptions {
+                exhaustive: true,
+                budget: Some(Duration::from_secs(if quick { 2 } else { 20 })),
+                ..PlannerOptions::default()
+            },
+        );
+        let exhaustive_cost = ex.proven_optimal.then_some(ex.expected_cost);
+        eprintln!(
+            "bench planner: {name}: {} candidates, median wall {wall:.1} ms, cpu {cpu:.1} ms, expected {:.4} s, exhaustive {}",
+            r.candidate_viewpoints,
+            r.expected_cost,
+            exhaustive_cost.map_or("not finished in budget".to_string(), |c| format!("{c:.4} s"))
+        );
+        scenes.push(json!({
+            "name": name,
+            "wall_ms": wall,
+            "expected_cost": r.expected_cost,
+            "exhaustive_cost": exhaustive_cost,
+            "candidates_by_depth": r.stats.candidates_by_depth,
+            "pruned_fraction_by_depth": r.stats.pruned_fraction_by_depth,
+        }));
+    }
+    let mut rows = Vec::new();
+    let mut cases: Vec<(usize, u32, usize)> = Vec::new();
+    for c in [100, 300, 1000, 3000, 10_000] {
+        cases.push((c, 2, 2));
+    }
+    for d in [1, 3, 4] {
+        cases.push((300, d, 2));
+    }
+    for t in [1, 3, 4] {
+        cases.push((300, 2, t));
+    }
+    for (c, d, t) in cases {
+        let p = scaling_problem(c, d, t);
+        let o = PlannerOptions {
+            budget: Some(Duration::from_secs(if quick { 2 } else { 30 })),
+            ..PlannerOptions::default()
+        };
+        let (wall, cpu, r) = timed(&p, &o, if quick { 1 } else { 3 });
+        eprintln!(
+            "bench planner: scaling candidates {} depth {d} targets {t}: wall {wall:.1} ms, cpu {cpu:.1} ms{}",
+            p.viewpoints.len(),
+            if r.proven_optimal { "" } else { " (budget ran out)" }
+        );
+        rows.push(json!({
+            "candidates": p.viewpoints.len(),
+            "depth": d,
+            "targets": t,
+            "wall_ms": wall,
+        }));
+    }
+    let out = json!({ "scenes": scenes, "scaling": rows });
+    if json_out {
+        println!("{}", serde_json::to_string_pretty(&out).unwrap_or_default());
+    } else {
+        for s in out["scenes"].as_array().into_iter().flatten() {
+            println!(
+                "{:6} wall {:8.1} ms  expected {:.4} s  exhaustive {}  pruned {}",
+                s["name"].as_str().unwrap_or(""),
+                s["wall_ms"].as_f64().unwrap_or(0.0),
+                s["expected_cost"].as_f64().unwrap_or(0.0),
+                s["exhaustive_cost"],
+                s["pruned_fraction_by_depth"]
+            );
+        }
+        for r in out["scaling"].as_array().into_iter().flatten() {
+            println!(
+                "candidates {:6} depth {} targets {}  wall {:9.1} ms",
+                r["candidates"],
+                r["depth"],
+                r["targets"],
+                r["wall_ms"].as_f64().unwrap_or(0.0)
+            );
+        }
+    }
+}
