@@ -4,3 +4,4 @@ pub mod fig3;
 pub mod fig5;
 pub mod fig9;
 pub mod plan_svg;
+pub mod svg;

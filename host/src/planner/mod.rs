@@ -401,3 +401,33 @@ fn text_node(n: &PlanNode, indent: usize, s: &mut String) {
 
 #[cfg(test)]
 mod tests;
+
+/// The lower bound (s) of every candidate viewpoint at the start (the
+/// smallest over its valid targets; `None` when no target is valid there),
+/// with the first incumbent (the best terminal action's cost). Paper Fig. 9.
+pub fn root_lower_bounds(problem: &PlanningProblem) -> (f64, Vec<([f64; 2], Option<f64>)>) {
+    let obs = MinimalObservability {
+        rig: &problem.rig,
+        obstacles: &problem.obstacles,
+        segment: problem.segment,
+    };
+    let tables = Tables::build(problem, &obs);
+    let cfg = SearchConfig {
+        exhaustive: false,
+        undecided_nodes: PlannerOptions::default().undecided_nodes,
+        deadline: None,
+        check_bounds: false,
+    };
+    let search = Search::new(&tables, cfg, problem.max_observations as usize);
+    let root = search.root();
+    let incumbent = search.best_terminal(&root, root.pos as usize).0;
+    let out = (0..tables.n_v)
+        .map(|v| {
+            let b = search
+                .root_candidate_bound(&root, v)
+                .filter(|b| b.is_finite());
+            (pt(&tables.pos[v]), b)
+        })
+        .collect();
+    (incumbent, out)
+}

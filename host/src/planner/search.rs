@@ -1330,6 +1330,28 @@ impl<'a> Search<'a> {
         r.value
     }
 
+    /// The smallest lower bound over the valid targets of viewpoint `v` at
+    /// state `s` (from its position), if any target is valid there.
+    pub fn root_candidate_bound(&self, s: &State, v: usize) -> Option<f64> {
+        let t = self.t;
+        let n_g = t.n_g();
+        let unresolved = self.unresolved_mask(s);
+        let mut best: Option<f64> = None;
+        for g in 0..n_g {
+            let i = v * n_g + g;
+            if self.gap_status(s, g) != GapStatus::Undecided || !t.valid[i] {
+                continue;
+            }
+            let [fa, fb] = t.gap_features[g];
+            if unresolved & ((1 << fa) | (1 << fb)) & !t.resolves[i] != 0 {
+                continue;
+            }
+            let b = self.candidate_bound(s, s.pos as usize, v, g);
+            best = Some(best.map_or(b, |x: f64| x.min(b)));
+        }
+        best
+    }
+
     /// Exact values of every candidate at the root, with their bounds:
     /// `(viewpoint, gap, bound, exact)`. For verification; expensive.
     pub fn root_candidates_exact(&mut self, root: &State) -> Vec<(usize, usize, f64, f64)> {
