@@ -24,6 +24,8 @@ pub mod figures;
 pub mod fusion;
 pub mod gauss;
 pub mod geometry;
+pub mod planner;
 pub mod rig;
+pub mod scene;
 pub mod visibility;
 pub mod width;

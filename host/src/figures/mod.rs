@@ -3,4 +3,6 @@
 pub mod fig3;
 pub mod fig5;
 pub mod fig9;
+pub mod plan_svg;
 pub mod raster;
+pub mod svg;
