@@ -19,6 +19,7 @@
 #![deny(unsafe_code)]
 
 pub mod cli;
+pub mod eval;
 pub mod figures;
 pub mod gauss;
 pub mod geometry;

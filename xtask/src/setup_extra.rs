@@ -1,8 +1,86 @@
 //! Extra setup steps owned by later parts of the project (Python peers for the
 //! evaluation, ...). Each step checks first and acts only when needed.
 
+use std::path::PathBuf;
+use std::process::Command;
+
+use crate::sh::{self, note, step};
+
 /// A setup step: receives whether `apt-get update` already ran this time.
 pub type Step = fn(&mut bool) -> Result<(), String>;
 
 /// Every extra step, in order.
-pub const STEPS: &[Step] = &[];
+pub const STEPS: &[Step] = &[opencv_peer];
+
+/// PyPI packages of the OpenCV peer (`scripts/opencv_peer.py`).
+const PEER_PACKAGES: &[&str] = &["opencv-contrib-python-headless", "numpy"];
+
+/// The virtual environment holding the OpenCV peer's packages.
+pub fn peer_venv() -> PathBuf {
+    sh::root().join(".xtask").join("py")
+}
+
+/// The peer's Python interpreter.
+pub fn peer_python() -> PathBuf {
+    peer_venv().join("bin").join("python3")
+}
+
+fn peer_ready() -> bool {
+    let py = peer_python();
+    py.is_file()
+        && sh::ok(Command::new(&py).args([
+            "-c",
+            "import cv2, numpy; cv2.ximgproc.createFastLineDetector(); cv2.StereoSGBM_create()",
+        ]))
+}
+
+/// The OpenCV peer of the evaluation (issue 9) and of the core benchmark
+/// (issue 4): a venv at `.xtask/py` with opencv-contrib-python-headless and
+/// numpy from PyPI.
+fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
+    let venv = peer_venv();
+    step(&format!(
+        "OpenCV peer: {} in {}",
+        PEER_PACKAGES.join(" "),
+        venv.display()
+    ));
+    if peer_ready() {
+        note("in place");
+        return Ok(());
+    }
+    if !sh::have("python3") {
+        note("python3 missing: installing Debian's python3");
+        crate::setup::install_packages(&["python3"], apt_updated)?;
+    }
+    if !sh::ok(Command::new("python3").args(["-c", "import venv, ensurepip"])) {
+        note("python3 venv/ensurepip missing: installing Debian's python3-venv");
+        crate::setup::install_packages(&["python3-venv"], apt_updated)?;
+    }
+    if !peer_python().is_file() {
+        note(&format!(
+            "creating the virtual environment {}",
+            venv.display()
+        ));
+        sh::run(Command::new("python3").arg("-m").arg("venv").arg(&venv))?;
+    }
+    note("installing from PyPI with pip");
+    sh::run(
+        Command::new(peer_python())
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
+            .args(PEER_PACKAGES),
+    )?;
+    if !peer_ready() {
+        return Err(format!(
+            "the OpenCV peer in {} still cannot import cv2.ximgproc",
+            venv.display()
+        ));
+    }
+    note("ready");
+    Ok(())
+}

@@ -1,0 +1,19 @@
+//! Evaluation of the firmware core on real rectified stereo pairs with
+//! ground-truth disparity (issue 9), side by side with OpenCV, and the core's
+//! host throughput against OpenCV's FastLineDetector (issue 4's benchmark).
+//!
+//! | module | owns |
+//! |---|---|
+//! | [`image`], [`calib`], [`scene`] | reading a scene folder: PNG → grey, ground truth as `calib.txt` names and scales it, `dmin.txt` |
+//! | [`truth`] | the ground-truth disparity of a segment (the nearer-surface rule) |
+//! | [`metrics`] | recall, top-1 error, true weight, z statistics |
+//! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
+//! | [`svg`] | the per-scene overlay |
+
+pub mod calib;
+pub mod image;
+pub mod metrics;
+pub mod peer;
+pub mod scene;
+pub mod svg;
+pub mod truth;
