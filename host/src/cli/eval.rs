@@ -1,17 +1,411 @@
 //! `glance eval ...` (arguments and handlers).
+//!
+//! * `glance eval stereo DIR... [--json] [--svg-dir DIR]`: the firmware core
+//!   on real stereo pairs with ground truth, beside OpenCV's StereoSGBM
+//!   (bad-1 at the same segment pixels) and FastLineDetector (throughput),
+//!   one row (or JSON object) per scene.
+//! * `glance eval bench DIR...`: throughput only, core vs FastLineDetector
+//!   (the benchmark of issue 4; `cargo xtask bench core` runs it).
+//!
+//! A `DIR` without `calib.txt` stands for its sub-folders that have one, so
+//! `glance eval stereo ../shared/data/stereo` evaluates every shared scene.
 
-use clap::Subcommand;
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use serde_json::{json, Value};
+
+use crate::eval::peer::{self, PeerReport, PeerScene};
+use crate::eval::report::{calibrate_sigma_e2, evaluate, mpx_per_s, Calibration, SceneEval};
+use crate::eval::run::{parse_setting, run_core, CoreOptions};
+use crate::eval::scene::{Scene, RANGE_RULE};
+use crate::eval::svg;
+use crate::eval::truth::GT_WINDOW;
 
 /// Evaluation subcommands.
 #[derive(Debug, Subcommand)]
 pub enum EvalCommand {
     /// Evaluate the firmware core on real stereo pairs with ground truth.
-    Stereo {},
+    Stereo(StereoArgs),
+    /// Throughput of the firmware core vs OpenCV's FastLineDetector.
+    Bench(BenchArgs),
+}
+
+/// Options of the core shared by both subcommands.
+#[derive(Debug, Args)]
+pub struct CoreArgs {
+    /// Per-edge variance floor σ_e², px²; default: calibrated on the
+    /// `--calibrate-on` scene in this run.
+    #[arg(long)]
+    sigma_e2: Option<f64>,
+    /// Scene on which σ_e² is calibrated (E[z²] = 1); when it is not among
+    /// the inputs, the firmware's default σ_e² is used.
+    #[arg(long, default_value = "motorcycle")]
+    calibrate_on: String,
+    /// Override a firmware threshold, `name=value` (names as the fields of
+    /// glance_firmware::Thresholds: t_g, gap, n_min, c_max, r_max, d_min,
+    /// d_max, rho_min, dc_max, sigma_c, sigma_k, k); repeatable.
+    #[arg(long = "set", value_parser = parse_setting)]
+    set: Vec<(String, f64)>,
+    /// Timed runs of the core per scene (median reported).
+    #[arg(long, default_value_t = 5)]
+    repeat: usize,
+    /// Timed runs of FastLineDetector per scene (median reported).
+    #[arg(long, default_value_t = 5)]
+    fld_repeat: u32,
+    /// Do not run the OpenCV peer (no SGBM, no FLD figures).
+    #[arg(long)]
+    no_peer: bool,
+}
+
+/// `glance eval stereo`.
+#[derive(Debug, Args)]
+pub struct StereoArgs {
+    /// Scene folders (or folders of scene folders).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// JSON (one object per scene) instead of a markdown table.
+    #[arg(long)]
+    json: bool,
+    /// Write `<scene>.svg` overlays here.
+    #[arg(long)]
+    svg_dir: Option<PathBuf>,
+    /// Write `<scene>.csv` here: one line per left segment (rows, column,
+    /// ground truth, outcome, hypotheses).
+    #[arg(long)]
+    csv_dir: Option<PathBuf>,
+    #[command(flatten)]
+    core: CoreArgs,
+}
+
+/// `glance eval bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Scene folders (or folders of scene folders).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    /// JSON instead of a markdown table.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    core: CoreArgs,
 }
 
 /// Run an evaluation subcommand.
 pub fn run(cmd: EvalCommand) -> Result<(), String> {
     match cmd {
-        EvalCommand::Stereo {} => Err("`glance eval stereo` is not implemented yet".into()),
+        EvalCommand::Stereo(a) => {
+            let out = stereo(&a.dirs, &a.core, a.svg_dir.as_deref(), true)?;
+            if let Some(dir) = &a.csv_dir {
+                write_csv(dir, &out.scenes)?;
+            }
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&out.json).map_err(|e| e.to_string())?
+                );
+            } else {
+                print!("{}", out.markdown);
+            }
+            Ok(())
+        }
+        EvalCommand::Bench(a) => {
+            let out = stereo(&a.dirs, &a.core, None, false)?;
+            if a.json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&out.json).map_err(|e| e.to_string())?
+                );
+            } else {
+                print!("{}", out.bench_markdown);
+            }
+            Ok(())
+        }
     }
+}
+
+/// Write one CSV per scene: `v_top,v_bot,u,slope,gt,outcome,` then
+/// `weight:d:sigma_d` per hypothesis, highest weight first.
+fn write_csv(dir: &Path, scenes: &[SceneEval]) -> Result<(), String> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    for e in scenes {
+        let mut s = String::from("v_top,v_bot,u,slope,gt,outcome,hypotheses\n");
+        for d in &e.details {
+            let gt = d.gt.map(|g| format!("{g:.3}")).unwrap_or_default();
+            let mut hs = d.hypotheses.clone();
+            hs.sort_by(|a, b| b.weight.total_cmp(&a.weight));
+            let hs: Vec<String> = hs
+                .iter()
+                .map(|h| format!("{:.3}:{:.3}:{:.4}", h.weight, h.d, h.sigma_d))
+                .collect();
+            s.push_str(&format!(
+                "{},{},{:.3},{:.4},{gt},{:?},{}\n",
+                d.line.v_top,
+                d.line.v_bot,
+                d.line.a,
+                d.line.c,
+                d.outcome,
+                hs.join(" ")
+            ));
+        }
+        let p = dir.join(format!("{}.csv", e.name));
+        std::fs::write(&p, s).map_err(|e| format!("{}: {e}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// Expand the command line's folders into scene folders.
+pub fn scene_dirs(dirs: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
+    let mut out = Vec::new();
+    for d in dirs {
+        if d.join("calib.txt").is_file() {
+            out.push(d.clone());
+            continue;
+        }
+        let mut subs: Vec<PathBuf> = std::fs::read_dir(d)
+            .map_err(|e| format!("{}: {e}", d.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.join("calib.txt").is_file())
+            .collect();
+        if subs.is_empty() {
+            return Err(format!(
+                "{}: not a scene folder (no calib.txt) and has no scene sub-folders",
+                d.display()
+            ));
+        }
+        subs.sort();
+        out.extend(subs);
+    }
+    Ok(out)
+}
+
+/// Everything one `eval` run produced.
+pub struct EvalOutput {
+    /// Per-scene evaluations.
+    pub scenes: Vec<SceneEval>,
+    /// The σ_e² calibration, when one ran.
+    pub calibration: Option<Calibration>,
+    /// The JSON (array of per-scene objects).
+    pub json: Value,
+    /// The markdown report of `eval stereo`.
+    pub markdown: String,
+    /// The markdown report of `eval bench`.
+    pub bench_markdown: String,
+}
+
+fn opt(x: Option<f64>) -> Value {
+    match x {
+        Some(v) if v.is_finite() => json!(v),
+        _ => Value::Null,
+    }
+}
+
+fn fnum(x: f64) -> Value {
+    opt(Some(x))
+}
+
+fn pct(x: Option<f64>) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{:.1} %", 100.0 * v),
+        _ => "–".into(),
+    }
+}
+
+fn num(x: Option<f64>, digits: usize) -> String {
+    match x {
+        Some(v) if v.is_finite() => format!("{v:.digits$}"),
+        _ => "–".into(),
+    }
+}
+
+/// Run the evaluation (and, with `quality`, the SGBM comparison) on `dirs`.
+pub fn stereo(
+    dirs: &[PathBuf],
+    args: &CoreArgs,
+    svg_dir: Option<&Path>,
+    quality: bool,
+) -> Result<EvalOutput, String> {
+    let dirs = scene_dirs(dirs)?;
+    let scenes: Vec<Scene> = dirs
+        .iter()
+        .map(|d| Scene::load(d))
+        .collect::<Result<_, _>>()?;
+    let mut opts = CoreOptions {
+        sigma_e2: args.sigma_e2,
+        thresholds: args.set.clone(),
+    };
+    let mut calibration = None;
+    let sigma_source;
+    if args.sigma_e2.is_some() {
+        sigma_source = "given on the command line".to_string();
+    } else if let Some(cal) = scenes.iter().find(|s| s.name == args.calibrate_on) {
+        let c = calibrate_sigma_e2(cal, &opts)?;
+        opts.sigma_e2 = Some(c.sigma_e2);
+        sigma_source = format!(
+            "calibrated on {} (E[z²] = 1 over {} correct hypotheses)",
+            c.scene, c.z_count
+        );
+        calibration = Some(c);
+    } else {
+        sigma_source = "the firmware's default".to_string();
+    }
+
+    let mut evals = Vec::new();
+    let mut core_tp = Vec::new();
+    for s in &scenes {
+        let (run, times) = run_core(s, &opts, args.repeat)?;
+        core_tp.push(mpx_per_s(s.left.width, s.left.height, &times));
+        evals.push(evaluate(s, &run));
+    }
+
+    let peer: Option<PeerReport> = if args.no_peer {
+        None
+    } else {
+        let ps: Vec<PeerScene<'_>> = scenes
+            .iter()
+            .zip(&evals)
+            .map(|(s, e)| PeerScene {
+                name: &s.name,
+                left: &s.left,
+                right: &s.right,
+                ndisp: s.disparity_range().1 as u32 + 1,
+                segments_gt: if quality {
+                    e.segments_gt.clone()
+                } else {
+                    Vec::new()
+                },
+                pixels: if quality {
+                    e.pixels.clone()
+                } else {
+                    Vec::new()
+                },
+            })
+            .collect();
+        Some(peer::run(&ps, quality, args.fld_repeat)?)
+    };
+
+    if let Some(dir) = svg_dir {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        for (s, e) in scenes.iter().zip(&evals) {
+            let m = &e.metrics;
+            let title = format!(
+                "{}: {} segments, {} with GT, recall {:.1} %, top-1 error {:.1} %",
+                s.name,
+                m.segments,
+                m.with_gt,
+                100.0 * m.recall,
+                100.0 * m.top1_error
+            );
+            let text = svg::render(&title, &s.left, &e.outcomes)?;
+            let p = dir.join(format!("{}.svg", s.name));
+            std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+        }
+    }
+
+    let mut objs = Vec::new();
+    let mut md = String::new();
+    let mut bench = String::new();
+    let sigma = opts
+        .sigma_e2
+        .unwrap_or(f64::from(glance_firmware::Config::DEFAULT.rig.sigma_e2));
+    md.push_str(&format!(
+        "σ_e² = {sigma:.3e} px² ({sigma_source}); ground truth per segment: max over ±{GT_WINDOW} px per row, median over rows; disparity range {RANGE_RULE}.\n"
+    ));
+    if let Some(p) = &peer {
+        md.push_str(&format!(
+            "OpenCV {} (1 thread): StereoSGBM bad-1 at the same segment pixels; FastLineDetector on the same grey images.\n",
+            p.opencv_version
+        ));
+    }
+    md.push('\n');
+    md.push_str("| scene | size | d range | segments | with_gt | recall | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    bench.push_str(
+        "| scene | size | core ms/pair | core Mpx/s | FLD ms/pair | FLD Mpx/s | core / FLD |\n",
+    );
+    bench.push_str("|---|---|---|---|---|---|---|\n");
+    for (i, e) in evals.iter().enumerate() {
+        let m = &e.metrics;
+        let p = peer.as_ref().and_then(|p| p.scenes.get(i));
+        let core = core_tp[i];
+        let fld = p.map(|p| p.fld_mpx_s);
+        let ratio = match (core, fld) {
+            (Some((c, _)), Some(f)) if f > 0.0 => Some(c / f),
+            _ => None,
+        };
+        objs.push(json!({
+            "scene": e.name,
+            "segments": m.segments,
+            "with_gt": m.with_gt,
+            "recall": fnum(m.recall),
+            "top1_error": fnum(m.top1_error),
+            "mean_true_weight": fnum(m.mean_true_weight),
+            "z_std": fnum(m.z_std),
+            "z_within_2": fnum(m.z_within_2),
+            "sgbm_bad1": opt(p.and_then(|p| p.sgbm_bad1)),
+            "width": e.width,
+            "height": e.height,
+            "d_min": e.d_range.0,
+            "d_max": e.d_range.1,
+            "segments_right": e.segments_right,
+            "overflows": e.overflows,
+            "z_count": m.z_count,
+            "z_mean": fnum(m.z_mean),
+            "z2_mean": fnum(m.z2_mean),
+            "z_std_gtq": fnum(m.z_std_gtq),
+            "sigma_d_mean": fnum(m.sigma_d_mean),
+            "residual_rms": fnum(m.residual_rms),
+            "sigma_e2": e.sigma_e2,
+            "sigma_e2_source": sigma_source,
+            "sgbm_bad1_segment": opt(p.and_then(|p| p.sgbm_bad1_segment)),
+            "sgbm_invalid": opt(p.and_then(|p| p.sgbm_invalid)),
+            "sgbm_pixels": p.and_then(|p| p.sgbm_pixels),
+            "core_seconds": opt(core.map(|c| c.1)),
+            "core_mpx_s": opt(core.map(|c| c.0)),
+            "fld_seconds": opt(p.map(|p| p.fld_seconds)),
+            "fld_mpx_s": opt(fld),
+            "core_over_fld": opt(ratio),
+            "opencv_version": peer.as_ref().map(|p| p.opencv_version.clone()),
+        }));
+        md.push_str(&format!(
+            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            e.name,
+            e.width,
+            e.height,
+            e.d_range.0,
+            e.d_range.1,
+            m.segments,
+            m.with_gt,
+            pct(Some(m.recall)),
+            pct(Some(m.top1_error)),
+            pct(p.and_then(|p| p.sgbm_bad1)),
+            num(Some(m.mean_true_weight), 3),
+            num(Some(m.z_std), 2),
+            pct(Some(m.z_within_2)),
+            num(core.map(|c| c.0), 1),
+            num(fld, 1),
+        ));
+        bench.push_str(&format!(
+            "| {} | {}×{} | {} | {} | {} | {} | {} |\n",
+            e.name,
+            e.width,
+            e.height,
+            num(core.map(|c| c.1 * 1e3), 2),
+            num(core.map(|c| c.0), 1),
+            num(p.map(|p| p.fld_seconds * 1e3), 2),
+            num(fld, 1),
+            num(ratio, 1),
+        ));
+    }
+    bench.push_str(&format!(
+        "\nMpx/s = 2 × width × height (left and right) / median time of {} runs; core: all rows pushed + finish, single thread; FLD: detect(left) + detect(right), OpenCV with 1 thread, default parameters.\n",
+        args.repeat
+    ));
+    Ok(EvalOutput {
+        scenes: evals,
+        calibration,
+        json: Value::Array(objs),
+        markdown: md,
+        bench_markdown: bench,
+    })
 }

@@ -7,6 +7,7 @@
 //! | [`image`], [`calib`], [`scene`] | reading a scene folder: PNG → grey, ground truth as `calib.txt` names and scales it, `dmin.txt` |
 //! | [`truth`] | the ground-truth disparity of a segment (the nearer-surface rule) |
 //! | [`metrics`] | recall, top-1 error, true weight, z statistics |
+//! | [`run`], [`report`] | running the core on a scene, scoring it, σ_e² calibration, throughput |
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
 //! | [`svg`] | the per-scene overlay |
 
@@ -14,6 +15,8 @@ pub mod calib;
 pub mod image;
 pub mod metrics;
 pub mod peer;
+pub mod report;
+pub mod run;
 pub mod scene;
 pub mod svg;
 pub mod truth;

@@ -1,0 +1,193 @@
+//! A scene's evaluation from one core run: ground truth per segment,
+//! scores, metrics, the pixels handed to the SGBM peer, throughput, and the
+//! calibration of the quantization model's `σ_e²` (issue 9).
+//!
+//! **σ_e² calibration** (not tuned per scene): on one calibration scene (by
+//! default `motorcycle`, the only shared scene with float, sub-pixel ground
+//! truth), find the per-edge variance floor `σ_e²` for which the correct
+//! hypotheses' `E[z²] = 1`, by bisection on `log σ_e²` over
+//! [`SIGMA_E2_RANGE`] (`E[z²]` cannot increase with `σ_e²`, since the
+//! firmware uses `max(σ_e², s²)` per edge); then run every scene with that
+//! one value.
+
+use serde::Serialize;
+
+use super::metrics::{aggregate, gt_step, score, DisparityHypothesis, Outcome, SceneMetrics};
+use super::run::{run_core, CoreOptions, CoreRun};
+use super::scene::Scene;
+use super::truth::{segment_truth, SegmentLine, GT_WINDOW};
+
+/// Bisection bracket of the σ_e² calibration, px².
+pub const SIGMA_E2_RANGE: (f64, f64) = (1e-6, 4.0);
+
+/// One left segment, its ground truth, outcome and hypotheses.
+#[derive(Clone, Debug)]
+pub struct SegmentDetail {
+    /// Image geometry.
+    pub line: SegmentLine,
+    /// Ground truth under the rule, px.
+    pub gt: Option<f64>,
+    /// Outcome.
+    pub outcome: Outcome,
+    /// Hypotheses in disparity space.
+    pub hypotheses: Vec<DisparityHypothesis>,
+}
+
+/// The evaluation of one scene.
+#[derive(Clone, Debug)]
+pub struct SceneEval {
+    /// Scene name.
+    pub name: String,
+    /// Image size, pixels.
+    pub width: usize,
+    /// Image rows.
+    pub height: usize,
+    /// Disparity search range, px.
+    pub d_range: (f64, f64),
+    /// The metrics.
+    pub metrics: SceneMetrics,
+    /// Every left segment with its outcome (for the SVG).
+    pub outcomes: Vec<(SegmentLine, Outcome)>,
+    /// Every left segment in full (for the CSV dump).
+    pub details: Vec<SegmentDetail>,
+    /// Ground truth of each segment with ground truth, px.
+    pub segments_gt: Vec<f64>,
+    /// `(index into segments_gt, u, v, row ground truth)` for the peer.
+    pub pixels: Vec<(usize, i64, i64, f64)>,
+    /// Core overflows in this frame (chains and segments, both cameras).
+    pub overflows: u32,
+    /// Right segments.
+    pub segments_right: usize,
+    /// σ_e² used, px².
+    pub sigma_e2: f64,
+}
+
+/// Evaluate a core run against the scene's ground truth.
+pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
+    let mut outcomes = Vec::with_capacity(run.segments.len());
+    let mut scores = Vec::with_capacity(run.segments.len());
+    let mut segments_gt = Vec::new();
+    let mut pixels = Vec::new();
+    let mut details = Vec::with_capacity(run.segments.len());
+    for seg in &run.segments {
+        let truth = segment_truth(&scene.gt, &seg.line, GT_WINDOW);
+        if let Some(t) = &truth {
+            let idx = segments_gt.len();
+            segments_gt.push(t.d);
+            pixels.extend(t.rows.iter().map(|r| (idx, r.u, r.v, r.d)));
+        }
+        let gt = truth.map(|t| t.d);
+        let s = score(&seg.hypotheses, gt);
+        outcomes.push((seg.line, s.outcome));
+        details.push(SegmentDetail {
+            line: seg.line,
+            gt,
+            outcome: s.outcome,
+            hypotheses: seg.hypotheses.clone(),
+        });
+        scores.push(s);
+    }
+    let step = gt_step(scene.gt.data.iter().copied());
+    SceneEval {
+        name: scene.name.clone(),
+        width: scene.left.width,
+        height: scene.left.height,
+        d_range: scene.disparity_range(),
+        metrics: aggregate(&scores, step),
+        outcomes,
+        details,
+        segments_gt,
+        pixels,
+        overflows: run.summary.counters.overflows(),
+        segments_right: usize::from(run.summary.segments_right),
+        sigma_e2: f64::from(run.config.rig.sigma_e2),
+    }
+}
+
+/// The result of the σ_e² calibration.
+#[derive(Clone, Debug, Serialize)]
+pub struct Calibration {
+    /// The scene it was fitted on.
+    pub scene: String,
+    /// The fitted per-edge variance floor, px².
+    pub sigma_e2: f64,
+    /// `E[z²]` at the fitted value (1 unless the bracket's end was hit).
+    pub z2_mean: f64,
+    /// Correct hypotheses in the sample.
+    pub z_count: usize,
+}
+
+/// Fit σ_e² on `scene` (module docs). `opts.sigma_e2` is ignored.
+pub fn calibrate_sigma_e2(scene: &Scene, opts: &CoreOptions) -> Result<Calibration, String> {
+    let z2 = |s: f64| -> Result<(f64, usize), String> {
+        let o = CoreOptions {
+            sigma_e2: Some(s),
+            ..opts.clone()
+        };
+        let (run, _) = run_core(scene, &o, 0)?;
+        let m = evaluate(scene, &run).metrics;
+        Ok((m.z2_mean, m.z_count))
+    };
+    let (mut lo, mut hi) = (SIGMA_E2_RANGE.0.ln(), SIGMA_E2_RANGE.1.ln());
+    let (z_lo, n) = z2(lo.exp())?;
+    if n == 0 {
+        return Err(format!(
+            "{}: no correct hypothesis to calibrate σ_e² on",
+            scene.name
+        ));
+    }
+    if z_lo <= 1.0 {
+        // Even the smallest floor over-predicts: the fit residuals dominate.
+        return Ok(Calibration {
+            scene: scene.name.clone(),
+            sigma_e2: lo.exp(),
+            z2_mean: z_lo,
+            z_count: n,
+        });
+    }
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        let (z, _) = z2(mid.exp())?;
+        if z > 1.0 {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-3 {
+            break;
+        }
+    }
+    let s = hi.exp();
+    let (z, n) = z2(s)?;
+    Ok(Calibration {
+        scene: scene.name.clone(),
+        sigma_e2: s,
+        z2_mean: z,
+        z_count: n,
+    })
+}
+
+/// Throughput of the core from timed runs, Mpx/s of input: `2 W H` pixels
+/// (left and right) per frame over the median frame time.
+pub fn mpx_per_s(width: usize, height: usize, seconds: &[f64]) -> Option<(f64, f64)> {
+    let mut t: Vec<f64> = seconds.iter().copied().filter(|s| *s > 0.0).collect();
+    if t.is_empty() {
+        return None;
+    }
+    t.sort_by(f64::total_cmp);
+    let med = t[t.len() / 2];
+    Some((2.0 * width as f64 * height as f64 / med / 1e6, med))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn throughput_uses_the_median_and_both_images() {
+        let (mpx, med) = mpx_per_s(1000, 500, &[0.2, 0.01, 0.02]).unwrap();
+        assert_eq!(med, 0.02);
+        assert!((mpx - 50.0).abs() < 1e-9);
+        assert!(mpx_per_s(10, 10, &[]).is_none());
+    }
+}

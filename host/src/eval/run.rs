@@ -1,0 +1,359 @@
+//! Running the firmware core (`glance_firmware::StereoCore`) on a scene at
+//! full resolution, and timing it.
+//!
+//! The core's row width is a const generic; it is instantiated here for the
+//! widths in [`WIDTHS`] (the shared scenes' widths and common sizes up to
+//! 1390 px). An image of another width runs in the next larger instance,
+//! each row padded on the right by repeating its last pixel (a flat run
+//! with no gradient, so no edge, no segment and no column shift). Capacities
+//! are [`CHAINS`] active chains and [`SEGMENTS`] segments per camera, enough
+//! for the shared scenes; overflows are counted and reported.
+
+use std::time::Instant;
+
+use glance_firmware::{Config, FnSink, Mixture, StereoCore, Summary, Thresholds};
+
+use super::metrics::DisparityHypothesis;
+use super::scene::Scene;
+use super::truth::SegmentLine;
+
+/// Widths the core is instantiated for, pixels, ascending.
+pub const WIDTHS: &[usize] = &[320, 384, 450, 640, 741, 1024, 1390];
+/// Active-chain capacity per camera.
+pub const CHAINS: usize = 1024;
+/// Segment capacity per camera.
+pub const SEGMENTS: usize = 2048;
+
+/// Overrides of the firmware's default thresholds and error model.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CoreOptions {
+    /// Per-edge variance floor σ_e², px² (default: the firmware's).
+    pub sigma_e2: Option<f64>,
+    /// Threshold overrides `(name, value)`, names as the fields of
+    /// `glance_firmware::Thresholds` (see [`set_threshold`]).
+    pub thresholds: Vec<(String, f64)>,
+}
+
+/// Names accepted by [`set_threshold`].
+pub const THRESHOLD_NAMES: &[&str] = &[
+    "t_g",
+    "gap",
+    "n_min",
+    "c_max",
+    "r_max",
+    "d_min",
+    "d_max",
+    "rho_min",
+    "dc_max",
+    "k_ratio_max",
+    "sigma_c",
+    "sigma_k",
+    "k",
+];
+
+/// Set one field of the firmware's thresholds by name; an unknown name or a
+/// value out of the field's range is an error naming it.
+pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), String> {
+    let int = |max: f64| -> Result<f64, String> {
+        if value.fract() != 0.0 || value < 0.0 || value > max {
+            Err(format!(
+                "threshold `{name}`: {value} is not a whole number in 0..={max}"
+            ))
+        } else {
+            Ok(value)
+        }
+    };
+    if !value.is_finite() {
+        return Err(format!("threshold `{name}`: {value} is not a number"));
+    }
+    match name {
+        "t_g" => th.t_g = int(255.0)? as u8,
+        "gap" => th.gap = int(255.0)? as u8,
+        "n_min" => th.n_min = int(65535.0)? as u16,
+        "k" => th.k = int(255.0)? as u8,
+        "c_max" => th.c_max = value as f32,
+        "r_max" => th.r_max = value as f32,
+        "d_min" => th.d_min = value as f32,
+        "d_max" => th.d_max = value as f32,
+        "rho_min" => th.rho_min = value as f32,
+        "dc_max" => th.dc_max = value as f32,
+        "sigma_c" => th.sigma_c = value as f32,
+        "sigma_k" => th.sigma_k = value as f32,
+        _ => {
+            return Err(format!(
+                "unknown threshold `{name}` (known: {})",
+                THRESHOLD_NAMES.join(", ")
+            ))
+        }
+    }
+    Ok(())
+}
+
+/// Parse `name=value` (a `--set` argument).
+pub fn parse_setting(s: &str) -> Result<(String, f64), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected name=value"))?;
+    let v: f64 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}`: {v:?} is not a number"))?;
+    let mut th = Thresholds::DEFAULT;
+    set_threshold(&mut th, k.trim(), v)?;
+    Ok((k.trim().to_string(), v))
+}
+
+/// A left segment as the core reported it, in disparity space.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObservedSegment {
+    /// Image geometry of the left segment.
+    pub line: SegmentLine,
+    /// Its hypotheses: weight, disparity `u_l − u_r` (px) and
+    /// `σ_d = sqrt(σ_l² + σ_r²)` (px).
+    pub hypotheses: Vec<DisparityHypothesis>,
+}
+
+/// One run of the core on a scene.
+#[derive(Clone, Debug)]
+pub struct CoreRun {
+    /// Every left segment's observation.
+    pub segments: Vec<ObservedSegment>,
+    /// The core's frame summary (segment counts, overflow counters).
+    pub summary: Summary,
+    /// The configuration used.
+    pub config: Config,
+    /// The width of the instance that ran, pixels.
+    pub instance_width: usize,
+}
+
+/// The configuration for a scene: its rig (or a nominal one, see
+/// [`Scene::rig`]), its disparity range, the firmware's default thresholds
+/// and any overrides (applied last, so they may also replace the range).
+pub fn config_for(scene: &Scene, opts: &CoreOptions) -> Result<Config, String> {
+    let (f, cx, cy, b, _) = scene.rig();
+    let (d_min, d_max) = scene.disparity_range();
+    let mut cfg = Config::DEFAULT;
+    cfg.rig.f = f as f32;
+    cfg.rig.cx = cx as f32;
+    cfg.rig.cy = cy as f32;
+    cfg.rig.baseline = b as f32;
+    if let Some(s) = opts.sigma_e2 {
+        cfg.rig.sigma_e2 = s as f32;
+    }
+    cfg.thresholds.d_min = d_min as f32;
+    cfg.thresholds.d_max = d_max as f32;
+    for (k, v) in &opts.thresholds {
+        set_threshold(&mut cfg.thresholds, k, *v)?;
+    }
+    Ok(cfg)
+}
+
+/// The instance width for an image width, or `None` when wider than all.
+pub fn instance_width(width: usize) -> Option<usize> {
+    WIDTHS.iter().copied().find(|&w| w >= width)
+}
+
+/// Copy row `v` of an image into `buf` (the instance's width), padding by
+/// repeating the last pixel.
+fn fill_row(buf: &mut [u8], img: &super::image::GreyImage, v: usize) {
+    if let Some(row) = img.row(v) {
+        let n = row.len().min(buf.len());
+        buf[..n].copy_from_slice(&row[..n]);
+        let last = row.last().copied().unwrap_or(0);
+        for b in &mut buf[n..] {
+            *b = last;
+        }
+    }
+}
+
+/// Push a whole scene through a core instance; `keep` receives every
+/// mixture. Returns the summary.
+fn run_frame<const W: usize>(
+    core: &mut StereoCore<W, CHAINS, SEGMENTS>,
+    scene: &Scene,
+    mut keep: impl FnMut(&Mixture),
+) -> Result<Summary, String> {
+    let mut l = vec![0u8; W];
+    let mut r = vec![0u8; W];
+    core.begin(0);
+    for v in 0..scene.left.height {
+        fill_row(&mut l, &scene.left, v);
+        fill_row(&mut r, &scene.right, v);
+        core.push_rows(&l, &r)
+            .map_err(|e| format!("{}: the core refused row {v}: {e:?}", scene.name))?;
+    }
+    let mut sink = FnSink(|m: &Mixture| -> Result<(), ()> {
+        keep(m);
+        Ok(())
+    });
+    Ok(core.finish(&mut sink))
+}
+
+fn observed(m: &Mixture) -> ObservedSegment {
+    let g = &m.geometry;
+    ObservedSegment {
+        line: SegmentLine {
+            v_top: u32::from(g.v_top),
+            v_bot: u32::from(g.v_bot),
+            a: f64::from(g.u),
+            c: f64::from(g.slope),
+            v_mean: f64::from(g.v_mean),
+        },
+        hypotheses: m
+            .hypotheses
+            .iter()
+            .map(|h| DisparityHypothesis {
+                weight: f64::from(h.weight),
+                d: f64::from(h.image.disparity()),
+                sigma_d: f64::from(h.image.var_disparity()).max(0.0).sqrt(),
+            })
+            .collect(),
+    }
+}
+
+fn run_width<const W: usize>(
+    scene: &Scene,
+    cfg: Config,
+    repeat: usize,
+) -> Result<(CoreRun, Vec<f64>), String> {
+    let mut core: Box<StereoCore<W, CHAINS, SEGMENTS>> = Box::new(StereoCore::new(cfg));
+    let mut segments = Vec::new();
+    let summary = run_frame(&mut core, scene, |m| segments.push(observed(m)))?;
+    let mut times = Vec::with_capacity(repeat);
+    for _ in 0..repeat {
+        let mut count = 0usize;
+        let t0 = Instant::now();
+        run_frame(&mut core, scene, |_| count += 1)?;
+        times.push(t0.elapsed().as_secs_f64());
+        std::hint::black_box(count);
+    }
+    Ok((
+        CoreRun {
+            segments,
+            summary,
+            config: cfg,
+            instance_width: W,
+        },
+        times,
+    ))
+}
+
+/// Run the core once on `scene` (and `repeat` more timed runs); returns the
+/// run and the timed runs' wall-clock seconds per frame (whole core: all
+/// rows pushed, then `finish`; grey conversion excluded).
+pub fn run_core(
+    scene: &Scene,
+    opts: &CoreOptions,
+    repeat: usize,
+) -> Result<(CoreRun, Vec<f64>), String> {
+    let cfg = config_for(scene, opts)?;
+    let w = scene.left.width;
+    match instance_width(w) {
+        Some(320) => run_width::<320>(scene, cfg, repeat),
+        Some(384) => run_width::<384>(scene, cfg, repeat),
+        Some(450) => run_width::<450>(scene, cfg, repeat),
+        Some(640) => run_width::<640>(scene, cfg, repeat),
+        Some(741) => run_width::<741>(scene, cfg, repeat),
+        Some(1024) => run_width::<1024>(scene, cfg, repeat),
+        Some(1390) => run_width::<1390>(scene, cfg, repeat),
+        _ => Err(format!(
+            "{}: width {w} px is wider than the largest core instance ({} px)",
+            scene.name,
+            WIDTHS.last().copied().unwrap_or(0)
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::calib::Calib;
+    use crate::eval::image::GreyImage;
+    use crate::eval::scene::DisparityMap;
+
+    /// A synthetic pair: dark bars on a bright background, the right image
+    /// shifted by `d` px, width `w` (not an instance width, to test padding).
+    fn bars(w: usize, h: usize, d: usize) -> Scene {
+        let mut left = vec![200u8; w * h];
+        let mut right = vec![200u8; w * h];
+        for v in 0..h {
+            for (start, len) in [(60usize, 12usize), (150, 20)] {
+                for u in start..start + len {
+                    left[v * w + u] = 40;
+                    right[v * w + u - d] = 40;
+                }
+            }
+        }
+        let calib = Calib::parse("ndisp=32\ngt_file=x\ngt_encoding=png8_gray\n").unwrap();
+        Scene {
+            name: "bars".into(),
+            dir: ".".into(),
+            left: GreyImage {
+                width: w,
+                height: h,
+                data: left,
+            },
+            right: GreyImage {
+                width: w,
+                height: h,
+                data: right,
+            },
+            gt: DisparityMap {
+                width: w,
+                height: h,
+                data: vec![d as f32; w * h],
+            },
+            calib,
+            dmin: None,
+        }
+    }
+
+    #[test]
+    fn settings_parse_and_unknown_names_are_refused() {
+        assert_eq!(
+            parse_setting("rho_min=0.3").unwrap(),
+            ("rho_min".into(), 0.3)
+        );
+        assert!(parse_setting("rho=0.3")
+            .unwrap_err()
+            .contains("unknown threshold `rho`"));
+        assert!(parse_setting("t_g=300").unwrap_err().contains("`t_g`"));
+        assert!(parse_setting("gap").unwrap_err().contains("name=value"));
+        let mut th = Thresholds::DEFAULT;
+        set_threshold(&mut th, "gap", 4.0).unwrap();
+        assert_eq!(th.gap, 4);
+    }
+
+    #[test]
+    fn instance_widths_cover_up_to_1390() {
+        assert_eq!(instance_width(384), Some(384));
+        assert_eq!(instance_width(300), Some(320));
+        assert_eq!(instance_width(742), Some(1024));
+        assert_eq!(instance_width(1390), Some(1390));
+        assert_eq!(instance_width(1391), None);
+    }
+
+    #[test]
+    fn padded_synthetic_bars_are_matched_at_their_disparity() {
+        let s = bars(300, 60, 9);
+        let (run, times) = run_core(&s, &CoreOptions::default(), 1).unwrap();
+        assert_eq!(run.instance_width, 320);
+        assert_eq!(times.len(), 1);
+        // Four vertical edges (two per bar), each matched at d = 9.
+        assert_eq!(run.segments.len(), 4, "{:?}", run.summary);
+        for seg in &run.segments {
+            let best = seg
+                .hypotheses
+                .iter()
+                .max_by(|a, b| a.weight.total_cmp(&b.weight))
+                .unwrap();
+            assert!((best.d - 9.0).abs() < 0.1, "{best:?}");
+            assert!(best.sigma_d > 0.0);
+        }
+        assert_eq!(run.config.thresholds.d_max, 31.0);
+        let wide = bars(1500, 4, 3);
+        assert!(run_core(&wide, &CoreOptions::default(), 0)
+            .unwrap_err()
+            .contains("1500"));
+    }
+}
