@@ -6,6 +6,7 @@
 //!
 //! Later subcommands (`qemu`, `bench`) live in their own modules.
 
+mod bench;
 mod setup;
 mod setup_extra;
 mod sh;
@@ -19,6 +20,7 @@ usage: cargo xtask <command>
 commands:
   setup              install toolchain components, the thumb target, system packages
   test               setup, then fmt, clippy, thumb builds, board builds, all tests
+  bench core         throughput of the firmware core vs OpenCV FastLineDetector (Mpx/s)
 ";
 
 fn main() -> ExitCode {
@@ -26,6 +28,7 @@ fn main() -> ExitCode {
     let result = match args.first().map(String::as_str) {
         Some("setup") => setup::run().map(|_| ()),
         Some("test") => test::run(&args[1..]),
+        Some("bench") => bench::run(&args[1..]),
         Some("-h" | "--help" | "help") | None => {
             print!("{USAGE}");
             Ok(())

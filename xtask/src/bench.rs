@@ -1,0 +1,69 @@
+//! `cargo xtask bench core`: the host throughput benchmark of the firmware
+//! core (issue 4) beside OpenCV's FastLineDetector, on the real pairs in
+//! `../shared/data/stereo` (or `GLANCE_STEREO_DATA`), converted to grey.
+//!
+//! It builds the `glance` binary in release mode and runs
+//! `glance eval bench DATA...`, which times the whole core (all rows pushed,
+//! then `finish`) and, in the same run, FastLineDetector through
+//! `scripts/opencv_peer.py` (the venv made by `cargo xtask setup`), and
+//! prints Mpx/s for both, per scene. Extra arguments are passed on (e.g.
+//! `--repeat 9 --json`).
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use crate::sh::{self, step};
+
+fn data_dir() -> PathBuf {
+    std::env::var_os("GLANCE_STEREO_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            sh::root()
+                .join("..")
+                .join("shared")
+                .join("data")
+                .join("stereo")
+        })
+}
+
+/// Run a benchmark by name.
+pub fn run(args: &[String]) -> Result<(), String> {
+    match args.first().map(String::as_str) {
+        Some("core") => core(&args[1..]),
+        Some(other) => Err(format!("unknown benchmark `{other}` (known: core)")),
+        None => Err("usage: cargo xtask bench core [glance eval bench options]".into()),
+    }
+}
+
+fn core(extra: &[String]) -> Result<(), String> {
+    let data = data_dir();
+    if !data.is_dir() {
+        return Err(format!(
+            "{}: no stereo data (set GLANCE_STEREO_DATA)",
+            data.display()
+        ));
+    }
+    step(&format!(
+        "core vs FastLineDetector on {} (release build)",
+        data.display()
+    ));
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    sh::run(
+        Command::new(cargo)
+            .current_dir(sh::root())
+            .args([
+                "run",
+                "--release",
+                "-q",
+                "-p",
+                "glance-host",
+                "--bin",
+                "glance",
+                "--",
+                "eval",
+                "bench",
+            ])
+            .arg(&data)
+            .args(extra),
+    )
+}
