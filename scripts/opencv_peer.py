@@ -19,7 +19,7 @@ For each scene it reports
     pixel counting as bad (Middlebury's convention), and per segment (median SGBM disparity over
     the segment's valid pixels vs the segment's ground truth);
   * FastLineDetector (opencv-contrib ximgproc, default parameters) throughput on the left and the
-    right image: median over `fld_repeat` timed runs (after one warm-up) of detect(left) +
+    right image: best (smallest) of `fld_repeat` timed runs (after one warm-up) of detect(left) +
     detect(right); Mpx/s = 2 * width * height / time.
 
 SGBM parameters: minDisparity 0, numDisparities = ndisp rounded up to a multiple of 16,
@@ -70,9 +70,8 @@ def fld_time(left, right, repeat):
         fld.detect(left)
         fld.detect(right)
         times.append(time.perf_counter() - t0)
-    times.sort()
     n_lines = 0 if lines is None else int(len(lines))
-    return times[len(times) // 2], n_lines
+    return min(times), n_lines
 
 
 def load(path):

@@ -47,11 +47,11 @@ pub struct CoreArgs {
     /// d_max, rho_min, dc_max, sigma_c, sigma_k, k); repeatable.
     #[arg(long = "set", value_parser = parse_setting)]
     set: Vec<(String, f64)>,
-    /// Timed runs of the core per scene (median reported).
-    #[arg(long, default_value_t = 5)]
+    /// Timed runs of the core per scene (the best is reported).
+    #[arg(long, default_value_t = 9)]
     repeat: usize,
-    /// Timed runs of FastLineDetector per scene (median reported).
-    #[arg(long, default_value_t = 5)]
+    /// Timed runs of FastLineDetector per scene (the best is reported).
+    #[arg(long, default_value_t = 9)]
     fld_repeat: u32,
     /// Do not run the OpenCV peer (no SGBM, no FLD figures).
     #[arg(long)]
@@ -348,6 +348,7 @@ pub fn stereo(
             "d_min": e.d_range.0,
             "d_max": e.d_range.1,
             "segments_right": e.segments_right,
+            "missed_no_right_segment": fnum(e.missed_no_right_segment),
             "overflows": e.overflows,
             "z_count": m.z_count,
             "z_mean": fnum(m.z_mean),
@@ -398,7 +399,7 @@ pub fn stereo(
         ));
     }
     bench.push_str(&format!(
-        "\nMpx/s = 2 × width × height (left and right) / median time of {} runs; core: all rows pushed + finish, single thread; FLD: detect(left) + detect(right), OpenCV with 1 thread, default parameters.\n",
+        "\nMpx/s = 2 × width × height (left and right) / best time of {} runs each; core: all rows pushed + finish, single thread; FLD: detect(left) + detect(right), OpenCV with 1 thread, default parameters.\n",
         args.repeat
     ));
     Ok(EvalOutput {

@@ -91,7 +91,7 @@ pub struct PeerResult {
     /// SGBM time for the pair, seconds.
     #[serde(default)]
     pub sgbm_seconds: Option<f64>,
-    /// FastLineDetector time for left + right, seconds (median).
+    /// FastLineDetector time for left + right, seconds (best run).
     pub fld_seconds: f64,
     /// FastLineDetector throughput, Mpx/s of input (2 W H per pair).
     pub fld_mpx_s: f64,

@@ -54,6 +54,12 @@ pub struct SceneEval {
     pub segments_gt: Vec<f64>,
     /// `(index into segments_gt, u, v, row ground truth)` for the peer.
     pub pixels: Vec<(usize, i64, i64, f64)>,
+    /// Of the missed segments, the fraction for which the right image has
+    /// no segment at all (any polarity) sharing a row with the left one and
+    /// within 1.5 px of the true match's column at the middle of the shared
+    /// rows: the miss is then the extraction's (the edge was not found or
+    /// not kept in the right image), not the matcher's gates'.
+    pub missed_no_right_segment: f64,
     /// Core overflows in this frame (chains and segments, both cameras).
     pub overflows: u32,
     /// Right segments.
@@ -88,6 +94,21 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
         scores.push(s);
     }
     let step = gt_step(scene.gt.data.iter().copied());
+    let missed: Vec<&SegmentDetail> = details
+        .iter()
+        .filter(|d| d.outcome == Outcome::Missed)
+        .collect();
+    let no_right = missed
+        .iter()
+        .filter(|d| {
+            d.gt.is_some_and(|gt| !has_right_near(&run.right, &d.line, gt))
+        })
+        .count();
+    let missed_no_right_segment = if missed.is_empty() {
+        0.0
+    } else {
+        no_right as f64 / missed.len() as f64
+    };
     SceneEval {
         name: scene.name.clone(),
         width: scene.left.width,
@@ -98,10 +119,25 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
         details,
         segments_gt,
         pixels,
+        missed_no_right_segment,
         overflows: run.summary.counters.overflows(),
         segments_right: usize::from(run.summary.segments_right),
         sigma_e2: f64::from(run.config.rig.sigma_e2),
     }
+}
+
+/// Whether some right segment shares a row with `left` and lies within
+/// 1.5 px of `u_l − d_gt` at the middle of the shared rows.
+pub fn has_right_near(right: &[SegmentLine], left: &SegmentLine, d_gt: f64) -> bool {
+    right.iter().any(|r| {
+        let v0 = r.v_top.max(left.v_top);
+        let v1 = r.v_bot.min(left.v_bot);
+        if v0 > v1 {
+            return false;
+        }
+        let vm = 0.5 * (f64::from(v0) + f64::from(v1));
+        ((left.u_at(vm) - r.u_at(vm)) - d_gt).abs() <= 1.5
+    })
 }
 
 /// The result of the σ_e² calibration.
@@ -168,15 +204,16 @@ pub fn calibrate_sigma_e2(scene: &Scene, opts: &CoreOptions) -> Result<Calibrati
 }
 
 /// Throughput of the core from timed runs, Mpx/s of input: `2 W H` pixels
-/// (left and right) per frame over the median frame time.
+/// (left and right) per frame over the best (smallest) frame time, the
+/// figure least disturbed by other load on a shared machine. Returns
+/// `(Mpx/s, seconds)`.
 pub fn mpx_per_s(width: usize, height: usize, seconds: &[f64]) -> Option<(f64, f64)> {
-    let mut t: Vec<f64> = seconds.iter().copied().filter(|s| *s > 0.0).collect();
-    if t.is_empty() {
-        return None;
-    }
-    t.sort_by(f64::total_cmp);
-    let med = t[t.len() / 2];
-    Some((2.0 * width as f64 * height as f64 / med / 1e6, med))
+    let best = seconds
+        .iter()
+        .copied()
+        .filter(|s| *s > 0.0)
+        .min_by(f64::total_cmp)?;
+    Some((2.0 * width as f64 * height as f64 / best / 1e6, best))
 }
 
 #[cfg(test)]
@@ -184,9 +221,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn throughput_uses_the_median_and_both_images() {
-        let (mpx, med) = mpx_per_s(1000, 500, &[0.2, 0.01, 0.02]).unwrap();
-        assert_eq!(med, 0.02);
+    fn right_segment_near_the_true_match_is_found() {
+        let line = |v_top, v_bot, a| SegmentLine {
+            v_top,
+            v_bot,
+            a,
+            c: 0.0,
+            v_mean: f64::from(v_top + v_bot) / 2.0,
+        };
+        let left = line(10, 30, 100.0);
+        let right = [line(0, 12, 80.0), line(40, 60, 90.0)];
+        assert!(has_right_near(&right, &left, 20.0)); // shares rows 10..=12
+        assert!(has_right_near(&right, &left, 21.4));
+        assert!(!has_right_near(&right, &left, 22.0));
+        assert!(!has_right_near(&right, &left, 10.0)); // no shared rows
+    }
+
+    #[test]
+    fn throughput_uses_the_best_run_and_both_images() {
+        let (mpx, best) = mpx_per_s(1000, 500, &[0.2, 0.02, 0.04]).unwrap();
+        assert_eq!(best, 0.02);
         assert!((mpx - 50.0).abs() < 1e-9);
         assert!(mpx_per_s(10, 10, &[]).is_none());
     }

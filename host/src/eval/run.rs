@@ -124,6 +124,9 @@ pub struct CoreRun {
     pub config: Config,
     /// The width of the instance that ran, pixels.
     pub instance_width: usize,
+    /// The right image's segments (geometry only), for the diagnosis of
+    /// missed matches.
+    pub right: Vec<SegmentLine>,
 }
 
 /// The configuration for a scene: its rig (or a nominal one, see
@@ -175,12 +178,19 @@ fn run_frame<const W: usize>(
 ) -> Result<Summary, String> {
     let mut l = vec![0u8; W];
     let mut r = vec![0u8; W];
+    let exact = scene.left.width == W && scene.right.width == W;
     core.begin(0);
     for v in 0..scene.left.height {
-        fill_row(&mut l, &scene.left, v);
-        fill_row(&mut r, &scene.right, v);
-        core.push_rows(&l, &r)
-            .map_err(|e| format!("{}: the core refused row {v}: {e:?}", scene.name))?;
+        let pushed = match (exact, scene.left.row(v), scene.right.row(v)) {
+            // Rows of the instance's width go in as they are.
+            (true, Some(lr), Some(rr)) => core.push_rows(lr, rr),
+            _ => {
+                fill_row(&mut l, &scene.left, v);
+                fill_row(&mut r, &scene.right, v);
+                core.push_rows(&l, &r)
+            }
+        };
+        pushed.map_err(|e| format!("{}: the core refused row {v}: {e:?}", scene.name))?;
     }
     let mut sink = FnSink(|m: &Mixture| -> Result<(), ()> {
         keep(m);
@@ -219,6 +229,17 @@ fn run_width<const W: usize>(
     let mut core: Box<StereoCore<W, CHAINS, SEGMENTS>> = Box::new(StereoCore::new(cfg));
     let mut segments = Vec::new();
     let summary = run_frame(&mut core, scene, |m| segments.push(observed(m)))?;
+    let right = core
+        .right_segments()
+        .iter()
+        .map(|r| SegmentLine {
+            v_top: u32::from(r.v_top),
+            v_bot: u32::from(r.v_bot),
+            a: f64::from(r.u_mean),
+            c: f64::from(r.slope),
+            v_mean: f64::from(r.v_mean),
+        })
+        .collect();
     let mut times = Vec::with_capacity(repeat);
     for _ in 0..repeat {
         let mut count = 0usize;
@@ -233,6 +254,7 @@ fn run_width<const W: usize>(
             summary,
             config: cfg,
             instance_width: W,
+            right,
         },
         times,
     ))
