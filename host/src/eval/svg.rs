@@ -81,15 +81,16 @@ pub fn render(
     }
     s.push_str("</g>\n");
     let y = h + 16;
+    let font = (w as f64 / 28.0).clamp(6.0, 13.0);
     let _ = write!(
         s,
-        r##"<rect x="0" y="{h}" width="{w}" height="{legend_h}" fill="#ffffff"/><text x="4" y="{y}" font-family="sans-serif" font-size="13">"##
+        r##"<rect x="0" y="{h}" width="{w}" height="{legend_h}" fill="#ffffff"/><text x="4" y="{y}" font-family="sans-serif" font-size="{font:.1}">"##
     );
     for (o, label) in [
-        (Outcome::Top1Correct, "top-1 correct"),
-        (Outcome::Recalled, "true match not top-1"),
+        (Outcome::Top1Correct, "top-1 ok"),
+        (Outcome::Recalled, "recalled"),
         (Outcome::Missed, "missed"),
-        (Outcome::NoTruth, "no ground truth"),
+        (Outcome::NoTruth, "no GT"),
     ] {
         let _ = write!(
             s,
