@@ -20,6 +20,7 @@
 
 pub mod cli;
 pub mod disambiguation;
+pub mod eval;
 pub mod figures;
 pub mod fusion;
 pub mod gauss;
