@@ -410,3 +410,107 @@ pub fn stereo(
         bench_markdown: bench,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write_grey_png(path: &Path, w: usize, h: usize, data: &[u8]) {
+        let img = crate::eval::image::GreyImage {
+            width: w,
+            height: h,
+            data: data.to_vec(),
+        };
+        std::fs::write(path, img.to_png().unwrap()).unwrap();
+    }
+
+    /// A scene folder of dark bars on a bright background, the right image
+    /// shifted by 9 px; ground truth 9 px everywhere (stored ×4).
+    fn bars_scene(root: &Path) -> PathBuf {
+        let dir = root.join("bars");
+        std::fs::create_dir_all(&dir).unwrap();
+        let (w, h, d) = (300usize, 60usize, 9usize);
+        let mut left = vec![200u8; w * h];
+        let mut right = vec![200u8; w * h];
+        for v in 0..h {
+            for (start, len) in [(60usize, 12usize), (150, 20)] {
+                for u in start..start + len {
+                    left[v * w + u] = 40;
+                    right[v * w + u - d] = 40;
+                }
+            }
+        }
+        write_grey_png(&dir.join("left.png"), w, h, &left);
+        write_grey_png(&dir.join("right.png"), w, h, &right);
+        write_grey_png(&dir.join("gt.png"), w, h, &vec![(4 * d) as u8; w * h]);
+        std::fs::write(
+            dir.join("calib.txt"),
+            "width=300\nheight=60\nndisp=32\ngt_file=gt.png\ngt_encoding=png8_gray\ngt_scale=4\ngt_invalid=0\n",
+        )
+        .unwrap();
+        dir
+    }
+
+    fn args() -> CoreArgs {
+        CoreArgs {
+            sigma_e2: Some(0.01),
+            calibrate_on: "motorcycle".into(),
+            set: vec![],
+            repeat: 1,
+            fld_repeat: 1,
+            no_peer: true,
+        }
+    }
+
+    #[test]
+    fn stereo_reports_every_key_and_writes_the_overlay() {
+        let root = std::env::temp_dir().join(format!("glance-cli-eval-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        bars_scene(&root);
+        let svg_dir = root.join("svg");
+        // The parent folder stands for its scene sub-folders.
+        let out = stereo(&[root.clone()], &args(), Some(&svg_dir), true).unwrap();
+        let obj = &out.json.as_array().unwrap()[0];
+        for key in [
+            "scene",
+            "segments",
+            "with_gt",
+            "recall",
+            "top1_error",
+            "mean_true_weight",
+            "z_std",
+            "z_within_2",
+            "sgbm_bad1",
+            "core_mpx_s",
+            "fld_mpx_s",
+        ] {
+            assert!(obj.get(key).is_some(), "missing {key}");
+        }
+        assert_eq!(obj["scene"], "bars");
+        assert_eq!(obj["segments"], 4);
+        assert_eq!(obj["with_gt"], 4);
+        assert_eq!(obj["recall"], 1.0);
+        assert_eq!(obj["top1_error"], 0.0);
+        assert!(obj["sgbm_bad1"].is_null()); // no peer asked for
+        assert!(obj["core_mpx_s"].as_f64().unwrap() > 0.0);
+        assert!(out
+            .markdown
+            .contains("| bars | 300×60 | 1–31 | 4 | 4 | 100.0 % | 0.0 % |"));
+        assert!(out.bench_markdown.contains("| bars | 300×60 |"));
+        let svg = std::fs::read_to_string(svg_dir.join("bars.svg")).unwrap();
+        assert_eq!(svg.matches("<line ").count(), 4);
+        assert!(out.calibration.is_none());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn folders_without_scenes_are_refused_by_name() {
+        let root = std::env::temp_dir().join(format!("glance-cli-empty-{}", std::process::id()));
+        std::fs::create_dir_all(&root).unwrap();
+        let e = scene_dirs(&[root.clone()]).unwrap_err();
+        assert!(e.contains("no calib.txt"), "{e}");
+        let e = scene_dirs(&[root.join("missing")]).unwrap_err();
+        assert!(e.contains("missing"), "{e}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
+}
