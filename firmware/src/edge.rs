@@ -174,7 +174,8 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
     // the maximum has a bias about 5 times larger).
     let p = if ar > al { u } else { u - 1 };
     let s = |k: usize| -> i32 {
-        if k >= 1 && k + 1 < n {
+        // `k` may be usize::MAX (p − 1 for p = 0): no `k + 1` here.
+        if k >= 1 && k < n.saturating_sub(1) {
             grad(row, k) * sign
         } else {
             0

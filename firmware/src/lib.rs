@@ -36,6 +36,53 @@
 //! column at row `v_m` has variance `σ² (1/n + (v_m − v̄)²/S_vv)`; the
 //! overlap approximation is described in [`matching`].
 //!
+//! # API (what boards, the simulator and the evaluation call)
+//!
+//! - [`Config`] `{ rig: `[`Rig`]`, thresholds: `[`Thresholds`]` }`, with
+//!   [`Config::DEFAULT`] for the default rig; [`Config::apply`] takes the
+//!   host's `Configure` (`glance_protocol::Thresholds`), all or nothing,
+//!   and names the first bad field ([`wire::BadConfig`]).
+//! - [`StereoCore<W, C, S>`](StereoCore): `W`-pixel rows, `C` active chains
+//!   (and edge points per row), `S` segments per camera. [`Qvga`] for the
+//!   boards (320 px, 96/96), [`Wide<W>`](Wide) for full-width host tools
+//!   (512/512, box it). [`StereoCore::new`] is `const` (put it in a
+//!   `static`); [`StereoCore::begin`] resets in place.
+//! - Per frame: [`begin(frame_id)`](StereoCore::begin), then
+//!   [`push_rows(left, right)`](StereoCore::push_rows) top to bottom
+//!   (wrong length → [`RowError`], counted), then
+//!   [`finish(&mut sink)`](StereoCore::finish) → [`Summary`] (with
+//!   [`Counters`]); `sink` is any [`MixtureSink`] and receives one
+//!   [`Mixture`] per left segment (hypotheses may be empty = unmatched).
+//! - [`Mixture`] `{ index, geometry: `[`SegmentGeometry`]`, hypotheses:
+//!   heapless::Vec<`[`Hypothesis`]`, 4>, candidates }`; [`Hypothesis`]
+//!   `{ weight, mean: [X, Z], cov: [[..]], image: `[`ImageMatch`]` }`
+//!   (camera frame, metres; `image` has `u_left`, `u_right`, `v_m` and
+//!   their variances, for disparity-level evaluation).
+//! - The link: [`wire::FrameSink`] (a [`MixtureSink`] over any
+//!   `embedded_io::Write`, skips unmatched mixtures), [`wire::send`],
+//!   [`StereoCore::hello`], [`StereoCore::capacities`],
+//!   [`Config::rig_params`], [`Mixture::to_wire`],
+//!   [`Summary::wire_counters`], [`wire::FrameSink::observation_end`].
+//! - Tests and tools: feature `testkit` ([`testkit`]: `SplitMix64`,
+//!   `step_row`, `Scene` of `Bar`s with exact `TrueEdge`s).
+//!
+//! # Memory and speed
+//!
+//! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
+//! `size_of::<Qvga>()` = 22 640 bytes (two linkers of 96 chains and 96
+//! segments, a 96-entry edge buffer); one [`Mixture`] on the stack is 280
+//! bytes; [`wire::send`] uses a 256-byte frame buffer on the stack.
+//!
+//! Instructions per pixel per camera on a Cortex-M4 (QEMU `mps2-an386`,
+//! `-icount shift=0`, SysTick calibrated at 40 instructions per tick),
+//! whole core (`push_rows` for 240 row pairs + `finish`): flat or noisy
+//! flat frame 5.0; three bars (6 segments per image) 10.3; eight bars
+//! (16 segments) 16.5; saturated noise 145. A flat run costs about 3.5
+//! instructions per pixel (word-parallel prefilter, [`edge::scan_row`]);
+//! each edge point costs about 230 more in scanning and sub-pixel fitting
+//! and about 210 in linking, so the figure grows with the number of edge
+//! points per row.
+//!
 //! # Using it
 //!
 //! ```

@@ -523,3 +523,79 @@ fn triangulation_inverts_projection_and_covariance_is_linearised() {
     assert!(triangulate(&cfg, 10.0, 10.0, 1.0, 1.0).is_none());
     assert!(triangulate(&cfg, 10.0, 12.0, 1.0, 1.0).is_none());
 }
+
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn thresholds() -> impl Strategy<Value = crate::Thresholds> {
+        (
+            any::<u8>(),
+            any::<u8>(),
+            any::<u16>(),
+            proptest::array::uniform10(proptest::num::f32::ANY),
+            any::<u8>(),
+        )
+            .prop_map(|(t_g, gap, n_min, f, k)| crate::Thresholds {
+                t_g,
+                gap,
+                n_min,
+                c_max: f[0],
+                r_max: f[1],
+                d_min: f[2],
+                d_max: f[3],
+                rho_min: f[4],
+                dc_max: f[5],
+                sigma_c: f[6],
+                sigma_k: f[7],
+                k,
+            })
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+        /// Any rows (any lengths, any bytes), any thresholds, any rig: no
+        /// panic (overflow checks included in debug builds), consistent
+        /// counts, weights that sum to 1 whenever they are finite.
+        #[test]
+        fn any_input_is_survived(
+            rows in proptest::collection::vec(
+                (proptest::collection::vec(any::<u8>(), 0..40), proptest::collection::vec(any::<u8>(), 0..40)),
+                0..60,
+            ),
+            th in thresholds(),
+            rig in proptest::array::uniform5(proptest::num::f32::ANY),
+        ) {
+            let mut cfg = Config::DEFAULT;
+            cfg.thresholds = th;
+            cfg.rig.f = rig[0];
+            cfg.rig.cx = rig[1];
+            cfg.rig.baseline = rig[2];
+            cfg.rig.sigma_e2 = rig[3];
+            let mut core: StereoCore<32, 6, 5> = StereoCore::new(cfg);
+            core.begin(1);
+            let mut bad = 0;
+            for (l, r) in &rows {
+                // Half of the rows padded to the right length so linking runs.
+                let (mut l2, mut r2) = (l.clone(), r.clone());
+                if l.len() % 2 == 0 {
+                    l2.resize(32, l.first().copied().unwrap_or(0));
+                    r2.resize(32, r.first().copied().unwrap_or(0));
+                }
+                if core.push_rows(&l2, &r2).is_err() {
+                    bad += 1;
+                }
+            }
+            let mut n = 0u16;
+            let s = core.finish(&mut FnSink(|m: &Mixture| {
+                n += 1;
+                let w = m.weight_sum();
+                assert!(m.hypotheses.is_empty() || !w.is_finite() || (w - 1.0).abs() < 1e-3);
+                Ok::<(), ()>(())
+            }));
+            prop_assert_eq!(s.mixtures, n);
+            prop_assert_eq!(s.counters.rows_bad_length, bad);
+            prop_assert_eq!(s.counters.rows as usize + bad as usize, rows.len());
+        }
+    }
+}
