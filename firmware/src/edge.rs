@@ -268,6 +268,34 @@ fn skip_flat(row: &[u8], mut u: usize, bias: u32) -> usize {
     }
 }
 
+/// Little-endian 64-bit word of `row[i..i+8]`.
+#[inline(always)]
+fn word64(row: &[u8], i: usize) -> Option<u64> {
+    row.get(i..)
+        .and_then(|s| s.first_chunk::<8>())
+        .map(|w| u64::from_le_bytes(*w))
+}
+
+/// [`skip_flat`] eight columns per step with 64-bit words (64-bit hosts);
+/// `bias` is the 32-bit lane constant. Returns a group start `>= u` that
+/// may hold a column with `|g| >= T_g` (never skips one).
+#[inline(never)]
+fn skip_flat64(row: &[u8], mut u: usize, bias: u32) -> usize {
+    const HI64: u64 = 0x8080_8080_8080_8080;
+    const LO64: u64 = 0x7f7f_7f7f_7f7f_7f7f;
+    let bias = bias as u64 * 0x1_0000_0001;
+    while let (Some(a), Some(b)) = (word64(row, u.wrapping_sub(1)), word64(row, u + 1)) {
+        let z = (((a >> 1) & LO64) | HI64) - ((b >> 1) & LO64);
+        let s = !z & HI64;
+        let m = s - (s >> 7);
+        if (((z ^ m) & LO64) + bias) & HI64 != 0 {
+            return u;
+        }
+        u += 8;
+    }
+    skip_flat(row, u, bias as u32)
+}
+
 /// Find all edge points of `row` (exactly those [`EdgeScanner`] yields, in
 /// the same order) into `out`; returns how many were stored and how many
 /// did not fit.
@@ -303,7 +331,11 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let mut u = 1usize;
     // Groups u..u+3 need bytes u−1..=u+4.
     while u + 5 <= n {
-        u = skip_flat(row, u, bias);
+        u = if cfg!(target_pointer_width = "64") {
+            skip_flat64(row, u, bias)
+        } else {
+            skip_flat(row, u, bias)
+        };
         if u + 5 > n {
             break;
         }
@@ -419,6 +451,38 @@ mod tests {
                 "case {case} t {t}"
             );
             assert_eq!(len + dropped as usize, want.len(), "case {case}");
+        }
+    }
+
+    /// Both skip loops never jump over a column with `|g| >= T_g`.
+    #[test]
+    fn skip_loops_never_skip_a_hit() {
+        let mut rng = SplitMix64::new(78);
+        for case in 0..2000usize {
+            let n = 3 + (rng.next_u64() % 100) as usize;
+            let mut buf = [0u8; 103];
+            let row = &mut buf[..n];
+            let spread = [2u64, 8, 20, 256][case % 4];
+            let base = (rng.next_u64() % 200) as u8;
+            for p in row.iter_mut() {
+                *p = base.saturating_add((rng.next_u64() % spread) as u8);
+            }
+            let t = [1u8, 5, 16, 17, 40, 200][case % 6];
+            let tt = t as i32;
+            let span = (2 * tt - 2) as u32;
+            let h = (tt / 2 - 1).max(0) as u8;
+            let bias = splat(128 - h.min(127));
+            for u in (1..n.saturating_sub(1)).step_by(4) {
+                for got in [skip_flat(row, u, bias), skip_flat64(row, u, bias)] {
+                    assert!(got >= u && (got - u) % 4 == 0);
+                    for c in u..got.min(n - 1) {
+                        assert!(
+                            !passes(row[c - 1], row[c + 1], tt, span),
+                            "case {case} skipped column {c}"
+                        );
+                    }
+                }
+            }
         }
     }
 
