@@ -69,19 +69,25 @@
 //! # Memory and speed
 //!
 //! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
-//! `size_of::<Qvga>()` = 22 640 bytes (two linkers of 96 chains and 96
+//! `size_of::<Qvga>()` = 22 936 bytes (two linkers of 96 chains and 96
 //! segments, a 96-entry edge buffer); one [`Mixture`] on the stack is 280
 //! bytes; [`wire::send`] uses a 256-byte frame buffer on the stack.
 //!
 //! Instructions per pixel per camera on a Cortex-M4 (QEMU `mps2-an386`,
 //! `-icount shift=0`, SysTick calibrated at 40 instructions per tick),
 //! whole core (`push_rows` for 240 row pairs + `finish`): flat or noisy
-//! flat frame 5.0; three bars (6 segments per image) 10.3; eight bars
-//! (16 segments) 16.5; saturated noise 145. A flat run costs about 3.5
+//! flat frame 5.0; three bars (6 segments per image) 10.2; eight bars
+//! (16 segments) 16.3; saturated noise 142. A flat run costs about 3.5
 //! instructions per pixel (word-parallel prefilter, [`edge::scan_row`]);
 //! each edge point costs about 230 more in scanning and sub-pixel fitting
 //! and about 210 in linking, so the figure grows with the number of edge
 //! points per row.
+//!
+//! On a 64-bit host the prefilter runs on 64-bit words: the criterion
+//! bench (`cargo bench -p glance-firmware --features testkit --bench core`)
+//! measured about 340 Mpx/s on QVGA frames and 760 Mpx/s on 1390×1110
+//! frames (pixels of both images, five bars) on the shared 2-core
+//! development machine under a load average of 10.
 //!
 //! # Using it
 //!
