@@ -23,4 +23,5 @@ pub mod figures;
 pub mod gauss;
 pub mod geometry;
 pub mod rig;
+pub mod sim;
 pub mod width;
