@@ -19,9 +19,11 @@
 #![deny(unsafe_code)]
 
 pub mod cli;
+pub mod emulator;
 pub mod figures;
 pub mod gauss;
 pub mod geometry;
+pub mod link;
 pub mod rig;
 pub mod sim;
 pub mod width;
