@@ -1,0 +1,28 @@
+//! Speed of the simulated stereo camera: one 320×240 stereo pair of the demo
+//! world (SPEC §1 default rig), 4× horizontal supersampling, with noise.
+//! Target: a few milliseconds per pair.
+//!
+//! `cargo bench -p glance-host --bench sim_render`
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use glance::geometry::Pose;
+use glance::rig::Rig;
+use glance::sim::{StereoCamera, StereoFrame};
+
+fn render(c: &mut Criterion) {
+    let scene = glance::demo::DemoScene::builtin().expect("the built-in demo scene parses");
+    let cam = StereoCamera::new(Rig::default(), 2.0);
+    let pose = Pose::new(scene.robot.start[0], scene.robot.start[1], scene.robot.heading_deg.to_radians());
+    let mut frame = StereoFrame::new(320, 240);
+    let mut seed = 0u64;
+    c.bench_function("render 320x240 stereo pair, demo world", |b| {
+        b.iter(|| {
+            seed += 1;
+            cam.render_into(&scene.world, &pose, seed, &mut frame);
+            frame.left[160]
+        })
+    });
+}
+
+criterion_group!(benches, render);
+criterion_main!(benches);
