@@ -12,7 +12,11 @@ use glance::sim::{StereoCamera, StereoFrame};
 fn render(c: &mut Criterion) {
     let scene = glance::demo::DemoScene::builtin().expect("the built-in demo scene parses");
     let cam = StereoCamera::new(Rig::default(), 2.0);
-    let pose = Pose::new(scene.robot.start[0], scene.robot.start[1], scene.robot.heading_deg.to_radians());
+    let pose = Pose::new(
+        scene.robot.start[0],
+        scene.robot.start[1],
+        scene.robot.heading_deg.to_radians(),
+    );
     let mut frame = StereoFrame::new(320, 240);
     let mut seed = 0u64;
     c.bench_function("render 320x240 stereo pair, demo world", |b| {

@@ -180,7 +180,10 @@ mod tests {
         let mut p = start;
         for q in &s.detour.route {
             let q = Vector2::new(q[0], q[1]);
-            assert!(s.world.clearance(&p, &q) >= w / 2.0, "detour leg {p:?} → {q:?}");
+            assert!(
+                s.world.clearance(&p, &q) >= w / 2.0,
+                "detour leg {p:?} → {q:?}"
+            );
             p = q;
         }
         let extra = s.detour_length() - (goal - start).norm();

@@ -173,8 +173,15 @@ impl StereoCamera {
         let mut bits = 0u64;
         let mut nbits = 0u32;
         let sigma = self.noise_sigma as f32;
+        // Row spans `(top, bottom, level)` of one sub-column, far to near;
+        // neighbouring sub-columns usually see the same spans, and a span
+        // list is painted once per pixel with the count of sub-columns that
+        // share it.
+        let mut spans: Vec<(usize, usize, f32)> = Vec::with_capacity(16);
+        let mut groups: Vec<(Vec<(usize, usize, f32)>, f32)> = Vec::with_capacity(ss);
         for u in 0..w {
-            acc.iter_mut().for_each(|a| *a = 0.0);
+            groups.iter_mut().for_each(|g| g.1 = 0.0);
+            let mut used = 0usize;
             for k in 0..ss {
                 let uc = u as f64 - 0.5 + (k as f64 + 0.5) / ss as f64;
                 // Ray direction with unit Z: its parameter is the depth.
@@ -200,9 +207,9 @@ impl StereoCamera {
                         });
                     }
                 }
-                sub.copy_from_slice(&base);
                 // Far to near: nearer faces overwrite.
                 hits.sort_unstable_by(|a, b| b.depth.total_cmp(&a.depth));
+                spans.clear();
                 for hit in &hits {
                     let f = &faces[hit.face];
                     let v_top = rig.cy - rig.f * (f.height - rig.mount_height) / hit.depth;
@@ -213,12 +220,33 @@ impl StereoCamera {
                         continue;
                     }
                     let level = (f.texture.level(hit.s) * f.shade) as f32;
-                    sub[top as usize..=bot as usize]
-                        .iter_mut()
-                        .for_each(|p| *p = level);
+                    spans.push((top as usize, bot as usize, level));
                 }
-                for (a, s) in acc.iter_mut().zip(&sub) {
-                    *a += *s;
+                match groups[..used].iter_mut().find(|g| g.0 == spans) {
+                    Some(g) => g.1 += 1.0,
+                    None => {
+                        if used == groups.len() {
+                            groups.push((Vec::new(), 0.0));
+                        }
+                        groups[used].0.clone_from(&spans);
+                        groups[used].1 = 1.0;
+                        used += 1;
+                    }
+                }
+            }
+            for (gi, (list, weight)) in groups[..used].iter().enumerate() {
+                sub.copy_from_slice(&base);
+                for &(top, bot, level) in list {
+                    sub[top..=bot].iter_mut().for_each(|p| *p = level);
+                }
+                if gi == 0 {
+                    for (a, s) in acc.iter_mut().zip(&sub) {
+                        *a = *s * weight;
+                    }
+                } else {
+                    for (a, s) in acc.iter_mut().zip(&sub) {
+                        *a += *s * weight;
+                    }
                 }
             }
             for (v, a) in acc.iter().enumerate() {
