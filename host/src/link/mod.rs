@@ -64,7 +64,7 @@ impl LinkConfig {
             hello_attempts: 4,
             capture_timeout: Duration::from_secs(5),
             capture_attempts: 16,
-            complete_attempts: 4,
+            complete_attempts: 2,
             backoff_initial: Duration::from_millis(50),
             backoff_max: Duration::from_secs(2),
             reconnect_attempts: 12,

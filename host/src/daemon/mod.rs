@@ -1,0 +1,433 @@
+//! The planning daemon: talks to a board over the [`crate::link`], takes the
+//! robot pose from a [`PoseSource`], turns every observation into world-frame
+//! mixtures, and reports everything as one JSON object per line
+//! ([`Event`], schema in `docs/daemon.md`) on its event stream (stdout for
+//! `glance daemon`); human-readable logs go to stderr.
+//!
+//! Nothing received is dropped without being counted: the link's
+//! [`LinkStats`] travel with every observation event and in the final
+//! `shutdown` event.
+
+pub mod signal;
+
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use glance_protocol::{Counters, Hello, Mixture};
+use nalgebra::{Matrix2, Vector2};
+use serde::Serialize;
+
+use crate::emulator::rig_from_params;
+use crate::gauss::Gaussian2;
+use crate::geometry::Pose;
+use crate::link::{Link, LinkConfig, LinkError, LinkStats, Observation};
+use crate::rig::Rig;
+
+/// Where the robot is: odometry on a real robot, the simulator in the demo.
+pub trait PoseSource {
+    /// The robot pose now (world frame).
+    fn pose(&mut self) -> Pose;
+}
+
+/// A robot that does not move (a fixed rig on a bench).
+#[derive(Clone, Copy, Debug)]
+pub struct FixedPose(pub Pose);
+
+impl PoseSource for FixedPose {
+    fn pose(&mut self) -> Pose {
+        self.0
+    }
+}
+
+/// A pose source from a closure (e.g. reading the simulated robot).
+pub struct PoseFn<F>(pub F);
+
+impl<F: FnMut() -> Pose> PoseSource for PoseFn<F> {
+    fn pose(&mut self) -> Pose {
+        (self.0)()
+    }
+}
+
+/// One hypothesis in an event: weight, world-frame mean (m) and covariance
+/// (m²).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HypothesisJson {
+    /// Probability of this match.
+    pub weight: f64,
+    /// Mean `[x, y]`, metres, world frame.
+    pub mean: [f64; 2],
+    /// Covariance `[[xx, xy], [xy, yy]]`, m², world frame.
+    pub cov: [[f64; 2]; 2],
+}
+
+/// One observed mixture in an event.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MixtureJson {
+    /// Index of the left segment in its observation.
+    pub segment: u16,
+    /// Column of the segment at its mean row, pixels.
+    pub column: f32,
+    /// Rows `[top, bottom]`.
+    pub rows: [u16; 2],
+    /// The hypotheses, best first.
+    pub hypotheses: Vec<HypothesisJson>,
+}
+
+/// The events of the daemon, one JSON object per line, tagged by `event`.
+#[derive(Clone, Debug, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum Event {
+    /// The board answered the handshake.
+    Handshake {
+        /// Board name.
+        board: String,
+        /// Its protocol version.
+        protocol_version: u16,
+        /// Its firmware version `major.minor.patch`.
+        firmware: String,
+        /// Its rig.
+        rig: Rig,
+    },
+    /// An observation arrived.
+    Observation {
+        /// Capture sequence number.
+        seq: u16,
+        /// Camera frame number.
+        frame_id: u32,
+        /// Robot pose at capture.
+        pose: Pose,
+        /// Mixtures received.
+        mixtures: usize,
+        /// Hypotheses received.
+        hypotheses: usize,
+        /// Mixtures the board sent that did not arrive.
+        missing: u16,
+        /// Capture attempts it took.
+        attempts: u32,
+        /// What the firmware dropped or rejected.
+        counters: CountersJson,
+        /// The mixtures in the world frame (only with `--mixtures`).
+        #[serde(skip_serializing_if = "Option::is_none")]
+        detail: Option<Vec<MixtureJson>>,
+        /// The link's counts so far.
+        link: LinkStats,
+    },
+    /// Something worth knowing (reconnects, retries, plans not possible).
+    Status {
+        /// What happened.
+        message: String,
+    },
+    /// A failure; `fatal` ones end the daemon.
+    Error {
+        /// What went wrong.
+        message: String,
+        /// Whether the daemon stops.
+        fatal: bool,
+    },
+    /// A plan (the planner's JSON as `plan`).
+    Plan {
+        /// Robot pose the plan starts from.
+        pose: Pose,
+        /// The plan.
+        plan: serde_json::Value,
+    },
+    /// The daemon stops.
+    Shutdown {
+        /// Why.
+        reason: String,
+        /// Observations made.
+        observations: u64,
+        /// The link's final counts.
+        link: LinkStats,
+    },
+}
+
+/// The firmware counters in an event.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CountersJson {
+    /// Row pairs processed.
+    pub rows: u32,
+    /// Segments in the left / right image.
+    pub segments: [u32; 2],
+    /// Left segments with no candidate.
+    pub unmatched: u32,
+    /// Capacity overflows (edge points, chains, segments dropped).
+    pub overflows: u32,
+    /// Hypotheses or mixtures that could not be encoded or sent.
+    pub unsent: u32,
+}
+
+impl From<&Counters> for CountersJson {
+    fn from(c: &Counters) -> Self {
+        Self {
+            rows: c.rows,
+            segments: [c.segments_left, c.segments_right],
+            unmatched: c.unmatched,
+            overflows: c
+                .edge_points_dropped
+                .saturating_add(c.chains_dropped)
+                .saturating_add(c.segments_dropped),
+            unsent: c.hypotheses_unencodable.saturating_add(c.mixtures_unsent),
+        }
+    }
+}
+
+/// The hypotheses of a wire mixture in the world frame, seen from `pose`:
+/// `μ_w = R μ + t`, `Σ_w = R Σ Rᵀ` (SPEC §4). Non-finite or non-SPD ones are
+/// dropped.
+pub fn world_hypotheses(pose: &Pose, m: &Mixture) -> Vec<(f64, Gaussian2)> {
+    m.hypotheses
+        .iter()
+        .filter_map(|h| {
+            let (w, mean, cov) = h.decode();
+            let mean = Vector2::new(mean[0] as f64, mean[1] as f64);
+            let xz = 0.5 * (cov[0][1] as f64 + cov[1][0] as f64);
+            let cov = Matrix2::new(cov[0][0] as f64, xz, xz, cov[1][1] as f64);
+            let g = Gaussian2::new(pose.camera_to_world(&mean), pose.covariance_to_world(&cov));
+            (w.is_finite() && g.mean.iter().all(|x| x.is_finite()) && g.is_spd())
+                .then_some((w as f64, g))
+        })
+        .collect()
+}
+
+/// The handshake event of a `Hello`.
+pub fn handshake_event(h: &Hello) -> Event {
+    Event::Handshake {
+        board: h.board.as_str().to_string(),
+        protocol_version: h.protocol_version,
+        firmware: format!(
+            "{}.{}.{}",
+            h.firmware.major, h.firmware.minor, h.firmware.patch
+        ),
+        rig: rig_from_params(&h.rig),
+    }
+}
+
+/// The observation event of an observation seen from `pose`.
+pub fn observation_event(obs: &Observation, pose: &Pose, link: &LinkStats, detail: bool) -> Event {
+    Event::Observation {
+        seq: obs.seq,
+        frame_id: obs.frame_id,
+        pose: *pose,
+        mixtures: obs.mixtures.len(),
+        hypotheses: obs.mixtures.iter().map(|m| m.hypotheses.len()).sum(),
+        missing: obs.missing,
+        attempts: obs.attempts,
+        counters: (&obs.counters).into(),
+        detail: detail.then(|| {
+            obs.mixtures
+                .iter()
+                .map(|m| MixtureJson {
+                    segment: m.segment_index,
+                    column: m.segment.a(),
+                    rows: [m.segment.v_top, m.segment.v_bot],
+                    hypotheses: world_hypotheses(pose, m)
+                        .into_iter()
+                        .map(|(weight, g)| HypothesisJson {
+                            weight,
+                            mean: [g.mean.x, g.mean.y],
+                            cov: [
+                                [g.cov[(0, 0)], g.cov[(0, 1)]],
+                                [g.cov[(1, 0)], g.cov[(1, 1)]],
+                            ],
+                        })
+                        .collect(),
+                })
+                .collect()
+        }),
+        link: link.clone(),
+    }
+}
+
+/// Writes events as JSON lines and flushes each one.
+pub struct EventWriter<W: Write> {
+    out: W,
+}
+
+impl<W: Write> EventWriter<W> {
+    /// Events to `out`.
+    pub fn new(out: W) -> Self {
+        Self { out }
+    }
+
+    /// Write one event as one line.
+    pub fn emit(&mut self, e: &Event) -> std::io::Result<()> {
+        let line = serde_json::to_string(e).map_err(std::io::Error::other)?;
+        writeln!(self.out, "{line}")?;
+        self.out.flush()
+    }
+}
+
+/// Settings of `glance daemon`.
+#[derive(Clone, Debug)]
+pub struct DaemonConfig {
+    /// The link.
+    pub link: LinkConfig,
+    /// Pause between captures.
+    pub interval: Duration,
+    /// Stop after this many observations (`None`: until Ctrl-C).
+    pub max_observations: Option<u64>,
+    /// Put the world-frame mixtures into observation events.
+    pub detail: bool,
+}
+
+/// Run the daemon until `stop` is set or `max_observations` are made.
+/// Returns the number of observations; a version mismatch is an error (it
+/// cannot heal), a lost board is retried forever with backoff.
+pub fn run<W: Write>(
+    config: &DaemonConfig,
+    pose: &mut dyn PoseSource,
+    events: &mut EventWriter<W>,
+    stop: Arc<AtomicBool>,
+) -> Result<u64, String> {
+    let io = |e: std::io::Error| format!("event stream: {e}");
+    let mut observations = 0u64;
+    let mut backoff = config.link.backoff_initial;
+    let mut link_stats = LinkStats::default();
+    'connect: while !stop.load(Ordering::Relaxed) {
+        let mut link = match Link::open(config.link.clone()) {
+            Ok(l) => l,
+            Err(LinkError::Version(v)) => {
+                let message = format!("{v}; update the board's firmware or the host");
+                events
+                    .emit(&Event::Error {
+                        message: message.clone(),
+                        fatal: true,
+                    })
+                    .map_err(io)?;
+                return Err(message);
+            }
+            Err(LinkError::Interrupted) => break,
+            Err(e) => {
+                events
+                    .emit(&Event::Status {
+                        message: format!("board not reachable: {e}; retrying in {backoff:?}"),
+                    })
+                    .map_err(io)?;
+                sleep_unless(&stop, backoff);
+                backoff = (backoff * 2).min(config.link.backoff_max);
+                continue;
+            }
+        };
+        backoff = config.link.backoff_initial;
+        link.set_stop_flag(stop.clone());
+        if let Some(h) = link.hello() {
+            events.emit(&handshake_event(h)).map_err(io)?;
+        }
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                link_stats = link.stats().clone();
+                break 'connect;
+            }
+            if config.max_observations.is_some_and(|m| observations >= m) {
+                link_stats = link.stats().clone();
+                break 'connect;
+            }
+            let p = pose.pose();
+            match link.capture() {
+                Ok(obs) => {
+                    observations += 1;
+                    events
+                        .emit(&observation_event(&obs, &p, link.stats(), config.detail))
+                        .map_err(io)?;
+                }
+                Err(LinkError::Interrupted) => {
+                    link_stats = link.stats().clone();
+                    break 'connect;
+                }
+                Err(LinkError::Version(v)) => {
+                    let message = format!("{v}; the board changed its protocol");
+                    events
+                        .emit(&Event::Error {
+                            message: message.clone(),
+                            fatal: true,
+                        })
+                        .map_err(io)?;
+                    return Err(message);
+                }
+                Err(e) => {
+                    events
+                        .emit(&Event::Error {
+                            message: format!("{e}; reconnecting"),
+                            fatal: false,
+                        })
+                        .map_err(io)?;
+                    link_stats = link.stats().clone();
+                    continue 'connect;
+                }
+            }
+            sleep_unless(&stop, config.interval);
+        }
+    }
+    let reason = if stop.load(Ordering::Relaxed) {
+        "interrupted"
+    } else {
+        "done"
+    };
+    events
+        .emit(&Event::Shutdown {
+            reason: reason.into(),
+            observations,
+            link: link_stats,
+        })
+        .map_err(io)?;
+    Ok(observations)
+}
+
+fn sleep_unless(stop: &AtomicBool, d: Duration) {
+    let step = Duration::from_millis(20);
+    let mut waited = Duration::ZERO;
+    while waited < d && !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(step.min(d - waited));
+        waited += step;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glance_protocol::WireHypothesis;
+
+    #[test]
+    fn world_hypotheses_rotate_with_the_pose() {
+        let mut m = Mixture::default();
+        let h = WireHypothesis::encode(1.0, [0.5, 2.0], [[1e-4, 0.0], [0.0, 4e-3]]).unwrap();
+        m.hypotheses.push(h).unwrap();
+        // Looking along +y from (1, 1): camera X is world x, Z is world y.
+        let pose = Pose::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
+        let w = world_hypotheses(&pose, &m);
+        assert_eq!(w.len(), 1);
+        let (_, g) = w[0];
+        assert!(
+            (g.mean - Vector2::new(1.5, 3.0)).norm() < 1e-3,
+            "{:?}",
+            g.mean
+        );
+        // Depth variance lies along world y.
+        assert!(g.cov[(1, 1)] > 10.0 * g.cov[(0, 0)]);
+    }
+
+    #[test]
+    fn events_are_single_json_lines() {
+        let mut buf = Vec::new();
+        let mut w = EventWriter::new(&mut buf);
+        w.emit(&Event::Status {
+            message: "a\nb".into(),
+        })
+        .unwrap();
+        w.emit(&Event::Shutdown {
+            reason: "done".into(),
+            observations: 2,
+            link: LinkStats::default(),
+        })
+        .unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2);
+        let v: serde_json::Value = serde_json::from_str(lines[1]).unwrap();
+        assert_eq!(v["event"], "shutdown");
+        assert_eq!(v["link"]["frames_bad"], 0);
+    }
+}
