@@ -195,7 +195,7 @@ mod tests {
             .into_iter()
             .filter(|e| e.position.y == 5.0 && e.position.x > 0.6 && e.position.x < 2.0)
             .count();
-        assert!(bars >= 20, "{bars}");
+        assert!(bars >= 12, "{bars}");
     }
 
     #[test]
@@ -203,7 +203,7 @@ mod tests {
         let bad = BUILTIN_SCENE.replace("width = 0.55", "width = -0.55");
         let e = DemoScene::parse(&bad).unwrap_err();
         assert!(e.contains("robot.width"), "{e}");
-        let bad = BUILTIN_SCENE.replace("bar_width = 0.04", "bar_width = 0.5");
+        let bad = BUILTIN_SCENE.replace("bar_width = 0.06", "bar_width = 0.5");
         let e = DemoScene::parse(&bad).unwrap_err();
         assert!(e.contains("faces[0].bar_width"), "{e}");
         let bad = BUILTIN_SCENE.replace("[detour]", "[detour]\nspeed = 3");

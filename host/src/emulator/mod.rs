@@ -22,7 +22,10 @@
 //! and it can announce another protocol version. [`BoardStats`] records
 //! what was sent and damaged so tests can check the host counted it all.
 
+pub mod firmware_core;
 pub mod pty;
+
+pub use firmware_core::FirmwareCore;
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};

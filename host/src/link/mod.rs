@@ -623,12 +623,9 @@ impl Link {
                                 self.stats.frames_unexpected += 1;
                                 return Err(Broken::Retry("ObservationBegin lost".into()));
                             };
+                            // Segments without a match are not sent, so
+                            // indices may skip; the count is what was sent.
                             let sent = e.mixtures_sent as usize;
-                            if mixtures.iter().any(|m| m.segment_index as usize >= sent) {
-                                return Err(Broken::Retry(
-                                    "a mixture index beyond mixtures_sent".into(),
-                                ));
-                            }
                             let missing = sent.saturating_sub(mixtures.len());
                             return Ok(Observation {
                                 seq,
