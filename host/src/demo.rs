@@ -126,7 +126,7 @@ impl DemoScene {
             ("robot.speed", self.robot.speed),
             ("robot.observation_time", self.robot.observation_time),
         ] {
-            if !(v > 0.0 && v.is_finite()) {
+            if !v.is_finite() || v <= 0.0 {
                 return Err(format!("{name}: {v} must be > 0"));
             }
         }

@@ -90,6 +90,9 @@ pub struct EmulatorConfig {
     pub board_name: String,
     /// Protocol version announced in `Hello` (normally [`PROTOCOL_VERSION`]).
     pub protocol_version: u16,
+    /// The simulated cameras' true rig (the firmware's own configuration,
+    /// sent in `Hello`, is what it believes; they agree by default).
+    pub camera: Rig,
     /// Pixel noise of the simulated cameras, grey levels.
     pub noise_sigma: f64,
     /// Seed of the camera noise; frame `i` uses [`frame_seed`]`(seed, i)`.
@@ -103,6 +106,7 @@ impl Default for EmulatorConfig {
         Self {
             board_name: "sim-pty".into(),
             protocol_version: PROTOCOL_VERSION,
+            camera: Rig::default(),
             noise_sigma: 2.0,
             seed: 1,
             faults: Faults::default(),
@@ -194,7 +198,7 @@ impl SimBoard {
             stats: Mutex::new(BoardStats::default()),
             stop: AtomicBool::new(false),
         });
-        let rig = rig_from_params(&core.rig());
+        let rig = config.camera;
         let board = Board {
             world,
             camera: StereoCamera::new(rig, config.noise_sigma),

@@ -85,6 +85,9 @@ struct Hit {
     s: f64,
 }
 
+/// Rows `top..=bottom` painted with one grey level.
+type Span = (usize, usize, f32);
+
 /// Number of entries of the noise table.
 const NOISE_TABLE: usize = 4096;
 
@@ -177,8 +180,8 @@ impl StereoCamera {
         // neighbouring sub-columns usually see the same spans, and a span
         // list is painted once per pixel with the count of sub-columns that
         // share it.
-        let mut spans: Vec<(usize, usize, f32)> = Vec::with_capacity(16);
-        let mut groups: Vec<(Vec<(usize, usize, f32)>, f32)> = Vec::with_capacity(ss);
+        let mut spans: Vec<Span> = Vec::with_capacity(16);
+        let mut groups: Vec<(Vec<Span>, f32)> = Vec::with_capacity(ss);
         for u in 0..w {
             groups.iter_mut().for_each(|g| g.1 = 0.0);
             let mut used = 0usize;

@@ -168,7 +168,7 @@ impl Texture {
                         levels.len()
                     ));
                 }
-                if let Some(w) = widths.iter().find(|w| !(**w > 0.0)) {
+                if let Some(w) = widths.iter().find(|w| w.is_nan() || **w <= 0.0) {
                     return Err(format!("{at}.widths: band width {w} must be > 0"));
                 }
                 if let Some(l) = levels.iter().find(|l| !level_ok(**l)) {
@@ -182,10 +182,10 @@ impl Texture {
                 background,
                 bar,
             } => {
-                if !(*period > 0.0) {
+                if period.is_nan() || *period <= 0.0 {
                     return Err(format!("{at}.period: {period} must be > 0"));
                 }
-                if !(*bar_width > 0.0 && bar_width < period) {
+                if bar_width.is_nan() || *bar_width <= 0.0 || bar_width >= period {
                     return Err(format!(
                         "{at}.bar_width: {bar_width} must be in (0, period = {period})"
                     ));
@@ -372,7 +372,7 @@ impl World {
             }
         }
         let n = (self.light[0].powi(2) + self.light[1].powi(2)).sqrt();
-        if !(n > 0.0 && n.is_finite()) {
+        if !n.is_finite() || n <= 0.0 {
             return Err("world.light: must be a non-zero direction".into());
         }
         self.light = [self.light[0] / n, self.light[1] / n];
@@ -387,7 +387,7 @@ impl World {
             if p.footprint.iter().flatten().any(|c| !c.is_finite()) {
                 return Err(format!("{at}.footprint: coordinates must be finite"));
             }
-            if !(p.height > 0.0 && p.height.is_finite()) {
+            if !p.height.is_finite() || p.height <= 0.0 {
                 return Err(format!("{at}.height: {} must be > 0", p.height));
             }
             let area = p.signed_area();
