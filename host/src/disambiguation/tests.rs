@@ -282,3 +282,57 @@ fn three_hypotheses_need_every_ordering() {
     assert!(!s.model.resolves_pair(&v, &s.t, &far, &[]));
     assert!(!s.model.resolves(&v, &f, &[]));
 }
+
+#[test]
+fn planner_seam_uses_the_full_models() {
+    use crate::planner::{MinimalObservability, Observability, Obstacle as PlannerObstacle};
+    let s = scene();
+    let feature = s.feature();
+    let boxes = [PlannerObstacle {
+        polygon: vec![
+            Vector2::new(1.95, 0.45),
+            Vector2::new(2.2, 0.45),
+            Vector2::new(2.2, 0.65),
+            Vector2::new(1.95, 0.65),
+        ],
+    }];
+    let full = ModelObservability::new(s.model, &boxes);
+    assert_eq!(full.obstacles.len(), 1);
+    assert!(full.obstacles[0].closed);
+    let minimal = MinimalObservability {
+        rig: &s.model.rig,
+        obstacles: &boxes,
+        segment: (s.model.z_bottom, s.model.z_top),
+    };
+    // The two models agree on the clear cases: a lateral view resolves, a
+    // view along the first left ray does not, a view past the box is
+    // occluded, and an unambiguous feature has nothing to resolve.
+    let lateral = s.lateral();
+    assert!(full.resolves(&lateral, &feature), "full model");
+    assert!(minimal.resolves(&lateral, &feature), "planner's minimal model");
+    let along = s.on_first_left_ray(0.5);
+    assert!(!full.resolves(&along, &feature) && !minimal.resolves(&along, &feature));
+    let behind_box = Pose::looking_at(Vector2::new(2.6, -0.2), s.t);
+    assert!(!full.visible(&behind_box, &s.t));
+    assert!(!full.resolves(&behind_box, &feature));
+    let single = Feature {
+        id: 1,
+        hypotheses: vec![feature.hypotheses[0]],
+    };
+    assert!(full.resolves(&behind_box, &single));
+    // Over a lattice they mostly agree (the minimal model checks the centre
+    // sight line and the covariance at fewer points).
+    let lattice = Lattice {
+        x0: -2.0,
+        x1: 2.0,
+        y0: -1.0,
+        y1: 2.0,
+        step: 0.25,
+    };
+    let poses = lattice.poses_looking_at(&aim_point(&feature));
+    let agree = poses
+        .iter()
+        .filter(|p| full.resolves(p, &feature) == minimal.resolves(p, &feature))
+        .count();
+    assert!(agree * 10 >= poses.len() * 9, "{agree} of {}", poses.len());
+}
