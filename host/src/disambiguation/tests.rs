@@ -309,7 +309,10 @@ fn planner_seam_uses_the_full_models() {
     // occluded, and an unambiguous feature has nothing to resolve.
     let lateral = s.lateral();
     assert!(full.resolves(&lateral, &feature), "full model");
-    assert!(minimal.resolves(&lateral, &feature), "planner's minimal model");
+    assert!(
+        minimal.resolves(&lateral, &feature),
+        "planner's minimal model"
+    );
     let along = s.on_first_left_ray(0.5);
     assert!(!full.resolves(&along, &feature) && !minimal.resolves(&along, &feature));
     let behind_box = Pose::looking_at(Vector2::new(2.6, -0.2), s.t);
@@ -335,4 +338,27 @@ fn planner_seam_uses_the_full_models() {
         .filter(|p| full.resolves(p, &feature) == minimal.resolves(p, &feature))
         .count();
     assert!(agree * 10 >= poses.len() * 9, "{agree} of {}", poses.len());
+}
+
+#[test]
+fn planner_plans_with_the_full_models() {
+    use crate::planner::{plan, plan_with, PlannerOptions};
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/fig11.toml");
+    let problem = crate::scene::Scene::load(&path).unwrap().problem().unwrap();
+    let options = PlannerOptions::default();
+    let full = plan_with(
+        &problem,
+        &ModelObservability::for_problem(&problem),
+        &options,
+    );
+    let minimal = plan(&problem, &options);
+    for p in [&full, &minimal] {
+        assert!(p.expected_cost.is_finite() && p.expected_cost > 0.0);
+        assert!(p.expected_cost <= p.initial_incumbent * (1.0 + 1e-12));
+        assert!(p.proven_optimal);
+    }
+    eprintln!(
+        "fig11: full models {:.3} s, minimal {:.3} s, incumbent {:.3} s",
+        full.expected_cost, minimal.expected_cost, full.initial_incumbent
+    );
 }
