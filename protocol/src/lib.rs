@@ -51,7 +51,7 @@
 //! ```
 //!
 //! # Features
-//! - `std`: `std::error::Error` for the error types, [`encode_frame_vec`].
+//! - `std`: `std::error::Error` for the error types, `encode_frame_vec` (encode into a new `Vec`).
 //! - `defmt`: `defmt::Format` for every wire type.
 //!
 //! # Fuzzing
@@ -89,8 +89,8 @@ pub const MAX_FRAME_LEN: usize = 256;
 #[cfg(feature = "std")]
 pub use frame::encode_frame_vec;
 pub use frame::{
-    decode_frame, encode_frame, DecoderStats, Feed, Frame, FrameDecoder, FrameEncoder, FrameError,
-    CONNECTION_PREAMBLE, DELIMITER,
+    decode_frame, encode_frame, encode_raw_frame, DecoderStats, Feed, Frame, FrameDecoder,
+    FrameEncoder, FrameError, CONNECTION_PREAMBLE, DELIMITER,
 };
 pub use hypothesis::{EncodeError, WireHypothesis};
 pub use message::{

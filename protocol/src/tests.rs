@@ -11,7 +11,6 @@ use std::vec::Vec;
 use heapless::{String, Vec as HVec};
 use proptest::prelude::*;
 
-use crate::frame::BodyWriter;
 use crate::hypothesis::{RHO_CODE_MAX, SIGMA_CODE_MAX};
 use crate::message::tag;
 use crate::*;
@@ -26,16 +25,7 @@ fn encode<M: WireMessage>(seq: u16, m: &M) -> Vec<u8> {
 /// A frame with an arbitrary tag and body (valid CRC and stuffing).
 fn raw_frame(t: u8, seq: u16, body: &[u8]) -> Vec<u8> {
     let mut buf = [0u8; 1024];
-    let mut w = BodyWriter::new(&mut buf);
-    w.push(t);
-    for b in seq.to_le_bytes() {
-        w.push(b);
-    }
-    for &b in body {
-        w.push(b);
-    }
-    let n = w.finish().unwrap();
-    buf[..n].to_vec()
+    encode_raw_frame(t, seq, body, &mut buf).unwrap().to_vec()
 }
 
 fn decode_all<M: WireMessage>(
@@ -426,14 +416,11 @@ proptest! {
         let stream: Vec<u8> = chunks.concat();
         let mut dec = FrameDecoder::<BoardMessage>::new();
         let got = decode_all(&mut dec, &stream);
-        for r in &got {
-            if let Ok(frame) = r {
-                let wire = encode(frame.seq, &frame.message);
-                let found = (0..stream.len()).any(|i| {
-                    (i == 0 || stream[i - 1] == 0) && stream[i..].starts_with(&wire)
-                });
-                prop_assert!(found, "delivered a frame not in the input: {:?}", frame);
-            }
+        for frame in got.iter().flatten() {
+            let wire = encode(frame.seq, &frame.message);
+            let found = (0..stream.len())
+                .any(|i| (i == 0 || stream[i - 1] == 0) && stream[i..].starts_with(&wire));
+            prop_assert!(found, "delivered a frame not in the input: {:?}", frame);
         }
         let s = dec.stats();
         prop_assert_eq!(s.frames as usize, oks(&got));
@@ -441,6 +428,30 @@ proptest! {
         // Host direction on the same bytes: also no panic.
         let mut host = FrameDecoder::<HostMessage>::new();
         let _ = decode_all(&mut host, &stream);
+    }
+
+    /// CRC-valid frames with any tag and body: never a panic; whatever
+    /// decodes re-encodes within `MAX_FRAME_LEN` and decodes to the same
+    /// bytes again.
+    #[test]
+    fn arbitrary_bodies(
+        t in prop_oneof![any::<u8>(), proptest::sample::select(vec![1u8, 2, 3, 4, 5, 6, 7, 0x81, 0x82, 0x83, 0x84, 0x85])],
+        body in proptest::collection::vec(any::<u8>(), 0..300)) {
+        let wire = raw_frame(t, 3, &body);
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let mut copy = wire[..wire.len() - 1].to_vec();
+        if let Ok(f) = decode_frame::<BoardMessage>(&mut copy) {
+            prop_assert!(t < 0x80);
+            let again = encode_frame(f.seq, &f.message, &mut buf).unwrap().to_vec();
+            let mut c2 = again[..again.len() - 1].to_vec();
+            let back = decode_frame::<BoardMessage>(&mut c2).unwrap();
+            prop_assert_eq!(encode(back.seq, &back.message), again);
+        }
+        let mut copy = wire[..wire.len() - 1].to_vec();
+        if let Ok(f) = decode_frame::<HostMessage>(&mut copy) {
+            prop_assert!(t >= 0x80);
+            prop_assert!(encode_frame(f.seq, &f.message, &mut buf).is_ok());
+        }
     }
 
     /// Pure noise never yields a message.
@@ -464,6 +475,10 @@ fn golden_vectors() {
     assert_eq!(
         encode(0, &HostMessage::Capture { seq: 0 }),
         [0x02, 0x82, 0x01, 0x01, 0x05, 0xac, 0xa1, 0x14, 0x66, 0x00]
+    );
+    assert_eq!(
+        raw_frame(0x07, 0x0102, &[0xf8, 0xac, 0xd1, 0x91, 0x01]),
+        encode(0x0102, &pong)
     );
     // Raw layout of a Pong before stuffing: tag, seq LE, body, CRC LE.
     let raw = [0x07, 0x02, 0x01, 0xf8, 0xac, 0xd1, 0x91, 0x01];
@@ -923,4 +938,17 @@ fn segment_geometry_fixed_point() {
         (s.v_mean_q6, s.a_q6, s.c_q12, s.contrast_q4),
         (0, i32::MAX, i32::MIN, 0)
     );
+}
+
+#[cfg(feature = "std")]
+#[test]
+fn std_helpers() {
+    let m = sample_board_messages()[3].clone();
+    assert_eq!(encode_frame_vec(11, &m).unwrap(), encode(11, &m));
+    let e: std::boxed::Box<dyn std::error::Error> = std::boxed::Box::new(FrameError::BadCrc);
+    assert_eq!(std::format!("{e}"), "frame CRC mismatch");
+    let v: &dyn std::error::Error = &VersionMismatch { host: 1, board: 2 };
+    assert!(std::format!("{v}").contains("board speaks version 2"));
+    let h: &dyn std::error::Error = &EncodeError::BadWeight;
+    assert!(!std::format!("{h}").is_empty());
 }
