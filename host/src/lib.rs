@@ -19,14 +19,19 @@
 #![deny(unsafe_code)]
 
 pub mod cli;
+pub mod daemon;
+pub mod demo;
 pub mod disambiguation;
+pub mod emulator;
 pub mod eval;
 pub mod figures;
 pub mod fusion;
 pub mod gauss;
 pub mod geometry;
+pub mod link;
 pub mod planner;
 pub mod rig;
 pub mod scene;
+pub mod sim;
 pub mod visibility;
 pub mod width;
