@@ -469,7 +469,7 @@ mod tests {
         bars_scene(&root);
         let svg_dir = root.join("svg");
         // The parent folder stands for its scene sub-folders.
-        let out = stereo(&[root.clone()], &args(), Some(&svg_dir), true).unwrap();
+        let out = stereo(std::slice::from_ref(&root), &args(), Some(&svg_dir), true).unwrap();
         let obj = &out.json.as_array().unwrap()[0];
         for key in [
             "scene",
@@ -507,7 +507,7 @@ mod tests {
     fn folders_without_scenes_are_refused_by_name() {
         let root = std::env::temp_dir().join(format!("glance-cli-empty-{}", std::process::id()));
         std::fs::create_dir_all(&root).unwrap();
-        let e = scene_dirs(&[root.clone()]).unwrap_err();
+        let e = scene_dirs(std::slice::from_ref(&root)).unwrap_err();
         assert!(e.contains("no calib.txt"), "{e}");
         let e = scene_dirs(&[root.join("missing")]).unwrap_err();
         assert!(e.contains("missing"), "{e}");
