@@ -53,8 +53,9 @@ pub fn fill_cells(
                 let x0 = grid.x0 + i as f64 * grid.h;
                 let x1 = grid.x0 + k as f64 * grid.h;
                 let y0 = grid.y0 + j as f64 * grid.h;
-                // A hair of overlap hides anti-aliasing seams between rows.
-                let y1 = y0 + grid.h * 1.02;
+                // plotters rounds to whole pixels: overlap the next row by
+                // half a cell (it is drawn over this one) so no seam shows.
+                let y1 = y0 + grid.h * if j + 1 < grid.ny { 1.5 } else { 1.0 };
                 chart
                     .draw_series(std::iter::once(Rectangle::new(
                         [(x0, y0), (x1, y1)],
