@@ -101,6 +101,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         icount: true,
     };
     let mut cmd: Command = q.command()?;
+    qemu::die_with_parent(&mut cmd);
     step("QEMU mps2-an386 with -icount shift=0,align=off,sleep=off");
     println!("xtask: $ {}", sh::show(&cmd));
     let out = cmd

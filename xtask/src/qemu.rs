@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::setup::{self, THUMB};
+use crate::setup;
 use crate::sh::{self, step};
 use crate::test::boards_cargo;
 
@@ -367,21 +367,31 @@ pub fn decode_defmt(elf_bytes: &[u8], stream: &[u8]) -> Result<Vec<String>, Stri
     Ok(out)
 }
 
-/// Build the mps2-an386 board in release and return its ELF.
+/// Build the boards workspace in release (as `cargo xtask test` does:
+/// building one package alone would unify features differently and
+/// rebuild) and return the mps2-an386 ELF.
 pub fn build_board() -> Result<PathBuf, String> {
     let route = setup::route()?;
-    sh::run(&mut boards_cargo(
-        route,
-        &[
-            "build",
-            "--release",
-            "-p",
-            "glance-board-mps2-an386",
-            "--target",
-            THUMB,
-        ],
-    ))?;
+    let mut c = boards_cargo(route, &["build", "--release"]);
+    // The boards workspace keeps its own target dir (boards/target), where
+    // the tests look for the ELF, whatever the host build uses.
+    c.env_remove("CARGO_TARGET_DIR");
+    sh::run(&mut c)?;
     Ok(sh::root().join(ELF_REL))
+}
+
+/// Make the child get SIGTERM when this process dies (however it dies), so
+/// no QEMU outlives `cargo xtask qemu`.
+pub fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: `prctl` is async-signal-safe; nothing else runs between fork
+    // and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
 }
 
 fn kill(child: &mut Child) {
@@ -434,6 +444,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         icount: false,
     };
     let mut cmd = q.command()?;
+    die_with_parent(&mut cmd);
     step("QEMU mps2-an386 (stop with Ctrl-C)");
     println!("xtask: $ {}", sh::show(&cmd));
     let mut child = cmd
@@ -510,10 +521,10 @@ mod tests {
         let img = Grey {
             width: 6,
             height: 3,
-            pixels: vec![10, 10, 10, 200, 200, 200].repeat(3),
+            pixels: [10, 10, 10, 200, 200, 200].repeat(3),
         };
         let r = resample(&img, 3, 3);
-        assert_eq!(r.pixels, vec![10, 105, 200].repeat(3));
+        assert_eq!(r.pixels, [10, 105, 200].repeat(3));
     }
 
     #[test]
