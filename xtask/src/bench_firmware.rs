@@ -1,5 +1,9 @@
-//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF]`: the
-//! firmware core's cost on the Cortex-M4 target.
+//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]`:
+//! the firmware core's cost on the Cortex-M4 target.
+//!
+//! `--profile` repeats the run under QEMU's translation-block trace and
+//! prints guest instructions per function (a ~500 MB temporary log under
+//! `target/bench-firmware/`, deleted afterwards).
 //!
 //! The mps2-an386 board is run in QEMU with `-icount shift=0,align=off,sleep=off`
 //! (every guest instruction advances virtual time by exactly 1 ns) and the
@@ -17,7 +21,10 @@
 //! Reported (JSON with `--json`):
 //! * `instructions_per_pixel`: pipeline instructions (`push_rows` + `finish`)
 //!   per pixel per camera, i.e. divided by `2·W·H·frames`. Target ≤ 8.
-//! * `instructions_per_pixel_rows`, `..._finish`: the two parts.
+//! * `instructions_per_pixel_rows`, `..._finish`: the two parts;
+//!   `..._edge_scan` and `..._linking` split the rows part (the edge scan
+//!   timed on its own, linking = rows − scan), with `edge_points` and
+//!   `instructions_per_edge_point_linking`.
 //! * `flash_bytes`: vector table + code + read-only data + `.data` image.
 //! * `static_ram_bytes`: `.data` + `.bss` + `.uninit` (no heap exists).
 //!   Target ≤ 32 KiB. The stack is separate: `stack_bytes_used` is its
@@ -65,12 +72,14 @@ fn parse_bench_line(out: &str) -> Result<BTreeMap<String, String>, String> {
 /// Run the benchmark and print its figures.
 pub fn run(args: &[String]) -> Result<(), String> {
     let mut json = false;
+    let mut profile = false;
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--json" => json = true,
+            "--profile" => profile = true,
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
             other => return Err(format!("unknown option `{other}`")),
@@ -116,6 +125,29 @@ pub fn run(args: &[String]) -> Result<(), String> {
         ));
     }
     let kv = parse_bench_line(&stdout)?;
+    if profile {
+        step("profile: the same run with QEMU's TB trace (-d in_asm,exec,nochain)");
+        let log = work.join("trace.log");
+        let mut cmd = q.command()?;
+        cmd.args(["-d", "in_asm,exec,nochain", "-D"]).arg(&log);
+        qemu::die_with_parent(&mut cmd);
+        let out = cmd
+            .output()
+            .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
+        if !out.status.success() {
+            return Err(format!("profiling run failed ({})", out.status));
+        }
+        let by_symbol = profile_by_symbol(&log)?;
+        let _ = std::fs::remove_file(&log);
+        let total: u64 = by_symbol.iter().map(|(_, n)| n).sum();
+        println!("instructions by function (whole run: calibration loop, separate edge-scan pass and pipeline):");
+        for (name, n) in by_symbol.iter().take(20) {
+            println!(
+                "{n:>12} {:>5.1}%  {name}",
+                100.0 * *n as f64 / total.max(1) as f64
+            );
+        }
+    }
 
     let calib_iter = field(&kv, "calib_iterations")?;
     let calib_ticks = field(&kv, "calib_ticks")?;
@@ -131,6 +163,8 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let rows_instr = field(&kv, "rows_ticks")? * INSTRUCTIONS_PER_TICK;
     let finish_instr = field(&kv, "finish_ticks")? * INSTRUCTIONS_PER_TICK;
     let per_px = |i: f64| i / (2.0 * pixels_per_camera);
+    let scan_instr = field(&kv, "scan_ticks")? * INSTRUCTIONS_PER_TICK;
+    let edge_points = field(&kv, "edge_points")?;
     let hypotheses = field(&kv, "hypotheses")?;
     let mixtures = field(&kv, "mixtures")?;
     let wire_bytes = field(&kv, "mixture_wire_bytes")?;
@@ -149,6 +183,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "instructions_per_pixel": per_px(rows_instr + finish_instr),
         "instructions_per_pixel_rows": per_px(rows_instr),
         "instructions_per_pixel_finish": per_px(finish_instr),
+        "instructions_per_pixel_edge_scan": per_px(scan_instr),
+        "instructions_per_pixel_linking": per_px(rows_instr - scan_instr),
+        "edge_points": edge_points,
+        "edge_points_per_pixel": edge_points / (2.0 * pixels_per_camera),
+        "instructions_per_edge_point_linking": if edge_points > 0.0 { (rows_instr - scan_instr) / edge_points } else { f64::NAN },
         "instructions_per_frame": (rows_instr + finish_instr) / frames,
         "flash_bytes": sizes.flash,
         "static_ram_bytes": static_ram,
@@ -174,9 +213,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
         );
     } else {
         println!(
-            "firmware on mps2-an386: {:.2} instructions/pixel/camera (rows {:.2}, finish {:.2}); flash {} B; static RAM {} B; {:.1} bytes/hypothesis ({} mixtures, {} hypotheses)",
+            "firmware on mps2-an386: {:.2} instructions/pixel/camera (rows {:.2} = edge scan {:.2} + linking {:.2}; finish {:.2}); flash {} B; static RAM {} B; {:.1} bytes/hypothesis ({} mixtures, {} hypotheses)",
             per_px(rows_instr + finish_instr),
             per_px(rows_instr),
+            per_px(scan_instr),
+            per_px(rows_instr - scan_instr),
             per_px(finish_instr),
             sizes.flash,
             static_ram,
@@ -186,6 +227,61 @@ pub fn run(args: &[String]) -> Result<(), String> {
         );
     }
     Ok(())
+}
+
+/// Guest instructions per function from a QEMU `-d in_asm,exec,nochain`
+/// log: every translated block's instruction count (from `in_asm`) times
+/// its executions (`Trace` lines), summed by the symbol QEMU names;
+/// largest first.
+fn profile_by_symbol(log: &std::path::Path) -> Result<Vec<(String, u64)>, String> {
+    use std::io::BufRead;
+    let f = std::fs::File::open(log).map_err(|e| format!("{}: {e}", log.display()))?;
+    let mut size: std::collections::HashMap<u32, u64> = Default::default();
+    let mut count: std::collections::HashMap<u32, (u64, String)> = Default::default();
+    let (mut in_block, mut first_pc, mut n) = (false, None::<u32>, 0u64);
+    for line in std::io::BufReader::new(f).lines().map_while(Result::ok) {
+        if line.starts_with("IN:") {
+            (in_block, first_pc, n) = (true, None, 0);
+            continue;
+        }
+        if in_block {
+            if let Some(hex) = line.strip_prefix("0x") {
+                if first_pc.is_none() {
+                    first_pc = u32::from_str_radix(hex.get(..8).unwrap_or(""), 16).ok();
+                }
+                n += 1;
+                continue;
+            }
+            if let Some(pc) = first_pc {
+                size.insert(pc, n);
+            }
+            in_block = false;
+        }
+        if let Some(rest) = line.strip_prefix("Trace ") {
+            // Trace 0: 0xHOST [flags/PC/flags/flags] symbol
+            let Some((fields, name)) = rest.split_once("] ") else {
+                continue;
+            };
+            let Some(pc) = fields
+                .split('/')
+                .nth(1)
+                .and_then(|p| u32::from_str_radix(p, 16).ok())
+            else {
+                continue;
+            };
+            let e = count
+                .entry(pc)
+                .or_insert_with(|| (0, name.trim().to_string()));
+            e.0 += 1;
+        }
+    }
+    let mut by: std::collections::HashMap<String, u64> = Default::default();
+    for (pc, (execs, name)) in count {
+        *by.entry(name).or_default() += execs * size.get(&pc).copied().unwrap_or(0);
+    }
+    let mut v: Vec<(String, u64)> = by.into_iter().collect();
+    v.sort_by_key(|e| std::cmp::Reverse(e.1));
+    Ok(v)
 }
 
 #[cfg(test)]

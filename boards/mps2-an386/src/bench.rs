@@ -4,15 +4,17 @@
 //! Timed: each `push_rows` call, and `finish` with a sink that converts and
 //! frames every mixture into a buffer exactly as the link does (bytes are
 //! counted, not sent: the UART's speed is not the core's cost). Not timed:
-//! reading the rows from the host file. The output is one line on
+//! reading the rows from the host file. Timed separately, for the
+//! breakdown: the edge scan alone (`EdgeScanner` over both rows, the first
+//! stage of `push_rows`), so linking = `rows_ticks − scan_ticks`. The output is one line on
 //! semihosting stdout that `cargo xtask bench firmware` parses:
 //!
 //! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
-//! rows_ticks=.. finish_ticks=.. segments_left=.. segments_right=.. mixtures=..
+//! rows_ticks=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=..`
 
 use cortex_m_semihosting::hprintln;
-use glance_firmware::{wire::FrameSink, Qvga};
+use glance_firmware::{wire::FrameSink, EdgeScanner, Qvga};
 use glance_protocol::FrameEncoder;
 
 use crate::rows::RowSource;
@@ -63,7 +65,8 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let calib_ticks = calibrate(ticks);
     let mut left = [0u8; WIDTH];
     let mut right = [0u8; WIDTH];
-    let (mut rows_ticks, mut finish_ticks) = (0u64, 0u64);
+    let (mut rows_ticks, mut finish_ticks, mut scan_ticks) = (0u64, 0u64, 0u64);
+    let mut edges = 0u32;
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
     let mut writer = CountingWriter::default();
     let mut enc = FrameEncoder::new();
@@ -88,6 +91,13 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
                     return false;
                 }
             }
+            // The edge scan alone (both rows), to split the row cost into
+            // scanning and linking.
+            let t_g = core.config().thresholds.t_g;
+            let t0 = ticks.now();
+            let e = EdgeScanner::new(&left, t_g).count() + EdgeScanner::new(&right, t_g).count();
+            scan_ticks += u64::from(ticks.now().wrapping_sub(t0));
+            edges += e as u32;
             let t0 = ticks.now();
             let r = core.push_rows(&left, &right);
             rows_ticks += u64::from(ticks.now().wrapping_sub(t0));
@@ -117,7 +127,7 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
         );
     }
     hprintln!(
-        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={}",
+        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={}",
         frames,
         WIDTH,
         rows.height(),
@@ -125,6 +135,8 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
         calib_ticks,
         rows_ticks,
         finish_ticks,
+        scan_ticks,
+        edges,
         seg_l,
         seg_r,
         mixtures,
