@@ -37,7 +37,12 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use crate::qemu::{self, Link, QemuRun};
-use crate::sh::{self, step};
+use crate::sh;
+
+/// Progress on stderr: stdout carries only the result.
+fn note(msg: &str) {
+    eprintln!("xtask: ==> {msg}");
+}
 
 /// Instructions per timer tick under `-icount shift=0` with the 25 MHz
 /// timer clock.
@@ -88,11 +93,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let elf = match elf {
         Some(e) => e,
         None => {
-            step("build: mps2-an386 board (release)");
-            qemu::build_board()?
+            note("build: boards workspace (release)");
+            qemu::build_board(true)?
         }
     };
-    step(&format!(
+    note(&format!(
         "row file: `{scene}` from {} scaled to 320x240 grey",
         qemu::stereo_dir().display()
     ));
@@ -111,8 +116,8 @@ pub fn run(args: &[String]) -> Result<(), String> {
     };
     let mut cmd: Command = q.command()?;
     qemu::die_with_parent(&mut cmd);
-    step("QEMU mps2-an386 with -icount shift=0,align=off,sleep=off");
-    println!("xtask: $ {}", sh::show(&cmd));
+    note("QEMU mps2-an386 with -icount shift=0,align=off,sleep=off");
+    eprintln!("xtask: $ {}", sh::show(&cmd));
     let out = cmd
         .output()
         .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
@@ -126,7 +131,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     }
     let kv = parse_bench_line(&stdout)?;
     if profile {
-        step("profile: the same run with QEMU's TB trace (-d in_asm,exec,nochain)");
+        note("profile: the same run with QEMU's TB trace (-d in_asm,exec,nochain)");
         let log = work.join("trace.log");
         let mut cmd = q.command()?;
         cmd.args(["-d", "in_asm,exec,nochain", "-D"]).arg(&log);
@@ -140,9 +145,9 @@ pub fn run(args: &[String]) -> Result<(), String> {
         let by_symbol = profile_by_symbol(&log)?;
         let _ = std::fs::remove_file(&log);
         let total: u64 = by_symbol.iter().map(|(_, n)| n).sum();
-        println!("instructions by function (whole run: calibration loop, separate edge-scan pass and pipeline):");
+        eprintln!("instructions by function (whole run: calibration loop, separate edge-scan pass and pipeline):");
         for (name, n) in by_symbol.iter().take(20) {
-            println!(
+            eprintln!(
                 "{n:>12} {:>5.1}%  {name}",
                 100.0 * *n as f64 / total.max(1) as f64
             );

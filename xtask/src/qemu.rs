@@ -370,13 +370,31 @@ pub fn decode_defmt(elf_bytes: &[u8], stream: &[u8]) -> Result<Vec<String>, Stri
 /// Build the boards workspace in release (as `cargo xtask test` does:
 /// building one package alone would unify features differently and
 /// rebuild) and return the mps2-an386 ELF.
-pub fn build_board() -> Result<PathBuf, String> {
+/// With `quiet_stdout`, the build's output goes to stderr (so that
+/// `bench firmware --json` prints nothing but JSON on stdout).
+pub fn build_board(quiet_stdout: bool) -> Result<PathBuf, String> {
     let route = setup::route()?;
     let mut c = boards_cargo(route, &["build", "--release"]);
     // The boards workspace keeps its own target dir (boards/target), where
     // the tests look for the ELF, whatever the host build uses.
     c.env_remove("CARGO_TARGET_DIR");
-    sh::run(&mut c)?;
+    if quiet_stdout {
+        use std::os::fd::AsFd;
+        eprintln!("xtask: $ {}", sh::show(&c));
+        let err = std::io::stderr()
+            .as_fd()
+            .try_clone_to_owned()
+            .map_err(|e| e.to_string())?;
+        let status = c
+            .stdout(Stdio::from(err))
+            .status()
+            .map_err(|e| format!("cannot start cargo: {e}"))?;
+        if !status.success() {
+            return Err(format!("building the boards failed with {status}"));
+        }
+    } else {
+        sh::run(&mut c)?;
+    }
     Ok(sh::root().join(ELF_REL))
 }
 
@@ -417,7 +435,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         Some(e) => e,
         None => {
             step("build: mps2-an386 board");
-            build_board()?
+            build_board(false)?
         }
     };
     let work = sh::root().join("target").join("qemu");
