@@ -5,8 +5,8 @@
 //! frames every mixture into a buffer exactly as the link does (bytes are
 //! counted, not sent: the UART's speed is not the core's cost). Not timed:
 //! reading the rows from the host file. Timed separately, for the
-//! breakdown: the edge scan alone (`EdgeScanner` over both rows, the first
-//! stage of `push_rows`), so linking = `rows_ticks − scan_ticks`. The output is one line on
+//! breakdown: the edge scan alone (`edge::scan_row` over both rows, the
+//! first stage of `push_rows`), so linking = `rows_ticks − scan_ticks`. The output is one line on
 //! semihosting stdout that `cargo xtask bench firmware` parses:
 //!
 //! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
@@ -14,7 +14,7 @@
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=..`
 
 use cortex_m_semihosting::hprintln;
-use glance_firmware::{wire::FrameSink, EdgeScanner, Qvga};
+use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, Polarity, Qvga};
 use glance_protocol::FrameEncoder;
 
 use crate::rows::RowSource;
@@ -67,6 +67,11 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let mut right = [0u8; WIDTH];
     let (mut rows_ticks, mut finish_ticks, mut scan_ticks) = (0u64, 0u64, 0u64);
     let mut edges = 0u32;
+    let mut scratch = [EdgePoint {
+        u_fx: 0,
+        contrast: 0,
+        polarity: Polarity::Rising,
+    }; WIDTH];
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
     let mut writer = CountingWriter::default();
     let mut enc = FrameEncoder::new();
@@ -91,13 +96,15 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
                     return false;
                 }
             }
-            // The edge scan alone (both rows), to split the row cost into
+            // The edge scan alone (`scan_row`, the first stage of
+            // `push_rows`, on both rows), to split the row cost into
             // scanning and linking.
             let t_g = core.config().thresholds.t_g;
             let t0 = ticks.now();
-            let e = EdgeScanner::new(&left, t_g).count() + EdgeScanner::new(&right, t_g).count();
+            let (nl, _) = scan_row(&left, t_g, &mut scratch);
+            let (nr, _) = scan_row(&right, t_g, &mut scratch);
             scan_ticks += u64::from(ticks.now().wrapping_sub(t0));
-            edges += e as u32;
+            edges += (nl + nr) as u32;
             let t0 = ticks.now();
             let r = core.push_rows(&left, &right);
             rows_ticks += u64::from(ticks.now().wrapping_sub(t0));
