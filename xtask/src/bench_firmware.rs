@@ -1,7 +1,8 @@
 //! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]`:
 //! the firmware core's cost on the Cortex-M4 target.
 //!
-//! `--profile` repeats the run under QEMU's translation-block trace and
+//! `--scene flat` benchmarks a uniform grey frame (the per-pixel floor of
+//! the scan, no edge point). `--profile` repeats the run under QEMU's translation-block trace and
 //! prints guest instructions per function (a ~500 MB temporary log under
 //! `target/bench-firmware/`, deleted afterwards).
 //!
@@ -101,7 +102,18 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "row file: `{scene}` from {} scaled to 320x240 grey",
         qemu::stereo_dir().display()
     ));
-    let pair = qemu::board_pair(&scene)?;
+    let pair = if scene == "flat" {
+        // A uniform grey frame: no edge point at all, so the figure is the
+        // per-pixel floor of the scan.
+        let g = qemu::Grey {
+            width: qemu::BOARD_W,
+            height: qemu::BOARD_H,
+            pixels: vec![128; qemu::BOARD_W * qemu::BOARD_H],
+        };
+        (g.clone(), g)
+    } else {
+        qemu::board_pair(&scene)?
+    };
     let work = sh::root().join("target").join("bench-firmware");
     let rows = work.join(format!("{scene}.rows"));
     qemu::write_rows_file(&rows, &[pair])?;
