@@ -8,9 +8,10 @@
 //! * [`write_rows_file`]: the board's row file (format documented in
 //!   `boards/mps2-an386/src/rows.rs`: 16-byte header `GLROWS\0\x01`, u16
 //!   width, u16 height, u32 frames, then per row `[left W | right W]`).
-//! * [`QemuBoard`]: QEMU started with UART0 on a pty (`serialport` opens it
-//!   raw), UART1's defmt stream in a file, and the row file on the board's
-//!   semihosting command line; killed on drop.
+//! * [`QemuProcess`]: QEMU started with UART0 on a pty, UART1's defmt
+//!   stream in a file, and the row file on the board's semihosting command
+//!   line; killed on drop. [`QemuBoard`] also opens the pty (`serialport`,
+//!   raw) and speaks frames.
 //! * [`decode_defmt`]: the defmt log, decoded with the ELF's table.
 
 use std::io::{BufRead, BufReader, Read, Write};
@@ -198,22 +199,18 @@ pub fn write_rows_file(path: &Path, left: &Grey, right: &Grey) -> std::io::Resul
     std::fs::write(path, out)
 }
 
-/// A running QEMU board with its link open.
-pub struct QemuBoard {
+/// A running QEMU board whose pty nobody has opened yet (for a host-side
+/// link that opens it itself); killed on drop.
+pub struct QemuProcess {
     child: Child,
-    port: Box<dyn serialport::SerialPort>,
-    decoder: FrameDecoder<BoardMessage>,
-    seq: u16,
-    /// UART1's defmt stream file.
-    pub defmt_log: PathBuf,
-    /// The pty QEMU named.
+    /// The pty QEMU named for UART0.
     pub pty: String,
 }
 
-impl QemuBoard {
-    /// Start the board on `elf` with the semihosting words `words`
-    /// (e.g. `rows=/path`), UART1's log into `defmt_log`.
-    pub fn start(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
+impl QemuProcess {
+    /// Start QEMU (UART0 on a pty, UART1 into `defmt_log`, semihosting
+    /// words `words`) and wait until it names the pty.
+    pub fn spawn(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
         let mut semi = String::from("enable=on,target=native,arg=glance");
         for w in words {
             semi.push_str(",arg=");
@@ -232,7 +229,11 @@ impl QemuBoard {
             .stderr(Stdio::inherit())
             .spawn()
             .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
-        let stdout = child.stdout.take().ok_or("no QEMU stdout")?;
+        let Some(stdout) = child.stdout.take() else {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err("no QEMU stdout".into());
+        };
         let mut stdout = BufReader::new(stdout);
         let mut pty = None;
         let mut line = String::new();
@@ -257,20 +258,49 @@ impl QemuBoard {
                 eprint!("{}", String::from_utf8_lossy(&sink));
             }
         });
-        let pty = pty.unwrap_or_default();
-        let port = match serialport::new(&pty, 115_200)
+        Ok(QemuProcess {
+            child,
+            pty: pty.unwrap_or_default(),
+        })
+    }
+
+    /// Whether QEMU is still running.
+    pub fn running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+}
+
+impl Drop for QemuProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A running QEMU board with its link open.
+pub struct QemuBoard {
+    process: QemuProcess,
+    port: Box<dyn serialport::SerialPort>,
+    decoder: FrameDecoder<BoardMessage>,
+    seq: u16,
+    /// UART1's defmt stream file.
+    pub defmt_log: PathBuf,
+    /// The pty QEMU named.
+    pub pty: String,
+}
+
+impl QemuBoard {
+    /// Start the board on `elf` with the semihosting words `words`
+    /// (e.g. `rows=/path`), UART1's log into `defmt_log`.
+    pub fn start(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
+        let process = QemuProcess::spawn(elf, words, defmt_log)?;
+        let pty = process.pty.clone();
+        let port = serialport::new(&pty, 115_200)
             .timeout(Duration::from_millis(50))
             .open()
-        {
-            Ok(p) => p,
-            Err(e) => {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err(format!("cannot open {pty}: {e}"));
-            }
-        };
+            .map_err(|e| format!("cannot open {pty}: {e}"))?;
         Ok(QemuBoard {
-            child,
+            process,
             port,
             decoder: FrameDecoder::new(),
             seq: 0,
@@ -313,7 +343,7 @@ impl QemuBoard {
                 Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
                 Err(e) => return Err(format!("reading the pty: {e}")),
             };
-            if let Ok(Some(status)) = self.child.try_wait() {
+            if let Ok(Some(status)) = self.process.child.try_wait() {
                 return Err(format!("QEMU ended with {status}"));
             }
             let mut failed = None;
@@ -341,17 +371,10 @@ impl QemuBoard {
 
     /// Stop QEMU and return its exit status, if it had ended.
     pub fn stop(mut self) -> Option<std::process::ExitStatus> {
-        let ended = self.child.try_wait().ok().flatten();
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        let ended = self.process.child.try_wait().ok().flatten();
+        let _ = self.process.child.kill();
+        let _ = self.process.child.wait();
         ended
-    }
-}
-
-impl Drop for QemuBoard {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
     }
 }
 

@@ -238,3 +238,33 @@ fn qemu_board_panic_and_hard_fault_end_qemu_with_failure() {
     }
     let _ = std::fs::remove_dir_all(&s.dir);
 }
+
+#[test]
+fn qemu_board_serves_the_host_link() {
+    let test = "qemu_board_serves_the_host_link";
+    let Some(s) = setup(test) else { return };
+    let (left, right) = match qemu::stereo_pair_320x240(SCENE) {
+        Ok(p) => p,
+        Err(e) => return qemu::skip(test, &format!("stereo data: {e}")),
+    };
+    let rows = s.dir.join("pair.rows");
+    qemu::write_rows_file(&rows, &left, &right).expect("write the row file");
+    let log = s.dir.join("defmt.bin");
+    let mut process = qemu::QemuProcess::spawn(&s.elf, &[format!("rows={}", rows.display())], &log)
+        .expect("QEMU starts");
+    // The host daemon's own link (host/src/link): handshake and capture.
+    let mut link = glance::link::Link::open(glance::link::LinkConfig::new(process.pty.clone()))
+        .expect("the host link handshakes with the QEMU board");
+    let hello = link.hello().expect("Hello kept by the link").clone();
+    assert_eq!(hello.board.as_str(), "qemu-mps2-an386");
+    let obs = link.capture().expect("an observation");
+    assert!(obs.is_complete(), "mixtures missing: {}", obs.missing);
+    let (native, native_end) = host_native(&left, &right, obs.seq, obs.frame_id);
+    assert_eq!(
+        obs.mixtures, native,
+        "the link's mixtures differ from the host-native run"
+    );
+    assert_eq!(obs.counters, native_end.counters);
+    assert!(process.running(), "the board is still up");
+    let _ = std::fs::remove_dir_all(&s.dir);
+}
