@@ -68,6 +68,13 @@ fn main() -> ! {
     stack::paint();
     log::init();
     let cmdline = semihost::Cmdline::get();
+    if !cmdline.ok {
+        defmt::error!(
+            "no semihosting command line (longer than {=usize} bytes?)",
+            semihost::CMDLINE_CAP
+        );
+        hprintln!("glance: cannot read the semihosting command line");
+    }
     defmt::info!(
         "glance mps2-an386: protocol v{=u16}",
         glance_protocol::PROTOCOL_VERSION

@@ -11,12 +11,15 @@
 use cortex_m_semihosting::{nr, syscall, syscall1};
 
 /// Longest command line kept, in bytes.
-pub const CMDLINE_CAP: usize = 256;
+pub const CMDLINE_CAP: usize = 1024;
 
 /// The semihosting command line.
 pub struct Cmdline {
     buf: [u8; CMDLINE_CAP],
     len: usize,
+    /// False when the debugger refused (for example a command line longer
+    /// than [`CMDLINE_CAP`]).
+    pub ok: bool,
 }
 
 impl Cmdline {
@@ -25,6 +28,7 @@ impl Cmdline {
         let mut c = Cmdline {
             buf: [0; CMDLINE_CAP],
             len: 0,
+            ok: false,
         };
         let mut block = [c.buf.as_mut_ptr() as usize, CMDLINE_CAP - 1];
         // SAFETY: SYS_GET_CMDLINE writes at most block[1] bytes (plus a NUL)
@@ -32,6 +36,7 @@ impl Cmdline {
         let r = unsafe { syscall1(nr::GET_CMDLINE, block.as_mut_ptr() as usize) };
         if r == 0 {
             c.len = block[1].min(CMDLINE_CAP - 1);
+            c.ok = true;
         }
         c
     }
@@ -70,7 +75,7 @@ pub enum FileError {
 }
 
 /// Longest path accepted, in bytes.
-pub const PATH_CAP: usize = 200;
+pub const PATH_CAP: usize = 512;
 
 /// A file on the host, opened read-only in binary mode.
 pub struct HostFile {
