@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::setup::{self, THUMB};
+use crate::setup;
 use crate::sh::{self, step};
 use crate::test::boards_cargo;
 
@@ -367,21 +367,49 @@ pub fn decode_defmt(elf_bytes: &[u8], stream: &[u8]) -> Result<Vec<String>, Stri
     Ok(out)
 }
 
-/// Build the mps2-an386 board in release and return its ELF.
-pub fn build_board() -> Result<PathBuf, String> {
+/// Build the boards workspace in release (as `cargo xtask test` does:
+/// building one package alone would unify features differently and
+/// rebuild) and return the mps2-an386 ELF.
+/// With `quiet_stdout`, the build's output goes to stderr (so that
+/// `bench firmware --json` prints nothing but JSON on stdout).
+pub fn build_board(quiet_stdout: bool) -> Result<PathBuf, String> {
     let route = setup::route()?;
-    sh::run(&mut boards_cargo(
-        route,
-        &[
-            "build",
-            "--release",
-            "-p",
-            "glance-board-mps2-an386",
-            "--target",
-            THUMB,
-        ],
-    ))?;
+    let mut c = boards_cargo(route, &["build", "--release"]);
+    // The boards workspace keeps its own target dir (boards/target), where
+    // the tests look for the ELF, whatever the host build uses.
+    c.env_remove("CARGO_TARGET_DIR");
+    if quiet_stdout {
+        use std::os::fd::AsFd;
+        eprintln!("xtask: $ {}", sh::show(&c));
+        let err = std::io::stderr()
+            .as_fd()
+            .try_clone_to_owned()
+            .map_err(|e| e.to_string())?;
+        let status = c
+            .stdout(Stdio::from(err))
+            .status()
+            .map_err(|e| format!("cannot start cargo: {e}"))?;
+        if !status.success() {
+            return Err(format!("building the boards failed with {status}"));
+        }
+    } else {
+        sh::run(&mut c)?;
+    }
     Ok(sh::root().join(ELF_REL))
+}
+
+/// Make the child get SIGTERM when this process dies (however it dies), so
+/// no QEMU outlives `cargo xtask qemu`.
+pub fn die_with_parent(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: `prctl` is async-signal-safe; nothing else runs between fork
+    // and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
 }
 
 fn kill(child: &mut Child) {
@@ -407,7 +435,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         Some(e) => e,
         None => {
             step("build: mps2-an386 board");
-            build_board()?
+            build_board(false)?
         }
     };
     let work = sh::root().join("target").join("qemu");
@@ -434,6 +462,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         icount: false,
     };
     let mut cmd = q.command()?;
+    die_with_parent(&mut cmd);
     step("QEMU mps2-an386 (stop with Ctrl-C)");
     println!("xtask: $ {}", sh::show(&cmd));
     let mut child = cmd
@@ -510,10 +539,10 @@ mod tests {
         let img = Grey {
             width: 6,
             height: 3,
-            pixels: vec![10, 10, 10, 200, 200, 200].repeat(3),
+            pixels: [10, 10, 10, 200, 200, 200].repeat(3),
         };
         let r = resample(&img, 3, 3);
-        assert_eq!(r.pixels, vec![10, 105, 200].repeat(3));
+        assert_eq!(r.pixels, [10, 105, 200].repeat(3));
     }
 
     #[test]
