@@ -39,9 +39,9 @@ impl TopView {
     /// A filled rectangle centred at `(x, y)`, `w × h` metres.
     pub fn cell(&mut self, x: f64, y: f64, w: f64, h: f64, fill: &str) {
         let (px, py) = self.px(x - w / 2.0, y + h / 2.0);
-        let _ = write!(
+        let _ = writeln!(
             self.body,
-            "<rect x=\"{px:.2}\" y=\"{py:.2}\" width=\"{:.2}\" height=\"{:.2}\" fill=\"{fill}\"/>\n",
+            "<rect x=\"{px:.2}\" y=\"{py:.2}\" width=\"{:.2}\" height=\"{:.2}\" fill=\"{fill}\"/>",
             w * self.scale,
             h * self.scale
         );

@@ -402,10 +402,13 @@ fn text_node(n: &PlanNode, indent: usize, s: &mut String) {
 #[cfg(test)]
 mod tests;
 
+/// A candidate viewpoint (m) and its lower bound (s), if any target is valid.
+pub type ViewpointBound = ([f64; 2], Option<f64>);
+
 /// The lower bound (s) of every candidate viewpoint at the start (the
 /// smallest over its valid targets; `None` when no target is valid there),
 /// with the first incumbent (the best terminal action's cost). Paper Fig. 9.
-pub fn root_lower_bounds(problem: &PlanningProblem) -> (f64, Vec<([f64; 2], Option<f64>)>) {
+pub fn root_lower_bounds(problem: &PlanningProblem) -> (f64, Vec<ViewpointBound>) {
     let obs = MinimalObservability {
         rig: &problem.rig,
         obstacles: &problem.obstacles,

@@ -671,6 +671,7 @@ pub fn hyp_index(n_g: usize, v: usize, g: usize, ha: usize, hb: usize) -> usize 
 impl Tables {
     /// Precompute everything for `problem` with the given observability
     /// model.
+    #[allow(clippy::needless_range_loop)]
     pub fn build(problem: &PlanningProblem, obs: &dyn Observability) -> Tables {
         let n_v = problem.viewpoints.len();
         let n_g = problem.gaps.len();

@@ -10,6 +10,14 @@
 //!   slices represented by their conditional means ([`undecided_nodes`]).
 //! * Lower bounds ([`Search::state_bound`], [`Search::candidate_bound`]): the
 //!   assumption of perfect sensor information, see `docs/planner.md`.
+//!
+//! Two facts about eq. 5 the bounds use, for an undecided prior
+//! `N(w₀, σ₀²)` (`|w₀ − W| ≤ 3σ₀`): with `σ₀ = 1`, `t = σ_obs²`,
+//! `a = w₀ − W`, `P_passable = 1 − Φ(z)` with `z = 3√t − a√(1+t)`, and
+//! `dz/dt = 3/(2√t) − a/(2√(1+t)) > 0` because `a < 3`: the passable
+//! probability falls as the observation gets worse (likewise
+//! `P_impassable`), so the best viewpoint of a cell caps it. And
+//! `P_passable ≤ P(w > W)`, the perfect-sensor value (`t → 0`).
 
 use std::collections::HashMap;
 use std::time::Instant;
@@ -1030,6 +1038,7 @@ impl<'a> Search<'a> {
 
     /// Optimal cost (s) of the OR node `s`; exact when below `tau`,
     /// otherwise a lower bound that is `>= tau`.
+    #[allow(clippy::needless_range_loop)]
     fn or_value(&mut self, s: &State, tau: f64) -> Val {
         if let Some(m) = self.memo.get(s) {
             match *m {
