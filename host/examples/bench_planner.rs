@@ -62,7 +62,8 @@ fn timed(p: &PlanningProblem, o: &PlannerOptions, runs: usize) -> (f64, f64, Pla
 /// `candidates` viewpoints and `depth` observations.
 fn scaling_problem(candidates: usize, depth: u32, targets: usize) -> PlanningProblem {
     let y = 4.0;
-    let widths = [0.62, 1.0, 0.6, 0.9];
+    // Every gap about the robot's width: all are worth a look.
+    let widths = [0.62, 0.66, 0.6, 0.64];
     let mut xs = vec![-1.2];
     for k in 0..targets {
         let last = *xs.last().unwrap_or(&0.0);
@@ -111,8 +112,10 @@ fn scaling_problem(candidates: usize, depth: u32, targets: usize) -> PlanningPro
     let area = 5.0 * 2.8;
     let spacing = (area / candidates as f64).sqrt();
     let viewpoints = PlanningProblem::lattice((-2.5, 2.5), (0.5, 3.3), spacing, &[], 0.0);
+    // Noisy edges (σ_e = 4 px) so that a width can stay undecided after a
+    // look and deeper plans matter.
     let rig = Rig {
-        sigma_e2: 4.0,
+        sigma_e2: 16.0,
         ..Rig::default()
     };
     let mut p = PlanningProblem::from_map(
@@ -185,8 +188,10 @@ fn main() {
         };
         let (wall, cpu, r) = timed(&p, &o, if quick { 1 } else { 3 });
         eprintln!(
-            "bench planner: scaling candidates {} depth {d} targets {t}: wall {wall:.1} ms, cpu {cpu:.1} ms{}",
+            "bench planner: scaling candidates {} depth {d} targets {t}: wall {wall:.1} ms, cpu {cpu:.1} ms, plan depth {}, expected {:.3} s{}",
             p.viewpoints.len(),
+            r.root.depth(),
+            r.expected_cost,
             if r.proven_optimal { "" } else { " (budget ran out)" }
         );
         rows.push(json!({
