@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use clap::Args;
 
-use crate::planner::{plan, PlannerOptions};
+use crate::planner::{plan, plan_minimal, PlannerOptions};
 use crate::scene::Scene;
 
 /// Arguments of `glance plan`.
@@ -26,6 +26,10 @@ pub struct PlanArgs {
     /// Anytime budget in milliseconds: return the incumbent when it runs out.
     #[arg(long)]
     pub budget_ms: Option<u64>,
+    /// Use the planner's own simple visibility/disambiguation predicate
+    /// instead of the full models.
+    #[arg(long)]
+    pub minimal_models: bool,
     /// Slices of the undecided band of eq. 5.
     #[arg(long, default_value_t = 3)]
     pub undecided_nodes: usize,
@@ -43,7 +47,11 @@ pub fn run(args: PlanArgs) -> Result<(), String> {
         undecided_nodes: args.undecided_nodes,
         check_bounds: false,
     };
-    let p = plan(&problem, &options);
+    let p = if args.minimal_models {
+        plan_minimal(&problem, &options)
+    } else {
+        plan(&problem, &options)
+    };
     if args.json {
         println!("{}", p.to_json());
     } else {

@@ -173,8 +173,16 @@ pub struct Plan {
     pub candidate_viewpoints: usize,
 }
 
-/// Plan with the planner's own observability model.
+/// Plan with the full visibility and disambiguation models
+/// ([`crate::disambiguation::ModelObservability`], SPEC §5).
 pub fn plan(problem: &PlanningProblem, options: &PlannerOptions) -> Plan {
+    let obs = crate::disambiguation::ModelObservability::for_problem(problem);
+    plan_with(problem, &obs, options)
+}
+
+/// Plan with the planner's own, simpler observability model
+/// ([`MinimalObservability`]).
+pub fn plan_minimal(problem: &PlanningProblem, options: &PlannerOptions) -> Plan {
     let obs = MinimalObservability {
         rig: &problem.rig,
         obstacles: &problem.obstacles,
@@ -409,11 +417,7 @@ pub type ViewpointBound = ([f64; 2], Option<f64>);
 /// smallest over its valid targets; `None` when no target is valid there),
 /// with the first incumbent (the best terminal action's cost). Paper Fig. 9.
 pub fn root_lower_bounds(problem: &PlanningProblem) -> (f64, Vec<ViewpointBound>) {
-    let obs = MinimalObservability {
-        rig: &problem.rig,
-        obstacles: &problem.obstacles,
-        segment: problem.segment,
-    };
+    let obs = crate::disambiguation::ModelObservability::for_problem(problem);
     let tables = Tables::build(problem, &obs);
     let cfg = SearchConfig {
         exhaustive: false,
