@@ -342,7 +342,7 @@ fn planner_seam_uses_the_full_models() {
 
 #[test]
 fn planner_plans_with_the_full_models() {
-    use crate::planner::{plan, plan_with, PlannerOptions};
+    use crate::planner::{plan, plan_minimal, plan_with, PlannerOptions};
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/fig11.toml");
     let problem = crate::scene::Scene::load(&path).unwrap().problem().unwrap();
     let options = PlannerOptions::default();
@@ -351,7 +351,10 @@ fn planner_plans_with_the_full_models() {
         &ModelObservability::for_problem(&problem),
         &options,
     );
-    let minimal = plan(&problem, &options);
+    let minimal = plan_minimal(&problem, &options);
+    // `plan` is the library entry point and uses the full models.
+    let default = plan(&problem, &options);
+    assert!((default.expected_cost - full.expected_cost).abs() <= 1e-9 * full.expected_cost);
     for p in [&full, &minimal] {
         assert!(p.expected_cost.is_finite() && p.expected_cost > 0.0);
         assert!(p.expected_cost <= p.initial_incumbent * (1.0 + 1e-12));
