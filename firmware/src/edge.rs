@@ -331,11 +331,19 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let mut u = 1usize;
     // Groups u..u+3 need bytes u−1..=u+4.
     while u + 5 <= n {
-        u = if cfg!(target_pointer_width = "64") {
-            skip_flat64(row, u, bias)
-        } else {
-            skip_flat(row, u, bias)
-        };
+        // In textured runs the next group is usually flagged too: test it
+        // here before paying for a call into the skip loop.
+        let dense = matches!(
+            (word(row, u - 1), word(row, u + 1)),
+            (Some(a), Some(b)) if flag(a, b, bias) != 0
+        );
+        if !dense {
+            u = if cfg!(target_pointer_width = "64") {
+                skip_flat64(row, u, bias)
+            } else {
+                skip_flat(row, u, bias)
+            };
+        }
         if u + 5 > n {
             break;
         }
