@@ -81,7 +81,11 @@
 //! instructions per pixel (word-parallel prefilter, [`edge::scan_row`]);
 //! each edge point costs about 230 more in scanning and sub-pixel fitting
 //! and about 210 in linking, so the figure grows with the number of edge
-//! points per row.
+//! points per row. On the real `tsukuba` pair scaled to 320×240
+//! (`cargo xtask bench firmware`) it is 52 instructions per pixel per
+//! camera at `T_g = 16` (33 at `T_g = 32`): **the ≤ 8 target is met on
+//! flat runs only**; textured images need a cheaper per-edge path
+//! (sub-pixel fit and linking), which is the known open work.
 //!
 //! On a 64-bit host the prefilter runs on 64-bit words: the criterion
 //! bench (`cargo bench -p glance-firmware --features testkit --bench core`)
