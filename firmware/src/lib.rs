@@ -63,7 +63,7 @@
 //!   [`StereoCore::hello`], [`StereoCore::capacities`],
 //!   [`Config::rig_params`], [`Mixture::to_wire`],
 //!   [`Summary::wire_counters`], [`wire::FrameSink::observation_end`].
-//! - Tests and tools: feature `testkit` ([`testkit`]: `SplitMix64`,
+//! - Tests and tools: feature `testkit` (module `testkit`: `SplitMix64`,
 //!   `step_row`, `Scene` of `Bar`s with exact `TrueEdge`s).
 //!
 //! # Memory and speed
