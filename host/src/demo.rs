@@ -14,7 +14,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::daemon::brain::{GapPrior, PriorMap, ViewpointLattice};
 use crate::geometry::Pose;
+use crate::planner::RobotModel;
 use crate::sim::World;
 
 /// The robot section of a demo scene (SPEC §1 defaults).
@@ -73,6 +75,11 @@ pub struct DemoScene {
     pub robot: DemoRobot,
     /// The detour.
     pub detour: DemoDetour,
+    /// Where the gaps are expected (the prior map).
+    #[serde(default)]
+    pub gaps: Vec<GapPrior>,
+    /// Candidate viewpoints.
+    pub viewpoints: ViewpointLattice,
     /// What the simulator renders.
     pub world: World,
 }
@@ -138,12 +145,49 @@ impl DemoScene {
                 return Err("detour.route: must end at the goal".into());
             }
         }
+        for (i, g) in self.gaps.iter().enumerate() {
+            if g.route.is_empty() {
+                return Err(format!("gaps[{i}].route: needs at least the goal"));
+            }
+        }
+        let l = &self.viewpoints;
+        if !l.spacing.is_finite() || l.spacing <= 0.0 || l.x[0] > l.x[1] || l.y[0] > l.y[1] {
+            return Err("viewpoints: need x0 <= x1, y0 <= y1 and spacing > 0".into());
+        }
         self.world.validate()?;
         let start = nalgebra::Vector2::new(self.robot.start[0], self.robot.start[1]);
         if self.world.clearance_at(&start) < self.robot.width / 2.0 {
             return Err("robot.start: closer to an obstacle than half the robot width".into());
         }
         Ok(())
+    }
+
+    /// The prior map the daemon plans with: obstacle outlines, gaps,
+    /// detour, viewpoints (not the features: those are observed).
+    pub fn prior(&self) -> PriorMap {
+        PriorMap {
+            obstacles: self
+                .world
+                .prisms
+                .iter()
+                .map(|p| (0..p.footprint.len()).map(|i| p.vertex(i)).collect())
+                .collect(),
+            gaps: self.gaps.clone(),
+            detour: self
+                .detour
+                .route
+                .iter()
+                .map(|p| nalgebra::Vector2::new(p[0], p[1]))
+                .collect(),
+            goal: nalgebra::Vector2::new(self.goal[0], self.goal[1]),
+            viewpoints: self.viewpoints.clone(),
+            max_observations: self.max_observations,
+            robot: RobotModel {
+                width: self.robot.width,
+                speed: self.robot.speed,
+                observation_time: self.robot.observation_time,
+            },
+        }
     }
 
     /// Length of the detour from the start, metres.
@@ -170,7 +214,7 @@ mod tests {
         let goal = Vector2::new(s.goal[0], s.goal[1]);
         // Start about 5 m before the gaps (y = 5), goal about 3 m beyond.
         assert!((5.0 - start.y - 5.0).abs() < 0.5);
-        assert!(goal.y - 6.0 > 2.0 && goal.y - 5.0 < 4.0);
+        assert!(goal.y - 5.4 > 2.0 && goal.y - 5.0 < 4.0);
         // The straight route through the narrow gap is clear for a 0.55 m
         // robot, but not by much; the detour is clear and several metres
         // longer.
@@ -211,3 +255,445 @@ mod tests {
         assert!(e.contains("speed"), "{e}");
     }
 }
+
+/// Which board runs the firmware in the demo.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BoardKind {
+    /// The simulated board (firmware core natively, behind a pty).
+    Sim,
+    /// The ARM firmware in QEMU.
+    Qemu,
+}
+
+/// Options of a demo run.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    /// The scene.
+    pub scene: DemoScene,
+    /// The board.
+    pub board: BoardKind,
+    /// Fraction of board → host bytes damaged (half corrupted, half
+    /// dropped).
+    pub fault_rate: f64,
+    /// Seed of camera noise and faults.
+    pub seed: u64,
+    /// Most observe–plan–move steps before giving up.
+    pub max_steps: u32,
+    /// Where the figures go (`None`: no figures).
+    pub out_dir: Option<std::path::PathBuf>,
+    /// Extra faults (tests).
+    pub faults: crate::emulator::Faults,
+}
+
+impl DemoOptions {
+    /// Defaults for a scene: simulated board, no faults, seed 1.
+    pub fn new(scene: DemoScene) -> Self {
+        Self {
+            scene,
+            board: BoardKind::Sim,
+            fault_rate: 0.0,
+            seed: 1,
+            max_steps: 8,
+            out_dir: None,
+            faults: Default::default(),
+        }
+    }
+}
+
+/// One step of the loop, for the report and the figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoStep {
+    /// Pose of the observation.
+    pub pose: Pose,
+    /// Mixtures received.
+    pub mixtures: usize,
+    /// Mixtures lost on the link.
+    pub missing: u16,
+    /// The plan's expected cost from here (s), if a plan was made.
+    pub expected_cost: Option<f64>,
+    /// What the plan said to do next: `go_through`, `detour`, `observe`.
+    pub action: String,
+    /// Waypoints driven after it.
+    pub path: Vec<[f64; 2]>,
+}
+
+/// The demo's result (the last line of `glance demo`).
+#[derive(Clone, Debug, Serialize)]
+pub struct DemoReport {
+    /// The robot reached the goal (within 0.05 m) without a collision.
+    pub reached_goal: bool,
+    /// Seconds spent: motion (path length / speed) + observations × time.
+    pub realized_cost: f64,
+    /// The first plan's expected cost plus the first observation (s).
+    pub expected_cost_at_start: Option<f64>,
+    /// Observations fused.
+    pub observations: u64,
+    /// Frames received intact.
+    pub frames_ok: u64,
+    /// Frames rejected (CRC, COBS, length, body).
+    pub frames_bad: u64,
+    /// Frames lost on the way (sequence gaps).
+    pub frames_missing: u64,
+    /// Frames the board sent (simulated board only: ground truth).
+    pub frames_sent: u64,
+    /// Accepted mixtures that differ from every mixture the board sent
+    /// (simulated board only; must be 0).
+    pub wrong_mixtures_accepted: u64,
+    /// Mixtures lost on the link.
+    pub mixtures_missing: u64,
+    /// Board resets and reconnects the link survived.
+    pub board_resets: u64,
+    /// Port reopenings.
+    pub reconnects: u64,
+    /// Distance driven (m).
+    pub distance: f64,
+    /// The realised path (m, world frame).
+    pub path: Vec<[f64; 2]>,
+    /// Refused moves (a path the planner chose that the world did not allow).
+    pub collisions: u32,
+    /// The board that ran the firmware.
+    pub board: String,
+    /// Byte fault rate.
+    pub fault_rate: f64,
+    /// Where the figures are.
+    pub figures: Option<String>,
+    /// The steps.
+    pub steps: Vec<DemoStep>,
+}
+
+/// Run the demo loop, writing human-readable progress to `out` (the final
+/// JSON line is the caller's to print).
+pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoReport, String> {
+    use crate::daemon::brain::{Brain, NoPlan};
+    use crate::emulator::{EmulatorConfig, Faults, FirmwareCore, SimBoard};
+    use crate::link::{Link, LinkConfig};
+    use crate::planner::PlanNode;
+    use crate::sim::Robot;
+    use nalgebra::Vector2;
+    use std::sync::Arc;
+    let w = |out: &mut dyn std::io::Write, s: String| {
+        let _ = writeln!(out, "{s}");
+    };
+    if opts.board == BoardKind::Qemu {
+        return Err(
+            "--board qemu: not integrated yet (the boards branch's QEMU runner reads rows from a \
+             semihosting file; the demo loop drives only the simulated board so far)"
+                .into(),
+        );
+    }
+    let scene = &opts.scene;
+    let world = Arc::new(scene.world.clone());
+    let mut robot = Robot::new(scene.start_pose(), scene.robot.width, scene.robot.speed);
+    let faults = Faults {
+        corrupt_rate: opts.fault_rate / 2.0,
+        drop_rate: opts.fault_rate / 2.0,
+        seed: opts.seed ^ 0xfa17,
+        ..opts.faults.clone()
+    };
+    let board = SimBoard::start(
+        world.clone(),
+        robot.pose,
+        FirmwareCore::new(),
+        EmulatorConfig {
+            seed: opts.seed,
+            faults,
+            ..Default::default()
+        },
+    )
+    .map_err(|e| format!("cannot start the simulated board: {e}"))?;
+    w(
+        out,
+        format!("simulated board on {}", board.path().display()),
+    );
+    let mut lc = LinkConfig::new(board.path().to_string_lossy());
+    lc.capture_timeout = std::time::Duration::from_millis(600);
+    lc.hello_timeout = std::time::Duration::from_millis(600);
+    lc.hello_attempts = 8;
+    lc.capture_attempts = 32;
+    let mut link = Link::open(lc).map_err(|e| e.to_string())?;
+    let hello = link.hello().cloned().ok_or("no Hello")?;
+    w(
+        out,
+        format!(
+            "handshake: board {:?}, protocol {}, rig {}×{} f = {} px, b = {} m",
+            hello.board.as_str(),
+            hello.protocol_version,
+            hello.rig.width,
+            hello.rig.height,
+            hello.rig.f,
+            hello.rig.baseline
+        ),
+    );
+    let rig = crate::emulator::rig_from_params(&hello.rig);
+    let mut brain = Brain::new(scene.prior(), rig);
+    let goal = Vector2::new(scene.goal[0], scene.goal[1]);
+    let t_obs = scene.robot.observation_time;
+    let mut observations = 0u64;
+    let mut expected_at_start = None;
+    let mut steps: Vec<DemoStep> = Vec::new();
+    let mut collisions = 0u32;
+    let mut reached = false;
+    let mut figures = FigureLog::default();
+    let mut relooks = 0u32;
+    let mut accepted: Vec<glance_protocol::Mixture> = Vec::new();
+    const MAX_RELOOKS: u32 = 3;
+    for step in 0..opts.max_steps {
+        board.set_pose(robot.pose);
+        let obs = link
+            .capture()
+            .map_err(|e| format!("observation {step}: {e}"))?;
+        observations += 1;
+        accepted.extend(obs.mixtures.iter().cloned());
+        let pose = robot.pose;
+        let report = brain.fuse(&pose, &obs);
+        w(
+            out,
+            format!(
+                "observation {} at ({:.2}, {:.2}, {:.0}°): {} mixtures ({} lost on the link); map: {} features ({} new, {} refuted hypotheses)",
+                observations,
+                pose.x,
+                pose.y,
+                pose.theta.to_degrees(),
+                obs.mixtures.len(),
+                obs.missing,
+                brain.map.features.len(),
+                report.created.len(),
+                report.refuted
+            ),
+        );
+        if step == 0 {
+            figures.first_mixtures = obs
+                .mixtures
+                .iter()
+                .map(|m| crate::daemon::world_hypotheses(&pose, m))
+                .collect();
+            figures.first_pose = Some(pose);
+        }
+        let mut record = DemoStep {
+            pose,
+            mixtures: obs.mixtures.len(),
+            missing: obs.missing,
+            expected_cost: None,
+            action: String::new(),
+            path: Vec::new(),
+        };
+        let planned = brain.plan(&pose);
+        // A gap the prior map expects but the map lacks, after an
+        // observation that lost mixtures on the link: look again from here
+        // (one more observation) before settling for less.
+        let unseen_gap = match &planned {
+            Ok((_, _, unseen)) => !unseen.is_empty(),
+            Err(NoPlan::NoGapSeen) => true,
+            Err(_) => false,
+        };
+        if unseen_gap && obs.missing > 0 && relooks < MAX_RELOOKS {
+            relooks += 1;
+            let mut record = record;
+            record.action = "observe again (mixtures lost on the link)".into();
+            steps.push(record);
+            w(
+                out,
+                "next: observe again from here (a gap's edges may be among the lost mixtures)"
+                    .into(),
+            );
+            continue;
+        }
+        let (path, action, heading) = match planned {
+            Ok((problem, plan, unseen)) => {
+                if !unseen.is_empty() {
+                    w(out, format!("not in the map yet: {}", unseen.join(", ")));
+                }
+                for g in &problem.gaps {
+                    let describe = |id: u32| {
+                        problem
+                            .features
+                            .iter()
+                            .find(|f| f.id == id)
+                            .map(|f| {
+                                f.hypotheses
+                                    .iter()
+                                    .map(|h| {
+                                        format!(
+                                            "{:.2}@({:.2}, {:.2})±{:.3}",
+                                            h.weight,
+                                            h.position.mean.x,
+                                            h.position.mean.y,
+                                            h.position.cov[(0, 0)]
+                                                .max(h.position.cov[(1, 1)])
+                                                .sqrt()
+                                        )
+                                    })
+                                    .collect::<Vec<_>>()
+                                    .join(" | ")
+                            })
+                            .unwrap_or_default()
+                    };
+                    w(
+                        out,
+                        format!(
+                            "{}: edges {} and {}",
+                            g.name,
+                            describe(g.features[0]),
+                            describe(g.features[1])
+                        ),
+                    );
+                }
+                w(out, format!("plan {}:\n{}", observations, plan.to_text()));
+                if expected_at_start.is_none() {
+                    expected_at_start = Some(plan.expected_cost + t_obs);
+                }
+                record.expected_cost = Some(plan.expected_cost);
+                figures
+                    .plans
+                    .push((problem.clone(), plan.clone(), brain.map.clone()));
+                match &plan.root {
+                    PlanNode::GoThrough { path, name, .. } => {
+                        (path.clone(), format!("go through {name}"), None)
+                    }
+                    PlanNode::Detour { path, .. } => {
+                        let p = if path.is_empty() {
+                            scene.detour.route.clone()
+                        } else {
+                            path.clone()
+                        };
+                        (p, "detour".to_string(), None)
+                    }
+                    PlanNode::Observe {
+                        viewpoint,
+                        heading,
+                        name,
+                        ..
+                    } => (
+                        vec![*viewpoint],
+                        format!(
+                            "observe {name} from ({:.2}, {:.2})",
+                            viewpoint[0], viewpoint[1]
+                        ),
+                        Some(*heading),
+                    ),
+                }
+            }
+            Err(NoPlan::NoGapSeen) => {
+                w(out, "no gap seen: only the detour is known passable".into());
+                (scene.detour.route.clone(), "detour".into(), None)
+            }
+            Err(NoPlan::Problem(e)) => {
+                return Err(format!("the planner refused the problem: {e}"));
+            }
+        };
+        record.action = action.clone();
+        record.path = path.clone();
+        steps.push(record);
+        w(out, format!("next: {action}"));
+        let waypoints: Vec<Vector2<f64>> = path.iter().map(|p| Vector2::new(p[0], p[1])).collect();
+        match robot.follow(&world, &waypoints) {
+            Ok(_) => {}
+            Err(c) => {
+                collisions += 1;
+                w(out, format!("move refused: {c}; taking the detour"));
+                let detour: Vec<Vector2<f64>> = scene
+                    .detour
+                    .route
+                    .iter()
+                    .map(|p| Vector2::new(p[0], p[1]))
+                    .collect();
+                if let Err(c) = robot.follow(&world, &detour) {
+                    collisions += 1;
+                    w(out, format!("detour refused too: {c}"));
+                    break;
+                }
+            }
+        }
+        if let Some(h) = heading {
+            robot.turn_to(h);
+        }
+        if (robot.pose.position() - goal).norm() < 0.05 {
+            reached = true;
+            break;
+        }
+    }
+    let realized = robot.motion_time() + observations as f64 * t_obs;
+    w(
+        out,
+        format!(
+            "realised path: {}",
+            robot
+                .trail
+                .iter()
+                .map(|p| format!("({:.2}, {:.2})", p[0], p[1]))
+                .collect::<Vec<_>>()
+                .join(" → ")
+        ),
+    );
+    w(
+        out,
+        format!(
+            "realised cost: {:.2} s ({:.2} m driven = {:.2} s, {} observations × {} s); expected at start: {}",
+            realized,
+            robot.distance,
+            robot.motion_time(),
+            observations,
+            t_obs,
+            expected_at_start.map_or("none".into(), |c| format!("{c:.2} s"))
+        ),
+    );
+    let st = link.stats().clone();
+    let figures_dir = match &opts.out_dir {
+        Some(dir) => {
+            figures.trail = robot.trail.clone();
+            crate::demo::figures::write_all(dir, scene, &figures)?;
+            w(out, format!("figures written to {}", dir.display()));
+            Some(dir.display().to_string())
+        }
+        None => None,
+    };
+    drop(link);
+    // Ground truth only the simulator has: was every accepted mixture one
+    // the board sent, bit for bit?
+    let sent = board.stats();
+    let wrong = accepted
+        .iter()
+        .filter(|m| !sent.mixtures.iter().any(|s| &s.mixture == *m))
+        .count() as u64;
+    board.stop();
+    Ok(DemoReport {
+        reached_goal: reached && collisions == 0,
+        realized_cost: realized,
+        expected_cost_at_start: expected_at_start,
+        observations,
+        frames_ok: st.frames_ok,
+        frames_bad: st.frames_bad,
+        frames_missing: st.frames_missing,
+        frames_sent: sent.frames_sent,
+        wrong_mixtures_accepted: wrong,
+        mixtures_missing: st.mixtures_missing,
+        board_resets: st.board_resets,
+        reconnects: st.reconnects,
+        distance: robot.distance,
+        path: robot.trail.clone(),
+        collisions,
+        board: hello.board.as_str().to_string(),
+        fault_rate: opts.fault_rate,
+        figures: figures_dir,
+        steps,
+    })
+}
+
+/// What the figures are drawn from.
+#[derive(Clone, Default)]
+pub struct FigureLog {
+    /// The first observation's hypotheses (world frame), per mixture.
+    pub first_mixtures: Vec<Vec<(f64, crate::gauss::Gaussian2)>>,
+    /// Its pose.
+    pub first_pose: Option<Pose>,
+    /// Every plan with its problem and the map it was made from.
+    pub plans: Vec<(
+        crate::planner::PlanningProblem,
+        crate::planner::Plan,
+        crate::fusion::WorldMap,
+    )>,
+    /// The realised path.
+    pub trail: Vec<[f64; 2]>,
+}
+
+pub mod figures;

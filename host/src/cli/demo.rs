@@ -1,12 +1,71 @@
-//! `glance demo` (arguments and handler).
+//! `glance demo` (arguments and handler): the whole loop with no hardware.
+//! Progress and plans on stdout, link logs on stderr, and as the last line
+//! of stdout one JSON object with the result ([`crate::demo::DemoReport`]).
 
-use clap::Args;
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+use crate::demo::{self, BoardKind, DemoOptions, DemoScene};
+
+/// Which board runs the firmware.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Board {
+    /// The simulated board: the firmware core natively behind a pty.
+    Sim,
+    /// The ARM firmware in QEMU (mps2-an386).
+    Qemu,
+}
 
 /// Arguments of `glance demo`.
 #[derive(Debug, Args)]
-pub struct DemoArgs {}
+pub struct DemoArgs {
+    /// The board running the firmware.
+    #[arg(long, value_enum, default_value_t = Board::Sim)]
+    pub board: Board,
+    /// Fraction of the board's bytes corrupted or dropped (half each).
+    #[arg(long, default_value_t = 0.0)]
+    pub fault_rate: f64,
+    /// Folder for the figures.
+    #[arg(long, default_value = "glance-demo")]
+    pub out: PathBuf,
+    /// Scene file (default: the built-in host/scenes/demo.toml).
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Seed of camera noise and faults.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
 
 /// Run `glance demo`.
-pub fn run(_args: DemoArgs) -> Result<(), String> {
-    Err("`glance demo` is not implemented yet".into())
+pub fn run(args: DemoArgs) -> Result<(), String> {
+    if !(0.0..=0.5).contains(&args.fault_rate) {
+        return Err(format!(
+            "--fault-rate: {} is not a fraction in [0, 0.5]",
+            args.fault_rate
+        ));
+    }
+    let scene = match &args.scene {
+        Some(p) => DemoScene::load(p)?,
+        None => DemoScene::builtin()?,
+    };
+    let mut opts = DemoOptions::new(scene);
+    opts.board = match args.board {
+        Board::Sim => BoardKind::Sim,
+        Board::Qemu => BoardKind::Qemu,
+    };
+    opts.fault_rate = args.fault_rate;
+    opts.seed = args.seed;
+    opts.out_dir = Some(args.out);
+    let stdout = std::io::stdout();
+    let mut out = stdout.lock();
+    let report = demo::run(&opts, &mut out)?;
+    let line = serde_json::to_string(&report).map_err(|e| e.to_string())?;
+    use std::io::Write;
+    writeln!(out, "{line}").map_err(|e| e.to_string())?;
+    if report.reached_goal {
+        Ok(())
+    } else {
+        Err("the robot did not reach the goal".into())
+    }
 }

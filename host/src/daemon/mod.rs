@@ -8,6 +8,7 @@
 //! [`LinkStats`] travel with every observation event and in the final
 //! `shutdown` event.
 
+pub mod brain;
 pub mod signal;
 
 use std::io::Write;
