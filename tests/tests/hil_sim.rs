@@ -173,3 +173,65 @@ fn hil_sim_byte_faults_are_counted_and_never_accepted() {
     );
     assert_eq!(st.mixtures, accepted.len() as u64);
 }
+
+fn demo(fault_rate: f64, faults: Faults) -> glance::demo::DemoReport {
+    let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
+    opts.fault_rate = fault_rate;
+    opts.faults = faults;
+    opts.seed = 5;
+    let mut log = Vec::new();
+    let r = glance::demo::run(&opts, &mut log);
+    let text = String::from_utf8_lossy(&log).into_owned();
+    r.unwrap_or_else(|e| panic!("demo failed: {e}\n{text}"))
+}
+
+#[test]
+fn hil_sim_full_demo_reaches_the_goal() {
+    let r = demo(0.0, Faults::default());
+    assert!(r.reached_goal, "{r:?}");
+    assert_eq!(r.collisions, 0);
+    assert!(r.observations >= 1);
+    assert_eq!(r.frames_bad, 0);
+    assert_eq!(r.frames_ok, r.frames_sent);
+    let expected = r.expected_cost_at_start.expect("a plan was made");
+    // The realised cost is the driven time plus the observations; without
+    // faults it is what the first plan expected when it was right.
+    let realised = r.distance / 0.4 + r.observations as f64 * 3.0;
+    assert!((r.realized_cost - realised).abs() < 1e-9);
+    assert!(r.realized_cost <= expected + 3.0 * (r.observations as f64 - 1.0) + 1e-6);
+    let last = r.path.last().expect("a path");
+    assert!((last[0] - 0.3).abs() < 0.05 && (last[1] - 8.6).abs() < 0.05);
+}
+
+#[test]
+fn hil_sim_full_demo_through_one_percent_byte_faults() {
+    let r = demo(0.01, Faults::default());
+    assert!(r.reached_goal, "{r:?}");
+    assert!(r.frames_bad > 0, "faults were injected: {r:?}");
+    assert_eq!(r.wrong_mixtures_accepted, 0);
+    // Every frame the board sent is accounted for: received intact or
+    // counted missing from the sequence numbers (the few after the last
+    // intact frame of a capture may be in neither).
+    assert!(r.frames_ok + r.frames_missing <= r.frames_sent);
+    assert!(
+        r.frames_ok + r.frames_missing + 4 * r.observations >= r.frames_sent,
+        "{r:?}"
+    );
+}
+
+#[test]
+fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
+    let r = demo(
+        0.0,
+        Faults {
+            reset_at_capture: Some(0),
+            close_at_capture: Some(1),
+            reopen_after: Duration::from_millis(300),
+            ..Default::default()
+        },
+    );
+    assert!(r.reached_goal, "{r:?}");
+    assert_eq!(r.board_resets, 1);
+    assert!(r.reconnects >= 1);
+    assert_eq!(r.wrong_mixtures_accepted, 0);
+}
