@@ -235,3 +235,82 @@ fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
     assert!(r.reconnects >= 1);
     assert_eq!(r.wrong_mixtures_accepted, 0);
 }
+
+#[test]
+fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
+    use glance::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+    use std::sync::atomic::AtomicBool;
+    let (board, scene) = start(EmulatorConfig::default());
+    let mut link = LinkConfig::new(board.path().to_string_lossy());
+    link.capture_timeout = Duration::from_millis(500);
+    let config = DaemonConfig {
+        link,
+        interval: Duration::from_millis(10),
+        max_observations: Some(2),
+        detail: true,
+        prior: Some(scene.prior()),
+    };
+    let mut buf = Vec::new();
+    let mut events = EventWriter::new(&mut buf);
+    let mut pose = FixedPose(scene.start_pose());
+    let n = daemon::run(
+        &config,
+        &mut pose,
+        &mut events,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .expect("daemon runs");
+    assert_eq!(n, 2);
+    let text = String::from_utf8(buf).expect("utf-8");
+    let events: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("every line is one JSON object"))
+        .collect();
+    let kinds: Vec<&str> = events.iter().filter_map(|e| e["event"].as_str()).collect();
+    assert_eq!(kinds.first(), Some(&"handshake"));
+    assert_eq!(kinds.iter().filter(|k| **k == "observation").count(), 2);
+    assert_eq!(kinds.iter().filter(|k| **k == "plan").count(), 2);
+    assert_eq!(kinds.last(), Some(&"shutdown"));
+    let obs = events
+        .iter()
+        .find(|e| e["event"] == "observation")
+        .expect("observation");
+    assert!(obs["detail"].as_array().is_some_and(|d| !d.is_empty()));
+    let plan = events.iter().find(|e| e["event"] == "plan").expect("plan");
+    assert!(plan["plan"]["expected_cost"]
+        .as_f64()
+        .is_some_and(|c| c > 0.0));
+    assert_eq!(events.last().expect("shutdown")["link"]["frames_bad"], 0);
+}
+
+#[test]
+fn hil_sim_daemon_stops_on_the_stop_flag() {
+    use glance::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let (board, scene) = start(EmulatorConfig::default());
+    let config = DaemonConfig {
+        link: LinkConfig::new(board.path().to_string_lossy()),
+        interval: Duration::from_millis(50),
+        max_observations: None,
+        detail: false,
+        prior: None,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let t = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(400));
+        s2.store(true, Ordering::SeqCst);
+    });
+    let mut buf = Vec::new();
+    let mut events = EventWriter::new(&mut buf);
+    let mut pose = FixedPose(scene.start_pose());
+    let n = daemon::run(&config, &mut pose, &mut events, stop).expect("clean stop");
+    t.join().expect("timer thread");
+    assert!(n >= 1);
+    let text = String::from_utf8(buf).expect("utf-8");
+    let last: serde_json::Value =
+        serde_json::from_str(text.lines().last().expect("a line")).expect("JSON");
+    assert_eq!(last["event"], "shutdown");
+    assert_eq!(last["reason"], "interrupted");
+    assert_eq!(last["observations"], n);
+}

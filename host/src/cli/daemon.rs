@@ -32,6 +32,10 @@ pub struct DaemonArgs {
     /// Include every mixture (world frame) in the observation events.
     #[arg(long)]
     pub mixtures: bool,
+    /// Scene file with the prior map (gaps, detour, viewpoints, obstacles;
+    /// the format of host/scenes/demo.toml): fuse and plan every observation.
+    #[arg(long)]
+    pub scene: Option<std::path::PathBuf>,
     /// Seconds to wait for the board's Hello (QEMU needs about 1.5).
     #[arg(long, default_value_t = 1.5)]
     pub hello_timeout: f64,
@@ -63,6 +67,10 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
         interval: seconds("interval", args.interval)?,
         max_observations: args.count,
         detail: args.mixtures,
+        prior: match &args.scene {
+            Some(p) => Some(crate::demo::DemoScene::load(p)?.prior()),
+            None => None,
+        },
     };
     let stop = daemon::signal::install();
     let stdout = std::io::stdout();

@@ -272,6 +272,8 @@ pub struct DaemonConfig {
     pub max_observations: Option<u64>,
     /// Put the world-frame mixtures into observation events.
     pub detail: bool,
+    /// The prior map to fuse and plan with (`None`: observations only).
+    pub prior: Option<brain::PriorMap>,
 }
 
 /// Run the daemon until `stop` is set or `max_observations` are made.
@@ -287,6 +289,7 @@ pub fn run<W: Write>(
     let mut observations = 0u64;
     let mut backoff = config.link.backoff_initial;
     let mut link_stats = LinkStats::default();
+    let mut brain: Option<brain::Brain> = None;
     'connect: while !stop.load(Ordering::Relaxed) {
         let mut link = match Link::open(config.link.clone()) {
             Ok(l) => l,
@@ -316,6 +319,9 @@ pub fn run<W: Write>(
         link.set_stop_flag(stop.clone());
         if let Some(h) = link.hello() {
             events.emit(&handshake_event(h)).map_err(io)?;
+            if let (None, Some(prior)) = (&brain, &config.prior) {
+                brain = Some(brain::Brain::new(prior.clone(), rig_from_params(&h.rig)));
+            }
         }
         loop {
             if stop.load(Ordering::Relaxed) {
@@ -333,6 +339,27 @@ pub fn run<W: Write>(
                     events
                         .emit(&observation_event(&obs, &p, link.stats(), config.detail))
                         .map_err(io)?;
+                    if let Some(b) = brain.as_mut() {
+                        b.fuse(&p, &obs);
+                        match b.plan(&p) {
+                            Ok((_, plan, _)) => {
+                                let v = serde_json::to_value(&plan)
+                                    .unwrap_or_else(|e| serde_json::Value::String(e.to_string()));
+                                events.emit(&Event::Plan { pose: p, plan: v }).map_err(io)?;
+                            }
+                            Err(brain::NoPlan::NoGapSeen) => events
+                                .emit(&Event::Status {
+                                    message: "no gap of the prior map seen yet: only the detour is known passable".into(),
+                                })
+                                .map_err(io)?,
+                            Err(brain::NoPlan::Problem(e)) => events
+                                .emit(&Event::Error {
+                                    message: format!("planning problem refused: {e}"),
+                                    fatal: false,
+                                })
+                                .map_err(io)?,
+                        }
+                    }
                 }
                 Err(LinkError::Interrupted) => {
                     link_stats = link.stats().clone();
