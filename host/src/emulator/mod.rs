@@ -24,6 +24,7 @@
 
 pub mod firmware_core;
 pub mod pty;
+pub mod qemu;
 
 pub use firmware_core::FirmwareCore;
 

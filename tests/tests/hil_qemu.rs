@@ -1,0 +1,114 @@
+//! Hardware-in-the-loop tests against the ARM firmware in QEMU
+//! (`mps2-an386`): the same link, the same rows as the in-process pipeline.
+//! Skipped (one line in `GLANCE_SKIP_LOG`) when `qemu-system-arm` or the
+//! board ELF (`GLANCE_QEMU_ELF`, else `boards/target/thumbv7em-none-eabihf/
+//! release/glance-mps2-an386`, built by `cargo xtask test`) is missing.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use glance::demo::DemoScene;
+use glance::emulator::qemu::{elf_path, qemu_available, QemuBoard};
+use glance::emulator::FirmwareCore;
+use glance::link::{Link, LinkConfig};
+use glance::rig::Rig;
+use glance::sim::StereoCamera;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
+fn skip(name: &str, why: &str) {
+    if let Some(p) = std::env::var_os("GLANCE_SKIP_LOG") {
+        use std::io::Write;
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(p)
+        {
+            let _ = writeln!(f, "{name}: {why}");
+        }
+    }
+    eprintln!("{name}: skipped: {why}");
+}
+
+fn board(name: &str) -> Option<(QemuBoard, glance::sim::StereoFrame)> {
+    let elf = elf_path(&root());
+    if !qemu_available() {
+        skip(name, "qemu-system-arm is not installed");
+        return None;
+    }
+    if !elf.exists() {
+        skip(name, &format!("no board ELF at {}", elf.display()));
+        return None;
+    }
+    let scene = DemoScene::builtin().expect("scene");
+    let frame = StereoCamera::new(Rig::default(), 2.0).render(&scene.world, &scene.start_pose(), 3);
+    let work = std::env::temp_dir().join(format!("glance-qemu-{}-{name}", std::process::id()));
+    let b = QemuBoard::start(&elf, &work, &frame).expect("QEMU starts");
+    Some((b, frame))
+}
+
+fn open(b: &QemuBoard) -> Link {
+    let mut c = LinkConfig::new(&b.pty);
+    c.hello_timeout = Duration::from_millis(2000);
+    c.capture_timeout = Duration::from_secs(20);
+    let mut l = Link::open(c).expect("handshake with the QEMU board");
+    l.set_logger(Box::new(|_| {}));
+    l
+}
+
+#[test]
+fn hil_qemu_handshake() {
+    let Some((b, _)) = board("hil_qemu_handshake") else {
+        return;
+    };
+    let link = open(&b);
+    let h = link.hello().expect("Hello");
+    assert_eq!(h.protocol_version, glance_protocol::PROTOCOL_VERSION);
+    assert_eq!((h.rig.width, h.rig.height), (320, 240));
+}
+
+#[test]
+fn hil_qemu_observation_equals_in_process_pipeline() {
+    let Some((b, frame)) = board("hil_qemu_observation_equals_in_process_pipeline") else {
+        return;
+    };
+    let mut link = open(&b);
+    let obs = link.capture().expect("an observation from QEMU");
+    assert!(obs.is_complete());
+    let (mixtures, _) = FirmwareCore::new().run(obs.frame_id, &frame);
+    assert!(!mixtures.is_empty());
+    assert_eq!(obs.mixtures.len(), mixtures.len());
+    // Same segments; the same best hypothesis; the firmware's f32 code on
+    // two CPUs may differ near a candidate gate, so a few mixtures may keep
+    // a different number of weak hypotheses (counted, at most 10 %).
+    let mut differing = 0usize;
+    for (a, b) in obs.mixtures.iter().zip(&mixtures) {
+        assert_eq!(a.segment, b.segment);
+        if a.hypotheses.len() != b.hypotheses.len() {
+            differing += 1;
+        }
+        let (wa, ma, _) = a.hypotheses[0].decode();
+        let (wb, mb, _) = b.hypotheses[0].decode();
+        assert!(
+            (ma[0] - mb[0]).abs() < 2e-3 && (ma[1] - mb[1]).abs() < 2e-3,
+            "{ma:?} vs {mb:?}"
+        );
+        if a.hypotheses.len() == b.hypotheses.len() {
+            assert!((wa - wb).abs() < 1e-3, "{wa} vs {wb}");
+        }
+    }
+    eprintln!(
+        "{differing} of {} mixtures keep a different number of hypotheses",
+        mixtures.len()
+    );
+    assert!(
+        differing * 10 <= mixtures.len(),
+        "{differing} of {}",
+        mixtures.len()
+    );
+}
