@@ -335,10 +335,10 @@ pub struct DemoReport {
     /// Frames lost on the way (sequence gaps).
     pub frames_missing: u64,
     /// Frames the board sent (simulated board only: ground truth).
-    pub frames_sent: u64,
+    pub frames_sent: Option<u64>,
     /// Accepted mixtures that differ from every mixture the board sent
     /// (simulated board only; must be 0).
-    pub wrong_mixtures_accepted: u64,
+    pub wrong_mixtures_accepted: Option<u64>,
     /// Mixtures lost on the link.
     pub mixtures_missing: u64,
     /// Board resets and reconnects the link survived.
@@ -368,46 +368,65 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     use crate::emulator::{EmulatorConfig, Faults, FirmwareCore, SimBoard};
     use crate::link::{Link, LinkConfig};
     use crate::planner::PlanNode;
-    use crate::sim::Robot;
+    use crate::sim::{Robot, StereoCamera};
     use nalgebra::Vector2;
     use std::sync::Arc;
     let w = |out: &mut dyn std::io::Write, s: String| {
         let _ = writeln!(out, "{s}");
     };
-    if opts.board == BoardKind::Qemu {
-        return Err(
-            "--board qemu: not integrated yet (the boards branch's QEMU runner reads rows from a \
-             semihosting file; the demo loop drives only the simulated board so far)"
-                .into(),
-        );
-    }
     let scene = &opts.scene;
     let world = Arc::new(scene.world.clone());
     let mut robot = Robot::new(scene.start_pose(), scene.robot.width, scene.robot.speed);
-    let faults = Faults {
-        corrupt_rate: opts.fault_rate / 2.0,
-        drop_rate: opts.fault_rate / 2.0,
-        seed: opts.seed ^ 0xfa17,
-        ..opts.faults.clone()
+    let board = match opts.board {
+        BoardKind::Sim => {
+            let faults = Faults {
+                corrupt_rate: opts.fault_rate / 2.0,
+                drop_rate: opts.fault_rate / 2.0,
+                seed: opts.seed ^ 0xfa17,
+                ..opts.faults.clone()
+            };
+            let b = SimBoard::start(
+                world.clone(),
+                robot.pose,
+                FirmwareCore::new(),
+                EmulatorConfig {
+                    seed: opts.seed,
+                    faults,
+                    ..Default::default()
+                },
+            )
+            .map_err(|e| format!("cannot start the simulated board: {e}"))?;
+            w(out, format!("simulated board on {}", b.path().display()));
+            DemoBoard::Sim(b)
+        }
+        BoardKind::Qemu => {
+            if opts.fault_rate > 0.0 {
+                return Err("--fault-rate needs the simulated board (--board sim)".into());
+            }
+            let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .parent()
+                .map(std::path::Path::to_path_buf)
+                .unwrap_or_default();
+            let elf = crate::emulator::qemu::elf_path(&root);
+            if !elf.exists() {
+                return Err(format!(
+                    "--board qemu: no board ELF at {} (build it with `cargo xtask test` or set GLANCE_QEMU_ELF)",
+                    elf.display()
+                ));
+            }
+            let camera = StereoCamera::new(crate::rig::Rig::default(), 2.0);
+            let frame = camera.render(&world, &robot.pose, opts.seed);
+            let work =
+                std::env::temp_dir().join(format!("glance-demo-qemu-{}", std::process::id()));
+            let q = crate::emulator::qemu::QemuBoard::start(&elf, &work, &frame)?;
+            w(out, format!("QEMU board ({}) on {}", elf.display(), q.pty));
+            DemoBoard::Qemu(q, camera)
+        }
     };
-    let board = SimBoard::start(
-        world.clone(),
-        robot.pose,
-        FirmwareCore::new(),
-        EmulatorConfig {
-            seed: opts.seed,
-            faults,
-            ..Default::default()
-        },
-    )
-    .map_err(|e| format!("cannot start the simulated board: {e}"))?;
-    w(
-        out,
-        format!("simulated board on {}", board.path().display()),
-    );
-    let mut lc = LinkConfig::new(board.path().to_string_lossy());
-    lc.capture_timeout = std::time::Duration::from_millis(600);
-    lc.hello_timeout = std::time::Duration::from_millis(600);
+    let mut lc = LinkConfig::new(board.path());
+    let qemu = matches!(board, DemoBoard::Qemu(..));
+    lc.capture_timeout = std::time::Duration::from_millis(if qemu { 20_000 } else { 600 });
+    lc.hello_timeout = std::time::Duration::from_millis(if qemu { 2000 } else { 600 });
     lc.hello_attempts = 8;
     lc.capture_attempts = 32;
     let mut link = Link::open(lc).map_err(|e| e.to_string())?;
@@ -438,7 +457,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     let mut accepted: Vec<glance_protocol::Mixture> = Vec::new();
     const MAX_RELOOKS: u32 = 3;
     for step in 0..opts.max_steps {
-        board.set_pose(robot.pose);
+        board.show(&world, robot.pose, opts.seed.wrapping_add(step as u64 + 1))?;
         let obs = link
             .capture()
             .map_err(|e| format!("observation {step}: {e}"))?;
@@ -650,12 +669,18 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     drop(link);
     // Ground truth only the simulator has: was every accepted mixture one
     // the board sent, bit for bit?
-    let sent = board.stats();
-    let wrong = accepted
-        .iter()
-        .filter(|m| !sent.mixtures.iter().any(|s| &s.mixture == *m))
-        .count() as u64;
-    board.stop();
+    let (frames_sent, wrong) = match &board {
+        DemoBoard::Sim(b) => {
+            let sent = b.stats();
+            let wrong = accepted
+                .iter()
+                .filter(|m| !sent.mixtures.iter().any(|s| &s.mixture == *m))
+                .count() as u64;
+            (Some(sent.frames_sent), Some(wrong))
+        }
+        DemoBoard::Qemu(..) => (None, None),
+    };
+    drop(board);
     Ok(DemoReport {
         reached_goal: reached && collisions == 0,
         realized_cost: realized,
@@ -664,7 +689,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
         frames_ok: st.frames_ok,
         frames_bad: st.frames_bad,
         frames_missing: st.frames_missing,
-        frames_sent: sent.frames_sent,
+        frames_sent,
         wrong_mixtures_accepted: wrong,
         mixtures_missing: st.mixtures_missing,
         board_resets: st.board_resets,
@@ -677,6 +702,32 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
         figures: figures_dir,
         steps,
     })
+}
+
+/// The board of a demo run.
+enum DemoBoard {
+    Sim(crate::emulator::SimBoard),
+    Qemu(crate::emulator::qemu::QemuBoard, crate::sim::StereoCamera),
+}
+
+impl DemoBoard {
+    fn path(&self) -> String {
+        match self {
+            DemoBoard::Sim(b) => b.path().to_string_lossy().into_owned(),
+            DemoBoard::Qemu(q, _) => q.pty.clone(),
+        }
+    }
+
+    /// Put the cameras at `pose` for the next capture.
+    fn show(&self, world: &World, pose: Pose, seed: u64) -> Result<(), String> {
+        match self {
+            DemoBoard::Sim(b) => {
+                b.set_pose(pose);
+                Ok(())
+            }
+            DemoBoard::Qemu(q, cam) => q.show(&cam.render(world, &pose, seed)),
+        }
+    }
 }
 
 /// What the figures are drawn from.

@@ -112,3 +112,24 @@ fn hil_qemu_observation_equals_in_process_pipeline() {
         mixtures.len()
     );
 }
+
+#[test]
+fn hil_qemu_full_demo_reaches_the_goal() {
+    let name = "hil_qemu_full_demo_reaches_the_goal";
+    let elf = elf_path(&root());
+    if !qemu_available() {
+        return skip(name, "qemu-system-arm is not installed");
+    }
+    if !elf.exists() {
+        return skip(name, &format!("no board ELF at {}", elf.display()));
+    }
+    let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
+    opts.board = glance::demo::BoardKind::Qemu;
+    let mut log = Vec::new();
+    let r = glance::demo::run(&opts, &mut log)
+        .unwrap_or_else(|e| panic!("{e}\n{}", String::from_utf8_lossy(&log)));
+    assert!(r.reached_goal, "{r:?}");
+    assert_eq!(r.board, "qemu-mps2-an386");
+    assert_eq!(r.frames_bad, 0);
+    assert!(r.observations >= 1);
+}

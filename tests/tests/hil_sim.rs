@@ -192,7 +192,7 @@ fn hil_sim_full_demo_reaches_the_goal() {
     assert_eq!(r.collisions, 0);
     assert!(r.observations >= 1);
     assert_eq!(r.frames_bad, 0);
-    assert_eq!(r.frames_ok, r.frames_sent);
+    assert_eq!(Some(r.frames_ok), r.frames_sent);
     let expected = r.expected_cost_at_start.expect("a plan was made");
     // The realised cost is the driven time plus the observations; without
     // faults it is what the first plan expected when it was right.
@@ -208,13 +208,14 @@ fn hil_sim_full_demo_through_one_percent_byte_faults() {
     let r = demo(0.01, Faults::default());
     assert!(r.reached_goal, "{r:?}");
     assert!(r.frames_bad > 0, "faults were injected: {r:?}");
-    assert_eq!(r.wrong_mixtures_accepted, 0);
+    assert_eq!(r.wrong_mixtures_accepted, Some(0));
     // Every frame the board sent is accounted for: received intact or
     // counted missing from the sequence numbers (the few after the last
     // intact frame of a capture may be in neither).
-    assert!(r.frames_ok + r.frames_missing <= r.frames_sent);
+    let sent = r.frames_sent.expect("the simulated board counts");
+    assert!(r.frames_ok + r.frames_missing <= sent);
     assert!(
-        r.frames_ok + r.frames_missing + 4 * r.observations >= r.frames_sent,
+        r.frames_ok + r.frames_missing + 4 * r.observations >= sent,
         "{r:?}"
     );
 }
@@ -233,7 +234,7 @@ fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
     assert!(r.reached_goal, "{r:?}");
     assert_eq!(r.board_resets, 1);
     assert!(r.reconnects >= 1);
-    assert_eq!(r.wrong_mixtures_accepted, 0);
+    assert_eq!(r.wrong_mixtures_accepted, Some(0));
 }
 
 #[test]

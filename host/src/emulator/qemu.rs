@@ -125,9 +125,24 @@ impl QemuBoard {
         Ok(Self { child, pty, rows })
     }
 
-    /// Show `frame` to the board's camera for the next capture.
+    /// Show `frame` to the board's camera for the next capture. The file is
+    /// overwritten in place (the board keeps it open; a renamed new file
+    /// would not be seen); the capture is requested only after this returns.
     pub fn show(&self, frame: &StereoFrame) -> Result<(), String> {
-        write_rows(&self.rows, frame, 1).map_err(|e| format!("{}: {e}", self.rows.display()))
+        let mut buf = Vec::with_capacity(frame.height * frame.width * 2);
+        for (l, r) in frame.rows() {
+            buf.extend_from_slice(l);
+            buf.extend_from_slice(r);
+        }
+        let err = |e: std::io::Error| format!("{}: {e}", self.rows.display());
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&self.rows)
+            .map_err(err)?;
+        use std::io::{Seek, SeekFrom};
+        f.seek(SeekFrom::Start(16)).map_err(err)?;
+        f.write_all(&buf).map_err(err)?;
+        f.sync_data().map_err(err)
     }
 }
 
