@@ -23,6 +23,7 @@ pub mod daemon;
 pub mod demo;
 pub mod disambiguation;
 pub mod emulator;
+pub mod eval;
 pub mod figures;
 pub mod fusion;
 pub mod gauss;

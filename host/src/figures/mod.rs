@@ -5,3 +5,4 @@ pub mod fig5;
 pub mod fig9;
 pub mod plan_svg;
 pub mod raster;
+pub mod svg;

@@ -43,6 +43,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::gauss::{Feature, Gaussian2, Hypothesis, CHI2_2_99};
+use crate::geometry::Pose;
 use crate::rig::Rig;
 use crate::visibility::{is_visible, Obstacle};
 
@@ -106,6 +107,42 @@ pub struct MapFeature {
     pub observations: u32,
 }
 
+/// Heights `(z_bottom, z_top)` (m) assumed for a feature whose segment
+/// geometry was never reported: floor to 1.5 m.
+pub const DEFAULT_HEIGHTS: (f64, f64) = (0.0, 1.5);
+
+impl MapFeature {
+    /// The segment's heights above the floor, or [`DEFAULT_HEIGHTS`].
+    pub fn heights_or_default(&self) -> (f64, f64) {
+        self.heights.unwrap_or(DEFAULT_HEIGHTS)
+    }
+
+    /// For the planner: the predicted world-frame observation of each
+    /// hypothesis (in order) from `pose`, by the quantization model of `rig`
+    /// for this segment's heights; `None` for a hypothesis the viewpoint
+    /// does not see (field of view, disparity range, occlusion).
+    pub fn predict(
+        &self,
+        rig: &Rig,
+        pose: &Pose,
+        obstacles: &[Obstacle],
+    ) -> Vec<Option<Gaussian2>> {
+        let (zb, zt) = self.heights_or_default();
+        self.feature
+            .hypotheses
+            .iter()
+            .map(|h| {
+                let p = h.position.mean;
+                if is_visible(rig, pose, &p, obstacles) {
+                    rig.predict_world(pose, &p, zb, zt)
+                } else {
+                    None
+                }
+            })
+            .collect()
+    }
+}
+
 /// What one [`WorldMap::fuse`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct FusionReport {
@@ -156,18 +193,27 @@ impl WorldMap {
     }
 
     /// Insert a feature (world frame) as it is, e.g. from a scene's prior
-    /// map; returns its id. Weights are pruned and renormalised.
-    pub fn insert(&mut self, hypotheses: Vec<Hypothesis>, heights: Option<(f64, f64)>) -> u32 {
+    /// map; returns its id. Hypotheses with non-finite values or a covariance
+    /// that is not symmetric positive definite are dropped, weights pruned
+    /// and renormalised; `None` (and nothing inserted) when none remains.
+    pub fn insert(
+        &mut self,
+        hypotheses: Vec<Hypothesis>,
+        heights: Option<(f64, f64)>,
+    ) -> Option<u32> {
         let id = self.next_id;
-        self.next_id = self.next_id.wrapping_add(1);
         let mut feature = Feature { id, hypotheses };
         prune(&mut feature, &self.config);
+        if feature.hypotheses.is_empty() {
+            return None;
+        }
+        self.next_id = self.next_id.wrapping_add(1);
         self.features.push(MapFeature {
             feature,
             heights,
             observations: 1,
         });
-        id
+        Some(id)
     }
 
     /// Fuse one observation into the map (the rule in the module docs).
@@ -179,7 +225,11 @@ impl WorldMap {
         let world: Vec<Vec<Hypothesis>> = obs
             .mixtures
             .iter()
-            .map(|m| obs.world_hypotheses(m))
+            .map(|m| {
+                let mut hs = obs.world_hypotheses(m);
+                hs.retain(valid);
+                hs
+            })
             .collect();
 
         // Evidence of every (mixture, feature) pair with a gated hypothesis pair.
@@ -225,8 +275,9 @@ impl WorldMap {
                 continue;
             }
             let heights = heights_of(&obs.mixtures[mi], hs, obs, rig);
-            let id = self.insert(hs.clone(), heights);
-            report.created.push(id);
+            if let Some(id) = self.insert(hs.clone(), heights) {
+                report.created.push(id);
+            }
         }
         report.associated.sort_unstable();
         report
@@ -242,7 +293,8 @@ fn pairs<'a>(
 ) -> impl Iterator<Item = (usize, usize, Gaussian2, f64)> + 'a {
     a.iter().enumerate().flat_map(move |(i, ha)| {
         b.iter().enumerate().filter_map(move |(j, hb)| {
-            if ha.position.mahalanobis2(&hb.position) >= gate {
+            let m = ha.position.mahalanobis2(&hb.position);
+            if m.is_nan() || m >= gate {
                 return None;
             }
             let fused = fuse_gaussians(&ha.position, &hb.position)?;
@@ -303,9 +355,7 @@ fn update_feature(
 /// whose weights are all zero keeps its hypotheses, equally weighted.
 fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
     let before = feature.hypotheses.len();
-    feature
-        .hypotheses
-        .retain(|h| h.weight.is_finite() && h.weight >= 0.0 && h.position.is_spd());
+    feature.hypotheses.retain(valid);
     let s: f64 = feature.hypotheses.iter().map(|h| h.weight).sum();
     if s.is_nan() || s <= 0.0 {
         let n = feature.hypotheses.len() as f64;
@@ -321,6 +371,16 @@ fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
     feature.hypotheses.truncate(cfg.max_hypotheses.max(1));
     feature.normalize();
     before - feature.hypotheses.len()
+}
+
+/// A usable hypothesis: finite, non-negative weight, finite mean, symmetric
+/// positive definite covariance. Anything else is dropped before fusion.
+fn valid(h: &Hypothesis) -> bool {
+    h.weight.is_finite()
+        && h.weight >= 0.0
+        && h.position.mean.iter().all(|x| x.is_finite())
+        && h.position.cov.iter().all(|x| x.is_finite())
+        && h.position.is_spd()
 }
 
 /// Heights of the segment behind mixture `m` at the depth of its heaviest

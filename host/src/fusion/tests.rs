@@ -104,7 +104,7 @@ fn map_update_matches_closed_form() {
     let b1 = Gaussian2::isotropic(Vector2::new(0.0, 3.0), 0.05);
     let b2 = Gaussian2::isotropic(Vector2::new(0.0, 2.0), 0.10);
     let mut map = WorldMap::new();
-    map.insert(
+    let _ = map.insert(
         vec![
             Hypothesis {
                 weight: 0.5,
@@ -362,4 +362,115 @@ fn unseen_hypotheses_are_left_as_they_were() {
     assert!(r.associated.is_empty());
     assert_eq!(map.features[0], map0.features[0]);
     assert_eq!(map.features.len(), 2);
+}
+
+#[test]
+fn fused_uncertainty_is_truthful() {
+    // Pixel noise drawn from the quantization model, two views, fused: the
+    // normalised estimation error squared of the result follows χ²(2).
+    let rig = Rig::default();
+    let mut rng = Mix(42);
+    let mut gauss = || {
+        let (u1, u2) = (rng.next().max(1e-300), rng.next());
+        (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
+    };
+    let t = Vector2::new(0.2, 3.0);
+    let poses = [
+        Pose::new(0.0, 0.0, FRAC_PI_2),
+        Pose::looking_at(Vector2::new(1.5, 0.5), t),
+    ];
+    let trials = 400;
+    let mut nees = 0.0;
+    let mut missed = 0;
+    for _ in 0..trials {
+        let mut map = WorldMap::new();
+        for p in &poses {
+            let tc = p.world_to_camera(&t);
+            let (ul, ur) = rig.project(&tc).unwrap();
+            let var = rig.sigma_e2 / rig.expected_rows(tc.y, 0.0, 0.3);
+            let (nl, nr) = (ul + gauss() * var.sqrt(), ur + gauss() * var.sqrt());
+            let g = Gaussian2::new(
+                rig.triangulate(nl, nr).unwrap(),
+                rig.covariance(nl, nr, var, var),
+            );
+            map.fuse(
+                &Observation::new(*p, vec![ObservedMixture::new([(1.0, g)])]),
+                &rig,
+                &[],
+            );
+        }
+        // The 0.99 gate rejects about 1 % of true pairs.
+        if map.features.len() != 1 {
+            missed += 1;
+            continue;
+        }
+        let h = map.features[0].feature.hypotheses[0].position;
+        let e = h.mean - t;
+        nees += (e.transpose() * h.cov.try_inverse().unwrap() * e)[(0, 0)];
+    }
+    assert!(
+        missed <= trials / 30,
+        "{missed} of {trials} true pairs gated out"
+    );
+    let trials = trials - missed;
+    let mean = nees / trials as f64;
+    assert!((1.7..2.3).contains(&mean), "mean NEES {mean}");
+}
+
+#[test]
+fn garbage_mixtures_create_nothing_and_touch_nothing() {
+    let (map0, model, first, _, _, _) = first_map();
+    let mut map = map0.clone();
+    let nan = Gaussian2::new(Vector2::new(f64::NAN, 2.0), Matrix2::identity() * 1e-4);
+    let neg = Gaussian2::new(Vector2::new(0.3, 3.0), Matrix2::new(1e-4, 0.0, 0.0, -1e-4));
+    let inf = Gaussian2::new(Vector2::new(0.3, f64::INFINITY), Matrix2::identity() * 1e-4);
+    let obs = Observation::new(
+        first,
+        vec![
+            ObservedMixture::new([(1.0, nan)]),
+            ObservedMixture::new([(1.0, neg)]),
+            ObservedMixture::new([(0.5, inf), (f64::NAN, nan)]),
+            ObservedMixture::new([]),
+        ],
+    );
+    let r = map.fuse(&obs, &model.rig, &[]);
+    assert!(r.created.is_empty() && r.associated.is_empty(), "{r:?}");
+    assert_eq!(map, map0);
+    assert_eq!(map.insert(vec![], None), None);
+}
+
+#[test]
+fn prediction_for_the_planner() {
+    let (map, model, first, t, tg, fg) = first_map();
+    let f = &map.features[0];
+    assert_eq!(f.heights_or_default(), DEFAULT_HEIGHTS);
+    let v = Pose::looking_at(Vector2::new(1.8, 0.8), t);
+    let p = f.predict(&model.rig, &v, &[]);
+    assert_eq!(p.len(), 2);
+    // The heaviest hypothesis first (T), predicted at its mean with the
+    // quantization model at v.
+    let want = model.rig.predict_world(&v, &tg.mean, 0.0, 1.5).unwrap();
+    assert_eq!(p[0], Some(want));
+    assert!(p[1].is_some_and(|g| (g.mean - fg.mean).norm() < 1e-12));
+    // Looking away: nothing is predicted.
+    let away = Pose::new(first.x, first.y, -FRAC_PI_2);
+    assert!(f
+        .predict(&model.rig, &away, &[])
+        .iter()
+        .all(Option::is_none));
+    // Segment geometry reported: its heights are stored and used.
+    let mut map = WorldMap::new();
+    let mut m = mixture(&first, &[(1.0, tg)]);
+    let z = first.world_to_camera(&t).y;
+    let rig = model.rig;
+    m.segment = Some(SegmentGeometry {
+        v_top: rig.cy - rig.f * (1.0 - rig.mount_height) / z,
+        v_bottom: rig.cy + rig.f * rig.mount_height / z,
+        column: 100.0,
+        slope: 0.0,
+        contrast: 30.0,
+    });
+    map.fuse(&Observation::new(first, vec![m]), &rig, &[]);
+    let (zb, zt) = map.features[0].heights_or_default();
+    assert!(zb.abs() < 1e-9 && (zt - 1.0).abs() < 1e-9, "{zb} {zt}");
 }
