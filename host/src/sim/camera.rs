@@ -105,7 +105,7 @@ pub struct StereoCamera {
 
 impl StereoCamera {
     /// A camera for `rig` with `noise_sigma` grey levels of noise and
-    /// 4× horizontal supersampling.
+    /// 16× horizontal supersampling (edges land within 1/32 px).
     pub fn new(rig: Rig, noise_sigma: f64) -> Self {
         // A table of standard normal samples (Box–Muller, fixed seed); pixels
         // draw from it with random indices, far cheaper than one Box–Muller
@@ -120,7 +120,7 @@ impl StereoCamera {
         Self {
             rig,
             noise_sigma,
-            supersample: 4,
+            supersample: 16,
             noise,
         }
     }
@@ -349,14 +349,14 @@ mod tests {
         // column e crosses the half level at e.
         let el = crossing(l, mid, true).unwrap();
         let er = crossing(r, mid, true).unwrap();
-        assert!((el - ul0).abs() < 0.15, "left image edge {el} vs {ul0}");
-        assert!((er - ur0).abs() < 0.15, "right image edge {er} vs {ur0}");
+        assert!((el - ul0).abs() < 0.06, "left image edge {el} vs {ul0}");
+        assert!((er - ur0).abs() < 0.06, "right image edge {er} vs {ur0}");
         let fl = crossing(l, mid, false).unwrap();
         let fr = crossing(r, mid, false).unwrap();
-        assert!((fl - ul1).abs() < 0.15, "{fl} vs {ul1}");
-        assert!((fr - ur1).abs() < 0.15, "{fr} vs {ur1}");
+        assert!((fl - ul1).abs() < 0.06, "{fl} vs {ul1}");
+        assert!((fr - ur1).abs() < 0.06, "{fr} vs {ur1}");
         // Disparity 320·0.15/3 = 16 px.
-        assert!(((el - er) - 16.0).abs() < 0.3);
+        assert!(((el - er) - 16.0).abs() < 0.1);
     }
 
     #[test]
