@@ -80,37 +80,12 @@ fn hil_qemu_observation_equals_in_process_pipeline() {
     let mut link = open(&b);
     let obs = link.capture().expect("an observation from QEMU");
     assert!(obs.is_complete());
-    let (mixtures, _) = FirmwareCore::new().run(obs.frame_id, &frame);
+    let (mixtures, counters) = FirmwareCore::new().run(obs.frame_id, &frame);
     assert!(!mixtures.is_empty());
-    assert_eq!(obs.mixtures.len(), mixtures.len());
-    // Same segments; the same best hypothesis; the firmware's f32 code on
-    // two CPUs may differ near a candidate gate, so a few mixtures may keep
-    // a different number of weak hypotheses (counted, at most 10 %).
-    let mut differing = 0usize;
-    for (a, b) in obs.mixtures.iter().zip(&mixtures) {
-        assert_eq!(a.segment, b.segment);
-        if a.hypotheses.len() != b.hypotheses.len() {
-            differing += 1;
-        }
-        let (wa, ma, _) = a.hypotheses[0].decode();
-        let (wb, mb, _) = b.hypotheses[0].decode();
-        assert!(
-            (ma[0] - mb[0]).abs() < 2e-3 && (ma[1] - mb[1]).abs() < 2e-3,
-            "{ma:?} vs {mb:?}"
-        );
-        if a.hypotheses.len() == b.hypotheses.len() {
-            assert!((wa - wb).abs() < 1e-3, "{wa} vs {wb}");
-        }
-    }
-    eprintln!(
-        "{differing} of {} mixtures keep a different number of hypotheses",
-        mixtures.len()
-    );
-    assert!(
-        differing * 10 <= mixtures.len(),
-        "{differing} of {}",
-        mixtures.len()
-    );
+    // The same firmware code on the Cortex-M4F (IEEE f32, no fused
+    // multiply-add) and natively: bit-identical mixtures.
+    assert_eq!(obs.mixtures, mixtures);
+    assert_eq!(obs.counters, counters);
 }
 
 #[test]

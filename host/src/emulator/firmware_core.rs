@@ -1,22 +1,12 @@
 //! The production [`BoardCore`]: the firmware's no_std stereo core
 //! (`glance_firmware::Qvga`, 320-pixel rows) running natively, with the
-//! firmware-to-wire conversions a board applies before sending.
-//!
-//! Conversions (the same rules as the boards' link loop):
-//! - a firmware mixture becomes a wire [`Mixture`]: segment geometry in
-//!   fixed point ([`SegmentGeometry::new`]), every hypothesis through
-//!   [`WireHypothesis::encode`]; a hypothesis that cannot be encoded is
-//!   dropped and counted (`hypotheses_unencodable`); a left segment without
-//!   any hypothesis is not sent and counted (`unmatched`);
-//! - wire [`Thresholds`] become firmware thresholds after a range check,
-//!   refused with the index of the first bad field.
+//! firmware's own wire conversions (`glance_firmware::wire`, the same code
+//! the boards run): a mixture with no hypothesis is not sent, hypotheses
+//! that cannot be encoded are dropped and counted, `Configure` is applied
+//! all-or-nothing and refused with the index of the first bad field.
 
-use glance_firmware::{
-    Config, Mixture as CoreMixture, Qvga, Summary, Thresholds as CoreThresholds,
-};
-use glance_protocol::{
-    Capacities, Counters, Mixture, Polarity, RigParams, SegmentGeometry, Thresholds, WireHypothesis,
-};
+use glance_firmware::{Config, Mixture as CoreMixture, Qvga};
+use glance_protocol::{Capacities, Counters, Mixture, RigParams, Thresholds};
 
 use super::BoardCore;
 use crate::sim::StereoFrame;
@@ -28,8 +18,6 @@ pub const WIDTH: usize = 320;
 pub struct FirmwareCore {
     core: Box<Qvga>,
     default: Config,
-    mount_height: f32,
-    height: u16,
 }
 
 impl FirmwareCore {
@@ -43,8 +31,6 @@ impl FirmwareCore {
         Self {
             core: Box::new(Qvga::new(config)),
             default: config,
-            mount_height: 0.5,
-            height: 240,
         }
     }
 
@@ -63,138 +49,19 @@ impl Default for FirmwareCore {
     }
 }
 
-/// The wire form of a firmware mixture and the number of hypotheses that
-/// could not be encoded; `None` when no hypothesis is left.
-pub fn mixture_to_wire(m: &CoreMixture) -> (Option<Mixture>, u32) {
-    let g = &m.geometry;
-    let segment = SegmentGeometry::new(
-        g.v_top,
-        g.v_bot,
-        g.n,
-        g.v_mean,
-        g.u,
-        g.slope,
-        g.contrast,
-        match g.polarity {
-            glance_firmware::Polarity::Rising => Polarity::Rising,
-            glance_firmware::Polarity::Falling => Polarity::Falling,
-        },
-    );
-    let mut out = Mixture {
-        segment_index: m.index,
-        segment,
-        hypotheses: heapless::Vec::new(),
-    };
-    let mut bad = 0u32;
-    for h in &m.hypotheses {
-        match WireHypothesis::encode(h.weight, h.mean, h.cov) {
-            Ok(w) => {
-                if out.hypotheses.push(w).is_err() {
-                    bad = bad.saturating_add(1);
-                }
-            }
-            Err(_) => bad = bad.saturating_add(1),
-        }
-    }
-    if out.hypotheses.is_empty() {
-        (None, bad)
-    } else {
-        (Some(out), bad)
-    }
-}
-
-/// Wire thresholds to firmware thresholds, or the index of the first field
-/// out of range (declaration order of [`Thresholds`]).
-pub fn thresholds_from_wire(t: &Thresholds) -> Result<CoreThresholds, u32> {
-    let finite_pos = |x: f32| x.is_finite() && x > 0.0;
-    let checks = [
-        t.t_g >= 1 && t.t_g <= 255,
-        t.g <= 255,
-        t.n_min >= 2,
-        finite_pos(t.c_max),
-        finite_pos(t.r_max),
-        finite_pos(t.d_min),
-        finite_pos(t.d_max) && t.d_max > t.d_min,
-        t.rho_min.is_finite() && (0.0..=1.0).contains(&t.rho_min),
-        finite_pos(t.dc_max),
-        finite_pos(t.sigma_c),
-        finite_pos(t.sigma_k),
-        t.k >= 1 && usize::from(t.k) <= glance_firmware::MAX_HYPOTHESES,
-    ];
-    if let Some(bad) = checks.iter().position(|ok| !ok) {
-        return Err(bad as u32);
-    }
-    Ok(CoreThresholds {
-        t_g: t.t_g as u8,
-        gap: t.g as u8,
-        n_min: t.n_min,
-        c_max: t.c_max,
-        r_max: t.r_max,
-        d_min: t.d_min,
-        d_max: t.d_max,
-        rho_min: t.rho_min,
-        dc_max: t.dc_max,
-        sigma_c: t.sigma_c,
-        sigma_k: t.sigma_k,
-        k: t.k,
-        ..CoreThresholds::DEFAULT
-    })
-}
-
-fn counters(s: &Summary, unmatched: u32, unencodable: u32) -> Counters {
-    let c = &s.counters;
-    Counters {
-        rows: c.rows,
-        rows_bad_length: c.rows_bad_length,
-        edge_points_dropped: 0,
-        chains_dropped: c.left.chain_overflow.saturating_add(c.right.chain_overflow),
-        segments_dropped: c
-            .left
-            .segment_overflow
-            .saturating_add(c.right.segment_overflow),
-        rejected_short: 0,
-        rejected_slanted: 0,
-        rejected_residual: 0,
-        segments_left: u32::from(s.segments_left),
-        segments_right: u32::from(s.segments_right),
-        unmatched,
-        candidates_clipped: c.candidates_dropped,
-        hypotheses_unencodable: unencodable,
-        mixtures_unsent: c.sink_errors,
-    }
-}
-
 impl BoardCore for FirmwareCore {
     fn rig(&self) -> RigParams {
-        let r = &self.core.config().rig;
-        let t = &self.core.config().thresholds;
-        RigParams {
-            f: r.f,
-            cx: r.cx,
-            cy: r.cy,
-            baseline: r.baseline,
-            width: WIDTH as u16,
-            height: self.height,
-            mount_height: self.mount_height,
-            sigma_e2: r.sigma_e2,
-            d_min: t.d_min,
-            d_max: t.d_max,
-        }
+        self.core.config().rig_params(WIDTH as u16)
     }
 
     fn capacities(&self) -> Capacities {
-        Capacities {
-            max_width: WIDTH as u16,
-            max_edges_per_row: WIDTH as u16,
-            max_chains: glance_firmware::QVGA_CHAINS as u16,
-            max_segments: glance_firmware::QVGA_SEGMENTS as u16,
-            max_hypotheses: glance_firmware::MAX_HYPOTHESES as u8,
-        }
+        self.core.capacities()
     }
 
     fn configure(&mut self, thresholds: &Thresholds) -> Result<(), u32> {
-        let t = thresholds_from_wire(thresholds)?;
-        self.core.set_thresholds(t);
+        let mut c = *self.core.config();
+        c.apply(thresholds).map_err(|e| e.field)?;
+        self.core.set_config(c);
         Ok(())
     }
 
@@ -208,19 +75,25 @@ impl BoardCore for FirmwareCore {
             // A wrong length is counted by the core (rows_bad_length).
             let _ = self.core.push_rows(l, r);
         }
-        let mut unmatched = 0u32;
+        // The rules of `glance_firmware::wire::FrameSink`, collecting
+        // instead of writing frames.
         let mut unencodable = 0u32;
+        let mut unsent = 0u32;
         let mut sink = glance_firmware::FnSink(|m: &CoreMixture| -> Result<(), ()> {
-            let (wire, bad) = mixture_to_wire(m);
+            if m.hypotheses.is_empty() {
+                return Ok(());
+            }
+            let (wm, bad) = m.to_wire();
             unencodable = unencodable.saturating_add(bad);
-            match wire {
-                Some(w) => out.push(w),
-                None => unmatched = unmatched.saturating_add(1),
+            if wm.hypotheses.is_empty() {
+                unsent = unsent.saturating_add(1);
+            } else {
+                out.push(wm);
             }
             Ok(())
         });
         let summary = self.core.finish(&mut sink);
-        counters(&summary, unmatched, unencodable)
+        summary.wire_counters(unencodable, unsent)
     }
 }
 
@@ -270,23 +143,20 @@ mod tests {
     }
 
     #[test]
-    fn thresholds_are_range_checked() {
-        let mut t = Thresholds {
-            t_g: 20,
-            g: 2,
-            n_min: 10,
-            c_max: 0.2,
-            r_max: 0.5,
-            d_min: 4.0,
-            d_max: 96.0,
-            rho_min: 0.5,
-            dc_max: 0.1,
-            sigma_c: 0.05,
-            sigma_k: 0.3,
-            k: 4,
-        };
-        assert!(thresholds_from_wire(&t).is_ok());
+    fn configure_is_range_checked_and_reset_restores_defaults() {
+        let mut core = FirmwareCore::new();
+        let mut t = core.core.config().thresholds.to_wire();
+        t.k = 2;
+        assert!(core.configure(&t).is_ok());
+        assert_eq!(core.core.config().thresholds.k, 2);
         t.rho_min = 1.5;
-        assert_eq!(thresholds_from_wire(&t), Err(7));
+        assert_eq!(core.configure(&t), Err(7));
+        assert_eq!(
+            core.core.config().thresholds.k,
+            2,
+            "a refused Configure changes nothing"
+        );
+        core.reset_config();
+        assert_eq!(core.core.config().thresholds, Config::DEFAULT.thresholds);
     }
 }
