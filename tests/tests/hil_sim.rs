@@ -173,3 +173,145 @@ fn hil_sim_byte_faults_are_counted_and_never_accepted() {
     );
     assert_eq!(st.mixtures, accepted.len() as u64);
 }
+
+fn demo(fault_rate: f64, faults: Faults) -> glance::demo::DemoReport {
+    let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
+    opts.fault_rate = fault_rate;
+    opts.faults = faults;
+    opts.seed = 5;
+    let mut log = Vec::new();
+    let r = glance::demo::run(&opts, &mut log);
+    let text = String::from_utf8_lossy(&log).into_owned();
+    r.unwrap_or_else(|e| panic!("demo failed: {e}\n{text}"))
+}
+
+#[test]
+fn hil_sim_full_demo_reaches_the_goal() {
+    let r = demo(0.0, Faults::default());
+    assert!(r.reached_goal, "{r:?}");
+    assert_eq!(r.collisions, 0);
+    assert!(r.observations >= 1);
+    assert_eq!(r.frames_bad, 0);
+    assert_eq!(Some(r.frames_ok), r.frames_sent);
+    let expected = r.expected_cost_at_start.expect("a plan was made");
+    // The realised cost is the driven time plus the observations; without
+    // faults it is what the first plan expected when it was right.
+    let realised = r.distance / 0.4 + r.observations as f64 * 3.0;
+    assert!((r.realized_cost - realised).abs() < 1e-9);
+    assert!(r.realized_cost <= expected + 3.0 * (r.observations as f64 - 1.0) + 1e-6);
+    let last = r.path.last().expect("a path");
+    assert!((last[0] - 0.3).abs() < 0.05 && (last[1] - 8.6).abs() < 0.05);
+}
+
+#[test]
+fn hil_sim_full_demo_through_one_percent_byte_faults() {
+    let r = demo(0.01, Faults::default());
+    assert!(r.reached_goal, "{r:?}");
+    assert!(r.frames_bad > 0, "faults were injected: {r:?}");
+    assert_eq!(r.wrong_mixtures_accepted, Some(0));
+    // Every frame the board sent is accounted for: received intact or
+    // counted missing from the sequence numbers (the few after the last
+    // intact frame of a capture may be in neither).
+    let sent = r.frames_sent.expect("the simulated board counts");
+    assert!(r.frames_ok + r.frames_missing <= sent);
+    assert!(
+        r.frames_ok + r.frames_missing + 4 * r.observations >= sent,
+        "{r:?}"
+    );
+}
+
+#[test]
+fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
+    let r = demo(
+        0.0,
+        Faults {
+            reset_at_capture: Some(0),
+            close_at_capture: Some(1),
+            reopen_after: Duration::from_millis(300),
+            ..Default::default()
+        },
+    );
+    assert!(r.reached_goal, "{r:?}");
+    assert_eq!(r.board_resets, 1);
+    assert!(r.reconnects >= 1);
+    assert_eq!(r.wrong_mixtures_accepted, Some(0));
+}
+
+#[test]
+fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
+    use glance::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+    use std::sync::atomic::AtomicBool;
+    let (board, scene) = start(EmulatorConfig::default());
+    let mut link = LinkConfig::new(board.path().to_string_lossy());
+    link.capture_timeout = Duration::from_millis(500);
+    let config = DaemonConfig {
+        link,
+        interval: Duration::from_millis(10),
+        max_observations: Some(2),
+        detail: true,
+        prior: Some(scene.prior()),
+    };
+    let mut buf = Vec::new();
+    let mut events = EventWriter::new(&mut buf);
+    let mut pose = FixedPose(scene.start_pose());
+    let n = daemon::run(
+        &config,
+        &mut pose,
+        &mut events,
+        Arc::new(AtomicBool::new(false)),
+    )
+    .expect("daemon runs");
+    assert_eq!(n, 2);
+    let text = String::from_utf8(buf).expect("utf-8");
+    let events: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("every line is one JSON object"))
+        .collect();
+    let kinds: Vec<&str> = events.iter().filter_map(|e| e["event"].as_str()).collect();
+    assert_eq!(kinds.first(), Some(&"handshake"));
+    assert_eq!(kinds.iter().filter(|k| **k == "observation").count(), 2);
+    assert_eq!(kinds.iter().filter(|k| **k == "plan").count(), 2);
+    assert_eq!(kinds.last(), Some(&"shutdown"));
+    let obs = events
+        .iter()
+        .find(|e| e["event"] == "observation")
+        .expect("observation");
+    assert!(obs["detail"].as_array().is_some_and(|d| !d.is_empty()));
+    let plan = events.iter().find(|e| e["event"] == "plan").expect("plan");
+    assert!(plan["plan"]["expected_cost"]
+        .as_f64()
+        .is_some_and(|c| c > 0.0));
+    assert_eq!(events.last().expect("shutdown")["link"]["frames_bad"], 0);
+}
+
+#[test]
+fn hil_sim_daemon_stops_on_the_stop_flag() {
+    use glance::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let (board, scene) = start(EmulatorConfig::default());
+    let config = DaemonConfig {
+        link: LinkConfig::new(board.path().to_string_lossy()),
+        interval: Duration::from_millis(50),
+        max_observations: None,
+        detail: false,
+        prior: None,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    let t = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(400));
+        s2.store(true, Ordering::SeqCst);
+    });
+    let mut buf = Vec::new();
+    let mut events = EventWriter::new(&mut buf);
+    let mut pose = FixedPose(scene.start_pose());
+    let n = daemon::run(&config, &mut pose, &mut events, stop).expect("clean stop");
+    t.join().expect("timer thread");
+    assert!(n >= 1);
+    let text = String::from_utf8(buf).expect("utf-8");
+    let last: serde_json::Value =
+        serde_json::from_str(text.lines().last().expect("a line")).expect("JSON");
+    assert_eq!(last["event"], "shutdown");
+    assert_eq!(last["reason"], "interrupted");
+    assert_eq!(last["observations"], n);
+}
