@@ -92,6 +92,31 @@ pub struct Thresholds {
     /// Hypotheses kept per mixture, `K` (default 4, at most
     /// [`MAX_HYPOTHESES`](crate::MAX_HYPOTHESES); 0 acts as 1).
     pub k: u8,
+    /// Linking window, px: an edge point continues a chain whose last point
+    /// is within `±link_tol` (default 1, SPEC §2.2; clamped to `0..=8`).
+    /// Not on the wire (`Configure` keeps the current value).
+    pub link_tol: f32,
+    /// Overlap gate relative to the *shorter* segment: when `true`, a
+    /// candidate needs `overlap / min(rows_l, rows_r) >= ρ_min` instead of
+    /// SPEC §3's `overlap / max(..)` (the score keeps SPEC's ρ). A right
+    /// edge broken into pieces then offers every piece as a candidate.
+    /// Default `false`; not on the wire.
+    pub rho_shorter: bool,
+    /// Collinear pieces, px: a candidate whose disparity is within
+    /// `merge_d` of an already kept hypothesis is taken as another piece of
+    /// the same right edge and its score is added to that hypothesis (the
+    /// geometry of the piece with the larger overlap is kept). Default 0
+    /// (off); not on the wire.
+    pub merge_d: f32,
+    /// Gradient threshold of the *right* image, grey levels (0: `t_g`).
+    /// Left segments are the observations; right segments are only
+    /// candidates, so a lower right threshold keeps the twin of a left edge
+    /// whose contrast falls just below `t_g` in the other view. Default 0;
+    /// not on the wire.
+    pub t_g_right: u8,
+    /// `N_min` of the *right* image (0: `n_min`): a shorter right piece is
+    /// still a candidate. Default 0; not on the wire.
+    pub n_min_right: u16,
 }
 
 impl Thresholds {
@@ -109,7 +134,25 @@ impl Thresholds {
         sigma_c: 0.03,
         sigma_k: 0.25,
         k: 4,
+        link_tol: 1.0,
+        rho_shorter: false,
+        merge_d: 0.0,
+        t_g_right: 0,
+        n_min_right: 0,
     };
+
+    /// The thresholds the right image's extraction uses: `t_g_right` and
+    /// `n_min_right` in place of `t_g` and `n_min` where they are non-zero.
+    pub fn for_right(&self) -> Thresholds {
+        let mut t = *self;
+        if self.t_g_right > 0 {
+            t.t_g = self.t_g_right;
+        }
+        if self.n_min_right > 0 {
+            t.n_min = self.n_min_right;
+        }
+        t
+    }
 
     /// `K` clamped to `1..=MAX_HYPOTHESES`.
     pub fn k_clamped(&self) -> usize {

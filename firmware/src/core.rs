@@ -225,6 +225,7 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         let edges = self.edges.get(..n).unwrap_or(&[]);
         self.left
             .push_row(v, edges.iter().copied(), th, se2, dropped);
+        let th = &self.config.thresholds.for_right();
         let (n, dropped) = scan_row(right, th.t_g, &mut self.edges);
         let edges = self.edges.get(..n).unwrap_or(&[]);
         self.right
@@ -243,7 +244,7 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         let se2 = self.config.rig.sigma_e2;
         if self.state == State::Open {
             self.left.flush(&th, se2);
-            self.right.flush(&th, se2);
+            self.right.flush(&th.for_right(), se2);
         }
         self.state = State::Idle;
         let mut summary = Summary {

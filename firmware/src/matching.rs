@@ -168,6 +168,59 @@ pub fn triangulate(
     Some(([x, z], [[cxx, cxz], [cxz, czz]]))
 }
 
+/// Add the score of a further piece `r` (index `ri`, overlap ratio `rho`,
+/// score `score`) of the right edge of kept hypothesis `j`; if the piece
+/// overlaps more, its geometry replaces the hypothesis'. Keeps `kept`
+/// sorted by descending score.
+#[allow(clippy::too_many_arguments)]
+fn merge_piece(
+    cfg: &Config,
+    kept: &mut heapless::Vec<Hypothesis, MAX_HYPOTHESES>,
+    j: usize,
+    l: &Segment,
+    r: &Segment,
+    ri: usize,
+    v_m: f32,
+    rho: f32,
+    score: f32,
+) {
+    let Some(h) = kept.get_mut(j) else {
+        return;
+    };
+    let total = h.image.score + score;
+    if rho > h.image.rho {
+        let (ul, ur) = (l.u_at(v_m), r.u_at(v_m));
+        let (var_l, var_r) = (l.var_at(v_m), r.var_at(v_m));
+        if let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) {
+            h.mean = mean;
+            h.cov = cov;
+            h.image = ImageMatch {
+                right: ri.min(u16::MAX as usize) as u16,
+                v_m,
+                u_left: ul,
+                u_right: ur,
+                var_left: var_l,
+                var_right: var_r,
+                rho,
+                score: total,
+            };
+        }
+    }
+    h.image.score = total;
+    // Bubble up to keep the order.
+    let mut i = j;
+    while i > 0 {
+        let (Some(a), Some(b)) = (kept.get(i - 1), kept.get(i)) else {
+            break;
+        };
+        if a.image.score >= b.image.score {
+            break;
+        }
+        kept.swap(i - 1, i);
+        i -= 1;
+    }
+}
+
 /// Build the mixture of left segment `l` against all right segments.
 pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
     let th = &cfg.thresholds;
@@ -189,7 +242,12 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         let overlap = (v1 - v0) as f32 + 1.0;
         let longer = l.rows().max(r.rows()) as f32;
         let rho = overlap / longer;
-        let ok = rho >= th.rho_min; // NaN thresholds reject
+        let rho_gate = if th.rho_shorter {
+            overlap / l.rows().min(r.rows()).max(1) as f32
+        } else {
+            rho
+        };
+        let ok = rho_gate >= th.rho_min; // NaN thresholds reject
         if !ok {
             continue;
         }
@@ -215,6 +273,17 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         }
         candidates = candidates.saturating_add(1);
         let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+        // Another piece of an already kept right edge: add its score.
+        let merge_d = th.merge_d;
+        if merge_d > 0.0 {
+            if let Some(j) = kept
+                .iter()
+                .position(|h| libm::fabsf(h.image.disparity() - d) <= merge_d)
+            {
+                merge_piece(cfg, &mut kept, j, l, r, ri, v_m, rho, score);
+                continue;
+            }
+        }
         // Insert into the sorted top-K (descending score, stable).
         let pos = kept
             .iter()

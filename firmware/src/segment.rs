@@ -393,7 +393,8 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     ) {
         self.counters.edges_dropped = self.counters.edges_dropped.saturating_add(dropped);
         self.counters.edges = self.counters.edges.saturating_add(dropped);
-        let tol = SUBPIXEL; // ±1 px
+        // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
+        let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
         let mut i = 0usize;
         let mut next_len = 0usize;
         let mut found = 0u32;

@@ -549,6 +549,11 @@ mod fuzz {
                 sigma_c: f[6],
                 sigma_k: f[7],
                 k,
+                link_tol: f[8],
+                rho_shorter: gap & 1 == 1,
+                merge_d: f[9],
+                t_g_right: k,
+                n_min_right: n_min / 2,
             })
     }
 

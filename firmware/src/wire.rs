@@ -100,6 +100,7 @@ impl Thresholds {
             sigma_c: t.sigma_c,
             sigma_k: t.sigma_k,
             k: t.k,
+            ..Thresholds::DEFAULT
         })
     }
 
@@ -126,7 +127,15 @@ impl Config {
     /// Apply the host's `Configure`: all thresholds or none (on error
     /// nothing changes).
     pub fn apply(&mut self, t: &proto::Thresholds) -> Result<(), BadConfig> {
-        self.thresholds = Thresholds::from_wire(t)?;
+        let old = self.thresholds;
+        self.thresholds = Thresholds {
+            link_tol: old.link_tol,
+            rho_shorter: old.rho_shorter,
+            merge_d: old.merge_d,
+            t_g_right: old.t_g_right,
+            n_min_right: old.n_min_right,
+            ..Thresholds::from_wire(t)?
+        };
         Ok(())
     }
 

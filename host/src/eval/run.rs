@@ -49,6 +49,11 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "sigma_c",
     "sigma_k",
     "k",
+    "link_tol",
+    "rho_shorter",
+    "merge_d",
+    "t_g_right",
+    "n_min_right",
 ];
 
 /// Set one field of the firmware's thresholds by name; an unknown name or a
@@ -79,6 +84,11 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
         "dc_max" => th.dc_max = value as f32,
         "sigma_c" => th.sigma_c = value as f32,
         "sigma_k" => th.sigma_k = value as f32,
+        "link_tol" => th.link_tol = value as f32,
+        "rho_shorter" => th.rho_shorter = int(1.0)? == 1.0,
+        "merge_d" => th.merge_d = value as f32,
+        "t_g_right" => th.t_g_right = int(255.0)? as u8,
+        "n_min_right" => th.n_min_right = int(65535.0)? as u16,
         _ => {
             return Err(format!(
                 "unknown threshold `{name}` (known: {})",
