@@ -141,6 +141,26 @@ impl Thresholds {
         n_min_right: 0,
     };
 
+    /// Preset for real cameras (textured, slightly blurred edges), the one
+    /// `glance eval stereo` uses; [`DEFAULT`](Self::DEFAULT) otherwise.
+    /// On real pairs a straight edge breaks into chains that differ
+    /// between the views, so the right image's pieces are all offered as
+    /// candidates: overlap gated against the shorter segment
+    /// (`rho_shorter`), collinear pieces within 1 px merged into one
+    /// hypothesis (`merge_d`), right chains of 4 points accepted
+    /// (`n_min_right`), slope difference up to 0.2 px/row (`dc_max`).
+    /// Measured effect on the Middlebury scenes (docs/evaluation.md):
+    /// recall books 48→57 %, motorcycle 51→66 %, teddy 40→64 %,
+    /// tsukuba 69→85 %. No per-pixel cost; the synthetic tests use
+    /// [`DEFAULT`](Self::DEFAULT).
+    pub const REAL_CAMERA: Thresholds = Thresholds {
+        dc_max: 0.2,
+        rho_shorter: true,
+        merge_d: 1.0,
+        n_min_right: 4,
+        ..Thresholds::DEFAULT
+    };
+
     /// The thresholds the right image's extraction uses: `t_g_right` and
     /// `n_min_right` in place of `t_g` and `n_min` where they are non-zero.
     pub fn for_right(&self) -> Thresholds {
@@ -183,5 +203,12 @@ impl Config {
     pub const DEFAULT: Config = Config {
         rig: Rig::DEFAULT,
         thresholds: Thresholds::DEFAULT,
+    };
+
+    /// The default rig with the real-camera thresholds
+    /// ([`Thresholds::REAL_CAMERA`]).
+    pub const REAL_CAMERA: Config = Config {
+        rig: Rig::DEFAULT,
+        thresholds: Thresholds::REAL_CAMERA,
     };
 }

@@ -336,3 +336,70 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         candidates,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Thresholds;
+
+    fn seg(v_top: u16, v_bot: u16, u: f32) -> Segment {
+        let n = v_bot - v_top + 1;
+        let nf = n as f32;
+        Segment {
+            v_top,
+            v_bot,
+            n,
+            polarity: Polarity::Rising,
+            u_mean: u,
+            v_mean: 0.5 * (v_top as f32 + v_bot as f32),
+            slope: 0.0,
+            s_vv: nf * (nf * nf - 1.0) / 12.0,
+            rms: 0.1,
+            contrast: 40.0,
+            var_edge: 0.01,
+        }
+    }
+
+    /// A right edge broken into three pieces of 30 rows under a 100-row
+    /// left segment: SPEC's gate (ρ against the longer segment) drops every
+    /// piece; the real-camera preset offers them and merges them into one
+    /// hypothesis at the true disparity, beside a distractor.
+    #[test]
+    fn broken_right_edge_is_one_hypothesis_with_the_real_camera_preset() {
+        let l = seg(0, 99, 100.0);
+        let rights = [
+            seg(0, 29, 80.0),
+            seg(35, 64, 80.2),
+            seg(70, 99, 79.9),
+            seg(40, 69, 60.0), // another edge, 40 px disparity
+        ];
+        let mut cfg = Config::DEFAULT;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert!(m.hypotheses.is_empty(), "{m:?}");
+        cfg.thresholds = Thresholds::REAL_CAMERA;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.candidates, 4);
+        assert_eq!(m.hypotheses.len(), 2, "{m:?}");
+        let top = &m.hypotheses[0];
+        assert!((top.image.disparity() - 20.0).abs() < 0.3, "{top:?}");
+        // Three pieces' scores against one: three times the weight.
+        assert!((top.weight - 0.75).abs() < 0.01, "{m:?}");
+        assert!((m.weight_sum() - 1.0).abs() < 1e-5);
+        let other = &m.hypotheses[1];
+        assert!((other.image.disparity() - 40.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn right_thresholds_replace_only_where_set() {
+        let t = Thresholds::DEFAULT.for_right();
+        assert_eq!(t, Thresholds::DEFAULT);
+        let t = Thresholds {
+            t_g_right: 9,
+            n_min_right: 4,
+            ..Thresholds::DEFAULT
+        }
+        .for_right();
+        assert_eq!((t.t_g, t.n_min), (9, 4));
+        assert_eq!(Thresholds::REAL_CAMERA.for_right().n_min, 4);
+    }
+}

@@ -140,12 +140,12 @@ pub struct CoreRun {
 }
 
 /// The configuration for a scene: its rig (or a nominal one, see
-/// [`Scene::rig`]), its disparity range, the firmware's default thresholds
-/// and any overrides (applied last, so they may also replace the range).
+/// [`Scene::rig`]), its disparity range, the firmware's real-camera
+/// thresholds (`glance_firmware::Thresholds::REAL_CAMERA`) and any overrides (applied last, so they may also replace the range).
 pub fn config_for(scene: &Scene, opts: &CoreOptions) -> Result<Config, String> {
     let (f, cx, cy, b, _) = scene.rig();
     let (d_min, d_max) = scene.disparity_range();
-    let mut cfg = Config::DEFAULT;
+    let mut cfg = Config::REAL_CAMERA;
     cfg.rig.f = f as f32;
     cfg.rig.cx = cx as f32;
     cfg.rig.cy = cy as f32;
