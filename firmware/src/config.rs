@@ -117,6 +117,15 @@ pub struct Thresholds {
     /// `N_min` of the *right* image (0: `n_min`): a shorter right piece is
     /// still a candidate. Default 0; not on the wire.
     pub n_min_right: u16,
+    /// Largest RMS residual of a *right* segment, px (0: `r_max`).
+    /// Default 0; not on the wire.
+    pub r_max_right: f32,
+    /// Largest slope `|c|` of a *right* segment, px per row (0: `c_max`).
+    /// Default 0; not on the wire.
+    pub c_max_right: f32,
+    /// Largest gap of a *right* chain, rows (0: `gap`). Default 0; not on
+    /// the wire.
+    pub gap_right: u8,
 }
 
 impl Thresholds {
@@ -139,30 +148,40 @@ impl Thresholds {
         merge_d: 0.0,
         t_g_right: 0,
         n_min_right: 0,
+        r_max_right: 0.0,
+        c_max_right: 0.0,
+        gap_right: 0,
     };
 
     /// Preset for real cameras (textured, slightly blurred edges), the one
     /// `glance eval stereo` uses; [`DEFAULT`](Self::DEFAULT) otherwise.
     /// On real pairs a straight edge breaks into chains that differ
-    /// between the views, so the right image's pieces are all offered as
-    /// candidates: overlap gated against the shorter segment
-    /// (`rho_shorter`), collinear pieces within 1 px merged into one
-    /// hypothesis (`merge_d`), right chains of 4 points accepted
-    /// (`n_min_right`), slope difference up to 0.2 px/row (`dc_max`).
-    /// Measured effect on the Middlebury scenes (docs/evaluation.md):
-    /// recall books 48→57 %, motorcycle 51→66 %, teddy 40→64 %,
-    /// tsukuba 69→85 %. No per-pixel cost; the synthetic tests use
-    /// [`DEFAULT`](Self::DEFAULT).
+    /// between the views. Left segments (the observations) keep the
+    /// default acceptance; the right image's are only candidates, so its
+    /// acceptance is looser (`n_min_right` 6, `r_max_right` 1 px,
+    /// `c_max_right` 0.15 px/row), every right piece is offered (overlap
+    /// gated against the shorter segment, `rho_shorter`), collinear pieces
+    /// within 1 px of disparity are one hypothesis (`merge_d`), and slopes
+    /// may differ by 0.2 px/row (`dc_max`). No per-pixel cost (the
+    /// decisions are per finished chain and per candidate pair). Measured
+    /// on the Middlebury scenes (docs/evaluation.md, same left segments):
+    /// recall books 48.4→61.9 %, motorcycle 50.7→77.0 %, teddy 39.6→80.2 %,
+    /// tsukuba 69.3→94.0 %. The synthetic tests use
+    /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,
         rho_shorter: true,
         merge_d: 1.0,
-        n_min_right: 4,
+        n_min_right: 6,
+        r_max_right: 1.0,
+        c_max_right: 0.15,
         ..Thresholds::DEFAULT
     };
 
-    /// The thresholds the right image's extraction uses: `t_g_right` and
-    /// `n_min_right` in place of `t_g` and `n_min` where they are non-zero.
+    /// The thresholds the right image's extraction uses: `t_g_right`,
+    /// `n_min_right`, `r_max_right`, `c_max_right` and `gap_right` in place
+    /// of `t_g`, `n_min`, `r_max`, `c_max` and `gap` where they are
+    /// positive.
     pub fn for_right(&self) -> Thresholds {
         let mut t = *self;
         if self.t_g_right > 0 {
@@ -170,6 +189,15 @@ impl Thresholds {
         }
         if self.n_min_right > 0 {
             t.n_min = self.n_min_right;
+        }
+        if self.r_max_right > 0.0 {
+            t.r_max = self.r_max_right;
+        }
+        if self.c_max_right > 0.0 {
+            t.c_max = self.c_max_right;
+        }
+        if self.gap_right > 0 {
+            t.gap = self.gap_right;
         }
         t
     }

@@ -400,6 +400,8 @@ mod tests {
         }
         .for_right();
         assert_eq!((t.t_g, t.n_min), (9, 4));
-        assert_eq!(Thresholds::REAL_CAMERA.for_right().n_min, 4);
+        let r = Thresholds::REAL_CAMERA.for_right();
+        assert_eq!((r.n_min, r.r_max, r.c_max), (6, 1.0, 0.15));
+        assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
     }
 }

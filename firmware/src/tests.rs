@@ -554,6 +554,9 @@ mod fuzz {
                 merge_d: f[9],
                 t_g_right: k,
                 n_min_right: n_min / 2,
+                r_max_right: f[0] - f[1],
+                c_max_right: f[2] * f[3],
+                gap_right: gap.wrapping_mul(3),
             })
     }
 

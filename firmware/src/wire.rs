@@ -134,6 +134,9 @@ impl Config {
             merge_d: old.merge_d,
             t_g_right: old.t_g_right,
             n_min_right: old.n_min_right,
+            r_max_right: old.r_max_right,
+            c_max_right: old.c_max_right,
+            gap_right: old.gap_right,
             ..Thresholds::from_wire(t)?
         };
         Ok(())

@@ -54,6 +54,9 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "merge_d",
     "t_g_right",
     "n_min_right",
+    "r_max_right",
+    "c_max_right",
+    "gap_right",
 ];
 
 /// Set one field of the firmware's thresholds by name; an unknown name or a
@@ -89,6 +92,9 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
         "merge_d" => th.merge_d = value as f32,
         "t_g_right" => th.t_g_right = int(255.0)? as u8,
         "n_min_right" => th.n_min_right = int(65535.0)? as u16,
+        "r_max_right" => th.r_max_right = value as f32,
+        "c_max_right" => th.c_max_right = value as f32,
+        "gap_right" => th.gap_right = int(255.0)? as u8,
         _ => {
             return Err(format!(
                 "unknown threshold `{name}` (known: {})",
