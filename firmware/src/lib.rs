@@ -36,6 +36,37 @@
 //! column at row `v_m` has variance `σ² (1/n + (v_m − v̄)²/S_vv)`; the
 //! overlap approximation is described in [`matching`].
 //!
+//! # Real cameras: [`Thresholds::REAL_CAMERA`]
+//!
+//! [`Config::DEFAULT`] is SPEC §2–§3 as written, and the synthetic tests use
+//! it. On real pairs a straight edge breaks into chains that differ between
+//! the views, so [`Thresholds::REAL_CAMERA`] (used by `glance eval stereo`)
+//! keeps the left segments (the observations) as they are and loosens only
+//! what makes a right segment a *candidate*: right chains accepted from 6
+//! points, 1 px RMS residual and slope 0.15 px/row
+//! ([`Thresholds::for_right`]); the overlap gated against the shorter
+//! segment (`rho_shorter`, so every right piece is offered); collinear
+//! pieces within 1 px of disparity merged into one hypothesis (`merge_d`,
+//! scores added); `Δc_max` 0.2 px/row. All of it is per finished chain or
+//! per candidate pair: nothing per pixel. Measured on the Middlebury pairs
+//! (docs/evaluation.md; same left segments, σ_e² calibrated once on
+//! motorcycle):
+//!
+//! | scene | recall default → real-camera | top-1 error default → real-camera |
+//! |---|---|---|
+//! | books | 48.4 → 61.9 % | 63.4 → 54.9 % |
+//! | motorcycle | 50.7 → 77.0 % | 56.2 → 44.5 % |
+//! | teddy | 39.6 → 80.2 % | 63.7 → 47.3 % |
+//! | tsukuba | 69.3 → 94.0 % | 36.0 → 21.3 % |
+//!
+//! (`GLANCE_STEREO_DATA=../shared/data/stereo cargo run --release -p
+//! glance-host -- eval stereo ../shared/data/stereo`; the default column
+//! is the same with `--set rho_shorter=0 --set merge_d=0 --set
+//! n_min_right=0 --set r_max_right=0 --set c_max_right=0 --set
+//! dc_max=0.1`.) The wider linking window (`link_tol` 1.5 px) is available
+//! but measured worse (chains absorb neighbouring texture and fail the
+//! residual test), so it stays at SPEC's ±1 px.
+//!
 //! # API (what boards, the simulator and the evaluation call)
 //!
 //! - [`Config`] `{ rig: `[`Rig`]`, thresholds: `[`Thresholds`]` }`, with

@@ -44,7 +44,9 @@ pub struct CoreArgs {
     calibrate_on: String,
     /// Override a firmware threshold, `name=value` (names as the fields of
     /// glance_firmware::Thresholds: t_g, gap, n_min, c_max, r_max, d_min,
-    /// d_max, rho_min, dc_max, sigma_c, sigma_k, k); repeatable.
+    /// d_max, rho_min, dc_max, sigma_c, sigma_k, k, link_tol, rho_shorter,
+    /// merge_d, t_g_right, n_min_right, r_max_right, c_max_right,
+    /// gap_right) over the real-camera preset; repeatable.
     #[arg(long = "set", value_parser = parse_setting)]
     set: Vec<(String, f64)>,
     /// Timed runs of the core per scene (the best is reported).
