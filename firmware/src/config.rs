@@ -161,12 +161,15 @@ impl Thresholds {
     /// acceptance is looser (`n_min_right` 6, `r_max_right` 1 px,
     /// `c_max_right` 0.15 px/row), every right piece is offered (overlap
     /// gated against the shorter segment, `rho_shorter`), collinear pieces
-    /// within 1 px of disparity are one hypothesis (`merge_d`), and slopes
-    /// may differ by 0.2 px/row (`dc_max`). No per-pixel cost (the
+    /// within 1 px of disparity are one hypothesis (`merge_d`), slopes
+    /// may differ by 0.2 px/row (`dc_max`), and the weights lean less on
+    /// direction and contrast (`σ_c` 0.1 px/row, `σ_k` 0.35: the slope of a
+    /// short real segment is noisy, and contrast differs between views). No per-pixel cost (the
     /// decisions are per finished chain and per candidate pair). Measured
     /// on the Middlebury scenes (docs/evaluation.md, same left segments):
-    /// recall books 48.4→61.9 %, motorcycle 50.7→77.0 %, teddy 39.6→80.2 %,
-    /// tsukuba 69.3→94.0 %. The synthetic tests use
+    /// recall books 48.4→67.0 %, motorcycle 50.7→79.9 %, teddy 39.6→80.2 %,
+    /// tsukuba 69.3→94.0 %; top-1 error 63.4→50.3, 56.2→40.5, 63.7→39.6,
+    /// 36.0→14.0 %. The synthetic tests use
     /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,
@@ -175,6 +178,8 @@ impl Thresholds {
         n_min_right: 6,
         r_max_right: 1.0,
         c_max_right: 0.15,
+        sigma_c: 0.1,
+        sigma_k: 0.35,
         ..Thresholds::DEFAULT
     };
 

@@ -47,23 +47,24 @@
 //! ([`Thresholds::for_right`]); the overlap gated against the shorter
 //! segment (`rho_shorter`, so every right piece is offered); collinear
 //! pieces within 1 px of disparity merged into one hypothesis (`merge_d`,
-//! scores added); `Δc_max` 0.2 px/row. All of it is per finished chain or
+//! scores added); `Δc_max` 0.2 px/row; score scales `σ_c` 0.1 px/row and
+//! `σ_k` 0.35 (a short real segment's slope is noisy). All of it is per finished chain or
 //! per candidate pair: nothing per pixel. Measured on the Middlebury pairs
 //! (docs/evaluation.md; same left segments, σ_e² calibrated once on
 //! motorcycle):
 //!
 //! | scene | recall default → real-camera | top-1 error default → real-camera |
 //! |---|---|---|
-//! | books | 48.4 → 61.9 % | 63.4 → 54.9 % |
-//! | motorcycle | 50.7 → 77.0 % | 56.2 → 44.5 % |
-//! | teddy | 39.6 → 80.2 % | 63.7 → 47.3 % |
-//! | tsukuba | 69.3 → 94.0 % | 36.0 → 21.3 % |
+//! | books | 48.4 → 67.0 % | 63.4 → 50.3 % |
+//! | motorcycle | 50.7 → 79.9 % | 56.2 → 40.5 % |
+//! | teddy | 39.6 → 80.2 % | 63.7 → 39.6 % |
+//! | tsukuba | 69.3 → 94.0 % | 36.0 → 14.0 % |
 //!
 //! (`GLANCE_STEREO_DATA=../shared/data/stereo cargo run --release -p
 //! glance-host -- eval stereo ../shared/data/stereo`; the default column
 //! is the same with `--set rho_shorter=0 --set merge_d=0 --set
 //! n_min_right=0 --set r_max_right=0 --set c_max_right=0 --set
-//! dc_max=0.1`.) The wider linking window (`link_tol` 1.5 px) is available
+//! dc_max=0.1 --set sigma_c=0.03 --set sigma_k=0.25`.) The wider linking window (`link_tol` 1.5 px) is available
 //! but measured worse (chains absorb neighbouring texture and fail the
 //! residual test), so it stays at SPEC's ±1 px.
 //!
