@@ -92,6 +92,40 @@ pub struct Thresholds {
     /// Hypotheses kept per mixture, `K` (default 4, at most
     /// [`MAX_HYPOTHESES`](crate::MAX_HYPOTHESES); 0 acts as 1).
     pub k: u8,
+    /// Linking window, px: an edge point continues a chain whose last point
+    /// is within `±link_tol` (default 1, SPEC §2.2; clamped to `0..=8`).
+    /// Not on the wire (`Configure` keeps the current value).
+    pub link_tol: f32,
+    /// Overlap gate relative to the *shorter* segment: when `true`, a
+    /// candidate needs `overlap / min(rows_l, rows_r) >= ρ_min` instead of
+    /// SPEC §3's `overlap / max(..)` (the score keeps SPEC's ρ). A right
+    /// edge broken into pieces then offers every piece as a candidate.
+    /// Default `false`; not on the wire.
+    pub rho_shorter: bool,
+    /// Collinear pieces, px: a candidate whose disparity is within
+    /// `merge_d` of an already kept hypothesis is taken as another piece of
+    /// the same right edge and its score is added to that hypothesis (the
+    /// geometry of the piece with the larger overlap is kept). Default 0
+    /// (off); not on the wire.
+    pub merge_d: f32,
+    /// Gradient threshold of the *right* image, grey levels (0: `t_g`).
+    /// Left segments are the observations; right segments are only
+    /// candidates, so a lower right threshold keeps the twin of a left edge
+    /// whose contrast falls just below `t_g` in the other view. Default 0;
+    /// not on the wire.
+    pub t_g_right: u8,
+    /// `N_min` of the *right* image (0: `n_min`): a shorter right piece is
+    /// still a candidate. Default 0; not on the wire.
+    pub n_min_right: u16,
+    /// Largest RMS residual of a *right* segment, px (0: `r_max`).
+    /// Default 0; not on the wire.
+    pub r_max_right: f32,
+    /// Largest slope `|c|` of a *right* segment, px per row (0: `c_max`).
+    /// Default 0; not on the wire.
+    pub c_max_right: f32,
+    /// Largest gap of a *right* chain, rows (0: `gap`). Default 0; not on
+    /// the wire.
+    pub gap_right: u8,
 }
 
 impl Thresholds {
@@ -109,7 +143,69 @@ impl Thresholds {
         sigma_c: 0.03,
         sigma_k: 0.25,
         k: 4,
+        link_tol: 1.0,
+        rho_shorter: false,
+        merge_d: 0.0,
+        t_g_right: 0,
+        n_min_right: 0,
+        r_max_right: 0.0,
+        c_max_right: 0.0,
+        gap_right: 0,
     };
+
+    /// Preset for real cameras (textured, slightly blurred edges), the one
+    /// `glance eval stereo` uses; [`DEFAULT`](Self::DEFAULT) otherwise.
+    /// On real pairs a straight edge breaks into chains that differ
+    /// between the views. Left segments (the observations) keep the
+    /// default acceptance; the right image's are only candidates, so its
+    /// acceptance is looser (`n_min_right` 6, `r_max_right` 1 px,
+    /// `c_max_right` 0.15 px/row), every right piece is offered (overlap
+    /// gated against the shorter segment, `rho_shorter`), collinear pieces
+    /// within 1 px of disparity are one hypothesis (`merge_d`), slopes
+    /// may differ by 0.2 px/row (`dc_max`), and the weights lean less on
+    /// direction and contrast (`σ_c` 0.1 px/row, `σ_k` 0.35: the slope of a
+    /// short real segment is noisy, and contrast differs between views). No per-pixel cost (the
+    /// decisions are per finished chain and per candidate pair). Measured
+    /// on the Middlebury scenes (docs/evaluation.md, same left segments):
+    /// recall books 48.4→67.0 %, motorcycle 50.7→79.9 %, teddy 39.6→80.2 %,
+    /// tsukuba 69.3→94.0 %; top-1 error 63.4→50.3, 56.2→40.5, 63.7→39.6,
+    /// 36.0→14.0 %. The synthetic tests use
+    /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
+    pub const REAL_CAMERA: Thresholds = Thresholds {
+        dc_max: 0.2,
+        rho_shorter: true,
+        merge_d: 1.0,
+        n_min_right: 6,
+        r_max_right: 1.0,
+        c_max_right: 0.15,
+        sigma_c: 0.1,
+        sigma_k: 0.35,
+        ..Thresholds::DEFAULT
+    };
+
+    /// The thresholds the right image's extraction uses: `t_g_right`,
+    /// `n_min_right`, `r_max_right`, `c_max_right` and `gap_right` in place
+    /// of `t_g`, `n_min`, `r_max`, `c_max` and `gap` where they are
+    /// positive.
+    pub fn for_right(&self) -> Thresholds {
+        let mut t = *self;
+        if self.t_g_right > 0 {
+            t.t_g = self.t_g_right;
+        }
+        if self.n_min_right > 0 {
+            t.n_min = self.n_min_right;
+        }
+        if self.r_max_right > 0.0 {
+            t.r_max = self.r_max_right;
+        }
+        if self.c_max_right > 0.0 {
+            t.c_max = self.c_max_right;
+        }
+        if self.gap_right > 0 {
+            t.gap = self.gap_right;
+        }
+        t
+    }
 
     /// `K` clamped to `1..=MAX_HYPOTHESES`.
     pub fn k_clamped(&self) -> usize {
@@ -140,5 +236,12 @@ impl Config {
     pub const DEFAULT: Config = Config {
         rig: Rig::DEFAULT,
         thresholds: Thresholds::DEFAULT,
+    };
+
+    /// The default rig with the real-camera thresholds
+    /// ([`Thresholds::REAL_CAMERA`]).
+    pub const REAL_CAMERA: Config = Config {
+        rig: Rig::DEFAULT,
+        thresholds: Thresholds::REAL_CAMERA,
     };
 }

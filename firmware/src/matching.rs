@@ -168,6 +168,59 @@ pub fn triangulate(
     Some(([x, z], [[cxx, cxz], [cxz, czz]]))
 }
 
+/// Add the score of a further piece `r` (index `ri`, overlap ratio `rho`,
+/// score `score`) of the right edge of kept hypothesis `j`; if the piece
+/// overlaps more, its geometry replaces the hypothesis'. Keeps `kept`
+/// sorted by descending score.
+#[allow(clippy::too_many_arguments)]
+fn merge_piece(
+    cfg: &Config,
+    kept: &mut heapless::Vec<Hypothesis, MAX_HYPOTHESES>,
+    j: usize,
+    l: &Segment,
+    r: &Segment,
+    ri: usize,
+    v_m: f32,
+    rho: f32,
+    score: f32,
+) {
+    let Some(h) = kept.get_mut(j) else {
+        return;
+    };
+    let total = h.image.score + score;
+    if rho > h.image.rho {
+        let (ul, ur) = (l.u_at(v_m), r.u_at(v_m));
+        let (var_l, var_r) = (l.var_at(v_m), r.var_at(v_m));
+        if let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) {
+            h.mean = mean;
+            h.cov = cov;
+            h.image = ImageMatch {
+                right: ri.min(u16::MAX as usize) as u16,
+                v_m,
+                u_left: ul,
+                u_right: ur,
+                var_left: var_l,
+                var_right: var_r,
+                rho,
+                score: total,
+            };
+        }
+    }
+    h.image.score = total;
+    // Bubble up to keep the order.
+    let mut i = j;
+    while i > 0 {
+        let (Some(a), Some(b)) = (kept.get(i - 1), kept.get(i)) else {
+            break;
+        };
+        if a.image.score >= b.image.score {
+            break;
+        }
+        kept.swap(i - 1, i);
+        i -= 1;
+    }
+}
+
 /// Build the mixture of left segment `l` against all right segments.
 pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
     let th = &cfg.thresholds;
@@ -189,7 +242,12 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         let overlap = (v1 - v0) as f32 + 1.0;
         let longer = l.rows().max(r.rows()) as f32;
         let rho = overlap / longer;
-        let ok = rho >= th.rho_min; // NaN thresholds reject
+        let rho_gate = if th.rho_shorter {
+            overlap / l.rows().min(r.rows()).max(1) as f32
+        } else {
+            rho
+        };
+        let ok = rho_gate >= th.rho_min; // NaN thresholds reject
         if !ok {
             continue;
         }
@@ -215,6 +273,17 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         }
         candidates = candidates.saturating_add(1);
         let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+        // Another piece of an already kept right edge: add its score.
+        let merge_d = th.merge_d;
+        if merge_d > 0.0 {
+            if let Some(j) = kept
+                .iter()
+                .position(|h| libm::fabsf(h.image.disparity() - d) <= merge_d)
+            {
+                merge_piece(cfg, &mut kept, j, l, r, ri, v_m, rho, score);
+                continue;
+            }
+        }
         // Insert into the sorted top-K (descending score, stable).
         let pos = kept
             .iter()
@@ -265,5 +334,74 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         geometry: SegmentGeometry::from(l),
         hypotheses: kept,
         candidates,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Thresholds;
+
+    fn seg(v_top: u16, v_bot: u16, u: f32) -> Segment {
+        let n = v_bot - v_top + 1;
+        let nf = n as f32;
+        Segment {
+            v_top,
+            v_bot,
+            n,
+            polarity: Polarity::Rising,
+            u_mean: u,
+            v_mean: 0.5 * (v_top as f32 + v_bot as f32),
+            slope: 0.0,
+            s_vv: nf * (nf * nf - 1.0) / 12.0,
+            rms: 0.1,
+            contrast: 40.0,
+            var_edge: 0.01,
+        }
+    }
+
+    /// A right edge broken into three pieces of 30 rows under a 100-row
+    /// left segment: SPEC's gate (ρ against the longer segment) drops every
+    /// piece; the real-camera preset offers them and merges them into one
+    /// hypothesis at the true disparity, beside a distractor.
+    #[test]
+    fn broken_right_edge_is_one_hypothesis_with_the_real_camera_preset() {
+        let l = seg(0, 99, 100.0);
+        let rights = [
+            seg(0, 29, 80.0),
+            seg(35, 64, 80.2),
+            seg(70, 99, 79.9),
+            seg(40, 69, 60.0), // another edge, 40 px disparity
+        ];
+        let mut cfg = Config::DEFAULT;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert!(m.hypotheses.is_empty(), "{m:?}");
+        cfg.thresholds = Thresholds::REAL_CAMERA;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.candidates, 4);
+        assert_eq!(m.hypotheses.len(), 2, "{m:?}");
+        let top = &m.hypotheses[0];
+        assert!((top.image.disparity() - 20.0).abs() < 0.3, "{top:?}");
+        // Three pieces' scores against one: three times the weight.
+        assert!((top.weight - 0.75).abs() < 0.01, "{m:?}");
+        assert!((m.weight_sum() - 1.0).abs() < 1e-5);
+        let other = &m.hypotheses[1];
+        assert!((other.image.disparity() - 40.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn right_thresholds_replace_only_where_set() {
+        let t = Thresholds::DEFAULT.for_right();
+        assert_eq!(t, Thresholds::DEFAULT);
+        let t = Thresholds {
+            t_g_right: 9,
+            n_min_right: 4,
+            ..Thresholds::DEFAULT
+        }
+        .for_right();
+        assert_eq!((t.t_g, t.n_min), (9, 4));
+        let r = Thresholds::REAL_CAMERA.for_right();
+        assert_eq!((r.n_min, r.r_max, r.c_max), (6, 1.0, 0.15));
+        assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
     }
 }

@@ -49,6 +49,14 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "sigma_c",
     "sigma_k",
     "k",
+    "link_tol",
+    "rho_shorter",
+    "merge_d",
+    "t_g_right",
+    "n_min_right",
+    "r_max_right",
+    "c_max_right",
+    "gap_right",
 ];
 
 /// Set one field of the firmware's thresholds by name; an unknown name or a
@@ -79,6 +87,14 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
         "dc_max" => th.dc_max = value as f32,
         "sigma_c" => th.sigma_c = value as f32,
         "sigma_k" => th.sigma_k = value as f32,
+        "link_tol" => th.link_tol = value as f32,
+        "rho_shorter" => th.rho_shorter = int(1.0)? == 1.0,
+        "merge_d" => th.merge_d = value as f32,
+        "t_g_right" => th.t_g_right = int(255.0)? as u8,
+        "n_min_right" => th.n_min_right = int(65535.0)? as u16,
+        "r_max_right" => th.r_max_right = value as f32,
+        "c_max_right" => th.c_max_right = value as f32,
+        "gap_right" => th.gap_right = int(255.0)? as u8,
         _ => {
             return Err(format!(
                 "unknown threshold `{name}` (known: {})",
@@ -130,12 +146,12 @@ pub struct CoreRun {
 }
 
 /// The configuration for a scene: its rig (or a nominal one, see
-/// [`Scene::rig`]), its disparity range, the firmware's default thresholds
-/// and any overrides (applied last, so they may also replace the range).
+/// [`Scene::rig`]), its disparity range, the firmware's real-camera
+/// thresholds (`glance_firmware::Thresholds::REAL_CAMERA`) and any overrides (applied last, so they may also replace the range).
 pub fn config_for(scene: &Scene, opts: &CoreOptions) -> Result<Config, String> {
     let (f, cx, cy, b, _) = scene.rig();
     let (d_min, d_max) = scene.disparity_range();
-    let mut cfg = Config::DEFAULT;
+    let mut cfg = Config::REAL_CAMERA;
     cfg.rig.f = f as f32;
     cfg.rig.cx = cx as f32;
     cfg.rig.cy = cy as f32;
