@@ -72,129 +72,32 @@ pub fn stereo_dir() -> PathBuf {
         .unwrap_or_else(|| repo_root().join("../shared/data/stereo"))
 }
 
-/// An 8-bit grey image.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Grey {
-    /// Width, pixels.
-    pub width: usize,
-    /// Height, rows.
-    pub height: usize,
-    /// Row-major pixels.
-    pub pixels: Vec<u8>,
-}
+/// An 8-bit grey image (the host's evaluation loader and resampler).
+pub use glance::eval::image::GreyImage as Grey;
 
-impl Grey {
-    /// Row `v`.
-    pub fn row(&self, v: usize) -> &[u8] {
-        &self.pixels[v * self.width..(v + 1) * self.width]
-    }
-}
-
-/// Decode a PNG to 8-bit grey (BT.601 luma for colour).
-pub fn grey_png(path: &Path) -> Result<Grey, String> {
-    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut dec = png::Decoder::new(BufReader::new(file));
-    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader
-        .next_frame(&mut buf)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let (w, h) = (info.width as usize, info.height as usize);
-    let ch = match info.color_type {
-        png::ColorType::Grayscale => 1,
-        png::ColorType::GrayscaleAlpha => 2,
-        png::ColorType::Rgb => 3,
-        png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err("palette not expanded".into()),
-    };
-    let data = buf.get(..w * h * ch).ok_or("short PNG frame")?;
-    let pixels = data
-        .chunks_exact(ch)
-        .map(|p| {
-            if ch < 3 {
-                p[0]
-            } else {
-                let y = 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
-                y.round().clamp(0.0, 255.0) as u8
-            }
-        })
-        .collect();
-    Ok(Grey {
-        width: w,
-        height: h,
-        pixels,
-    })
-}
-
-fn area_weights(n_in: usize, n_out: usize) -> Vec<(usize, Vec<f64>)> {
-    let scale = n_in as f64 / n_out as f64;
-    (0..n_out)
-        .map(|o| {
-            let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
-            let first = a.floor() as usize;
-            let last = (b.ceil() as usize).min(n_in);
-            let w = (first..last)
-                .map(|i| (((i + 1) as f64).min(b) - (i as f64).max(a)).max(0.0) / scale)
-                .collect();
-            (first, w)
-        })
-        .collect()
-}
-
-/// Area-average `img` to `w × h` (same as `xtask/src/qemu.rs`).
-pub fn resample(img: &Grey, w: usize, h: usize) -> Grey {
-    let wx = area_weights(img.width, w);
-    let wy = area_weights(img.height, h);
-    let mut tmp = vec![0f64; w * img.height];
-    for y in 0..img.height {
-        let row = img.row(y);
-        for (x, (first, ws)) in wx.iter().enumerate() {
-            tmp[y * w + x] = ws
-                .iter()
-                .enumerate()
-                .map(|(k, c)| c * f64::from(row[first + k]))
-                .sum();
-        }
-    }
-    let mut pixels = vec![0u8; w * h];
-    for (y, (first, ws)) in wy.iter().enumerate() {
-        for x in 0..w {
-            let v: f64 = ws
-                .iter()
-                .enumerate()
-                .map(|(k, c)| c * tmp[(first + k) * w + x])
-                .sum();
-            pixels[y * w + x] = v.round().clamp(0.0, 255.0) as u8;
-        }
-    }
-    Grey {
-        width: w,
-        height: h,
-        pixels,
-    }
-}
-
-/// The pair `scene` (`left.png`, `right.png`) as 320×240 grey, or why not.
+/// The pair `scene` (`left.png`, `right.png`) as 320×240 grey, or why not:
+/// decoded by `glance::eval::image` (BT.601 luma for colour) and
+/// area-averaged by [`Grey::resample`] (`xtask bench firmware` keeps a twin
+/// of both, since the xtask must build before setup installs the host's
+/// system libraries).
 pub fn stereo_pair_320x240(scene: &str) -> Result<(Grey, Grey), String> {
     let dir = stereo_dir().join(scene);
-    let l = grey_png(&dir.join("left.png"))?;
-    let r = grey_png(&dir.join("right.png"))?;
-    Ok((resample(&l, W, H), resample(&r, W, H)))
+    let load =
+        |name: &str| glance::eval::image::read_grey_png(&dir.join(name)).map_err(|e| e.to_string());
+    let (l, r) = (load("left.png")?, load("right.png")?);
+    Ok((l.resample(W, H), r.resample(W, H)))
 }
 
 /// Write a row file holding one stereo frame.
 pub fn write_rows_file(path: &Path, left: &Grey, right: &Grey) -> std::io::Result<()> {
-    let mut out = Vec::with_capacity(16 + 2 * left.pixels.len());
+    let mut out = Vec::with_capacity(16 + 2 * left.data.len());
     out.extend_from_slice(b"GLROWS\0\x01");
     out.extend_from_slice(&(left.width as u16).to_le_bytes());
     out.extend_from_slice(&(left.height as u16).to_le_bytes());
     out.extend_from_slice(&1u32.to_le_bytes());
     for v in 0..left.height {
-        out.extend_from_slice(left.row(v));
-        out.extend_from_slice(right.row(v));
+        out.extend_from_slice(left.row(v).unwrap_or_default());
+        out.extend_from_slice(right.row(v).unwrap_or_default());
     }
     std::fs::write(path, out)
 }

@@ -69,8 +69,11 @@ fn host_native(
     let mut core = Box::new(Qvga::new(Config::DEFAULT));
     core.begin(frame_id);
     for v in 0..left.height {
-        core.push_rows(left.row(v), right.row(v))
-            .expect("rows of the board width");
+        core.push_rows(
+            left.row(v).unwrap_or_default(),
+            right.row(v).unwrap_or_default(),
+        )
+        .expect("rows of the board width");
     }
     let mut out = VecWriter(Vec::new());
     let mut enc = FrameEncoder::new();

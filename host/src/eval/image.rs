@@ -43,6 +43,41 @@ impl GreyImage {
         self.data.get(start..start.checked_add(self.width)?)
     }
 
+    /// The image area-averaged to `w × h` (each output pixel is the mean of
+    /// the input area it covers, with exact fractional coverage). Rows stay
+    /// rows, so a rectified pair stays rectified (disparities scale by
+    /// `w / width`). Used to feed real pairs to the 320×240 board.
+    pub fn resample(&self, w: usize, h: usize) -> GreyImage {
+        let wx = area_weights(self.width, w);
+        let wy = area_weights(self.height, h);
+        let mut tmp = vec![0f64; w * self.height];
+        for (y, row) in self.data.chunks_exact(self.width.max(1)).enumerate() {
+            for (x, (first, ws)) in wx.iter().enumerate() {
+                tmp[y * w + x] = ws
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| c * f64::from(row.get(first + k).copied().unwrap_or(0)))
+                    .sum();
+            }
+        }
+        let mut data = vec![0u8; w * h];
+        for (y, (first, ws)) in wy.iter().enumerate() {
+            for x in 0..w {
+                let v: f64 = ws
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| c * tmp.get((first + k) * w + x).copied().unwrap_or(0.0))
+                    .sum();
+                data[y * w + x] = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        GreyImage {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
     /// The image as a binary PGM (`P5`) file, the format handed to the
     /// OpenCV peer so it sees exactly these grey values.
     pub fn to_pgm(&self) -> Vec<u8> {
@@ -303,6 +338,26 @@ pub fn decode_pfm(bytes: &[u8]) -> Result<FloatImage, String> {
     })
 }
 
+/// For each of `n_out` output cells, the first input index it covers and the
+/// coverage weights of the inputs from there (summing to 1).
+fn area_weights(n_in: usize, n_out: usize) -> Vec<(usize, Vec<f64>)> {
+    if n_in == 0 || n_out == 0 {
+        return Vec::new();
+    }
+    let scale = n_in as f64 / n_out as f64;
+    (0..n_out)
+        .map(|o| {
+            let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
+            let first = a.floor() as usize;
+            let last = (b.ceil() as usize).min(n_in);
+            let w = (first..last)
+                .map(|i| (((i + 1) as f64).min(b) - (i as f64).max(a)).max(0.0) / scale)
+                .collect();
+            (first, w)
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -497,5 +552,25 @@ mod tests {
         let e = read_pfm(&p).unwrap_err().to_string();
         assert!(e.contains("garbage.pfm"), "{e}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn resample_averages_areas_and_keeps_rows() {
+        // 4×2 → 2×1: each output pixel is the mean of a 2×2 block.
+        let img = GreyImage {
+            width: 4,
+            height: 2,
+            data: vec![0, 10, 20, 30, 40, 50, 60, 70],
+        };
+        let r = img.resample(2, 1);
+        assert_eq!((r.width, r.height), (2, 1));
+        assert_eq!(r.data, vec![25, 45]);
+        // Non-integer factor: 3 → 2 columns, constant image stays constant.
+        let flat = GreyImage {
+            width: 3,
+            height: 3,
+            data: vec![77; 9],
+        };
+        assert_eq!(flat.resample(2, 2).data, vec![77; 4]);
     }
 }
