@@ -14,7 +14,7 @@ use std::path::Path;
 use nalgebra::Vector2;
 use plotters::prelude::*;
 
-use super::raster::{contour, fill_cells, viridis, Grid};
+use super::raster::{self, contour, fill_cells, viridis, Grid};
 use crate::geometry::Pose;
 use crate::rig::Rig;
 use crate::visibility::is_visible;
@@ -71,23 +71,13 @@ pub fn write(out: &Path) -> Result<(), String> {
     let (left, right) = root.split_horizontally(780);
     let x1 = grid.x0 + grid.nx as f64 * grid.h;
     let y1 = grid.y0 + grid.ny as f64 * grid.h + 0.6;
-    let mut chart = ChartBuilder::on(&left)
-        .caption(
-            "Fig. 3: variance of the distance between features at (-0.4, 0) and (0.4, 0)",
-            ("sans-serif", 17),
-        )
-        .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
-        .build_cartesian_2d(grid.x0..x1, grid.y0..y1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("viewpoint x (m)")
-        .y_desc("viewpoint y (m)")
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = raster::floor_chart(
+        &left,
+        "Fig. 3: variance of the distance between features at (-0.4, 0) and (0.4, 0)",
+        grid.x0..x1,
+        grid.y0..y1,
+        ("viewpoint x (m)", "viewpoint y (m)"),
+    )?;
     let scale = |v: f64| (v - lo) / (hi - lo);
     fill_cells(&mut chart, &grid, |i, j| {
         let v = at(i, j);
@@ -141,7 +131,8 @@ pub fn write(out: &Path) -> Result<(), String> {
     let n = 96;
     bar.draw_series((0..n).map(|k| {
         let a = lo + (hi - lo) * k as f64 / n as f64;
-        let b = lo + (hi - lo) * (k + 1) as f64 / n as f64;
+        // Overlap the next band (drawn after) so no seam shows.
+        let b = lo + (hi - lo) * (k as f64 + 1.5).min(n as f64) / n as f64;
         Rectangle::new([(0.0, a), (1.0, b)], viridis(scale(a), 48).filled())
     }))
     .map_err(|e| e.to_string())?;

@@ -20,7 +20,7 @@ use std::path::Path;
 use nalgebra::{Matrix2, Vector2};
 use plotters::prelude::*;
 
-use super::raster::{fill_cells, grey, Grid};
+use super::raster::{self, fill_cells, grey, Grid};
 use crate::disambiguation::DisambiguationModel;
 use crate::gauss::{Feature, Gaussian2, Hypothesis};
 use crate::geometry::Pose;
@@ -144,23 +144,13 @@ pub fn write(out: &Path) -> Result<(), String> {
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let x1 = grid.x0 + grid.nx as f64 * grid.h;
     let y1 = grid.y0 + grid.ny as f64 * grid.h;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            "Fig. 5: three ambiguous vertical segments (rig at the origin, looking +y)",
-            ("sans-serif", 17),
-        )
-        .margin(10)
-        .x_label_area_size(40)
-        .y_label_area_size(45)
-        .build_cartesian_2d(grid.x0..x1, grid.y0..y1)
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .draw()
-        .map_err(|e| e.to_string())?;
+    let mut chart = raster::floor_chart(
+        &root,
+        "Fig. 5: three ambiguous vertical segments (rig at the origin, looking +y)",
+        grid.x0..x1,
+        grid.y0..y1,
+        ("x (m)", "y (m)"),
+    )?;
 
     // Sight rays from the optical centres through the true positions.
     let rig = Rig::default();

@@ -34,6 +34,32 @@ impl Grid {
     }
 }
 
+/// A top-view chart in world metres on `area`: caption, axis labels, no
+/// mesh. The common frame of the floor figures (Fig. 3, Fig. 5).
+pub fn floor_chart<'a, 'b>(
+    area: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    (x_desc, y_desc): (&str, &str),
+) -> Result<Chart<'a, 'b>, String> {
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 17))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(x_desc)
+        .y_desc(y_desc)
+        .draw()
+        .map_err(|e| e.to_string())?;
+    Ok(chart)
+}
+
 /// Fill the cells of `grid` with `color(i, j)` (`None` leaves the cell
 /// blank), merging horizontal runs of equal colour.
 pub fn fill_cells(
@@ -51,7 +77,8 @@ pub fn fill_cells(
             }
             if let Some(c) = c {
                 let x0 = grid.x0 + i as f64 * grid.h;
-                let x1 = grid.x0 + k as f64 * grid.h;
+                // Runs overlap the next run (drawn after) by half a cell too.
+                let x1 = grid.x0 + (k as f64 + if k < grid.nx { 0.5 } else { 0.0 }) * grid.h;
                 let y0 = grid.y0 + j as f64 * grid.h;
                 // plotters rounds to whole pixels: overlap the next row by
                 // half a cell (it is drawn over this one) so no seam shows.
