@@ -388,7 +388,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
             let b = SimBoard::start(
                 world.clone(),
                 robot.pose,
-                FirmwareCore::new(),
+                FirmwareCore::simulated(),
                 EmulatorConfig {
                     seed: opts.seed,
                     faults,

@@ -17,7 +17,7 @@ fn start(config: EmulatorConfig) -> (SimBoard, DemoScene) {
     let board = SimBoard::start(
         Arc::new(scene.world.clone()),
         scene.start_pose(),
-        FirmwareCore::new(),
+        FirmwareCore::simulated(),
         config,
     )
     .expect("simulated board starts");
@@ -64,7 +64,7 @@ fn hil_sim_observation_equals_in_process_pipeline() {
         &scene.start_pose(),
         frame_seed(config.seed, obs.frame_id),
     );
-    let (mixtures, counters) = FirmwareCore::new().run(obs.frame_id, &frame);
+    let (mixtures, counters) = FirmwareCore::simulated().run(obs.frame_id, &frame);
     assert!(mixtures.len() >= 5, "{}", mixtures.len());
     assert_eq!(obs.mixtures, mixtures);
     assert_eq!(obs.counters, counters);

@@ -26,7 +26,7 @@ pub mod firmware_core;
 pub mod pty;
 pub mod qemu;
 
-pub use firmware_core::FirmwareCore;
+pub use firmware_core::{FirmwareCore, SIM_CONFIG, SIM_SIGMA_E2};
 
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
