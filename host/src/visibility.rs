@@ -86,8 +86,9 @@ impl Obstacle {
 }
 
 /// Parameter `t ∈ [0, 1]` along `a → b` where it meets segment `p → q`, if the
-/// two segments intersect (parallel segments never count).
-fn segment_crossing(
+/// two segments intersect (parallel segments never count). Shared with the
+/// planner's minimal visibility model.
+pub(crate) fn segment_crossing(
     a: &Vector2<f64>,
     b: &Vector2<f64>,
     p: &Vector2<f64>,

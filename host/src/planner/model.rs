@@ -115,7 +115,7 @@ impl Obstacle {
         for i in 0..n {
             let c = self.polygon[i];
             let d = self.polygon[(i + 1) % n];
-            if let Some(t) = segment_intersection(a, b, &c, &d) {
+            if let Some(t) = crate::visibility::segment_crossing(a, b, &c, &d) {
                 if t < t_max {
                     return true;
                 }
@@ -134,29 +134,6 @@ fn point_segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) 
         0.0
     };
     (p - (a + ab * t)).norm()
-}
-
-/// Parameter `t ∈ [0, 1]` along `a→b` where it meets segment `c→d`.
-fn segment_intersection(
-    a: &Vector2<f64>,
-    b: &Vector2<f64>,
-    c: &Vector2<f64>,
-    d: &Vector2<f64>,
-) -> Option<f64> {
-    let r = b - a;
-    let s = d - c;
-    let den = r.x * s.y - r.y * s.x;
-    if den.abs() < 1e-15 {
-        return None;
-    }
-    let q = c - a;
-    let t = (q.x * s.y - q.y * s.x) / den;
-    let u = (q.x * r.y - q.y * r.x) / den;
-    if (0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u) {
-        Some(t)
-    } else {
-        None
-    }
 }
 
 /// Length (m) of a polyline.
