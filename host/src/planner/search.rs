@@ -1150,20 +1150,16 @@ impl<'a> Search<'a> {
                 }
             }
         }
+        // A candidate (viewpoint v, target gap g): the gap is undecided, the
+        // viewpoint sees it, and it resolves the gap's unresolved features.
+        let is_candidate = |v: usize, g: usize| {
+            let i = v * n_g + g;
+            let [fa, fb] = t.gap_features[g];
+            let need = unresolved & ((1 << fa) | (1 << fb));
+            status[g] == GapStatus::Undecided && t.valid[i] && need & !t.resolves[i] == 0
+        };
         for &v in &members {
-            let mut valid_here = 0u64;
-            for g in 0..n_g {
-                let i = v * n_g + g;
-                if status[g] != GapStatus::Undecided || !t.valid[i] {
-                    continue;
-                }
-                let [fa, fb] = t.gap_features[g];
-                let need = unresolved & ((1 << fa) | (1 << fb));
-                if need & !t.resolves[i] != 0 {
-                    continue;
-                }
-                valid_here += 1;
-            }
+            let valid_here = (0..n_g).filter(|&g| is_candidate(v, g)).count() as u64;
             if valid_here == 0 {
                 continue;
             }
@@ -1176,16 +1172,8 @@ impl<'a> Search<'a> {
                     continue;
                 }
             }
-            for g in 0..n_g {
+            for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
                 let i = v * n_g + g;
-                if status[g] != GapStatus::Undecided || !t.valid[i] {
-                    continue;
-                }
-                let [fa, fb] = t.gap_features[g];
-                let need = unresolved & ((1 << fa) | (1 << fb));
-                if need & !t.resolves[i] != 0 {
-                    continue;
-                }
                 if exhaustive && !self.cfg.check_bounds {
                     cands.push((0.0, v, g));
                     continue;
