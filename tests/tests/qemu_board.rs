@@ -41,6 +41,21 @@ fn setup(test: &str) -> Option<Setup> {
     Some(Setup { elf, dir })
 }
 
+/// The real pair `SCENE` at 320×240 and its row file in the test's folder;
+/// `None` (the test reported as skipped) without the stereo data.
+fn pair_rows(test: &str, s: &Setup) -> Option<(qemu::Grey, qemu::Grey, std::path::PathBuf)> {
+    let (left, right) = match qemu::stereo_pair_320x240(SCENE) {
+        Ok(p) => p,
+        Err(e) => {
+            qemu::skip(test, &format!("stereo data: {e}"));
+            return None;
+        }
+    };
+    let rows = s.dir.join("pair.rows");
+    qemu::write_rows_file(&rows, &left, &right).expect("write the row file");
+    Some((left, right, rows))
+}
+
 /// An `embedded_io::Write` into a `Vec` (the host-native run's "UART").
 struct VecWriter(Vec<u8>);
 
@@ -95,12 +110,9 @@ fn host_native(
 fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
     let test = "qemu_board_streams_the_host_native_mixtures_of_a_real_pair";
     let Some(s) = setup(test) else { return };
-    let (left, right) = match qemu::stereo_pair_320x240(SCENE) {
-        Ok(p) => p,
-        Err(e) => return qemu::skip(test, &format!("stereo data: {e}")),
+    let Some((left, right, rows)) = pair_rows(test, &s) else {
+        return;
     };
-    let rows = s.dir.join("pair.rows");
-    qemu::write_rows_file(&rows, &left, &right).expect("write the row file");
     let log = s.dir.join("defmt.bin");
     let mut board = QemuBoard::start(&s.elf, &[format!("rows={}", rows.display())], &log)
         .expect("QEMU starts and names its pty");
@@ -246,12 +258,9 @@ fn qemu_board_panic_and_hard_fault_end_qemu_with_failure() {
 fn qemu_board_serves_the_host_link() {
     let test = "qemu_board_serves_the_host_link";
     let Some(s) = setup(test) else { return };
-    let (left, right) = match qemu::stereo_pair_320x240(SCENE) {
-        Ok(p) => p,
-        Err(e) => return qemu::skip(test, &format!("stereo data: {e}")),
+    let Some((left, right, rows)) = pair_rows(test, &s) else {
+        return;
     };
-    let rows = s.dir.join("pair.rows");
-    qemu::write_rows_file(&rows, &left, &right).expect("write the row file");
     let log = s.dir.join("defmt.bin");
     let mut process = qemu::QemuProcess::spawn(&s.elf, &[format!("rows={}", rows.display())], &log)
         .expect("QEMU starts");
