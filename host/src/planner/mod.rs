@@ -221,6 +221,7 @@ pub fn plan_tables(
     let expected_cost = search.solve(&root);
     let node = build(problem, &search, &root, 1.0);
     let mut stats = search.stats.clone();
+    stats.resolve_checks = tables.resolve_checks.get();
     stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     Plan {
         expected_cost,

@@ -569,8 +569,13 @@ pub type Pos = usize;
 /// What the planner precomputes once per problem: indices, costs from every
 /// viewpoint, validity of every (viewpoint, target gap), predicted
 /// observation variances and the eq. 5 outcomes of first observations.
-#[derive(Clone, Debug)]
-pub struct Tables {
+///
+/// The SPEC §5 disambiguation check (the expensive part: a search along
+/// four half-lines per ordered pair of hypotheses) is *not* precomputed: it
+/// is evaluated on first use per (viewpoint, target gap, feature) and
+/// memoised ([`Tables::resolves_feature`], [`Tables::resolve_mask`]), so
+/// only the checks the search actually asks for are paid for.
+pub struct Tables<'a> {
     /// Number of candidate viewpoints; position `n_v` is the start.
     pub n_v: usize,
     /// Positions (m): viewpoints then the start.
@@ -591,9 +596,19 @@ pub struct Tables {
     /// `valid[v * n_g + g]`: the rig at `v` looking at gap `g` sees both of
     /// its features (every hypothesis).
     pub valid: Vec<bool>,
-    /// `resolves[v * n_g + g]`: bitmask of the ambiguous features an
-    /// observation from `v` looking at `g` resolves.
-    pub resolves: Vec<u32>,
+    /// Memo of the SPEC §5 check, `resolve_memo[(v * n_g + g) * n_f + f]`:
+    /// 0 not computed yet, 1 feature `f` not resolved from `v` looking at
+    /// `g`, 2 resolved.
+    resolve_memo: Vec<std::cell::Cell<u8>>,
+    /// Memo of the cell counts, `count_memo[(c * n_g + g) * 4 + need]`
+    /// (`u32::MAX`: not computed yet); see [`Tables::cell_count`].
+    count_memo: Vec<std::cell::Cell<u32>>,
+    /// The observability model the memo is filled from.
+    obs: &'a dyn Observability,
+    /// The problem's features (world frame).
+    features: &'a [Feature],
+    /// SPEC §5 checks run so far (statistics).
+    pub resolve_checks: std::cell::Cell<u64>,
     /// Heading (rad) of the rig at `v` looking at gap `g`.
     pub heading: Vec<f64>,
     /// Predicted width observation variance (m²) at `v` for gap `g` under
@@ -625,10 +640,6 @@ pub struct Cell {
     pub hi: Vector2<f64>,
     /// Viewpoint indices in the cell.
     pub members: Vec<usize>,
-    /// Per gap, the number of members valid for it when neither, the
-    /// first, the second or both of its features must be resolved
-    /// (index `need_a | need_b << 1`).
-    pub counts: Vec<[u32; 4]>,
     /// Smallest predicted width observation variance (m²) over the members,
     /// per `(g, ha, hb)`: index `(g * H + ha) * H + hb`, `H = MAX_HYPOTHESES`.
     pub min_var: Vec<f64>,
@@ -645,11 +656,11 @@ pub fn hyp_index(n_g: usize, v: usize, g: usize, ha: usize, hb: usize) -> usize 
     ((v * n_g + g) * MAX_HYPOTHESES + ha) * MAX_HYPOTHESES + hb
 }
 
-impl Tables {
+impl<'a> Tables<'a> {
     /// Precompute everything for `problem` with the given observability
-    /// model.
+    /// model (the SPEC §5 checks are left to first use).
     #[allow(clippy::needless_range_loop)]
-    pub fn build(problem: &PlanningProblem, obs: &dyn Observability) -> Tables {
+    pub fn build(problem: &'a PlanningProblem, obs: &'a dyn Observability) -> Tables<'a> {
         let n_v = problem.viewpoints.len();
         let n_g = problem.gaps.len();
         let mut pos = problem.viewpoints.clone();
@@ -721,7 +732,6 @@ impl Tables {
         }
 
         let mut valid = vec![false; n_v * n_g];
-        let mut resolves = vec![0u32; n_v * n_g];
         let mut heading = vec![0.0; n_v * n_g];
         let mut obs_var = vec![f64::NAN; n_v * n_g * h2];
         let mut first = vec![
@@ -755,13 +765,6 @@ impl Tables {
                 if !(sees_all(fa_) && sees_all(fb_)) {
                     continue;
                 }
-                let mut mask = 0u32;
-                for (fi, f) in problem.features.iter().enumerate() {
-                    if f.is_ambiguous() && sees_all(f) && obs.resolves(&pose, f) {
-                        mask |= 1 << fi;
-                    }
-                }
-                resolves[i] = mask;
                 let mut ok = true;
                 for (ha, a) in fa_.hypotheses.iter().enumerate() {
                     for (hb, b) in fb_.hypotheses.iter().enumerate() {
@@ -813,27 +816,6 @@ impl Tables {
                     clo = clo.inf(&pos[v]);
                     chi = chi.sup(&pos[v]);
                 }
-                let mut counts = vec![[0u32; 4]; n_g];
-                for &v in &members {
-                    for (g, [fa, fb]) in gap_features.iter().enumerate() {
-                        let i = v * n_g + g;
-                        if !valid[i] {
-                            continue;
-                        }
-                        for need in 0..4u32 {
-                            let mut m = 0u32;
-                            if need & 1 != 0 {
-                                m |= 1 << fa;
-                            }
-                            if need & 2 != 0 {
-                                m |= 1 << fb;
-                            }
-                            if m & !resolves[i] == 0 {
-                                counts[g][need as usize] += 1;
-                            }
-                        }
-                    }
-                }
                 let h2 = MAX_HYPOTHESES * MAX_HYPOTHESES;
                 let mut min_var = vec![f64::INFINITY; n_g * h2];
                 for &v in &members {
@@ -850,7 +832,6 @@ impl Tables {
                     lo: clo,
                     hi: chi,
                     members,
-                    counts,
                     min_var,
                 });
             }
@@ -869,7 +850,18 @@ impl Tables {
             Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), polyline_length(r))),
             Detour::Cost(c) => Err(*c),
         };
+        let n_f = problem.features.len();
+        let n_cells = cells.len();
         Tables {
+            resolve_memo: (0..n_v * n_g * n_f)
+                .map(|_| std::cell::Cell::new(0))
+                .collect(),
+            count_memo: (0..n_cells * n_g * 4)
+                .map(|_| std::cell::Cell::new(u32::MAX))
+                .collect(),
+            obs,
+            features: &problem.features,
+            resolve_checks: std::cell::Cell::new(0),
             cells,
             gap_routes,
             detour_kind,
@@ -882,7 +874,6 @@ impl Tables {
             detour,
             prior,
             valid,
-            resolves,
             heading,
             obs_var,
             first,
@@ -890,6 +881,95 @@ impl Tables {
             speed,
             t_obs: problem.robot.observation_time,
         }
+    }
+
+    /// Whether an observation from viewpoint `v` looking at gap `g` resolves
+    /// the ambiguity of feature `f` (SPEC §5; false for an unambiguous
+    /// feature or one not seen under every hypothesis). Memoised.
+    pub fn resolves_feature(&self, v: usize, g: usize, f: usize) -> bool {
+        let n_f = self.features.len();
+        let i = (v * self.n_g() + g) * n_f + f;
+        match self.resolve_memo[i].get() {
+            1 => return false,
+            2 => return true,
+            _ => {}
+        }
+        let feature = &self.features[f];
+        let pose = Pose::new(
+            self.pos[v].x,
+            self.pos[v].y,
+            self.heading[v * self.n_g() + g],
+        );
+        let ok = feature.is_ambiguous()
+            && feature
+                .hypotheses
+                .iter()
+                .all(|h| self.obs.visible(&pose, &h.position.mean))
+            && {
+                self.resolve_checks.set(self.resolve_checks.get() + 1);
+                self.obs.resolves(&pose, feature)
+            };
+        self.resolve_memo[i].set(if ok { 2 } else { 1 });
+        ok
+    }
+
+    /// The features of `mask` (bit per feature) that an observation from
+    /// `v` looking at gap `g` resolves (memoised SPEC §5 checks).
+    pub fn resolve_mask(&self, v: usize, g: usize, mask: u32) -> u32 {
+        let mut out = 0;
+        let mut m = mask;
+        while m != 0 {
+            let f = m.trailing_zeros() as usize;
+            m &= m - 1;
+            if f < self.features.len() && self.resolves_feature(v, g, f) {
+                out |= 1 << f;
+            }
+        }
+        out
+    }
+
+    /// Whether viewpoint `v` is a candidate for observing gap `g` when the
+    /// features of `need` (a subset of the gap's two) must be resolved: it
+    /// sees the gap and resolves every feature of `need`. Short-circuits.
+    pub fn candidate(&self, v: usize, g: usize, need: u32) -> bool {
+        if !self.valid[v * self.n_g() + g] {
+            return false;
+        }
+        let mut m = need;
+        while m != 0 {
+            let f = m.trailing_zeros() as usize;
+            m &= m - 1;
+            if !self.resolves_feature(v, g, f) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Number of members of cell `c` that are candidates for gap `g` when
+    /// neither, the first, the second or both of its features must be
+    /// resolved (`need = need_a | need_b << 1`). Memoised.
+    pub fn cell_count(&self, c: usize, g: usize, need: u32) -> u32 {
+        let i = (c * self.n_g() + g) * 4 + (need as usize & 3);
+        let m = self.count_memo[i].get();
+        if m != u32::MAX {
+            return m;
+        }
+        let [fa, fb] = self.gap_features[g];
+        let mut mask = 0u32;
+        if need & 1 != 0 {
+            mask |= 1 << fa;
+        }
+        if need & 2 != 0 {
+            mask |= 1 << fb;
+        }
+        let n = self.cells[c]
+            .members
+            .iter()
+            .filter(|&&v| self.candidate(v, g, mask))
+            .count() as u32;
+        self.count_memo[i].set(n);
+        n
     }
 
     /// Prior width of the gap of per-hypothesis table index `k` under

@@ -109,6 +109,9 @@ struct TargetCombo {
     pass: Vec<World>,
     imp: Vec<World>,
     und: Vec<World>,
+    /// Whether the target is still worth observing in some world of `und`
+    /// (otherwise the undecided slices' caps do not enter the bound).
+    caps_matter: bool,
 }
 
 /// Which edge of an AND node a child is.
@@ -189,6 +192,9 @@ pub struct Stats {
     pub and_nodes: u64,
     /// Full candidate lower bounds computed.
     pub bounds_computed: u64,
+    /// SPEC §5 disambiguation checks run (each memoised per viewpoint,
+    /// target and feature, computed only when the search asks).
+    pub resolve_checks: u64,
     /// Bounds found above the exact value of their candidate (only counted
     /// with `check_bounds`; must stay 0).
     pub bound_violations: u64,
@@ -214,10 +220,15 @@ pub struct SearchConfig {
 /// The search engine over precomputed [`Tables`].
 pub struct Search<'a> {
     /// Precomputed tables.
-    pub t: &'a Tables,
+    pub t: &'a Tables<'a>,
     cfg: SearchConfig,
     memo: HashMap<State, Memo>,
     slice_cache: std::cell::RefCell<HashMap<usize, Vec<f64>>>,
+    caps_buf: std::cell::RefCell<Vec<f64>>,
+    /// The last exact slice caps of a measured target: key (posterior mean
+    /// and variance bits, table index, slices).
+    #[allow(clippy::type_complexity)]
+    last_caps: std::cell::RefCell<Option<((u64, u64, usize, usize), Vec<f64>)>>,
     /// Counters.
     pub stats: Stats,
     /// Set when the deadline passed: results are feasible, not proven optimal.
@@ -394,15 +405,50 @@ pub fn undecided_nodes(
         .collect()
 }
 
+/// Upper bounds of the passability caps `min(1, P*/Φ(3))` of the slices
+/// of [`undecided_nodes`] (same arguments), written to `out`: each slice's
+/// representative mean lies inside its slice (its perfect-sensor
+/// passability is the slice average of an increasing function), so the cap
+/// at the slice's upper end bounds its cap. Costs `n − 1` quantiles
+/// instead of the slice quadratures; a `1e-12` margin covers rounding.
+#[allow(clippy::too_many_arguments)]
+pub fn upper_slice_caps(
+    w0: f64,
+    sw: f64,
+    lo: f64,
+    hi: f64,
+    n: usize,
+    robot: f64,
+    s1: f64,
+    out: &mut Vec<f64>,
+) {
+    let n = n.max(1);
+    out.clear();
+    if sw <= 0.0 || s1 <= 0.0 {
+        out.resize(n, 1.0);
+        return;
+    }
+    let a = (lo - w0) / sw;
+    let b = (hi - w0) / sw;
+    let (pa, pb) = (normal_cdf(a), normal_cdf(b));
+    for j in 1..n {
+        let z = normal_quantile(pa + (pb - pa) * j as f64 / n as f64).clamp(a, b);
+        out.push((pass_cap(w0 + sw * z, s1 * s1, robot) + 1e-12).min(1.0));
+    }
+    out.push(1.0);
+}
+
 impl<'a> Search<'a> {
     /// A search over `t` allowing `max_obs` observations.
-    pub fn new(t: &'a Tables, cfg: SearchConfig, max_obs: usize) -> Self {
+    pub fn new(t: &'a Tables<'a>, cfg: SearchConfig, max_obs: usize) -> Self {
         let d = max_obs.max(1);
         Self {
             t,
             cfg,
             memo: HashMap::new(),
             slice_cache: std::cell::RefCell::new(HashMap::new()),
+            caps_buf: std::cell::RefCell::new(Vec::new()),
+            last_caps: std::cell::RefCell::new(None),
             stats: Stats {
                 candidates_by_depth: vec![0; d],
                 pruned_by_depth: vec![0; d],
@@ -761,6 +807,7 @@ impl<'a> Search<'a> {
             } else {
                 0.0
             };
+            let caps_matter = und.iter().any(|w| w.plus_t & (1 << g) != 0);
             out.push(TargetCombo {
                 weight: w,
                 ha,
@@ -771,47 +818,80 @@ impl<'a> Search<'a> {
                 pass,
                 imp,
                 und,
+                caps_matter,
             });
         });
+        // Combos sharing the target's hypotheses share its eq. 5 outcome.
+        out.sort_by_key(|c| (c.ha, c.hb));
         out
     }
 
-    /// Passability caps of the undecided slices of an observation (cached
-    /// for first observations, index `k` of the per-hypothesis tables).
+    /// Passability caps of the undecided slices of an observation, written
+    /// to `out` (cached for first observations, index `k` of the
+    /// per-hypothesis tables). With `exact` false, only upper bounds of
+    /// the caps: each slice's representative mean lies inside its slice
+    /// (it is the mean whose perfect-sensor passability is the slice
+    /// average, and that passability is increasing in the width), so the
+    /// cap at the slice's upper end bounds its cap; costs `n − 1`
+    /// quantiles instead of the slice quadratures. The bound is
+    /// nonincreasing in every cap, so upper caps give a lower bound.
     fn slice_caps(
         &self,
         measured: Option<Width>,
         k: usize,
         o: &Outcome,
         c: &TargetCombo,
-    ) -> Vec<f64> {
+        exact: bool,
+        out: &mut Vec<f64>,
+    ) {
         let t = self.t;
         let n = self.cfg.undecided_nodes.max(1);
+        out.clear();
         if measured.is_none() {
             if let Some(q) = self.slice_cache.borrow().get(&k) {
-                return q.clone();
+                out.extend_from_slice(q);
+                return;
             }
         }
         let w0 = measured
             .map(|w| w.mean)
             .unwrap_or(t.prior_of(c.ha, c.hb, k).mean);
         let var1 = o.posterior_sigma * o.posterior_sigma;
-        let qs: Vec<f64> = undecided_nodes(
-            w0,
-            o.mean_sigma,
-            o.band_low,
-            o.band_high,
-            n,
-            t.robot_width,
-            o.posterior_sigma,
-        )
-        .into_iter()
-        .map(|m| pass_cap(m, var1, t.robot_width))
-        .collect();
-        if measured.is_none() {
-            self.slice_cache.borrow_mut().insert(k, qs.clone());
+        let (sw, s1) = (o.mean_sigma, o.posterior_sigma);
+        let memo_key = measured.map(|w| (w.mean.to_bits(), w.var.to_bits(), k, n));
+        if exact {
+            if let (Some(key), Some((last, q))) = (memo_key, &*self.last_caps.borrow()) {
+                if key == *last {
+                    out.extend_from_slice(q);
+                    return;
+                }
+            }
         }
-        qs
+        if !exact && measured.is_some() {
+            upper_slice_caps(w0, sw, o.band_low, o.band_high, n, t.robot_width, s1, out);
+            return;
+        }
+        out.extend(
+            undecided_nodes(w0, sw, o.band_low, o.band_high, n, t.robot_width, s1)
+                .into_iter()
+                .map(|m| pass_cap(m, var1, t.robot_width)),
+        );
+        match memo_key {
+            None => {
+                self.slice_cache.borrow_mut().insert(k, out.clone());
+            }
+            Some(key) => {
+                let mut last = self.last_caps.borrow_mut();
+                match &mut *last {
+                    Some((l, q)) => {
+                        *l = key;
+                        q.clear();
+                        q.extend_from_slice(out);
+                    }
+                    None => *last = Some((key, out.clone())),
+                }
+            }
+        }
     }
 
     /// Lower bound of the expected cost after observing target `g`, for any
@@ -853,8 +933,9 @@ impl<'a> Search<'a> {
         e
     }
 
-    /// Candidate bound from prebuilt programs; `None` when the cheap
-    /// perfect-sensor pre-check already reaches `cutoff`.
+    /// Candidate bound from prebuilt programs; `None` when a cheaper bound
+    /// (perfect-sensor pre-check, then upper slice caps) already reaches
+    /// `cutoff`.
     fn bound_from_programs(
         &self,
         progs: &[TargetCombo],
@@ -864,7 +945,6 @@ impl<'a> Search<'a> {
         cutoff: f64,
     ) -> Option<f64> {
         let t = self.t;
-        let n_g = t.n_g();
         let base = t.motion(p, v) + t.t_obs;
         if progs.iter().any(|c| c.measured.is_some()) {
             // Perfect sensor pre-check: P_passable ≤ P(w > W) = p* for an
@@ -879,18 +959,45 @@ impl<'a> Search<'a> {
             if c1 >= cutoff {
                 return None;
             }
+            if progs.iter().any(|c| c.measured.is_some() && c.caps_matter)
+                && base + self.programs_expectation(progs, v, g, false) >= cutoff
+            {
+                return None;
+            }
         }
+        Some(base + self.programs_expectation(progs, v, g, true))
+    }
+
+    /// Expectation over the AND node's edges of the children's state
+    /// bounds, from prebuilt programs (sorted by `(ha, hb)`, so the eq. 5
+    /// outcome and the slice caps are computed once per pair); `exact`
+    /// as in [`Self::slice_caps`].
+    fn programs_expectation(&self, progs: &[TargetCombo], v: usize, g: usize, exact: bool) -> f64 {
+        let t = self.t;
+        let n_g = t.n_g();
+        let mut key = (usize::MAX, usize::MAX);
+        let mut o = None;
+        let mut caps = self.caps_buf.borrow_mut();
         let mut e = 0.0;
         for c in progs {
-            let e_c = match (c.settled, c.measured) {
-                (Some(true), _) => self.eval_worlds(&c.pass, v),
-                (Some(false), _) => self.eval_worlds(&c.imp, v),
-                (None, m) => {
+            let e_c = match c.settled {
+                Some(true) => self.eval_worlds(&c.pass, v),
+                Some(false) => self.eval_worlds(&c.imp, v),
+                None => {
                     let k = hyp_index(n_g, v, g, c.ha, c.hb);
-                    let o = match m {
-                        Some(w) => outcome(&w, t.obs_var[k], t.robot_width),
-                        None => t.first[k],
-                    };
+                    if key != (c.ha, c.hb) || o.is_none() {
+                        key = (c.ha, c.hb);
+                        let oc = match c.measured {
+                            Some(w) => outcome(&w, t.obs_var[k], t.robot_width),
+                            None => t.first[k],
+                        };
+                        caps.clear();
+                        if oc.undecided > 1e-12 && c.caps_matter {
+                            self.slice_caps(c.measured, k, &oc, c, exact, &mut caps);
+                        }
+                        o = Some(oc);
+                    }
+                    let Some(o) = o else { continue };
                     let mut x = 0.0;
                     if o.passable > 0.0 {
                         x += o.passable * self.eval_worlds(&c.pass, v);
@@ -899,10 +1006,18 @@ impl<'a> Search<'a> {
                         x += o.impassable * self.eval_worlds(&c.imp, v);
                     }
                     if o.undecided > 1e-12 {
-                        let qs = self.slice_caps(m, k, &o, c);
-                        let share = o.undecided / qs.len() as f64;
-                        for q in qs {
-                            x += share * self.eval_worlds_with(&c.und, v, Some((g, q)));
+                        if c.caps_matter {
+                            if caps.is_empty() {
+                                // Computed for a combo of the same (ha, hb)
+                                // whose caps did not matter.
+                                self.slice_caps(c.measured, k, &o, c, exact, &mut caps);
+                            }
+                            let share = o.undecided / caps.len() as f64;
+                            for &q in caps.iter() {
+                                x += share * self.eval_worlds_with(&c.und, v, Some((g, q)));
+                            }
+                        } else {
+                            x += o.undecided * self.eval_worlds(&c.und, v);
                         }
                     }
                     x
@@ -910,14 +1025,14 @@ impl<'a> Search<'a> {
             };
             e += c.weight * e_c;
         }
-        Some(base + e)
+        e
     }
 
     /// The children of observing gap `g` from viewpoint `v` in state `s`.
     pub fn children(&self, s: &State, v: usize, g: usize) -> Vec<Child> {
         let t = self.t;
         let n_g = t.n_g();
-        let newly = t.resolves[v * n_g + g] & self.unresolved_mask(s);
+        let newly = t.resolve_mask(v, g, self.unresolved_mask(s));
         let [fa, fb] = t.gap_features[g];
         let mut out = Vec::new();
         for_each_combo(t, newly, |wc, assign| {
@@ -1011,7 +1126,7 @@ impl<'a> Search<'a> {
     /// the AND node's edges of [`Self::state_bound`] of each child. The
     /// undecided slices share one bound, so they are not enumerated.
     pub fn candidate_bound(&self, s: &State, p: Pos, v: usize, g: usize) -> f64 {
-        let newly = self.t.resolves[v * self.t.n_g() + g];
+        let newly = self.t.resolve_mask(v, g, self.unresolved_mask(s));
         let progs = self.target_programs(s, g, newly);
         self.bound_from_programs(&progs, p, v, g, f64::INFINITY)
             .unwrap_or(f64::INFINITY)
@@ -1119,14 +1234,14 @@ impl<'a> Search<'a> {
             members.extend(0..t.n_v);
         } else {
             let mut cell_progs: Vec<Option<Vec<TargetCombo>>> = vec![None; n_g];
-            for cell in &t.cells {
+            for (ci, cell) in t.cells.iter().enumerate() {
                 let count = |g: usize| -> u64 {
                     if status[g] != GapStatus::Undecided {
                         return 0;
                     }
                     let [fa, fb] = t.gap_features[g];
                     let need = ((unresolved >> fa) & 1) | (((unresolved >> fb) & 1) << 1);
-                    cell.counts[g][need as usize] as u64
+                    t.cell_count(ci, g, need) as u64
                 };
                 let n_here: u64 = (0..n_g).map(count).sum();
                 if n_here == 0 {
@@ -1153,11 +1268,18 @@ impl<'a> Search<'a> {
         // A candidate (viewpoint v, target gap g): the gap is undecided, the
         // viewpoint sees it, and it resolves the gap's unresolved features.
         let is_candidate = |v: usize, g: usize| {
-            let i = v * n_g + g;
             let [fa, fb] = t.gap_features[g];
             let need = unresolved & ((1 << fa) | (1 << fb));
-            status[g] == GapStatus::Undecided && t.valid[i] && need & !t.resolves[i] == 0
+            status[g] == GapStatus::Undecided && t.candidate(v, g, need)
         };
+        // At the last observation the candidate bound is its exact value:
+        // every child is a terminal state, whose state bound is its best
+        // terminal action (no world can observe again, and the undecided
+        // slices all end in the same terminal). Candidates are then
+        // evaluated by their bound alone, and the cut-off tightens as the
+        // best one improves.
+        let last_level = !exhaustive && s.obs_left == 1;
+        let mut cut = cutoff0;
         for &v in &members {
             let valid_here = (0..n_g).filter(|&g| is_candidate(v, g)).count() as u64;
             if valid_here == 0 {
@@ -1167,24 +1289,28 @@ impl<'a> Search<'a> {
             if !exhaustive {
                 // Cheap bound first: motion + observation + clairvoyant.
                 let c0 = t.motion(p, v) + t.t_obs + self.clairvoyant(&status, v);
-                if c0 >= cutoff0 {
+                if c0 >= cut {
                     n_pruned += valid_here;
                     continue;
                 }
             }
             for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
-                let i = v * n_g + g;
                 if exhaustive && !self.cfg.check_bounds {
                     cands.push((0.0, v, g));
                     continue;
                 }
                 self.stats.bounds_computed += 1;
-                let newly = t.resolves[i] & unresolved;
+                let newly = t.resolve_mask(v, g, unresolved);
                 let prog = progs
                     .entry((g, newly))
                     .or_insert_with(|| self.target_programs(s, g, newly));
-                match self.bound_from_programs(prog, p, v, g, cutoff0) {
-                    Some(b) if exhaustive || b < cutoff0 => cands.push((b, v, g)),
+                match self.bound_from_programs(prog, p, v, g, cut) {
+                    Some(b) if last_level && b < cut => {
+                        best = b;
+                        choice = Choice::Observe(v, g);
+                        cut = tau.min(best);
+                    }
+                    Some(b) if exhaustive || b < cut => cands.push((b, v, g)),
                     _ => n_pruned += 1,
                 }
             }
@@ -1335,12 +1461,9 @@ impl<'a> Search<'a> {
         let unresolved = self.unresolved_mask(s);
         let mut best: Option<f64> = None;
         for g in 0..n_g {
-            let i = v * n_g + g;
-            if self.gap_status(s, g) != GapStatus::Undecided || !t.valid[i] {
-                continue;
-            }
             let [fa, fb] = t.gap_features[g];
-            if unresolved & ((1 << fa) | (1 << fb)) & !t.resolves[i] != 0 {
+            let need = unresolved & ((1 << fa) | (1 << fb));
+            if self.gap_status(s, g) != GapStatus::Undecided || !t.candidate(v, g, need) {
                 continue;
             }
             let b = self.candidate_bound(s, s.pos as usize, v, g);
@@ -1359,12 +1482,9 @@ impl<'a> Search<'a> {
         let mut out = Vec::new();
         for v in 0..t.n_v {
             for g in 0..n_g {
-                let i = v * n_g + g;
-                if self.gap_status(root, g) != GapStatus::Undecided || !t.valid[i] {
-                    continue;
-                }
                 let [fa, fb] = t.gap_features[g];
-                if unresolved & ((1 << fa) | (1 << fb)) & !t.resolves[i] != 0 {
+                let need = unresolved & ((1 << fa) | (1 << fb));
+                if self.gap_status(root, g) != GapStatus::Undecided || !t.candidate(v, g, need) {
                     continue;
                 }
                 let b = self.candidate_bound(root, p, v, g);

@@ -132,6 +132,35 @@ fn branch_and_bound_equals_exhaustive_on_random_scenes() {
 }
 
 #[test]
+fn branch_and_bound_equals_exhaustive_with_three_observations() {
+    // Deeper plans exercise the slice caps of measured targets (with two
+    // observations every depth-2 node is the last level).
+    let mut deeper = 0;
+    for seed in 200..215u64 {
+        let mut p = random_problem(seed);
+        p.max_observations = 3;
+        p.viewpoints
+            .retain(|v| ((v.x + v.y) * 2.0).round() as i64 % 2 == 0);
+        let bb = plan(&p, &opts(false));
+        let ex = plan(&p, &opts(true));
+        let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
+        assert!(
+            rel <= 1e-9,
+            "seed {seed}: B&B {} vs exhaustive {}",
+            bb.expected_cost,
+            ex.expected_cost
+        );
+        if bb.root.depth() >= 2 {
+            deeper += 1;
+        }
+    }
+    assert!(
+        deeper >= 2,
+        "only {deeper} scenes plan two or more observations"
+    );
+}
+
+#[test]
 fn every_lower_bound_is_below_the_exact_value() {
     let mut checked = 0;
     for seed in 100..160u64 {
@@ -157,14 +186,12 @@ fn every_lower_bound_is_below_the_exact_value() {
 #[test]
 fn root_bounds_are_admissible_and_the_optimum_is_their_minimum() {
     let p = random_problem(7);
-    let tables = Tables::build(
-        &p,
-        &MinimalObservability {
-            rig: &p.rig,
-            obstacles: &p.obstacles,
-            segment: p.segment,
-        },
-    );
+    let obs = MinimalObservability {
+        rig: &p.rig,
+        obstacles: &p.obstacles,
+        segment: p.segment,
+    };
+    let tables = Tables::build(&p, &obs);
     let cfg = search::SearchConfig {
         exhaustive: true,
         undecided_nodes: 2,
@@ -298,6 +325,29 @@ fn undecided_slices_keep_probability_and_stay_in_the_band() {
         assert_eq!(m.len(), n);
         assert!(m.windows(2).all(|w| w[0] <= w[1]), "{m:?}");
         assert!(m.iter().all(|x| (lo..=hi).contains(x)), "{m:?}");
+    }
+}
+
+#[test]
+fn upper_slice_caps_bound_the_slice_caps() {
+    let robot = 0.55;
+    let mut rng = SplitMix(11);
+    let mut up = Vec::new();
+    for _ in 0..500 {
+        let s1 = rng.uniform(0.002, 0.05);
+        let (lo, hi) = (robot - 3.0 * s1, robot + 3.0 * s1);
+        let w0 = rng.uniform(lo - 0.05, hi + 0.05);
+        let sw = rng.uniform(0.001, 0.1);
+        let n = 1 + (rng.next() % 6) as usize;
+        let exact: Vec<f64> = search::undecided_nodes(w0, sw, lo, hi, n, robot, s1)
+            .into_iter()
+            .map(|m| search::pass_cap(m, s1 * s1, robot))
+            .collect();
+        search::upper_slice_caps(w0, sw, lo, hi, n, robot, s1, &mut up);
+        assert_eq!(up.len(), n);
+        for (e, u) in exact.iter().zip(&up) {
+            assert!(e <= u, "w0 {w0} sw {sw} s1 {s1} n {n}: {exact:?} vs {up:?}");
+        }
     }
 }
 
