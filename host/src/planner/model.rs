@@ -643,6 +643,9 @@ pub struct Cell {
     /// Smallest predicted width observation variance (m²) over the members,
     /// per `(g, ha, hb)`: index `(g * H + ha) * H + hb`, `H = MAX_HYPOTHESES`.
     pub min_var: Vec<f64>,
+    /// Eq. 5 `P_passable` of a first observation with that smallest
+    /// variance (an upper bound over the members), same index.
+    pub min_var_pass: Vec<f64>,
 }
 
 fn box_distance(lo: &Vector2<f64>, hi: &Vector2<f64>, p: &Vector2<f64>) -> f64 {
@@ -828,11 +831,22 @@ impl<'a> Tables<'a> {
                         }
                     }
                 }
+                let min_var_pass = (0..n_g * h2)
+                    .map(|i| {
+                        let var = min_var[i];
+                        if var.is_finite() {
+                            outcome(&prior[i / h2][i % h2], var, problem.robot.width).passable
+                        } else {
+                            1.0
+                        }
+                    })
+                    .collect();
                 cells.push(Cell {
                     lo: clo,
                     hi: chi,
                     members,
                     min_var,
+                    min_var_pass,
                 });
             }
         }

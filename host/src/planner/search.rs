@@ -25,6 +25,56 @@ use std::time::Instant;
 use super::model::{hyp_index, Pos, Tables, MAX_FEATURES, MAX_GAPS, MAX_HYPOTHESES};
 use crate::width::{normal_cdf, outcome, Outcome, Width};
 
+/// A small multiplicative hasher (the rustc "Fx" hash) for the memo: the
+/// keys are planner states, not adversarial input.
+#[derive(Clone, Copy, Default)]
+pub struct FxHasher(u64);
+
+impl FxHasher {
+    #[inline]
+    fn add(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+impl std::hash::Hasher for FxHasher {
+    #[inline]
+    fn write(&mut self, bytes: &[u8]) {
+        let mut chunks = bytes.chunks_exact(8);
+        for c in &mut chunks {
+            let mut b = [0u8; 8];
+            b.copy_from_slice(c);
+            self.add(u64::from_le_bytes(b));
+        }
+        for &b in chunks.remainder() {
+            self.add(b as u64);
+        }
+    }
+    #[inline]
+    fn write_u8(&mut self, i: u8) {
+        self.add(i as u64);
+    }
+    #[inline]
+    fn write_u32(&mut self, i: u32) {
+        self.add(i as u64);
+    }
+    #[inline]
+    fn write_u64(&mut self, i: u64) {
+        self.add(i);
+    }
+    #[inline]
+    fn write_usize(&mut self, i: usize) {
+        self.add(i as u64);
+    }
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+/// Builds [`FxHasher`]s.
+pub type FxBuild = std::hash::BuildHasherDefault<FxHasher>;
+
 /// "Not resolved yet" in [`State::resolved`].
 pub const UNRESOLVED: u8 = u8::MAX;
 
@@ -222,8 +272,8 @@ pub struct Search<'a> {
     /// Precomputed tables.
     pub t: &'a Tables<'a>,
     cfg: SearchConfig,
-    memo: HashMap<State, Memo>,
-    slice_cache: std::cell::RefCell<HashMap<usize, Vec<f64>>>,
+    memo: HashMap<State, Memo, FxBuild>,
+    slice_cache: std::cell::RefCell<HashMap<usize, Vec<f64>, FxBuild>>,
     caps_buf: std::cell::RefCell<Vec<f64>>,
     /// The last exact slice caps of a measured target: key (posterior mean
     /// and variance bits, table index, slices).
@@ -445,8 +495,8 @@ impl<'a> Search<'a> {
         Self {
             t,
             cfg,
-            memo: HashMap::new(),
-            slice_cache: std::cell::RefCell::new(HashMap::new()),
+            memo: HashMap::default(),
+            slice_cache: std::cell::RefCell::new(HashMap::default()),
             caps_buf: std::cell::RefCell::new(Vec::new()),
             last_caps: std::cell::RefCell::new(None),
             stats: Stats {
@@ -908,6 +958,8 @@ impl<'a> Search<'a> {
     ) -> f64 {
         let t = self.t;
         let mut e = 0.0;
+        let mut key = (usize::MAX, usize::MAX);
+        let mut cap = 1.0;
         for c in progs {
             let x = match c.settled {
                 Some(true) => self.eval_worlds_costs(&c.pass, det, thr, None),
@@ -915,15 +967,17 @@ impl<'a> Search<'a> {
                 None => {
                     // P_passable falls as the observation variance grows, so
                     // the cell's smallest variance caps it (and so does p*).
-                    let var = cell.min_var[(g * MAX_HYPOTHESES + c.ha) * MAX_HYPOTHESES + c.hb];
-                    let prior = c
-                        .measured
-                        .unwrap_or(t.prior[g][c.ha * MAX_HYPOTHESES + c.hb]);
-                    let cap = if var.is_finite() {
-                        outcome(&prior, var, t.robot_width).passable.min(c.p_star)
-                    } else {
-                        c.p_star
-                    };
+                    // Programs are sorted by (ha, hb): one cap per pair.
+                    if key != (c.ha, c.hb) {
+                        key = (c.ha, c.hb);
+                        let i = (g * MAX_HYPOTHESES + c.ha) * MAX_HYPOTHESES + c.hb;
+                        let var = cell.min_var[i];
+                        cap = match c.measured {
+                            _ if !var.is_finite() => c.p_star,
+                            None => cell.min_var_pass[i].min(c.p_star),
+                            Some(w) => outcome(&w, var, t.robot_width).passable.min(c.p_star),
+                        };
+                    }
                     cap * self.eval_worlds_costs(&c.pass, det, thr, None)
                         + (1.0 - cap) * self.eval_worlds_costs(&c.und, det, thr, Some((g, 1.0)))
                 }
@@ -1222,7 +1276,7 @@ impl<'a> Search<'a> {
             tau.min(best)
         };
         // Bound programs per (target, newly resolved features).
-        let mut progs: HashMap<(usize, u32), Vec<TargetCombo>> = HashMap::new();
+        let mut progs: HashMap<(usize, u32), Vec<TargetCombo>, FxBuild> = HashMap::default();
         let mut cands: Vec<(f64, usize, usize)> = Vec::new();
         let mut n_cand = 0u64;
         let mut n_pruned = 0u64;
