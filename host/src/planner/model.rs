@@ -618,6 +618,9 @@ pub struct Tables<'a> {
     pub first: Vec<Outcome>,
     /// The viewpoint grid for region pruning.
     pub cells: Vec<Cell>,
+    /// Smallest predicted width observation variance (m²) over all
+    /// viewpoints per `(g, ha, hb)`: index `(g * H + ha) * H + hb`.
+    pub min_obs_var: Vec<f64>,
     /// Per gap: first waypoint of the route and the route's length (m).
     pub gap_routes: Vec<(Vector2<f64>, f64)>,
     /// The detour: `Ok((first waypoint, length))` (m) or `Err(cost)` (s)
@@ -866,6 +869,12 @@ impl<'a> Tables<'a> {
         };
         let n_f = problem.features.len();
         let n_cells = cells.len();
+        let mut min_obs_var = vec![f64::INFINITY; n_g * h2];
+        for c in &cells {
+            for (m, x) in min_obs_var.iter_mut().zip(&c.min_var) {
+                *m = m.min(*x);
+            }
+        }
         Tables {
             resolve_memo: (0..n_v * n_g * n_f)
                 .map(|_| std::cell::Cell::new(0))
@@ -876,6 +885,7 @@ impl<'a> Tables<'a> {
             obs,
             features: &problem.features,
             resolve_checks: std::cell::Cell::new(0),
+            min_obs_var,
             cells,
             gap_routes,
             detour_kind,

@@ -641,6 +641,7 @@ impl<'a> Search<'a> {
             }
         }
         let can_observe = s.obs_left > 0;
+        let last = s.obs_left == 1;
         let mut known = [false; MAX_GAPS];
         for (g, k) in known.iter_mut().enumerate().take(n_g) {
             *k = self.gap_status(s, g) == GapStatus::Passable;
@@ -658,12 +659,12 @@ impl<'a> Search<'a> {
             let (mut direct, mut plus_t) = (0u8, 0u8);
             let mut q = [0.0; MAX_GAPS];
             for g in 0..n_g {
+                let [fa, fb] = t.gap_features[g];
                 let (st, width) = match s.gaps[g] {
                     GapKnow::Passable => (Some(true), None),
                     GapKnow::Impassable => (Some(false), None),
                     GapKnow::Measured(m, v) => (None, Some((f64::from_bits(m), f64::from_bits(v)))),
                     GapKnow::Unmeasured => {
-                        let [fa, fb] = t.gap_features[g];
                         let w = t.prior[g][hyp(fa) * MAX_HYPOTHESES + hyp(fb)];
                         (t.decided(&w), Some((w.mean, w.var)))
                     }
@@ -684,6 +685,20 @@ impl<'a> Search<'a> {
                             plus_t |= 1 << g;
                             let (m, v) = width.unwrap_or((0.0, 0.0));
                             q[g] = pass_cap(m, v, t.robot_width);
+                            if last {
+                                // One observation left: the gap ends known
+                                // passable only if that one observation
+                                // says so, with probability at most eq. 5's
+                                // P_passable at the smallest predicted
+                                // variance of any viewpoint (it falls as
+                                // the variance grows).
+                                let i = (g * MAX_HYPOTHESES + hyp(fa)) * MAX_HYPOTHESES + hyp(fb);
+                                let var = t.min_obs_var[i];
+                                if var.is_finite() {
+                                    let w = Width { mean: m, var: v };
+                                    q[g] = q[g].min(outcome(&w, var, t.robot_width).passable);
+                                }
+                            }
                         }
                     }
                 }
