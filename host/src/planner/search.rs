@@ -162,6 +162,10 @@ struct TargetCombo {
     /// Whether the target is still worth observing in some world of `und`
     /// (otherwise the undecided slices' caps do not enter the bound).
     caps_matter: bool,
+    /// When the child has exactly one observation left: the smallest
+    /// predicted variance (m²) of any viewpoint for the target under
+    /// `(ha, hb)` (eq. 5's `P_passable` at it caps the slices further).
+    best_var: Option<f64>,
 }
 
 /// Which edge of an AND node a child is.
@@ -470,6 +474,7 @@ pub fn upper_slice_caps(
     n: usize,
     robot: f64,
     s1: f64,
+    best_var: Option<f64>,
     out: &mut Vec<f64>,
 ) {
     let n = n.max(1);
@@ -481,11 +486,29 @@ pub fn upper_slice_caps(
     let a = (lo - w0) / sw;
     let b = (hi - w0) / sw;
     let (pa, pb) = (normal_cdf(a), normal_cdf(b));
-    for j in 1..n {
-        let z = normal_quantile(pa + (pb - pa) * j as f64 / n as f64).clamp(a, b);
-        out.push((pass_cap(w0 + sw * z, s1 * s1, robot) + 1e-12).min(1.0));
+    let var1 = s1 * s1;
+    for j in 1..=n {
+        let z = if j < n {
+            normal_quantile(pa + (pb - pa) * j as f64 / n as f64).clamp(a, b)
+        } else {
+            b
+        };
+        let w = w0 + sw * z;
+        let q = if j < n { pass_cap(w, var1, robot) } else { 1.0 };
+        out.push((last_cap(q, w, var1, robot, best_var) + 1e-12).min(1.0));
     }
-    out.push(1.0);
+}
+
+/// A slice's cap `q` for a width `N(m, var)` (m, m²), tightened when only
+/// one observation is left: the gap can then only end known passable
+/// through that observation, with probability at most eq. 5's
+/// `P_passable` at the smallest predicted variance `best_var` of any
+/// viewpoint (it falls as the variance grows, and rises with `m`).
+fn last_cap(q: f64, m: f64, var: f64, robot: f64, best_var: Option<f64>) -> f64 {
+    match best_var {
+        Some(bv) => q.min(outcome(&Width { mean: m, var }, bv, robot).passable),
+        None => q,
+    }
 }
 
 impl<'a> Search<'a> {
@@ -873,6 +896,8 @@ impl<'a> Search<'a> {
                 0.0
             };
             let caps_matter = und.iter().any(|w| w.plus_t & (1 << g) != 0);
+            let best_var = Some(t.min_obs_var[(g * MAX_HYPOTHESES + ha) * MAX_HYPOTHESES + hb])
+                .filter(|v| base.obs_left == 1 && v.is_finite());
             out.push(TargetCombo {
                 weight: w,
                 ha,
@@ -884,6 +909,7 @@ impl<'a> Search<'a> {
                 imp,
                 und,
                 caps_matter,
+                best_var,
             });
         });
         // Combos sharing the target's hypotheses share its eq. 5 outcome.
@@ -912,8 +938,9 @@ impl<'a> Search<'a> {
         let t = self.t;
         let n = self.cfg.undecided_nodes.max(1);
         out.clear();
+        let ck = 2 * k + c.best_var.is_some() as usize;
         if measured.is_none() {
-            if let Some(q) = self.slice_cache.borrow().get(&k) {
+            if let Some(q) = self.slice_cache.borrow().get(&ck) {
                 out.extend_from_slice(q);
                 return;
             }
@@ -923,7 +950,7 @@ impl<'a> Search<'a> {
             .unwrap_or(t.prior_of(c.ha, c.hb, k).mean);
         let var1 = o.posterior_sigma * o.posterior_sigma;
         let (sw, s1) = (o.mean_sigma, o.posterior_sigma);
-        let memo_key = measured.map(|w| (w.mean.to_bits(), w.var.to_bits(), k, n));
+        let memo_key = measured.map(|w| (w.mean.to_bits(), w.var.to_bits(), ck, n));
         if exact {
             if let (Some(key), Some((last, q))) = (memo_key, &*self.last_caps.borrow()) {
                 if key == *last {
@@ -933,17 +960,35 @@ impl<'a> Search<'a> {
             }
         }
         if !exact && measured.is_some() {
-            upper_slice_caps(w0, sw, o.band_low, o.band_high, n, t.robot_width, s1, out);
+            upper_slice_caps(
+                w0,
+                sw,
+                o.band_low,
+                o.band_high,
+                n,
+                t.robot_width,
+                s1,
+                c.best_var,
+                out,
+            );
             return;
         }
         out.extend(
             undecided_nodes(w0, sw, o.band_low, o.band_high, n, t.robot_width, s1)
                 .into_iter()
-                .map(|m| pass_cap(m, var1, t.robot_width)),
+                .map(|m| {
+                    last_cap(
+                        pass_cap(m, var1, t.robot_width),
+                        m,
+                        var1,
+                        t.robot_width,
+                        c.best_var,
+                    )
+                }),
         );
         match memo_key {
             None => {
-                self.slice_cache.borrow_mut().insert(k, out.clone());
+                self.slice_cache.borrow_mut().insert(ck, out.clone());
             }
             Some(key) => {
                 let mut last = self.last_caps.borrow_mut();

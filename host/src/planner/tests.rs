@@ -339,11 +339,23 @@ fn upper_slice_caps_bound_the_slice_caps() {
         let w0 = rng.uniform(lo - 0.05, hi + 0.05);
         let sw = rng.uniform(0.001, 0.1);
         let n = 1 + (rng.next() % 6) as usize;
+        // With one observation left the caps are also eq. 5's P_passable
+        // at the best viewpoint's variance.
+        let best_var = (rng.uniform(0.0, 1.0) < 0.5).then(|| rng.uniform(1e-6, 4e-3));
         let exact: Vec<f64> = search::undecided_nodes(w0, sw, lo, hi, n, robot, s1)
             .into_iter()
-            .map(|m| search::pass_cap(m, s1 * s1, robot))
+            .map(|m| {
+                let q = search::pass_cap(m, s1 * s1, robot);
+                best_var.map_or(q, |bv| {
+                    let w = crate::width::Width {
+                        mean: m,
+                        var: s1 * s1,
+                    };
+                    q.min(crate::width::outcome(&w, bv, robot).passable)
+                })
+            })
             .collect();
-        search::upper_slice_caps(w0, sw, lo, hi, n, robot, s1, &mut up);
+        search::upper_slice_caps(w0, sw, lo, hi, n, robot, s1, best_var, &mut up);
         assert_eq!(up.len(), n);
         for (e, u) in exact.iter().zip(&up) {
             assert!(e <= u, "w0 {w0} sw {sw} s1 {s1} n {n}: {exact:?} vs {up:?}");
