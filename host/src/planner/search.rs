@@ -817,11 +817,16 @@ impl<'a> Search<'a> {
     /// observation: every candidate observation at `s` costs at least the
     /// observation time plus this (triangle inequality).
     fn relaxed_bound(&self, s: &State, p: Pos) -> f64 {
+        self.relaxed_worlds(&self.worlds(s), p)
+    }
+
+    /// [`Self::relaxed_bound`] on prebuilt worlds.
+    fn relaxed_worlds(&self, worlds: &[World], p: Pos) -> f64 {
         let t = self.t;
         let n_g = t.n_g();
         let det = t.detour[p];
         let thr = &t.through[p * n_g..(p + 1) * n_g];
-        self.worlds(s)
+        worlds
             .iter()
             .map(|w| {
                 let mut best = det;
@@ -1393,6 +1398,11 @@ impl<'a> Search<'a> {
         // evaluated by their bound alone, and the cut-off tightens as the
         // best one improves.
         let last_level = !exhaustive && s.obs_left == 1;
+        let state_worlds = if exhaustive {
+            Vec::new()
+        } else {
+            self.worlds(s)
+        };
         let mut cut = cutoff0;
         for &v in &members {
             let valid_here = (0..n_g).filter(|&g| is_candidate(v, g)).count() as u64;
@@ -1401,8 +1411,13 @@ impl<'a> Search<'a> {
             }
             n_cand += valid_here;
             if !exhaustive {
-                // Cheap bound first: motion + observation + clairvoyant.
-                let c0 = t.motion(p, v) + t.t_obs + self.clairvoyant(&status, v);
+                // Cheap bound first. Every observation from v costs at least the motion plus
+                // the relaxed bound at v plus the observation time, and at
+                // least the motion plus the state bound at v (observing
+                // from v is one of the choices of the state at v).
+                let c0 = t.motion(p, v)
+                    + (t.t_obs + self.relaxed_worlds(&state_worlds, v))
+                        .max(self.eval_worlds(&state_worlds, v));
                 if c0 >= cut {
                     n_pruned += valid_here;
                     continue;
