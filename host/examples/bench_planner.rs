@@ -3,9 +3,11 @@
 //! For the reference scenes `fig9` and `fig11`: median wall time of several
 //! runs, expected cost, the exhaustive expected cost where it finishes
 //! within a budget (else `null`), candidates and fraction pruned per depth.
-//! Then scaling rows over candidates (100 → 10 000), depth (1 → 4) and
-//! targets (1 → 4) on generated Fig. 11-like scenes. Rows whose search hit
-//! the per-row budget are reported on stderr.
+//! Also `fig11_max3`: fig11 allowing three observations. Then scaling rows
+//! over candidates (100 → 10 000), depth (1 → 4) and targets (1 → 4) on
+//! generated Fig. 11-like scenes. Every row also has `cpu_ms`, the median
+//! thread CPU time (the one-core figure on a shared machine). Rows whose
+//! search hit the per-row budget are reported on stderr.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -139,30 +141,49 @@ fn main() {
     let runs = if quick { 1 } else { 5 };
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes");
     let mut scenes = Vec::new();
-    for name in ["fig9", "fig11"] {
-        let path = dir.join(format!("{name}.toml"));
-        let problem = Scene::load(&path)
+    // `fig11_max3`: the fig11 scene allowing three observations instead of
+    // two (no exhaustive run: it would not finish).
+    for (name, file, max_obs) in [
+        ("fig9", "fig9", None),
+        ("fig11", "fig11", None),
+        ("fig11_max3", "fig11", Some(3)),
+    ] {
+        let path = dir.join(format!("{file}.toml"));
+        let mut problem = Scene::load(&path)
             .and_then(|s| s.problem())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        if let Some(m) = max_obs {
+            problem.max_observations = m;
+        }
         let (wall, cpu, r) = timed(&problem, &PlannerOptions::default(), runs);
-        let ex = plan(
-            &problem,
-            &PlannerOptions {
-                exhaustive: true,
-                budget: Some(Duration::from_secs(if quick { 2 } else { 20 })),
-                ..PlannerOptions::default()
-            },
-        );
-        let exhaustive_cost = ex.proven_optimal.then_some(ex.expected_cost);
+        let exhaustive_cost = if max_obs.is_none() {
+            let ex = plan(
+                &problem,
+                &PlannerOptions {
+                    exhaustive: true,
+                    budget: Some(Duration::from_secs(if quick { 2 } else { 20 })),
+                    ..PlannerOptions::default()
+                },
+            );
+            ex.proven_optimal.then_some(ex.expected_cost)
+        } else {
+            None
+        };
         eprintln!(
-            "bench planner: {name}: {} candidates, median wall {wall:.1} ms, cpu {cpu:.1} ms, expected {:.4} s, exhaustive {}",
+            "bench planner: {name}: {} candidates, median wall {wall:.1} ms, cpu {cpu:.1} ms, expected {:.4} s, pruned {:?}, exhaustive {}",
             r.candidate_viewpoints,
             r.expected_cost,
+            r.stats
+                .pruned_fraction_by_depth
+                .iter()
+                .map(|f| format!("{:.1} %", 100.0 * f))
+                .collect::<Vec<_>>(),
             exhaustive_cost.map_or("not finished in budget".to_string(), |c| format!("{c:.4} s"))
         );
         scenes.push(json!({
             "name": name,
             "wall_ms": wall,
+            "cpu_ms": cpu,
             "expected_cost": r.expected_cost,
             "exhaustive_cost": exhaustive_cost,
             "candidates_by_depth": r.stats.candidates_by_depth,
@@ -199,6 +220,7 @@ fn main() {
             "depth": d,
             "targets": t,
             "wall_ms": wall,
+            "cpu_ms": cpu,
         }));
     }
     let out = json!({ "scenes": scenes, "scaling": rows });
