@@ -29,7 +29,7 @@
 //! ([`crate::visibility`]). The **search area** is the set of viewpoints of a
 //! lattice that resolve every ordered pair of a feature's hypotheses.
 
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::gauss::{Feature, Gaussian2, CHI2_2_99};
@@ -281,6 +281,11 @@ impl DisambiguationModel {
     /// Whether `viewpoint` resolves the ambiguity between true position `t`
     /// and false hypothesis `f` (one ordering): `t` and `f`'s mean visible
     /// and every case's minimum above the threshold.
+    ///
+    /// The same boolean as `min_distance2(..) > threshold` (the reference,
+    /// kept in the tests), computed by [`Self::exceeds_threshold`]: no
+    /// result is built and the search stops at the first position within
+    /// the threshold.
     pub fn resolves_pair(
         &self,
         viewpoint: &Pose,
@@ -290,24 +295,36 @@ impl DisambiguationModel {
     ) -> bool {
         is_visible(&self.rig, viewpoint, t, obstacles)
             && is_visible(&self.rig, viewpoint, &f.mean, obstacles)
-            && self
-                .min_distance2(viewpoint, t, f)
-                .is_some_and(|d| d > self.threshold)
+            && View::new(self, viewpoint).exceeds_threshold(t, f)
     }
 
     /// Whether `viewpoint` resolves the ambiguity of `feature`: every
     /// hypothesis, taken as the true one in turn, against every other as
     /// the false one. An unambiguous feature is trivially resolved if seen.
+    ///
+    /// Each hypothesis' visibility is tested once, the viewpoint's rotation
+    /// computed once ([`View`]); the boolean is that of
+    /// [`Self::resolves_pair`] over every ordered pair.
     pub fn resolves(&self, viewpoint: &Pose, feature: &Feature, obstacles: &[Obstacle]) -> bool {
         let hs = &feature.hypotheses;
+        if hs.is_empty() {
+            return false;
+        }
         if hs.len() == 1 {
             return is_visible(&self.rig, viewpoint, &hs[0].position.mean, obstacles);
         }
+        if !hs
+            .iter()
+            .all(|h| is_visible(&self.rig, viewpoint, &h.position.mean, obstacles))
+        {
+            return false;
+        }
+        let view = View::new(self, viewpoint);
         hs.iter().enumerate().all(|(i, t)| {
-            hs.iter().enumerate().all(|(j, f)| {
-                i == j || self.resolves_pair(viewpoint, &t.position.mean, &f.position, obstacles)
-            })
-        }) && !hs.is_empty()
+            hs.iter()
+                .enumerate()
+                .all(|(j, f)| i == j || view.exceeds_threshold(&t.position.mean, &f.position))
+        })
     }
 
     /// The search area: for every viewpoint, whether it resolves `feature`.
@@ -321,6 +338,240 @@ impl DisambiguationModel {
             .iter()
             .map(|v| self.resolves(v, feature, obstacles))
             .collect()
+    }
+}
+
+/// One viewpoint of the SPEC §5 check with its rotation computed once: the
+/// fast form of [`DisambiguationModel::case_minima`] that only answers
+/// whether every case's minimum exceeds the threshold.
+///
+/// It evaluates the same positions with the same floating-point
+/// operations as `case_minima` (seeds, then up to three jumps to the line
+/// minimum), so each distance is bit-identical; it only skips work that
+/// cannot change the boolean: a jump that reached a fixed point (the next
+/// ones would repeat it), a position evaluated just before, and the rest of
+/// the search once one position lies within the threshold.
+struct View<'a> {
+    model: &'a DisambiguationModel,
+    /// Rotation camera → world of the viewpoint ([`Pose::rotation`]).
+    r: Matrix2<f64>,
+    /// Its transpose (world → camera).
+    rt: Matrix2<f64>,
+    /// The viewpoint's position (world, m).
+    position: Vector2<f64>,
+}
+
+impl<'a> View<'a> {
+    fn new(model: &'a DisambiguationModel, viewpoint: &Pose) -> Self {
+        let r = viewpoint.rotation();
+        Self {
+            model,
+            r,
+            rt: r.transpose(),
+            position: viewpoint.position(),
+        }
+    }
+
+    /// `Pose::camera_to_world` with the cached rotation.
+    fn to_world(&self, p: &Vector2<f64>) -> Vector2<f64> {
+        self.r * p + self.position
+    }
+
+    /// `DisambiguationModel::false_match_cols` with the cached rotation.
+    fn false_match(&self, ul: f64, ur: f64, var: f64, left_ray: bool, d: f64) -> Option<Gaussian2> {
+        let rig = &self.model.rig;
+        let (a, b) = if left_ray { (ul, ul - d) } else { (ur + d, ur) };
+        let p = rig.triangulate(a, b)?;
+        let cov = self.r * rig.covariance(a, b, var, var) * self.r.transpose();
+        Some(Gaussian2::new(self.to_world(&p), cov))
+    }
+
+    /// Whether no position of a case's half-line, disparities `[lo, hi]`
+    /// (px), can come within the threshold of `f`: a rigorous lower bound
+    /// on eq. 4 over every seed interval `[d_a, d_b]` exceeds it with a
+    /// relative margin of 1e-6 (far above the rounding of the distances).
+    ///
+    /// On the half-line the false match is `a + Z u` with `Z = f b / d`
+    /// (world, m); its covariance `Σ_g` has `λ_max ≤ tr Σ_g = σ² ‖J‖²_F =
+    /// σ² (b² (d² + s²) / 2 + 2 f² b²) / d⁴` (SPEC §3's Jacobian, `s` linear
+    /// in `d`), so over the interval `λ_max(Σ_g + Σ_f) ≤ σ² (b² (d_b² +
+    /// max s²) / 2 + 2 f² b²) / d_a⁴ + tr Σ_f` and eq. 4 is at least the
+    /// squared distance from `F` to the interval's segment over that.
+    #[allow(clippy::too_many_arguments)]
+    fn case_is_far(
+        &self,
+        left_ray: bool,
+        ul: f64,
+        ur: f64,
+        var: f64,
+        lo: f64,
+        hi: f64,
+        a: &Vector2<f64>,
+        u: &Vector2<f64>,
+        f: &Gaussian2,
+    ) -> bool {
+        let model = self.model;
+        let rig = &model.rig;
+        let tr_f = f.cov[(0, 0)] + f.cov[(1, 1)];
+        let usable = tr_f > 0.0 && f.cov.determinant() > 0.0 && lo > 0.0;
+        if !usable {
+            return false;
+        }
+        let limit = model.threshold * (1.0 + 1e-6) + 1e-12;
+        let (b, fl) = (rig.baseline, rig.f);
+        // s = a_col + b_col − 2 cx along the half-line.
+        let s_at = |d: f64| {
+            if left_ray {
+                2.0 * ul - d - 2.0 * rig.cx
+            } else {
+                2.0 * ur + d - 2.0 * rig.cx
+            }
+        };
+        let uu = u.dot(u);
+        let z_proj = (f.mean - a).dot(u) / uu;
+        let n = (((hi - lo) / model.seed_step.max(1e-3)).ceil() as usize).clamp(1, 10_000);
+        let mut d_a = lo;
+        for i in 1..=n {
+            let d_b = if i == n {
+                hi
+            } else {
+                lo + (hi - lo) * i as f64 / n as f64
+            };
+            // Pad the interval a little so it covers every rounded seed
+            // and jump end inside it.
+            let (pa, pb) = (d_a * (1.0 - 1e-9), d_b * (1.0 + 1e-9));
+            let s2 = s_at(pa).powi(2).max(s_at(pb).powi(2));
+            let tr_g = var * (b * b * (pb * pb + s2) / 2.0 + 2.0 * fl * fl * b * b) / pa.powi(4);
+            let (z_near, z_far) = (fl * b / pb, fl * b / pa);
+            let z = z_proj.clamp(z_near, z_far);
+            let dist2 = (a + u * z - f.mean).norm_squared();
+            let bound = dist2 / (tr_g + tr_f);
+            if bound.is_nan() || bound <= limit {
+                return false;
+            }
+            d_a = d_b;
+        }
+        true
+    }
+
+    /// Whether the minimum over the four cases for true position `t` and
+    /// false hypothesis `f` exceeds the model's threshold: exactly
+    /// `min_distance2(..).is_some_and(|d| d > threshold)`.
+    fn exceeds_threshold(&self, t: &Vector2<f64>, f: &Gaussian2) -> bool {
+        let model = self.model;
+        let threshold = model.threshold;
+        let rig = &model.rig;
+        let tc = self.rt * (t - self.position);
+        let Some((ul, ur)) = rig.project(&tc) else {
+            return false;
+        };
+        let rows = rig.expected_rows(tc.y, model.z_bottom, model.z_top);
+        if rows < 1.0 {
+            return false;
+        }
+        if !threshold.is_finite() {
+            // Outside the early-out's argument (every finite minimum
+            // fails a NaN or +∞ threshold, an empty case passes −∞).
+            return threshold == f64::NEG_INFINITY;
+        }
+        let var = rig.sigma_e2 / rows;
+        let dt = ul - ur;
+        let last = rig.width as f64 - 1.0;
+        // Distance (eq. 4) of a false match to `f` and, for the jumps, the
+        // inverse it used; `+∞` with no inverse when there is no match.
+        let eval = |left_ray: bool, d: f64| -> (f64, Option<Matrix2<f64>>) {
+            match self.false_match(ul, ur, var, left_ray, d) {
+                Some(g) => {
+                    let delta = g.mean - f.mean;
+                    match (g.cov + f.cov).try_inverse() {
+                        Some(inv) => ((delta.transpose() * inv * delta)[(0, 0)], Some(inv)),
+                        None => (f64::INFINITY, None),
+                    }
+                }
+                None => (f64::INFINITY, None),
+            }
+        };
+        for case in Case::ALL {
+            let left_ray = matches!(case, Case::LeftFront | Case::LeftBehind);
+            let front = matches!(case, Case::LeftFront | Case::RightFront);
+            let d_image = if left_ray { ul } else { last - ur };
+            let (lo, hi) = if front {
+                (dt.max(rig.d_min), rig.d_max.min(d_image))
+            } else {
+                (rig.d_min, dt.min(rig.d_max).min(d_image))
+            };
+            if hi < lo || hi.is_nan() || lo.is_nan() || hi <= 0.0 {
+                continue;
+            }
+            let (cx, col) = if left_ray {
+                (-rig.baseline / 2.0, ul)
+            } else {
+                (rig.baseline / 2.0, ur)
+            };
+            let a = self.to_world(&Vector2::new(cx, 0.0));
+            let u = self.r * Vector2::new((col - rig.cx) / rig.f, 1.0);
+            let fa = f.mean - a;
+            if self.case_is_far(left_ray, ul, ur, var, lo, hi, &a, &u, f) {
+                continue;
+            }
+            // One jump from `d` given the match `g` there and the inverse
+            // `ci` of its summed covariance (as in `case_minima`).
+            let jump = |ci: &Matrix2<f64>| -> Option<f64> {
+                let den = (u.transpose() * ci * u)[(0, 0)];
+                if den.is_nan() || den <= 0.0 {
+                    return None;
+                }
+                let z = (u.transpose() * ci * fa)[(0, 0)] / den;
+                Some(if z > 0.0 {
+                    (rig.f * rig.baseline / z).clamp(lo, hi)
+                } else {
+                    hi
+                })
+            };
+            let n = (((hi - lo) / model.seed_step.max(1e-3)).ceil() as usize).clamp(1, 10_000);
+            // The end of the previous seed's jumps (already evaluated).
+            let mut last_end = f64::NAN;
+            for i in 0..=n {
+                let seed = lo + (hi - lo) * i as f64 / n as f64;
+                let (v, mut ci) = eval(left_ray, seed);
+                if v <= threshold {
+                    return false;
+                }
+                // Up to three jumps (only their end is evaluated, as in
+                // `case_minima`); a jump that lands where it started is a
+                // fixed point: the remaining ones would repeat it.
+                let mut d = seed;
+                // The distance at `d`, when already computed.
+                let mut v_d = Some(v);
+                for k in 0..3 {
+                    let Some(inv) = ci else { break };
+                    let Some(next) = jump(&inv) else { break };
+                    if next == d {
+                        break;
+                    }
+                    d = next;
+                    v_d = None;
+                    if k < 2 {
+                        let (vn, cn) = eval(left_ray, d);
+                        v_d = Some(vn);
+                        ci = cn;
+                    }
+                }
+                if d != seed && d != last_end {
+                    let vd = match v_d {
+                        Some(vd) => vd,
+                        None => eval(left_ray, d).0,
+                    };
+                    if vd <= threshold {
+                        return false;
+                    }
+                }
+                last_end = d;
+            }
+        }
+        // No evaluated position lies within the threshold: every case's
+        // minimum (or `+∞` for an empty one) exceeds it.
+        true
     }
 }
 

@@ -365,3 +365,219 @@ fn planner_plans_with_the_full_models() {
         full.expected_cost, minimal.expected_cost, full.initial_incumbent
     );
 }
+
+/// The check as it was before the fast path: every case's minimum from
+/// [`DisambiguationModel::case_minima`] (the full seed search), then the
+/// threshold, pair by pair with each pair's own visibility tests.
+fn resolves_pair_reference(
+    model: &DisambiguationModel,
+    viewpoint: &Pose,
+    t: &Vector2<f64>,
+    f: &Gaussian2,
+    obstacles: &[Obstacle],
+) -> bool {
+    is_visible(&model.rig, viewpoint, t, obstacles)
+        && is_visible(&model.rig, viewpoint, &f.mean, obstacles)
+        && model
+            .min_distance2(viewpoint, t, f)
+            .is_some_and(|d| d > model.threshold)
+}
+
+fn resolves_reference(
+    model: &DisambiguationModel,
+    viewpoint: &Pose,
+    feature: &Feature,
+    obstacles: &[Obstacle],
+) -> bool {
+    let hs = &feature.hypotheses;
+    if hs.len() == 1 {
+        return is_visible(&model.rig, viewpoint, &hs[0].position.mean, obstacles);
+    }
+    hs.iter().enumerate().all(|(i, t)| {
+        hs.iter().enumerate().all(|(j, f)| {
+            i == j
+                || resolves_pair_reference(
+                    model,
+                    viewpoint,
+                    &t.position.mean,
+                    &f.position,
+                    obstacles,
+                )
+        })
+    }) && !hs.is_empty()
+}
+
+/// splitmix64, uniform in `[0, 1)`.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, a: f64, b: f64) -> f64 {
+        a + (b - a) * self.next()
+    }
+}
+
+/// A random first observation: a true position `t`, a false hypothesis on
+/// one of its first-view rays (or, one time in four, a random Gaussian near
+/// it), and a second viewpoint around `t` looking near it.
+fn random_pair(
+    rng: &mut Rng,
+    model: &DisambiguationModel,
+) -> Option<(Pose, Vector2<f64>, Gaussian2)> {
+    let first = Pose::new(
+        rng.range(-1.0, 1.0),
+        rng.range(-1.0, 1.0),
+        FRAC_PI_2 + rng.range(-0.3, 0.3),
+    );
+    let range = rng.range(1.0, 8.0);
+    let bearing = first.theta + rng.range(-0.4, 0.4);
+    let t = first.position() + Vector2::new(bearing.cos(), bearing.sin()) * range;
+    let f = if rng.next() < 0.25 {
+        let s = rng.range(0.005, 0.1);
+        let c = rng.range(-0.5, 0.5) * s * s;
+        Gaussian2::new(
+            t + Vector2::new(rng.range(-0.6, 0.6), rng.range(-0.6, 0.6)),
+            Matrix2::new(s * s, c, c, s * s * rng.range(0.5, 4.0)),
+        )
+    } else {
+        let tc = first.world_to_camera(&t);
+        let (ul, ur) = model.rig.project(&tc)?;
+        let d = (ul - ur) + rng.range(-0.6, 0.6) * (ul - ur).max(4.0);
+        model.false_match(&first, &t, rng.next() < 0.5, d)?
+    };
+    let r = rng.range(0.8, 7.0);
+    let around = rng.range(-2.5, 2.5) + first.theta + core::f64::consts::PI;
+    let p = t + Vector2::new(around.cos(), around.sin()) * r;
+    let aim = t + Vector2::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5));
+    Some((Pose::looking_at(p, aim), t, f))
+}
+
+fn random_model(rng: &mut Rng) -> DisambiguationModel {
+    let rig = Rig {
+        sigma_e2: if rng.next() < 0.5 {
+            1.0 / 12.0
+        } else {
+            rng.range(0.1, 6.0)
+        },
+        ..Rig::default()
+    };
+    let bottom = rng.range(0.0, 0.4);
+    DisambiguationModel {
+        seed_step: [4.0, 2.0, 7.5][(rng.next() * 3.0) as usize],
+        ..DisambiguationModel::with_heights(rig, (bottom, bottom + rng.range(0.2, 1.6)))
+    }
+}
+
+#[test]
+fn fast_pair_check_matches_the_reference_on_random_inputs() {
+    let mut rng = Rng(0x5EED_0005);
+    let (mut yes, mut no, mut edge) = (0, 0, 0);
+    for _ in 0..6000 {
+        let model = random_model(&mut rng);
+        let Some((v, t, f)) = random_pair(&mut rng, &model) else {
+            continue;
+        };
+        let want = resolves_pair_reference(&model, &v, &t, &f, &[]);
+        assert_eq!(
+            model.resolves_pair(&v, &t, &f, &[]),
+            want,
+            "{v:?} {t:?} {f:?}"
+        );
+        if want {
+            yes += 1;
+        } else {
+            no += 1;
+        }
+        // At the threshold itself: a threshold equal to the minimum found
+        // (not resolved) and just below it (resolved).
+        if let Some(m) = model.min_distance2(&v, &t, &f).filter(|m| m.is_finite()) {
+            for thr in [m, m * (1.0 - 1e-12), m * (1.0 + 1e-12)] {
+                let at = DisambiguationModel {
+                    threshold: thr,
+                    ..model
+                };
+                let fast = View::new(&at, &v).exceeds_threshold(&t, &f);
+                assert_eq!(
+                    fast,
+                    m > thr,
+                    "threshold {thr} minimum {m} {v:?} {t:?} {f:?}"
+                );
+                edge += 1;
+            }
+        }
+    }
+    assert!(yes > 500 && no > 500, "{yes} resolved, {no} not");
+    assert!(edge > 3000, "{edge} threshold probes");
+}
+
+#[test]
+fn fast_feature_check_matches_the_reference_with_occluders() {
+    let mut rng = Rng(0x5EED_0007);
+    let (mut yes, mut no) = (0, 0);
+    for _ in 0..1500 {
+        let model = random_model(&mut rng);
+        let Some((v, t, f)) = random_pair(&mut rng, &model) else {
+            continue;
+        };
+        let Some(true_obs) = model.true_match(&Pose::looking_at(Vector2::zeros(), t), &t) else {
+            continue;
+        };
+        let mut hypotheses = vec![
+            Hypothesis {
+                weight: 0.6,
+                position: true_obs,
+            },
+            Hypothesis {
+                weight: 0.4,
+                position: f,
+            },
+        ];
+        if rng.next() < 0.3 {
+            hypotheses.push(Hypothesis {
+                weight: 0.2,
+                position: Gaussian2::new(
+                    t + Vector2::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5)),
+                    f.cov,
+                ),
+            });
+        }
+        let feature = Feature { id: 3, hypotheses };
+        // A box somewhere between the viewpoint and the feature, half the time.
+        let obstacles: Vec<Obstacle> = if rng.next() < 0.5 {
+            let c = v.position()
+                + (t - v.position()) * rng.range(0.2, 0.8)
+                + Vector2::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
+            let h = rng.range(0.05, 0.4);
+            vec![Obstacle {
+                vertices: vec![
+                    c + Vector2::new(-h, -h),
+                    c + Vector2::new(h, -h),
+                    c + Vector2::new(h, h),
+                    c + Vector2::new(-h, h),
+                ],
+                closed: true,
+            }]
+        } else {
+            Vec::new()
+        };
+        let want = resolves_reference(&model, &v, &feature, &obstacles);
+        assert_eq!(
+            model.resolves(&v, &feature, &obstacles),
+            want,
+            "{v:?} {feature:?}"
+        );
+        if want {
+            yes += 1;
+        } else {
+            no += 1;
+        }
+    }
+    assert!(yes > 100 && no > 100, "{yes} resolved, {no} not");
+}
