@@ -386,8 +386,10 @@ impl<'a> View<'a> {
         Some(Gaussian2::new(self.to_world(&p), cov))
     }
 
-    /// Whether no position of a case's half-line, disparities `[lo, hi]`
-    /// (px), can come within the threshold of `f`: a rigorous lower bound
+    /// `None` when no position of a case's half-line, disparities `[lo, hi]`
+    /// (px), can come within the threshold of `f`, else the disparity
+    /// where the bound is lowest in the first piece not proven far (where
+    /// the search starts): a rigorous lower bound
     /// on eq. 4 over every seed interval `[d_a, d_b]` exceeds it with a
     /// relative margin of 1e-6 (far above the rounding of the distances).
     ///
@@ -398,7 +400,7 @@ impl<'a> View<'a> {
     /// max s²) / 2 + 2 f² b²) / d_a⁴ + tr Σ_f` and eq. 4 is at least the
     /// squared distance from `F` to the interval's segment over that.
     #[allow(clippy::too_many_arguments)]
-    fn case_is_far(
+    fn case_hint(
         &self,
         left_ray: bool,
         ul: f64,
@@ -409,13 +411,12 @@ impl<'a> View<'a> {
         a: &Vector2<f64>,
         u: &Vector2<f64>,
         f: &Gaussian2,
-    ) -> bool {
+    ) -> Option<f64> {
         let model = self.model;
         let rig = &model.rig;
-        let tr_f = f.cov[(0, 0)] + f.cov[(1, 1)];
-        let usable = tr_f > 0.0 && f.cov.determinant() > 0.0 && lo > 0.0;
+        let usable = f.cov[(0, 0)] > 0.0 && f.cov.determinant() > 0.0 && lo > 0.0;
         if !usable {
-            return false;
+            return Some(lo);
         }
         let limit = model.threshold * (1.0 + 1e-6) + 1e-12;
         let (b, fl) = (rig.baseline, rig.f);
@@ -427,31 +428,55 @@ impl<'a> View<'a> {
                 2.0 * ur + d - 2.0 * rig.cx
             }
         };
-        let uu = u.dot(u);
-        let z_proj = (f.mean - a).dot(u) / uu;
-        let n = (((hi - lo) / model.seed_step.max(1e-3)).ceil() as usize).clamp(1, 10_000);
-        let mut d_a = lo;
-        for i in 1..=n {
-            let d_b = if i == n {
-                hi
-            } else {
-                lo + (hi - lo) * i as f64 / n as f64
-            };
-            // Pad the interval a little so it covers every rounded seed
-            // and jump end inside it.
+        let w = a - f.mean;
+        let (f00, f01, f11) = (f.cov[(0, 0)], f.cov[(0, 1)], f.cov[(1, 1)]);
+        // The bound over the piece `[d_a, d_b]` of the disparity range.
+        let piece_bound = |d_a: f64, d_b: f64| {
+            // Pad the piece a little so it covers every rounded seed and
+            // jump end inside it.
             let (pa, pb) = (d_a * (1.0 - 1e-9), d_b * (1.0 + 1e-9));
             let s2 = s_at(pa).powi(2).max(s_at(pb).powi(2));
             let tr_g = var * (b * b * (pb * pb + s2) / 2.0 + 2.0 * fl * fl * b * b) / pa.powi(4);
+            // eq. 4 with Σ_g replaced by tr_g I (⪰ Σ_g): with `M = Σ_f +
+            // tr_g I` and its adjugate `A`, `(w + z u)ᵀ A (w + z u) / det M`
+            // is a quadratic in the depth `z` along the half-line,
+            // minimised over the piece.
+            let (m00, m11) = (f00 + tr_g, f11 + tr_g);
+            let det = m00 * m11 - f01 * f01;
+            let q = |x: &Vector2<f64>, y: &Vector2<f64>| {
+                m11 * x.x * y.x - f01 * (x.x * y.y + x.y * y.x) + m00 * x.y * y.y
+            };
+            let (quu, quw) = (q(u, u), q(u, &w));
             let (z_near, z_far) = (fl * b / pb, fl * b / pa);
-            let z = z_proj.clamp(z_near, z_far);
-            let dist2 = (a + u * z - f.mean).norm_squared();
-            let bound = dist2 / (tr_g + tr_f);
-            if bound.is_nan() || bound <= limit {
-                return false;
+            let z = if quu > 0.0 { -quw / quu } else { z_near };
+            let z = z.clamp(z_near, z_far);
+            let delta = w + u * z;
+            (q(&delta, &delta) / det, fl * b / z)
+        };
+        // Bisect the range in log-disparity until every piece is proven
+        // far, failing once a piece no wider than a ratio of `MIN_PIECE`
+        // is not: over such a piece the trace bound loses at most a factor
+        // `MIN_PIECE⁴`.
+        const MIN_PIECE: f64 = 1.05;
+        let mut stack = [(0.0, 0.0); 32];
+        stack[0] = (lo, hi);
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let (d_a, d_b) = stack[top];
+            let (bound, d_near) = piece_bound(d_a, d_b);
+            if bound > limit {
+                continue;
             }
-            d_a = d_b;
+            if bound.is_nan() || d_b <= d_a * MIN_PIECE || top + 2 > stack.len() {
+                return Some(d_near);
+            }
+            let mid = (d_a * d_b).sqrt();
+            stack[top] = (mid, d_b);
+            stack[top + 1] = (d_a, mid);
+            top += 2;
         }
-        true
+        None
     }
 
     /// Whether the minimum over the four cases for true position `t` and
@@ -510,10 +535,12 @@ impl<'a> View<'a> {
             };
             let a = self.to_world(&Vector2::new(cx, 0.0));
             let u = self.r * Vector2::new((col - rig.cx) / rig.f, 1.0);
-            let fa = f.mean - a;
-            if self.case_is_far(left_ray, ul, ur, var, lo, hi, &a, &u, f) {
+            // Cases the cheap bound rules out need no search; the others
+            // start from the seed nearest the bound's lowest point.
+            let Some(hint) = self.case_hint(left_ray, ul, ur, var, lo, hi, &a, &u, f) else {
                 continue;
-            }
+            };
+            let fa = f.mean - a;
             // One jump from `d` given the match `g` there and the inverse
             // `ci` of its summed covariance (as in `case_minima`).
             let jump = |ci: &Matrix2<f64>| -> Option<f64> {
@@ -531,7 +558,9 @@ impl<'a> View<'a> {
             let n = (((hi - lo) / model.seed_step.max(1e-3)).ceil() as usize).clamp(1, 10_000);
             // The end of the previous seed's jumps (already evaluated).
             let mut last_end = f64::NAN;
-            for i in 0..=n {
+            // The order of the seeds does not change the boolean.
+            let i0 = (((hint - lo) / (hi - lo) * n as f64).round().max(0.0) as usize).min(n);
+            for i in (i0..=n).chain((0..i0).rev()) {
                 let seed = lo + (hi - lo) * i as f64 / n as f64;
                 let (v, mut ci) = eval(left_ray, seed);
                 if v <= threshold {
