@@ -435,16 +435,38 @@ impl<'a> View<'a> {
             // Pad the piece a little so it covers every rounded seed and
             // jump end inside it.
             let (pa, pb) = (d_a * (1.0 - 1e-9), d_b * (1.0 + 1e-9));
-            let s2 = s_at(pa).powi(2).max(s_at(pb).powi(2));
-            let tr_g = var * (b * b * (pb * pb + s2) / 2.0 + 2.0 * fl * fl * b * b) / pa.powi(4);
-            // eq. 4 with Σ_g replaced by tr_g I (⪰ Σ_g): with `M = Σ_f +
-            // tr_g I` and its adjugate `A`, `(w + z u)ᵀ A (w + z u) / det M`
-            // is a quadratic in the depth `z` along the half-line,
-            // minimised over the piece.
-            let (m00, m11) = (f00 + tr_g, f11 + tr_g);
-            let det = m00 * m11 - f01 * f01;
+            // Camera frame: Σ_g = σ² b² / d⁴ · C(d), C = [(d² + s²)/2, f s;
+            // f s, 2 f²] (SPEC §3's Jacobian). Over the piece, with `s`
+            // between `s_1` and `s_2` (linear in `d`), mid-point `s_m` and
+            // half-range `h`: C(d) ⪯ C̄ = [(d_b² + max s²)/2 + f h, f s_m;
+            // f s_m, 2 f² + f h] (the difference has diagonal ≤ −f h and
+            // off-diagonal ≤ f h in size), and 1/d⁴ ≤ 1/d_a⁴.
+            let (s1, s2) = (s_at(pa), s_at(pb));
+            let (s_m, h) = ((s1 + s2) / 2.0, (s2 - s1).abs() / 2.0);
+            let smax2 = (s1 * s1).max(s2 * s2);
+            let k = var * b * b / pa.powi(4);
+            let c = Matrix2::new(
+                k * ((pb * pb + smax2) / 2.0 + fl * h),
+                k * fl * s_m,
+                k * fl * s_m,
+                k * (2.0 * fl * fl + fl * h),
+            );
+            let g = self.r * c * self.r.transpose();
+            // eq. 4 with Σ_g replaced by the world-frame `R C̄ Rᵀ σ² b² /
+            // d_a⁴` (⪰ Σ_g): with `M = Σ_f + that` and its adjugate `A`,
+            // `(w + z u)ᵀ A (w + z u) / det M` is a quadratic in the depth
+            // `z` along the half-line, minimised over the piece.
+            let (m00, m01, m11) = (
+                f00 + g[(0, 0)],
+                f01 + 0.5 * (g[(0, 1)] + g[(1, 0)]),
+                f11 + g[(1, 1)],
+            );
+            let det = m00 * m11 - m01 * m01;
+            if det.is_nan() || det <= 0.0 {
+                return (f64::NAN, fl * b / pa);
+            }
             let q = |x: &Vector2<f64>, y: &Vector2<f64>| {
-                m11 * x.x * y.x - f01 * (x.x * y.y + x.y * y.x) + m00 * x.y * y.y
+                m11 * x.x * y.x - m01 * (x.x * y.y + x.y * y.x) + m00 * x.y * y.y
             };
             let (quu, quw) = (q(u, u), q(u, &w));
             let (z_near, z_far) = (fl * b / pb, fl * b / pa);
@@ -455,8 +477,8 @@ impl<'a> View<'a> {
         };
         // Bisect the range in log-disparity until every piece is proven
         // far, failing once a piece no wider than a ratio of `MIN_PIECE`
-        // is not: over such a piece the trace bound loses at most a factor
-        // `MIN_PIECE⁴`.
+        // is not: over such a piece the bound loses at most a factor
+        // `MIN_PIECE⁴` in the `1/d⁴`.
         const MIN_PIECE: f64 = 1.05;
         let mut stack = [(0.0, 0.0); 32];
         stack[0] = (lo, hi);
