@@ -210,6 +210,7 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
 }
 
 /// Splat a byte into the four lanes of a word.
+#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
 const fn splat(b: u8) -> u32 {
     (b as u32) * 0x0101_0101
 }
@@ -221,94 +222,146 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
     (b as i32 - a as i32 + t - 1) as u32 > span
 }
 
-const HI: u32 = 0x8080_8080;
-const LO7: u32 = 0x7f7f_7f7f;
-
-/// Little-endian word of `row[i..i+4]` (one unaligned 32-bit load).
+/// The edge point at column `u`, which has `|g(u)| >= T_g`, if `u` is a
+/// local maximum; exactly [`edge_at`] for every `u`, with a fast path for
+/// the interior columns `3..=len−4`: one bounds check, the five gradients
+/// `g(u−2..=u+2)` from seven bytes, and the sub-pixel centroid reusing
+/// them (no second look at the row).
 #[inline(always)]
-fn word(row: &[u8], i: usize) -> Option<u32> {
-    row.get(i..)
-        .and_then(|s| s.first_chunk::<4>())
-        .map(|w| u32::from_le_bytes(*w))
+fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
+    let Some(w) = u
+        .checked_sub(3)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<7>())
+    else {
+        return edge_at(row, u);
+    };
+    let i = |k: usize| w[k] as i32;
+    // g(k) = I(k+1) − I(k−1), w[j] = I(u−3+j); all five columns lie in
+    // 1..=len−2 here, so none is an outside zero.
+    let g0 = i(4) - i(2);
+    let neg = g0 < 0;
+    let sg = |g: i32| if neg { -g } else { g };
+    let (ac, al, ar) = (sg(g0), sg(i(3) - i(1)), sg(i(5) - i(3)));
+    if !(ac > al && ac >= ar) {
+        return None;
+    }
+    // The same centroid as `subpixel`, p = u (ar > al) or u − 1.
+    let (s0, s1, s2, s3, shift) = if ar > al {
+        (al, ac, ar, sg(i(6) - i(4)), 0)
+    } else {
+        (sg(i(2) - i(0)), al, ac, ar, -SUBPIXEL)
+    };
+    let den = s0 + s1 + s2 + s3;
+    let delta = if den * 2 > ac {
+        let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
+        (2 * num + den)
+            .div_euclid(2 * den)
+            .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
+            + shift
+    } else {
+        let den = al - 2 * ac + ar;
+        let num = (al - ar) * (SUBPIXEL / 2);
+        (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
+    };
+    Some(EdgePoint {
+        u_fx: u as i32 * SUBPIXEL + delta,
+        contrast: ac as u16,
+        polarity: if neg {
+            Polarity::Falling
+        } else {
+            Polarity::Rising
+        },
+    })
 }
 
-/// Non-zero iff some column of the group whose words are `a` = `I(u−1..u+3)`
-/// and `b` = `I(u+1..u+5)` may have `|g| >= T_g` (see [`scan_row`]).
+/// Four bytes `w[i..i+4]` as a little-endian word (one unaligned load).
+#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
-fn flag(a: u32, b: u32, bias: u32) -> u32 {
-    let z = (((a >> 1) & LO7) | HI) - ((b >> 1) & LO7);
-    let s = !z & HI;
-    let m = s - (s >> 7);
-    (((z ^ m) & LO7) + bias) & HI
+fn word_at<const N: usize>(w: &[u8; N], i: usize) -> u32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&w[i..i + 4]);
+    u32::from_le_bytes(b)
 }
 
-/// The first group start `>= u` (in steps of 4) that is flagged, or the
-/// first one that does not fit the row. Kept small so the constants stay
-/// in registers; two groups per iteration.
-#[inline(never)]
-fn skip_flat(row: &[u8], mut u: usize, bias: u32) -> usize {
-    while let (Some(a0), Some(b0), Some(a1), Some(b1)) = (
-        word(row, u.wrapping_sub(1)),
-        word(row, u + 1),
-        word(row, u + 3),
-        word(row, u + 5),
-    ) {
-        if flag(a0, b0, bias) | flag(a1, b1, bias) != 0 {
-            if flag(a0, b0, bias) != 0 {
-                return u;
-            }
-            return u + 4;
+/// `UQSUB8`: per byte lane `a − b` saturated at 0 (ARMv7E-M DSP; every
+/// `eabihf` Arm target of this project is a Cortex-M4F).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+#[allow(unsafe_code)]
+fn uqsub8(a: u32, b: u32) -> u32 {
+    let r;
+    // SAFETY: one register-to-register DSP instruction: no memory, no
+    // stack, no flags; defined for every input.
+    unsafe {
+        core::arch::asm!(
+            "uqsub8 {r}, {a}, {b}",
+            r = lateout(reg) r,
+            a = in(reg) a,
+            b = in(reg) b,
+            options(pure, nomem, nostack, preserves_flags)
+        );
+    }
+    r
+}
+
+/// Non-zero byte lanes where `|B − A| > t1` per lane (`A`, `B` four bytes
+/// each), exactly: `|B − A| = (B ⊖ A) | (A ⊖ B)` with saturating `⊖`
+/// (one of the two is 0), then `⊖ t1`.
+#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
+#[inline(always)]
+fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        uqsub8(uqsub8(b, a) | uqsub8(a, b), t1)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        // Portable twin (tests): lane by lane.
+        let mut r = 0u32;
+        for k in 0..4 {
+            let (x, y, t) = (
+                a >> (8 * k) & 0xff,
+                b >> (8 * k) & 0xff,
+                t1 >> (8 * k) & 0xff,
+            );
+            r |= (x.abs_diff(y).saturating_sub(t)) << (8 * k);
         }
-        u += 8;
-    }
-    // Fewer than 8 columns left: one group, if it fits.
-    match (word(row, u.wrapping_sub(1)), word(row, u + 1)) {
-        (Some(a), Some(b)) if flag(a, b, bias) == 0 => u + 4,
-        _ => u,
+        r
     }
 }
 
-/// Little-endian 64-bit word of `row[i..i+8]`.
+/// Bit `k` set iff `|hi[k] − lo[k]| > t1`, i.e. column `u + k` of a chunk
+/// passes `|g| >= T_g` (`lo` = `I(u−1..)`, `hi` = `I(u+1..)`). Plain code
+/// that the host compiler vectorises.
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
-fn word64(row: &[u8], i: usize) -> Option<u64> {
-    row.get(i..)
-        .and_then(|s| s.first_chunk::<8>())
-        .map(|w| u64::from_le_bytes(*w))
-}
-
-/// [`skip_flat`] eight columns per step with 64-bit words (64-bit hosts);
-/// `bias` is the 32-bit lane constant. Returns a group start `>= u` that
-/// may hold a column with `|g| >= T_g` (never skips one).
-#[inline(never)]
-fn skip_flat64(row: &[u8], mut u: usize, bias: u32) -> usize {
-    const HI64: u64 = 0x8080_8080_8080_8080;
-    const LO64: u64 = 0x7f7f_7f7f_7f7f_7f7f;
-    let bias = bias as u64 * 0x1_0000_0001;
-    while let (Some(a), Some(b)) = (word64(row, u.wrapping_sub(1)), word64(row, u + 1)) {
-        let z = (((a >> 1) & LO64) | HI64) - ((b >> 1) & LO64);
-        let s = !z & HI64;
-        let m = s - (s >> 7);
-        if (((z ^ m) & LO64) + bias) & HI64 != 0 {
-            return u;
-        }
-        u += 8;
+fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
+    let mut any = 0u8;
+    for k in 0..16 {
+        any |= lo[k].abs_diff(hi[k]).saturating_sub(t1);
     }
-    skip_flat(row, u, bias as u32)
+    if any == 0 {
+        return 0;
+    }
+    let mut m = 0u32;
+    for k in 0..16 {
+        m |= ((lo[k].abs_diff(hi[k]) > t1) as u32) << k;
+    }
+    m
 }
 
 /// Find all edge points of `row` (exactly those [`EdgeScanner`] yields, in
 /// the same order) into `out`; returns how many were stored and how many
 /// did not fit.
 ///
-/// The hot loop tests four columns per step with 32-bit word arithmetic
-/// ("SIMD within a register", safe Rust): with `A` = bytes `I(u−1..u+3)`
-/// and `B` = bytes `I(u+1..u+5)`, it computes per byte lane the halved
-/// difference `|B/2 − A/2|` (minus at most 1) and flags the group if any
-/// lane reaches `⌈(T_g−1)/2⌉ − 1`. That never misses a column with
-/// `|g| >= T_g`; flagged groups are then checked column by column with the
-/// exact test, and only passing columns get the local-maximum test and the
-/// sub-pixel fit. About a dozen instructions per four pixels on a
-/// Cortex-M4 in flat regions.
+/// The columns with `|g| >= T_g` are found many at a time, exactly: on the
+/// Cortex-M4F eight columns per step with the DSP instruction `UQSUB8`
+/// (`|B − A| ⊖ (T_g − 1)` per byte lane on the words `A` = `I(u−1..u+3)`,
+/// `B` = `I(u+1..u+5)`: ten instructions per eight flat pixels), elsewhere
+/// sixteen per step with plain code the compiler vectorises. Only those
+/// columns get the local-maximum test and the sub-pixel fit
+/// ([`edge_at_fast`]).
 pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let n = row.len();
     let mut len = 0usize;
@@ -318,67 +371,59 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     }
     let t = t_g.max(1) as i32;
     let span = (2 * t - 2) as u32;
-    let h = ((t - 1 + 1) / 2 - 1).max(0) as u8; // ⌈(t−1)/2⌉ − 1
-    let bias = splat(128 - h.min(127));
-    let mut push = |e: EdgePoint, len: &mut usize| {
-        if let Some(slot) = out.get_mut(*len) {
-            *slot = e;
-            *len += 1;
-        } else {
-            dropped = dropped.saturating_add(1);
+    let t1 = (t - 1) as u8;
+    let mut emit = |u: usize| {
+        if let Some(e) = edge_at_fast(row, u) {
+            if let Some(slot) = out.get_mut(len) {
+                *slot = e;
+                len += 1;
+            } else {
+                dropped = dropped.saturating_add(1);
+            }
         }
     };
     let mut u = 1usize;
-    // Groups u..u+3 need bytes u−1..=u+4.
-    while u + 5 <= n {
-        // In textured runs the next group is usually flagged too: test it
-        // here before paying for a call into the skip loop.
-        let dense = matches!(
-            (word(row, u - 1), word(row, u + 1)),
-            (Some(a), Some(b)) if flag(a, b, bias) != 0
-        );
-        if !dense {
-            u = if cfg!(target_pointer_width = "64") {
-                skip_flat64(row, u, bias)
-            } else {
-                skip_flat(row, u, bias)
-            };
-        }
-        if u + 5 > n {
-            break;
-        }
-        // g at u−1..=u+4 (0 outside 1..=n−2), local maxima among u..u+3;
-        // g(u..u+3) straight from the two words.
-        let (Some(wa), Some(wb)) = (word(row, u - 1), word(row, u + 1)) else {
-            break;
-        };
-        let byte = |w: u32, k: usize| ((w >> (8 * k)) & 0xff) as i32;
-        let g = [
-            if u >= 2 { grad(row, u - 1) } else { 0 },
-            byte(wb, 0) - byte(wa, 0),
-            byte(wb, 1) - byte(wa, 1),
-            byte(wb, 2) - byte(wa, 2),
-            byte(wb, 3) - byte(wa, 3),
-            if u + 6 <= n { grad(row, u + 4) } else { 0 },
-        ];
-        for k in 0..4 {
-            let (prev, cur, next) = (g[k], g[k + 1], g[k + 2]);
-            if (cur + t - 1) as u32 > span {
-                let sign = if cur > 0 { 1 } else { -1 };
-                let (ac, al, ar) = (cur * sign, prev * sign, next * sign);
-                if ac > al && ac >= ar {
-                    push(subpixel(row, u + k, sign, ac, al, ar), &mut len);
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let tm = splat(t1);
+        // Columns u..u+8 need bytes u−1..u+9.
+        while let Some(w) = row.get(u - 1..).and_then(|s| s.first_chunk::<10>()) {
+            let m0 = lanes_over(word_at(w, 0), word_at(w, 2), tm);
+            let m1 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
+            if m0 | m1 != 0 {
+                for (base, mut m) in [(u, m0), (u + 4, m1)] {
+                    while m != 0 {
+                        let lane = (m.trailing_zeros() / 8) as usize;
+                        m &= !(0xff << (8 * lane));
+                        emit(base + lane);
+                    }
                 }
             }
+            u += 8;
         }
-        u += 4;
     }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        // Columns u..u+16 need bytes u−1..u+17.
+        while let Some(w) = row.get(u - 1..).and_then(|s| s.first_chunk::<18>()) {
+            let (lo, hi) = (w.first_chunk::<16>(), w.last_chunk::<16>());
+            let mut m = match (lo, hi) {
+                (Some(lo), Some(hi)) => mask16(lo, hi, t1),
+                _ => 0,
+            };
+            while m != 0 {
+                let k = m.trailing_zeros() as usize;
+                m &= m - 1;
+                emit(u + k);
+            }
+            u += 16;
+        }
+    }
+    // The last few columns, one at a time.
     while u + 1 < n {
         if let (Some(&a), Some(&b)) = (row.get(u - 1), row.get(u + 1)) {
             if passes(a, b, t, span) {
-                if let Some(edge) = edge_at(row, u) {
-                    push(edge, &mut len);
-                }
+                emit(u);
             }
         }
         u += 1;
@@ -462,33 +507,33 @@ mod tests {
         }
     }
 
-    /// Both skip loops never jump over a column with `|g| >= T_g`.
+    /// The word-parallel threshold tests flag exactly the columns with
+    /// `|g| >= T_g`.
     #[test]
-    fn skip_loops_never_skip_a_hit() {
+    fn lane_tests_are_exact() {
         let mut rng = SplitMix64::new(78);
-        for case in 0..2000usize {
-            let n = 3 + (rng.next_u64() % 100) as usize;
-            let mut buf = [0u8; 103];
-            let row = &mut buf[..n];
+        for case in 0..20_000usize {
+            let mut lo = [0u8; 16];
+            let mut hi = [0u8; 16];
             let spread = [2u64, 8, 20, 256][case % 4];
             let base = (rng.next_u64() % 200) as u8;
-            for p in row.iter_mut() {
+            for p in lo.iter_mut().chain(hi.iter_mut()) {
                 *p = base.saturating_add((rng.next_u64() % spread) as u8);
             }
-            let t = [1u8, 5, 16, 17, 40, 200][case % 6];
-            let tt = t as i32;
-            let span = (2 * tt - 2) as u32;
-            let h = (tt / 2 - 1).max(0) as u8;
-            let bias = splat(128 - h.min(127));
-            for u in (1..n.saturating_sub(1)).step_by(4) {
-                for got in [skip_flat(row, u, bias), skip_flat64(row, u, bias)] {
-                    assert!(got >= u && (got - u) % 4 == 0);
-                    for c in u..got.min(n - 1) {
-                        assert!(
-                            !passes(row[c - 1], row[c + 1], tt, span),
-                            "case {case} skipped column {c}"
-                        );
-                    }
+            let t = [1u8, 2, 5, 16, 17, 40, 200, 255][case % 8];
+            let (tt, span) = (t as i32, (2 * t as i32 - 2) as u32);
+            let want = |k: usize| passes(lo[k], hi[k], tt, span);
+            let w = word_at(&lo, 4);
+            let x = word_at(&hi, 4);
+            let lanes = lanes_over(w, x, splat(t - 1));
+            for k in 0..4 {
+                assert_eq!(lanes >> (8 * k) & 0xff != 0, want(4 + k), "case {case}");
+            }
+            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+            {
+                let m = mask16(&lo, &hi, t - 1);
+                for k in 0..16 {
+                    assert_eq!(m >> k & 1 != 0, want(k), "case {case} lane {k}");
                 }
             }
         }

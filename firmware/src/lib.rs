@@ -142,7 +142,9 @@
 //! assert_eq!(summary.mixtures, 0); // a flat image has no segments
 //! ```
 #![no_std]
-#![forbid(unsafe_code)]
+// One `unsafe` block exists: the `UQSUB8` inline-assembly wrapper in
+// `edge.rs` (Cortex-M4F only, register-only), allowed there by name.
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 #[cfg(test)]
