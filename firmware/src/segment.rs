@@ -240,18 +240,52 @@ enum Reject {
 #[derive(Clone, Debug)]
 pub struct Linker<const C: usize, const S: usize> {
     chains: [Chain; C],
-    /// Active chains sorted by `key` (their last column at the start of the
-    /// current row).
-    order: [u16; C],
-    key: [i32; C],
+    /// Two lists of active chains (chain index and key = last column at the
+    /// start of a row, sorted by key): `cur` is this row's, the other one
+    /// is built for the next row; they swap roles instead of being copied.
+    keys: [[i32; C]; 2],
+    idxs: [[u16; C]; 2],
+    cur: usize,
     order_len: usize,
-    next: [u16; C],
-    next_key: [i32; C],
+    store: Store<C, S>,
+}
+
+/// What finishing a chain writes: the free chain slots, the segments and
+/// the counters.
+#[derive(Clone, Debug)]
+struct Store<const C: usize, const S: usize> {
     free: [u16; C],
     free_len: usize,
     segments: [Segment; S],
     seg_len: usize,
     counters: LinkCounters,
+}
+
+impl<const C: usize, const S: usize> Store<C, S> {
+    /// Fit and test `chain` (slot `idx`), keep its segment if accepted,
+    /// count the outcome and free the slot.
+    #[inline(never)]
+    fn finish(&mut self, chain: &Chain, idx: u16, th: &Thresholds, sigma_e2: f32) {
+        let c = &mut self.counters;
+        c.chains = c.chains.saturating_add(1);
+        match chain.segment(th, sigma_e2) {
+            Ok(seg) => {
+                if let Some(slot) = self.segments.get_mut(self.seg_len) {
+                    *slot = seg;
+                    self.seg_len += 1;
+                } else {
+                    c.segment_overflow = c.segment_overflow.saturating_add(1);
+                }
+            }
+            Err(Reject::Short) => c.rejected_short = c.rejected_short.saturating_add(1),
+            Err(Reject::Slanted) => c.rejected_slanted = c.rejected_slanted.saturating_add(1),
+            Err(Reject::Residual) => c.rejected_residual = c.rejected_residual.saturating_add(1),
+        }
+        if let Some(f) = self.free.get_mut(self.free_len) {
+            *f = idx;
+            self.free_len += 1;
+        }
+    }
 }
 
 const EMPTY_SEGMENT: Segment = Segment {
@@ -289,38 +323,40 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         }
         Self {
             chains: [Chain::EMPTY; C],
-            order: [0; C],
-            key: [0; C],
+            keys: [[0; C]; 2],
+            idxs: [[0; C]; 2],
+            cur: 0,
             order_len: 0,
-            next: [0; C],
-            next_key: [0; C],
-            free,
-            free_len: C,
-            segments: [EMPTY_SEGMENT; S],
-            seg_len: 0,
-            counters: LinkCounters::ZERO,
+            store: Store {
+                free,
+                free_len: C,
+                segments: [EMPTY_SEGMENT; S],
+                seg_len: 0,
+                counters: LinkCounters::ZERO,
+            },
         }
     }
 
     /// Forget all chains, segments and counters (in place, O(C)).
     pub fn reset(&mut self) {
         self.order_len = 0;
-        self.free_len = C;
-        for (i, f) in self.free.iter_mut().enumerate() {
+        let st = &mut self.store;
+        st.free_len = C;
+        for (i, f) in st.free.iter_mut().enumerate() {
             *f = (C - 1 - i) as u16;
         }
-        self.seg_len = 0;
-        self.counters = LinkCounters::default();
+        st.seg_len = 0;
+        st.counters = LinkCounters::default();
     }
 
     /// Segments accepted so far in this frame.
     pub fn segments(&self) -> &[Segment] {
-        self.segments.get(..self.seg_len).unwrap_or(&[])
+        self.store.segments.get(..self.store.seg_len).unwrap_or(&[])
     }
 
     /// Counters of this frame.
     pub fn counters(&self) -> LinkCounters {
-        self.counters
+        self.store.counters
     }
 
     /// Number of active chains.
@@ -328,61 +364,15 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         self.order_len
     }
 
-    #[inline(never)]
-    fn finish_chain(&mut self, idx: usize, th: &Thresholds, sigma_e2: f32) {
-        self.counters.chains = self.counters.chains.saturating_add(1);
-        let c = &mut self.counters;
-        match self.chains.get(idx).map(|ch| ch.segment(th, sigma_e2)) {
-            Some(Ok(seg)) => {
-                if let Some(slot) = self.segments.get_mut(self.seg_len) {
-                    *slot = seg;
-                    self.seg_len += 1;
-                } else {
-                    c.segment_overflow = c.segment_overflow.saturating_add(1);
-                }
-            }
-            Some(Err(Reject::Short)) => c.rejected_short = c.rejected_short.saturating_add(1),
-            Some(Err(Reject::Slanted)) => c.rejected_slanted = c.rejected_slanted.saturating_add(1),
-            Some(Err(Reject::Residual)) => {
-                c.rejected_residual = c.rejected_residual.saturating_add(1)
-            }
-            None => {}
-        }
-        if let Some(f) = self.free.get_mut(self.free_len) {
-            *f = idx as u16;
-            self.free_len += 1;
-        }
-    }
-
-    /// Keep an unmatched or matched chain for the next row, or finish it if
-    /// it has missed more than `G` rows.
-    #[inline(always)]
-    fn carry(&mut self, idx: usize, next_len: &mut usize, v: u16, th: &Thresholds, sigma_e2: f32) {
-        let Some(c) = self.chains.get(idx) else {
-            return;
-        };
-        let missed = v.saturating_sub(c.v_last);
-        if missed > th.gap as u16 {
-            self.finish_chain(idx, th, sigma_e2);
-        } else {
-            let key = c.u_last;
-            self.push_next(idx, key, next_len);
-        }
-    }
-
-    fn push_next(&mut self, idx: usize, key: i32, next_len: &mut usize) {
-        if let (Some(slot), Some(k)) = (
-            self.next.get_mut(*next_len),
-            self.next_key.get_mut(*next_len),
-        ) {
-            *slot = idx as u16;
-            *k = key;
-            *next_len += 1;
-        }
-    }
-
     /// Link the edge points of row `v` (increasing column order);
     /// `dropped` edge points of this row did not fit the caller's buffer.
+    ///
+    /// One merge walk over the edge points and this row's chain list
+    /// (sorted by last column): chains left of an edge point's window are
+    /// carried to the next row's list (or finished after more than `G`
+    /// missed rows), the nearest free chain of the same polarity within
+    /// the window takes the point, else it starts a chain. The next row's
+    /// list is then sorted by insertion (it is nearly sorted: O(chains)).
     pub fn push_row(
         &mut self,
         v: u16,
@@ -391,93 +381,140 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         sigma_e2: f32,
         dropped: u32,
     ) {
-        self.counters.edges_dropped = self.counters.edges_dropped.saturating_add(dropped);
-        self.counters.edges = self.counters.edges.saturating_add(dropped);
+        let Self {
+            chains,
+            keys,
+            idxs,
+            cur,
+            order_len,
+            store,
+        } = self;
+        let counters = &mut store.counters;
+        counters.edges_dropped = counters.edges_dropped.saturating_add(dropped);
+        counters.edges = counters.edges.saturating_add(dropped);
         // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
         let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
+        let gap = th.gap as u16;
+        let [k0, k1] = keys;
+        let [i0, i1] = idxs;
+        let (old_k, old_i, new_k, new_i) = if *cur == 0 {
+            (&*k0, &*i0, k1, i1)
+        } else {
+            (&*k1, &*i1, k0, i0)
+        };
+        let len = (*order_len).min(C);
+        let (old_k, old_i) = (&old_k[..len], &old_i[..len]);
+        let mut nl = 0usize;
+        // Carry chain `idx` to the next row's list, or finish it.
+        let carry = |idx: u16,
+                     chains: &[Chain],
+                     store: &mut Store<C, S>,
+                     new_k: &mut [i32],
+                     new_i: &mut [u16],
+                     nl: &mut usize| {
+            let Some(c) = chains.get(idx as usize) else {
+                return;
+            };
+            if v.saturating_sub(c.v_last) > gap {
+                store.finish(c, idx, th, sigma_e2);
+            } else if let (Some(k), Some(i)) = (new_k.get_mut(*nl), new_i.get_mut(*nl)) {
+                *k = c.u_last;
+                *i = idx;
+                *nl += 1;
+            }
+        };
         let mut i = 0usize;
-        let mut next_len = 0usize;
         let mut found = 0u32;
         for e in edges {
             found = found.wrapping_add(1);
+            let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
             // Chains entirely left of the window can no longer be continued.
-            while i < self.order_len {
-                let (Some(&k), Some(&idx)) = (self.key.get(i), self.order.get(i)) else {
-                    break;
-                };
-                if k >= e.u_fx - tol {
+            while let (Some(&k), Some(&idx)) = (old_k.get(i), old_i.get(i)) {
+                if k >= lo {
                     break;
                 }
-                self.carry(idx as usize, &mut next_len, v, th, sigma_e2);
+                carry(idx, chains, store, new_k, new_i, &mut nl);
                 i += 1;
             }
-            // Nearest free chain of the same polarity within ±1 px.
-            let mut best: Option<usize> = None;
+            // Nearest free chain of the same polarity within the window
+            // (first in list order on ties).
+            let mut best = None;
             let mut best_d = i32::MAX;
-            let mut j = i;
-            while j < self.order_len {
-                let (Some(&k), Some(&idx)) = (self.key.get(j), self.order.get(j)) else {
-                    break;
-                };
-                if k > e.u_fx + tol {
+            let (wk, wi) = (old_k.get(i..).unwrap_or(&[]), old_i.get(i..).unwrap_or(&[]));
+            for (&k, &idx) in wk.iter().zip(wi) {
+                if k > hi {
                     break;
                 }
-                if let Some(c) = self.chains.get(idx as usize) {
-                    let d = (k - e.u_fx).abs();
-                    if c.polarity == e.polarity && c.v_last != v && d < best_d {
-                        best = Some(idx as usize);
-                        best_d = d;
+                let d = (k - e.u_fx).abs();
+                if d < best_d {
+                    if let Some(c) = chains.get(idx as usize) {
+                        if c.polarity == e.polarity && c.v_last != v {
+                            best = Some(idx);
+                            best_d = d;
+                        }
                     }
                 }
-                j += 1;
             }
-            if let Some(c) = best.and_then(|b| self.chains.get_mut(b)) {
+            if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
                 c.add(&e, v);
-            } else if self.free_len > 0 {
-                self.free_len -= 1;
-                let idx = self.free.get(self.free_len).copied().unwrap_or(0) as usize;
-                if let Some(c) = self.chains.get_mut(idx) {
+            } else if let Some(idx) = store
+                .free_len
+                .checked_sub(1)
+                .and_then(|f| store.free.get(f).copied())
+            {
+                store.free_len -= 1;
+                if let (Some(c), Some(k), Some(ni)) = (
+                    chains.get_mut(idx as usize),
+                    new_k.get_mut(nl),
+                    new_i.get_mut(nl),
+                ) {
                     *c = Chain::start(&e, v);
-                    self.push_next(idx, e.u_fx, &mut next_len);
+                    *k = e.u_fx;
+                    *ni = idx;
+                    nl += 1;
                 }
             } else {
-                self.counters.chain_overflow = self.counters.chain_overflow.saturating_add(1);
+                store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
             }
         }
-        while i < self.order_len {
-            let Some(&idx) = self.order.get(i) else {
-                break;
-            };
-            self.carry(idx as usize, &mut next_len, v, th, sigma_e2);
-            i += 1;
+        for &idx in old_i.get(i..).unwrap_or(&[]) {
+            carry(idx, chains, store, new_k, new_i, &mut nl);
         }
-        self.counters.edges = self.counters.edges.saturating_add(found);
-        // Insertion sort by last column (nearly sorted: O(n)).
-        let n = next_len.min(C);
-        let (next, keys) = (&mut self.next[..n], &mut self.next_key[..n]);
+        store.counters.edges = store.counters.edges.saturating_add(found);
+        // Stable insertion sort by last column (nearly sorted: O(n)).
+        let n = nl.min(C);
+        let (nk, ni) = (&mut new_k[..n], &mut new_i[..n]);
         for a in 1..n {
-            let (idx, key) = (next[a], keys[a]);
+            let key = nk[a];
+            if nk[a - 1] <= key {
+                continue;
+            }
+            let idx = ni[a];
             let mut b = a;
-            while b > 0 && keys[b - 1] > key {
-                next[b] = next[b - 1];
-                keys[b] = keys[b - 1];
+            while b > 0 && nk[b - 1] > key {
+                nk[b] = nk[b - 1];
+                ni[b] = ni[b - 1];
                 b -= 1;
             }
-            next[b] = idx;
-            keys[b] = key;
+            nk[b] = key;
+            ni[b] = idx;
         }
-        self.order[..n].copy_from_slice(next);
-        self.key[..n].copy_from_slice(keys);
-        self.order_len = next_len;
+        *cur ^= 1;
+        *order_len = n;
     }
 
     /// Finish every active chain (end of frame).
     pub fn flush(&mut self, th: &Thresholds, sigma_e2: f32) {
-        let n = self.order_len;
+        let n = self.order_len.min(C);
         self.order_len = 0;
-        for i in 0..n {
-            if let Some(&idx) = self.order.get(i) {
-                self.finish_chain(idx as usize, th, sigma_e2);
+        let list = if self.cur == 0 {
+            &self.idxs[0]
+        } else {
+            &self.idxs[1]
+        };
+        for &idx in &list[..n] {
+            if let Some(c) = self.chains.get(idx as usize) {
+                self.store.finish(c, idx, th, sigma_e2);
             }
         }
     }
