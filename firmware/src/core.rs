@@ -223,13 +223,11 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         let se2 = self.config.rig.sigma_e2;
         let (n, dropped) = scan_row(left, th.t_g, &mut self.edges);
         let edges = self.edges.get(..n).unwrap_or(&[]);
-        self.left
-            .push_row(v, edges.iter().copied(), th, se2, dropped);
+        self.left.push_row(v, edges, th, se2, dropped);
         let th = &self.config.thresholds.for_right();
         let (n, dropped) = scan_row(right, th.t_g, &mut self.edges);
         let edges = self.edges.get(..n).unwrap_or(&[]);
-        self.right
-            .push_row(v, edges.iter().copied(), th, se2, dropped);
+        self.right.push_row(v, edges, th, se2, dropped);
         self.v += 1;
         self.counters.rows = self.counters.rows.saturating_add(1);
         Ok(())

@@ -210,7 +210,7 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
 }
 
 /// Splat a byte into the four lanes of a word.
-#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(test)]
 const fn splat(b: u8) -> u32 {
     (b as u32) * 0x0101_0101
 }
@@ -224,21 +224,29 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
 
 /// The edge point at column `u`, which has `|g(u)| >= T_g`, if `u` is a
 /// local maximum; exactly [`edge_at`] for every `u`, with a fast path for
-/// the interior columns `3..=len−4`: one bounds check, the five gradients
-/// `g(u−2..=u+2)` from seven bytes, and the sub-pixel centroid reusing
-/// them (no second look at the row).
+/// the interior columns `3..=len−4` ([`interior_edge`]).
 #[inline(always)]
 fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
-    let Some(w) = u
+    match u
         .checked_sub(3)
         .and_then(|s| row.get(s..))
         .and_then(|s| s.first_chunk::<7>())
-    else {
-        return edge_at(row, u);
-    };
-    let i = |k: usize| w[k] as i32;
-    // g(k) = I(k+1) − I(k−1), w[j] = I(u−3+j); all five columns lie in
-    // 1..=len−2 here, so none is an outside zero.
+    {
+        Some(w) => interior_edge(w, 0, u),
+        None => edge_at(row, u),
+    }
+}
+
+/// [`edge_at`] for an interior column `u` (`3 <= u <= len−4`) whose
+/// seven bytes `I(u−3..=u+3)` are `w[k..k+7]` (the caller's chunk of the
+/// row): the five gradients `g(u−2..=u+2)` from those bytes, the
+/// local-maximum test, and the sub-pixel centroid reusing them (no second
+/// look at the row, no bounds check when `k + 7 <= N` is known).
+#[inline(always)]
+fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<EdgePoint> {
+    let i = |j: usize| w.get(k + j).copied().unwrap_or(0) as i32;
+    // g(c) = I(c+1) − I(c−1) with I(c) = i(c − u + 3); all five columns
+    // lie in 1..=len−2, so none is an outside zero.
     let g0 = i(4) - i(2);
     let neg = g0 < 0;
     let sg = |g: i32| if neg { -g } else { g };
@@ -276,7 +284,6 @@ fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
 }
 
 /// Four bytes `w[i..i+4]` as a little-endian word (one unaligned load).
-#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
 fn word_at<const N: usize>(w: &[u8; N], i: usize) -> u32 {
     let mut b = [0u8; 4];
@@ -308,7 +315,6 @@ fn uqsub8(a: u32, b: u32) -> u32 {
 /// Non-zero byte lanes where `|B − A| > t1` per lane (`A`, `B` four bytes
 /// each), exactly: `|B − A| = (B ⊖ A) | (A ⊖ B)` with saturating `⊖`
 /// (one of the two is 0), then `⊖ t1`.
-#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
 fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -317,7 +323,7 @@ fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
     }
     #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     {
-        // Portable twin (tests): lane by lane.
+        // Portable twin (hosts and tests): lane by lane.
         let mut r = 0u32;
         for k in 0..4 {
             let (x, y, t) = (
@@ -334,7 +340,6 @@ fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
 /// Bit `k` set iff `|hi[k] − lo[k]| > t1`, i.e. column `u + k` of a chunk
 /// passes `|g| >= T_g` (`lo` = `I(u−1..)`, `hi` = `I(u+1..)`). Plain code
 /// that the host compiler vectorises.
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
 fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
     let mut any = 0u8;
@@ -363,6 +368,15 @@ fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
 /// columns get the local-maximum test and the sub-pixel fit
 /// ([`edge_at_fast`]).
 pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
+    let wide = !cfg!(all(target_arch = "arm", target_abi = "eabihf"));
+    scan_row_with(row, t_g, out, wide)
+}
+
+/// [`scan_row`] with the interior loop chosen: sixteen columns per step
+/// ([`interior16`], `wide`) or eight ([`interior8`]); both find the same
+/// points (tested).
+#[inline(always)]
+fn scan_row_with(row: &[u8], t_g: u8, out: &mut [EdgePoint], wide: bool) -> (usize, u32) {
     let n = row.len();
     let mut len = 0usize;
     let mut dropped = 0u32;
@@ -372,8 +386,8 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let t = t_g.max(1) as i32;
     let span = (2 * t - 2) as u32;
     let t1 = (t - 1) as u8;
-    let mut emit = |u: usize| {
-        if let Some(e) = edge_at_fast(row, u) {
+    let mut push = |e: Option<EdgePoint>| {
+        if let Some(e) = e {
             if let Some(slot) = out.get_mut(len) {
                 *slot = e;
                 len += 1;
@@ -382,53 +396,83 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
             }
         }
     };
+    let scalar = |u: usize| match (row.get(u.wrapping_sub(1)), row.get(u + 1)) {
+        (Some(&a), Some(&b)) => passes(a, b, t, span),
+        _ => false,
+    };
+    // Columns 1 and 2 (not interior), one at a time.
     let mut u = 1usize;
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        let tm = splat(t1);
-        // Columns u..u+8 need bytes u−1..u+9.
-        while let Some(w) = row.get(u - 1..).and_then(|s| s.first_chunk::<10>()) {
-            let m0 = lanes_over(word_at(w, 0), word_at(w, 2), tm);
-            let m1 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
-            if m0 | m1 != 0 {
-                for (base, mut m) in [(u, m0), (u + 4, m1)] {
-                    while m != 0 {
-                        let lane = (m.trailing_zeros() / 8) as usize;
-                        m &= !(0xff << (8 * lane));
-                        emit(base + lane);
-                    }
-                }
-            }
-            u += 8;
+    while u < 3 && u + 1 < n {
+        if scalar(u) {
+            push(edge_at(row, u));
         }
+        u += 1;
     }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
-        // Columns u..u+16 need bytes u−1..u+17.
-        while let Some(w) = row.get(u - 1..).and_then(|s| s.first_chunk::<18>()) {
-            let (lo, hi) = (w.first_chunk::<16>(), w.last_chunk::<16>());
-            let mut m = match (lo, hi) {
-                (Some(lo), Some(hi)) => mask16(lo, hi, t1),
-                _ => 0,
-            };
-            while m != 0 {
-                let k = m.trailing_zeros() as usize;
-                m &= m - 1;
-                emit(u + k);
-            }
-            u += 16;
-        }
-    }
+    u = if wide {
+        interior16(row, u, t1, &mut push)
+    } else {
+        interior8(row, u, t1, &mut push)
+    };
     // The last few columns, one at a time.
     while u + 1 < n {
-        if let (Some(&a), Some(&b)) = (row.get(u - 1), row.get(u + 1)) {
-            if passes(a, b, t, span) {
-                emit(u);
-            }
+        if scalar(u) {
+            push(edge_at_fast(row, u));
         }
         u += 1;
     }
     (len, dropped)
+}
+
+/// The interior columns from `u` (`>= 3`) eight at a time while the
+/// bytes `I(u−3..u+11)` exist: per step four loads and the exact lane test
+/// ([`lanes_over`]) of two words; each flagged column goes to
+/// [`interior_edge`]. Returns the first column not examined.
+#[inline(always)]
+fn interior8(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
+    let tm = (t1 as u32) * 0x0101_0101;
+    while let Some(w) = u
+        .checked_sub(3)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<14>())
+    {
+        let m0 = lanes_over(word_at(w, 2), word_at(w, 4), tm);
+        let m1 = lanes_over(word_at(w, 6), word_at(w, 8), tm);
+        if m0 | m1 != 0 {
+            for (base, mut m) in [(0usize, m0), (4, m1)] {
+                while m != 0 {
+                    let lane = (m.trailing_zeros() / 8) as usize & 3;
+                    m &= !(0xff << (8 * lane));
+                    let k = base + lane;
+                    push(interior_edge(w, k, u + k));
+                }
+            }
+        }
+        u += 8;
+    }
+    u
+}
+
+/// [`interior8`] sixteen columns per step with [`mask16`] (hosts: the
+/// compiler vectorises it); bytes `I(u−3..u+19)`.
+#[inline(always)]
+fn interior16(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
+    while let Some(w) = u
+        .checked_sub(3)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<22>())
+    {
+        let mut m = match (w[2..].first_chunk::<16>(), w[4..].first_chunk::<16>()) {
+            (Some(lo), Some(hi)) => mask16(lo, hi, t1),
+            _ => 0,
+        };
+        while m != 0 {
+            let k = m.trailing_zeros() as usize & 15;
+            m &= m - 1;
+            push(interior_edge(w, k, u + k));
+        }
+        u += 16;
+    }
+    u
 }
 
 #[cfg(test)]
@@ -497,13 +541,15 @@ mod tests {
             };
             let want: std::vec::Vec<EdgePoint> = EdgeScanner::new(row, t).collect();
             let cap = if case % 5 == 0 { 3 } else { out.len() };
-            let (len, dropped) = scan_row(row, t, &mut out[..cap]);
-            assert_eq!(
-                &out[..len],
-                &want[..len.min(want.len())],
-                "case {case} t {t}"
-            );
-            assert_eq!(len + dropped as usize, want.len(), "case {case}");
+            for wide in [false, true] {
+                let (len, dropped) = scan_row_with(row, t, &mut out[..cap], wide);
+                assert_eq!(
+                    &out[..len],
+                    &want[..len.min(want.len())],
+                    "case {case} t {t} wide {wide}"
+                );
+                assert_eq!(len + dropped as usize, want.len(), "case {case}");
+            }
         }
     }
 
@@ -529,12 +575,9 @@ mod tests {
             for k in 0..4 {
                 assert_eq!(lanes >> (8 * k) & 0xff != 0, want(4 + k), "case {case}");
             }
-            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-            {
-                let m = mask16(&lo, &hi, t - 1);
-                for k in 0..16 {
-                    assert_eq!(m >> k & 1 != 0, want(k), "case {case} lane {k}");
-                }
+            let m = mask16(&lo, &hi, t - 1);
+            for k in 0..16 {
+                assert_eq!(m >> k & 1 != 0, want(k), "case {case} lane {k}");
             }
         }
     }

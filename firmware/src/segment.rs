@@ -240,14 +240,21 @@ enum Reject {
 #[derive(Clone, Debug)]
 pub struct Linker<const C: usize, const S: usize> {
     chains: [Chain; C],
-    /// Two lists of active chains (chain index and key = last column at the
-    /// start of a row, sorted by key): `cur` is this row's, the other one
-    /// is built for the next row; they swap roles instead of being copied.
-    keys: [[i32; C]; 2],
-    idxs: [[u16; C]; 2],
+    /// Two lists of active chains (sorted by key = last column at the
+    /// start of a row): `cur` is this row's, the other one is built for the
+    /// next row; they swap roles instead of being copied.
+    lists: [[Entry; C]; 2],
     cur: usize,
     order_len: usize,
     store: Store<C, S>,
+}
+
+/// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
+/// and its slot.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    key: i32,
+    idx: u32,
 }
 
 /// What finishing a chain writes: the free chain slots, the segments and
@@ -323,8 +330,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         }
         Self {
             chains: [Chain::EMPTY; C],
-            keys: [[0; C]; 2],
-            idxs: [[0; C]; 2],
+            lists: [[Entry { key: 0, idx: 0 }; C]; 2],
             cur: 0,
             order_len: 0,
             store: Store {
@@ -371,136 +377,123 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     /// (sorted by last column): chains left of an edge point's window are
     /// carried to the next row's list (or finished after more than `G`
     /// missed rows), the nearest free chain of the same polarity within
-    /// the window takes the point, else it starts a chain. The next row's
-    /// list is then sorted by insertion (it is nearly sorted: O(chains)).
+    /// the window takes the point, else it starts a chain. Entries go into
+    /// the next row's list by insertion (stable; the list is nearly sorted,
+    /// so this is O(1) per entry).
     pub fn push_row(
         &mut self,
         v: u16,
-        edges: impl Iterator<Item = EdgePoint>,
+        edges: &[EdgePoint],
         th: &Thresholds,
         sigma_e2: f32,
         dropped: u32,
     ) {
         let Self {
             chains,
-            keys,
-            idxs,
+            lists,
             cur,
             order_len,
             store,
         } = self;
         let counters = &mut store.counters;
         counters.edges_dropped = counters.edges_dropped.saturating_add(dropped);
-        counters.edges = counters.edges.saturating_add(dropped);
+        counters.edges = counters
+            .edges
+            .saturating_add(dropped)
+            .saturating_add(edges.len().min(u32::MAX as usize) as u32);
         // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
         let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
         let gap = th.gap as u16;
-        let [k0, k1] = keys;
-        let [i0, i1] = idxs;
-        let (old_k, old_i, new_k, new_i) = if *cur == 0 {
-            (&*k0, &*i0, k1, i1)
-        } else {
-            (&*k1, &*i1, k0, i0)
-        };
-        let len = (*order_len).min(C);
-        let (old_k, old_i) = (&old_k[..len], &old_i[..len]);
+        let [l0, l1] = lists;
+        let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
+        let old = &old[..(*order_len).min(C)];
         let mut nl = 0usize;
+        // Stable insertion of (key, idx) into the next row's list.
+        let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
+            // At most one entry per chain slot: `nl < C` always holds here.
+            if *nl >= C {
+                return;
+            }
+            let mut b = *nl;
+            while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
+                if prev.key <= key {
+                    break;
+                }
+                if let Some(slot) = new.get_mut(b) {
+                    *slot = prev;
+                }
+                b -= 1;
+            }
+            if let Some(slot) = new.get_mut(b) {
+                *slot = Entry { key, idx };
+            }
+            *nl += 1;
+        };
         // Carry chain `idx` to the next row's list, or finish it.
-        let carry = |idx: u16,
-                     chains: &[Chain],
+        let carry = |idx: u32,
+                     chains: &[Chain; C],
                      store: &mut Store<C, S>,
-                     new_k: &mut [i32],
-                     new_i: &mut [u16],
+                     new: &mut [Entry; C],
                      nl: &mut usize| {
             let Some(c) = chains.get(idx as usize) else {
                 return;
             };
             if v.saturating_sub(c.v_last) > gap {
-                store.finish(c, idx, th, sigma_e2);
-            } else if let (Some(k), Some(i)) = (new_k.get_mut(*nl), new_i.get_mut(*nl)) {
-                *k = c.u_last;
-                *i = idx;
-                *nl += 1;
+                store.finish(c, idx as u16, th, sigma_e2);
+            } else {
+                insert(new, nl, c.u_last, idx);
             }
         };
         let mut i = 0usize;
-        let mut found = 0u32;
         for e in edges {
-            found = found.wrapping_add(1);
             let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
             // Chains entirely left of the window can no longer be continued.
-            while let (Some(&k), Some(&idx)) = (old_k.get(i), old_i.get(i)) {
-                if k >= lo {
+            while let Some(o) = old.get(i) {
+                if o.key >= lo {
                     break;
                 }
-                carry(idx, chains, store, new_k, new_i, &mut nl);
+                carry(o.idx, chains, store, new, &mut nl);
                 i += 1;
             }
             // Nearest free chain of the same polarity within the window
             // (first in list order on ties).
             let mut best = None;
             let mut best_d = i32::MAX;
-            let (wk, wi) = (old_k.get(i..).unwrap_or(&[]), old_i.get(i..).unwrap_or(&[]));
-            for (&k, &idx) in wk.iter().zip(wi) {
-                if k > hi {
+            for o in old.get(i..).unwrap_or(&[]) {
+                if o.key > hi {
                     break;
                 }
-                let d = (k - e.u_fx).abs();
+                let d = (o.key - e.u_fx).abs();
                 if d < best_d {
-                    if let Some(c) = chains.get(idx as usize) {
+                    if let Some(c) = chains.get(o.idx as usize) {
                         if c.polarity == e.polarity && c.v_last != v {
-                            best = Some(idx);
+                            best = Some(o.idx);
                             best_d = d;
                         }
                     }
                 }
             }
             if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
-                c.add(&e, v);
+                c.add(e, v);
             } else if let Some(idx) = store
                 .free_len
                 .checked_sub(1)
                 .and_then(|f| store.free.get(f).copied())
             {
                 store.free_len -= 1;
-                if let (Some(c), Some(k), Some(ni)) = (
-                    chains.get_mut(idx as usize),
-                    new_k.get_mut(nl),
-                    new_i.get_mut(nl),
-                ) {
-                    *c = Chain::start(&e, v);
-                    *k = e.u_fx;
-                    *ni = idx;
-                    nl += 1;
+                if let Some(c) = chains.get_mut(idx as usize) {
+                    *c = Chain::start(e, v);
+                    insert(new, &mut nl, e.u_fx, idx as u32);
                 }
             } else {
                 store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
             }
         }
-        for &idx in old_i.get(i..).unwrap_or(&[]) {
-            carry(idx, chains, store, new_k, new_i, &mut nl);
-        }
-        store.counters.edges = store.counters.edges.saturating_add(found);
-        // Stable insertion sort by last column (nearly sorted: O(n)).
-        let n = nl.min(C);
-        let (nk, ni) = (&mut new_k[..n], &mut new_i[..n]);
-        for a in 1..n {
-            let key = nk[a];
-            if nk[a - 1] <= key {
-                continue;
-            }
-            let idx = ni[a];
-            let mut b = a;
-            while b > 0 && nk[b - 1] > key {
-                nk[b] = nk[b - 1];
-                ni[b] = ni[b - 1];
-                b -= 1;
-            }
-            nk[b] = key;
-            ni[b] = idx;
+        for o in old.get(i..).unwrap_or(&[]) {
+            carry(o.idx, chains, store, new, &mut nl);
         }
         *cur ^= 1;
-        *order_len = n;
+        *order_len = nl;
     }
 
     /// Finish every active chain (end of frame).
@@ -508,13 +501,13 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let n = self.order_len.min(C);
         self.order_len = 0;
         let list = if self.cur == 0 {
-            &self.idxs[0]
+            &self.lists[0]
         } else {
-            &self.idxs[1]
+            &self.lists[1]
         };
-        for &idx in &list[..n] {
-            if let Some(c) = self.chains.get(idx as usize) {
-                self.store.finish(c, idx, th, sigma_e2);
+        for o in &list[..n] {
+            if let Some(c) = self.chains.get(o.idx as usize) {
+                self.store.finish(c, o.idx as u16, th, sigma_e2);
             }
         }
     }
