@@ -70,7 +70,7 @@ impl Chain {
         }
     }
 
-    #[inline(always)]
+    #[inline(never)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
@@ -103,18 +103,35 @@ impl Chain {
         if nsvv <= 0 {
             return Err(Reject::Short);
         }
-        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0.
-        let rss_num = (nsuu * nsvv - nsuv * nsuv).max(0);
+        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0, and
+        // the three moments as f32. When all three fit an i32 (every
+        // realistic chain) the product is an exact i64 and the conversions
+        // are cheap; the i128 path gives the same values otherwise (both
+        // round the same exact integers).
+        let (nsvv_f, nsuv_f, rss_num_f) = match (
+            i32::try_from(nsvv),
+            i32::try_from(nsuv),
+            i32::try_from(nsuu),
+        ) {
+            (Ok(a), Ok(b), Ok(c)) => {
+                let rss = (c as i64 * a as i64 - b as i64 * b as i64).max(0);
+                (a as f32, b as f32, rss as f32)
+            }
+            _ => {
+                let rss = (nsuu * nsvv - nsuv * nsuv).max(0);
+                (nsvv as f32, nsuv as f32, rss as f32)
+            }
+        };
         let nf = n as f32;
-        let s_vv = nsvv as f32 / nf;
+        let s_vv = nsvv_f / nf;
         let scale = SUBPIXEL as f32;
-        let c = (nsuv as f32 / nsvv as f32) / scale;
-        let rss = (rss_num as f32 / (nsvv as f32 * nf)) / (scale * scale);
-        let rms = libm::sqrtf(rss / nf);
+        let c = (nsuv_f / nsvv_f) / scale;
         let vertical = libm::fabsf(c) <= th.c_max; // NaN thresholds reject
         if !vertical {
             return Err(Reject::Slanted);
         }
+        let rss = (rss_num_f / (nsvv_f * nf)) / (scale * scale);
+        let rms = libm::sqrtf(rss / nf);
         let straight = rms <= th.r_max;
         if !straight {
             return Err(Reject::Residual);
