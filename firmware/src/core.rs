@@ -11,7 +11,7 @@
 //! [`begin`](StereoCore::begin) resets it in place, so no large temporary is
 //! ever built on a small stack.
 
-use crate::config::{Config, Thresholds};
+use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint, Polarity};
 use crate::matching::{match_segment, Mixture};
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
@@ -171,6 +171,46 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
                 sink_errors: 0,
             },
         }
+    }
+
+    /// A core whose every byte is zero, with an all-zero configuration
+    /// (call [`set_config`](Self::set_config) before the first frame). A
+    /// `static` of it goes to `.bss`, not `.data`: no 22 KiB flash image
+    /// for the QVGA core and no copy at boot.
+    pub const fn unconfigured() -> Self {
+        Self::new(Config {
+            rig: Rig {
+                f: 0.0,
+                cx: 0.0,
+                cy: 0.0,
+                baseline: 0.0,
+                height: 0,
+                mount_height: 0.0,
+                sigma_e2: 0.0,
+            },
+            thresholds: Thresholds {
+                t_g: 0,
+                gap: 0,
+                n_min: 0,
+                c_max: 0.0,
+                r_max: 0.0,
+                d_min: 0.0,
+                d_max: 0.0,
+                rho_min: 0.0,
+                dc_max: 0.0,
+                sigma_c: 0.0,
+                sigma_k: 0.0,
+                k: 0,
+                link_tol: 0.0,
+                rho_shorter: false,
+                merge_d: 0.0,
+                t_g_right: 0,
+                n_min_right: 0,
+                r_max_right: 0.0,
+                c_max_right: 0.0,
+                gap_right: 0,
+            },
+        })
     }
 
     /// Row width, pixels.

@@ -278,14 +278,32 @@ struct Entry {
 /// the counters.
 #[derive(Clone, Debug)]
 struct Store<const C: usize, const S: usize> {
+    /// Freed slots (a stack) ...
     free: [u16; C],
     free_len: usize,
+    /// ... and slots `fresh..C`, never used since the reset (so a new or
+    /// reset linker is all zero bytes and resets in O(1)).
+    fresh: usize,
     segments: [Segment; S],
     seg_len: usize,
     counters: LinkCounters,
 }
 
 impl<const C: usize, const S: usize> Store<C, S> {
+    /// A free chain slot: the last freed one, else the next never used.
+    #[inline(always)]
+    fn alloc(&mut self) -> Option<u16> {
+        if let Some(f) = self.free_len.checked_sub(1) {
+            self.free_len = f;
+            self.free.get(f).copied()
+        } else if self.fresh < C {
+            self.fresh += 1;
+            Some((self.fresh - 1) as u16)
+        } else {
+            None
+        }
+    }
+
     /// Fit and test `chain` (slot `idx`), keep its segment if accepted,
     /// count the outcome and free the slot.
     #[inline(never)]
@@ -339,20 +357,15 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     pub const fn new() -> Self {
         #[allow(clippy::let_unit_value)]
         let _ = Self::CHECK;
-        let mut free = [0u16; C];
-        let mut i = 0;
-        while i < C {
-            free[i] = (C - 1 - i) as u16;
-            i += 1;
-        }
         Self {
             chains: [Chain::EMPTY; C],
             lists: [[Entry { key: 0, idx: 0 }; C]; 2],
             cur: 0,
             order_len: 0,
             store: Store {
-                free,
-                free_len: C,
+                free: [0; C],
+                free_len: 0,
+                fresh: 0,
                 segments: [EMPTY_SEGMENT; S],
                 seg_len: 0,
                 counters: LinkCounters::ZERO,
@@ -360,14 +373,12 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         }
     }
 
-    /// Forget all chains, segments and counters (in place, O(C)).
+    /// Forget all chains, segments and counters (in place, O(1)).
     pub fn reset(&mut self) {
         self.order_len = 0;
         let st = &mut self.store;
-        st.free_len = C;
-        for (i, f) in st.free.iter_mut().enumerate() {
-            *f = (C - 1 - i) as u16;
-        }
+        st.free_len = 0;
+        st.fresh = 0;
         st.seg_len = 0;
         st.counters = LinkCounters::default();
     }
@@ -492,12 +503,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             }
             if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
                 c.add(e, v);
-            } else if let Some(idx) = store
-                .free_len
-                .checked_sub(1)
-                .and_then(|f| store.free.get(f).copied())
-            {
-                store.free_len -= 1;
+            } else if let Some(idx) = store.alloc() {
                 if let Some(c) = chains.get_mut(idx as usize) {
                     *c = Chain::start(e, v);
                     insert(new, &mut nl, e.u_fx, idx as u32);

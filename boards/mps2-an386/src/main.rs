@@ -33,9 +33,10 @@ pub const WIDTH: usize = 320;
 /// Rows per frame on this board.
 pub const HEIGHT: u16 = 240;
 
-/// The firmware core: in a `static` (about 20 KiB), never on the stack.
-static mut CORE: glance_firmware::Qvga =
-    glance_firmware::Qvga::new(glance_firmware::Config::DEFAULT);
+/// The firmware core: in a `static` (about 23 KiB), never on the stack;
+/// all zero bytes, so it lives in `.bss` (no flash image); `main` gives it
+/// the default configuration.
+static mut CORE: glance_firmware::Qvga = glance_firmware::Qvga::unconfigured();
 
 /// The row file as the board's camera controller.
 struct FileCamera(Option<rows::RowSource<WIDTH>>);
@@ -105,6 +106,7 @@ fn main() -> ! {
     };
     // SAFETY: the only reference ever taken to CORE; `main` never returns.
     let core = unsafe { &mut *core::ptr::addr_of_mut!(CORE) };
+    core.set_config(glance_firmware::Config::DEFAULT);
     if cmdline.has("bench") {
         let Some(rows) = rows else {
             hprintln!("glance-bench error: no usable rows=PATH");
