@@ -339,8 +339,8 @@ fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
 
 /// Bit `k` set iff `|hi[k] − lo[k]| > t1`, i.e. column `u + k` of a chunk
 /// passes `|g| >= T_g` (`lo` = `I(u−1..)`, `hi` = `I(u+1..)`). Plain code
-/// that the host compiler vectorises.
-#[inline(always)]
+/// that the host compiler vectorises (the threshold test alone; tests).
+#[cfg(test)]
 fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
     let mut any = 0u8;
     for k in 0..16 {
@@ -352,6 +352,53 @@ fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
     let mut m = 0u32;
     for k in 0..16 {
         m |= ((lo[k].abs_diff(hi[k]) > t1) as u32) << k;
+    }
+    m
+}
+
+/// Bit `k` set iff interior column `u + k` (`k < 16`) is an edge point:
+/// `|g| > t1` and a local maximum in the sense of [`EdgeScanner`], with
+/// `w` = `I(u−3..u+19)`. Per column, with `P = max(g, 0)` and
+/// `N = max(−g, 0)` (saturating byte differences), a rising point is
+/// `P(u) > t1`, `P(u) > P(u−1)`, `P(u) >= P(u+1)` (a neighbour of the
+/// other sign has `P = 0`, which the signed test also passes), a falling
+/// one the same with `N`. Plain lane-by-lane code on byte arrays, which
+/// the host compiler turns into a few vector instructions.
+#[inline(always)]
+fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
+    // Byte views `I(u−3+o ..)`, sixteen lanes each.
+    let at = |o: usize| -> [u8; 16] {
+        let mut v = [0u8; 16];
+        v.copy_from_slice(&w[o..o + 16]);
+        v
+    };
+    let (a, b, c, d, e, f) = (at(1), at(3), at(2), at(4), at(3), at(5));
+    // Lane k: g(u−1+k) = b − a, g(u+k) = d − c, g(u+1+k) = f − e.
+    let mut hit = [0u8; 16];
+    for k in 0..16 {
+        let (pl, pc, pr) = (
+            b[k].saturating_sub(a[k]),
+            d[k].saturating_sub(c[k]),
+            f[k].saturating_sub(e[k]),
+        );
+        let (nl, nc, nr) = (
+            a[k].saturating_sub(b[k]),
+            c[k].saturating_sub(d[k]),
+            e[k].saturating_sub(f[k]),
+        );
+        // x > y as (x ⊖ y) != 0, x >= y as (y ⊖ x) == 0; `&`, not `&&`:
+        // no branches, so the loop vectorises.
+        let rising = (pc.saturating_sub(t1) != 0)
+            & (pc.saturating_sub(pl) != 0)
+            & (pr.saturating_sub(pc) == 0);
+        let falling = (nc.saturating_sub(t1) != 0)
+            & (nc.saturating_sub(nl) != 0)
+            & (nr.saturating_sub(nc) == 0);
+        hit[k] = (rising | falling) as u8;
+    }
+    let mut m = 0u32;
+    for (k, &h) in hit.iter().enumerate() {
+        m |= ((h > 0) as u32) << k;
     }
     m
 }
@@ -452,8 +499,9 @@ fn interior8(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<Edge
     u
 }
 
-/// [`interior8`] sixteen columns per step with [`mask16`] (hosts: the
-/// compiler vectorises it); bytes `I(u−3..u+19)`.
+/// [`interior8`] sixteen columns per step with [`maxima16`] (hosts: the
+/// compiler vectorises it, and only edge points reach [`interior_edge`]);
+/// bytes `I(u−3..u+19)`.
 #[inline(always)]
 fn interior16(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
     while let Some(w) = u
@@ -461,10 +509,7 @@ fn interior16(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<Edg
         .and_then(|s| row.get(s..))
         .and_then(|s| s.first_chunk::<22>())
     {
-        let mut m = match (w[2..].first_chunk::<16>(), w[4..].first_chunk::<16>()) {
-            (Some(lo), Some(hi)) => mask16(lo, hi, t1),
-            _ => 0,
-        };
+        let mut m = maxima16(w, t1);
         while m != 0 {
             let k = m.trailing_zeros() as usize & 15;
             m &= m - 1;
@@ -578,6 +623,17 @@ mod tests {
             let m = mask16(&lo, &hi, t - 1);
             for k in 0..16 {
                 assert_eq!(m >> k & 1 != 0, want(k), "case {case} lane {k}");
+            }
+            // maxima16 on a 22-byte chunk: exactly the interior edge points.
+            let mut w = [0u8; 22];
+            for (i, p) in w.iter_mut().enumerate() {
+                *p = if i < 16 { lo[i] } else { hi[i - 16] };
+            }
+            let m = maxima16(&w, t - 1);
+            for k in 0..16 {
+                let c = k + 3;
+                let want = passes(w[c - 1], w[c + 1], tt, span) && edge_at(&w, c).is_some();
+                assert_eq!(m >> k & 1 != 0, want, "case {case} maxima lane {k}");
             }
         }
     }
