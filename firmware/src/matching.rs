@@ -221,58 +221,113 @@ fn merge_piece(
     }
 }
 
+/// The gate of SPEC §3 a right segment failed as a candidate for a left
+/// one, in the order [`candidate`] tests them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Gate {
+    /// Different gradient polarity.
+    Polarity,
+    /// No shared row, or overlap ratio below `ρ_min`.
+    Overlap,
+    /// Slope difference above `Δc_max`.
+    Direction,
+    /// Contrast ratio beyond `3 σ_k` (or a non-positive contrast).
+    Contrast,
+    /// Disparity outside `[d_min, d_max]`.
+    Disparity,
+}
+
+/// A right segment that passed every gate of SPEC §3 for a left segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Row `v_m` in the middle of the shared rows.
+    pub v_m: f32,
+    /// Left column `u_l(v_m)`, px.
+    pub u_left: f32,
+    /// Right column `u_r(v_m)`, px.
+    pub u_right: f32,
+    /// Overlap ratio `ρ` (against the longer segment, SPEC §3).
+    pub rho: f32,
+    /// Unnormalised score `s`.
+    pub score: f32,
+}
+
+/// Test right segment `r` as a candidate for left segment `l` (module
+/// docs): its score, or the first gate it fails.
+pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
+    let th = &cfg.thresholds;
+    if r.polarity != l.polarity {
+        return Err(Gate::Polarity);
+    }
+    let v0 = l.v_top.max(r.v_top);
+    let v1 = l.v_bot.min(r.v_bot);
+    if v1 < v0 {
+        return Err(Gate::Overlap);
+    }
+    let overlap = (v1 - v0) as f32 + 1.0;
+    let longer = l.rows().max(r.rows()) as f32;
+    let rho = overlap / longer;
+    let rho_gate = if th.rho_shorter {
+        overlap / l.rows().min(r.rows()).max(1) as f32
+    } else {
+        rho
+    };
+    let ok = rho_gate >= th.rho_min; // NaN thresholds reject
+    if !ok {
+        return Err(Gate::Overlap);
+    }
+    let dc = l.slope - r.slope;
+    let ok = libm::fabsf(dc) <= th.dc_max;
+    if !ok {
+        return Err(Gate::Direction);
+    }
+    if !(l.contrast > 0.0 && r.contrast > 0.0) {
+        return Err(Gate::Contrast);
+    }
+    let lk = libm::logf(l.contrast / r.contrast);
+    let ok = libm::fabsf(lk) <= 3.0 * th.sigma_k;
+    if !ok {
+        return Err(Gate::Contrast);
+    }
+    let v_m = 0.5 * (v0 as f32 + v1 as f32);
+    let ul = l.u_at(v_m);
+    let ur = r.u_at(v_m);
+    let d = ul - ur;
+    if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
+        return Err(Gate::Disparity);
+    }
+    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
+    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
+    let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+    Ok(Candidate {
+        v_m,
+        u_left: ul,
+        u_right: ur,
+        rho,
+        score,
+    })
+}
+
 /// Build the mixture of left segment `l` against all right segments.
 pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    let ln_kmax = 3.0 * th.sigma_k;
-    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
-    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
     for (ri, r) in rights.iter().enumerate() {
-        if r.polarity != l.polarity {
+        let Ok(Candidate {
+            v_m,
+            u_left: ul,
+            u_right: ur,
+            rho,
+            score,
+        }) = candidate(cfg, l, r)
+        else {
             continue;
-        }
-        let v0 = l.v_top.max(r.v_top);
-        let v1 = l.v_bot.min(r.v_bot);
-        if v1 < v0 {
-            continue;
-        }
-        let overlap = (v1 - v0) as f32 + 1.0;
-        let longer = l.rows().max(r.rows()) as f32;
-        let rho = overlap / longer;
-        let rho_gate = if th.rho_shorter {
-            overlap / l.rows().min(r.rows()).max(1) as f32
-        } else {
-            rho
         };
-        let ok = rho_gate >= th.rho_min; // NaN thresholds reject
-        if !ok {
-            continue;
-        }
-        let dc = l.slope - r.slope;
-        let ok = libm::fabsf(dc) <= th.dc_max;
-        if !ok {
-            continue;
-        }
-        if !(l.contrast > 0.0 && r.contrast > 0.0) {
-            continue;
-        }
-        let lk = libm::logf(l.contrast / r.contrast);
-        let ok = libm::fabsf(lk) <= ln_kmax;
-        if !ok {
-            continue;
-        }
-        let v_m = 0.5 * (v0 as f32 + v1 as f32);
-        let ul = l.u_at(v_m);
-        let ur = r.u_at(v_m);
         let d = ul - ur;
-        if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
-            continue;
-        }
         candidates = candidates.saturating_add(1);
-        let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
         // Another piece of an already kept right edge: add its score.
         let merge_d = th.merge_d;
         if merge_d > 0.0 {

@@ -16,7 +16,7 @@ use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 
 use crate::eval::peer::{self, PeerReport, PeerScene};
-use crate::eval::report::{calibrate_sigma_e2, evaluate, mpx_per_s, Calibration, SceneEval};
+use crate::eval::report::{calibrate_sigma_e2, mpx_per_s, with_diagnosis, Calibration, SceneEval};
 use crate::eval::run::{parse_setting, run_core, CoreOptions};
 use crate::eval::scene::{Scene, RANGE_RULE};
 use crate::eval::svg;
@@ -257,7 +257,7 @@ pub fn stereo(
     for s in &scenes {
         let (run, times) = run_core(s, &opts, args.repeat)?;
         core_tp.push(mpx_per_s(s.left.width, s.left.height, &times));
-        evals.push(evaluate(s, &run));
+        evals.push(with_diagnosis(s, &run));
     }
 
     let peer: Option<PeerReport> = if args.no_peer {
@@ -351,6 +351,9 @@ pub fn stereo(
             "d_max": e.d_range.1,
             "segments_right": e.segments_right,
             "missed_no_right_segment": fnum(e.missed_no_right_segment),
+            "miss_causes": e.misses.causes,
+            "recalled_not_top": e.misses.recalled_not_top,
+            "no_right_edge_nearest_2_3_more": e.misses.no_edge_nearest,
             "overflows": e.overflows,
             "z_count": m.z_count,
             "z_mean": fnum(m.z_mean),
@@ -399,6 +402,32 @@ pub fn stereo(
             num(fld, 1),
             num(ratio, 1),
         ));
+    }
+    if quality {
+        md.push_str("\nMissed segments by cause (host/src/eval/diagnose.rs):\n\n");
+        let mut head = String::from("| scene | missed | recalled, not top-1 |");
+        let mut rule = String::from("|---|---|---|");
+        for k in crate::eval::diagnose::MissCause::KEYS {
+            head.push_str(&format!(" {k} |"));
+            rule.push_str("---|");
+        }
+        md.push_str(&head);
+        md.push('\n');
+        md.push_str(&rule);
+        md.push('\n');
+        for e in &evals {
+            md.push_str(&format!(
+                "| {} | {} | {} |",
+                e.name, e.misses.missed, e.misses.recalled_not_top
+            ));
+            for k in crate::eval::diagnose::MissCause::KEYS {
+                md.push_str(&format!(
+                    " {} |",
+                    e.misses.causes.get(k).copied().unwrap_or(0)
+                ));
+            }
+            md.push('\n');
+        }
     }
     bench.push_str(&format!(
         "\nMpx/s = 2 × width × height (left and right) / best time of {} runs each; core: all rows pushed + finish, single thread; FLD: detect(left) + detect(right), OpenCV with 1 thread, default parameters.\n",

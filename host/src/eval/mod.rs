@@ -7,11 +7,13 @@
 //! | [`image`], [`calib`], [`scene`] | reading a scene folder: PNG → grey, ground truth as `calib.txt` names and scales it, `dmin.txt` |
 //! | [`truth`] | the ground-truth disparity of a segment (the nearer-surface rule) |
 //! | [`metrics`] | recall, top-1 error, true weight, z statistics |
+//! | [`diagnose`] | why a missed segment's true match is not among its hypotheses |
 //! | [`run`], [`report`] | running the core on a scene, scoring it, σ_e² calibration, throughput |
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
 //! | [`svg`] | the per-scene overlay |
 
 pub mod calib;
+pub mod diagnose;
 pub mod image;
 pub mod metrics;
 pub mod peer;

@@ -12,6 +12,7 @@
 
 use serde::Serialize;
 
+use super::diagnose::{diagnose, MissBreakdown};
 use super::metrics::{aggregate, gt_step, score, DisparityHypothesis, Outcome, SceneMetrics};
 use super::run::{run_core, CoreOptions, CoreRun};
 use super::scene::Scene;
@@ -66,6 +67,8 @@ pub struct SceneEval {
     pub segments_right: usize,
     /// σ_e² used, px².
     pub sigma_e2: f64,
+    /// Causes of the misses (filled by [`with_diagnosis`]; empty otherwise).
+    pub misses: MissBreakdown,
 }
 
 /// Evaluate a core run against the scene's ground truth.
@@ -123,7 +126,21 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
         overflows: run.summary.counters.overflows(),
         segments_right: usize::from(run.summary.segments_right),
         sigma_e2: f64::from(run.config.rig.sigma_e2),
+        misses: MissBreakdown::default(),
     }
+}
+
+/// [`evaluate`] and the diagnosis of every miss ([`diagnose`]).
+pub fn with_diagnosis(scene: &Scene, run: &CoreRun) -> SceneEval {
+    let mut e = evaluate(scene, run);
+    e.misses = diagnose(
+        &run.config,
+        &scene.right,
+        &run.left_raw,
+        &run.right_raw,
+        &e.details,
+    );
+    e
 }
 
 /// Whether some right segment shares a row with `left` and lies within

@@ -11,7 +11,7 @@
 
 use std::time::Instant;
 
-use glance_firmware::{Config, FnSink, Mixture, StereoCore, Summary, Thresholds};
+use glance_firmware::{Config, FnSink, Mixture, Segment, StereoCore, Summary, Thresholds};
 
 use super::metrics::DisparityHypothesis;
 use super::scene::Scene;
@@ -45,7 +45,6 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "d_max",
     "rho_min",
     "dc_max",
-    "k_ratio_max",
     "sigma_c",
     "sigma_k",
     "k",
@@ -143,6 +142,11 @@ pub struct CoreRun {
     /// The right image's segments (geometry only), for the diagnosis of
     /// missed matches.
     pub right: Vec<SegmentLine>,
+    /// The left segments as the firmware holds them (same order as
+    /// `segments`), for the diagnosis.
+    pub left_raw: Vec<Segment>,
+    /// The right segments as the firmware holds them.
+    pub right_raw: Vec<Segment>,
 }
 
 /// The configuration for a scene: its rig (or a nominal one, see
@@ -256,6 +260,8 @@ fn run_width<const W: usize>(
             v_mean: f64::from(r.v_mean),
         })
         .collect();
+    let left_raw = core.left_segments().to_vec();
+    let right_raw = core.right_segments().to_vec();
     let mut times = Vec::with_capacity(repeat);
     for _ in 0..repeat {
         let mut count = 0usize;
@@ -271,6 +277,8 @@ fn run_width<const W: usize>(
             config: cfg,
             instance_width: W,
             right,
+            left_raw,
+            right_raw,
         },
         times,
     ))
@@ -360,6 +368,13 @@ mod tests {
         let mut th = Thresholds::DEFAULT;
         set_threshold(&mut th, "gap", 4.0).unwrap();
         assert_eq!(th.gap, 4);
+        // Every advertised name is a real field that the setter changes.
+        for name in THRESHOLD_NAMES {
+            let mut th = Thresholds::DEFAULT;
+            let v = if *name == "rho_shorter" { 1.0 } else { 3.0 };
+            assert!(set_threshold(&mut th, name, v).is_ok(), "{name}");
+            assert_ne!(th, Thresholds::DEFAULT, "{name} changed nothing");
+        }
     }
 
     #[test]
