@@ -343,7 +343,7 @@ mod tests {
         // Passes every gate, with four better (longer-overlap) candidates.
         let mut r = vec![seg(60, 99, 80.0, Polarity::Rising)];
         for k in 0..4 {
-            r.push(seg(0, 99, 50.0 - 5.0 * k as f32, Polarity::Rising));
+            r.push(seg(0, 99, 50.0 - 3.0 * k as f32, Polarity::Rising));
         }
         assert_eq!(matcher_cause(&cfg, &l, &r, 20.0), Some(MissCause::TopK));
         r.truncate(2);
