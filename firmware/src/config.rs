@@ -126,6 +126,30 @@ pub struct Thresholds {
     /// Largest gap of a *right* chain, rows (0: `gap`). Default 0; not on
     /// the wire.
     pub gap_right: u8,
+    /// Scale `σ_i` of the intensity similarity, grey levels (0: off, the
+    /// default; not on the wire). With `e_j` the difference of the left
+    /// and right segments' mean side intensities
+    /// ([`Segment::sides`](crate::segment::Segment::sides)) on side `j`,
+    /// the score gains `exp(−e_near²/2σ_i²)` for the side that agrees
+    /// better: at an occlusion edge only the occluding surface's side is
+    /// the same in both views.
+    pub sigma_i: f32,
+    /// Scale of the other side's intensity similarity, grey levels
+    /// (`exp(−e_far²/2σ²)`; 0: off, the default; not on the wire).
+    pub sigma_i_far: f32,
+    /// Exponent `γ` of the uniqueness term (see
+    /// [`match_segment_unique`](crate::matching::match_segment_unique));
+    /// 0: off, the default; not on the wire.
+    pub uniqueness: f32,
+    /// Variance of the error common to all rows of a match, px² (0: off,
+    /// the default; not on the wire). SPEC §2.4's model takes the rows'
+    /// edge errors as independent, so they average down with `1/n`; on
+    /// real edges part of the error is the same in every row (blur,
+    /// texture, aliasing, and the two sensors integrating different
+    /// profiles of the same edge) and does not. Half of it is added to each
+    /// column's variance, so `σ_d² = σ_l² + σ_r² + corr_var`. Calibrated
+    /// from data (`glance eval stereo`, docs/evaluation.md).
+    pub corr_var: f32,
 }
 
 impl Thresholds {
@@ -151,6 +175,10 @@ impl Thresholds {
         r_max_right: 0.0,
         c_max_right: 0.0,
         gap_right: 0,
+        sigma_i: 0.0,
+        sigma_i_far: 0.0,
+        uniqueness: 0.0,
+        corr_var: 0.0,
     };
 
     /// Preset for real cameras (textured, slightly blurred edges), the one
@@ -180,6 +208,10 @@ impl Thresholds {
         c_max_right: 0.15,
         sigma_c: 0.1,
         sigma_k: 0.35,
+        sigma_i: 10.0,
+        sigma_i_far: 20.0,
+        uniqueness: 1.0,
+        corr_var: 0.088,
         ..Thresholds::DEFAULT
     };
 

@@ -12,8 +12,8 @@
 //! ever built on a small stack.
 
 use crate::config::{Config, Thresholds};
-use crate::edge::{scan_row, EdgePoint, Polarity};
-use crate::matching::{match_segment, Mixture};
+use crate::edge::{scan_row, EdgePoint};
+use crate::matching::{best_left_scores, match_segment_unique, Mixture};
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
 /// Receiver of the mixtures of a frame (a frame writer on a board, a
@@ -135,6 +135,9 @@ pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
     /// link more than `C` edge points (each continues or starts a distinct
     /// chain), so `C` slots lose nothing that linking would keep.
     edges: [EdgePoint; C],
+    /// Scratch: per right segment, the best score any left segment gives
+    /// it (the uniqueness term; filled only when it is on).
+    best: [f32; S],
     frame_id: u32,
     v: u32,
     state: State,
@@ -152,11 +155,8 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             config,
             left: Linker::new(),
             right: Linker::new(),
-            edges: [EdgePoint {
-                u_fx: 0,
-                contrast: 0,
-                polarity: Polarity::Rising,
-            }; C],
+            edges: [EdgePoint::EMPTY; C],
+            best: [0.0; S],
             frame_id: 0,
             v: 0,
             state: State::Idle,
@@ -254,8 +254,14 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             ..Summary::default()
         };
         let rights = self.right.segments();
+        let best: &[f32] = if self.config.thresholds.uniqueness > 0.0 {
+            best_left_scores(&self.config, self.left.segments(), rights, &mut self.best);
+            &self.best
+        } else {
+            &[]
+        };
         for (i, l) in self.left.segments().iter().enumerate() {
-            let m = match_segment(&self.config, i as u16, l, rights);
+            let m = match_segment_unique(&self.config, i as u16, l, rights, best);
             let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
             self.counters.candidates_dropped =
                 self.counters.candidates_dropped.saturating_add(dropped);

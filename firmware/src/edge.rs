@@ -41,9 +41,22 @@ pub struct EdgePoint {
     pub contrast: u16,
     /// Gradient sign.
     pub polarity: Polarity,
+    /// Mean intensity on each side of the edge, grey levels: `[left,
+    /// right]` = the means of `I(u−3), I(u−2)` and `I(u+2), I(u+3)` around
+    /// the integer maximum `u` (clamped to the row), outside the
+    /// gradient's support.
+    pub sides: [u8; 2],
 }
 
 impl EdgePoint {
+    /// A zero edge point (to fill buffers).
+    pub const EMPTY: EdgePoint = EdgePoint {
+        u_fx: 0,
+        contrast: 0,
+        polarity: Polarity::Rising,
+        sides: [0, 0],
+    };
+
     /// Sub-pixel column, px.
     pub fn u(&self) -> f32 {
         self.u_fx as f32 / SUBPIXEL as f32
@@ -198,9 +211,13 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
         let num = (al - ar) * (SUBPIXEL / 2);
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
+    let px = |k: usize| row.get(k.min(n.saturating_sub(1))).copied().unwrap_or(0) as u16;
+    let left = (px(u.saturating_sub(3)) + px(u.saturating_sub(2)) + 1) / 2;
+    let right = (px(u + 2) + px(u + 3) + 1) / 2;
     EdgePoint {
         u_fx: u as i32 * SUBPIXEL + delta,
         contrast: ac as u16,
+        sides: [left as u8, right as u8],
         polarity: if sign > 0 {
             Polarity::Rising
         } else {
@@ -415,11 +432,7 @@ mod tests {
     #[test]
     fn scan_row_matches_reference_scanner() {
         let mut rng = SplitMix64::new(77);
-        let mut out = [EdgePoint {
-            u_fx: 0,
-            contrast: 0,
-            polarity: Polarity::Rising,
-        }; 400];
+        let mut out = [EdgePoint::EMPTY; 400];
         for case in 0..3000usize {
             let n = (rng.next_u64() % 330) as usize;
             let mut buf = [0u8; 330];

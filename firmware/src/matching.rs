@@ -168,6 +168,20 @@ pub fn triangulate(
     Some(([x, z], [[cxx, cxz], [cxz, czz]]))
 }
 
+/// Variances of the columns `u_l(v_m)`, `u_r(v_m)` of a match, px²: SPEC
+/// §2.4's `σ² (1/n + (v_m − v̄)²/S_vv)` of each segment plus half of
+/// [`Thresholds::corr_var`](crate::Thresholds::corr_var) each (a NaN,
+/// infinite or negative `corr_var` adds nothing).
+pub fn column_vars(cfg: &Config, l: &Segment, r: &Segment, v_m: f32) -> (f32, f32) {
+    let c = cfg.thresholds.corr_var;
+    let half = if c > 0.0 && c.is_finite() {
+        0.5 * c
+    } else {
+        0.0
+    };
+    (l.var_at(v_m) + half, r.var_at(v_m) + half)
+}
+
 /// Add the score of a further piece `r` (index `ri`, overlap ratio `rho`,
 /// score `score`) of the right edge of kept hypothesis `j`; if the piece
 /// overlaps more, its geometry replaces the hypothesis'. Keeps `kept`
@@ -190,7 +204,7 @@ fn merge_piece(
     let total = h.image.score + score;
     if rho > h.image.rho {
         let (ul, ur) = (l.u_at(v_m), r.u_at(v_m));
-        let (var_l, var_r) = (l.var_at(v_m), r.var_at(v_m));
+        let (var_l, var_r) = column_vars(cfg, l, r, v_m);
         if let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) {
             h.mean = mean;
             h.cov = cov;
@@ -299,7 +313,20 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     }
     let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
     let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
-    let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+    let mut score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+    if th.sigma_i > 0.0 {
+        let e0 = l.sides[0] - r.sides[0];
+        let e1 = l.sides[1] - r.sides[1];
+        let (near, far) = if e0 * e0 <= e1 * e1 {
+            (e0, e1)
+        } else {
+            (e1, e0)
+        };
+        score *= libm::expf(-near * near / (2.0 * th.sigma_i * th.sigma_i));
+        if th.sigma_i_far > 0.0 {
+            score *= libm::expf(-far * far / (2.0 * th.sigma_i_far * th.sigma_i_far));
+        }
+    }
     Ok(Candidate {
         v_m,
         u_left: ul,
@@ -309,8 +336,44 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     })
 }
 
+/// For every right segment, the best score any left segment gives it
+/// (0 when it is nobody's candidate), into `best` (one slot per right
+/// segment; extra right segments are ignored). The uniqueness term of
+/// [`match_segment_unique`] divides by it.
+pub fn best_left_scores(cfg: &Config, lefts: &[Segment], rights: &[Segment], best: &mut [f32]) {
+    for b in best.iter_mut() {
+        *b = 0.0;
+    }
+    for l in lefts {
+        for (r, b) in rights.iter().zip(best.iter_mut()) {
+            if let Ok(c) = candidate(cfg, l, r) {
+                if c.score > *b {
+                    *b = c.score;
+                }
+            }
+        }
+    }
+}
+
 /// Build the mixture of left segment `l` against all right segments.
 pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
+    match_segment_unique(cfg, index, l, rights, &[])
+}
+
+/// [`match_segment`] with the uniqueness term: with `best[j]` the best
+/// score right segment `j` gets from any left segment
+/// ([`best_left_scores`]), a candidate's score is multiplied by
+/// `(s / best[j])^γ`, `γ` = [`Thresholds::uniqueness`](crate::Thresholds::uniqueness):
+/// a right edge that another left edge matches better is less likely this
+/// one's twin (each edge has at most one twin). Right segments without a
+/// slot in `best`, and `γ = 0`, get no term.
+pub fn match_segment_unique(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    best: &[f32],
+) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
@@ -326,6 +389,14 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         else {
             continue;
         };
+        let mut score = score;
+        if th.uniqueness > 0.0 {
+            if let Some(&b) = best.get(ri) {
+                if b > 0.0 && score < b {
+                    score *= libm::powf(score / b, th.uniqueness);
+                }
+            }
+        }
         let d = ul - ur;
         candidates = candidates.saturating_add(1);
         // Another piece of an already kept right edge: add its score.
@@ -347,8 +418,7 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         if pos >= k_keep {
             continue;
         }
-        let var_l = l.var_at(v_m);
-        let var_r = r.var_at(v_m);
+        let (var_l, var_r) = column_vars(cfg, l, r, v_m);
         let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) else {
             continue;
         };
@@ -411,6 +481,7 @@ mod tests {
             s_vv: nf * (nf * nf - 1.0) / 12.0,
             rms: 0.1,
             contrast: 40.0,
+            sides: [60.0, 120.0],
             var_edge: 0.01,
         }
     }

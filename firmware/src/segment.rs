@@ -39,6 +39,8 @@ struct Chain {
     suv: i64,
     suu: i64,
     sk: u32,
+    /// Sums of the side intensities `[left, right]`, grey levels.
+    si: [u32; 2],
 }
 
 impl Chain {
@@ -55,6 +57,7 @@ impl Chain {
         suv: 0,
         suu: 0,
         sk: 0,
+        si: [0, 0],
     };
 
     fn start(e: &EdgePoint, v: u16) -> Chain {
@@ -66,6 +69,7 @@ impl Chain {
             polarity: e.polarity,
             n: 1,
             sk: e.contrast as u32,
+            si: [e.sides[0] as u32, e.sides[1] as u32],
             ..Chain::EMPTY
         }
     }
@@ -84,6 +88,8 @@ impl Chain {
         self.suv = self.suv.wrapping_add(du as i64 * dv as i64);
         self.suu = self.suu.wrapping_add(du as i64 * du as i64);
         self.sk = self.sk.wrapping_add(e.contrast as u32);
+        self.si[0] = self.si[0].wrapping_add(e.sides[0] as u32);
+        self.si[1] = self.si[1].wrapping_add(e.sides[1] as u32);
         self.u_last = e.u_fx;
         self.v_last = v;
     }
@@ -133,6 +139,7 @@ impl Chain {
             s_vv,
             rms,
             contrast: self.sk as f32 / nf,
+            sides: [self.si[0] as f32 / nf, self.si[1] as f32 / nf],
             var_edge: if s2 > sigma_e2 { s2 } else { sigma_e2 },
         })
     }
@@ -163,6 +170,9 @@ pub struct Segment {
     pub rms: f32,
     /// Mean contrast `|g|`, grey levels.
     pub contrast: f32,
+    /// Mean intensity on each side of the edge, `[left, right]`, grey
+    /// levels (see [`EdgePoint::sides`](crate::edge::EdgePoint::sides)).
+    pub sides: [f32; 2],
     /// Per-edge variance used by the quantization-error model, px²:
     /// `max(σ_e², s²)` with `s² = RSS / (n − 2)` the residual variance of
     /// this fit (pixel noise shows up there; the floor `σ_e²` is the
@@ -265,6 +275,7 @@ const EMPTY_SEGMENT: Segment = Segment {
     s_vv: 0.0,
     rms: 0.0,
     contrast: 0.0,
+    sides: [0.0, 0.0],
     var_edge: 0.0,
 };
 

@@ -557,6 +557,10 @@ mod fuzz {
                 r_max_right: f[0] - f[1],
                 c_max_right: f[2] * f[3],
                 gap_right: gap.wrapping_mul(3),
+                sigma_i: f[4] * f[5],
+                sigma_i_far: f[6] - f[7],
+                uniqueness: f[8] * f[9],
+                corr_var: f[0] * f[9],
             })
     }
 

@@ -137,6 +137,10 @@ impl Config {
             r_max_right: old.r_max_right,
             c_max_right: old.c_max_right,
             gap_right: old.gap_right,
+            sigma_i: old.sigma_i,
+            sigma_i_far: old.sigma_i_far,
+            uniqueness: old.uniqueness,
+            corr_var: old.corr_var,
             ..Thresholds::from_wire(t)?
         };
         Ok(())

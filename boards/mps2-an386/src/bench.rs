@@ -14,7 +14,7 @@
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=..`
 
 use cortex_m_semihosting::hprintln;
-use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, Polarity, Qvga};
+use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, Qvga};
 use glance_protocol::FrameEncoder;
 
 use crate::rows::RowSource;
@@ -67,11 +67,7 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let mut right = [0u8; WIDTH];
     let (mut rows_ticks, mut finish_ticks, mut scan_ticks) = (0u64, 0u64, 0u64);
     let mut edges = 0u32;
-    let mut scratch = [EdgePoint {
-        u_fx: 0,
-        contrast: 0,
-        polarity: Polarity::Rising,
-    }; WIDTH];
+    let mut scratch = [EdgePoint::EMPTY; WIDTH];
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
     let mut writer = CountingWriter::default();
     let mut enc = FrameEncoder::new();

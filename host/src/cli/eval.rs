@@ -16,7 +16,7 @@ use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 
 use crate::eval::peer::{self, PeerReport, PeerScene};
-use crate::eval::report::{calibrate_sigma_e2, mpx_per_s, with_diagnosis, Calibration, SceneEval};
+use crate::eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
 use crate::eval::run::{parse_setting, run_core, CoreOptions};
 use crate::eval::scene::{Scene, RANGE_RULE};
 use crate::eval::svg;
@@ -34,12 +34,16 @@ pub enum EvalCommand {
 /// Options of the core shared by both subcommands.
 #[derive(Debug, Args)]
 pub struct CoreArgs {
-    /// Per-edge variance floor σ_e², px²; default: calibrated on the
-    /// `--calibrate-on` scene in this run.
+    /// Per-edge variance floor σ_e², px²; default: the firmware's (the
+    /// detector's measured quantization error).
     #[arg(long)]
     sigma_e2: Option<f64>,
-    /// Scene on which σ_e² is calibrated (E[z²] = 1); when it is not among
-    /// the inputs, the firmware's default σ_e² is used.
+    /// Correlated variance of a match (Thresholds::corr_var), px²;
+    /// default: calibrated on the `--calibrate-on` scene in this run.
+    #[arg(long)]
+    corr_var: Option<f64>,
+    /// Scene on which corr_var is calibrated (E[z²] = 1); when it is not
+    /// among the inputs, the real-camera preset's value is used.
     #[arg(long, default_value = "motorcycle")]
     calibrate_on: String,
     /// Override a firmware threshold, `name=value` (names as the fields of
@@ -234,22 +238,23 @@ pub fn stereo(
         .collect::<Result<_, _>>()?;
     let mut opts = CoreOptions {
         sigma_e2: args.sigma_e2,
+        corr_var: args.corr_var,
         thresholds: args.set.clone(),
     };
     let mut calibration = None;
     let sigma_source;
-    if args.sigma_e2.is_some() {
+    if args.corr_var.is_some() {
         sigma_source = "given on the command line".to_string();
     } else if let Some(cal) = scenes.iter().find(|s| s.name == args.calibrate_on) {
-        let c = calibrate_sigma_e2(cal, &opts)?;
-        opts.sigma_e2 = Some(c.sigma_e2);
+        let c = calibrate_corr_var(cal, &opts)?;
+        opts.corr_var = Some(c.corr_var);
         sigma_source = format!(
             "calibrated on {} (E[z²] = 1 over {} correct hypotheses)",
             c.scene, c.z_count
         );
         calibration = Some(c);
     } else {
-        sigma_source = "the firmware's default".to_string();
+        sigma_source = "the real-camera preset's".to_string();
     }
 
     let mut evals = Vec::new();
@@ -310,8 +315,11 @@ pub fn stereo(
     let sigma = opts
         .sigma_e2
         .unwrap_or(f64::from(glance_firmware::Config::DEFAULT.rig.sigma_e2));
+    let corr = opts
+        .corr_var
+        .unwrap_or(f64::from(glance_firmware::Thresholds::REAL_CAMERA.corr_var));
     md.push_str(&format!(
-        "σ_e² = {sigma:.3e} px² ({sigma_source}); ground truth per segment: max over ±{GT_WINDOW} px per row, median over rows; disparity range {RANGE_RULE}.\n"
+        "σ_e² = {sigma:.3e} px²; corr_var = {corr:.3e} px² ({sigma_source}); ground truth per segment: max over ±{GT_WINDOW} px per row, median over rows; disparity range {RANGE_RULE}.\n"
     ));
     if let Some(p) = &peer {
         md.push_str(&format!(
@@ -362,7 +370,8 @@ pub fn stereo(
             "sigma_d_mean": fnum(m.sigma_d_mean),
             "residual_rms": fnum(m.residual_rms),
             "sigma_e2": e.sigma_e2,
-            "sigma_e2_source": sigma_source,
+            "corr_var": e.corr_var,
+            "corr_var_source": sigma_source,
             "sgbm_bad1_segment": opt(p.and_then(|p| p.sgbm_bad1_segment)),
             "sgbm_invalid": opt(p.and_then(|p| p.sgbm_invalid)),
             "sgbm_pixels": p.and_then(|p| p.sgbm_pixels),
@@ -485,6 +494,7 @@ mod tests {
     fn args() -> CoreArgs {
         CoreArgs {
             sigma_e2: Some(0.01),
+            corr_var: Some(0.01),
             calibrate_on: "motorcycle".into(),
             set: vec![],
             repeat: 1,

@@ -27,7 +27,7 @@ use std::collections::BTreeMap;
 use glance_firmware::edge::scan_row;
 use glance_firmware::matching::{candidate, Gate};
 use glance_firmware::segment::Linker;
-use glance_firmware::{Config, EdgePoint, Polarity, Segment, Thresholds};
+use glance_firmware::{Config, EdgePoint, Segment, Thresholds};
 
 use super::image::GreyImage;
 use super::metrics::{Outcome, TOLERANCE};
@@ -167,14 +167,7 @@ pub fn matcher_cause(
 /// looser extractions).
 pub fn extract(img: &GreyImage, th: &Thresholds) -> Vec<Segment> {
     let mut linker: Box<Linker<4096, 16384>> = Box::new(Linker::new());
-    let mut edges = vec![
-        EdgePoint {
-            u_fx: 0,
-            contrast: 0,
-            polarity: Polarity::Rising,
-        };
-        4096
-    ];
+    let mut edges = vec![EdgePoint::EMPTY; 4096];
     for v in 0..img.height.min(glance_firmware::MAX_ROWS) {
         let Some(row) = img.row(v) else { break };
         let (n, dropped) = scan_row(row, th.t_g, &mut edges);
@@ -298,6 +291,7 @@ pub fn diagnose(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glance_firmware::Polarity;
 
     fn seg(v_top: u16, v_bot: u16, u: f32, polarity: Polarity) -> Segment {
         let n = v_bot - v_top + 1;
@@ -313,6 +307,7 @@ mod tests {
             s_vv: nf * (nf * nf - 1.0) / 12.0,
             rms: 0.1,
             contrast: 40.0,
+            sides: [60.0, 120.0],
             var_edge: 0.01,
         }
     }

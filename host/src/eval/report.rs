@@ -2,13 +2,14 @@
 //! scores, metrics, the pixels handed to the SGBM peer, throughput, and the
 //! calibration of the quantization model's `σ_e²` (issue 9).
 //!
-//! **σ_e² calibration** (not tuned per scene): on one calibration scene (by
-//! default `motorcycle`, the only shared scene with float, sub-pixel ground
-//! truth), find the per-edge variance floor `σ_e²` for which the correct
-//! hypotheses' `E[z²] = 1`, by bisection on `log σ_e²` over
-//! [`SIGMA_E2_RANGE`] (`E[z²]` cannot increase with `σ_e²`, since the
-//! firmware uses `max(σ_e², s²)` per edge); then run every scene with that
-//! one value.
+//! **Error-model calibration** (not tuned per scene): on one calibration
+//! scene (by default `motorcycle`, the only shared scene with float,
+//! sub-pixel ground truth), find the correlated variance of a match
+//! `corr_var` (`glance_firmware::Thresholds::corr_var`, added to every
+//! `σ_d²`) for which the correct hypotheses' `E[z²] = 1`, by bisection on
+//! `log corr_var` over [`CORR_VAR_RANGE`] (`E[z²]` decreases with it); then
+//! run every scene with that one value. The per-edge `σ_e²` stays the
+//! detector's measured quantization error unless given.
 
 use serde::Serialize;
 
@@ -18,8 +19,8 @@ use super::run::{run_core, CoreOptions, CoreRun};
 use super::scene::Scene;
 use super::truth::{segment_truth, SegmentLine, GT_WINDOW};
 
-/// Bisection bracket of the σ_e² calibration, px².
-pub const SIGMA_E2_RANGE: (f64, f64) = (1e-6, 4.0);
+/// Bisection bracket of the `corr_var` calibration, px².
+pub const CORR_VAR_RANGE: (f64, f64) = (1e-6, 4.0);
 
 /// One left segment, its ground truth, outcome and hypotheses.
 #[derive(Clone, Debug)]
@@ -67,6 +68,8 @@ pub struct SceneEval {
     pub segments_right: usize,
     /// σ_e² used, px².
     pub sigma_e2: f64,
+    /// `corr_var` used, px².
+    pub corr_var: f64,
     /// Causes of the misses (filled by [`with_diagnosis`]; empty otherwise).
     pub misses: MissBreakdown,
 }
@@ -126,6 +129,7 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
         overflows: run.summary.counters.overflows(),
         segments_right: usize::from(run.summary.segments_right),
         sigma_e2: f64::from(run.config.rig.sigma_e2),
+        corr_var: f64::from(run.config.thresholds.corr_var),
         misses: MissBreakdown::default(),
     }
 }
@@ -157,43 +161,43 @@ pub fn has_right_near(right: &[SegmentLine], left: &SegmentLine, d_gt: f64) -> b
     })
 }
 
-/// The result of the σ_e² calibration.
+/// The result of the `corr_var` calibration.
 #[derive(Clone, Debug, Serialize)]
 pub struct Calibration {
     /// The scene it was fitted on.
     pub scene: String,
-    /// The fitted per-edge variance floor, px².
-    pub sigma_e2: f64,
+    /// The fitted correlated variance of a match, px².
+    pub corr_var: f64,
     /// `E[z²]` at the fitted value (1 unless the bracket's end was hit).
     pub z2_mean: f64,
     /// Correct hypotheses in the sample.
     pub z_count: usize,
 }
 
-/// Fit σ_e² on `scene` (module docs). `opts.sigma_e2` is ignored.
-pub fn calibrate_sigma_e2(scene: &Scene, opts: &CoreOptions) -> Result<Calibration, String> {
+/// Fit `corr_var` on `scene` (module docs). `opts.corr_var` is ignored.
+pub fn calibrate_corr_var(scene: &Scene, opts: &CoreOptions) -> Result<Calibration, String> {
     let z2 = |s: f64| -> Result<(f64, usize), String> {
         let o = CoreOptions {
-            sigma_e2: Some(s),
+            corr_var: Some(s),
             ..opts.clone()
         };
         let (run, _) = run_core(scene, &o, 0)?;
         let m = evaluate(scene, &run).metrics;
         Ok((m.z2_mean, m.z_count))
     };
-    let (mut lo, mut hi) = (SIGMA_E2_RANGE.0.ln(), SIGMA_E2_RANGE.1.ln());
+    let (mut lo, mut hi) = (CORR_VAR_RANGE.0.ln(), CORR_VAR_RANGE.1.ln());
     let (z_lo, n) = z2(lo.exp())?;
     if n == 0 {
         return Err(format!(
-            "{}: no correct hypothesis to calibrate σ_e² on",
+            "{}: no correct hypothesis to calibrate corr_var on",
             scene.name
         ));
     }
     if z_lo <= 1.0 {
-        // Even the smallest floor over-predicts: the fit residuals dominate.
+        // Even the smallest term over-predicts: the fit residuals dominate.
         return Ok(Calibration {
             scene: scene.name.clone(),
-            sigma_e2: lo.exp(),
+            corr_var: lo.exp(),
             z2_mean: z_lo,
             z_count: n,
         });
@@ -214,7 +218,7 @@ pub fn calibrate_sigma_e2(scene: &Scene, opts: &CoreOptions) -> Result<Calibrati
     let (z, n) = z2(s)?;
     Ok(Calibration {
         scene: scene.name.clone(),
-        sigma_e2: s,
+        corr_var: s,
         z2_mean: z,
         z_count: n,
     })

@@ -29,6 +29,9 @@ pub const SEGMENTS: usize = 2048;
 pub struct CoreOptions {
     /// Per-edge variance floor σ_e², px² (default: the firmware's).
     pub sigma_e2: Option<f64>,
+    /// Correlated variance of a match `corr_var`, px² (default: the
+    /// preset's).
+    pub corr_var: Option<f64>,
     /// Threshold overrides `(name, value)`, names as the fields of
     /// `glance_firmware::Thresholds` (see [`set_threshold`]).
     pub thresholds: Vec<(String, f64)>,
@@ -56,6 +59,10 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "r_max_right",
     "c_max_right",
     "gap_right",
+    "sigma_i",
+    "sigma_i_far",
+    "uniqueness",
+    "corr_var",
 ];
 
 /// Set one field of the firmware's thresholds by name; an unknown name or a
@@ -94,6 +101,10 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
         "r_max_right" => th.r_max_right = value as f32,
         "c_max_right" => th.c_max_right = value as f32,
         "gap_right" => th.gap_right = int(255.0)? as u8,
+        "sigma_i" => th.sigma_i = value as f32,
+        "sigma_i_far" => th.sigma_i_far = value as f32,
+        "uniqueness" => th.uniqueness = value as f32,
+        "corr_var" => th.corr_var = value as f32,
         _ => {
             return Err(format!(
                 "unknown threshold `{name}` (known: {})",
@@ -162,6 +173,9 @@ pub fn config_for(scene: &Scene, opts: &CoreOptions) -> Result<Config, String> {
     cfg.rig.baseline = b as f32;
     if let Some(s) = opts.sigma_e2 {
         cfg.rig.sigma_e2 = s as f32;
+    }
+    if let Some(c) = opts.corr_var {
+        cfg.thresholds.corr_var = c as f32;
     }
     cfg.thresholds.d_min = d_min as f32;
     cfg.thresholds.d_max = d_max as f32;
