@@ -515,6 +515,60 @@ mod tests {
         assert!((other.image.disparity() - 40.0).abs() < 1e-3);
     }
 
+    /// Two right edges with the same geometry and contrast: the intensity
+    /// term picks the one whose sides look like the left edge's (only one
+    /// side needs to agree: at an occlusion edge the other side is another
+    /// surface), the uniqueness term demotes a right edge another left
+    /// edge matches better, and `corr_var` adds to the disparity variance.
+    #[test]
+    fn intensity_uniqueness_and_correlated_variance() {
+        let l = seg(0, 99, 100.0); // sides [60, 120]
+        let mut twin = seg(0, 99, 80.0);
+        twin.sides = [150.0, 121.0]; // right side agrees, left is occluded
+        let mut other = seg(0, 99, 70.0);
+        other.sides = [90.0, 150.0];
+        let rights = [other, twin];
+        let mut cfg = Config::DEFAULT;
+        cfg.thresholds.rho_shorter = true;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.hypotheses.len(), 2);
+        assert!((m.hypotheses[0].weight - 0.5).abs() < 1e-6, "{m:?}");
+        cfg.thresholds.sigma_i = 10.0;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        let top = &m.hypotheses[0];
+        assert!((top.image.disparity() - 20.0).abs() < 1e-4, "{m:?}");
+        assert!(top.weight > 0.98, "{m:?}");
+        // Uniqueness: a second left edge whose sides equal the twin's
+        // claims it; the first left edge's weight on it drops.
+        cfg.thresholds.sigma_i = 40.0;
+        let mut l2 = seg(0, 99, 95.0);
+        l2.sides = twin.sides;
+        let lefts = [l, l2];
+        let mut best = [0.0f32; 2];
+        best_left_scores(&cfg, &lefts, &rights, &mut best);
+        let plain = match_segment(&cfg, 0, &l, &rights);
+        cfg.thresholds.uniqueness = 1.0;
+        let unique = match_segment_unique(&cfg, 0, &l, &rights, &best);
+        let score = |m: &Mixture| {
+            m.hypotheses
+                .iter()
+                .find(|h| h.image.right == 1)
+                .map_or(0.0, |h| h.image.score)
+        };
+        let (p, u) = (score(&plain), score(&unique));
+        assert!(best[1] > p, "{best:?} {p}");
+        assert!((u - p * p / best[1]).abs() < 1e-5, "{p} {u} {best:?}");
+        // Correlated variance.
+        let v0 = plain.hypotheses[0].image.var_disparity();
+        cfg.thresholds.corr_var = 0.1;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        let v1 = m.hypotheses[0].image.var_disparity();
+        assert!((v1 - v0 - 0.1).abs() < 1e-6, "{v0} {v1}");
+        cfg.thresholds.corr_var = f32::NAN;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.hypotheses[0].image.var_disparity(), v0);
+    }
+
     #[test]
     fn right_thresholds_replace_only_where_set() {
         let t = Thresholds::DEFAULT.for_right();
