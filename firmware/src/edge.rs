@@ -212,8 +212,8 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
     let px = |k: usize| row.get(k.min(n.saturating_sub(1))).copied().unwrap_or(0) as u16;
-    let left = (px(u.saturating_sub(3)) + px(u.saturating_sub(2)) + 1) / 2;
-    let right = (px(u + 2) + px(u + 3) + 1) / 2;
+    let left = (px(u.saturating_sub(3)) + px(u.saturating_sub(2))).div_ceil(2);
+    let right = (px(u + 2) + px(u + 3)).div_ceil(2);
     EdgePoint {
         u_fx: u as i32 * SUBPIXEL + delta,
         contrast: ac as u16,
