@@ -186,32 +186,37 @@ impl Thresholds {
     /// On real pairs a straight edge breaks into chains that differ
     /// between the views. Left segments (the observations) keep the
     /// default acceptance; the right image's are only candidates, so its
-    /// acceptance is looser (`n_min_right` 6, `r_max_right` 1 px,
-    /// `c_max_right` 0.15 px/row), every right piece is offered (overlap
+    /// acceptance is looser (`n_min_right` 5, `r_max_right` 2 px,
+    /// `c_max_right` 0.3 px/row), every right piece is offered (overlap
     /// gated against the shorter segment, `rho_shorter`), collinear pieces
     /// within 1 px of disparity are one hypothesis (`merge_d`), slopes
     /// may differ by 0.2 px/row (`dc_max`), and the weights lean less on
     /// direction and contrast (`σ_c` 0.1 px/row, `σ_k` 0.35: the slope of a
-    /// short real segment is noisy, and contrast differs between views). No per-pixel cost (the
-    /// decisions are per finished chain and per candidate pair). Measured
-    /// on the Middlebury scenes (docs/evaluation.md, same left segments):
-    /// recall books 48.4→67.0 %, motorcycle 50.7→79.9 %, teddy 39.6→80.2 %,
-    /// tsukuba 69.3→94.0 %; top-1 error 63.4→50.3, 56.2→40.5, 63.7→39.6,
-    /// 36.0→14.0 %. The synthetic tests use
+    /// short real segment is noisy, and contrast differs between views)
+    /// and more on the intensities beside the edge (`sigma_i` 8,
+    /// `sigma_i_far` 16 grey levels) and on uniqueness (`uniqueness` 1).
+    /// The error model adds a correlated variance per match (`corr_var`
+    /// 0.0834 px², calibrated on the Middlebury motorcycle pair; the
+    /// evaluation recalibrates it every run). No per-pixel cost beyond the
+    /// side intensities of each edge point. Measured on the Middlebury
+    /// scenes (docs/evaluation.md, same left segments) against SPEC's
+    /// defaults: recall books 48.4→71.3 %, motorcycle 50.7→85.0 %, teddy
+    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→40.9,
+    /// 56.2→24.8, 63.7→28.6, 36.0→8.0 %. The synthetic tests use
     /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,
         rho_shorter: true,
         merge_d: 1.0,
-        n_min_right: 6,
-        r_max_right: 1.0,
-        c_max_right: 0.15,
+        n_min_right: 5,
+        r_max_right: 2.0,
+        c_max_right: 0.3,
         sigma_c: 0.1,
         sigma_k: 0.35,
-        sigma_i: 10.0,
-        sigma_i_far: 20.0,
+        sigma_i: 8.0,
+        sigma_i_far: 16.0,
         uniqueness: 1.0,
-        corr_var: 0.088,
+        corr_var: 0.0834,
         ..Thresholds::DEFAULT
     };
 

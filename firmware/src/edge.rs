@@ -42,9 +42,9 @@ pub struct EdgePoint {
     /// Gradient sign.
     pub polarity: Polarity,
     /// Mean intensity on each side of the edge, grey levels: `[left,
-    /// right]` = the means of `I(u−3), I(u−2)` and `I(u+2), I(u+3)` around
-    /// the integer maximum `u` (clamped to the row), outside the
-    /// gradient's support.
+    /// right]` = the rounded means of `I(u−5..=u−2)` and `I(u+2..=u+5)`
+    /// around the integer maximum `u` (columns clamped to the row),
+    /// outside the gradient's support.
     pub sides: [u8; 2],
 }
 
@@ -212,8 +212,9 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
     let px = |k: usize| row.get(k.min(n.saturating_sub(1))).copied().unwrap_or(0) as u16;
-    let left = (px(u.saturating_sub(3)) + px(u.saturating_sub(2))).div_ceil(2);
-    let right = (px(u + 2) + px(u + 3)).div_ceil(2);
+    let left = px(u.saturating_sub(5)) + px(u.saturating_sub(4));
+    let left = (left + px(u.saturating_sub(3)) + px(u.saturating_sub(2)) + 2) / 4;
+    let right = (px(u + 2) + px(u + 3) + px(u + 4) + px(u + 5) + 2) / 4;
     EdgePoint {
         u_fx: u as i32 * SUBPIXEL + delta,
         contrast: ac as u16,

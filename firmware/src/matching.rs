@@ -581,7 +581,7 @@ mod tests {
         .for_right();
         assert_eq!((t.t_g, t.n_min), (9, 4));
         let r = Thresholds::REAL_CAMERA.for_right();
-        assert_eq!((r.n_min, r.r_max, r.c_max), (6, 1.0, 0.15));
+        assert_eq!((r.n_min, r.r_max, r.c_max), (5, 2.0, 0.3));
         assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
     }
 }

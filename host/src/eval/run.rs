@@ -22,7 +22,7 @@ pub const WIDTHS: &[usize] = &[320, 384, 450, 640, 741, 1024, 1390];
 /// Active-chain capacity per camera.
 pub const CHAINS: usize = 1024;
 /// Segment capacity per camera.
-pub const SEGMENTS: usize = 2048;
+pub const SEGMENTS: usize = 8192;
 
 /// Overrides of the firmware's default thresholds and error model.
 #[derive(Clone, Debug, Default, PartialEq)]
