@@ -41,9 +41,22 @@ pub struct EdgePoint {
     pub contrast: u16,
     /// Gradient sign.
     pub polarity: Polarity,
+    /// Mean intensity on each side of the edge, grey levels: `[left,
+    /// right]` = the rounded means of `I(u−5..=u−2)` and `I(u+2..=u+5)`
+    /// around the integer maximum `u` (columns clamped to the row),
+    /// outside the gradient's support.
+    pub sides: [u8; 2],
 }
 
 impl EdgePoint {
+    /// A zero edge point (to fill buffers).
+    pub const EMPTY: EdgePoint = EdgePoint {
+        u_fx: 0,
+        contrast: 0,
+        polarity: Polarity::Rising,
+        sides: [0, 0],
+    };
+
     /// Sub-pixel column, px.
     pub fn u(&self) -> f32 {
         self.u_fx as f32 / SUBPIXEL as f32
@@ -198,9 +211,14 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
         let num = (al - ar) * (SUBPIXEL / 2);
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
+    let px = |k: usize| row.get(k.min(n.saturating_sub(1))).copied().unwrap_or(0) as u16;
+    let left = px(u.saturating_sub(5)) + px(u.saturating_sub(4));
+    let left = (left + px(u.saturating_sub(3)) + px(u.saturating_sub(2)) + 2) / 4;
+    let right = (px(u + 2) + px(u + 3) + px(u + 4) + px(u + 5) + 2) / 4;
     EdgePoint {
         u_fx: u as i32 * SUBPIXEL + delta,
         contrast: ac as u16,
+        sides: [left as u8, right as u8],
         polarity: if sign > 0 {
             Polarity::Rising
         } else {
@@ -228,23 +246,25 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
 #[inline(always)]
 fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
     match u
-        .checked_sub(3)
+        .checked_sub(5)
         .and_then(|s| row.get(s..))
-        .and_then(|s| s.first_chunk::<7>())
+        .and_then(|s| s.first_chunk::<11>())
     {
         Some(w) => interior_edge(w, 0, u),
         None => edge_at(row, u),
     }
 }
 
-/// [`edge_at`] for an interior column `u` (`3 <= u <= len−4`) whose
-/// seven bytes `I(u−3..=u+3)` are `w[k..k+7]` (the caller's chunk of the
+/// [`edge_at`] for an interior column `u` (`5 <= u <= len−6`) whose
+/// eleven bytes `I(u−5..=u+5)` are `w[k..k+11]` (the caller's chunk of the
 /// row): the five gradients `g(u−2..=u+2)` from those bytes, the
-/// local-maximum test, and the sub-pixel centroid reusing them (no second
-/// look at the row, no bounds check when `k + 7 <= N` is known).
+/// local-maximum test, the sub-pixel centroid reusing them and the side
+/// intensities (no second look at the row, and no clamping: all columns
+/// are inside the row).
 #[inline(always)]
 fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<EdgePoint> {
-    let i = |j: usize| w.get(k + j).copied().unwrap_or(0) as i32;
+    let px = |j: usize| w.get(k + j).copied().unwrap_or(0);
+    let i = |j: usize| px(j + 2) as i32;
     // g(c) = I(c+1) − I(c−1) with I(c) = i(c − u + 3); all five columns
     // lie in 1..=len−2, so none is an outside zero.
     let g0 = i(4) - i(2);
@@ -272,9 +292,13 @@ fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<Edge
         let num = (al - ar) * (SUBPIXEL / 2);
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
+    // Side means of I(u−5..=u−2) and I(u+2..=u+5), rounded (as `subpixel`).
+    let side =
+        |j: usize| (px(j) as u16 + px(j + 1) as u16 + px(j + 2) as u16 + px(j + 3) as u16 + 2) / 4;
     Some(EdgePoint {
         u_fx: u as i32 * SUBPIXEL + delta,
         contrast: ac as u16,
+        sides: [side(0) as u8, side(7) as u8],
         polarity: if neg {
             Polarity::Falling
         } else {
@@ -447,9 +471,9 @@ fn scan_row_with(row: &[u8], t_g: u8, out: &mut [EdgePoint], wide: bool) -> (usi
         (Some(&a), Some(&b)) => passes(a, b, t, span),
         _ => false,
     };
-    // Columns 1 and 2 (not interior), one at a time.
+    // Columns 1..=4 (not interior), one at a time.
     let mut u = 1usize;
-    while u < 3 && u + 1 < n {
+    while u < 5 && u + 1 < n {
         if scalar(u) {
             push(edge_at(row, u));
         }
@@ -470,20 +494,20 @@ fn scan_row_with(row: &[u8], t_g: u8, out: &mut [EdgePoint], wide: bool) -> (usi
     (len, dropped)
 }
 
-/// The interior columns from `u` (`>= 3`) eight at a time while the
-/// bytes `I(u−3..u+11)` exist: per step four loads and the exact lane test
+/// The interior columns from `u` (`>= 5`) eight at a time while the
+/// bytes `I(u−5..u+13)` exist: per step four loads and the exact lane test
 /// ([`lanes_over`]) of two words; each flagged column goes to
 /// [`interior_edge`]. Returns the first column not examined.
 #[inline(always)]
 fn interior8(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
     let tm = (t1 as u32) * 0x0101_0101;
     while let Some(w) = u
-        .checked_sub(3)
+        .checked_sub(5)
         .and_then(|s| row.get(s..))
-        .and_then(|s| s.first_chunk::<14>())
+        .and_then(|s| s.first_chunk::<18>())
     {
-        let m0 = lanes_over(word_at(w, 2), word_at(w, 4), tm);
-        let m1 = lanes_over(word_at(w, 6), word_at(w, 8), tm);
+        let m0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
+        let m1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
         if m0 | m1 != 0 {
             for (base, mut m) in [(0usize, m0), (4, m1)] {
                 while m != 0 {
@@ -501,15 +525,15 @@ fn interior8(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<Edge
 
 /// [`interior8`] sixteen columns per step with [`maxima16`] (hosts: the
 /// compiler vectorises it, and only edge points reach [`interior_edge`]);
-/// bytes `I(u−3..u+19)`.
+/// bytes `I(u−5..u+21)`.
 #[inline(always)]
 fn interior16(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
     while let Some(w) = u
-        .checked_sub(3)
+        .checked_sub(5)
         .and_then(|s| row.get(s..))
-        .and_then(|s| s.first_chunk::<22>())
+        .and_then(|s| s.first_chunk::<26>())
     {
-        let mut m = maxima16(w, t1);
+        let mut m = w[2..].first_chunk::<22>().map_or(0, |v| maxima16(v, t1));
         while m != 0 {
             let k = m.trailing_zeros() as usize & 15;
             m &= m - 1;
@@ -549,11 +573,7 @@ mod tests {
     #[test]
     fn scan_row_matches_reference_scanner() {
         let mut rng = SplitMix64::new(77);
-        let mut out = [EdgePoint {
-            u_fx: 0,
-            contrast: 0,
-            polarity: Polarity::Rising,
-        }; 400];
+        let mut out = [EdgePoint::EMPTY; 400];
         for case in 0..3000usize {
             let n = (rng.next_u64() % 330) as usize;
             let mut buf = [0u8; 330];

@@ -168,6 +168,20 @@ pub fn triangulate(
     Some(([x, z], [[cxx, cxz], [cxz, czz]]))
 }
 
+/// Variances of the columns `u_l(v_m)`, `u_r(v_m)` of a match, px²: SPEC
+/// §2.4's `σ² (1/n + (v_m − v̄)²/S_vv)` of each segment plus half of
+/// [`Thresholds::corr_var`](crate::Thresholds::corr_var) each (a NaN,
+/// infinite or negative `corr_var` adds nothing).
+pub fn column_vars(cfg: &Config, l: &Segment, r: &Segment, v_m: f32) -> (f32, f32) {
+    let c = cfg.thresholds.corr_var;
+    let half = if c > 0.0 && c.is_finite() {
+        0.5 * c
+    } else {
+        0.0
+    };
+    (l.var_at(v_m) + half, r.var_at(v_m) + half)
+}
+
 /// Add the score of a further piece `r` (index `ri`, overlap ratio `rho`,
 /// score `score`) of the right edge of kept hypothesis `j`; if the piece
 /// overlaps more, its geometry replaces the hypothesis'. Keeps `kept`
@@ -190,7 +204,7 @@ fn merge_piece(
     let total = h.image.score + score;
     if rho > h.image.rho {
         let (ul, ur) = (l.u_at(v_m), r.u_at(v_m));
-        let (var_l, var_r) = (l.var_at(v_m), r.var_at(v_m));
+        let (var_l, var_r) = column_vars(cfg, l, r, v_m);
         if let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) {
             h.mean = mean;
             h.cov = cov;
@@ -221,58 +235,170 @@ fn merge_piece(
     }
 }
 
+/// The gate of SPEC §3 a right segment failed as a candidate for a left
+/// one, in the order [`candidate`] tests them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Gate {
+    /// Different gradient polarity.
+    Polarity,
+    /// No shared row, or overlap ratio below `ρ_min`.
+    Overlap,
+    /// Slope difference above `Δc_max`.
+    Direction,
+    /// Contrast ratio beyond `3 σ_k` (or a non-positive contrast).
+    Contrast,
+    /// Disparity outside `[d_min, d_max]`.
+    Disparity,
+}
+
+/// A right segment that passed every gate of SPEC §3 for a left segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Row `v_m` in the middle of the shared rows.
+    pub v_m: f32,
+    /// Left column `u_l(v_m)`, px.
+    pub u_left: f32,
+    /// Right column `u_r(v_m)`, px.
+    pub u_right: f32,
+    /// Overlap ratio `ρ` (against the longer segment, SPEC §3).
+    pub rho: f32,
+    /// Unnormalised score `s`.
+    pub score: f32,
+}
+
+/// Test right segment `r` as a candidate for left segment `l` (module
+/// docs): its score, or the first gate it fails.
+pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
+    let th = &cfg.thresholds;
+    if r.polarity != l.polarity {
+        return Err(Gate::Polarity);
+    }
+    let v0 = l.v_top.max(r.v_top);
+    let v1 = l.v_bot.min(r.v_bot);
+    if v1 < v0 {
+        return Err(Gate::Overlap);
+    }
+    let overlap = (v1 - v0) as f32 + 1.0;
+    let longer = l.rows().max(r.rows()) as f32;
+    let rho = overlap / longer;
+    let rho_gate = if th.rho_shorter {
+        overlap / l.rows().min(r.rows()).max(1) as f32
+    } else {
+        rho
+    };
+    let ok = rho_gate >= th.rho_min; // NaN thresholds reject
+    if !ok {
+        return Err(Gate::Overlap);
+    }
+    let dc = l.slope - r.slope;
+    let ok = libm::fabsf(dc) <= th.dc_max;
+    if !ok {
+        return Err(Gate::Direction);
+    }
+    if !(l.contrast > 0.0 && r.contrast > 0.0) {
+        return Err(Gate::Contrast);
+    }
+    let lk = libm::logf(l.contrast / r.contrast);
+    let ok = libm::fabsf(lk) <= 3.0 * th.sigma_k;
+    if !ok {
+        return Err(Gate::Contrast);
+    }
+    let v_m = 0.5 * (v0 as f32 + v1 as f32);
+    let ul = l.u_at(v_m);
+    let ur = r.u_at(v_m);
+    let d = ul - ur;
+    if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
+        return Err(Gate::Disparity);
+    }
+    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
+    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
+    let mut score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+    if th.sigma_i > 0.0 {
+        let e0 = l.sides[0] - r.sides[0];
+        let e1 = l.sides[1] - r.sides[1];
+        let (near, far) = if e0 * e0 <= e1 * e1 {
+            (e0, e1)
+        } else {
+            (e1, e0)
+        };
+        score *= libm::expf(-near * near / (2.0 * th.sigma_i * th.sigma_i));
+        if th.sigma_i_far > 0.0 {
+            score *= libm::expf(-far * far / (2.0 * th.sigma_i_far * th.sigma_i_far));
+        }
+    }
+    Ok(Candidate {
+        v_m,
+        u_left: ul,
+        u_right: ur,
+        rho,
+        score,
+    })
+}
+
+/// For every right segment, the best score any left segment gives it
+/// (0 when it is nobody's candidate), into `best` (one slot per right
+/// segment; extra right segments are ignored). The uniqueness term of
+/// [`match_segment_unique`] divides by it.
+pub fn best_left_scores(cfg: &Config, lefts: &[Segment], rights: &[Segment], best: &mut [f32]) {
+    for b in best.iter_mut() {
+        *b = 0.0;
+    }
+    for l in lefts {
+        for (r, b) in rights.iter().zip(best.iter_mut()) {
+            if let Ok(c) = candidate(cfg, l, r) {
+                if c.score > *b {
+                    *b = c.score;
+                }
+            }
+        }
+    }
+}
+
 /// Build the mixture of left segment `l` against all right segments.
 pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
+    match_segment_unique(cfg, index, l, rights, &[])
+}
+
+/// [`match_segment`] with the uniqueness term: with `best[j]` the best
+/// score right segment `j` gets from any left segment
+/// ([`best_left_scores`]), a candidate's score is multiplied by
+/// `(s / best[j])^γ`, `γ` = [`Thresholds::uniqueness`](crate::Thresholds::uniqueness):
+/// a right edge that another left edge matches better is less likely this
+/// one's twin (each edge has at most one twin). Right segments without a
+/// slot in `best`, and `γ = 0`, get no term.
+pub fn match_segment_unique(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    best: &[f32],
+) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    let ln_kmax = 3.0 * th.sigma_k;
-    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
-    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
     for (ri, r) in rights.iter().enumerate() {
-        if r.polarity != l.polarity {
+        let Ok(Candidate {
+            v_m,
+            u_left: ul,
+            u_right: ur,
+            rho,
+            score,
+        }) = candidate(cfg, l, r)
+        else {
             continue;
-        }
-        let v0 = l.v_top.max(r.v_top);
-        let v1 = l.v_bot.min(r.v_bot);
-        if v1 < v0 {
-            continue;
-        }
-        let overlap = (v1 - v0) as f32 + 1.0;
-        let longer = l.rows().max(r.rows()) as f32;
-        let rho = overlap / longer;
-        let rho_gate = if th.rho_shorter {
-            overlap / l.rows().min(r.rows()).max(1) as f32
-        } else {
-            rho
         };
-        let ok = rho_gate >= th.rho_min; // NaN thresholds reject
-        if !ok {
-            continue;
+        let mut score = score;
+        if th.uniqueness > 0.0 {
+            if let Some(&b) = best.get(ri) {
+                if b > 0.0 && score < b {
+                    score *= libm::powf(score / b, th.uniqueness);
+                }
+            }
         }
-        let dc = l.slope - r.slope;
-        let ok = libm::fabsf(dc) <= th.dc_max;
-        if !ok {
-            continue;
-        }
-        if !(l.contrast > 0.0 && r.contrast > 0.0) {
-            continue;
-        }
-        let lk = libm::logf(l.contrast / r.contrast);
-        let ok = libm::fabsf(lk) <= ln_kmax;
-        if !ok {
-            continue;
-        }
-        let v_m = 0.5 * (v0 as f32 + v1 as f32);
-        let ul = l.u_at(v_m);
-        let ur = r.u_at(v_m);
         let d = ul - ur;
-        if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
-            continue;
-        }
         candidates = candidates.saturating_add(1);
-        let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
         // Another piece of an already kept right edge: add its score.
         let merge_d = th.merge_d;
         if merge_d > 0.0 {
@@ -292,8 +418,7 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         if pos >= k_keep {
             continue;
         }
-        let var_l = l.var_at(v_m);
-        let var_r = r.var_at(v_m);
+        let (var_l, var_r) = column_vars(cfg, l, r, v_m);
         let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) else {
             continue;
         };
@@ -356,6 +481,7 @@ mod tests {
             s_vv: nf * (nf * nf - 1.0) / 12.0,
             rms: 0.1,
             contrast: 40.0,
+            sides: [60.0, 120.0],
             var_edge: 0.01,
         }
     }
@@ -389,6 +515,60 @@ mod tests {
         assert!((other.image.disparity() - 40.0).abs() < 1e-3);
     }
 
+    /// Two right edges with the same geometry and contrast: the intensity
+    /// term picks the one whose sides look like the left edge's (only one
+    /// side needs to agree: at an occlusion edge the other side is another
+    /// surface), the uniqueness term demotes a right edge another left
+    /// edge matches better, and `corr_var` adds to the disparity variance.
+    #[test]
+    fn intensity_uniqueness_and_correlated_variance() {
+        let l = seg(0, 99, 100.0); // sides [60, 120]
+        let mut twin = seg(0, 99, 80.0);
+        twin.sides = [150.0, 121.0]; // right side agrees, left is occluded
+        let mut other = seg(0, 99, 70.0);
+        other.sides = [90.0, 150.0];
+        let rights = [other, twin];
+        let mut cfg = Config::DEFAULT;
+        cfg.thresholds.rho_shorter = true;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.hypotheses.len(), 2);
+        assert!((m.hypotheses[0].weight - 0.5).abs() < 1e-6, "{m:?}");
+        cfg.thresholds.sigma_i = 10.0;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        let top = &m.hypotheses[0];
+        assert!((top.image.disparity() - 20.0).abs() < 1e-4, "{m:?}");
+        assert!(top.weight > 0.98, "{m:?}");
+        // Uniqueness: a second left edge whose sides equal the twin's
+        // claims it; the first left edge's weight on it drops.
+        cfg.thresholds.sigma_i = 40.0;
+        let mut l2 = seg(0, 99, 95.0);
+        l2.sides = twin.sides;
+        let lefts = [l, l2];
+        let mut best = [0.0f32; 2];
+        best_left_scores(&cfg, &lefts, &rights, &mut best);
+        let plain = match_segment(&cfg, 0, &l, &rights);
+        cfg.thresholds.uniqueness = 1.0;
+        let unique = match_segment_unique(&cfg, 0, &l, &rights, &best);
+        let score = |m: &Mixture| {
+            m.hypotheses
+                .iter()
+                .find(|h| h.image.right == 1)
+                .map_or(0.0, |h| h.image.score)
+        };
+        let (p, u) = (score(&plain), score(&unique));
+        assert!(best[1] > p, "{best:?} {p}");
+        assert!((u - p * p / best[1]).abs() < 1e-5, "{p} {u} {best:?}");
+        // Correlated variance.
+        let v0 = plain.hypotheses[0].image.var_disparity();
+        cfg.thresholds.corr_var = 0.1;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        let v1 = m.hypotheses[0].image.var_disparity();
+        assert!((v1 - v0 - 0.1).abs() < 1e-6, "{v0} {v1}");
+        cfg.thresholds.corr_var = f32::NAN;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.hypotheses[0].image.var_disparity(), v0);
+    }
+
     #[test]
     fn right_thresholds_replace_only_where_set() {
         let t = Thresholds::DEFAULT.for_right();
@@ -401,7 +581,7 @@ mod tests {
         .for_right();
         assert_eq!((t.t_g, t.n_min), (9, 4));
         let r = Thresholds::REAL_CAMERA.for_right();
-        assert_eq!((r.n_min, r.r_max, r.c_max), (6, 1.0, 0.15));
+        assert_eq!((r.n_min, r.r_max, r.c_max), (5, 2.0, 0.3));
         assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
     }
 }
