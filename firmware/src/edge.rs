@@ -509,11 +509,14 @@ fn interior8(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<Edge
         let m0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
         let m1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
         if m0 | m1 != 0 {
-            for (base, mut m) in [(0usize, m0), (4, m1)] {
+            for half in 0..2usize {
+                let mut m = if half == 0 { m0 } else { m1 };
                 while m != 0 {
                     let lane = (m.trailing_zeros() / 8) as usize & 3;
                     m &= !(0xff << (8 * lane));
-                    let k = base + lane;
+                    // `& 7`: lets the compiler see k + 11 <= 18 (no
+                    // bounds checks in `interior_edge`).
+                    let k = (4 * half + lane) & 7;
                     push(interior_edge(w, k, u + k));
                 }
             }
