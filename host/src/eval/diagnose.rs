@@ -172,7 +172,7 @@ pub fn extract(img: &GreyImage, th: &Thresholds) -> Vec<Segment> {
         let Some(row) = img.row(v) else { break };
         let (n, dropped) = scan_row(row, th.t_g, &mut edges);
         let e = edges.get(..n).unwrap_or(&[]);
-        linker.push_row(v as u16, e.iter().copied(), th, 1.0, dropped);
+        linker.push_row(v as u16, e, th, 1.0, dropped);
     }
     linker.flush(th, 1.0);
     linker.segments().to_vec()
