@@ -3,11 +3,11 @@
 //! sub-pixel position (a four-sample centroid, see [`EdgeScanner`]),
 //! polarity and contrast.
 //!
-//! The hot loop ([`EdgeScanner`]) is one subtraction, one add and one
-//! unsigned compare per pixel: `|g| >= T` is tested as
-//! `(g + T − 1) as u32 > 2T − 2`. Everything else (local-maximum test,
-//! sub-pixel fit) runs only for the few pixels that pass, with integer math
-//! (one division per edge point). Columns are fixed point in
+//! [`EdgeScanner`] is the plain reference (one column at a time);
+//! [`scan_row`], the one the core uses, finds exactly the same points many
+//! columns at a time (word-parallel threshold test, then the local-maximum
+//! test and the sub-pixel fit only where it passes, with integer math and
+//! one division per edge point). Columns are fixed point in
 //! 1/[`SUBPIXEL`] px.
 
 /// Fixed-point scale of sub-pixel columns: a column `u` px is stored as

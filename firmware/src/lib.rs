@@ -101,29 +101,27 @@
 //! # Memory and speed
 //!
 //! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
-//! `size_of::<Qvga>()` = 22 936 bytes (two linkers of 96 chains and 96
-//! segments, a 96-entry edge buffer); one [`Mixture`] on the stack is 280
-//! bytes; [`wire::send`] uses a 256-byte frame buffer on the stack.
+//! `size_of::<Qvga>()` = 27 616 bytes (two linkers of 96 chains and 96
+//! segments, a 96-entry edge buffer, 96 uniqueness scores); one
+//! [`Mixture`] on the stack is 280 bytes; [`wire::send`] uses a 256-byte
+//! frame buffer on the stack. [`StereoCore::unconfigured`] is all zero
+//! bytes, so a board's `static` of it sits in `.bss` (no flash image).
 //!
 //! Instructions per pixel per camera on a Cortex-M4 (QEMU `mps2-an386`,
-//! `-icount shift=0`, SysTick calibrated at 40 instructions per tick),
-//! whole core (`push_rows` for 240 row pairs + `finish`): flat or noisy
-//! flat frame 5.0; three bars (6 segments per image) 10.2; eight bars
-//! (16 segments) 16.3; saturated noise 142. A flat run costs about 3.5
-//! instructions per pixel (word-parallel prefilter, [`edge::scan_row`]);
-//! each edge point costs about 230 more in scanning and sub-pixel fitting
-//! and about 210 in linking, so the figure grows with the number of edge
-//! points per row. On the real `tsukuba` pair scaled to 320×240
-//! (`cargo xtask bench firmware`) it is 52 instructions per pixel per
-//! camera at `T_g = 16` (33 at `T_g = 32`): **the ≤ 8 target is met on
-//! flat runs only**; textured images need a cheaper per-edge path
-//! (sub-pixel fit and linking), which is the known open work.
+//! `-icount shift=0`, `cargo xtask bench firmware`), whole core
+//! (`push_rows` for 240 row pairs + `finish`): a uniform frame 3.9; the
+//! real `tsukuba` pair at 320×240 42.2 (teddy 37.3, books 38.7,
+//! motorcycle 61.0). A flat run costs about 2 instructions per pixel (the
+//! exact `UQSUB8` test of eight columns per step in [`edge::scan_row`]);
+//! each column with `|g| >= T_g` (about 0.2 per pixel on real pairs)
+//! costs about 75 more in the local-maximum test, sub-pixel fit and side
+//! intensities, and each edge point (about 0.1 per pixel) about 190 in
+//! linking. **The ≤ 8 target is met on flat runs only**: textured images
+//! spend their budget per edge point (see `docs/measurements.md`).
 //!
-//! On a 64-bit host the prefilter runs on 64-bit words: the criterion
-//! bench (`cargo bench -p glance-firmware --features testkit --bench core`)
-//! measured about 340 Mpx/s on QVGA frames and 760 Mpx/s on 1390×1110
-//! frames (pixels of both images, five bars) on the shared 2-core
-//! development machine under a load average of 10.
+//! On a host the scan finds threshold crossings and local maxima sixteen
+//! columns per step with code the compiler vectorises; `cargo xtask bench
+//! core` compares the whole core with OpenCV's FastLineDetector.
 //!
 //! # Using it
 //!
