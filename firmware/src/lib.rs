@@ -42,31 +42,35 @@
 //! it. On real pairs a straight edge breaks into chains that differ between
 //! the views, so [`Thresholds::REAL_CAMERA`] (used by `glance eval stereo`)
 //! keeps the left segments (the observations) as they are and loosens only
-//! what makes a right segment a *candidate*: right chains accepted from 6
-//! points, 1 px RMS residual and slope 0.15 px/row
+//! what makes a right segment a *candidate*: right chains accepted from 5
+//! points, 2 px RMS residual and slope 0.3 px/row
 //! ([`Thresholds::for_right`]); the overlap gated against the shorter
 //! segment (`rho_shorter`, so every right piece is offered); collinear
 //! pieces within 1 px of disparity merged into one hypothesis (`merge_d`,
 //! scores added); `Δc_max` 0.2 px/row; score scales `σ_c` 0.1 px/row and
-//! `σ_k` 0.35 (a short real segment's slope is noisy). All of it is per finished chain or
-//! per candidate pair: nothing per pixel. Measured on the Middlebury pairs
-//! (docs/evaluation.md; same left segments, σ_e² calibrated once on
-//! motorcycle):
+//! `σ_k` 0.35 (a short real segment's slope is noisy); an intensity term
+//! on the mean grey level 2–5 px beside the edge (`sigma_i` 8 on the side
+//! that agrees better, `sigma_i_far` 16 on the other; [`EdgePoint::sides`]);
+//! a uniqueness term (`uniqueness` 1, [`matching::match_segment_unique`]);
+//! and a correlated variance per match in the error model (`corr_var`
+//! 0.0834 px², calibrated on motorcycle). Per pixel only the side
+//! intensities of each edge point are added; the rest is per finished
+//! chain or per candidate pair. Measured on the Middlebury pairs
+//! (docs/evaluation.md; same left segments):
 //!
 //! | scene | recall default → real-camera | top-1 error default → real-camera |
 //! |---|---|---|
-//! | books | 48.4 → 67.0 % | 63.4 → 50.3 % |
-//! | motorcycle | 50.7 → 79.9 % | 56.2 → 40.5 % |
-//! | teddy | 39.6 → 80.2 % | 63.7 → 39.6 % |
-//! | tsukuba | 69.3 → 94.0 % | 36.0 → 14.0 % |
+//! | books | 48.4 → 70.1 % | 63.4 → 40.5 % |
+//! | motorcycle | 50.7 → 85.0 % | 56.2 → 25.5 % |
+//! | teddy | 39.6 → 84.6 % | 63.7 → 28.6 % |
+//! | tsukuba | 69.3 → 96.0 % | 36.0 → 9.3 % |
 //!
 //! (`GLANCE_STEREO_DATA=../shared/data/stereo cargo run --release -p
 //! glance-host -- eval stereo ../shared/data/stereo`; the default column
-//! is the same with `--set rho_shorter=0 --set merge_d=0 --set
-//! n_min_right=0 --set r_max_right=0 --set c_max_right=0 --set
-//! dc_max=0.1 --set sigma_c=0.03 --set sigma_k=0.25`.) The wider linking window (`link_tol` 1.5 px) is available
-//! but measured worse (chains absorb neighbouring texture and fail the
-//! residual test), so it stays at SPEC's ±1 px.
+//! with the `--set` list of docs/evaluation.md's history table.) The wider
+//! linking window (`link_tol` 1.5 px) is available but measured worse
+//! (chains absorb neighbouring texture and fail the residual test), so it
+//! stays at SPEC's ±1 px.
 //!
 //! # API (what boards, the simulator and the evaluation call)
 //!
