@@ -3,17 +3,26 @@
 //! For a left segment `l`, every right segment `r` of the same polarity is a
 //! candidate when, with `[v0, v1]` the rows both cover and
 //! `v_m = (v0 + v1)/2`:
-//! - the overlap ratio `ρ = (v1 − v0 + 1) / max(rows_l, rows_r) >= ρ_min`,
+//! - the overlap ratio `ρ = (v1 − v0 + 1) / max(rows_l, rows_r) >= ρ_min`
+//!   (with `rho_shorter`, the gate uses `min(rows_l, rows_r)` instead),
 //! - the disparity `d = u_l(v_m) − u_r(v_m)` lies in `[d_min, d_max]`,
-//! - `|c_l − c_r| <= Δc_max` and `|ln(k_l/k_r)| <= 3 σ_k` (contrasts `k`).
+//! - `|c_l − c_r| <= Δc_max` and `|ln(k_l/k_r)| <= 3 σ_k` (contrasts `k`),
 //!
-//! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`; the `K`
+//! (tested cheapest first, see [`Gate`]).
+//!
+//! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`, times
+//! the intensity similarity of the two sides of the edge when `sigma_i > 0`
+//! and the uniqueness term when `uniqueness > 0`
+//! ([`match_segment_unique`]; both off in the default thresholds, on in
+//! the real-camera preset); with `merge_d > 0` collinear right pieces
+//! within `merge_d` of disparity add their scores to one hypothesis. The `K`
 //! best (ties: lower right index first) are kept and weighted
 //! `w = s / Σ_kept s` (normalising over all candidates and then
 //! renormalising over the kept ones gives the same weights).
 //!
 //! Triangulation: `Z = f b / d`, `X = b s / (2 d)`, `s = u_l + u_r − 2 cx`;
-//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3.
+//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3, with the column
+//! variances of [`column_vars`] (SPEC §2.4 plus half of `corr_var` each).
 //!
 //! **Overlap approximation.** SPEC §2.4 asks for the column of each segment
 //! from its edges in the overlap rows. The firmware keeps only whole-segment
@@ -236,7 +245,8 @@ fn merge_piece(
 }
 
 /// The gate of SPEC §3 a right segment failed as a candidate for a left
-/// one, in the order [`candidate`] tests them.
+/// one. [`candidate`] tests them cheapest first: polarity, shared rows
+/// (failing as `Overlap`), disparity, direction, overlap ratio, contrast.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum Gate {
@@ -244,12 +254,12 @@ pub enum Gate {
     Polarity,
     /// No shared row, or overlap ratio below `ρ_min`.
     Overlap,
+    /// Disparity outside `[d_min, d_max]`.
+    Disparity,
     /// Slope difference above `Δc_max`.
     Direction,
     /// Contrast ratio beyond `3 σ_k` (or a non-positive contrast).
     Contrast,
-    /// Disparity outside `[d_min, d_max]`.
-    Disparity,
 }
 
 /// A right segment that passed every gate of SPEC §3 for a left segment.
@@ -279,6 +289,21 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     if v1 < v0 {
         return Err(Gate::Overlap);
     }
+    // The cheap gates first (most pairs fail the disparity range); the
+    // divisions of the overlap ratio and the logarithm of the contrast
+    // ratio only for the few left.
+    let v_m = 0.5 * (v0 as f32 + v1 as f32);
+    let ul = l.u_at(v_m);
+    let ur = r.u_at(v_m);
+    let d = ul - ur;
+    if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
+        return Err(Gate::Disparity);
+    }
+    let dc = l.slope - r.slope;
+    let ok = libm::fabsf(dc) <= th.dc_max;
+    if !ok {
+        return Err(Gate::Direction);
+    }
     let overlap = (v1 - v0) as f32 + 1.0;
     let longer = l.rows().max(r.rows()) as f32;
     let rho = overlap / longer;
@@ -291,11 +316,6 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     if !ok {
         return Err(Gate::Overlap);
     }
-    let dc = l.slope - r.slope;
-    let ok = libm::fabsf(dc) <= th.dc_max;
-    if !ok {
-        return Err(Gate::Direction);
-    }
     if !(l.contrast > 0.0 && r.contrast > 0.0) {
         return Err(Gate::Contrast);
     }
@@ -303,13 +323,6 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     let ok = libm::fabsf(lk) <= 3.0 * th.sigma_k;
     if !ok {
         return Err(Gate::Contrast);
-    }
-    let v_m = 0.5 * (v0 as f32 + v1 as f32);
-    let ul = l.u_at(v_m);
-    let ur = r.u_at(v_m);
-    let d = ul - ur;
-    if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
-        return Err(Gate::Disparity);
     }
     let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
     let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);

@@ -12,7 +12,7 @@
 //!    ([`MissCause::Merged`]);
 //! 2. right segments at the truth exist but each fails a gate; the cause is
 //!    the furthest gate reached over them, in the matcher's order polarity,
-//!    overlap, direction, contrast, disparity ([`MissCause::Gate`]);
+//!    disparity, direction, overlap ratio, contrast ([`MissCause::Gate`]);
 //! 3. no right segment is at the truth. The right image is then extracted
 //!    again with looser settings, each pass adding to the previous one:
 //!    acceptance loosened (`N_min` 3, RMS 4 px, `|c|` 1 px/row:
@@ -62,14 +62,14 @@ pub enum MissCause {
 pub enum GateName {
     /// Different polarity.
     Polarity,
-    /// Overlap ratio.
-    Overlap,
-    /// Slope difference.
-    Direction,
-    /// Contrast ratio.
-    Contrast,
     /// Disparity range.
     Disparity,
+    /// Slope difference.
+    Direction,
+    /// Overlap ratio (a right segment at the truth shares a row).
+    Overlap,
+    /// Contrast ratio.
+    Contrast,
 }
 
 impl From<Gate> for GateName {
@@ -107,10 +107,10 @@ impl MissCause {
         "top_k",
         "merged",
         "gate_polarity",
-        "gate_overlap",
-        "gate_direction",
-        "gate_contrast",
         "gate_disparity",
+        "gate_direction",
+        "gate_overlap",
+        "gate_contrast",
         "right_not_accepted",
         "right_linking",
         "right_below_t_g",
