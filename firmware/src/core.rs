@@ -174,6 +174,7 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
     }
 
     /// A core whose every byte is zero, with an all-zero configuration
+    /// (every field listed: a new configuration field must be added here)
     /// (call [`set_config`](Self::set_config) before the first frame). A
     /// `static` of it goes to `.bss`, not `.data`: no 22 KiB flash image
     /// for the QVGA core and no copy at boot.
