@@ -200,9 +200,9 @@ impl Thresholds {
     /// evaluation recalibrates it every run). No per-pixel cost beyond the
     /// side intensities of each edge point. Measured on the Middlebury
     /// scenes (docs/evaluation.md, same left segments) against SPEC's
-    /// defaults: recall books 48.4→70.1 %, motorcycle 50.7→85.0 %, teddy
-    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→40.5,
-    /// 56.2→25.5, 63.7→28.6, 36.0→9.3 %. The synthetic tests use
+    /// defaults: recall books 48.4→71.3 %, motorcycle 50.7→85.0 %, teddy
+    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→40.9,
+    /// 56.2→24.8, 63.7→28.6, 36.0→8.0 %. The synthetic tests use
     /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,

@@ -60,10 +60,10 @@
 //!
 //! | scene | recall default → real-camera | top-1 error default → real-camera |
 //! |---|---|---|
-//! | books | 48.4 → 70.1 % | 63.4 → 40.5 % |
-//! | motorcycle | 50.7 → 85.0 % | 56.2 → 25.5 % |
+//! | books | 48.4 → 71.3 % | 63.4 → 40.9 % |
+//! | motorcycle | 50.7 → 85.0 % | 56.2 → 24.8 % |
 //! | teddy | 39.6 → 84.6 % | 63.7 → 28.6 % |
-//! | tsukuba | 69.3 → 96.0 % | 36.0 → 9.3 % |
+//! | tsukuba | 69.3 → 96.0 % | 36.0 → 8.0 % |
 //!
 //! (`GLANCE_STEREO_DATA=../shared/data/stereo cargo run --release -p
 //! glance-host -- eval stereo ../shared/data/stereo`; the default column
