@@ -114,8 +114,8 @@
 //! Instructions per pixel per camera on a Cortex-M4 (QEMU `mps2-an386`,
 //! `-icount shift=0`, `cargo xtask bench firmware`), whole core
 //! (`push_rows` for 240 row pairs + `finish`): a uniform frame 3.9; the
-//! real `tsukuba` pair at 320×240 42.2 (teddy 37.3, books 38.7,
-//! motorcycle 61.0). A flat run costs about 2 instructions per pixel (the
+//! real `tsukuba` pair at 320×240 41.8 (teddy 37.2, books 38.6,
+//! motorcycle 60.5). A flat run costs about 2 instructions per pixel (the
 //! exact `UQSUB8` test of eight columns per step in [`edge::scan_row`]);
 //! each column with `|g| >= T_g` (about 0.2 per pixel on real pairs)
 //! costs about 75 more in the local-maximum test, sub-pixel fit and side
