@@ -437,8 +437,8 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
 /// `B` = `I(u+1..u+5)`; about 17 instructions per eight flat pixels),
 /// and only those columns get the local-maximum test; elsewhere sixteen
 /// columns per step with plain code the compiler vectorises, local maxima
-/// included ([`maxima16`]). The sub-pixel fit and the side intensities
-/// then run per edge point ([`interior_edge`]; [`edge_at`] within five
+/// included (`maxima16`). The sub-pixel fit and the side intensities
+/// then run per edge point (`interior_edge`; `edge_at` within five
 /// pixels of the row's ends).
 pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let wide = !cfg!(all(target_arch = "arm", target_abi = "eabihf"));
