@@ -345,6 +345,59 @@ mod tests {
         assert_eq!(matcher_cause(&cfg, &l, &r, 20.0), Some(MissCause::Merged));
     }
 
+    /// Two missed left edges: the right twin of one is a 3-row chain (below
+    /// `n_min_right`, found by the loosened acceptance), the other has no
+    /// right edge at all; a third segment was top-1 correct and is not
+    /// counted.
+    #[test]
+    fn misses_are_told_apart_by_the_looser_extractions() {
+        let (w, h) = (128usize, 40usize);
+        let mut data = vec![60u8; w * h];
+        for v in 0..3 {
+            for u in 80..w {
+                data[v * w + u] = 160;
+            }
+        }
+        let img = GreyImage {
+            width: w,
+            height: h,
+            data,
+        };
+        let mut cfg = Config::REAL_CAMERA;
+        cfg.thresholds.d_min = 1.0;
+        cfg.thresholds.d_max = 60.0;
+        let left = [
+            seg(0, 39, 100.0, Polarity::Rising),
+            seg(0, 39, 110.0, Polarity::Rising),
+            seg(0, 39, 120.0, Polarity::Rising),
+        ];
+        let detail = |l: &Segment, gt: f64, outcome: Outcome| SegmentDetail {
+            line: crate::eval::truth::SegmentLine {
+                v_top: u32::from(l.v_top),
+                v_bot: u32::from(l.v_bot),
+                a: f64::from(l.u_mean),
+                c: 0.0,
+                v_mean: f64::from(l.v_mean),
+            },
+            gt: Some(gt),
+            outcome,
+            hypotheses: Vec::new(),
+        };
+        let details = [
+            detail(&left[0], 20.5, Outcome::Missed),
+            detail(&left[1], 50.0, Outcome::Missed),
+            detail(&left[2], 10.0, Outcome::Top1Correct),
+        ];
+        let b = diagnose(&cfg, &img, &left, &[], &details);
+        assert_eq!(b.missed, 2);
+        assert_eq!(b.causes["right_not_accepted"], 1, "{b:?}");
+        assert_eq!(b.causes["no_right_edge"], 1, "{b:?}");
+        assert_eq!(b.causes.values().sum::<usize>(), 2);
+        assert_eq!(b.recalled_not_top, 0);
+        // The no-edge miss: the 3-row chain is 30 px from its truth.
+        assert_eq!(b.no_edge_nearest, [0, 0, 1]);
+    }
+
     #[test]
     fn looser_extraction_finds_a_faint_right_edge() {
         // A 10-level step: |g| = 10 on two pixels, below T_g = 16; found
