@@ -192,14 +192,27 @@ impl DemoScene {
 
     /// Length of the detour from the start, metres.
     pub fn detour_length(&self) -> f64 {
-        let mut p = self.robot.start;
-        let mut len = 0.0;
-        for q in &self.detour.route {
-            len += (q[0] - p[0]).hypot(q[1] - p[1]);
-            p = *q;
-        }
-        len
+        polyline_from(self.robot.start, &self.detour.route)
     }
+
+    /// Length of the route through gap `gap` (index into `gaps`) from the
+    /// start, metres; `None` when there is no such gap.
+    pub fn route_length(&self, gap: usize) -> Option<f64> {
+        self.gaps
+            .get(gap)
+            .map(|g| polyline_from(self.robot.start, &g.route))
+    }
+}
+
+/// Length (m) of the polyline from `start` through `route`.
+fn polyline_from(start: [f64; 2], route: &[[f64; 2]]) -> f64 {
+    let mut p = start;
+    let mut len = 0.0;
+    for q in route {
+        len += (q[0] - p[0]).hypot(q[1] - p[1]);
+        p = *q;
+    }
+    len
 }
 
 #[cfg(test)]
@@ -214,30 +227,52 @@ mod tests {
         let goal = Vector2::new(s.goal[0], s.goal[1]);
         // Start about 5 m before the gaps (y = 5), goal about 3 m beyond.
         assert!((5.0 - start.y - 5.0).abs() < 0.5);
-        assert!(goal.y - 5.4 > 2.0 && goal.y - 5.0 < 4.0);
-        // The straight route through the narrow gap is clear for a 0.55 m
-        // robot, but not by much; the detour is clear and several metres
-        // longer.
+        assert!(goal.y - 5.1 > 2.0 && goal.y - 5.0 < 4.0);
+        // The route through the narrow gap is clear for a 0.55 m robot, but
+        // not by much (0.58 m between the panels); the wide gap's route is
+        // clear and longer by more than an observation's worth of driving
+        // (3 s at 0.4 m/s); the detour is several metres longer still.
         let w = s.robot.width;
-        let c = s.world.clearance(&start, &goal);
-        assert!(c >= w / 2.0 && c < w / 2.0 + 0.05, "{c}");
-        let mut p = start;
-        for q in &s.detour.route {
-            let q = Vector2::new(q[0], q[1]);
-            assert!(
-                s.world.clearance(&p, &q) >= w / 2.0,
-                "detour leg {p:?} → {q:?}"
-            );
-            p = q;
-        }
-        let extra = s.detour_length() - (goal - start).norm();
-        assert!(extra > 3.0, "{extra}");
+        let legs = |route: &[[f64; 2]]| {
+            let mut p = start;
+            let mut c = f64::INFINITY;
+            for q in route {
+                let q = Vector2::new(q[0], q[1]);
+                c = c.min(s.world.clearance(&p, &q));
+                p = q;
+            }
+            c
+        };
+        let narrow = s
+            .gaps
+            .iter()
+            .position(|g| g.name.starts_with("narrow"))
+            .unwrap();
+        let wide = s
+            .gaps
+            .iter()
+            .position(|g| g.name.starts_with("wide"))
+            .unwrap();
+        let c = legs(&s.gaps[narrow].route);
+        assert!(c >= w / 2.0 && c < w / 2.0 + 0.02, "{c}");
+        assert!(legs(&s.gaps[wide].route) >= w / 2.0 + 0.1);
+        assert!(legs(&s.detour.route) >= w / 2.0);
+        let (ln, lw) = (
+            s.route_length(narrow).unwrap(),
+            s.route_length(wide).unwrap(),
+        );
+        assert!(
+            lw - ln > s.robot.observation_time * s.robot.speed,
+            "{ln} {lw}"
+        );
+        assert!(s.detour_length() - ln > 4.0, "{}", s.detour_length());
+        assert!((s.route_length(narrow).unwrap() - (goal - start).norm()) < 0.5);
         // The shelf's bars: evenly spaced vertical edges beside the gap.
         let bars = s
             .world
             .vertical_edges()
             .into_iter()
-            .filter(|e| e.position.y == 5.0 && e.position.x > 0.6 && e.position.x < 2.0)
+            .filter(|e| e.position.y == 5.0 && e.position.x > 0.79 && e.position.x < 2.0)
             .count();
         assert!(bars >= 12, "{bars}");
     }
@@ -480,6 +515,19 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                 report.refuted
             ),
         );
+        for (k, m) in obs.mixtures.iter().enumerate() {
+            let hs = crate::daemon::world_hypotheses(&pose, m);
+            w(
+                out,
+                format!(
+                    "  mixture {k} (column {:.1}, rows {}-{}): {}",
+                    m.segment.a(),
+                    m.segment.v_top,
+                    m.segment.v_bot,
+                    describe_hypotheses(hs.iter().map(|(w, g)| (*w, g)))
+                ),
+            );
+        }
         if step == 0 {
             figures.first_mixtures = obs
                 .mixtures
@@ -529,21 +577,9 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                             .iter()
                             .find(|f| f.id == id)
                             .map(|f| {
-                                f.hypotheses
-                                    .iter()
-                                    .map(|h| {
-                                        format!(
-                                            "{:.2}@({:.2}, {:.2})±{:.3}",
-                                            h.weight,
-                                            h.position.mean.x,
-                                            h.position.mean.y,
-                                            h.position.cov[(0, 0)]
-                                                .max(h.position.cov[(1, 1)])
-                                                .sqrt()
-                                        )
-                                    })
-                                    .collect::<Vec<_>>()
-                                    .join(" | ")
+                                describe_hypotheses(
+                                    f.hypotheses.iter().map(|h| (h.weight, &h.position)),
+                                )
                             })
                             .unwrap_or_default()
                     };
@@ -702,6 +738,22 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
         figures: figures_dir,
         steps,
     })
+}
+
+/// Hypotheses as `weight@(x, y)±σ` (m; σ of the less certain axis),
+/// separated by ` | `.
+fn describe_hypotheses<'a>(hs: impl Iterator<Item = (f64, &'a crate::gauss::Gaussian2)>) -> String {
+    hs.map(|(w, g)| {
+        format!(
+            "{:.2}@({:.2}, {:.2})±{:.3}",
+            w,
+            g.mean.x,
+            g.mean.y,
+            g.cov[(0, 0)].max(g.cov[(1, 1)]).sqrt()
+        )
+    })
+    .collect::<Vec<_>>()
+    .join(" | ")
 }
 
 /// The board of a demo run.

@@ -190,7 +190,29 @@ fn hil_sim_full_demo_reaches_the_goal() {
     let r = demo(0.0, Faults::default());
     assert!(r.reached_goal, "{r:?}");
     assert_eq!(r.collisions, 0);
-    assert!(r.observations >= 1);
+    // The loop of issue 8: the first look leaves the narrow gap undecided,
+    // the plan chooses to move and look again (nothing forces it), the
+    // robot moves, observes again, and then goes through.
+    assert!(r.observations >= 2, "{r:?}");
+    let first = &r.steps[0];
+    assert!(
+        first.action.starts_with("observe narrow gap"),
+        "first plan: {}",
+        first.action
+    );
+    let second = &r.steps[1];
+    assert!(
+        (second.pose.position() - first.pose.position()).norm() > 1.0,
+        "moved before looking again: {:?} → {:?}",
+        first.pose,
+        second.pose
+    );
+    let last = r.steps.last().expect("steps");
+    assert!(
+        last.action.starts_with("go through narrow gap"),
+        "last plan: {}",
+        last.action
+    );
     assert_eq!(r.frames_bad, 0);
     assert_eq!(Some(r.frames_ok), r.frames_sent);
     let expected = r.expected_cost_at_start.expect("a plan was made");
@@ -199,8 +221,18 @@ fn hil_sim_full_demo_reaches_the_goal() {
     let realised = r.distance / 0.4 + r.observations as f64 * 3.0;
     assert!((r.realized_cost - realised).abs() < 1e-9);
     assert!(r.realized_cost <= expected + 3.0 * (r.observations as f64 - 1.0) + 1e-6);
-    let last = r.path.last().expect("a path");
-    assert!((last[0] - 0.3).abs() < 0.05 && (last[1] - 8.6).abs() < 0.05);
+    let goal = DemoScene::builtin().expect("scene").goal;
+    let end = r.path.last().expect("a path");
+    assert!((end[0] - goal[0]).hypot(end[1] - goal[1]) < 0.05, "{end:?}");
+    // Looking again paid: cheaper than the wide gap right after the first
+    // look (its route from the start plus that look).
+    let wide = glance::demo::DemoScene::builtin()
+        .expect("scene")
+        .route_length(0)
+        .expect("the wide gap's route")
+        / 0.4
+        + 3.0;
+    assert!(r.realized_cost < wide, "{} vs {wide}", r.realized_cost);
 }
 
 #[test]

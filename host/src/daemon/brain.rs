@@ -6,24 +6,51 @@
 //! the obstacles' outlines (they occlude views and keep viewpoints out),
 //! where each gap's two bounding features are expected, each gap's route,
 //! the detour and the candidate viewpoint lattice. Where the features *are*
-//! — their mixtures of hypotheses — comes only from observations: a gap's
-//! edge is the map feature with the most hypothesis weight within
-//! [`EDGE_RADIUS`] of the expected edge.
+//! — their mixtures of hypotheses — comes only from observations.
+//!
+//! Association of a gap edge ([`Brain::edge_feature`]): the prior map says
+//! where an edge is expected, as a Gaussian `N(at, Σ_p)` ([`edge_prior`]):
+//! [`EDGE_SIGMA_ALONG`] along the line between the gap's two expected
+//! edges (the prior outlines say where an obstacle ends across the gap, and
+//! an error there changes the width one for one) and [`EDGE_SIGMA_ACROSS`]
+//! perpendicular to it (which corner of an obstacle's end face is the
+//! silhouette depends on the viewpoint). A map hypothesis `h` can be that
+//! edge when its Mahalanobis distance `(μ_h − at)ᵀ (Σ_h + Σ_p)⁻¹ (μ_h − at)`
+//! is inside the χ²(2, 0.99) gate (9.21, the fusion gate of SPEC §4). The edge is the feature whose
+//! nearest hypothesis of weight at least [`EDGE_MIN_WEIGHT`] is nearest in
+//! that distance. The planner gets that feature restricted to its
+//! hypotheses inside the gate, weights renormalised: a hypothesis that puts
+//! the edge outside the gate (typically a false match landing in open floor
+//! metres in front of the gap) contradicts the prior map's obstacle
+//! outlines and cannot bound the gap. The gate only selects; it never moves
+//! a hypothesis or changes the relative weights of those it keeps, so the
+//! widths the planner sees are the observed ones. The map itself keeps
+//! every hypothesis (fusion and refutation work on all of them).
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::fusion::{FusionReport, Observation as FusedObservation, ObservedMixture, WorldMap};
-use crate::gauss::Feature;
+use crate::gauss::{Feature, Gaussian2, CHI2_2_99};
 use crate::geometry::Pose;
 use crate::link::Observation;
 use crate::planner::{self, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
 use crate::rig::Rig;
 use crate::visibility;
 
-/// Radius (m) around an expected gap edge within which map hypotheses count
-/// for that edge.
-pub const EDGE_RADIUS: f64 = 0.45;
+/// Standard deviation (m) of where the prior map expects a gap edge, along
+/// the line through the gap's two expected edges: with the χ²(2, 0.99)
+/// gate a precise hypothesis is accepted up to 0.15 m off in that direction.
+pub const EDGE_SIGMA_ALONG: f64 = 0.05;
+
+/// Standard deviation (m) of where the prior map expects a gap edge,
+/// perpendicular to the gap line (0.46 m gate for a precise hypothesis).
+pub const EDGE_SIGMA_ACROSS: f64 = 0.15;
+
+/// Smallest weight of the hypothesis that makes a feature a gap edge's
+/// candidate (a feature whose only in-gate hypotheses are unlikely false
+/// matches is not the edge).
+pub const EDGE_MIN_WEIGHT: f64 = 0.2;
 
 /// A gap of the prior map.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -139,36 +166,19 @@ impl Brain {
         self.map.fuse(&fo, &self.rig, &self.fusion_obstacles)
     }
 
-    /// The map feature bounding a gap edge expected at `at`: the one with
-    /// the most hypothesis weight within [`EDGE_RADIUS`], ties broken by
-    /// the nearest hypothesis. `exclude` is a feature already taken.
-    pub fn edge_feature(&self, at: &Vector2<f64>, exclude: Option<u32>) -> Option<&Feature> {
-        let mut best: Option<(&Feature, f64, f64)> = None;
-        for f in self.map.features() {
-            if Some(f.id) == exclude {
-                continue;
-            }
-            let mut mass = 0.0;
-            let mut nearest = f64::INFINITY;
-            for h in &f.hypotheses {
-                let d = (h.position.mean - at).norm();
-                if d < EDGE_RADIUS {
-                    mass += h.weight;
-                    nearest = nearest.min(d);
-                }
-            }
-            if mass <= 0.0 {
-                continue;
-            }
-            let better = match best {
-                None => true,
-                Some((_, m, n)) => mass > m + 1e-9 || ((mass - m).abs() <= 1e-9 && nearest < n),
-            };
-            if better {
-                best = Some((f, mass, nearest));
-            }
-        }
-        best.map(|b| b.0)
+    /// The map feature bounding edge `side` (0 or 1) of `gap`, restricted
+    /// to its hypotheses inside the gate (module docs): among the features
+    /// with a hypothesis of weight at least [`EDGE_MIN_WEIGHT`] inside the
+    /// χ²(2, 0.99) gate of [`edge_prior`], the one whose such hypothesis is
+    /// nearest in Mahalanobis distance. `exclude` is a feature already
+    /// taken (the gap's other edge). `None` when no feature passes.
+    pub fn edge_feature(
+        &self,
+        gap: &GapPrior,
+        side: usize,
+        exclude: Option<u32>,
+    ) -> Option<Feature> {
+        edge_feature(self.map.features(), &edge_prior(gap, side), exclude)
     }
 
     /// The planning problem from the robot at `pose`, and the names of the
@@ -178,12 +188,10 @@ impl Brain {
         let mut gaps = Vec::new();
         let mut unseen = Vec::new();
         for g in &self.prior.gaps {
-            let a = Vector2::new(g.edges[0][0], g.edges[0][1]);
-            let b = Vector2::new(g.edges[1][0], g.edges[1][1]);
-            let fa = self.edge_feature(&a, None).cloned();
+            let fa = self.edge_feature(g, 0, None);
             let fb = fa
                 .as_ref()
-                .and_then(|fa| self.edge_feature(&b, Some(fa.id)).cloned());
+                .and_then(|fa| self.edge_feature(g, 1, Some(fa.id)));
             let (Some(fa), Some(fb)) = (fa, fb) else {
                 unseen.push(g.name.clone());
                 continue;
@@ -232,5 +240,187 @@ impl Brain {
         let (problem, unseen) = self.problem(pose)?;
         let plan = planner::plan(&problem, &self.options);
         Ok((problem, plan, unseen))
+    }
+}
+
+/// Where the prior map expects edge `side` (0 or 1) of `gap` (world frame,
+/// m and m²): mean at the expected edge, covariance
+/// `σ_along² u uᵀ + σ_across² n nᵀ` with `u` the unit vector between the
+/// two expected edges and `n ⟂ u` (isotropic [`EDGE_SIGMA_ACROSS`] when the
+/// two coincide).
+pub fn edge_prior(gap: &GapPrior, side: usize) -> Gaussian2 {
+    let e = |i: usize| Vector2::new(gap.edges[i][0], gap.edges[i][1]);
+    let at = e(side.min(1));
+    let d = e(1) - e(0);
+    let n = d.norm();
+    if !(n > 1e-9) {
+        return Gaussian2::isotropic(at, EDGE_SIGMA_ACROSS);
+    }
+    let u = d / n;
+    let v = Vector2::new(-u.y, u.x);
+    let cov = u * u.transpose() * EDGE_SIGMA_ALONG.powi(2)
+        + v * v.transpose() * EDGE_SIGMA_ACROSS.powi(2);
+    Gaussian2::new(at, cov)
+}
+
+/// Squared Mahalanobis distance (dimensionless) of a hypothesis from the
+/// expected edge `prior`.
+fn edge_distance2(h: &Gaussian2, prior: &Gaussian2) -> f64 {
+    h.mahalanobis2(prior)
+}
+
+/// [`Brain::edge_feature`] over any set of features, for an edge expected
+/// as `prior` ([`edge_prior`]).
+pub fn edge_feature<'a>(
+    features: impl Iterator<Item = &'a Feature>,
+    at: &Gaussian2,
+    exclude: Option<u32>,
+) -> Option<Feature> {
+    let mut best: Option<(&Feature, f64)> = None;
+    for f in features {
+        if Some(f.id) == exclude {
+            continue;
+        }
+        let nearest = f
+            .hypotheses
+            .iter()
+            .filter(|h| h.weight >= EDGE_MIN_WEIGHT)
+            .map(|h| edge_distance2(&h.position, at))
+            .filter(|d2| *d2 <= CHI2_2_99)
+            .fold(f64::INFINITY, f64::min);
+        if nearest.is_finite() && best.is_none_or(|(_, b)| nearest < b) {
+            best = Some((f, nearest));
+        }
+    }
+    let (f, _) = best?;
+    let mut kept = f.clone();
+    kept.hypotheses
+        .retain(|h| edge_distance2(&h.position, at) <= CHI2_2_99);
+    let sum: f64 = kept.hypotheses.iter().map(|h| h.weight).sum();
+    if !(sum > 0.0) {
+        return None;
+    }
+    for h in &mut kept.hypotheses {
+        h.weight /= sum;
+    }
+    Some(kept)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gauss::Hypothesis;
+    use nalgebra::Matrix2;
+
+    fn hyp(w: f64, x: f64, y: f64, sx: f64, sy: f64) -> Hypothesis {
+        Hypothesis {
+            weight: w,
+            position: Gaussian2::new(Vector2::new(x, y), Matrix2::new(sx * sx, 0.0, 0.0, sy * sy)),
+        }
+    }
+
+    fn feature(id: u32, hyps: Vec<Hypothesis>) -> Feature {
+        Feature {
+            id,
+            hypotheses: hyps,
+        }
+    }
+
+    fn gap(a: [f64; 2], b: [f64; 2]) -> GapPrior {
+        GapPrior {
+            name: "g".into(),
+            edges: [a, b],
+            route: vec![[0.0, 9.0]],
+        }
+    }
+
+    #[test]
+    fn edge_prior_is_tight_along_the_gap_line() {
+        let g = gap([0.0, 5.0], [0.6, 5.0]);
+        let p = edge_prior(&g, 1);
+        assert_eq!(p.mean, Vector2::new(0.6, 5.0));
+        assert!((p.cov[(0, 0)] - EDGE_SIGMA_ALONG.powi(2)).abs() < 1e-15);
+        assert!((p.cov[(1, 1)] - EDGE_SIGMA_ACROSS.powi(2)).abs() < 1e-15);
+        assert!(p.cov[(0, 1)].abs() < 1e-15);
+        // A gap line along y swaps the axes.
+        let p = edge_prior(&gap([0.0, 5.0], [0.0, 6.0]), 0);
+        assert!((p.cov[(1, 1)] - EDGE_SIGMA_ALONG.powi(2)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn nearest_in_mahalanobis_distance_wins_over_mass_and_metres() {
+        // The demo's case: the edge is expected at the front corner of an
+        // end face; the back corner (0.06 m behind, the silhouette) and a
+        // shelf bar's edge (0.05 m along the gap line, inside the gap's
+        // obstacle) are both observed. The back corner is the edge: an
+        // error along the gap line is a width error.
+        let g = gap([0.21, 5.0], [0.79, 5.0]);
+        let fs = [
+            feature(1, vec![hyp(1.0, 0.84, 5.0, 0.004, 0.004)]),
+            feature(2, vec![hyp(1.0, 0.79, 5.06, 0.004, 0.004)]),
+            feature(3, vec![hyp(1.0, 0.21, 5.1, 0.003, 0.09)]),
+        ];
+        let e = edge_feature(fs.iter(), &edge_prior(&g, 1), None).unwrap();
+        assert_eq!(e.id, 2);
+        let e = edge_feature(fs.iter(), &edge_prior(&g, 1), Some(2)).unwrap();
+        assert_eq!(e.id, 1);
+        // More mass does not win: feature 4 has all its weight in the gate,
+        // but 0.1 m off along the gap line.
+        let fs = [
+            feature(4, vec![hyp(1.0, 0.31, 5.0, 0.003, 0.09)]),
+            feature(
+                5,
+                vec![
+                    hyp(0.4, 0.21, 5.05, 0.003, 0.09),
+                    hyp(0.6, 0.1, 2.0, 0.002, 0.01),
+                ],
+            ),
+        ];
+        let e = edge_feature(fs.iter(), &edge_prior(&g, 0), None).unwrap();
+        assert_eq!(e.id, 5);
+    }
+
+    #[test]
+    fn out_of_gate_hypotheses_are_dropped_and_the_rest_renormalised() {
+        // A true corner (0.6 of the weight) and two false matches: one in
+        // open floor 3 m in front, one 0.1 m off (inside the gate).
+        let fs = [feature(
+            7,
+            vec![
+                hyp(0.3, 0.6, 5.0, 0.003, 0.1),
+                hyp(0.5, 0.4, 2.0, 0.002, 0.02),
+                hyp(0.2, 0.7, 5.0, 0.003, 0.1),
+            ],
+        )];
+        let g = gap([0.0, 5.0], [0.6, 5.0]);
+        let e = edge_feature(fs.iter(), &edge_prior(&g, 1), None).unwrap();
+        assert_eq!(e.hypotheses.len(), 2);
+        assert!((e.hypotheses[0].weight - 0.6).abs() < 1e-12);
+        assert!((e.hypotheses[1].weight - 0.4).abs() < 1e-12);
+        assert!(e.hypotheses.iter().all(|h| h.position.mean.y > 4.0));
+    }
+
+    #[test]
+    fn gate_and_minimum_weight_reject() {
+        let at = edge_prior(&gap([0.0, 5.0], [0.0, 6.0]), 0);
+        // 1 m away with small covariances: outside the gate.
+        let far = [feature(1, vec![hyp(1.0, 1.0, 5.0, 0.01, 0.1)])];
+        assert!(edge_feature(far.iter(), &at, None).is_none());
+        // In the gate, but only as an unlikely hypothesis.
+        let weak = [feature(
+            2,
+            vec![
+                hyp(0.1, 0.0, 5.0, 0.01, 0.1),
+                hyp(0.9, 0.3, 1.0, 0.01, 0.02),
+            ],
+        )];
+        assert!(edge_feature(weak.iter(), &at, None).is_none());
+        // The gate radius across the gap line for a precise hypothesis:
+        // sqrt(9.21) σ_across = 0.455 m.
+        let r = (CHI2_2_99).sqrt() * EDGE_SIGMA_ACROSS;
+        let inside = [feature(3, vec![hyp(1.0, r - 0.01, 5.0, 1e-4, 1e-4)])];
+        let outside = [feature(3, vec![hyp(1.0, r + 0.01, 5.0, 1e-4, 1e-4)])];
+        assert!(edge_feature(inside.iter(), &at, None).is_some());
+        assert!(edge_feature(outside.iter(), &at, None).is_none());
     }
 }
