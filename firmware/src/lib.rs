@@ -72,8 +72,9 @@
 //!
 //! - [`Config`] `{ rig: `[`Rig`]`, thresholds: `[`Thresholds`]` }`, with
 //!   [`Config::DEFAULT`] for the default rig; [`Config::apply`] takes the
-//!   host's `Configure` (`glance_protocol::Thresholds`), all or nothing,
-//!   and names the first bad field ([`wire::BadConfig`]).
+//!   host's `Configure` (`glance_protocol::Configuration`: thresholds and
+//!   rig, σ_e² included), all or nothing, and names the first bad field
+//!   ([`wire::BadConfig`]).
 //! - [`StereoCore<W, C, S>`](StereoCore): `W`-pixel rows, `C` active chains
 //!   (and edge points per row), `S` segments per camera. [`Qvga`] for the
 //!   boards (320 px, 96/96), [`Wide<W>`](Wide) for full-width host tools

@@ -30,19 +30,22 @@
 use glance_protocol as proto;
 use glance_protocol::{BoardMessage, FrameEncoder, FrameError, MAX_FRAME_LEN};
 
-use crate::config::{Config, Thresholds};
+use crate::config::{Config, Rig, Thresholds};
 use crate::core::{MixtureSink, StereoCore, Summary};
 use crate::matching::Mixture;
 use crate::segment::MAX_ROWS;
 use crate::MAX_HYPOTHESES;
 
 /// A `Configure` value the firmware refuses: `field` is the index of the
-/// first bad field in declaration order of [`proto::Thresholds`] (the
-/// `detail` of an [`proto::ErrorCode::BAD_CONFIG`] report).
+/// first bad field in declaration order of [`proto::Configuration`]: 0–11
+/// the fields of [`proto::Thresholds`], 12–17 those of
+/// [`proto::RigSettings`] (the `detail` of an
+/// [`proto::ErrorCode::BAD_CONFIG`] report).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BadConfig {
-    /// Index of the first bad field (0 = `t_g`, …, 11 = `k`).
+    /// Index of the first bad field (0 = `t_g`, …, 11 = `k`, 12 = `f`, …,
+    /// 17 = `sigma_e2`).
     pub field: u32,
 }
 
@@ -123,12 +126,74 @@ impl Thresholds {
     }
 }
 
+impl Rig {
+    /// From the wire, validated (all finite): `0 < f <= 100000` px,
+    /// `0 <= cx, cy <= 65535` px, `0 < baseline <= 100` m,
+    /// `0 <= mount_height <= 100` m, `0 < sigma_e2 <= 10000` px². The
+    /// image height is the board's and stays `height`.
+    pub fn from_wire(r: &proto::RigSettings, height: u16) -> Result<Rig, BadConfig> {
+        let within = |x: f32, lo: f32, hi: f32| x.is_finite() && x >= lo && x <= hi;
+        let checks = [
+            finite_pos(r.f) && r.f <= 1.0e5,
+            within(r.cx, 0.0, 65535.0),
+            within(r.cy, 0.0, 65535.0),
+            finite_pos(r.baseline) && r.baseline <= 100.0,
+            within(r.mount_height, 0.0, 100.0),
+            finite_pos(r.sigma_e2) && r.sigma_e2 <= 1.0e4,
+        ];
+        if let Some(i) = checks.iter().position(|ok| !ok) {
+            return Err(BadConfig {
+                field: proto::CONFIG_RIG_FIELD + i as u32,
+            });
+        }
+        Ok(Rig {
+            f: r.f,
+            cx: r.cx,
+            cy: r.cy,
+            baseline: r.baseline,
+            height,
+            mount_height: r.mount_height,
+            sigma_e2: r.sigma_e2,
+        })
+    }
+
+    /// To the wire.
+    pub fn to_wire(&self) -> proto::RigSettings {
+        proto::RigSettings {
+            f: self.f,
+            cx: self.cx,
+            cy: self.cy,
+            baseline: self.baseline,
+            mount_height: self.mount_height,
+            sigma_e2: self.sigma_e2,
+        }
+    }
+}
+
 impl Config {
-    /// Apply the host's `Configure`: all thresholds or none (on error
-    /// nothing changes).
-    pub fn apply(&mut self, t: &proto::Thresholds) -> Result<(), BadConfig> {
+    /// The host's `Configure` body that sets exactly this configuration's
+    /// wire fields.
+    pub fn to_wire(&self) -> proto::Configuration {
+        proto::Configuration {
+            thresholds: self.thresholds.to_wire(),
+            rig: self.rig.to_wire(),
+        }
+    }
+
+    /// Apply the host's `Configure`: thresholds and rig, all or none (on
+    /// error nothing changes). Fields not on the wire (the right-image
+    /// thresholds, linking window, image height) keep their values.
+    pub fn apply(&mut self, c: &proto::Configuration) -> Result<(), BadConfig> {
+        let thresholds = self.thresholds_from_wire(&c.thresholds)?;
+        let rig = Rig::from_wire(&c.rig, self.rig.height)?;
+        self.thresholds = thresholds;
+        self.rig = rig;
+        Ok(())
+    }
+
+    fn thresholds_from_wire(&self, t: &proto::Thresholds) -> Result<Thresholds, BadConfig> {
         let old = self.thresholds;
-        self.thresholds = Thresholds {
+        Ok(Thresholds {
             link_tol: old.link_tol,
             rho_shorter: old.rho_shorter,
             merge_d: old.merge_d,
@@ -138,8 +203,7 @@ impl Config {
             c_max_right: old.c_max_right,
             gap_right: old.gap_right,
             ..Thresholds::from_wire(t)?
-        };
-        Ok(())
+        })
     }
 
     /// The rig as reported in `Hello`, for rows of `width` pixels.
@@ -479,23 +543,40 @@ mod tests {
     #[test]
     fn configure_applies_or_names_the_bad_field() {
         let mut cfg = Config::DEFAULT;
-        let mut t = Thresholds::DEFAULT.to_wire();
-        assert_eq!(Thresholds::from_wire(&t), Ok(Thresholds::DEFAULT));
-        t.t_g = 30;
-        t.k = 2;
+        let mut t = Config::DEFAULT.to_wire();
+        assert_eq!(
+            Thresholds::from_wire(&t.thresholds),
+            Ok(Thresholds::DEFAULT)
+        );
+        assert_eq!(Rig::from_wire(&t.rig, 240), Ok(Rig::DEFAULT));
+        t.thresholds.t_g = 30;
+        t.thresholds.k = 2;
+        t.rig.sigma_e2 = 0.963;
+        t.rig.f = 400.0;
         cfg.apply(&t).unwrap();
         assert_eq!((cfg.thresholds.t_g, cfg.thresholds.k), (30, 2));
-        type Spoil = fn(&mut proto::Thresholds);
-        let bad: [(usize, Spoil); 6] = [
-            (0, |t| t.t_g = 0),
-            (2, |t| t.n_min = 1),
-            (4, |t| t.r_max = f32::NAN),
-            (6, |t| t.d_max = 1.0),
-            (7, |t| t.rho_min = 1.5),
-            (11, |t| t.k = 5),
+        assert_eq!((cfg.rig.sigma_e2, cfg.rig.f), (0.963, 400.0));
+        assert_eq!(cfg.rig.height, 240, "the image height is the board's");
+        assert_eq!(cfg.to_wire(), t);
+        type Spoil = fn(&mut proto::Configuration);
+        let bad: [(usize, Spoil); 14] = [
+            (0, |t| t.thresholds.t_g = 0),
+            (2, |t| t.thresholds.n_min = 1),
+            (4, |t| t.thresholds.r_max = f32::NAN),
+            (6, |t| t.thresholds.d_max = 1.0),
+            (7, |t| t.thresholds.rho_min = 1.5),
+            (11, |t| t.thresholds.k = 5),
+            (12, |t| t.rig.f = 0.0),
+            (12, |t| t.rig.f = f32::INFINITY),
+            (13, |t| t.rig.cx = -1.0),
+            (14, |t| t.rig.cy = f32::NAN),
+            (15, |t| t.rig.baseline = -0.15),
+            (16, |t| t.rig.mount_height = 1.0e9),
+            (17, |t| t.rig.sigma_e2 = 0.0),
+            (17, |t| t.rig.sigma_e2 = f32::NAN),
         ];
         for (field, f) in bad {
-            let mut t = Thresholds::DEFAULT.to_wire();
+            let mut t = Config::DEFAULT.to_wire();
             f(&mut t);
             let before = cfg;
             assert_eq!(
@@ -527,6 +608,7 @@ mod tests {
         let mut fresh = Config::DEFAULT;
         assert!(fresh.apply(&t2).is_ok());
         assert_eq!(fresh.thresholds.t_g, 30);
+        assert_eq!(fresh.rig.sigma_e2, 0.963);
     }
 
     #[test]

@@ -420,10 +420,12 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                 seed: opts.seed ^ 0xfa17,
                 ..opts.faults.clone()
             };
+            // The board starts at the firmware's defaults, like a real
+            // one; the link configures it (below) exactly as it does QEMU.
             let b = SimBoard::start(
                 world.clone(),
                 robot.pose,
-                FirmwareCore::simulated(),
+                FirmwareCore::new(),
                 EmulatorConfig {
                     seed: opts.seed,
                     faults,
@@ -464,18 +466,23 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     lc.hello_timeout = std::time::Duration::from_millis(if qemu { 2000 } else { 600 });
     lc.hello_attempts = 8;
     lc.capture_attempts = 32;
+    // Both boards get the same configuration: the firmware's default
+    // thresholds and the simulator's calibrated σ_e² (SIM_CONFIG), set
+    // again after every board reset.
+    lc.configuration = Some(crate::emulator::SIM_CONFIG.to_wire());
     let mut link = Link::open(lc).map_err(|e| e.to_string())?;
     let hello = link.hello().cloned().ok_or("no Hello")?;
     w(
         out,
         format!(
-            "handshake: board {:?}, protocol {}, rig {}×{} f = {} px, b = {} m",
+            "handshake: board {:?}, protocol {}, rig {}×{} f = {} px, b = {} m, σ_e² = {} px² (configured)",
             hello.board.as_str(),
             hello.protocol_version,
             hello.rig.width,
             hello.rig.height,
             hello.rig.f,
-            hello.rig.baseline
+            hello.rig.baseline,
+            hello.rig.sigma_e2
         ),
     );
     let rig = crate::emulator::rig_from_params(&hello.rig);

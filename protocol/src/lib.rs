@@ -9,7 +9,8 @@
 //!   (version, name, firmware version, [`RigParams`], [`Capacities`]),
 //!   `ObservationBegin`, one [`Mixture`] per left segment,
 //!   `ObservationEnd` with [`Counters`], `Log`, `Error`, `Pong`.
-//!   Host → board [`HostMessage`]: `Configure(`[`Thresholds`]`)`,
+//!   Host → board [`HostMessage`]: `Configure(`[`Configuration`]`)`
+//!   ([`Thresholds`] and [`RigSettings`]),
 //!   `Capture { seq }`, `Ping { nonce }`, `Reset`, `Identify`. Explicit
 //!   append-only one-byte tags ([`message::tag`]).
 //! - [`hypothesis`]: [`WireHypothesis`], the compact (≈ 12 byte) weight,
@@ -73,7 +74,9 @@ pub mod version;
 mod tests;
 
 /// Protocol version spoken by this crate (the first field of `Hello`).
-pub const PROTOCOL_VERSION: u16 = 1;
+/// Version 2: `Configure` carries a [`Configuration`] (thresholds and
+/// rig) instead of [`Thresholds`] alone.
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// `K`: the most hypotheses a mixture carries.
 pub const MAX_HYPOTHESES: usize = 4;
@@ -94,8 +97,8 @@ pub use frame::{
 };
 pub use hypothesis::{EncodeError, WireHypothesis};
 pub use message::{
-    BoardMessage, Capacities, Counters, ErrorCode, ErrorReport, FirmwareVersion, Hello,
-    HostMessage, Log, Mixture, ObservationBegin, ObservationEnd, Polarity, Pong, RigParams,
-    SegmentGeometry, Thresholds, WireMessage,
+    BoardMessage, Capacities, Configuration, Counters, ErrorCode, ErrorReport, FirmwareVersion,
+    Hello, HostMessage, Log, Mixture, ObservationBegin, ObservationEnd, Polarity, Pong, RigParams,
+    RigSettings, SegmentGeometry, Thresholds, WireMessage, CONFIG_RIG_FIELD,
 };
 pub use version::{check_version, VersionMismatch};

@@ -209,6 +209,66 @@ pub struct Thresholds {
     pub k: u8,
 }
 
+/// The rig settings a host may set on a board (SPEC §1, §2.4): the camera
+/// model and the quantization-error model. The image size and the
+/// disparity range are not here: the size is the board's hardware, the
+/// range is in [`Thresholds`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct RigSettings {
+    /// Focal length, pixels (`0 < f <= 100000`).
+    pub f: f32,
+    /// Principal point column, pixels (`0 <= cx <= 65535`).
+    pub cx: f32,
+    /// Principal point row, pixels (`0 <= cy <= 65535`).
+    pub cy: f32,
+    /// Baseline `b`, metres (`0 < b <= 100`).
+    pub baseline: f32,
+    /// Height of the optical centres above the floor, metres (`0..=100`).
+    pub mount_height: f32,
+    /// Variance of one edge point's horizontal position, px²
+    /// (`0 < σ_e² <= 10000`; SPEC §2.4).
+    pub sigma_e2: f32,
+}
+
+impl RigSettings {
+    /// The settable part of a board's [`RigParams`].
+    pub fn from_params(r: &RigParams) -> Self {
+        Self {
+            f: r.f,
+            cx: r.cx,
+            cy: r.cy,
+            baseline: r.baseline,
+            mount_height: r.mount_height,
+            sigma_e2: r.sigma_e2,
+        }
+    }
+
+    /// True when `r` (a board's `Hello`) reports exactly these settings.
+    pub fn matches(&self, r: &RigParams) -> bool {
+        *self == Self::from_params(r)
+    }
+}
+
+/// The body of [`HostMessage::Configure`] (protocol version 2): the
+/// thresholds and the rig, applied all or nothing. A refused value is
+/// answered with an [`ErrorReport`] of code [`ErrorCode::BAD_CONFIG`] whose
+/// `detail` is the field's index in declaration order: 0–11 the fields of
+/// [`Thresholds`], 12–17 those of [`RigSettings`] (12 = `f`, …,
+/// 17 = `sigma_e2`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Configuration {
+    /// Extraction and matching thresholds.
+    pub thresholds: Thresholds,
+    /// Camera and quantization-error model.
+    pub rig: RigSettings,
+}
+
+/// Index of the first [`RigSettings`] field in a
+/// [`ErrorCode::BAD_CONFIG`] report's `detail`.
+pub const CONFIG_RIG_FIELD: u32 = 12;
+
 /// `ObservationBegin`: the board starts sending the mixtures of one capture.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -406,7 +466,8 @@ impl ErrorCode {
     /// An internal invariant failed (the firmware recovered).
     pub const INTERNAL: ErrorCode = ErrorCode(1);
     /// A [`HostMessage::Configure`] value was refused; `detail` is the
-    /// index of the first bad field in declaration order of [`Thresholds`].
+    /// index of the first bad field in declaration order of
+    /// [`Configuration`] (0–11 [`Thresholds`], 12–17 [`RigSettings`]).
     pub const BAD_CONFIG: ErrorCode = ErrorCode(2);
     /// A capture was requested while one is running; `detail` is the
     /// running capture's sequence number.
@@ -461,8 +522,9 @@ pub enum BoardMessage {
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum HostMessage {
-    /// Tag `0x81`: set the firmware's tunables (no reply unless refused).
-    Configure(Thresholds),
+    /// Tag `0x81`: set the firmware's thresholds and rig (no reply unless
+    /// refused; the next `Hello` reports the rig in force).
+    Configure(Configuration),
     /// Tag `0x82`: capture one image pair and send its observation, tagged
     /// with `seq`.
     Capture {

@@ -119,9 +119,23 @@ fn sample_thresholds() -> Thresholds {
     }
 }
 
+fn sample_rig() -> RigSettings {
+    RigSettings {
+        f: 320.0,
+        cx: 159.5,
+        cy: 119.5,
+        baseline: 0.15,
+        mount_height: 0.5,
+        sigma_e2: 0.963,
+    }
+}
+
 fn sample_host_messages() -> Vec<HostMessage> {
     vec![
-        HostMessage::Configure(sample_thresholds()),
+        HostMessage::Configure(Configuration {
+            thresholds: sample_thresholds(),
+            rig: sample_rig(),
+        }),
         HostMessage::Capture { seq: 300 },
         HostMessage::Ping { nonce: 99 },
         HostMessage::Reset,
@@ -313,9 +327,22 @@ fn thresholds() -> impl Strategy<Value = Thresholds> {
         })
 }
 
+fn rig_settings() -> impl Strategy<Value = RigSettings> {
+    proptest::array::uniform6(finite_f32()).prop_map(|f| RigSettings {
+        f: f[0],
+        cx: f[1],
+        cy: f[2],
+        baseline: f[3],
+        mount_height: f[4],
+        sigma_e2: f[5],
+    })
+}
+
 fn host_message() -> impl Strategy<Value = HostMessage> {
     prop_oneof![
-        thresholds().prop_map(HostMessage::Configure),
+        (thresholds(), rig_settings()).prop_map(|(thresholds, rig)| HostMessage::Configure(
+            Configuration { thresholds, rig }
+        )),
         any::<u16>().prop_map(|seq| HostMessage::Capture { seq }),
         any::<u32>().prop_map(|nonce| HostMessage::Ping { nonce }),
         Just(HostMessage::Reset),
@@ -885,12 +912,15 @@ fn worst_case_messages_fit() {
         let len = encode_frame(u16::MAX, m, &mut buf).unwrap().len();
         assert!(len <= MAX_FRAME_LEN, "{len} bytes: {m:?}");
     }
-    let host = HostMessage::Configure(Thresholds {
-        t_g: u16::MAX,
-        g: u16::MAX,
-        n_min: u16::MAX,
-        k: u8::MAX,
-        ..sample_thresholds()
+    let host = HostMessage::Configure(Configuration {
+        thresholds: Thresholds {
+            t_g: u16::MAX,
+            g: u16::MAX,
+            n_min: u16::MAX,
+            k: u8::MAX,
+            ..sample_thresholds()
+        },
+        rig: sample_rig(),
     });
     assert!(encode(u16::MAX, &host).len() <= MAX_FRAME_LEN);
 }

@@ -98,13 +98,27 @@ fn hil_qemu_full_demo_reaches_the_goal() {
     if !elf.exists() {
         return skip(name, &format!("no board ELF at {}", elf.display()));
     }
-    let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
-    opts.board = glance::demo::BoardKind::Qemu;
-    let mut log = Vec::new();
-    let r = glance::demo::run(&opts, &mut log)
-        .unwrap_or_else(|e| panic!("{e}\n{}", String::from_utf8_lossy(&log)));
+    let run = |board| {
+        let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
+        opts.board = board;
+        let mut log = Vec::new();
+        glance::demo::run(&opts, &mut log)
+            .unwrap_or_else(|e| panic!("{e}\n{}", String::from_utf8_lossy(&log)))
+    };
+    let r = run(glance::demo::BoardKind::Qemu);
     assert!(r.reached_goal, "{r:?}");
     assert_eq!(r.board, "qemu-mps2-an386");
     assert_eq!(r.frames_bad, 0);
-    assert!(r.observations >= 1);
+    // Observe, move, observe again, go: as on the simulated board, because
+    // the link configures both the same way (σ_e² included).
+    assert!(r.observations >= 2, "{r:?}");
+    let sim = run(glance::demo::BoardKind::Sim);
+    let actions =
+        |r: &glance::demo::DemoReport| r.steps.iter().map(|s| s.action.clone()).collect::<Vec<_>>();
+    assert_eq!(
+        actions(&r),
+        actions(&sim),
+        "QEMU and the simulated board plan alike"
+    );
+    assert_eq!(r.observations, sim.observations);
 }

@@ -253,7 +253,7 @@ pub fn edge_prior(gap: &GapPrior, side: usize) -> Gaussian2 {
     let at = e(side.min(1));
     let d = e(1) - e(0);
     let n = d.norm();
-    if !(n > 1e-9) {
+    if n.is_nan() || n <= 1e-9 {
         return Gaussian2::isotropic(at, EDGE_SIGMA_ACROSS);
     }
     let u = d / n;
@@ -297,7 +297,7 @@ pub fn edge_feature<'a>(
     kept.hypotheses
         .retain(|h| edge_distance2(&h.position, at) <= CHI2_2_99);
     let sum: f64 = kept.hypotheses.iter().map(|h| h.weight).sum();
-    if !(sum > 0.0) {
+    if sum.is_nan() || sum <= 0.0 {
         return None;
     }
     for h in &mut kept.hypotheses {

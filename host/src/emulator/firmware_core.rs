@@ -6,7 +6,7 @@
 //! all-or-nothing and refused with the index of the first bad field.
 
 use glance_firmware::{Config, Mixture as CoreMixture, Qvga};
-use glance_protocol::{Capacities, Counters, Mixture, RigParams, Thresholds};
+use glance_protocol::{Capacities, Configuration, Counters, Mixture, RigParams};
 
 use super::BoardCore;
 use crate::sim::StereoFrame;
@@ -82,9 +82,9 @@ impl BoardCore for FirmwareCore {
         self.core.capacities()
     }
 
-    fn configure(&mut self, thresholds: &Thresholds) -> Result<(), u32> {
+    fn configure(&mut self, configuration: &Configuration) -> Result<(), u32> {
         let mut c = *self.core.config();
-        c.apply(thresholds).map_err(|e| e.field)?;
+        c.apply(configuration).map_err(|e| e.field)?;
         self.core.set_config(c);
         Ok(())
     }
@@ -170,7 +170,9 @@ mod tests {
     /// vertical edge of the demo world, from a fixed set of poses (seeded
     /// camera noise, 2 grey levels as on the simulated board). A mixture
     /// counts when its best hypothesis is within 0.1 m + 6 % of range of a
-    /// true edge (the match gate; wrong matches are not position errors).
+    /// true edge (the match gate; wrong matches are not position errors)
+    /// and no other true edge is within 2 px of that edge in the left image
+    /// (blended edges, such as a thin panel's two corners, have no truth).
     /// Returns `(mean NEES, median NEES, count, count inside the χ²(2)
     /// 95 % region)`.
     fn nees_on_demo_world(config: Config) -> (f64, f64, usize, usize) {
@@ -207,7 +209,21 @@ mod tests {
                     }) else {
                         continue;
                     };
-                    if (e.position - g.mean).norm() < 0.1 + 0.06 * range {
+                    // Another true edge within 2 px of it in the left
+                    // image (a thin panel's front and back corners) blends
+                    // with it: the segment is neither, so no truth.
+                    let column = |p: &nalgebra::Vector2<f64>| {
+                        Rig::default()
+                            .project(&pose.world_to_camera(p))
+                            .map(|(ul, _)| ul)
+                    };
+                    let blended = column(&e.position).is_some_and(|u| {
+                        edges.iter().any(|o| {
+                            (o.position - e.position).norm() > 1e-9
+                                && column(&o.position).is_some_and(|v| (u - v).abs() < 2.0)
+                        })
+                    });
+                    if !blended && (e.position - g.mean).norm() < 0.1 + 0.06 * range {
                         let truth = Gaussian2::new(e.position, nalgebra::Matrix2::zeros());
                         nees.push(g.mahalanobis2(&truth));
                     }
@@ -253,18 +269,27 @@ mod tests {
     #[test]
     fn configure_is_range_checked_and_reset_restores_defaults() {
         let mut core = FirmwareCore::new();
-        let mut t = core.core.config().thresholds.to_wire();
-        t.k = 2;
+        let mut t = SIM_CONFIG.to_wire();
+        t.thresholds.k = 2;
         assert!(core.configure(&t).is_ok());
         assert_eq!(core.core.config().thresholds.k, 2);
-        t.rho_min = 1.5;
+        assert_eq!(
+            core.rig().sigma_e2,
+            SIM_SIGMA_E2,
+            "Hello reports the rig set"
+        );
+        t.thresholds.rho_min = 1.5;
         assert_eq!(core.configure(&t), Err(7));
+        t.thresholds.rho_min = 0.5;
+        t.rig.sigma_e2 = f32::NAN;
+        assert_eq!(core.configure(&t), Err(17));
         assert_eq!(
             core.core.config().thresholds.k,
             2,
             "a refused Configure changes nothing"
         );
+        assert_eq!(core.core.config().rig.sigma_e2, SIM_SIGMA_E2);
         core.reset_config();
-        assert_eq!(core.core.config().thresholds, Config::DEFAULT.thresholds);
+        assert_eq!(*core.core.config(), Config::DEFAULT);
     }
 }

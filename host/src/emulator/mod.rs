@@ -36,9 +36,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use glance_protocol::{
-    BoardMessage, Capacities, Counters, ErrorCode, ErrorReport, FirmwareVersion, FrameDecoder,
-    FrameEncoder, Hello, HostMessage, Mixture, ObservationBegin, ObservationEnd, Pong, RigParams,
-    Thresholds, CONNECTION_PREAMBLE, MAX_FRAME_LEN, PROTOCOL_VERSION,
+    BoardMessage, Capacities, Configuration, Counters, ErrorCode, ErrorReport, FirmwareVersion,
+    FrameDecoder, FrameEncoder, Hello, HostMessage, Mixture, ObservationBegin, ObservationEnd,
+    Pong, RigParams, CONNECTION_PREAMBLE, MAX_FRAME_LEN, PROTOCOL_VERSION,
 };
 
 use crate::geometry::Pose;
@@ -55,9 +55,10 @@ pub trait BoardCore: Send {
     fn rig(&self) -> RigParams;
     /// The core's capacities (sent in `Hello`).
     fn capacities(&self) -> Capacities;
-    /// Apply wire thresholds; `Err(i)` names the first bad field by its
-    /// declaration index in [`Thresholds`].
-    fn configure(&mut self, thresholds: &Thresholds) -> Result<(), u32>;
+    /// Apply the host's `Configure` (thresholds and rig, all or nothing);
+    /// `Err(i)` names the first bad field by its declaration index in
+    /// [`Configuration`] (0–11 thresholds, 12–17 rig).
+    fn configure(&mut self, configuration: &Configuration) -> Result<(), u32>;
     /// Restore the default configuration.
     fn reset_config(&mut self);
     /// Process one frame top to bottom; push one mixture per matched left
@@ -584,12 +585,21 @@ pub(crate) mod tests {
     /// step of the left image's middle row, at a fixed depth. It checks the
     /// transport only; the firmware core's own tests check the vision.
     pub struct StepCore {
-        pub configured: Option<Thresholds>,
+        pub configured: Option<Configuration>,
     }
 
     impl BoardCore for StepCore {
         fn rig(&self) -> RigParams {
-            RigParams::default()
+            let mut r = RigParams::default();
+            if let Some(c) = &self.configured {
+                r.f = c.rig.f;
+                r.cx = c.rig.cx;
+                r.cy = c.rig.cy;
+                r.baseline = c.rig.baseline;
+                r.mount_height = c.rig.mount_height;
+                r.sigma_e2 = c.rig.sigma_e2;
+            }
+            r
         }
         fn capacities(&self) -> Capacities {
             Capacities {
@@ -600,11 +610,14 @@ pub(crate) mod tests {
                 max_hypotheses: 4,
             }
         }
-        fn configure(&mut self, t: &Thresholds) -> Result<(), u32> {
-            if t.k == 0 {
+        fn configure(&mut self, c: &Configuration) -> Result<(), u32> {
+            if c.thresholds.k == 0 {
                 return Err(11);
             }
-            self.configured = Some(*t);
+            if c.rig.sigma_e2.is_nan() || c.rig.sigma_e2 <= 0.0 {
+                return Err(17);
+            }
+            self.configured = Some(*c);
             Ok(())
         }
         fn reset_config(&mut self) {

@@ -23,8 +23,8 @@ use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
 use glance_protocol::{
-    BoardMessage, Counters, ErrorReport, FrameDecoder, FrameEncoder, FrameError, Hello,
-    HostMessage, Mixture, VersionMismatch, CONNECTION_PREAMBLE, MAX_FRAME_LEN,
+    BoardMessage, Configuration, Counters, ErrorReport, FrameDecoder, FrameEncoder, FrameError,
+    Hello, HostMessage, Mixture, VersionMismatch, CONNECTION_PREAMBLE, MAX_FRAME_LEN,
 };
 use serde::Serialize;
 
@@ -52,6 +52,11 @@ pub struct LinkConfig {
     pub backoff_max: Duration,
     /// Reconnect attempts before giving up.
     pub reconnect_attempts: u32,
+    /// The board configuration (thresholds and rig) to set after every
+    /// handshake, including the re-handshakes after a board reset or a
+    /// reconnect (a reset board is back at its defaults). `None`: use the
+    /// board's own. Checked against the rig the next `Hello` reports.
+    pub configuration: Option<Configuration>,
 }
 
 impl LinkConfig {
@@ -68,6 +73,7 @@ impl LinkConfig {
             backoff_initial: Duration::from_millis(50),
             backoff_max: Duration::from_secs(2),
             reconnect_attempts: 12,
+            configuration: None,
         }
     }
 }
@@ -159,6 +165,9 @@ pub enum LinkError {
         /// What went wrong last.
         last: String,
     },
+    /// The board refused the configuration or does not report it back.
+    #[error("the board refused the configuration: {0}")]
+    Configure(String),
     /// The link was asked to stop.
     #[error("interrupted")]
     Interrupted,
@@ -231,6 +240,8 @@ pub struct Link {
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     version_error: Option<VersionMismatch>,
     log: Box<dyn FnMut(&str) + Send>,
+    /// A board reset was seen since the configuration was last set.
+    unconfigured: bool,
 }
 
 impl Link {
@@ -256,6 +267,7 @@ impl Link {
             stop: None,
             version_error: None,
             log: Box::new(|m| eprintln!("glance link: {m}")),
+            unconfigured: false,
         };
         link.connect()?;
         Ok(link)
@@ -306,9 +318,10 @@ impl Link {
             match (self.opener)() {
                 Ok(port) => {
                     self.attach(port);
-                    match self.handshake() {
+                    match self.handshake().and_then(|()| self.configure_board()) {
                         Ok(()) => return Ok(()),
                         Err(e @ LinkError::Version(_)) => return Err(e),
+                        Err(e @ LinkError::Configure(_)) => return Err(e),
                         Err(e @ LinkError::Interrupted) => return Err(e),
                         Err(e) => {
                             let m = format!("handshake failed: {e}; retrying");
@@ -439,6 +452,68 @@ impl Link {
         })
     }
 
+    /// Send [`LinkConfig::configuration`] (if any), then `Identify`, and
+    /// check that the `Hello` reports the rig that was set. A refusal
+    /// (`Error` of code `BAD_CONFIG`) is fatal: it names the field. A lost
+    /// answer is tried again (`hello_attempts` times).
+    fn configure_board(&mut self) -> Result<(), LinkError> {
+        let Some(c) = self.config.configuration else {
+            self.unconfigured = false;
+            return Ok(());
+        };
+        for _ in 0..self.config.hello_attempts.max(1) {
+            let port_err = |e: std::io::Error, path: &str| LinkError::Port {
+                path: path.to_string(),
+                source: e,
+            };
+            self.send(&HostMessage::Configure(c), false)
+                .map_err(|e| port_err(e, &self.config.path))?;
+            self.send(&HostMessage::Identify, false)
+                .map_err(|e| port_err(e, &self.config.path))?;
+            let deadline = Instant::now() + self.config.hello_timeout;
+            loop {
+                match self.next_event(deadline) {
+                    Event::Message(BoardMessage::Hello(h)) => {
+                        let ok = glance_protocol::RigSettings::matches(&c.rig, &h.rig);
+                        self.hello = Some(h);
+                        if ok {
+                            self.unconfigured = false;
+                            let m = format!(
+                                "configured: sigma_e2 {} px², f {} px, b {} m",
+                                c.rig.sigma_e2, c.rig.f, c.rig.baseline
+                            );
+                            self.say(&m);
+                            return Ok(());
+                        }
+                        break;
+                    }
+                    Event::Message(BoardMessage::Error(e))
+                        if e.code == glance_protocol::ErrorCode::BAD_CONFIG =>
+                    {
+                        return Err(LinkError::Configure(format!(
+                            "field {} of Configure ({})",
+                            e.detail,
+                            config_field_name(e.detail)
+                        )));
+                    }
+                    Event::Message(_) => self.stats.frames_unexpected += 1,
+                    Event::Timeout => break,
+                    Event::Disconnected(e) => return Err(port_err(e, &self.config.path)),
+                }
+                if self.stopped() {
+                    return Err(LinkError::Interrupted);
+                }
+            }
+            if self.stopped() {
+                return Err(LinkError::Interrupted);
+            }
+        }
+        Err(LinkError::Configure(format!(
+            "no Hello reporting the configured rig after {} attempts",
+            self.config.hello_attempts
+        )))
+    }
+
     /// Read until one message arrives, the deadline passes, or the port fails.
     fn next_event(&mut self, deadline: Instant) -> Event {
         let mut buf = [0u8; 256];
@@ -556,6 +631,7 @@ impl Link {
                     }
                 }
                 Err(Broken::Version(v)) => return Err(LinkError::Version(v)),
+                Err(Broken::Fatal(e)) => return Err(e),
                 Err(Broken::Interrupted) => return Err(LinkError::Interrupted),
                 Err(Broken::Retry(why)) => {
                     self.stats.observations_discarded += 1;
@@ -587,6 +663,14 @@ impl Link {
     }
 
     fn capture_once(&mut self) -> Result<Observation, Broken> {
+        if self.unconfigured {
+            match self.configure_board() {
+                Ok(()) => {}
+                Err(LinkError::Interrupted) => return Err(Broken::Interrupted),
+                Err(e @ LinkError::Configure(_)) => return Err(Broken::Fatal(e)),
+                Err(e) => return Err(Broken::Port(e.to_string())),
+            }
+        }
         let seq = self.next_capture;
         self.next_capture = self.next_capture.wrapping_add(1);
         self.stats.captures += 1;
@@ -640,6 +724,8 @@ impl Link {
                             self.stats.board_resets += 1;
                             self.stats.handshakes += 1;
                             self.hello = Some(h);
+                            // A reset board is back at its defaults.
+                            self.unconfigured = true;
                             return Err(Broken::Retry("the board reset".into()));
                         }
                         BoardMessage::Error(e) => {
@@ -676,7 +762,34 @@ enum Broken {
     Retry(String),
     Port(String),
     Version(VersionMismatch),
+    Fatal(LinkError),
     Interrupted,
+}
+
+/// The name of field `i` of a `Configure` body (the `detail` of a
+/// `BAD_CONFIG` report).
+fn config_field_name(i: u32) -> &'static str {
+    const NAMES: [&str; 18] = [
+        "t_g",
+        "g",
+        "n_min",
+        "c_max",
+        "r_max",
+        "d_min",
+        "d_max",
+        "rho_min",
+        "dc_max",
+        "sigma_c",
+        "sigma_k",
+        "k",
+        "rig.f",
+        "rig.cx",
+        "rig.cy",
+        "rig.baseline",
+        "rig.mount_height",
+        "rig.sigma_e2",
+    ];
+    NAMES.get(i as usize).copied().unwrap_or("unknown field")
 }
 
 fn board_error_text(e: &ErrorReport) -> String {
@@ -742,6 +855,43 @@ mod tests {
     fn quiet(mut l: Link) -> Link {
         l.set_logger(Box::new(|_| {}));
         l
+    }
+
+    fn sim_configuration(sigma_e2: f32) -> Configuration {
+        let mut c = crate::emulator::SIM_CONFIG.to_wire();
+        c.rig.sigma_e2 = sigma_e2;
+        c
+    }
+
+    #[test]
+    fn configuration_is_set_checked_and_set_again_after_a_reset() {
+        let b = board(EmulatorConfig {
+            faults: Faults {
+                reset_at_capture: Some(0),
+                ..Default::default()
+            },
+            ..Default::default()
+        });
+        let mut c = link_config(&b);
+        c.configuration = Some(sim_configuration(0.963));
+        let mut link = quiet(Link::open(c).unwrap());
+        assert_eq!(link.hello().unwrap().rig.sigma_e2, 0.963);
+        // The board resets in the first capture (back to its defaults);
+        // the link configures it again before capturing again.
+        link.capture().unwrap();
+        assert_eq!(link.stats().board_resets, 1);
+        assert_eq!(link.hello().unwrap().rig.sigma_e2, 0.963);
+    }
+
+    #[test]
+    fn a_refused_configuration_names_the_field() {
+        let b = board(EmulatorConfig::default());
+        let mut c = link_config(&b);
+        c.configuration = Some(sim_configuration(f32::NAN));
+        let e = Link::open(c).err().expect("refused");
+        let text = e.to_string();
+        assert!(matches!(e, LinkError::Configure(_)), "{text}");
+        assert!(text.contains("rig.sigma_e2"), "{text}");
     }
 
     #[test]
