@@ -318,6 +318,9 @@ pub struct DemoOptions {
     pub out_dir: Option<std::path::PathBuf>,
     /// Extra faults (tests).
     pub faults: crate::emulator::Faults,
+    /// Board ELF whose defmt table decodes the board's log (`None`: with
+    /// [`BoardKind::Qemu`] the ELF QEMU runs, else no decoding).
+    pub elf: Option<std::path::PathBuf>,
 }
 
 impl DemoOptions {
@@ -331,6 +334,7 @@ impl DemoOptions {
             max_steps: 8,
             out_dir: None,
             faults: Default::default(),
+            elf: None,
         }
     }
 }
@@ -380,6 +384,11 @@ pub struct DemoReport {
     pub board_resets: u64,
     /// Port reopenings.
     pub reconnects: u64,
+    /// Board log messages decoded with the ELF's defmt table (printed on
+    /// stderr).
+    pub log_messages: u64,
+    /// Board log frames that did not decode (or arrived with no ELF).
+    pub logs_undecodable: u64,
     /// Distance driven (m).
     pub distance: f64,
     /// The realised path (m, world frame).
@@ -412,7 +421,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     let scene = &opts.scene;
     let world = Arc::new(scene.world.clone());
     let mut robot = Robot::new(scene.start_pose(), scene.robot.width, scene.robot.speed);
-    let board = match opts.board {
+    let mut board = match opts.board {
         BoardKind::Sim => {
             let faults = Faults {
                 corrupt_rate: opts.fault_rate / 2.0,
@@ -457,7 +466,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                 std::env::temp_dir().join(format!("glance-demo-qemu-{}", std::process::id()));
             let q = crate::emulator::qemu::QemuBoard::start(&elf, &work, &frame)?;
             w(out, format!("QEMU board ({}) on {}", elf.display(), q.pty));
-            DemoBoard::Qemu(q, camera)
+            DemoBoard::Qemu(q, camera, elf)
         }
     };
     let mut lc = LinkConfig::new(board.path());
@@ -471,6 +480,14 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     // again after every board reset.
     lc.configuration = Some(crate::emulator::SIM_CONFIG.to_wire());
     let mut link = Link::open(lc).map_err(|e| e.to_string())?;
+    let elf = opts.elf.clone().or_else(|| match &board {
+        DemoBoard::Qemu(_, _, elf) => Some(elf.clone()),
+        DemoBoard::Sim(_) => None,
+    });
+    if let Some(elf) = &elf {
+        link.set_defmt(crate::link::defmt_log::DefmtLog::from_elf(elf)?);
+    }
+    board.drain_log(&mut link);
     let hello = link.hello().cloned().ok_or("no Hello")?;
     w(
         out,
@@ -500,9 +517,9 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     const MAX_RELOOKS: u32 = 3;
     for step in 0..opts.max_steps {
         board.show(&world, robot.pose, opts.seed.wrapping_add(step as u64 + 1))?;
-        let obs = link
-            .capture()
-            .map_err(|e| format!("observation {step}: {e}"))?;
+        let obs = link.capture();
+        board.drain_log(&mut link);
+        let obs = obs.map_err(|e| format!("observation {step}: {e}"))?;
         observations += 1;
         accepted.extend(obs.mixtures.iter().cloned());
         let pose = robot.pose;
@@ -737,6 +754,8 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
         mixtures_missing: st.mixtures_missing,
         board_resets: st.board_resets,
         reconnects: st.reconnects,
+        log_messages: st.log_messages,
+        logs_undecodable: st.logs_undecodable,
         distance: robot.distance,
         path: robot.trail.clone(),
         collisions,
@@ -766,14 +785,18 @@ fn describe_hypotheses<'a>(hs: impl Iterator<Item = (f64, &'a crate::gauss::Gaus
 /// The board of a demo run.
 enum DemoBoard {
     Sim(crate::emulator::SimBoard),
-    Qemu(crate::emulator::qemu::QemuBoard, crate::sim::StereoCamera),
+    Qemu(
+        crate::emulator::qemu::QemuBoard,
+        crate::sim::StereoCamera,
+        std::path::PathBuf,
+    ),
 }
 
 impl DemoBoard {
     fn path(&self) -> String {
         match self {
             DemoBoard::Sim(b) => b.path().to_string_lossy().into_owned(),
-            DemoBoard::Qemu(q, _) => q.pty.clone(),
+            DemoBoard::Qemu(q, ..) => q.pty.clone(),
         }
     }
 
@@ -784,7 +807,16 @@ impl DemoBoard {
                 b.set_pose(pose);
                 Ok(())
             }
-            DemoBoard::Qemu(q, cam) => q.show(&cam.render(world, &pose, seed)),
+            DemoBoard::Qemu(q, cam, _) => q.show(&cam.render(world, &pose, seed)),
+        }
+    }
+
+    /// Hand what the board logged on its own channel (the QEMU board's
+    /// UART1) to the link's defmt decoder.
+    fn drain_log(&mut self, link: &mut crate::link::Link) {
+        if let DemoBoard::Qemu(q, ..) = self {
+            let bytes = q.new_log_bytes();
+            link.feed_board_log(&bytes);
         }
     }
 }

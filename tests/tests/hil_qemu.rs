@@ -112,6 +112,9 @@ fn hil_qemu_full_demo_reaches_the_goal() {
     // Observe, move, observe again, go: as on the simulated board, because
     // the link configures both the same way (σ_e² included).
     assert!(r.observations >= 2, "{r:?}");
+    // The board's defmt log (UART1), decoded with the ELF QEMU runs.
+    assert!(r.log_messages >= 3, "{r:?}");
+    assert_eq!(r.logs_undecodable, 0);
     let sim = run(glance::demo::BoardKind::Sim);
     let actions =
         |r: &glance::demo::DemoReport| r.steps.iter().map(|s| s.action.clone()).collect::<Vec<_>>();
@@ -121,4 +124,115 @@ fn hil_qemu_full_demo_reaches_the_goal() {
         "QEMU and the simulated board plan alike"
     );
     assert_eq!(r.observations, sim.observations);
+}
+
+/// A scripted transport: reads return the queued bytes in chunks of at
+/// most 64, then time out (a quiet board); writes are swallowed.
+struct Script(std::collections::VecDeque<u8>);
+
+impl std::io::Read for Script {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = buf.len().min(64).min(self.0.len());
+        if n == 0 {
+            std::thread::sleep(Duration::from_millis(5));
+            return Err(std::io::ErrorKind::TimedOut.into());
+        }
+        for b in buf.iter_mut().take(n) {
+            *b = self.0.pop_front().unwrap_or(0);
+        }
+        Ok(n)
+    }
+}
+
+impl std::io::Write for Script {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+#[test]
+fn hil_qemu_board_log_is_decoded_in_log_frames() {
+    use glance::link::defmt_log::DefmtLog;
+    use glance_protocol::{BoardMessage, FrameEncoder, Hello, Log, MAX_FRAME_LEN, MAX_LOG};
+    let name = "hil_qemu_board_log_is_decoded_in_log_frames";
+    let Some((mut b, _)) = board(name) else {
+        return;
+    };
+    // The board's real defmt stream (its UART1) after a handshake and a
+    // capture, decoded by the demo's path.
+    let elf = elf_path(&root());
+    let mut link = open(&b);
+    link.set_defmt(DefmtLog::from_elf(&elf).expect("the ELF has a defmt table"));
+    link.capture().expect("an observation");
+    std::thread::sleep(Duration::from_millis(200));
+    let stream = b.new_log_bytes();
+    let mut direct = DefmtLog::from_elf(&elf).expect("table");
+    let lines = direct.feed(&stream);
+    assert!(lines.lines.len() >= 3, "{lines:?}");
+    assert_eq!(lines.undecodable, 0);
+    assert!(
+        lines.lines.iter().any(|l| l.contains("capture 0")),
+        "{lines:?}"
+    );
+    // The same stream in `Log` frames on the protocol link, cut at
+    // arbitrary points (defmt frames split across `Log` frames), then one
+    // `Log` frame of garbage: every message decoded, the garbage counted.
+    let mut enc = FrameEncoder::new();
+    let mut bytes = Vec::new();
+    let mut push = |m: &BoardMessage, bytes: &mut Vec<u8>| {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        bytes.extend_from_slice(enc.encode(m, &mut buf).expect("encodes"));
+    };
+    let hello = Hello {
+        protocol_version: glance_protocol::PROTOCOL_VERSION,
+        board: heapless::String::try_from("script").expect("name"),
+        firmware: Default::default(),
+        rig: Default::default(),
+        capacities: Default::default(),
+    };
+    push(&BoardMessage::Hello(hello), &mut bytes);
+    for chunk in stream.chunks(MAX_LOG.min(37)) {
+        let data = heapless::Vec::from_slice(chunk).expect("fits");
+        push(&BoardMessage::Log(Log { data }), &mut bytes);
+    }
+    let garbage = heapless::Vec::from_slice(&[0x13, 0x37, 0xff, 0x7f, 0x00]).expect("fits");
+    push(&BoardMessage::Log(Log { data: garbage }), &mut bytes);
+    let n_frames = stream.chunks(37).count() as u64 + 1;
+    let mut script = Some(Script(bytes.into_iter().collect()));
+    let mut c = LinkConfig::new("script");
+    c.hello_timeout = Duration::from_millis(300);
+    c.capture_timeout = Duration::from_millis(200);
+    c.capture_attempts = 1;
+    c.reconnect_attempts = 1;
+    let opener: glance::link::Opener = Box::new(move || {
+        script
+            .take()
+            .map(|s| Box::new(s) as Box<dyn glance::link::Transport>)
+            .ok_or_else(|| std::io::Error::other("opened once"))
+    });
+    let mut l = Link::with_opener(c, opener).expect("handshake");
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let s2 = seen.clone();
+    l.set_logger(Box::new(move |m| {
+        s2.lock().expect("lock").push(m.to_string())
+    }));
+    l.set_defmt(DefmtLog::from_elf(&elf).expect("table"));
+    // Nothing answers the capture; the Log frames arrive meanwhile.
+    assert!(l.capture().is_err());
+    let st = l.stats();
+    assert_eq!(st.frames_bad, 0);
+    assert_eq!(st.logs, n_frames, "{st:?}");
+    assert_eq!(st.log_messages, lines.lines.len() as u64, "{st:?}");
+    assert_eq!(st.logs_undecodable, 1, "{st:?}");
+    let seen = seen.lock().expect("lock");
+    for line in &lines.lines {
+        assert!(
+            seen.iter().any(|m| m.ends_with(line.as_str())),
+            "{line} not logged"
+        );
+    }
+    drop(link);
 }

@@ -276,12 +276,17 @@ fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
     let (board, scene) = start(EmulatorConfig::default());
     let mut link = LinkConfig::new(board.path().to_string_lossy());
     link.capture_timeout = Duration::from_millis(500);
+    // The daemon sets the board's quantization model (`--sigma-e2`).
+    let mut c = glance_firmware::Config::DEFAULT;
+    c.rig.sigma_e2 = 0.5;
+    link.configuration = Some(c.to_wire());
     let config = DaemonConfig {
         link,
         interval: Duration::from_millis(10),
         max_observations: Some(2),
         detail: true,
         prior: Some(scene.prior()),
+        elf: None,
     };
     let mut buf = Vec::new();
     let mut events = EventWriter::new(&mut buf);
@@ -301,6 +306,7 @@ fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
         .collect();
     let kinds: Vec<&str> = events.iter().filter_map(|e| e["event"].as_str()).collect();
     assert_eq!(kinds.first(), Some(&"handshake"));
+    assert_eq!(events[0]["rig"]["sigma_e2"], 0.5, "{}", events[0]);
     assert_eq!(kinds.iter().filter(|k| **k == "observation").count(), 2);
     assert_eq!(kinds.iter().filter(|k| **k == "plan").count(), 2);
     assert_eq!(kinds.last(), Some(&"shutdown"));
@@ -327,6 +333,7 @@ fn hil_sim_daemon_stops_on_the_stop_flag() {
         max_observations: None,
         detail: false,
         prior: None,
+        elf: None,
     };
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();

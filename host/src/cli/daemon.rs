@@ -39,6 +39,14 @@ pub struct DaemonArgs {
     /// Seconds to wait for the board's Hello (QEMU needs about 1.5).
     #[arg(long, default_value_t = 1.5)]
     pub hello_timeout: f64,
+    /// Board ELF whose defmt table decodes the board's Log frames.
+    #[arg(long)]
+    pub elf: Option<std::path::PathBuf>,
+    /// Set the board's quantization model: the firmware's default
+    /// thresholds and rig with this per-edge variance σ_e² (px²), set again
+    /// after every board reset (default: the board's own configuration).
+    #[arg(long)]
+    pub sigma_e2: Option<f32>,
 }
 
 fn parse_pose(s: &str) -> Result<Pose, String> {
@@ -62,6 +70,14 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     let mut link = LinkConfig::new(&args.port);
     link.baud = args.baud;
     link.hello_timeout = seconds("hello-timeout", args.hello_timeout)?;
+    if let Some(s) = args.sigma_e2 {
+        if !(s.is_finite() && s > 0.0) {
+            return Err(format!("--sigma-e2: {s} is not a positive number of px²"));
+        }
+        let mut c = glance_firmware::Config::DEFAULT;
+        c.rig.sigma_e2 = s;
+        link.configuration = Some(c.to_wire());
+    }
     let config = DaemonConfig {
         link,
         interval: seconds("interval", args.interval)?,
@@ -71,6 +87,7 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
             Some(p) => Some(crate::demo::DemoScene::load(p)?.prior()),
             None => None,
         },
+        elf: args.elf,
     };
     let stop = daemon::signal::install();
     let stdout = std::io::stdout();

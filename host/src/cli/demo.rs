@@ -35,6 +35,10 @@ pub struct DemoArgs {
     /// Seed of camera noise and faults.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Board ELF whose defmt table decodes the board's log (default: with
+    /// --board qemu, the ELF QEMU runs).
+    #[arg(long)]
+    pub elf: Option<PathBuf>,
 }
 
 /// Run `glance demo`.
@@ -57,6 +61,7 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     opts.fault_rate = args.fault_rate;
     opts.seed = args.seed;
     opts.out_dir = Some(args.out);
+    opts.elf = args.elf;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let report = demo::run(&opts, &mut out)?;

@@ -274,6 +274,9 @@ pub struct DaemonConfig {
     pub detail: bool,
     /// The prior map to fuse and plan with (`None`: observations only).
     pub prior: Option<brain::PriorMap>,
+    /// Board ELF whose defmt table decodes the board's `Log` frames
+    /// (printed on stderr; `None`: they are counted undecodable).
+    pub elf: Option<std::path::PathBuf>,
 }
 
 /// Run the daemon until `stop` is set or `max_observations` are made.
@@ -290,6 +293,16 @@ pub fn run<W: Write>(
     let mut backoff = config.link.backoff_initial;
     let mut link_stats = LinkStats::default();
     let mut brain: Option<brain::Brain> = None;
+    let elf = match &config.elf {
+        Some(p) => {
+            // Read and checked once; a bad ELF is a configuration error.
+            let bytes = std::fs::read(p).map_err(|e| format!("--elf {}: {e}", p.display()))?;
+            crate::link::defmt_log::DefmtLog::from_elf_bytes(&bytes)
+                .map_err(|e| format!("--elf {}: {e}", p.display()))?;
+            Some(bytes)
+        }
+        None => None,
+    };
     'connect: while !stop.load(Ordering::Relaxed) {
         let mut link = match Link::open(config.link.clone()) {
             Ok(l) => l,
@@ -304,6 +317,16 @@ pub fn run<W: Write>(
                 return Err(message);
             }
             Err(LinkError::Interrupted) => break,
+            Err(e @ LinkError::Configure(_)) => {
+                let message = e.to_string();
+                events
+                    .emit(&Event::Error {
+                        message: message.clone(),
+                        fatal: true,
+                    })
+                    .map_err(io)?;
+                return Err(message);
+            }
             Err(e) => {
                 events
                     .emit(&Event::Status {
@@ -317,6 +340,11 @@ pub fn run<W: Write>(
         };
         backoff = config.link.backoff_initial;
         link.set_stop_flag(stop.clone());
+        if let Some(bytes) = &elf {
+            if let Ok(d) = crate::link::defmt_log::DefmtLog::from_elf_bytes(bytes) {
+                link.set_defmt(d);
+            }
+        }
         if let Some(h) = link.hello() {
             events.emit(&handshake_event(h)).map_err(io)?;
             if let (None, Some(prior)) = (&brain, &config.prior) {

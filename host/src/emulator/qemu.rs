@@ -69,6 +69,9 @@ pub struct QemuBoard {
     pub pty: String,
     /// The rows file.
     pub rows: PathBuf,
+    /// Where QEMU writes UART1, the board's defmt log stream.
+    pub log: PathBuf,
+    log_read: u64,
 }
 
 impl QemuBoard {
@@ -86,10 +89,17 @@ impl QemuBoard {
             "enable=on,target=native,arg=glance,arg=rows={}",
             rows_arg.replace(',', ",,")
         );
+        let log = work.join("defmt.bin");
+        let log_arg = format!("file:{}", log.display());
+        if log_arg.contains(char::is_whitespace) || log_arg.contains(',') {
+            return Err(format!(
+                "log path {log_arg:?} contains white space or a comma"
+            ));
+        }
         let mut child = Command::new("qemu-system-arm")
             .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
             .args(["-display", "none", "-monitor", "none"])
-            .args(["-serial", "pty", "-serial", "null"])
+            .args(["-serial", "pty", "-serial", &log_arg])
             .args(["-semihosting-config", &semi])
             .arg("-kernel")
             .arg(elf)
@@ -122,7 +132,26 @@ impl QemuBoard {
                 return Err("QEMU did not name its pty within 10 s".into());
             }
         };
-        Ok(Self { child, pty, rows })
+        Ok(Self {
+            child,
+            pty,
+            rows,
+            log,
+            log_read: 0,
+        })
+    }
+
+    /// The defmt bytes the board wrote on UART1 since the last call (none
+    /// when the file cannot be read yet).
+    pub fn new_log_bytes(&mut self) -> Vec<u8> {
+        use std::io::{Read, Seek, SeekFrom};
+        let mut out = Vec::new();
+        if let Ok(mut f) = std::fs::File::open(&self.log) {
+            if f.seek(SeekFrom::Start(self.log_read)).is_ok() && f.read_to_end(&mut out).is_ok() {
+                self.log_read += out.len() as u64;
+            }
+        }
+        out
     }
 
     /// Show `frame` to the board's camera for the next capture. The file is

@@ -19,6 +19,8 @@
 //! (up to [`LinkConfig::complete_attempts`]) while mixtures are missing; if
 //! every attempt lost some, the most complete one is returned, flagged.
 
+pub mod defmt_log;
+
 use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
@@ -131,6 +133,13 @@ pub struct LinkStats {
     pub board_errors: u64,
     /// `Log` frames from the board.
     pub logs: u64,
+    /// defmt log messages decoded (from `Log` frames or a separate log
+    /// channel fed with [`Link::feed_board_log`]) with the board ELF's
+    /// table ([`Link::set_defmt`]), printed on the logger (stderr).
+    pub log_messages: u64,
+    /// defmt frames that did not decode, plus every `Log` frame received
+    /// while no ELF is known (nothing received is dropped uncounted).
+    pub logs_undecodable: u64,
 }
 
 /// Why the link failed.
@@ -242,6 +251,7 @@ pub struct Link {
     log: Box<dyn FnMut(&str) + Send>,
     /// A board reset was seen since the configuration was last set.
     unconfigured: bool,
+    defmt: Option<defmt_log::DefmtLog>,
 }
 
 impl Link {
@@ -268,6 +278,7 @@ impl Link {
             version_error: None,
             log: Box::new(|m| eprintln!("glance link: {m}")),
             unconfigured: false,
+            defmt: None,
         };
         link.connect()?;
         Ok(link)
@@ -281,6 +292,27 @@ impl Link {
     /// Stop waiting as soon as `flag` is set (Ctrl-C).
     pub fn set_stop_flag(&mut self, flag: std::sync::Arc<std::sync::atomic::AtomicBool>) {
         self.stop = Some(flag);
+    }
+
+    /// Decode the board's defmt log (`Log` frames and
+    /// [`feed_board_log`](Self::feed_board_log)) with this ELF's table.
+    pub fn set_defmt(&mut self, log: defmt_log::DefmtLog) {
+        self.defmt = Some(log);
+    }
+
+    /// Raw defmt bytes the board sent on another channel (the QEMU board's
+    /// UART1): decoded and counted like the contents of `Log` frames.
+    pub fn feed_board_log(&mut self, bytes: &[u8]) {
+        let Some(d) = self.defmt.as_mut() else {
+            return;
+        };
+        let out = d.feed(bytes);
+        self.stats.log_messages += out.lines.len() as u64;
+        self.stats.logs_undecodable += out.undecodable;
+        for l in out.lines {
+            let m = format!("board: {l}");
+            self.say(&m);
+        }
     }
 
     /// The board's latest `Hello`.
@@ -566,7 +598,14 @@ impl Link {
                     }
                     self.last_seq = Some(frame.seq);
                     match frame.message {
-                        BoardMessage::Log(_) => self.stats.logs += 1,
+                        BoardMessage::Log(log) => {
+                            self.stats.logs += 1;
+                            if self.defmt.is_some() {
+                                self.feed_board_log(&log.data);
+                            } else {
+                                self.stats.logs_undecodable += 1;
+                            }
+                        }
                         BoardMessage::Error(e) => {
                             self.stats.board_errors += 1;
                             let m = board_error_text(&e);
