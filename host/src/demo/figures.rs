@@ -149,6 +149,20 @@ fn escape(s: &str) -> String {
 /// Write every figure into `dir` (created if needed).
 pub fn write_all(dir: &Path, scene: &DemoScene, log: &FigureLog) -> Result<(), String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    // A previous run's later plans would read as this run's.
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for e in entries.flatten() {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            let n = name
+                .strip_prefix("plan-")
+                .and_then(|r| r.strip_suffix(".svg"))
+                .and_then(|k| k.parse::<usize>().ok());
+            if n.is_some_and(|k| k > log.plans.len()) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
     camera_png(dir, scene)?;
 
     let mut s = Svg::new(scene, "first observation: mixtures (2σ, opacity = weight)");
@@ -289,4 +303,23 @@ fn camera_png(dir: &Path, scene: &DemoScene) -> Result<(), String> {
     enc.set_depth(png::BitDepth::Eight);
     let mut wr = enc.write_header().map_err(|e| e.to_string())?;
     wr.write_image_data(&frame.left).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_previous_runs_later_plans_are_removed() {
+        let dir = std::env::temp_dir().join(format!("glance-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("plan-3.svg"), "stale").unwrap();
+        std::fs::write(dir.join("notes.txt"), "kept").unwrap();
+        let scene = DemoScene::builtin().unwrap();
+        write_all(&dir, &scene, &FigureLog::default()).unwrap();
+        assert!(!dir.join("plan-3.svg").exists());
+        assert!(dir.join("notes.txt").exists());
+        assert!(dir.join("camera-left.png").exists());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
