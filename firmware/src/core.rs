@@ -13,7 +13,7 @@
 
 use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
-use crate::matching::{best_left_scores, match_segment_unique, Mixture};
+use crate::matching::{best_left_scores_indexed, match_segment_indexed, ColumnIndex, Mixture};
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
 /// Receiver of the mixtures of a frame (a frame writer on a board, a
@@ -138,6 +138,9 @@ pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
     /// Scratch: per right segment, the best score any left segment gives
     /// it (the uniqueness term; filled only when it is on).
     best: [f32; S],
+    /// Scratch: the right segments by column, so each left segment is
+    /// tested only against those whose disparity can be in range.
+    columns: ColumnIndex<S>,
     frame_id: u32,
     v: u32,
     state: State,
@@ -157,6 +160,7 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             right: Linker::new(),
             edges: [EdgePoint::EMPTY; C],
             best: [0.0; S],
+            columns: ColumnIndex::new(),
             frame_id: 0,
             v: 0,
             state: State::Idle,
@@ -297,14 +301,22 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             ..Summary::default()
         };
         let rights = self.right.segments();
+        self.columns.build(rights);
         let best: &[f32] = if self.config.thresholds.uniqueness > 0.0 {
-            best_left_scores(&self.config, self.left.segments(), rights, &mut self.best);
+            best_left_scores_indexed(
+                &self.config,
+                self.left.segments(),
+                rights,
+                &mut self.columns,
+                &mut self.best,
+            );
             &self.best
         } else {
             &[]
         };
         for (i, l) in self.left.segments().iter().enumerate() {
-            let m = match_segment_unique(&self.config, i as u16, l, rights, best);
+            let m =
+                match_segment_indexed(&self.config, i as u16, l, rights, &mut self.columns, best);
             let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
             self.counters.candidates_dropped =
                 self.counters.candidates_dropped.saturating_add(dropped);

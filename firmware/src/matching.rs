@@ -358,12 +358,225 @@ pub fn best_left_scores(cfg: &Config, lefts: &[Segment], rights: &[Segment], bes
         *b = 0.0;
     }
     for l in lefts {
-        for (r, b) in rights.iter().zip(best.iter_mut()) {
-            if let Ok(c) = candidate(cfg, l, r) {
-                if c.score > *b {
-                    *b = c.score;
+        score_into_best(cfg, l, rights, 0..rights.len(), best);
+    }
+}
+
+/// [`best_left_scores`] over the windows of a built [`ColumnIndex`]:
+/// the same result, without testing pairs whose disparity cannot be in
+/// range.
+pub fn best_left_scores_indexed<const S: usize>(
+    cfg: &Config,
+    lefts: &[Segment],
+    rights: &[Segment],
+    index: &mut ColumnIndex<S>,
+    best: &mut [f32],
+) {
+    for b in best.iter_mut() {
+        *b = 0.0;
+    }
+    for l in lefts {
+        let window = index.window(cfg, l, rights);
+        score_into_best(cfg, l, rights, window, best);
+    }
+}
+
+fn score_into_best(
+    cfg: &Config,
+    l: &Segment,
+    rights: &[Segment],
+    indices: impl Iterator<Item = usize>,
+    best: &mut [f32],
+) {
+    for ri in indices {
+        let (Some(r), Some(b)) = (rights.get(ri), best.get_mut(ri)) else {
+            continue;
+        };
+        if let Ok(c) = candidate(cfg, l, r) {
+            if c.score > *b {
+                *b = c.score;
+            }
+        }
+    }
+}
+
+/// Column range `[min, max]` of a segment's fitted line over its rows, px
+/// (the fit is affine in `v`, so its extremes are at the end rows).
+fn column_span(s: &Segment) -> (f32, f32) {
+    let a = s.u_at(s.v_top as f32);
+    let b = s.u_at(s.v_bot as f32);
+    if a <= b {
+        (a, b)
+    } else {
+        (b, a)
+    }
+}
+
+/// Right segments sorted by their leftmost column, so that the candidates
+/// of a left segment are found by binary search rather than by testing
+/// every right segment (the matching step was `O(left × right)`).
+///
+/// The window of left segment `l`, with column span `[a_l, b_l]`, holds
+/// every right segment whose span `[a_r, b_r]` can give a disparity in
+/// `[d_min, d_max]`: `b_r >= a_l − d_max − 1` and `a_r <= b_l − d_min + 1`
+/// (1 px of slack against rounding). It is an exact pre-filter: a right
+/// segment outside it fails the disparity gate of [`candidate`], so the
+/// mixtures are the same as with the full scan, and the window is given
+/// in increasing right index so that ties keep the same order. Right
+/// segments with a non-finite span cannot pass a finite disparity gate
+/// and are left out; with a non-finite `d_min` or `d_max` the window is
+/// every right segment.
+///
+/// Memory: ten bytes per right segment slot (`10 S`).
+#[derive(Clone, Debug)]
+pub struct ColumnIndex<const S: usize> {
+    /// Indexed right segments by increasing `a_r`: each entry is
+    /// `key(a_r) << 32 | index`, with `key` the order-preserving map of
+    /// an `f32` to a `u32`, so one integer sort orders them (ties by
+    /// index) and one binary search finds a column.
+    order: [u64; S],
+    /// Entries of `order` in use.
+    len: usize,
+    /// Right segments indexed (the length of the slice given to `build`).
+    rights: usize,
+    /// Largest `b_r − a_r` over the indexed segments, px.
+    max_extent: f32,
+    /// Scratch: the window being read, a bit set over right indices
+    /// (bit `i % 16` of word `i / 16`; all clear between windows).
+    window: [u16; S],
+}
+
+/// Order-preserving map of a finite `f32` to a `u32` (`a < b` ⇔
+/// `key(a) < key(b)`; `-0.0` sorts just before `0.0`).
+fn key(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b & 0x8000_0000 != 0 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
+}
+
+impl<const S: usize> Default for ColumnIndex<S> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const S: usize> ColumnIndex<S> {
+    /// An empty index (`const`, all zero: fits `.bss`).
+    pub const fn new() -> Self {
+        Self {
+            order: [0; S],
+            len: 0,
+            rights: 0,
+            max_extent: 0.0,
+            window: [0; S],
+        }
+    }
+
+    /// Index `rights` (at most `S` of them, and at most `u16::MAX`;
+    /// the rest are left out of every window, as they have no slot).
+    pub fn build(&mut self, rights: &[Segment]) {
+        let n = rights.len().min(S).min(u16::MAX as usize);
+        self.rights = n;
+        self.len = 0;
+        self.max_extent = 0.0;
+        for (i, r) in rights.iter().take(n).enumerate() {
+            let (a, b) = column_span(r);
+            if !(a.is_finite() && b.is_finite()) {
+                continue;
+            }
+            if let Some(slot) = self.order.get_mut(self.len) {
+                *slot = (key(a) as u64) << 32 | i as u64;
+                self.len += 1;
+                self.max_extent = self.max_extent.max(b - a);
+            }
+        }
+        if let Some(order) = self.order.get_mut(..self.len) {
+            order.sort_unstable();
+        }
+    }
+
+    /// The right indices that can be candidates of `l` (see the type's
+    /// docs), in increasing order. `rights` must be the slice given to
+    /// [`build`](Self::build).
+    pub fn window(&mut self, cfg: &Config, l: &Segment, rights: &[Segment]) -> Window<'_> {
+        let th = &cfg.thresholds;
+        let n = self.rights.min(rights.len());
+        let mut first_word = usize::MAX;
+        let mut last_word = 0;
+        let mut mark = |bits: &mut [u16; S], i: usize| {
+            if let Some(w) = bits.get_mut(i / 16) {
+                *w |= 1 << (i % 16);
+                first_word = first_word.min(i / 16);
+                last_word = last_word.max(i / 16);
+            }
+        };
+        if !(th.d_min.is_finite() && th.d_max.is_finite()) {
+            for i in 0..n {
+                mark(&mut self.window, i);
+            }
+        } else {
+            let (a_l, b_l) = column_span(l);
+            let lo = a_l - th.d_max - 1.0; // b_r must reach this
+            let hi = b_l - th.d_min + 1.0; // a_r must not pass this
+            if lo.is_finite() && hi.is_finite() {
+                let order = self.order.get(..self.len).unwrap_or(&[]);
+                let start_at = (key(lo - self.max_extent) as u64) << 32;
+                let end_at = ((key(hi) as u64) << 32) | 0xffff_ffff;
+                let first = order.partition_point(|&e| e < start_at);
+                let end = order.partition_point(|&e| e <= end_at);
+                for &e in order.get(first..end.max(first)).unwrap_or(&[]) {
+                    let i = (e & 0xffff) as usize;
+                    if rights.get(i).is_some_and(|r| column_span(r).1 >= lo) {
+                        mark(&mut self.window, i);
+                    }
                 }
             }
+        }
+        let (pos, end) = if first_word == usize::MAX {
+            (0, 0)
+        } else {
+            (first_word, last_word + 1)
+        };
+        Window {
+            bits: &mut self.window,
+            pos,
+            end,
+        }
+    }
+}
+
+/// The right indices of a [`ColumnIndex::window`], in increasing order
+/// (a bit set over the right indices, cleared as it is read and when it
+/// is dropped, so the next window starts empty).
+pub struct Window<'a> {
+    bits: &'a mut [u16],
+    pos: usize,
+    end: usize,
+}
+
+impl Iterator for Window<'_> {
+    type Item = usize;
+    fn next(&mut self) -> Option<usize> {
+        while self.pos < self.end {
+            let w = self.bits.get_mut(self.pos)?;
+            if *w != 0 {
+                let b = w.trailing_zeros() as usize;
+                *w &= *w - 1;
+                return Some(self.pos * 16 + b);
+            }
+            self.pos += 1;
+        }
+        None
+    }
+}
+
+impl Drop for Window<'_> {
+    fn drop(&mut self) {
+        for w in self.bits.get_mut(self.pos..self.end).unwrap_or(&mut []) {
+            *w = 0;
         }
     }
 }
@@ -387,11 +600,41 @@ pub fn match_segment_unique(
     rights: &[Segment],
     best: &[f32],
 ) -> Mixture {
+    match_over(cfg, index, l, rights, 0..rights.len(), best)
+}
+
+/// [`match_segment_unique`] over the window of a built [`ColumnIndex`]:
+/// the same mixture, without testing right segments whose disparity
+/// cannot be in range.
+pub fn match_segment_indexed<const S: usize>(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    columns: &mut ColumnIndex<S>,
+    best: &[f32],
+) -> Mixture {
+    let window = columns.window(cfg, l, rights);
+    match_over(cfg, index, l, rights, window, best)
+}
+
+/// The matcher proper, over the right indices `indices` (increasing).
+fn match_over(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    indices: impl Iterator<Item = usize>,
+    best: &[f32],
+) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    for (ri, r) in rights.iter().enumerate() {
+    for ri in indices {
+        let Some(r) = rights.get(ri) else {
+            continue;
+        };
         let Ok(Candidate {
             v_m,
             u_left: ul,
@@ -596,5 +839,76 @@ mod tests {
         let r = Thresholds::REAL_CAMERA.for_right();
         assert_eq!((r.n_min, r.r_max, r.c_max), (5, 2.0, 0.3));
         assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
+    }
+
+    /// The column index is an exact pre-filter: on random segment sets
+    /// (slanted, short, long, both polarities, a few non-finite ones) and
+    /// random disparity ranges (including non-finite ones), the indexed
+    /// best scores and mixtures equal those of the full scan, bit for bit.
+    #[test]
+    fn column_index_matches_the_full_scan() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let mut index = ColumnIndex::<64>::new();
+        let mut windows = 0usize;
+        let mut full = 0usize;
+        for trial in 0..300 {
+            let make = |rnd: &mut dyn FnMut() -> f32| {
+                let top = (rnd() * 200.0) as u16;
+                let len = 2 + (rnd() * 80.0) as u16;
+                let mut s = seg(top, top + len, rnd() * 320.0);
+                s.slope = (rnd() - 0.5) * 0.4;
+                s.contrast = 20.0 + rnd() * 40.0;
+                s.sides = [rnd() * 255.0, rnd() * 255.0];
+                if rnd() < 0.5 {
+                    s.polarity = Polarity::Falling;
+                }
+                if rnd() < 0.02 {
+                    s.u_mean = f32::NAN;
+                }
+                s
+            };
+            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 40.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let mut cfg = Config::DEFAULT;
+            cfg.thresholds = if trial % 2 == 0 {
+                Thresholds::REAL_CAMERA
+            } else {
+                Thresholds::DEFAULT
+            };
+            cfg.thresholds.d_min = rnd() * 20.0 - 2.0;
+            cfg.thresholds.d_max = cfg.thresholds.d_min + rnd() * 120.0;
+            if trial % 37 == 0 {
+                cfg.thresholds.d_max = f32::INFINITY;
+            }
+            index.build(&rights);
+            let mut best_full = [0.0f32; 64];
+            let mut best_indexed = [0.0f32; 64];
+            best_left_scores(&cfg, &lefts, &rights, &mut best_full);
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best_indexed);
+            assert_eq!(best_full.map(f32::to_bits), best_indexed.map(f32::to_bits));
+            for (i, l) in lefts.iter().enumerate() {
+                let a = match_segment_unique(&cfg, i as u16, l, &rights, &best_full);
+                let b = match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best_full);
+                assert_eq!(
+                    std::format!("{a:?}"),
+                    std::format!("{b:?}"),
+                    "trial {trial}, left {i}"
+                );
+                windows += index.window(&cfg, l, &rights).count();
+                full += rights.len();
+            }
+        }
+        // The index does prune (else this test checks nothing useful).
+        assert!(windows * 2 < full, "windows {windows} of {full}");
     }
 }
