@@ -419,22 +419,26 @@ fn column_span(s: &Segment) -> (f32, f32) {
 /// The window of left segment `l`, with column span `[a_l, b_l]`, holds
 /// every right segment whose span `[a_r, b_r]` can give a disparity in
 /// `[d_min, d_max]`: `b_r >= a_l − d_max − 1` and `a_r <= b_l − d_min + 1`
-/// (1 px of slack against rounding). It is an exact pre-filter: a right
-/// segment outside it fails the disparity gate of [`candidate`], so the
+/// (1 px of slack against rounding), of the same polarity, covering at
+/// least one of its rows. It is an exact pre-filter: a right segment
+/// outside it fails the polarity, overlap or disparity gate of
+/// [`candidate`], so the
 /// mixtures are the same as with the full scan, and the window is given
 /// in increasing right index so that ties keep the same order. Right
 /// segments with a non-finite span cannot pass a finite disparity gate
 /// and are left out; with a non-finite `d_min` or `d_max` the window is
 /// every right segment.
 ///
-/// Memory: ten bytes per right segment slot (`10 S`).
+/// Memory: eighteen bytes per right segment slot (`18 S`).
 #[derive(Clone, Debug)]
 pub struct ColumnIndex<const S: usize> {
-    /// Indexed right segments by increasing `a_r`: each entry is
-    /// `key(a_r) << 32 | index`, with `key` the order-preserving map of
-    /// an `f32` to a `u32`, so one integer sort orders them (ties by
-    /// index) and one binary search finds a column.
+    /// Indexed right segments by polarity, then increasing `a_r`: each
+    /// entry is `falling << 48 | key(a_r) << 16 | index`, with `key` the
+    /// order-preserving map of an `f32` to a `u32`, so one integer sort
+    /// orders them (ties by index) and one binary search finds a column.
     order: [u64; S],
+    /// Per right index: `b_r` and the rows, for the window's tests.
+    spans: [Span; S],
     /// Entries of `order` in use.
     len: usize,
     /// Right segments indexed (the length of the slice given to `build`).
@@ -444,6 +448,21 @@ pub struct ColumnIndex<const S: usize> {
     /// Scratch: the window being read, a bit set over right indices
     /// (bit `i % 16` of word `i / 16`; all clear between windows).
     window: [u16; S],
+}
+
+/// What the window needs of a right segment without reading it.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    /// Rightmost column of the fit over the segment's rows, px.
+    b: f32,
+    /// First and last row.
+    v_top: u16,
+    v_bot: u16,
+}
+
+/// An entry of [`ColumnIndex::order`].
+fn entry(polarity: Polarity, key: u32, index: u16) -> u64 {
+    ((polarity == Polarity::Falling) as u64) << 48 | (key as u64) << 16 | index as u64
 }
 
 /// Order-preserving map of a finite `f32` to a `u32` (`a < b` ⇔
@@ -468,6 +487,11 @@ impl<const S: usize> ColumnIndex<S> {
     pub const fn new() -> Self {
         Self {
             order: [0; S],
+            spans: [Span {
+                b: 0.0,
+                v_top: 0,
+                v_bot: 0,
+            }; S],
             len: 0,
             rights: 0,
             max_extent: 0.0,
@@ -487,8 +511,14 @@ impl<const S: usize> ColumnIndex<S> {
             if !(a.is_finite() && b.is_finite()) {
                 continue;
             }
-            if let Some(slot) = self.order.get_mut(self.len) {
-                *slot = (key(a) as u64) << 32 | i as u64;
+            if let (Some(slot), Some(span)) = (self.order.get_mut(self.len), self.spans.get_mut(i))
+            {
+                *span = Span {
+                    b,
+                    v_top: r.v_top,
+                    v_bot: r.v_bot,
+                };
+                *slot = entry(r.polarity, key(a), i as u16);
                 self.len += 1;
                 self.max_extent = self.max_extent.max(b - a);
             }
@@ -523,13 +553,18 @@ impl<const S: usize> ColumnIndex<S> {
             let hi = b_l - th.d_min + 1.0; // a_r must not pass this
             if lo.is_finite() && hi.is_finite() {
                 let order = self.order.get(..self.len).unwrap_or(&[]);
-                let start_at = (key(lo - self.max_extent) as u64) << 32;
-                let end_at = ((key(hi) as u64) << 32) | 0xffff_ffff;
+                let start_at = entry(l.polarity, key(lo - self.max_extent), 0);
+                let end_at = entry(l.polarity, key(hi), u16::MAX);
                 let first = order.partition_point(|&e| e < start_at);
                 let end = order.partition_point(|&e| e <= end_at);
                 for &e in order.get(first..end.max(first)).unwrap_or(&[]) {
                     let i = (e & 0xffff) as usize;
-                    if rights.get(i).is_some_and(|r| column_span(r).1 >= lo) {
+                    // The disparity and row-overlap gates' necessary parts.
+                    if self
+                        .spans
+                        .get(i)
+                        .is_some_and(|sp| sp.b >= lo && sp.v_top <= l.v_bot && sp.v_bot >= l.v_top)
+                    {
                         mark(&mut self.window, i);
                     }
                 }
