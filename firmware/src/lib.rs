@@ -106,8 +106,9 @@
 //! # Memory and speed
 //!
 //! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
-//! `size_of::<Qvga>()` = 27 616 bytes (two linkers of 96 chains and 96
-//! segments, a 96-entry edge buffer, 96 uniqueness scores); one
+//! `size_of::<Qvga>()` = 29 368 bytes (two linkers of 96 chains and 96
+//! segments, a 96-entry edge buffer, 96 uniqueness scores, the 96-slot
+//! column index of the right segments); one
 //! [`Mixture`] on the stack is 280 bytes; [`wire::send`] uses a 256-byte
 //! frame buffer on the stack. [`StereoCore::unconfigured`] is all zero
 //! bytes, so a board's `static` of it sits in `.bss` (no flash image).
