@@ -8,7 +8,10 @@
 //! - the disparity `d = u_l(v_m) − u_r(v_m)` lies in `[d_min, d_max]`,
 //! - `|c_l − c_r| <= Δc_max` and `|ln(k_l/k_r)| <= 3 σ_k` (contrasts `k`),
 //!
-//! (tested cheapest first, see [`Gate`]).
+//! (tested cheapest first, see [`Gate`]). The core does not test every
+//! pair: [`ColumnIndex`] sorts the right segments by polarity and column so
+//! that each left segment meets only those its disparity range and rows
+//! allow (an exact pre-filter: the same mixtures as the full scan).
 //!
 //! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`, times
 //! the intensity similarity of the two sides of the edge when `sigma_i > 0`
