@@ -172,6 +172,30 @@ fn edge_at(row: &[u8], u: usize) -> Option<EdgePoint> {
     Some(subpixel(row, u, sign, ac, al, ar))
 }
 
+/// Sub-pixel offset of the edge from column `u`, in 1/[`SUBPIXEL`] px:
+/// the centroid of the four signed gradients `s = g(p−1..=p+2)` around the
+/// pair of largest central samples, `shift = (p − u) · SUBPIXEL`; with a
+/// degenerate window (neighbouring edges of opposite sign, `Σ s <= ac/2`)
+/// the parabola through the maximum `ac` and its neighbours `al`, `ar`.
+#[inline(always)]
+fn centroid(s: [i32; 4], shift: i32, ac: i32, al: i32, ar: i32) -> i32 {
+    let [s0, s1, s2, s3] = s;
+    let den = s0 + s1 + s2 + s3;
+    if den * 2 > ac {
+        // Rounded (not truncated) division: truncation would bias
+        // every column by −1/512 px.
+        let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
+        (2 * num + den)
+            .div_euclid(2 * den)
+            .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
+            + shift
+    } else {
+        let den = al - 2 * ac + ar;
+        let num = (al - ar) * (SUBPIXEL / 2);
+        (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
+    }
+}
+
 /// The edge point at local maximum `u` with gradient sign `sign`, signed
 /// `|g(u)| = ac` and signed neighbours `al`, `ar`.
 #[inline(never)]
@@ -194,23 +218,8 @@ fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgeP
             0
         }
     };
-    let (s0, s1, s2, s3) = (s(p.wrapping_sub(1)), s(p), s(p + 1), s(p + 2));
-    let den = s0 + s1 + s2 + s3;
-    // Rounded (not truncated) division: truncation would bias
-    // every column by −1/512 px.
-    let delta = if den * 2 > ac {
-        let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
-        (2 * num + den)
-            .div_euclid(2 * den)
-            .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
-            + (p as i32 - u as i32) * SUBPIXEL
-    } else {
-        // Degenerate window (neighbouring edges of opposite
-        // sign): parabola through the maximum.
-        let den = al - 2 * ac + ar;
-        let num = (al - ar) * (SUBPIXEL / 2);
-        (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
-    };
+    let window = [s(p.wrapping_sub(1)), s(p), s(p + 1), s(p + 2)];
+    let delta = centroid(window, (p as i32 - u as i32) * SUBPIXEL, ac, al, ar);
     let px = |k: usize| row.get(k.min(n.saturating_sub(1))).copied().unwrap_or(0) as u16;
     let left = px(u.saturating_sub(5)) + px(u.saturating_sub(4));
     let left = (left + px(u.saturating_sub(3)) + px(u.saturating_sub(2)) + 2) / 4;
@@ -280,18 +289,7 @@ fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<Edge
     } else {
         (sg(i(2) - i(0)), al, ac, ar, -SUBPIXEL)
     };
-    let den = s0 + s1 + s2 + s3;
-    let delta = if den * 2 > ac {
-        let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
-        (2 * num + den)
-            .div_euclid(2 * den)
-            .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
-            + shift
-    } else {
-        let den = al - 2 * ac + ar;
-        let num = (al - ar) * (SUBPIXEL / 2);
-        (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
-    };
+    let delta = centroid([s0, s1, s2, s3], shift, ac, al, ar);
     // Side means of I(u−5..=u−2) and I(u+2..=u+5), rounded (as `subpixel`).
     let side =
         |j: usize| (px(j) as u16 + px(j + 1) as u16 + px(j + 2) as u16 + px(j + 3) as u16 + 2) / 4;

@@ -206,33 +206,30 @@ fn qemu_board_survives_garbage_bad_config_and_answers_ping() {
         .iter()
         .any(|m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::FRAME)));
     // A bad configuration (K = 0) is refused with its field index.
+    let mut refused_field = |t| {
+        board.send(&HostMessage::Configure(t)).expect("configure");
+        let got = board
+            .receive_until(
+                FIRST_REPLY,
+                |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
+            )
+            .expect("BAD_CONFIG");
+        let Some(BoardMessage::Error(e)) = got.last() else {
+            panic!("{got:?}")
+        };
+        e.detail
+    };
     let mut t = Config::DEFAULT.to_wire();
     t.thresholds.k = 0;
-    board.send(&HostMessage::Configure(t)).expect("configure");
-    let got = board
-        .receive_until(
-            FIRST_REPLY,
-            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
-        )
-        .expect("BAD_CONFIG");
-    let Some(BoardMessage::Error(e)) = got.last() else {
-        panic!("{got:?}")
-    };
-    assert_eq!(e.detail, 11, "K is field 11 of Thresholds");
+    assert_eq!(refused_field(t), 11, "K is field 11 of Thresholds");
     // A non-finite σ_e² is refused with its field index too (17).
     let mut t = Config::DEFAULT.to_wire();
     t.rig.sigma_e2 = f32::NAN;
-    board.send(&HostMessage::Configure(t)).expect("configure");
-    let got = board
-        .receive_until(
-            FIRST_REPLY,
-            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
-        )
-        .expect("BAD_CONFIG");
-    let Some(BoardMessage::Error(e)) = got.last() else {
-        panic!("{got:?}")
-    };
-    assert_eq!(e.detail, 17, "sigma_e2 is field 17 of Configuration");
+    assert_eq!(
+        refused_field(t),
+        17,
+        "sigma_e2 is field 17 of Configuration"
+    );
     // A capture without a camera reports a camera error.
     board
         .send(&HostMessage::Capture { seq: 1 })

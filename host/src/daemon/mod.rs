@@ -306,19 +306,15 @@ pub fn run<W: Write>(
     'connect: while !stop.load(Ordering::Relaxed) {
         let mut link = match Link::open(config.link.clone()) {
             Ok(l) => l,
-            Err(LinkError::Version(v)) => {
-                let message = format!("{v}; update the board's firmware or the host");
-                events
-                    .emit(&Event::Error {
-                        message: message.clone(),
-                        fatal: true,
-                    })
-                    .map_err(io)?;
-                return Err(message);
-            }
             Err(LinkError::Interrupted) => break,
-            Err(e @ LinkError::Configure(_)) => {
-                let message = e.to_string();
+            // Retrying cannot help: report once and stop.
+            Err(e @ (LinkError::Version(_) | LinkError::Configure(_))) => {
+                let message = match e {
+                    LinkError::Version(v) => {
+                        format!("{v}; update the board's firmware or the host")
+                    }
+                    e => e.to_string(),
+                };
                 events
                     .emit(&Event::Error {
                         message: message.clone(),
