@@ -11,9 +11,9 @@
 //! [`begin`](StereoCore::begin) resets it in place, so no large temporary is
 //! ever built on a small stack.
 
-use crate::config::{Config, Thresholds};
-use crate::edge::{scan_row, EdgePoint, Polarity};
-use crate::matching::{match_segment, Mixture};
+use crate::config::{Config, Rig, Thresholds};
+use crate::edge::{scan_row, EdgePoint};
+use crate::matching::{best_left_scores_indexed, match_segment_indexed, ColumnIndex, Mixture};
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
 /// Receiver of the mixtures of a frame (a frame writer on a board, a
@@ -135,6 +135,12 @@ pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
     /// link more than `C` edge points (each continues or starts a distinct
     /// chain), so `C` slots lose nothing that linking would keep.
     edges: [EdgePoint; C],
+    /// Scratch: per right segment, the best score any left segment gives
+    /// it (the uniqueness term; filled only when it is on).
+    best: [f32; S],
+    /// Scratch: the right segments by column, so each left segment is
+    /// tested only against those whose disparity can be in range.
+    columns: ColumnIndex<S>,
     frame_id: u32,
     v: u32,
     state: State,
@@ -152,11 +158,9 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             config,
             left: Linker::new(),
             right: Linker::new(),
-            edges: [EdgePoint {
-                u_fx: 0,
-                contrast: 0,
-                polarity: Polarity::Rising,
-            }; C],
+            edges: [EdgePoint::EMPTY; C],
+            best: [0.0; S],
+            columns: ColumnIndex::new(),
             frame_id: 0,
             v: 0,
             state: State::Idle,
@@ -171,6 +175,51 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
                 sink_errors: 0,
             },
         }
+    }
+
+    /// A core whose every byte is zero, with an all-zero configuration
+    /// (every field listed: a new configuration field must be added here)
+    /// (call [`set_config`](Self::set_config) before the first frame). A
+    /// `static` of it goes to `.bss`, not `.data`: no 22 KiB flash image
+    /// for the QVGA core and no copy at boot.
+    pub const fn unconfigured() -> Self {
+        Self::new(Config {
+            rig: Rig {
+                f: 0.0,
+                cx: 0.0,
+                cy: 0.0,
+                baseline: 0.0,
+                height: 0,
+                mount_height: 0.0,
+                sigma_e2: 0.0,
+            },
+            thresholds: Thresholds {
+                t_g: 0,
+                gap: 0,
+                n_min: 0,
+                c_max: 0.0,
+                r_max: 0.0,
+                d_min: 0.0,
+                d_max: 0.0,
+                rho_min: 0.0,
+                dc_max: 0.0,
+                sigma_c: 0.0,
+                sigma_k: 0.0,
+                k: 0,
+                link_tol: 0.0,
+                rho_shorter: false,
+                merge_d: 0.0,
+                t_g_right: 0,
+                n_min_right: 0,
+                r_max_right: 0.0,
+                c_max_right: 0.0,
+                gap_right: 0,
+                sigma_i: 0.0,
+                sigma_i_far: 0.0,
+                uniqueness: 0.0,
+                corr_var: 0.0,
+            },
+        })
     }
 
     /// Row width, pixels.
@@ -223,13 +272,11 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         let se2 = self.config.rig.sigma_e2;
         let (n, dropped) = scan_row(left, th.t_g, &mut self.edges);
         let edges = self.edges.get(..n).unwrap_or(&[]);
-        self.left
-            .push_row(v, edges.iter().copied(), th, se2, dropped);
+        self.left.push_row(v, edges, th, se2, dropped);
         let th = &self.config.thresholds.for_right();
         let (n, dropped) = scan_row(right, th.t_g, &mut self.edges);
         let edges = self.edges.get(..n).unwrap_or(&[]);
-        self.right
-            .push_row(v, edges.iter().copied(), th, se2, dropped);
+        self.right.push_row(v, edges, th, se2, dropped);
         self.v += 1;
         self.counters.rows = self.counters.rows.saturating_add(1);
         Ok(())
@@ -254,8 +301,22 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             ..Summary::default()
         };
         let rights = self.right.segments();
+        self.columns.build(rights);
+        let best: &[f32] = if self.config.thresholds.uniqueness > 0.0 {
+            best_left_scores_indexed(
+                &self.config,
+                self.left.segments(),
+                rights,
+                &mut self.columns,
+                &mut self.best,
+            );
+            &self.best
+        } else {
+            &[]
+        };
         for (i, l) in self.left.segments().iter().enumerate() {
-            let m = match_segment(&self.config, i as u16, l, rights);
+            let m =
+                match_segment_indexed(&self.config, i as u16, l, rights, &mut self.columns, best);
             let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
             self.counters.candidates_dropped =
                 self.counters.candidates_dropped.saturating_add(dropped);

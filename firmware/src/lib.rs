@@ -42,38 +42,43 @@
 //! it. On real pairs a straight edge breaks into chains that differ between
 //! the views, so [`Thresholds::REAL_CAMERA`] (used by `glance eval stereo`)
 //! keeps the left segments (the observations) as they are and loosens only
-//! what makes a right segment a *candidate*: right chains accepted from 6
-//! points, 1 px RMS residual and slope 0.15 px/row
+//! what makes a right segment a *candidate*: right chains accepted from 5
+//! points, 2 px RMS residual and slope 0.3 px/row
 //! ([`Thresholds::for_right`]); the overlap gated against the shorter
 //! segment (`rho_shorter`, so every right piece is offered); collinear
 //! pieces within 1 px of disparity merged into one hypothesis (`merge_d`,
 //! scores added); `Δc_max` 0.2 px/row; score scales `σ_c` 0.1 px/row and
-//! `σ_k` 0.35 (a short real segment's slope is noisy). All of it is per finished chain or
-//! per candidate pair: nothing per pixel. Measured on the Middlebury pairs
-//! (docs/evaluation.md; same left segments, σ_e² calibrated once on
-//! motorcycle):
+//! `σ_k` 0.35 (a short real segment's slope is noisy); an intensity term
+//! on the mean grey level 2–5 px beside the edge (`sigma_i` 8 on the side
+//! that agrees better, `sigma_i_far` 16 on the other; [`EdgePoint::sides`]);
+//! a uniqueness term (`uniqueness` 1, [`matching::match_segment_unique`]);
+//! and a correlated variance per match in the error model (`corr_var`
+//! 0.0834 px², calibrated on motorcycle). Per pixel only the side
+//! intensities of each edge point are added; the rest is per finished
+//! chain or per candidate pair. Measured on the Middlebury pairs
+//! (docs/evaluation.md; same left segments):
 //!
 //! | scene | recall default → real-camera | top-1 error default → real-camera |
 //! |---|---|---|
-//! | books | 48.4 → 67.0 % | 63.4 → 50.3 % |
-//! | motorcycle | 50.7 → 79.9 % | 56.2 → 40.5 % |
-//! | teddy | 39.6 → 80.2 % | 63.7 → 39.6 % |
-//! | tsukuba | 69.3 → 94.0 % | 36.0 → 14.0 % |
+//! | books | 48.4 → 71.3 % | 63.4 → 40.9 % |
+//! | motorcycle | 50.7 → 85.0 % | 56.2 → 24.8 % |
+//! | teddy | 39.6 → 84.6 % | 63.7 → 28.6 % |
+//! | tsukuba | 69.3 → 96.0 % | 36.0 → 8.0 % |
 //!
 //! (`GLANCE_STEREO_DATA=../shared/data/stereo cargo run --release -p
 //! glance-host -- eval stereo ../shared/data/stereo`; the default column
-//! is the same with `--set rho_shorter=0 --set merge_d=0 --set
-//! n_min_right=0 --set r_max_right=0 --set c_max_right=0 --set
-//! dc_max=0.1 --set sigma_c=0.03 --set sigma_k=0.25`.) The wider linking window (`link_tol` 1.5 px) is available
-//! but measured worse (chains absorb neighbouring texture and fail the
-//! residual test), so it stays at SPEC's ±1 px.
+//! with the `--set` list of docs/evaluation.md's history table.) The wider
+//! linking window (`link_tol` 1.5 px) is available but measured worse
+//! (chains absorb neighbouring texture and fail the residual test), so it
+//! stays at SPEC's ±1 px.
 //!
 //! # API (what boards, the simulator and the evaluation call)
 //!
 //! - [`Config`] `{ rig: `[`Rig`]`, thresholds: `[`Thresholds`]` }`, with
 //!   [`Config::DEFAULT`] for the default rig; [`Config::apply`] takes the
-//!   host's `Configure` (`glance_protocol::Thresholds`), all or nothing,
-//!   and names the first bad field ([`wire::BadConfig`]).
+//!   host's `Configure` (`glance_protocol::Configuration`: thresholds and
+//!   rig, σ_e² included), all or nothing, and names the first bad field
+//!   ([`wire::BadConfig`]).
 //! - [`StereoCore<W, C, S>`](StereoCore): `W`-pixel rows, `C` active chains
 //!   (and edge points per row), `S` segments per camera. [`Qvga`] for the
 //!   boards (320 px, 96/96), [`Wide<W>`](Wide) for full-width host tools
@@ -101,29 +106,28 @@
 //! # Memory and speed
 //!
 //! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
-//! `size_of::<Qvga>()` = 22 936 bytes (two linkers of 96 chains and 96
-//! segments, a 96-entry edge buffer); one [`Mixture`] on the stack is 280
-//! bytes; [`wire::send`] uses a 256-byte frame buffer on the stack.
+//! `size_of::<Qvga>()` = 29 368 bytes (two linkers of 96 chains and 96
+//! segments, a 96-entry edge buffer, 96 uniqueness scores, the 96-slot
+//! column index of the right segments); one
+//! [`Mixture`] on the stack is 280 bytes; [`wire::send`] uses a 256-byte
+//! frame buffer on the stack. [`StereoCore::unconfigured`] is all zero
+//! bytes, so a board's `static` of it sits in `.bss` (no flash image).
 //!
 //! Instructions per pixel per camera on a Cortex-M4 (QEMU `mps2-an386`,
-//! `-icount shift=0`, SysTick calibrated at 40 instructions per tick),
-//! whole core (`push_rows` for 240 row pairs + `finish`): flat or noisy
-//! flat frame 5.0; three bars (6 segments per image) 10.2; eight bars
-//! (16 segments) 16.3; saturated noise 142. A flat run costs about 3.5
-//! instructions per pixel (word-parallel prefilter, [`edge::scan_row`]);
-//! each edge point costs about 230 more in scanning and sub-pixel fitting
-//! and about 210 in linking, so the figure grows with the number of edge
-//! points per row. On the real `tsukuba` pair scaled to 320×240
-//! (`cargo xtask bench firmware`) it is 52 instructions per pixel per
-//! camera at `T_g = 16` (33 at `T_g = 32`): **the ≤ 8 target is met on
-//! flat runs only**; textured images need a cheaper per-edge path
-//! (sub-pixel fit and linking), which is the known open work.
+//! `-icount shift=0`, `cargo xtask bench firmware`), whole core
+//! (`push_rows` for 240 row pairs + `finish`): a uniform frame 3.9; the
+//! real `tsukuba` pair at 320×240 41.8 (teddy 37.2, books 38.6,
+//! motorcycle 60.5). A flat run costs about 2 instructions per pixel (the
+//! exact `UQSUB8` test of eight columns per step in [`edge::scan_row`]);
+//! each column with `|g| >= T_g` (about 0.2 per pixel on real pairs)
+//! costs about 75 more in the local-maximum test, sub-pixel fit and side
+//! intensities, and each edge point (about 0.1 per pixel) about 190 in
+//! linking. **The ≤ 8 target is met on flat runs only**: textured images
+//! spend their budget per edge point (see `docs/measurements.md`).
 //!
-//! On a 64-bit host the prefilter runs on 64-bit words: the criterion
-//! bench (`cargo bench -p glance-firmware --features testkit --bench core`)
-//! measured about 340 Mpx/s on QVGA frames and 760 Mpx/s on 1390×1110
-//! frames (pixels of both images, five bars) on the shared 2-core
-//! development machine under a load average of 10.
+//! On a host the scan finds threshold crossings and local maxima sixteen
+//! columns per step with code the compiler vectorises; `cargo xtask bench
+//! core` compares the whole core with OpenCV's FastLineDetector.
 //!
 //! # Using it
 //!
@@ -142,7 +146,9 @@
 //! assert_eq!(summary.mixtures, 0); // a flat image has no segments
 //! ```
 #![no_std]
-#![forbid(unsafe_code)]
+// One `unsafe` block exists: the `UQSUB8` inline-assembly wrapper in
+// `edge.rs` (Cortex-M4F only, register-only), allowed there by name.
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 #[cfg(test)]

@@ -3,17 +3,29 @@
 //! For a left segment `l`, every right segment `r` of the same polarity is a
 //! candidate when, with `[v0, v1]` the rows both cover and
 //! `v_m = (v0 + v1)/2`:
-//! - the overlap ratio `ρ = (v1 − v0 + 1) / max(rows_l, rows_r) >= ρ_min`,
+//! - the overlap ratio `ρ = (v1 − v0 + 1) / max(rows_l, rows_r) >= ρ_min`
+//!   (with `rho_shorter`, the gate uses `min(rows_l, rows_r)` instead),
 //! - the disparity `d = u_l(v_m) − u_r(v_m)` lies in `[d_min, d_max]`,
-//! - `|c_l − c_r| <= Δc_max` and `|ln(k_l/k_r)| <= 3 σ_k` (contrasts `k`).
+//! - `|c_l − c_r| <= Δc_max` and `|ln(k_l/k_r)| <= 3 σ_k` (contrasts `k`),
 //!
-//! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`; the `K`
+//! (tested cheapest first, see [`Gate`]). The core does not test every
+//! pair: [`ColumnIndex`] sorts the right segments by polarity and column so
+//! that each left segment meets only those its disparity range and rows
+//! allow (an exact pre-filter: the same mixtures as the full scan).
+//!
+//! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`, times
+//! the intensity similarity of the two sides of the edge when `sigma_i > 0`
+//! and the uniqueness term when `uniqueness > 0`
+//! ([`match_segment_unique`]; both off in the default thresholds, on in
+//! the real-camera preset); with `merge_d > 0` collinear right pieces
+//! within `merge_d` of disparity add their scores to one hypothesis. The `K`
 //! best (ties: lower right index first) are kept and weighted
 //! `w = s / Σ_kept s` (normalising over all candidates and then
 //! renormalising over the kept ones gives the same weights).
 //!
 //! Triangulation: `Z = f b / d`, `X = b s / (2 d)`, `s = u_l + u_r − 2 cx`;
-//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3.
+//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3, with the column
+//! variances of [`column_vars`] (SPEC §2.4 plus half of `corr_var` each).
 //!
 //! **Overlap approximation.** SPEC §2.4 asks for the column of each segment
 //! from its edges in the overlap rows. The firmware keeps only whole-segment
@@ -168,6 +180,20 @@ pub fn triangulate(
     Some(([x, z], [[cxx, cxz], [cxz, czz]]))
 }
 
+/// Variances of the columns `u_l(v_m)`, `u_r(v_m)` of a match, px²: SPEC
+/// §2.4's `σ² (1/n + (v_m − v̄)²/S_vv)` of each segment plus half of
+/// [`Thresholds::corr_var`](crate::Thresholds::corr_var) each (a NaN,
+/// infinite or negative `corr_var` adds nothing).
+pub fn column_vars(cfg: &Config, l: &Segment, r: &Segment, v_m: f32) -> (f32, f32) {
+    let c = cfg.thresholds.corr_var;
+    let half = if c > 0.0 && c.is_finite() {
+        0.5 * c
+    } else {
+        0.0
+    };
+    (l.var_at(v_m) + half, r.var_at(v_m) + half)
+}
+
 /// Add the score of a further piece `r` (index `ri`, overlap ratio `rho`,
 /// score `score`) of the right edge of kept hypothesis `j`; if the piece
 /// overlaps more, its geometry replaces the hypothesis'. Keeps `kept`
@@ -190,7 +216,7 @@ fn merge_piece(
     let total = h.image.score + score;
     if rho > h.image.rho {
         let (ul, ur) = (l.u_at(v_m), r.u_at(v_m));
-        let (var_l, var_r) = (l.var_at(v_m), r.var_at(v_m));
+        let (var_l, var_r) = column_vars(cfg, l, r, v_m);
         if let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) {
             h.mean = mean;
             h.cov = cov;
@@ -221,58 +247,452 @@ fn merge_piece(
     }
 }
 
+/// The gate of SPEC §3 a right segment failed as a candidate for a left
+/// one. [`candidate`] tests them cheapest first: polarity, shared rows
+/// (failing as `Overlap`), disparity, direction, overlap ratio, contrast.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Gate {
+    /// Different gradient polarity.
+    Polarity,
+    /// No shared row, or overlap ratio below `ρ_min`.
+    Overlap,
+    /// Disparity outside `[d_min, d_max]`.
+    Disparity,
+    /// Slope difference above `Δc_max`.
+    Direction,
+    /// Contrast ratio beyond `3 σ_k` (or a non-positive contrast).
+    Contrast,
+}
+
+/// A right segment that passed every gate of SPEC §3 for a left segment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// Row `v_m` in the middle of the shared rows.
+    pub v_m: f32,
+    /// Left column `u_l(v_m)`, px.
+    pub u_left: f32,
+    /// Right column `u_r(v_m)`, px.
+    pub u_right: f32,
+    /// Overlap ratio `ρ` (against the longer segment, SPEC §3).
+    pub rho: f32,
+    /// Unnormalised score `s`.
+    pub score: f32,
+}
+
+/// Test right segment `r` as a candidate for left segment `l` (module
+/// docs): its score, or the first gate it fails.
+pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
+    let th = &cfg.thresholds;
+    if r.polarity != l.polarity {
+        return Err(Gate::Polarity);
+    }
+    let v0 = l.v_top.max(r.v_top);
+    let v1 = l.v_bot.min(r.v_bot);
+    if v1 < v0 {
+        return Err(Gate::Overlap);
+    }
+    // The cheap gates first (most pairs fail the disparity range); the
+    // divisions of the overlap ratio and the logarithm of the contrast
+    // ratio only for the few left.
+    let v_m = 0.5 * (v0 as f32 + v1 as f32);
+    let ul = l.u_at(v_m);
+    let ur = r.u_at(v_m);
+    let d = ul - ur;
+    if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
+        return Err(Gate::Disparity);
+    }
+    let dc = l.slope - r.slope;
+    let ok = libm::fabsf(dc) <= th.dc_max;
+    if !ok {
+        return Err(Gate::Direction);
+    }
+    let overlap = (v1 - v0) as f32 + 1.0;
+    let longer = l.rows().max(r.rows()) as f32;
+    let rho = overlap / longer;
+    let rho_gate = if th.rho_shorter {
+        overlap / l.rows().min(r.rows()).max(1) as f32
+    } else {
+        rho
+    };
+    let ok = rho_gate >= th.rho_min; // NaN thresholds reject
+    if !ok {
+        return Err(Gate::Overlap);
+    }
+    if !(l.contrast > 0.0 && r.contrast > 0.0) {
+        return Err(Gate::Contrast);
+    }
+    let lk = libm::logf(l.contrast / r.contrast);
+    let ok = libm::fabsf(lk) <= 3.0 * th.sigma_k;
+    if !ok {
+        return Err(Gate::Contrast);
+    }
+    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
+    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
+    let mut score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
+    if th.sigma_i > 0.0 {
+        let e0 = l.sides[0] - r.sides[0];
+        let e1 = l.sides[1] - r.sides[1];
+        let (near, far) = if e0 * e0 <= e1 * e1 {
+            (e0, e1)
+        } else {
+            (e1, e0)
+        };
+        score *= libm::expf(-near * near / (2.0 * th.sigma_i * th.sigma_i));
+        if th.sigma_i_far > 0.0 {
+            score *= libm::expf(-far * far / (2.0 * th.sigma_i_far * th.sigma_i_far));
+        }
+    }
+    Ok(Candidate {
+        v_m,
+        u_left: ul,
+        u_right: ur,
+        rho,
+        score,
+    })
+}
+
+/// For every right segment, the best score any left segment gives it
+/// (0 when it is nobody's candidate), into `best` (one slot per right
+/// segment; extra right segments are ignored). The uniqueness term of
+/// [`match_segment_unique`] divides by it.
+pub fn best_left_scores(cfg: &Config, lefts: &[Segment], rights: &[Segment], best: &mut [f32]) {
+    for b in best.iter_mut() {
+        *b = 0.0;
+    }
+    for l in lefts {
+        score_into_best(cfg, l, rights, 0..rights.len(), best);
+    }
+}
+
+/// [`best_left_scores`] over the windows of a built [`ColumnIndex`]:
+/// the same result, without testing pairs whose disparity cannot be in
+/// range.
+pub fn best_left_scores_indexed<const S: usize>(
+    cfg: &Config,
+    lefts: &[Segment],
+    rights: &[Segment],
+    index: &mut ColumnIndex<S>,
+    best: &mut [f32],
+) {
+    for b in best.iter_mut() {
+        *b = 0.0;
+    }
+    for l in lefts {
+        let window = index.window(cfg, l, rights);
+        score_into_best(cfg, l, rights, window, best);
+    }
+}
+
+fn score_into_best(
+    cfg: &Config,
+    l: &Segment,
+    rights: &[Segment],
+    indices: impl Iterator<Item = usize>,
+    best: &mut [f32],
+) {
+    for ri in indices {
+        let (Some(r), Some(b)) = (rights.get(ri), best.get_mut(ri)) else {
+            continue;
+        };
+        if let Ok(c) = candidate(cfg, l, r) {
+            if c.score > *b {
+                *b = c.score;
+            }
+        }
+    }
+}
+
+/// Column range `[min, max]` of a segment's fitted line over its rows, px
+/// (the fit is affine in `v`, so its extremes are at the end rows).
+fn column_span(s: &Segment) -> (f32, f32) {
+    let a = s.u_at(s.v_top as f32);
+    let b = s.u_at(s.v_bot as f32);
+    if a <= b {
+        (a, b)
+    } else {
+        (b, a)
+    }
+}
+
+/// Right segments sorted by their leftmost column, so that the candidates
+/// of a left segment are found by binary search rather than by testing
+/// every right segment (the matching step was `O(left × right)`).
+///
+/// The window of left segment `l`, with column span `[a_l, b_l]`, holds
+/// every right segment whose span `[a_r, b_r]` can give a disparity in
+/// `[d_min, d_max]`: `b_r >= a_l − d_max − 1` and `a_r <= b_l − d_min + 1`
+/// (1 px of slack against rounding), of the same polarity, covering at
+/// least one of its rows. It is an exact pre-filter: a right segment
+/// outside it fails the polarity, overlap or disparity gate of
+/// [`candidate`], so the
+/// mixtures are the same as with the full scan, and the window is given
+/// in increasing right index so that ties keep the same order. Right
+/// segments with a non-finite span cannot pass a finite disparity gate
+/// and are left out; with a non-finite `d_min` or `d_max` the window is
+/// every right segment.
+///
+/// Memory: eighteen bytes per right segment slot (`18 S`).
+#[derive(Clone, Debug)]
+pub struct ColumnIndex<const S: usize> {
+    /// Indexed right segments by polarity, then increasing `a_r`: each
+    /// entry is `falling << 48 | key(a_r) << 16 | index`, with `key` the
+    /// order-preserving map of an `f32` to a `u32`, so one integer sort
+    /// orders them (ties by index) and one binary search finds a column.
+    order: [u64; S],
+    /// Per right index: `b_r` and the rows, for the window's tests.
+    spans: [Span; S],
+    /// Entries of `order` in use.
+    len: usize,
+    /// Right segments indexed (the length of the slice given to `build`).
+    rights: usize,
+    /// Largest `b_r − a_r` over the indexed segments, px.
+    max_extent: f32,
+    /// Scratch: the window being read, a bit set over right indices
+    /// (bit `i % 16` of word `i / 16`; all clear between windows).
+    window: [u16; S],
+}
+
+/// What the window needs of a right segment without reading it.
+#[derive(Clone, Copy, Debug)]
+struct Span {
+    /// Rightmost column of the fit over the segment's rows, px.
+    b: f32,
+    /// First and last row.
+    v_top: u16,
+    v_bot: u16,
+}
+
+/// An entry of [`ColumnIndex::order`].
+fn entry(polarity: Polarity, key: u32, index: u16) -> u64 {
+    ((polarity == Polarity::Falling) as u64) << 48 | (key as u64) << 16 | index as u64
+}
+
+/// Order-preserving map of a finite `f32` to a `u32` (`a < b` ⇔
+/// `key(a) < key(b)`; `-0.0` sorts just before `0.0`).
+fn key(x: f32) -> u32 {
+    let b = x.to_bits();
+    if b & 0x8000_0000 != 0 {
+        !b
+    } else {
+        b | 0x8000_0000
+    }
+}
+
+impl<const S: usize> Default for ColumnIndex<S> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const S: usize> ColumnIndex<S> {
+    /// An empty index (`const`, all zero: fits `.bss`).
+    pub const fn new() -> Self {
+        Self {
+            order: [0; S],
+            spans: [Span {
+                b: 0.0,
+                v_top: 0,
+                v_bot: 0,
+            }; S],
+            len: 0,
+            rights: 0,
+            max_extent: 0.0,
+            window: [0; S],
+        }
+    }
+
+    /// Index `rights` (at most `S` of them, and at most `u16::MAX`;
+    /// the rest are left out of every window, as they have no slot).
+    pub fn build(&mut self, rights: &[Segment]) {
+        let n = rights.len().min(S).min(u16::MAX as usize);
+        self.rights = n;
+        self.len = 0;
+        self.max_extent = 0.0;
+        for (i, r) in rights.iter().take(n).enumerate() {
+            let (a, b) = column_span(r);
+            if !(a.is_finite() && b.is_finite()) {
+                continue;
+            }
+            if let (Some(slot), Some(span)) = (self.order.get_mut(self.len), self.spans.get_mut(i))
+            {
+                *span = Span {
+                    b,
+                    v_top: r.v_top,
+                    v_bot: r.v_bot,
+                };
+                *slot = entry(r.polarity, key(a), i as u16);
+                self.len += 1;
+                self.max_extent = self.max_extent.max(b - a);
+            }
+        }
+        if let Some(order) = self.order.get_mut(..self.len) {
+            order.sort_unstable();
+        }
+    }
+
+    /// The right indices that can be candidates of `l` (see the type's
+    /// docs), in increasing order. `rights` must be the slice given to
+    /// [`build`](Self::build).
+    pub fn window(&mut self, cfg: &Config, l: &Segment, rights: &[Segment]) -> Window<'_> {
+        let th = &cfg.thresholds;
+        let n = self.rights.min(rights.len());
+        let mut first_word = usize::MAX;
+        let mut last_word = 0;
+        let mut mark = |bits: &mut [u16; S], i: usize| {
+            if let Some(w) = bits.get_mut(i / 16) {
+                *w |= 1 << (i % 16);
+                first_word = first_word.min(i / 16);
+                last_word = last_word.max(i / 16);
+            }
+        };
+        if !(th.d_min.is_finite() && th.d_max.is_finite()) {
+            for i in 0..n {
+                mark(&mut self.window, i);
+            }
+        } else {
+            let (a_l, b_l) = column_span(l);
+            let lo = a_l - th.d_max - 1.0; // b_r must reach this
+            let hi = b_l - th.d_min + 1.0; // a_r must not pass this
+            if lo.is_finite() && hi.is_finite() {
+                let order = self.order.get(..self.len).unwrap_or(&[]);
+                let start_at = entry(l.polarity, key(lo - self.max_extent), 0);
+                let end_at = entry(l.polarity, key(hi), u16::MAX);
+                let first = order.partition_point(|&e| e < start_at);
+                let end = order.partition_point(|&e| e <= end_at);
+                for &e in order.get(first..end.max(first)).unwrap_or(&[]) {
+                    let i = (e & 0xffff) as usize;
+                    // The disparity and row-overlap gates' necessary parts.
+                    if self
+                        .spans
+                        .get(i)
+                        .is_some_and(|sp| sp.b >= lo && sp.v_top <= l.v_bot && sp.v_bot >= l.v_top)
+                    {
+                        mark(&mut self.window, i);
+                    }
+                }
+            }
+        }
+        let (pos, end) = if first_word == usize::MAX {
+            (0, 0)
+        } else {
+            (first_word, last_word + 1)
+        };
+        Window {
+            bits: &mut self.window,
+            pos,
+            end,
+        }
+    }
+}
+
+/// The right indices of a [`ColumnIndex::window`], in increasing order
+/// (a bit set over the right indices, cleared as it is read and when it
+/// is dropped, so the next window starts empty).
+pub struct Window<'a> {
+    bits: &'a mut [u16],
+    pos: usize,
+    end: usize,
+}
+
+impl Iterator for Window<'_> {
+    type Item = usize;
+    fn next(&mut self) -> Option<usize> {
+        while self.pos < self.end {
+            let w = self.bits.get_mut(self.pos)?;
+            if *w != 0 {
+                let b = w.trailing_zeros() as usize;
+                *w &= *w - 1;
+                return Some(self.pos * 16 + b);
+            }
+            self.pos += 1;
+        }
+        None
+    }
+}
+
+impl Drop for Window<'_> {
+    fn drop(&mut self) {
+        for w in self.bits.get_mut(self.pos..self.end).unwrap_or(&mut []) {
+            *w = 0;
+        }
+    }
+}
+
 /// Build the mixture of left segment `l` against all right segments.
 pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) -> Mixture {
+    match_segment_unique(cfg, index, l, rights, &[])
+}
+
+/// [`match_segment`] with the uniqueness term: with `best[j]` the best
+/// score right segment `j` gets from any left segment
+/// ([`best_left_scores`]), a candidate's score is multiplied by
+/// `(s / best[j])^γ`, `γ` = [`Thresholds::uniqueness`](crate::Thresholds::uniqueness):
+/// a right edge that another left edge matches better is less likely this
+/// one's twin (each edge has at most one twin). Right segments without a
+/// slot in `best`, and `γ = 0`, get no term.
+pub fn match_segment_unique(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    best: &[f32],
+) -> Mixture {
+    match_over(cfg, index, l, rights, 0..rights.len(), best)
+}
+
+/// [`match_segment_unique`] over the window of a built [`ColumnIndex`]:
+/// the same mixture, without testing right segments whose disparity
+/// cannot be in range.
+pub fn match_segment_indexed<const S: usize>(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    columns: &mut ColumnIndex<S>,
+    best: &[f32],
+) -> Mixture {
+    let window = columns.window(cfg, l, rights);
+    match_over(cfg, index, l, rights, window, best)
+}
+
+/// The matcher proper, over the right indices `indices` (increasing).
+fn match_over(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    indices: impl Iterator<Item = usize>,
+    best: &[f32],
+) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    let ln_kmax = 3.0 * th.sigma_k;
-    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
-    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
-    for (ri, r) in rights.iter().enumerate() {
-        if r.polarity != l.polarity {
+    for ri in indices {
+        let Some(r) = rights.get(ri) else {
             continue;
-        }
-        let v0 = l.v_top.max(r.v_top);
-        let v1 = l.v_bot.min(r.v_bot);
-        if v1 < v0 {
-            continue;
-        }
-        let overlap = (v1 - v0) as f32 + 1.0;
-        let longer = l.rows().max(r.rows()) as f32;
-        let rho = overlap / longer;
-        let rho_gate = if th.rho_shorter {
-            overlap / l.rows().min(r.rows()).max(1) as f32
-        } else {
-            rho
         };
-        let ok = rho_gate >= th.rho_min; // NaN thresholds reject
-        if !ok {
+        let Ok(Candidate {
+            v_m,
+            u_left: ul,
+            u_right: ur,
+            rho,
+            score,
+        }) = candidate(cfg, l, r)
+        else {
             continue;
+        };
+        let mut score = score;
+        if th.uniqueness > 0.0 {
+            if let Some(&b) = best.get(ri) {
+                if b > 0.0 && score < b {
+                    score *= libm::powf(score / b, th.uniqueness);
+                }
+            }
         }
-        let dc = l.slope - r.slope;
-        let ok = libm::fabsf(dc) <= th.dc_max;
-        if !ok {
-            continue;
-        }
-        if !(l.contrast > 0.0 && r.contrast > 0.0) {
-            continue;
-        }
-        let lk = libm::logf(l.contrast / r.contrast);
-        let ok = libm::fabsf(lk) <= ln_kmax;
-        if !ok {
-            continue;
-        }
-        let v_m = 0.5 * (v0 as f32 + v1 as f32);
-        let ul = l.u_at(v_m);
-        let ur = r.u_at(v_m);
         let d = ul - ur;
-        if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
-            continue;
-        }
         candidates = candidates.saturating_add(1);
-        let score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
         // Another piece of an already kept right edge: add its score.
         let merge_d = th.merge_d;
         if merge_d > 0.0 {
@@ -292,8 +712,7 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
         if pos >= k_keep {
             continue;
         }
-        let var_l = l.var_at(v_m);
-        let var_r = r.var_at(v_m);
+        let (var_l, var_r) = column_vars(cfg, l, r, v_m);
         let Some((mean, cov)) = triangulate(cfg, ul, ur, var_l, var_r) else {
             continue;
         };
@@ -356,6 +775,7 @@ mod tests {
             s_vv: nf * (nf * nf - 1.0) / 12.0,
             rms: 0.1,
             contrast: 40.0,
+            sides: [60.0, 120.0],
             var_edge: 0.01,
         }
     }
@@ -389,6 +809,60 @@ mod tests {
         assert!((other.image.disparity() - 40.0).abs() < 1e-3);
     }
 
+    /// Two right edges with the same geometry and contrast: the intensity
+    /// term picks the one whose sides look like the left edge's (only one
+    /// side needs to agree: at an occlusion edge the other side is another
+    /// surface), the uniqueness term demotes a right edge another left
+    /// edge matches better, and `corr_var` adds to the disparity variance.
+    #[test]
+    fn intensity_uniqueness_and_correlated_variance() {
+        let l = seg(0, 99, 100.0); // sides [60, 120]
+        let mut twin = seg(0, 99, 80.0);
+        twin.sides = [150.0, 121.0]; // right side agrees, left is occluded
+        let mut other = seg(0, 99, 70.0);
+        other.sides = [90.0, 150.0];
+        let rights = [other, twin];
+        let mut cfg = Config::DEFAULT;
+        cfg.thresholds.rho_shorter = true;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.hypotheses.len(), 2);
+        assert!((m.hypotheses[0].weight - 0.5).abs() < 1e-6, "{m:?}");
+        cfg.thresholds.sigma_i = 10.0;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        let top = &m.hypotheses[0];
+        assert!((top.image.disparity() - 20.0).abs() < 1e-4, "{m:?}");
+        assert!(top.weight > 0.98, "{m:?}");
+        // Uniqueness: a second left edge whose sides equal the twin's
+        // claims it; the first left edge's weight on it drops.
+        cfg.thresholds.sigma_i = 40.0;
+        let mut l2 = seg(0, 99, 95.0);
+        l2.sides = twin.sides;
+        let lefts = [l, l2];
+        let mut best = [0.0f32; 2];
+        best_left_scores(&cfg, &lefts, &rights, &mut best);
+        let plain = match_segment(&cfg, 0, &l, &rights);
+        cfg.thresholds.uniqueness = 1.0;
+        let unique = match_segment_unique(&cfg, 0, &l, &rights, &best);
+        let score = |m: &Mixture| {
+            m.hypotheses
+                .iter()
+                .find(|h| h.image.right == 1)
+                .map_or(0.0, |h| h.image.score)
+        };
+        let (p, u) = (score(&plain), score(&unique));
+        assert!(best[1] > p, "{best:?} {p}");
+        assert!((u - p * p / best[1]).abs() < 1e-5, "{p} {u} {best:?}");
+        // Correlated variance.
+        let v0 = plain.hypotheses[0].image.var_disparity();
+        cfg.thresholds.corr_var = 0.1;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        let v1 = m.hypotheses[0].image.var_disparity();
+        assert!((v1 - v0 - 0.1).abs() < 1e-6, "{v0} {v1}");
+        cfg.thresholds.corr_var = f32::NAN;
+        let m = match_segment(&cfg, 0, &l, &rights);
+        assert_eq!(m.hypotheses[0].image.var_disparity(), v0);
+    }
+
     #[test]
     fn right_thresholds_replace_only_where_set() {
         let t = Thresholds::DEFAULT.for_right();
@@ -401,7 +875,78 @@ mod tests {
         .for_right();
         assert_eq!((t.t_g, t.n_min), (9, 4));
         let r = Thresholds::REAL_CAMERA.for_right();
-        assert_eq!((r.n_min, r.r_max, r.c_max), (6, 1.0, 0.15));
+        assert_eq!((r.n_min, r.r_max, r.c_max), (5, 2.0, 0.3));
         assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
+    }
+
+    /// The column index is an exact pre-filter: on random segment sets
+    /// (slanted, short, long, both polarities, a few non-finite ones) and
+    /// random disparity ranges (including non-finite ones), the indexed
+    /// best scores and mixtures equal those of the full scan, bit for bit.
+    #[test]
+    fn column_index_matches_the_full_scan() {
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let mut index = ColumnIndex::<64>::new();
+        let mut windows = 0usize;
+        let mut full = 0usize;
+        for trial in 0..300 {
+            let make = |rnd: &mut dyn FnMut() -> f32| {
+                let top = (rnd() * 200.0) as u16;
+                let len = 2 + (rnd() * 80.0) as u16;
+                let mut s = seg(top, top + len, rnd() * 320.0);
+                s.slope = (rnd() - 0.5) * 0.4;
+                s.contrast = 20.0 + rnd() * 40.0;
+                s.sides = [rnd() * 255.0, rnd() * 255.0];
+                if rnd() < 0.5 {
+                    s.polarity = Polarity::Falling;
+                }
+                if rnd() < 0.02 {
+                    s.u_mean = f32::NAN;
+                }
+                s
+            };
+            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 40.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let mut cfg = Config::DEFAULT;
+            cfg.thresholds = if trial % 2 == 0 {
+                Thresholds::REAL_CAMERA
+            } else {
+                Thresholds::DEFAULT
+            };
+            cfg.thresholds.d_min = rnd() * 20.0 - 2.0;
+            cfg.thresholds.d_max = cfg.thresholds.d_min + rnd() * 120.0;
+            if trial % 37 == 0 {
+                cfg.thresholds.d_max = f32::INFINITY;
+            }
+            index.build(&rights);
+            let mut best_full = [0.0f32; 64];
+            let mut best_indexed = [0.0f32; 64];
+            best_left_scores(&cfg, &lefts, &rights, &mut best_full);
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best_indexed);
+            assert_eq!(best_full.map(f32::to_bits), best_indexed.map(f32::to_bits));
+            for (i, l) in lefts.iter().enumerate() {
+                let a = match_segment_unique(&cfg, i as u16, l, &rights, &best_full);
+                let b = match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best_full);
+                assert_eq!(
+                    std::format!("{a:?}"),
+                    std::format!("{b:?}"),
+                    "trial {trial}, left {i}"
+                );
+                windows += index.window(&cfg, l, &rights).count();
+                full += rights.len();
+            }
+        }
+        // The index does prune (else this test checks nothing useful).
+        assert!(windows * 2 < full, "windows {windows} of {full}");
     }
 }

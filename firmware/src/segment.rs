@@ -39,6 +39,8 @@ struct Chain {
     suv: i64,
     suu: i64,
     sk: u32,
+    /// Sums of the side intensities `[left, right]`, grey levels.
+    si: [u32; 2],
 }
 
 impl Chain {
@@ -55,6 +57,7 @@ impl Chain {
         suv: 0,
         suu: 0,
         sk: 0,
+        si: [0, 0],
     };
 
     fn start(e: &EdgePoint, v: u16) -> Chain {
@@ -66,11 +69,12 @@ impl Chain {
             polarity: e.polarity,
             n: 1,
             sk: e.contrast as u32,
+            si: [e.sides[0] as u32, e.sides[1] as u32],
             ..Chain::EMPTY
         }
     }
 
-    #[inline(always)]
+    #[inline(never)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
@@ -84,6 +88,8 @@ impl Chain {
         self.suv = self.suv.wrapping_add(du as i64 * dv as i64);
         self.suu = self.suu.wrapping_add(du as i64 * du as i64);
         self.sk = self.sk.wrapping_add(e.contrast as u32);
+        self.si[0] = self.si[0].wrapping_add(e.sides[0] as u32);
+        self.si[1] = self.si[1].wrapping_add(e.sides[1] as u32);
         self.u_last = e.u_fx;
         self.v_last = v;
     }
@@ -103,18 +109,35 @@ impl Chain {
         if nsvv <= 0 {
             return Err(Reject::Short);
         }
-        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0.
-        let rss_num = (nsuu * nsvv - nsuv * nsuv).max(0);
+        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0, and
+        // the three moments as f32. When all three fit an i32 (every
+        // realistic chain) the product is an exact i64 and the conversions
+        // are cheap; the i128 path gives the same values otherwise (both
+        // round the same exact integers).
+        let (nsvv_f, nsuv_f, rss_num_f) = match (
+            i32::try_from(nsvv),
+            i32::try_from(nsuv),
+            i32::try_from(nsuu),
+        ) {
+            (Ok(a), Ok(b), Ok(c)) => {
+                let rss = (c as i64 * a as i64 - b as i64 * b as i64).max(0);
+                (a as f32, b as f32, rss as f32)
+            }
+            _ => {
+                let rss = (nsuu * nsvv - nsuv * nsuv).max(0);
+                (nsvv as f32, nsuv as f32, rss as f32)
+            }
+        };
         let nf = n as f32;
-        let s_vv = nsvv as f32 / nf;
+        let s_vv = nsvv_f / nf;
         let scale = SUBPIXEL as f32;
-        let c = (nsuv as f32 / nsvv as f32) / scale;
-        let rss = (rss_num as f32 / (nsvv as f32 * nf)) / (scale * scale);
-        let rms = libm::sqrtf(rss / nf);
+        let c = (nsuv_f / nsvv_f) / scale;
         let vertical = libm::fabsf(c) <= th.c_max; // NaN thresholds reject
         if !vertical {
             return Err(Reject::Slanted);
         }
+        let rss = (rss_num_f / (nsvv_f * nf)) / (scale * scale);
+        let rms = libm::sqrtf(rss / nf);
         let straight = rms <= th.r_max;
         if !straight {
             return Err(Reject::Residual);
@@ -133,6 +156,7 @@ impl Chain {
             s_vv,
             rms,
             contrast: self.sk as f32 / nf,
+            sides: [self.si[0] as f32 / nf, self.si[1] as f32 / nf],
             var_edge: if s2 > sigma_e2 { s2 } else { sigma_e2 },
         })
     }
@@ -163,6 +187,9 @@ pub struct Segment {
     pub rms: f32,
     /// Mean contrast `|g|`, grey levels.
     pub contrast: f32,
+    /// Mean intensity on each side of the edge, `[left, right]`, grey
+    /// levels (see [`EdgePoint::sides`](crate::edge::EdgePoint::sides)).
+    pub sides: [f32; 2],
     /// Per-edge variance used by the quantization-error model, px²:
     /// `max(σ_e², s²)` with `s² = RSS / (n − 2)` the residual variance of
     /// this fit (pixel noise shows up there; the floor `σ_e²` is the
@@ -240,18 +267,77 @@ enum Reject {
 #[derive(Clone, Debug)]
 pub struct Linker<const C: usize, const S: usize> {
     chains: [Chain; C],
-    /// Active chains sorted by `key` (their last column at the start of the
-    /// current row).
-    order: [u16; C],
-    key: [i32; C],
+    /// Two lists of active chains (sorted by key = last column at the
+    /// start of a row): `cur` is this row's, the other one is built for the
+    /// next row; they swap roles instead of being copied.
+    lists: [[Entry; C]; 2],
+    cur: usize,
     order_len: usize,
-    next: [u16; C],
-    next_key: [i32; C],
+    store: Store<C, S>,
+}
+
+/// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
+/// and its slot.
+#[derive(Clone, Copy, Debug)]
+struct Entry {
+    key: i32,
+    idx: u32,
+}
+
+/// What finishing a chain writes: the free chain slots, the segments and
+/// the counters.
+#[derive(Clone, Debug)]
+struct Store<const C: usize, const S: usize> {
+    /// Freed slots (a stack) ...
     free: [u16; C],
     free_len: usize,
+    /// ... and slots `fresh..C`, never used since the reset (so a new or
+    /// reset linker is all zero bytes and resets in O(1)).
+    fresh: usize,
     segments: [Segment; S],
     seg_len: usize,
     counters: LinkCounters,
+}
+
+impl<const C: usize, const S: usize> Store<C, S> {
+    /// A free chain slot: the last freed one, else the next never used.
+    #[inline(always)]
+    fn alloc(&mut self) -> Option<u16> {
+        if let Some(f) = self.free_len.checked_sub(1) {
+            self.free_len = f;
+            self.free.get(f).copied()
+        } else if self.fresh < C {
+            self.fresh += 1;
+            Some((self.fresh - 1) as u16)
+        } else {
+            None
+        }
+    }
+
+    /// Fit and test `chain` (slot `idx`), keep its segment if accepted,
+    /// count the outcome and free the slot.
+    #[inline(never)]
+    fn finish(&mut self, chain: &Chain, idx: u16, th: &Thresholds, sigma_e2: f32) {
+        let c = &mut self.counters;
+        c.chains = c.chains.saturating_add(1);
+        match chain.segment(th, sigma_e2) {
+            Ok(seg) => {
+                if let Some(slot) = self.segments.get_mut(self.seg_len) {
+                    *slot = seg;
+                    self.seg_len += 1;
+                } else {
+                    c.segment_overflow = c.segment_overflow.saturating_add(1);
+                }
+            }
+            Err(Reject::Short) => c.rejected_short = c.rejected_short.saturating_add(1),
+            Err(Reject::Slanted) => c.rejected_slanted = c.rejected_slanted.saturating_add(1),
+            Err(Reject::Residual) => c.rejected_residual = c.rejected_residual.saturating_add(1),
+        }
+        if let Some(f) = self.free.get_mut(self.free_len) {
+            *f = idx;
+            self.free_len += 1;
+        }
+    }
 }
 
 const EMPTY_SEGMENT: Segment = Segment {
@@ -265,6 +351,7 @@ const EMPTY_SEGMENT: Segment = Segment {
     s_vv: 0.0,
     rms: 0.0,
     contrast: 0.0,
+    sides: [0.0, 0.0],
     var_edge: 0.0,
 };
 
@@ -281,46 +368,40 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     pub const fn new() -> Self {
         #[allow(clippy::let_unit_value)]
         let _ = Self::CHECK;
-        let mut free = [0u16; C];
-        let mut i = 0;
-        while i < C {
-            free[i] = (C - 1 - i) as u16;
-            i += 1;
-        }
         Self {
             chains: [Chain::EMPTY; C],
-            order: [0; C],
-            key: [0; C],
+            lists: [[Entry { key: 0, idx: 0 }; C]; 2],
+            cur: 0,
             order_len: 0,
-            next: [0; C],
-            next_key: [0; C],
-            free,
-            free_len: C,
-            segments: [EMPTY_SEGMENT; S],
-            seg_len: 0,
-            counters: LinkCounters::ZERO,
+            store: Store {
+                free: [0; C],
+                free_len: 0,
+                fresh: 0,
+                segments: [EMPTY_SEGMENT; S],
+                seg_len: 0,
+                counters: LinkCounters::ZERO,
+            },
         }
     }
 
-    /// Forget all chains, segments and counters (in place, O(C)).
+    /// Forget all chains, segments and counters (in place, O(1)).
     pub fn reset(&mut self) {
         self.order_len = 0;
-        self.free_len = C;
-        for (i, f) in self.free.iter_mut().enumerate() {
-            *f = (C - 1 - i) as u16;
-        }
-        self.seg_len = 0;
-        self.counters = LinkCounters::default();
+        let st = &mut self.store;
+        st.free_len = 0;
+        st.fresh = 0;
+        st.seg_len = 0;
+        st.counters = LinkCounters::default();
     }
 
     /// Segments accepted so far in this frame.
     pub fn segments(&self) -> &[Segment] {
-        self.segments.get(..self.seg_len).unwrap_or(&[])
+        self.store.segments.get(..self.store.seg_len).unwrap_or(&[])
     }
 
     /// Counters of this frame.
     pub fn counters(&self) -> LinkCounters {
-        self.counters
+        self.store.counters
     }
 
     /// Number of active chains.
@@ -328,156 +409,139 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         self.order_len
     }
 
-    #[inline(never)]
-    fn finish_chain(&mut self, idx: usize, th: &Thresholds, sigma_e2: f32) {
-        self.counters.chains = self.counters.chains.saturating_add(1);
-        let c = &mut self.counters;
-        match self.chains.get(idx).map(|ch| ch.segment(th, sigma_e2)) {
-            Some(Ok(seg)) => {
-                if let Some(slot) = self.segments.get_mut(self.seg_len) {
-                    *slot = seg;
-                    self.seg_len += 1;
-                } else {
-                    c.segment_overflow = c.segment_overflow.saturating_add(1);
-                }
-            }
-            Some(Err(Reject::Short)) => c.rejected_short = c.rejected_short.saturating_add(1),
-            Some(Err(Reject::Slanted)) => c.rejected_slanted = c.rejected_slanted.saturating_add(1),
-            Some(Err(Reject::Residual)) => {
-                c.rejected_residual = c.rejected_residual.saturating_add(1)
-            }
-            None => {}
-        }
-        if let Some(f) = self.free.get_mut(self.free_len) {
-            *f = idx as u16;
-            self.free_len += 1;
-        }
-    }
-
-    /// Keep an unmatched or matched chain for the next row, or finish it if
-    /// it has missed more than `G` rows.
-    #[inline(always)]
-    fn carry(&mut self, idx: usize, next_len: &mut usize, v: u16, th: &Thresholds, sigma_e2: f32) {
-        let Some(c) = self.chains.get(idx) else {
-            return;
-        };
-        let missed = v.saturating_sub(c.v_last);
-        if missed > th.gap as u16 {
-            self.finish_chain(idx, th, sigma_e2);
-        } else {
-            let key = c.u_last;
-            self.push_next(idx, key, next_len);
-        }
-    }
-
-    fn push_next(&mut self, idx: usize, key: i32, next_len: &mut usize) {
-        if let (Some(slot), Some(k)) = (
-            self.next.get_mut(*next_len),
-            self.next_key.get_mut(*next_len),
-        ) {
-            *slot = idx as u16;
-            *k = key;
-            *next_len += 1;
-        }
-    }
-
     /// Link the edge points of row `v` (increasing column order);
     /// `dropped` edge points of this row did not fit the caller's buffer.
+    ///
+    /// One merge walk over the edge points and this row's chain list
+    /// (sorted by last column): chains left of an edge point's window are
+    /// carried to the next row's list (or finished after more than `G`
+    /// missed rows), the nearest free chain of the same polarity within
+    /// the window takes the point, else it starts a chain. Entries go into
+    /// the next row's list by insertion (stable; the list is nearly sorted,
+    /// so this is O(1) per entry).
     pub fn push_row(
         &mut self,
         v: u16,
-        edges: impl Iterator<Item = EdgePoint>,
+        edges: &[EdgePoint],
         th: &Thresholds,
         sigma_e2: f32,
         dropped: u32,
     ) {
-        self.counters.edges_dropped = self.counters.edges_dropped.saturating_add(dropped);
-        self.counters.edges = self.counters.edges.saturating_add(dropped);
+        let Self {
+            chains,
+            lists,
+            cur,
+            order_len,
+            store,
+        } = self;
+        let counters = &mut store.counters;
+        counters.edges_dropped = counters.edges_dropped.saturating_add(dropped);
+        counters.edges = counters
+            .edges
+            .saturating_add(dropped)
+            .saturating_add(edges.len().min(u32::MAX as usize) as u32);
         // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
         let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
-        let mut i = 0usize;
-        let mut next_len = 0usize;
-        let mut found = 0u32;
-        for e in edges {
-            found = found.wrapping_add(1);
-            // Chains entirely left of the window can no longer be continued.
-            while i < self.order_len {
-                let (Some(&k), Some(&idx)) = (self.key.get(i), self.order.get(i)) else {
-                    break;
-                };
-                if k >= e.u_fx - tol {
-                    break;
-                }
-                self.carry(idx as usize, &mut next_len, v, th, sigma_e2);
-                i += 1;
+        let gap = th.gap as u16;
+        let [l0, l1] = lists;
+        let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
+        let old = &old[..(*order_len).min(C)];
+        let mut nl = 0usize;
+        // Stable insertion of (key, idx) into the next row's list.
+        let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
+            // At most one entry per chain slot: `nl < C` always holds here.
+            if *nl >= C {
+                return;
             }
-            // Nearest free chain of the same polarity within ±1 px.
-            let mut best: Option<usize> = None;
-            let mut best_d = i32::MAX;
-            let mut j = i;
-            while j < self.order_len {
-                let (Some(&k), Some(&idx)) = (self.key.get(j), self.order.get(j)) else {
-                    break;
-                };
-                if k > e.u_fx + tol {
+            let mut b = *nl;
+            while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
+                if prev.key <= key {
                     break;
                 }
-                if let Some(c) = self.chains.get(idx as usize) {
-                    let d = (k - e.u_fx).abs();
-                    if c.polarity == e.polarity && c.v_last != v && d < best_d {
-                        best = Some(idx as usize);
-                        best_d = d;
-                    }
+                if let Some(slot) = new.get_mut(b) {
+                    *slot = prev;
                 }
-                j += 1;
-            }
-            if let Some(c) = best.and_then(|b| self.chains.get_mut(b)) {
-                c.add(&e, v);
-            } else if self.free_len > 0 {
-                self.free_len -= 1;
-                let idx = self.free.get(self.free_len).copied().unwrap_or(0) as usize;
-                if let Some(c) = self.chains.get_mut(idx) {
-                    *c = Chain::start(&e, v);
-                    self.push_next(idx, e.u_fx, &mut next_len);
-                }
-            } else {
-                self.counters.chain_overflow = self.counters.chain_overflow.saturating_add(1);
-            }
-        }
-        while i < self.order_len {
-            let Some(&idx) = self.order.get(i) else {
-                break;
-            };
-            self.carry(idx as usize, &mut next_len, v, th, sigma_e2);
-            i += 1;
-        }
-        self.counters.edges = self.counters.edges.saturating_add(found);
-        // Insertion sort by last column (nearly sorted: O(n)).
-        let n = next_len.min(C);
-        let (next, keys) = (&mut self.next[..n], &mut self.next_key[..n]);
-        for a in 1..n {
-            let (idx, key) = (next[a], keys[a]);
-            let mut b = a;
-            while b > 0 && keys[b - 1] > key {
-                next[b] = next[b - 1];
-                keys[b] = keys[b - 1];
                 b -= 1;
             }
-            next[b] = idx;
-            keys[b] = key;
+            if let Some(slot) = new.get_mut(b) {
+                *slot = Entry { key, idx };
+            }
+            *nl += 1;
+        };
+        // Carry chain `idx` to the next row's list, or finish it.
+        let carry = |idx: u32,
+                     chains: &[Chain; C],
+                     store: &mut Store<C, S>,
+                     new: &mut [Entry; C],
+                     nl: &mut usize| {
+            let Some(c) = chains.get(idx as usize) else {
+                return;
+            };
+            if v.saturating_sub(c.v_last) > gap {
+                store.finish(c, idx as u16, th, sigma_e2);
+            } else {
+                insert(new, nl, c.u_last, idx);
+            }
+        };
+        let mut i = 0usize;
+        for e in edges {
+            let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
+            // Chains entirely left of the window can no longer be continued.
+            while let Some(o) = old.get(i) {
+                if o.key >= lo {
+                    break;
+                }
+                carry(o.idx, chains, store, new, &mut nl);
+                i += 1;
+            }
+            // Nearest free chain of the same polarity within the window
+            // (first in list order on ties).
+            let mut best = None;
+            let mut best_d = i32::MAX;
+            for o in old.get(i..).unwrap_or(&[]) {
+                if o.key > hi {
+                    break;
+                }
+                let d = (o.key - e.u_fx).abs();
+                if d < best_d {
+                    if let Some(c) = chains.get(o.idx as usize) {
+                        if c.polarity == e.polarity && c.v_last != v {
+                            best = Some(o.idx);
+                            best_d = d;
+                        }
+                    }
+                }
+            }
+            if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
+                c.add(e, v);
+            } else if let Some(idx) = store.alloc() {
+                if let Some(c) = chains.get_mut(idx as usize) {
+                    *c = Chain::start(e, v);
+                    insert(new, &mut nl, e.u_fx, idx as u32);
+                }
+            } else {
+                store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
+            }
         }
-        self.order[..n].copy_from_slice(next);
-        self.key[..n].copy_from_slice(keys);
-        self.order_len = next_len;
+        for o in old.get(i..).unwrap_or(&[]) {
+            carry(o.idx, chains, store, new, &mut nl);
+        }
+        *cur ^= 1;
+        *order_len = nl;
     }
 
     /// Finish every active chain (end of frame).
     pub fn flush(&mut self, th: &Thresholds, sigma_e2: f32) {
-        let n = self.order_len;
+        let n = self.order_len.min(C);
         self.order_len = 0;
-        for i in 0..n {
-            if let Some(&idx) = self.order.get(i) {
-                self.finish_chain(idx as usize, th, sigma_e2);
+        let list = if self.cur == 0 {
+            &self.lists[0]
+        } else {
+            &self.lists[1]
+        };
+        for o in &list[..n] {
+            if let Some(c) = self.chains.get(o.idx as usize) {
+                self.store.finish(c, o.idx as u16, th, sigma_e2);
             }
         }
     }

@@ -192,14 +192,27 @@ impl DemoScene {
 
     /// Length of the detour from the start, metres.
     pub fn detour_length(&self) -> f64 {
-        let mut p = self.robot.start;
-        let mut len = 0.0;
-        for q in &self.detour.route {
-            len += (q[0] - p[0]).hypot(q[1] - p[1]);
-            p = *q;
-        }
-        len
+        polyline_from(self.robot.start, &self.detour.route)
     }
+
+    /// Length of the route through gap `gap` (index into `gaps`) from the
+    /// start, metres; `None` when there is no such gap.
+    pub fn route_length(&self, gap: usize) -> Option<f64> {
+        self.gaps
+            .get(gap)
+            .map(|g| polyline_from(self.robot.start, &g.route))
+    }
+}
+
+/// Length (m) of the polyline from `start` through `route`.
+fn polyline_from(start: [f64; 2], route: &[[f64; 2]]) -> f64 {
+    let mut p = start;
+    let mut len = 0.0;
+    for q in route {
+        len += (q[0] - p[0]).hypot(q[1] - p[1]);
+        p = *q;
+    }
+    len
 }
 
 #[cfg(test)]
@@ -214,30 +227,52 @@ mod tests {
         let goal = Vector2::new(s.goal[0], s.goal[1]);
         // Start about 5 m before the gaps (y = 5), goal about 3 m beyond.
         assert!((5.0 - start.y - 5.0).abs() < 0.5);
-        assert!(goal.y - 5.4 > 2.0 && goal.y - 5.0 < 4.0);
-        // The straight route through the narrow gap is clear for a 0.55 m
-        // robot, but not by much; the detour is clear and several metres
-        // longer.
+        assert!(goal.y - 5.1 > 2.0 && goal.y - 5.0 < 4.0);
+        // The route through the narrow gap is clear for a 0.55 m robot, but
+        // not by much (0.58 m between the panels); the wide gap's route is
+        // clear and longer by more than an observation's worth of driving
+        // (3 s at 0.4 m/s); the detour is several metres longer still.
         let w = s.robot.width;
-        let c = s.world.clearance(&start, &goal);
-        assert!(c >= w / 2.0 && c < w / 2.0 + 0.05, "{c}");
-        let mut p = start;
-        for q in &s.detour.route {
-            let q = Vector2::new(q[0], q[1]);
-            assert!(
-                s.world.clearance(&p, &q) >= w / 2.0,
-                "detour leg {p:?} → {q:?}"
-            );
-            p = q;
-        }
-        let extra = s.detour_length() - (goal - start).norm();
-        assert!(extra > 3.0, "{extra}");
+        let legs = |route: &[[f64; 2]]| {
+            let mut p = start;
+            let mut c = f64::INFINITY;
+            for q in route {
+                let q = Vector2::new(q[0], q[1]);
+                c = c.min(s.world.clearance(&p, &q));
+                p = q;
+            }
+            c
+        };
+        let narrow = s
+            .gaps
+            .iter()
+            .position(|g| g.name.starts_with("narrow"))
+            .unwrap();
+        let wide = s
+            .gaps
+            .iter()
+            .position(|g| g.name.starts_with("wide"))
+            .unwrap();
+        let c = legs(&s.gaps[narrow].route);
+        assert!(c >= w / 2.0 && c < w / 2.0 + 0.02, "{c}");
+        assert!(legs(&s.gaps[wide].route) >= w / 2.0 + 0.1);
+        assert!(legs(&s.detour.route) >= w / 2.0);
+        let (ln, lw) = (
+            s.route_length(narrow).unwrap(),
+            s.route_length(wide).unwrap(),
+        );
+        assert!(
+            lw - ln > s.robot.observation_time * s.robot.speed,
+            "{ln} {lw}"
+        );
+        assert!(s.detour_length() - ln > 4.0, "{}", s.detour_length());
+        assert!((s.route_length(narrow).unwrap() - (goal - start).norm()) < 0.5);
         // The shelf's bars: evenly spaced vertical edges beside the gap.
         let bars = s
             .world
             .vertical_edges()
             .into_iter()
-            .filter(|e| e.position.y == 5.0 && e.position.x > 0.6 && e.position.x < 2.0)
+            .filter(|e| e.position.y == 5.0 && e.position.x > 0.79 && e.position.x < 2.0)
             .count();
         assert!(bars >= 12, "{bars}");
     }
@@ -283,6 +318,9 @@ pub struct DemoOptions {
     pub out_dir: Option<std::path::PathBuf>,
     /// Extra faults (tests).
     pub faults: crate::emulator::Faults,
+    /// Board ELF whose defmt table decodes the board's log (`None`: with
+    /// [`BoardKind::Qemu`] the ELF QEMU runs, else no decoding).
+    pub elf: Option<std::path::PathBuf>,
 }
 
 impl DemoOptions {
@@ -296,6 +334,7 @@ impl DemoOptions {
             max_steps: 8,
             out_dir: None,
             faults: Default::default(),
+            elf: None,
         }
     }
 }
@@ -345,6 +384,11 @@ pub struct DemoReport {
     pub board_resets: u64,
     /// Port reopenings.
     pub reconnects: u64,
+    /// Board log messages decoded with the ELF's defmt table (printed on
+    /// stderr).
+    pub log_messages: u64,
+    /// Board log frames that did not decode (or arrived with no ELF).
+    pub logs_undecodable: u64,
     /// Distance driven (m).
     pub distance: f64,
     /// The realised path (m, world frame).
@@ -377,7 +421,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     let scene = &opts.scene;
     let world = Arc::new(scene.world.clone());
     let mut robot = Robot::new(scene.start_pose(), scene.robot.width, scene.robot.speed);
-    let board = match opts.board {
+    let mut board = match opts.board {
         BoardKind::Sim => {
             let faults = Faults {
                 corrupt_rate: opts.fault_rate / 2.0,
@@ -385,10 +429,12 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                 seed: opts.seed ^ 0xfa17,
                 ..opts.faults.clone()
             };
+            // The board starts at the firmware's defaults, like a real
+            // one; the link configures it (below) exactly as it does QEMU.
             let b = SimBoard::start(
                 world.clone(),
                 robot.pose,
-                FirmwareCore::simulated(),
+                FirmwareCore::new(),
                 EmulatorConfig {
                     seed: opts.seed,
                     faults,
@@ -420,7 +466,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                 std::env::temp_dir().join(format!("glance-demo-qemu-{}", std::process::id()));
             let q = crate::emulator::qemu::QemuBoard::start(&elf, &work, &frame)?;
             w(out, format!("QEMU board ({}) on {}", elf.display(), q.pty));
-            DemoBoard::Qemu(q, camera)
+            DemoBoard::Qemu(q, camera, elf)
         }
     };
     let mut lc = LinkConfig::new(board.path());
@@ -429,18 +475,31 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     lc.hello_timeout = std::time::Duration::from_millis(if qemu { 2000 } else { 600 });
     lc.hello_attempts = 8;
     lc.capture_attempts = 32;
+    // Both boards get the same configuration: the firmware's default
+    // thresholds and the simulator's calibrated σ_e² (SIM_CONFIG), set
+    // again after every board reset.
+    lc.configuration = Some(crate::emulator::SIM_CONFIG.to_wire());
     let mut link = Link::open(lc).map_err(|e| e.to_string())?;
+    let elf = opts.elf.clone().or_else(|| match &board {
+        DemoBoard::Qemu(_, _, elf) => Some(elf.clone()),
+        DemoBoard::Sim(_) => None,
+    });
+    if let Some(elf) = &elf {
+        link.set_defmt(crate::link::defmt_log::DefmtLog::from_elf(elf)?);
+    }
+    board.drain_log(&mut link);
     let hello = link.hello().cloned().ok_or("no Hello")?;
     w(
         out,
         format!(
-            "handshake: board {:?}, protocol {}, rig {}×{} f = {} px, b = {} m",
+            "handshake: board {:?}, protocol {}, rig {}×{} f = {} px, b = {} m, σ_e² = {} px² (configured)",
             hello.board.as_str(),
             hello.protocol_version,
             hello.rig.width,
             hello.rig.height,
             hello.rig.f,
-            hello.rig.baseline
+            hello.rig.baseline,
+            hello.rig.sigma_e2
         ),
     );
     let rig = crate::emulator::rig_from_params(&hello.rig);
@@ -458,9 +517,9 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     const MAX_RELOOKS: u32 = 3;
     for step in 0..opts.max_steps {
         board.show(&world, robot.pose, opts.seed.wrapping_add(step as u64 + 1))?;
-        let obs = link
-            .capture()
-            .map_err(|e| format!("observation {step}: {e}"))?;
+        let obs = link.capture();
+        board.drain_log(&mut link);
+        let obs = obs.map_err(|e| format!("observation {step}: {e}"))?;
         observations += 1;
         accepted.extend(obs.mixtures.iter().cloned());
         let pose = robot.pose;
@@ -480,6 +539,19 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                 report.refuted
             ),
         );
+        for (k, m) in obs.mixtures.iter().enumerate() {
+            let hs = crate::daemon::world_hypotheses(&pose, m);
+            w(
+                out,
+                format!(
+                    "  mixture {k} (column {:.1}, rows {}-{}): {}",
+                    m.segment.a(),
+                    m.segment.v_top,
+                    m.segment.v_bot,
+                    describe_hypotheses(hs.iter().map(|(w, g)| (*w, g)))
+                ),
+            );
+        }
         if step == 0 {
             figures.first_mixtures = obs
                 .mixtures
@@ -529,21 +601,9 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
                             .iter()
                             .find(|f| f.id == id)
                             .map(|f| {
-                                f.hypotheses
-                                    .iter()
-                                    .map(|h| {
-                                        format!(
-                                            "{:.2}@({:.2}, {:.2})±{:.3}",
-                                            h.weight,
-                                            h.position.mean.x,
-                                            h.position.mean.y,
-                                            h.position.cov[(0, 0)]
-                                                .max(h.position.cov[(1, 1)])
-                                                .sqrt()
-                                        )
-                                    })
-                                    .collect::<Vec<_>>()
-                                    .join(" | ")
+                                describe_hypotheses(
+                                    f.hypotheses.iter().map(|h| (h.weight, &h.position)),
+                                )
                             })
                             .unwrap_or_default()
                     };
@@ -694,6 +754,8 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
         mixtures_missing: st.mixtures_missing,
         board_resets: st.board_resets,
         reconnects: st.reconnects,
+        log_messages: st.log_messages,
+        logs_undecodable: st.logs_undecodable,
         distance: robot.distance,
         path: robot.trail.clone(),
         collisions,
@@ -704,17 +766,37 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRepor
     })
 }
 
+/// Hypotheses as `weight@(x, y)±σ` (m; σ of the less certain axis),
+/// separated by ` | `.
+fn describe_hypotheses<'a>(hs: impl Iterator<Item = (f64, &'a crate::gauss::Gaussian2)>) -> String {
+    hs.map(|(w, g)| {
+        format!(
+            "{:.2}@({:.2}, {:.2})±{:.3}",
+            w,
+            g.mean.x,
+            g.mean.y,
+            g.cov[(0, 0)].max(g.cov[(1, 1)]).sqrt()
+        )
+    })
+    .collect::<Vec<_>>()
+    .join(" | ")
+}
+
 /// The board of a demo run.
 enum DemoBoard {
     Sim(crate::emulator::SimBoard),
-    Qemu(crate::emulator::qemu::QemuBoard, crate::sim::StereoCamera),
+    Qemu(
+        crate::emulator::qemu::QemuBoard,
+        crate::sim::StereoCamera,
+        std::path::PathBuf,
+    ),
 }
 
 impl DemoBoard {
     fn path(&self) -> String {
         match self {
             DemoBoard::Sim(b) => b.path().to_string_lossy().into_owned(),
-            DemoBoard::Qemu(q, _) => q.pty.clone(),
+            DemoBoard::Qemu(q, ..) => q.pty.clone(),
         }
     }
 
@@ -725,7 +807,16 @@ impl DemoBoard {
                 b.set_pose(pose);
                 Ok(())
             }
-            DemoBoard::Qemu(q, cam) => q.show(&cam.render(world, &pose, seed)),
+            DemoBoard::Qemu(q, cam, _) => q.show(&cam.render(world, &pose, seed)),
+        }
+    }
+
+    /// Hand what the board logged on its own channel (the QEMU board's
+    /// UART1) to the link's defmt decoder.
+    fn drain_log(&mut self, link: &mut crate::link::Link) {
+        if let DemoBoard::Qemu(q, ..) = self {
+            let bytes = q.new_log_bytes();
+            link.feed_board_log(&bytes);
         }
     }
 }

@@ -11,7 +11,7 @@
 
 use std::time::Instant;
 
-use glance_firmware::{Config, FnSink, Mixture, StereoCore, Summary, Thresholds};
+use glance_firmware::{Config, FnSink, Mixture, Segment, StereoCore, Summary, Thresholds};
 
 use super::metrics::DisparityHypothesis;
 use super::scene::Scene;
@@ -22,13 +22,16 @@ pub const WIDTHS: &[usize] = &[320, 384, 450, 640, 741, 1024, 1390];
 /// Active-chain capacity per camera.
 pub const CHAINS: usize = 1024;
 /// Segment capacity per camera.
-pub const SEGMENTS: usize = 2048;
+pub const SEGMENTS: usize = 8192;
 
 /// Overrides of the firmware's default thresholds and error model.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CoreOptions {
     /// Per-edge variance floor σ_e², px² (default: the firmware's).
     pub sigma_e2: Option<f64>,
+    /// Correlated variance of a match `corr_var`, px² (default: the
+    /// preset's).
+    pub corr_var: Option<f64>,
     /// Threshold overrides `(name, value)`, names as the fields of
     /// `glance_firmware::Thresholds` (see [`set_threshold`]).
     pub thresholds: Vec<(String, f64)>,
@@ -45,7 +48,6 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "d_max",
     "rho_min",
     "dc_max",
-    "k_ratio_max",
     "sigma_c",
     "sigma_k",
     "k",
@@ -57,6 +59,10 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "r_max_right",
     "c_max_right",
     "gap_right",
+    "sigma_i",
+    "sigma_i_far",
+    "uniqueness",
+    "corr_var",
 ];
 
 /// Set one field of the firmware's thresholds by name; an unknown name or a
@@ -95,6 +101,10 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
         "r_max_right" => th.r_max_right = value as f32,
         "c_max_right" => th.c_max_right = value as f32,
         "gap_right" => th.gap_right = int(255.0)? as u8,
+        "sigma_i" => th.sigma_i = value as f32,
+        "sigma_i_far" => th.sigma_i_far = value as f32,
+        "uniqueness" => th.uniqueness = value as f32,
+        "corr_var" => th.corr_var = value as f32,
         _ => {
             return Err(format!(
                 "unknown threshold `{name}` (known: {})",
@@ -143,6 +153,11 @@ pub struct CoreRun {
     /// The right image's segments (geometry only), for the diagnosis of
     /// missed matches.
     pub right: Vec<SegmentLine>,
+    /// The left segments as the firmware holds them (same order as
+    /// `segments`), for the diagnosis.
+    pub left_raw: Vec<Segment>,
+    /// The right segments as the firmware holds them.
+    pub right_raw: Vec<Segment>,
 }
 
 /// The configuration for a scene: its rig (or a nominal one, see
@@ -158,6 +173,9 @@ pub fn config_for(scene: &Scene, opts: &CoreOptions) -> Result<Config, String> {
     cfg.rig.baseline = b as f32;
     if let Some(s) = opts.sigma_e2 {
         cfg.rig.sigma_e2 = s as f32;
+    }
+    if let Some(c) = opts.corr_var {
+        cfg.thresholds.corr_var = c as f32;
     }
     cfg.thresholds.d_min = d_min as f32;
     cfg.thresholds.d_max = d_max as f32;
@@ -256,6 +274,8 @@ fn run_width<const W: usize>(
             v_mean: f64::from(r.v_mean),
         })
         .collect();
+    let left_raw = core.left_segments().to_vec();
+    let right_raw = core.right_segments().to_vec();
     let mut times = Vec::with_capacity(repeat);
     for _ in 0..repeat {
         let mut count = 0usize;
@@ -271,6 +291,8 @@ fn run_width<const W: usize>(
             config: cfg,
             instance_width: W,
             right,
+            left_raw,
+            right_raw,
         },
         times,
     ))
@@ -360,6 +382,13 @@ mod tests {
         let mut th = Thresholds::DEFAULT;
         set_threshold(&mut th, "gap", 4.0).unwrap();
         assert_eq!(th.gap, 4);
+        // Every advertised name is a real field that the setter changes.
+        for name in THRESHOLD_NAMES {
+            let mut th = Thresholds::DEFAULT;
+            let v = if *name == "rho_shorter" { 1.0 } else { 3.0 };
+            assert!(set_threshold(&mut th, name, v).is_ok(), "{name}");
+            assert_ne!(th, Thresholds::DEFAULT, "{name} changed nothing");
+        }
     }
 
     #[test]
