@@ -349,8 +349,11 @@ impl DisambiguationModel {
 /// operations as `case_minima` (seeds, then up to three jumps to the line
 /// minimum), so each distance is bit-identical; it only skips work that
 /// cannot change the boolean: a jump that reached a fixed point (the next
-/// ones would repeat it), a position evaluated just before, and the rest of
-/// the search once one position lies within the threshold.
+/// ones would repeat it), a position evaluated just before, the rest of
+/// the search once one position lies within the threshold, and a whole
+/// case when a rigorous lower bound on eq. 4 over its half-line exceeds the
+/// threshold (`case_hint`). The order of evaluation does not matter to the
+/// boolean. Compared with the reference on random inputs in the tests.
 struct View<'a> {
     model: &'a DisambiguationModel,
     /// Rotation camera → world of the viewpoint ([`Pose::rotation`]).
