@@ -24,8 +24,9 @@ use crate::sh::{self, note, step};
 /// The thumb target every board and no_std crate is built for.
 pub const THUMB: &str = "thumbv7em-none-eabihf";
 
-/// Debian packages the host crates and the QEMU tests need.
-const SYSTEM_PACKAGES: &[&str] = &["pkg-config", "libudev-dev", "qemu-system-arm"];
+/// Debian packages the QEMU tests need (the host crates need none:
+/// `serialport` is built without `libudev`).
+const SYSTEM_PACKAGES: &[&str] = &["qemu-system-arm"];
 /// Debian packages of the fallback thumb route.
 const DEBIAN_RUST: &[&str] = &["rustc-web", "cargo-web", "rust-web-src", "lld-19"];
 
