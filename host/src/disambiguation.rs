@@ -60,6 +60,46 @@ impl Case {
         Case::RightFront,
         Case::RightBehind,
     ];
+
+    /// Whether the false match lies on the left camera's ray (`F'_1`,
+    /// `F'_2`).
+    pub fn left_ray(self) -> bool {
+        matches!(self, Case::LeftFront | Case::LeftBehind)
+    }
+
+    /// The disparities `[lo, hi]` (px) a false match of this case can take
+    /// for a target seen at columns `ul`, `ur`: in front of the target
+    /// (`d > u_l − u_r`) or behind it, within the rig's range, and with
+    /// the false column inside its image (`u_l − d ≥ 0` on the left ray,
+    /// `u_r + d ≤ width − 1` on the right ray). `None` when empty.
+    pub fn disparity_range(self, rig: &Rig, ul: f64, ur: f64) -> Option<(f64, f64)> {
+        let dt = ul - ur;
+        let d_image = if self.left_ray() {
+            ul
+        } else {
+            rig.width as f64 - 1.0 - ur
+        };
+        let (lo, hi) = if matches!(self, Case::LeftFront | Case::RightFront) {
+            (dt.max(rig.d_min), rig.d_max.min(d_image))
+        } else {
+            (rig.d_min, dt.min(rig.d_max).min(d_image))
+        };
+        if hi < lo || hi.is_nan() || lo.is_nan() || hi <= 0.0 {
+            None
+        } else {
+            Some((lo, hi))
+        }
+    }
+
+    /// The ray's camera-frame origin `x` (m, the left or right optical
+    /// centre) and its image column (px).
+    fn ray(self, rig: &Rig, ul: f64, ur: f64) -> (f64, f64) {
+        if self.left_ray() {
+            (-rig.baseline / 2.0, ul)
+        } else {
+            (rig.baseline / 2.0, ur)
+        }
+    }
 }
 
 /// The closest a false match of one [`Case`] can come to `F`.
@@ -138,8 +178,6 @@ impl DisambiguationModel {
             return None;
         }
         let var = rig.sigma_e2 / rows;
-        let dt = ul - ur;
-        let last = rig.width as f64 - 1.0;
         let dist = |left_ray: bool, d: f64| match self
             .false_match_cols(viewpoint, ul, ur, var, left_ray, d)
         {
@@ -152,27 +190,14 @@ impl DisambiguationModel {
             position: None,
         }; 4];
         for (k, case) in Case::ALL.into_iter().enumerate() {
-            let left_ray = matches!(case, Case::LeftFront | Case::LeftBehind);
-            let front = matches!(case, Case::LeftFront | Case::RightFront);
-            // The false column must stay in its image: u_l − d ≥ 0 on the
-            // left ray, u_r + d ≤ width − 1 on the right ray.
-            let d_image = if left_ray { ul } else { last - ur };
-            let (lo, hi) = if front {
-                (dt.max(rig.d_min), rig.d_max.min(d_image))
-            } else {
-                (rig.d_min, dt.min(rig.d_max).min(d_image))
-            };
+            let left_ray = case.left_ray();
             out[k].case = case;
-            if hi < lo || hi.is_nan() || lo.is_nan() || hi <= 0.0 {
+            let Some((lo, hi)) = case.disparity_range(rig, ul, ur) else {
                 continue;
-            }
+            };
             // The half-line in the world: optical centre `a` plus camera
             // depth `Z` times `u`; disparity `d = f b / Z`.
-            let (cx, col) = if left_ray {
-                (-rig.baseline / 2.0, ul)
-            } else {
-                (rig.baseline / 2.0, ur)
-            };
+            let (cx, col) = case.ray(rig, ul, ur);
             let a = viewpoint.camera_to_world(&Vector2::new(cx, 0.0));
             let u = viewpoint.rotation() * Vector2::new((col - rig.cx) / rig.f, 1.0);
             // From a seed, jump to the exact minimum over the whole line for
@@ -525,8 +550,6 @@ impl<'a> View<'a> {
             return threshold == f64::NEG_INFINITY;
         }
         let var = rig.sigma_e2 / rows;
-        let dt = ul - ur;
-        let last = rig.width as f64 - 1.0;
         // Distance (eq. 4) of a false match to `f` and, for the jumps, the
         // inverse it used; `+∞` with no inverse when there is no match.
         let eval = |left_ray: bool, d: f64| -> (f64, Option<Matrix2<f64>>) {
@@ -542,22 +565,11 @@ impl<'a> View<'a> {
             }
         };
         for case in Case::ALL {
-            let left_ray = matches!(case, Case::LeftFront | Case::LeftBehind);
-            let front = matches!(case, Case::LeftFront | Case::RightFront);
-            let d_image = if left_ray { ul } else { last - ur };
-            let (lo, hi) = if front {
-                (dt.max(rig.d_min), rig.d_max.min(d_image))
-            } else {
-                (rig.d_min, dt.min(rig.d_max).min(d_image))
-            };
-            if hi < lo || hi.is_nan() || lo.is_nan() || hi <= 0.0 {
+            let left_ray = case.left_ray();
+            let Some((lo, hi)) = case.disparity_range(rig, ul, ur) else {
                 continue;
-            }
-            let (cx, col) = if left_ray {
-                (-rig.baseline / 2.0, ul)
-            } else {
-                (rig.baseline / 2.0, ur)
             };
+            let (cx, col) = case.ray(rig, ul, ur);
             let a = self.to_world(&Vector2::new(cx, 0.0));
             let u = self.r * Vector2::new((col - rig.cx) / rig.f, 1.0);
             // Cases the cheap bound rules out need no search; the others
