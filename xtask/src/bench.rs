@@ -9,22 +9,9 @@
 //! prints Mpx/s for both, per scene. Extra arguments are passed on (e.g.
 //! `--repeat 9 --json`).
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use crate::sh::{self, step};
-
-fn data_dir() -> PathBuf {
-    std::env::var_os("GLANCE_STEREO_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            sh::root()
-                .join("..")
-                .join("shared")
-                .join("data")
-                .join("stereo")
-        })
-}
 
 /// Run a benchmark by name.
 pub fn run(args: &[String]) -> Result<(), String> {
@@ -36,7 +23,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
 }
 
 fn core(extra: &[String]) -> Result<(), String> {
-    let data = data_dir();
+    let data = crate::qemu::stereo_dir();
     if !data.is_dir() {
         return Err(format!(
             "{}: no stereo data (set GLANCE_STEREO_DATA)",

@@ -279,6 +279,18 @@ pub struct DaemonConfig {
     pub elf: Option<std::path::PathBuf>,
 }
 
+/// Report `message` as a fatal error event and return it as the daemon's
+/// error (a failing event stream is named in it too).
+fn fatal<W: Write>(events: &mut EventWriter<W>, message: String) -> String {
+    match events.emit(&Event::Error {
+        message: message.clone(),
+        fatal: true,
+    }) {
+        Ok(()) => message,
+        Err(e) => format!("{message} (event stream: {e})"),
+    }
+}
+
 /// Run the daemon until `stop` is set or `max_observations` are made.
 /// Returns the number of observations; a version mismatch is an error (it
 /// cannot heal), a lost board is retried forever with backoff.
@@ -315,13 +327,7 @@ pub fn run<W: Write>(
                     }
                     e => e.to_string(),
                 };
-                events
-                    .emit(&Event::Error {
-                        message: message.clone(),
-                        fatal: true,
-                    })
-                    .map_err(io)?;
-                return Err(message);
+                return Err(fatal(events, message));
             }
             Err(e) => {
                 events
@@ -390,14 +396,10 @@ pub fn run<W: Write>(
                     break 'connect;
                 }
                 Err(LinkError::Version(v)) => {
-                    let message = format!("{v}; the board changed its protocol");
-                    events
-                        .emit(&Event::Error {
-                            message: message.clone(),
-                            fatal: true,
-                        })
-                        .map_err(io)?;
-                    return Err(message);
+                    return Err(fatal(
+                        events,
+                        format!("{v}; the board changed its protocol"),
+                    ));
                 }
                 Err(e) => {
                     events
