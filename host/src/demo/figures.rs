@@ -32,6 +32,18 @@ fn px(x: f64, y: f64) -> (f64, f64) {
     ((x - X0) * SCALE, (Y1 - y) * SCALE)
 }
 
+/// An SVG `points` list of floor points (m) in figure pixels.
+fn points(pts: &[[f64; 2]]) -> String {
+    let p: Vec<String> = pts
+        .iter()
+        .map(|v| {
+            let (a, b) = px(v[0], v[1]);
+            format!("{a:.1},{b:.1}")
+        })
+        .collect();
+    p.join(" ")
+}
+
 struct Svg {
     body: String,
 }
@@ -42,18 +54,10 @@ impl Svg {
             body: String::new(),
         };
         for p in &scene.world.prisms {
-            let pts: Vec<String> = p
-                .footprint
-                .iter()
-                .map(|v| {
-                    let (a, b) = px(v[0], v[1]);
-                    format!("{a:.1},{b:.1}")
-                })
-                .collect();
             let _ = writeln!(
                 s.body,
                 r##"<polygon points="{}" fill="#bbb" stroke="#555" stroke-width="1"/>"##,
-                pts.join(" ")
+                points(&p.footprint)
             );
         }
         let (gx, gy) = px(scene.goal[0], scene.goal[1]);
@@ -101,17 +105,10 @@ impl Svg {
     }
 
     fn polyline(&mut self, pts: &[[f64; 2]], colour: &str, width: f64, dash: bool) {
-        let p: Vec<String> = pts
-            .iter()
-            .map(|v| {
-                let (a, b) = px(v[0], v[1]);
-                format!("{a:.1},{b:.1}")
-            })
-            .collect();
         let _ = writeln!(
             self.body,
             r##"<polyline points="{}" fill="none" stroke="{colour}" stroke-width="{width}"{}/>"##,
-            p.join(" "),
+            points(pts),
             if dash {
                 r#" stroke-dasharray="6 4""#
             } else {
