@@ -150,6 +150,28 @@ pub struct Thresholds {
     /// column's variance, so `σ_d² = σ_l² + σ_r² + corr_var`. Calibrated
     /// from data (`glance eval stereo`, docs/evaluation.md).
     pub corr_var: f32,
+    /// Strength `β` of the neighbourhood support (figural continuity) of
+    /// [`Support`](crate::matching::Support); 0: off, the default; not on
+    /// the wire. Each relaxation step multiplies a hypothesis' weight by
+    /// `1 + β Σ_j max_h' w_j(h')` over the nearby left segments `j` with a
+    /// hypothesis `h'` compatible with it (disparity-gradient limit
+    /// `support_dg`), then renormalises the mixture.
+    pub support: f32,
+    /// Largest horizontal distance, px, between two left segments that
+    /// support each other (measured at the middle of their shared rows;
+    /// default 20).
+    pub support_radius: f32,
+    /// Largest vertical gap, rows, between two left segments that support
+    /// each other (0: they must share a row; default 20).
+    pub support_gap: u16,
+    /// Disparity-gradient limit of the support: hypotheses `d`, `d'` of
+    /// left segments `Δu` px apart are compatible when
+    /// `|d − d'| <= support_dg · max(|Δu − (d − d')/2|, 1)`, the cyclopean
+    /// separation (default 0.5, Pollard–Mayhew–Frisby's limit).
+    pub support_dg: f32,
+    /// Relaxation steps of the support (default 6; clamped to
+    /// `0..=`[`MAX_SUPPORT_ITERATIONS`](crate::matching::MAX_SUPPORT_ITERATIONS)).
+    pub support_iterations: u8,
 }
 
 impl Thresholds {
@@ -179,6 +201,11 @@ impl Thresholds {
         sigma_i_far: 0.0,
         uniqueness: 0.0,
         corr_var: 0.0,
+        support: 0.0,
+        support_radius: 20.0,
+        support_gap: 20,
+        support_dg: 0.5,
+        support_iterations: 6,
     };
 
     /// Preset for real cameras (textured, slightly blurred edges), the one
@@ -217,6 +244,7 @@ impl Thresholds {
         sigma_i_far: 16.0,
         uniqueness: 1.0,
         corr_var: 0.0834,
+        support: 1.0,
         ..Thresholds::DEFAULT
     };
 

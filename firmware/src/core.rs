@@ -13,7 +13,9 @@
 
 use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
-use crate::matching::{best_left_scores_indexed, match_segment_indexed, ColumnIndex, Mixture};
+use crate::matching::{
+    best_left_scores_indexed, match_segment_indexed, ColumnIndex, Mixture, Support,
+};
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
 /// Receiver of the mixtures of a frame (a frame writer on a board, a
@@ -141,6 +143,9 @@ pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
     /// Scratch: the right segments by column, so each left segment is
     /// tested only against those whose disparity can be in range.
     columns: ColumnIndex<S>,
+    /// Scratch: the neighbourhood support between the frame's mixtures
+    /// (used only when `Thresholds::support` is on).
+    support: Support<S>,
     frame_id: u32,
     v: u32,
     state: State,
@@ -161,6 +166,7 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             edges: [EdgePoint::EMPTY; C],
             best: [0.0; S],
             columns: ColumnIndex::new(),
+            support: Support::new(),
             frame_id: 0,
             v: 0,
             state: State::Idle,
@@ -218,6 +224,11 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
                 sigma_i_far: 0.0,
                 uniqueness: 0.0,
                 corr_var: 0.0,
+                support: 0.0,
+                support_radius: 0.0,
+                support_gap: 0,
+                support_dg: 0.0,
+                support_iterations: 0,
             },
         })
     }
@@ -314,9 +325,29 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         } else {
             &[]
         };
+        let support = Support::<S>::enabled(&self.config);
+        if support {
+            // First pass: every mixture, for the support between them.
+            self.support.clear();
+            for (i, l) in self.left.segments().iter().enumerate() {
+                let m = match_segment_indexed(
+                    &self.config,
+                    i as u16,
+                    l,
+                    rights,
+                    &mut self.columns,
+                    best,
+                );
+                self.support.record(i, &m);
+            }
+            self.support.relax(&self.config, self.left.segments());
+        }
         for (i, l) in self.left.segments().iter().enumerate() {
-            let m =
+            let mut m =
                 match_segment_indexed(&self.config, i as u16, l, rights, &mut self.columns, best);
+            if support {
+                self.support.apply(i, &mut m);
+            }
             let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
             self.counters.candidates_dropped =
                 self.counters.candidates_dropped.saturating_add(dropped);

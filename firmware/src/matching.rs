@@ -756,6 +756,296 @@ fn match_over(
     }
 }
 
+/// Most relaxation steps of [`Support`] (a larger
+/// [`Thresholds::support_iterations`](crate::Thresholds::support_iterations)
+/// acts as this).
+pub const MAX_SUPPORT_ITERATIONS: u8 = 16;
+
+/// Fixed-point scale of a stored weight (`u16`, `1` = 1/65535).
+const WEIGHT_ONE: f32 = 65535.0;
+/// Fixed-point scale of a stored disparity, steps per pixel (`u16`:
+/// 0 = no hypothesis, disparities up to 4095.9 px).
+const DISPARITY_STEPS: f32 = 16.0;
+
+/// Neighbourhood support between the mixtures of one frame (figural
+/// continuity, after Pollard, Mayhew & Frisby's PMF): the left segments
+/// near one another mostly lie on the same surface, so a hypothesis whose
+/// disparity agrees with the hypotheses of the nearby left segments is
+/// more likely the true match than one that agrees with none.
+///
+/// **Relaxation step.** With `w_i(h)` the weight of hypothesis `h` (disparity
+/// `d`) of left segment `i`, and `j` every other left segment within
+/// `support_gap` rows of `i`'s rows and within `support_radius` px of its
+/// column (`Δu = u_i(v_m) − u_j(v_m)` at `v_m`, the middle of their shared
+/// rows, or of the gap between them):
+/// `w_i(h) ← w_i(h) · (1 + β Σ_j max { w_j(h') : h' compatible with h })`,
+/// then renormalised over `i`'s hypotheses, `β` =
+/// [`Thresholds::support`](crate::Thresholds::support). `h'` (disparity
+/// `d'`) is compatible with `h` when the disparity gradient is within the
+/// limit `g` = `support_dg`: `|d − d'| <= g · max(|Δu − (d − d')/2|, 1)`
+/// (the separation in the cyclopean image, at least 1 px, so collinear
+/// pieces of one edge must agree within `g` px). All segments are updated
+/// from the previous step's weights (Jacobi order: the result does not
+/// depend on the order of the segments), `support_iterations` times.
+///
+/// **Use.** [`record`](Self::record) every mixture of the frame,
+/// [`relax`](Self::relax), then [`apply`](Self::apply) the relaxed weights
+/// to the same mixtures (recomputed: the matcher is deterministic, so
+/// hypothesis `k` of a mixture is the recorded one). The support changes
+/// weights and their order, never the hypotheses themselves, so recall is
+/// unchanged.
+///
+/// **Cost.** `O(iterations · L² · K²)` for `L` left segments (every pair
+/// is tested; the row and column tests reject most in a few
+/// instructions). Memory: disparities and two buffers of weights in 16-bit
+/// fixed point, `24 S` bytes (2.3 KiB for the 96-segment QVGA core).
+/// Weights are stored at least 1/65535, so a relaxed weight stays in
+/// `(0, 1]`.
+#[derive(Clone, Debug)]
+pub struct Support<const S: usize> {
+    /// Disparity of each recorded hypothesis, 1/16 px (0: no hypothesis).
+    disparity: [[u16; MAX_HYPOTHESES]; S],
+    /// Weights, 1/65535: buffer `current` holds the latest step.
+    weight: [[[u16; MAX_HYPOTHESES]; S]; 2],
+    /// Which buffer of `weight` is the latest (0 or 1).
+    current: usize,
+    /// Left segments recorded (one past the largest recorded index).
+    len: usize,
+}
+
+impl<const S: usize> Default for Support<S> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const S: usize> Support<S> {
+    /// Empty (cheap and `const`, all bytes zero).
+    pub const fn new() -> Self {
+        Self {
+            disparity: [[0; MAX_HYPOTHESES]; S],
+            weight: [[[0; MAX_HYPOTHESES]; S]; 2],
+            current: 0,
+            len: 0,
+        }
+    }
+
+    /// Whether the thresholds turn the support on (`β > 0`, finite, and
+    /// at least one step).
+    pub fn enabled(cfg: &Config) -> bool {
+        let th = &cfg.thresholds;
+        th.support > 0.0 && th.support.is_finite() && th.support_iterations > 0
+    }
+
+    /// Forget the recorded mixtures (start of a frame).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.current = 0;
+    }
+
+    /// Record the mixture of left segment `i` (its hypotheses' disparities
+    /// and weights). Indices beyond the capacity `S` are ignored (their
+    /// mixtures get no support and give none).
+    pub fn record(&mut self, i: usize, m: &Mixture) {
+        let (Some(ds), Some(ws)) = (
+            self.disparity.get_mut(i),
+            self.weight.get_mut(0).and_then(|b| b.get_mut(i)),
+        ) else {
+            return;
+        };
+        *ds = [0; MAX_HYPOTHESES];
+        *ws = [0; MAX_HYPOTHESES];
+        for ((d, w), h) in ds.iter_mut().zip(ws.iter_mut()).zip(m.hypotheses.iter()) {
+            // `as` saturates (NaN to 0); a positive disparity is at least 1.
+            *d = ((h.image.disparity() * DISPARITY_STEPS) as u16).max(1);
+            *w = quantize_weight(h.weight);
+        }
+        // Left segments recorded out of order leave empty slots between.
+        for k in self.len..i {
+            if let (Some(d), Some(w)) = (
+                self.disparity.get_mut(k),
+                self.weight.get_mut(0).and_then(|b| b.get_mut(k)),
+            ) {
+                *d = [0; MAX_HYPOTHESES];
+                *w = [0; MAX_HYPOTHESES];
+            }
+        }
+        self.len = self.len.max(i + 1);
+        self.current = 0;
+    }
+
+    /// Run the relaxation (type docs) over the recorded mixtures, with the
+    /// left segments `lefts` of the frame (index `i` = mixture `i`).
+    pub fn relax(&mut self, cfg: &Config, lefts: &[Segment]) {
+        let th = &cfg.thresholds;
+        if !Self::enabled(cfg) {
+            return;
+        }
+        let beta = th.support;
+        let radius = th.support_radius;
+        let gap = th.support_gap;
+        let dg = th.support_dg;
+        let n = self.len.min(lefts.len()).min(S);
+        let steps = th.support_iterations.min(MAX_SUPPORT_ITERATIONS);
+        for _ in 0..steps {
+            let src = self.current & 1;
+            let dst = src ^ 1;
+            for i in 0..n {
+                let new = self.step(i, n, lefts, src, beta, radius, gap, dg);
+                if let Some(w) = self.weight.get_mut(dst).and_then(|b| b.get_mut(i)) {
+                    *w = new;
+                }
+            }
+            self.current = dst;
+        }
+    }
+
+    /// One segment's weights after one step (from buffer `src`).
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        i: usize,
+        n: usize,
+        lefts: &[Segment],
+        src: usize,
+        beta: f32,
+        radius: f32,
+        gap: u16,
+        dg: f32,
+    ) -> [u16; MAX_HYPOTHESES] {
+        let (Some(l), Some(ds), Some(buf)) =
+            (lefts.get(i), self.disparity.get(i), self.weight.get(src))
+        else {
+            return [0; MAX_HYPOTHESES];
+        };
+        let Some(&ws) = buf.get(i) else {
+            return [0; MAX_HYPOTHESES];
+        };
+        if ds.first().is_none_or(|&q| q == 0) {
+            return ws;
+        }
+        let mut d = [0.0f32; MAX_HYPOTHESES];
+        for (x, &q) in d.iter_mut().zip(ds.iter()) {
+            *x = q as f32 / DISPARITY_STEPS;
+        }
+        let mut support = [0.0f32; MAX_HYPOTHESES];
+        for (j, r) in lefts.iter().enumerate().take(n) {
+            if j == i
+                || r.v_top > l.v_bot.saturating_add(gap)
+                || l.v_top > r.v_bot.saturating_add(gap)
+            {
+                continue;
+            }
+            let v_m = 0.5 * (l.v_top.max(r.v_top) as f32 + l.v_bot.min(r.v_bot) as f32);
+            let du = l.u_at(v_m) - r.u_at(v_m);
+            let near = libm::fabsf(du) <= radius; // NaN: not a neighbour
+            if !near {
+                continue;
+            }
+            let (Some(dj), Some(wj)) = (self.disparity.get(j), buf.get(j)) else {
+                continue;
+            };
+            for (k, s) in support.iter_mut().enumerate() {
+                let Some(&dk) = d.get(k) else {
+                    continue;
+                };
+                if ds.get(k).is_none_or(|&q| q == 0) {
+                    continue;
+                }
+                let mut best = 0u16;
+                for (&qj, &w) in dj.iter().zip(wj.iter()) {
+                    if qj == 0 {
+                        break;
+                    }
+                    let dd = dk - qj as f32 / DISPARITY_STEPS;
+                    let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
+                    if libm::fabsf(dd) <= dg * sep && w > best {
+                        best = w;
+                    }
+                }
+                *s += best as f32 / WEIGHT_ONE;
+            }
+        }
+        let mut new = [0.0f32; MAX_HYPOTHESES];
+        let mut total = 0.0f32;
+        for k in 0..MAX_HYPOTHESES {
+            if ds.get(k).is_some_and(|&q| q > 0) {
+                let (Some(&w), Some(&s), Some(x)) = (ws.get(k), support.get(k), new.get_mut(k))
+                else {
+                    continue;
+                };
+                *x = w as f32 / WEIGHT_ONE * (1.0 + beta * s);
+                total += *x;
+            }
+        }
+        if !(total > 0.0 && total.is_finite()) {
+            return ws;
+        }
+        let mut out = [0u16; MAX_HYPOTHESES];
+        for k in 0..MAX_HYPOTHESES {
+            if ds.get(k).is_some_and(|&q| q > 0) {
+                if let (Some(o), Some(&x)) = (out.get_mut(k), new.get(k)) {
+                    *o = quantize_weight(x / total);
+                }
+            }
+        }
+        out
+    }
+
+    /// Give mixture `m` of left segment `i` its relaxed weights: weight
+    /// `k` is the relaxed weight of recorded hypothesis `k` (renormalised),
+    /// each score is scaled with its weight (so `w = s / Σ s` still holds),
+    /// and the hypotheses are put back in descending score order (stable).
+    /// A mixture that does not match the record (another hypothesis count)
+    /// or an index beyond the record is left as it is.
+    pub fn apply(&self, i: usize, m: &mut Mixture) {
+        if i >= self.len {
+            return;
+        }
+        let (Some(ds), Some(ws)) = (
+            self.disparity.get(i),
+            self.weight.get(self.current & 1).and_then(|b| b.get(i)),
+        ) else {
+            return;
+        };
+        let recorded = ds.iter().take_while(|&&q| q > 0).count();
+        if recorded != m.hypotheses.len() || recorded == 0 {
+            return;
+        }
+        let total_w: f32 = ws.iter().take(recorded).map(|&w| w as f32).sum();
+        let total_s: f32 = m.hypotheses.iter().map(|h| h.image.score).sum();
+        if !(total_w > 0.0) {
+            return;
+        }
+        for (h, &w) in m.hypotheses.iter_mut().zip(ws.iter()) {
+            h.weight = w as f32 / total_w;
+            if total_s > 0.0 && total_s.is_finite() {
+                h.image.score = h.weight * total_s;
+            }
+        }
+        // Insertion sort, descending weight, stable (at most K entries).
+        let hs = &mut m.hypotheses;
+        for a in 1..hs.len() {
+            let mut b = a;
+            while b > 0 {
+                let (Some(x), Some(y)) = (hs.get(b - 1), hs.get(b)) else {
+                    break;
+                };
+                if x.weight >= y.weight {
+                    break;
+                }
+                hs.swap(b - 1, b);
+                b -= 1;
+            }
+        }
+    }
+}
+
+/// A weight in `[0, 1]` as 1/65535 steps, at least 1 (NaN: 1).
+fn quantize_weight(w: f32) -> u16 {
+    ((w * WEIGHT_ONE + 0.5) as u16).max(1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -206,6 +206,11 @@ impl Config {
             sigma_i_far: old.sigma_i_far,
             uniqueness: old.uniqueness,
             corr_var: old.corr_var,
+            support: old.support,
+            support_radius: old.support_radius,
+            support_gap: old.support_gap,
+            support_dg: old.support_dg,
+            support_iterations: old.support_iterations,
             ..Thresholds::from_wire(t)?
         })
     }

@@ -63,6 +63,11 @@ pub const THRESHOLD_NAMES: &[&str] = &[
     "sigma_i_far",
     "uniqueness",
     "corr_var",
+    "support",
+    "support_radius",
+    "support_gap",
+    "support_dg",
+    "support_iterations",
 ];
 
 /// Set one field of the firmware's thresholds by name; an unknown name or a
@@ -105,6 +110,11 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
         "sigma_i_far" => th.sigma_i_far = value as f32,
         "uniqueness" => th.uniqueness = value as f32,
         "corr_var" => th.corr_var = value as f32,
+        "support" => th.support = value as f32,
+        "support_radius" => th.support_radius = value as f32,
+        "support_gap" => th.support_gap = int(65535.0)? as u16,
+        "support_dg" => th.support_dg = value as f32,
+        "support_iterations" => th.support_iterations = int(255.0)? as u8,
         _ => {
             return Err(format!(
                 "unknown threshold `{name}` (known: {})",
