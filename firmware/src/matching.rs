@@ -811,6 +811,20 @@ pub struct Support<const S: usize> {
     current: usize,
     /// Left segments recorded (one past the largest recorded index).
     len: usize,
+    /// Scratch of [`relax`](Self::relax): the recorded left segments'
+    /// indices by increasing `u_mean` (so each segment meets only those
+    /// whose column can be within the radius).
+    order: [u16; S],
+    /// Largest [`reach`] of the recorded left segments, px.
+    reach_max: f32,
+}
+
+/// How far, px, a left segment's fitted column can be from its `u_mean`
+/// at the row where [`Support`] compares it with a neighbour (within its
+/// rows, or up to half the gap `gap` beyond them; `v̄` may be anywhere in
+/// its rows), plus 1 px of slack; NaN when the slope is not finite.
+fn reach(s: &Segment, gap: u16) -> f32 {
+    libm::fabsf(s.slope) * (s.rows() as f32 + 0.5 * gap as f32 + 1.0) + 1.0
 }
 
 impl<const S: usize> Default for Support<S> {
@@ -827,6 +841,8 @@ impl<const S: usize> Support<S> {
             weight: [[[0; MAX_HYPOTHESES]; S]; 2],
             current: 0,
             len: 0,
+            order: [0; S],
+            reach_max: 0.0,
         }
     }
 
@@ -885,8 +901,21 @@ impl<const S: usize> Support<S> {
         let radius = th.support_radius;
         let gap = th.support_gap;
         let dg = th.support_dg;
-        let n = self.len.min(lefts.len()).min(S);
+        let n = self.len.min(lefts.len()).min(S).min(u16::MAX as usize + 1);
         let steps = th.support_iterations.min(MAX_SUPPORT_ITERATIONS);
+        let key = |i: u16| lefts.get(i as usize).map_or(f32::NAN, |s| s.u_mean);
+        let order = self.order.get_mut(..n).unwrap_or(&mut []);
+        for (k, o) in order.iter_mut().enumerate() {
+            *o = k as u16;
+        }
+        // `total_cmp` is a total order (NaN columns sort to the ends).
+        order.sort_unstable_by(|&a, &b| key(a).total_cmp(&key(b)));
+        self.reach_max = lefts
+            .iter()
+            .take(n)
+            .map(|s| reach(s, gap))
+            .filter(|r| r.is_finite())
+            .fold(0.0, f32::max);
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
@@ -929,7 +958,23 @@ impl<const S: usize> Support<S> {
             *x = q as f32 / DISPARITY_STEPS;
         }
         let mut support = [0.0f32; MAX_HYPOTHESES];
-        for (j, r) in lefts.iter().enumerate().take(n) {
+        // The window of `order` whose `u_mean` can be within the radius.
+        let order = self.order.get(..n).unwrap_or(&[]);
+        let slack = radius + reach(l, gap) + self.reach_max;
+        let (lo, hi) = (l.u_mean - slack, l.u_mean + slack);
+        let key = |o: u16| lefts.get(o as usize).map_or(f32::NAN, |s| s.u_mean);
+        let window = if lo.is_finite() && hi.is_finite() {
+            let first = order.partition_point(|&o| key(o).total_cmp(&lo).is_lt());
+            let end = order.partition_point(|&o| key(o).total_cmp(&hi).is_le());
+            order.get(first..end.max(first)).unwrap_or(&[])
+        } else {
+            order
+        };
+        for &o in window {
+            let j = o as usize;
+            let Some(r) = lefts.get(j) else {
+                continue;
+            };
             if j == i
                 || r.v_top > l.v_bot.saturating_add(gap)
                 || l.v_top > r.v_bot.saturating_add(gap)
@@ -1151,6 +1196,243 @@ mod tests {
         cfg.thresholds.corr_var = f32::NAN;
         let m = match_segment(&cfg, 0, &l, &rights);
         assert_eq!(m.hypotheses[0].image.var_disparity(), v0);
+    }
+
+    /// A mixture of left segment `index` (column 100 px) with hypotheses
+    /// `(weight, disparity)`, best first.
+    fn mixture(index: u16, l: &Segment, hyps: &[(f32, f32)]) -> Mixture {
+        let mut hypotheses = heapless::Vec::new();
+        for &(w, d) in hyps {
+            let h = Hypothesis {
+                weight: w,
+                mean: [0.0, 1.0],
+                cov: [[1.0, 0.0], [0.0, 1.0]],
+                image: ImageMatch {
+                    right: 0,
+                    v_m: l.v_mean,
+                    u_left: l.u_mean,
+                    u_right: l.u_mean - d,
+                    var_left: 0.01,
+                    var_right: 0.01,
+                    rho: 1.0,
+                    score: 2.0 * w,
+                },
+            };
+            hypotheses.push(h).unwrap();
+        }
+        Mixture {
+            index,
+            geometry: SegmentGeometry::from(l),
+            hypotheses,
+            candidates: hyps.len() as u16,
+        }
+    }
+
+    fn support_cfg() -> Config {
+        let mut cfg = Config::REAL_CAMERA;
+        cfg.thresholds.support = 1.0;
+        cfg
+    }
+
+    /// Record, relax and apply: the mixtures with their relaxed weights.
+    fn relaxed(cfg: &Config, lefts: &[Segment], mixtures: &[Mixture]) -> std::vec::Vec<Mixture> {
+        let mut sup = Support::<8>::new();
+        sup.clear();
+        for (i, m) in mixtures.iter().enumerate() {
+            sup.record(i, m);
+        }
+        sup.relax(cfg, lefts);
+        mixtures
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let mut m = m.clone();
+                sup.apply(i, &mut m);
+                m
+            })
+            .collect()
+    }
+
+    fn top_disparity(m: &Mixture) -> f32 {
+        m.hypotheses[0].image.disparity()
+    }
+
+    /// Four left edges 10 px apart on one surface (disparity 20): the
+    /// second's matcher prefers a wrong twin at 60 px. The neighbours'
+    /// support makes 20 its top hypothesis; the weights stay a
+    /// distribution in (0, 1], best first, and the hypotheses themselves
+    /// (geometry, disparity) are unchanged. An isolated edge far away
+    /// keeps its weights; with `support` 0 nothing changes.
+    #[test]
+    fn support_resolves_an_ambiguous_edge_from_its_neighbours() {
+        let lefts = [
+            seg(0, 99, 100.0),
+            seg(0, 99, 110.0),
+            seg(10, 89, 120.0),
+            seg(0, 99, 130.0),
+            seg(0, 99, 300.0),
+        ];
+        let ms = [
+            mixture(0, &lefts[0], &[(0.9, 20.0), (0.1, 75.0)]),
+            mixture(1, &lefts[1], &[(0.55, 60.0), (0.45, 20.2)]),
+            mixture(2, &lefts[2], &[(0.8, 19.8), (0.2, 8.0)]),
+            mixture(3, &lefts[3], &[(0.7, 20.0), (0.3, 45.0)]),
+            mixture(4, &lefts[4], &[(0.6, 20.0), (0.4, 50.0)]),
+        ];
+        let cfg = support_cfg();
+        let out = relaxed(&cfg, &lefts, &ms);
+        assert!((top_disparity(&out[1]) - 20.2).abs() < 1e-4, "{:?}", out[1]);
+        assert!(out[1].hypotheses[0].weight > 0.9, "{:?}", out[1]);
+        for (a, b) in ms.iter().zip(out.iter()) {
+            assert!((b.weight_sum() - 1.0).abs() < 1e-5, "{b:?}");
+            assert!(b
+                .hypotheses
+                .iter()
+                .all(|h| h.weight > 0.0 && h.weight <= 1.0));
+            assert!(b.hypotheses.windows(2).all(|w| w[0].weight >= w[1].weight));
+            assert!(b
+                .hypotheses
+                .windows(2)
+                .all(|w| w[0].image.score >= w[1].image.score));
+            // Same hypotheses, maybe reordered.
+            for h in &a.hypotheses {
+                assert!(b
+                    .hypotheses
+                    .iter()
+                    .any(|g| g.image.disparity() == h.image.disparity() && g.mean == h.mean));
+            }
+        }
+        // The isolated edge: its weights, to the 1/65535 fixed point.
+        for (h, w) in out[4].hypotheses.iter().zip([0.6, 0.4]) {
+            assert!((h.weight - w).abs() < 1e-4, "{:?}", out[4]);
+        }
+        // Off: unchanged, bit for bit.
+        let mut off = cfg;
+        off.thresholds.support = 0.0;
+        let mut sup = Support::<8>::new();
+        for (i, m) in ms.iter().enumerate() {
+            sup.record(i, m);
+        }
+        sup.relax(&off, &lefts);
+        assert!(!Support::<8>::enabled(&off));
+        assert!(!Support::<8>::enabled(&Config::DEFAULT));
+    }
+
+    /// The disparity-gradient limit: two edges 10 px apart, the first sure
+    /// of 20 px. A second edge torn between 40 and 22 px gains on 22
+    /// (gradient 2 / 9 px of cyclopean separation, within 0.5), and a
+    /// second edge torn between 40 and 27 px gains nothing (7 / 6.5,
+    /// beyond): its weights stay.
+    #[test]
+    fn support_respects_the_disparity_gradient_limit() {
+        let lefts = [seg(0, 99, 100.0), seg(0, 99, 110.0)];
+        let cfg = support_cfg();
+        let sure = mixture(0, &lefts[0], &[(0.99, 20.0), (0.01, 80.0)]);
+        let near = mixture(1, &lefts[1], &[(0.6, 40.0), (0.4, 22.0)]);
+        let out = relaxed(&cfg, &lefts, &[sure.clone(), near]);
+        assert!((top_disparity(&out[1]) - 22.0).abs() < 1e-4, "{:?}", out[1]);
+        let far = mixture(1, &lefts[1], &[(0.6, 40.0), (0.4, 27.0)]);
+        let out = relaxed(&cfg, &lefts, &[sure.clone(), far]);
+        assert!((top_disparity(&out[1]) - 40.0).abs() < 1e-4, "{:?}", out[1]);
+        assert!(
+            (out[1].hypotheses[0].weight - 0.6).abs() < 1e-4,
+            "{:?}",
+            out[1]
+        );
+        // Too far apart (radius 20 px), or rows too far apart (gap 20).
+        for other in [seg(0, 99, 125.0), seg(130, 160, 110.0)] {
+            let lefts = [lefts[0], other];
+            let near = mixture(1, &other, &[(0.6, 40.0), (0.4, 20.0)]);
+            let out = relaxed(&cfg, &lefts, &[sure.clone(), near]);
+            assert!((top_disparity(&out[1]) - 40.0).abs() < 1e-4, "{:?}", out[1]);
+        }
+        // A collinear piece below, within the gap, supports.
+        let piece = seg(110, 150, 100.0);
+        let lefts = [lefts[0], piece];
+        let m = mixture(1, &piece, &[(0.6, 40.0), (0.4, 20.3)]);
+        let out = relaxed(&cfg, &lefts, &[sure, m]);
+        assert!((top_disparity(&out[1]) - 20.3).abs() < 1e-4, "{:?}", out[1]);
+    }
+
+    /// Jacobi order: relabelling the left segments gives the same relaxed
+    /// weights (to the fixed point); and random mixtures, including
+    /// non-finite columns and disparities, mismatched and unrecorded
+    /// mixtures, never panic and keep the weights a distribution.
+    #[test]
+    fn support_is_order_free_and_total() {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let cfg = support_cfg();
+        for trial in 0..200 {
+            let n = 1 + (rnd() * 8.0) as usize;
+            let mut lefts = std::vec::Vec::new();
+            let mut ms = std::vec::Vec::new();
+            for i in 0..n {
+                let top = (rnd() * 60.0) as u16;
+                let mut l = seg(top, top + 5 + (rnd() * 60.0) as u16, 100.0 + rnd() * 60.0);
+                l.slope = (rnd() - 0.5) * 0.2;
+                if trial % 17 == 0 && i == 0 {
+                    l.u_mean = f32::NAN;
+                }
+                let k = (rnd() * 4.999) as usize;
+                let mut hyps = std::vec::Vec::new();
+                let mut total = 0.0;
+                for _ in 0..k {
+                    let w = 0.05 + rnd();
+                    total += w;
+                    let d = if trial % 23 == 0 {
+                        f32::INFINITY
+                    } else {
+                        1.0 + rnd() * 40.0
+                    };
+                    hyps.push((w, d));
+                }
+                for h in hyps.iter_mut() {
+                    h.0 /= total;
+                }
+                hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+                ms.push(mixture(i as u16, &l, &hyps));
+                lefts.push(l);
+            }
+            let out = relaxed(&cfg, &lefts, &ms);
+            // Reverse the labels.
+            let rl: std::vec::Vec<Segment> = lefts.iter().rev().copied().collect();
+            let rm: std::vec::Vec<Mixture> = ms.iter().rev().cloned().collect();
+            let back = relaxed(&cfg, &rl, &rm);
+            for (a, b) in out.iter().zip(back.iter().rev()) {
+                assert_eq!(a.hypotheses.len(), b.hypotheses.len());
+                for (x, y) in a.hypotheses.iter().zip(b.hypotheses.iter()) {
+                    assert!(
+                        (x.weight - y.weight).abs() < 5e-4,
+                        "trial {trial}: {a:?} {b:?}"
+                    );
+                }
+                if !a.hypotheses.is_empty() {
+                    assert!((a.weight_sum() - 1.0).abs() < 1e-4, "{a:?}");
+                    assert!(a
+                        .hypotheses
+                        .iter()
+                        .all(|h| h.weight > 0.0 && h.weight <= 1.0));
+                }
+            }
+        }
+        // Mismatched, unrecorded, out-of-capacity: left as they are.
+        let l = seg(0, 9, 100.0);
+        let mut sup = Support::<2>::new();
+        sup.record(0, &mixture(0, &l, &[(1.0, 20.0)]));
+        sup.record(5, &mixture(5, &l, &[(1.0, 20.0)]));
+        sup.relax(&cfg, &[l]);
+        let mut m = mixture(0, &l, &[(0.7, 20.0), (0.3, 30.0)]);
+        let before = m.clone();
+        sup.apply(0, &mut m);
+        sup.apply(1, &mut m);
+        sup.apply(7, &mut m);
+        assert_eq!(m, before);
     }
 
     #[test]

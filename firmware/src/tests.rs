@@ -561,6 +561,11 @@ mod fuzz {
                 sigma_i_far: f[6] - f[7],
                 uniqueness: f[8] * f[9],
                 corr_var: f[0] * f[9],
+                support: f[1] * f[8],
+                support_radius: f[2] - f[9],
+                support_gap: n_min / 3,
+                support_dg: f[3] * f[4],
+                support_iterations: k / 16,
             })
     }
 

@@ -328,8 +328,8 @@ pub fn stereo(
         ));
     }
     md.push('\n');
-    md.push_str("| scene | size | d range | segments | with_gt | recall | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s |\n");
-    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("| scene | size | d range | segments | with_gt | recall | visible | recall (visible) | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     bench.push_str(
         "| scene | size | core ms/pair | core Mpx/s | FLD ms/pair | FLD Mpx/s | core / FLD |\n",
     );
@@ -353,6 +353,8 @@ pub fn stereo(
             "z_std": fnum(m.z_std),
             "z_within_2": fnum(m.z_within_2),
             "sgbm_bad1": opt(p.and_then(|p| p.sgbm_bad1)),
+            "visible": m.visible,
+            "recall_visible": fnum(m.recall_visible),
             "width": e.width,
             "height": e.height,
             "d_min": e.d_range.0,
@@ -383,7 +385,7 @@ pub fn stereo(
             "opencv_version": peer.as_ref().map(|p| p.opencv_version.clone()),
         }));
         md.push_str(&format!(
-            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             e.name,
             e.width,
             e.height,
@@ -392,6 +394,8 @@ pub fn stereo(
             m.segments,
             m.with_gt,
             pct(Some(m.recall)),
+            m.visible,
+            pct(Some(m.recall_visible)),
             pct(Some(m.top1_error)),
             pct(p.and_then(|p| p.sgbm_bad1)),
             num(Some(m.mean_true_weight), 3),
@@ -522,6 +526,8 @@ mod tests {
             "z_std",
             "z_within_2",
             "sgbm_bad1",
+            "visible",
+            "recall_visible",
             "core_mpx_s",
             "fld_mpx_s",
         ] {
@@ -536,7 +542,7 @@ mod tests {
         assert!(obj["core_mpx_s"].as_f64().unwrap() > 0.0);
         assert!(out
             .markdown
-            .contains("| bars | 300×60 | 1–31 | 4 | 4 | 100.0 % | 0.0 % |"));
+            .contains("| bars | 300×60 | 1–31 | 4 | 4 | 100.0 % | 4 | 100.0 % | 0.0 % |"));
         assert!(out.bench_markdown.contains("| bars | 300×60 |"));
         let svg = std::fs::read_to_string(svg_dir.join("bars.svg")).unwrap();
         assert_eq!(svg.matches("<line ").count(), 4);

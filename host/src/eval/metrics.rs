@@ -87,6 +87,11 @@ pub struct SceneMetrics {
     pub with_gt: usize,
     /// Fraction of `with_gt` with a correct hypothesis.
     pub recall: f64,
+    /// Of `with_gt`, the segments whose truth the right camera sees
+    /// ([`super::occlusion`]; filled by `report::evaluate`, 0 otherwise).
+    pub visible: usize,
+    /// Fraction of `visible` with a correct hypothesis (0 when none).
+    pub recall_visible: f64,
     /// Fraction of `with_gt` whose highest-weight hypothesis is wrong.
     pub top1_error: f64,
     /// Mean over `with_gt` of the correct hypothesis' weight (0 if none).
@@ -148,6 +153,8 @@ pub fn aggregate(scores: &[SegmentScore], gt_step: f64) -> SceneMetrics {
         segments: scores.len(),
         with_gt: with.len(),
         recall: count(&|s| s.outcome != Outcome::Missed) / n,
+        visible: 0,
+        recall_visible: 0.0,
         top1_error: count(&|s| s.outcome != Outcome::Top1Correct) / n,
         mean_true_weight: with.iter().map(|s| s.true_weight).sum::<f64>() / n,
         z_count: z.len(),

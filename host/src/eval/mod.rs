@@ -7,6 +7,7 @@
 //! | [`image`], [`calib`], [`scene`] | reading a scene folder: PNG → grey, ground truth as `calib.txt` names and scales it, `dmin.txt` |
 //! | [`truth`] | the ground-truth disparity of a segment (the nearer-surface rule) |
 //! | [`metrics`] | recall, top-1 error, true weight, z statistics |
+//! | [`occlusion`] | which segments' true matches the right camera sees (ground truth only) |
 //! | [`diagnose`] | why a missed segment's true match is not among its hypotheses |
 //! | [`run`], [`report`] | running the core on a scene, scoring it, σ_e² calibration, throughput |
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
@@ -16,6 +17,7 @@ pub mod calib;
 pub mod diagnose;
 pub mod image;
 pub mod metrics;
+pub mod occlusion;
 pub mod peer;
 pub mod report;
 pub mod run;

@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use super::diagnose::{diagnose, MissBreakdown};
 use super::metrics::{aggregate, gt_step, score, DisparityHypothesis, Outcome, SceneMetrics};
+use super::occlusion::segment_visible;
 use super::run::{run_core, CoreOptions, CoreRun};
 use super::scene::Scene;
 use super::truth::{segment_truth, SegmentLine, GT_WINDOW};
@@ -81,15 +82,24 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
     let mut segments_gt = Vec::new();
     let mut pixels = Vec::new();
     let mut details = Vec::with_capacity(run.segments.len());
+    let (mut visible, mut recalled_visible) = (0usize, 0usize);
     for seg in &run.segments {
         let truth = segment_truth(&scene.gt, &seg.line, GT_WINDOW);
+        let mut seen = false;
         if let Some(t) = &truth {
             let idx = segments_gt.len();
             segments_gt.push(t.d);
             pixels.extend(t.rows.iter().map(|r| (idx, r.u, r.v, r.d)));
+            seen = segment_visible(&scene.gt, t);
         }
         let gt = truth.map(|t| t.d);
         let s = score(&seg.hypotheses, gt);
+        if seen {
+            visible += 1;
+            if s.outcome != Outcome::Missed {
+                recalled_visible += 1;
+            }
+        }
         outcomes.push((seg.line, s.outcome));
         details.push(SegmentDetail {
             line: seg.line,
@@ -115,12 +125,19 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
     } else {
         no_right as f64 / missed.len() as f64
     };
+    let mut metrics = aggregate(&scores, step);
+    metrics.visible = visible;
+    metrics.recall_visible = if visible == 0 {
+        0.0
+    } else {
+        recalled_visible as f64 / visible as f64
+    };
     SceneEval {
         name: scene.name.clone(),
         width: scene.left.width,
         height: scene.left.height,
         d_range: scene.disparity_range(),
-        metrics: aggregate(&scores, step),
+        metrics,
         outcomes,
         details,
         segments_gt,
