@@ -1059,7 +1059,7 @@ impl<const S: usize> Support<S> {
         }
         let total_w: f32 = ws.iter().take(recorded).map(|&w| w as f32).sum();
         let total_s: f32 = m.hypotheses.iter().map(|h| h.image.score).sum();
-        if !(total_w > 0.0) {
+        if total_w <= 0.0 {
             return;
         }
         for (h, &w) in m.hypotheses.iter_mut().zip(ws.iter()) {
