@@ -222,14 +222,19 @@ impl Thresholds {
     /// short real segment is noisy, and contrast differs between views)
     /// and more on the intensities beside the edge (`sigma_i` 8,
     /// `sigma_i_far` 16 grey levels) and on uniqueness (`uniqueness` 1).
+    /// Then the mixtures of a frame support one another (`support` 1:
+    /// nearby left edges mostly lie on one surface; radius 20 px, gap 20
+    /// rows, disparity-gradient limit 0.5, 6 relaxation steps, see
+    /// [`Support`](crate::matching::Support)).
     /// The error model adds a correlated variance per match (`corr_var`
     /// 0.0834 px², calibrated on the Middlebury motorcycle pair; the
     /// evaluation recalibrates it every run). No per-pixel cost beyond the
     /// side intensities of each edge point. Measured on the Middlebury
     /// scenes (docs/evaluation.md, same left segments) against SPEC's
     /// defaults: recall books 48.4→71.3 %, motorcycle 50.7→85.0 %, teddy
-    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→40.9,
-    /// 56.2→24.8, 63.7→28.6, 36.0→8.0 %. The synthetic tests use
+    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→31.3,
+    /// 56.2→16.8, 63.7→18.7, 36.0→6.0 % (40.9, 24.8, 28.6, 8.0 % before
+    /// the support). The synthetic tests use
     /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,
