@@ -34,9 +34,11 @@ pub fn repo_root() -> PathBuf {
     here.parent().map(Path::to_path_buf).unwrap_or(here)
 }
 
-/// The mps2-an386 ELF, if it has been built.
+/// The mps2-an386 ELF, if it has been built: `GLANCE_QEMU_ELF` (which
+/// `cargo xtask test` sets to the ELF it built), else
+/// `boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386`.
 pub fn board_elf() -> Option<PathBuf> {
-    let p = repo_root().join("boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386");
+    let p = glance::emulator::qemu::elf_path(&repo_root());
     p.is_file().then_some(p)
 }
 

@@ -374,10 +374,8 @@ pub fn decode_defmt(elf_bytes: &[u8], stream: &[u8]) -> Result<Vec<String>, Stri
 /// `bench firmware --json` prints nothing but JSON on stdout).
 pub fn build_board(quiet_stdout: bool) -> Result<PathBuf, String> {
     let route = setup::route()?;
+    // `boards_cargo` pins the target dir to boards/target, where ELF_REL is.
     let mut c = boards_cargo(route, &["build", "--release"]);
-    // The boards workspace keeps its own target dir (boards/target), where
-    // the tests look for the ELF, whatever the host build uses.
-    c.env_remove("CARGO_TARGET_DIR");
     if quiet_stdout {
         use std::os::fd::AsFd;
         eprintln!("xtask: $ {}", sh::show(&c));

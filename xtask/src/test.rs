@@ -34,10 +34,15 @@ pub fn thumb_libs(route: Route) -> Result<(), String> {
     Ok(())
 }
 
-/// A cargo command run inside `boards/` on the thumb route.
+/// A cargo command run inside `boards/` on the thumb route. Its target
+/// folder is always `boards/target` (whatever `CARGO_TARGET_DIR` says for
+/// the host build), so the board ELF is at one known path,
+/// [`crate::qemu::ELF_REL`], which `cargo xtask test` hands to the tests.
 pub fn boards_cargo(route: Route, args: &[&str]) -> Command {
+    let root = sh::root();
     let mut c = route.cargo(args);
-    c.current_dir(sh::root().join("boards"));
+    c.current_dir(root.join("boards"))
+        .env("CARGO_TARGET_DIR", root.join("boards").join("target"));
     c
 }
 
@@ -83,6 +88,8 @@ fn host_tests(extra: &[String]) -> Result<Totals, String> {
         .args(["test", "--workspace", "--release"])
         .args(extra)
         .env("GLANCE_SKIP_LOG", &skip_log)
+        // The ELF the boards step just built, whatever the host's target dir.
+        .env("GLANCE_QEMU_ELF", root.join(crate::qemu::ELF_REL))
         .stdout(Stdio::piped());
     println!("xtask: $ {}", sh::show(&c));
     let mut child = c
