@@ -134,6 +134,19 @@ fn core_on_shared_scenes_has_sane_metrics() {
             s.name
         );
         assert!(e.pixels.len() >= m.with_gt * 5, "{}", s.name);
+        // Occlusion from the ground truth: a subset of the segments with
+        // ground truth (most are visible on these pairs), and the recalled
+        // visible ones are among the recalled ones.
+        assert!(
+            m.visible <= m.with_gt && m.visible * 10 >= m.with_gt * 9,
+            "{}: {m:?}",
+            s.name
+        );
+        assert!(
+            m.recall_visible * m.visible as f64 <= m.recall * m.with_gt as f64 + 1e-9,
+            "{}: {m:?}",
+            s.name
+        );
     }
 }
 
