@@ -821,10 +821,11 @@ pub struct Support<const S: usize> {
 
 /// How far, px, a left segment's fitted column can be from its `u_mean`
 /// at the row where [`Support`] compares it with a neighbour (within its
-/// rows, or up to half the gap `gap` beyond them; `v̄` may be anywhere in
-/// its rows), plus 1 px of slack; NaN when the slope is not finite.
+/// rows, or up to half the gap `gap` beyond them), plus 1 px of slack; NaN
+/// when the slope or the mean row is not finite.
 fn reach(s: &Segment, gap: u16) -> f32 {
-    libm::fabsf(s.slope) * (s.rows() as f32 + 0.5 * gap as f32 + 1.0) + 1.0
+    let rows = (s.v_mean - s.v_top as f32).max(s.v_bot as f32 - s.v_mean);
+    libm::fabsf(s.slope) * (rows + 0.5 * gap as f32 + 1.0) + 1.0
 }
 
 impl<const S: usize> Default for Support<S> {
@@ -950,7 +951,9 @@ impl<const S: usize> Support<S> {
         let Some(&ws) = buf.get(i) else {
             return [0; MAX_HYPOTHESES];
         };
-        if ds.first().is_none_or(|&q| q == 0) {
+        // Fewer than two hypotheses: renormalising leaves the weights as
+        // they are.
+        if ds.get(1).is_none_or(|&q| q == 0) {
             return ws;
         }
         let mut d = [0.0f32; MAX_HYPOTHESES];
@@ -972,10 +975,11 @@ impl<const S: usize> Support<S> {
         };
         for &o in window {
             let j = o as usize;
-            let Some(r) = lefts.get(j) else {
+            let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
                 continue;
             };
             if j == i
+                || dj.first().is_none_or(|&q| q == 0)
                 || r.v_top > l.v_bot.saturating_add(gap)
                 || l.v_top > r.v_bot.saturating_add(gap)
             {
@@ -987,7 +991,7 @@ impl<const S: usize> Support<S> {
             if !near {
                 continue;
             }
-            let (Some(dj), Some(wj)) = (self.disparity.get(j), buf.get(j)) else {
+            let Some(wj) = buf.get(j) else {
                 continue;
             };
             for (k, s) in support.iter_mut().enumerate() {
