@@ -401,6 +401,68 @@ mod tests {
         }
     }
 
+    /// The neighbourhood support on a whole frame: a narrow right-only bar
+    /// offers each edge of the first left bar a wrong twin (at 20 and 27
+    /// px), which the other edge of the bar does not share (the disparity
+    /// gradient between them is too steep), while both share the true 9
+    /// px. With the support the true hypothesis gains weight on both edges
+    /// and stays the top one; the hypotheses themselves (disparity, σ_d)
+    /// are the same as without it.
+    #[test]
+    fn support_reweights_a_frame_without_changing_its_hypotheses() {
+        let mut s = bars(320, 40, 9);
+        let w = s.right.width;
+        for v in 0..s.right.height {
+            for u in 40..45 {
+                s.right.data[v * w + u] = 40;
+            }
+        }
+        let off = CoreOptions {
+            thresholds: vec![("support".into(), 0.0)],
+            ..CoreOptions::default()
+        };
+        let (plain, _) = run_core(&s, &off, 0).unwrap();
+        let (relaxed, _) = run_core(&s, &CoreOptions::default(), 0).unwrap();
+        assert!(relaxed.config.thresholds.support > 0.0);
+        assert_eq!(plain.segments.len(), relaxed.segments.len());
+        let true_weight = |seg: &ObservedSegment| {
+            seg.hypotheses
+                .iter()
+                .filter(|h| (h.d - 9.0).abs() < 0.5)
+                .map(|h| h.weight)
+                .sum::<f64>()
+        };
+        let mut gained = 0;
+        for (a, b) in plain.segments.iter().zip(relaxed.segments.iter()) {
+            let key = |seg: &ObservedSegment| {
+                let mut k: Vec<(u64, u64)> = seg
+                    .hypotheses
+                    .iter()
+                    .map(|h| (h.d.to_bits(), h.sigma_d.to_bits()))
+                    .collect();
+                k.sort_unstable();
+                k
+            };
+            assert_eq!(key(a), key(b), "{a:?} {b:?}");
+            if b.hypotheses.is_empty() {
+                continue;
+            }
+            let sum: f64 = b.hypotheses.iter().map(|h| h.weight).sum();
+            assert!((sum - 1.0).abs() < 1e-4, "{b:?}");
+            let top = b
+                .hypotheses
+                .iter()
+                .max_by(|x, y| x.weight.total_cmp(&y.weight))
+                .unwrap();
+            assert!((top.d - 9.0).abs() < 0.5, "{b:?}");
+            assert!(true_weight(b) >= true_weight(a) - 1e-4, "{a:?} {b:?}");
+            if a.hypotheses.len() > 1 && true_weight(b) > true_weight(a) + 0.01 {
+                gained += 1;
+            }
+        }
+        assert!(gained >= 2, "{:?} {:?}", plain.segments, relaxed.segments);
+    }
+
     #[test]
     fn instance_widths_cover_up_to_1390() {
         assert_eq!(instance_width(384), Some(384));
