@@ -23,6 +23,11 @@
 //! `w = s / Σ_kept s` (normalising over all candidates and then
 //! renormalising over the kept ones gives the same weights).
 //!
+//! With `support > 0` (the real-camera preset), the mixtures of a frame then
+//! support one another before they are emitted ([`Support`]: a hypothesis
+//! whose disparity agrees with those of the nearby left segments gains
+//! weight, PMF-style relaxation); it changes weights, not hypotheses.
+//!
 //! Triangulation: `Z = f b / d`, `X = b s / (2 d)`, `s = u_l + u_r − 2 cx`;
 //! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3, with the column
 //! variances of [`column_vars`] (SPEC §2.4 plus half of `corr_var` each).
