@@ -56,6 +56,9 @@ impl Default for Rig {
 }
 
 /// Thresholds of segment extraction (SPEC §2) and stereo matching (SPEC §3).
+/// All of them are on the wire (protocol version 3's `Configure`: SPEC's in
+/// `glance_protocol::Thresholds`, the others in
+/// `glance_protocol::MatchingSettings`; see [`crate::wire`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Thresholds {
@@ -94,40 +97,37 @@ pub struct Thresholds {
     pub k: u8,
     /// Linking window, px: an edge point continues a chain whose last point
     /// is within `±link_tol` (default 1, SPEC §2.2; clamped to `0..=8`).
-    /// Not on the wire (`Configure` keeps the current value).
     pub link_tol: f32,
     /// Overlap gate relative to the *shorter* segment: when `true`, a
     /// candidate needs `overlap / min(rows_l, rows_r) >= ρ_min` instead of
     /// SPEC §3's `overlap / max(..)` (the score keeps SPEC's ρ). A right
     /// edge broken into pieces then offers every piece as a candidate.
-    /// Default `false`; not on the wire.
+    /// Default `false`.
     pub rho_shorter: bool,
     /// Collinear pieces, px: a candidate whose disparity is within
     /// `merge_d` of an already kept hypothesis is taken as another piece of
     /// the same right edge and its score is added to that hypothesis (the
     /// geometry of the piece with the larger overlap is kept). Default 0
-    /// (off); not on the wire.
+    /// (off).
     pub merge_d: f32,
     /// Gradient threshold of the *right* image, grey levels (0: `t_g`).
     /// Left segments are the observations; right segments are only
     /// candidates, so a lower right threshold keeps the twin of a left edge
-    /// whose contrast falls just below `t_g` in the other view. Default 0;
-    /// not on the wire.
+    /// whose contrast falls just below `t_g` in the other view. Default 0.
     pub t_g_right: u8,
     /// `N_min` of the *right* image (0: `n_min`): a shorter right piece is
-    /// still a candidate. Default 0; not on the wire.
+    /// still a candidate. Default 0.
     pub n_min_right: u16,
     /// Largest RMS residual of a *right* segment, px (0: `r_max`).
-    /// Default 0; not on the wire.
+    /// Default 0.
     pub r_max_right: f32,
     /// Largest slope `|c|` of a *right* segment, px per row (0: `c_max`).
-    /// Default 0; not on the wire.
+    /// Default 0.
     pub c_max_right: f32,
-    /// Largest gap of a *right* chain, rows (0: `gap`). Default 0; not on
-    /// the wire.
+    /// Largest gap of a *right* chain, rows (0: `gap`). Default 0.
     pub gap_right: u8,
     /// Scale `σ_i` of the intensity similarity, grey levels (0: off, the
-    /// default; not on the wire). With `e_j` the difference of the left
+    /// default). With `e_j` the difference of the left
     /// and right segments' mean side intensities
     /// ([`Segment::sides`](crate::segment::Segment::sides)) on side `j`,
     /// the score gains `exp(−e_near²/2σ_i²)` for the side that agrees
@@ -135,14 +135,14 @@ pub struct Thresholds {
     /// the same in both views.
     pub sigma_i: f32,
     /// Scale of the other side's intensity similarity, grey levels
-    /// (`exp(−e_far²/2σ²)`; 0: off, the default; not on the wire).
+    /// (`exp(−e_far²/2σ²)`; 0: off, the default).
     pub sigma_i_far: f32,
     /// Exponent `γ` of the uniqueness term (see
     /// [`match_segment_unique`](crate::matching::match_segment_unique));
-    /// 0: off, the default; not on the wire.
+    /// 0: off, the default.
     pub uniqueness: f32,
     /// Variance of the error common to all rows of a match, px² (0: off,
-    /// the default; not on the wire). SPEC §2.4's model takes the rows'
+    /// the default). SPEC §2.4's model takes the rows'
     /// edge errors as independent, so they average down with `1/n`; on
     /// real edges part of the error is the same in every row (blur,
     /// texture, aliasing, and the two sensors integrating different
@@ -151,8 +151,7 @@ pub struct Thresholds {
     /// from data (`glance eval stereo`, docs/evaluation.md).
     pub corr_var: f32,
     /// Strength `β` of the neighbourhood support (figural continuity) of
-    /// [`Support`](crate::matching::Support); 0: off, the default; not on
-    /// the wire. Each relaxation step multiplies a hypothesis' weight by
+    /// [`Support`](crate::matching::Support); 0: off, the default. Each relaxation step multiplies a hypothesis' weight by
     /// `1 + β Σ_j max_h' w_j(h')` over the nearby left segments `j` with a
     /// hypothesis `h'` compatible with it (disparity-gradient limit
     /// `support_dg`), then renormalises the mixture.

@@ -76,8 +76,10 @@
 //!
 //! - [`Config`] `{ rig: `[`Rig`]`, thresholds: `[`Thresholds`]` }`, with
 //!   [`Config::DEFAULT`] for the default rig; [`Config::apply`] takes the
-//!   host's `Configure` (`glance_protocol::Configuration`: thresholds and
-//!   rig, σ_e² included), all or nothing, and names the first bad field
+//!   host's `Configure` (`glance_protocol::Configuration`: every
+//!   threshold — SPEC's and the matching settings beyond it, so either
+//!   preset, [`Config::DEFAULT`] or [`Config::REAL_CAMERA`] — and the rig,
+//!   σ_e² included), all or nothing, and names the first bad field
 //!   ([`wire::BadConfig`]).
 //! - [`StereoCore<W, C, S>`](StereoCore): `W`-pixel rows, `C` active chains
 //!   (and edge points per row), `S` segments per camera. [`Qvga`] for the

@@ -32,20 +32,20 @@ use glance_protocol::{BoardMessage, FrameEncoder, FrameError, MAX_FRAME_LEN};
 
 use crate::config::{Config, Rig, Thresholds};
 use crate::core::{MixtureSink, StereoCore, Summary};
-use crate::matching::Mixture;
+use crate::matching::{Mixture, MAX_SUPPORT_ITERATIONS};
 use crate::segment::MAX_ROWS;
 use crate::MAX_HYPOTHESES;
 
 /// A `Configure` value the firmware refuses: `field` is the index of the
 /// first bad field in declaration order of [`proto::Configuration`]: 0–11
 /// the fields of [`proto::Thresholds`], 12–17 those of
-/// [`proto::RigSettings`] (the `detail` of an
-/// [`proto::ErrorCode::BAD_CONFIG`] report).
+/// [`proto::RigSettings`], 18–34 those of [`proto::MatchingSettings`]
+/// (the `detail` of an [`proto::ErrorCode::BAD_CONFIG`] report).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BadConfig {
     /// Index of the first bad field (0 = `t_g`, …, 11 = `k`, 12 = `f`, …,
-    /// 17 = `sigma_e2`).
+    /// 17 = `sigma_e2`, 18 = `link_tol`, …, 34 = `support_iterations`).
     pub field: u32,
 }
 
@@ -71,7 +71,9 @@ impl Thresholds {
     /// From the wire, validated: `1 <= t_g <= 255`, `g <= 255`,
     /// `3 <= n_min <= MAX_ROWS`, `c_max >= 0`, `r_max > 0`,
     /// `0 < d_min < d_max`, `0 <= ρ_min <= 1`, `Δc_max >= 0`, `σ_c > 0`,
-    /// `σ_k > 0` (all finite), `1 <= k <= MAX_HYPOTHESES`.
+    /// `σ_k > 0` (all finite), `1 <= k <= MAX_HYPOTHESES`. The settings
+    /// beyond SPEC are [`Thresholds::DEFAULT`]'s (see
+    /// [`Thresholds::from_wire_full`] for all of them).
     pub fn from_wire(t: &proto::Thresholds) -> Result<Thresholds, BadConfig> {
         let checks = [
             (1..=255).contains(&t.t_g),
@@ -170,49 +172,141 @@ impl Rig {
     }
 }
 
+/// The checks of [`Thresholds::from_wire_full`] on fields 18–34, in order.
+fn matching_checks(m: &proto::MatchingSettings) -> [bool; 17] {
+    let within = |x: f32, hi: f32| x.is_finite() && (0.0..=hi).contains(&x);
+    [
+        within(m.link_tol, 8.0),
+        true,
+        within(m.merge_d, 64.0),
+        m.t_g_right <= 255,
+        m.n_min_right == 0 || (m.n_min_right >= 3 && m.n_min_right as usize <= MAX_ROWS),
+        finite_nonneg(m.r_max_right),
+        finite_nonneg(m.c_max_right),
+        m.gap_right <= 255,
+        within(m.sigma_i, 1000.0),
+        within(m.sigma_i_far, 1000.0),
+        within(m.uniqueness, 16.0),
+        within(m.corr_var, 1.0e4),
+        within(m.support, 100.0),
+        within(m.support_radius, 65535.0),
+        m.support_gap as usize <= MAX_ROWS,
+        within(m.support_dg, 16.0),
+        m.support_iterations <= MAX_SUPPORT_ITERATIONS,
+    ]
+}
+
+impl Thresholds {
+    /// The settings beyond SPEC in wire form (fields 18–34 of a
+    /// `Configure`).
+    pub fn matching_to_wire(&self) -> proto::MatchingSettings {
+        proto::MatchingSettings {
+            link_tol: self.link_tol,
+            rho_shorter: self.rho_shorter,
+            merge_d: self.merge_d,
+            t_g_right: self.t_g_right as u16,
+            n_min_right: self.n_min_right,
+            r_max_right: self.r_max_right,
+            c_max_right: self.c_max_right,
+            gap_right: self.gap_right as u16,
+            sigma_i: self.sigma_i,
+            sigma_i_far: self.sigma_i_far,
+            uniqueness: self.uniqueness,
+            corr_var: self.corr_var,
+            support: self.support,
+            support_radius: self.support_radius,
+            support_gap: self.support_gap,
+            support_dg: self.support_dg,
+            support_iterations: self.support_iterations,
+        }
+    }
+
+    /// Every threshold from the wire, validated: SPEC's
+    /// ([`Thresholds::from_wire`], fields 0–11) and the settings beyond
+    /// SPEC ([`proto::MatchingSettings`], fields 18–34): every `f32`
+    /// finite, and
+    ///
+    ///
+    /// | index | field                | accepted            | unit        |
+    /// |-------|----------------------|---------------------|-------------|
+    /// | 18    | `link_tol`           | `0..=8`             | px          |
+    /// | 19    | `rho_shorter`        | any                 | —           |
+    /// | 20    | `merge_d`            | `0..=64`            | px          |
+    /// | 21    | `t_g_right`          | `0..=255`           | grey levels |
+    /// | 22    | `n_min_right`        | 0 or `3..=MAX_ROWS` | edge points |
+    /// | 23    | `r_max_right`        | `>= 0`              | px          |
+    /// | 24    | `c_max_right`        | `>= 0`              | px per row  |
+    /// | 25    | `gap_right`          | `0..=255`           | rows        |
+    /// | 26    | `sigma_i`            | `0..=1000`          | grey levels |
+    /// | 27    | `sigma_i_far`        | `0..=1000`          | grey levels |
+    /// | 28    | `uniqueness`         | `0..=16`            | —           |
+    /// | 29    | `corr_var`           | `0..=10000`         | px²         |
+    /// | 30    | `support`            | `0..=100`           | —           |
+    /// | 31    | `support_radius`     | `0..=65535`         | px          |
+    /// | 32    | `support_gap`        | `0..=MAX_ROWS`      | rows        |
+    /// | 33    | `support_dg`         | `0..=16`            | —           |
+    /// | 34    | `support_iterations` | `0..=MAX_SUPPORT_ITERATIONS` (16) | steps |
+    ///
+    /// 0 switches a term off (or, for the right image's thresholds, means
+    /// "the left image's"); the upper bounds are far beyond any useful value
+    /// and keep the arithmetic of the core in range.
+    pub fn from_wire_full(
+        t: &proto::Thresholds,
+        m: &proto::MatchingSettings,
+    ) -> Result<Thresholds, BadConfig> {
+        let spec = Thresholds::from_wire(t)?;
+        if let Some(i) = matching_checks(m).iter().position(|ok| !ok) {
+            return Err(BadConfig {
+                field: proto::CONFIG_MATCHING_FIELD + i as u32,
+            });
+        }
+        // The checks above keep the narrowing casts exact.
+        Ok(Thresholds {
+            link_tol: m.link_tol,
+            rho_shorter: m.rho_shorter,
+            merge_d: m.merge_d,
+            t_g_right: m.t_g_right as u8,
+            n_min_right: m.n_min_right,
+            r_max_right: m.r_max_right,
+            c_max_right: m.c_max_right,
+            gap_right: m.gap_right as u8,
+            sigma_i: m.sigma_i,
+            sigma_i_far: m.sigma_i_far,
+            uniqueness: m.uniqueness,
+            corr_var: m.corr_var,
+            support: m.support,
+            support_radius: m.support_radius,
+            support_gap: m.support_gap,
+            support_dg: m.support_dg,
+            support_iterations: m.support_iterations,
+            ..spec
+        })
+    }
+}
+
 impl Config {
-    /// The host's `Configure` body that sets exactly this configuration's
-    /// wire fields.
+    /// The host's `Configure` body that sets exactly this configuration
+    /// (every threshold and the rig; the image height is the board's).
     pub fn to_wire(&self) -> proto::Configuration {
         proto::Configuration {
             thresholds: self.thresholds.to_wire(),
             rig: self.rig.to_wire(),
+            matching: self.thresholds.matching_to_wire(),
         }
     }
 
-    /// Apply the host's `Configure`: thresholds and rig, all or none (on
-    /// error nothing changes). Fields not on the wire (the right-image
-    /// thresholds, linking window, image height) keep their values.
+    /// Apply the host's `Configure`: every threshold and the rig, all or
+    /// none (on error nothing changes). The image height is the board's
+    /// and keeps its value.
     pub fn apply(&mut self, c: &proto::Configuration) -> Result<(), BadConfig> {
-        let thresholds = self.thresholds_from_wire(&c.thresholds)?;
+        // Field order of the report: thresholds (0–11), rig (12–17),
+        // matching settings (18–34).
+        Thresholds::from_wire(&c.thresholds)?;
         let rig = Rig::from_wire(&c.rig, self.rig.height)?;
+        let thresholds = Thresholds::from_wire_full(&c.thresholds, &c.matching)?;
         self.thresholds = thresholds;
         self.rig = rig;
         Ok(())
-    }
-
-    fn thresholds_from_wire(&self, t: &proto::Thresholds) -> Result<Thresholds, BadConfig> {
-        let old = self.thresholds;
-        Ok(Thresholds {
-            link_tol: old.link_tol,
-            rho_shorter: old.rho_shorter,
-            merge_d: old.merge_d,
-            t_g_right: old.t_g_right,
-            n_min_right: old.n_min_right,
-            r_max_right: old.r_max_right,
-            c_max_right: old.c_max_right,
-            gap_right: old.gap_right,
-            sigma_i: old.sigma_i,
-            sigma_i_far: old.sigma_i_far,
-            uniqueness: old.uniqueness,
-            corr_var: old.corr_var,
-            support: old.support,
-            support_radius: old.support_radius,
-            support_gap: old.support_gap,
-            support_dg: old.support_dg,
-            support_iterations: old.support_iterations,
-            ..Thresholds::from_wire(t)?
-        })
     }
 
     /// The rig as reported in `Hello`, for rows of `width` pixels.
@@ -568,7 +662,7 @@ mod tests {
         assert_eq!(cfg.rig.height, 240, "the image height is the board's");
         assert_eq!(cfg.to_wire(), t);
         type Spoil = fn(&mut proto::Configuration);
-        let bad: [(usize, Spoil); 14] = [
+        let bad: [(usize, Spoil); 38] = [
             (0, |t| t.thresholds.t_g = 0),
             (2, |t| t.thresholds.n_min = 1),
             (4, |t| t.thresholds.r_max = f32::NAN),
@@ -583,6 +677,34 @@ mod tests {
             (16, |t| t.rig.mount_height = 1.0e9),
             (17, |t| t.rig.sigma_e2 = 0.0),
             (17, |t| t.rig.sigma_e2 = f32::NAN),
+            (18, |t| t.matching.link_tol = 9.0),
+            (18, |t| t.matching.link_tol = f32::NAN),
+            (20, |t| t.matching.merge_d = -1.0),
+            (20, |t| t.matching.merge_d = f32::INFINITY),
+            (21, |t| t.matching.t_g_right = 256),
+            (22, |t| t.matching.n_min_right = 2),
+            (22, |t| t.matching.n_min_right = MAX_ROWS as u16 + 1),
+            (23, |t| t.matching.r_max_right = -0.5),
+            (23, |t| t.matching.r_max_right = f32::NAN),
+            (24, |t| t.matching.c_max_right = f32::NEG_INFINITY),
+            (25, |t| t.matching.gap_right = 300),
+            (26, |t| t.matching.sigma_i = -8.0),
+            (26, |t| t.matching.sigma_i = 1001.0),
+            (27, |t| t.matching.sigma_i_far = f32::NAN),
+            (28, |t| t.matching.uniqueness = 17.0),
+            (29, |t| t.matching.corr_var = -0.1),
+            (29, |t| t.matching.corr_var = f32::INFINITY),
+            (30, |t| t.matching.support = 101.0),
+            (30, |t| t.matching.support = f32::NAN),
+            (31, |t| t.matching.support_radius = -1.0),
+            (32, |t| t.matching.support_gap = MAX_ROWS as u16 + 1),
+            (33, |t| t.matching.support_dg = f32::INFINITY),
+            (34, |t| t.matching.support_iterations = MAX_SUPPORT_ITERATIONS + 1),
+            // The first bad field is named when several are bad.
+            (11, |t| {
+                t.thresholds.k = 0;
+                t.matching.support = f32::NAN;
+            }),
         ];
         for (field, f) in bad {
             let mut t = Config::DEFAULT.to_wire();
@@ -618,6 +740,65 @@ mod tests {
         assert!(fresh.apply(&t2).is_ok());
         assert_eq!(fresh.thresholds.t_g, 30);
         assert_eq!(fresh.rig.sigma_e2, 0.963);
+    }
+
+    /// Protocol version 3: both presets travel whole. A board at
+    /// `Config::DEFAULT` configured with `Config::REAL_CAMERA`'s
+    /// `Configure` runs exactly `Config::REAL_CAMERA` (support included),
+    /// and back; the edges of every range are accepted.
+    #[test]
+    fn configure_sets_every_threshold_of_either_preset() {
+        let mut cfg = Config::DEFAULT;
+        let real = Config::REAL_CAMERA.to_wire();
+        assert!(real.matching.support > 0.0 && real.matching.rho_shorter);
+        cfg.apply(&real).unwrap();
+        assert_eq!(cfg, Config::REAL_CAMERA);
+        assert_eq!(cfg.to_wire(), real);
+        cfg.apply(&Config::DEFAULT.to_wire()).unwrap();
+        assert_eq!(cfg, Config::DEFAULT);
+        // Through the frame codec, as the board receives it.
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let bytes = FrameEncoder::new()
+            .encode(&HostMessage::Configure(real), &mut buf)
+            .unwrap()
+            .to_vec();
+        let got: Vec<_> = FrameDecoder::<HostMessage>::new().feed(&bytes).collect();
+        let Ok(f) = &got[0] else { panic!("{got:?}") };
+        let HostMessage::Configure(c) = f.message else {
+            panic!()
+        };
+        let mut board = Config::DEFAULT;
+        board.apply(&c).unwrap();
+        assert_eq!(board, Config::REAL_CAMERA);
+        // The largest and smallest accepted values.
+        let mut edge = Config::REAL_CAMERA.to_wire();
+        edge.matching = proto::MatchingSettings {
+            link_tol: 8.0,
+            rho_shorter: false,
+            merge_d: 64.0,
+            t_g_right: 255,
+            n_min_right: MAX_ROWS as u16,
+            r_max_right: 0.0,
+            c_max_right: 0.0,
+            gap_right: 255,
+            sigma_i: 1000.0,
+            sigma_i_far: 0.0,
+            uniqueness: 16.0,
+            corr_var: 1.0e4,
+            support: 100.0,
+            support_radius: 65535.0,
+            support_gap: MAX_ROWS as u16,
+            support_dg: 16.0,
+            support_iterations: MAX_SUPPORT_ITERATIONS,
+        };
+        let mut c = Config::DEFAULT;
+        c.apply(&edge).unwrap();
+        assert_eq!(c.to_wire(), edge);
+        assert_eq!(c.thresholds.t_g_right, 255);
+        edge.matching.n_min_right = 3;
+        assert!(c.apply(&edge).is_ok());
+        edge.matching.n_min_right = 0;
+        assert!(c.apply(&edge).is_ok());
     }
 
     #[test]

@@ -10,7 +10,7 @@
 //!   `ObservationBegin`, one [`Mixture`] per left segment,
 //!   `ObservationEnd` with [`Counters`], `Log`, `Error`, `Pong`.
 //!   Host → board [`HostMessage`]: `Configure(`[`Configuration`]`)`
-//!   ([`Thresholds`] and [`RigSettings`]),
+//!   ([`Thresholds`], [`RigSettings`] and [`MatchingSettings`]),
 //!   `Capture { seq }`, `Ping { nonce }`, `Reset`, `Identify`. Explicit
 //!   append-only one-byte tags ([`message::tag`]).
 //! - [`hypothesis`]: [`WireHypothesis`], the compact (≈ 12 byte) weight,
@@ -75,8 +75,10 @@ mod tests;
 
 /// Protocol version spoken by this crate (the first field of `Hello`).
 /// Version 2: `Configure` carries a [`Configuration`] (thresholds and
-/// rig) instead of [`Thresholds`] alone.
-pub const PROTOCOL_VERSION: u16 = 2;
+/// rig) instead of [`Thresholds`] alone. Version 3: the [`Configuration`]
+/// also carries [`MatchingSettings`] (every firmware tunable beyond SPEC),
+/// so a host can set any firmware preset.
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// `K`: the most hypotheses a mixture carries.
 pub const MAX_HYPOTHESES: usize = 4;
@@ -98,7 +100,8 @@ pub use frame::{
 pub use hypothesis::{EncodeError, WireHypothesis};
 pub use message::{
     BoardMessage, Capacities, Configuration, Counters, ErrorCode, ErrorReport, FirmwareVersion,
-    Hello, HostMessage, Log, Mixture, ObservationBegin, ObservationEnd, Polarity, Pong, RigParams,
-    RigSettings, SegmentGeometry, Thresholds, WireMessage, CONFIG_RIG_FIELD,
+    Hello, HostMessage, Log, MatchingSettings, Mixture, ObservationBegin, ObservationEnd, Polarity,
+    Pong, RigParams, RigSettings, SegmentGeometry, Thresholds, WireMessage, CONFIG_FIELDS,
+    CONFIG_MATCHING_FIELD, CONFIG_RIG_FIELD,
 };
 pub use version::{check_version, VersionMismatch};

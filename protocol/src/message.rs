@@ -250,24 +250,100 @@ impl RigSettings {
     }
 }
 
-/// The body of [`HostMessage::Configure`] (protocol version 2): the
-/// thresholds and the rig, applied all or nothing. A refused value is
+/// The firmware's tunables beyond SPEC's [`Thresholds`] (protocol
+/// version 3): the right image's acceptance, the linking window, how
+/// candidates are gated and merged, the side-intensity, uniqueness and
+/// correlated-error terms of the weight, and the neighbourhood support.
+/// A firmware preset (SPEC as written, or the real-camera preset) is a
+/// [`Thresholds`] and a [`MatchingSettings`]; "0: off" fields disable
+/// their term, "0: same as left" fields fall back to the left image's
+/// threshold. Ranges in brackets are what the firmware accepts; anything
+/// else is refused with [`ErrorCode::BAD_CONFIG`] and the field's index
+/// (18 = `link_tol`, …, 34 = `support_iterations`, see
+/// [`CONFIG_MATCHING_FIELD`]). Every `f32` must be finite.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct MatchingSettings {
+    /// 18 — linking window, px: an edge point continues a chain whose last
+    /// point is within `±link_tol` (`0..=8`).
+    pub link_tol: f32,
+    /// 19 — gate the vertical overlap against the shorter segment instead
+    /// of the longer one (any value).
+    pub rho_shorter: bool,
+    /// 20 — candidates within `merge_d` px of disparity of a kept
+    /// hypothesis are pieces of the same right edge (`0..=64`; 0: off).
+    pub merge_d: f32,
+    /// 21 — gradient threshold of the right image, grey levels
+    /// (`0..=255`; 0: `t_g`).
+    pub t_g_right: u16,
+    /// 22 — `N_min` of the right image, edge points (0, or
+    /// `3..=4096`; 0: `n_min`).
+    pub n_min_right: u16,
+    /// 23 — largest RMS residual of a right segment, px (`>= 0`; 0: `r_max`).
+    pub r_max_right: f32,
+    /// 24 — largest `|slope|` of a right segment, px per row (`>= 0`;
+    /// 0: `c_max`).
+    pub c_max_right: f32,
+    /// 25 — gap of a right chain, rows (`0..=255`; 0: `g`).
+    pub gap_right: u16,
+    /// 26 — scale `σ_i` of the near-side intensity similarity, grey levels
+    /// (`0..=1000`; 0: off).
+    pub sigma_i: f32,
+    /// 27 — scale of the far-side intensity similarity, grey levels
+    /// (`0..=1000`; 0: off).
+    pub sigma_i_far: f32,
+    /// 28 — exponent `γ` of the uniqueness term (`0..=16`; 0: off).
+    pub uniqueness: f32,
+    /// 29 — variance of the error common to all rows of a match, px²
+    /// (`0..=10000`; 0: off).
+    pub corr_var: f32,
+    /// 30 — strength `β` of the neighbourhood support (`0..=100`; 0: off).
+    pub support: f32,
+    /// 31 — largest horizontal distance of two supporting left segments,
+    /// px (`0..=65535`).
+    pub support_radius: f32,
+    /// 32 — largest vertical gap of two supporting left segments, rows
+    /// (`0..=4096`).
+    pub support_gap: u16,
+    /// 33 — disparity-gradient limit of the support (`0..=16`).
+    pub support_dg: f32,
+    /// 34 — relaxation steps of the support (`0..=16`).
+    pub support_iterations: u8,
+}
+
+/// The body of [`HostMessage::Configure`] (protocol version 3): every
+/// firmware tunable — SPEC's thresholds, the rig, and the matching
+/// settings beyond SPEC — applied all or nothing. A refused value is
 /// answered with an [`ErrorReport`] of code [`ErrorCode::BAD_CONFIG`] whose
 /// `detail` is the field's index in declaration order: 0–11 the fields of
 /// [`Thresholds`], 12–17 those of [`RigSettings`] (12 = `f`, …,
-/// 17 = `sigma_e2`).
+/// 17 = `sigma_e2`), 18–34 those of [`MatchingSettings`] (18 =
+/// `link_tol`, …, 34 = `support_iterations`).
+///
+/// Wire size (postcard): 36 + 24 + 50 = 110 bytes for the firmware's
+/// presets (version 2's body, without `matching`, was 60 bytes); a frame
+/// of 120 bytes with tag, sequence number, CRC and COBS.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Configuration {
-    /// Extraction and matching thresholds.
+    /// Extraction and matching thresholds (SPEC §2–§3).
     pub thresholds: Thresholds,
     /// Camera and quantization-error model.
     pub rig: RigSettings,
+    /// The firmware's tunables beyond SPEC.
+    pub matching: MatchingSettings,
 }
 
 /// Index of the first [`RigSettings`] field in a
 /// [`ErrorCode::BAD_CONFIG`] report's `detail`.
 pub const CONFIG_RIG_FIELD: u32 = 12;
+
+/// Index of the first [`MatchingSettings`] field in a
+/// [`ErrorCode::BAD_CONFIG`] report's `detail`.
+pub const CONFIG_MATCHING_FIELD: u32 = 18;
+
+/// Number of fields of a [`Configuration`] (indices `0..CONFIG_FIELDS`).
+pub const CONFIG_FIELDS: u32 = 35;
 
 /// `ObservationBegin`: the board starts sending the mixtures of one capture.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -467,7 +543,8 @@ impl ErrorCode {
     pub const INTERNAL: ErrorCode = ErrorCode(1);
     /// A [`HostMessage::Configure`] value was refused; `detail` is the
     /// index of the first bad field in declaration order of
-    /// [`Configuration`] (0–11 [`Thresholds`], 12–17 [`RigSettings`]).
+    /// [`Configuration`] (0–11 [`Thresholds`], 12–17 [`RigSettings`],
+    /// 18–34 [`MatchingSettings`]).
     pub const BAD_CONFIG: ErrorCode = ErrorCode(2);
     /// A capture was requested while one is running; `detail` is the
     /// running capture's sequence number.
@@ -522,7 +599,8 @@ pub enum BoardMessage {
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum HostMessage {
-    /// Tag `0x81`: set the firmware's thresholds and rig (no reply unless
+    /// Tag `0x81`: set the firmware's thresholds, rig and matching
+    /// settings (no reply unless
     /// refused; the next `Hello` reports the rig in force).
     Configure(Configuration),
     /// Tag `0x82`: capture one image pair and send its observation, tagged

@@ -130,12 +130,39 @@ fn sample_rig() -> RigSettings {
     }
 }
 
+fn sample_matching() -> MatchingSettings {
+    MatchingSettings {
+        link_tol: 1.0,
+        rho_shorter: true,
+        merge_d: 1.0,
+        t_g_right: 12,
+        n_min_right: 5,
+        r_max_right: 2.0,
+        c_max_right: 0.3,
+        gap_right: 3,
+        sigma_i: 8.0,
+        sigma_i_far: 16.0,
+        uniqueness: 1.0,
+        corr_var: 0.0834,
+        support: 1.0,
+        support_radius: 20.0,
+        support_gap: 20,
+        support_dg: 0.5,
+        support_iterations: 6,
+    }
+}
+
+fn sample_configuration() -> Configuration {
+    Configuration {
+        thresholds: sample_thresholds(),
+        rig: sample_rig(),
+        matching: sample_matching(),
+    }
+}
+
 fn sample_host_messages() -> Vec<HostMessage> {
     vec![
-        HostMessage::Configure(Configuration {
-            thresholds: sample_thresholds(),
-            rig: sample_rig(),
-        }),
+        HostMessage::Configure(sample_configuration()),
         HostMessage::Capture { seq: 300 },
         HostMessage::Ping { nonce: 99 },
         HostMessage::Reset,
@@ -338,11 +365,45 @@ fn rig_settings() -> impl Strategy<Value = RigSettings> {
     })
 }
 
+fn matching_settings() -> impl Strategy<Value = MatchingSettings> {
+    (
+        any::<(bool, u16, u16, u16, u16, u8)>(),
+        proptest::array::uniform11(finite_f32()),
+    )
+        .prop_map(
+            |((rho_shorter, t_g_right, n_min_right, gap_right, support_gap, support_iterations), f)| {
+                MatchingSettings {
+                    link_tol: f[0],
+                    rho_shorter,
+                    merge_d: f[1],
+                    t_g_right,
+                    n_min_right,
+                    r_max_right: f[2],
+                    c_max_right: f[3],
+                    gap_right,
+                    sigma_i: f[4],
+                    sigma_i_far: f[5],
+                    uniqueness: f[6],
+                    corr_var: f[7],
+                    support: f[8],
+                    support_radius: f[9],
+                    support_gap,
+                    support_dg: f[10],
+                    support_iterations,
+                }
+            },
+        )
+}
+
 fn host_message() -> impl Strategy<Value = HostMessage> {
     prop_oneof![
-        (thresholds(), rig_settings()).prop_map(|(thresholds, rig)| HostMessage::Configure(
-            Configuration { thresholds, rig }
-        )),
+        (thresholds(), rig_settings(), matching_settings()).prop_map(
+            |(thresholds, rig, matching)| HostMessage::Configure(Configuration {
+                thresholds,
+                rig,
+                matching,
+            })
+        ),
         any::<u16>().prop_map(|seq| HostMessage::Capture { seq }),
         any::<u32>().prop_map(|nonce| HostMessage::Ping { nonce }),
         Just(HostMessage::Reset),
@@ -921,6 +982,14 @@ fn worst_case_messages_fit() {
             ..sample_thresholds()
         },
         rig: sample_rig(),
+        matching: MatchingSettings {
+            t_g_right: u16::MAX,
+            n_min_right: u16::MAX,
+            gap_right: u16::MAX,
+            support_gap: u16::MAX,
+            support_iterations: u8::MAX,
+            ..sample_matching()
+        },
     });
     assert!(encode(u16::MAX, &host).len() <= MAX_FRAME_LEN);
 }
@@ -981,4 +1050,50 @@ fn std_helpers() {
     assert!(std::format!("{v}").contains("board speaks version 2"));
     let h: &dyn std::error::Error = &EncodeError::BadWeight;
     assert!(!std::format!("{h}").is_empty());
+}
+
+/// Protocol version 3's `Configure`: every field survives the round trip,
+/// the body is the three structs' postcard encodings in order (the
+/// matching settings appended after version 2's body), and its size is
+/// what the docs say.
+#[test]
+fn configure_v3_round_trips_every_field_and_appends_the_matching_settings() {
+    let c = sample_configuration();
+    let msg = HostMessage::Configure(c);
+    let wire = encode(9, &msg);
+    let mut dec = FrameDecoder::<HostMessage>::new();
+    let got: Vec<_> = dec.feed(&wire).collect();
+    assert_eq!(got.len(), 1);
+    let Ok(f) = &got[0] else {
+        panic!("{got:?}")
+    };
+    assert_eq!(f.message, msg);
+    let HostMessage::Configure(back) = f.message else {
+        panic!()
+    };
+    assert_eq!(back.matching, sample_matching());
+    assert!(back.matching.rho_shorter);
+    assert_eq!(back.matching.support_iterations, 6);
+    // The body: version 2's (thresholds, rig), then the matching settings.
+    let v2 = postcard_bytes(&(sample_thresholds(), sample_rig()));
+    let m = postcard_bytes(&sample_matching());
+    let body = postcard_bytes(&c);
+    assert_eq!(body.len(), v2.len() + m.len());
+    assert_eq!(&body[..v2.len()], &v2[..]);
+    assert_eq!(&body[v2.len()..], &m[..]);
+    // 11 f32, a bool and 5 small varints (1 byte each below 128).
+    assert_eq!(m.len(), 11 * 4 + 1 + 5);
+    assert_eq!((v2.len(), body.len()), (60, 110), "the sizes in the docs");
+    assert!(wire.len() <= 121, "{} bytes", wire.len());
+    // A version 2 body (no matching settings) is refused as malformed.
+    assert!(matches!(
+        HostMessage::read_body(tag::CONFIGURE, &v2),
+        Err(FrameError::Malformed(t)) if t == tag::CONFIGURE
+    ));
+    // A bool other than 0 or 1 is malformed, never a panic.
+    let mut bad = body.clone();
+    bad[v2.len() + 4] = 2;
+    assert!(HostMessage::read_body(tag::CONFIGURE, &bad).is_err());
+    assert_eq!(CONFIG_MATCHING_FIELD, CONFIG_RIG_FIELD + 6);
+    assert_eq!(CONFIG_FIELDS, CONFIG_MATCHING_FIELD + 17);
 }
