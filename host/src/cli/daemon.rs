@@ -42,11 +42,55 @@ pub struct DaemonArgs {
     /// Board ELF whose defmt table decodes the board's Log frames.
     #[arg(long)]
     pub elf: Option<std::path::PathBuf>,
-    /// Set the board's quantization model: the firmware's default
-    /// thresholds and rig with this per-edge variance σ_e² (px²), set again
-    /// after every board reset (default: the board's own configuration).
+    /// The board's thresholds: `real-camera` (the firmware's preset for
+    /// real cameras, `glance_firmware::Thresholds::REAL_CAMERA`, neighbourhood
+    /// support included) or `spec` (SPEC §2–§3 as written,
+    /// `Thresholds::DEFAULT`, for synthetic cameras). Sent in `Configure`
+    /// with the default rig after every handshake, including after a board
+    /// reset (a board boots with `spec`).
+    #[arg(long, value_enum, default_value_t = Preset::RealCamera)]
+    pub preset: Preset,
+    /// The board's quantization model: this per-edge variance σ_e² (px²)
+    /// in place of the firmware default, with the preset's thresholds.
     #[arg(long)]
     pub sigma_e2: Option<f32>,
+}
+
+/// A firmware threshold preset (`glance daemon --preset`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// `glance_firmware::Config::REAL_CAMERA`: real, textured, slightly
+    /// blurred edges (what `glance eval stereo` measures).
+    RealCamera,
+    /// `glance_firmware::Config::DEFAULT`: SPEC as written (synthetic
+    /// cameras, the board's boot configuration).
+    Spec,
+}
+
+impl Preset {
+    /// The firmware configuration of this preset (default rig).
+    pub fn config(self) -> glance_firmware::Config {
+        match self {
+            Preset::RealCamera => glance_firmware::Config::REAL_CAMERA,
+            Preset::Spec => glance_firmware::Config::DEFAULT,
+        }
+    }
+}
+
+/// The `Configure` the daemon sends: the preset, with `sigma_e2` (px²) in
+/// place of the rig's σ_e² when given.
+pub fn configuration(
+    preset: Preset,
+    sigma_e2: Option<f32>,
+) -> Result<glance_protocol::Configuration, String> {
+    let mut c = preset.config();
+    if let Some(s) = sigma_e2 {
+        if !(s.is_finite() && s > 0.0) {
+            return Err(format!("--sigma-e2: {s} is not a positive number of px²"));
+        }
+        c.rig.sigma_e2 = s;
+    }
+    Ok(c.to_wire())
 }
 
 fn parse_pose(s: &str) -> Result<Pose, String> {
@@ -70,14 +114,7 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     let mut link = LinkConfig::new(&args.port);
     link.baud = args.baud;
     link.hello_timeout = seconds("hello-timeout", args.hello_timeout)?;
-    if let Some(s) = args.sigma_e2 {
-        if !(s.is_finite() && s > 0.0) {
-            return Err(format!("--sigma-e2: {s} is not a positive number of px²"));
-        }
-        let mut c = glance_firmware::Config::DEFAULT;
-        c.rig.sigma_e2 = s;
-        link.configuration = Some(c.to_wire());
-    }
+    link.configuration = Some(configuration(args.preset, args.sigma_e2)?);
     let config = DaemonConfig {
         link,
         interval: seconds("interval", args.interval)?,
@@ -94,4 +131,46 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     let mut events = EventWriter::new(stdout.lock());
     let mut pose = FixedPose(args.pose);
     daemon::run(&config, &mut pose, &mut events, stop).map(|_| ())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        daemon: DaemonArgs,
+    }
+
+    fn parse(args: &[&str]) -> DaemonArgs {
+        let mut v = vec!["glance", "--port", "/dev/null"];
+        v.extend_from_slice(args);
+        Cli::try_parse_from(v).unwrap().daemon
+    }
+
+    #[test]
+    fn the_preset_is_real_camera_by_default_and_travels_whole() {
+        let a = parse(&[]);
+        assert_eq!(a.preset, Preset::RealCamera);
+        let c = configuration(a.preset, a.sigma_e2).unwrap();
+        let mut board = glance_firmware::Config::DEFAULT;
+        board.apply(&c).unwrap();
+        assert_eq!(board, glance_firmware::Config::REAL_CAMERA);
+        assert!(board.thresholds.support > 0.0);
+
+        let a = parse(&["--preset", "spec", "--sigma-e2", "0.5"]);
+        assert_eq!(a.preset, Preset::Spec);
+        let c = configuration(a.preset, a.sigma_e2).unwrap();
+        let mut board = glance_firmware::Config::REAL_CAMERA;
+        board.apply(&c).unwrap();
+        assert_eq!(board.thresholds, glance_firmware::Thresholds::DEFAULT);
+        assert_eq!(board.rig.sigma_e2, 0.5);
+
+        assert!(configuration(Preset::Spec, Some(f32::NAN)).is_err());
+        assert!(configuration(Preset::RealCamera, Some(-1.0)).is_err());
+        let mut v = vec!["glance", "--port", "p", "--preset", "synthetic"];
+        assert!(Cli::try_parse_from(v.drain(..)).is_err());
+    }
 }

@@ -57,7 +57,8 @@ pub trait BoardCore: Send {
     fn capacities(&self) -> Capacities;
     /// Apply the host's `Configure` (thresholds and rig, all or nothing);
     /// `Err(i)` names the first bad field by its declaration index in
-    /// [`Configuration`] (0–11 thresholds, 12–17 rig).
+    /// [`Configuration`] (0–11 thresholds, 12–17 rig, 18–34 matching
+    /// settings).
     fn configure(&mut self, configuration: &Configuration) -> Result<(), u32>;
     /// Restore the default configuration.
     fn reset_config(&mut self);
@@ -611,12 +612,9 @@ pub(crate) mod tests {
             }
         }
         fn configure(&mut self, c: &Configuration) -> Result<(), u32> {
-            if c.thresholds.k == 0 {
-                return Err(11);
-            }
-            if c.rig.sigma_e2.is_nan() || c.rig.sigma_e2 <= 0.0 {
-                return Err(17);
-            }
+            // The firmware's own validation (field indices 0–34).
+            let mut check = glance_firmware::Config::DEFAULT;
+            check.apply(c).map_err(|e| e.field)?;
             self.configured = Some(*c);
             Ok(())
         }

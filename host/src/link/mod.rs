@@ -808,7 +808,7 @@ enum Broken {
 /// The name of field `i` of a `Configure` body (the `detail` of a
 /// `BAD_CONFIG` report).
 fn config_field_name(i: u32) -> &'static str {
-    const NAMES: [&str; 18] = [
+    const NAMES: [&str; glance_protocol::CONFIG_FIELDS as usize] = [
         "t_g",
         "g",
         "n_min",
@@ -827,6 +827,23 @@ fn config_field_name(i: u32) -> &'static str {
         "rig.baseline",
         "rig.mount_height",
         "rig.sigma_e2",
+        "matching.link_tol",
+        "matching.rho_shorter",
+        "matching.merge_d",
+        "matching.t_g_right",
+        "matching.n_min_right",
+        "matching.r_max_right",
+        "matching.c_max_right",
+        "matching.gap_right",
+        "matching.sigma_i",
+        "matching.sigma_i_far",
+        "matching.uniqueness",
+        "matching.corr_var",
+        "matching.support",
+        "matching.support_radius",
+        "matching.support_gap",
+        "matching.support_dg",
+        "matching.support_iterations",
     ];
     NAMES.get(i as usize).copied().unwrap_or("unknown field")
 }
@@ -931,6 +948,32 @@ mod tests {
         let text = e.to_string();
         assert!(matches!(e, LinkError::Configure(_)), "{text}");
         assert!(text.contains("rig.sigma_e2"), "{text}");
+    }
+
+    #[test]
+    fn a_refused_matching_setting_names_the_field() {
+        let b = board(EmulatorConfig::default());
+        let mut c = link_config(&b);
+        let mut t = glance_firmware::Config::REAL_CAMERA.to_wire();
+        t.matching.support_iterations = 200;
+        c.configuration = Some(t);
+        let e = Link::open(c).err().expect("refused");
+        let text = e.to_string();
+        assert!(matches!(e, LinkError::Configure(_)), "{text}");
+        assert!(
+            text.contains("field 34 of Configure (matching.support_iterations)"),
+            "{text}"
+        );
+        // The names follow the declaration order of the wire structs.
+        assert_eq!(config_field_name(glance_protocol::CONFIG_RIG_FIELD), "rig.f");
+        assert_eq!(
+            config_field_name(glance_protocol::CONFIG_MATCHING_FIELD),
+            "matching.link_tol"
+        );
+        assert_eq!(
+            config_field_name(glance_protocol::CONFIG_FIELDS),
+            "unknown field"
+        );
     }
 
     #[test]
