@@ -1,5 +1,11 @@
-//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]`:
-//! the firmware core's cost on the Cortex-M4 target.
+//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
+//! [--preset spec|real-camera]`: the firmware core's cost on the Cortex-M4
+//! target.
+//!
+//! `--preset` picks the thresholds: `spec` (default; `Config::DEFAULT`,
+//! the board's boot configuration) or `real-camera`
+//! (`Config::REAL_CAMERA`, neighbourhood support included; the board's
+//! `preset=real-camera` word).
 //!
 //! `--scene flat` benchmarks a uniform grey frame (the per-pixel floor of
 //! the scan, no edge point). `--profile` repeats the run under QEMU's translation-block trace and
@@ -81,6 +87,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let mut profile = false;
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
+    let mut preset = "spec".to_string();
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -88,6 +95,12 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--profile" => profile = true,
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
+            "--preset" => {
+                preset = it.next().ok_or("--preset needs spec|real-camera")?.clone();
+                if preset != "spec" && preset != "real-camera" {
+                    return Err(format!("--preset {preset}: expected spec or real-camera"));
+                }
+            }
             other => return Err(format!("unknown option `{other}`")),
         }
     }
@@ -123,7 +136,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
         elf: elf.clone(),
         link: Link::Null,
         defmt_log: Some(work.join("defmt.bin")),
-        words: vec!["bench".into(), format!("rows={}", rows.display())],
+        words: vec![
+            "bench".into(),
+            format!("rows={}", rows.display()),
+            format!("preset={preset}"),
+        ],
         icount: true,
     };
     let mut cmd: Command = q.command()?;
@@ -192,6 +209,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
         "scene": scene,
+        "preset": preset,
         "frames": frames,
         "width": w,
         "height": h,

@@ -12,8 +12,10 @@
 //! Command line words (QEMU `-semihosting-config enable=on,target=native,arg=...`):
 //! `rows=PATH` (the row file), `bench` (run the benchmark over every frame
 //! of the row file, print one `glance-bench ...` line on semihosting stdout
-//! and exit, see `bench.rs`), `panic` / `fault` (self-tests of the failure
-//! path).
+//! and exit, see `bench.rs`), `preset=real-camera` (with `bench`: run the
+//! benchmark with `Config::REAL_CAMERA` instead of the boot configuration
+//! `Config::DEFAULT`; on the link the host sets the thresholds with
+//! `Configure`), `panic` / `fault` (self-tests of the failure path).
 #![no_std]
 #![no_main]
 
@@ -108,6 +110,14 @@ fn main() -> ! {
     let core = unsafe { &mut *core::ptr::addr_of_mut!(CORE) };
     core.set_config(glance_firmware::Config::DEFAULT);
     if cmdline.has("bench") {
+        match cmdline.value("preset") {
+            None | Some("spec") => {}
+            Some("real-camera") => core.set_config(glance_firmware::Config::REAL_CAMERA),
+            Some(other) => {
+                hprintln!("glance-bench error: unknown preset={} (real-camera, spec)", other);
+                exit(false);
+            }
+        }
         let Some(rows) = rows else {
             hprintln!("glance-bench error: no usable rows=PATH");
             exit(false);
