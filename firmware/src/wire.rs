@@ -699,7 +699,9 @@ mod tests {
             (31, |t| t.matching.support_radius = -1.0),
             (32, |t| t.matching.support_gap = MAX_ROWS as u16 + 1),
             (33, |t| t.matching.support_dg = f32::INFINITY),
-            (34, |t| t.matching.support_iterations = MAX_SUPPORT_ITERATIONS + 1),
+            (34, |t| {
+                t.matching.support_iterations = MAX_SUPPORT_ITERATIONS + 1
+            }),
             // The first bad field is named when several are bad.
             (11, |t| {
                 t.thresholds.k = 0;

@@ -371,7 +371,10 @@ fn matching_settings() -> impl Strategy<Value = MatchingSettings> {
         proptest::array::uniform11(finite_f32()),
     )
         .prop_map(
-            |((rho_shorter, t_g_right, n_min_right, gap_right, support_gap, support_iterations), f)| {
+            |(
+                (rho_shorter, t_g_right, n_min_right, gap_right, support_gap, support_iterations),
+                f,
+            )| {
                 MatchingSettings {
                     link_tol: f[0],
                     rho_shorter,
@@ -1064,9 +1067,7 @@ fn configure_v3_round_trips_every_field_and_appends_the_matching_settings() {
     let mut dec = FrameDecoder::<HostMessage>::new();
     let got: Vec<_> = dec.feed(&wire).collect();
     assert_eq!(got.len(), 1);
-    let Ok(f) = &got[0] else {
-        panic!("{got:?}")
-    };
+    let Ok(f) = &got[0] else { panic!("{got:?}") };
     assert_eq!(f.message, msg);
     let HostMessage::Configure(back) = f.message else {
         panic!()

@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use glance_firmware::{wire::FrameSink, Config, Qvga};
 use glance_protocol::{
-    BoardMessage, ErrorCode, FrameDecoder, FrameEncoder, HostMessage, Mixture, ObservationEnd,
+    BoardMessage, ErrorCode, FrameDecoder, FrameEncoder, HostMessage, Mixture, ObservationBegin,
+    ObservationEnd,
 };
 use glance_tests::qemu::{self, QemuBoard};
 
@@ -76,12 +77,13 @@ impl embedded_io::Write for VecWriter {
 /// The host-native run of the same core on the same rows: its mixtures and
 /// `ObservationEnd`, decoded from the frames its `FrameSink` wrote.
 fn host_native(
+    config: Config,
     left: &qemu::Grey,
     right: &qemu::Grey,
     seq: u16,
     frame_id: u32,
 ) -> (Vec<Mixture>, ObservationEnd) {
-    let mut core = Box::new(Qvga::new(Config::DEFAULT));
+    let mut core = Box::new(Qvga::new(config));
     core.begin(frame_id);
     for v in 0..left.height {
         core.push_rows(
@@ -160,7 +162,7 @@ fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
         "the board reported an error: {stream:?}"
     );
 
-    let (native, native_end) = host_native(&left, &right, seq, begin.frame_id);
+    let (native, native_end) = host_native(Config::DEFAULT, &left, &right, seq, begin.frame_id);
     assert!(
         native.len() >= 10,
         "a real pair should give many matched segments, got {}",
@@ -183,6 +185,104 @@ fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
             .any(|l| l.starts_with("INFO") && l.contains("capture 7")),
         "defmt log lacks the capture line: {lines:?}"
     );
+    drop(board);
+    let _ = std::fs::remove_dir_all(&s.dir);
+}
+
+/// One capture: the board's `ObservationBegin`, mixtures and
+/// `ObservationEnd` (no `Error` in between).
+fn capture(board: &mut QemuBoard, seq: u16) -> (ObservationBegin, Vec<Mixture>, ObservationEnd) {
+    board.send(&HostMessage::Capture { seq }).expect("capture");
+    let stream = board
+        .receive_until(CAPTURE, |m| matches!(m, BoardMessage::ObservationEnd(_)))
+        .expect("a whole observation");
+    assert!(
+        !stream.iter().any(|m| matches!(m, BoardMessage::Error(_))),
+        "the board reported an error: {stream:?}"
+    );
+    let begin = stream
+        .iter()
+        .find_map(|m| match m {
+            BoardMessage::ObservationBegin(b) => Some(*b),
+            _ => None,
+        })
+        .expect("ObservationBegin");
+    let mixtures = stream
+        .iter()
+        .filter_map(|m| match m {
+            BoardMessage::Mixture(x) => Some(x.clone()),
+            _ => None,
+        })
+        .collect();
+    let Some(BoardMessage::ObservationEnd(end)) = stream.last() else {
+        panic!("stream does not end with ObservationEnd");
+    };
+    assert_eq!(begin.seq, seq);
+    (begin, mixtures, *end)
+}
+
+/// Protocol version 3: a board booted with `Config::DEFAULT` and
+/// configured over the wire with `Config::REAL_CAMERA` (neighbourhood
+/// support on) runs exactly the host-native core of that configuration;
+/// `Reset` brings back the boot configuration.
+#[test]
+fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
+    let test = "qemu_board_configured_real_camera_streams_the_host_native_mixtures";
+    let Some(s) = setup(test) else { return };
+    let Some((left, right, rows)) = pair_rows(test, &s) else {
+        return;
+    };
+    let log = s.dir.join("defmt.bin");
+    let mut board = QemuBoard::start(&s.elf, &[format!("rows={}", rows.display())], &log)
+        .expect("QEMU starts and names its pty");
+    board.connect().expect("preamble");
+    let real = Config::REAL_CAMERA;
+    assert!(
+        real.thresholds.support > 0.0,
+        "the preset has the support on"
+    );
+    board
+        .send(&HostMessage::Configure(real.to_wire()))
+        .expect("configure");
+    board.send(&HostMessage::Identify).expect("identify");
+    let got = board
+        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Hello(_)))
+        .expect("Hello");
+    assert!(
+        !got.iter().any(|m| matches!(m, BoardMessage::Error(_))),
+        "REAL_CAMERA refused: {got:?}"
+    );
+    let Some(BoardMessage::Hello(hello)) = got.last() else {
+        panic!("no Hello in {got:?}");
+    };
+    assert_eq!(hello.protocol_version, 3);
+    assert_eq!(hello.rig, real.rig_params(320));
+
+    let (begin, board_mixtures, board_end) = capture(&mut board, 11);
+    let (native, native_end) = host_native(real, &left, &right, 11, begin.frame_id);
+    assert!(native.len() >= 10, "{} mixtures", native.len());
+    assert_eq!(board_mixtures.len(), native.len(), "mixture count");
+    for (k, (b, n)) in board_mixtures.iter().zip(&native).enumerate() {
+        assert_eq!(b, n, "mixture {k} differs between the board and the host");
+    }
+    assert_eq!(board_end, native_end, "ObservationEnd differs");
+    // The configuration took effect: the same rows give other mixtures
+    // under SPEC's thresholds, and other weights without the support.
+    let (spec, _) = host_native(Config::DEFAULT, &left, &right, 11, begin.frame_id);
+    assert_ne!(spec, native, "REAL_CAMERA and DEFAULT agree: not applied?");
+    let mut no_support = real;
+    no_support.thresholds.support = 0.0;
+    let (unsupported, _) = host_native(no_support, &left, &right, 11, begin.frame_id);
+    assert_ne!(unsupported, native, "the support changed nothing");
+
+    // Reset: back to the boot configuration, DEFAULT.
+    board.send(&HostMessage::Reset).expect("reset");
+    board
+        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Hello(_)))
+        .expect("Hello after Reset");
+    let (begin, after_reset, _) = capture(&mut board, 12);
+    let (spec, _) = host_native(Config::DEFAULT, &left, &right, 12, begin.frame_id);
+    assert_eq!(after_reset, spec, "Reset restores Config::DEFAULT");
     drop(board);
     let _ = std::fs::remove_dir_all(&s.dir);
 }
@@ -230,6 +330,17 @@ fn qemu_board_survives_garbage_bad_config_and_answers_ping() {
         17,
         "sigma_e2 is field 17 of Configuration"
     );
+    // Protocol v3's matching settings: fields 18–34.
+    let mut t = Config::REAL_CAMERA.to_wire();
+    t.matching.support = f32::NAN;
+    assert_eq!(refused_field(t), 30, "support is field 30 of Configuration");
+    let mut t = Config::REAL_CAMERA.to_wire();
+    t.matching.support_iterations = 17;
+    assert_eq!(
+        refused_field(t),
+        glance_protocol::CONFIG_FIELDS - 1,
+        "support_iterations is the last field (34)"
+    );
     // A capture without a camera reports a camera error.
     board
         .send(&HostMessage::Capture { seq: 1 })
@@ -275,14 +386,20 @@ fn qemu_board_serves_the_host_link() {
     let log = s.dir.join("defmt.bin");
     let mut process = qemu::QemuProcess::spawn(&s.elf, &[format!("rows={}", rows.display())], &log)
         .expect("QEMU starts");
-    // The host daemon's own link (host/src/link): handshake and capture.
-    let mut link = glance::link::Link::open(glance::link::LinkConfig::new(process.pty.clone()))
-        .expect("the host link handshakes with the QEMU board");
+    // The host daemon's own link (host/src/link): handshake, the
+    // configuration `glance daemon` sends by default (`--preset
+    // real-camera`), and capture.
+    use glance::cli::daemon::{configuration, Preset};
+    let mut lc = glance::link::LinkConfig::new(process.pty.clone());
+    lc.configuration = Some(configuration(Preset::RealCamera, None).expect("the preset"));
+    let mut link =
+        glance::link::Link::open(lc).expect("the host link handshakes with the QEMU board");
     let hello = link.hello().expect("Hello kept by the link").clone();
     assert_eq!(hello.board.as_str(), "qemu-mps2-an386");
     let obs = link.capture().expect("an observation");
     assert!(obs.is_complete(), "mixtures missing: {}", obs.missing);
-    let (native, native_end) = host_native(&left, &right, obs.seq, obs.frame_id);
+    let (native, native_end) =
+        host_native(Config::REAL_CAMERA, &left, &right, obs.seq, obs.frame_id);
     assert_eq!(
         obs.mixtures, native,
         "the link's mixtures differ from the host-native run"

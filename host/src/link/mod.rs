@@ -965,7 +965,10 @@ mod tests {
             "{text}"
         );
         // The names follow the declaration order of the wire structs.
-        assert_eq!(config_field_name(glance_protocol::CONFIG_RIG_FIELD), "rig.f");
+        assert_eq!(
+            config_field_name(glance_protocol::CONFIG_RIG_FIELD),
+            "rig.f"
+        );
         assert_eq!(
             config_field_name(glance_protocol::CONFIG_MATCHING_FIELD),
             "matching.link_tol"
