@@ -803,6 +803,88 @@ mod tests {
         assert!(c.apply(&edge).is_ok());
     }
 
+    mod any_configure {
+        use super::*;
+        use proptest::prelude::*;
+
+        fn configuration() -> impl Strategy<Value = proto::Configuration> {
+            let f = || proptest::num::f32::ANY;
+            (
+                (any::<(u16, u16, u16, u8)>(), proptest::array::uniform8(f())),
+                proptest::array::uniform6(f()),
+                (
+                    any::<(bool, u16, u16, u16, u16, u8)>(),
+                    proptest::array::uniform11(f()),
+                ),
+            )
+                .prop_map(
+                    |(((t_g, g, n_min, k), t), r, ((rs, tgr, nr, gr, sg, si), m))| {
+                        proto::Configuration {
+                            thresholds: proto::Thresholds {
+                                t_g,
+                                g,
+                                n_min,
+                                c_max: t[0],
+                                r_max: t[1],
+                                d_min: t[2],
+                                d_max: t[3],
+                                rho_min: t[4],
+                                dc_max: t[5],
+                                sigma_c: t[6],
+                                sigma_k: t[7],
+                                k,
+                            },
+                            rig: proto::RigSettings {
+                                f: r[0],
+                                cx: r[1],
+                                cy: r[2],
+                                baseline: r[3],
+                                mount_height: r[4],
+                                sigma_e2: r[5],
+                            },
+                            matching: proto::MatchingSettings {
+                                link_tol: m[0],
+                                rho_shorter: rs,
+                                merge_d: m[1],
+                                t_g_right: tgr,
+                                n_min_right: nr,
+                                r_max_right: m[2],
+                                c_max_right: m[3],
+                                gap_right: gr,
+                                sigma_i: m[4],
+                                sigma_i_far: m[5],
+                                uniqueness: m[6],
+                                corr_var: m[7],
+                                support: m[8],
+                                support_radius: m[9],
+                                support_gap: sg,
+                                support_dg: m[10],
+                                support_iterations: si,
+                            },
+                        }
+                    },
+                )
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+            /// Any `Configure` body: no panic; refused with an index below
+            /// `CONFIG_FIELDS` and nothing changed, or applied whole (it
+            /// reads back as sent).
+            #[test]
+            fn is_applied_whole_or_refused_by_field(c in configuration()) {
+                let mut cfg = Config::REAL_CAMERA;
+                match cfg.apply(&c) {
+                    Ok(()) => prop_assert_eq!(cfg.to_wire(), c),
+                    Err(e) => {
+                        prop_assert!(e.field < proto::CONFIG_FIELDS);
+                        prop_assert_eq!(cfg, Config::REAL_CAMERA);
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn hello_reports_rig_and_capacities() {
         let core = Qvga::new(Config::DEFAULT);
