@@ -769,6 +769,8 @@ mod tests {
         let HostMessage::Configure(c) = f.message else {
             panic!()
         };
+        // Body 110 B + tag, sequence number and CRC 7 B + COBS 2 B (v2: 69 B).
+        assert_eq!(bytes.len(), 119, "the frame size in the protocol docs");
         let mut board = Config::DEFAULT;
         board.apply(&c).unwrap();
         assert_eq!(board, Config::REAL_CAMERA);

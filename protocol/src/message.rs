@@ -322,7 +322,7 @@ pub struct MatchingSettings {
 ///
 /// Wire size (postcard): 36 + 24 + 50 = 110 bytes for the firmware's
 /// presets (version 2's body, without `matching`, was 60 bytes); a frame
-/// of 120 bytes with tag, sequence number, CRC and COBS.
+/// of 119 bytes with tag, sequence number, CRC and COBS (69 in version 2).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Configuration {

@@ -1085,7 +1085,7 @@ fn configure_v3_round_trips_every_field_and_appends_the_matching_settings() {
     // 11 f32, a bool and 5 small varints (1 byte each below 128).
     assert_eq!(m.len(), 11 * 4 + 1 + 5);
     assert_eq!((v2.len(), body.len()), (60, 110), "the sizes in the docs");
-    assert!(wire.len() <= 121, "{} bytes", wire.len());
+    assert_eq!(wire.len(), 119, "the frame size in the docs");
     // A version 2 body (no matching settings) is refused as malformed.
     assert!(matches!(
         HostMessage::read_body(tag::CONFIGURE, &v2),
