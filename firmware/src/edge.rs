@@ -185,15 +185,70 @@ fn centroid(s: [i32; 4], shift: i32, ac: i32, al: i32, ar: i32) -> i32 {
         // Rounded (not truncated) division: truncation would bias
         // every column by −1/512 px.
         let num = (-s0 + s2 + 2 * s3) * SUBPIXEL;
-        (2 * num + den)
-            .div_euclid(2 * den)
-            .clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
-            + shift
+        floor_div_clamped(2 * num + den, den) + shift
     } else {
         let den = al - 2 * ac + ar;
         let num = (al - ar) * (SUBPIXEL / 2);
         (if den != 0 { num / den } else { 0 }).clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     }
+}
+
+/// `floor(x / (2·den))` clamped to `−SUBPIXEL/2 ..= 3·SUBPIXEL/2`, for
+/// the centroid's `x = 2·num + den` (`1 <= den <= 1020`; `|num| <=
+/// 4·255·SUBPIXEL`, so `|x| < 2^19`).
+///
+/// On the Cortex-M4F an integer division (one instruction). Elsewhere (an
+/// integer division costs tens of cycles on x86) a multiplication by a
+/// reciprocal from [`RECIPROCAL`], exact for these operands: with `d =
+/// 2·den`, `x' = x + 128·d` (`0 < x' < 2^20` whenever the result is above
+/// the clamp's low end) and `m = ceil(2^31 / d)`, `floor(x'·m / 2^31) =
+/// floor(x'/d)` for every `0 <= x' < 2^20` because `m·d − 2^31 < d <=
+/// 2^11 = 2^(31−20)` (Granlund and Montgomery's condition).
+/// `floor_div_matches_integer_division` also checks it at both sides of
+/// every multiple of every `d` in the range.
+#[inline(always)]
+fn floor_div_clamped(x: i32, den: i32) -> i32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        x.div_euclid(2 * den).clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        floor_div_mul(x, den)
+    }
+}
+
+/// Largest centroid denominator `den` (four gradients of at most 255).
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+const DEN_MAX: usize = 4 * 255;
+
+/// `RECIPROCAL[den] = ceil(2^31 / (2·den))` for `den = 1..=1020` (entry
+/// 0 unused): the multipliers of [`floor_div_mul`].
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+static RECIPROCAL: [u32; DEN_MAX + 1] = {
+    let mut t = [0u32; DEN_MAX + 1];
+    let mut den = 1;
+    while den <= DEN_MAX {
+        let d = 2 * den as u64;
+        t[den] = (((1u64 << 31) + d - 1) / d) as u32;
+        den += 1;
+    }
+    t
+};
+
+/// The multiply-by-reciprocal twin of [`floor_div_clamped`] (hosts;
+/// tested on every target).
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[inline(always)]
+fn floor_div_mul(x: i32, den: i32) -> i32 {
+    const LO: i32 = SUBPIXEL / 2;
+    let xs = x.wrapping_add(2 * LO * den);
+    let m = RECIPROCAL.get(den as usize).copied().unwrap_or(0);
+    if xs <= 0 || m == 0 {
+        return -LO;
+    }
+    let q = ((xs as u64 * m as u64) >> 31) as i32;
+    q.min(2 * SUBPIXEL) - LO
 }
 
 /// The edge point at local maximum `u` with gradient sign `sign`, signed
@@ -283,13 +338,23 @@ fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<Edge
     if !(ac > al && ac >= ar) {
         return None;
     }
-    // The same centroid as `subpixel`, p = u (ar > al) or u − 1.
-    let (s0, s1, s2, s3, shift) = if ar > al {
-        (al, ac, ar, sg(i(6) - i(4)), 0)
+    // The same centroid as `subpixel`, p = u (ar > al) or u − 1. Hosts
+    // choose without a branch (the side is a coin toss on real images);
+    // the Cortex-M4 branches (fewer instructions, cheap branches).
+    let delta = if cfg!(all(target_arch = "arm", target_abi = "eabihf")) {
+        let (s0, s1, s2, s3, shift) = if ar > al {
+            (al, ac, ar, sg(i(6) - i(4)), 0)
+        } else {
+            (sg(i(2) - i(0)), al, ac, ar, -SUBPIXEL)
+        };
+        centroid([s0, s1, s2, s3], shift, ac, al, ar)
     } else {
-        (sg(i(2) - i(0)), al, ac, ar, -SUBPIXEL)
+        let m = -((ar > al) as i32);
+        let pick = |right: i32, left: i32| left ^ ((right ^ left) & m);
+        let (gl, gr) = (sg(i(2) - i(0)), sg(i(6) - i(4)));
+        let window = [pick(al, gl), pick(ac, al), pick(ar, ac), pick(gr, ar)];
+        centroid(window, pick(0, -SUBPIXEL), ac, al, ar)
     };
-    let delta = centroid([s0, s1, s2, s3], shift, ac, al, ar);
     // Side means of I(u−5..=u−2) and I(u+2..=u+5), rounded (as `subpixel`).
     let side =
         |j: usize| (px(j) as u16 + px(j + 1) as u16 + px(j + 2) as u16 + px(j + 3) as u16 + 2) / 4;
@@ -418,11 +483,16 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
             & (nr.saturating_sub(nc) == 0);
         hit[k] = (rising | falling) as u8;
     }
-    let mut m = 0u32;
-    for (k, &h) in hit.iter().enumerate() {
-        m |= ((h > 0) as u32) << k;
-    }
-    m
+    // Bytes of 0/1 to bits: one multiplication per eight lanes (lane `k`
+    // lands on bit 56 + k of the product, without carries).
+    const GATHER: u64 = 0x0102_0408_1020_4080;
+    let mut lo = [0u8; 8];
+    let mut hi = [0u8; 8];
+    lo.copy_from_slice(&hit[..8]);
+    hi.copy_from_slice(&hit[8..]);
+    let lo = (u64::from_le_bytes(lo).wrapping_mul(GATHER) >> 56) as u32;
+    let hi = (u64::from_le_bytes(hi).wrapping_mul(GATHER) >> 56) as u32;
+    lo | hi << 8
 }
 
 /// Find all edge points of `row` (exactly those [`EdgeScanner`] yields, in
@@ -659,6 +729,43 @@ mod tests {
                 assert_eq!(m >> k & 1 != 0, want, "case {case} maxima lane {k}");
             }
         }
+    }
+
+    /// The reciprocal floor division of the centroid equals the integer
+    /// one (`div_euclid`, then the clamp) at every divisor `d = 2..=2040` and
+    /// at both sides of every multiple `k·d` in the reachable numerator
+    /// range (plus random numerators): since a correctly rounded division
+    /// is monotone in the numerator, these are the only candidates for a
+    /// difference.
+    #[test]
+    fn floor_div_matches_integer_division() {
+        let int = |x: i32, d: i32| x.div_euclid(d).clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2);
+        let x_max = 2 * 4 * 255 * SUBPIXEL + 1020;
+        let mut checked = 0u64;
+        for den in 1..=DEN_MAX as i32 {
+            let d = 2 * den;
+            // x = k·d − 1 and k·d from below the clamp's low end to above
+            // the high end, and the whole numerator range's ends.
+            let k_lo = -SUBPIXEL / 2 - 2;
+            let k_hi = 3 * SUBPIXEL / 2 + 2;
+            for k in k_lo..=k_hi {
+                for x in [k * d - 1, k * d, k * d + 1] {
+                    assert_eq!(floor_div_mul(x, den), int(x, d), "x {x} d {d}");
+                    checked += 1;
+                }
+            }
+            for x in [-x_max, x_max, 0, 1, -1] {
+                assert_eq!(floor_div_mul(x, den), int(x, d), "x {x} d {d}");
+            }
+        }
+        let mut rng = SplitMix64::new(79);
+        for _ in 0..200_000 {
+            let den = 1 + (rng.next_u64() % DEN_MAX as u64) as i32;
+            let d = 2 * den;
+            let x = (rng.next_u64() % (2 * x_max as u64 + 1)) as i32 - x_max;
+            assert_eq!(floor_div_mul(x, den), int(x, d), "x {x} d {d}");
+        }
+        assert!(checked > 1_500_000);
     }
 
     #[test]

@@ -74,7 +74,7 @@ impl Chain {
         }
     }
 
-    #[inline(always)]
+    #[inline(never)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
@@ -276,34 +276,12 @@ pub struct Linker<const C: usize, const S: usize> {
     store: Store<C, S>,
 }
 
-/// An active chain in a row's list: what linking needs without looking
-/// at the chain's sums (they stay in the slot until the chain takes a
-/// point or is finished).
+/// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
+/// and its slot.
 #[derive(Clone, Copy, Debug)]
 struct Entry {
-    /// Last column at the start of the row, 1/[`SUBPIXEL`] px.
     key: i32,
-    /// Chain slot.
-    idx: u16,
-    /// Last row of the chain (bits 0..=14, [`ROW_MASK`]; rows are below
-    /// [`MAX_ROWS`]) and its polarity ([`POLARITY_BIT`] set for falling).
-    tag: u16,
-}
-
-/// Row bits of [`Entry::tag`].
-const ROW_MASK: u16 = 0x7fff;
-/// Polarity bit of [`Entry::tag`] (set: [`Polarity::Falling`]).
-const POLARITY_BIT: u16 = 0x8000;
-const _: () = assert!(MAX_ROWS <= ROW_MASK as usize);
-
-/// The tag bit of a polarity.
-#[inline(always)]
-fn polarity_bit(p: Polarity) -> u16 {
-    if p == Polarity::Falling {
-        POLARITY_BIT
-    } else {
-        0
-    }
+    idx: u32,
 }
 
 /// What finishing a chain writes: the free chain slots, the segments and
@@ -392,11 +370,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let _ = Self::CHECK;
         Self {
             chains: [Chain::EMPTY; C],
-            lists: [[Entry {
-                key: 0,
-                idx: 0,
-                tag: 0,
-            }; C]; 2],
+            lists: [[Entry { key: 0, idx: 0 }; C]; 2],
             cur: 0,
             order_len: 0,
             store: Store {
@@ -437,8 +411,6 @@ impl<const C: usize, const S: usize> Linker<C, S> {
 
     /// Link the edge points of row `v` (increasing column order);
     /// `dropped` edge points of this row did not fit the caller's buffer.
-    /// Rows from [`MAX_ROWS`] on are not linked (their points are counted
-    /// as dropped).
     ///
     /// One merge walk over the edge points and this row's chain list
     /// (sorted by last column): chains left of an edge point's window are
@@ -446,9 +418,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     /// missed rows), the nearest free chain of the same polarity within
     /// the window takes the point, else it starts a chain. Entries go into
     /// the next row's list by insertion (stable; the list is nearly sorted,
-    /// so this is O(1) per entry). Each entry carries its chain's last row
-    /// and polarity, so the walk reads a chain slot only to extend, start
-    /// or finish that chain.
+    /// so this is O(1) per entry).
     pub fn push_row(
         &mut self,
         v: u16,
@@ -470,30 +440,22 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             .edges
             .saturating_add(dropped)
             .saturating_add(edges.len().min(u32::MAX as usize) as u32);
-        if v as usize >= MAX_ROWS {
-            // Beyond the rows a frame may have (the core refuses them
-            // before): counted as dropped, not linked.
-            counters.edges_dropped = counters
-                .edges_dropped
-                .saturating_add(edges.len().min(u32::MAX as usize) as u32);
-            return;
-        }
         // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
         let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
         let gap = th.gap as u16;
         let [l0, l1] = lists;
-        let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
-        let old = old.get_mut(..(*order_len).min(C)).unwrap_or(&mut []);
+        let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
+        let old = &old[..(*order_len).min(C)];
         let mut nl = 0usize;
-        // Stable insertion of an entry into the next row's list.
-        let insert = |new: &mut [Entry; C], nl: &mut usize, entry: Entry| {
+        // Stable insertion of (key, idx) into the next row's list.
+        let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
             // At most one entry per chain slot: `nl < C` always holds here.
             if *nl >= C {
                 return;
             }
             let mut b = *nl;
             while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
-                if prev.key <= entry.key {
+                if prev.key <= key {
                     break;
                 }
                 if let Some(slot) = new.get_mut(b) {
@@ -502,78 +464,67 @@ impl<const C: usize, const S: usize> Linker<C, S> {
                 b -= 1;
             }
             if let Some(slot) = new.get_mut(b) {
-                *slot = entry;
+                *slot = Entry { key, idx };
             }
             *nl += 1;
         };
-        // Carry entry `o` to the next row's list, or finish its chain. Only
-        // a chain taken in this row (its new last column) or one to finish
-        // is looked up in the slots.
-        let carry = |o: Entry,
+        // Carry chain `idx` to the next row's list, or finish it.
+        let carry = |idx: u32,
                      chains: &[Chain; C],
                      store: &mut Store<C, S>,
                      new: &mut [Entry; C],
                      nl: &mut usize| {
-            let v_last = o.tag & ROW_MASK;
-            if v_last == v {
-                if let Some(c) = chains.get(o.idx as usize) {
-                    insert(new, nl, Entry { key: c.u_last, ..o });
-                }
-            } else if v.saturating_sub(v_last) > gap {
-                if let Some(c) = chains.get(o.idx as usize) {
-                    store.finish(c, o.idx, th, sigma_e2);
-                }
+            let Some(c) = chains.get(idx as usize) else {
+                return;
+            };
+            if v.saturating_sub(c.v_last) > gap {
+                store.finish(c, idx as u16, th, sigma_e2);
             } else {
-                insert(new, nl, o);
+                insert(new, nl, c.u_last, idx);
             }
         };
         let mut i = 0usize;
         for e in edges {
             let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
             // Chains entirely left of the window can no longer be continued.
-            while let Some(&o) = old.get(i) {
+            while let Some(o) = old.get(i) {
                 if o.key >= lo {
                     break;
                 }
-                carry(o, chains, store, new, &mut nl);
+                carry(o.idx, chains, store, new, &mut nl);
                 i += 1;
             }
             // Nearest free chain of the same polarity within the window
-            // (first in list order on ties): `tag ^ want` is below
-            // `POLARITY_BIT` for the same polarity and equals `v` for a
-            // chain already taken in this row.
-            let want = polarity_bit(e.polarity);
-            let mut best = usize::MAX;
+            // (first in list order on ties).
+            let mut best = None;
             let mut best_d = i32::MAX;
-            for (j, o) in old.iter().enumerate().skip(i) {
+            for o in old.get(i..).unwrap_or(&[]) {
                 if o.key > hi {
                     break;
                 }
                 let d = (o.key - e.u_fx).abs();
-                let x = o.tag ^ want;
-                if d < best_d && x < POLARITY_BIT && x != v {
-                    best = j;
-                    best_d = d;
+                if d < best_d {
+                    if let Some(c) = chains.get(o.idx as usize) {
+                        if c.polarity == e.polarity && c.v_last != v {
+                            best = Some(o.idx);
+                            best_d = d;
+                        }
+                    }
                 }
             }
-            let tag = v | want;
-            if let Some(o) = old.get_mut(best) {
-                o.tag = tag;
-                if let Some(c) = chains.get_mut(o.idx as usize) {
-                    c.add(e, v);
-                }
+            if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
+                c.add(e, v);
             } else if let Some(idx) = store.alloc() {
                 if let Some(c) = chains.get_mut(idx as usize) {
                     *c = Chain::start(e, v);
-                    let key = e.u_fx;
-                    insert(new, &mut nl, Entry { key, idx, tag });
+                    insert(new, &mut nl, e.u_fx, idx as u32);
                 }
             } else {
                 store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
             }
         }
-        for &o in old.get(i..).unwrap_or(&[]) {
-            carry(o, chains, store, new, &mut nl);
+        for o in old.get(i..).unwrap_or(&[]) {
+            carry(o.idx, chains, store, new, &mut nl);
         }
         *cur ^= 1;
         *order_len = nl;
@@ -590,328 +541,8 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         };
         for o in &list[..n] {
             if let Some(c) = self.chains.get(o.idx as usize) {
-                self.store.finish(c, o.idx, th, sigma_e2);
+                self.store.finish(c, o.idx as u16, th, sigma_e2);
             }
         }
-    }
-}
-
-/// The linker as it was before the entries carried their chain's last row
-/// and polarity (walks the chain slots for both): the reference the fast
-/// [`Linker`] is tested against (same segments, counters, order).
-#[cfg(test)]
-pub(crate) mod reference {
-    use super::*;
-
-    /// Old list entry: last column and slot.
-    #[derive(Clone, Copy, Debug)]
-    struct Entry {
-        key: i32,
-        idx: u32,
-    }
-
-    /// The reference linker (old layout and rule).
-    #[derive(Clone, Debug)]
-    pub(crate) struct RefLinker<const C: usize, const S: usize> {
-        chains: [Chain; C],
-        lists: [[Entry; C]; 2],
-        cur: usize,
-        order_len: usize,
-        store: Store<C, S>,
-    }
-
-    impl<const C: usize, const S: usize> RefLinker<C, S> {
-        pub(crate) fn new() -> Self {
-            Self {
-                chains: [Chain::EMPTY; C],
-                lists: [[Entry { key: 0, idx: 0 }; C]; 2],
-                cur: 0,
-                order_len: 0,
-                store: Store {
-                    free: [0; C],
-                    free_len: 0,
-                    fresh: 0,
-                    segments: [EMPTY_SEGMENT; S],
-                    seg_len: 0,
-                    counters: LinkCounters::ZERO,
-                },
-            }
-        }
-
-        pub(crate) fn segments(&self) -> &[Segment] {
-            &self.store.segments[..self.store.seg_len]
-        }
-
-        pub(crate) fn counters(&self) -> LinkCounters {
-            self.store.counters
-        }
-
-        pub(crate) fn active(&self) -> usize {
-            self.order_len
-        }
-
-        pub(crate) fn push_row(
-            &mut self,
-            v: u16,
-            edges: &[EdgePoint],
-            th: &Thresholds,
-            sigma_e2: f32,
-            dropped: u32,
-        ) {
-            let Self {
-                chains,
-                lists,
-                cur,
-                order_len,
-                store,
-            } = self;
-            let counters = &mut store.counters;
-            counters.edges_dropped = counters.edges_dropped.saturating_add(dropped);
-            counters.edges = counters
-                .edges
-                .saturating_add(dropped)
-                .saturating_add(edges.len().min(u32::MAX as usize) as u32);
-            // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
-            let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
-            let gap = th.gap as u16;
-            let [l0, l1] = lists;
-            let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
-            let old = &old[..(*order_len).min(C)];
-            let mut nl = 0usize;
-            // Stable insertion of (key, idx) into the next row's list.
-            let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
-                // At most one entry per chain slot: `nl < C` always holds here.
-                if *nl >= C {
-                    return;
-                }
-                let mut b = *nl;
-                while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
-                    if prev.key <= key {
-                        break;
-                    }
-                    if let Some(slot) = new.get_mut(b) {
-                        *slot = prev;
-                    }
-                    b -= 1;
-                }
-                if let Some(slot) = new.get_mut(b) {
-                    *slot = Entry { key, idx };
-                }
-                *nl += 1;
-            };
-            // Carry chain `idx` to the next row's list, or finish it.
-            let carry = |idx: u32,
-                         chains: &[Chain; C],
-                         store: &mut Store<C, S>,
-                         new: &mut [Entry; C],
-                         nl: &mut usize| {
-                let Some(c) = chains.get(idx as usize) else {
-                    return;
-                };
-                if v.saturating_sub(c.v_last) > gap {
-                    store.finish(c, idx as u16, th, sigma_e2);
-                } else {
-                    insert(new, nl, c.u_last, idx);
-                }
-            };
-            let mut i = 0usize;
-            for e in edges {
-                let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
-                // Chains entirely left of the window can no longer be continued.
-                while let Some(o) = old.get(i) {
-                    if o.key >= lo {
-                        break;
-                    }
-                    carry(o.idx, chains, store, new, &mut nl);
-                    i += 1;
-                }
-                // Nearest free chain of the same polarity within the window
-                // (first in list order on ties).
-                let mut best = None;
-                let mut best_d = i32::MAX;
-                for o in old.get(i..).unwrap_or(&[]) {
-                    if o.key > hi {
-                        break;
-                    }
-                    let d = (o.key - e.u_fx).abs();
-                    if d < best_d {
-                        if let Some(c) = chains.get(o.idx as usize) {
-                            if c.polarity == e.polarity && c.v_last != v {
-                                best = Some(o.idx);
-                                best_d = d;
-                            }
-                        }
-                    }
-                }
-                if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
-                    c.add(e, v);
-                } else if let Some(idx) = store.alloc() {
-                    if let Some(c) = chains.get_mut(idx as usize) {
-                        *c = Chain::start(e, v);
-                        insert(new, &mut nl, e.u_fx, idx as u32);
-                    }
-                } else {
-                    store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
-                }
-            }
-            for o in old.get(i..).unwrap_or(&[]) {
-                carry(o.idx, chains, store, new, &mut nl);
-            }
-            *cur ^= 1;
-            *order_len = nl;
-        }
-
-        pub(crate) fn flush(&mut self, th: &Thresholds, sigma_e2: f32) {
-            let n = self.order_len.min(C);
-            self.order_len = 0;
-            let list = if self.cur == 0 {
-                &self.lists[0]
-            } else {
-                &self.lists[1]
-            };
-            for o in &list[..n] {
-                if let Some(c) = self.chains.get(o.idx as usize) {
-                    self.store.finish(c, o.idx as u16, th, sigma_e2);
-                }
-            }
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::reference::RefLinker;
-    use super::*;
-    use crate::testkit::SplitMix64;
-    use std::boxed::Box;
-
-    /// Bit patterns of a segment (NaN-safe equality).
-    fn bits(s: &Segment) -> [u32; 14] {
-        [
-            s.v_top as u32,
-            s.v_bot as u32,
-            s.n as u32,
-            (s.polarity == Polarity::Falling) as u32,
-            s.u_mean.to_bits(),
-            s.v_mean.to_bits(),
-            s.slope.to_bits(),
-            s.s_vv.to_bits(),
-            s.rms.to_bits(),
-            s.contrast.to_bits(),
-            s.sides[0].to_bits(),
-            s.sides[1].to_bits(),
-            s.var_edge.to_bits(),
-            0,
-        ]
-    }
-
-    /// One random frame through the fast linker and the reference, with
-    /// capacities `C`/`S`: identical segments (bit for bit, same order),
-    /// counters and active chains after every row.
-    fn compare_frame<const C: usize, const S: usize>(rng: &mut SplitMix64, case: usize) -> usize {
-        let mut th = Thresholds::DEFAULT;
-        th.link_tol = [0.0, 0.25, 0.5, 1.0, 1.5, 3.0, 8.0, 20.0][case % 8];
-        th.gap = (rng.next_u64() % 5) as u8;
-        th.n_min = (rng.next_u64() % 12) as u16;
-        th.c_max = [0.08, 0.5, 10.0][case % 3];
-        th.r_max = [0.5, 2.0, 100.0][case % 3];
-        // A coarse column grid makes equal distances (ties) frequent.
-        let grid = [1i32, 16, 64, 128, 256][case % 5];
-        let width = 8 + (rng.next_u64() % 300) as i32;
-        let rows = 1 + (rng.next_u64() % 120) as u16;
-        let mut fast: Box<Linker<C, S>> = Box::default();
-        let mut slow: Box<RefLinker<C, S>> = Box::new(RefLinker::new());
-        // Tracks: columns that drift slowly (vertical-ish lines), born and
-        // dying at random, plus clutter.
-        let mut tracks: std::vec::Vec<(i32, Polarity, i32)> = std::vec::Vec::new();
-        let mut buf = [EdgePoint::EMPTY; 400];
-        for v in 0..rows {
-            if rng.next_u64() % 4 == 0 || tracks.is_empty() {
-                let u = (rng.next_u64() % (width as u64 * 256)) as i32;
-                let p = if rng.next_u64() & 1 == 0 {
-                    Polarity::Rising
-                } else {
-                    Polarity::Falling
-                };
-                let drift = (rng.next_u64() % 9) as i32 - 4;
-                tracks.push((u, p, drift * grid));
-            }
-            if rng.next_u64() % 6 == 0 && !tracks.is_empty() {
-                let k = (rng.next_u64() as usize) % tracks.len();
-                tracks.swap_remove(k);
-            }
-            // Edge points at integer columns in increasing order; the
-            // sub-pixel offset may put one left of its left neighbour.
-            let mut cols: std::vec::Vec<(i32, Polarity)> = std::vec::Vec::new();
-            for t in tracks.iter_mut() {
-                t.0 += t.2 + ((rng.next_u64() % 3) as i32 - 1) * grid;
-                if rng.next_u64() % 8 != 0 {
-                    cols.push((t.0, t.1));
-                }
-            }
-            for _ in 0..(rng.next_u64() % 12) {
-                let u = (rng.next_u64() % (width as u64 * 256)) as i32;
-                let p = if rng.next_u64() & 1 == 0 {
-                    Polarity::Rising
-                } else {
-                    Polarity::Falling
-                };
-                cols.push((u, p));
-            }
-            let mut pts: std::vec::Vec<(i32, i32, Polarity)> = cols
-                .iter()
-                .map(|&(u, p)| {
-                    let q = u.div_euclid(grid) * grid;
-                    let iu = (q + 128).div_euclid(256);
-                    (iu, q, p)
-                })
-                .collect();
-            pts.sort_by_key(|p| p.0);
-            pts.dedup_by_key(|p| p.0);
-            let mut n = 0;
-            for &(_, u_fx, polarity) in &pts {
-                if n < buf.len() {
-                    buf[n] = EdgePoint {
-                        u_fx,
-                        contrast: 1 + (rng.next_u64() % 255) as u16,
-                        polarity,
-                        sides: [rng.next_u64() as u8, rng.next_u64() as u8],
-                    };
-                    n += 1;
-                }
-            }
-            let dropped = (rng.next_u64() % 3) as u32;
-            fast.push_row(v, &buf[..n], &th, 3e-5, dropped);
-            slow.push_row(v, &buf[..n], &th, 3e-5, dropped);
-            assert_eq!(fast.active(), slow.active(), "case {case} row {v}");
-            assert_eq!(fast.counters(), slow.counters(), "case {case} row {v}");
-        }
-        fast.flush(&th, 3e-5);
-        slow.flush(&th, 3e-5);
-        assert_eq!(fast.counters(), slow.counters(), "case {case}");
-        let a: std::vec::Vec<_> = fast.segments().iter().map(bits).collect();
-        let b: std::vec::Vec<_> = slow.segments().iter().map(bits).collect();
-        assert_eq!(a, b, "case {case}");
-        a.len()
-    }
-
-    /// The linker takes the same decisions as the plain reference (nearest
-    /// free same-polarity chain in the window, first in list order on
-    /// ties, carry or finish after more than `G` missed rows) on random
-    /// rows with frequent ties, non-monotone columns, and chain and
-    /// segment overflows.
-    #[test]
-    fn linker_matches_reference_linker() {
-        let mut rng = SplitMix64::new(0x11a4);
-        let mut segments = 0usize;
-        for case in 0..1500 {
-            segments += match case % 3 {
-                0 => compare_frame::<96, 96>(&mut rng, case),
-                1 => compare_frame::<8, 4>(&mut rng, case),
-                _ => compare_frame::<512, 512>(&mut rng, case),
-            };
-        }
-        // The frames do link: many chains become segments.
-        assert!(segments > 3000, "{segments} segments");
     }
 }
