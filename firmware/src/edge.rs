@@ -230,7 +230,7 @@ static RECIPROCAL: [u32; DEN_MAX + 1] = {
     let mut den = 1;
     while den <= DEN_MAX {
         let d = 2 * den as u64;
-        t[den] = (((1u64 << 31) + d - 1) / d) as u32;
+        t[den] = (1u64 << 31).div_ceil(d) as u32;
         den += 1;
     }
     t
