@@ -74,7 +74,10 @@ impl Chain {
         }
     }
 
-    #[inline(never)]
+    // Out of line on the Cortex-M4 (fewer instructions in the caller's
+    // loop); inline on hosts.
+    #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), inline(never))]
+    #[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), inline(always))]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
