@@ -461,6 +461,15 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
     };
     let (a, b, c, d, e, f) = (at(1), at(3), at(2), at(4), at(3), at(5));
     // Lane k: g(u−1+k) = b − a, g(u+k) = d − c, g(u+1+k) = f − e.
+    // First the threshold alone: most chunks of a real image have no
+    // column with |g| >= T_g.
+    let mut any = 0u8;
+    for k in 0..16 {
+        any |= d[k].abs_diff(c[k]).saturating_sub(t1);
+    }
+    if any == 0 {
+        return 0;
+    }
     let mut hit = [0u8; 16];
     for k in 0..16 {
         let (pl, pc, pr) = (
