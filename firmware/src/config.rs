@@ -150,6 +150,28 @@ pub struct Thresholds {
     /// column's variance, so `σ_d² = σ_l² + σ_r² + corr_var`. Calibrated
     /// from data (`glance eval stereo`, docs/evaluation.md).
     pub corr_var: f32,
+    /// Strength `β` of the neighbourhood support (figural continuity) of
+    /// [`Support`](crate::matching::Support); 0: off, the default; not on
+    /// the wire. Each relaxation step multiplies a hypothesis' weight by
+    /// `1 + β Σ_j max_h' w_j(h')` over the nearby left segments `j` with a
+    /// hypothesis `h'` compatible with it (disparity-gradient limit
+    /// `support_dg`), then renormalises the mixture.
+    pub support: f32,
+    /// Largest horizontal distance, px, between two left segments that
+    /// support each other (measured at the middle of their shared rows;
+    /// default 20).
+    pub support_radius: f32,
+    /// Largest vertical gap, rows, between two left segments that support
+    /// each other (0: they must share a row; default 20).
+    pub support_gap: u16,
+    /// Disparity-gradient limit of the support: hypotheses `d`, `d'` of
+    /// left segments `Δu` px apart are compatible when
+    /// `|d − d'| <= support_dg · max(|Δu − (d − d')/2|, 1)`, the cyclopean
+    /// separation (default 0.5, Pollard–Mayhew–Frisby's limit).
+    pub support_dg: f32,
+    /// Relaxation steps of the support (default 6; clamped to
+    /// `0..=`[`MAX_SUPPORT_ITERATIONS`](crate::matching::MAX_SUPPORT_ITERATIONS)).
+    pub support_iterations: u8,
 }
 
 impl Thresholds {
@@ -179,6 +201,11 @@ impl Thresholds {
         sigma_i_far: 0.0,
         uniqueness: 0.0,
         corr_var: 0.0,
+        support: 0.0,
+        support_radius: 20.0,
+        support_gap: 20,
+        support_dg: 0.5,
+        support_iterations: 6,
     };
 
     /// Preset for real cameras (textured, slightly blurred edges), the one
@@ -195,14 +222,19 @@ impl Thresholds {
     /// short real segment is noisy, and contrast differs between views)
     /// and more on the intensities beside the edge (`sigma_i` 8,
     /// `sigma_i_far` 16 grey levels) and on uniqueness (`uniqueness` 1).
+    /// Then the mixtures of a frame support one another (`support` 1:
+    /// nearby left edges mostly lie on one surface; radius 20 px, gap 20
+    /// rows, disparity-gradient limit 0.5, 6 relaxation steps, see
+    /// [`Support`](crate::matching::Support)).
     /// The error model adds a correlated variance per match (`corr_var`
     /// 0.0834 px², calibrated on the Middlebury motorcycle pair; the
     /// evaluation recalibrates it every run). No per-pixel cost beyond the
     /// side intensities of each edge point. Measured on the Middlebury
     /// scenes (docs/evaluation.md, same left segments) against SPEC's
     /// defaults: recall books 48.4→71.3 %, motorcycle 50.7→85.0 %, teddy
-    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→40.9,
-    /// 56.2→24.8, 63.7→28.6, 36.0→8.0 %. The synthetic tests use
+    /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→31.3,
+    /// 56.2→16.8, 63.7→18.7, 36.0→6.0 % (40.9, 24.8, 28.6, 8.0 % before
+    /// the support). The synthetic tests use
     /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,
@@ -217,6 +249,7 @@ impl Thresholds {
         sigma_i_far: 16.0,
         uniqueness: 1.0,
         corr_var: 0.0834,
+        support: 1.0,
         ..Thresholds::DEFAULT
     };
 
