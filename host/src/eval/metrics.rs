@@ -52,6 +52,12 @@ pub struct SegmentScore {
     pub residual: Option<(f64, f64)>,
 }
 
+/// The highest-weight hypothesis (the last of equal ones, as
+/// `Iterator::max_by` gives), `None` for an empty mixture.
+pub fn top_hypothesis(hyps: &[DisparityHypothesis]) -> Option<&DisparityHypothesis> {
+    hyps.iter().max_by(|a, b| a.weight.total_cmp(&b.weight))
+}
+
 /// Score one segment's hypotheses against its ground truth.
 pub fn score(hyps: &[DisparityHypothesis], truth: Option<f64>) -> SegmentScore {
     let Some(gt) = truth else {
@@ -65,7 +71,7 @@ pub fn score(hyps: &[DisparityHypothesis], truth: Option<f64>) -> SegmentScore {
         .iter()
         .filter(|h| (h.d - gt).abs() <= TOLERANCE)
         .min_by(|a, b| (a.d - gt).abs().total_cmp(&(b.d - gt).abs()));
-    let top = hyps.iter().max_by(|a, b| a.weight.total_cmp(&b.weight));
+    let top = top_hypothesis(hyps);
     let outcome = match (nearest, top) {
         (None, _) => Outcome::Missed,
         (Some(_), Some(t)) if (t.d - gt).abs() <= TOLERANCE => Outcome::Top1Correct,

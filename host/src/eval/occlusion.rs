@@ -95,33 +95,8 @@ pub fn segment_visible(gt: &DisparityMap, truth: &SegmentTruth) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::truth::{segment_truth, SegmentLine, GT_WINDOW};
-
-    /// Every row: background of disparity `far`, a nearer block
-    /// `[x0, x1)` of disparity `near`.
-    fn block_map(w: usize, h: usize, x0: usize, x1: usize, near: f32, far: f32) -> DisparityMap {
-        let mut data = vec![far; w * h];
-        for v in 0..h {
-            for u in x0..x1 {
-                data[v * w + u] = near;
-            }
-        }
-        DisparityMap {
-            width: w,
-            height: h,
-            data,
-        }
-    }
-
-    fn vertical(u: f64, v_top: u32, v_bot: u32) -> SegmentLine {
-        SegmentLine {
-            v_top,
-            v_bot,
-            a: u,
-            c: 0.0,
-            v_mean: f64::from(v_top + v_bot) / 2.0,
-        }
-    }
+    use crate::eval::truth::test_maps::{block_map, vertical};
+    use crate::eval::truth::{segment_truth, GT_WINDOW};
 
     /// A block at columns 50..60 with disparity 30 over a background of
     /// 10: in the right view it covers columns 20..29, so the background

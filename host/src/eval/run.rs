@@ -339,6 +339,7 @@ mod tests {
     use super::*;
     use crate::eval::calib::Calib;
     use crate::eval::image::GreyImage;
+    use crate::eval::metrics::top_hypothesis;
     use crate::eval::scene::DisparityMap;
 
     /// A synthetic pair: dark bars on a bright background, the right image
@@ -449,11 +450,7 @@ mod tests {
             }
             let sum: f64 = b.hypotheses.iter().map(|h| h.weight).sum();
             assert!((sum - 1.0).abs() < 1e-4, "{b:?}");
-            let top = b
-                .hypotheses
-                .iter()
-                .max_by(|x, y| x.weight.total_cmp(&y.weight))
-                .unwrap();
+            let top = top_hypothesis(&b.hypotheses).unwrap();
             assert!((top.d - 9.0).abs() < 0.5, "{b:?}");
             assert!(true_weight(b) >= true_weight(a) - 1e-4, "{a:?} {b:?}");
             if a.hypotheses.len() > 1 && true_weight(b) > true_weight(a) + 0.01 {
@@ -481,11 +478,7 @@ mod tests {
         // Four vertical edges (two per bar), each matched at d = 9.
         assert_eq!(run.segments.len(), 4, "{:?}", run.summary);
         for seg in &run.segments {
-            let best = seg
-                .hypotheses
-                .iter()
-                .max_by(|a, b| a.weight.total_cmp(&b.weight))
-                .unwrap();
+            let best = top_hypothesis(&seg.hypotheses).unwrap();
             assert!((best.d - 9.0).abs() < 0.1, "{best:?}");
             assert!(best.sigma_d > 0.0);
         }

@@ -112,16 +112,25 @@ pub fn segment_truth(gt: &DisparityMap, seg: &SegmentLine, k: i64) -> Option<Seg
     Some(SegmentTruth { d, rows })
 }
 
+/// Ground-truth maps and segment lines for the tests of this module and
+/// of [`occlusion`](super::occlusion).
 #[cfg(test)]
-mod tests {
-    use super::*;
+pub(crate) mod test_maps {
+    use super::{DisparityMap, SegmentLine};
 
-    /// A map with a vertical depth discontinuity at column `edge`: the left
-    /// part (`u < edge`) is the nearer surface (disparity `near`).
-    fn step_map(w: usize, h: usize, edge: usize, near: f32, far: f32) -> DisparityMap {
+    /// Every row: background of disparity `far`, a nearer block
+    /// `[x0, x1)` of disparity `near`.
+    pub(crate) fn block_map(
+        w: usize,
+        h: usize,
+        x0: usize,
+        x1: usize,
+        near: f32,
+        far: f32,
+    ) -> DisparityMap {
         let mut data = vec![far; w * h];
         for v in 0..h {
-            for u in 0..edge {
+            for u in x0..x1.min(w) {
                 data[v * w + u] = near;
             }
         }
@@ -132,7 +141,8 @@ mod tests {
         }
     }
 
-    fn vertical(u: f64, v_top: u32, v_bot: u32) -> SegmentLine {
+    /// A vertical segment line at column `u`, rows `v_top..=v_bot`.
+    pub(crate) fn vertical(u: f64, v_top: u32, v_bot: u32) -> SegmentLine {
         SegmentLine {
             v_top,
             v_bot,
@@ -140,6 +150,18 @@ mod tests {
             c: 0.0,
             v_mean: f64::from(v_top + v_bot) / 2.0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_maps::{block_map, vertical};
+    use super::*;
+
+    /// A map with a vertical depth discontinuity at column `edge`: the left
+    /// part (`u < edge`) is the nearer surface (disparity `near`).
+    fn step_map(w: usize, h: usize, edge: usize, near: f32, far: f32) -> DisparityMap {
+        block_map(w, h, 0, edge, near, far)
     }
 
     #[test]
