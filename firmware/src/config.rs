@@ -252,6 +252,22 @@ impl Thresholds {
         ..Thresholds::DEFAULT
     };
 
+    /// [`REAL_CAMERA`](Self::REAL_CAMERA) for a board's small segment
+    /// tables (96 per camera on the QVGA boards): the right image keeps the
+    /// left's acceptance (`n_min_right`, `r_max_right`, `c_max_right` 0),
+    /// everything else is the real-camera matcher. The looser right
+    /// acceptance finds 3–4 times as many right segments on a textured QVGA
+    /// frame, which overflow a 96-entry table in the upper rows so that the
+    /// lower rows' left segments get no candidate at all (books at 320×240:
+    /// 17 mixtures of 58 left segments against 45 with this preset;
+    /// `boards/README.md`). What the daemon sends a board by default.
+    pub const REAL_CAMERA_BOARD: Thresholds = Thresholds {
+        n_min_right: 0,
+        r_max_right: 0.0,
+        c_max_right: 0.0,
+        ..Thresholds::REAL_CAMERA
+    };
+
     /// The thresholds the right image's extraction uses: `t_g_right`,
     /// `n_min_right`, `r_max_right`, `c_max_right` and `gap_right` in place
     /// of `t_g`, `n_min`, `r_max`, `c_max` and `gap` where they are
@@ -312,5 +328,12 @@ impl Config {
     pub const REAL_CAMERA: Config = Config {
         rig: Rig::DEFAULT,
         thresholds: Thresholds::REAL_CAMERA,
+    };
+
+    /// The default rig with the real-camera thresholds for a board's small
+    /// segment tables ([`Thresholds::REAL_CAMERA_BOARD`]).
+    pub const REAL_CAMERA_BOARD: Config = Config {
+        rig: Rig::DEFAULT,
+        thresholds: Thresholds::REAL_CAMERA_BOARD,
     };
 }

@@ -388,18 +388,23 @@ fn qemu_board_serves_the_host_link() {
         .expect("QEMU starts");
     // The host daemon's own link (host/src/link): handshake, the
     // configuration `glance daemon` sends by default (`--preset
-    // real-camera`), and capture.
+    // real-camera-board`), and capture.
     use glance::cli::daemon::{configuration, Preset};
     let mut lc = glance::link::LinkConfig::new(process.pty.clone());
-    lc.configuration = Some(configuration(Preset::RealCamera, None).expect("the preset"));
+    lc.configuration = Some(configuration(Preset::RealCameraBoard, None).expect("the preset"));
     let mut link =
         glance::link::Link::open(lc).expect("the host link handshakes with the QEMU board");
     let hello = link.hello().expect("Hello kept by the link").clone();
     assert_eq!(hello.board.as_str(), "qemu-mps2-an386");
     let obs = link.capture().expect("an observation");
     assert!(obs.is_complete(), "mixtures missing: {}", obs.missing);
-    let (native, native_end) =
-        host_native(Config::REAL_CAMERA, &left, &right, obs.seq, obs.frame_id);
+    let (native, native_end) = host_native(
+        Config::REAL_CAMERA_BOARD,
+        &left,
+        &right,
+        obs.seq,
+        obs.frame_id,
+    );
     assert_eq!(
         obs.mixtures, native,
         "the link's mixtures differ from the host-native run"

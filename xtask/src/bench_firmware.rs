@@ -1,11 +1,13 @@
 //! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
-//! [--preset spec|real-camera]`: the firmware core's cost on the Cortex-M4
-//! target.
+//! [--preset spec|real-camera|real-camera-board]`: the firmware core's cost
+//! on the Cortex-M4 target.
 //!
 //! `--preset` picks the thresholds: `spec` (default; `Config::DEFAULT`,
-//! the board's boot configuration) or `real-camera`
-//! (`Config::REAL_CAMERA`, neighbourhood support included; the board's
-//! `preset=real-camera` word).
+//! the board's boot configuration), `real-camera` (`Config::REAL_CAMERA`,
+//! neighbourhood support included) or `real-camera-board`
+//! (`Config::REAL_CAMERA_BOARD`, the same with the left's acceptance for
+//! the right image, what the daemon sends a board); the board's
+//! `preset=NAME` word.
 //!
 //! `--scene flat` benchmarks a uniform grey frame (the per-pixel floor of
 //! the scan, no edge point). `--profile` repeats the run under QEMU's translation-block trace and
@@ -96,9 +98,14 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
             "--preset" => {
-                preset = it.next().ok_or("--preset needs spec|real-camera")?.clone();
-                if preset != "spec" && preset != "real-camera" {
-                    return Err(format!("--preset {preset}: expected spec or real-camera"));
+                preset = it
+                    .next()
+                    .ok_or("--preset needs spec|real-camera|real-camera-board")?
+                    .clone();
+                if !["spec", "real-camera", "real-camera-board"].contains(&preset.as_str()) {
+                    return Err(format!(
+                        "--preset {preset}: expected spec, real-camera or real-camera-board"
+                    ));
                 }
             }
             other => return Err(format!("unknown option `{other}`")),

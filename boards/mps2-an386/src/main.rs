@@ -113,8 +113,14 @@ fn main() -> ! {
         match cmdline.value("preset") {
             None | Some("spec") => {}
             Some("real-camera") => core.set_config(glance_firmware::Config::REAL_CAMERA),
+            Some("real-camera-board") => {
+                core.set_config(glance_firmware::Config::REAL_CAMERA_BOARD)
+            }
             Some(other) => {
-                hprintln!("glance-bench error: unknown preset={} (real-camera, spec)", other);
+                hprintln!(
+                    "glance-bench error: unknown preset={} (real-camera-board, real-camera, spec)",
+                    other
+                );
                 exit(false);
             }
         }

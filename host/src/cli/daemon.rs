@@ -42,13 +42,16 @@ pub struct DaemonArgs {
     /// Board ELF whose defmt table decodes the board's Log frames.
     #[arg(long)]
     pub elf: Option<std::path::PathBuf>,
-    /// The board's thresholds: `real-camera` (the firmware's preset for
-    /// real cameras, `glance_firmware::Thresholds::REAL_CAMERA`, neighbourhood
-    /// support included) or `spec` (SPEC §2–§3 as written,
+    /// The board's thresholds: `real-camera-board` (the firmware's preset
+    /// for real cameras sized for a board's 96-entry segment tables,
+    /// `glance_firmware::Thresholds::REAL_CAMERA_BOARD`), `real-camera`
+    /// (`Thresholds::REAL_CAMERA`, what `glance eval stereo` measures at
+    /// full size with large tables; its looser right acceptance overflows a
+    /// QVGA board's right table) or `spec` (SPEC §2–§3 as written,
     /// `Thresholds::DEFAULT`, for synthetic cameras). Sent in `Configure`
     /// with the default rig after every handshake, including after a board
     /// reset (a board boots with `spec`).
-    #[arg(long, value_enum, default_value_t = Preset::RealCamera)]
+    #[arg(long, value_enum, default_value_t = Preset::RealCameraBoard)]
     pub preset: Preset,
     /// The board's quantization model: this per-edge variance σ_e² (px²)
     /// in place of the firmware default, with the preset's thresholds.
@@ -59,6 +62,11 @@ pub struct DaemonArgs {
 /// A firmware threshold preset (`glance daemon --preset`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Preset {
+    /// `glance_firmware::Config::REAL_CAMERA_BOARD`: the real-camera
+    /// matcher with the left image's acceptance for the right image, so a
+    /// board's 96-entry right segment table does not overflow (the
+    /// default).
+    RealCameraBoard,
     /// `glance_firmware::Config::REAL_CAMERA`: real, textured, slightly
     /// blurred edges (what `glance eval stereo` measures).
     RealCamera,
@@ -71,6 +79,7 @@ impl Preset {
     /// The firmware configuration of this preset (default rig).
     pub fn config(self) -> glance_firmware::Config {
         match self {
+            Preset::RealCameraBoard => glance_firmware::Config::REAL_CAMERA_BOARD,
             Preset::RealCamera => glance_firmware::Config::REAL_CAMERA,
             Preset::Spec => glance_firmware::Config::DEFAULT,
         }
@@ -151,14 +160,20 @@ mod tests {
     }
 
     #[test]
-    fn the_preset_is_real_camera_by_default_and_travels_whole() {
+    fn the_preset_is_real_camera_board_by_default_and_travels_whole() {
         let a = parse(&[]);
-        assert_eq!(a.preset, Preset::RealCamera);
+        assert_eq!(a.preset, Preset::RealCameraBoard);
         let c = configuration(a.preset, a.sigma_e2).unwrap();
         let mut board = glance_firmware::Config::DEFAULT;
         board.apply(&c).unwrap();
-        assert_eq!(board, glance_firmware::Config::REAL_CAMERA);
+        assert_eq!(board, glance_firmware::Config::REAL_CAMERA_BOARD);
         assert!(board.thresholds.support > 0.0);
+        assert_eq!(board.thresholds.n_min_right, 0);
+
+        let a = parse(&["--preset", "real-camera"]);
+        let c = configuration(a.preset, a.sigma_e2).unwrap();
+        board.apply(&c).unwrap();
+        assert_eq!(board, glance_firmware::Config::REAL_CAMERA);
 
         let a = parse(&["--preset", "spec", "--sigma-e2", "0.5"]);
         assert_eq!(a.preset, Preset::Spec);
