@@ -15,9 +15,10 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 
+use crate::eval::board::board_scene;
 use crate::eval::peer::{self, PeerReport, PeerScene};
 use crate::eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
-use crate::eval::run::{parse_setting, run_core, CoreOptions};
+use crate::eval::run::{parse_setting, run_core, CoreOptions, Preset};
 use crate::eval::scene::{Scene, RANGE_RULE};
 use crate::eval::svg;
 use crate::eval::truth::GT_WINDOW;
@@ -62,6 +63,26 @@ pub struct CoreArgs {
     /// Do not run the OpenCV peer (no SGBM, no FLD figures).
     #[arg(long)]
     no_peer: bool,
+    /// Threshold preset the `--set` overrides apply over; default
+    /// real-camera, or real-camera-board with `--board`.
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
+    /// At board scale: both images area-resampled to 320×240, the ground
+    /// truth and disparity range scaled, the board's instance
+    /// (glance_firmware::Qvga, 96 chains and 96 segments per camera).
+    #[arg(long)]
+    board: bool,
+}
+
+impl CoreArgs {
+    /// The preset in effect (see `--preset`).
+    fn preset(&self) -> Preset {
+        self.preset.unwrap_or(if self.board {
+            Preset::RealCameraBoard
+        } else {
+            Preset::RealCamera
+        })
+    }
 }
 
 /// `glance eval stereo`.
@@ -232,11 +253,17 @@ pub fn stereo(
     quality: bool,
 ) -> Result<EvalOutput, String> {
     let dirs = scene_dirs(dirs)?;
-    let scenes: Vec<Scene> = dirs
+    let mut scenes: Vec<Scene> = dirs
         .iter()
         .map(|d| Scene::load(d))
         .collect::<Result<_, _>>()?;
+    if args.board {
+        scenes = scenes.iter().map(board_scene).collect();
+    }
+    let preset = args.preset();
     let mut opts = CoreOptions {
+        preset,
+        board: args.board,
         sigma_e2: args.sigma_e2,
         corr_var: args.corr_var,
         thresholds: args.set.clone(),
@@ -254,7 +281,7 @@ pub fn stereo(
         );
         calibration = Some(c);
     } else {
-        sigma_source = "the real-camera preset's".to_string();
+        sigma_source = format!("the {} preset's", preset.name());
     }
 
     let mut evals = Vec::new();
@@ -317,7 +344,16 @@ pub fn stereo(
         .unwrap_or(f64::from(glance_firmware::Config::DEFAULT.rig.sigma_e2));
     let corr = opts
         .corr_var
-        .unwrap_or(f64::from(glance_firmware::Thresholds::REAL_CAMERA.corr_var));
+        .unwrap_or(f64::from(preset.config().thresholds.corr_var));
+    md.push_str(&format!(
+        "Preset {}{}.\n",
+        preset.name(),
+        if args.board {
+            " at board scale: 320×240 area-resampled pairs, ground truth = nearest known disparity in each pixel's footprint × 320/W, the board's instance StereoCore<320, 96, 96>; disparities and the 1 px tolerance in board pixels"
+        } else {
+            ""
+        }
+    ));
     md.push_str(&format!(
         "σ_e² = {sigma:.3e} px²; corr_var = {corr:.3e} px² ({sigma_source}); ground truth per segment: max over ±{GT_WINDOW} px per row, median over rows; disparity range {RANGE_RULE}.\n"
     ));
@@ -328,8 +364,8 @@ pub fn stereo(
         ));
     }
     md.push('\n');
-    md.push_str("| scene | size | d range | segments | with_gt | recall | visible | recall (visible) | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s |\n");
-    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("| scene | size | d range | segments | with_gt | recall | visible | recall (visible) | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s | right segments | unmatched | segments dropped L/R |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     bench.push_str(
         "| scene | size | core ms/pair | core Mpx/s | FLD ms/pair | FLD Mpx/s | core / FLD |\n",
     );
@@ -343,7 +379,7 @@ pub fn stereo(
             (Some((c, _)), Some(f)) if f > 0.0 => Some(c / f),
             _ => None,
         };
-        objs.push(json!({
+        let mut obj = json!({
             "scene": e.name,
             "segments": m.segments,
             "with_gt": m.with_gt,
@@ -383,9 +419,23 @@ pub fn stereo(
             "fld_mpx_s": opt(fld),
             "core_over_fld": opt(ratio),
             "opencv_version": peer.as_ref().map(|p| p.opencv_version.clone()),
-        }));
+        });
+        // Added in a second object (the macro's recursion limit).
+        let extra = json!({
+            "preset": preset.name(),
+            "board": args.board,
+            "segments_dropped_left": e.counters.left.segment_overflow,
+            "segments_dropped_right": e.counters.right.segment_overflow,
+            "chains_dropped_left": e.counters.left.chain_overflow,
+            "chains_dropped_right": e.counters.right.chain_overflow,
+            "unmatched": e.counters.unmatched,
+        });
+        if let (Some(o), Value::Object(x)) = (obj.as_object_mut(), extra) {
+            o.extend(x);
+        }
+        objs.push(obj);
         md.push_str(&format!(
-            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} |\n",
             e.name,
             e.width,
             e.height,
@@ -403,6 +453,10 @@ pub fn stereo(
             pct(Some(m.z_within_2)),
             num(core.map(|c| c.0), 1),
             num(fld, 1),
+            e.segments_right,
+            e.counters.unmatched,
+            e.counters.left.segment_overflow,
+            e.counters.right.segment_overflow,
         ));
         bench.push_str(&format!(
             "| {} | {}×{} | {} | {} | {} | {} | {} |\n",
@@ -504,6 +558,8 @@ mod tests {
             repeat: 1,
             fld_repeat: 1,
             no_peer: true,
+            preset: None,
+            board: false,
         }
     }
 

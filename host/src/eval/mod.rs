@@ -4,6 +4,7 @@
 //!
 //! | module | owns |
 //! |---|---|
+//! | [`board`] | a scene at board scale (320×240 images, scaled ground truth and range) |
 //! | [`image`], [`calib`], [`scene`] | reading a scene folder: PNG → grey, ground truth as `calib.txt` names and scales it, `dmin.txt` |
 //! | [`truth`] | the ground-truth disparity of a segment (the nearer-surface rule) |
 //! | [`metrics`] | recall, top-1 error, true weight, z statistics |
@@ -13,6 +14,7 @@
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
 //! | [`svg`] | the per-scene overlay |
 
+pub mod board;
 pub mod calib;
 pub mod diagnose;
 pub mod image;

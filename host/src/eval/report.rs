@@ -65,6 +65,9 @@ pub struct SceneEval {
     pub missed_no_right_segment: f64,
     /// Core overflows in this frame (chains and segments, both cameras).
     pub overflows: u32,
+    /// The core's frame counters (segments dropped per camera, unmatched
+    /// left segments, ...).
+    pub counters: glance_firmware::Counters,
     /// Right segments.
     pub segments_right: usize,
     /// σ_e² used, px².
@@ -144,6 +147,7 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
         pixels,
         missed_no_right_segment,
         overflows: run.summary.counters.overflows(),
+        counters: run.summary.counters,
         segments_right: usize::from(run.summary.segments_right),
         sigma_e2: f64::from(run.config.rig.sigma_e2),
         corr_var: f64::from(run.config.thresholds.corr_var),

@@ -8,10 +8,17 @@
 //! with no gradient, so no edge, no segment and no column shift). Capacities
 //! are [`CHAINS`] active chains and [`SEGMENTS`] segments per camera, enough
 //! for the shared scenes; overflows are counted and reported.
+//!
+//! With [`CoreOptions::board`] the scene (already at board scale, see
+//! [`super::board`]) runs in the board's exact instance instead:
+//! `glance_firmware::Qvga` = `StereoCore<320, QVGA_CHAINS, QVGA_SEGMENTS>`,
+//! whose overflows are then part of the result.
 
 use std::time::Instant;
 
-use glance_firmware::{Config, FnSink, Mixture, Segment, StereoCore, Summary, Thresholds};
+use glance_firmware::{
+    Config, FnSink, Mixture, Segment, StereoCore, Summary, Thresholds, QVGA_CHAINS, QVGA_SEGMENTS,
+};
 
 use super::metrics::DisparityHypothesis;
 use super::scene::Scene;
@@ -24,9 +31,47 @@ pub const CHAINS: usize = 1024;
 /// Segment capacity per camera.
 pub const SEGMENTS: usize = 8192;
 
+/// A named threshold preset of the firmware (`glance_firmware::Thresholds`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// `Thresholds::DEFAULT`, the spec's values.
+    Spec,
+    /// `Thresholds::REAL_CAMERA`.
+    #[default]
+    RealCamera,
+    /// `Thresholds::REAL_CAMERA_BOARD` (REAL_CAMERA with the left's
+    /// acceptance for the right image).
+    RealCameraBoard,
+}
+
+impl Preset {
+    /// The firmware configuration of the preset (nominal rig).
+    pub fn config(self) -> Config {
+        match self {
+            Preset::Spec => Config::DEFAULT,
+            Preset::RealCamera => Config::REAL_CAMERA,
+            Preset::RealCameraBoard => Config::REAL_CAMERA_BOARD,
+        }
+    }
+
+    /// The name on the command line and in the JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Spec => "spec",
+            Preset::RealCamera => "real-camera",
+            Preset::RealCameraBoard => "real-camera-board",
+        }
+    }
+}
+
 /// Overrides of the firmware's default thresholds and error model.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CoreOptions {
+    /// The threshold preset the overrides apply over.
+    pub preset: Preset,
+    /// Run the board's instance (`glance_firmware::Qvga`); the scene must
+    /// be 320 px wide (see [`super::board::board_scene`]).
+    pub board: bool,
     /// Per-edge variance floor σ_e², px² (default: the firmware's).
     pub sigma_e2: Option<f64>,
     /// Correlated variance of a match `corr_var`, px² (default: the
@@ -171,12 +216,14 @@ pub struct CoreRun {
 }
 
 /// The configuration for a scene: its rig (or a nominal one, see
-/// [`Scene::rig`]), its disparity range, the firmware's real-camera
-/// thresholds (`glance_firmware::Thresholds::REAL_CAMERA`) and any overrides (applied last, so they may also replace the range).
+/// [`Scene::rig`]), its disparity range, the preset's thresholds
+/// ([`CoreOptions::preset`], by default
+/// `glance_firmware::Thresholds::REAL_CAMERA`) and any overrides (applied
+/// last, so they may also replace the range).
 pub fn config_for(scene: &Scene, opts: &CoreOptions) -> Result<Config, String> {
     let (f, cx, cy, b, _) = scene.rig();
     let (d_min, d_max) = scene.disparity_range();
-    let mut cfg = Config::REAL_CAMERA;
+    let mut cfg = opts.preset.config();
     cfg.rig.f = f as f32;
     cfg.rig.cx = cx as f32;
     cfg.rig.cy = cy as f32;
@@ -215,8 +262,8 @@ fn fill_row(buf: &mut [u8], img: &super::image::GreyImage, v: usize) {
 
 /// Push a whole scene through a core instance; `keep` receives every
 /// mixture. Returns the summary.
-fn run_frame<const W: usize>(
-    core: &mut StereoCore<W, CHAINS, SEGMENTS>,
+fn run_frame<const W: usize, const C: usize, const S: usize>(
+    core: &mut StereoCore<W, C, S>,
     scene: &Scene,
     mut keep: impl FnMut(&Mixture),
 ) -> Result<Summary, String> {
@@ -270,7 +317,15 @@ fn run_width<const W: usize>(
     cfg: Config,
     repeat: usize,
 ) -> Result<(CoreRun, Vec<f64>), String> {
-    let mut core: Box<StereoCore<W, CHAINS, SEGMENTS>> = Box::new(StereoCore::new(cfg));
+    run_instance::<W, CHAINS, SEGMENTS>(scene, cfg, repeat)
+}
+
+fn run_instance<const W: usize, const C: usize, const S: usize>(
+    scene: &Scene,
+    cfg: Config,
+    repeat: usize,
+) -> Result<(CoreRun, Vec<f64>), String> {
+    let mut core: Box<StereoCore<W, C, S>> = Box::new(StereoCore::new(cfg));
     let mut segments = Vec::new();
     let summary = run_frame(&mut core, scene, |m| segments.push(observed(m)))?;
     let right = core
@@ -318,6 +373,19 @@ pub fn run_core(
 ) -> Result<(CoreRun, Vec<f64>), String> {
     let cfg = config_for(scene, opts)?;
     let w = scene.left.width;
+    if opts.board {
+        return if w == super::board::BOARD_WIDTH {
+            run_instance::<{ super::board::BOARD_WIDTH }, QVGA_CHAINS, QVGA_SEGMENTS>(
+                scene, cfg, repeat,
+            )
+        } else {
+            Err(format!(
+                "{}: the board's instance takes {} px rows, not {w} (resample the scene first)",
+                scene.name,
+                super::board::BOARD_WIDTH
+            ))
+        };
+    }
     match instance_width(w) {
         Some(320) => run_width::<320>(scene, cfg, repeat),
         Some(384) => run_width::<384>(scene, cfg, repeat),
@@ -458,6 +526,64 @@ mod tests {
             }
         }
         assert!(gained >= 2, "{:?} {:?}", plain.segments, relaxed.segments);
+    }
+
+    /// At board scale: a 640×480 pair with 18 px disparity resampled to
+    /// 320×240 runs in the board's instance and matches at 9 px; a frame
+    /// with more edges than the board's 96-segment table overflows there
+    /// but not in the large instance of the same width.
+    #[test]
+    fn board_instance_matches_the_resampled_pair_and_has_the_board_capacity() {
+        use crate::eval::board::board_scene;
+        let s = board_scene(&bars(640, 480, 18));
+        assert_eq!((s.left.width, s.left.height), (320, 240));
+        assert_eq!(s.gt.get(100, 100), Some(9.0));
+        assert_eq!(s.disparity_range(), (1.0, 16.0)); // ceil(31 / 2)
+        let board = CoreOptions {
+            board: true,
+            preset: Preset::RealCameraBoard,
+            ..CoreOptions::default()
+        };
+        let (run, _) = run_core(&s, &board, 0).unwrap();
+        assert_eq!(run.instance_width, 320);
+        assert_eq!(run.config.thresholds, {
+            let mut t = Thresholds::REAL_CAMERA_BOARD;
+            t.d_min = 1.0;
+            t.d_max = 16.0;
+            t
+        });
+        assert_eq!(run.segments.len(), 4, "{:?}", run.summary);
+        for seg in &run.segments {
+            let best = top_hypothesis(&seg.hypotheses).unwrap();
+            assert!((best.d - 9.0).abs() < 0.1, "{best:?}");
+        }
+        // Two bands of 30 three-pixel bars, the second shifted by 5 px:
+        // 60 edges a row (within the row buffer) but 120 segments per
+        // camera, over the board's table.
+        let mut dense = bars(320, 40, 3);
+        for img in [&mut dense.left, &mut dense.right] {
+            for v in 0..40 {
+                let shift = if v < 20 { 0 } else { 5 };
+                for u in 0..320 {
+                    let dark = u >= 5 && u < 305 && (u - shift) % 10 < 3;
+                    img.data[v * 320 + u] = if dark { 40 } else { 200 };
+                }
+            }
+        }
+        let (small, _) = run_core(&dense, &board, 0).unwrap();
+        let (large, _) = run_core(&dense, &CoreOptions::default(), 0).unwrap();
+        let c = small.summary.counters;
+        assert!(
+            c.left.segment_overflow > 0 && c.right.segment_overflow > 0,
+            "{c:?}"
+        );
+        assert_eq!(usize::from(small.summary.segments_left), QVGA_SEGMENTS);
+        assert_eq!(large.summary.counters.overflows(), 0);
+        assert!(usize::from(large.summary.segments_left) > QVGA_SEGMENTS);
+        // The board instance refuses a scene of another width.
+        assert!(run_core(&bars(300, 4, 3), &board, 0)
+            .unwrap_err()
+            .contains("300"));
     }
 
     #[test]
