@@ -6,6 +6,8 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use glance::cli::eval::StereoArgs;
+use glance::eval::board::board_d_max;
 use glance::eval::peer::{self, PeerScene};
 use glance::eval::report::evaluate;
 use glance::eval::run::{run_core, CoreOptions};
@@ -191,4 +193,54 @@ fn opencv_peer_reports_sgbm_and_fld_on_the_same_images() {
     // SGBM is a competent matcher on Tsukuba: neither perfect nor broken.
     assert!(bad > 0.0 && bad < 0.5, "SGBM bad-1 {bad}");
     assert!(p.fld_mpx_s > 0.0 && p.fld_lines_left > 50, "{p:?}");
+}
+
+/// `glance eval stereo --board` on one real scene (tsukuba): the pair runs
+/// at 320×240 in the board's instance with the board preset, the range is
+/// the scaled one, and the overflow counters are reported.
+#[test]
+fn board_scale_eval_runs_on_a_real_scene_at_320_by_240() {
+    let test = "board_scale_eval_runs_on_a_real_scene_at_320_by_240";
+    let Some(scenes) = load(test) else {
+        return;
+    };
+    let s = &scenes[0];
+    let dir = s.dir.display().to_string();
+    let args = StereoArgs::parse_args(&[&dir, "--board", "--no-peer", "--repeat", "0", "--json"])
+        .expect("arguments parse");
+    let out = args.evaluate().expect("board evaluation runs");
+    let obj = &out.json.as_array().expect("array")[0];
+    assert_eq!(obj["scene"], "tsukuba");
+    assert_eq!(
+        (obj["width"].as_u64(), obj["height"].as_u64()),
+        (Some(320), Some(240))
+    );
+    assert_eq!(obj["board"], true);
+    assert_eq!(obj["preset"], "real-camera-board");
+    let ndisp = s.calib.ndisp.expect("tsukuba has ndisp");
+    assert_eq!(
+        obj["d_max"].as_f64(),
+        Some(f64::from(board_d_max(ndisp, 384)))
+    );
+    // The board's table holds at most 96 segments per camera.
+    let segments = obj["segments"].as_u64().expect("segments");
+    assert!(segments > 20 && segments <= 96, "{obj}");
+    assert!(
+        obj["segments_right"].as_u64().expect("right") <= 96,
+        "{obj}"
+    );
+    for key in [
+        "segments_dropped_left",
+        "segments_dropped_right",
+        "unmatched",
+    ] {
+        assert!(obj[key].is_u64(), "{key}: {obj}");
+    }
+    let recall = obj["recall"].as_f64().expect("recall");
+    assert!(recall > 0.3 && recall <= 1.0, "{obj}");
+    assert!(
+        out.markdown.contains("| tsukuba | 320×240 |"),
+        "{}",
+        out.markdown
+    );
 }

@@ -105,6 +105,30 @@ pub struct StereoArgs {
     core: CoreArgs,
 }
 
+#[derive(Debug, clap::Parser)]
+struct StereoOnly {
+    #[command(flatten)]
+    args: StereoArgs,
+}
+
+impl StereoArgs {
+    /// Parse `glance eval stereo`'s arguments (those after `stereo`), for
+    /// callers other than the command line (the end-to-end tests).
+    pub fn parse_args(args: &[&str]) -> Result<StereoArgs, String> {
+        use clap::Parser;
+        let argv = std::iter::once("stereo").chain(args.iter().copied());
+        StereoOnly::try_parse_from(argv)
+            .map(|s| s.args)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Run the evaluation these arguments describe (overlays written,
+    /// nothing printed).
+    pub fn evaluate(&self) -> Result<EvalOutput, String> {
+        stereo(&self.dirs, &self.core, self.svg_dir.as_deref(), true)
+    }
+}
+
 /// `glance eval bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
