@@ -565,7 +565,7 @@ mod tests {
             for v in 0..40 {
                 let shift = if v < 20 { 0 } else { 5 };
                 for u in 0..320 {
-                    let dark = u >= 5 && u < 305 && (u - shift) % 10 < 3;
+                    let dark = (5..305).contains(&u) && (u - shift) % 10 < 3;
                     img.data[v * 320 + u] = if dark { 40 } else { 200 };
                 }
             }
