@@ -45,7 +45,8 @@ pub struct SceneEval {
     pub width: usize,
     /// Image rows.
     pub height: usize,
-    /// Disparity search range, px.
+    /// Disparity search range the core ran with (the scene's, or the
+    /// `--set d_min/d_max` overrides), px.
     pub d_range: (f64, f64),
     /// The metrics.
     pub metrics: SceneMetrics,
@@ -139,7 +140,10 @@ pub fn evaluate(scene: &Scene, run: &CoreRun) -> SceneEval {
         name: scene.name.clone(),
         width: scene.left.width,
         height: scene.left.height,
-        d_range: scene.disparity_range(),
+        d_range: (
+            f64::from(run.config.thresholds.d_min),
+            f64::from(run.config.thresholds.d_max),
+        ),
         metrics,
         outcomes,
         details,
