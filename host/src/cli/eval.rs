@@ -631,6 +631,41 @@ mod tests {
     }
 
     #[test]
+    fn preset_defaults_to_real_camera_and_to_the_board_preset_with_board() {
+        let a = StereoArgs::parse_args(&["x"]).unwrap();
+        assert_eq!((a.core.preset(), a.core.board), (Preset::RealCamera, false));
+        let a = StereoArgs::parse_args(&["x", "--board"]).unwrap();
+        assert_eq!(
+            (a.core.preset(), a.core.board),
+            (Preset::RealCameraBoard, true)
+        );
+        let a = StereoArgs::parse_args(&["x", "--board", "--preset", "spec"]).unwrap();
+        assert_eq!(a.core.preset(), Preset::Spec);
+        let a = StereoArgs::parse_args(&["x", "--preset", "real-camera-board"]).unwrap();
+        assert_eq!(
+            (a.core.preset(), a.core.board),
+            (Preset::RealCameraBoard, false)
+        );
+        assert!(StereoArgs::parse_args(&["x", "--preset", "fast"]).is_err());
+        // --set applies over the preset.
+        let root = std::env::temp_dir().join(format!("glance-cli-preset-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        bars_scene(&root);
+        let mut a = args();
+        a.preset = Some(Preset::Spec);
+        a.set = vec![("d_min".into(), 2.0)];
+        let out = stereo(std::slice::from_ref(&root), &a, None, true).unwrap();
+        let obj = &out.json.as_array().unwrap()[0];
+        assert_eq!(obj["preset"], "spec");
+        assert_eq!(obj["board"], false);
+        assert_eq!(obj["d_min"], 2.0);
+        assert_eq!(obj["d_max"], 31.0);
+        assert_eq!(obj["segments_dropped_left"], 0);
+        assert_eq!(obj["unmatched"], 0);
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
     fn folders_without_scenes_are_refused_by_name() {
         let root = std::env::temp_dir().join(format!("glance-cli-empty-{}", std::process::id()));
         std::fs::create_dir_all(&root).unwrap();
