@@ -3,7 +3,9 @@
 //! * `glance eval stereo DIR... [--json] [--svg-dir DIR]`: the firmware core
 //!   on real stereo pairs with ground truth, beside OpenCV's StereoSGBM
 //!   (bad-1 at the same segment pixels) and FastLineDetector (throughput),
-//!   one row (or JSON object) per scene.
+//!   one row (or JSON object) per scene. `--board` evaluates at the QVGA
+//!   board's scale and capacities (`crate::eval::board`), `--preset` picks
+//!   the thresholds.
 //! * `glance eval bench DIR...`: throughput only, core vs FastLineDetector
 //!   (the benchmark of issue 4; `cargo xtask bench core` runs it).
 //!
@@ -51,7 +53,7 @@ pub struct CoreArgs {
     /// glance_firmware::Thresholds: t_g, gap, n_min, c_max, r_max, d_min,
     /// d_max, rho_min, dc_max, sigma_c, sigma_k, k, link_tol, rho_shorter,
     /// merge_d, t_g_right, n_min_right, r_max_right, c_max_right,
-    /// gap_right) over the real-camera preset; repeatable.
+    /// gap_right, ...) over the `--preset`; repeatable.
     #[arg(long = "set", value_parser = parse_setting)]
     set: Vec<(String, f64)>,
     /// Timed runs of the core per scene (the best is reported).
