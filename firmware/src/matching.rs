@@ -822,7 +822,37 @@ pub struct Support<const S: usize> {
     order: [u16; S],
     /// Largest [`reach`] of the recorded left segments, px.
     reach_max: f32,
+    /// Scratch of [`relax`](Self::relax): the neighbours of the left
+    /// segments, found once per frame (the tests and the compatibility of
+    /// the hypotheses do not change between steps), segment after segment
+    /// in the order a step visits them.
+    pairs: [Pair; S],
+    /// End in `pairs` of each segment's neighbours (start: the previous
+    /// segment's end).
+    pair_end: [u16; S],
+    /// Segments `0..cached` have their neighbours in `pairs`; the later ones
+    /// (the pool was full) are stepped by searching their neighbours again,
+    /// with the same result.
+    cached: usize,
 }
+
+/// A neighbour `j` of a left segment `i` in [`Support`], with the
+/// compatibility of their hypotheses: bit `k · K + k'` is set when
+/// hypothesis `k` of `i` is compatible with hypothesis `k'` of `j`
+/// (`K` = [`MAX_HYPOTHESES`]). Neighbours with no compatible hypothesis
+/// give no support and are not stored.
+#[derive(Clone, Copy, Debug)]
+struct Pair {
+    /// Left segment index of the neighbour.
+    j: u16,
+    /// Compatibility bits.
+    mask: u16,
+}
+
+const _: () = assert!(MAX_HYPOTHESES * MAX_HYPOTHESES <= 16);
+
+/// Bits of one hypothesis' row of a [`Pair`] mask.
+const ROW_MASK: u16 = (1 << MAX_HYPOTHESES) - 1;
 
 /// How far, px, a left segment's fitted column can be from its `u_mean`
 /// at the row where [`Support`] compares it with a neighbour (within its
@@ -849,6 +879,9 @@ impl<const S: usize> Support<S> {
             len: 0,
             order: [0; S],
             reach_max: 0.0,
+            pairs: [Pair { j: 0, mask: 0 }; S],
+            pair_end: [0; S],
+            cached: 0,
         }
     }
 
@@ -922,17 +955,157 @@ impl<const S: usize> Support<S> {
             .map(|s| reach(s, gap))
             .filter(|r| r.is_finite())
             .fold(0.0, f32::max);
+        self.find_pairs(n, lefts, radius, gap, dg);
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
             for i in 0..n {
-                let new = self.step(i, n, lefts, src, beta, radius, gap, dg);
+                let new = if i < self.cached {
+                    self.step_cached(i, src, beta)
+                } else {
+                    self.step(i, n, lefts, src, beta, radius, gap, dg)
+                };
                 if let Some(w) = self.weight.get_mut(dst).and_then(|b| b.get_mut(i)) {
                     *w = new;
                 }
             }
             self.current = dst;
         }
+    }
+
+    /// The slice of `order` (the first `n`) whose `u_mean` can be within
+    /// the radius of left segment `l` (all of it when the bounds are not
+    /// finite).
+    fn window<'a>(
+        order: &'a [u16; S],
+        reach_max: f32,
+        n: usize,
+        lefts: &[Segment],
+        l: &Segment,
+        radius: f32,
+        gap: u16,
+    ) -> &'a [u16] {
+        let order = order.get(..n).unwrap_or(&[]);
+        let slack = radius + reach(l, gap) + reach_max;
+        let (lo, hi) = (l.u_mean - slack, l.u_mean + slack);
+        let key = |o: u16| lefts.get(o as usize).map_or(f32::NAN, |s| s.u_mean);
+        if lo.is_finite() && hi.is_finite() {
+            let first = order.partition_point(|&o| key(o).total_cmp(&lo).is_lt());
+            let end = order.partition_point(|&o| key(o).total_cmp(&hi).is_le());
+            order.get(first..end.max(first)).unwrap_or(&[])
+        } else {
+            order
+        }
+    }
+
+    /// Fill `pairs` with the neighbours of the first `n` left segments
+    /// (those with at least two hypotheses; the others keep their weights)
+    /// and the compatibility of their hypotheses, as [`step`](Self::step)
+    /// finds them, until the pool is full; sets `cached`.
+    fn find_pairs(&mut self, n: usize, lefts: &[Segment], radius: f32, gap: u16, dg: f32) {
+        let cap = S.min(u16::MAX as usize);
+        let mut len = 0usize;
+        self.cached = 0;
+        for i in 0..n {
+            let (Some(l), Some(&ds)) = (lefts.get(i), self.disparity.get(i)) else {
+                return;
+            };
+            if ds.get(1).is_some_and(|&q| q != 0) {
+                let mut d = [0.0f32; MAX_HYPOTHESES];
+                for (x, &q) in d.iter_mut().zip(ds.iter()) {
+                    *x = q as f32 / DISPARITY_STEPS;
+                }
+                for &o in Self::window(&self.order, self.reach_max, n, lefts, l, radius, gap) {
+                    let j = o as usize;
+                    let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
+                        continue;
+                    };
+                    if j == i
+                        || dj.first().is_none_or(|&q| q == 0)
+                        || r.v_top > l.v_bot.saturating_add(gap)
+                        || l.v_top > r.v_bot.saturating_add(gap)
+                    {
+                        continue;
+                    }
+                    let v_m = 0.5 * (l.v_top.max(r.v_top) as f32 + l.v_bot.min(r.v_bot) as f32);
+                    let du = l.u_at(v_m) - r.u_at(v_m);
+                    let near = libm::fabsf(du) <= radius; // NaN: not a neighbour
+                    if !near {
+                        continue;
+                    }
+                    let mut mask = 0u16;
+                    for (k, (&dk, &q)) in d.iter().zip(ds.iter()).enumerate() {
+                        if q == 0 {
+                            continue;
+                        }
+                        for (kj, &qj) in dj.iter().enumerate() {
+                            if qj == 0 {
+                                break;
+                            }
+                            let dd = dk - qj as f32 / DISPARITY_STEPS;
+                            let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
+                            if libm::fabsf(dd) <= dg * sep {
+                                mask |= 1 << (k * MAX_HYPOTHESES + kj);
+                            }
+                        }
+                    }
+                    if mask == 0 {
+                        // Adds nothing to any hypothesis' support.
+                        continue;
+                    }
+                    let Some(p) = self.pairs.get_mut(len).filter(|_| len < cap) else {
+                        return; // pool full: segments from `i` on search again
+                    };
+                    *p = Pair { j: o, mask };
+                    len += 1;
+                }
+            }
+            if let Some(e) = self.pair_end.get_mut(i) {
+                *e = len as u16;
+            }
+            self.cached = i + 1;
+        }
+    }
+
+    /// [`step`](Self::step) of a segment whose neighbours are in `pairs`
+    /// (`i < cached`): the same weights.
+    fn step_cached(&self, i: usize, src: usize, beta: f32) -> [u16; MAX_HYPOTHESES] {
+        let (Some(ds), Some(buf)) = (self.disparity.get(i), self.weight.get(src)) else {
+            return [0; MAX_HYPOTHESES];
+        };
+        let Some(&ws) = buf.get(i) else {
+            return [0; MAX_HYPOTHESES];
+        };
+        if ds.get(1).is_none_or(|&q| q == 0) {
+            return ws;
+        }
+        let start = match i.checked_sub(1) {
+            Some(p) => self.pair_end.get(p).map_or(0, |&e| e as usize),
+            None => 0,
+        };
+        let end = self.pair_end.get(i).map_or(0, |&e| e as usize);
+        let mut support = [0.0f32; MAX_HYPOTHESES];
+        for p in self.pairs.get(start..end).unwrap_or(&[]) {
+            let Some(wj) = buf.get(p.j as usize) else {
+                continue;
+            };
+            for (k, s) in support.iter_mut().enumerate() {
+                let mut bits = (p.mask >> (k * MAX_HYPOTHESES)) & ROW_MASK;
+                if bits == 0 {
+                    continue; // adds 0
+                }
+                let mut best = 0u16;
+                while bits != 0 {
+                    let kj = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    if let Some(&w) = wj.get(kj) {
+                        best = best.max(w);
+                    }
+                }
+                *s += best as f32 / WEIGHT_ONE;
+            }
+        }
+        renormalise(ds, &ws, &support, beta)
     }
 
     /// One segment's weights after one step (from buffer `src`).
@@ -966,19 +1139,7 @@ impl<const S: usize> Support<S> {
             *x = q as f32 / DISPARITY_STEPS;
         }
         let mut support = [0.0f32; MAX_HYPOTHESES];
-        // The window of `order` whose `u_mean` can be within the radius.
-        let order = self.order.get(..n).unwrap_or(&[]);
-        let slack = radius + reach(l, gap) + self.reach_max;
-        let (lo, hi) = (l.u_mean - slack, l.u_mean + slack);
-        let key = |o: u16| lefts.get(o as usize).map_or(f32::NAN, |s| s.u_mean);
-        let window = if lo.is_finite() && hi.is_finite() {
-            let first = order.partition_point(|&o| key(o).total_cmp(&lo).is_lt());
-            let end = order.partition_point(|&o| key(o).total_cmp(&hi).is_le());
-            order.get(first..end.max(first)).unwrap_or(&[])
-        } else {
-            order
-        };
-        for &o in window {
+        for &o in Self::window(&self.order, self.reach_max, n, lefts, l, radius, gap) {
             let j = o as usize;
             let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
                 continue;
@@ -1020,30 +1181,7 @@ impl<const S: usize> Support<S> {
                 *s += best as f32 / WEIGHT_ONE;
             }
         }
-        let mut new = [0.0f32; MAX_HYPOTHESES];
-        let mut total = 0.0f32;
-        for k in 0..MAX_HYPOTHESES {
-            if ds.get(k).is_some_and(|&q| q > 0) {
-                let (Some(&w), Some(&s), Some(x)) = (ws.get(k), support.get(k), new.get_mut(k))
-                else {
-                    continue;
-                };
-                *x = w as f32 / WEIGHT_ONE * (1.0 + beta * s);
-                total += *x;
-            }
-        }
-        if !(total > 0.0 && total.is_finite()) {
-            return ws;
-        }
-        let mut out = [0u16; MAX_HYPOTHESES];
-        for k in 0..MAX_HYPOTHESES {
-            if ds.get(k).is_some_and(|&q| q > 0) {
-                if let (Some(o), Some(&x)) = (out.get_mut(k), new.get(k)) {
-                    *o = quantize_weight(x / total);
-                }
-            }
-        }
-        out
+        renormalise(ds, &ws, &support, beta)
     }
 
     /// Give mixture `m` of left segment `i` its relaxed weights: weight
@@ -1093,6 +1231,39 @@ impl<const S: usize> Support<S> {
             }
         }
     }
+}
+/// Weights `ws` (of hypotheses with disparity `ds` > 0) times
+/// `1 + β · support`, renormalised and quantised (`ws` when the total is
+/// not positive and finite).
+fn renormalise(
+    ds: &[u16; MAX_HYPOTHESES],
+    ws: &[u16; MAX_HYPOTHESES],
+    support: &[f32; MAX_HYPOTHESES],
+    beta: f32,
+) -> [u16; MAX_HYPOTHESES] {
+    let mut new = [0.0f32; MAX_HYPOTHESES];
+    let mut total = 0.0f32;
+    for k in 0..MAX_HYPOTHESES {
+        if ds.get(k).is_some_and(|&q| q > 0) {
+            let (Some(&w), Some(&s), Some(x)) = (ws.get(k), support.get(k), new.get_mut(k)) else {
+                continue;
+            };
+            *x = w as f32 / WEIGHT_ONE * (1.0 + beta * s);
+            total += *x;
+        }
+    }
+    if !(total > 0.0 && total.is_finite()) {
+        return *ws;
+    }
+    let mut out = [0u16; MAX_HYPOTHESES];
+    for k in 0..MAX_HYPOTHESES {
+        if ds.get(k).is_some_and(|&q| q > 0) {
+            if let (Some(o), Some(&x)) = (out.get_mut(k), new.get(k)) {
+                *o = quantize_weight(x / total);
+            }
+        }
+    }
+    out
 }
 
 /// A weight in `[0, 1]` as 1/65535 steps, at least 1 (NaN: 1).
