@@ -14,7 +14,8 @@
 use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
 use crate::matching::{
-    best_left_scores_indexed, match_segment_indexed, ColumnIndex, Mixture, Support,
+    best_left_scores_indexed, match_segment_indexed, match_segment_replay, match_segment_traced,
+    ColumnIndex, Mixture, Support,
 };
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
@@ -329,22 +330,51 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         if support {
             // First pass: every mixture, for the support between them.
             self.support.clear();
+            // Each trace lets the second pass rebuild the mixture from the
+            // few right segments that changed it (the same mixture).
             for (i, l) in self.left.segments().iter().enumerate() {
-                let m = match_segment_indexed(
+                self.support.begin_trace(i);
+                let m = match_segment_traced(
                     &self.config,
                     i as u16,
                     l,
                     rights,
                     &mut self.columns,
                     best,
+                    &mut |ri| self.support.trace(ri),
                 );
+                self.support.end_trace(&m);
                 self.support.record(i, &m);
             }
             self.support.relax(&self.config, self.left.segments());
         }
         for (i, l) in self.left.segments().iter().enumerate() {
-            let mut m =
-                match_segment_indexed(&self.config, i as u16, l, rights, &mut self.columns, best);
+            let replayed = if support {
+                self.support.replay(i).map(|(candidates, changes)| {
+                    match_segment_replay(
+                        &self.config,
+                        i as u16,
+                        l,
+                        rights,
+                        best,
+                        changes,
+                        candidates,
+                    )
+                })
+            } else {
+                None
+            };
+            let mut m = match replayed {
+                Some(m) => m,
+                None => match_segment_indexed(
+                    &self.config,
+                    i as u16,
+                    l,
+                    rights,
+                    &mut self.columns,
+                    best,
+                ),
+            };
             if support {
                 self.support.apply(i, &mut m);
             }

@@ -643,7 +643,7 @@ pub fn match_segment_unique(
     rights: &[Segment],
     best: &[f32],
 ) -> Mixture {
-    match_over(cfg, index, l, rights, 0..rights.len(), best)
+    match_over(cfg, index, l, rights, 0..rights.len(), best, &mut |_| {})
 }
 
 /// [`match_segment_unique`] over the window of a built [`ColumnIndex`]:
@@ -658,10 +658,48 @@ pub fn match_segment_indexed<const S: usize>(
     best: &[f32],
 ) -> Mixture {
     let window = columns.window(cfg, l, rights);
-    match_over(cfg, index, l, rights, window, best)
+    match_over(cfg, index, l, rights, window, best, &mut |_| {})
 }
 
-/// The matcher proper, over the right indices `indices` (increasing).
+/// [`match_segment_indexed`] that also calls `changed(ri)`, in order, for
+/// every right segment `ri` that changed the mixture being built (a kept
+/// hypothesis or a piece merged into one). Matching only those right
+/// segments, in that order ([`match_segment_replay`]), builds the same
+/// hypotheses: the other candidates left the state of the matcher as it
+/// was, so leaving them out changes nothing after them either.
+#[allow(clippy::too_many_arguments)]
+pub fn match_segment_traced<const S: usize>(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    columns: &mut ColumnIndex<S>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+) -> Mixture {
+    let window = columns.window(cfg, l, rights);
+    match_over(cfg, index, l, rights, window, best, changed)
+}
+
+/// The mixture of [`match_segment_traced`] again, from the right segments
+/// it reported (`changes`) and its candidate count `candidates`.
+pub fn match_segment_replay(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    best: &[f32],
+    changes: &[u16],
+    candidates: u16,
+) -> Mixture {
+    let indices = changes.iter().map(|&ri| ri as usize);
+    let mut m = match_over(cfg, index, l, rights, indices, best, &mut |_| {});
+    m.candidates = candidates;
+    m
+}
+
+/// The matcher proper, over the right indices `indices` (increasing);
+/// `changed(ri)` for every right segment that changed the kept hypotheses.
 fn match_over(
     cfg: &Config,
     index: u16,
@@ -669,6 +707,7 @@ fn match_over(
     rights: &[Segment],
     indices: impl Iterator<Item = usize>,
     best: &[f32],
+    changed: &mut impl FnMut(usize),
 ) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
@@ -706,6 +745,7 @@ fn match_over(
                 .position(|h| libm::fabsf(h.image.disparity() - d) <= merge_d)
             {
                 merge_piece(cfg, &mut kept, j, l, r, ri, v_m, rho, score);
+                changed(ri);
                 continue;
             }
         }
@@ -743,6 +783,7 @@ fn match_over(
             // Unreachable: a slot was freed above.
             continue;
         }
+        changed(ri);
     }
     let total: f32 = kept.iter().map(|h| h.image.score).sum();
     let uniform = 1.0 / kept.len().max(1) as f32;
@@ -834,6 +875,21 @@ pub struct Support<const S: usize> {
     /// (the pool was full) are stepped by searching their neighbours again,
     /// with the same result.
     cached: usize,
+    /// The first pass's trace of each mixture, for
+    /// [`replay`](Self::replay): per recorded segment `[i, candidates,
+    /// count]` then the `count` right indices that changed it, segment
+    /// after segment while they fit.
+    replay: [u16; S],
+    /// Entries of `replay` in use.
+    replay_len: usize,
+    /// Where [`replay`](Self::replay) reads next.
+    replay_at: usize,
+    /// Head of the trace being made.
+    trace_head: usize,
+    /// End of the last complete trace.
+    replay_done: usize,
+    /// The segment being traced does not fit in `replay` (nor any later).
+    replay_full: bool,
 }
 
 /// A neighbour `j` of a left segment `i` in [`Support`], with the
@@ -882,6 +938,12 @@ impl<const S: usize> Support<S> {
             pairs: [Pair { j: 0, mask: 0 }; S],
             pair_end: [0; S],
             cached: 0,
+            replay: [0; S],
+            replay_len: 0,
+            replay_at: 0,
+            trace_head: 0,
+            replay_done: 0,
+            replay_full: false,
         }
     }
 
@@ -896,6 +958,77 @@ impl<const S: usize> Support<S> {
     pub fn clear(&mut self) {
         self.len = 0;
         self.current = 0;
+        self.replay_len = 0;
+        self.replay_at = 0;
+        self.trace_head = 0;
+        self.replay_done = 0;
+        self.replay_full = false;
+    }
+
+    /// Start the trace of the mixture of left segment `i` (then
+    /// [`trace`](Self::trace) each change, then
+    /// [`end_trace`](Self::end_trace)).
+    pub fn begin_trace(&mut self, i: usize) {
+        let at = self.replay_len;
+        match (u16::try_from(i), self.replay.get_mut(at..at + 3)) {
+            (Ok(i), Some(head)) if !self.replay_full => {
+                head.copy_from_slice(&[i, 0, 0]);
+                self.trace_head = at;
+                self.replay_len += 3;
+            }
+            _ => self.replay_full = true,
+        }
+    }
+
+    /// Trace one right segment that changed the mixture being traced
+    /// (from [`match_segment_traced`]).
+    pub fn trace(&mut self, ri: usize) {
+        if self.replay_full {
+            return;
+        }
+        match (u16::try_from(ri), self.replay.get_mut(self.replay_len)) {
+            (Ok(ri), Some(slot)) => {
+                *slot = ri;
+                self.replay_len += 1;
+            }
+            _ => self.replay_full = true,
+        }
+    }
+
+    /// End the trace of the mixture `m` begun with
+    /// [`begin_trace`](Self::begin_trace).
+    pub fn end_trace(&mut self, m: &Mixture) {
+        if self.replay_full {
+            return;
+        }
+        let head = self.trace_head;
+        let count = self.replay_len.saturating_sub(head + 3);
+        match (
+            u16::try_from(count),
+            self.replay.get_mut(head + 1..head + 3),
+        ) {
+            (Ok(c), Some(h)) => {
+                h.copy_from_slice(&[m.candidates, c]);
+                self.replay_done = self.replay_len;
+            }
+            _ => self.replay_full = true,
+        }
+    }
+
+    /// The complete trace of the mixture of left segment `i`: its
+    /// candidate count and the right segments that changed it (for
+    /// [`match_segment_replay`]); `None` when it was not traced or did not
+    /// fit. Traces are read in the order they were made.
+    pub fn replay(&mut self, i: usize) -> Option<(u16, &[u16])> {
+        let at = self.replay_at;
+        let head = self.replay.get(at..at + 3)?;
+        let (seg, candidates, count) = (*head.first()?, *head.get(1)?, *head.get(2)?);
+        let end = at + 3 + count as usize;
+        if seg as usize != i || end > self.replay_done {
+            return None;
+        }
+        self.replay_at = end;
+        Some((candidates, self.replay.get(at + 3..end)?))
     }
 
     /// Record the mixture of left segment `i` (its hypotheses' disparities
