@@ -907,9 +907,6 @@ struct Pair {
 
 const _: () = assert!(MAX_HYPOTHESES * MAX_HYPOTHESES <= 16);
 
-/// Bits of one hypothesis' row of a [`Pair`] mask.
-const ROW_MASK: u16 = (1 << MAX_HYPOTHESES) - 1;
-
 /// How far, px, a left segment's fitted column can be from its `u_mean`
 /// at the row where [`Support`] compares it with a neighbour (within its
 /// rows, or up to half the gap `gap` beyond them), plus 1 px of slack; NaN
@@ -1166,20 +1163,23 @@ impl<const S: usize> Support<S> {
                     if !near {
                         continue;
                     }
+                    // Branch-free over all `K × K` (the recorded
+                    // hypotheses are a prefix: disparity 0 marks the end).
+                    let mut dj_px = [0.0f32; MAX_HYPOTHESES];
+                    for (x, &q) in dj_px.iter_mut().zip(dj.iter()) {
+                        *x = q as f32 / DISPARITY_STEPS;
+                    }
                     let mut mask = 0u16;
                     for (k, (&dk, &q)) in d.iter().zip(ds.iter()).enumerate() {
-                        if q == 0 {
-                            continue;
-                        }
-                        for (kj, &qj) in dj.iter().enumerate() {
-                            if qj == 0 {
-                                break;
-                            }
-                            let dd = dk - qj as f32 / DISPARITY_STEPS;
+                        let mut row = 0u16;
+                        for (kj, (&dj_k, &qj)) in dj_px.iter().zip(dj.iter()).enumerate() {
+                            let dd = dk - dj_k;
                             let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
-                            if libm::fabsf(dd) <= dg * sep {
-                                mask |= 1 << (k * MAX_HYPOTHESES + kj);
-                            }
+                            let ok = libm::fabsf(dd) <= dg * sep && qj != 0;
+                            row |= (ok as u16) << kj;
+                        }
+                        if q != 0 {
+                            mask |= row << (k * MAX_HYPOTHESES);
                         }
                     }
                     if mask == 0 {
@@ -1222,20 +1222,17 @@ impl<const S: usize> Support<S> {
             let Some(wj) = buf.get(p.j as usize) else {
                 continue;
             };
-            for (k, s) in support.iter_mut().enumerate() {
-                let mut bits = (p.mask >> (k * MAX_HYPOTHESES)) & ROW_MASK;
-                if bits == 0 {
-                    continue; // adds 0
+            // Branch-free, so that the lanes `k` run side by side; a
+            // hypothesis without a compatible one adds exactly 0.
+            let mut best = [0u16; MAX_HYPOTHESES];
+            for (k, b) in best.iter_mut().enumerate() {
+                for (kj, &w) in wj.iter().enumerate() {
+                    let on = (p.mask >> (k * MAX_HYPOTHESES + kj)) & 1;
+                    *b = (*b).max(w & 0u16.wrapping_sub(on));
                 }
-                let mut best = 0u16;
-                while bits != 0 {
-                    let kj = bits.trailing_zeros() as usize;
-                    bits &= bits - 1;
-                    if let Some(&w) = wj.get(kj) {
-                        best = best.max(w);
-                    }
-                }
-                *s += best as f32 / WEIGHT_ONE;
+            }
+            for (s, &b) in support.iter_mut().zip(best.iter()) {
+                *s += b as f32 / WEIGHT_ONE;
             }
         }
         renormalise(ds, &ws, &support, beta)
