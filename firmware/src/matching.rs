@@ -1219,11 +1219,11 @@ impl<const S: usize> Support<S> {
         let end = self.pair_end.get(i).map_or(0, |&e| e as usize);
         let mut support = [0.0f32; MAX_HYPOTHESES];
         for p in self.pairs.get(start..end).unwrap_or(&[]) {
-            let Some(wj) = buf.get(p.j as usize) else {
-                continue;
-            };
-            // Branch-free, so that the lanes `k` run side by side; a
-            // hypothesis without a compatible one adds exactly 0.
+            // Branch-free, so that the lanes `k` run side by side and the
+            // sums stay in registers; a hypothesis without a compatible
+            // one (or a neighbour without a slot, which cannot happen)
+            // adds exactly 0.
+            let wj = buf.get(p.j as usize).copied().unwrap_or_default();
             let mut best = [0u16; MAX_HYPOTHESES];
             for (k, b) in best.iter_mut().enumerate() {
                 for (kj, &w) in wj.iter().enumerate() {
