@@ -1062,6 +1062,12 @@ impl<const S: usize> Support<S> {
     /// Run the relaxation (type docs) over the recorded mixtures, with the
     /// left segments `lefts` of the frame (index `i` = mixture `i`).
     pub fn relax(&mut self, cfg: &Config, lefts: &[Segment]) {
+        self.relax_with(cfg, lefts, S);
+    }
+
+    /// [`relax`](Self::relax) with at most `pool` neighbours kept (the tests
+    /// compare a full pool, a partly full one and none).
+    fn relax_with(&mut self, cfg: &Config, lefts: &[Segment], pool: usize) {
         let th = &cfg.thresholds;
         if !Self::enabled(cfg) {
             return;
@@ -1085,7 +1091,7 @@ impl<const S: usize> Support<S> {
             .map(|s| reach(s, gap))
             .filter(|r| r.is_finite())
             .fold(0.0, f32::max);
-        self.find_pairs(n, lefts, radius, gap, dg);
+        self.find_pairs(n, lefts, radius, gap, dg, pool);
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
@@ -1131,9 +1137,18 @@ impl<const S: usize> Support<S> {
     /// Fill `pairs` with the neighbours of the first `n` left segments
     /// (those with at least two hypotheses; the others keep their weights)
     /// and the compatibility of their hypotheses, as [`step`](Self::step)
-    /// finds them, until the pool is full; sets `cached`.
-    fn find_pairs(&mut self, n: usize, lefts: &[Segment], radius: f32, gap: u16, dg: f32) {
-        let cap = S.min(u16::MAX as usize);
+    /// finds them, until the pool (`S`, at most `pool`) is full; sets
+    /// `cached`.
+    fn find_pairs(
+        &mut self,
+        n: usize,
+        lefts: &[Segment],
+        radius: f32,
+        gap: u16,
+        dg: f32,
+        pool: usize,
+    ) {
+        let cap = S.min(u16::MAX as usize).min(pool);
         let mut len = 0usize;
         self.cached = 0;
         for i in 0..n {
@@ -1743,6 +1758,165 @@ mod tests {
         sup.apply(1, &mut m);
         sup.apply(7, &mut m);
         assert_eq!(m, before);
+    }
+
+    /// The neighbours cached once per frame give bit for bit the weights of
+    /// searching them at every step, with the pool full, partly full
+    /// (segments after the overflow search again) or empty.
+    #[test]
+    fn cached_neighbours_give_the_searched_weights() {
+        let mut state = 0x1234_5678_9abc_def1_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let (mut cached_some, mut partial, mut complete) = (0usize, 0usize, 0usize);
+        for trial in 0..150 {
+            let mut cfg = support_cfg();
+            cfg.thresholds.support_radius = 10.0 + rnd() * 40.0;
+            cfg.thresholds.support_dg = 0.1 + rnd();
+            cfg.thresholds.support_iterations = 1 + (rnd() * 8.0) as u8;
+            let n = 1 + (rnd() * 30.0) as usize;
+            let mut lefts = std::vec::Vec::new();
+            let mut ms = std::vec::Vec::new();
+            for i in 0..n {
+                let top = (rnd() * 80.0) as u16;
+                let mut l = seg(top, top + 3 + (rnd() * 50.0) as u16, 100.0 + rnd() * 80.0);
+                l.slope = (rnd() - 0.5) * 0.5;
+                let k = (rnd() * 4.999) as usize;
+                let mut hyps = std::vec::Vec::new();
+                let mut total = 0.0;
+                for _ in 0..k {
+                    let w = 0.05 + rnd();
+                    total += w;
+                    hyps.push((w, 5.0 + rnd() * 10.0));
+                }
+                for h in hyps.iter_mut() {
+                    h.0 /= total;
+                }
+                hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+                ms.push(mixture(i as u16, &l, &hyps));
+                lefts.push(l);
+            }
+            let run = |pool: usize| {
+                let mut sup = Support::<32>::new();
+                for (i, m) in ms.iter().enumerate() {
+                    sup.record(i, m);
+                }
+                sup.relax_with(&cfg, &lefts, pool);
+                let out: std::vec::Vec<Mixture> = ms
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| {
+                        let mut m = m.clone();
+                        sup.apply(i, &mut m);
+                        m
+                    })
+                    .collect();
+                (std::format!("{out:?}"), sup.cached)
+            };
+            // No pool: only the segments before the first neighbour count
+            // as cached (they have none).
+            let (searched, _) = run(0);
+            let (partly, some) = run((trial % 7) * 3);
+            // The whole pool (32 neighbours): all segments on some trials.
+            let (full, all) = run(usize::MAX);
+            partial += (some < n) as usize;
+            complete += (all == n) as usize;
+            assert_eq!(searched, full, "trial {trial}");
+            assert_eq!(searched, partly, "trial {trial}");
+            cached_some += some;
+        }
+        assert!(cached_some > 0 && partial > 0 && complete > 0);
+    }
+
+    /// Matching again only the right segments a traced match reported, in
+    /// their order, gives the same mixture (merged pieces, uniqueness and
+    /// dropped candidates included); the trace store reports only complete
+    /// traces, in order.
+    #[test]
+    fn replayed_trace_is_the_same_mixture() {
+        let mut state = 0x0bad_cafe_dead_beef_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let mut index = ColumnIndex::<64>::new();
+        let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
+        for trial in 0..200 {
+            let make = |rnd: &mut dyn FnMut() -> f32| {
+                let top = (rnd() * 100.0) as u16;
+                let len = 2 + (rnd() * 60.0) as u16;
+                let mut s = seg(top, top + len, rnd() * 200.0);
+                s.slope = (rnd() - 0.5) * 0.2;
+                s.contrast = 30.0 + rnd() * 20.0;
+                s.sides = [rnd() * 255.0, rnd() * 255.0];
+                s
+            };
+            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 30.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let mut cfg = Config::DEFAULT;
+            cfg.thresholds = Thresholds::REAL_CAMERA;
+            cfg.thresholds.d_min = 0.0;
+            cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
+            cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+            index.build(&rights);
+            let mut best = [0.0f32; 64];
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
+            // 64 entries: too few for every trace on many trials.
+            let mut sup = Support::<64>::new();
+            sup.clear();
+            let mut expected = std::vec::Vec::new();
+            for (i, l) in lefts.iter().enumerate() {
+                sup.begin_trace(i);
+                let mut changes = std::vec::Vec::new();
+                let m = match_segment_traced(
+                    &cfg,
+                    i as u16,
+                    l,
+                    &rights,
+                    &mut index,
+                    &best,
+                    &mut |ri| {
+                        changes.push(ri as u16);
+                        sup.trace(ri)
+                    },
+                );
+                sup.end_trace(&m);
+                let plain = match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best);
+                assert_eq!(std::format!("{m:?}"), std::format!("{plain:?}"));
+                let again =
+                    match_segment_replay(&cfg, i as u16, l, &rights, &best, &changes, m.candidates);
+                assert_eq!(
+                    std::format!("{again:?}"),
+                    std::format!("{m:?}"),
+                    "trial {trial}"
+                );
+                shorter += (changes.len() < m.candidates as usize) as usize;
+                expected.push((m, changes));
+            }
+            for (i, l) in lefts.iter().enumerate() {
+                let Some((candidates, changes)) = sup.replay(i) else {
+                    missing += 1;
+                    continue;
+                };
+                replayed += 1;
+                let (m, ch) = &expected[i];
+                assert_eq!(changes, &ch[..]);
+                let again =
+                    match_segment_replay(&cfg, i as u16, l, &rights, &best, changes, candidates);
+                assert_eq!(std::format!("{again:?}"), std::format!("{m:?}"));
+            }
+        }
+        assert!(shorter > 0 && replayed > 0 && missing > 0);
     }
 
     #[test]
