@@ -839,12 +839,24 @@ const DISPARITY_STEPS: f32 = 16.0;
 /// to the same mixtures (recomputed: the matcher is deterministic, so
 /// hypothesis `k` of a mixture is the recorded one). The support changes
 /// weights and their order, never the hypotheses themselves, so recall is
-/// unchanged.
+/// unchanged. To recompute a mixture cheaply, trace its first match
+/// ([`begin_trace`](Self::begin_trace), [`match_segment_traced`] calling
+/// [`trace`](Self::trace), [`end_trace`](Self::end_trace)) and rebuild it
+/// from the [`replay`](Self::replay) with [`match_segment_replay`] (only
+/// the right segments that changed it; the same mixture).
 ///
-/// **Cost.** `O(iterations · L² · K²)` for `L` left segments (every pair
-/// is tested; the row and column tests reject most in a few
-/// instructions). Memory: disparities and two buffers of weights in 16-bit
-/// fixed point, `24 S` bytes (2.3 KiB for the 96-segment QVGA core).
+/// **Cost.** [`relax`](Self::relax) finds each segment's neighbours once
+/// per frame (the left segments sorted by `u_mean`, a window of them per
+/// segment, the row and column tests), with the `K × K` compatibility of
+/// their hypotheses as a bit mask; each step is then a weighted maximum
+/// and sum over that list, `O(iterations · pairs · K)`. Neighbours that do
+/// not fit in the pool (`S` of them, at most 255 per segment) are searched
+/// again at every step, with the same result. Memory: disparities and two
+/// buffers of weights in 16-bit fixed point, the order, the neighbour pool
+/// (4 bytes a neighbour) and counts, and the trace store (`S` entries of
+/// 2 bytes, per traced mixture its index, candidate count, change count
+/// and changes; mixtures beyond it are matched again in full): `33 S`
+/// bytes (3.1 KiB for the 96-segment QVGA core).
 /// Weights are stored at least 1/65535, so a relaxed weight stays in
 /// `(0, 1]`.
 #[derive(Clone, Debug)]
@@ -868,9 +880,9 @@ pub struct Support<const S: usize> {
     /// the hypotheses do not change between steps), segment after segment
     /// in the order a step visits them.
     pairs: [Pair; S],
-    /// End in `pairs` of each segment's neighbours (start: the previous
-    /// segment's end).
-    pair_end: [u16; S],
+    /// How many of `pairs` are each segment's neighbours (they follow the
+    /// previous segment's).
+    pair_count: [u8; S],
     /// Segments `0..cached` have their neighbours in `pairs`; the later ones
     /// (the pool was full) are stepped by searching their neighbours again,
     /// with the same result.
@@ -933,7 +945,7 @@ impl<const S: usize> Support<S> {
             order: [0; S],
             reach_max: 0.0,
             pairs: [Pair { j: 0, mask: 0 }; S],
-            pair_end: [0; S],
+            pair_count: [0; S],
             cached: 0,
             replay: [0; S],
             replay_len: 0,
@@ -1095,9 +1107,12 @@ impl<const S: usize> Support<S> {
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
+            let mut at = 0;
             for i in 0..n {
                 let new = if i < self.cached {
-                    self.step_cached(i, src, beta)
+                    let count = self.pair_count.get(i).map_or(0, |&c| c as usize);
+                    at += count;
+                    self.step_cached(i, src, beta, at - count..at)
                 } else {
                     self.step(i, n, lefts, src, beta, radius, gap, dg)
                 };
@@ -1155,6 +1170,7 @@ impl<const S: usize> Support<S> {
             let (Some(l), Some(&ds)) = (lefts.get(i), self.disparity.get(i)) else {
                 return;
             };
+            let mut count = 0u8;
             if ds.get(1).is_some_and(|&q| q != 0) {
                 let mut d = [0.0f32; MAX_HYPOTHESES];
                 for (x, &q) in d.iter_mut().zip(ds.iter()) {
@@ -1204,20 +1220,30 @@ impl<const S: usize> Support<S> {
                     let Some(p) = self.pairs.get_mut(len).filter(|_| len < cap) else {
                         return; // pool full: segments from `i` on search again
                     };
+                    if count == u8::MAX {
+                        return; // too many to count: the same
+                    }
                     *p = Pair { j: o, mask };
                     len += 1;
+                    count += 1;
                 }
             }
-            if let Some(e) = self.pair_end.get_mut(i) {
-                *e = len as u16;
+            if let Some(c) = self.pair_count.get_mut(i) {
+                *c = count;
             }
             self.cached = i + 1;
         }
     }
 
-    /// [`step`](Self::step) of a segment whose neighbours are in `pairs`
-    /// (`i < cached`): the same weights.
-    fn step_cached(&self, i: usize, src: usize, beta: f32) -> [u16; MAX_HYPOTHESES] {
+    /// [`step`](Self::step) of a segment whose neighbours are
+    /// `pairs[range]` (`i < cached`): the same weights.
+    fn step_cached(
+        &self,
+        i: usize,
+        src: usize,
+        beta: f32,
+        range: core::ops::Range<usize>,
+    ) -> [u16; MAX_HYPOTHESES] {
         let (Some(ds), Some(buf)) = (self.disparity.get(i), self.weight.get(src)) else {
             return [0; MAX_HYPOTHESES];
         };
@@ -1227,13 +1253,8 @@ impl<const S: usize> Support<S> {
         if ds.get(1).is_none_or(|&q| q == 0) {
             return ws;
         }
-        let start = match i.checked_sub(1) {
-            Some(p) => self.pair_end.get(p).map_or(0, |&e| e as usize),
-            None => 0,
-        };
-        let end = self.pair_end.get(i).map_or(0, |&e| e as usize);
         let mut support = [0.0f32; MAX_HYPOTHESES];
-        for p in self.pairs.get(start..end).unwrap_or(&[]) {
+        for p in self.pairs.get(range).unwrap_or(&[]) {
             // Branch-free, so that the lanes `k` run side by side and the
             // sums stay in registers; a hypothesis without a compatible
             // one (or a neighbour without a slot, which cannot happen)
