@@ -1,5 +1,13 @@
-//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]`:
-//! the firmware core's cost on the Cortex-M4 target.
+//! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
+//! [--preset spec|real-camera|real-camera-board]`: the firmware core's cost
+//! on the Cortex-M4 target.
+//!
+//! `--preset` picks the thresholds: `spec` (default; `Config::DEFAULT`,
+//! the board's boot configuration), `real-camera` (`Config::REAL_CAMERA`,
+//! neighbourhood support included) or `real-camera-board`
+//! (`Config::REAL_CAMERA_BOARD`, the same with the left's acceptance for
+//! the right image, what the daemon sends a board); the board's
+//! `preset=NAME` word.
 //!
 //! `--scene flat` benchmarks a uniform grey frame (the per-pixel floor of
 //! the scan, no edge point). `--profile` repeats the run under QEMU's translation-block trace and
@@ -81,6 +89,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let mut profile = false;
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
+    let mut preset = "spec".to_string();
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -88,6 +97,17 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--profile" => profile = true,
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
+            "--preset" => {
+                preset = it
+                    .next()
+                    .ok_or("--preset needs spec|real-camera|real-camera-board")?
+                    .clone();
+                if !["spec", "real-camera", "real-camera-board"].contains(&preset.as_str()) {
+                    return Err(format!(
+                        "--preset {preset}: expected spec, real-camera or real-camera-board"
+                    ));
+                }
+            }
             other => return Err(format!("unknown option `{other}`")),
         }
     }
@@ -123,7 +143,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
         elf: elf.clone(),
         link: Link::Null,
         defmt_log: Some(work.join("defmt.bin")),
-        words: vec!["bench".into(), format!("rows={}", rows.display())],
+        words: vec![
+            "bench".into(),
+            format!("rows={}", rows.display()),
+            format!("preset={preset}"),
+        ],
         icount: true,
     };
     let mut cmd: Command = q.command()?;
@@ -192,6 +216,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
         "scene": scene,
+        "preset": preset,
         "frames": frames,
         "width": w,
         "height": h,
