@@ -643,7 +643,7 @@ pub fn match_segment_unique(
     rights: &[Segment],
     best: &[f32],
 ) -> Mixture {
-    match_over(cfg, index, l, rights, 0..rights.len(), best)
+    match_over(cfg, index, l, rights, 0..rights.len(), best, &mut |_| {})
 }
 
 /// [`match_segment_unique`] over the window of a built [`ColumnIndex`]:
@@ -658,10 +658,48 @@ pub fn match_segment_indexed<const S: usize>(
     best: &[f32],
 ) -> Mixture {
     let window = columns.window(cfg, l, rights);
-    match_over(cfg, index, l, rights, window, best)
+    match_over(cfg, index, l, rights, window, best, &mut |_| {})
 }
 
-/// The matcher proper, over the right indices `indices` (increasing).
+/// [`match_segment_indexed`] that also calls `changed(ri)`, in order, for
+/// every right segment `ri` that changed the mixture being built (a kept
+/// hypothesis or a piece merged into one). Matching only those right
+/// segments, in that order ([`match_segment_replay`]), builds the same
+/// hypotheses: the other candidates left the state of the matcher as it
+/// was, so leaving them out changes nothing after them either.
+#[allow(clippy::too_many_arguments)]
+pub fn match_segment_traced<const S: usize>(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    columns: &mut ColumnIndex<S>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+) -> Mixture {
+    let window = columns.window(cfg, l, rights);
+    match_over(cfg, index, l, rights, window, best, changed)
+}
+
+/// The mixture of [`match_segment_traced`] again, from the right segments
+/// it reported (`changes`) and its candidate count `candidates`.
+pub fn match_segment_replay(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    best: &[f32],
+    changes: &[u16],
+    candidates: u16,
+) -> Mixture {
+    let indices = changes.iter().map(|&ri| ri as usize);
+    let mut m = match_over(cfg, index, l, rights, indices, best, &mut |_| {});
+    m.candidates = candidates;
+    m
+}
+
+/// The matcher proper, over the right indices `indices` (increasing);
+/// `changed(ri)` for every right segment that changed the kept hypotheses.
 fn match_over(
     cfg: &Config,
     index: u16,
@@ -669,6 +707,7 @@ fn match_over(
     rights: &[Segment],
     indices: impl Iterator<Item = usize>,
     best: &[f32],
+    changed: &mut impl FnMut(usize),
 ) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
@@ -706,6 +745,7 @@ fn match_over(
                 .position(|h| libm::fabsf(h.image.disparity() - d) <= merge_d)
             {
                 merge_piece(cfg, &mut kept, j, l, r, ri, v_m, rho, score);
+                changed(ri);
                 continue;
             }
         }
@@ -743,6 +783,7 @@ fn match_over(
             // Unreachable: a slot was freed above.
             continue;
         }
+        changed(ri);
     }
     let total: f32 = kept.iter().map(|h| h.image.score).sum();
     let uniform = 1.0 / kept.len().max(1) as f32;
@@ -798,12 +839,24 @@ const DISPARITY_STEPS: f32 = 16.0;
 /// to the same mixtures (recomputed: the matcher is deterministic, so
 /// hypothesis `k` of a mixture is the recorded one). The support changes
 /// weights and their order, never the hypotheses themselves, so recall is
-/// unchanged.
+/// unchanged. To recompute a mixture cheaply, trace its first match
+/// ([`begin_trace`](Self::begin_trace), [`match_segment_traced`] calling
+/// [`trace`](Self::trace), [`end_trace`](Self::end_trace)) and rebuild it
+/// from the [`replay`](Self::replay) with [`match_segment_replay`] (only
+/// the right segments that changed it; the same mixture).
 ///
-/// **Cost.** `O(iterations · L² · K²)` for `L` left segments (every pair
-/// is tested; the row and column tests reject most in a few
-/// instructions). Memory: disparities and two buffers of weights in 16-bit
-/// fixed point, `24 S` bytes (2.3 KiB for the 96-segment QVGA core).
+/// **Cost.** [`relax`](Self::relax) finds each segment's neighbours once
+/// per frame (the left segments sorted by `u_mean`, a window of them per
+/// segment, the row and column tests), with the `K × K` compatibility of
+/// their hypotheses as a bit mask; each step is then a weighted maximum
+/// and sum over that list, `O(iterations · pairs · K)`. Neighbours that do
+/// not fit in the pool (`S` of them, at most 255 per segment) are searched
+/// again at every step, with the same result. Memory: disparities and two
+/// buffers of weights in 16-bit fixed point, the order, the neighbour pool
+/// (4 bytes a neighbour) and counts, and the trace store (`S` entries of
+/// 2 bytes, per traced mixture its index, candidate count, change count
+/// and changes; mixtures beyond it are matched again in full): `33 S`
+/// bytes (3.1 KiB for the 96-segment QVGA core).
 /// Weights are stored at least 1/65535, so a relaxed weight stays in
 /// `(0, 1]`.
 #[derive(Clone, Debug)]
@@ -822,7 +875,49 @@ pub struct Support<const S: usize> {
     order: [u16; S],
     /// Largest [`reach`] of the recorded left segments, px.
     reach_max: f32,
+    /// Scratch of [`relax`](Self::relax): the neighbours of the left
+    /// segments, found once per frame (the tests and the compatibility of
+    /// the hypotheses do not change between steps), segment after segment
+    /// in the order a step visits them.
+    pairs: [Pair; S],
+    /// How many of `pairs` are each segment's neighbours (they follow the
+    /// previous segment's).
+    pair_count: [u8; S],
+    /// Segments `0..cached` have their neighbours in `pairs`; the later ones
+    /// (the pool was full) are stepped by searching their neighbours again,
+    /// with the same result.
+    cached: usize,
+    /// The first pass's trace of each mixture, for
+    /// [`replay`](Self::replay): per recorded segment `[i, candidates,
+    /// count]` then the `count` right indices that changed it, segment
+    /// after segment while they fit.
+    replay: [u16; S],
+    /// Entries of `replay` in use.
+    replay_len: usize,
+    /// Where [`replay`](Self::replay) reads next.
+    replay_at: usize,
+    /// Head of the trace being made.
+    trace_head: usize,
+    /// End of the last complete trace.
+    replay_done: usize,
+    /// The segment being traced does not fit in `replay` (nor any later).
+    replay_full: bool,
 }
+
+/// A neighbour `j` of a left segment `i` in [`Support`], with the
+/// compatibility of their hypotheses: bit `k · K + k'` is set when
+/// hypothesis `k` of `i` is compatible with hypothesis `k'` of `j`
+/// (`K` = [`MAX_HYPOTHESES`]). Neighbours with no compatible hypothesis
+/// give no support and are not stored.
+#[derive(Clone, Copy, Debug)]
+struct Pair {
+    /// Left segment index of the neighbour.
+    j: u16,
+    /// Compatibility bits.
+    mask: u16,
+}
+
+const _: () = assert!(MAX_HYPOTHESES * MAX_HYPOTHESES <= 16);
 
 /// How far, px, a left segment's fitted column can be from its `u_mean`
 /// at the row where [`Support`] compares it with a neighbour (within its
@@ -849,6 +944,15 @@ impl<const S: usize> Support<S> {
             len: 0,
             order: [0; S],
             reach_max: 0.0,
+            pairs: [Pair { j: 0, mask: 0 }; S],
+            pair_count: [0; S],
+            cached: 0,
+            replay: [0; S],
+            replay_len: 0,
+            replay_at: 0,
+            trace_head: 0,
+            replay_done: 0,
+            replay_full: false,
         }
     }
 
@@ -863,6 +967,77 @@ impl<const S: usize> Support<S> {
     pub fn clear(&mut self) {
         self.len = 0;
         self.current = 0;
+        self.replay_len = 0;
+        self.replay_at = 0;
+        self.trace_head = 0;
+        self.replay_done = 0;
+        self.replay_full = false;
+    }
+
+    /// Start the trace of the mixture of left segment `i` (then
+    /// [`trace`](Self::trace) each change, then
+    /// [`end_trace`](Self::end_trace)).
+    pub fn begin_trace(&mut self, i: usize) {
+        let at = self.replay_len;
+        match (u16::try_from(i), self.replay.get_mut(at..at + 3)) {
+            (Ok(i), Some(head)) if !self.replay_full => {
+                head.copy_from_slice(&[i, 0, 0]);
+                self.trace_head = at;
+                self.replay_len += 3;
+            }
+            _ => self.replay_full = true,
+        }
+    }
+
+    /// Trace one right segment that changed the mixture being traced
+    /// (from [`match_segment_traced`]).
+    pub fn trace(&mut self, ri: usize) {
+        if self.replay_full {
+            return;
+        }
+        match (u16::try_from(ri), self.replay.get_mut(self.replay_len)) {
+            (Ok(ri), Some(slot)) => {
+                *slot = ri;
+                self.replay_len += 1;
+            }
+            _ => self.replay_full = true,
+        }
+    }
+
+    /// End the trace of the mixture `m` begun with
+    /// [`begin_trace`](Self::begin_trace).
+    pub fn end_trace(&mut self, m: &Mixture) {
+        if self.replay_full {
+            return;
+        }
+        let head = self.trace_head;
+        let count = self.replay_len.saturating_sub(head + 3);
+        match (
+            u16::try_from(count),
+            self.replay.get_mut(head + 1..head + 3),
+        ) {
+            (Ok(c), Some(h)) => {
+                h.copy_from_slice(&[m.candidates, c]);
+                self.replay_done = self.replay_len;
+            }
+            _ => self.replay_full = true,
+        }
+    }
+
+    /// The complete trace of the mixture of left segment `i`: its
+    /// candidate count and the right segments that changed it (for
+    /// [`match_segment_replay`]); `None` when it was not traced or did not
+    /// fit. Traces are read in the order they were made.
+    pub fn replay(&mut self, i: usize) -> Option<(u16, &[u16])> {
+        let at = self.replay_at;
+        let head = self.replay.get(at..at + 3)?;
+        let (seg, candidates, count) = (*head.first()?, *head.get(1)?, *head.get(2)?);
+        let end = at + 3 + count as usize;
+        if seg as usize != i || end > self.replay_done {
+            return None;
+        }
+        self.replay_at = end;
+        Some((candidates, self.replay.get(at + 3..end)?))
     }
 
     /// Record the mixture of left segment `i` (its hypotheses' disparities
@@ -899,6 +1074,12 @@ impl<const S: usize> Support<S> {
     /// Run the relaxation (type docs) over the recorded mixtures, with the
     /// left segments `lefts` of the frame (index `i` = mixture `i`).
     pub fn relax(&mut self, cfg: &Config, lefts: &[Segment]) {
+        self.relax_with(cfg, lefts, S);
+    }
+
+    /// [`relax`](Self::relax) with at most `pool` neighbours kept (the tests
+    /// compare a full pool, a partly full one and none).
+    fn relax_with(&mut self, cfg: &Config, lefts: &[Segment], pool: usize) {
         let th = &cfg.thresholds;
         if !Self::enabled(cfg) {
             return;
@@ -922,17 +1103,175 @@ impl<const S: usize> Support<S> {
             .map(|s| reach(s, gap))
             .filter(|r| r.is_finite())
             .fold(0.0, f32::max);
+        self.find_pairs(n, lefts, radius, gap, dg, pool);
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
+            let mut at = 0;
             for i in 0..n {
-                let new = self.step(i, n, lefts, src, beta, radius, gap, dg);
+                let new = if i < self.cached {
+                    let count = self.pair_count.get(i).map_or(0, |&c| c as usize);
+                    at += count;
+                    self.step_cached(i, src, beta, at - count..at)
+                } else {
+                    self.step(i, n, lefts, src, beta, radius, gap, dg)
+                };
                 if let Some(w) = self.weight.get_mut(dst).and_then(|b| b.get_mut(i)) {
                     *w = new;
                 }
             }
             self.current = dst;
         }
+    }
+
+    /// The slice of `order` (the first `n`) whose `u_mean` can be within
+    /// the radius of left segment `l` (all of it when the bounds are not
+    /// finite).
+    fn window<'a>(
+        order: &'a [u16; S],
+        reach_max: f32,
+        n: usize,
+        lefts: &[Segment],
+        l: &Segment,
+        radius: f32,
+        gap: u16,
+    ) -> &'a [u16] {
+        let order = order.get(..n).unwrap_or(&[]);
+        let slack = radius + reach(l, gap) + reach_max;
+        let (lo, hi) = (l.u_mean - slack, l.u_mean + slack);
+        let key = |o: u16| lefts.get(o as usize).map_or(f32::NAN, |s| s.u_mean);
+        if lo.is_finite() && hi.is_finite() {
+            let first = order.partition_point(|&o| key(o).total_cmp(&lo).is_lt());
+            let end = order.partition_point(|&o| key(o).total_cmp(&hi).is_le());
+            order.get(first..end.max(first)).unwrap_or(&[])
+        } else {
+            order
+        }
+    }
+
+    /// Fill `pairs` with the neighbours of the first `n` left segments
+    /// (those with at least two hypotheses; the others keep their weights)
+    /// and the compatibility of their hypotheses, as [`step`](Self::step)
+    /// finds them, until the pool (`S`, at most `pool`) is full; sets
+    /// `cached`.
+    fn find_pairs(
+        &mut self,
+        n: usize,
+        lefts: &[Segment],
+        radius: f32,
+        gap: u16,
+        dg: f32,
+        pool: usize,
+    ) {
+        let cap = S.min(u16::MAX as usize).min(pool);
+        let mut len = 0usize;
+        self.cached = 0;
+        for i in 0..n {
+            let (Some(l), Some(&ds)) = (lefts.get(i), self.disparity.get(i)) else {
+                return;
+            };
+            let mut count = 0u8;
+            if ds.get(1).is_some_and(|&q| q != 0) {
+                let mut d = [0.0f32; MAX_HYPOTHESES];
+                for (x, &q) in d.iter_mut().zip(ds.iter()) {
+                    *x = q as f32 / DISPARITY_STEPS;
+                }
+                for &o in Self::window(&self.order, self.reach_max, n, lefts, l, radius, gap) {
+                    let j = o as usize;
+                    let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
+                        continue;
+                    };
+                    if j == i
+                        || dj.first().is_none_or(|&q| q == 0)
+                        || r.v_top > l.v_bot.saturating_add(gap)
+                        || l.v_top > r.v_bot.saturating_add(gap)
+                    {
+                        continue;
+                    }
+                    let v_m = 0.5 * (l.v_top.max(r.v_top) as f32 + l.v_bot.min(r.v_bot) as f32);
+                    let du = l.u_at(v_m) - r.u_at(v_m);
+                    let near = libm::fabsf(du) <= radius; // NaN: not a neighbour
+                    if !near {
+                        continue;
+                    }
+                    // Branch-free over all `K × K` (the recorded
+                    // hypotheses are a prefix: disparity 0 marks the end).
+                    let mut dj_px = [0.0f32; MAX_HYPOTHESES];
+                    for (x, &q) in dj_px.iter_mut().zip(dj.iter()) {
+                        *x = q as f32 / DISPARITY_STEPS;
+                    }
+                    let mut mask = 0u16;
+                    for (k, (&dk, &q)) in d.iter().zip(ds.iter()).enumerate() {
+                        let mut row = 0u16;
+                        for (kj, (&dj_k, &qj)) in dj_px.iter().zip(dj.iter()).enumerate() {
+                            let dd = dk - dj_k;
+                            let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
+                            let ok = libm::fabsf(dd) <= dg * sep && qj != 0;
+                            row |= (ok as u16) << kj;
+                        }
+                        if q != 0 {
+                            mask |= row << (k * MAX_HYPOTHESES);
+                        }
+                    }
+                    if mask == 0 {
+                        // Adds nothing to any hypothesis' support.
+                        continue;
+                    }
+                    let Some(p) = self.pairs.get_mut(len).filter(|_| len < cap) else {
+                        return; // pool full: segments from `i` on search again
+                    };
+                    if count == u8::MAX {
+                        return; // too many to count: the same
+                    }
+                    *p = Pair { j: o, mask };
+                    len += 1;
+                    count += 1;
+                }
+            }
+            if let Some(c) = self.pair_count.get_mut(i) {
+                *c = count;
+            }
+            self.cached = i + 1;
+        }
+    }
+
+    /// [`step`](Self::step) of a segment whose neighbours are
+    /// `pairs[range]` (`i < cached`): the same weights.
+    fn step_cached(
+        &self,
+        i: usize,
+        src: usize,
+        beta: f32,
+        range: core::ops::Range<usize>,
+    ) -> [u16; MAX_HYPOTHESES] {
+        let (Some(ds), Some(buf)) = (self.disparity.get(i), self.weight.get(src)) else {
+            return [0; MAX_HYPOTHESES];
+        };
+        let Some(&ws) = buf.get(i) else {
+            return [0; MAX_HYPOTHESES];
+        };
+        if ds.get(1).is_none_or(|&q| q == 0) {
+            return ws;
+        }
+        let mut support = [0.0f32; MAX_HYPOTHESES];
+        for p in self.pairs.get(range).unwrap_or(&[]) {
+            // Branch-free, so that the lanes `k` run side by side and the
+            // sums stay in registers; a hypothesis without a compatible
+            // one (or a neighbour without a slot, which cannot happen)
+            // adds exactly 0.
+            let wj = buf.get(p.j as usize).copied().unwrap_or_default();
+            let mut best = [0u16; MAX_HYPOTHESES];
+            for (k, b) in best.iter_mut().enumerate() {
+                for (kj, &w) in wj.iter().enumerate() {
+                    let on = (p.mask >> (k * MAX_HYPOTHESES + kj)) & 1;
+                    *b = (*b).max(w & 0u16.wrapping_sub(on));
+                }
+            }
+            for (s, &b) in support.iter_mut().zip(best.iter()) {
+                *s += b as f32 / WEIGHT_ONE;
+            }
+        }
+        renormalise(ds, &ws, &support, beta)
     }
 
     /// One segment's weights after one step (from buffer `src`).
@@ -966,19 +1305,7 @@ impl<const S: usize> Support<S> {
             *x = q as f32 / DISPARITY_STEPS;
         }
         let mut support = [0.0f32; MAX_HYPOTHESES];
-        // The window of `order` whose `u_mean` can be within the radius.
-        let order = self.order.get(..n).unwrap_or(&[]);
-        let slack = radius + reach(l, gap) + self.reach_max;
-        let (lo, hi) = (l.u_mean - slack, l.u_mean + slack);
-        let key = |o: u16| lefts.get(o as usize).map_or(f32::NAN, |s| s.u_mean);
-        let window = if lo.is_finite() && hi.is_finite() {
-            let first = order.partition_point(|&o| key(o).total_cmp(&lo).is_lt());
-            let end = order.partition_point(|&o| key(o).total_cmp(&hi).is_le());
-            order.get(first..end.max(first)).unwrap_or(&[])
-        } else {
-            order
-        };
-        for &o in window {
+        for &o in Self::window(&self.order, self.reach_max, n, lefts, l, radius, gap) {
             let j = o as usize;
             let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
                 continue;
@@ -1020,30 +1347,7 @@ impl<const S: usize> Support<S> {
                 *s += best as f32 / WEIGHT_ONE;
             }
         }
-        let mut new = [0.0f32; MAX_HYPOTHESES];
-        let mut total = 0.0f32;
-        for k in 0..MAX_HYPOTHESES {
-            if ds.get(k).is_some_and(|&q| q > 0) {
-                let (Some(&w), Some(&s), Some(x)) = (ws.get(k), support.get(k), new.get_mut(k))
-                else {
-                    continue;
-                };
-                *x = w as f32 / WEIGHT_ONE * (1.0 + beta * s);
-                total += *x;
-            }
-        }
-        if !(total > 0.0 && total.is_finite()) {
-            return ws;
-        }
-        let mut out = [0u16; MAX_HYPOTHESES];
-        for k in 0..MAX_HYPOTHESES {
-            if ds.get(k).is_some_and(|&q| q > 0) {
-                if let (Some(o), Some(&x)) = (out.get_mut(k), new.get(k)) {
-                    *o = quantize_weight(x / total);
-                }
-            }
-        }
-        out
+        renormalise(ds, &ws, &support, beta)
     }
 
     /// Give mixture `m` of left segment `i` its relaxed weights: weight
@@ -1093,6 +1397,39 @@ impl<const S: usize> Support<S> {
             }
         }
     }
+}
+/// Weights `ws` (of hypotheses with disparity `ds` > 0) times
+/// `1 + β · support`, renormalised and quantised (`ws` when the total is
+/// not positive and finite).
+fn renormalise(
+    ds: &[u16; MAX_HYPOTHESES],
+    ws: &[u16; MAX_HYPOTHESES],
+    support: &[f32; MAX_HYPOTHESES],
+    beta: f32,
+) -> [u16; MAX_HYPOTHESES] {
+    let mut new = [0.0f32; MAX_HYPOTHESES];
+    let mut total = 0.0f32;
+    for k in 0..MAX_HYPOTHESES {
+        if ds.get(k).is_some_and(|&q| q > 0) {
+            let (Some(&w), Some(&s), Some(x)) = (ws.get(k), support.get(k), new.get_mut(k)) else {
+                continue;
+            };
+            *x = w as f32 / WEIGHT_ONE * (1.0 + beta * s);
+            total += *x;
+        }
+    }
+    if !(total > 0.0 && total.is_finite()) {
+        return *ws;
+    }
+    let mut out = [0u16; MAX_HYPOTHESES];
+    for k in 0..MAX_HYPOTHESES {
+        if ds.get(k).is_some_and(|&q| q > 0) {
+            if let (Some(o), Some(&x)) = (out.get_mut(k), new.get(k)) {
+                *o = quantize_weight(x / total);
+            }
+        }
+    }
+    out
 }
 
 /// A weight in `[0, 1]` as 1/65535 steps, at least 1 (NaN: 1).
@@ -1442,6 +1779,165 @@ mod tests {
         sup.apply(1, &mut m);
         sup.apply(7, &mut m);
         assert_eq!(m, before);
+    }
+
+    /// The neighbours cached once per frame give bit for bit the weights of
+    /// searching them at every step, with the pool full, partly full
+    /// (segments after the overflow search again) or empty.
+    #[test]
+    fn cached_neighbours_give_the_searched_weights() {
+        let mut state = 0x1234_5678_9abc_def1_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let (mut cached_some, mut partial, mut complete) = (0usize, 0usize, 0usize);
+        for trial in 0..150 {
+            let mut cfg = support_cfg();
+            cfg.thresholds.support_radius = 10.0 + rnd() * 40.0;
+            cfg.thresholds.support_dg = 0.1 + rnd();
+            cfg.thresholds.support_iterations = 1 + (rnd() * 8.0) as u8;
+            let n = 1 + (rnd() * 30.0) as usize;
+            let mut lefts = std::vec::Vec::new();
+            let mut ms = std::vec::Vec::new();
+            for i in 0..n {
+                let top = (rnd() * 80.0) as u16;
+                let mut l = seg(top, top + 3 + (rnd() * 50.0) as u16, 100.0 + rnd() * 80.0);
+                l.slope = (rnd() - 0.5) * 0.5;
+                let k = (rnd() * 4.999) as usize;
+                let mut hyps = std::vec::Vec::new();
+                let mut total = 0.0;
+                for _ in 0..k {
+                    let w = 0.05 + rnd();
+                    total += w;
+                    hyps.push((w, 5.0 + rnd() * 10.0));
+                }
+                for h in hyps.iter_mut() {
+                    h.0 /= total;
+                }
+                hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+                ms.push(mixture(i as u16, &l, &hyps));
+                lefts.push(l);
+            }
+            let run = |pool: usize| {
+                let mut sup = Support::<32>::new();
+                for (i, m) in ms.iter().enumerate() {
+                    sup.record(i, m);
+                }
+                sup.relax_with(&cfg, &lefts, pool);
+                let out: std::vec::Vec<Mixture> = ms
+                    .iter()
+                    .enumerate()
+                    .map(|(i, m)| {
+                        let mut m = m.clone();
+                        sup.apply(i, &mut m);
+                        m
+                    })
+                    .collect();
+                (std::format!("{out:?}"), sup.cached)
+            };
+            // No pool: only the segments before the first neighbour count
+            // as cached (they have none).
+            let (searched, _) = run(0);
+            let (partly, some) = run((trial % 7) * 3);
+            // The whole pool (32 neighbours): all segments on some trials.
+            let (full, all) = run(usize::MAX);
+            partial += (some < n) as usize;
+            complete += (all == n) as usize;
+            assert_eq!(searched, full, "trial {trial}");
+            assert_eq!(searched, partly, "trial {trial}");
+            cached_some += some;
+        }
+        assert!(cached_some > 0 && partial > 0 && complete > 0);
+    }
+
+    /// Matching again only the right segments a traced match reported, in
+    /// their order, gives the same mixture (merged pieces, uniqueness and
+    /// dropped candidates included); the trace store reports only complete
+    /// traces, in order.
+    #[test]
+    fn replayed_trace_is_the_same_mixture() {
+        let mut state = 0x0bad_cafe_dead_beef_u64;
+        let mut rnd = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        };
+        let mut index = ColumnIndex::<64>::new();
+        let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
+        for trial in 0..200 {
+            let make = |rnd: &mut dyn FnMut() -> f32| {
+                let top = (rnd() * 100.0) as u16;
+                let len = 2 + (rnd() * 60.0) as u16;
+                let mut s = seg(top, top + len, rnd() * 200.0);
+                s.slope = (rnd() - 0.5) * 0.2;
+                s.contrast = 30.0 + rnd() * 20.0;
+                s.sides = [rnd() * 255.0, rnd() * 255.0];
+                s
+            };
+            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 30.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let mut cfg = Config::DEFAULT;
+            cfg.thresholds = Thresholds::REAL_CAMERA;
+            cfg.thresholds.d_min = 0.0;
+            cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
+            cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+            index.build(&rights);
+            let mut best = [0.0f32; 64];
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
+            // 64 entries: too few for every trace on many trials.
+            let mut sup = Support::<64>::new();
+            sup.clear();
+            let mut expected = std::vec::Vec::new();
+            for (i, l) in lefts.iter().enumerate() {
+                sup.begin_trace(i);
+                let mut changes = std::vec::Vec::new();
+                let m = match_segment_traced(
+                    &cfg,
+                    i as u16,
+                    l,
+                    &rights,
+                    &mut index,
+                    &best,
+                    &mut |ri| {
+                        changes.push(ri as u16);
+                        sup.trace(ri)
+                    },
+                );
+                sup.end_trace(&m);
+                let plain = match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best);
+                assert_eq!(std::format!("{m:?}"), std::format!("{plain:?}"));
+                let again =
+                    match_segment_replay(&cfg, i as u16, l, &rights, &best, &changes, m.candidates);
+                assert_eq!(
+                    std::format!("{again:?}"),
+                    std::format!("{m:?}"),
+                    "trial {trial}"
+                );
+                shorter += (changes.len() < m.candidates as usize) as usize;
+                expected.push((m, changes));
+            }
+            for (i, l) in lefts.iter().enumerate() {
+                let Some((candidates, changes)) = sup.replay(i) else {
+                    missing += 1;
+                    continue;
+                };
+                replayed += 1;
+                let (m, ch) = &expected[i];
+                assert_eq!(changes, &ch[..]);
+                let again =
+                    match_segment_replay(&cfg, i as u16, l, &rights, &best, changes, candidates);
+                assert_eq!(std::format!("{again:?}"), std::format!("{m:?}"));
+            }
+        }
+        assert!(shorter > 0 && replayed > 0 && missing > 0);
     }
 
     #[test]
