@@ -928,6 +928,24 @@ fn reach(s: &Segment, gap: u16) -> f32 {
     libm::fabsf(s.slope) * (rows + 0.5 * gap as f32 + 1.0) + 1.0
 }
 
+/// Recorded disparities (1/16 px, 0 = none) in px.
+fn disparities_px(ds: &[u16; MAX_HYPOTHESES]) -> [f32; MAX_HYPOTHESES] {
+    let mut d = [0.0f32; MAX_HYPOTHESES];
+    for (x, &q) in d.iter_mut().zip(ds.iter()) {
+        *x = q as f32 / DISPARITY_STEPS;
+    }
+    d
+}
+
+/// PMF's disparity-gradient test of two hypotheses whose disparities
+/// differ by `dd` px, on left segments `du` px apart:
+/// `|dd| <= dg · max(|du − dd/2|, 1)` (the cyclopean separation).
+#[inline(always)]
+fn compatible(du: f32, dd: f32, dg: f32) -> bool {
+    let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
+    libm::fabsf(dd) <= dg * sep
+}
+
 impl<const S: usize> Default for Support<S> {
     fn default() -> Self {
         Self::new()
@@ -1149,6 +1167,34 @@ impl<const S: usize> Support<S> {
         }
     }
 
+    /// Whether left segment `j` (`lefts[j]`, recorded) is a neighbour of
+    /// left segment `i` (`l`): another segment with a hypothesis, rows
+    /// within `gap` of each other, and columns within `radius` px at the
+    /// middle of the shared rows. Then `j`'s recorded disparities and the
+    /// column difference `du = u_l − u_j`, px, there.
+    fn neighbour(
+        &self,
+        i: usize,
+        l: &Segment,
+        j: usize,
+        lefts: &[Segment],
+        radius: f32,
+        gap: u16,
+    ) -> Option<(&[u16; MAX_HYPOTHESES], f32)> {
+        let (r, dj) = (lefts.get(j)?, self.disparity.get(j)?);
+        if j == i
+            || dj.first().is_none_or(|&q| q == 0)
+            || r.v_top > l.v_bot.saturating_add(gap)
+            || l.v_top > r.v_bot.saturating_add(gap)
+        {
+            return None;
+        }
+        let v_m = 0.5 * (l.v_top.max(r.v_top) as f32 + l.v_bot.min(r.v_bot) as f32);
+        let du = l.u_at(v_m) - r.u_at(v_m);
+        // NaN: not a neighbour.
+        (libm::fabsf(du) <= radius).then_some((dj, du))
+    }
+
     /// Fill `pairs` with the neighbours of the first `n` left segments
     /// (those with at least two hypotheses; the others keep their weights)
     /// and the compatibility of their hypotheses, as [`step`](Self::step)
@@ -1172,41 +1218,20 @@ impl<const S: usize> Support<S> {
             };
             let mut count = 0u8;
             if ds.get(1).is_some_and(|&q| q != 0) {
-                let mut d = [0.0f32; MAX_HYPOTHESES];
-                for (x, &q) in d.iter_mut().zip(ds.iter()) {
-                    *x = q as f32 / DISPARITY_STEPS;
-                }
+                let d = disparities_px(&ds);
                 for &o in Self::window(&self.order, self.reach_max, n, lefts, l, radius, gap) {
                     let j = o as usize;
-                    let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
+                    let Some((dj, du)) = self.neighbour(i, l, j, lefts, radius, gap) else {
                         continue;
                     };
-                    if j == i
-                        || dj.first().is_none_or(|&q| q == 0)
-                        || r.v_top > l.v_bot.saturating_add(gap)
-                        || l.v_top > r.v_bot.saturating_add(gap)
-                    {
-                        continue;
-                    }
-                    let v_m = 0.5 * (l.v_top.max(r.v_top) as f32 + l.v_bot.min(r.v_bot) as f32);
-                    let du = l.u_at(v_m) - r.u_at(v_m);
-                    let near = libm::fabsf(du) <= radius; // NaN: not a neighbour
-                    if !near {
-                        continue;
-                    }
                     // Branch-free over all `K × K` (the recorded
                     // hypotheses are a prefix: disparity 0 marks the end).
-                    let mut dj_px = [0.0f32; MAX_HYPOTHESES];
-                    for (x, &q) in dj_px.iter_mut().zip(dj.iter()) {
-                        *x = q as f32 / DISPARITY_STEPS;
-                    }
+                    let dj_px = disparities_px(dj);
                     let mut mask = 0u16;
                     for (k, (&dk, &q)) in d.iter().zip(ds.iter()).enumerate() {
                         let mut row = 0u16;
                         for (kj, (&dj_k, &qj)) in dj_px.iter().zip(dj.iter()).enumerate() {
-                            let dd = dk - dj_k;
-                            let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
-                            let ok = libm::fabsf(dd) <= dg * sep && qj != 0;
+                            let ok = compatible(du, dk - dj_k, dg) && qj != 0;
                             row |= (ok as u16) << kj;
                         }
                         if q != 0 {
@@ -1300,29 +1325,13 @@ impl<const S: usize> Support<S> {
         if ds.get(1).is_none_or(|&q| q == 0) {
             return ws;
         }
-        let mut d = [0.0f32; MAX_HYPOTHESES];
-        for (x, &q) in d.iter_mut().zip(ds.iter()) {
-            *x = q as f32 / DISPARITY_STEPS;
-        }
+        let d = disparities_px(ds);
         let mut support = [0.0f32; MAX_HYPOTHESES];
         for &o in Self::window(&self.order, self.reach_max, n, lefts, l, radius, gap) {
             let j = o as usize;
-            let (Some(r), Some(dj)) = (lefts.get(j), self.disparity.get(j)) else {
+            let Some((dj, du)) = self.neighbour(i, l, j, lefts, radius, gap) else {
                 continue;
             };
-            if j == i
-                || dj.first().is_none_or(|&q| q == 0)
-                || r.v_top > l.v_bot.saturating_add(gap)
-                || l.v_top > r.v_bot.saturating_add(gap)
-            {
-                continue;
-            }
-            let v_m = 0.5 * (l.v_top.max(r.v_top) as f32 + l.v_bot.min(r.v_bot) as f32);
-            let du = l.u_at(v_m) - r.u_at(v_m);
-            let near = libm::fabsf(du) <= radius; // NaN: not a neighbour
-            if !near {
-                continue;
-            }
             let Some(wj) = buf.get(j) else {
                 continue;
             };
@@ -1338,9 +1347,7 @@ impl<const S: usize> Support<S> {
                     if qj == 0 {
                         break;
                     }
-                    let dd = dk - qj as f32 / DISPARITY_STEPS;
-                    let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
-                    if libm::fabsf(dd) <= dg * sep && w > best {
+                    if compatible(du, dk - qj as f32 / DISPARITY_STEPS, dg) && w > best {
                         best = w;
                     }
                 }
