@@ -1449,6 +1449,17 @@ mod tests {
     use super::*;
     use crate::config::Thresholds;
 
+    /// A deterministic xorshift64 stream of `f32` in `[0, 1)` from `seed`.
+    fn xorshift(seed: u64) -> impl FnMut() -> f32 {
+        let mut state = seed;
+        move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f32 / (1u64 << 53) as f32
+        }
+    }
+
     fn seg(v_top: u16, v_bot: u16, u: f32) -> Segment {
         let n = v_bot - v_top + 1;
         let nf = n as f32;
@@ -1713,13 +1724,7 @@ mod tests {
     /// mixtures, never panic and keep the weights a distribution.
     #[test]
     fn support_is_order_free_and_total() {
-        let mut state = 0x2545_f491_4f6c_dd1d_u64;
-        let mut rnd = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f32 / (1u64 << 53) as f32
-        };
+        let mut rnd = xorshift(0x2545_f491_4f6c_dd1d_u64);
         let cfg = support_cfg();
         for trial in 0..200 {
             let n = 1 + (rnd() * 8.0) as usize;
@@ -1793,13 +1798,7 @@ mod tests {
     /// (segments after the overflow search again) or empty.
     #[test]
     fn cached_neighbours_give_the_searched_weights() {
-        let mut state = 0x1234_5678_9abc_def1_u64;
-        let mut rnd = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f32 / (1u64 << 53) as f32
-        };
+        let mut rnd = xorshift(0x1234_5678_9abc_def1_u64);
         let (mut cached_some, mut partial, mut complete) = (0usize, 0usize, 0usize);
         for trial in 0..150 {
             let mut cfg = support_cfg();
@@ -1866,13 +1865,7 @@ mod tests {
     /// traces, in order.
     #[test]
     fn replayed_trace_is_the_same_mixture() {
-        let mut state = 0x0bad_cafe_dead_beef_u64;
-        let mut rnd = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f32 / (1u64 << 53) as f32
-        };
+        let mut rnd = xorshift(0x0bad_cafe_dead_beef_u64);
         let mut index = ColumnIndex::<64>::new();
         let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
         for trial in 0..200 {
@@ -1969,13 +1962,7 @@ mod tests {
     /// best scores and mixtures equal those of the full scan, bit for bit.
     #[test]
     fn column_index_matches_the_full_scan() {
-        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
-        let mut rnd = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f32 / (1u64 << 53) as f32
-        };
+        let mut rnd = xorshift(0x9e37_79b9_7f4a_7c15_u64);
         let mut index = ColumnIndex::<64>::new();
         let mut windows = 0usize;
         let mut full = 0usize;

@@ -67,6 +67,17 @@ fn finite_nonneg(x: f32) -> bool {
     x.is_finite() && x >= 0.0
 }
 
+/// The first failed check of a `Configure` part whose fields start at
+/// index `first` (`BAD_CONFIG` names that field).
+fn first_bad(checks: &[bool], first: u32) -> Result<(), BadConfig> {
+    match checks.iter().position(|ok| !ok) {
+        Some(i) => Err(BadConfig {
+            field: first + i as u32,
+        }),
+        None => Ok(()),
+    }
+}
+
 impl Thresholds {
     /// From the wire, validated: `1 <= t_g <= 255`, `g <= 255`,
     /// `3 <= n_min <= MAX_ROWS`, `c_max >= 0`, `r_max > 0`,
@@ -89,9 +100,7 @@ impl Thresholds {
             finite_pos(t.sigma_k),
             t.k >= 1 && t.k as usize <= MAX_HYPOTHESES,
         ];
-        if let Some(i) = checks.iter().position(|ok| !ok) {
-            return Err(BadConfig { field: i as u32 });
-        }
+        first_bad(&checks, 0)?;
         Ok(Thresholds {
             t_g: t.t_g as u8,
             gap: t.g as u8,
@@ -143,11 +152,7 @@ impl Rig {
             within(r.mount_height, 0.0, 100.0),
             finite_pos(r.sigma_e2) && r.sigma_e2 <= 1.0e4,
         ];
-        if let Some(i) = checks.iter().position(|ok| !ok) {
-            return Err(BadConfig {
-                field: proto::CONFIG_RIG_FIELD + i as u32,
-            });
-        }
+        first_bad(&checks, proto::CONFIG_RIG_FIELD)?;
         Ok(Rig {
             f: r.f,
             cx: r.cx,
@@ -255,11 +260,7 @@ impl Thresholds {
         m: &proto::MatchingSettings,
     ) -> Result<Thresholds, BadConfig> {
         let spec = Thresholds::from_wire(t)?;
-        if let Some(i) = matching_checks(m).iter().position(|ok| !ok) {
-            return Err(BadConfig {
-                field: proto::CONFIG_MATCHING_FIELD + i as u32,
-            });
-        }
+        first_bad(&matching_checks(m), proto::CONFIG_MATCHING_FIELD)?;
         // The checks above keep the narrowing casts exact.
         Ok(Thresholds {
             link_tol: m.link_tol,

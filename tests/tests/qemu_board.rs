@@ -108,19 +108,48 @@ fn host_native(
     (mixtures, end)
 }
 
-#[test]
-fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
-    let test = "qemu_board_streams_the_host_native_mixtures_of_a_real_pair";
-    let Some(s) = setup(test) else { return };
-    let Some((left, right, rows)) = pair_rows(test, &s) else {
-        return;
-    };
+/// A board started on the real pair's row file, its preamble read.
+struct OnPair {
+    s: Setup,
+    left: qemu::Grey,
+    right: qemu::Grey,
+    /// The board's defmt log (UART1).
+    log: PathBuf,
+    board: QemuBoard,
+}
+
+/// [`setup`], [`pair_rows`] and a connected board on them (`None`: skipped).
+fn board_on_pair(test: &str) -> Option<OnPair> {
+    let s = setup(test)?;
+    let (left, right, rows) = pair_rows(test, &s)?;
     let log = s.dir.join("defmt.bin");
     let mut board = QemuBoard::start(&s.elf, &[format!("rows={}", rows.display())], &log)
         .expect("QEMU starts and names its pty");
+    board.connect().expect("preamble");
+    Some(OnPair {
+        s,
+        left,
+        right,
+        log,
+        board,
+    })
+}
+
+#[test]
+fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
+    let test = "qemu_board_streams_the_host_native_mixtures_of_a_real_pair";
+    let Some(OnPair {
+        s,
+        left,
+        right,
+        log,
+        mut board,
+    }) = board_on_pair(test)
+    else {
+        return;
+    };
 
     // Handshake.
-    board.connect().expect("preamble");
     board.send(&HostMessage::Identify).expect("identify");
     let got = board
         .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Hello(_)))
@@ -135,32 +164,7 @@ fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
 
     // Capture.
     let seq = 7;
-    board.send(&HostMessage::Capture { seq }).expect("capture");
-    let stream = board
-        .receive_until(CAPTURE, |m| matches!(m, BoardMessage::ObservationEnd(_)))
-        .expect("a whole observation");
-    let begin = stream
-        .iter()
-        .find_map(|m| match m {
-            BoardMessage::ObservationBegin(b) => Some(*b),
-            _ => None,
-        })
-        .expect("ObservationBegin");
-    assert_eq!(begin.seq, seq);
-    let board_mixtures: Vec<Mixture> = stream
-        .iter()
-        .filter_map(|m| match m {
-            BoardMessage::Mixture(x) => Some(x.clone()),
-            _ => None,
-        })
-        .collect();
-    let Some(BoardMessage::ObservationEnd(board_end)) = stream.last() else {
-        panic!("stream does not end with ObservationEnd");
-    };
-    assert!(
-        !stream.iter().any(|m| matches!(m, BoardMessage::Error(_))),
-        "the board reported an error: {stream:?}"
-    );
+    let (begin, board_mixtures, board_end) = capture(&mut board, seq);
 
     let (native, native_end) = host_native(Config::DEFAULT, &left, &right, seq, begin.frame_id);
     assert!(
@@ -172,7 +176,7 @@ fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
     for (k, (b, n)) in board_mixtures.iter().zip(&native).enumerate() {
         assert_eq!(b, n, "mixture {k} differs between the board and the host");
     }
-    assert_eq!(*board_end, native_end, "ObservationEnd differs");
+    assert_eq!(board_end, native_end, "ObservationEnd differs");
     assert_eq!(usize::from(board_end.mixtures_sent), board_mixtures.len());
     assert_eq!(board_end.counters.rows, 240);
 
@@ -228,14 +232,16 @@ fn capture(board: &mut QemuBoard, seq: u16) -> (ObservationBegin, Vec<Mixture>, 
 #[test]
 fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
     let test = "qemu_board_configured_real_camera_streams_the_host_native_mixtures";
-    let Some(s) = setup(test) else { return };
-    let Some((left, right, rows)) = pair_rows(test, &s) else {
+    let Some(OnPair {
+        s,
+        left,
+        right,
+        mut board,
+        ..
+    }) = board_on_pair(test)
+    else {
         return;
     };
-    let log = s.dir.join("defmt.bin");
-    let mut board = QemuBoard::start(&s.elf, &[format!("rows={}", rows.display())], &log)
-        .expect("QEMU starts and names its pty");
-    board.connect().expect("preamble");
     let real = Config::REAL_CAMERA;
     assert!(
         real.thresholds.support > 0.0,
