@@ -166,7 +166,20 @@ pub fn matcher_cause(
 /// The right image's segments under thresholds `th` (the diagnosis'
 /// looser extractions).
 pub fn extract(img: &GreyImage, th: &Thresholds) -> Vec<Segment> {
-    let mut linker: Box<Linker<4096, 16384>> = Box::new(Linker::new());
+    type Large = Linker<4096, 16384>;
+    super::run::on_large_stack(std::mem::size_of::<Large>(), || {
+        extract_here(&mut Box::new(Large::new()), img, th)
+    })
+    // No thread to be had: here, on the caller's stack (the CLI's is large
+    // enough).
+    .unwrap_or_else(|_| extract_here(&mut Box::new(Large::new()), img, th))
+}
+
+fn extract_here(
+    linker: &mut Linker<4096, 16384>,
+    img: &GreyImage,
+    th: &Thresholds,
+) -> Vec<Segment> {
     let mut edges = vec![EdgePoint::EMPTY; 4096];
     for v in 0..img.height.min(glance_firmware::MAX_ROWS) {
         let Some(row) = img.row(v) else { break };

@@ -320,7 +320,37 @@ fn run_width<const W: usize>(
     run_instance::<W, CHAINS, SEGMENTS>(scene, cfg, repeat)
 }
 
+/// Run `f` on a thread whose stack holds `bytes` more than usual: the
+/// evaluation's instances are megabytes (1390 px and 8192 segments per
+/// camera) and `Box::new` builds its value on the stack before moving it,
+/// which overflows a test thread's 2 MiB (the CLI's main thread has 8).
+pub(crate) fn on_large_stack<T: Send>(
+    bytes: usize,
+    f: impl FnOnce() -> T + Send,
+) -> Result<T, String> {
+    let stack = bytes.saturating_mul(3).saturating_add(8 << 20);
+    std::thread::scope(|scope| {
+        std::thread::Builder::new()
+            .name("glance-eval-core".into())
+            .stack_size(stack)
+            .spawn_scoped(scope, f)
+            .map_err(|e| format!("cannot start a thread with a {stack} B stack: {e}"))?
+            .join()
+            .map_err(|_| "the core's thread panicked".to_string())
+    })
+}
+
 fn run_instance<const W: usize, const C: usize, const S: usize>(
+    scene: &Scene,
+    cfg: Config,
+    repeat: usize,
+) -> Result<(CoreRun, Vec<f64>), String> {
+    on_large_stack(std::mem::size_of::<StereoCore<W, C, S>>(), || {
+        run_instance_here::<W, C, S>(scene, cfg, repeat)
+    })?
+}
+
+fn run_instance_here<const W: usize, const C: usize, const S: usize>(
     scene: &Scene,
     cfg: Config,
     repeat: usize,
