@@ -255,16 +255,23 @@ impl Thresholds {
     /// [`REAL_CAMERA`](Self::REAL_CAMERA) for a board's small segment
     /// tables (96 per camera on the QVGA boards): the right image keeps the
     /// left's acceptance (`n_min_right`, `r_max_right`, `c_max_right` 0),
-    /// everything else is the real-camera matcher. The looser right
+    /// everything else but the support is the real-camera matcher. The looser right
     /// acceptance finds 3–4 times as many right segments on a textured QVGA
     /// frame, which overflow a 96-entry table in the upper rows so that the
     /// lower rows' left segments get no candidate at all (books at 320×240:
     /// 17 mixtures of 58 left segments against 45 with this preset;
-    /// `boards/README.md`). What the daemon sends a board by default.
+    /// `boards/README.md`). The neighbourhood support is off: at board
+    /// scale it changes the top hypothesis of one segment in the four
+    /// Middlebury scenes (`glance eval stereo --board --set support=1`,
+    /// docs/evaluation.md) and would cost the Cortex-M4 about 14
+    /// instructions per pixel per camera (tsukuba at 320×240: 57.6 with it,
+    /// 44.0 without). What the daemon sends a board by
+    /// default.
     pub const REAL_CAMERA_BOARD: Thresholds = Thresholds {
         n_min_right: 0,
         r_max_right: 0.0,
         c_max_right: 0.0,
+        support: 0.0,
         ..Thresholds::REAL_CAMERA
     };
 

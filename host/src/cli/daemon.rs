@@ -167,13 +167,15 @@ mod tests {
         let mut board = glance_firmware::Config::DEFAULT;
         board.apply(&c).unwrap();
         assert_eq!(board, glance_firmware::Config::REAL_CAMERA_BOARD);
-        assert!(board.thresholds.support > 0.0);
+        assert_eq!(board.thresholds.support, 0.0);
         assert_eq!(board.thresholds.n_min_right, 0);
+        assert!(board.thresholds.uniqueness > 0.0);
 
         let a = parse(&["--preset", "real-camera"]);
         let c = configuration(a.preset, a.sigma_e2).unwrap();
         board.apply(&c).unwrap();
         assert_eq!(board, glance_firmware::Config::REAL_CAMERA);
+        assert!(board.thresholds.support > 0.0);
 
         let a = parse(&["--preset", "spec", "--sigma-e2", "0.5"]);
         assert_eq!(a.preset, Preset::Spec);

@@ -40,7 +40,7 @@ pub enum Preset {
     #[default]
     RealCamera,
     /// `Thresholds::REAL_CAMERA_BOARD` (REAL_CAMERA with the left's
-    /// acceptance for the right image).
+    /// acceptance for the right image and without the support).
     RealCameraBoard,
 }
 
