@@ -308,8 +308,8 @@ impl DisambiguationModel {
     /// and every case's minimum above the threshold.
     ///
     /// The same boolean as `min_distance2(..) > threshold` (the reference,
-    /// kept in the tests), computed by [`Self::exceeds_threshold`]: no
-    /// result is built and the search stops at the first position within
+    /// kept in the tests), computed by the viewpoint's precomputed view
+    /// (`View::exceeds_threshold`): no result is built and the search stops at the first position within
     /// the threshold.
     pub fn resolves_pair(
         &self,
@@ -328,7 +328,7 @@ impl DisambiguationModel {
     /// the false one. An unambiguous feature is trivially resolved if seen.
     ///
     /// Each hypothesis' visibility is tested once, the viewpoint's rotation
-    /// computed once ([`View`]); the boolean is that of
+    /// computed once (the private `View`); the boolean is that of
     /// [`Self::resolves_pair`] over every ordered pair.
     pub fn resolves(&self, viewpoint: &Pose, feature: &Feature, obstacles: &[Obstacle]) -> bool {
         let hs = &feature.hypotheses;

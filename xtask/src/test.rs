@@ -144,6 +144,14 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "warnings",
     ]))?;
 
+    step("docs: host workspace (broken links are errors)");
+    sh::run(
+        cargo()
+            .current_dir(&root)
+            .args(["doc", "--workspace", "--no-deps", "--exclude", "xtask"])
+            .env("RUSTDOCFLAGS", "-D warnings"),
+    )?;
+
     step("no_std libraries for the thumb target");
     thumb_libs(route)?;
 
