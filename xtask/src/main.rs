@@ -22,7 +22,7 @@ usage: cargo xtask <command>
 
 commands:
   setup              install toolchain components, the thumb target, system packages
-  test               setup, then fmt, clippy, thumb builds, board builds, all tests
+  test               setup, then fmt, clippy, docs, thumb builds, board builds, all tests
   qemu [ELF] [--rows FILE] [--scene NAME]
                      run the firmware on QEMU mps2-an386, UART0 on a pty (path printed)
   bench firmware [--json] [--scene NAME] [--profile] [--preset spec|real-camera|real-camera-board]
