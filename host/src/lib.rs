@@ -30,6 +30,7 @@ pub mod gauss;
 pub mod geometry;
 pub mod link;
 pub mod planner;
+pub mod preset;
 pub mod rig;
 pub mod scene;
 pub mod sim;

@@ -395,7 +395,8 @@ fn qemu_board_serves_the_host_link() {
     // The host daemon's own link (host/src/link): handshake, the
     // configuration `glance daemon` sends by default (`--preset
     // real-camera-board`), and capture.
-    use glance::cli::daemon::{configuration, Preset};
+    use glance::cli::daemon::configuration;
+    use glance::preset::Preset;
     let mut lc = glance::link::LinkConfig::new(process.pty.clone());
     lc.configuration = Some(configuration(Preset::RealCameraBoard, None).expect("the preset"));
     let mut link =

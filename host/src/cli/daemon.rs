@@ -9,6 +9,7 @@ use clap::Args;
 use crate::daemon::{self, DaemonConfig, EventWriter, FixedPose};
 use crate::geometry::Pose;
 use crate::link::LinkConfig;
+use crate::preset::Preset;
 
 /// Arguments of `glance daemon`.
 #[derive(Debug, Args)]
@@ -57,33 +58,6 @@ pub struct DaemonArgs {
     /// in place of the firmware default, with the preset's thresholds.
     #[arg(long)]
     pub sigma_e2: Option<f32>,
-}
-
-/// A firmware threshold preset (`glance daemon --preset`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum Preset {
-    /// `glance_firmware::Config::REAL_CAMERA_BOARD`: the real-camera
-    /// matcher with the left image's acceptance for the right image, so a
-    /// board's 96-entry right segment table does not overflow (the
-    /// default).
-    RealCameraBoard,
-    /// `glance_firmware::Config::REAL_CAMERA`: real, textured, slightly
-    /// blurred edges (what `glance eval stereo` measures).
-    RealCamera,
-    /// `glance_firmware::Config::DEFAULT`: SPEC as written (synthetic
-    /// cameras, the board's boot configuration).
-    Spec,
-}
-
-impl Preset {
-    /// The firmware configuration of this preset (default rig).
-    pub fn config(self) -> glance_firmware::Config {
-        match self {
-            Preset::RealCameraBoard => glance_firmware::Config::REAL_CAMERA_BOARD,
-            Preset::RealCamera => glance_firmware::Config::REAL_CAMERA,
-            Preset::Spec => glance_firmware::Config::DEFAULT,
-        }
-    }
 }
 
 /// The `Configure` the daemon sends: the preset, with `sigma_e2` (px²) in

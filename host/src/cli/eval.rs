@@ -20,10 +20,11 @@ use serde_json::{json, Value};
 use crate::eval::board::board_scene;
 use crate::eval::peer::{self, PeerReport, PeerScene};
 use crate::eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
-use crate::eval::run::{parse_setting, run_core, CoreOptions, Preset};
+use crate::eval::run::{parse_setting, run_core, CoreOptions};
 use crate::eval::scene::{Scene, RANGE_RULE};
 use crate::eval::svg;
 use crate::eval::truth::GT_WINDOW;
+use crate::preset::Preset;
 
 /// Evaluation subcommands.
 #[derive(Debug, Subcommand)]

@@ -23,6 +23,7 @@ use glance_firmware::{
 use super::metrics::DisparityHypothesis;
 use super::scene::Scene;
 use super::truth::SegmentLine;
+use crate::preset::Preset;
 
 /// Widths the core is instantiated for, pixels, ascending.
 pub const WIDTHS: &[usize] = &[320, 384, 450, 640, 741, 1024, 1390];
@@ -30,39 +31,6 @@ pub const WIDTHS: &[usize] = &[320, 384, 450, 640, 741, 1024, 1390];
 pub const CHAINS: usize = 1024;
 /// Segment capacity per camera.
 pub const SEGMENTS: usize = 8192;
-
-/// A named threshold preset of the firmware (`glance_firmware::Thresholds`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
-pub enum Preset {
-    /// `Thresholds::DEFAULT`, the spec's values.
-    Spec,
-    /// `Thresholds::REAL_CAMERA`.
-    #[default]
-    RealCamera,
-    /// `Thresholds::REAL_CAMERA_BOARD` (REAL_CAMERA with the left's
-    /// acceptance for the right image and without the support).
-    RealCameraBoard,
-}
-
-impl Preset {
-    /// The firmware configuration of the preset (nominal rig).
-    pub fn config(self) -> Config {
-        match self {
-            Preset::Spec => Config::DEFAULT,
-            Preset::RealCamera => Config::REAL_CAMERA,
-            Preset::RealCameraBoard => Config::REAL_CAMERA_BOARD,
-        }
-    }
-
-    /// The name on the command line and in the JSON.
-    pub fn name(self) -> &'static str {
-        match self {
-            Preset::Spec => "spec",
-            Preset::RealCamera => "real-camera",
-            Preset::RealCameraBoard => "real-camera-board",
-        }
-    }
-}
 
 /// Overrides of the firmware's default thresholds and error model.
 #[derive(Clone, Debug, Default, PartialEq)]
