@@ -657,8 +657,7 @@ pub fn match_segment_indexed<const S: usize>(
     columns: &mut ColumnIndex<S>,
     best: &[f32],
 ) -> Mixture {
-    let window = columns.window(cfg, l, rights);
-    match_over(cfg, index, l, rights, window, best, &mut |_| {})
+    match_segment_traced(cfg, index, l, rights, columns, best, &mut |_| {})
 }
 
 /// [`match_segment_indexed`] that also calls `changed(ri)`, in order, for
