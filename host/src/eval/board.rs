@@ -49,15 +49,9 @@ pub fn scale_truth(gt: &DisparityMap, w: usize, h: usize) -> DisparityMap {
     for y in 0..h {
         let (r0, r1) = footprint(y, gt.height, h);
         for (x, &(c0, c1)) in cols.iter().enumerate() {
-            let mut best = f32::NEG_INFINITY;
-            for v in r0..r1 {
-                let row = &gt.data[v * gt.width..(v + 1) * gt.width];
-                for &d in &row[c0..c1] {
-                    if d.is_finite() && d > best {
-                        best = d;
-                    }
-                }
-            }
+            let best = (r0..r1)
+                .flat_map(|v| (c0..c1).filter_map(move |u| gt.get(u as i64, v as i64)))
+                .fold(f32::NEG_INFINITY, f32::max);
             if best.is_finite() {
                 data[y * w + x] = best * sx;
             }
