@@ -318,9 +318,33 @@ impl<const C: usize, const S: usize> Store<C, S> {
     }
 
     /// Fit and test `chain` (slot `idx`), keep its segment if accepted,
-    /// count the outcome and free the slot.
-    #[inline(never)]
+    /// count the outcome and free the slot. Most finished chains are
+    /// shorter than `N_min` (texture); they are counted here, inline,
+    /// and only the others go to the out-of-line fit.
+    #[inline(always)]
     fn finish(&mut self, chain: &Chain, idx: u16, th: &Thresholds, sigma_e2: f32) {
+        if chain.n < th.n_min.max(3) as u32 {
+            let c = &mut self.counters;
+            c.chains = c.chains.saturating_add(1);
+            c.rejected_short = c.rejected_short.saturating_add(1);
+            self.release(idx);
+        } else {
+            self.finish_fit(chain, idx, th, sigma_e2);
+        }
+    }
+
+    /// Return slot `idx` to the free stack.
+    #[inline(always)]
+    fn release(&mut self, idx: u16) {
+        if let Some(f) = self.free.get_mut(self.free_len) {
+            *f = idx;
+            self.free_len += 1;
+        }
+    }
+
+    /// [`Store::finish`] for a chain long enough to be fitted.
+    #[inline(never)]
+    fn finish_fit(&mut self, chain: &Chain, idx: u16, th: &Thresholds, sigma_e2: f32) {
         let c = &mut self.counters;
         c.chains = c.chains.saturating_add(1);
         match chain.segment(th, sigma_e2) {
@@ -336,10 +360,7 @@ impl<const C: usize, const S: usize> Store<C, S> {
             Err(Reject::Slanted) => c.rejected_slanted = c.rejected_slanted.saturating_add(1),
             Err(Reject::Residual) => c.rejected_residual = c.rejected_residual.saturating_add(1),
         }
-        if let Some(f) = self.free.get_mut(self.free_len) {
-            *f = idx;
-            self.free_len += 1;
-        }
+        self.release(idx);
     }
 }
 
