@@ -20,7 +20,7 @@ use serde_json::{json, Value};
 use crate::eval::board::board_scene;
 use crate::eval::peer::{self, PeerReport, PeerScene};
 use crate::eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
-use crate::eval::run::{parse_setting, run_core, CoreOptions};
+use crate::eval::run::{parse_setting, run_core, CoreOptions, StageTimes};
 use crate::eval::scene::{Scene, RANGE_RULE};
 use crate::eval::svg;
 use crate::eval::truth::GT_WINDOW;
@@ -129,6 +129,28 @@ impl StereoArgs {
     /// nothing printed).
     pub fn evaluate(&self) -> Result<EvalOutput, String> {
         stereo(&self.dirs, &self.core, self.svg_dir.as_deref(), true)
+    }
+}
+
+/// Best stage times of a scene's timed runs, seconds: each stage's
+/// smallest time (the least disturbed by other load), linking as the
+/// best time of all rows pushed minus the best edge scan.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Stages {
+    scan: f64,
+    link: f64,
+    finish: f64,
+}
+
+impl Stages {
+    fn best(times: &[StageTimes]) -> Option<Stages> {
+        let min = |f: fn(&StageTimes) -> f64| times.iter().map(f).min_by(f64::total_cmp);
+        let (rows, scan, finish) = (min(|t| t.rows)?, min(|t| t.scan)?, min(|t| t.finish)?);
+        Some(Stages {
+            scan,
+            link: (rows - scan).max(0.0),
+            finish,
+        })
     }
 }
 
@@ -313,9 +335,12 @@ pub fn stereo(
 
     let mut evals = Vec::new();
     let mut core_tp = Vec::new();
+    let mut core_stages = Vec::new();
     for s in &scenes {
         let (run, times) = run_core(s, &opts, args.repeat)?;
-        core_tp.push(mpx_per_s(s.left.width, s.left.height, &times));
+        let totals: Vec<f64> = times.iter().map(|t| t.total()).collect();
+        core_tp.push(mpx_per_s(s.left.width, s.left.height, &totals));
+        core_stages.push(Stages::best(&times));
         evals.push(with_diagnosis(s, &run));
     }
 
@@ -394,13 +419,14 @@ pub fn stereo(
     md.push_str("| scene | size | d range | segments | with_gt | recall | visible | recall (visible) | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s | right segments | unmatched | segments dropped L/R |\n");
     md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     bench.push_str(
-        "| scene | size | core ms/pair | core Mpx/s | FLD ms/pair | FLD Mpx/s | core / FLD |\n",
+        "| scene | size | core ms/pair | core Mpx/s | FLD ms/pair | FLD Mpx/s | core / FLD | edge scan ms | linking ms | finish ms |\n",
     );
-    bench.push_str("|---|---|---|---|---|---|---|\n");
+    bench.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
     for (i, e) in evals.iter().enumerate() {
         let m = &e.metrics;
         let p = peer.as_ref().and_then(|p| p.scenes.get(i));
         let core = core_tp[i];
+        let stages = core_stages.get(i).copied().flatten();
         let fld = p.map(|p| p.fld_mpx_s);
         let ratio = match (core, fld) {
             (Some((c, _)), Some(f)) if f > 0.0 => Some(c / f),
@@ -456,6 +482,9 @@ pub fn stereo(
             "chains_dropped_left": e.counters.left.chain_overflow,
             "chains_dropped_right": e.counters.right.chain_overflow,
             "unmatched": e.counters.unmatched,
+            "core_scan_seconds": opt(stages.map(|t| t.scan)),
+            "core_link_seconds": opt(stages.map(|t| t.link)),
+            "core_finish_seconds": opt(stages.map(|t| t.finish)),
         });
         if let (Some(o), Value::Object(x)) = (obj.as_object_mut(), extra) {
             o.extend(x);
@@ -486,7 +515,7 @@ pub fn stereo(
             e.counters.right.segment_overflow,
         ));
         bench.push_str(&format!(
-            "| {} | {}×{} | {} | {} | {} | {} | {} |\n",
+            "| {} | {}×{} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             e.name,
             e.width,
             e.height,
@@ -495,6 +524,9 @@ pub fn stereo(
             num(p.map(|p| p.fld_seconds * 1e3), 2),
             num(fld, 1),
             num(ratio, 1),
+            num(stages.map(|t| t.scan * 1e3), 2),
+            num(stages.map(|t| t.link * 1e3), 2),
+            num(stages.map(|t| t.finish * 1e3), 2),
         ));
     }
     if quality {
@@ -524,7 +556,7 @@ pub fn stereo(
         }
     }
     bench.push_str(&format!(
-        "\nMpx/s = 2 × width × height (left and right) / best time of {} runs each; core: all rows pushed + finish, single thread; FLD: detect(left) + detect(right), OpenCV with 1 thread, default parameters.\n",
+        "\nMpx/s = 2 × width × height (left and right) / best time of {} runs each; core: all rows pushed + finish, single thread; FLD: detect(left) + detect(right), OpenCV with 1 thread, default parameters. Stages, best of the runs each: edge scan = `scan_row` alone over the same rows (a separate pass), linking = all rows pushed − edge scan, finish = `StereoCore::finish` (the last chains, matching, support, mixtures).\n",
         args.repeat
     ));
     Ok(EvalOutput {

@@ -16,8 +16,10 @@
 
 use std::time::Instant;
 
+use glance_firmware::edge::scan_row;
 use glance_firmware::{
-    Config, FnSink, Mixture, Segment, StereoCore, Summary, Thresholds, QVGA_CHAINS, QVGA_SEGMENTS,
+    Config, EdgePoint, FnSink, Mixture, Segment, StereoCore, Summary, Thresholds, QVGA_CHAINS,
+    QVGA_SEGMENTS,
 };
 
 use super::metrics::DisparityHypothesis;
@@ -228,16 +230,38 @@ fn fill_row(buf: &mut [u8], img: &super::image::GreyImage, v: usize) {
     }
 }
 
+/// Wall-clock seconds of one timed run of the core, by stage, both
+/// cameras.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimes {
+    /// Every row pushed (`StereoCore::push_rows`: edge scan and linking), s.
+    pub rows: f64,
+    /// `StereoCore::finish` (the last chains' fits, matching, neighbourhood
+    /// support and the mixtures), s.
+    pub finish: f64,
+    /// The edge scan alone (`glance_firmware::edge::scan_row`) over the
+    /// same rows, timed in a separate pass, s.
+    pub scan: f64,
+}
+
+impl StageTimes {
+    /// The whole core: rows and finish, s.
+    pub fn total(&self) -> f64 {
+        self.rows + self.finish
+    }
+}
+
 /// Push a whole scene through a core instance; `keep` receives every
-/// mixture. Returns the summary.
+/// mixture. Returns the summary and the stage times (`scan` left 0).
 fn run_frame<const W: usize, const C: usize, const S: usize>(
     core: &mut StereoCore<W, C, S>,
     scene: &Scene,
     mut keep: impl FnMut(&Mixture),
-) -> Result<Summary, String> {
+) -> Result<(Summary, StageTimes), String> {
     let mut l = vec![0u8; W];
     let mut r = vec![0u8; W];
     let exact = scene.left.width == W && scene.right.width == W;
+    let t0 = Instant::now();
     core.begin(0);
     for v in 0..scene.left.height {
         let pushed = match (exact, scene.left.row(v), scene.right.row(v)) {
@@ -251,11 +275,48 @@ fn run_frame<const W: usize, const C: usize, const S: usize>(
         };
         pushed.map_err(|e| format!("{}: the core refused row {v}: {e:?}", scene.name))?;
     }
+    let t1 = Instant::now();
     let mut sink = FnSink(|m: &Mixture| -> Result<(), ()> {
         keep(m);
         Ok(())
     });
-    Ok(core.finish(&mut sink))
+    let summary = core.finish(&mut sink);
+    let times = StageTimes {
+        rows: (t1 - t0).as_secs_f64(),
+        finish: t1.elapsed().as_secs_f64(),
+        scan: 0.0,
+    };
+    Ok((summary, times))
+}
+
+/// The edge scan alone over every row pair of `scene`, as the core's
+/// `push_rows` runs it (the same rows, padding and thresholds, into a
+/// buffer of the core's capacity `C`); returns the seconds and the number
+/// of edge points found.
+fn scan_frame<const W: usize, const C: usize>(
+    scene: &Scene,
+    cfg: &Config,
+    edges: &mut [EdgePoint; C],
+) -> (f64, usize) {
+    let mut l = vec![0u8; W];
+    let mut r = vec![0u8; W];
+    let exact = scene.left.width == W && scene.right.width == W;
+    let (t_left, t_right) = (cfg.thresholds.t_g, cfg.thresholds.for_right().t_g);
+    let mut found = 0usize;
+    let t0 = Instant::now();
+    for v in 0..scene.left.height {
+        let (lr, rr) = match (exact, scene.left.row(v), scene.right.row(v)) {
+            (true, Some(lr), Some(rr)) => (lr, rr),
+            _ => {
+                fill_row(&mut l, &scene.left, v);
+                fill_row(&mut r, &scene.right, v);
+                (&l[..], &r[..])
+            }
+        };
+        found += scan_row(lr, t_left, edges).0;
+        found += scan_row(rr, t_right, edges).0;
+    }
+    (t0.elapsed().as_secs_f64(), std::hint::black_box(found))
 }
 
 fn observed(m: &Mixture) -> ObservedSegment {
@@ -284,7 +345,7 @@ fn run_width<const W: usize>(
     scene: &Scene,
     cfg: Config,
     repeat: usize,
-) -> Result<(CoreRun, Vec<f64>), String> {
+) -> Result<(CoreRun, Vec<StageTimes>), String> {
     run_instance::<W, CHAINS, SEGMENTS>(scene, cfg, repeat)
 }
 
@@ -312,7 +373,7 @@ fn run_instance<const W: usize, const C: usize, const S: usize>(
     scene: &Scene,
     cfg: Config,
     repeat: usize,
-) -> Result<(CoreRun, Vec<f64>), String> {
+) -> Result<(CoreRun, Vec<StageTimes>), String> {
     on_large_stack(std::mem::size_of::<StereoCore<W, C, S>>(), || {
         run_instance_here::<W, C, S>(scene, cfg, repeat)
     })?
@@ -322,10 +383,10 @@ fn run_instance_here<const W: usize, const C: usize, const S: usize>(
     scene: &Scene,
     cfg: Config,
     repeat: usize,
-) -> Result<(CoreRun, Vec<f64>), String> {
+) -> Result<(CoreRun, Vec<StageTimes>), String> {
     let mut core: Box<StereoCore<W, C, S>> = Box::new(StereoCore::new(cfg));
     let mut segments = Vec::new();
-    let summary = run_frame(&mut core, scene, |m| segments.push(observed(m)))?;
+    let (summary, _) = run_frame(&mut core, scene, |m| segments.push(observed(m)))?;
     let right = core
         .right_segments()
         .iter()
@@ -340,12 +401,13 @@ fn run_instance_here<const W: usize, const C: usize, const S: usize>(
     let left_raw = core.left_segments().to_vec();
     let right_raw = core.right_segments().to_vec();
     let mut times = Vec::with_capacity(repeat);
+    let mut edges = Box::new([EdgePoint::EMPTY; C]);
     for _ in 0..repeat {
         let mut count = 0usize;
-        let t0 = Instant::now();
-        run_frame(&mut core, scene, |_| count += 1)?;
-        times.push(t0.elapsed().as_secs_f64());
+        let (_, mut t) = run_frame(&mut core, scene, |_| count += 1)?;
         std::hint::black_box(count);
+        t.scan = scan_frame::<W, C>(scene, &cfg, &mut edges).0;
+        times.push(t);
     }
     Ok((
         CoreRun {
@@ -362,13 +424,14 @@ fn run_instance_here<const W: usize, const C: usize, const S: usize>(
 }
 
 /// Run the core once on `scene` (and `repeat` more timed runs); returns the
-/// run and the timed runs' wall-clock seconds per frame (whole core: all
-/// rows pushed, then `finish`; grey conversion excluded).
+/// run and the timed runs' wall-clock seconds per frame by stage (whole
+/// core: all rows pushed, then `finish`; grey conversion excluded; the
+/// edge scan alone in a separate pass after each run).
 pub fn run_core(
     scene: &Scene,
     opts: &CoreOptions,
     repeat: usize,
-) -> Result<(CoreRun, Vec<f64>), String> {
+) -> Result<(CoreRun, Vec<StageTimes>), String> {
     let cfg = config_for(scene, opts)?;
     let w = scene.left.width;
     if opts.board {
@@ -599,6 +662,9 @@ mod tests {
         let (run, times) = run_core(&s, &CoreOptions::default(), 1).unwrap();
         assert_eq!(run.instance_width, 320);
         assert_eq!(times.len(), 1);
+        let t = times[0];
+        assert!(t.rows > 0.0 && t.finish > 0.0 && t.scan > 0.0, "{t:?}");
+        assert_eq!(t.total(), t.rows + t.finish);
         // Four vertical edges (two per bar), each matched at d = 9.
         assert_eq!(run.segments.len(), 4, "{:?}", run.summary);
         for seg in &run.segments {
