@@ -12,6 +12,8 @@
 //!   stream in a file, and the row file on the board's semihosting command
 //!   line; killed on drop. [`QemuBoard`] also opens the pty (`serialport`,
 //!   raw) and speaks frames.
+//! * [`QemuProcess::spawn_netduinoplus2`]: the STM32F4 board's own binary
+//!   ([`stm32f4_elf`]) on QEMU's netduinoplus2, USART2 on a pty.
 //! * [`decode_defmt`]: the defmt log, decoded with the ELF's table.
 
 use std::io::{BufRead, BufReader, Read, Write};
@@ -39,6 +41,18 @@ pub fn repo_root() -> PathBuf {
 /// `boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386`.
 pub fn board_elf() -> Option<PathBuf> {
     let p = glance::emulator::qemu::elf_path(&repo_root());
+    p.is_file().then_some(p)
+}
+
+/// The STM32F4 board's ELF (NUCLEO-F446RE), if it has been built:
+/// `GLANCE_STM32F4_ELF` (which `cargo xtask test` sets), else
+/// `boards/target/thumbv7em-none-eabihf/release/glance-stm32f4`.
+pub fn stm32f4_elf() -> Option<PathBuf> {
+    let p = std::env::var_os("GLANCE_STM32F4_ELF")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            repo_root().join("boards/target/thumbv7em-none-eabihf/release/glance-stm32f4")
+        });
     p.is_file().then_some(p)
 }
 
@@ -113,23 +127,43 @@ pub struct QemuProcess {
 }
 
 impl QemuProcess {
-    /// Start QEMU (UART0 on a pty, UART1 into `defmt_log`, semihosting
-    /// words `words`) and wait until it names the pty.
+    /// Start QEMU's mps2-an386 (UART0 on a pty, UART1 into `defmt_log`,
+    /// semihosting words `words`) and wait until it names the pty.
     pub fn spawn(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
         let mut semi = String::from("enable=on,target=native,arg=glance");
         for w in words {
             semi.push_str(",arg=");
             semi.push_str(&w.replace(',', ",,"));
         }
-        let mut child = Command::new("qemu-system-arm")
-            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+        let mut c = Command::new("qemu-system-arm");
+        c.args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
             .args(["-display", "none", "-monitor", "none"])
             .args(["-serial", "pty"])
             .arg("-serial")
             .arg(format!("file:{}", defmt_log.display()))
             .args(["-semihosting-config", &semi])
             .arg("-kernel")
-            .arg(elf)
+            .arg(elf);
+        Self::spawn_command(c)
+    }
+
+    /// Start QEMU's netduinoplus2 (an STM32F405) on `elf` with USART2, the
+    /// NUCLEO-F446RE's link, on a pty (QEMU's serial ports follow the
+    /// SoC's USART order: USART1 is the first, unused here).
+    pub fn spawn_netduinoplus2(elf: &Path) -> Result<Self, String> {
+        let mut c = Command::new("qemu-system-arm");
+        c.args(["-machine", "netduinoplus2"])
+            .args(["-display", "none", "-monitor", "none"])
+            .args(["-serial", "null", "-serial", "pty"])
+            .arg("-kernel")
+            .arg(elf);
+        Self::spawn_command(c)
+    }
+
+    /// Run `c` (a QEMU command line with one `-serial pty`) and wait until
+    /// QEMU names the pty on its stdout.
+    fn spawn_command(mut c: Command) -> Result<Self, String> {
+        let mut child = c
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -199,6 +233,12 @@ impl QemuBoard {
     /// (e.g. `rows=/path`), UART1's log into `defmt_log`.
     pub fn start(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
         let process = QemuProcess::spawn(elf, words, defmt_log)?;
+        Self::attach(process, defmt_log)
+    }
+
+    /// Open the link of an already started QEMU (`defmt_log`: where its
+    /// defmt stream goes, if anywhere).
+    pub fn attach(process: QemuProcess, defmt_log: &Path) -> Result<Self, String> {
         let pty = process.pty.clone();
         let port = serialport::new(&pty, 115_200)
             .timeout(Duration::from_millis(50))

@@ -26,6 +26,9 @@ use crate::test::boards_cargo;
 
 /// The mps2-an386 board's ELF, relative to the repository root.
 pub const ELF_REL: &str = "boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386";
+/// The STM32F4 board's ELF, relative to the repository root (its serial
+/// path runs on QEMU's netduinoplus2 in the tests).
+pub const STM32F4_ELF_REL: &str = "boards/target/thumbv7em-none-eabihf/release/glance-stm32f4";
 /// The board's row width and frame height (SPEC §1 default rig).
 pub const BOARD_W: usize = 320;
 /// Rows per frame on the board.

@@ -90,6 +90,10 @@ fn host_tests(extra: &[String]) -> Result<Totals, String> {
         .env("GLANCE_SKIP_LOG", &skip_log)
         // The ELF the boards step just built, whatever the host's target dir.
         .env("GLANCE_QEMU_ELF", root.join(crate::qemu::ELF_REL))
+        .env(
+            "GLANCE_STM32F4_ELF",
+            root.join(crate::qemu::STM32F4_ELF_REL),
+        )
         .stdout(Stdio::piped());
     println!("xtask: $ {}", sh::show(&c));
     let mut child = c

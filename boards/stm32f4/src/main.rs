@@ -30,7 +30,18 @@ fn main() -> ! {
     // DCMI and DMA2 clocks (AHB2 and AHB1).
     dp.RCC.ahb1enr().modify(|_, w| w.dma2en().set_bit());
     dp.RCC.ahb2enr().modify(|_, w| w.dcmien().set_bit());
-    let mut rcc = dp.RCC.freeze(Config::hsi().sysclk(180.MHz()));
+    // Real silicon runs on the HSI after reset, so HSIRDY reads 1. QEMU's
+    // `netduinoplus2` (an STM32F405) models no RCC: every RCC register reads
+    // 0, and the PLL and overdrive ready flags would never come. There the
+    // board stays on the 16 MHz HSI, and the serial path runs unchanged
+    // (`cargo xtask test` runs it, tests/tests/qemu_stm32f4.rs).
+    let emulated = dp.RCC.cr().read().hsirdy().bit_is_clear();
+    let clocks = if emulated {
+        Config::hsi()
+    } else {
+        Config::hsi().sysclk(180.MHz())
+    };
+    let mut rcc = dp.RCC.freeze(clocks);
     let gpioa = dp.GPIOA.split(&mut rcc);
     let gpiob = dp.GPIOB.split(&mut rcc);
     let gpioc = dp.GPIOC.split(&mut rcc);
@@ -60,8 +71,13 @@ fn main() -> ! {
     let (tx, rx) = link.split();
     let mut link = usart::Usart { tx, rx };
     defmt::info!(
-        "glance stm32f4 (NUCLEO-F446RE): protocol v{=u16}",
-        glance_protocol::PROTOCOL_VERSION
+        "glance stm32f4 (NUCLEO-F446RE): protocol v{=u16}{=str}",
+        glance_protocol::PROTOCOL_VERSION,
+        if emulated {
+            " (emulated: no RCC, 16 MHz HSI)"
+        } else {
+            ""
+        }
     );
     // SAFETY: the only reference ever taken to CORE; `main` never returns.
     let core = unsafe { &mut *core::ptr::addr_of_mut!(CORE) };
