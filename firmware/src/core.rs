@@ -14,8 +14,8 @@
 use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
 use crate::matching::{
-    best_left_scores_indexed, match_segment_indexed, match_segment_replay, match_segment_traced,
-    ColumnIndex, Mixture, Support,
+    best_left_scores_kept, match_segment_found, match_segment_indexed, match_segment_replay,
+    match_segment_traced, CandidateCache, ColumnIndex, Mixture, Support,
 };
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
@@ -128,9 +128,12 @@ enum State {
 }
 
 /// The stereo core for `W`-pixel rows, at most `C` active chains and `S`
-/// segments per camera. See the crate docs for the data flow.
+/// segments per camera, and `P` candidate-cache slots (default 0: none;
+/// the host's full-size evaluation keeps the uniqueness pass's candidates
+/// for the matching pass, with the same mixtures). See the crate docs for
+/// the data flow.
 #[derive(Clone, Debug)]
-pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
+pub struct StereoCore<const W: usize, const C: usize, const S: usize, const P: usize = 0> {
     config: Config,
     left: Linker<C, S>,
     right: Linker<C, S>,
@@ -147,13 +150,16 @@ pub struct StereoCore<const W: usize, const C: usize, const S: usize> {
     /// Scratch: the neighbourhood support between the frame's mixtures
     /// (used only when `Thresholds::support` is on).
     support: Support<S>,
+    /// Scratch: the candidates the uniqueness pass found, so the matching
+    /// pass need not test the pairs again (`P` slots; none on the boards).
+    cache: CandidateCache<P>,
     frame_id: u32,
     v: u32,
     state: State,
     counters: Counters,
 }
 
-impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
+impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<W, C, S, P> {
     const CHECK: () = assert!(W >= 3 && W <= MAX_WIDTH, "row width must be 3..=4096");
 
     /// A new core (cheap and `const`: usable in a `static`).
@@ -168,6 +174,7 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             best: [0.0; S],
             columns: ColumnIndex::new(),
             support: Support::new(),
+            cache: CandidateCache::new(),
             frame_id: 0,
             v: 0,
             state: State::Idle,
@@ -315,15 +322,17 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
         let rights = self.right.segments();
         self.columns.build(rights);
         let best: &[f32] = if self.config.thresholds.uniqueness > 0.0 {
-            best_left_scores_indexed(
+            best_left_scores_kept(
                 &self.config,
                 self.left.segments(),
                 rights,
                 &mut self.columns,
                 &mut self.best,
+                &mut self.cache,
             );
             &self.best
         } else {
+            self.cache.clear();
             &[]
         };
         let support = Support::<S>::enabled(&self.config);
@@ -334,15 +343,21 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             // few right segments that changed it (the same mixture).
             for (i, l) in self.left.segments().iter().enumerate() {
                 self.support.begin_trace(i);
-                let m = match_segment_traced(
-                    &self.config,
-                    i as u16,
-                    l,
-                    rights,
-                    &mut self.columns,
-                    best,
-                    &mut |ri| self.support.trace(ri),
-                );
+                let trace = &mut |ri| self.support.trace(ri);
+                let m = match self.cache.take(i) {
+                    Some(found) => {
+                        match_segment_found(&self.config, i as u16, l, rights, found, best, trace)
+                    }
+                    None => match_segment_traced(
+                        &self.config,
+                        i as u16,
+                        l,
+                        rights,
+                        &mut self.columns,
+                        best,
+                        trace,
+                    ),
+                };
                 self.support.end_trace(&m);
                 self.support.record(i, &m);
             }
@@ -364,9 +379,15 @@ impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
             } else {
                 None
             };
-            let mut m = match replayed {
-                Some(m) => m,
-                None => match_segment_indexed(
+            // Without the support, the first and only matching pass takes
+            // the kept candidates (with it, its first pass took them).
+            let found = if support { None } else { self.cache.take(i) };
+            let mut m = match (replayed, found) {
+                (Some(m), _) => m,
+                (None, Some(found)) => {
+                    match_segment_found(&self.config, i as u16, l, rights, found, best, &mut |_| {})
+                }
+                (None, None) => match_segment_indexed(
                     &self.config,
                     i as u16,
                     l,

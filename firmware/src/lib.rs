@@ -81,9 +81,12 @@
 //!   preset, [`Config::DEFAULT`] or [`Config::REAL_CAMERA`] — and the rig,
 //!   σ_e² included), all or nothing, and names the first bad field
 //!   ([`wire::BadConfig`]).
-//! - [`StereoCore<W, C, S>`](StereoCore): `W`-pixel rows, `C` active chains
-//!   (and edge points per row), `S` segments per camera. [`Qvga`] for the
-//!   boards (320 px, 96/96), [`Wide<W>`](Wide) for full-width host tools
+//! - [`StereoCore<W, C, S, P = 0>`](StereoCore): `W`-pixel rows, `C` active
+//!   chains (and edge points per row), `S` segments per camera, and `P`
+//!   slots of [`matching::CandidateCache`] (the uniqueness pass's
+//!   candidates, so that the matching pass does not test the pairs again;
+//!   the same mixtures with any `P`). [`Qvga`] for the boards (320 px,
+//!   96/96, no cache), [`Wide<W>`](Wide) for full-width host tools
 //!   (512/512, box it). [`StereoCore::new`] is `const` (put it in a
 //!   `static`); [`StereoCore::begin`] resets in place.
 //! - Per frame: [`begin(frame_id)`](StereoCore::begin), then

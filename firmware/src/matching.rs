@@ -11,7 +11,11 @@
 //! (tested cheapest first, see [`Gate`]). The core does not test every
 //! pair: [`ColumnIndex`] sorts the right segments by polarity and column so
 //! that each left segment meets only those its disparity range and rows
-//! allow (an exact pre-filter: the same mixtures as the full scan).
+//! allow (an exact pre-filter: the same mixtures as the full scan). With
+//! the uniqueness term, the pass that finds each right segment's best
+//! score can keep the candidates it found ([`CandidateCache`], when the
+//! core has room for them) for the matching pass, which then tests no pair
+//! again.
 //!
 //! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`, times
 //! the intensity similarity of the two sides of the edge when `sigma_i > 0`
@@ -285,6 +289,17 @@ pub struct Candidate {
     pub score: f32,
 }
 
+impl Candidate {
+    /// All zero (`const`; an unused slot).
+    pub const EMPTY: Candidate = Candidate {
+        v_m: 0.0,
+        u_left: 0.0,
+        u_right: 0.0,
+        rho: 0.0,
+        score: 0.0,
+    };
+}
+
 /// Test right segment `r` as a candidate for left segment `l` (module
 /// docs): its score, or the first gate it fails.
 pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
@@ -380,12 +395,195 @@ pub fn best_left_scores_indexed<const S: usize>(
     index: &mut ColumnIndex<S>,
     best: &mut [f32],
 ) {
+    best_left_scores_kept(
+        cfg,
+        lefts,
+        rights,
+        index,
+        best,
+        &mut CandidateCache::<0>::new(),
+    );
+}
+
+/// [`best_left_scores_indexed`] that also keeps every candidate it finds
+/// in `cache` (while it fits), so that the matching pass can take them
+/// from there ([`CandidateCache::take`]) instead of testing the pairs again.
+pub fn best_left_scores_kept<const S: usize, const P: usize>(
+    cfg: &Config,
+    lefts: &[Segment],
+    rights: &[Segment],
+    index: &mut ColumnIndex<S>,
+    best: &mut [f32],
+    cache: &mut CandidateCache<P>,
+) {
     for b in best.iter_mut() {
         *b = 0.0;
     }
+    cache.clear();
     for l in lefts {
-        let window = index.window(cfg, l, rights);
-        score_into_best(cfg, l, rights, window, best);
+        cache.begin();
+        for ri in index.window(cfg, l, rights) {
+            let Some(r) = rights.get(ri) else {
+                continue;
+            };
+            if let Ok(c) = candidate(cfg, l, r) {
+                if let Some(b) = best.get_mut(ri) {
+                    if c.score > *b {
+                        *b = c.score;
+                    }
+                }
+                cache.push(ri, c);
+            }
+        }
+        cache.end();
+    }
+}
+
+/// The candidates of a frame's left segments as the uniqueness pass
+/// ([`best_left_scores_kept`]) found them, for the matching pass: per
+/// left segment, in order, a header slot (its number of candidates) and
+/// its candidates (right index and [`Candidate`], in increasing right
+/// index), while they fit in the `P` slots. From the first left segment
+/// that does not fit on, nothing is kept and those are matched over their
+/// [`ColumnIndex::window`] again: the same candidates, so the same
+/// mixtures. With `P = 0` (the boards' instances) nothing is ever kept.
+///
+/// Memory: 24 bytes per slot (`24 P`).
+#[derive(Clone, Debug)]
+pub struct CandidateCache<const P: usize> {
+    /// Per slot: a right index, or a header's candidate count.
+    right: [u16; P],
+    /// Per slot: the candidate (unused in a header slot).
+    candidate: [Candidate; P],
+    /// Slots in use.
+    len: u16,
+    /// Left segments `0..complete` are kept whole.
+    complete: u16,
+    /// The header slot of the left segment being kept ([`NONE`] if it is
+    /// not kept).
+    head: u16,
+    /// The next slot [`take`](Self::take) reads, and the left segment it
+    /// belongs to ([`NONE`]: out of order, nothing more to take).
+    read: u16,
+    next_left: u16,
+    /// A left segment did not fit: no later one is kept.
+    full: bool,
+}
+
+/// No slot (a [`CandidateCache`] index field).
+const NONE: u16 = u16::MAX;
+
+impl<const P: usize> Default for CandidateCache<P> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const P: usize> CandidateCache<P> {
+    const CHECK: () = assert!(P < NONE as usize, "at most 65534 slots");
+
+    /// An empty cache (`const`; with `P = 0` twelve bytes).
+    pub const fn new() -> Self {
+        #[allow(clippy::let_unit_value)]
+        let _ = Self::CHECK;
+        Self {
+            right: [0; P],
+            candidate: [Candidate::EMPTY; P],
+            len: 0,
+            complete: 0,
+            head: 0,
+            read: 0,
+            next_left: 0,
+            full: false,
+        }
+    }
+
+    /// Forget everything (a new frame).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.complete = 0;
+        self.head = NONE;
+        self.read = 0;
+        self.next_left = 0;
+        self.full = P == 0;
+    }
+
+    /// Start keeping the next left segment's candidates.
+    fn begin(&mut self) {
+        self.head = NONE;
+        if self.full || self.len as usize >= P {
+            self.full = true;
+            return;
+        }
+        self.head = self.len;
+        self.len += 1;
+    }
+
+    /// Keep candidate `c` of right segment `ri` for the current left
+    /// segment (or give up on it, and on every later one, when full).
+    fn push(&mut self, ri: usize, c: Candidate) {
+        if self.head == NONE {
+            return;
+        }
+        let at = self.len as usize;
+        match (
+            u16::try_from(ri),
+            self.right.get_mut(at),
+            self.candidate.get_mut(at),
+        ) {
+            (Ok(r), Some(slot_r), Some(slot_c)) => {
+                *slot_r = r;
+                *slot_c = c;
+                self.len += 1;
+            }
+            _ => {
+                self.len = self.head;
+                self.head = NONE;
+                self.full = true;
+            }
+        }
+    }
+
+    /// The current left segment's candidates are all kept.
+    fn end(&mut self) {
+        let head = core::mem::replace(&mut self.head, NONE);
+        if head == NONE {
+            return;
+        }
+        let count = self.len - head - 1;
+        match self.right.get_mut(head as usize) {
+            Some(slot) if self.complete < NONE - 1 => {
+                *slot = count;
+                self.complete += 1;
+            }
+            _ => {
+                self.len = head;
+                self.full = true;
+            }
+        }
+    }
+
+    /// The kept candidates of left segment `li` (right index, candidate;
+    /// in increasing right index), or `None` if it was not kept. The left
+    /// segments must be taken in order from 0, each once (as the matching
+    /// pass visits them); any other order gets `None` from there on.
+    pub fn take(&mut self, li: usize) -> Option<impl Iterator<Item = (usize, Candidate)> + '_> {
+        if li != self.next_left as usize || li >= self.complete as usize {
+            self.next_left = NONE;
+            return None;
+        }
+        let first = self.read as usize + 1;
+        let end = first + *self.right.get(self.read as usize)? as usize;
+        let rights = self.right.get(first..end)?;
+        let candidates = self.candidate.get(first..end)?;
+        self.read = end as u16;
+        self.next_left += 1;
+        Some(
+            rights
+                .iter()
+                .zip(candidates)
+                .map(|(&ri, &c)| (ri as usize, c)),
+        )
     }
 }
 
@@ -697,8 +895,8 @@ pub fn match_segment_replay(
     m
 }
 
-/// The matcher proper, over the right indices `indices` (increasing);
-/// `changed(ri)` for every right segment that changed the kept hypotheses.
+/// [`match_found`] over the right indices `indices` (increasing), each
+/// tested by [`candidate`].
 fn match_over(
     cfg: &Config,
     index: u16,
@@ -708,24 +906,56 @@ fn match_over(
     best: &[f32],
     changed: &mut impl FnMut(usize),
 ) -> Mixture {
+    let found = indices.filter_map(|ri| {
+        let c = candidate(cfg, l, rights.get(ri)?).ok()?;
+        Some((ri, c))
+    });
+    match_found(cfg, index, l, rights, found, best, changed)
+}
+
+/// The mixture of left segment `l` from its candidates `found` (right
+/// index and [`Candidate`], in increasing right index), as
+/// [`match_segment_traced`] builds it from its window: the candidates a
+/// [`CandidateCache`] kept give the same mixture without testing a pair.
+pub fn match_segment_found(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    found: impl Iterator<Item = (usize, Candidate)>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+) -> Mixture {
+    match_found(cfg, index, l, rights, found, best, changed)
+}
+
+/// The matcher proper, over the candidates `found` (increasing right
+/// index); `changed(ri)` for every right segment that changed the kept
+/// hypotheses.
+fn match_found(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    found: impl Iterator<Item = (usize, Candidate)>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    for ri in indices {
+    for (ri, c) in found {
         let Some(r) = rights.get(ri) else {
             continue;
         };
-        let Ok(Candidate {
+        let Candidate {
             v_m,
             u_left: ul,
             u_right: ur,
             rho,
             score,
-        }) = candidate(cfg, l, r)
-        else {
-            continue;
-        };
+        } = c;
         let mut score = score;
         if th.uniqueness > 0.0 {
             if let Some(&b) = best.get(ri) {
@@ -1937,6 +2167,132 @@ mod tests {
             }
         }
         assert!(shorter > 0 && replayed > 0 && missing > 0);
+    }
+
+    #[test]
+    fn kept_candidates_give_the_window_mixtures() {
+        let mut rnd = xorshift(0x5eed_f00d_1234_9876_u64);
+        let mut index = ColumnIndex::<64>::new();
+        // 64 slots hold every candidate of most trials; 12 run out part way.
+        let mut roomy = CandidateCache::<64>::new();
+        let mut tight = CandidateCache::<12>::new();
+        let (mut kept, mut not_kept) = (0usize, 0usize);
+        for trial in 0..200 {
+            let make = |rnd: &mut dyn FnMut() -> f32| {
+                let top = (rnd() * 100.0) as u16;
+                let len = 2 + (rnd() * 60.0) as u16;
+                let mut s = seg(top, top + len, rnd() * 200.0);
+                s.slope = (rnd() - 0.5) * 0.2;
+                s.contrast = 30.0 + rnd() * 20.0;
+                s.sides = [rnd() * 255.0, rnd() * 255.0];
+                s
+            };
+            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 30.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
+                .map(|_| make(&mut rnd))
+                .collect();
+            let mut cfg = Config::DEFAULT;
+            cfg.thresholds = Thresholds::REAL_CAMERA;
+            cfg.thresholds.d_min = 0.0;
+            cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
+            cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+            index.build(&rights);
+            let mut best = [0.0f32; 64];
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
+            for cache in [&mut roomy as &mut dyn Take, &mut tight] {
+                let mut again = [0.0f32; 64];
+                cache.fill(&cfg, &lefts, &rights, &mut index, &mut again);
+                assert_eq!(again.map(f32::to_bits), best.map(f32::to_bits));
+                for (i, l) in lefts.iter().enumerate() {
+                    let plain =
+                        match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best);
+                    let (mut traced, mut changes) = (std::vec::Vec::new(), std::vec::Vec::new());
+                    let _ = match_segment_traced(
+                        &cfg,
+                        i as u16,
+                        l,
+                        &rights,
+                        &mut index,
+                        &best,
+                        &mut |ri| traced.push(ri),
+                    );
+                    match cache.mixture(&cfg, i, l, &rights, &best, &mut |ri| changes.push(ri)) {
+                        Some(m) => {
+                            kept += 1;
+                            assert_eq!(
+                                std::format!("{m:?}"),
+                                std::format!("{plain:?}"),
+                                "trial {trial}, left {i}"
+                            );
+                            assert_eq!(changes, traced);
+                        }
+                        None => not_kept += 1,
+                    }
+                }
+            }
+        }
+        assert!(kept > 0 && not_kept > 0, "kept {kept}, not kept {not_kept}");
+        // Out of order: nothing (the caller falls back to the window).
+        let mut cache = CandidateCache::<64>::new();
+        cache.clear();
+        assert!(cache.take(1).is_none());
+        assert!(cache.take(0).is_none());
+    }
+
+    /// The cache under test behind one type, whatever its size.
+    trait Take {
+        fn fill(
+            &mut self,
+            cfg: &Config,
+            lefts: &[Segment],
+            rights: &[Segment],
+            index: &mut ColumnIndex<64>,
+            best: &mut [f32],
+        );
+        fn mixture(
+            &mut self,
+            cfg: &Config,
+            i: usize,
+            l: &Segment,
+            rights: &[Segment],
+            best: &[f32],
+            changed: &mut dyn FnMut(usize),
+        ) -> Option<Mixture>;
+    }
+
+    impl<const P: usize> Take for CandidateCache<P> {
+        fn fill(
+            &mut self,
+            cfg: &Config,
+            lefts: &[Segment],
+            rights: &[Segment],
+            index: &mut ColumnIndex<64>,
+            best: &mut [f32],
+        ) {
+            best_left_scores_kept(cfg, lefts, rights, index, best, self);
+        }
+        fn mixture(
+            &mut self,
+            cfg: &Config,
+            i: usize,
+            l: &Segment,
+            rights: &[Segment],
+            best: &[f32],
+            changed: &mut dyn FnMut(usize),
+        ) -> Option<Mixture> {
+            let found = self.take(i)?;
+            Some(match_segment_found(
+                cfg,
+                i as u16,
+                l,
+                rights,
+                found,
+                best,
+                &mut |ri| changed(ri),
+            ))
+        }
     }
 
     #[test]

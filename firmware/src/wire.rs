@@ -328,7 +328,7 @@ impl Config {
     }
 }
 
-impl<const W: usize, const C: usize, const S: usize> StereoCore<W, C, S> {
+impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<W, C, S, P> {
     /// Capacities for `Hello` (the row's edge buffer has `C` slots, see
     /// [`StereoCore`]).
     pub fn capacities(&self) -> proto::Capacities {

@@ -33,6 +33,10 @@ pub const WIDTHS: &[usize] = &[320, 384, 450, 640, 741, 1024, 1390];
 pub const CHAINS: usize = 1024;
 /// Segment capacity per camera.
 pub const SEGMENTS: usize = 8192;
+/// Candidate-cache slots (`glance_firmware::matching::CandidateCache`): the
+/// uniqueness pass's candidates, kept for the matching pass (books, the
+/// largest scene, needs about 8 900).
+pub const CANDIDATES: usize = 16384;
 
 /// Overrides of the firmware's default thresholds and error model.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -253,8 +257,8 @@ impl StageTimes {
 
 /// Push a whole scene through a core instance; `keep` receives every
 /// mixture. Returns the summary and the stage times (`scan` left 0).
-fn run_frame<const W: usize, const C: usize, const S: usize>(
-    core: &mut StereoCore<W, C, S>,
+fn run_frame<const W: usize, const C: usize, const S: usize, const P: usize>(
+    core: &mut StereoCore<W, C, S, P>,
     scene: &Scene,
     mut keep: impl FnMut(&Mixture),
 ) -> Result<(Summary, StageTimes), String> {
@@ -346,7 +350,7 @@ fn run_width<const W: usize>(
     cfg: Config,
     repeat: usize,
 ) -> Result<(CoreRun, Vec<StageTimes>), String> {
-    run_instance::<W, CHAINS, SEGMENTS>(scene, cfg, repeat)
+    run_instance::<W, CHAINS, SEGMENTS, CANDIDATES>(scene, cfg, repeat)
 }
 
 /// Run `f` on a thread whose stack holds `bytes` more than usual: the
@@ -369,22 +373,22 @@ pub(crate) fn on_large_stack<T: Send>(
     })
 }
 
-fn run_instance<const W: usize, const C: usize, const S: usize>(
+fn run_instance<const W: usize, const C: usize, const S: usize, const P: usize>(
     scene: &Scene,
     cfg: Config,
     repeat: usize,
 ) -> Result<(CoreRun, Vec<StageTimes>), String> {
-    on_large_stack(std::mem::size_of::<StereoCore<W, C, S>>(), || {
-        run_instance_here::<W, C, S>(scene, cfg, repeat)
+    on_large_stack(std::mem::size_of::<StereoCore<W, C, S, P>>(), || {
+        run_instance_here::<W, C, S, P>(scene, cfg, repeat)
     })?
 }
 
-fn run_instance_here<const W: usize, const C: usize, const S: usize>(
+fn run_instance_here<const W: usize, const C: usize, const S: usize, const P: usize>(
     scene: &Scene,
     cfg: Config,
     repeat: usize,
 ) -> Result<(CoreRun, Vec<StageTimes>), String> {
-    let mut core: Box<StereoCore<W, C, S>> = Box::new(StereoCore::new(cfg));
+    let mut core: Box<StereoCore<W, C, S, P>> = Box::new(StereoCore::new(cfg));
     let mut segments = Vec::new();
     let (summary, _) = run_frame(&mut core, scene, |m| segments.push(observed(m)))?;
     let right = core
@@ -436,7 +440,7 @@ pub fn run_core(
     let w = scene.left.width;
     if opts.board {
         return if w == super::board::BOARD_WIDTH {
-            run_instance::<{ super::board::BOARD_WIDTH }, QVGA_CHAINS, QVGA_SEGMENTS>(
+            run_instance::<{ super::board::BOARD_WIDTH }, QVGA_CHAINS, QVGA_SEGMENTS, 0>(
                 scene, cfg, repeat,
             )
         } else {
