@@ -2088,6 +2088,38 @@ mod tests {
         assert!(cached_some > 0 && partial > 0 && complete > 0);
     }
 
+    /// Up to 30 left and 64 right near-vertical segments of one polarity
+    /// in a 200 × 160 px patch, and the real-camera thresholds with a
+    /// random disparity range and `K`: frames with many candidates per
+    /// left segment (pieces to merge, uniqueness terms, dropped ones).
+    fn random_real_camera_frame(
+        rnd: &mut impl FnMut() -> f32,
+    ) -> (
+        heapless::Vec<Segment, 64>,
+        heapless::Vec<Segment, 64>,
+        Config,
+    ) {
+        fn make(rnd: &mut impl FnMut() -> f32) -> Segment {
+            let top = (rnd() * 100.0) as u16;
+            let len = 2 + (rnd() * 60.0) as u16;
+            let mut s = seg(top, top + len, rnd() * 200.0);
+            s.slope = (rnd() - 0.5) * 0.2;
+            s.contrast = 30.0 + rnd() * 20.0;
+            s.sides = [rnd() * 255.0, rnd() * 255.0];
+            s
+        }
+        let n = (rnd() * 30.0) as usize;
+        let lefts: heapless::Vec<Segment, 64> = (0..n).map(|_| make(rnd)).collect();
+        let n = (rnd() * 64.0) as usize;
+        let rights: heapless::Vec<Segment, 64> = (0..n).map(|_| make(rnd)).collect();
+        let mut cfg = Config::DEFAULT;
+        cfg.thresholds = Thresholds::REAL_CAMERA;
+        cfg.thresholds.d_min = 0.0;
+        cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
+        cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+        (lefts, rights, cfg)
+    }
+
     /// Matching again only the right segments a traced match reported, in
     /// their order, gives the same mixture (merged pieces, uniqueness and
     /// dropped candidates included); the trace store reports only complete
@@ -2098,26 +2130,7 @@ mod tests {
         let mut index = ColumnIndex::<64>::new();
         let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
         for trial in 0..200 {
-            let make = |rnd: &mut dyn FnMut() -> f32| {
-                let top = (rnd() * 100.0) as u16;
-                let len = 2 + (rnd() * 60.0) as u16;
-                let mut s = seg(top, top + len, rnd() * 200.0);
-                s.slope = (rnd() - 0.5) * 0.2;
-                s.contrast = 30.0 + rnd() * 20.0;
-                s.sides = [rnd() * 255.0, rnd() * 255.0];
-                s
-            };
-            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 30.0) as usize)
-                .map(|_| make(&mut rnd))
-                .collect();
-            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
-                .map(|_| make(&mut rnd))
-                .collect();
-            let mut cfg = Config::DEFAULT;
-            cfg.thresholds = Thresholds::REAL_CAMERA;
-            cfg.thresholds.d_min = 0.0;
-            cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
-            cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+            let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
             index.build(&rights);
             let mut best = [0.0f32; 64];
             best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
@@ -2178,26 +2191,7 @@ mod tests {
         let mut tight = CandidateCache::<12>::new();
         let (mut kept, mut not_kept) = (0usize, 0usize);
         for trial in 0..200 {
-            let make = |rnd: &mut dyn FnMut() -> f32| {
-                let top = (rnd() * 100.0) as u16;
-                let len = 2 + (rnd() * 60.0) as u16;
-                let mut s = seg(top, top + len, rnd() * 200.0);
-                s.slope = (rnd() - 0.5) * 0.2;
-                s.contrast = 30.0 + rnd() * 20.0;
-                s.sides = [rnd() * 255.0, rnd() * 255.0];
-                s
-            };
-            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 30.0) as usize)
-                .map(|_| make(&mut rnd))
-                .collect();
-            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
-                .map(|_| make(&mut rnd))
-                .collect();
-            let mut cfg = Config::DEFAULT;
-            cfg.thresholds = Thresholds::REAL_CAMERA;
-            cfg.thresholds.d_min = 0.0;
-            cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
-            cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+            let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
             index.build(&rights);
             let mut best = [0.0f32; 64];
             best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);

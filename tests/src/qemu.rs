@@ -22,7 +22,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use glance_protocol::{
-    encode_frame_vec, BoardMessage, FrameDecoder, HostMessage, CONNECTION_PREAMBLE,
+    encode_frame_vec, BoardMessage, Configuration, ErrorCode, FrameDecoder, HostMessage,
+    CONNECTION_PREAMBLE,
 };
 
 /// Board image size.
@@ -312,6 +313,61 @@ impl QemuBoard {
         Err(format!(
             "no reply within {limit:?}; received so far: {out:?}"
         ))
+    }
+
+    /// Send the preamble and `Identify` every half second until a `Hello`
+    /// comes back (bytes sent before the firmware has enabled its UART
+    /// are lost, and QEMU names the pty before the guest runs), within
+    /// `limit`.
+    pub fn wait_for_hello(&mut self, limit: Duration) -> Result<(), String> {
+        let start = Instant::now();
+        loop {
+            self.connect()?;
+            self.send(&HostMessage::Identify)?;
+            let step = Duration::from_millis(500);
+            if self
+                .receive_until(step, |m| matches!(m, BoardMessage::Hello(_)))
+                .is_ok()
+            {
+                return Ok(());
+            }
+            if start.elapsed() > limit {
+                return Err(format!("no Hello within {limit:?}"));
+            }
+        }
+    }
+
+    /// Send garbage and a frame with a broken CRC; the board must answer
+    /// with an `Error(FRAME)` within `limit`.
+    pub fn garbage_gets_a_frame_error(&mut self, limit: Duration) -> Result<(), String> {
+        self.send_raw(&[0x13, 0x37, 0xff, 0x00, 0x05, 0x83, 0x01, 0x01, 0x99, 0x00])?;
+        let got = self.receive_until(limit, |m| matches!(m, BoardMessage::Error(_)))?;
+        if got
+            .iter()
+            .any(|m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::FRAME))
+        {
+            Ok(())
+        } else {
+            Err(format!("no FRAME error for the garbage: {got:?}"))
+        }
+    }
+
+    /// Send `Configure(t)`, which the board must refuse within `limit`;
+    /// returns the field index its `Error(BAD_CONFIG)` names.
+    pub fn refused_config_field(
+        &mut self,
+        t: Configuration,
+        limit: Duration,
+    ) -> Result<u32, String> {
+        self.send(&HostMessage::Configure(t))?;
+        let got = self.receive_until(
+            limit,
+            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
+        )?;
+        match got.last() {
+            Some(BoardMessage::Error(e)) => Ok(e.detail),
+            other => Err(format!("no BAD_CONFIG: {other:?}")),
+        }
     }
 
     /// Stop QEMU and return its exit status, if it had ended.

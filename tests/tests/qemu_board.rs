@@ -303,27 +303,13 @@ fn qemu_board_survives_garbage_bad_config_and_answers_ping() {
     board.connect().expect("preamble");
     // Garbage, then a frame with a broken CRC.
     board
-        .send_raw(&[0x13, 0x37, 0xff, 0x00, 0x05, 0x83, 0x01, 0x01, 0x99, 0x00])
-        .expect("garbage");
-    let got = board
-        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Error(_)))
-        .expect("an Error for the bad frames");
-    assert!(got
-        .iter()
-        .any(|m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::FRAME)));
+        .garbage_gets_a_frame_error(FIRST_REPLY)
+        .expect("FRAME error");
     // A bad configuration (K = 0) is refused with its field index.
     let mut refused_field = |t| {
-        board.send(&HostMessage::Configure(t)).expect("configure");
-        let got = board
-            .receive_until(
-                FIRST_REPLY,
-                |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
-            )
-            .expect("BAD_CONFIG");
-        let Some(BoardMessage::Error(e)) = got.last() else {
-            panic!("{got:?}")
-        };
-        e.detail
+        board
+            .refused_config_field(t, FIRST_REPLY)
+            .expect("BAD_CONFIG")
     };
     let mut t = Config::DEFAULT.to_wire();
     t.thresholds.k = 0;

@@ -16,7 +16,7 @@ use std::time::Duration;
 
 use glance::link::{Link, LinkConfig};
 use glance_firmware::Config;
-use glance_protocol::{BoardMessage, ErrorCode, HostMessage};
+use glance_protocol::{BoardMessage, HostMessage};
 use glance_tests::qemu::{self, QemuBoard, QemuProcess};
 
 /// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a
@@ -78,29 +78,16 @@ fn qemu_stm32f4_survives_garbage_and_a_bad_configuration() {
     // The binary logs over RTT, not on a QEMU serial port: no defmt file.
     let mut board = QemuBoard::attach(process, &std::env::temp_dir().join("glance-no-defmt.bin"))
         .expect("open the pty");
-    board.connect().expect("preamble");
+    board.wait_for_hello(FIRST_REPLY).expect("Hello");
     board
-        .send_raw(&[0x13, 0x37, 0xff, 0x00, 0x05, 0x83, 0x01, 0x01, 0x99, 0x00])
-        .expect("garbage");
-    let got = board
-        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Error(_)))
-        .expect("an Error for the bad frames");
-    assert!(got
-        .iter()
-        .any(|m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::FRAME)));
+        .garbage_gets_a_frame_error(FIRST_REPLY)
+        .expect("FRAME error");
     let mut t = Config::DEFAULT.to_wire();
     t.thresholds.k = 0;
-    board.send(&HostMessage::Configure(t)).expect("configure");
-    let got = board
-        .receive_until(
-            FIRST_REPLY,
-            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
-        )
+    let field = board
+        .refused_config_field(t, FIRST_REPLY)
         .expect("BAD_CONFIG");
-    assert!(
-        matches!(got.last(), Some(BoardMessage::Error(e)) if e.detail == 11),
-        "K is field 11: {got:?}"
-    );
+    assert_eq!(field, 11, "K is field 11 of Thresholds");
     board
         .send(&HostMessage::Ping { nonce: 0x5EED })
         .expect("ping");
