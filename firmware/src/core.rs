@@ -345,9 +345,15 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                 self.support.begin_trace(i);
                 let trace = &mut |ri| self.support.trace(ri);
                 let m = match self.cache.take(i) {
-                    Some(found) => {
-                        match_segment_found(&self.config, i as u16, l, rights, found, best, trace)
-                    }
+                    Some(kept) => match_segment_found(
+                        &self.config,
+                        i as u16,
+                        l,
+                        rights,
+                        kept.all(),
+                        best,
+                        trace,
+                    ),
                     None => match_segment_traced(
                         &self.config,
                         i as u16,
@@ -362,31 +368,51 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                 self.support.record(i, &m);
             }
             self.support.relax(&self.config, self.left.segments());
+            // The second pass reads the kept candidates again.
+            self.cache.rewind();
         }
         for (i, l) in self.left.segments().iter().enumerate() {
-            let replayed = if support {
-                self.support.replay(i).map(|(candidates, changes)| {
-                    match_segment_replay(
+            let trace = if support {
+                self.support.replay(i)
+            } else {
+                None
+            };
+            // The kept candidates: the only matching pass without the
+            // support; with it, the second (a replay of the first's trace).
+            let kept = self.cache.take(i);
+            let mut m = match (trace, kept) {
+                (Some((candidates, changes)), Some(kept)) => {
+                    let found = kept.only(changes);
+                    let mut m = match_segment_found(
                         &self.config,
                         i as u16,
                         l,
                         rights,
+                        found,
                         best,
-                        changes,
-                        candidates,
-                    )
-                })
-            } else {
-                None
-            };
-            // Without the support, the first and only matching pass takes
-            // the kept candidates (with it, its first pass took them).
-            let found = if support { None } else { self.cache.take(i) };
-            let mut m = match (replayed, found) {
-                (Some(m), _) => m,
-                (None, Some(found)) => {
-                    match_segment_found(&self.config, i as u16, l, rights, found, best, &mut |_| {})
+                        &mut |_| {},
+                    );
+                    m.candidates = candidates;
+                    m
                 }
+                (Some((candidates, changes)), None) => match_segment_replay(
+                    &self.config,
+                    i as u16,
+                    l,
+                    rights,
+                    best,
+                    changes,
+                    candidates,
+                ),
+                (None, Some(kept)) => match_segment_found(
+                    &self.config,
+                    i as u16,
+                    l,
+                    rights,
+                    kept.all(),
+                    best,
+                    &mut |_| {},
+                ),
                 (None, None) => match_segment_indexed(
                     &self.config,
                     i as u16,

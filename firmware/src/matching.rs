@@ -563,27 +563,60 @@ impl<const P: usize> CandidateCache<P> {
         }
     }
 
-    /// The kept candidates of left segment `li` (right index, candidate;
-    /// in increasing right index), or `None` if it was not kept. The left
-    /// segments must be taken in order from 0, each once (as the matching
-    /// pass visits them); any other order gets `None` from there on.
-    pub fn take(&mut self, li: usize) -> Option<impl Iterator<Item = (usize, Candidate)> + '_> {
+    /// Read the kept candidates again from the first left segment (the
+    /// support's second matching pass).
+    pub fn rewind(&mut self) {
+        self.read = 0;
+        self.next_left = 0;
+    }
+
+    /// The kept candidates of left segment `li`, or `None` if it was not
+    /// kept. The left segments must be taken in order from 0 (after a
+    /// [`clear`](Self::clear) or a [`rewind`](Self::rewind)), each once, as
+    /// a matching pass visits them; any other order gets `None` from there
+    /// on.
+    pub fn take(&mut self, li: usize) -> Option<Kept<'_>> {
         if li != self.next_left as usize || li >= self.complete as usize {
             self.next_left = NONE;
             return None;
         }
         let first = self.read as usize + 1;
         let end = first + *self.right.get(self.read as usize)? as usize;
-        let rights = self.right.get(first..end)?;
-        let candidates = self.candidate.get(first..end)?;
+        let right = self.right.get(first..end)?;
+        let candidate = self.candidate.get(first..end)?;
         self.read = end as u16;
         self.next_left += 1;
-        Some(
-            rights
-                .iter()
-                .zip(candidates)
-                .map(|(&ri, &c)| (ri as usize, c)),
-        )
+        Some(Kept { right, candidate })
+    }
+}
+
+/// The kept candidates of one left segment ([`CandidateCache::take`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Kept<'a> {
+    /// Right indices, increasing.
+    right: &'a [u16],
+    /// Their candidates.
+    candidate: &'a [Candidate],
+}
+
+impl<'a> Kept<'a> {
+    /// All of them (right index, candidate), in increasing right index:
+    /// what [`match_segment_traced`] finds in the window.
+    pub fn all(self) -> impl Iterator<Item = (usize, Candidate)> + 'a {
+        self.right
+            .iter()
+            .zip(self.candidate)
+            .map(|(&ri, &c)| (ri as usize, c))
+    }
+
+    /// Those of the right segments `changes`, in that order: what
+    /// [`match_segment_replay`] finds for a trace (a right segment without
+    /// a kept candidate has none, and is left out as the replay leaves it).
+    pub fn only(self, changes: &'a [u16]) -> impl Iterator<Item = (usize, Candidate)> + 'a {
+        changes.iter().filter_map(move |&ri| {
+            let k = self.right.binary_search(&ri).ok()?;
+            Some((ri as usize, *self.candidate.get(k)?))
+        })
     }
 }
 
@@ -2189,45 +2222,20 @@ mod tests {
         // 64 slots hold every candidate of most trials; 12 run out part way.
         let mut roomy = CandidateCache::<64>::new();
         let mut tight = CandidateCache::<12>::new();
-        let (mut kept, mut not_kept) = (0usize, 0usize);
-        for trial in 0..200 {
+        let mut counts = [0usize; 2];
+        for _ in 0..200 {
             let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
             index.build(&rights);
             let mut best = [0.0f32; 64];
             best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
-            for cache in [&mut roomy as &mut dyn Take, &mut tight] {
-                let mut again = [0.0f32; 64];
-                cache.fill(&cfg, &lefts, &rights, &mut index, &mut again);
-                assert_eq!(again.map(f32::to_bits), best.map(f32::to_bits));
-                for (i, l) in lefts.iter().enumerate() {
-                    let plain =
-                        match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best);
-                    let (mut traced, mut changes) = (std::vec::Vec::new(), std::vec::Vec::new());
-                    let _ = match_segment_traced(
-                        &cfg,
-                        i as u16,
-                        l,
-                        &rights,
-                        &mut index,
-                        &best,
-                        &mut |ri| traced.push(ri),
-                    );
-                    match cache.mixture(&cfg, i, l, &rights, &best, &mut |ri| changes.push(ri)) {
-                        Some(m) => {
-                            kept += 1;
-                            assert_eq!(
-                                std::format!("{m:?}"),
-                                std::format!("{plain:?}"),
-                                "trial {trial}, left {i}"
-                            );
-                            assert_eq!(changes, traced);
-                        }
-                        None => not_kept += 1,
-                    }
-                }
+            let frame = (&cfg, &lefts[..], &rights[..], &best[..]);
+            let a = check_kept(&mut roomy, frame, &mut index);
+            let b = check_kept(&mut tight, frame, &mut index);
+            for (c, n) in counts.iter_mut().zip([a.0 + b.0, a.1 + b.1]) {
+                *c += n;
             }
         }
-        assert!(kept > 0 && not_kept > 0, "kept {kept}, not kept {not_kept}");
+        assert!(counts[0] > 0 && counts[1] > 0, "kept / not kept {counts:?}");
         // Out of order: nothing (the caller falls back to the window).
         let mut cache = CandidateCache::<64>::new();
         cache.clear();
@@ -2235,58 +2243,64 @@ mod tests {
         assert!(cache.take(0).is_none());
     }
 
-    /// The cache under test behind one type, whatever its size.
-    trait Take {
-        fn fill(
-            &mut self,
-            cfg: &Config,
-            lefts: &[Segment],
-            rights: &[Segment],
-            index: &mut ColumnIndex<64>,
-            best: &mut [f32],
-        );
-        fn mixture(
-            &mut self,
-            cfg: &Config,
-            i: usize,
-            l: &Segment,
-            rights: &[Segment],
-            best: &[f32],
-            changed: &mut dyn FnMut(usize),
-        ) -> Option<Mixture>;
-    }
-
-    impl<const P: usize> Take for CandidateCache<P> {
-        fn fill(
-            &mut self,
-            cfg: &Config,
-            lefts: &[Segment],
-            rights: &[Segment],
-            index: &mut ColumnIndex<64>,
-            best: &mut [f32],
-        ) {
-            best_left_scores_kept(cfg, lefts, rights, index, best, self);
+    /// Fill `cache` by the uniqueness pass of `frame` and check, for every
+    /// left segment it kept, that its candidates give the window's mixture
+    /// and trace, and after a rewind the replay's mixture for that trace.
+    /// Returns how many left segments were kept and how many not.
+    fn check_kept<const P: usize>(
+        cache: &mut CandidateCache<P>,
+        (cfg, lefts, rights, best): (&Config, &[Segment], &[Segment], &[f32]),
+        index: &mut ColumnIndex<64>,
+    ) -> (usize, usize) {
+        let mut again = [0.0f32; 64];
+        best_left_scores_kept(cfg, lefts, rights, index, &mut again, cache);
+        let bits = |b: &[f32]| b.iter().map(|x| x.to_bits()).collect::<std::vec::Vec<_>>();
+        assert_eq!(bits(&again), bits(best));
+        let (mut kept, mut not_kept) = (0, 0);
+        let mut traces = std::vec::Vec::new();
+        for (i, l) in lefts.iter().enumerate() {
+            let mut traced = std::vec::Vec::new();
+            let plain = match_segment_traced(cfg, i as u16, l, rights, index, best, &mut |ri| {
+                traced.push(ri as u16)
+            });
+            let mut changes = std::vec::Vec::new();
+            match cache.take(i) {
+                Some(k) => {
+                    kept += 1;
+                    let m =
+                        match_segment_found(cfg, i as u16, l, rights, k.all(), best, &mut |ri| {
+                            changes.push(ri as u16)
+                        });
+                    assert_eq!(std::format!("{m:?}"), std::format!("{plain:?}"), "left {i}");
+                    assert_eq!(changes, traced);
+                }
+                None => not_kept += 1,
+            }
+            traces.push((traced, plain.candidates));
         }
-        fn mixture(
-            &mut self,
-            cfg: &Config,
-            i: usize,
-            l: &Segment,
-            rights: &[Segment],
-            best: &[f32],
-            changed: &mut dyn FnMut(usize),
-        ) -> Option<Mixture> {
-            let found = self.take(i)?;
-            Some(match_segment_found(
-                cfg,
-                i as u16,
-                l,
-                rights,
-                found,
-                best,
-                &mut |ri| changed(ri),
-            ))
+        cache.rewind();
+        for (i, l) in lefts.iter().enumerate() {
+            let (changes, candidates) = &traces[i];
+            let replay = match_segment_replay(cfg, i as u16, l, rights, best, changes, *candidates);
+            if let Some(k) = cache.take(i) {
+                let mut m = match_segment_found(
+                    cfg,
+                    i as u16,
+                    l,
+                    rights,
+                    k.only(changes),
+                    best,
+                    &mut |_| {},
+                );
+                m.candidates = *candidates;
+                assert_eq!(
+                    std::format!("{m:?}"),
+                    std::format!("{replay:?}"),
+                    "left {i}"
+                );
+            }
         }
+        (kept, not_kept)
     }
 
     #[test]
