@@ -320,7 +320,7 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             ..Summary::default()
         };
         let rights = self.right.segments();
-        self.columns.build(rights);
+        self.columns.build(&self.config, W, rights);
         let best: &[f32] = if self.config.thresholds.uniqueness > 0.0 {
             best_left_scores_kept(
                 &self.config,

@@ -653,7 +653,10 @@ fn column_span(s: &Segment) -> (f32, f32) {
 
 /// Right segments sorted by their leftmost column, so that the candidates
 /// of a left segment are found by binary search rather than by testing
-/// every right segment (the matching step was `O(left × right)`).
+/// every right segment (the matching step was `O(left × right)`). The
+/// short ones (at most [`BAND_ROWS`] rows) are sorted band by band of
+/// their first row, so that a left segment looks only at the bands whose
+/// short segments can share a row with it, and at the long ones.
 ///
 /// The window of left segment `l`, with column span `[a_l, b_l]`, holds
 /// every right segment whose span `[a_r, b_r]` can give a disparity in
@@ -682,8 +685,10 @@ pub struct ColumnIndex<const S: usize> {
     len: usize,
     /// Right segments indexed (the length of the slice given to `build`).
     rights: usize,
-    /// Largest `b_r − a_r` over the indexed segments, px.
-    max_extent: f32,
+    /// Largest `b_r − a_r` over the indexed long and short segments, px.
+    max_extent: [f32; 2],
+    /// The short segments are sorted by band (else all are in group 0).
+    banded: bool,
     /// Scratch: the window being read, a bit set over right indices
     /// (bit `i % 16` of word `i / 16`; all clear between windows).
     window: [u16; S],
@@ -699,9 +704,31 @@ struct Span {
     v_bot: u16,
 }
 
-/// An entry of [`ColumnIndex::order`].
-fn entry(polarity: Polarity, key: u32, index: u16) -> u64 {
-    ((polarity == Polarity::Falling) as u64) << 48 | (key as u64) << 16 | index as u64
+/// An entry of [`ColumnIndex::order`]: group (bits 49..), polarity (bit
+/// 48), column key (bits 16..48), right index (bits 0..16).
+fn entry(group: u16, polarity: Polarity, key: u32, index: u16) -> u64 {
+    (group as u64) << 49
+        | ((polarity == Polarity::Falling) as u64) << 48
+        | (key as u64) << 16
+        | index as u64
+}
+
+/// Rows of a band of [`ColumnIndex`]: a right segment of at most this many
+/// rows is indexed in the band of its first row (group `1 + v_top /
+/// BAND_ROWS`), a longer one in group 0.
+const BAND_ROWS: u16 = 64;
+
+/// Mean window length, in right segments, above which [`ColumnIndex`]
+/// sorts the short segments by band.
+const BANDED_WINDOW: f32 = 64.0;
+
+/// The [`ColumnIndex`] group of a right segment over rows `v_top..=v_bot`.
+fn group(v_top: u16, v_bot: u16) -> u16 {
+    if v_bot.saturating_sub(v_top) < BAND_ROWS {
+        1 + v_top / BAND_ROWS
+    } else {
+        0
+    }
 }
 
 /// Order-preserving map of a finite `f32` to a `u32` (`a < b` ⇔
@@ -733,18 +760,36 @@ impl<const S: usize> ColumnIndex<S> {
             }; S],
             len: 0,
             rights: 0,
-            max_extent: 0.0,
+            max_extent: [0.0; 2],
+            banded: false,
             window: [0; S],
         }
     }
 
     /// Index `rights` (at most `S` of them, and at most `u16::MAX`;
-    /// the rest are left out of every window, as they have no slot).
-    pub fn build(&mut self, rights: &[Segment]) {
+    /// the rest are left out of every window, as they have no slot) for
+    /// the disparity range of `cfg` in `width`-pixel rows. The short
+    /// segments are sorted by band only when a window would otherwise hold
+    /// many of them (more than [`BANDED_WINDOW`] on average, NaN ranges
+    /// never): each band costs a window two more binary searches. Either
+    /// way a window holds the same segments.
+    pub fn build(&mut self, cfg: &Config, width: usize, rights: &[Segment]) {
         let n = rights.len().min(S).min(u16::MAX as usize);
         self.rights = n;
+        // Segments of one polarity (about half) within a window's reach of
+        // a column, for segments spread over the `width`-pixel rows.
+        let th = &cfg.thresholds;
+        let reach = th.d_max - th.d_min + 2.0;
+        let per_window = 0.5 * n as f32 * reach / width.max(1) as f32;
+        self.build_sorted(rights, per_window > BANDED_WINDOW);
+    }
+
+    /// [`build`](Self::build) with the banding chosen (tests force both).
+    fn build_sorted(&mut self, rights: &[Segment], banded: bool) {
+        let n = self.rights;
         self.len = 0;
-        self.max_extent = 0.0;
+        self.max_extent = [0.0; 2];
+        self.banded = banded;
         for (i, r) in rights.iter().take(n).enumerate() {
             let (a, b) = column_span(r);
             if !(a.is_finite() && b.is_finite()) {
@@ -757,9 +802,15 @@ impl<const S: usize> ColumnIndex<S> {
                     v_top: r.v_top,
                     v_bot: r.v_bot,
                 };
-                *slot = entry(r.polarity, key(a), i as u16);
+                let g = if self.banded {
+                    group(r.v_top, r.v_bot)
+                } else {
+                    0
+                };
+                *slot = entry(g, r.polarity, key(a), i as u16);
                 self.len += 1;
-                self.max_extent = self.max_extent.max(b - a);
+                let m = &mut self.max_extent[(g > 0) as usize];
+                *m = m.max(b - a);
             }
         }
         if let Some(order) = self.order.get_mut(..self.len) {
@@ -792,19 +843,33 @@ impl<const S: usize> ColumnIndex<S> {
             let hi = b_l - th.d_min + 1.0; // a_r must not pass this
             if lo.is_finite() && hi.is_finite() {
                 let order = self.order.get(..self.len).unwrap_or(&[]);
-                let start_at = entry(l.polarity, key(lo - self.max_extent), 0);
-                let end_at = entry(l.polarity, key(hi), u16::MAX);
-                let first = order.partition_point(|&e| e < start_at);
-                let end = order.partition_point(|&e| e <= end_at);
-                for &e in order.get(first..end.max(first)).unwrap_or(&[]) {
-                    let i = (e & 0xffff) as usize;
-                    // The disparity and row-overlap gates' necessary parts.
-                    if self
-                        .spans
-                        .get(i)
-                        .is_some_and(|sp| sp.b >= lo && sp.v_top <= l.v_bot && sp.v_bot >= l.v_top)
+                // The long segments, then the bands whose short segments
+                // (first row in `v_top − BAND_ROWS + 1 ..= v_bot`) can
+                // share a row with `l`.
+                let bands = if self.banded {
+                    l.v_top.saturating_sub(BAND_ROWS - 1) / BAND_ROWS..=l.v_bot / BAND_ROWS
+                } else {
+                    #[allow(clippy::reversed_empty_ranges)]
                     {
-                        mark(&mut self.window, i);
+                        1..=0
+                    }
+                };
+                let groups = core::iter::once(0).chain(bands.map(|b| b + 1));
+                for g in groups {
+                    let extent = self.max_extent[(g > 0) as usize];
+                    let start_at = entry(g, l.polarity, key(lo - extent), 0);
+                    let end_at = entry(g, l.polarity, key(hi), u16::MAX);
+                    let first = order.partition_point(|&e| e < start_at);
+                    let end = order.partition_point(|&e| e <= end_at);
+                    for &e in order.get(first..end.max(first)).unwrap_or(&[]) {
+                        let i = (e & 0xffff) as usize;
+                        // The disparity and row-overlap gates' necessary
+                        // parts.
+                        if self.spans.get(i).is_some_and(|sp| {
+                            sp.b >= lo && sp.v_top <= l.v_bot && sp.v_bot >= l.v_top
+                        }) {
+                            mark(&mut self.window, i);
+                        }
                     }
                 }
             }
@@ -2164,7 +2229,7 @@ mod tests {
         let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
         for trial in 0..200 {
             let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
-            index.build(&rights);
+            index.build(&cfg, 320, &rights);
             let mut best = [0.0f32; 64];
             best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
             // 64 entries: too few for every trace on many trials.
@@ -2225,7 +2290,7 @@ mod tests {
         let mut counts = [0usize; 2];
         for _ in 0..200 {
             let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
-            index.build(&rights);
+            index.build(&cfg, 320, &rights);
             let mut best = [0.0f32; 64];
             best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
             let frame = (&cfg, &lefts[..], &rights[..], &best[..]);
@@ -2362,7 +2427,12 @@ mod tests {
             if trial % 37 == 0 {
                 cfg.thresholds.d_max = f32::INFINITY;
             }
-            index.build(&rights);
+            // Both layouts of the index (the scenes are too small for
+            // `build` to choose the bands).
+            index.build(&cfg, 320, &rights);
+            if trial % 3 == 0 {
+                index.build_sorted(&rights, true);
+            }
             let mut best_full = [0.0f32; 64];
             let mut best_indexed = [0.0f32; 64];
             best_left_scores(&cfg, &lefts, &rights, &mut best_full);
