@@ -26,6 +26,9 @@ pub const SUBPIXEL: i32 = 256;
 /// [`Segment::var_edge`](crate::segment::Segment::var_edge).
 pub const SIGMA_E2: f32 = 3.0e-5;
 
+#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
+mod m4;
+
 /// Sign of the gradient at an edge point (the wire type, so segments and
 /// mixtures need no conversion): `Rising` is `g > 0`, dark to bright left
 /// to right.
@@ -370,60 +373,6 @@ fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<Edge
     })
 }
 
-/// Four bytes `w[i..i+4]` as a little-endian word (one unaligned load).
-#[inline(always)]
-fn word_at<const N: usize>(w: &[u8; N], i: usize) -> u32 {
-    let mut b = [0u8; 4];
-    b.copy_from_slice(&w[i..i + 4]);
-    u32::from_le_bytes(b)
-}
-
-/// `UQSUB8`: per byte lane `a − b` saturated at 0 (ARMv7E-M DSP; every
-/// `eabihf` Arm target of this project is a Cortex-M4F).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-#[inline(always)]
-#[allow(unsafe_code)]
-fn uqsub8(a: u32, b: u32) -> u32 {
-    let r;
-    // SAFETY: one register-to-register DSP instruction: no memory, no
-    // stack, no flags; defined for every input.
-    unsafe {
-        core::arch::asm!(
-            "uqsub8 {r}, {a}, {b}",
-            r = lateout(reg) r,
-            a = in(reg) a,
-            b = in(reg) b,
-            options(pure, nomem, nostack, preserves_flags)
-        );
-    }
-    r
-}
-
-/// Non-zero byte lanes where `|B − A| > t1` per lane (`A`, `B` four bytes
-/// each), exactly: `|B − A| = (B ⊖ A) | (A ⊖ B)` with saturating `⊖`
-/// (one of the two is 0), then `⊖ t1`.
-#[inline(always)]
-fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        uqsub8(uqsub8(b, a) | uqsub8(a, b), t1)
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
-        // Portable twin (hosts and tests): lane by lane.
-        let mut r = 0u32;
-        for k in 0..4 {
-            let (x, y, t) = (
-                a >> (8 * k) & 0xff,
-                b >> (8 * k) & 0xff,
-                t1 >> (8 * k) & 0xff,
-            );
-            r |= (x.abs_diff(y).saturating_sub(t)) << (8 * k);
-        }
-        r
-    }
-}
-
 /// Bit `k` set iff `|hi[k] − lo[k]| > t1`, i.e. column `u + k` of a chunk
 /// passes `|g| >= T_g` (`lo` = `I(u−1..)`, `hi` = `I(u+1..)`). Plain code
 /// that the host compiler vectorises (the threshold test alone; tests).
@@ -451,6 +400,7 @@ fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
 /// other sign has `P = 0`, which the signed test also passes), a falling
 /// one the same with `N`. Plain lane-by-lane code on byte arrays, which
 /// the host compiler turns into a few vector instructions.
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
 fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
     // Byte views `I(u−3+o ..)`, sixteen lanes each.
@@ -508,25 +458,33 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
 /// the same order) into `out`; returns how many were stored and how many
 /// did not fit.
 ///
-/// The columns with `|g| >= T_g` are found many at a time, exactly: on the
-/// Cortex-M4F eight columns per step with the DSP instruction `UQSUB8`
+/// The columns with `|g| >= T_g` are found many at a time, exactly, and
+/// only those get the local-maximum test. On the Cortex-M4F ([`m4`]):
+/// eight columns per step with the DSP instruction `UQSUB8`
 /// (`|B − A| ⊖ (T_g − 1)` per byte lane on the words `A` = `I(u−1..u+3)`,
-/// `B` = `I(u+1..u+5)`; about 17 instructions per eight flat pixels),
-/// and only those columns get the local-maximum test; elsewhere sixteen
+/// `B` = `I(u+1..u+5)`), then the local-maximum test of a flagged word's
+/// four columns at once (`USUB8`/`SEL` lane selects), and the sub-pixel
+/// centroid of each edge point from halfword gradients (`SSUB16`,
+/// `SMUAD`/`SMLAD`) with the side means by `USAD8`. Elsewhere sixteen
 /// columns per step with plain code the compiler vectorises, local maxima
-/// included (`maxima16`). The sub-pixel fit and the side intensities
-/// then run per edge point (`interior_edge`; `edge_at` within five
-/// pixels of the row's ends).
+/// included (`maxima16`), then the sub-pixel fit and the side intensities
+/// per edge point (`interior_edge`). Both use `edge_at` within five pixels
+/// of the row's ends.
 pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
-    let wide = !cfg!(all(target_arch = "arm", target_abi = "eabihf"));
-    scan_row_with(row, t_g, out, wide)
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        m4::scan_row(row, t_g, out)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        scan_row_wide(row, t_g, out)
+    }
 }
 
-/// [`scan_row`] with the interior loop chosen: sixteen columns per step
-/// ([`interior16`], `wide`) or eight ([`interior8`]); both find the same
-/// points (tested).
+/// [`scan_row`] of hosts: sixteen columns per step ([`interior16`]).
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
-fn scan_row_with(row: &[u8], t_g: u8, out: &mut [EdgePoint], wide: bool) -> (usize, u32) {
+fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let n = row.len();
     let mut len = 0usize;
     let mut dropped = 0u32;
@@ -558,11 +516,7 @@ fn scan_row_with(row: &[u8], t_g: u8, out: &mut [EdgePoint], wide: bool) -> (usi
         }
         u += 1;
     }
-    u = if wide {
-        interior16(row, u, t1, &mut push)
-    } else {
-        interior8(row, u, t1, &mut push)
-    };
+    u = interior16(row, u, t1, &mut push);
     // The last few columns, one at a time.
     while u + 1 < n {
         if scalar(u) {
@@ -573,41 +527,11 @@ fn scan_row_with(row: &[u8], t_g: u8, out: &mut [EdgePoint], wide: bool) -> (usi
     (len, dropped)
 }
 
-/// The interior columns from `u` (`>= 5`) eight at a time while the
-/// bytes `I(u−5..u+13)` exist: per step four loads and the exact lane test
-/// ([`lanes_over`]) of two words; each flagged column goes to
-/// [`interior_edge`]. Returns the first column not examined.
-#[inline(always)]
-fn interior8(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
-    let tm = (t1 as u32) * 0x0101_0101;
-    while let Some(w) = u
-        .checked_sub(5)
-        .and_then(|s| row.get(s..))
-        .and_then(|s| s.first_chunk::<18>())
-    {
-        let m0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
-        let m1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
-        if m0 | m1 != 0 {
-            for half in 0..2usize {
-                let mut m = if half == 0 { m0 } else { m1 };
-                while m != 0 {
-                    let lane = (m.trailing_zeros() / 8) as usize & 3;
-                    m &= !(0xff << (8 * lane));
-                    // `& 7`: lets the compiler see k + 11 <= 18 (no
-                    // bounds checks in `interior_edge`).
-                    let k = (4 * half + lane) & 7;
-                    push(interior_edge(w, k, u + k));
-                }
-            }
-        }
-        u += 8;
-    }
-    u
-}
-
-/// [`interior8`] sixteen columns per step with [`maxima16`] (hosts: the
-/// compiler vectorises it, and only edge points reach [`interior_edge`]);
-/// bytes `I(u−5..u+21)`.
+/// The interior columns from `u` (`>= 5`) sixteen per step with
+/// [`maxima16`] while the bytes `I(u−5..u+21)` exist (hosts: the
+/// compiler vectorises it, and only edge points reach [`interior_edge`]).
+/// Returns the first column not examined.
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
 fn interior16(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
     while let Some(w) = u
@@ -688,12 +612,16 @@ mod tests {
             };
             let want: std::vec::Vec<EdgePoint> = EdgeScanner::new(row, t).collect();
             let cap = if case % 5 == 0 { 3 } else { out.len() };
-            for wide in [false, true] {
-                let (len, dropped) = scan_row_with(row, t, &mut out[..cap], wide);
+            for m4 in [false, true] {
+                let (len, dropped) = if m4 {
+                    m4::scan_row(row, t, &mut out[..cap])
+                } else {
+                    scan_row_wide(row, t, &mut out[..cap])
+                };
                 assert_eq!(
                     &out[..len],
                     &want[..len.min(want.len())],
-                    "case {case} t {t} wide {wide}"
+                    "case {case} t {t} m4 {m4}"
                 );
                 assert_eq!(len + dropped as usize, want.len(), "case {case}");
             }
@@ -716,9 +644,9 @@ mod tests {
             let t = [1u8, 2, 5, 16, 17, 40, 200, 255][case % 8];
             let (tt, span) = (t as i32, (2 * t as i32 - 2) as u32);
             let want = |k: usize| passes(lo[k], hi[k], tt, span);
-            let w = word_at(&lo, 4);
-            let x = word_at(&hi, 4);
-            let lanes = lanes_over(w, x, splat(t - 1));
+            let w = m4::word_at(&lo, 4);
+            let x = m4::word_at(&hi, 4);
+            let lanes = m4::lanes_over(w, x, splat(t - 1));
             for k in 0..4 {
                 assert_eq!(lanes >> (8 * k) & 0xff != 0, want(4 + k), "case {case}");
             }

@@ -1,0 +1,552 @@
+//! The Cortex-M4F edge scan (ARMv7E-M DSP instructions), exactly
+//! [`EdgeScanner`](super::EdgeScanner)'s points in the same order.
+//!
+//! On the board each DSP instruction is one `asm!` line; on hosts (tests
+//! only) every helper has a portable twin with the instruction's lane
+//! semantics (ARM Architecture Reference Manual, ARMv7-M, A7.7), so the
+//! same scan is checked against the reference scanner on the host, and on
+//! the board by the QEMU tests and the benchmark's self-check.
+//!
+//! Per row: columns 1..=4 as one word; then eight columns per step while
+//! the bytes `I(u−5..u+13)` exist (the threshold test of two words, about
+//! 17 instructions per eight flat pixels); a flagged word gets the
+//! local-maximum test of its four columns at once ([`maxima4`]), and each
+//! edge point the sub-pixel centroid and side means from five word loads
+//! ([`point`]); the last columns four at a time, with [`edge_at_fast`] per
+//! flagged column.
+
+use super::{edge_at, edge_at_fast, EdgePoint, Polarity, SUBPIXEL};
+
+/// Four bytes `w[i..i+4]` as a little-endian word (one unaligned load).
+#[inline(always)]
+pub(super) fn word_at<const N: usize>(w: &[u8; N], i: usize) -> u32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&w[i..i + 4]);
+    u32::from_le_bytes(b)
+}
+
+/// One DSP instruction `INSN r, a, b` (`asm!`; register operands only).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+macro_rules! dsp {
+    ($insn:literal, $a:expr, $b:expr) => {{
+        let r: u32;
+        // SAFETY: one register-to-register DSP instruction: no memory, no
+        // stack; defined for every input. It may set the GE or Q flags,
+        // which no code here reads across it (not `preserves_flags`).
+        unsafe {
+            core::arch::asm!(
+                concat!($insn, " {r}, {a}, {b}"),
+                r = lateout(reg) r,
+                a = in(reg) $a,
+                b = in(reg) $b,
+                options(pure, nomem, nostack)
+            );
+        }
+        r
+    }};
+    ($insn:literal, $a:expr, $b:expr, $c:expr) => {{
+        let r: u32;
+        // SAFETY: as above, with a third register operand.
+        unsafe {
+            core::arch::asm!(
+                concat!($insn, " {r}, {a}, {b}, {c}"),
+                r = lateout(reg) r,
+                a = in(reg) $a,
+                b = in(reg) $b,
+                c = in(reg) $c,
+                options(pure, nomem, nostack)
+            );
+        }
+        r
+    }};
+}
+
+/// Byte lanes of `a` and `b` combined by `f` (the portable twins).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+fn bytes(a: u32, b: u32, f: impl Fn(u8, u8, usize) -> u8) -> u32 {
+    let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
+    u32::from_le_bytes(core::array::from_fn(|k| f(a[k], b[k], k)))
+}
+
+/// Signed halfwords `[lo, hi]` of a word (the portable twins).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+fn halves(a: u32) -> [i32; 2] {
+    [a as i16 as i32, (a >> 16) as i16 as i32]
+}
+
+/// `UQSUB8`: per byte lane `a − b` saturated at 0.
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn uqsub8(a: u32, b: u32) -> u32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("uqsub8", a, b)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        bytes(a, b, |x, y, _| x.saturating_sub(y))
+    }
+}
+
+/// `USUB8` then `SEL`: per byte lane `a >= b` (unsigned) `? x : y`.
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn sel_ge(a: u32, b: u32, x: u32, y: u32) -> u32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let r: u32;
+        // SAFETY: two register-only DSP instructions (`USUB8` sets the GE
+        // flags that `SEL` reads; the scratch `t` is an early-clobber
+        // output, so it never overwrites `x` or `y` before `SEL` reads
+        // them): no memory, no stack; defined for every input.
+        unsafe {
+            core::arch::asm!(
+                "usub8 {t}, {a}, {b}",
+                "sel {r}, {x}, {y}",
+                t = out(reg) _,
+                r = lateout(reg) r,
+                a = in(reg) a,
+                b = in(reg) b,
+                x = in(reg) x,
+                y = in(reg) y,
+                options(pure, nomem, nostack)
+            );
+        }
+        r
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        let (x, y) = (x.to_le_bytes(), y.to_le_bytes());
+        bytes(a, b, |p, q, k| if p >= q { x[k] } else { y[k] })
+    }
+}
+
+/// `USUB8` then two `SEL`: per byte lane `a >= b ? x1 : y1` and
+/// `a >= b ? x2 : y2` (one flag-setting subtraction for both).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn sel_ge2(a: u32, b: u32, x1: u32, y1: u32, x2: u32, y2: u32) -> (u32, u32) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let (r1, r2): (u32, u32);
+        // SAFETY: three register-only DSP instructions (`USUB8` sets the
+        // GE flags both `SEL` read; `t` and `r1` are early-clobber
+        // outputs, so neither overwrites an input still to be read): no
+        // memory, no stack; defined for every input.
+        unsafe {
+            core::arch::asm!(
+                "usub8 {t}, {a}, {b}",
+                "sel {r1}, {x1}, {y1}",
+                "sel {r2}, {x2}, {y2}",
+                t = out(reg) _,
+                r1 = out(reg) r1,
+                r2 = lateout(reg) r2,
+                a = in(reg) a,
+                b = in(reg) b,
+                x1 = in(reg) x1,
+                y1 = in(reg) y1,
+                x2 = in(reg) x2,
+                y2 = in(reg) y2,
+                options(pure, nomem, nostack)
+            );
+        }
+        (r1, r2)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        (sel_ge(a, b, x1, y1), sel_ge(a, b, x2, y2))
+    }
+}
+
+/// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
+/// bytes, so it never wraps).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn ssub16(a: u32, b: u32) -> u32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("ssub16", a, b)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
+        (a0.wrapping_sub(b0) as u16 as u32) | ((a1.wrapping_sub(b1) as u16 as u32) << 16)
+    }
+}
+
+/// `SMUAD`: `a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping, which
+/// the operands here never reach).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn smuad(a: u32, b: u32) -> i32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("smuad", a, b) as i32
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
+        (a0 * b0).wrapping_add(a1 * b1)
+    }
+}
+
+/// `SMLAD`: `acc + a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn smlad(a: u32, b: u32, acc: i32) -> i32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("smlad", a, b, acc) as i32
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        acc.wrapping_add(smuad(a, b))
+    }
+}
+
+/// `SMUSD`: `a.lo·b.lo − a.hi·b.hi` (signed halfwords).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn smusd(a: u32, b: u32) -> i32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("smusd", a, b) as i32
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
+        (a0 * b0).wrapping_sub(a1 * b1)
+    }
+}
+
+/// `USAD8`: the sum of the four byte lanes' `|a − b|`.
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn usad8(a: u32, b: u32) -> u32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("usad8", a, b)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
+        (0..4).map(|k| a[k].abs_diff(b[k]) as u32).sum()
+    }
+}
+
+/// Non-zero byte lanes where `|B − A| > t1` per lane (`A`, `B` four bytes
+/// each), exactly: `|B − A| = (B ⊖ A) | (A ⊖ B)` with saturating `⊖`
+/// (one of the two is 0), then `⊖ t1`.
+#[inline(always)]
+pub(super) fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
+    uqsub8(uqsub8(b, a) | uqsub8(a, b), t1)
+}
+
+/// `SMULTB`: `a.hi · b.lo` (signed halfwords).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+pub(super) fn smultb(a: u32, b: u32) -> i32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        dsp!("smultb", a, b) as i32
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        halves(a)[1] * halves(b)[0]
+    }
+}
+
+/// Lane bits of [`maxima4`]: bit 7 of each byte lane.
+const LANE_BITS: u32 = 0x8080_8080;
+
+/// Bit 7 of byte lane `k` set where interior column `c + k` (`k < 4`) is
+/// an edge point (`|g| >= T_g`, `tp` = `T_g` in every lane, and a local
+/// maximum in the sense of [`EdgeScanner`](super::EdgeScanner)), from the
+/// words `wm2 = I(c−2..)`, `a = I(c−1..)`, `w0 = I(c..)`, `b = I(c+1..)`,
+/// `w2 = I(c+2..)`; no other bit set. With `P = max(g, 0)` and `N =
+/// max(−g, 0)` per column (saturating byte differences) and the neighbours'
+/// same-sign magnitudes `left`, `right` (`P` where `g(c) >= 0`, else `N`: a
+/// neighbour of the other sign is 0, which the signed test also passes),
+/// a point is `|g| >= T_g`, `|g| >= right` and not `left >= |g|`.
+#[inline(always)]
+pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u32 {
+    let ac = uqsub8(b, a) | uqsub8(a, b);
+    let (left, right) = sel_ge2(
+        b,
+        a,
+        uqsub8(w0, wm2),
+        uqsub8(wm2, w0),
+        uqsub8(w2, w0),
+        uqsub8(w0, w2),
+    );
+    let z = sel_ge(ac, tp, LANE_BITS, 0);
+    let z = sel_ge(ac, right, z, 0);
+    sel_ge(left, ac, 0, z)
+}
+
+/// The first group `i` in `i0..g` with a column `|g| >= T_g` and its two
+/// words' threshold lanes ([`lanes_over`]), or `None`: group `i` is the
+/// eight columns `5 + 8i ..` of the row whose bytes `I(0..)` are `row`,
+/// with `8(g−1) + 18 <= row.len()` (so its bytes `I(8i..8i+18)` exist).
+/// On the Cortex-M4F one loop of inline assembly, 16 instructions per
+/// group (four word loads, eight `UQSUB8`, the test and the loop).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+fn next_flagged(row: &[u8], i0: usize, g: usize, tm: u32) -> Option<(usize, u32, u32)> {
+    if i0 >= g || (g - 1) * 8 + 18 > row.len() {
+        return None;
+    }
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let base = row.as_ptr() as usize;
+        // The first iteration's pre-indexed load goes to base + 8·i0 + 4.
+        let mut p = (base + 8 * i0).wrapping_sub(4);
+        let last = base + 8 * (g - 1) + 4;
+        let (x0, x1): (u32, u32);
+        // SAFETY: the loop reads the words at p + 8·j + {4, 6, 8, 10} for
+        // groups j = i0..g, i.e. bytes 8·i0 + 4 .. 8·(g−1) + 14 of `row`,
+        // all inside it (checked above); unaligned word loads are allowed
+        // on the Cortex-M4 for normal memory (the scan's other word
+        // loads rely on the same). Registers only otherwise, no stack;
+        // it sets the condition flags (not `preserves_flags`). Every
+        // output is an early-clobber register.
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                "ldr {a0}, [{p}, #8]!",
+                "ldr {b0}, [{p}, #2]",
+                "ldr {a1}, [{p}, #4]",
+                "ldr {b1}, [{p}, #6]",
+                "uqsub8 {x0}, {b0}, {a0}",
+                "uqsub8 {a0}, {a0}, {b0}",
+                "orr {a0}, {a0}, {x0}",
+                "uqsub8 {x0}, {a0}, {tm}",
+                "uqsub8 {x1}, {b1}, {a1}",
+                "uqsub8 {a1}, {a1}, {b1}",
+                "orr {a1}, {a1}, {x1}",
+                "uqsub8 {x1}, {a1}, {tm}",
+                "orrs {a0}, {x0}, {x1}",
+                "bne 3f",
+                "cmp {p}, {last}",
+                "blo 2b",
+                "3:",
+                p = inout(reg) p,
+                last = in(reg) last,
+                tm = in(reg) tm,
+                x0 = out(reg) x0,
+                x1 = out(reg) x1,
+                a0 = out(reg) _,
+                b0 = out(reg) _,
+                a1 = out(reg) _,
+                b1 = out(reg) _,
+                options(pure, readonly, nostack)
+            );
+        }
+        let i = (p.wrapping_sub(base + 4) / 8).min(g - 1);
+        (x0 | x1 != 0).then_some((i, x0, x1))
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        (i0..g).find_map(|i| {
+            let w = row.get(8 * i..)?.first_chunk::<18>()?;
+            let x0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
+            let x1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
+            (x0 | x1 != 0).then_some((i, x0, x1))
+        })
+    }
+}
+
+/// The edge point at interior column `u` (`5 <= u <= len−6`), which
+/// [`maxima4`] found, with `w[k..k+11]` = `I(u−5..=u+5)` (`k + 11 <=
+/// N`): exactly [`interior_edge`](super::interior_edge)'s point.
+///
+/// The gradients `g(u−2..=u+2)` as signed halfword pairs from three word
+/// loads: `g1 = [g(u−2), g(u)]`, `g2 = [g(u−1), g(u+1)]`, `g3 = [g(u),
+/// g(u+2)]` (`SSUB16` of the even and odd bytes). The polarity is a
+/// halfword pair `ones = ±[1, 1]`, so `SMUAD`/`SMLAD`/`SMUSD`/`SMULTB`
+/// with it give the signed sums and values; the centroid window `[s0, s1,
+/// s2, s3]` is `a = [s0, s2]`, `b = [s1, s3]` = `(g2, g3)` (`p = u`) or
+/// `(g1, g2)` (`p = u − 1`). The rounded floor division `floor((2·num +
+/// den) / (2·den))` is one `SDIV` of the numerator offset by `128·2·den`,
+/// which makes it non-negative wherever the clamp does not apply. The
+/// side means are `USAD8` against zero of the words `I(u−5..u−2)` and
+/// `I(u+2..u+5)`.
+#[inline(always)]
+pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
+    const EVEN: u32 = 0x00ff_00ff;
+    let wa = word_at(w, k + 2); // I(u−3..=u)
+    let wb = word_at(w, k + 4); // I(u−1..=u+2)
+    let eb = wb & EVEN;
+    let g1 = ssub16(eb, wa & EVEN);
+    let g2 = ssub16((wb >> 8) & EVEN, (wa >> 8) & EVEN);
+    // ±1 in both halfwords: the sign of g(u), the high half of g1.
+    let ones = ((g1 as i32 >> 31) as u32) | 0x0001_0001;
+    // |g(u)| (1..=255: u is an edge point).
+    let ac = smultb(g1, ones) as u16;
+    // sign·(g(u−1) − g(u+1)) = al − ar; below 0: the right one is larger.
+    let lr = smusd(g2, ones);
+    let (a, b, p) = if lr < 0 {
+        (g2, ssub16(word_at(w, k + 6) & EVEN, eb), u)
+    } else {
+        (g1, g2, u - 1)
+    };
+    let den = smlad(b, ones, smuad(a, ones));
+    let d = 2 * den;
+    let u_fx = if d > i32::from(ac) {
+        // x + 256·den with x = 2·num + den, num = (s2 − s0 + 2·s3)·256;
+        // d > ac >= 0, so the division neither traps nor overflows.
+        let x = 257 * den + (smultb(b, ones) << 10) - (smusd(a, ones) << 9);
+        let q = x.checked_div(d).unwrap_or(0).clamp(0, 2 * SUBPIXEL);
+        p as i32 * SUBPIXEL + q - SUBPIXEL / 2
+    } else {
+        // Degenerate window: the parabola through al, ac, ar (al + ar =
+        // smuad(g2, ones), al − ar = lr).
+        let den = smuad(g2, ones) - 2 * i32::from(ac);
+        let q = (lr * (SUBPIXEL / 2)).checked_div(den).unwrap_or(0);
+        u as i32 * SUBPIXEL + q.clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
+    };
+    let side = |i: usize| (usad8(word_at(w, k + i), 0) + 2) / 4;
+    EdgePoint {
+        u_fx,
+        contrast: ac,
+        sides: [side(0) as u8, side(7) as u8],
+        polarity: if (ones as i32) < 0 {
+            Polarity::Falling
+        } else {
+            Polarity::Rising
+        },
+    }
+}
+
+/// Where [`scan_row`] stores: the free slots of the caller's buffer, and
+/// how many points did not fit.
+struct Sink<'a> {
+    slots: core::slice::IterMut<'a, EdgePoint>,
+    dropped: u32,
+}
+
+impl Sink<'_> {
+    #[inline(always)]
+    fn push(&mut self, e: EdgePoint) {
+        match self.slots.next() {
+            Some(slot) => *slot = e,
+            None => self.dropped = self.dropped.saturating_add(1),
+        }
+    }
+
+    #[inline(always)]
+    fn push_some(&mut self, e: Option<EdgePoint>) {
+        if let Some(e) = e {
+            self.push(e);
+        }
+    }
+}
+
+/// Lowest non-zero byte lane of `m` (`m != 0`), and `m` without it.
+#[inline(always)]
+fn next_lane(m: u32) -> (usize, u32) {
+    let tz = m.trailing_zeros();
+    ((tz / 8) as usize, m & !(0xff << (tz & 24)))
+}
+
+/// The edge points among the four columns `c..c+4`, `c = u + H` (`H` 0
+/// or 4), of the group at `u` whose bytes are `w` = `I(u−5..u+13)`.
+#[inline(always)]
+fn word<const H: usize>(w: &[u8; 18], u: usize, tp: u32, sink: &mut Sink) {
+    // Words at I(c−2..), I(c−1..), I(c..), I(c+1..), I(c+2..).
+    let mut m = maxima4(
+        word_at(w, H + 3),
+        word_at(w, H + 4),
+        word_at(w, H + 5),
+        word_at(w, H + 6),
+        word_at(w, H + 7),
+        tp,
+    );
+    while m != 0 {
+        // One bit per lane (bit 7).
+        let lane = (m.trailing_zeros() / 8) as usize;
+        m &= m - 1;
+        // `& 7`: lets the compiler see k + 11 <= 18 (no bounds checks).
+        let k = (H + lane) & 7;
+        sink.push(point(w, k, u + k));
+    }
+}
+
+/// [`scan_row`](super::scan_row) on the Cortex-M4F.
+pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
+    let n = row.len();
+    let cap = out.len();
+    let mut sink = Sink {
+        slots: out.iter_mut(),
+        dropped: 0,
+    };
+    let t1 = t_g.max(1) - 1;
+    let tm = u32::from(t1) * 0x0101_0101;
+    let tp = tm + 0x0101_0101; // T_g per lane (<= 255)
+                               // The lanes of the word test of columns c..c+4 from I(c−1..c+5).
+    let test = |c: usize| {
+        c.checked_sub(1)
+            .and_then(|s| row.get(s..))
+            .and_then(|s| s.first_chunk::<6>())
+            .map(|v| lanes_over(word_at(v, 0), word_at(v, 2), tm))
+    };
+    let Some(mut x) = test(1) else {
+        // Fewer than six pixels: one column at a time.
+        let (t, span) = (i32::from(t1) + 1, 2 * u32::from(t1));
+        for u in 1..n.saturating_sub(1) {
+            if let (Some(&a), Some(&b)) = (row.get(u - 1), row.get(u + 1)) {
+                if super::passes(a, b, t, span) {
+                    sink.push_some(edge_at(row, u));
+                }
+            }
+        }
+        return (cap - sink.slots.len(), sink.dropped);
+    };
+    // Columns 1..=4 (not interior).
+    while x != 0 {
+        let (lane, rest) = next_lane(x);
+        x = rest;
+        sink.push_some(edge_at(row, 1 + lane));
+    }
+    // Interior columns eight per step (group i: columns 5 + 8i ..), the
+    // flat runs in `next_flagged`.
+    let groups = if n >= 18 { (n - 18) / 8 + 1 } else { 0 };
+    let mut i = 0;
+    while let Some((j, x0, x1)) = next_flagged(row, i, groups, tm) {
+        let Some(w) = row.get(8 * j..).and_then(|s| s.first_chunk::<18>()) else {
+            break;
+        };
+        let u = 5 + 8 * j;
+        if x0 != 0 {
+            word::<0>(w, u, tp, &mut sink);
+        }
+        if x1 != 0 {
+            word::<4>(w, u, tp, &mut sink);
+        }
+        i = j + 1;
+    }
+    // The last columns four per step, then the last word (columns
+    // n−5..=n−2) for those of them not yet examined.
+    let mut u = 5 + 8 * groups;
+    while let Some(mut x) = test(u) {
+        while x != 0 {
+            let (lane, rest) = next_lane(x);
+            x = rest;
+            sink.push_some(edge_at_fast(row, u + lane));
+        }
+        u += 4;
+    }
+    if u + 1 < n {
+        // n >= 6 and u >= n − 4 here, so 1 <= c < u.
+        let c = n - 5;
+        if let Some(x) = test(c) {
+            let mut x = x & (u32::MAX << (8 * (u - c).min(3)));
+            while x != 0 {
+                let (lane, rest) = next_lane(x);
+                x = rest;
+                sink.push_some(edge_at_fast(row, c + lane));
+            }
+        }
+    }
+    (cap - sink.slots.len(), sink.dropped)
+}
