@@ -284,75 +284,116 @@ pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u3
     sel_ge(left, ac, 0, z)
 }
 
-/// The first group `i` in `i0..g` with a column `|g| >= T_g` and its two
-/// words' threshold lanes ([`lanes_over`]), or `None`: group `i` is the
-/// eight columns `5 + 8i ..` of the row whose bytes `I(0..)` are `row`,
-/// with `8(g−1) + 18 <= row.len()` (so its bytes `I(8i..8i+18)` exist).
-/// On the Cortex-M4F one loop of inline assembly, 16 instructions per
-/// group (four word loads, eight `UQSUB8`, the test and the loop).
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-fn next_flagged(row: &[u8], i0: usize, g: usize, tm: u32) -> Option<(usize, u32, u32)> {
-    if i0 >= g || (g - 1) * 8 + 18 > row.len() {
-        return None;
-    }
+/// The interior groups of a row not yet examined: group `o` (a byte
+/// offset, a multiple of 8 up to `last`, with `last + 18 <= row.len()`)
+/// is the eight columns `o + 5 .. o + 13`, whose bytes `I(o..o+18)`
+/// exist. `p` is `base + o − 4` of the group before the next one to
+/// examine (`base` = the row's address); only [`Flat::next`] changes it,
+/// in steps of 8 and never past `end` = `base + last + 4`.
+struct Flat<'r> {
+    row: &'r [u8],
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        let base = row.as_ptr() as usize;
-        // The first iteration's pre-indexed load goes to base + 8·i0 + 4.
-        let mut p = (base + 8 * i0).wrapping_sub(4);
-        let last = base + 8 * (g - 1) + 4;
-        let (x0, x1): (u32, u32);
-        // SAFETY: the loop reads the words at p + 8·j + {4, 6, 8, 10} for
-        // groups j = i0..g, i.e. bytes 8·i0 + 4 .. 8·(g−1) + 14 of `row`,
-        // all inside it (checked above); unaligned word loads are allowed
-        // on the Cortex-M4 for normal memory (the scan's other word
-        // loads rely on the same). Registers only otherwise, no stack;
-        // it sets the condition flags (not `preserves_flags`). Every
-        // output is an early-clobber register.
-        unsafe {
-            core::arch::asm!(
-                "2:",
-                "ldr {a0}, [{p}, #8]!",
-                "ldr {b0}, [{p}, #2]",
-                "ldr {a1}, [{p}, #4]",
-                "ldr {b1}, [{p}, #6]",
-                "uqsub8 {x0}, {b0}, {a0}",
-                "uqsub8 {a0}, {a0}, {b0}",
-                "orr {a0}, {a0}, {x0}",
-                "uqsub8 {x0}, {a0}, {tm}",
-                "uqsub8 {x1}, {b1}, {a1}",
-                "uqsub8 {a1}, {a1}, {b1}",
-                "orr {a1}, {a1}, {x1}",
-                "uqsub8 {x1}, {a1}, {tm}",
-                "orrs {a0}, {x0}, {x1}",
-                "bne 3f",
-                "cmp {p}, {last}",
-                "blo 2b",
-                "3:",
-                p = inout(reg) p,
-                last = in(reg) last,
-                tm = in(reg) tm,
-                x0 = out(reg) x0,
-                x1 = out(reg) x1,
-                a0 = out(reg) _,
-                b0 = out(reg) _,
-                a1 = out(reg) _,
-                b1 = out(reg) _,
-                options(pure, readonly, nostack)
-            );
-        }
-        let i = (p.wrapping_sub(base + 4) / 8).min(g - 1);
-        (x0 | x1 != 0).then_some((i, x0, x1))
-    }
+    p: usize,
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    end: usize,
     #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
-        (i0..g).find_map(|i| {
-            let w = row.get(8 * i..)?.first_chunk::<18>()?;
-            let x0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
-            let x1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
-            (x0 | x1 != 0).then_some((i, x0, x1))
-        })
+    o: usize,
+    last: usize,
+}
+
+impl<'r> Flat<'r> {
+    /// The groups of `row`, or `None` if it has fewer than 18 bytes.
+    fn new(row: &'r [u8]) -> Option<Self> {
+        let last = row.len().checked_sub(18)? & !7;
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        {
+            let base = row.as_ptr() as usize;
+            Some(Flat {
+                row,
+                p: base.wrapping_sub(4),
+                end: base + last + 4,
+                last,
+            })
+        }
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        {
+            Some(Flat { row, o: 0, last })
+        }
+    }
+
+    /// The next group with a column `|g| >= T_g` (`tm` = `T_g − 1` per
+    /// lane), as `(o, x0, x1)` with its two words' threshold lanes
+    /// ([`lanes_over`]), or `None` when none is left. On the Cortex-M4F one
+    /// loop of inline assembly, 16 instructions per group (four word
+    /// loads, eight `UQSUB8`, the test and the loop).
+    #[inline(always)]
+    #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+    fn next(&mut self, tm: u32) -> Option<(usize, u32, u32)> {
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        {
+            if self.p >= self.end {
+                return None;
+            }
+            let (x0, x1): (u32, u32);
+            // SAFETY: with `p = base + o − 4` for the group `o` before the
+            // next one (see `Flat`: `p < end` here, both are `base − 4`
+            // modulo 8), the loop reads the words at q + {0, 2, 4, 6} for
+            // q = p + 8, p + 16, .., at most `end` = `base + last + 4`,
+            // i.e. bytes of groups up to `last`, which are inside `row`
+            // (`last + 18 <= row.len()`); unaligned word loads are allowed
+            // on the Cortex-M4 for normal memory (the scan's other word
+            // loads rely on the same). Registers only otherwise, no stack;
+            // it sets the condition flags (not `preserves_flags`). Every
+            // output is an early-clobber register.
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "ldr {a0}, [{p}, #8]!",
+                    "ldr {b0}, [{p}, #2]",
+                    "ldr {a1}, [{p}, #4]",
+                    "ldr {b1}, [{p}, #6]",
+                    "uqsub8 {x0}, {b0}, {a0}",
+                    "uqsub8 {a0}, {a0}, {b0}",
+                    "orr {a0}, {a0}, {x0}",
+                    "uqsub8 {x0}, {a0}, {tm}",
+                    "uqsub8 {x1}, {b1}, {a1}",
+                    "uqsub8 {a1}, {a1}, {b1}",
+                    "orr {a1}, {a1}, {x1}",
+                    "uqsub8 {x1}, {a1}, {tm}",
+                    "orrs {a0}, {x0}, {x1}",
+                    "bne 3f",
+                    "cmp {p}, {end}",
+                    "blo 2b",
+                    "3:",
+                    p = inout(reg) self.p,
+                    end = in(reg) self.end,
+                    tm = in(reg) tm,
+                    x0 = out(reg) x0,
+                    x1 = out(reg) x1,
+                    a0 = out(reg) _,
+                    b0 = out(reg) _,
+                    a1 = out(reg) _,
+                    b1 = out(reg) _,
+                    options(pure, readonly, nostack)
+                );
+            }
+            let o = self.p.wrapping_sub(self.row.as_ptr() as usize + 4);
+            (x0 | x1 != 0).then_some((o, x0, x1))
+        }
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        {
+            while self.o <= self.last {
+                let o = self.o;
+                self.o += 8;
+                let w = self.row.get(o..)?.first_chunk::<18>()?;
+                let x0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
+                let x1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
+                if x0 | x1 != 0 {
+                    return Some((o, x0, x1));
+                }
+            }
+            None
+        }
     }
 }
 
@@ -472,6 +513,31 @@ fn word<const H: usize>(w: &[u8; 18], u: usize, tp: u32, sink: &mut Sink) {
     }
 }
 
+/// What the flagged groups need: the row, `T_g` per lane and the sink.
+struct Ctx<'r, 'o> {
+    row: &'r [u8],
+    tp: u32,
+    sink: Sink<'o>,
+}
+
+/// The edge points of the group at byte offset `o` (columns `o + 5 ..
+/// o + 13`, bytes `I(o..o+18)`) whose threshold lanes are `x0` (first
+/// four columns) and `x1` (last four). Out of line: the flat-run loop
+/// keeps its registers.
+#[inline(always)]
+fn group(ctx: &mut Ctx, o: usize, x0: u32, x1: u32) {
+    let Some(w) = ctx.row.get(o..).and_then(|s| s.first_chunk::<18>()) else {
+        return;
+    };
+    let u = o + 5;
+    if x0 != 0 {
+        word::<0>(w, u, ctx.tp, &mut ctx.sink);
+    }
+    if x1 != 0 {
+        word::<4>(w, u, ctx.tp, &mut ctx.sink);
+    }
+}
+
 /// [`scan_row`](super::scan_row) on the Cortex-M4F.
 pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let n = row.len();
@@ -508,26 +574,19 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         x = rest;
         sink.push_some(edge_at(row, 1 + lane));
     }
-    // Interior columns eight per step (group i: columns 5 + 8i ..), the
-    // flat runs in `next_flagged`.
-    let groups = if n >= 18 { (n - 18) / 8 + 1 } else { 0 };
-    let mut i = 0;
-    while let Some((j, x0, x1)) = next_flagged(row, i, groups, tm) {
-        let Some(w) = row.get(8 * j..).and_then(|s| s.first_chunk::<18>()) else {
-            break;
-        };
-        let u = 5 + 8 * j;
-        if x0 != 0 {
-            word::<0>(w, u, tp, &mut sink);
+    // Interior columns eight per step (the group at byte offset o:
+    // columns o + 5 ..), the flat runs in `next_flagged`.
+    let mut ctx = Ctx { row, tp, sink };
+    let mut u = 5;
+    if let Some(mut flat) = Flat::new(row) {
+        while let Some((o, x0, x1)) = flat.next(tm) {
+            group(&mut ctx, o, x0, x1);
         }
-        if x1 != 0 {
-            word::<4>(w, u, tp, &mut sink);
-        }
-        i = j + 1;
+        u = flat.last + 13;
     }
+    let mut sink = ctx.sink;
     // The last columns four per step, then the last word (columns
     // n−5..=n−2) for those of them not yet examined.
-    let mut u = 5 + 8 * groups;
     while let Some(mut x) = test(u) {
         while x != 0 {
             let (lane, rest) = next_lane(x);
