@@ -153,6 +153,17 @@ impl Iterator for EdgeScanner<'_> {
 /// in `1..=len−2`.
 #[inline(never)]
 fn edge_at(row: &[u8], u: usize) -> Option<EdgePoint> {
+    edge_at_with(row, u, subpixel)
+}
+
+/// [`edge_at`] with the sub-pixel step `sub` ([`subpixel`], or its body
+/// inlined where a caller wants its own copy).
+#[inline(always)]
+fn edge_at_with(
+    row: &[u8],
+    u: usize,
+    sub: impl Fn(&[u8], usize, i32, i32, i32, i32) -> EdgePoint,
+) -> Option<EdgePoint> {
     let n = row.len();
     if u == 0 || u + 1 >= n {
         return None;
@@ -172,7 +183,7 @@ fn edge_at(row: &[u8], u: usize) -> Option<EdgePoint> {
     if !(ac > al && ac >= ar) {
         return None;
     }
-    Some(subpixel(row, u, sign, ac, al, ar))
+    Some(sub(row, u, sign, ac, al, ar))
 }
 
 /// Sub-pixel offset of the edge from column `u`, in 1/[`SUBPIXEL`] px:
@@ -258,6 +269,12 @@ fn floor_div_mul(x: i32, den: i32) -> i32 {
 /// `|g(u)| = ac` and signed neighbours `al`, `ar`.
 #[inline(never)]
 fn subpixel(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgePoint {
+    subpixel_body(row, u, sign, ac, al, ar)
+}
+
+/// The body of [`subpixel`].
+#[inline(always)]
+fn subpixel_body(row: &[u8], u: usize, sign: i32, ac: i32, al: i32, ar: i32) -> EdgePoint {
     let n = row.len();
     // Sub-pixel: centroid of the four signed samples around the
     // pair of largest central samples (p, p+1). On an
@@ -310,6 +327,7 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
 /// The edge point at column `u`, which has `|g(u)| >= T_g`, if `u` is a
 /// local maximum; exactly [`edge_at`] for every `u`, with a fast path for
 /// the interior columns `3..=len−4` ([`interior_edge`]).
+#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
 fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
     match u

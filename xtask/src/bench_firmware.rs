@@ -212,6 +212,14 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let sizes = qemu::elf_sizes(&elf)?;
     let static_ram = sizes.data + sizes.bss + sizes.uninit;
     let stack = field(&kv, "stack_bytes_used").unwrap_or(f64::NAN);
+    // The board's self-check of its edge scan against the reference.
+    if field(&kv, "scan_check_mismatches")? != 0.0 {
+        return Err(format!(
+            "the board's edge scan differs from the reference EdgeScanner on {} of {} rows",
+            field(&kv, "scan_check_mismatches")?,
+            field(&kv, "scan_check_rows")?
+        ));
+    }
 
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",

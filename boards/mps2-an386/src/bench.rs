@@ -6,15 +6,20 @@
 //! counted, not sent: the UART's speed is not the core's cost). Not timed:
 //! reading the rows from the host file. Timed separately, for the
 //! breakdown: the edge scan alone (`edge::scan_row` over both rows, the
-//! first stage of `push_rows`), so linking = `rows_ticks − scan_ticks`. The output is one line on
-//! semihosting stdout that `cargo xtask bench firmware` parses:
+//! first stage of `push_rows`), so linking = `rows_ticks − scan_ticks`.
+//! Not timed either: a self-check of this target's edge scan (the
+//! Cortex-M4F DSP path of `edge::scan_row`) against the plain reference
+//! `EdgeScanner`, on every row of the first frame and on synthetic rows, at
+//! several thresholds (`scan_check_rows`, `scan_check_mismatches`). The
+//! output is one line on semihosting stdout that `cargo xtask bench
+//! firmware` parses:
 //!
 //! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
 //! rows_ticks=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
-//! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=..`
+//! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=.. scan_check_rows=.. scan_check_mismatches=..`
 
 use cortex_m_semihosting::hprintln;
-use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, Qvga};
+use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, EdgeScanner, Qvga};
 use glance_protocol::FrameEncoder;
 
 use crate::rows::RowSource;
@@ -60,6 +65,54 @@ impl embedded_io::Write for CountingWriter {
     }
 }
 
+/// Thresholds of the scan self-check (besides the configured one).
+const CHECK_T_G: [u8; 9] = [1, 2, 3, 8, 15, 16, 17, 40, 255];
+
+/// Whether `scan_row(row, t_g)` yields exactly the reference
+/// `EdgeScanner`'s points (`scratch` is the output buffer).
+fn scan_matches(row: &[u8; WIDTH], t_g: u8, scratch: &mut [EdgePoint; WIDTH]) -> bool {
+    let (n, dropped) = scan_row(row, t_g, scratch);
+    let mut reference = EdgeScanner::new(row, t_g);
+    let same = scratch
+        .get(..n)
+        .is_some_and(|got| got.iter().all(|e| reference.next() == Some(*e)));
+    same && dropped == 0 && reference.next().is_none()
+}
+
+/// Synthetic rows for the self-check: random bytes, noisy steps,
+/// saturated 0/255 and nearly flat rows (as the firmware's host test),
+/// from a splitmix64 sequence.
+fn synthetic_row(case: u32, state: &mut u64, row: &mut [u8; WIDTH]) {
+    let mut next = || {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    };
+    let mut level = (next() % 256) as i32;
+    for p in row.iter_mut() {
+        let r = next();
+        *p = match case % 4 {
+            0 => r as u8,
+            1 => {
+                if r % 20 == 0 {
+                    level = ((r >> 8) % 256) as i32;
+                }
+                (level + ((r >> 16) % 7) as i32 - 3).clamp(0, 255) as u8
+            }
+            2 => {
+                if r & 1 == 0 {
+                    0
+                } else {
+                    255
+                }
+            }
+            _ => 100 + (r % 5) as u8,
+        };
+    }
+}
+
 /// Run the benchmark; prints the result line. False on a row-file error.
 pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let calib_ticks = calibrate(ticks);
@@ -72,8 +125,9 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let mut writer = CountingWriter::default();
     let mut enc = FrameEncoder::new();
     let (mut mixtures, mut hypotheses, mut unmatched) = (0u32, 0u32, 0u32);
+    let (mut check_rows, mut check_bad) = (0u32, 0u32);
     let frames = rows.frames();
-    for _ in 0..frames {
+    for frame in 0..frames {
         let k = match rows.start_frame() {
             Ok(k) => k,
             Err(e) => {
@@ -96,6 +150,14 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
             // `push_rows`, on both rows), to split the row cost into
             // scanning and linking.
             let t_g = core.config().thresholds.t_g;
+            if frame == 0 {
+                for row in [&left, &right] {
+                    for t in CHECK_T_G.into_iter().chain([t_g]) {
+                        check_rows += 1;
+                        check_bad += u32::from(!scan_matches(row, t, &mut scratch));
+                    }
+                }
+            }
             let t0 = ticks.now();
             let (nl, _) = scan_row(&left, t_g, &mut scratch);
             let (nr, _) = scan_row(&right, t_g, &mut scratch);
@@ -129,8 +191,18 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
             summary.mixtures
         );
     }
+    // Synthetic rows, after the pipeline and its stack mark.
+    let stack_used = crate::stack::used();
+    let mut state = 77u64;
+    for case in 0..400u32 {
+        synthetic_row(case, &mut state, &mut left);
+        for t in CHECK_T_G {
+            check_rows += 1;
+            check_bad += u32::from(!scan_matches(&left, t, &mut scratch));
+        }
+    }
     hprintln!(
-        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={}",
+        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}",
         frames,
         WIDTH,
         rows.height(),
@@ -147,7 +219,9 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
         writer.bytes,
         unmatched,
         overflows,
-        crate::stack::used()
+        stack_used,
+        check_rows,
+        check_bad
     );
     true
 }

@@ -12,10 +12,10 @@
 //! 17 instructions per eight flat pixels); a flagged word gets the
 //! local-maximum test of its four columns at once ([`maxima4`]), and each
 //! edge point the sub-pixel centroid and side means from five word loads
-//! ([`point`]); the last columns four at a time, with [`edge_at_fast`] per
-//! flagged column.
+//! ([`point`]); the last columns four at a time; the columns within five
+//! pixels of the row's ends by the plain code ([`border`]).
 
-use super::{edge_at, edge_at_fast, EdgePoint, Polarity, SUBPIXEL};
+use super::{edge_at_with, interior_edge, subpixel_body, EdgePoint, Polarity, SUBPIXEL};
 
 /// Four bytes `w[i..i+4]` as a little-endian word (one unaligned load).
 #[inline(always)]
@@ -538,6 +538,28 @@ fn group(ctx: &mut Ctx, o: usize, x0: u32, x1: u32) {
     }
 }
 
+/// [`edge_at`](super::edge_at) for the columns near the row's ends, this
+/// scan's own copy (the reference scanner's stays generic; this one is
+/// specialised by the compiler to the board's row length).
+#[inline(never)]
+fn border(row: &[u8], u: usize) -> Option<EdgePoint> {
+    edge_at_with(row, u, subpixel_body)
+}
+
+/// [`edge_at_fast`](super::edge_at_fast) with [`border`]: the edge point
+/// at column `u` (`|g(u)| >= T_g`) if it is a local maximum.
+#[inline(always)]
+fn edge_near_end(row: &[u8], u: usize) -> Option<EdgePoint> {
+    match u
+        .checked_sub(5)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<11>())
+    {
+        Some(w) => interior_edge(w, 0, u),
+        None => border(row, u),
+    }
+}
+
 /// [`scan_row`](super::scan_row) on the Cortex-M4F.
 pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let n = row.len();
@@ -562,7 +584,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         for u in 1..n.saturating_sub(1) {
             if let (Some(&a), Some(&b)) = (row.get(u - 1), row.get(u + 1)) {
                 if super::passes(a, b, t, span) {
-                    sink.push_some(edge_at(row, u));
+                    sink.push_some(border(row, u));
                 }
             }
         }
@@ -572,7 +594,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
     while x != 0 {
         let (lane, rest) = next_lane(x);
         x = rest;
-        sink.push_some(edge_at(row, 1 + lane));
+        sink.push_some(border(row, 1 + lane));
     }
     // Interior columns eight per step (the group at byte offset o:
     // columns o + 5 ..), the flat runs in `next_flagged`.
@@ -591,7 +613,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         while x != 0 {
             let (lane, rest) = next_lane(x);
             x = rest;
-            sink.push_some(edge_at_fast(row, u + lane));
+            sink.push_some(edge_near_end(row, u + lane));
         }
         u += 4;
     }
@@ -603,7 +625,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
             while x != 0 {
                 let (lane, rest) = next_lane(x);
                 x = rest;
-                sink.push_some(edge_at_fast(row, c + lane));
+                sink.push_some(edge_near_end(row, c + lane));
             }
         }
     }
