@@ -477,7 +477,7 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
 /// did not fit.
 ///
 /// The columns with `|g| >= T_g` are found many at a time, exactly, and
-/// only those get the local-maximum test. On the Cortex-M4F ([`m4`]):
+/// only those get the local-maximum test. On the Cortex-M4F (module `m4`):
 /// eight columns per step with the DSP instruction `UQSUB8`
 /// (`|B − A| ⊖ (T_g − 1)` per byte lane on the words `A` = `I(u−1..u+3)`,
 /// `B` = `I(u+1..u+5)`), then the local-maximum test of a flagged word's
@@ -683,7 +683,63 @@ mod tests {
                 let want = passes(w[c - 1], w[c + 1], tt, span) && edge_at(&w, c).is_some();
                 assert_eq!(m >> k & 1 != 0, want, "case {case} maxima lane {k}");
             }
+            // maxima4 (the Cortex-M4F word test): columns c0..c0+4 of the
+            // same chunk, one bit (bit 7) per lane.
+            for c0 in [2usize, 6, 10, 14] {
+                let at = |i: usize| m4::word_at(&w, i);
+                let m = m4::maxima4(
+                    at(c0 - 2),
+                    at(c0 - 1),
+                    at(c0),
+                    at(c0 + 1),
+                    at(c0 + 2),
+                    splat(t),
+                );
+                assert_eq!(m & !0x8080_8080, 0, "case {case}");
+                for k in 0..4 {
+                    let c = c0 + k;
+                    let want = passes(w[c - 1], w[c + 1], tt, span) && edge_at(&w, c).is_some();
+                    assert_eq!(
+                        m >> (8 * k + 7) & 1 != 0,
+                        want,
+                        "case {case} maxima4 column {c}"
+                    );
+                }
+            }
         }
+    }
+
+    /// The portable twins of the DSP instructions (which the Cortex-M4F
+    /// scan runs as `asm!`) on hand-computed operands, from the ARMv7-M
+    /// manual's definitions (the board's self-check in `cargo xtask bench
+    /// firmware` compares the instructions themselves with the reference
+    /// scanner).
+    #[test]
+    fn dsp_twins_follow_the_instruction_definitions() {
+        use m4::*;
+        // Byte lanes, lane 0 first: [10, 200, 0, 255] ⊖ [20, 100, 5, 0].
+        assert_eq!(uqsub8(0xff00_c80a, 0x0005_6414), 0xff00_6400);
+        // a >= b per lane (unsigned): lanes 1 and 3 take x, 0 and 2 take y.
+        assert_eq!(
+            sel_ge(0xff00_c80a, 0x0005_6414, 0x4433_2211, 0x8877_6655),
+            0x4477_2255
+        );
+        assert_eq!(
+            sel_ge2(0x0101_0101, 0x0100_0200, 1, 2, 3, 4),
+            (
+                sel_ge(0x0101_0101, 0x0100_0200, 1, 2),
+                sel_ge(0x0101_0101, 0x0100_0200, 3, 4)
+            )
+        );
+        // Halfwords [lo, hi]: [3, −2] − [5, 7] = [−2, −9].
+        let h = |lo: i16, hi: i16| (lo as u16 as u32) | ((hi as u16 as u32) << 16);
+        assert_eq!(ssub16(h(3, -2), h(5, 7)), h(-2, -9));
+        assert_eq!(smuad(h(3, -2), h(5, 7)), 15 - 14);
+        assert_eq!(smlad(h(3, -2), h(5, 7), 100), 101);
+        assert_eq!(smusd(h(3, -2), h(5, 7)), 15 + 14);
+        assert_eq!(smultb(h(3, -2), h(5, 7)), -10);
+        assert_eq!(usad8(0xff00_c80a, 0x0005_6414), 10 + 100 + 5 + 255);
+        assert_eq!(lanes_over(0x0000_0010, 0x0000_0020, splat(15)), 1);
     }
 
     /// The reciprocal floor division of the centroid equals the integer
