@@ -377,7 +377,8 @@ impl<'r> Flat<'r> {
                     options(pure, readonly, nostack)
                 );
             }
-            let o = self.p.wrapping_sub(self.row.as_ptr() as usize + 4);
+            // `min`: o <= last holds anyway; it lets the compiler see it.
+            let o = self.p.wrapping_sub(self.row.as_ptr() as usize + 4).min(self.last);
             (x0 | x1 != 0).then_some((o, x0, x1))
         }
         #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
