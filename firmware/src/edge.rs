@@ -483,7 +483,7 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
 /// `B` = `I(u+1..u+5)`), then the local-maximum test of a flagged word's
 /// four columns at once (`USUB8`/`SEL` lane selects), and the sub-pixel
 /// centroid of each edge point from halfword gradients (`SSUB16`,
-/// `SMUAD`/`SMLAD`) with the side means by `USAD8`. Elsewhere sixteen
+/// `SMUAD`/`SMLAD`) with the side means by `USADA8`. Elsewhere sixteen
 /// columns per step with plain code the compiler vectorises, local maxima
 /// included (`maxima16`), then the sub-pixel fit and the side intensities
 /// per edge point (`interior_edge`). Both use `edge_at` within five pixels
@@ -738,7 +738,7 @@ mod tests {
         assert_eq!(smlad(h(3, -2), h(5, 7), 100), 101);
         assert_eq!(smusd(h(3, -2), h(5, 7)), 15 + 14);
         assert_eq!(smultb(h(3, -2), h(5, 7)), -10);
-        assert_eq!(usad8(0xff00_c80a, 0x0005_6414), 10 + 100 + 5 + 255);
+        assert_eq!(usada8(0xff00_c80a, 0x0005_6414, 2), 2 + 10 + 100 + 5 + 255);
         assert_eq!(lanes_over(0x0000_0010, 0x0000_0020, splat(15)), 1);
     }
 

@@ -219,18 +219,18 @@ pub(super) fn smusd(a: u32, b: u32) -> i32 {
     }
 }
 
-/// `USAD8`: the sum of the four byte lanes' `|a − b|`.
+/// `USADA8`: `acc` plus the sum of the four byte lanes' `|a − b|`.
 #[inline(always)]
 #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn usad8(a: u32, b: u32) -> u32 {
+pub(super) fn usada8(a: u32, b: u32, acc: u32) -> u32 {
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
     {
-        dsp!("usad8", a, b)
+        dsp!("usada8", a, b, acc)
     }
     #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     {
         let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
-        (0..4).map(|k| a[k].abs_diff(b[k]) as u32).sum()
+        (0..4).fold(acc, |s, k| s.wrapping_add(a[k].abs_diff(b[k]) as u32))
     }
 }
 
@@ -378,7 +378,10 @@ impl<'r> Flat<'r> {
                 );
             }
             // `min`: o <= last holds anyway; it lets the compiler see it.
-            let o = self.p.wrapping_sub(self.row.as_ptr() as usize + 4).min(self.last);
+            let o = self
+                .p
+                .wrapping_sub(self.row.as_ptr() as usize + 4)
+                .min(self.last);
             (x0 | x1 != 0).then_some((o, x0, x1))
         }
         #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
@@ -411,7 +414,7 @@ impl<'r> Flat<'r> {
 /// `(g1, g2)` (`p = u − 1`). The rounded floor division `floor((2·num +
 /// den) / (2·den))` is one `SDIV` of the numerator offset by `128·2·den`,
 /// which makes it non-negative wherever the clamp does not apply. The
-/// side means are `USAD8` against zero of the words `I(u−5..u−2)` and
+/// side means are `USADA8` (against zero, plus 2) of the words `I(u−5..u−2)` and
 /// `I(u+2..u+5)`.
 #[inline(always)]
 pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
@@ -447,12 +450,14 @@ pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoin
         let q = (lr * (SUBPIXEL / 2)).checked_div(den).unwrap_or(0);
         u as i32 * SUBPIXEL + q.clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
-    let side = |i: usize| (usad8(word_at(w, k + i), 0) + 2) / 4;
+    // Rounded means (sum + 2) / 4, at most 255.
+    let side = |i: usize| usada8(word_at(w, k + i), 0, 2) >> 2;
+    let sides = (side(0) | side(7) << 8) as u16;
     EdgePoint {
         u_fx,
         contrast: ac,
-        sides: [side(0) as u8, side(7) as u8],
-        polarity: if (ones as i32) < 0 {
+        sides: sides.to_le_bytes(),
+        polarity: if g1 >> 31 != 0 {
             Polarity::Falling
         } else {
             Polarity::Rising
