@@ -284,12 +284,25 @@ pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u3
     sel_ge(left, ac, 0, z)
 }
 
+/// Bytes of a group of [`GROUP`] columns: `I(o..o+GROUP_BYTES)` for the
+/// columns `o + 5 .. o + 5 + GROUP` (the point code reads five pixels
+/// either side).
+const GROUP_BYTES: usize = GROUP + 10;
+
+/// Columns per group of the flat-run loop.
+const GROUP: usize = 16;
+
+/// Threshold lanes of a group's four words (columns `4h .. 4h + 4` of it
+/// in word `h`).
+type Lanes = [u32; 4];
+
 /// The interior groups of a row not yet examined: group `o` (a byte
-/// offset, a multiple of 8 up to `last`, with `last + 18 <= row.len()`)
-/// is the eight columns `o + 5 .. o + 13`, whose bytes `I(o..o+18)`
-/// exist. `p` is `base + o − 4` of the group before the next one to
-/// examine (`base` = the row's address); only [`Flat::next`] changes it,
-/// in steps of 8 and never past `end` = `base + last + 4`.
+/// offset, a multiple of [`GROUP`] up to `last`, with `last +
+/// GROUP_BYTES <= row.len()`) is the columns `o + 5 .. o + 5 + GROUP`,
+/// whose bytes `I(o..o+GROUP_BYTES)` exist. `p` is `base + o + 4 − GROUP`
+/// of the group before the next one to examine (`base` = the row's
+/// address); only [`Flat::next`] changes it, in steps of [`GROUP`] and
+/// never past `end` = `base + last + 4`.
 struct Flat<'r> {
     row: &'r [u8],
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -302,15 +315,16 @@ struct Flat<'r> {
 }
 
 impl<'r> Flat<'r> {
-    /// The groups of `row`, or `None` if it has fewer than 18 bytes.
+    /// The groups of `row`, or `None` if it has fewer than
+    /// [`GROUP_BYTES`] bytes.
     fn new(row: &'r [u8]) -> Option<Self> {
-        let last = row.len().checked_sub(18)? & !7;
+        let last = row.len().checked_sub(GROUP_BYTES)? / GROUP * GROUP;
         #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
         {
             let base = row.as_ptr() as usize;
             Some(Flat {
                 row,
-                p: base.wrapping_sub(4),
+                p: (base + 4).wrapping_sub(GROUP),
                 end: base + last + 4,
                 last,
             })
@@ -322,45 +336,60 @@ impl<'r> Flat<'r> {
     }
 
     /// The next group with a column `|g| >= T_g` (`tm` = `T_g − 1` per
-    /// lane), as `(o, x0, x1)` with its two words' threshold lanes
+    /// lane), as its offset `o` and its four words' threshold lanes
     /// ([`lanes_over`]), or `None` when none is left. On the Cortex-M4F one
-    /// loop of inline assembly, 16 instructions per group (four word
-    /// loads, eight `UQSUB8`, the test and the loop).
+    /// loop of inline assembly, 30 instructions per 16 columns (eight word
+    /// loads, sixteen `UQSUB8`/`ORR`, the test and the loop).
     #[inline(always)]
     #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-    fn next(&mut self, tm: u32) -> Option<(usize, u32, u32)> {
+    fn next(&mut self, tm: u32) -> Option<(usize, Lanes)> {
         #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
         {
             if self.p >= self.end {
                 return None;
             }
-            let (x0, x1): (u32, u32);
-            // SAFETY: with `p = base + o − 4` for the group `o` before the
-            // next one (see `Flat`: `p < end` here, both are `base − 4`
-            // modulo 8), the loop reads the words at q + {0, 2, 4, 6} for
-            // q = p + 8, p + 16, .., at most `end` = `base + last + 4`,
-            // i.e. bytes of groups up to `last`, which are inside `row`
-            // (`last + 18 <= row.len()`); unaligned word loads are allowed
-            // on the Cortex-M4 for normal memory (the scan's other word
-            // loads rely on the same). Registers only otherwise, no stack;
-            // it sets the condition flags (not `preserves_flags`). Every
-            // output is an early-clobber register.
+            let (x0, x1, x2, x3): (u32, u32, u32, u32);
+            // SAFETY: with `p = base + o + 4 − 16` for the group `o` before
+            // the next one (see `Flat`: `p < end` here, both are `base + 4`
+            // modulo 16), the loop reads the words at q + {0, 2, .., 14}
+            // for q = p + 16, p + 32, .., at most `end` = `base + last +
+            // 4`, i.e. bytes 4 .. 22 of groups up to `last`, which are
+            // inside `row` (`last + 26 <= row.len()`); unaligned word loads
+            // are allowed on the Cortex-M4 for normal memory (the scan's
+            // other word loads rely on the same). Registers only
+            // otherwise, no stack; it sets the condition flags (not
+            // `preserves_flags`). Every output is an early-clobber
+            // register.
             unsafe {
                 core::arch::asm!(
                     "2:",
-                    "ldr {a0}, [{p}, #8]!",
-                    "ldr {b0}, [{p}, #2]",
-                    "ldr {a1}, [{p}, #4]",
-                    "ldr {b1}, [{p}, #6]",
-                    "uqsub8 {x0}, {b0}, {a0}",
-                    "uqsub8 {a0}, {a0}, {b0}",
-                    "orr {a0}, {a0}, {x0}",
-                    "uqsub8 {x0}, {a0}, {tm}",
-                    "uqsub8 {x1}, {b1}, {a1}",
-                    "uqsub8 {a1}, {a1}, {b1}",
-                    "orr {a1}, {a1}, {x1}",
-                    "uqsub8 {x1}, {a1}, {tm}",
-                    "orrs {a0}, {x0}, {x1}",
+                    "ldr {a}, [{p}, #16]!",
+                    "ldr {b}, [{p}, #2]",
+                    "uqsub8 {x0}, {b}, {a}",
+                    "uqsub8 {a}, {a}, {b}",
+                    "orr {a}, {a}, {x0}",
+                    "uqsub8 {x0}, {a}, {tm}",
+                    "ldr {a}, [{p}, #4]",
+                    "ldr {b}, [{p}, #6]",
+                    "uqsub8 {x1}, {b}, {a}",
+                    "uqsub8 {a}, {a}, {b}",
+                    "orr {a}, {a}, {x1}",
+                    "uqsub8 {x1}, {a}, {tm}",
+                    "ldr {a}, [{p}, #8]",
+                    "ldr {b}, [{p}, #10]",
+                    "uqsub8 {x2}, {b}, {a}",
+                    "uqsub8 {a}, {a}, {b}",
+                    "orr {a}, {a}, {x2}",
+                    "uqsub8 {x2}, {a}, {tm}",
+                    "ldr {a}, [{p}, #12]",
+                    "ldr {b}, [{p}, #14]",
+                    "uqsub8 {x3}, {b}, {a}",
+                    "uqsub8 {a}, {a}, {b}",
+                    "orr {a}, {a}, {x3}",
+                    "uqsub8 {x3}, {a}, {tm}",
+                    "orr {a}, {x0}, {x1}",
+                    "orr {b}, {x2}, {x3}",
+                    "orrs {a}, {a}, {b}",
                     "bne 3f",
                     "cmp {p}, {end}",
                     "blo 2b",
@@ -370,10 +399,10 @@ impl<'r> Flat<'r> {
                     tm = in(reg) tm,
                     x0 = out(reg) x0,
                     x1 = out(reg) x1,
-                    a0 = out(reg) _,
-                    b0 = out(reg) _,
-                    a1 = out(reg) _,
-                    b1 = out(reg) _,
+                    x2 = out(reg) x2,
+                    x3 = out(reg) x3,
+                    a = out(reg) _,
+                    b = out(reg) _,
                     options(pure, readonly, nostack)
                 );
             }
@@ -382,18 +411,19 @@ impl<'r> Flat<'r> {
                 .p
                 .wrapping_sub(self.row.as_ptr() as usize + 4)
                 .min(self.last);
-            (x0 | x1 != 0).then_some((o, x0, x1))
+            (x0 | x1 | x2 | x3 != 0).then_some((o, [x0, x1, x2, x3]))
         }
         #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         {
             while self.o <= self.last {
                 let o = self.o;
-                self.o += 8;
-                let w = self.row.get(o..)?.first_chunk::<18>()?;
-                let x0 = lanes_over(word_at(w, 4), word_at(w, 6), tm);
-                let x1 = lanes_over(word_at(w, 8), word_at(w, 10), tm);
-                if x0 | x1 != 0 {
-                    return Some((o, x0, x1));
+                self.o += GROUP;
+                let w = self.row.get(o..)?.first_chunk::<GROUP_BYTES>()?;
+                let x: Lanes = core::array::from_fn(|h| {
+                    lanes_over(word_at(w, 4 * h + 4), word_at(w, 4 * h + 6), tm)
+                });
+                if x.iter().any(|&x| x != 0) {
+                    return Some((o, x));
                 }
             }
             None
@@ -496,10 +526,11 @@ fn next_lane(m: u32) -> (usize, u32) {
     ((tz / 8) as usize, m & !(0xff << (tz & 24)))
 }
 
-/// The edge points among the four columns `c..c+4`, `c = u + H` (`H` 0
-/// or 4), of the group at `u` whose bytes are `w` = `I(u−5..u+13)`.
+/// The edge points among the four columns `c..c+4`, `c = u + H` (`H` a
+/// multiple of 4 below [`GROUP`]), of the group at `u` whose bytes are
+/// `w` = `I(u−5..u+5+GROUP)`.
 #[inline(always)]
-fn word<const H: usize>(w: &[u8; 18], u: usize, tp: u32, sink: &mut Sink) {
+fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, tp: u32, sink: &mut Sink) {
     // Words at I(c−2..), I(c−1..), I(c..), I(c+1..), I(c+2..).
     let mut m = maxima4(
         word_at(w, H + 3),
@@ -513,8 +544,9 @@ fn word<const H: usize>(w: &[u8; 18], u: usize, tp: u32, sink: &mut Sink) {
         // One bit per lane (bit 7).
         let lane = (m.trailing_zeros() / 8) as usize;
         m &= m - 1;
-        // `& 7`: lets the compiler see k + 11 <= 18 (no bounds checks).
-        let k = (H + lane) & 7;
+        // `% GROUP`: lets the compiler see k + 11 <= GROUP_BYTES (no
+        // bounds checks).
+        let k = (H + lane) % GROUP;
         sink.push(point(w, k, u + k));
     }
 }
@@ -527,20 +559,29 @@ struct Ctx<'r, 'o> {
 }
 
 /// The edge points of the group at byte offset `o` (columns `o + 5 ..
-/// o + 13`, bytes `I(o..o+18)`) whose threshold lanes are `x0` (first
-/// four columns) and `x1` (last four). Out of line: the flat-run loop
-/// keeps its registers.
+/// o + 5 + GROUP`, bytes `I(o..o+GROUP_BYTES)`) whose words' threshold
+/// lanes are `x`.
 #[inline(always)]
-fn group(ctx: &mut Ctx, o: usize, x0: u32, x1: u32) {
-    let Some(w) = ctx.row.get(o..).and_then(|s| s.first_chunk::<18>()) else {
+fn group(ctx: &mut Ctx, o: usize, x: Lanes) {
+    let Some(w) = ctx
+        .row
+        .get(o..)
+        .and_then(|s| s.first_chunk::<GROUP_BYTES>())
+    else {
         return;
     };
     let u = o + 5;
-    if x0 != 0 {
+    if x[0] != 0 {
         word::<0>(w, u, ctx.tp, &mut ctx.sink);
     }
-    if x1 != 0 {
+    if x[1] != 0 {
         word::<4>(w, u, ctx.tp, &mut ctx.sink);
+    }
+    if x[2] != 0 {
+        word::<8>(w, u, ctx.tp, &mut ctx.sink);
+    }
+    if x[3] != 0 {
+        word::<12>(w, u, ctx.tp, &mut ctx.sink);
     }
 }
 
@@ -607,10 +648,10 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
     let mut ctx = Ctx { row, tp, sink };
     let mut u = 5;
     if let Some(mut flat) = Flat::new(row) {
-        while let Some((o, x0, x1)) = flat.next(tm) {
-            group(&mut ctx, o, x0, x1);
+        while let Some((o, x)) = flat.next(tm) {
+            group(&mut ctx, o, x);
         }
-        u = flat.last + 13;
+        u = flat.last + 5 + GROUP;
     }
     let mut sink = ctx.sink;
     // The last columns four per step, then the last word (columns
