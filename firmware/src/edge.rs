@@ -478,7 +478,7 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
 ///
 /// The columns with `|g| >= T_g` are found many at a time, exactly, and
 /// only those get the local-maximum test. On the Cortex-M4F (module `m4`):
-/// eight columns per step with the DSP instruction `UQSUB8`
+/// sixteen columns per step with the DSP instruction `UQSUB8`
 /// (`|B − A| ⊖ (T_g − 1)` per byte lane on the words `A` = `I(u−1..u+3)`,
 /// `B` = `I(u+1..u+5)`), then the local-maximum test of a flagged word's
 /// four columns at once (`USUB8`/`SEL` lane selects), and the sub-pixel

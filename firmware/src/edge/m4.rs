@@ -7,11 +7,11 @@
 //! same scan is checked against the reference scanner on the host, and on
 //! the board by the QEMU tests and the benchmark's self-check.
 //!
-//! Per row: columns 1..=4 as one word; then eight columns per step while
-//! the bytes `I(u−5..u+13)` exist (the threshold test of two words, about
-//! 17 instructions per eight flat pixels); a flagged word gets the
-//! local-maximum test of its four columns at once ([`maxima4`]), and each
-//! edge point the sub-pixel centroid and side means from five word loads
+//! Per row: columns 1..=4 as one word; then sixteen columns per step while
+//! the bytes `I(u−5..u+21)` exist (the threshold test of four words in an
+//! assembly loop, 30 instructions per sixteen flat pixels); a flagged word
+//! gets the local-maximum test of its four columns at once ([`maxima4`]),
+//! and each edge point the sub-pixel centroid and side means from five word loads
 //! ([`point`]); the last columns four at a time; the columns within five
 //! pixels of the row's ends by the plain code ([`border`]).
 
@@ -643,8 +643,8 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         x = rest;
         sink.push_some(border(row, 1 + lane));
     }
-    // Interior columns eight per step (the group at byte offset o:
-    // columns o + 5 ..), the flat runs in `next_flagged`.
+    // Interior columns sixteen per step (the group at byte offset o:
+    // columns o + 5 ..), the flat runs in `Flat::next`.
     let mut ctx = Ctx { row, tp, sink };
     let mut u = 5;
     if let Some(mut flat) = Flat::new(row) {
