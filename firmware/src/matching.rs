@@ -11,7 +11,11 @@
 //! (tested cheapest first, see [`Gate`]). The core does not test every
 //! pair: [`ColumnIndex`] sorts the right segments by polarity and column so
 //! that each left segment meets only those its disparity range and rows
-//! allow (an exact pre-filter: the same mixtures as the full scan).
+//! allow (an exact pre-filter: the same mixtures as the full scan). With
+//! the uniqueness term, the pass that finds each right segment's best
+//! score can keep the candidates it found ([`CandidateCache`], when the
+//! core has room for them) for the matching pass, which then tests no pair
+//! again.
 //!
 //! Its score is `s = ρ · exp(−Δc²/2σ_c²) · exp(−ln(k_l/k_r)²/2σ_k²)`, times
 //! the intensity similarity of the two sides of the edge when `sigma_i > 0`
@@ -285,6 +289,17 @@ pub struct Candidate {
     pub score: f32,
 }
 
+impl Candidate {
+    /// All zero (`const`; an unused slot).
+    pub const EMPTY: Candidate = Candidate {
+        v_m: 0.0,
+        u_left: 0.0,
+        u_right: 0.0,
+        rho: 0.0,
+        score: 0.0,
+    };
+}
+
 /// Test right segment `r` as a candidate for left segment `l` (module
 /// docs): its score, or the first gate it fails.
 pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
@@ -380,12 +395,228 @@ pub fn best_left_scores_indexed<const S: usize>(
     index: &mut ColumnIndex<S>,
     best: &mut [f32],
 ) {
+    best_left_scores_kept(
+        cfg,
+        lefts,
+        rights,
+        index,
+        best,
+        &mut CandidateCache::<0>::new(),
+    );
+}
+
+/// [`best_left_scores_indexed`] that also keeps every candidate it finds
+/// in `cache` (while it fits), so that the matching pass can take them
+/// from there ([`CandidateCache::take`]) instead of testing the pairs again.
+pub fn best_left_scores_kept<const S: usize, const P: usize>(
+    cfg: &Config,
+    lefts: &[Segment],
+    rights: &[Segment],
+    index: &mut ColumnIndex<S>,
+    best: &mut [f32],
+    cache: &mut CandidateCache<P>,
+) {
     for b in best.iter_mut() {
         *b = 0.0;
     }
+    cache.clear();
     for l in lefts {
-        let window = index.window(cfg, l, rights);
-        score_into_best(cfg, l, rights, window, best);
+        cache.begin();
+        for ri in index.window(cfg, l, rights) {
+            let Some(r) = rights.get(ri) else {
+                continue;
+            };
+            if let Ok(c) = candidate(cfg, l, r) {
+                if let Some(b) = best.get_mut(ri) {
+                    if c.score > *b {
+                        *b = c.score;
+                    }
+                }
+                cache.push(ri, c);
+            }
+        }
+        cache.end();
+    }
+}
+
+/// The candidates of a frame's left segments as the uniqueness pass
+/// ([`best_left_scores_kept`]) found them, for the matching pass: per
+/// left segment, in order, a header slot (its number of candidates) and
+/// its candidates (right index and [`Candidate`], in increasing right
+/// index), while they fit in the `P` slots. From the first left segment
+/// that does not fit on, nothing is kept and those are matched over their
+/// [`ColumnIndex::window`] again: the same candidates, so the same
+/// mixtures. With `P = 0` (the boards' instances) nothing is ever kept.
+///
+/// Memory: 24 bytes per slot (`24 P`).
+#[derive(Clone, Debug)]
+pub struct CandidateCache<const P: usize> {
+    /// Per slot: a right index, or a header's candidate count.
+    right: [u16; P],
+    /// Per slot: the candidate (unused in a header slot).
+    candidate: [Candidate; P],
+    /// Slots in use.
+    len: u16,
+    /// Left segments `0..complete` are kept whole.
+    complete: u16,
+    /// The header slot of the left segment being kept ([`NONE`] if it is
+    /// not kept).
+    head: u16,
+    /// The next slot [`take`](Self::take) reads, and the left segment it
+    /// belongs to ([`NONE`]: out of order, nothing more to take).
+    read: u16,
+    next_left: u16,
+    /// A left segment did not fit: no later one is kept.
+    full: bool,
+}
+
+/// No slot (a [`CandidateCache`] index field).
+const NONE: u16 = u16::MAX;
+
+impl<const P: usize> Default for CandidateCache<P> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const P: usize> CandidateCache<P> {
+    const CHECK: () = assert!(P < NONE as usize, "at most 65534 slots");
+
+    /// An empty cache (`const`; with `P = 0` twelve bytes).
+    pub const fn new() -> Self {
+        #[allow(clippy::let_unit_value)]
+        let _ = Self::CHECK;
+        Self {
+            right: [0; P],
+            candidate: [Candidate::EMPTY; P],
+            len: 0,
+            complete: 0,
+            head: 0,
+            read: 0,
+            next_left: 0,
+            full: false,
+        }
+    }
+
+    /// Forget everything (a new frame).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.complete = 0;
+        self.head = NONE;
+        self.read = 0;
+        self.next_left = 0;
+        self.full = P == 0;
+    }
+
+    /// Start keeping the next left segment's candidates.
+    fn begin(&mut self) {
+        self.head = NONE;
+        if self.full || self.len as usize >= P {
+            self.full = true;
+            return;
+        }
+        self.head = self.len;
+        self.len += 1;
+    }
+
+    /// Keep candidate `c` of right segment `ri` for the current left
+    /// segment (or give up on it, and on every later one, when full).
+    fn push(&mut self, ri: usize, c: Candidate) {
+        if self.head == NONE {
+            return;
+        }
+        let at = self.len as usize;
+        match (
+            u16::try_from(ri),
+            self.right.get_mut(at),
+            self.candidate.get_mut(at),
+        ) {
+            (Ok(r), Some(slot_r), Some(slot_c)) => {
+                *slot_r = r;
+                *slot_c = c;
+                self.len += 1;
+            }
+            _ => {
+                self.len = self.head;
+                self.head = NONE;
+                self.full = true;
+            }
+        }
+    }
+
+    /// The current left segment's candidates are all kept.
+    fn end(&mut self) {
+        let head = core::mem::replace(&mut self.head, NONE);
+        if head == NONE {
+            return;
+        }
+        let count = self.len - head - 1;
+        match self.right.get_mut(head as usize) {
+            Some(slot) if self.complete < NONE - 1 => {
+                *slot = count;
+                self.complete += 1;
+            }
+            _ => {
+                self.len = head;
+                self.full = true;
+            }
+        }
+    }
+
+    /// Read the kept candidates again from the first left segment (the
+    /// support's second matching pass).
+    pub fn rewind(&mut self) {
+        self.read = 0;
+        self.next_left = 0;
+    }
+
+    /// The kept candidates of left segment `li`, or `None` if it was not
+    /// kept. The left segments must be taken in order from 0 (after a
+    /// [`clear`](Self::clear) or a [`rewind`](Self::rewind)), each once, as
+    /// a matching pass visits them; any other order gets `None` from there
+    /// on.
+    pub fn take(&mut self, li: usize) -> Option<Kept<'_>> {
+        if li != self.next_left as usize || li >= self.complete as usize {
+            self.next_left = NONE;
+            return None;
+        }
+        let first = self.read as usize + 1;
+        let end = first + *self.right.get(self.read as usize)? as usize;
+        let right = self.right.get(first..end)?;
+        let candidate = self.candidate.get(first..end)?;
+        self.read = end as u16;
+        self.next_left += 1;
+        Some(Kept { right, candidate })
+    }
+}
+
+/// The kept candidates of one left segment ([`CandidateCache::take`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Kept<'a> {
+    /// Right indices, increasing.
+    right: &'a [u16],
+    /// Their candidates.
+    candidate: &'a [Candidate],
+}
+
+impl<'a> Kept<'a> {
+    /// All of them (right index, candidate), in increasing right index:
+    /// what [`match_segment_traced`] finds in the window.
+    pub fn all(self) -> impl Iterator<Item = (usize, Candidate)> + 'a {
+        self.right
+            .iter()
+            .zip(self.candidate)
+            .map(|(&ri, &c)| (ri as usize, c))
+    }
+
+    /// Those of the right segments `changes`, in that order: what
+    /// [`match_segment_replay`] finds for a trace (a right segment without
+    /// a kept candidate has none, and is left out as the replay leaves it).
+    pub fn only(self, changes: &'a [u16]) -> impl Iterator<Item = (usize, Candidate)> + 'a {
+        changes.iter().filter_map(move |&ri| {
+            let k = self.right.binary_search(&ri).ok()?;
+            Some((ri as usize, *self.candidate.get(k)?))
+        })
     }
 }
 
@@ -697,8 +928,8 @@ pub fn match_segment_replay(
     m
 }
 
-/// The matcher proper, over the right indices `indices` (increasing);
-/// `changed(ri)` for every right segment that changed the kept hypotheses.
+/// [`match_found`] over the right indices `indices` (increasing), each
+/// tested by [`candidate`].
 fn match_over(
     cfg: &Config,
     index: u16,
@@ -708,24 +939,56 @@ fn match_over(
     best: &[f32],
     changed: &mut impl FnMut(usize),
 ) -> Mixture {
+    let found = indices.filter_map(|ri| {
+        let c = candidate(cfg, l, rights.get(ri)?).ok()?;
+        Some((ri, c))
+    });
+    match_found(cfg, index, l, rights, found, best, changed)
+}
+
+/// The mixture of left segment `l` from its candidates `found` (right
+/// index and [`Candidate`], in increasing right index), as
+/// [`match_segment_traced`] builds it from its window: the candidates a
+/// [`CandidateCache`] kept give the same mixture without testing a pair.
+pub fn match_segment_found(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    found: impl Iterator<Item = (usize, Candidate)>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+) -> Mixture {
+    match_found(cfg, index, l, rights, found, best, changed)
+}
+
+/// The matcher proper, over the candidates `found` (increasing right
+/// index); `changed(ri)` for every right segment that changed the kept
+/// hypotheses.
+fn match_found(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    found: impl Iterator<Item = (usize, Candidate)>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
     let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
     let mut candidates: u16 = 0;
-    for ri in indices {
+    for (ri, c) in found {
         let Some(r) = rights.get(ri) else {
             continue;
         };
-        let Ok(Candidate {
+        let Candidate {
             v_m,
             u_left: ul,
             u_right: ur,
             rho,
             score,
-        }) = candidate(cfg, l, r)
-        else {
-            continue;
-        };
+        } = c;
         let mut score = score;
         if th.uniqueness > 0.0 {
             if let Some(&b) = best.get(ri) {
@@ -1858,6 +2121,38 @@ mod tests {
         assert!(cached_some > 0 && partial > 0 && complete > 0);
     }
 
+    /// Up to 30 left and 64 right near-vertical segments of one polarity
+    /// in a 200 × 160 px patch, and the real-camera thresholds with a
+    /// random disparity range and `K`: frames with many candidates per
+    /// left segment (pieces to merge, uniqueness terms, dropped ones).
+    fn random_real_camera_frame(
+        rnd: &mut impl FnMut() -> f32,
+    ) -> (
+        heapless::Vec<Segment, 64>,
+        heapless::Vec<Segment, 64>,
+        Config,
+    ) {
+        fn make(rnd: &mut impl FnMut() -> f32) -> Segment {
+            let top = (rnd() * 100.0) as u16;
+            let len = 2 + (rnd() * 60.0) as u16;
+            let mut s = seg(top, top + len, rnd() * 200.0);
+            s.slope = (rnd() - 0.5) * 0.2;
+            s.contrast = 30.0 + rnd() * 20.0;
+            s.sides = [rnd() * 255.0, rnd() * 255.0];
+            s
+        }
+        let n = (rnd() * 30.0) as usize;
+        let lefts: heapless::Vec<Segment, 64> = (0..n).map(|_| make(rnd)).collect();
+        let n = (rnd() * 64.0) as usize;
+        let rights: heapless::Vec<Segment, 64> = (0..n).map(|_| make(rnd)).collect();
+        let mut cfg = Config::DEFAULT;
+        cfg.thresholds = Thresholds::REAL_CAMERA;
+        cfg.thresholds.d_min = 0.0;
+        cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
+        cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+        (lefts, rights, cfg)
+    }
+
     /// Matching again only the right segments a traced match reported, in
     /// their order, gives the same mixture (merged pieces, uniqueness and
     /// dropped candidates included); the trace store reports only complete
@@ -1868,26 +2163,7 @@ mod tests {
         let mut index = ColumnIndex::<64>::new();
         let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
         for trial in 0..200 {
-            let make = |rnd: &mut dyn FnMut() -> f32| {
-                let top = (rnd() * 100.0) as u16;
-                let len = 2 + (rnd() * 60.0) as u16;
-                let mut s = seg(top, top + len, rnd() * 200.0);
-                s.slope = (rnd() - 0.5) * 0.2;
-                s.contrast = 30.0 + rnd() * 20.0;
-                s.sides = [rnd() * 255.0, rnd() * 255.0];
-                s
-            };
-            let lefts: heapless::Vec<Segment, 64> = (0..(rnd() * 30.0) as usize)
-                .map(|_| make(&mut rnd))
-                .collect();
-            let rights: heapless::Vec<Segment, 64> = (0..(rnd() * 64.0) as usize)
-                .map(|_| make(&mut rnd))
-                .collect();
-            let mut cfg = Config::DEFAULT;
-            cfg.thresholds = Thresholds::REAL_CAMERA;
-            cfg.thresholds.d_min = 0.0;
-            cfg.thresholds.d_max = 60.0 + rnd() * 60.0;
-            cfg.thresholds.k = 1 + (rnd() * 4.0) as u8;
+            let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
             index.build(&rights);
             let mut best = [0.0f32; 64];
             best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
@@ -1937,6 +2213,94 @@ mod tests {
             }
         }
         assert!(shorter > 0 && replayed > 0 && missing > 0);
+    }
+
+    #[test]
+    fn kept_candidates_give_the_window_mixtures() {
+        let mut rnd = xorshift(0x5eed_f00d_1234_9876_u64);
+        let mut index = ColumnIndex::<64>::new();
+        // 64 slots hold every candidate of most trials; 12 run out part way.
+        let mut roomy = CandidateCache::<64>::new();
+        let mut tight = CandidateCache::<12>::new();
+        let mut counts = [0usize; 2];
+        for _ in 0..200 {
+            let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
+            index.build(&rights);
+            let mut best = [0.0f32; 64];
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
+            let frame = (&cfg, &lefts[..], &rights[..], &best[..]);
+            let a = check_kept(&mut roomy, frame, &mut index);
+            let b = check_kept(&mut tight, frame, &mut index);
+            for (c, n) in counts.iter_mut().zip([a.0 + b.0, a.1 + b.1]) {
+                *c += n;
+            }
+        }
+        assert!(counts[0] > 0 && counts[1] > 0, "kept / not kept {counts:?}");
+        // Out of order: nothing (the caller falls back to the window).
+        let mut cache = CandidateCache::<64>::new();
+        cache.clear();
+        assert!(cache.take(1).is_none());
+        assert!(cache.take(0).is_none());
+    }
+
+    /// Fill `cache` by the uniqueness pass of `frame` and check, for every
+    /// left segment it kept, that its candidates give the window's mixture
+    /// and trace, and after a rewind the replay's mixture for that trace.
+    /// Returns how many left segments were kept and how many not.
+    fn check_kept<const P: usize>(
+        cache: &mut CandidateCache<P>,
+        (cfg, lefts, rights, best): (&Config, &[Segment], &[Segment], &[f32]),
+        index: &mut ColumnIndex<64>,
+    ) -> (usize, usize) {
+        let mut again = [0.0f32; 64];
+        best_left_scores_kept(cfg, lefts, rights, index, &mut again, cache);
+        let bits = |b: &[f32]| b.iter().map(|x| x.to_bits()).collect::<std::vec::Vec<_>>();
+        assert_eq!(bits(&again), bits(best));
+        let (mut kept, mut not_kept) = (0, 0);
+        let mut traces = std::vec::Vec::new();
+        for (i, l) in lefts.iter().enumerate() {
+            let mut traced = std::vec::Vec::new();
+            let plain = match_segment_traced(cfg, i as u16, l, rights, index, best, &mut |ri| {
+                traced.push(ri as u16)
+            });
+            let mut changes = std::vec::Vec::new();
+            match cache.take(i) {
+                Some(k) => {
+                    kept += 1;
+                    let m =
+                        match_segment_found(cfg, i as u16, l, rights, k.all(), best, &mut |ri| {
+                            changes.push(ri as u16)
+                        });
+                    assert_eq!(std::format!("{m:?}"), std::format!("{plain:?}"), "left {i}");
+                    assert_eq!(changes, traced);
+                }
+                None => not_kept += 1,
+            }
+            traces.push((traced, plain.candidates));
+        }
+        cache.rewind();
+        for (i, l) in lefts.iter().enumerate() {
+            let (changes, candidates) = &traces[i];
+            let replay = match_segment_replay(cfg, i as u16, l, rights, best, changes, *candidates);
+            if let Some(k) = cache.take(i) {
+                let mut m = match_segment_found(
+                    cfg,
+                    i as u16,
+                    l,
+                    rights,
+                    k.only(changes),
+                    best,
+                    &mut |_| {},
+                );
+                m.candidates = *candidates;
+                assert_eq!(
+                    std::format!("{m:?}"),
+                    std::format!("{replay:?}"),
+                    "left {i}"
+                );
+            }
+        }
+        (kept, not_kept)
     }
 
     #[test]

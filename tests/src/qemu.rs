@@ -12,6 +12,8 @@
 //!   stream in a file, and the row file on the board's semihosting command
 //!   line; killed on drop. [`QemuBoard`] also opens the pty (`serialport`,
 //!   raw) and speaks frames.
+//! * [`QemuProcess::spawn_netduinoplus2`]: the STM32F4 board's own binary
+//!   ([`stm32f4_elf`]) on QEMU's netduinoplus2, USART2 on a pty.
 //! * [`decode_defmt`]: the defmt log, decoded with the ELF's table.
 
 use std::io::{BufRead, BufReader, Read, Write};
@@ -20,7 +22,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use glance_protocol::{
-    encode_frame_vec, BoardMessage, FrameDecoder, HostMessage, CONNECTION_PREAMBLE,
+    encode_frame_vec, BoardMessage, Configuration, ErrorCode, FrameDecoder, HostMessage,
+    CONNECTION_PREAMBLE,
 };
 
 /// Board image size.
@@ -39,6 +42,18 @@ pub fn repo_root() -> PathBuf {
 /// `boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386`.
 pub fn board_elf() -> Option<PathBuf> {
     let p = glance::emulator::qemu::elf_path(&repo_root());
+    p.is_file().then_some(p)
+}
+
+/// The STM32F4 board's ELF (NUCLEO-F446RE), if it has been built:
+/// `GLANCE_STM32F4_ELF` (which `cargo xtask test` sets), else
+/// `boards/target/thumbv7em-none-eabihf/release/glance-stm32f4`.
+pub fn stm32f4_elf() -> Option<PathBuf> {
+    let p = std::env::var_os("GLANCE_STM32F4_ELF")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            repo_root().join("boards/target/thumbv7em-none-eabihf/release/glance-stm32f4")
+        });
     p.is_file().then_some(p)
 }
 
@@ -113,23 +128,43 @@ pub struct QemuProcess {
 }
 
 impl QemuProcess {
-    /// Start QEMU (UART0 on a pty, UART1 into `defmt_log`, semihosting
-    /// words `words`) and wait until it names the pty.
+    /// Start QEMU's mps2-an386 (UART0 on a pty, UART1 into `defmt_log`,
+    /// semihosting words `words`) and wait until it names the pty.
     pub fn spawn(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
         let mut semi = String::from("enable=on,target=native,arg=glance");
         for w in words {
             semi.push_str(",arg=");
             semi.push_str(&w.replace(',', ",,"));
         }
-        let mut child = Command::new("qemu-system-arm")
-            .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
+        let mut c = Command::new("qemu-system-arm");
+        c.args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
             .args(["-display", "none", "-monitor", "none"])
             .args(["-serial", "pty"])
             .arg("-serial")
             .arg(format!("file:{}", defmt_log.display()))
             .args(["-semihosting-config", &semi])
             .arg("-kernel")
-            .arg(elf)
+            .arg(elf);
+        Self::spawn_command(c)
+    }
+
+    /// Start QEMU's netduinoplus2 (an STM32F405) on `elf` with USART2, the
+    /// NUCLEO-F446RE's link, on a pty (QEMU's serial ports follow the
+    /// SoC's USART order: USART1 is the first, unused here).
+    pub fn spawn_netduinoplus2(elf: &Path) -> Result<Self, String> {
+        let mut c = Command::new("qemu-system-arm");
+        c.args(["-machine", "netduinoplus2"])
+            .args(["-display", "none", "-monitor", "none"])
+            .args(["-serial", "null", "-serial", "pty"])
+            .arg("-kernel")
+            .arg(elf);
+        Self::spawn_command(c)
+    }
+
+    /// Run `c` (a QEMU command line with one `-serial pty`) and wait until
+    /// QEMU names the pty on its stdout.
+    fn spawn_command(mut c: Command) -> Result<Self, String> {
+        let mut child = c
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -199,6 +234,12 @@ impl QemuBoard {
     /// (e.g. `rows=/path`), UART1's log into `defmt_log`.
     pub fn start(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
         let process = QemuProcess::spawn(elf, words, defmt_log)?;
+        Self::attach(process, defmt_log)
+    }
+
+    /// Open the link of an already started QEMU (`defmt_log`: where its
+    /// defmt stream goes, if anywhere).
+    pub fn attach(process: QemuProcess, defmt_log: &Path) -> Result<Self, String> {
         let pty = process.pty.clone();
         let port = serialport::new(&pty, 115_200)
             .timeout(Duration::from_millis(50))
@@ -272,6 +313,61 @@ impl QemuBoard {
         Err(format!(
             "no reply within {limit:?}; received so far: {out:?}"
         ))
+    }
+
+    /// Send the preamble and `Identify` every half second until a `Hello`
+    /// comes back (bytes sent before the firmware has enabled its UART
+    /// are lost, and QEMU names the pty before the guest runs), within
+    /// `limit`.
+    pub fn wait_for_hello(&mut self, limit: Duration) -> Result<(), String> {
+        let start = Instant::now();
+        loop {
+            self.connect()?;
+            self.send(&HostMessage::Identify)?;
+            let step = Duration::from_millis(500);
+            if self
+                .receive_until(step, |m| matches!(m, BoardMessage::Hello(_)))
+                .is_ok()
+            {
+                return Ok(());
+            }
+            if start.elapsed() > limit {
+                return Err(format!("no Hello within {limit:?}"));
+            }
+        }
+    }
+
+    /// Send garbage and a frame with a broken CRC; the board must answer
+    /// with an `Error(FRAME)` within `limit`.
+    pub fn garbage_gets_a_frame_error(&mut self, limit: Duration) -> Result<(), String> {
+        self.send_raw(&[0x13, 0x37, 0xff, 0x00, 0x05, 0x83, 0x01, 0x01, 0x99, 0x00])?;
+        let got = self.receive_until(limit, |m| matches!(m, BoardMessage::Error(_)))?;
+        if got
+            .iter()
+            .any(|m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::FRAME))
+        {
+            Ok(())
+        } else {
+            Err(format!("no FRAME error for the garbage: {got:?}"))
+        }
+    }
+
+    /// Send `Configure(t)`, which the board must refuse within `limit`;
+    /// returns the field index its `Error(BAD_CONFIG)` names.
+    pub fn refused_config_field(
+        &mut self,
+        t: Configuration,
+        limit: Duration,
+    ) -> Result<u32, String> {
+        self.send(&HostMessage::Configure(t))?;
+        let got = self.receive_until(
+            limit,
+            |m| matches!(m, BoardMessage::Error(e) if e.code == ErrorCode::BAD_CONFIG),
+        )?;
+        match got.last() {
+            Some(BoardMessage::Error(e)) => Ok(e.detail),
+            other => Err(format!("no BAD_CONFIG: {other:?}")),
+        }
     }
 
     /// Stop QEMU and return its exit status, if it had ended.
