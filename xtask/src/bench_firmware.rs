@@ -212,13 +212,17 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let sizes = qemu::elf_sizes(&elf)?;
     let static_ram = sizes.data + sizes.bss + sizes.uninit;
     let stack = field(&kv, "stack_bytes_used").unwrap_or(f64::NAN);
-    // The board's self-check of its edge scan against the reference.
-    if field(&kv, "scan_check_mismatches")? != 0.0 {
-        return Err(format!(
-            "the board's edge scan differs from the reference EdgeScanner on {} of {} rows",
-            field(&kv, "scan_check_mismatches")?,
-            field(&kv, "scan_check_rows")?
-        ));
+    // The board's self-check of its edge scan against the reference (an
+    // ELF from before the check, given with `--elf`, has none).
+    match field(&kv, "scan_check_mismatches") {
+        Ok(bad) if bad != 0.0 => {
+            return Err(format!(
+                "the board's edge scan differs from the reference EdgeScanner on {bad} of {} rows",
+                field(&kv, "scan_check_rows")?
+            ))
+        }
+        Ok(_) => {}
+        Err(_) => note("this ELF has no edge-scan self-check (built before it)"),
     }
 
     let report = serde_json::json!({
