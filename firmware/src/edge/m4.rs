@@ -348,7 +348,7 @@ impl<'r> Flat<'r> {
             if self.p >= self.end {
                 return None;
             }
-            let (x0, x1, x2, x3): (u32, u32, u32, u32);
+            let (x0, x1, x2, x3, any): (u32, u32, u32, u32, u32);
             // SAFETY: with `p = base + o + 4 − 16` for the group `o` before
             // the next one (see `Flat`: `p < end` here, both are `base + 4`
             // modulo 16), the loop reads the words at q + {0, 2, .., 14}
@@ -401,7 +401,7 @@ impl<'r> Flat<'r> {
                     x1 = out(reg) x1,
                     x2 = out(reg) x2,
                     x3 = out(reg) x3,
-                    a = out(reg) _,
+                    a = out(reg) any,
                     b = out(reg) _,
                     options(pure, readonly, nostack)
                 );
@@ -411,7 +411,9 @@ impl<'r> Flat<'r> {
                 .p
                 .wrapping_sub(self.row.as_ptr() as usize + 4)
                 .min(self.last);
-            (x0 | x1 | x2 | x3 != 0).then_some((o, [x0, x1, x2, x3]))
+            // `any` = x0 | x1 | x2 | x3 of the last group examined: 0 when
+            // the loop ran to the end without a flagged group.
+            (any != 0).then_some((o, [x0, x1, x2, x3]))
         }
         #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         {
