@@ -113,8 +113,43 @@ fn synthetic_row(case: u32, state: &mut u64, row: &mut [u8; WIDTH]) {
     }
 }
 
+/// The scan self-check: every row of the file's first frame (the row
+/// source wraps to it after the last frame) at [`CHECK_T_G`] and the
+/// configured `t_g`, then 400 synthetic rows at [`CHECK_T_G`]. Returns the
+/// rows checked and those whose edge points differ from `EdgeScanner`'s;
+/// `None` on a row-file error.
+#[inline(never)]
+fn self_check(rows: &mut RowSource<WIDTH>, t_g: u8) -> Option<(u32, u32)> {
+    let mut left = [0u8; WIDTH];
+    let mut right = [0u8; WIDTH];
+    let mut scratch = [EdgePoint::EMPTY; WIDTH];
+    let (mut checked, mut bad) = (0u32, 0u32);
+    while rows.start_frame().ok()? != 0 {}
+    while rows.next_row(&mut left, &mut right).ok()?.is_some() {
+        for row in [&left, &right] {
+            for t in CHECK_T_G.into_iter().chain([t_g]) {
+                checked += 1;
+                bad += u32::from(!scan_matches(row, t, &mut scratch));
+            }
+        }
+    }
+    let mut state = 77u64;
+    for case in 0..400u32 {
+        synthetic_row(case, &mut state, &mut left);
+        for t in CHECK_T_G {
+            checked += 1;
+            bad += u32::from(!scan_matches(&left, t, &mut scratch));
+        }
+    }
+    Some((checked, bad))
+}
+
 /// Run the benchmark; prints the result line. False on a row-file error.
 pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
+    // Paint again below this frame: the mark is the stack the pipeline
+    // needs below its caller, whatever the compiler inlines into `main`
+    // (this frame holds the bench's own row and edge buffers).
+    crate::stack::paint();
     let calib_ticks = calibrate(ticks);
     let mut left = [0u8; WIDTH];
     let mut right = [0u8; WIDTH];
@@ -125,9 +160,8 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let mut writer = CountingWriter::default();
     let mut enc = FrameEncoder::new();
     let (mut mixtures, mut hypotheses, mut unmatched) = (0u32, 0u32, 0u32);
-    let (mut check_rows, mut check_bad) = (0u32, 0u32);
     let frames = rows.frames();
-    for frame in 0..frames {
+    for _ in 0..frames {
         let k = match rows.start_frame() {
             Ok(k) => k,
             Err(e) => {
@@ -150,14 +184,6 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
             // `push_rows`, on both rows), to split the row cost into
             // scanning and linking.
             let t_g = core.config().thresholds.t_g;
-            if frame == 0 {
-                for row in [&left, &right] {
-                    for t in CHECK_T_G.into_iter().chain([t_g]) {
-                        check_rows += 1;
-                        check_bad += u32::from(!scan_matches(row, t, &mut scratch));
-                    }
-                }
-            }
             let t0 = ticks.now();
             let (nl, _) = scan_row(&left, t_g, &mut scratch);
             let (nr, _) = scan_row(&right, t_g, &mut scratch);
@@ -191,16 +217,14 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
             summary.mixtures
         );
     }
-    // Synthetic rows, after the pipeline and its stack mark.
+    // The self-check after the pipeline's stack mark (its buffers are
+    // not the pipeline's).
     let stack_used = crate::stack::used();
-    let mut state = 77u64;
-    for case in 0..400u32 {
-        synthetic_row(case, &mut state, &mut left);
-        for t in CHECK_T_G {
-            check_rows += 1;
-            check_bad += u32::from(!scan_matches(&left, t, &mut scratch));
-        }
-    }
+    let t_g = core.config().thresholds.t_g;
+    let Some((check_rows, check_bad)) = self_check(&mut rows, t_g) else {
+        hprintln!("glance-bench error: row file (self-check)");
+        return false;
+    };
     hprintln!(
         "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}",
         frames,
