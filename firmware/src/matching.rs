@@ -716,11 +716,11 @@ fn entry(group: u16, polarity: Polarity, key: u32, index: u16) -> u64 {
 /// Rows of a band of [`ColumnIndex`]: a right segment of at most this many
 /// rows is indexed in the band of its first row (group `1 + v_top /
 /// BAND_ROWS`), a longer one in group 0.
-const BAND_ROWS: u16 = 64;
+pub const BAND_ROWS: u16 = 64;
 
 /// Mean window length, in right segments, above which [`ColumnIndex`]
 /// sorts the short segments by band.
-const BANDED_WINDOW: f32 = 64.0;
+pub const BANDED_WINDOW: f32 = 64.0;
 
 /// The [`ColumnIndex`] group of a right segment over rows `v_top..=v_bot`.
 fn group(v_top: u16, v_bot: u16) -> u16 {
