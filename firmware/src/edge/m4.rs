@@ -74,16 +74,28 @@ fn halves(a: u32) -> [i32; 2] {
     [a as i16 as i32, (a >> 16) as i16 as i32]
 }
 
-/// `UQSUB8`: per byte lane `a − b` saturated at 0.
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn uqsub8(a: u32, b: u32) -> u32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("uqsub8", a, b)
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+/// One DSP instruction as a function: `INSN` by [`dsp!`] on the board,
+/// the portable twin `$twin` (its lane semantics) elsewhere.
+macro_rules! dsp_fn {
+    ($(#[$doc:meta])* $name:ident = $insn:literal ($($arg:ident: $ty:ty),+) -> $ret:ty $twin:block) => {
+        $(#[$doc])*
+        #[inline(always)]
+        #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+        pub(super) fn $name($($arg: $ty),+) -> $ret {
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            #[allow(clippy::unnecessary_cast)]
+            {
+                dsp!($insn, $($arg),+) as $ret
+            }
+            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+            $twin
+        }
+    };
+}
+
+dsp_fn! {
+    /// `UQSUB8`: per byte lane `a − b` saturated at 0.
+    uqsub8 = "uqsub8" (a: u32, b: u32) -> u32 {
         bytes(a, b, |x, y, _| x.saturating_sub(y))
     }
 }
@@ -158,77 +170,42 @@ pub(super) fn sel_ge2(a: u32, b: u32, x1: u32, y1: u32, x2: u32, y2: u32) -> (u3
     }
 }
 
-/// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
-/// bytes, so it never wraps).
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn ssub16(a: u32, b: u32) -> u32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("ssub16", a, b)
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+dsp_fn! {
+    /// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
+    /// bytes, so it never wraps).
+    ssub16 = "ssub16" (a: u32, b: u32) -> u32 {
         let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
         (a0.wrapping_sub(b0) as u16 as u32) | ((a1.wrapping_sub(b1) as u16 as u32) << 16)
     }
 }
 
-/// `SMUAD`: `a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping, which
-/// the operands here never reach).
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn smuad(a: u32, b: u32) -> i32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("smuad", a, b) as i32
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+dsp_fn! {
+    /// `SMUAD`: `a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping, which
+    /// the operands here never reach).
+    smuad = "smuad" (a: u32, b: u32) -> i32 {
         let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
         (a0 * b0).wrapping_add(a1 * b1)
     }
 }
 
-/// `SMLAD`: `acc + a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping).
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn smlad(a: u32, b: u32, acc: i32) -> i32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("smlad", a, b, acc) as i32
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+dsp_fn! {
+    /// `SMLAD`: `acc + a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping).
+    smlad = "smlad" (a: u32, b: u32, acc: i32) -> i32 {
         acc.wrapping_add(smuad(a, b))
     }
 }
 
-/// `SMUSD`: `a.lo·b.lo − a.hi·b.hi` (signed halfwords).
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn smusd(a: u32, b: u32) -> i32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("smusd", a, b) as i32
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+dsp_fn! {
+    /// `SMUSD`: `a.lo·b.lo − a.hi·b.hi` (signed halfwords).
+    smusd = "smusd" (a: u32, b: u32) -> i32 {
         let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
         (a0 * b0).wrapping_sub(a1 * b1)
     }
 }
 
-/// `USADA8`: `acc` plus the sum of the four byte lanes' `|a − b|`.
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn usada8(a: u32, b: u32, acc: u32) -> u32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("usada8", a, b, acc)
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+dsp_fn! {
+    /// `USADA8`: `acc` plus the sum of the four byte lanes' `|a − b|`.
+    usada8 = "usada8" (a: u32, b: u32, acc: u32) -> u32 {
         let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
         (0..4).fold(acc, |s, k| s.wrapping_add(a[k].abs_diff(b[k]) as u32))
     }
@@ -242,16 +219,9 @@ pub(super) fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
     uqsub8(uqsub8(b, a) | uqsub8(a, b), t1)
 }
 
-/// `SMULTB`: `a.hi · b.lo` (signed halfwords).
-#[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
-pub(super) fn smultb(a: u32, b: u32) -> i32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        dsp!("smultb", a, b) as i32
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
+dsp_fn! {
+    /// `SMULTB`: `a.hi · b.lo` (signed halfwords).
+    smultb = "smultb" (a: u32, b: u32) -> i32 {
         halves(a)[1] * halves(b)[0]
     }
 }
