@@ -77,7 +77,7 @@ fn halves(a: u32) -> [i32; 2] {
 /// One DSP instruction as a function: `INSN` by [`dsp!`] on the board,
 /// the portable twin `$twin` (its lane semantics) elsewhere.
 macro_rules! dsp_fn {
-    ($(#[$doc:meta])* $name:ident = $insn:literal ($($arg:ident: $ty:ty),+) -> $ret:ty $twin:block) => {
+    ($($(#[$doc:meta])* $name:ident = $insn:literal ($($arg:ident: $ty:ty),+) -> $ret:ty $twin:block)+) => {$(
         $(#[$doc])*
         #[inline(always)]
         #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
@@ -90,13 +90,49 @@ macro_rules! dsp_fn {
             #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
             $twin
         }
-    };
+    )+};
 }
 
 dsp_fn! {
     /// `UQSUB8`: per byte lane `a − b` saturated at 0.
     uqsub8 = "uqsub8" (a: u32, b: u32) -> u32 {
         bytes(a, b, |x, y, _| x.saturating_sub(y))
+    }
+
+    /// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
+    /// bytes, so it never wraps).
+    ssub16 = "ssub16" (a: u32, b: u32) -> u32 {
+        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
+        (a0.wrapping_sub(b0) as u16 as u32) | ((a1.wrapping_sub(b1) as u16 as u32) << 16)
+    }
+
+    /// `SMUAD`: `a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping, which
+    /// the operands here never reach).
+    smuad = "smuad" (a: u32, b: u32) -> i32 {
+        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
+        (a0 * b0).wrapping_add(a1 * b1)
+    }
+
+    /// `SMLAD`: `acc + a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping).
+    smlad = "smlad" (a: u32, b: u32, acc: i32) -> i32 {
+        acc.wrapping_add(smuad(a, b))
+    }
+
+    /// `SMUSD`: `a.lo·b.lo − a.hi·b.hi` (signed halfwords).
+    smusd = "smusd" (a: u32, b: u32) -> i32 {
+        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
+        (a0 * b0).wrapping_sub(a1 * b1)
+    }
+
+    /// `USADA8`: `acc` plus the sum of the four byte lanes' `|a − b|`.
+    usada8 = "usada8" (a: u32, b: u32, acc: u32) -> u32 {
+        let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
+        (0..4).fold(acc, |s, k| s.wrapping_add(a[k].abs_diff(b[k]) as u32))
+    }
+
+    /// `SMULTB`: `a.hi · b.lo` (signed halfwords).
+    smultb = "smultb" (a: u32, b: u32) -> i32 {
+        halves(a)[1] * halves(b)[0]
     }
 }
 
@@ -170,60 +206,12 @@ pub(super) fn sel_ge2(a: u32, b: u32, x1: u32, y1: u32, x2: u32, y2: u32) -> (u3
     }
 }
 
-dsp_fn! {
-    /// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
-    /// bytes, so it never wraps).
-    ssub16 = "ssub16" (a: u32, b: u32) -> u32 {
-        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
-        (a0.wrapping_sub(b0) as u16 as u32) | ((a1.wrapping_sub(b1) as u16 as u32) << 16)
-    }
-}
-
-dsp_fn! {
-    /// `SMUAD`: `a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping, which
-    /// the operands here never reach).
-    smuad = "smuad" (a: u32, b: u32) -> i32 {
-        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
-        (a0 * b0).wrapping_add(a1 * b1)
-    }
-}
-
-dsp_fn! {
-    /// `SMLAD`: `acc + a.lo·b.lo + a.hi·b.hi` (signed halfwords; wrapping).
-    smlad = "smlad" (a: u32, b: u32, acc: i32) -> i32 {
-        acc.wrapping_add(smuad(a, b))
-    }
-}
-
-dsp_fn! {
-    /// `SMUSD`: `a.lo·b.lo − a.hi·b.hi` (signed halfwords).
-    smusd = "smusd" (a: u32, b: u32) -> i32 {
-        let ([a0, a1], [b0, b1]) = (halves(a), halves(b));
-        (a0 * b0).wrapping_sub(a1 * b1)
-    }
-}
-
-dsp_fn! {
-    /// `USADA8`: `acc` plus the sum of the four byte lanes' `|a − b|`.
-    usada8 = "usada8" (a: u32, b: u32, acc: u32) -> u32 {
-        let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
-        (0..4).fold(acc, |s, k| s.wrapping_add(a[k].abs_diff(b[k]) as u32))
-    }
-}
-
 /// Non-zero byte lanes where `|B − A| > t1` per lane (`A`, `B` four bytes
 /// each), exactly: `|B − A| = (B ⊖ A) | (A ⊖ B)` with saturating `⊖`
 /// (one of the two is 0), then `⊖ t1`.
 #[inline(always)]
 pub(super) fn lanes_over(a: u32, b: u32, t1: u32) -> u32 {
     uqsub8(uqsub8(b, a) | uqsub8(a, b), t1)
-}
-
-dsp_fn! {
-    /// `SMULTB`: `a.hi · b.lo` (signed halfwords).
-    smultb = "smultb" (a: u32, b: u32) -> i32 {
-        halves(a)[1] * halves(b)[0]
-    }
 }
 
 /// Lane bits of [`maxima4`]: bit 7 of each byte lane.
