@@ -7,7 +7,9 @@
 //! each row padded on the right by repeating its last pixel (a flat run
 //! with no gradient, so no edge, no segment and no column shift). Capacities
 //! are [`CHAINS`] active chains and [`SEGMENTS`] segments per camera, enough
-//! for the shared scenes; overflows are counted and reported.
+//! for the shared scenes, and [`CANDIDATES`] candidate-cache slots (the same
+//! mixtures as without, faster); overflows are counted and reported. Each
+//! timed run is timed by stage ([`StageTimes`]).
 //!
 //! With [`CoreOptions::board`] the scene (already at board scale, see
 //! [`super::board`]) runs in the board's exact instance instead:
