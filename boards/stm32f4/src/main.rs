@@ -81,6 +81,7 @@ fn main() -> ! {
     );
     // SAFETY: the only reference ever taken to CORE; `main` never returns.
     let core = unsafe { &mut *core::ptr::addr_of_mut!(CORE) };
+    core.set_config(glance_firmware::Config::DEFAULT);
     let mut board = glance_board_link::Board::new(
         core,
         glance_board_link::BoardInfo {
@@ -99,9 +100,9 @@ fn main() -> ! {
     }
 }
 
-/// The firmware core: in a `static`, never on the stack.
-static mut CORE: glance_firmware::Qvga =
-    glance_firmware::Qvga::new(glance_firmware::Config::DEFAULT);
+/// The firmware core: in a `static`, never on the stack; all zero bytes
+/// (`.bss`: no flash image, no copy at boot), configured in `main`.
+static mut CORE: glance_firmware::Qvga = glance_firmware::Qvga::unconfigured();
 
 impl glance_board_link::Camera<{ dcmi::W }> for dcmi::Dcmi {
     type Error = dcmi::CameraError;
