@@ -2,7 +2,9 @@
 //! core (issue 4) beside OpenCV's FastLineDetector, on the real pairs in
 //! `../shared/data/stereo` (or `GLANCE_STEREO_DATA`), converted to grey.
 //!
-//! It builds the `glance` binary in release mode and runs
+//! It builds the `glance` binary with the `bench-core` profile (release
+//! with fat LTO and one codegen unit, as a deployed binary is built; the
+//! same outputs bit for bit) and runs
 //! `glance eval bench DATA...`, which times the whole core (all rows pushed,
 //! then `finish`) and, in the same run, FastLineDetector through
 //! `scripts/opencv_peer.py` (the venv made by `cargo xtask setup`), and
@@ -31,7 +33,7 @@ fn core(extra: &[String]) -> Result<(), String> {
         ));
     }
     step(&format!(
-        "core vs FastLineDetector on {} (release build)",
+        "core vs FastLineDetector on {} (profile bench-core: release + fat LTO, one codegen unit)",
         data.display()
     ));
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -40,7 +42,8 @@ fn core(extra: &[String]) -> Result<(), String> {
             .current_dir(sh::root())
             .args([
                 "run",
-                "--release",
+                "--profile",
+                "bench-core",
                 "-q",
                 "-p",
                 "glance-host",
