@@ -674,10 +674,12 @@ fn column_span(s: &Segment) -> (f32, f32) {
 /// Memory: eighteen bytes per right segment slot (`18 S`).
 #[derive(Clone, Debug)]
 pub struct ColumnIndex<const S: usize> {
-    /// Indexed right segments by polarity, then increasing `a_r`: each
-    /// entry is `falling << 48 | key(a_r) << 16 | index`, with `key` the
-    /// order-preserving map of an `f32` to a `u32`, so one integer sort
-    /// orders them (ties by index) and one binary search finds a column.
+    /// Indexed right segments by group (0: long, or all when not banded;
+    /// `1 + band` for the short ones), polarity, then increasing `a_r`:
+    /// each entry is `group << 49 | falling << 48 | key(a_r) << 16 |
+    /// index` ([`entry`]), with `key` the order-preserving map of an `f32`
+    /// to a `u32`, so one integer sort orders them (ties by index) and one
+    /// binary search per group finds a column.
     order: [u64; S],
     /// Per right index: `b_r` and the rows, for the window's tests.
     spans: [Span; S],

@@ -97,10 +97,16 @@ impl Chain {
         self.v_last = v;
     }
 
+    /// Fewer edge points than `N_min` (and than 3, the fit's least).
+    #[inline(always)]
+    fn is_short(&self, th: &Thresholds) -> bool {
+        self.n < th.n_min.max(3) as u32
+    }
+
     /// Fit and test the chain.
     fn segment(&self, th: &Thresholds, sigma_e2: f32) -> Result<Segment, Reject> {
         let n = self.n;
-        if n < th.n_min.max(3) as u32 {
+        if self.is_short(th) {
             return Err(Reject::Short);
         }
         let ni = n as i128;
@@ -323,7 +329,7 @@ impl<const C: usize, const S: usize> Store<C, S> {
     /// and only the others go to the out-of-line fit.
     #[inline(always)]
     fn finish(&mut self, chain: &Chain, idx: u16, th: &Thresholds, sigma_e2: f32) {
-        if chain.n < th.n_min.max(3) as u32 {
+        if chain.is_short(th) {
             let c = &mut self.counters;
             c.chains = c.chains.saturating_add(1);
             c.rejected_short = c.rejected_short.saturating_add(1);
