@@ -995,7 +995,7 @@ pub fn match_segment_replay(
     m
 }
 
-/// [`match_found`] over the right indices `indices` (increasing), each
+/// [`match_segment_found`] over the right indices `indices` (increasing), each
 /// tested by [`candidate`].
 fn match_over(
     cfg: &Config,
@@ -1010,29 +1010,16 @@ fn match_over(
         let c = candidate(cfg, l, rights.get(ri)?).ok()?;
         Some((ri, c))
     });
-    match_found(cfg, index, l, rights, found, best, changed)
+    match_segment_found(cfg, index, l, rights, found, best, changed)
 }
 
-/// The mixture of left segment `l` from its candidates `found` (right
-/// index and [`Candidate`], in increasing right index), as
-/// [`match_segment_traced`] builds it from its window: the candidates a
-/// [`CandidateCache`] kept give the same mixture without testing a pair.
+/// The matcher proper: the mixture of left segment `l` from its
+/// candidates `found` (right index and [`Candidate`], in increasing right
+/// index), calling `changed(ri)` for every right segment that changed the
+/// kept hypotheses. [`match_segment_traced`] gives it the candidates of
+/// its window; the candidates a [`CandidateCache`] kept give the same
+/// mixture without testing a pair.
 pub fn match_segment_found(
-    cfg: &Config,
-    index: u16,
-    l: &Segment,
-    rights: &[Segment],
-    found: impl Iterator<Item = (usize, Candidate)>,
-    best: &[f32],
-    changed: &mut impl FnMut(usize),
-) -> Mixture {
-    match_found(cfg, index, l, rights, found, best, changed)
-}
-
-/// The matcher proper, over the candidates `found` (increasing right
-/// index); `changed(ri)` for every right segment that changed the kept
-/// hypotheses.
-fn match_found(
     cfg: &Config,
     index: u16,
     l: &Segment,
