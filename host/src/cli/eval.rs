@@ -623,6 +623,25 @@ mod tests {
     }
 
     #[test]
+    fn stage_times_take_each_stage_s_best_run() {
+        let t = |rows, finish, scan| StageTimes { rows, finish, scan };
+        let best = Stages::best(&[t(5.0, 2.0, 3.0), t(4.0, 3.0, 3.5), t(6.0, 1.5, 2.5)]);
+        assert_eq!(
+            best,
+            Some(Stages {
+                scan: 2.5,
+                link: 1.5,
+                finish: 1.5
+            })
+        );
+        // A scan pass slower than the rows it is part of: linking is 0,
+        // not negative.
+        let best = Stages::best(&[t(1.0, 1.0, 1.2)]).unwrap();
+        assert_eq!(best.link, 0.0);
+        assert_eq!(Stages::best(&[]), None);
+    }
+
+    #[test]
     fn stereo_reports_every_key_and_writes_the_overlay() {
         let root = std::env::temp_dir().join(format!("glance-cli-eval-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
