@@ -330,13 +330,24 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
 #[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
 fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
+    edge_at_fast_with(row, u, edge_at)
+}
+
+/// [`edge_at_fast`] with `near_end` (exactly [`edge_at`]) for the columns
+/// within five pixels of the row's ends.
+#[inline(always)]
+fn edge_at_fast_with(
+    row: &[u8],
+    u: usize,
+    near_end: impl Fn(&[u8], usize) -> Option<EdgePoint>,
+) -> Option<EdgePoint> {
     match u
         .checked_sub(5)
         .and_then(|s| row.get(s..))
         .and_then(|s| s.first_chunk::<11>())
     {
         Some(w) => interior_edge(w, 0, u),
-        None => edge_at(row, u),
+        None => near_end(row, u),
     }
 }
 

@@ -15,7 +15,7 @@
 //! ([`point`]); the last columns four at a time; the columns within five
 //! pixels of the row's ends by the plain code ([`border`]).
 
-use super::{edge_at_with, interior_edge, subpixel_body, EdgePoint, Polarity, SUBPIXEL};
+use super::{edge_at_fast_with, edge_at_with, subpixel_body, EdgePoint, Polarity, SUBPIXEL};
 
 /// Four bytes `w[i..i+4]` as a little-endian word (one unaligned load).
 #[inline(always)]
@@ -553,18 +553,11 @@ fn border(row: &[u8], u: usize) -> Option<EdgePoint> {
     edge_at_with(row, u, subpixel_body)
 }
 
-/// [`edge_at_fast`](super::edge_at_fast) with [`border`]: the edge point
+/// [`edge_at_fast_with`](super::edge_at_fast_with) with [`border`]: the edge point
 /// at column `u` (`|g(u)| >= T_g`) if it is a local maximum.
 #[inline(always)]
 fn edge_near_end(row: &[u8], u: usize) -> Option<EdgePoint> {
-    match u
-        .checked_sub(5)
-        .and_then(|s| row.get(s..))
-        .and_then(|s| s.first_chunk::<11>())
-    {
-        Some(w) => interior_edge(w, 0, u),
-        None => border(row, u),
-    }
+    edge_at_fast_with(row, u, border)
 }
 
 /// [`scan_row`](super::scan_row) on the Cortex-M4F.
