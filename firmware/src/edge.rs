@@ -28,6 +28,8 @@ pub const SIGMA_E2: f32 = 3.0e-5;
 
 #[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
 mod m4;
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+mod x86;
 
 /// Sign of the gradient at an edge point (the wire type, so segments and
 /// mixtures need no conversion): `Rising` is `g > 0`, dark to bright left
@@ -431,7 +433,7 @@ fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
 /// the host compiler turns into a few vector instructions.
 #[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
-fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
+fn maxima16<const EARLY: bool>(w: &[u8; 22], t1: u8) -> u32 {
     // Byte views `I(u−3+o ..)`, sixteen lanes each.
     let at = |o: usize| -> [u8; 16] {
         let mut v = [0u8; 16];
@@ -440,14 +442,17 @@ fn maxima16(w: &[u8; 22], t1: u8) -> u32 {
     };
     let (a, b, c, d, e, f) = (at(1), at(3), at(2), at(4), at(3), at(5));
     // Lane k: g(u−1+k) = b − a, g(u+k) = d − c, g(u+1+k) = f − e.
-    // First the threshold alone: most chunks of a real image have no
-    // column with |g| >= T_g.
-    let mut any = 0u8;
-    for k in 0..16 {
-        any |= d[k].abs_diff(c[k]).saturating_sub(t1);
-    }
-    if any == 0 {
-        return 0;
+    // With `EARLY`, first the threshold alone: most chunks of a real image
+    // have no column with |g| >= T_g (the x86-64 scan takes no branch per
+    // chunk, and does without).
+    if EARLY {
+        let mut any = 0u8;
+        for k in 0..16 {
+            any |= d[k].abs_diff(c[k]).saturating_sub(t1);
+        }
+        if any == 0 {
+            return 0;
+        }
     }
     let mut hit = [0u8; 16];
     for k in 0..16 {
@@ -506,14 +511,17 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     }
     #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     {
-        scan_row_wide(row, t_g, out)
+        scan_row_wide(row, t_g, out, false)
     }
 }
 
-/// [`scan_row`] of hosts: sixteen columns per step ([`interior16`]).
+/// [`scan_row`] of hosts: the interior columns sixteen per step (on
+/// x86-64 [`x86::interior`], with the sub-pixel fits eight at a time;
+/// elsewhere, or with `portable`, [`interior16`] and one fit per edge
+/// point), the columns near the ends one at a time.
 #[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
-fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
+fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint], portable: bool) -> (usize, u32) {
     let n = row.len();
     let mut len = 0usize;
     let mut dropped = 0u32;
@@ -523,33 +531,45 @@ fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let t = t_g.max(1) as i32;
     let span = (2 * t - 2) as u32;
     let t1 = (t - 1) as u8;
-    let mut push = |e: Option<EdgePoint>| {
-        if let Some(e) = e {
-            if let Some(slot) = out.get_mut(len) {
-                *slot = e;
-                len += 1;
-            } else {
-                dropped = dropped.saturating_add(1);
-            }
-        }
-    };
     let scalar = |u: usize| match (row.get(u.wrapping_sub(1)), row.get(u + 1)) {
         (Some(&a), Some(&b)) => passes(a, b, t, span),
         _ => false,
+    };
+    let push = |out: &mut [EdgePoint], len: &mut usize, dropped: &mut u32, e: Option<EdgePoint>| {
+        if let Some(e) = e {
+            if let Some(slot) = out.get_mut(*len) {
+                *slot = e;
+                *len += 1;
+            } else {
+                *dropped = dropped.saturating_add(1);
+            }
+        }
     };
     // Columns 1..=4 (not interior), one at a time.
     let mut u = 1usize;
     while u < 5 && u + 1 < n {
         if scalar(u) {
-            push(edge_at(row, u));
+            push(out, &mut len, &mut dropped, edge_at(row, u));
         }
         u += 1;
     }
-    u = interior16(row, u, t1, &mut push);
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    if !portable {
+        // SAFETY: `x86::interior` only needs SSE2, which this target has
+        // (the module exists only with `target_feature = "sse2"`).
+        #[allow(unsafe_code)]
+        let next = unsafe { x86::interior(row, u, t1, out, &mut len, &mut dropped) };
+        u = next;
+    }
+    if portable || cfg!(not(all(target_arch = "x86_64", target_feature = "sse2"))) {
+        u = interior16(row, u, t1, |c| {
+            push(out, &mut len, &mut dropped, edge_at_fast(row, c))
+        });
+    }
     // The last few columns, one at a time.
     while u + 1 < n {
         if scalar(u) {
-            push(edge_at_fast(row, u));
+            push(out, &mut len, &mut dropped, edge_at_fast(row, u));
         }
         u += 1;
     }
@@ -557,22 +577,23 @@ fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
 }
 
 /// The interior columns from `u` (`>= 5`) sixteen per step with
-/// [`maxima16`] while the bytes `I(u−5..u+21)` exist (hosts: the
-/// compiler vectorises it, and only edge points reach [`interior_edge`]).
-/// Returns the first column not examined.
+/// [`maxima16`] while the bytes `I(u−5..u+21)` exist (hosts: the compiler
+/// vectorises it); `found(c)` for every edge point's column `c`, in
+/// increasing order. Returns the first column not examined.
 #[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
 #[inline(always)]
-fn interior16(row: &[u8], mut u: usize, t1: u8, push: &mut impl FnMut(Option<EdgePoint>)) -> usize {
+fn interior16(row: &[u8], mut u: usize, t1: u8, mut found: impl FnMut(usize)) -> usize {
     while let Some(w) = u
-        .checked_sub(5)
+        .checked_sub(3)
         .and_then(|s| row.get(s..))
-        .and_then(|s| s.first_chunk::<26>())
+        .and_then(|s| s.first_chunk::<22>())
+        .filter(|_| u + 21 <= row.len())
     {
-        let mut m = w[2..].first_chunk::<22>().map_or(0, |v| maxima16(v, t1));
+        let mut m = maxima16::<true>(w, t1);
         while m != 0 {
             let k = m.trailing_zeros() as usize & 15;
             m &= m - 1;
-            push(interior_edge(w, k, u + k));
+            found(u + k);
         }
         u += 16;
     }
@@ -640,17 +661,22 @@ mod tests {
                 [1u8, 2, 3, 8, 15, 16, 17, 40][case % 8]
             };
             let want: std::vec::Vec<EdgePoint> = EdgeScanner::new(row, t).collect();
-            let cap = if case % 5 == 0 { 3 } else { out.len() };
-            for m4 in [false, true] {
-                let (len, dropped) = if m4 {
-                    m4::scan_row(row, t, &mut out[..cap])
-                } else {
-                    scan_row_wide(row, t, &mut out[..cap])
+            // Capacities below, at and between the x86-64 batches of eight.
+            let cap = match case % 10 {
+                0 => 3,
+                5 => case % 19,
+                _ => out.len(),
+            };
+            for scanner in ["m4", "portable", "host"] {
+                let (len, dropped) = match scanner {
+                    "m4" => m4::scan_row(row, t, &mut out[..cap]),
+                    "portable" => scan_row_wide(row, t, &mut out[..cap], true),
+                    _ => scan_row_wide(row, t, &mut out[..cap], false),
                 };
                 assert_eq!(
                     &out[..len],
                     &want[..len.min(want.len())],
-                    "case {case} t {t} m4 {m4}"
+                    "case {case} t {t} {scanner}"
                 );
                 assert_eq!(len + dropped as usize, want.len(), "case {case}");
             }
@@ -688,7 +714,8 @@ mod tests {
             for (i, p) in w.iter_mut().enumerate() {
                 *p = if i < 16 { lo[i] } else { hi[i - 16] };
             }
-            let m = maxima16(&w, t - 1);
+            let m = maxima16::<true>(&w, t - 1);
+            assert_eq!(m, maxima16::<false>(&w, t - 1));
             for k in 0..16 {
                 let c = k + 3;
                 let want = passes(w[c - 1], w[c + 1], tt, span) && edge_at(&w, c).is_some();
