@@ -6,8 +6,9 @@
 //! [`EdgeScanner`] is the plain reference (one column at a time);
 //! [`scan_row`], the one the core uses, finds exactly the same points many
 //! columns at a time (word-parallel threshold test, then the local-maximum
-//! test and the sub-pixel fit only where it passes, with integer math and
-//! one division per edge point). Columns are fixed point in
+//! test and the sub-pixel fit only where it passes: per edge point with
+//! integer math and one division on the Cortex-M4F, eight edge points at
+//! once in vector lanes on x86-64). Columns are fixed point in
 //! 1/[`SUBPIXEL`] px.
 
 /// Fixed-point scale of sub-pixel columns: a column `u` px is stored as
@@ -501,9 +502,10 @@ fn maxima16<const EARLY: bool>(w: &[u8; 22], t1: u8) -> u32 {
 /// centroid of each edge point from halfword gradients (`SSUB16`,
 /// `SMUAD`/`SMLAD`) with the side means by `USADA8`. Elsewhere sixteen
 /// columns per step with plain code the compiler vectorises, local maxima
-/// included (`maxima16`), then the sub-pixel fit and the side intensities
-/// per edge point (`interior_edge`). Both use `edge_at` within five pixels
-/// of the row's ends.
+/// included (`maxima16`); then, on x86-64 (module `x86`), the sub-pixel fit
+/// and the side intensities of eight edge points at once in SSE2 lanes,
+/// and on other hosts per edge point (`interior_edge`). All use `edge_at`
+/// within five pixels of the row's ends.
 pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
     {

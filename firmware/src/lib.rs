@@ -1,8 +1,10 @@
 //! glance firmware core: vertical line segments from streamed stereo rows,
 //! their quantization-error covariance, and stereo mixtures (SPEC §2–§3).
 //!
-//! `no_std`, no heap, no `alloc`, no `unsafe`, and no panics on any input:
-//! every capacity is a const generic, every overflow is counted.
+//! `no_std`, no heap, no `alloc`, and no panics on any input: every
+//! capacity is a const generic, every overflow is counted. `unsafe` only
+//! around SIMD instructions that touch no memory (the Cortex-M4F's DSP
+//! instructions and the x86-64 SSE2 edge scan).
 //!
 //! # Data flow
 //!
@@ -151,8 +153,11 @@
 //! assert_eq!(summary.mixtures, 0); // a flat image has no segments
 //! ```
 #![no_std]
-// One `unsafe` block exists: the `UQSUB8` inline-assembly wrapper in
-// `edge.rs` (Cortex-M4F only, register-only), allowed there by name.
+// `unsafe` exists in two places, each allowed there by name: the
+// Cortex-M4F DSP instruction wrappers in `edge/m4.rs` (register-only
+// `asm!`) and `scan_row`'s call of the x86-64 SSE2 scan in `edge.rs` (a
+// `#[target_feature(enable = "sse2")]` function; SSE2 is part of the
+// x86-64 baseline).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
