@@ -9,8 +9,10 @@
 //!
 //! Per row the linker does one merge pass over the row's edge points
 //! (increasing column) and the active chains (kept sorted by their last
-//! column), so the cost is `O(edges + chains)` per row. Sums are exact
-//! integers relative to the chain's first point (columns in
+//! column), so the cost is `O(edges + chains)` per row. (On hosts the
+//! list entries also carry each chain's last row and polarity, so the walk
+//! decides from the list alone; the Cortex-M4 reads the chains.) Sums are
+//! exact integers relative to the chain's first point (columns in
 //! 1/[`SUBPIXEL`] px); floating point is used once per finished chain.
 
 use crate::config::Thresholds;
@@ -283,6 +285,11 @@ pub struct Linker<const C: usize, const S: usize> {
     cur: usize,
     order_len: usize,
     store: Store<C, S>,
+    /// Largest row pushed since the reset (hosts): the entries' tags (row
+    /// modulo 2^12) decide exactly while rows do not decrease and stay
+    /// below [`MAX_ROWS`].
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    v_max: u16,
 }
 
 /// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
@@ -290,7 +297,27 @@ pub struct Linker<const C: usize, const S: usize> {
 #[derive(Clone, Copy, Debug)]
 struct Entry {
     key: i32,
+    /// The slot (low 16 bits); on hosts also the chain's last row (bits
+    /// 16..28) and polarity (bit 28, `Falling`), so that the row's walk
+    /// decides carry-or-finish and the window's candidates from the entry
+    /// alone.
     idx: u32,
+}
+
+impl Entry {
+    /// The chain's slot.
+    #[inline(always)]
+    fn slot(&self) -> u16 {
+        self.idx as u16
+    }
+}
+
+/// The tag bits of an [`Entry`] of a chain whose last point is in row `v`
+/// with polarity `p` (`v < MAX_ROWS = 2^12`).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[inline(always)]
+fn entry_tag(v: u16, p: Polarity) -> u32 {
+    ((v as u32 & 0xfff) | ((p == Polarity::Falling) as u32) << 12) << 16
 }
 
 /// What finishing a chain writes: the free chain slots, the segments and
@@ -403,6 +430,8 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             lists: [[Entry { key: 0, idx: 0 }; C]; 2],
             cur: 0,
             order_len: 0,
+            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+            v_max: 0,
             store: Store {
                 free: [0; C],
                 free_len: 0,
@@ -417,6 +446,10 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     /// Forget all chains, segments and counters (in place, O(1)).
     pub fn reset(&mut self) {
         self.order_len = 0;
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        {
+            self.v_max = 0;
+        }
         let st = &mut self.store;
         st.free_len = 0;
         st.fresh = 0;
@@ -457,12 +490,19 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         sigma_e2: f32,
         dropped: u32,
     ) {
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        let tags = {
+            let exact = v < MAX_ROWS as u16 && v >= self.v_max;
+            self.v_max = self.v_max.max(v);
+            exact
+        };
         let Self {
             chains,
             lists,
             cur,
             order_len,
             store,
+            ..
         } = self;
         let counters = &mut store.counters;
         counters.edges_dropped = counters.edges_dropped.saturating_add(dropped);
@@ -473,91 +513,111 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
         let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
         let gap = th.gap as u16;
-        let [l0, l1] = lists;
-        let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
-        let old = &old[..(*order_len).min(C)];
-        let mut nl = 0usize;
-        // Stable insertion of (key, idx) into the next row's list.
-        let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
-            // At most one entry per chain slot: `nl < C` always holds here.
-            if *nl >= C {
-                return;
-            }
-            let mut b = *nl;
-            while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
-                if prev.key <= key {
-                    break;
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        {
+            let [l0, l1] = lists;
+            let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
+            let old = &mut old[..(*order_len).min(C)];
+            let nl = if tags {
+                link_row_host::<C, S, true>(
+                    chains, store, old, new, v, edges, th, sigma_e2, tol, gap,
+                )
+            } else {
+                link_row_host::<C, S, false>(
+                    chains, store, old, new, v, edges, th, sigma_e2, tol, gap,
+                )
+            };
+            *cur ^= 1;
+            *order_len = nl;
+        }
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        {
+            let [l0, l1] = lists;
+            let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
+            let old = &old[..(*order_len).min(C)];
+            let mut nl = 0usize;
+            // Stable insertion of (key, idx) into the next row's list.
+            let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
+                // At most one entry per chain slot: `nl < C` always holds here.
+                if *nl >= C {
+                    return;
+                }
+                let mut b = *nl;
+                while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
+                    if prev.key <= key {
+                        break;
+                    }
+                    if let Some(slot) = new.get_mut(b) {
+                        *slot = prev;
+                    }
+                    b -= 1;
                 }
                 if let Some(slot) = new.get_mut(b) {
-                    *slot = prev;
+                    *slot = Entry { key, idx };
                 }
-                b -= 1;
-            }
-            if let Some(slot) = new.get_mut(b) {
-                *slot = Entry { key, idx };
-            }
-            *nl += 1;
-        };
-        // Carry chain `idx` to the next row's list, or finish it.
-        let carry = |idx: u32,
-                     chains: &[Chain; C],
-                     store: &mut Store<C, S>,
-                     new: &mut [Entry; C],
-                     nl: &mut usize| {
-            let Some(c) = chains.get(idx as usize) else {
-                return;
+                *nl += 1;
             };
-            if v.saturating_sub(c.v_last) > gap {
-                store.finish(c, idx as u16, th, sigma_e2);
-            } else {
-                insert(new, nl, c.u_last, idx);
-            }
-        };
-        let mut i = 0usize;
-        for e in edges {
-            let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
-            // Chains entirely left of the window can no longer be continued.
-            while let Some(o) = old.get(i) {
-                if o.key >= lo {
-                    break;
+            // Carry chain `idx` to the next row's list, or finish it.
+            let carry = |idx: u32,
+                         chains: &[Chain; C],
+                         store: &mut Store<C, S>,
+                         new: &mut [Entry; C],
+                         nl: &mut usize| {
+                let Some(c) = chains.get(idx as usize) else {
+                    return;
+                };
+                if v.saturating_sub(c.v_last) > gap {
+                    store.finish(c, idx as u16, th, sigma_e2);
+                } else {
+                    insert(new, nl, c.u_last, idx);
                 }
-                carry(o.idx, chains, store, new, &mut nl);
-                i += 1;
-            }
-            // Nearest free chain of the same polarity within the window
-            // (first in list order on ties).
-            let mut best = None;
-            let mut best_d = i32::MAX;
-            for o in old.get(i..).unwrap_or(&[]) {
-                if o.key > hi {
-                    break;
+            };
+            let mut i = 0usize;
+            for e in edges {
+                let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
+                // Chains entirely left of the window can no longer be continued.
+                while let Some(o) = old.get(i) {
+                    if o.key >= lo {
+                        break;
+                    }
+                    carry(o.idx, chains, store, new, &mut nl);
+                    i += 1;
                 }
-                let d = (o.key - e.u_fx).abs();
-                if d < best_d {
-                    if let Some(c) = chains.get(o.idx as usize) {
-                        if c.polarity == e.polarity && c.v_last != v {
-                            best = Some(o.idx);
-                            best_d = d;
+                // Nearest free chain of the same polarity within the window
+                // (first in list order on ties).
+                let mut best = None;
+                let mut best_d = i32::MAX;
+                for o in old.get(i..).unwrap_or(&[]) {
+                    if o.key > hi {
+                        break;
+                    }
+                    let d = (o.key - e.u_fx).abs();
+                    if d < best_d {
+                        if let Some(c) = chains.get(o.idx as usize) {
+                            if c.polarity == e.polarity && c.v_last != v {
+                                best = Some(o.idx);
+                                best_d = d;
+                            }
                         }
                     }
                 }
-            }
-            if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
-                c.add(e, v);
-            } else if let Some(idx) = store.alloc() {
-                if let Some(c) = chains.get_mut(idx as usize) {
-                    *c = Chain::start(e, v);
-                    insert(new, &mut nl, e.u_fx, idx as u32);
+                if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
+                    c.add(e, v);
+                } else if let Some(idx) = store.alloc() {
+                    if let Some(c) = chains.get_mut(idx as usize) {
+                        *c = Chain::start(e, v);
+                        insert(new, &mut nl, e.u_fx, idx as u32);
+                    }
+                } else {
+                    store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
                 }
-            } else {
-                store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
             }
+            for o in old.get(i..).unwrap_or(&[]) {
+                carry(o.idx, chains, store, new, &mut nl);
+            }
+            *cur ^= 1;
+            *order_len = nl;
         }
-        for o in old.get(i..).unwrap_or(&[]) {
-            carry(o.idx, chains, store, new, &mut nl);
-        }
-        *cur ^= 1;
-        *order_len = nl;
     }
 
     /// Finish every active chain (end of frame).
@@ -570,9 +630,284 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             &self.lists[1]
         };
         for o in &list[..n] {
-            if let Some(c) = self.chains.get(o.idx as usize) {
-                self.store.finish(c, o.idx as u16, th, sigma_e2);
+            let idx = o.slot();
+            if let Some(c) = self.chains.get(idx as usize) {
+                self.store.finish(c, idx, th, sigma_e2);
             }
+        }
+    }
+}
+
+/// [`Linker::push_row`]'s merge walk on hosts: the same walk, with the
+/// carry-or-finish decision and the window's free-chain test made from the
+/// tagged entries when `TAGS` (no chain read before those branches; the
+/// chain is read for its new key, a finish, or the point's sums), and a
+/// window of at most two entries (the usual case) compared by selects.
+/// Without `TAGS` (rows pushed out of order or beyond [`MAX_ROWS`]) the
+/// decisions read the chains; the tags are kept either way.
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
+    chains: &mut [Chain; C],
+    store: &mut Store<C, S>,
+    old: &mut [Entry],
+    new: &mut [Entry; C],
+    v: u16,
+    edges: &[EdgePoint],
+    th: &Thresholds,
+    sigma_e2: f32,
+    tol: i32,
+    gap: u16,
+) -> usize {
+    let mut nl = 0usize;
+    // Stable insertion into the next row's list.
+    let insert = |new: &mut [Entry; C], nl: &mut usize, e: Entry| {
+        // At most one entry per chain slot: `nl < C` always holds here.
+        if *nl >= C {
+            return;
+        }
+        let mut b = *nl;
+        while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
+            if prev.key <= e.key {
+                break;
+            }
+            if let Some(slot) = new.get_mut(b) {
+                *slot = prev;
+            }
+            b -= 1;
+        }
+        if let Some(slot) = new.get_mut(b) {
+            *slot = e;
+        }
+        *nl += 1;
+    };
+    // Carry entry `o` to the next row's list (key: its chain's last
+    // column, this row's point if it took one), or finish its chain.
+    let carry = |o: Entry,
+                 chains: &[Chain; C],
+                 store: &mut Store<C, S>,
+                 new: &mut [Entry; C],
+                 nl: &mut usize| {
+        let Some(c) = chains.get(o.slot() as usize) else {
+            return;
+        };
+        let v_last = if TAGS {
+            ((o.idx >> 16) & 0xfff) as u16
+        } else {
+            c.v_last
+        };
+        if v.saturating_sub(v_last) > gap {
+            store.finish(c, o.slot(), th, sigma_e2);
+        } else {
+            insert(
+                new,
+                nl,
+                Entry {
+                    key: c.u_last,
+                    idx: o.idx,
+                },
+            );
+        }
+    };
+    let tag = entry_tag(v, Polarity::Rising);
+    let mut i = 0usize;
+    for e in edges {
+        let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
+        // Chains entirely left of the window can no longer be continued.
+        while let Some(&o) = old.get(i) {
+            if o.key >= lo {
+                break;
+            }
+            carry(o, chains, store, new, &mut nl);
+            i += 1;
+        }
+        // Nearest free chain (not yet extended in this row) of the same
+        // polarity within the window (first in list order on ties).
+        let e_tag = entry_tag(v, e.polarity);
+        // Same polarity (bit 28) and last row not `v`.
+        let free_at = |o: &Entry| {
+            if TAGS {
+                let t = o.idx & (0x1fff << 16);
+                (t ^ e_tag) & (1 << 28) == 0 && t & (0xfff << 16) != tag
+            } else {
+                chains
+                    .get(o.slot() as usize)
+                    .is_some_and(|c| c.polarity == e.polarity && c.v_last != v)
+            }
+        };
+        const NONE: Entry = Entry {
+            key: i32::MAX,
+            idx: 0,
+        };
+        let at = |k: usize| old.get(k).copied().unwrap_or(NONE);
+        let (c0, c1) = (at(i), at(i + 1));
+        let best = if c1.key > hi {
+            if (c0.key <= hi) & free_at(&c0) {
+                Some(i)
+            } else {
+                None
+            }
+        } else if at(i + 2).key > hi {
+            // At most two entries in the window: by selects.
+            let ok0 = (c0.key <= hi) & free_at(&c0);
+            let ok1 = (c1.key <= hi) & free_at(&c1);
+            let pick1 = ok1 & (!ok0 | (c1.key.abs_diff(e.u_fx) < c0.key.abs_diff(e.u_fx)));
+            let j = i + pick1 as usize;
+            if ok0 | ok1 {
+                Some(j)
+            } else {
+                None
+            }
+        } else {
+            let mut best = None;
+            let mut best_d = i32::MAX;
+            for (j, o) in old.iter().enumerate().skip(i) {
+                if o.key > hi {
+                    break;
+                }
+                let d = (o.key - e.u_fx).abs();
+                if d < best_d && free_at(o) {
+                    best = Some(j);
+                    best_d = d;
+                }
+            }
+            best
+        };
+        if let Some(o) = best.and_then(|j| old.get_mut(j)) {
+            if let Some(c) = chains.get_mut(o.slot() as usize) {
+                c.add(e, v);
+            }
+            o.idx = o.slot() as u32 | e_tag;
+        } else if let Some(idx) = store.alloc() {
+            if let Some(c) = chains.get_mut(idx as usize) {
+                *c = Chain::start(e, v);
+                insert(
+                    new,
+                    &mut nl,
+                    Entry {
+                        key: e.u_fx,
+                        idx: idx as u32 | e_tag,
+                    },
+                );
+            }
+        } else {
+            store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
+        }
+    }
+    for &o in old.get(i..).unwrap_or(&[]) {
+        carry(o, chains, store, new, &mut nl);
+    }
+    nl
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::vec::Vec;
+
+    /// Deterministic pseudo-random numbers (splitmix64).
+    struct Mix(u64);
+
+    impl Mix {
+        fn next(&mut self) -> u64 {
+            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+            let mut z = self.0;
+            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94d1_049b_133b_b111);
+            z ^ (z >> 31)
+        }
+        fn below(&mut self, n: u64) -> u64 {
+            self.next() % n
+        }
+    }
+
+    /// Rows of edge points (increasing column): a few near-vertical lines
+    /// with broken stretches, plus texture points of either polarity.
+    fn rows(seed: u64, n_rows: usize) -> Vec<Vec<EdgePoint>> {
+        let mut r = Mix(seed);
+        let lines: Vec<(i32, i32, Polarity)> = (0..12)
+            .map(|k| {
+                let pol = if r.below(2) == 0 {
+                    Polarity::Rising
+                } else {
+                    Polarity::Falling
+                };
+                (k * 2_600 + 900, r.below(40) as i32 - 20, pol)
+            })
+            .collect();
+        (0..n_rows)
+            .map(|v| {
+                let mut row: Vec<EdgePoint> = Vec::new();
+                for &(u0, du, pol) in &lines {
+                    if r.below(8) != 0 {
+                        row.push(EdgePoint {
+                            u_fx: u0 + du * v as i32 + r.below(200) as i32 - 100,
+                            contrast: 20 + r.below(200) as u16,
+                            polarity: pol,
+                            sides: [r.below(256) as u8, r.below(256) as u8],
+                        });
+                    }
+                }
+                for _ in 0..r.below(30) {
+                    row.push(EdgePoint {
+                        u_fx: r.below(32_000) as i32,
+                        contrast: 1 + r.below(255) as u16,
+                        polarity: if r.below(2) == 0 {
+                            Polarity::Rising
+                        } else {
+                            Polarity::Falling
+                        },
+                        sides: [r.below(256) as u8, r.below(256) as u8],
+                    });
+                }
+                row.sort_by_key(|e| e.u_fx);
+                row
+            })
+            .collect()
+    }
+
+    /// Segments (rows relative to the first row `v0`, `v̄` left out) and
+    /// counters of one linker fed `rows` from row `v0` on.
+    fn link<const C: usize, const S: usize>(
+        rows: &[Vec<EdgePoint>],
+        v0: u16,
+    ) -> (Vec<Segment>, LinkCounters) {
+        let mut th = Thresholds::DEFAULT;
+        th.n_min = 4;
+        let mut l: Linker<C, S> = Linker::new();
+        for (k, row) in rows.iter().enumerate() {
+            l.push_row(v0 + k as u16, row, &th, 0.01, 0);
+        }
+        l.flush(&th, 0.01);
+        let segs = l
+            .segments()
+            .iter()
+            .map(|s| Segment {
+                v_top: s.v_top - v0,
+                v_bot: s.v_bot - v0,
+                v_mean: 0.0,
+                ..*s
+            })
+            .collect();
+        (segs, l.counters())
+    }
+
+    #[test]
+    fn rows_beyond_max_rows_link_as_rows_below() {
+        // From row 0 the host walk decides from the entries' tags; beyond
+        // MAX_ROWS it reads the chains: both must link alike, with ample
+        // and with exhausted capacities.
+        for seed in 0..4 {
+            let rows = rows(seed, 300);
+            let low = link::<1024, 256>(&rows, 0);
+            let high = link::<1024, 256>(&rows, MAX_ROWS as u16 + 100);
+            assert!(low.0.len() > 5, "seed {seed}: {} segments", low.0.len());
+            assert_eq!(low, high, "seed {seed}");
+            let low = link::<24, 8>(&rows, 0);
+            let high = link::<24, 8>(&rows, MAX_ROWS as u16 + 100);
+            assert!(low.1.chain_overflow > 0 && low.1.segment_overflow > 0);
+            assert_eq!(low, high, "seed {seed}, small capacities");
         }
     }
 }
