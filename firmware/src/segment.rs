@@ -710,7 +710,6 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
             );
         }
     };
-    let tag = entry_tag(v, Polarity::Rising);
     let mut i = 0usize;
     for e in edges {
         let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
@@ -725,11 +724,12 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
         // Nearest free chain (not yet extended in this row) of the same
         // polarity within the window (first in list order on ties).
         let e_tag = entry_tag(v, e.polarity);
-        // Same polarity (bit 28) and last row not `v`.
         let free_at = |o: &Entry| {
             if TAGS {
-                let t = o.idx & (0x1fff << 16);
-                (t ^ e_tag) & (1 << 28) == 0 && t & (0xfff << 16) != tag
+                // Same polarity (bit 28 of `x` clear) and last row not `v`
+                // (bits 16..28 of `x` not all clear), without a branch.
+                let x = (o.idx ^ e_tag) & (0x1fff << 16);
+                x.wrapping_sub(1 << 16) < 0xfff << 16
             } else {
                 chains
                     .get(o.slot() as usize)
