@@ -92,7 +92,9 @@ pub(super) fn interior(
     dropped: &mut u32,
 ) -> usize {
     // Columns waiting for their fit: fewer than LANES between steps, and
-    // a step adds at most sixteen (each byte's eight written at once).
+    // a step adds at most sixteen (each byte's eight written at once). A
+    // fitted batch is removed by moving the whole rest of the queue (a
+    // fixed-size move, no `memmove` call).
     const QUEUE: usize = 3 * LANES;
     let mut queue = [0u32; QUEUE];
     let mut queued = 0usize;
@@ -118,11 +120,11 @@ pub(super) fn interior(
         }
         if queued >= LANES {
             fit(row, queue.first_chunk::<LANES>(), LANES, out, len, dropped);
-            queue.copy_within(LANES..queued.min(QUEUE), 0);
+            queue.copy_within(LANES.., 0);
             queued -= LANES;
             if queued >= LANES {
                 fit(row, queue.first_chunk::<LANES>(), LANES, out, len, dropped);
-                queue.copy_within(LANES..queued.min(QUEUE), 0);
+                queue.copy_within(LANES.., 0);
                 queued -= LANES;
             }
         }
