@@ -101,34 +101,55 @@ pub(super) fn interior(
     if row.len() > u32::MAX as usize {
         return u;
     }
+    // One step: the edge points of columns `$at..$at+16` (`$w` =
+    // `I($at−3..$at+19)`) whose bits are in `$keep`, queued; full batches
+    // fitted.
+    macro_rules! step {
+        ($at:expr, $w:expr, $keep:expr) => {{
+            let m = maxima16::<false>($w, t1) & $keep;
+            for (half, byte) in [(0, m & 0xff), (8, (m >> 8) & 0xff)] {
+                let b = byte as usize & 0xff;
+                if let (Some(slots), Some(bits)) =
+                    (queue.get_mut(queued..queued + 8), SET_BITS.get(b))
+                {
+                    for (q, k) in slots.iter_mut().zip(bits) {
+                        *q = ($at + half) as u32 + *k as u32;
+                    }
+                }
+                queued += COUNT.get(b).copied().unwrap_or(0) as usize;
+            }
+            if queued >= LANES {
+                fit(row, queue.first_chunk::<LANES>(), LANES, out, len, dropped);
+                queue.copy_within(LANES.., 0);
+                queued -= LANES;
+                if queued >= LANES {
+                    fit(row, queue.first_chunk::<LANES>(), LANES, out, len, dropped);
+                    queue.copy_within(LANES.., 0);
+                    queued -= LANES;
+                }
+            }
+        }};
+    }
     while let Some(w) = u
         .checked_sub(3)
         .and_then(|s| row.get(s..))
         .and_then(|s| s.first_chunk::<22>())
         .filter(|_| u + 21 <= row.len())
     {
-        let m = maxima16::<false>(w, t1);
-        for (half, byte) in [(0, m & 0xff), (8, (m >> 8) & 0xff)] {
-            let b = byte as usize & 0xff;
-            if let (Some(slots), Some(bits)) = (queue.get_mut(queued..queued + 8), SET_BITS.get(b))
-            {
-                for (q, k) in slots.iter_mut().zip(bits) {
-                    *q = (u + half) as u32 + *k as u32;
-                }
-            }
-            queued += COUNT.get(b).copied().unwrap_or(0) as usize;
-        }
-        if queued >= LANES {
-            fit(row, queue.first_chunk::<LANES>(), LANES, out, len, dropped);
-            queue.copy_within(LANES.., 0);
-            queued -= LANES;
-            if queued >= LANES {
-                fit(row, queue.first_chunk::<LANES>(), LANES, out, len, dropped);
-                queue.copy_within(LANES.., 0);
-                queued -= LANES;
-            }
-        }
+        step!(u, w, u32::MAX);
         u += 16;
+    }
+    // The columns left up to `len − 4`: the step whose chunk ends at the
+    // row's end, without the columns already examined.
+    let last = row.len().saturating_sub(19).min(u);
+    if let Some(w) = last
+        .checked_sub(3)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<22>())
+        .filter(|_| u < last + 16)
+    {
+        step!(last, w, u32::MAX << (u - last));
+        u = last + 16;
     }
     fit(row, queue.first_chunk::<LANES>(), queued, out, len, dropped);
     u
