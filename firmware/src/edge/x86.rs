@@ -68,16 +68,18 @@ static COUNT: [u8; 256] = {
     t
 };
 
-/// The interior columns of `row` from `u` (`>= 5`), sixteen per step while
-/// the bytes `I(u−3..u+19)` exist and `u + 21 <= len`: their edge points
-/// appended to `out` from `*len`, those that do not fit counted in
-/// `dropped`. Returns the first column not examined.
+/// The interior columns of `row` from `u` (`>= 5`) up to `len − 4`:
+/// sixteen per step while the bytes `I(u−3..u+19)` exist and `u + 21 <=
+/// len`, then one step on the chunk that ends at the row's end (only its
+/// columns not yet examined). Their edge points are appended to `out` from
+/// `*len`, those that do not fit counted in `dropped`. Returns the first
+/// column not examined.
 ///
 /// Per step, the edge points' columns are found by
-/// [`maxima16`](super::maxima16) (without its early exit) and appended to a short queue without a
-/// branch (the positions of each byte of the mask from [`SET_BITS`]);
-/// whenever eight are queued they are fitted at once ([`points8`]), and the
-/// last few at the end.
+/// [`maxima16`](super::maxima16) (without its early exit) and appended to
+/// a short queue without a branch (the positions of each byte of the mask
+/// from [`SET_BITS`]); whenever eight are queued they are fitted at once
+/// ([`points8`]), and the last few at the end.
 ///
 /// # Safety
 ///
