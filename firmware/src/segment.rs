@@ -320,6 +320,33 @@ fn entry_tag(v: u16, p: Polarity) -> u32 {
     ((v as u32 & 0xfff) | ((p == Polarity::Falling) as u32) << 12) << 16
 }
 
+/// Insert the entry `$e` into the sorted list `$list[..*$nl]` after every
+/// entry whose key is at most its key (stable), growing the list by one.
+/// At most one entry per chain slot, so `*$nl < C` always holds; a full
+/// list is left as it is. (A macro: the walks' closures expand it in place,
+/// which the host's walk measured faster than a call.)
+macro_rules! insert_sorted {
+    ($list:expr, $nl:expr, $e:expr) => {{
+        let (list, nl, e): (&mut [Entry; C], &mut usize, Entry) = ($list, $nl, $e);
+        if *nl < C {
+            let mut b = *nl;
+            while let Some(&prev) = b.checked_sub(1).and_then(|p| list.get(p)) {
+                if prev.key <= e.key {
+                    break;
+                }
+                if let Some(slot) = list.get_mut(b) {
+                    *slot = prev;
+                }
+                b -= 1;
+            }
+            if let Some(slot) = list.get_mut(b) {
+                *slot = e;
+            }
+            *nl += 1;
+        }
+    }};
+}
+
 /// What finishing a chain writes: the free chain slots, the segments and
 /// the counters.
 #[derive(Clone, Debug)]
@@ -538,24 +565,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             let mut nl = 0usize;
             // Stable insertion of (key, idx) into the next row's list.
             let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
-                // At most one entry per chain slot: `nl < C` always holds here.
-                if *nl >= C {
-                    return;
-                }
-                let mut b = *nl;
-                while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
-                    if prev.key <= key {
-                        break;
-                    }
-                    if let Some(slot) = new.get_mut(b) {
-                        *slot = prev;
-                    }
-                    b -= 1;
-                }
-                if let Some(slot) = new.get_mut(b) {
-                    *slot = Entry { key, idx };
-                }
-                *nl += 1;
+                insert_sorted!(new, nl, Entry { key, idx })
             };
             // Carry chain `idx` to the next row's list, or finish it.
             let carry = |idx: u32,
@@ -662,26 +672,7 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 ) -> usize {
     let mut nl = 0usize;
     // Stable insertion into the next row's list.
-    let insert = |new: &mut [Entry; C], nl: &mut usize, e: Entry| {
-        // At most one entry per chain slot: `nl < C` always holds here.
-        if *nl >= C {
-            return;
-        }
-        let mut b = *nl;
-        while let Some(&prev) = b.checked_sub(1).and_then(|p| new.get(p)) {
-            if prev.key <= e.key {
-                break;
-            }
-            if let Some(slot) = new.get_mut(b) {
-                *slot = prev;
-            }
-            b -= 1;
-        }
-        if let Some(slot) = new.get_mut(b) {
-            *slot = e;
-        }
-        *nl += 1;
-    };
+    let insert = |new: &mut [Entry; C], nl: &mut usize, e: Entry| insert_sorted!(new, nl, e);
     // Carry entry `o` to the next row's list (key: its chain's last
     // column, this row's point if it took one), or finish its chain.
     let carry = |o: Entry,
@@ -806,26 +797,21 @@ mod tests {
     use super::*;
     use std::vec::Vec;
 
-    /// Deterministic pseudo-random numbers (splitmix64).
-    struct Mix(u64);
+    use crate::testkit::SplitMix64;
+
+    /// `SplitMix64` with a bounded draw.
+    struct Mix(SplitMix64);
 
     impl Mix {
-        fn next(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94d1_049b_133b_b111);
-            z ^ (z >> 31)
-        }
         fn below(&mut self, n: u64) -> u64 {
-            self.next() % n
+            self.0.next_u64() % n
         }
     }
 
     /// Rows of edge points (increasing column): a few near-vertical lines
     /// with broken stretches, plus texture points of either polarity.
     fn rows(seed: u64, n_rows: usize) -> Vec<Vec<EdgePoint>> {
-        let mut r = Mix(seed);
+        let mut r = Mix(SplitMix64::new(seed));
         let lines: Vec<(i32, i32, Polarity)> = (0..12)
             .map(|k| {
                 let pol = if r.below(2) == 0 {
