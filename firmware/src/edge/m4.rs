@@ -25,40 +25,32 @@ pub(super) fn word_at<const N: usize>(w: &[u8; N], i: usize) -> u32 {
     u32::from_le_bytes(b)
 }
 
-/// One DSP instruction `INSN r, a, b` (`asm!`; register operands only).
+/// One DSP instruction `INSN r, a, b[, c]` (`asm!`; register operands
+/// only): `dsp!("usub8", a, b)`, `dsp!("smlad", a, b, c)`.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 macro_rules! dsp {
-    ($insn:literal, $a:expr, $b:expr) => {{
+    ($insn:literal, $a:expr, $($op:ident = $x:expr),+) => {{
         let r: u32;
         // SAFETY: one register-to-register DSP instruction: no memory, no
         // stack; defined for every input. It may set the GE or Q flags,
         // which no code here reads across it (not `preserves_flags`).
         unsafe {
             core::arch::asm!(
-                concat!($insn, " {r}, {a}, {b}"),
+                concat!($insn, " {r}, {a}", $(", {", stringify!($op), "}"),+),
                 r = lateout(reg) r,
                 a = in(reg) $a,
-                b = in(reg) $b,
+                $($op = in(reg) $x,)+
                 options(pure, nomem, nostack)
             );
         }
         r
     }};
-    ($insn:literal, $a:expr, $b:expr, $c:expr) => {{
-        let r: u32;
-        // SAFETY: as above, with a third register operand.
-        unsafe {
-            core::arch::asm!(
-                concat!($insn, " {r}, {a}, {b}, {c}"),
-                r = lateout(reg) r,
-                a = in(reg) $a,
-                b = in(reg) $b,
-                c = in(reg) $c,
-                options(pure, nomem, nostack)
-            );
-        }
-        r
-    }};
+    ($insn:literal, $a:expr, $b:expr) => {
+        dsp!($insn, $a, b = $b)
+    };
+    ($insn:literal, $a:expr, $b:expr, $c:expr) => {
+        dsp!($insn, $a, b = $b, c = $c)
+    };
 }
 
 /// Byte lanes of `a` and `b` combined by `f` (the portable twins).
