@@ -370,6 +370,17 @@ impl QemuBoard {
         }
     }
 
+    /// Send `Ping(nonce)`; the board must answer with the same nonce's
+    /// `Pong` within `limit`.
+    pub fn answers_ping(&mut self, nonce: u32, limit: Duration) -> Result<(), String> {
+        self.send(&HostMessage::Ping { nonce })?;
+        let got = self.receive_until(limit, |m| matches!(m, BoardMessage::Pong(_)))?;
+        match got.last() {
+            Some(BoardMessage::Pong(p)) if p.nonce == nonce => Ok(()),
+            other => Err(format!("no Pong for nonce {nonce:#x}: {other:?}")),
+        }
+    }
+
     /// Stop QEMU and return its exit status, if it had ended.
     pub fn stop(mut self) -> Option<std::process::ExitStatus> {
         let ended = self.process.child.try_wait().ok().flatten();

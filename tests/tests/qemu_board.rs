@@ -344,13 +344,7 @@ fn qemu_board_survives_garbage_bad_config_and_answers_ping() {
         )
         .expect("CAMERA error");
     // And the board still answers.
-    board
-        .send(&HostMessage::Ping { nonce: 0xC0FFEE })
-        .expect("ping");
-    let got = board
-        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Pong(_)))
-        .expect("Pong");
-    assert!(matches!(got.last(), Some(BoardMessage::Pong(p)) if p.nonce == 0xC0FFEE));
+    board.answers_ping(0xC0FFEE, FIRST_REPLY).expect("Pong");
     drop(board);
     let _ = std::fs::remove_dir_all(&s.dir);
 }

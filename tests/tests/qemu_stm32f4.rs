@@ -16,7 +16,6 @@ use std::time::Duration;
 
 use glance::link::{Link, LinkConfig};
 use glance_firmware::Config;
-use glance_protocol::{BoardMessage, HostMessage};
 use glance_tests::qemu::{self, QemuBoard, QemuProcess};
 
 /// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a
@@ -88,13 +87,7 @@ fn qemu_stm32f4_survives_garbage_and_a_bad_configuration() {
         .refused_config_field(t, FIRST_REPLY)
         .expect("BAD_CONFIG");
     assert_eq!(field, 11, "K is field 11 of Thresholds");
-    board
-        .send(&HostMessage::Ping { nonce: 0x5EED })
-        .expect("ping");
-    let got = board
-        .receive_until(FIRST_REPLY, |m| matches!(m, BoardMessage::Pong(_)))
-        .expect("Pong");
-    assert!(matches!(got.last(), Some(BoardMessage::Pong(p)) if p.nonce == 0x5EED));
+    board.answers_ping(0x5EED, FIRST_REPLY).expect("Pong");
     assert!(
         board.stop().is_none(),
         "the binary must still be running (no panic, no hard fault)"
