@@ -91,10 +91,9 @@
 use core::fmt;
 use core::marker::PhantomData;
 
-use crc::{Crc, Digest, CRC_32_ISO_HDLC};
 use serde::Serialize;
 
-use crate::message::WireMessage;
+use crate::message::{Mixture, WireMessage};
 use crate::version::VersionMismatch;
 use crate::MAX_FRAME_LEN;
 
@@ -107,8 +106,40 @@ pub const HEADER_LEN: usize = 3;
 /// Bytes of the CRC.
 pub const CRC_LEN: usize = 4;
 
-/// The frame CRC: CRC-32/ISO-HDLC.
-static CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+/// The frame CRC, CRC-32/ISO-HDLC (reflected polynomial `0xEDB88320`,
+/// initial value and final XOR `0xFFFF_FFFF`), one table lookup per byte.
+const CRC_TABLE: [u32; 256] = crc_table();
+
+const fn crc_table() -> [u32; 256] {
+    let mut table = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0xEDB8_8320
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        table[i] = c;
+        i += 1;
+    }
+    table
+}
+
+/// One byte into a running CRC register (start with `!0`, finish with `!`).
+#[inline(always)]
+fn crc_step(crc: u32, byte: u8) -> u32 {
+    CRC_TABLE[((crc as u8) ^ byte) as usize] ^ (crc >> 8)
+}
+
+/// CRC-32/ISO-HDLC of `bytes`.
+pub(crate) fn crc32(bytes: &[u8]) -> u32 {
+    !bytes.iter().fold(!0u32, |crc, &b| crc_step(crc, b))
+}
 
 /// Why a frame could not be built or was rejected.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -182,70 +213,54 @@ pub struct Frame<M> {
     pub message: M,
 }
 
-/// Streams a frame into a buffer: CRC over the raw bytes and COBS
-/// stuffing on the fly, so no second buffer is needed. Used through
+/// Where a [`BodyWriter`] puts the first raw byte: the stuffed frame is
+/// built in place in front of it (see [`BodyWriter::finish`]).
+const RAW_AT: usize = 2;
+
+/// Raw frames up to this length (tag to CRC) are stuffed in place from
+/// [`RAW_AT`]; longer ones (never a message of this protocol, every one of
+/// which fits [`MAX_FRAME_LEN`]) are first moved to the buffer's end.
+const IN_PLACE_MAX: usize = 2 * 254;
+
+/// Builds a frame in the caller's buffer: the raw bytes (tag, seq, body,
+/// CRC) go in first, from [`RAW_AT`], and [`finish`](Self::finish) then
+/// stuffs them in place, so no second buffer is needed. Used through
 /// [`encode_frame`].
 #[doc(hidden)]
 pub struct BodyWriter<'b> {
     buf: &'b mut [u8],
-    /// Where the current block's code byte goes.
-    code_pos: usize,
-    /// Where the next data byte goes.
+    /// Where the next raw byte goes.
     pos: usize,
-    /// The current block's code (1 + data bytes so far).
-    code: u8,
-    /// The buffer ran out; everything after is dropped.
-    full: bool,
-    digest: Digest<'static, u32>,
 }
 
 impl<'b> BodyWriter<'b> {
     fn new(buf: &'b mut [u8]) -> Self {
-        Self {
-            full: buf.is_empty(),
-            buf,
-            code_pos: 0,
-            pos: 1,
-            code: 1,
-            digest: CRC32.digest(),
-        }
+        Self { buf, pos: RAW_AT }
     }
 
-    fn set(&mut self, at: usize, byte: u8) {
-        match self.buf.get_mut(at) {
-            Some(slot) => *slot = byte,
-            None => self.full = true,
-        }
-    }
-
-    fn close_block(&mut self) {
-        self.set(self.code_pos, self.code);
-        self.code_pos = self.pos;
-        self.pos = self.pos.saturating_add(1);
-        self.code = 1;
-    }
-
-    /// COBS-stuff one byte (not added to the CRC).
-    fn stuff(&mut self, byte: u8) {
-        if self.full {
-            return;
-        }
-        if byte == 0 {
-            self.close_block();
-        } else {
-            self.set(self.pos, byte);
-            self.pos = self.pos.saturating_add(1);
-            self.code += 1;
-            if self.code == 0xFF {
-                self.close_block();
+    /// One raw frame byte; `false` if the buffer is full.
+    #[inline(always)]
+    fn push(&mut self, byte: u8) -> bool {
+        match self.buf.get_mut(self.pos) {
+            Some(slot) => {
+                *slot = byte;
+                self.pos += 1;
+                true
             }
+            None => false,
         }
     }
 
-    /// One raw frame byte: into the CRC and the output.
-    fn push(&mut self, byte: u8) {
-        self.digest.update(&[byte]);
-        self.stuff(byte);
+    /// Raw frame bytes; an error if the buffer is full.
+    fn extend(&mut self, bytes: &[u8]) -> Result<(), FrameError> {
+        let end = self.pos.saturating_add(bytes.len());
+        let slots = self
+            .buf
+            .get_mut(self.pos..end)
+            .ok_or(FrameError::BufferTooSmall)?;
+        slots.copy_from_slice(bytes);
+        self.pos = end;
+        Ok(())
     }
 
     /// Append the postcard encoding of `value` to the body.
@@ -253,21 +268,77 @@ impl<'b> BodyWriter<'b> {
         postcard::serialize_with_flavor(value, Sink(self)).map_err(|_| FrameError::BufferTooSmall)
     }
 
-    /// Append the CRC, close the last block and the frame; the frame's
-    /// length including the delimiter.
+    /// Append the CRC, then COBS-stuff the raw frame in place to the
+    /// buffer's start and terminate it; the frame's length including the
+    /// delimiter.
+    ///
+    /// In place: raw byte `i` (at `start + i`) is written at `i + 1 + F`,
+    /// `F` the blocks closed at 254 data bytes before it, and each block's
+    /// code byte goes to a slot already read, so nothing unread is
+    /// overwritten while `F < start`. `start` = [`RAW_AT`] = 2 holds up to
+    /// [`IN_PLACE_MAX`] raw bytes (`F <= 1`); a longer frame is moved to
+    /// the buffer's end first (`start = len − L`), where a frame that fits
+    /// has `F <= len − L − 2`. A frame that does not fit may overwrite its
+    /// unread bytes, but its stuffed length `L + 2 + F` exceeds the buffer
+    /// whatever they are, so it is reported, never returned.
     fn finish(mut self) -> Result<usize, FrameError> {
-        let crc = self.digest.clone().finalize();
-        for byte in crc.to_le_bytes() {
-            self.stuff(byte);
+        let raw = self
+            .buf
+            .get(RAW_AT..self.pos)
+            .ok_or(FrameError::BufferTooSmall)?;
+        let crc = crc32(raw);
+        self.extend(&crc.to_le_bytes())?;
+        let len = self.pos - RAW_AT;
+        let buf = self.buf;
+        let mut start = RAW_AT;
+        if len > IN_PLACE_MAX {
+            start = buf.len() - len;
+            buf.copy_within(RAW_AT..RAW_AT + len, start);
         }
-        self.set(self.code_pos, self.code);
-        self.set(self.pos, DELIMITER);
-        if self.full {
-            Err(FrameError::BufferTooSmall)
+        cobs_encode_in_place(buf, start, len)
+    }
+}
+
+/// COBS-stuff `buf[start..start + len]` in place to `buf[0..]` and append
+/// the delimiter (conditions in [`BodyWriter::finish`]); the stuffed length
+/// with the delimiter.
+fn cobs_encode_in_place(buf: &mut [u8], start: usize, len: usize) -> Result<usize, FrameError> {
+    let end = start + len;
+    if end > buf.len() {
+        return Err(FrameError::BufferTooSmall);
+    }
+    // Where the current block's code byte goes, and the next data byte.
+    let mut code_pos = 0usize;
+    let mut w = 1usize;
+    let mut r = start;
+    while r < end {
+        let Some(&byte) = buf.get(r) else {
+            return Err(FrameError::BufferTooSmall);
+        };
+        r += 1;
+        if byte == 0 {
+            set(buf, code_pos, (w - code_pos) as u8)?;
+            code_pos = w;
+            w += 1;
         } else {
-            Ok(self.pos + 1)
+            set(buf, w, byte)?;
+            w += 1;
+            if w - code_pos == 0xFF {
+                set(buf, code_pos, 0xFF)?;
+                code_pos = w;
+                w += 1;
+            }
         }
     }
+    set(buf, code_pos, (w - code_pos) as u8)?;
+    set(buf, w, DELIMITER)?;
+    Ok(w + 1)
+}
+
+#[inline(always)]
+fn set(buf: &mut [u8], at: usize, byte: u8) -> Result<(), FrameError> {
+    *buf.get_mut(at).ok_or(FrameError::BufferTooSmall)? = byte;
+    Ok(())
 }
 
 /// postcard output flavor that feeds a [`BodyWriter`].
@@ -276,18 +347,34 @@ struct Sink<'w, 'b>(&'w mut BodyWriter<'b>);
 impl postcard::ser_flavors::Flavor for Sink<'_, '_> {
     type Output = ();
 
+    #[inline(always)]
     fn try_push(&mut self, byte: u8) -> postcard::Result<()> {
-        self.0.push(byte);
-        if self.0.full {
-            Err(postcard::Error::SerializeBufferFull)
-        } else {
+        if self.0.push(byte) {
             Ok(())
+        } else {
+            Err(postcard::Error::SerializeBufferFull)
         }
     }
 
     fn finalize(self) -> postcard::Result<()> {
         Ok(())
     }
+}
+
+/// The header and body of a frame into `w`, then the rest.
+fn encode_with<'b>(
+    buf: &'b mut [u8],
+    tag: u8,
+    seq: u16,
+    body: impl FnOnce(&mut BodyWriter<'_>) -> Result<(), FrameError>,
+) -> Result<&'b [u8], FrameError> {
+    let mut w = BodyWriter::new(&mut *buf);
+    let [lo, hi] = seq.to_le_bytes();
+    w.extend(&[tag, lo, hi])?;
+    body(&mut w)?;
+    let len = w.finish()?;
+    let buf: &'b [u8] = buf;
+    buf.get(..len).ok_or(FrameError::BufferTooSmall)
 }
 
 /// Encode `msg` as one complete frame (stuffed, `0x00`-terminated) with
@@ -298,15 +385,17 @@ pub fn encode_frame<'b, M: WireMessage>(
     msg: &M,
     buf: &'b mut [u8],
 ) -> Result<&'b [u8], FrameError> {
-    let mut w = BodyWriter::new(&mut *buf);
-    w.push(msg.tag());
-    for byte in seq.to_le_bytes() {
-        w.push(byte);
-    }
-    msg.write_body(&mut w)?;
-    let len = w.finish()?;
-    let buf: &'b [u8] = buf;
-    buf.get(..len).ok_or(FrameError::BufferTooSmall)
+    encode_with(buf, msg.tag(), seq, |w| msg.write_body(w))
+}
+
+/// [`encode_frame`] of `BoardMessage::Mixture(m.clone())`, without the
+/// copy (the same bytes).
+pub fn encode_mixture_frame<'b>(
+    seq: u16,
+    m: &Mixture,
+    buf: &'b mut [u8],
+) -> Result<&'b [u8], FrameError> {
+    encode_with(buf, crate::message::tag::MIXTURE, seq, |w| w.serialize(m))
 }
 
 /// Encode a frame with any `tag` and raw `body` bytes (valid stuffing and
@@ -319,14 +408,7 @@ pub fn encode_raw_frame<'b>(
     body: &[u8],
     buf: &'b mut [u8],
 ) -> Result<&'b [u8], FrameError> {
-    let mut w = BodyWriter::new(&mut *buf);
-    w.push(tag);
-    for &byte in seq.to_le_bytes().iter().chain(body) {
-        w.push(byte);
-    }
-    let len = w.finish()?;
-    let buf: &'b [u8] = buf;
-    buf.get(..len).ok_or(FrameError::BufferTooSmall)
+    encode_with(buf, tag, seq, |w| w.extend(body))
 }
 
 /// Encode a frame into a new `Vec` (host helper).
@@ -373,6 +455,18 @@ impl FrameEncoder {
         buf: &'b mut [u8],
     ) -> Result<&'b [u8], FrameError> {
         let out = encode_frame(self.next_seq, msg, buf)?;
+        self.next_seq = self.next_seq.wrapping_add(1);
+        Ok(out)
+    }
+
+    /// [`encode`](Self::encode) of `BoardMessage::Mixture(m.clone())`,
+    /// without the copy ([`encode_mixture_frame`]).
+    pub fn encode_mixture<'b>(
+        &mut self,
+        m: &Mixture,
+        buf: &'b mut [u8],
+    ) -> Result<&'b [u8], FrameError> {
+        let out = encode_mixture_frame(self.next_seq, m, buf)?;
         self.next_seq = self.next_seq.wrapping_add(1);
         Ok(out)
     }
@@ -426,7 +520,7 @@ pub fn decode_frame<M: WireMessage>(encoded: &mut [u8]) -> Result<Frame<M>, Fram
     let (content, crc) = raw.split_at(raw.len() - CRC_LEN);
     let mut crc_bytes = [0u8; CRC_LEN];
     crc_bytes.copy_from_slice(crc);
-    if CRC32.checksum(content) != u32::from_le_bytes(crc_bytes) {
+    if crc32(content) != u32::from_le_bytes(crc_bytes) {
         return Err(FrameError::BadCrc);
     }
     let (header, body) = content.split_at(HEADER_LEN);

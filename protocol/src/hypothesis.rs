@@ -175,6 +175,14 @@ fn sigma_value(code: u16) -> f32 {
     libm::exp2f(code as f32 / SIGMA_STEPS_PER_OCTAVE as f32 - SIGMA_MIN_EXP2 as f32)
 }
 
+/// The weight code of a finite `weight`.
+fn weight_code(weight: f32) -> Result<u16, EncodeError> {
+    if !(-ROUNDING_TOLERANCE..=1.0 + ROUNDING_TOLERANCE).contains(&weight) {
+        return Err(EncodeError::BadWeight);
+    }
+    Ok(libm::roundf(weight.clamp(0.0, 1.0) * 65535.0) as u16)
+}
+
 fn mm(x: f32) -> f32 {
     libm::roundf(x * 1000.0)
 }
@@ -191,11 +199,22 @@ impl WireHypothesis {
         if !finite {
             return Err(EncodeError::NonFinite);
         }
-        if !(-ROUNDING_TOLERANCE..=1.0 + ROUNDING_TOLERANCE).contains(&weight) {
-            return Err(EncodeError::BadWeight);
-        }
-        let weight = libm::roundf(weight.clamp(0.0, 1.0) * 65535.0) as u16;
+        let weight = weight_code(weight)?;
+        let h = Self::encode_unweighted(mean, cov)?;
+        Ok(WireHypothesis { weight, ..h })
+    }
 
+    /// [`encode`](Self::encode) of the mean and covariance alone, weight 0:
+    /// `encode(w, mean, cov)` is `encode_unweighted(mean, cov)` then
+    /// [`with_weight(w)`](Self::with_weight) (the same value; when both
+    /// fail, possibly another error), so a hypothesis whose weight changes
+    /// is quantised once.
+    pub fn encode_unweighted(mean: [f32; 2], cov: [[f32; 2]; 2]) -> Result<Self, EncodeError> {
+        let finite =
+            mean.iter().all(|v| v.is_finite()) && cov.iter().flatten().all(|v| v.is_finite());
+        if !finite {
+            return Err(EncodeError::NonFinite);
+        }
         let (x, z) = (mm(mean[0]), mm(mean[1]));
         // i32::MAX as f32 rounds up to 2^31, hence the strict bound.
         let x_ok = (i32::MIN as f32..i32::MAX as f32).contains(&x);
@@ -224,12 +243,24 @@ impl WireHypothesis {
         let rho = (libm::roundf(t * RHO_STEPS as f32) as i16).clamp(-RHO_CODE_MAX, RHO_CODE_MAX);
 
         Ok(WireHypothesis {
-            weight,
+            weight: 0,
             x_mm: x as i32,
             z_mm: z as u32,
             sigma_x,
             sigma_z,
             rho,
+        })
+    }
+
+    /// This hypothesis with weight `weight` in `[0, 1]` (finite, within
+    /// [`ROUNDING_TOLERANCE`]; see [`encode_unweighted`](Self::encode_unweighted)).
+    pub fn with_weight(self, weight: f32) -> Result<Self, EncodeError> {
+        if !weight.is_finite() {
+            return Err(EncodeError::NonFinite);
+        }
+        Ok(WireHypothesis {
+            weight: weight_code(weight)?,
+            ..self
         })
     }
 
@@ -280,6 +311,132 @@ mod tests {
     use super::*;
     extern crate std;
     use std::vec::Vec;
+
+    /// The encoder as first written, all in `libm` (the reference every
+    /// faster path must equal bit for bit).
+    pub(crate) fn reference_encode(
+        weight: f32,
+        mean: [f32; 2],
+        cov: [[f32; 2]; 2],
+    ) -> Result<WireHypothesis, EncodeError> {
+        fn sigma_code(sigma: f32) -> Result<u16, EncodeError> {
+            let q = libm::roundf(
+                (libm::log2f(sigma) + SIGMA_MIN_EXP2 as f32) * SIGMA_STEPS_PER_OCTAVE as f32,
+            );
+            if q > SIGMA_CODE_MAX as f32 {
+                return Err(EncodeError::NotPositiveDefinite);
+            }
+            Ok(if q < 0.0 { 0 } else { q as u16 })
+        }
+        let mm = |x: f32| libm::roundf(x * 1000.0);
+        let finite = weight.is_finite()
+            && mean.iter().all(|v| v.is_finite())
+            && cov.iter().flatten().all(|v| v.is_finite());
+        if !finite {
+            return Err(EncodeError::NonFinite);
+        }
+        if !(-ROUNDING_TOLERANCE..=1.0 + ROUNDING_TOLERANCE).contains(&weight) {
+            return Err(EncodeError::BadWeight);
+        }
+        let weight = libm::roundf(weight.clamp(0.0, 1.0) * 65535.0) as u16;
+        let (x, z) = (mm(mean[0]), mm(mean[1]));
+        let x_ok = (i32::MIN as f32..i32::MAX as f32).contains(&x);
+        let z_ok = (0.0..u32::MAX as f32).contains(&z);
+        if !(x_ok && z_ok) {
+            return Err(EncodeError::MeanOutOfRange);
+        }
+        let (vx, vz) = (cov[0][0], cov[1][1]);
+        if vx <= 0.0 || vz <= 0.0 {
+            return Err(EncodeError::NotPositiveDefinite);
+        }
+        let (sx, sz) = (libm::sqrtf(vx), libm::sqrtf(vz));
+        let sigma_x = sigma_code(sx)?;
+        let sigma_z = sigma_code(sz)?;
+        let cxz = 0.5 * cov[0][1] + 0.5 * cov[1][0];
+        let rho = cxz / (sx * sz);
+        if !rho.is_finite() || rho.abs() > 1.0 + ROUNDING_TOLERANCE {
+            return Err(EncodeError::NotPositiveDefinite);
+        }
+        let max_t = RHO_CODE_MAX as f32 / RHO_STEPS as f32;
+        let rho_lim = libm::tanhf(max_t);
+        let t = libm::atanhf(rho.clamp(-rho_lim, rho_lim)).clamp(-max_t, max_t);
+        let rho = (libm::roundf(t * RHO_STEPS as f32) as i16).clamp(-RHO_CODE_MAX, RHO_CODE_MAX);
+        Ok(WireHypothesis {
+            weight,
+            x_mm: x as i32,
+            z_mm: z as u32,
+            sigma_x,
+            sigma_z,
+            rho,
+        })
+    }
+
+    /// Random hypotheses over every path of the encoder (finite and not,
+    /// every range and error) give the reference's codes or error, and
+    /// `encode_unweighted` + `with_weight` give the same.
+    #[test]
+    fn encode_is_the_reference() {
+        let mut rng = Rng(0x5EED_0F_C0DE);
+        let special = |rng: &mut Rng| -> f32 {
+            match rng.next_u64() % 16 {
+                0 => f32::NAN,
+                1 => f32::INFINITY,
+                2 => -f32::INFINITY,
+                3 => 0.0,
+                4 => -0.0,
+                5 => f32::from_bits(rng.next_u64() as u32),
+                6 => f32::MIN_POSITIVE * rng.uniform(0.0, 4.0) as f32,
+                _ => {
+                    let e = rng.uniform(-60.0, 40.0);
+                    let sign = if rng.next_u64() & 1 == 0 { 1.0 } else { -1.0 };
+                    (sign * 2f64.powf(e)) as f32
+                }
+            }
+        };
+        let mut ok = 0;
+        for i in 0..400_000 {
+            let (w, mean, cov) = if i % 2 == 0 {
+                // Realistic: SPD covariances of the default rig's range.
+                let x = rng.uniform(-8.0, 8.0);
+                let z = rng.uniform(0.3, 16.0);
+                let c = spec_cov(x, z, rng.uniform(3.0, 200.0), rng.uniform(-50.0, 50.0));
+                let scale = 2f64.powf(rng.uniform(-30.0, 30.0));
+                let c = to_f32([
+                    [c[0][0] * scale, c[0][1] * scale],
+                    [c[1][0] * scale, c[1][1] * scale],
+                ]);
+                (rng.uniform(-0.01, 1.01) as f32, [x as f32, z as f32], c)
+            } else {
+                let w = if rng.next_u64() % 4 == 0 {
+                    special(&mut rng)
+                } else {
+                    rng.uniform(-0.002, 1.002) as f32
+                };
+                let mean = [special(&mut rng), special(&mut rng).abs()];
+                let v = [special(&mut rng).abs(), special(&mut rng).abs()];
+                let r = rng.uniform(-1.01, 1.01);
+                let c = r as f32 * libm::sqrtf(v[0]) * libm::sqrtf(v[1]);
+                (w, mean, [[v[0], c], [c, v[1]]])
+            };
+            let expect = reference_encode(w, mean, cov);
+            assert_eq!(
+                WireHypothesis::encode(w, mean, cov),
+                expect,
+                "{w:e} {mean:?} {cov:?}"
+            );
+            if let Ok(h) = expect {
+                ok += 1;
+                let split =
+                    WireHypothesis::encode_unweighted(mean, cov).and_then(|u| u.with_weight(w));
+                assert_eq!(split, Ok(h));
+            } else {
+                let split =
+                    WireHypothesis::encode_unweighted(mean, cov).and_then(|u| u.with_weight(w));
+                assert!(split.is_err());
+            }
+        }
+        assert!(ok > 150_000, "{ok} encodable");
+    }
 
     /// splitmix64, deterministic.
     struct Rng(u64);

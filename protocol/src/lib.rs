@@ -94,8 +94,8 @@ pub const MAX_FRAME_LEN: usize = 256;
 #[cfg(feature = "std")]
 pub use frame::encode_frame_vec;
 pub use frame::{
-    decode_frame, encode_frame, encode_raw_frame, DecoderStats, Feed, Frame, FrameDecoder,
-    FrameEncoder, FrameError, CONNECTION_PREAMBLE, DELIMITER,
+    decode_frame, encode_frame, encode_mixture_frame, encode_raw_frame, DecoderStats, Feed, Frame,
+    FrameDecoder, FrameEncoder, FrameError, CONNECTION_PREAMBLE, DELIMITER,
 };
 pub use hypothesis::{EncodeError, WireHypothesis};
 pub use message::{

@@ -414,6 +414,142 @@ fn host_message() -> impl Strategy<Value = HostMessage> {
     ]
 }
 
+/// The frame of `tag`, `seq`, `body` the plain way (the reference for the
+/// in-place encoder): the raw bytes and their CRC-32/ISO-HDLC (the `crc`
+/// crate's), COBS-stuffed block by block into a new buffer, then `0x00`.
+fn reference_frame(tag: u8, seq: u16, body: &[u8]) -> Vec<u8> {
+    let mut raw = vec![tag];
+    raw.extend(seq.to_le_bytes());
+    raw.extend(body);
+    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&raw);
+    raw.extend(crc.to_le_bytes());
+    let mut out = vec![0u8];
+    let mut code_pos = 0;
+    for &b in &raw {
+        if b == 0 {
+            out[code_pos] = (out.len() - code_pos) as u8;
+            code_pos = out.len();
+            out.push(0);
+        } else {
+            out.push(b);
+            if out.len() - code_pos == 0xFF {
+                out[code_pos] = 0xFF;
+                code_pos = out.len();
+                out.push(0);
+            }
+        }
+    }
+    out[code_pos] = (out.len() - code_pos) as u8;
+    out.push(DELIMITER);
+    out
+}
+
+/// A body of `len` bytes, each zero with probability `zeros` / 256.
+fn random_body(len: usize, zeros: u8, seed: u64) -> Vec<u8> {
+    let mut state = seed;
+    (0..len)
+        .map(|_| {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            if (z as u8) < zeros {
+                0
+            } else {
+                ((z >> 8) as u8).max(1)
+            }
+        })
+        .collect()
+}
+
+/// The in-place encoder gives the reference frame in every buffer that
+/// holds it and `BufferTooSmall` in every shorter one, for bodies up to
+/// several blocks of 254 (frames longer than `2 · 254` raw bytes take the
+/// path that moves them to the buffer's end first).
+#[test]
+fn in_place_stuffing_is_the_reference_cobs() {
+    for len in (0..12)
+        .chain(240..270)
+        .chain(495..520)
+        .chain([760, 1017, 1300])
+    {
+        for zeros in [0u8, 1, 40, 255] {
+            let body = random_body(len, zeros, len as u64 * 7 + zeros as u64);
+            let expect = reference_frame(0x42, 0xA55A, &body);
+            let need = expect.len();
+            for buf_len in [need, need + 1, need + 3, need + 300]
+                .into_iter()
+                .chain(need.saturating_sub(4)..need)
+            {
+                let mut buf = vec![0xEEu8; buf_len];
+                let got = encode_raw_frame(0x42, 0xA55A, &body, &mut buf).map(|b| b.to_vec());
+                if buf_len >= need {
+                    assert_eq!(
+                        got.as_deref(),
+                        Ok(&expect[..]),
+                        "len {len} zeros {zeros} buf {buf_len}"
+                    );
+                } else {
+                    assert_eq!(
+                        got,
+                        Err(FrameError::BufferTooSmall),
+                        "len {len} buf {buf_len}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Messages (postcard bodies) frame exactly as the reference does, and
+/// [`encode_mixture_frame`] as `BoardMessage::Mixture`.
+#[test]
+fn messages_frame_as_the_reference() {
+    for m in sample_board_messages() {
+        let mut body = [0u8; MAX_FRAME_LEN];
+        let n = postcard::to_slice(&BoardMessageBody(&m), &mut body)
+            .unwrap()
+            .len();
+        assert_eq!(
+            encode(77, &m),
+            reference_frame(m.tag(), 77, &body[..n]),
+            "{m:?}"
+        );
+        if let BoardMessage::Mixture(mix) = &m {
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            assert_eq!(
+                encode_mixture_frame(77, mix, &mut buf).unwrap(),
+                &encode(77, &m)[..]
+            );
+            let mut enc = FrameEncoder::new();
+            let mut buf2 = [0u8; MAX_FRAME_LEN];
+            assert_eq!(
+                enc.encode_mixture(mix, &mut buf2).unwrap(),
+                &encode(0, &m)[..]
+            );
+            assert_eq!(enc.next_seq(), 1);
+        }
+    }
+}
+
+/// The body of a board message as postcard encodes it alone.
+struct BoardMessageBody<'a>(&'a BoardMessage);
+
+impl serde::Serialize for BoardMessageBody<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.0 {
+            BoardMessage::Hello(m) => m.serialize(s),
+            BoardMessage::ObservationBegin(m) => m.serialize(s),
+            BoardMessage::Mixture(m) => m.serialize(s),
+            BoardMessage::ObservationEnd(m) => m.serialize(s),
+            BoardMessage::Log(m) => m.serialize(s),
+            BoardMessage::Error(m) => m.serialize(s),
+            BoardMessage::Pong(m) => m.serialize(s),
+        }
+    }
+}
+
 // ---------------------------------------------------------------- round trips
 
 proptest! {
@@ -430,6 +566,13 @@ proptest! {
         prop_assert_eq!(got, vec![Ok(Frame { seq, message: m })]);
         prop_assert_eq!(dec.stats().frames, 1);
         prop_assert_eq!(dec.stats().errors(), 0);
+    }
+
+    #[test]
+    fn mixture_frames_are_board_message_frames(mix in mixture(), seq in any::<u16>()) {
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let got = encode_mixture_frame(seq, &mix, &mut buf).unwrap().to_vec();
+        prop_assert_eq!(got, encode(seq, &BoardMessage::Mixture(mix)));
     }
 
     #[test]
