@@ -373,23 +373,31 @@ impl Mixture {
             ),
             hypotheses: heapless::Vec::new(),
         };
-        let encodable =
-            |h: &crate::Hypothesis| proto::WireHypothesis::encode(h.weight, h.mean, h.cov).is_ok();
+        // Each hypothesis quantised once; its weight after renormalising.
+        let mut shapes = [None; MAX_HYPOTHESES];
+        for (shape, h) in shapes.iter_mut().zip(&self.hypotheses) {
+            *shape = proto::WireHypothesis::encode_unweighted(h.mean, h.cov).ok();
+        }
+        // Those that `WireHypothesis::encode` takes with their weight.
+        let encodable = |h: &crate::Hypothesis, shape: &Option<proto::WireHypothesis>| {
+            shape.is_some_and(|s| s.with_weight(h.weight).is_ok())
+        };
         let kept: f32 = self
             .hypotheses
             .iter()
-            .filter(|h| encodable(h))
-            .map(|h| h.weight)
+            .zip(&shapes)
+            .filter(|(h, s)| encodable(h, s))
+            .map(|(h, _)| h.weight)
             .sum();
         let mut bad = 0u32;
-        for h in &self.hypotheses {
+        for (h, shape) in self.hypotheses.iter().zip(&shapes) {
             let w = if kept > 0.0 {
                 h.weight / kept
             } else {
                 h.weight
             };
-            match proto::WireHypothesis::encode(w.clamp(0.0, 1.0), h.mean, h.cov) {
-                Ok(wh) if out.hypotheses.push(wh).is_ok() => {}
+            match shape.map(|s| s.with_weight(w.clamp(0.0, 1.0))) {
+                Some(Ok(wh)) if out.hypotheses.push(wh).is_ok() => {}
                 _ => bad += 1,
             }
         }
@@ -451,6 +459,8 @@ pub fn send<T: embedded_io::Write>(
 pub struct FrameSink<'a, T> {
     writer: &'a mut T,
     encoder: &'a mut FrameEncoder,
+    /// Where each frame is built.
+    buf: [u8; MAX_FRAME_LEN],
     /// `Mixture` frames written.
     pub sent: u16,
     /// Hypotheses dropped because they could not be encoded.
@@ -465,6 +475,7 @@ impl<'a, T: embedded_io::Write> FrameSink<'a, T> {
         Self {
             writer,
             encoder,
+            buf: [0; MAX_FRAME_LEN],
             sent: 0,
             unencodable: 0,
             unsent: 0,
@@ -495,7 +506,11 @@ impl<T: embedded_io::Write> MixtureSink for FrameSink<'_, T> {
             self.unsent = self.unsent.saturating_add(1);
             return Ok(());
         }
-        match send(self.writer, self.encoder, &BoardMessage::Mixture(wm)) {
+        let sent = match self.encoder.encode_mixture(&wm, &mut self.buf) {
+            Ok(bytes) => self.writer.write_all(bytes).map_err(SendError::Io),
+            Err(e) => Err(SendError::Frame(e)),
+        };
+        match sent {
             Ok(()) => {
                 self.sent = self.sent.saturating_add(1);
                 Ok(())
