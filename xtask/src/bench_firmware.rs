@@ -1,6 +1,13 @@
 //! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
-//! [--preset spec|real-camera|real-camera-board]`: the firmware core's cost
-//! on the Cortex-M4 target.
+//! [--digest] [--preset spec|real-camera|real-camera-board]`: the firmware
+//! core's cost on the Cortex-M4 target.
+//!
+//! `--digest` also prints `mixture_digest`, an FNV-1a hash of every byte of
+//! every mixture frame the board produced: two builds with the same digest
+//! on every scene and preset sent the same bytes (the check for changes
+//! that should only make the core faster). Hashing costs about 5
+//! instructions per wire byte inside the timed `finish`, so compare
+//! instruction counts from runs without it.
 //!
 //! `--preset` picks the thresholds: `spec` (default; `Config::DEFAULT`,
 //! the board's boot configuration), `real-camera` (`Config::REAL_CAMERA`,
@@ -87,6 +94,7 @@ fn parse_bench_line(out: &str) -> Result<BTreeMap<String, String>, String> {
 pub fn run(args: &[String]) -> Result<(), String> {
     let mut json = false;
     let mut profile = false;
+    let mut digest = false;
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
     let mut preset = "spec".to_string();
@@ -95,6 +103,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         match a.as_str() {
             "--json" => json = true,
             "--profile" => profile = true,
+            "--digest" => digest = true,
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
             "--preset" => {
@@ -143,11 +152,14 @@ pub fn run(args: &[String]) -> Result<(), String> {
         elf: elf.clone(),
         link: Link::Null,
         defmt_log: Some(work.join("defmt.bin")),
-        words: vec![
+        words: [
             "bench".into(),
             format!("rows={}", rows.display()),
             format!("preset={preset}"),
-        ],
+        ]
+        .into_iter()
+        .chain(digest.then(|| "digest".to_string()))
+        .collect(),
         icount: true,
     };
     let mut cmd: Command = q.command()?;
@@ -225,6 +237,14 @@ pub fn run(args: &[String]) -> Result<(), String> {
         Err(_) => note("this ELF has no edge-scan self-check (built before it)"),
     }
 
+    // With `--digest`: the board's FNV-1a of the mixture bytes (a string
+    // `0x........`).
+    let digest_field = kv.get("mixture_digest").cloned();
+    if digest && digest_field.is_none() {
+        return Err(
+            "--digest: the board printed no mixture_digest (an ELF from before it?)".into(),
+        );
+    }
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
         "scene": scene,
@@ -254,6 +274,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "mixture_wire_bytes": wire_bytes,
         "bytes_per_hypothesis": if hypotheses > 0.0 { wire_bytes / hypotheses } else { f64::NAN },
         "bytes_per_mixture": if mixtures > 0.0 { wire_bytes / mixtures } else { f64::NAN },
+        "mixture_digest": digest_field,
         "board_fields": kv,
         "targets": {
             "instructions_per_pixel_max": 8,
@@ -279,6 +300,9 @@ pub fn run(args: &[String]) -> Result<(), String> {
             mixtures,
             hypotheses
         );
+        if let Some(d) = &digest_field {
+            println!("mixture digest {d} (FNV-1a of the mixture frames; the instruction counts above include hashing them)");
+        }
     }
     Ok(())
 }

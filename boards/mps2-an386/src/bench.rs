@@ -17,6 +17,8 @@
 //! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
 //! rows_ticks=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=.. scan_check_rows=.. scan_check_mismatches=..`
+//! and, with the `digest` word, ` mixture_digest=0x........` (FNV-1a of
+//! every byte of every mixture frame, in order, over all frames).
 
 use cortex_m_semihosting::hprintln;
 use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, EdgeScanner, Qvga};
@@ -45,11 +47,19 @@ fn calibrate(ticks: &Ticks) -> u32 {
     ticks.now().wrapping_sub(t0)
 }
 
-/// An `embedded_io::Write` that counts bytes and drops them.
+/// An `embedded_io::Write` that counts bytes and drops them; with
+/// `digest` set it also folds every byte into a 32-bit FNV-1a hash (the
+/// `digest` word: an identity check of the output between builds, which
+/// costs a few instructions per byte inside the timed `finish`).
 #[derive(Default)]
 struct CountingWriter {
     bytes: u32,
+    digest: Option<u32>,
 }
+
+/// FNV-1a's 32-bit offset basis and prime.
+const FNV_BASIS: u32 = 0x811c_9dc5;
+const FNV_PRIME: u32 = 0x0100_0193;
 
 impl embedded_io::ErrorType for CountingWriter {
     type Error = core::convert::Infallible;
@@ -58,6 +68,11 @@ impl embedded_io::ErrorType for CountingWriter {
 impl embedded_io::Write for CountingWriter {
     fn write(&mut self, buf: &[u8]) -> Result<usize, Self::Error> {
         self.bytes = self.bytes.saturating_add(buf.len() as u32);
+        if let Some(h) = self.digest.as_mut() {
+            for &b in buf {
+                *h = (*h ^ u32::from(b)).wrapping_mul(FNV_PRIME);
+            }
+        }
         Ok(buf.len())
     }
     fn flush(&mut self) -> Result<(), Self::Error> {
@@ -145,7 +160,7 @@ fn self_check(rows: &mut RowSource<WIDTH>, t_g: u8) -> Option<(u32, u32)> {
 }
 
 /// Run the benchmark; prints the result line. False on a row-file error.
-pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
+pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks, digest: bool) -> bool {
     // Paint again below this frame: the mark is the stack the pipeline
     // needs below its caller, whatever the compiler inlines into `main`
     // (this frame holds the bench's own row and edge buffers).
@@ -157,7 +172,10 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
     let mut edges = 0u32;
     let mut scratch = [EdgePoint::EMPTY; WIDTH];
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
-    let mut writer = CountingWriter::default();
+    let mut writer = CountingWriter {
+        bytes: 0,
+        digest: digest.then_some(FNV_BASIS),
+    };
     let mut enc = FrameEncoder::new();
     let (mut mixtures, mut hypotheses, mut unmatched) = (0u32, 0u32, 0u32);
     let frames = rows.frames();
@@ -226,7 +244,7 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
         return false;
     };
     hprintln!(
-        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}",
+        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}{}",
         frames,
         WIDTH,
         rows.height(),
@@ -245,7 +263,20 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks) -> bool {
         overflows,
         stack_used,
         check_rows,
-        check_bad
+        check_bad,
+        Digest(writer.digest)
     );
     true
+}
+
+/// The bench line's optional ` mixture_digest=0x........` field.
+struct Digest(Option<u32>);
+
+impl core::fmt::Display for Digest {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self.0 {
+            Some(h) => write!(f, " mixture_digest={h:#010x}"),
+            None => Ok(()),
+        }
+    }
 }

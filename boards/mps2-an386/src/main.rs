@@ -15,7 +15,8 @@
 //! and exit, see `bench.rs`), `preset=real-camera` (with `bench`: run the
 //! benchmark with `Config::REAL_CAMERA` instead of the boot configuration
 //! `Config::DEFAULT`; on the link the host sets the thresholds with
-//! `Configure`), `panic` / `fault` (self-tests of the failure path).
+//! `Configure`), `digest` (with `bench`: also hash the mixture bytes, see
+//! `bench.rs`), `panic` / `fault` (self-tests of the failure path).
 #![no_std]
 #![no_main]
 
@@ -128,7 +129,7 @@ fn main() -> ! {
             hprintln!("glance-bench error: no usable rows=PATH");
             exit(false);
         };
-        let ok = bench::run(core, rows, &ticks);
+        let ok = bench::run(core, rows, &ticks, cmdline.has("digest"));
         exit(ok);
     }
     // SAFETY: UART0 is used only by the link.
