@@ -1,6 +1,18 @@
 //! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
-//! [--preset spec|real-camera|real-camera-board]`: the firmware core's cost
-//! on the Cortex-M4 target.
+//! [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]...`:
+//! the firmware core's cost on the Cortex-M4 target.
+//!
+//! `--set NAME=VALUE` (repeatable) overrides one threshold of the preset on
+//! the board (its `th.NAME=0xBITS` word, the `f64`'s bits; names and units as
+//! `glance_firmware::Thresholds::set` and `glance eval stereo --set`), for
+//! the cost of other thresholds, e.g. `--set t_g=24`.
+//!
+//! `--digest` also prints `mixture_digest`, an FNV-1a hash of every byte of
+//! every mixture frame the board produced: two builds with the same digest
+//! on every scene and preset sent the same bytes (the check for changes
+//! that should only make the core faster). Hashing costs about 5
+//! instructions per wire byte inside the timed `finish`, so compare
+//! instruction counts from runs without it.
 //!
 //! `--preset` picks the thresholds: `spec` (default; `Config::DEFAULT`,
 //! the board's boot configuration), `real-camera` (`Config::REAL_CAMERA`,
@@ -87,6 +99,8 @@ fn parse_bench_line(out: &str) -> Result<BTreeMap<String, String>, String> {
 pub fn run(args: &[String]) -> Result<(), String> {
     let mut json = false;
     let mut profile = false;
+    let mut digest = false;
+    let mut sets: Vec<(String, f64)> = Vec::new();
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
     let mut preset = "spec".to_string();
@@ -95,6 +109,23 @@ pub fn run(args: &[String]) -> Result<(), String> {
         match a.as_str() {
             "--json" => json = true,
             "--profile" => profile = true,
+            "--digest" => digest = true,
+            "--set" => {
+                let kv = it.next().ok_or("--set needs NAME=VALUE")?;
+                let (k, v) = kv
+                    .split_once('=')
+                    .ok_or_else(|| format!("--set {kv}: expected NAME=VALUE"))?;
+                let x: f64 = v
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("--set {kv}: {v:?} is not a number"))?;
+                // The board checks again; checking here names the option.
+                let mut probe = glance_firmware::Thresholds::DEFAULT;
+                probe
+                    .set(k.trim(), x)
+                    .map_err(|e| format!("--set {kv}: {e}"))?;
+                sets.push((k.trim().to_string(), x));
+            }
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
             "--preset" => {
@@ -143,11 +174,18 @@ pub fn run(args: &[String]) -> Result<(), String> {
         elf: elf.clone(),
         link: Link::Null,
         defmt_log: Some(work.join("defmt.bin")),
-        words: vec![
+        words: [
             "bench".into(),
             format!("rows={}", rows.display()),
             format!("preset={preset}"),
-        ],
+        ]
+        .into_iter()
+        .chain(digest.then(|| "digest".to_string()))
+        .chain(
+            sets.iter()
+                .map(|(k, v)| format!("th.{k}={:#x}", v.to_bits())),
+        )
+        .collect(),
         icount: true,
     };
     let mut cmd: Command = q.command()?;
@@ -225,10 +263,19 @@ pub fn run(args: &[String]) -> Result<(), String> {
         Err(_) => note("this ELF has no edge-scan self-check (built before it)"),
     }
 
+    // With `--digest`: the board's FNV-1a of the mixture bytes (a string
+    // `0x........`).
+    let digest_field = kv.get("mixture_digest").cloned();
+    if digest && digest_field.is_none() {
+        return Err(
+            "--digest: the board printed no mixture_digest (an ELF from before it?)".into(),
+        );
+    }
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
         "scene": scene,
         "preset": preset,
+        "set": sets.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>(),
         "frames": frames,
         "width": w,
         "height": h,
@@ -254,6 +301,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "mixture_wire_bytes": wire_bytes,
         "bytes_per_hypothesis": if hypotheses > 0.0 { wire_bytes / hypotheses } else { f64::NAN },
         "bytes_per_mixture": if mixtures > 0.0 { wire_bytes / mixtures } else { f64::NAN },
+        "mixture_digest": digest_field,
         "board_fields": kv,
         "targets": {
             "instructions_per_pixel_max": 8,
@@ -279,6 +327,9 @@ pub fn run(args: &[String]) -> Result<(), String> {
             mixtures,
             hypotheses
         );
+        if let Some(d) = &digest_field {
+            println!("mixture digest {d} (FNV-1a of the mixture frames; the instruction counts above include hashing them)");
+        }
     }
     Ok(())
 }
