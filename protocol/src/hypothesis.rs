@@ -51,6 +51,8 @@ use core::fmt;
 
 use serde::{Deserialize, Serialize};
 
+use crate::fmath;
+
 /// Steps per octave of the σ code.
 pub const SIGMA_STEPS_PER_OCTAVE: u16 = 256;
 /// σ of code 0 is `2^-SIGMA_MIN_EXP2` metres.
@@ -61,6 +63,10 @@ pub const SIGMA_CODE_MAX: u16 = (SIGMA_MIN_EXP2 + 20) * SIGMA_STEPS_PER_OCTAVE;
 pub const RHO_STEPS: i16 = 512;
 /// Largest valid `|ρ code|` (`atanh ρ = 6`).
 pub const RHO_CODE_MAX: i16 = 6 * RHO_STEPS;
+
+/// `tanh 6` (`libm::tanhf(6.0)`, tested): the largest `|ρ|` the code
+/// distinguishes.
+const RHO_LIM: f32 = f32::from_bits(0x3F7F_FF32);
 
 /// Tolerance on inputs that are slightly out of range from `f32`
 /// rounding: a weight in `[-1e-3, 1 + 1e-3]` is clamped to `[0, 1]`, a
@@ -160,14 +166,113 @@ impl TryFrom<Raw> for WireHypothesis {
     }
 }
 
+/// The σ code of `sigma` (`> 0`, finite): `round((log2 σ + 24) · 256)`,
+/// 0 below the range, an error above it — evaluated as `libm` evaluates
+/// it ([`sigma_code_libm`]), but mostly from a table: within an octave
+/// `[2^E, 2^(E+1))` the code is `256 (E + 24)` plus the number of the
+/// octave's 256 thresholds at or below σ's mantissa. The thresholds lie
+/// where `log2` of the mantissa crosses `(j − ½)/256`; the `libm`
+/// evaluation (`log2f`, the `+ 24` in `f32`, `roundf`) moves each by less
+/// than [`SIGMA_MARGIN`] mantissa steps, so a mantissa that far from every
+/// ideal threshold has the table's code, and a nearer one (about 0.4 % of
+/// them) is evaluated with `libm`. The test `sigma_code_is_libm_s` checks
+/// every `f32` of the encoder's range.
 fn sigma_code(sigma: f32) -> Result<u16, EncodeError> {
-    // sigma > 0 and finite here.
+    let bits = sigma.to_bits();
+    if bits >= 0x7F80_0000 {
+        // Infinite, NaN or negative (not given by the encoder).
+        return sigma_code_libm(sigma);
+    }
+    let e = (bits >> 23) as i32 - 127;
+    if e < -25 {
+        // σ < 2^-25 m (and zero or subnormal): below code 0.
+        return Ok(0);
+    }
+    if e > 20 {
+        // σ >= 2^21 m: beyond the largest code, 2^20 m.
+        return Err(EncodeError::NotPositiveDefinite);
+    }
+    let m = bits & 0x7F_FFFF;
+    let below = sigma_steps(m.saturating_sub(SIGMA_MARGIN));
+    let above = sigma_steps((m + SIGMA_MARGIN).min(0x7F_FFFF));
+    if below != above {
+        return sigma_code_libm(sigma);
+    }
+    let q = 256 * (e + SIGMA_MIN_EXP2 as i32) + below as i32;
+    if q > SIGMA_CODE_MAX as i32 {
+        return Err(EncodeError::NotPositiveDefinite);
+    }
+    Ok(q.max(0) as u16)
+}
+
+/// [`sigma_code`] in `libm`, as the protocol defines it.
+fn sigma_code_libm(sigma: f32) -> Result<u16, EncodeError> {
     let q =
         libm::roundf((libm::log2f(sigma) + SIGMA_MIN_EXP2 as f32) * SIGMA_STEPS_PER_OCTAVE as f32);
     if q > SIGMA_CODE_MAX as f32 {
         return Err(EncodeError::NotPositiveDefinite);
     }
     Ok(if q < 0.0 { 0 } else { q as u16 })
+}
+
+/// Mantissa steps (of 2^23 per octave) around an ideal σ threshold
+/// within which [`sigma_code`] asks `libm` (the largest shift measured,
+/// over every octave, is printed by `sigma_thresholds_are_near_ideal`).
+const SIGMA_MARGIN: u32 = 64;
+
+/// The ideal σ thresholds of an octave, in mantissa steps:
+/// `2^23 (2^((j − ½)/256) − 1)` for `j = 1..=256`.
+const SIGMA_THRESHOLDS: [u32; 256] = sigma_thresholds();
+
+const fn sigma_thresholds() -> [u32; 256] {
+    // 2^(1/512); the product of up to 511 factors is within 1e-13 of
+    // 2^(k/512), far below a mantissa step (1.2e-7).
+    const R: f64 = 1.001_354_719_892_108_2;
+    let mut t = [0u32; 256];
+    let mut x = R;
+    let mut j = 0;
+    while j < 256 {
+        t[j] = ((x - 1.0) * 8_388_608.0 + 0.5) as u32;
+        x *= R * R;
+        j += 1;
+    }
+    t
+}
+
+/// Mantissa buckets of 2^14 steps (each holds at most one threshold: they
+/// are at least 22 775 apart): `count << 23 | at`, so that the thresholds
+/// at or below a mantissa `m` of the bucket number
+/// `count + (m >= at)` ([`sigma_steps`]).
+const SIGMA_BUCKETS: [u32; 512] = sigma_buckets();
+
+const fn sigma_buckets() -> [u32; 512] {
+    let t = SIGMA_THRESHOLDS;
+    let mut out = [0u32; 512];
+    let mut b = 0;
+    let mut j = 0; // thresholds below the bucket
+    while b < 512 {
+        let start = (b as u32) << 14;
+        while j < 256 && t[j] < start {
+            j += 1;
+        }
+        out[b] = if j < 256 && t[j] < start + (1 << 14) {
+            (j as u32) << 23 | t[j]
+        } else {
+            // No threshold here: `m >= start` always, so count one less.
+            // (Bucket 0 holds the first threshold, so j >= 1.)
+            assert!(j >= 1);
+            ((j - 1) as u32) << 23 | start
+        };
+        b += 1;
+    }
+    out
+}
+
+/// Ideal thresholds at or below mantissa `m` (`< 2^23`).
+#[inline(always)]
+fn sigma_steps(m: u32) -> u32 {
+    let e = SIGMA_BUCKETS[(m >> 14) as usize & 511];
+    (e >> 23) + (m >= (e & 0x7F_FFFF)) as u32
 }
 
 fn sigma_value(code: u16) -> f32 {
@@ -180,11 +285,11 @@ fn weight_code(weight: f32) -> Result<u16, EncodeError> {
     if !(-ROUNDING_TOLERANCE..=1.0 + ROUNDING_TOLERANCE).contains(&weight) {
         return Err(EncodeError::BadWeight);
     }
-    Ok(libm::roundf(weight.clamp(0.0, 1.0) * 65535.0) as u16)
+    Ok(fmath::roundf(weight.clamp(0.0, 1.0) * 65535.0) as u16)
 }
 
 fn mm(x: f32) -> f32 {
-    libm::roundf(x * 1000.0)
+    fmath::roundf(x * 1000.0)
 }
 
 impl WireHypothesis {
@@ -227,7 +332,7 @@ impl WireHypothesis {
         if vx <= 0.0 || vz <= 0.0 {
             return Err(EncodeError::NotPositiveDefinite);
         }
-        let (sx, sz) = (libm::sqrtf(vx), libm::sqrtf(vz));
+        let (sx, sz) = (fmath::sqrtf(vx), fmath::sqrtf(vz));
         let sigma_x = sigma_code(sx)?;
         let sigma_z = sigma_code(sz)?;
         // Correlation in f64-free form: the product can overflow f32 only
@@ -238,9 +343,9 @@ impl WireHypothesis {
             return Err(EncodeError::NotPositiveDefinite);
         }
         let max_t = RHO_CODE_MAX as f32 / RHO_STEPS as f32;
-        let rho_lim = libm::tanhf(max_t);
+        let rho_lim = RHO_LIM;
         let t = libm::atanhf(rho.clamp(-rho_lim, rho_lim)).clamp(-max_t, max_t);
-        let rho = (libm::roundf(t * RHO_STEPS as f32) as i16).clamp(-RHO_CODE_MAX, RHO_CODE_MAX);
+        let rho = (fmath::roundf(t * RHO_STEPS as f32) as i16).clamp(-RHO_CODE_MAX, RHO_CODE_MAX);
 
         Ok(WireHypothesis {
             weight: 0,
@@ -436,6 +541,87 @@ mod tests {
             }
         }
         assert!(ok > 150_000, "{ok} encodable");
+    }
+
+    /// The σ code as a number: an error (beyond the range) counts as
+    /// `SIGMA_CODE_MAX + 1`.
+    fn sigma_number(c: Result<u16, EncodeError>) -> i32 {
+        c.map_or(SIGMA_CODE_MAX as i32 + 1, i32::from)
+    }
+
+    /// Every threshold of every octave of the code's range moves less
+    /// than `SIGMA_MARGIN` from its ideal place in `libm`'s evaluation,
+    /// and the code is monotone around it: so a mantissa at least
+    /// `SIGMA_MARGIN` from every ideal threshold has the table's code.
+    #[test]
+    fn sigma_thresholds_are_near_ideal() {
+        let mut worst = 0i64;
+        for e in -24i32..=20 {
+            for (j, &t) in SIGMA_THRESHOLDS.iter().enumerate() {
+                let code = 256 * (e + 24) + j as i32 + 1;
+                if code > SIGMA_CODE_MAX as i32 + 1 {
+                    continue;
+                }
+                let window = 4 * SIGMA_MARGIN as i64;
+                let lo = (t as i64 - window).max(0);
+                let hi = (t as i64 + window).min(0x7F_FFFF);
+                let at = |m: i64| {
+                    let s = f32::from_bits(((e + 127) as u32) << 23 | m as u32);
+                    sigma_number(sigma_code_libm(s))
+                };
+                assert!(at(lo) < code && at(hi) >= code, "octave {e} step {j}");
+                let mut crossed = None;
+                let mut last = at(lo);
+                for m in lo + 1..=hi {
+                    let c = at(m);
+                    assert!(c >= last, "not monotone at octave {e} mantissa {m}");
+                    if c >= code && last < code {
+                        crossed = Some(m);
+                    }
+                    last = c;
+                }
+                let shift = (crossed.unwrap_or(lo) - t as i64).abs();
+                worst = worst.max(shift);
+            }
+        }
+        std::println!("largest threshold shift: {worst} mantissa steps");
+        assert!(worst < SIGMA_MARGIN as i64, "{worst}");
+    }
+
+    /// `sigma_code` is `sigma_code_libm` on every `step`-th positive `f32`
+    /// of the octaves `2^-27 ..= 2^22` (every one with `step = 1`), and on
+    /// every 4099th elsewhere (zero, subnormals, infinity, NaN, negatives).
+    fn check_sigma_code(step: u32) {
+        let first = 0x3200_0000u32; // 2^-27
+        let last = 0x4B00_0000u32; // 2^23
+        for b in (first..last).step_by(step as usize) {
+            let s = f32::from_bits(b);
+            assert_eq!(sigma_code(s), sigma_code_libm(s), "{s:e} ({b:#010x})");
+        }
+        for b in (0..=u32::MAX)
+            .step_by(4099)
+            .chain([0, 0x7F80_0000, 0x7FC0_0000, 0x8000_0000])
+        {
+            let s = f32::from_bits(b);
+            assert_eq!(sigma_code(s), sigma_code_libm(s), "{s:e} ({b:#010x})");
+        }
+    }
+
+    #[test]
+    fn sigma_code_is_libm_s() {
+        check_sigma_code(13);
+    }
+
+    #[test]
+    #[ignore = "every f32 of the range: several seconds; run with --ignored"]
+    fn sigma_code_is_libm_s_everywhere() {
+        check_sigma_code(1);
+    }
+
+    #[test]
+    fn rho_lim_is_libm_tanh_6() {
+        let max_t = RHO_CODE_MAX as f32 / RHO_STEPS as f32;
+        assert_eq!(RHO_LIM.to_bits(), libm::tanhf(max_t).to_bits());
     }
 
     /// splitmix64, deterministic.

@@ -59,12 +59,13 @@
 //! `protocol/fuzz` holds a cargo-fuzz target for the decoder; see
 //! `protocol/README.md`.
 #![no_std]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 #![warn(missing_docs)]
 
 #[cfg(feature = "std")]
 extern crate std;
 
+mod fmath;
 pub mod frame;
 pub mod hypothesis;
 pub mod message;

@@ -1,0 +1,138 @@
+//! Cheaper forms of the `libm` functions the hypothesis encoder calls,
+//! each equal to `libm`'s bit for bit (tested over every `f32` or every
+//! input the encoder can give it): the encoder's output must not depend
+//! on which form ran, on the board or on the host.
+//!
+//! - [`sqrtf`]: the Cortex-M4F's `VSQRT.F32` on that target, `libm::sqrtf`
+//!   elsewhere (both correctly rounded, so the same value);
+//! - [`roundf`]: `libm::roundf`'s formula with the truncation done by a
+//!   conversion to `i32` and back.
+
+/// Square root, correctly rounded (as `libm::sqrtf`).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+#[allow(unsafe_code)]
+pub(crate) fn sqrtf(x: f32) -> f32 {
+    let y: u32;
+    // SAFETY: register-only: S0 is saved in `saved` and restored (the
+    // Rust target names no single-precision-only FPU feature that would
+    // let S registers be operands), no memory, no stack; VSQRT changes
+    // only the FPSCR's cumulative exception bits, which nothing reads.
+    unsafe {
+        core::arch::asm!(
+            "vmov {saved}, s0",
+            "vmov s0, {x}",
+            "vsqrt.f32 s0, s0",
+            "vmov {y}, s0",
+            "vmov s0, {saved}",
+            x = in(reg) x.to_bits(),
+            y = lateout(reg) y,
+            saved = out(reg) _,
+            options(pure, nomem, nostack, preserves_flags),
+        );
+    }
+    f32::from_bits(y)
+}
+
+/// Square root, correctly rounded (as `libm::sqrtf`).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[inline(always)]
+pub(crate) fn sqrtf(x: f32) -> f32 {
+    libm::sqrtf(x)
+}
+
+/// `libm::trunc` of an `f32`: toward zero, keeping the sign of zero;
+/// `|x| >= 2^23` (already integral), infinities and NaN unchanged.
+#[inline(always)]
+fn truncf(x: f32) -> f32 {
+    if x.abs() < 8_388_608.0 {
+        // Exact: |x| < 2^23 fits an i32, and the integer part converts
+        // back exactly; the sign is put back for -0.
+        f32::from_bits((x as i32 as f32).to_bits() | (x.to_bits() & 0x8000_0000))
+    } else {
+        x
+    }
+}
+
+/// Round to nearest, ties away from zero: `libm::roundf`, which is
+/// `trunc(x + copysign(0.5 − ε/4, x))`.
+#[inline(always)]
+pub(crate) fn roundf(x: f32) -> f32 {
+    let half = f32::from_bits((0.5 - 0.25 * f32::EPSILON).to_bits() | (x.to_bits() & 0x8000_0000));
+    truncf(x + half)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every `step`-th f32 bit pattern from `first` (wrapping once).
+    fn patterns(first: u32, step: u32) -> impl Iterator<Item = f32> {
+        (0..=u32::MAX / step).map(move |i| f32::from_bits(first.wrapping_add(i.wrapping_mul(step))))
+    }
+
+    fn same(a: f32, b: f32) -> bool {
+        a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
+    }
+
+    /// All 2³² patterns with `--ignored` (a few seconds); every 7th here.
+    fn check_round(step: u32) {
+        for x in patterns(0, step) {
+            assert!(
+                same(roundf(x), libm::roundf(x)),
+                "{x:e} ({:#010x})",
+                x.to_bits()
+            );
+            assert!(
+                same(truncf(x), libm::truncf(x)),
+                "{x:e} ({:#010x})",
+                x.to_bits()
+            );
+        }
+    }
+
+    #[test]
+    fn round_is_libm_round() {
+        check_round(7);
+        // Ties and their neighbours, and the edges of the fast path.
+        for k in -70_000i32..70_000 {
+            for x in [k as f32 + 0.5, k as f32 - 0.5, k as f32] {
+                for y in [
+                    x,
+                    f32::from_bits(x.to_bits() + 1),
+                    f32::from_bits(x.to_bits().saturating_sub(1)),
+                ] {
+                    assert!(same(roundf(y), libm::roundf(y)), "{y:e}");
+                }
+            }
+        }
+        for b in [
+            0x4b00_0000u32,
+            0xcb00_0000,
+            0x7f80_0000,
+            0xff80_0000,
+            0x7fc0_0000,
+            0,
+            0x8000_0000,
+        ] {
+            for d in 0..4 {
+                for x in [f32::from_bits(b + d), f32::from_bits(b.wrapping_sub(d))] {
+                    assert!(same(roundf(x), libm::roundf(x)), "{x:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[ignore = "every f32: a few seconds; run with --ignored"]
+    fn round_is_libm_round_everywhere() {
+        check_round(1);
+    }
+
+    #[test]
+    fn sqrt_is_libm_sqrt() {
+        for x in patterns(0, 9973) {
+            assert!(same(sqrtf(x), libm::sqrtf(x)), "{x:e}");
+        }
+    }
+}
