@@ -1030,7 +1030,14 @@ pub fn match_segment_found(
 ) -> Mixture {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
-    let mut kept: heapless::Vec<Hypothesis, MAX_HYPOTHESES> = heapless::Vec::new();
+    // Built where it is returned (no copy of the hypotheses).
+    let mut m = Mixture {
+        index,
+        geometry: SegmentGeometry::from(l),
+        hypotheses: heapless::Vec::new(),
+        candidates: 0,
+    };
+    let kept = &mut m.hypotheses;
     let mut candidates: u16 = 0;
     for (ri, c) in found {
         let Some(r) = rights.get(ri) else {
@@ -1060,7 +1067,7 @@ pub fn match_segment_found(
                 .iter()
                 .position(|h| libm::fabsf(h.image.disparity() - d) <= merge_d)
             {
-                merge_piece(cfg, &mut kept, j, l, r, ri, v_m, rho, score);
+                merge_piece(cfg, kept, j, l, r, ri, v_m, rho, score);
                 changed(ri);
                 continue;
             }
@@ -1110,12 +1117,8 @@ pub fn match_segment_found(
             uniform
         };
     }
-    Mixture {
-        index,
-        geometry: SegmentGeometry::from(l),
-        hypotheses: kept,
-        candidates,
-    }
+    m.candidates = candidates;
+    m
 }
 
 /// Most relaxation steps of [`Support`] (a larger

@@ -365,14 +365,19 @@ impl Mixture {
     /// The wire form and the number of hypotheses that could not be
     /// encoded (dropped; the others are renormalised to sum to 1).
     pub fn to_wire(&self) -> (proto::Mixture, u32) {
+        let mut out = proto::Mixture::default();
+        let bad = self.to_wire_into(&mut out);
+        (out, bad)
+    }
+
+    /// [`to_wire`](Self::to_wire) into `out` (no copy of the result).
+    pub fn to_wire_into(&self, out: &mut proto::Mixture) -> u32 {
         let g = &self.geometry;
-        let mut out = proto::Mixture {
-            segment_index: self.index,
-            segment: proto::SegmentGeometry::new(
-                g.v_top, g.v_bot, g.n, g.v_mean, g.u, g.slope, g.contrast, g.polarity,
-            ),
-            hypotheses: heapless::Vec::new(),
-        };
+        out.segment_index = self.index;
+        out.segment = proto::SegmentGeometry::new(
+            g.v_top, g.v_bot, g.n, g.v_mean, g.u, g.slope, g.contrast, g.polarity,
+        );
+        out.hypotheses.clear();
         // Each hypothesis quantised once; its weight after renormalising.
         let mut shapes = [None; MAX_HYPOTHESES];
         for (shape, h) in shapes.iter_mut().zip(&self.hypotheses) {
@@ -401,7 +406,7 @@ impl Mixture {
                 _ => bad += 1,
             }
         }
-        (out, bad)
+        bad
     }
 }
 
@@ -500,7 +505,8 @@ impl<T: embedded_io::Write> MixtureSink for FrameSink<'_, T> {
         if m.hypotheses.is_empty() {
             return Ok(());
         }
-        let (wm, bad) = m.to_wire();
+        let mut wm = proto::Mixture::default();
+        let bad = m.to_wire_into(&mut wm);
         self.unencodable = self.unencodable.saturating_add(bad);
         if wm.hypotheses.is_empty() {
             self.unsent = self.unsent.saturating_add(1);

@@ -213,14 +213,10 @@ pub struct Frame<M> {
     pub message: M,
 }
 
-/// Where a [`BodyWriter`] puts the first raw byte: the stuffed frame is
-/// built in place in front of it (see [`BodyWriter::finish`]).
-const RAW_AT: usize = 2;
-
-/// Raw frames up to this length (tag to CRC) are stuffed in place from
-/// [`RAW_AT`]; longer ones (never a message of this protocol, every one of
-/// which fits [`MAX_FRAME_LEN`]) are first moved to the buffer's end.
-const IN_PLACE_MAX: usize = 2 * 254;
+/// Where a [`BodyWriter`] puts the first raw byte: byte 0 is the first
+/// COBS code byte, so the stuffed frame is the raw one with its zeros
+/// replaced (see [`BodyWriter::finish`]).
+const RAW_AT: usize = 1;
 
 /// Builds a frame in the caller's buffer: the raw bytes (tag, seq, body,
 /// CRC) go in first, from [`RAW_AT`], and [`finish`](Self::finish) then
@@ -268,19 +264,8 @@ impl<'b> BodyWriter<'b> {
         postcard::serialize_with_flavor(value, Sink(self)).map_err(|_| FrameError::BufferTooSmall)
     }
 
-    /// Append the CRC, then COBS-stuff the raw frame in place to the
-    /// buffer's start and terminate it; the frame's length including the
-    /// delimiter.
-    ///
-    /// In place: raw byte `i` (at `start + i`) is written at `i + 1 + F`,
-    /// `F` the blocks closed at 254 data bytes before it, and each block's
-    /// code byte goes to a slot already read, so nothing unread is
-    /// overwritten while `F < start`. `start` = [`RAW_AT`] = 2 holds up to
-    /// [`IN_PLACE_MAX`] raw bytes (`F <= 1`); a longer frame is moved to
-    /// the buffer's end first (`start = len − L`), where a frame that fits
-    /// has `F <= len − L − 2`. A frame that does not fit may overwrite its
-    /// unread bytes, but its stuffed length `L + 2 + F` exceeds the buffer
-    /// whatever they are, so it is reported, never returned.
+    /// Append the CRC, then COBS-stuff the raw frame in place and
+    /// terminate it; the frame's length including the delimiter.
     fn finish(mut self) -> Result<usize, FrameError> {
         let raw = self
             .buf
@@ -288,51 +273,49 @@ impl<'b> BodyWriter<'b> {
             .ok_or(FrameError::BufferTooSmall)?;
         let crc = crc32(raw);
         self.extend(&crc.to_le_bytes())?;
-        let len = self.pos - RAW_AT;
-        let buf = self.buf;
-        let mut start = RAW_AT;
-        if len > IN_PLACE_MAX {
-            start = buf.len() - len;
-            buf.copy_within(RAW_AT..RAW_AT + len, start);
-        }
-        cobs_encode_in_place(buf, start, len)
+        cobs_encode_in_place(self.buf, self.pos)
     }
 }
 
-/// COBS-stuff `buf[start..start + len]` in place to `buf[0..]` and append
-/// the delimiter (conditions in [`BodyWriter::finish`]); the stuffed length
-/// with the delimiter.
-fn cobs_encode_in_place(buf: &mut [u8], start: usize, len: usize) -> Result<usize, FrameError> {
-    let end = start + len;
-    if end > buf.len() {
-        return Err(FrameError::BufferTooSmall);
-    }
-    // Where the current block's code byte goes, and the next data byte.
+/// COBS-stuff the raw frame `buf[1..end]` in place (byte 0 is the first
+/// block's code byte) and append the delimiter; the stuffed length with
+/// the delimiter.
+///
+/// Each zero becomes the code byte of the block after it, so the data
+/// bytes stay where they are: a block's code byte is written once its end
+/// is found (the next zero, the frame's end, or 254 data bytes). Only a
+/// block of 254 data bytes (code `0xFF`) needs a code byte inserted
+/// after it, which moves the rest of the frame up by one.
+fn cobs_encode_in_place(buf: &mut [u8], mut end: usize) -> Result<usize, FrameError> {
+    // The current block's code byte.
     let mut code_pos = 0usize;
-    let mut w = 1usize;
-    let mut r = start;
-    while r < end {
-        let Some(&byte) = buf.get(r) else {
-            return Err(FrameError::BufferTooSmall);
+    loop {
+        let limit = end.min(code_pos + 0xFF);
+        let block = buf.get(code_pos + 1..limit).ok_or(FrameError::BufferTooSmall)?;
+        let zero = block.iter().position(|&b| b == 0);
+        let full = block.len() == 0xFE;
+        let code = match zero {
+            Some(k) => k + 1,
+            None if full => 0xFF,
+            None => end - code_pos,
         };
-        r += 1;
-        if byte == 0 {
-            set(buf, code_pos, (w - code_pos) as u8)?;
-            code_pos = w;
-            w += 1;
-        } else {
-            set(buf, w, byte)?;
-            w += 1;
-            if w - code_pos == 0xFF {
-                set(buf, code_pos, 0xFF)?;
-                code_pos = w;
-                w += 1;
+        set(buf, code_pos, code as u8)?;
+        match zero {
+            Some(k) => code_pos += k + 1,
+            None if full => {
+                // The next block's code byte goes after these 254.
+                if end >= buf.len() {
+                    return Err(FrameError::BufferTooSmall);
+                }
+                buf.copy_within(limit..end, limit + 1);
+                end += 1;
+                code_pos = limit;
             }
+            None => break,
         }
     }
-    set(buf, code_pos, (w - code_pos) as u8)?;
-    set(buf, w, DELIMITER)?;
-    Ok(w + 1)
+    set(buf, end, DELIMITER)?;
+    Ok(end + 1)
 }
 
 #[inline(always)]

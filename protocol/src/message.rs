@@ -405,7 +405,7 @@ pub struct SegmentGeometry {
 
 fn round_to_i32(x: f32) -> i32 {
     // `as` saturates and maps NaN to 0.
-    libm::roundf(x) as i32
+    crate::fmath::roundf(x) as i32
 }
 
 impl SegmentGeometry {
@@ -426,10 +426,10 @@ impl SegmentGeometry {
             v_top,
             v_bot,
             n,
-            v_mean_q6: libm::roundf(v_mean * 64.0) as u32,
+            v_mean_q6: crate::fmath::roundf(v_mean * 64.0) as u32,
             a_q6: round_to_i32(a * 64.0),
             c_q12: round_to_i32(c * 4096.0),
-            contrast_q4: libm::roundf(contrast * 16.0) as u16,
+            contrast_q4: crate::fmath::roundf(contrast * 16.0) as u16,
             polarity,
         }
     }
