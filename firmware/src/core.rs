@@ -14,8 +14,8 @@
 use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
 use crate::matching::{
-    best_left_scores_kept, match_segment_found, match_segment_indexed, match_segment_replay,
-    match_segment_traced, CandidateCache, ColumnIndex, Mixture, Support,
+    best_left_scores_kept, match_segment_found_into, match_segment_replay_into,
+    match_segment_traced_into, CandidateCache, ColumnIndex, Mixture, Support,
 };
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
@@ -336,6 +336,8 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             &[]
         };
         let support = Support::<S>::enabled(&self.config);
+        // Every mixture is built here in turn (no copy of its hypotheses).
+        let mut m = Mixture::EMPTY;
         if support {
             // First pass: every mixture, for the support between them.
             self.support.clear();
@@ -344,8 +346,8 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             for (i, l) in self.left.segments().iter().enumerate() {
                 self.support.begin_trace(i);
                 let trace = &mut |ri| self.support.trace(ri);
-                let m = match self.cache.take(i) {
-                    Some(kept) => match_segment_found(
+                match self.cache.take(i) {
+                    Some(kept) => match_segment_found_into(
                         &self.config,
                         i as u16,
                         l,
@@ -353,8 +355,9 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                         kept.all(),
                         best,
                         trace,
+                        &mut m,
                     ),
-                    None => match_segment_traced(
+                    None => match_segment_traced_into(
                         &self.config,
                         i as u16,
                         l,
@@ -362,8 +365,9 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                         &mut self.columns,
                         best,
                         trace,
+                        &mut m,
                     ),
-                };
+                }
                 self.support.end_trace(&m);
                 self.support.record(i, &m);
             }
@@ -380,10 +384,10 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             // The kept candidates: the only matching pass without the
             // support; with it, the second (a replay of the first's trace).
             let kept = self.cache.take(i);
-            let mut m = match (trace, kept) {
+            match (trace, kept) {
                 (Some((candidates, changes)), Some(kept)) => {
                     let found = kept.only(changes);
-                    let mut m = match_segment_found(
+                    match_segment_found_into(
                         &self.config,
                         i as u16,
                         l,
@@ -391,11 +395,11 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                         found,
                         best,
                         &mut |_| {},
+                        &mut m,
                     );
                     m.candidates = candidates;
-                    m
                 }
-                (Some((candidates, changes)), None) => match_segment_replay(
+                (Some((candidates, changes)), None) => match_segment_replay_into(
                     &self.config,
                     i as u16,
                     l,
@@ -403,8 +407,9 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                     best,
                     changes,
                     candidates,
+                    &mut m,
                 ),
-                (None, Some(kept)) => match_segment_found(
+                (None, Some(kept)) => match_segment_found_into(
                     &self.config,
                     i as u16,
                     l,
@@ -412,16 +417,19 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                     kept.all(),
                     best,
                     &mut |_| {},
+                    &mut m,
                 ),
-                (None, None) => match_segment_indexed(
+                (None, None) => match_segment_traced_into(
                     &self.config,
                     i as u16,
                     l,
                     rights,
                     &mut self.columns,
                     best,
+                    &mut |_| {},
+                    &mut m,
                 ),
-            };
+            }
             if support {
                 self.support.apply(i, &mut m);
             }

@@ -153,6 +153,23 @@ pub struct Mixture {
 }
 
 impl Mixture {
+    /// No segment, no hypothesis (`const`; a buffer the matchers fill).
+    pub const EMPTY: Mixture = Mixture {
+        index: 0,
+        geometry: SegmentGeometry {
+            v_top: 0,
+            v_bot: 0,
+            u: 0.0,
+            v_mean: 0.0,
+            slope: 0.0,
+            contrast: 0.0,
+            polarity: Polarity::Rising,
+            n: 0,
+        },
+        hypotheses: heapless::Vec::new(),
+        candidates: 0,
+    };
+
     /// Sum of the weights (1 unless there are no hypotheses).
     pub fn weight_sum(&self) -> f32 {
         self.hypotheses.iter().map(|h| h.weight).sum()
@@ -941,7 +958,18 @@ pub fn match_segment_unique(
     rights: &[Segment],
     best: &[f32],
 ) -> Mixture {
-    match_over(cfg, index, l, rights, 0..rights.len(), best, &mut |_| {})
+    let mut m = Mixture::EMPTY;
+    match_over(
+        cfg,
+        index,
+        l,
+        rights,
+        0..rights.len(),
+        best,
+        &mut |_| {},
+        &mut m,
+    );
+    m
 }
 
 /// [`match_segment_unique`] over the window of a built [`ColumnIndex`]:
@@ -974,8 +1002,26 @@ pub fn match_segment_traced<const S: usize>(
     best: &[f32],
     changed: &mut impl FnMut(usize),
 ) -> Mixture {
+    let mut m = Mixture::EMPTY;
+    match_segment_traced_into(cfg, index, l, rights, columns, best, changed, &mut m);
+    m
+}
+
+/// [`match_segment_traced`] into `out` (its previous content replaced;
+/// the core's way, without a copy of the mixture).
+#[allow(clippy::too_many_arguments)]
+pub fn match_segment_traced_into<const S: usize>(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    columns: &mut ColumnIndex<S>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+    out: &mut Mixture,
+) {
     let window = columns.window(cfg, l, rights);
-    match_over(cfg, index, l, rights, window, best, changed)
+    match_over(cfg, index, l, rights, window, best, changed, out);
 }
 
 /// The mixture of [`match_segment_traced`] again, from the right segments
@@ -989,14 +1035,31 @@ pub fn match_segment_replay(
     changes: &[u16],
     candidates: u16,
 ) -> Mixture {
-    let indices = changes.iter().map(|&ri| ri as usize);
-    let mut m = match_over(cfg, index, l, rights, indices, best, &mut |_| {});
-    m.candidates = candidates;
+    let mut m = Mixture::EMPTY;
+    match_segment_replay_into(cfg, index, l, rights, best, changes, candidates, &mut m);
     m
 }
 
-/// [`match_segment_found`] over the right indices `indices` (increasing), each
-/// tested by [`candidate`].
+/// [`match_segment_replay`] into `out` (its previous content replaced).
+#[allow(clippy::too_many_arguments)]
+pub fn match_segment_replay_into(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    best: &[f32],
+    changes: &[u16],
+    candidates: u16,
+    out: &mut Mixture,
+) {
+    let indices = changes.iter().map(|&ri| ri as usize);
+    match_over(cfg, index, l, rights, indices, best, &mut |_| {}, out);
+    out.candidates = candidates;
+}
+
+/// [`match_segment_found_into`] over the right indices `indices`
+/// (increasing), each tested by [`candidate`].
+#[allow(clippy::too_many_arguments)]
 fn match_over(
     cfg: &Config,
     index: u16,
@@ -1005,12 +1068,13 @@ fn match_over(
     indices: impl Iterator<Item = usize>,
     best: &[f32],
     changed: &mut impl FnMut(usize),
-) -> Mixture {
+    out: &mut Mixture,
+) {
     let found = indices.filter_map(|ri| {
         let c = candidate(cfg, l, rights.get(ri)?).ok()?;
         Some((ri, c))
     });
-    match_segment_found(cfg, index, l, rights, found, best, changed)
+    match_segment_found_into(cfg, index, l, rights, found, best, changed, out);
 }
 
 /// The matcher proper: the mixture of left segment `l` from its
@@ -1028,16 +1092,29 @@ pub fn match_segment_found(
     best: &[f32],
     changed: &mut impl FnMut(usize),
 ) -> Mixture {
+    let mut m = Mixture::EMPTY;
+    match_segment_found_into(cfg, index, l, rights, found, best, changed, &mut m);
+    m
+}
+
+/// [`match_segment_found`] into `out` (its previous content replaced).
+#[allow(clippy::too_many_arguments)]
+pub fn match_segment_found_into(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    found: impl Iterator<Item = (usize, Candidate)>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+    out: &mut Mixture,
+) {
     let th = &cfg.thresholds;
     let k_keep = th.k_clamped();
-    // Built where it is returned (no copy of the hypotheses).
-    let mut m = Mixture {
-        index,
-        geometry: SegmentGeometry::from(l),
-        hypotheses: heapless::Vec::new(),
-        candidates: 0,
-    };
-    let kept = &mut m.hypotheses;
+    out.index = index;
+    out.geometry = SegmentGeometry::from(l);
+    out.hypotheses.clear();
+    let kept = &mut out.hypotheses;
     let mut candidates: u16 = 0;
     for (ri, c) in found {
         let Some(r) = rights.get(ri) else {
@@ -1117,8 +1194,7 @@ pub fn match_segment_found(
             uniform
         };
     }
-    m.candidates = candidates;
-    m
+    out.candidates = candidates;
 }
 
 /// Most relaxation steps of [`Support`] (a larger
