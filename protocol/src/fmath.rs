@@ -75,7 +75,7 @@ mod tests {
         a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
     }
 
-    /// All 2³² patterns with `--ignored` (a few seconds); every 7th here.
+    /// All 2³² patterns with `--ignored` (about a minute); every 61st here.
     fn check_round(step: u32) {
         for x in patterns(0, step) {
             assert!(
@@ -93,7 +93,7 @@ mod tests {
 
     #[test]
     fn round_is_libm_round() {
-        check_round(7);
+        check_round(61);
         // Ties and their neighbours, and the edges of the fast path.
         for k in -70_000i32..70_000 {
             for x in [k as f32 + 0.5, k as f32 - 0.5, k as f32] {

@@ -259,6 +259,56 @@ impl<'b> BodyWriter<'b> {
         Ok(())
     }
 
+    /// A postcard varint (LEB128) of `v`.
+    #[inline(always)]
+    fn varint(&mut self, mut v: u32) -> Result<(), FrameError> {
+        while v >= 0x80 {
+            if !self.push(v as u8 | 0x80) {
+                return Err(FrameError::BufferTooSmall);
+            }
+            v >>= 7;
+        }
+        if self.push(v as u8) {
+            Ok(())
+        } else {
+            Err(FrameError::BufferTooSmall)
+        }
+    }
+
+    /// A postcard signed varint (zigzag, then LEB128) of `v`.
+    #[inline(always)]
+    fn zigzag(&mut self, v: i32) -> Result<(), FrameError> {
+        self.varint(((v << 1) ^ (v >> 31)) as u32)
+    }
+
+    /// The postcard encoding of a [`Mixture`], written out field by field
+    /// (the same bytes as its derived `Serialize`, which the tests check,
+    /// in about half the instructions).
+    pub(crate) fn mixture(&mut self, m: &Mixture) -> Result<(), FrameError> {
+        let g = &m.segment;
+        self.varint(m.segment_index.into())?;
+        self.varint(g.v_top.into())?;
+        self.varint(g.v_bot.into())?;
+        self.varint(g.n.into())?;
+        self.varint(g.v_mean_q6)?;
+        self.zigzag(g.a_q6)?;
+        self.zigzag(g.c_q12)?;
+        self.varint(g.contrast_q4.into())?;
+        // The enum's variant index.
+        self.varint(g.polarity as u32)?;
+        self.varint(m.hypotheses.len() as u32)?;
+        for h in &m.hypotheses {
+            let (weight, x_mm, z_mm, sigma_x, sigma_z, rho) = h.codes();
+            self.extend(&weight.to_le_bytes())?;
+            self.zigzag(x_mm)?;
+            self.varint(z_mm)?;
+            self.varint(sigma_x.into())?;
+            self.varint(sigma_z.into())?;
+            self.zigzag(rho.into())?;
+        }
+        Ok(())
+    }
+
     /// Append the postcard encoding of `value` to the body.
     pub(crate) fn serialize<T: Serialize + ?Sized>(&mut self, value: &T) -> Result<(), FrameError> {
         postcard::serialize_with_flavor(value, Sink(self)).map_err(|_| FrameError::BufferTooSmall)
@@ -291,7 +341,9 @@ fn cobs_encode_in_place(buf: &mut [u8], mut end: usize) -> Result<usize, FrameEr
     let mut code_pos = 0usize;
     loop {
         let limit = end.min(code_pos + 0xFF);
-        let block = buf.get(code_pos + 1..limit).ok_or(FrameError::BufferTooSmall)?;
+        let block = buf
+            .get(code_pos + 1..limit)
+            .ok_or(FrameError::BufferTooSmall)?;
         let zero = block.iter().position(|&b| b == 0);
         let full = block.len() == 0xFE;
         let code = match zero {
@@ -378,7 +430,7 @@ pub fn encode_mixture_frame<'b>(
     m: &Mixture,
     buf: &'b mut [u8],
 ) -> Result<&'b [u8], FrameError> {
-    encode_with(buf, crate::message::tag::MIXTURE, seq, |w| w.serialize(m))
+    encode_with(buf, crate::message::tag::MIXTURE, seq, |w| w.mixture(m))
 }
 
 /// Encode a frame with any `tag` and raw `body` bytes (valid stuffing and

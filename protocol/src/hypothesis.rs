@@ -382,6 +382,18 @@ impl WireHypothesis {
         WireHypothesis::try_from(Raw(weight.to_le_bytes(), x_mm, z_mm, sigma_x, sigma_z, rho)).ok()
     }
 
+    /// The codes in wire order: weight, `X` and `Z` (mm), `σ_X`, `σ_Z`, `ρ`.
+    pub(crate) fn codes(&self) -> (u16, i32, u32, u16, u16, i16) {
+        (
+            self.weight,
+            self.x_mm,
+            self.z_mm,
+            self.sigma_x,
+            self.sigma_z,
+            self.rho,
+        )
+    }
+
     /// The weight in `[0, 1]`.
     pub fn weight(&self) -> f32 {
         self.weight as f32 / 65535.0

@@ -666,7 +666,7 @@ impl WireMessage for BoardMessage {
         match self {
             BoardMessage::Hello(m) => w.serialize(m),
             BoardMessage::ObservationBegin(m) => w.serialize(m),
-            BoardMessage::Mixture(m) => w.serialize(m),
+            BoardMessage::Mixture(m) => w.mixture(m),
             BoardMessage::ObservationEnd(m) => w.serialize(m),
             BoardMessage::Log(m) => w.serialize(m),
             BoardMessage::Error(m) => w.serialize(m),

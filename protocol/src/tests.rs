@@ -575,6 +575,16 @@ proptest! {
         prop_assert_eq!(got, encode(seq, &BoardMessage::Mixture(mix)));
     }
 
+    /// The hand-written Mixture body is the derived `Serialize`'s.
+    #[test]
+    fn mixture_body_is_postcard(mix in mixture(), seq in any::<u16>()) {
+        let mut body = [0u8; MAX_FRAME_LEN];
+        let n = postcard::to_slice(&mix, &mut body).unwrap().len();
+        let mut buf = [0u8; MAX_FRAME_LEN];
+        let got = encode_mixture_frame(seq, &mix, &mut buf).unwrap().to_vec();
+        prop_assert_eq!(got, reference_frame(tag::MIXTURE, seq, &body[..n]));
+    }
+
     #[test]
     fn host_messages_round_trip(m in host_message(), seq in any::<u16>()) {
         let wire = encode(seq, &m);
