@@ -317,6 +317,19 @@ impl Candidate {
     };
 }
 
+/// `f32::max` as the Cortex-M4 evaluates it (`libm`'s `fmaxf`: `y` when
+/// `x` is NaN or smaller, else `x`), inline instead of a call. On the host
+/// too it is `x.max(y)` but for the order of `-0` and `+0`, which the
+/// matcher never compares (its differences of equal values are `+0`).
+#[inline(always)]
+fn fmax(x: f32, y: f32) -> f32 {
+    if x.is_nan() || x < y {
+        y
+    } else {
+        x
+    }
+}
+
 /// Test right segment `r` as a candidate for left segment `l` (module
 /// docs): its score, or the first gate it fails.
 pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
@@ -364,8 +377,8 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     if !ok {
         return Err(Gate::Contrast);
     }
-    let inv_2sc2 = 1.0 / (2.0 * th.sigma_c * th.sigma_c).max(f32::MIN_POSITIVE);
-    let inv_2sk2 = 1.0 / (2.0 * th.sigma_k * th.sigma_k).max(f32::MIN_POSITIVE);
+    let inv_2sc2 = 1.0 / fmax(2.0 * th.sigma_c * th.sigma_c, f32::MIN_POSITIVE);
+    let inv_2sk2 = 1.0 / fmax(2.0 * th.sigma_k * th.sigma_k, f32::MIN_POSITIVE);
     let mut score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
     if th.sigma_i > 0.0 {
         let e0 = l.sides[0] - r.sides[0];
@@ -829,7 +842,7 @@ impl<const S: usize> ColumnIndex<S> {
                 *slot = entry(g, r.polarity, key(a), i as u16);
                 self.len += 1;
                 let m = &mut self.max_extent[(g > 0) as usize];
-                *m = m.max(b - a);
+                *m = fmax(*m, b - a);
             }
         }
         if let Some(order) = self.order.get_mut(..self.len) {
@@ -1319,7 +1332,7 @@ const _: () = assert!(MAX_HYPOTHESES * MAX_HYPOTHESES <= 16);
 /// rows, or up to half the gap `gap` beyond them), plus 1 px of slack; NaN
 /// when the slope or the mean row is not finite.
 fn reach(s: &Segment, gap: u16) -> f32 {
-    let rows = (s.v_mean - s.v_top as f32).max(s.v_bot as f32 - s.v_mean);
+    let rows = fmax(s.v_mean - s.v_top as f32, s.v_bot as f32 - s.v_mean);
     libm::fabsf(s.slope) * (rows + 0.5 * gap as f32 + 1.0) + 1.0
 }
 
@@ -1337,7 +1350,7 @@ fn disparities_px(ds: &[u16; MAX_HYPOTHESES]) -> [f32; MAX_HYPOTHESES] {
 /// `|dd| <= dg · max(|du − dd/2|, 1)` (the cyclopean separation).
 #[inline(always)]
 fn compatible(du: f32, dd: f32, dg: f32) -> bool {
-    let sep = libm::fabsf(du - 0.5 * dd).max(1.0);
+    let sep = fmax(libm::fabsf(du - 0.5 * dd), 1.0);
     libm::fabsf(dd) <= dg * sep
 }
 

@@ -132,7 +132,7 @@ impl Chain {
         ) {
             (Ok(a), Ok(b), Ok(c)) => {
                 let rss = (c as i64 * a as i64 - b as i64 * b as i64).max(0);
-                (a as f32, b as f32, rss as f32)
+                (a as f32, b as f32, i64_to_f32(rss))
             }
             _ => {
                 let rss = (nsuu * nsvv - nsuv * nsuv).max(0);
@@ -148,13 +148,13 @@ impl Chain {
             return Err(Reject::Slanted);
         }
         let rss = (rss_num_f / (nsvv_f * nf)) / (scale * scale);
-        let rms = libm::sqrtf(rss / nf);
+        let rms = glance_protocol::fmath::sqrtf(rss / nf);
         let straight = rms <= th.r_max;
         if !straight {
             return Err(Reject::Residual);
         }
         let v_mean = self.v_first as f32 + self.sv as f32 / nf;
-        let u_mean = (self.u_first as f32 + self.su as f32 / nf) / scale;
+        let u_mean = (self.u_first as f32 + i64_to_f32(self.su) / nf) / scale;
         let s2 = rss / (nf - 2.0);
         Ok(Segment {
             v_top: self.v_first,
@@ -170,6 +170,16 @@ impl Chain {
             sides: [self.si[0] as f32 / nf, self.si[1] as f32 / nf],
             var_edge: if s2 > sigma_e2 { s2 } else { sigma_e2 },
         })
+    }
+}
+
+/// `x as f32` (the same correctly rounded value), by one conversion from
+/// `i32` when it fits (the Cortex-M4 converts an `i64` in software).
+#[inline(always)]
+fn i64_to_f32(x: i64) -> f32 {
+    match i32::try_from(x) {
+        Ok(y) => y as f32,
+        Err(_) => x as f32,
     }
 }
 

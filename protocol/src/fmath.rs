@@ -1,7 +1,7 @@
-//! Cheaper forms of the `libm` functions the hypothesis encoder calls,
-//! each equal to `libm`'s bit for bit (tested over every `f32` or every
-//! input the encoder can give it): the encoder's output must not depend
-//! on which form ran, on the board or on the host.
+//! Cheaper forms of the `libm` functions the hypothesis encoder (and the
+//! firmware's segment fit) call, each equal to `libm`'s bit for bit
+//! (tested over every `f32`): the output must not depend on which form
+//! ran, on the board or on the host.
 //!
 //! - [`sqrtf`]: the Cortex-M4F's `VSQRT.F32` on that target, `libm::sqrtf`
 //!   elsewhere (both correctly rounded, so the same value);
@@ -12,7 +12,7 @@
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[inline(always)]
 #[allow(unsafe_code)]
-pub(crate) fn sqrtf(x: f32) -> f32 {
+pub fn sqrtf(x: f32) -> f32 {
     let y: u32;
     // SAFETY: register-only: S0 is saved in `saved` and restored (the
     // Rust target names no single-precision-only FPU feature that would
@@ -37,7 +37,7 @@ pub(crate) fn sqrtf(x: f32) -> f32 {
 /// Square root, correctly rounded (as `libm::sqrtf`).
 #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
 #[inline(always)]
-pub(crate) fn sqrtf(x: f32) -> f32 {
+pub fn sqrtf(x: f32) -> f32 {
     libm::sqrtf(x)
 }
 
@@ -57,7 +57,7 @@ fn truncf(x: f32) -> f32 {
 /// Round to nearest, ties away from zero: `libm::roundf`, which is
 /// `trunc(x + copysign(0.5 − ε/4, x))`.
 #[inline(always)]
-pub(crate) fn roundf(x: f32) -> f32 {
+pub fn roundf(x: f32) -> f32 {
     let half = f32::from_bits((0.5 - 0.25 * f32::EPSILON).to_bits() | (x.to_bits() & 0x8000_0000));
     truncf(x + half)
 }

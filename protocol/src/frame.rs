@@ -299,7 +299,10 @@ impl<'b> BodyWriter<'b> {
         self.varint(m.hypotheses.len() as u32)?;
         for h in &m.hypotheses {
             let (weight, x_mm, z_mm, sigma_x, sigma_z, rho) = h.codes();
-            self.extend(&weight.to_le_bytes())?;
+            let [lo, hi] = weight.to_le_bytes();
+            if !(self.push(lo) && self.push(hi)) {
+                return Err(FrameError::BufferTooSmall);
+            }
             self.zigzag(x_mm)?;
             self.varint(z_mm)?;
             self.varint(sigma_x.into())?;

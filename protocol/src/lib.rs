@@ -65,7 +65,7 @@
 #[cfg(feature = "std")]
 extern crate std;
 
-mod fmath;
+pub mod fmath;
 pub mod frame;
 pub mod hypothesis;
 pub mod message;
