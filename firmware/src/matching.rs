@@ -330,6 +330,17 @@ fn fmax(x: f32, y: f32) -> f32 {
     }
 }
 
+/// [`fmax`] for a `y` that is not NaN, in one comparison (`x >= y` is
+/// false exactly when `x` is NaN or smaller).
+#[inline(always)]
+fn fmax_num(x: f32, y: f32) -> f32 {
+    if x >= y {
+        x
+    } else {
+        y
+    }
+}
+
 /// Test right segment `r` as a candidate for left segment `l` (module
 /// docs): its score, or the first gate it fails.
 pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
@@ -377,8 +388,8 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     if !ok {
         return Err(Gate::Contrast);
     }
-    let inv_2sc2 = 1.0 / fmax(2.0 * th.sigma_c * th.sigma_c, f32::MIN_POSITIVE);
-    let inv_2sk2 = 1.0 / fmax(2.0 * th.sigma_k * th.sigma_k, f32::MIN_POSITIVE);
+    let inv_2sc2 = 1.0 / fmax_num(2.0 * th.sigma_c * th.sigma_c, f32::MIN_POSITIVE);
+    let inv_2sk2 = 1.0 / fmax_num(2.0 * th.sigma_k * th.sigma_k, f32::MIN_POSITIVE);
     let mut score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
     if th.sigma_i > 0.0 {
         let e0 = l.sides[0] - r.sides[0];
@@ -842,7 +853,7 @@ impl<const S: usize> ColumnIndex<S> {
                 *slot = entry(g, r.polarity, key(a), i as u16);
                 self.len += 1;
                 let m = &mut self.max_extent[(g > 0) as usize];
-                *m = fmax(*m, b - a);
+                *m = fmax_num(*m, b - a); // b − a finite
             }
         }
         if let Some(order) = self.order.get_mut(..self.len) {
@@ -1350,7 +1361,7 @@ fn disparities_px(ds: &[u16; MAX_HYPOTHESES]) -> [f32; MAX_HYPOTHESES] {
 /// `|dd| <= dg · max(|du − dd/2|, 1)` (the cyclopean separation).
 #[inline(always)]
 fn compatible(du: f32, dd: f32, dg: f32) -> bool {
-    let sep = fmax(libm::fabsf(du - 0.5 * dd), 1.0);
+    let sep = fmax_num(libm::fabsf(du - 0.5 * dd), 1.0);
     libm::fabsf(dd) <= dg * sep
 }
 
@@ -1743,6 +1754,8 @@ impl<const S: usize> Support<S> {
             let Some(wj) = buf.get(j) else {
                 continue;
             };
+            // The neighbour's disparities in px once, not once per `k`.
+            let dj_px = disparities_px(dj);
             for (k, s) in support.iter_mut().enumerate() {
                 let Some(&dk) = d.get(k) else {
                     continue;
@@ -1751,11 +1764,11 @@ impl<const S: usize> Support<S> {
                     continue;
                 }
                 let mut best = 0u16;
-                for (&qj, &w) in dj.iter().zip(wj.iter()) {
+                for ((&qj, &w), &dq) in dj.iter().zip(wj.iter()).zip(dj_px.iter()) {
                     if qj == 0 {
                         break;
                     }
-                    if compatible(du, dk - qj as f32 / DISPARITY_STEPS, dg) && w > best {
+                    if compatible(du, dk - dq, dg) && w > best {
                         best = w;
                     }
                 }
