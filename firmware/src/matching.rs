@@ -32,6 +32,10 @@
 //! whose disparity agrees with those of the nearby left segments gains
 //! weight, PMF-style relaxation); it changes weights, not hypotheses.
 //!
+//! The `*_into` forms of the matchers fill a caller's [`Mixture`] (the
+//! core builds every mixture of a frame in one buffer); the others return
+//! a new one, the same.
+//!
 //! Triangulation: `Z = f b / d`, `X = b s / (2 d)`, `s = u_l + u_r − 2 cx`;
 //! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3, with the column
 //! variances of [`column_vars`] (SPEC §2.4 plus half of `corr_var` each).

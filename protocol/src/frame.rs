@@ -4,7 +4,11 @@
 //! the receive-side [`FrameDecoder`]. It does no I/O: senders encode into a
 //! caller's buffer ([`encode_frame`], [`FrameEncoder`]) and receivers push
 //! whatever byte chunks their link delivered ([`FrameDecoder::push`],
-//! [`FrameDecoder::feed`]).
+//! [`FrameDecoder::feed`]). A frame is built in place: the raw bytes go
+//! into the buffer from its second byte, then one pass computes the CRC
+//! (a 256-entry table) and one turns the zeros into COBS code bytes, so
+//! the data bytes never move (a `Mixture` body is written field by field,
+//! the bytes of its derived postcard encoding).
 //!
 //! # Layout
 //!

@@ -1,8 +1,13 @@
 //! The compact stereo hypothesis: a weight, a mean `(X, Z)` and a 2×2
 //! covariance in the camera frame (SPEC §1, §3), in about 12 bytes.
 //!
-//! This module owns the quantisation; [`WireHypothesis::encode`] and
-//! [`WireHypothesis::decode`] are the only ways in and out.
+//! This module owns the quantisation; [`WireHypothesis::encode`] (or
+//! [`WireHypothesis::encode_unweighted`] then
+//! [`WireHypothesis::with_weight`], the same codes) and
+//! [`WireHypothesis::decode`] are the only ways in and out. The encoder
+//! evaluates its `libm` formulas mostly without `libm` (the σ code from a
+//! threshold table, `sqrt` and `round` from [`crate::fmath`]), always to
+//! the same codes; the tests compare it with the plain `libm` encoder.
 //!
 //! # Encoding
 //!

@@ -17,9 +17,15 @@
 //!   mean and SPD covariance of one stereo hypothesis, with its precision
 //!   table.
 //! - [`frame`]: COBS frames with tag, sequence number, postcard body and
-//!   CRC-32; [`encode_frame`], [`FrameEncoder`], [`FrameDecoder`] with
-//!   typed [`FrameError`]s counted in [`DecoderStats`].
+//!   CRC-32; [`encode_frame`], [`FrameEncoder`] (and
+//!   [`encode_mixture_frame`], the firmware's path for mixtures, built in
+//!   place in the caller's buffer), [`FrameDecoder`] with typed
+//!   [`FrameError`]s counted in [`DecoderStats`].
 //! - [`version`]: [`check_version`] for the handshake.
+//! - [`fmath`]: `sqrtf` (the Cortex-M4F's `VSQRT` there) and `roundf`,
+//!   bit for bit `libm`'s, for the encoder and the firmware's segment fit.
+//!   Its M4 `sqrtf` is the crate's only `unsafe` (`deny(unsafe_code)`
+//!   elsewhere).
 //!
 //! # A conversation
 //!
