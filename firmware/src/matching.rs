@@ -1772,7 +1772,9 @@ impl<const S: usize> Support<S> {
                     if qj == 0 {
                         break;
                     }
-                    if compatible(du, dk - dq, dg) && w > best {
+                    // The weight first: the test is pure, and most weights
+                    // after the first compatible one are no larger.
+                    if w > best && compatible(du, dk - dq, dg) {
                         best = w;
                     }
                 }
