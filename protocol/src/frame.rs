@@ -111,11 +111,13 @@ pub const HEADER_LEN: usize = 3;
 pub const CRC_LEN: usize = 4;
 
 /// The frame CRC, CRC-32/ISO-HDLC (reflected polynomial `0xEDB88320`,
-/// initial value and final XOR `0xFFFF_FFFF`), one table lookup per byte.
-const CRC_TABLE: [u32; 256] = crc_table();
+/// initial value and final XOR `0xFFFF_FFFF`), four bytes per step with
+/// four tables ("slicing by 4": table `k` advances a byte by `k` more
+/// bytes of zeros; 4 KiB of flash).
+const CRC_TABLES: [[u32; 256]; 4] = crc_tables();
 
-const fn crc_table() -> [u32; 256] {
-    let mut table = [0u32; 256];
+const fn crc_tables() -> [[u32; 256]; 4] {
+    let mut t = [[0u32; 256]; 4];
     let mut i = 0;
     while i < 256 {
         let mut c = i as u32;
@@ -128,21 +130,58 @@ const fn crc_table() -> [u32; 256] {
             };
             k += 1;
         }
-        table[i] = c;
+        t[0][i] = c;
         i += 1;
     }
-    table
-}
-
-/// One byte into a running CRC register (start with `!0`, finish with `!`).
-#[inline(always)]
-fn crc_step(crc: u32, byte: u8) -> u32 {
-    CRC_TABLE[((crc as u8) ^ byte) as usize] ^ (crc >> 8)
+    let mut k = 1;
+    while k < 4 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+            i += 1;
+        }
+        k += 1;
+    }
+    t
 }
 
 /// CRC-32/ISO-HDLC of `bytes`.
 pub(crate) fn crc32(bytes: &[u8]) -> u32 {
-    !bytes.iter().fold(!0u32, |crc, &b| crc_step(crc, b))
+    let [t0, t1, t2, t3] = &CRC_TABLES;
+    let mut crc = !0u32;
+    let mut words = bytes.chunks_exact(4);
+    for w in &mut words {
+        crc ^= u32::from_le_bytes([w[0], w[1], w[2], w[3]]);
+        crc = t3[(crc & 0xFF) as usize]
+            ^ t2[((crc >> 8) & 0xFF) as usize]
+            ^ t1[((crc >> 16) & 0xFF) as usize]
+            ^ t0[(crc >> 24) as usize];
+    }
+    for &b in words.remainder() {
+        crc = t0[((crc as u8) ^ b) as usize] ^ (crc >> 8);
+    }
+    !crc
+}
+
+/// The position of the first zero byte of `bytes`, a word at a time (a
+/// word has a zero byte exactly when `(w − 0x01…01) & !w & 0x80…80 != 0`).
+#[inline(always)]
+fn first_zero(bytes: &[u8]) -> Option<usize> {
+    let mut words = bytes.chunks_exact(4);
+    let mut at = 0;
+    for c in &mut words {
+        let w = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+        if w.wrapping_sub(0x0101_0101) & !w & 0x8080_8080 != 0 {
+            return c.iter().position(|&b| b == 0).map(|k| at + k);
+        }
+        at += 4;
+    }
+    words
+        .remainder()
+        .iter()
+        .position(|&b| b == 0)
+        .map(|k| at + k)
 }
 
 /// Why a frame could not be built or was rejected.
@@ -351,7 +390,7 @@ fn cobs_encode_in_place(buf: &mut [u8], mut end: usize) -> Result<usize, FrameEr
         let block = buf
             .get(code_pos + 1..limit)
             .ok_or(FrameError::BufferTooSmall)?;
-        let zero = block.iter().position(|&b| b == 0);
+        let zero = first_zero(block);
         let full = block.len() == 0xFE;
         let code = match zero {
             Some(k) => k + 1,

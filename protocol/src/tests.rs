@@ -444,6 +444,24 @@ fn reference_frame(tag: u8, seq: u16, body: &[u8]) -> Vec<u8> {
     out
 }
 
+/// The frame CRC is the `crc` crate's CRC-32/ISO-HDLC at every length and
+/// offset (the four-byte steps and the tail).
+#[test]
+fn crc_is_crc_32_iso_hdlc() {
+    let reference = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+    let data = random_body(300, 30, 11);
+    for start in 0..8 {
+        for end in start..data.len() {
+            let part = &data[start..end];
+            assert_eq!(
+                crate::frame::crc32(part),
+                reference.checksum(part),
+                "{start}..{end}"
+            );
+        }
+    }
+}
+
 /// A body of `len` bytes, each zero with probability `zeros` / 256.
 fn random_body(len: usize, zeros: u8, seed: u64) -> Vec<u8> {
     let mut state = seed;
