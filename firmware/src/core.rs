@@ -371,7 +371,14 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                 self.support.end_trace(&m);
                 self.support.record(i, &m);
             }
-            self.support.relax(&self.config, self.left.segments());
+            // The column index's entries hold the neighbours that do not
+            // fit the support's pool; the index is built again only if a
+            // mixture of the second pass is not replayed from its trace.
+            self.support
+                .relax_lent(&self.config, self.left.segments(), self.columns.lend());
+            if !self.support.traced_all() {
+                self.columns.build(&self.config, W, rights);
+            }
             // The second pass reads the kept candidates again.
             self.cache.rewind();
         }

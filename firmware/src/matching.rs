@@ -831,6 +831,15 @@ impl<const S: usize> ColumnIndex<S> {
         self.build_sorted(rights, per_window > BANDED_WINDOW);
     }
 
+    /// Lend the index's sorted entries as scratch memory (`S` words) and
+    /// leave the index empty: every window is empty until the next
+    /// [`build`](Self::build).
+    pub fn lend(&mut self) -> &mut [u64] {
+        self.len = 0;
+        self.rights = 0;
+        &mut self.order
+    }
+
     /// [`build`](Self::build) with the banding chosen (tests force both).
     fn build_sorted(&mut self, rights: &[Segment], banded: bool) {
         let n = self.rights;
@@ -1342,6 +1351,39 @@ struct Pair {
 
 const _: () = assert!(MAX_HYPOTHESES * MAX_HYPOTHESES <= 16);
 
+/// Neighbour `k` of [`Support`]'s pool: `pairs[k]`, then two a word in
+/// `extra` (`j` in bits 0..16 and `mask` in bits 16..32 of each half).
+#[inline(always)]
+fn get_pair(pairs: &[Pair], extra: &[u64], k: usize) -> Option<Pair> {
+    match pairs.get(k) {
+        Some(&p) => Some(p),
+        None => {
+            let e = k - pairs.len();
+            let half = (*extra.get(e / 2)? >> (32 * (e % 2))) as u32;
+            Some(Pair {
+                j: half as u16,
+                mask: (half >> 16) as u16,
+            })
+        }
+    }
+}
+
+/// Store neighbour `k` (see [`get_pair`]); false if there is no room.
+fn put_pair(pairs: &mut [Pair], extra: &mut [u64], k: usize, p: Pair) -> bool {
+    if let Some(slot) = pairs.get_mut(k) {
+        *slot = p;
+        return true;
+    }
+    let e = k - pairs.len();
+    let Some(w) = extra.get_mut(e / 2) else {
+        return false;
+    };
+    let shift = 32 * (e % 2);
+    let half = (p.j as u64 | (p.mask as u64) << 16) << shift;
+    *w = (*w & !(0xFFFF_FFFFu64 << shift)) | half;
+    true
+}
+
 /// How far, px, a left segment's fitted column can be from its `u_mean`
 /// at the row where [`Support`] compares it with a neighbour (within its
 /// rows, or up to half the gap `gap` beyond them), plus 1 px of slack; NaN
@@ -1515,12 +1557,26 @@ impl<const S: usize> Support<S> {
     /// Run the relaxation (type docs) over the recorded mixtures, with the
     /// left segments `lefts` of the frame (index `i` = mixture `i`).
     pub fn relax(&mut self, cfg: &Config, lefts: &[Segment]) {
-        self.relax_with(cfg, lefts, S);
+        self.relax_with(cfg, lefts, S, &mut []);
+    }
+
+    /// [`relax`](Self::relax) with more room for neighbours: `extra`
+    /// (memory the caller does not need meanwhile, two neighbours a word)
+    /// holds those that do not fit the `S` of the pool. The same weights;
+    /// fewer segments search their neighbours at every step.
+    pub fn relax_lent(&mut self, cfg: &Config, lefts: &[Segment], extra: &mut [u64]) {
+        self.relax_with(cfg, lefts, usize::MAX, extra);
+    }
+
+    /// Every mixture of the first pass was traced whole (so the second
+    /// pass replays all of them and needs no [`ColumnIndex`]).
+    pub fn traced_all(&self) -> bool {
+        !self.replay_full
     }
 
     /// [`relax`](Self::relax) with at most `pool` neighbours kept (the tests
     /// compare a full pool, a partly full one and none).
-    fn relax_with(&mut self, cfg: &Config, lefts: &[Segment], pool: usize) {
+    fn relax_with(&mut self, cfg: &Config, lefts: &[Segment], pool: usize, extra: &mut [u64]) {
         let th = &cfg.thresholds;
         if !Self::enabled(cfg) {
             return;
@@ -1544,7 +1600,7 @@ impl<const S: usize> Support<S> {
             .map(|s| reach(s, gap))
             .filter(|r| r.is_finite())
             .fold(0.0, f32::max);
-        self.find_pairs(n, lefts, radius, gap, dg, pool);
+        self.find_pairs(n, lefts, radius, gap, dg, pool, extra);
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
@@ -1553,7 +1609,7 @@ impl<const S: usize> Support<S> {
                 let new = if i < self.cached {
                     let count = self.pair_count.get(i).map_or(0, |&c| c as usize);
                     at += count;
-                    self.step_cached(i, src, beta, at - count..at)
+                    self.step_cached(i, src, beta, at - count..at, extra)
                 } else {
                     self.step(i, n, lefts, src, beta, radius, gap, dg)
                 };
@@ -1631,8 +1687,9 @@ impl<const S: usize> Support<S> {
         gap: u16,
         dg: f32,
         pool: usize,
+        extra: &mut [u64],
     ) {
-        let cap = S.min(u16::MAX as usize).min(pool);
+        let cap = S.saturating_add(2 * extra.len()).min(pool);
         let mut len = 0usize;
         self.cached = 0;
         for i in 0..n {
@@ -1665,13 +1722,15 @@ impl<const S: usize> Support<S> {
                         // Adds nothing to any hypothesis' support.
                         continue;
                     }
-                    let Some(p) = self.pairs.get_mut(len).filter(|_| len < cap) else {
+                    if len >= cap {
                         return; // pool full: segments from `i` on search again
-                    };
+                    }
                     if count == u8::MAX {
                         return; // too many to count: the same
                     }
-                    *p = Pair { j: o, mask };
+                    if !put_pair(&mut self.pairs, extra, len, Pair { j: o, mask }) {
+                        return; // (cannot happen: `len < cap`)
+                    }
                     len += 1;
                     count += 1;
                 }
@@ -1691,6 +1750,7 @@ impl<const S: usize> Support<S> {
         src: usize,
         beta: f32,
         range: core::ops::Range<usize>,
+        extra: &[u64],
     ) -> [u16; MAX_HYPOTHESES] {
         let (Some(ds), Some(buf)) = (self.disparity.get(i), self.weight.get(src)) else {
             return [0; MAX_HYPOTHESES];
@@ -1702,7 +1762,7 @@ impl<const S: usize> Support<S> {
             return ws;
         }
         let mut support = [0.0f32; MAX_HYPOTHESES];
-        for p in self.pairs.get(range).unwrap_or(&[]) {
+        for p in range.filter_map(|k| get_pair(&self.pairs, extra, k)) {
             // Branch-free, so that the lanes `k` run side by side and the
             // sums stay in registers; a hypothesis without a compatible
             // one (or a neighbour without a slot, which cannot happen)
@@ -2227,6 +2287,7 @@ mod tests {
     fn cached_neighbours_give_the_searched_weights() {
         let mut rnd = xorshift(0x1234_5678_9abc_def1_u64);
         let (mut cached_some, mut partial, mut complete) = (0usize, 0usize, 0usize);
+        let mut lent_more = 0usize;
         for trial in 0..150 {
             let mut cfg = support_cfg();
             cfg.thresholds.support_radius = 10.0 + rnd() * 40.0;
@@ -2254,12 +2315,14 @@ mod tests {
                 ms.push(mixture(i as u16, &l, &hyps));
                 lefts.push(l);
             }
-            let run = |pool: usize| {
+            let run_lent = |pool: usize, extra: usize| {
                 let mut sup = Support::<32>::new();
                 for (i, m) in ms.iter().enumerate() {
                     sup.record(i, m);
                 }
-                sup.relax_with(&cfg, &lefts, pool);
+                // Lent words that are not zero (the pool overwrites them).
+                let mut lent = std::vec![u64::MAX; extra];
+                sup.relax_with(&cfg, &lefts, pool, &mut lent);
                 let out: std::vec::Vec<Mixture> = ms
                     .iter()
                     .enumerate()
@@ -2271,6 +2334,7 @@ mod tests {
                     .collect();
                 (std::format!("{out:?}"), sup.cached)
             };
+            let run = |pool: usize| run_lent(pool, 0);
             // No pool: only the segments before the first neighbour count
             // as cached (they have none).
             let (searched, _) = run(0);
@@ -2281,9 +2345,14 @@ mod tests {
             complete += (all == n) as usize;
             assert_eq!(searched, full, "trial {trial}");
             assert_eq!(searched, partly, "trial {trial}");
+            // Lent memory beyond the pool (32 + 2 · 5 neighbours): the same.
+            let (lent, more) = run_lent(usize::MAX, 5);
+            assert_eq!(searched, lent, "trial {trial}");
+            assert!(more >= all);
+            lent_more += (more > all) as usize;
             cached_some += some;
         }
-        assert!(cached_some > 0 && partial > 0 && complete > 0);
+        assert!(cached_some > 0 && partial > 0 && complete > 0 && lent_more > 0);
     }
 
     /// Up to 30 left and 64 right near-vertical segments of one polarity
