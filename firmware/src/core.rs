@@ -372,12 +372,20 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                 self.support.record(i, &m);
             }
             // The column index's entries hold the neighbours that do not
-            // fit the support's pool; the index is built again only if a
-            // mixture of the second pass is not replayed from its trace.
-            self.support
-                .relax_lent(&self.config, self.left.segments(), self.columns.lend());
-            if !self.support.traced_all() {
-                self.columns.build(&self.config, W, rights);
+            // fit the support's pool; if they were needed, the index is
+            // built again when a mixture of the second pass is not
+            // replayed from its trace (else it stays empty until the next
+            // frame).
+            let lent = self.columns.lend();
+            if self
+                .support
+                .relax_lent(&self.config, self.left.segments(), lent)
+            {
+                if self.support.traced_all() {
+                    self.columns.clear();
+                } else {
+                    self.columns.build(&self.config, W, rights);
+                }
             }
             // The second pass reads the kept candidates again.
             self.cache.rewind();

@@ -831,13 +831,18 @@ impl<const S: usize> ColumnIndex<S> {
         self.build_sorted(rights, per_window > BANDED_WINDOW);
     }
 
-    /// Lend the index's sorted entries as scratch memory (`S` words) and
-    /// leave the index empty: every window is empty until the next
-    /// [`build`](Self::build).
+    /// Lend the index's sorted entries as scratch memory (`S` words):
+    /// whoever writes them must [`clear`](Self::clear) or
+    /// [`build`](Self::build) the index before its next window.
     pub fn lend(&mut self) -> &mut [u64] {
+        &mut self.order
+    }
+
+    /// Empty the index: every window is empty until the next
+    /// [`build`](Self::build).
+    pub fn clear(&mut self) {
         self.len = 0;
         self.rights = 0;
-        &mut self.order
     }
 
     /// [`build`](Self::build) with the banding chosen (tests force both).
@@ -1563,9 +1568,10 @@ impl<const S: usize> Support<S> {
     /// [`relax`](Self::relax) with more room for neighbours: `extra`
     /// (memory the caller does not need meanwhile, two neighbours a word)
     /// holds those that do not fit the `S` of the pool. The same weights;
-    /// fewer segments search their neighbours at every step.
-    pub fn relax_lent(&mut self, cfg: &Config, lefts: &[Segment], extra: &mut [u64]) {
-        self.relax_with(cfg, lefts, usize::MAX, extra);
+    /// fewer segments search their neighbours at every step. True if it
+    /// wrote to `extra`.
+    pub fn relax_lent(&mut self, cfg: &Config, lefts: &[Segment], extra: &mut [u64]) -> bool {
+        self.relax_with(cfg, lefts, usize::MAX, extra)
     }
 
     /// Every mixture of the first pass was traced whole (so the second
@@ -1576,10 +1582,16 @@ impl<const S: usize> Support<S> {
 
     /// [`relax`](Self::relax) with at most `pool` neighbours kept (the tests
     /// compare a full pool, a partly full one and none).
-    fn relax_with(&mut self, cfg: &Config, lefts: &[Segment], pool: usize, extra: &mut [u64]) {
+    fn relax_with(
+        &mut self,
+        cfg: &Config,
+        lefts: &[Segment],
+        pool: usize,
+        extra: &mut [u64],
+    ) -> bool {
         let th = &cfg.thresholds;
         if !Self::enabled(cfg) {
-            return;
+            return false;
         }
         let beta = th.support;
         let radius = th.support_radius;
@@ -1600,7 +1612,7 @@ impl<const S: usize> Support<S> {
             .map(|s| reach(s, gap))
             .filter(|r| r.is_finite())
             .fold(0.0, f32::max);
-        self.find_pairs(n, lefts, radius, gap, dg, pool, extra);
+        let lent = self.find_pairs(n, lefts, radius, gap, dg, pool, extra);
         for _ in 0..steps {
             let src = self.current & 1;
             let dst = src ^ 1;
@@ -1619,6 +1631,7 @@ impl<const S: usize> Support<S> {
             }
             self.current = dst;
         }
+        lent
     }
 
     /// The slice of `order` (the first `n`) whose `u_mean` can be within
@@ -1677,8 +1690,8 @@ impl<const S: usize> Support<S> {
     /// Fill `pairs` with the neighbours of the first `n` left segments
     /// (those with at least two hypotheses; the others keep their weights)
     /// and the compatibility of their hypotheses, as [`step`](Self::step)
-    /// finds them, until the pool (`S`, at most `pool`) is full; sets
-    /// `cached`.
+    /// finds them, until the pool (`S`, then two a word in `extra`; at most
+    /// `pool`) is full; sets `cached`. True if it wrote to `extra`.
     fn find_pairs(
         &mut self,
         n: usize,
@@ -1688,13 +1701,13 @@ impl<const S: usize> Support<S> {
         dg: f32,
         pool: usize,
         extra: &mut [u64],
-    ) {
+    ) -> bool {
         let cap = S.saturating_add(2 * extra.len()).min(pool);
         let mut len = 0usize;
         self.cached = 0;
         for i in 0..n {
             let (Some(l), Some(&ds)) = (lefts.get(i), self.disparity.get(i)) else {
-                return;
+                return len > S;
             };
             let mut count = 0u8;
             if ds.get(1).is_some_and(|&q| q != 0) {
@@ -1723,13 +1736,13 @@ impl<const S: usize> Support<S> {
                         continue;
                     }
                     if len >= cap {
-                        return; // pool full: segments from `i` on search again
+                        return len > S; // pool full: segments from `i` on search again
                     }
                     if count == u8::MAX {
-                        return; // too many to count: the same
+                        return len > S; // too many to count: the same
                     }
                     if !put_pair(&mut self.pairs, extra, len, Pair { j: o, mask }) {
-                        return; // (cannot happen: `len < cap`)
+                        return len > S; // (cannot happen: `len < cap`)
                     }
                     len += 1;
                     count += 1;
@@ -1740,6 +1753,7 @@ impl<const S: usize> Support<S> {
             }
             self.cached = i + 1;
         }
+        len > S
     }
 
     /// [`step`](Self::step) of a segment whose neighbours are
