@@ -1692,6 +1692,7 @@ impl<const S: usize> Support<S> {
     /// and the compatibility of their hypotheses, as [`step`](Self::step)
     /// finds them, until the pool (`S`, then two a word in `extra`; at most
     /// `pool`) is full; sets `cached`. True if it wrote to `extra`.
+    #[allow(clippy::too_many_arguments)]
     fn find_pairs(
         &mut self,
         n: usize,
