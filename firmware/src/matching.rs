@@ -321,10 +321,12 @@ impl Candidate {
     };
 }
 
-/// `f32::max` as the Cortex-M4 evaluates it (`libm`'s `fmaxf`: `y` when
-/// `x` is NaN or smaller, else `x`), inline instead of a call. On the host
-/// too it is `x.max(y)` but for the order of `-0` and `+0`, which the
-/// matcher never compares (its differences of equal values are `+0`).
+/// `f32::max`. On the Cortex-M4 that is a call of `libm`'s `fmaxf` (`y`
+/// when `x` is NaN or smaller, else `x`), done here inline; elsewhere it
+/// stays `x.max(y)` (the same value but for the order of `-0` and `+0`,
+/// which the matcher never compares: its differences of equal values are
+/// `+0`).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[inline(always)]
 fn fmax(x: f32, y: f32) -> f32 {
     if x.is_nan() || x < y {
@@ -334,8 +336,16 @@ fn fmax(x: f32, y: f32) -> f32 {
     }
 }
 
-/// [`fmax`] for a `y` that is not NaN, in one comparison (`x >= y` is
-/// false exactly when `x` is NaN or smaller).
+/// `f32::max` (see the Cortex-M4 form).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[inline(always)]
+fn fmax(x: f32, y: f32) -> f32 {
+    x.max(y)
+}
+
+/// [`fmax`] for a `y` that is not NaN, in one comparison on the
+/// Cortex-M4 (`x >= y` is false exactly when `x` is NaN or smaller).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[inline(always)]
 fn fmax_num(x: f32, y: f32) -> f32 {
     if x >= y {
@@ -343,6 +353,13 @@ fn fmax_num(x: f32, y: f32) -> f32 {
     } else {
         y
     }
+}
+
+/// [`fmax`] for a `y` that is not NaN.
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[inline(always)]
+fn fmax_num(x: f32, y: f32) -> f32 {
+    x.max(y)
 }
 
 /// Test right segment `r` as a candidate for left segment `l` (module

@@ -173,14 +173,22 @@ impl Chain {
     }
 }
 
-/// `x as f32` (the same correctly rounded value), by one conversion from
-/// `i32` when it fits (the Cortex-M4 converts an `i64` in software).
+/// `x as f32` (the same correctly rounded value), on the Cortex-M4 by one
+/// conversion from `i32` when it fits (it converts an `i64` in software).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     match i32::try_from(x) {
         Ok(y) => y as f32,
         Err(_) => x as f32,
     }
+}
+
+/// `x as f32` (one instruction on the host).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[inline(always)]
+fn i64_to_f32(x: i64) -> f32 {
+    x as f32
 }
 
 /// A fitted vertical line segment of one image (SPEC §2.3): `u(v) = a +
