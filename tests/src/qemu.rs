@@ -107,14 +107,23 @@ pub fn stereo_pair_320x240(scene: &str) -> Result<(Grey, Grey), String> {
 
 /// Write a row file holding one stereo frame.
 pub fn write_rows_file(path: &Path, left: &Grey, right: &Grey) -> std::io::Result<()> {
-    let mut out = Vec::with_capacity(16 + 2 * left.data.len());
+    write_frames_file(path, &[(left.clone(), right.clone())])
+}
+
+/// Write a row file of several stereo frames, all of the first frame's
+/// size (`boards/mps2-an386/src/rows.rs` documents the format).
+pub fn write_frames_file(path: &Path, frames: &[(Grey, Grey)]) -> std::io::Result<()> {
+    let (w, h) = frames.first().map_or((0, 0), |(l, _)| (l.width, l.height));
+    let mut out = Vec::with_capacity(16 + frames.len() * 2 * w * h);
     out.extend_from_slice(b"GLROWS\0\x01");
-    out.extend_from_slice(&(left.width as u16).to_le_bytes());
-    out.extend_from_slice(&(left.height as u16).to_le_bytes());
-    out.extend_from_slice(&1u32.to_le_bytes());
-    for v in 0..left.height {
-        out.extend_from_slice(left.row(v).unwrap_or_default());
-        out.extend_from_slice(right.row(v).unwrap_or_default());
+    out.extend_from_slice(&(w as u16).to_le_bytes());
+    out.extend_from_slice(&(h as u16).to_le_bytes());
+    out.extend_from_slice(&(frames.len() as u32).to_le_bytes());
+    for (left, right) in frames {
+        for v in 0..h {
+            out.extend_from_slice(left.row(v).unwrap_or_default());
+            out.extend_from_slice(right.row(v).unwrap_or_default());
+        }
     }
     std::fs::write(path, out)
 }
