@@ -303,6 +303,127 @@ impl Thresholds {
     pub fn k_clamped(&self) -> usize {
         (self.k as usize).clamp(1, crate::MAX_HYPOTHESES)
     }
+
+    /// The field names [`set`](Self::set) accepts, in declaration order.
+    pub const NAMES: [&'static str; 29] = [
+        "t_g",
+        "gap",
+        "n_min",
+        "c_max",
+        "r_max",
+        "d_min",
+        "d_max",
+        "rho_min",
+        "dc_max",
+        "sigma_c",
+        "sigma_k",
+        "k",
+        "link_tol",
+        "rho_shorter",
+        "merge_d",
+        "t_g_right",
+        "n_min_right",
+        "r_max_right",
+        "c_max_right",
+        "gap_right",
+        "sigma_i",
+        "sigma_i_far",
+        "uniqueness",
+        "corr_var",
+        "support",
+        "support_radius",
+        "support_gap",
+        "support_dg",
+        "support_iterations",
+    ];
+
+    /// Set the field called `name` (as in the source; see
+    /// [`NAMES`](Self::NAMES)) to `value`, in the field's units. Integer
+    /// fields take whole numbers in their range (`rho_shorter`: 0 or 1);
+    /// real fields take any finite value, rounded to `f32`. On error
+    /// nothing changes.
+    ///
+    /// ```
+    /// use glance_firmware::{SetError, Thresholds};
+    /// let mut th = Thresholds::DEFAULT;
+    /// th.set("t_g", 24.0)?;
+    /// assert_eq!(th.t_g, 24);
+    /// assert_eq!(th.set("t_g", 256.0), Err(SetError::NotWhole { max: 255 }));
+    /// assert_eq!(th.set("tg", 1.0), Err(SetError::Unknown));
+    /// # Ok::<(), SetError>(())
+    /// ```
+    pub fn set(&mut self, name: &str, value: f64) -> Result<(), SetError> {
+        if !value.is_finite() {
+            return Err(SetError::NotANumber);
+        }
+        let int = |max: u16| -> Result<u16, SetError> {
+            if libm::trunc(value) != value || !(0.0..=max as f64).contains(&value) {
+                Err(SetError::NotWhole { max })
+            } else {
+                Ok(value as u16)
+            }
+        };
+        let real = value as f32;
+        match name {
+            "t_g" => self.t_g = int(255)? as u8,
+            "gap" => self.gap = int(255)? as u8,
+            "n_min" => self.n_min = int(u16::MAX)?,
+            "c_max" => self.c_max = real,
+            "r_max" => self.r_max = real,
+            "d_min" => self.d_min = real,
+            "d_max" => self.d_max = real,
+            "rho_min" => self.rho_min = real,
+            "dc_max" => self.dc_max = real,
+            "sigma_c" => self.sigma_c = real,
+            "sigma_k" => self.sigma_k = real,
+            "k" => self.k = int(255)? as u8,
+            "link_tol" => self.link_tol = real,
+            "rho_shorter" => self.rho_shorter = int(1)? == 1,
+            "merge_d" => self.merge_d = real,
+            "t_g_right" => self.t_g_right = int(255)? as u8,
+            "n_min_right" => self.n_min_right = int(u16::MAX)?,
+            "r_max_right" => self.r_max_right = real,
+            "c_max_right" => self.c_max_right = real,
+            "gap_right" => self.gap_right = int(255)? as u8,
+            "sigma_i" => self.sigma_i = real,
+            "sigma_i_far" => self.sigma_i_far = real,
+            "uniqueness" => self.uniqueness = real,
+            "corr_var" => self.corr_var = real,
+            "support" => self.support = real,
+            "support_radius" => self.support_radius = real,
+            "support_gap" => self.support_gap = int(u16::MAX)?,
+            "support_dg" => self.support_dg = real,
+            "support_iterations" => self.support_iterations = int(255)? as u8,
+            _ => return Err(SetError::Unknown),
+        }
+        Ok(())
+    }
+}
+
+/// Why [`Thresholds::set`] refused a value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum SetError {
+    /// No field has that name.
+    Unknown,
+    /// The value is NaN or infinite.
+    NotANumber,
+    /// An integer field got a value that is not a whole number in
+    /// `0..=max`.
+    NotWhole {
+        /// The field's largest value.
+        max: u16,
+    },
+}
+
+impl core::fmt::Display for SetError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SetError::Unknown => write!(f, "unknown threshold"),
+            SetError::NotANumber => write!(f, "not a number"),
+            SetError::NotWhole { max } => write!(f, "not a whole number in 0..={max}"),
+        }
+    }
 }
 
 impl Default for Thresholds {
@@ -343,4 +464,47 @@ impl Config {
         rig: Rig::DEFAULT,
         thresholds: Thresholds::REAL_CAMERA_BOARD,
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_name_sets_its_own_field() {
+        for name in Thresholds::NAMES {
+            let mut th = Thresholds::DEFAULT;
+            // 1 differs from every default but `rho_shorter` (false) and
+            // `link_tol` (1.0); 0 differs from those two.
+            let v = if name == "link_tol" { 0.0 } else { 1.0 };
+            assert_eq!(th.set(name, v), Ok(()), "{name}");
+            assert_ne!(th, Thresholds::DEFAULT, "{name} changed nothing");
+            // Setting the default's value back restores the default.
+            let mut other = Thresholds::DEFAULT;
+            for n in Thresholds::NAMES.iter().filter(|n| **n != name) {
+                assert_eq!(th.set(n, 0.0).and(other.set(n, 0.0)), Ok(()));
+            }
+            assert_ne!(th, other, "{name} is not its own field");
+        }
+    }
+
+    #[test]
+    fn bad_values_are_refused_and_change_nothing() {
+        let mut th = Thresholds::DEFAULT;
+        assert_eq!(th.set("t_g", 1.5), Err(SetError::NotWhole { max: 255 }));
+        assert_eq!(
+            th.set("n_min", -1.0),
+            Err(SetError::NotWhole { max: 65535 })
+        );
+        assert_eq!(
+            th.set("rho_shorter", 2.0),
+            Err(SetError::NotWhole { max: 1 })
+        );
+        assert_eq!(th.set("c_max", f64::NAN), Err(SetError::NotANumber));
+        assert_eq!(th.set("r_max", f64::INFINITY), Err(SetError::NotANumber));
+        assert_eq!(th.set("T_g", 20.0), Err(SetError::Unknown));
+        assert_eq!(th, Thresholds::DEFAULT);
+        assert_eq!(th.set("c_max", 0.25), Ok(()));
+        assert_eq!(th.c_max, 0.25);
+    }
 }

@@ -175,7 +175,7 @@ pub mod testkit;
 mod tests;
 pub mod wire;
 
-pub use crate::config::{Config, Rig, Thresholds};
+pub use crate::config::{Config, Rig, SetError, Thresholds};
 pub use crate::core::{Counters, FnSink, MixtureSink, RowError, StereoCore, Summary};
 pub use crate::edge::{EdgePoint, EdgeScanner, Polarity, SIGMA_E2, SUBPIXEL};
 pub use crate::matching::{Hypothesis, ImageMatch, Mixture, SegmentGeometry};

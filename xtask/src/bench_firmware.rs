@@ -1,6 +1,11 @@
 //! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
-//! [--digest] [--preset spec|real-camera|real-camera-board]`: the firmware
-//! core's cost on the Cortex-M4 target.
+//! [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]...`:
+//! the firmware core's cost on the Cortex-M4 target.
+//!
+//! `--set NAME=VALUE` (repeatable) overrides one threshold of the preset on
+//! the board (its `th.NAME=0xBITS` word, the `f64`'s bits; names and units as
+//! `glance_firmware::Thresholds::set` and `glance eval stereo --set`), for
+//! the cost of other thresholds, e.g. `--set t_g=24`.
 //!
 //! `--digest` also prints `mixture_digest`, an FNV-1a hash of every byte of
 //! every mixture frame the board produced: two builds with the same digest
@@ -95,6 +100,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let mut json = false;
     let mut profile = false;
     let mut digest = false;
+    let mut sets: Vec<(String, f64)> = Vec::new();
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
     let mut preset = "spec".to_string();
@@ -104,6 +110,21 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--json" => json = true,
             "--profile" => profile = true,
             "--digest" => digest = true,
+            "--set" => {
+                let kv = it.next().ok_or("--set needs NAME=VALUE")?;
+                let (k, v) = kv
+                    .split_once('=')
+                    .ok_or_else(|| format!("--set {kv}: expected NAME=VALUE"))?;
+                let x: f64 = v
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("--set {kv}: {v:?} is not a number"))?;
+                // The board checks again; checking here names the option.
+                glance_firmware::Thresholds::DEFAULT
+                    .set(k.trim(), x)
+                    .map_err(|e| format!("--set {kv}: {e}"))?;
+                sets.push((k.trim().to_string(), x));
+            }
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
             "--preset" => {
@@ -159,6 +180,10 @@ pub fn run(args: &[String]) -> Result<(), String> {
         ]
         .into_iter()
         .chain(digest.then(|| "digest".to_string()))
+        .chain(
+            sets.iter()
+                .map(|(k, v)| format!("th.{k}={:#x}", v.to_bits())),
+        )
         .collect(),
         icount: true,
     };
@@ -249,6 +274,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
         "scene": scene,
         "preset": preset,
+        "set": sets.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>(),
         "frames": frames,
         "width": w,
         "height": h,

@@ -15,8 +15,10 @@
 //! and exit, see `bench.rs`), `preset=real-camera` (with `bench`: run the
 //! benchmark with `Config::REAL_CAMERA` instead of the boot configuration
 //! `Config::DEFAULT`; on the link the host sets the thresholds with
-//! `Configure`), `digest` (with `bench`: also hash the mixture bytes, see
-//! `bench.rs`), `panic` / `fault` (self-tests of the failure path).
+//! `Configure`), `th.NAME=0xBITS` (with `bench`: set one threshold over
+//! the preset to the `f64` with these bits in hex, names as
+//! `Thresholds::set`), `digest` (with `bench`: also
+//! hash the mixture bytes, see `bench.rs`), `panic` / `fault` (self-tests of the failure path).
 #![no_std]
 #![no_main]
 
@@ -125,6 +127,25 @@ fn main() -> ! {
                 exit(false);
             }
         }
+        // `th.NAME=VALUE` words override single thresholds of the preset.
+        let mut th = core.config().thresholds;
+        for (name, value) in cmdline
+            .words()
+            .filter_map(|w| w.strip_prefix("th.")?.split_once('='))
+        {
+            // The value is an f64's bits in hex (the xtask parses the
+            // decimal, exactly as the host does; no float parser here).
+            let bits = value.strip_prefix("0x").unwrap_or(value);
+            let set = match u64::from_str_radix(bits, 16) {
+                Ok(b) => th.set(name, f64::from_bits(b)),
+                Err(_) => Err(glance_firmware::SetError::NotANumber),
+            };
+            if let Err(e) = set {
+                hprintln!("glance-bench error: th.{}={}: {}", name, value, e);
+                exit(false);
+            }
+        }
+        core.set_thresholds(th);
         let Some(rows) = rows else {
             hprintln!("glance-bench error: no usable rows=PATH");
             exit(false);

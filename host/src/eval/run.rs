@@ -58,92 +58,20 @@ pub struct CoreOptions {
     pub thresholds: Vec<(String, f64)>,
 }
 
-/// Names accepted by [`set_threshold`].
-pub const THRESHOLD_NAMES: &[&str] = &[
-    "t_g",
-    "gap",
-    "n_min",
-    "c_max",
-    "r_max",
-    "d_min",
-    "d_max",
-    "rho_min",
-    "dc_max",
-    "sigma_c",
-    "sigma_k",
-    "k",
-    "link_tol",
-    "rho_shorter",
-    "merge_d",
-    "t_g_right",
-    "n_min_right",
-    "r_max_right",
-    "c_max_right",
-    "gap_right",
-    "sigma_i",
-    "sigma_i_far",
-    "uniqueness",
-    "corr_var",
-    "support",
-    "support_radius",
-    "support_gap",
-    "support_dg",
-    "support_iterations",
-];
+/// Names accepted by [`set_threshold`] (`Thresholds::NAMES`).
+pub const THRESHOLD_NAMES: &[&str] = &Thresholds::NAMES;
 
-/// Set one field of the firmware's thresholds by name; an unknown name or a
-/// value out of the field's range is an error naming it.
+/// Set one field of the firmware's thresholds by name
+/// ([`Thresholds::set`]); an unknown name or a value out of the field's
+/// range is an error naming it.
 pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), String> {
-    let int = |max: f64| -> Result<f64, String> {
-        if value.fract() != 0.0 || value < 0.0 || value > max {
-            Err(format!(
-                "threshold `{name}`: {value} is not a whole number in 0..={max}"
-            ))
-        } else {
-            Ok(value)
-        }
-    };
-    if !value.is_finite() {
-        return Err(format!("threshold `{name}`: {value} is not a number"));
-    }
-    match name {
-        "t_g" => th.t_g = int(255.0)? as u8,
-        "gap" => th.gap = int(255.0)? as u8,
-        "n_min" => th.n_min = int(65535.0)? as u16,
-        "k" => th.k = int(255.0)? as u8,
-        "c_max" => th.c_max = value as f32,
-        "r_max" => th.r_max = value as f32,
-        "d_min" => th.d_min = value as f32,
-        "d_max" => th.d_max = value as f32,
-        "rho_min" => th.rho_min = value as f32,
-        "dc_max" => th.dc_max = value as f32,
-        "sigma_c" => th.sigma_c = value as f32,
-        "sigma_k" => th.sigma_k = value as f32,
-        "link_tol" => th.link_tol = value as f32,
-        "rho_shorter" => th.rho_shorter = int(1.0)? == 1.0,
-        "merge_d" => th.merge_d = value as f32,
-        "t_g_right" => th.t_g_right = int(255.0)? as u8,
-        "n_min_right" => th.n_min_right = int(65535.0)? as u16,
-        "r_max_right" => th.r_max_right = value as f32,
-        "c_max_right" => th.c_max_right = value as f32,
-        "gap_right" => th.gap_right = int(255.0)? as u8,
-        "sigma_i" => th.sigma_i = value as f32,
-        "sigma_i_far" => th.sigma_i_far = value as f32,
-        "uniqueness" => th.uniqueness = value as f32,
-        "corr_var" => th.corr_var = value as f32,
-        "support" => th.support = value as f32,
-        "support_radius" => th.support_radius = value as f32,
-        "support_gap" => th.support_gap = int(65535.0)? as u16,
-        "support_dg" => th.support_dg = value as f32,
-        "support_iterations" => th.support_iterations = int(255.0)? as u8,
-        _ => {
-            return Err(format!(
-                "unknown threshold `{name}` (known: {})",
-                THRESHOLD_NAMES.join(", ")
-            ))
-        }
-    }
-    Ok(())
+    th.set(name, value).map_err(|e| match e {
+        glance_firmware::SetError::Unknown => format!(
+            "unknown threshold `{name}` (known: {})",
+            THRESHOLD_NAMES.join(", ")
+        ),
+        other => format!("threshold `{name}`: {value} is {other}"),
+    })
 }
 
 /// Parse `name=value` (a `--set` argument).
