@@ -30,6 +30,9 @@ pub const MAX_WIDTH: usize = 4096;
 #[derive(Clone, Copy, Debug)]
 struct Chain {
     u_first: i32,
+    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
+    /// `u_last`, next to the other chains' last columns).
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     u_last: i32,
     v_first: u16,
     v_last: u16,
@@ -48,6 +51,7 @@ struct Chain {
 impl Chain {
     const EMPTY: Chain = Chain {
         u_first: 0,
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         u_last: 0,
         v_first: 0,
         v_last: 0,
@@ -65,6 +69,7 @@ impl Chain {
     fn start(e: &EdgePoint, v: u16) -> Chain {
         Chain {
             u_first: e.u_fx,
+            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
             u_last: e.u_fx,
             v_first: v,
             v_last: v,
@@ -95,7 +100,10 @@ impl Chain {
         self.sk = self.sk.wrapping_add(e.contrast as u32);
         self.si[0] = self.si[0].wrapping_add(e.sides[0] as u32);
         self.si[1] = self.si[1].wrapping_add(e.sides[1] as u32);
-        self.u_last = e.u_fx;
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        {
+            self.u_last = e.u_fx;
+        }
         self.v_last = v;
     }
 
@@ -285,6 +293,10 @@ pub struct Linker<const C: usize, const S: usize> {
     cur: usize,
     order_len: usize,
     store: Store<C, S>,
+    /// Last column of the chain in each slot, 1/[`SUBPIXEL`] px (the
+    /// Cortex-M4 walk: a carried chain's new key is one load from here).
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    u_last: [i32; C],
     /// Largest row pushed since the reset (hosts): the entries' tags (row
     /// modulo 2^12) decide exactly while rows do not decrease and stay
     /// below [`MAX_ROWS`].
@@ -295,21 +307,41 @@ pub struct Linker<const C: usize, const S: usize> {
 /// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
 /// and its slot.
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Entry {
     key: i32,
-    /// The slot (low 16 bits); on hosts also the chain's last row (bits
-    /// 16..28) and polarity (bit 28, `Falling`), so that the row's walk
-    /// decides carry-or-finish and the window's candidates from the entry
-    /// alone.
+    /// The slot and the chain's last row and polarity, so that the row's
+    /// walk decides carry-or-finish and the window's candidates from the
+    /// entry alone. Hosts: the slot in the low 16 bits, the last row
+    /// modulo 2^12 in bits 16..28, the polarity in bit 28 (`Falling`).
+    /// Cortex-M4: the slot in bits 0..15, the polarity in bit 15, the
+    /// last row (all 16 bits) in bits 16..32 (see [`m4_tag`]).
     idx: u32,
 }
 
 impl Entry {
     /// The chain's slot.
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     #[inline(always)]
     fn slot(&self) -> u16 {
         self.idx as u16
     }
+
+    /// The chain's slot.
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[inline(always)]
+    fn slot(&self) -> u16 {
+        (self.idx & 0x7fff) as u16
+    }
+}
+
+/// The tag bits of a Cortex-M4 [`Entry`] of a chain whose last point is in
+/// row `v` with polarity `p`: `v` in bits 16..32, bit 15 set for `Rising`
+/// (inverted, so that a same-polarity entry has bit 15 set after `^`).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+fn m4_tag(v: u16, p: Polarity) -> u32 {
+    (v as u32) << 16 | ((p == Polarity::Rising) as u32) << 15
 }
 
 /// The tag bits of an [`Entry`] of a chain whose last point is in row `v`
@@ -447,16 +479,24 @@ impl<const C: usize, const S: usize> Default for Linker<C, S> {
 
 impl<const C: usize, const S: usize> Linker<C, S> {
     const CHECK: () = assert!(C <= u16::MAX as usize, "chain capacity must fit u16");
+    /// The Cortex-M4 entries hold the slot in 15 bits.
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    const CHECK_M4: () = assert!(C <= 1 << 15, "chain capacity must fit 15 bits");
 
     /// An empty linker (cheap, `const`).
     pub const fn new() -> Self {
         #[allow(clippy::let_unit_value)]
         let _ = Self::CHECK;
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[allow(clippy::let_unit_value)]
+        let _ = Self::CHECK_M4;
         Self {
             chains: [Chain::EMPTY; C],
             lists: [[Entry { key: 0, idx: 0 }; C]; 2],
             cur: 0,
             order_len: 0,
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            u_last: [0; C],
             #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
             v_max: 0,
             store: Store {
@@ -529,6 +569,8 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             cur,
             order_len,
             store,
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            u_last,
             ..
         } = self;
         let counters = &mut store.counters;
@@ -560,71 +602,11 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
         {
             let [l0, l1] = lists;
-            let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
-            let old = &old[..(*order_len).min(C)];
-            let mut nl = 0usize;
-            // Stable insertion of (key, idx) into the next row's list.
-            let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
-                insert_sorted!(new, nl, Entry { key, idx })
-            };
-            // Carry chain `idx` to the next row's list, or finish it.
-            let carry = |idx: u32,
-                         chains: &[Chain; C],
-                         store: &mut Store<C, S>,
-                         new: &mut [Entry; C],
-                         nl: &mut usize| {
-                let Some(c) = chains.get(idx as usize) else {
-                    return;
-                };
-                if v.saturating_sub(c.v_last) > gap {
-                    store.finish(c, idx as u16, th, sigma_e2);
-                } else {
-                    insert(new, nl, c.u_last, idx);
-                }
-            };
-            let mut i = 0usize;
-            for e in edges {
-                let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
-                // Chains entirely left of the window can no longer be continued.
-                while let Some(o) = old.get(i) {
-                    if o.key >= lo {
-                        break;
-                    }
-                    carry(o.idx, chains, store, new, &mut nl);
-                    i += 1;
-                }
-                // Nearest free chain of the same polarity within the window
-                // (first in list order on ties).
-                let mut best = None;
-                let mut best_d = i32::MAX;
-                for o in old.get(i..).unwrap_or(&[]) {
-                    if o.key > hi {
-                        break;
-                    }
-                    let d = (o.key - e.u_fx).abs();
-                    if d < best_d {
-                        if let Some(c) = chains.get(o.idx as usize) {
-                            if c.polarity == e.polarity && c.v_last != v {
-                                best = Some(o.idx);
-                                best_d = d;
-                            }
-                        }
-                    }
-                }
-                if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
-                    c.add(e, v);
-                } else if let Some(idx) = store.alloc() {
-                    if let Some(c) = chains.get_mut(idx as usize) {
-                        *c = Chain::start(e, v);
-                        insert(new, &mut nl, e.u_fx, idx as u32);
-                    }
-                } else {
-                    store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
-                }
-            }
-            for o in old.get(i..).unwrap_or(&[]) {
-                carry(o.idx, chains, store, new, &mut nl);
-            }
+            let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
+            let old = &mut old[..(*order_len).min(C)];
+            let nl = link_row_m4::<C, S>(
+                chains, u_last, store, old, new, v, edges, th, sigma_e2, tol, gap,
+            );
             *cur ^= 1;
             *order_len = nl;
         }
@@ -788,6 +770,115 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
     }
     for &o in old.get(i..).unwrap_or(&[]) {
         carry(o, chains, store, new, &mut nl);
+    }
+    nl
+}
+
+/// [`Linker::push_row`]'s merge walk on the Cortex-M4: the host's walk
+/// with the entries tagged by [`m4_tag`] (all 16 bits of the last row, so
+/// exact for any row order) and the chains' last columns in `u_last`, so
+/// that deciding carry-or-finish, the carried entry's new key and the
+/// window's free-chain test touch no chain (the chain is read only for a
+/// finish or to add the point).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn link_row_m4<const C: usize, const S: usize>(
+    chains: &mut [Chain; C],
+    u_last: &mut [i32; C],
+    store: &mut Store<C, S>,
+    old: &mut [Entry],
+    new: &mut [Entry; C],
+    v: u16,
+    edges: &[EdgePoint],
+    th: &Thresholds,
+    sigma_e2: f32,
+    tol: i32,
+    gap: u16,
+) -> usize {
+    let mut nl = 0usize;
+    // A chain is finished when `v − v_last > gap`, i.e. `v_last < v − gap`:
+    // its entry (last row in bits 16..32) is below `thr`.
+    let thr = (v.saturating_sub(gap) as u32) << 16;
+    // Carry entry `o` to the next row's list (key: its chain's last
+    // column), or finish its chain.
+    let carry = |o: Entry,
+                 chains: &[Chain; C],
+                 u_last: &[i32; C],
+                 store: &mut Store<C, S>,
+                 new: &mut [Entry; C],
+                 nl: &mut usize| {
+        let slot = o.slot();
+        if o.idx < thr {
+            if let Some(c) = chains.get(slot as usize) {
+                store.finish(c, slot, th, sigma_e2);
+            }
+        } else if let Some(&key) = u_last.get(slot as usize) {
+            insert_sorted!(new, nl, Entry { key, idx: o.idx });
+        }
+    };
+    let mut i = 0usize;
+    for e in edges {
+        let u = e.u_fx;
+        let (lo, hi) = (u - tol, u + tol);
+        // Chains entirely left of the window can no longer be continued.
+        while let Some(&o) = old.get(i) {
+            if o.key >= lo {
+                break;
+            }
+            carry(o, chains, u_last, store, new, &mut nl);
+            i += 1;
+        }
+        // Nearest free chain (not yet extended in this row) of the same
+        // polarity within the window (first in list order on ties): with
+        // `x = idx ^ e_cmp`, bit 15 set (same polarity) and bits 16..32
+        // not all clear (last row not `v`).
+        let e_tag = m4_tag(v, e.polarity);
+        let e_cmp = e_tag ^ 0x8000;
+        let mut best = usize::MAX;
+        let mut best_d = i32::MAX;
+        let mut j = i;
+        while let Some(o) = old.get(j) {
+            if o.key > hi {
+                break;
+            }
+            let d = (o.key - u).abs();
+            let x = o.idx ^ e_cmp;
+            if d < best_d && x & 0x8000 != 0 && x >> 16 != 0 {
+                best = j;
+                best_d = d;
+            }
+            j += 1;
+        }
+        if let Some(o) = old.get_mut(best) {
+            let slot = o.slot();
+            if let Some(c) = chains.get_mut(slot as usize) {
+                c.add(e, v);
+            }
+            if let Some(k) = u_last.get_mut(slot as usize) {
+                *k = u;
+            }
+            o.idx = slot as u32 | e_tag;
+        } else if let Some(idx) = store.alloc() {
+            if let (Some(c), Some(k)) = (chains.get_mut(idx as usize), u_last.get_mut(idx as usize))
+            {
+                *c = Chain::start(e, v);
+                *k = u;
+                insert_sorted!(
+                    &mut *new,
+                    &mut nl,
+                    Entry {
+                        key: u,
+                        idx: idx as u32 | e_tag,
+                    }
+                );
+            }
+        } else {
+            store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
+        }
+    }
+    for &o in old.get(i..).unwrap_or(&[]) {
+        carry(o, chains, u_last, store, new, &mut nl);
     }
     nl
 }
