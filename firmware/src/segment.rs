@@ -26,27 +26,49 @@ pub const MAX_ROWS: usize = 4096;
 pub const MAX_WIDTH: usize = 4096;
 
 /// An active chain: running sums of its edge points, relative to its first
-/// point (`du` in 1/[`SUBPIXEL`] px, `dv` in rows).
+/// point (`du` in 1/[`SUBPIXEL`] px, `dv` in rows). On the Cortex-M4 the
+/// layout is `repr(C)` in this order (64 bytes), which the assembly that
+/// adds points there relies on (`walk_m4`): `svv` 0, `su` 8, `suv` 16,
+/// `suu` 24, `u_first` 32, `n` 36, `sv` 40, `sk` 44, `si` 48 and 52,
+/// `v_first` 56, `v_last` 58, `polarity` 60.
 #[derive(Clone, Copy, Debug)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), repr(C))]
 struct Chain {
-    u_first: i32,
-    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
-    /// `u_last`, next to the other chains' last columns).
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    u_last: i32,
-    v_first: u16,
-    v_last: u16,
-    polarity: Polarity,
-    n: u32,
-    sv: u32,
     svv: u64,
     su: i64,
     suv: i64,
     suu: i64,
+    u_first: i32,
+    n: u32,
+    sv: u32,
     sk: u32,
     /// Sums of the side intensities `[left, right]`, grey levels.
     si: [u32; 2],
+    v_first: u16,
+    v_last: u16,
+    polarity: Polarity,
+    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
+    /// `u_last`, next to the other chains' last columns).
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    u_last: i32,
 }
+
+// The offsets `walk_m4`'s assembly uses (Cortex-M4).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+const _: () = {
+    assert!(core::mem::offset_of!(Chain, svv) == 0);
+    assert!(core::mem::offset_of!(Chain, su) == 8);
+    assert!(core::mem::offset_of!(Chain, suv) == 16);
+    assert!(core::mem::offset_of!(Chain, suu) == 24);
+    assert!(core::mem::offset_of!(Chain, u_first) == 32);
+    assert!(core::mem::offset_of!(Chain, n) == 36);
+    assert!(core::mem::offset_of!(Chain, sv) == 40);
+    assert!(core::mem::offset_of!(Chain, sk) == 44);
+    assert!(core::mem::offset_of!(Chain, si) == 48);
+    assert!(core::mem::offset_of!(Chain, v_first) == 56);
+    assert!(core::mem::offset_of!(Chain, v_last) == 58);
+    assert!(core::mem::size_of::<Chain>() == 64);
+};
 
 impl Chain {
     const EMPTY: Chain = Chain {
@@ -81,10 +103,9 @@ impl Chain {
         }
     }
 
-    // Out of line on the Cortex-M4 (fewer instructions in the caller's
-    // loop); inline on hosts.
-    #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), inline(never))]
-    #[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), inline(always))]
+    /// Add edge point `e` of row `v` to the sums.
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[inline(always)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
@@ -778,8 +799,12 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 /// with the entries tagged by [`m4_tag`] (all 16 bits of the last row, so
 /// exact for any row order) and the chains' last columns in `u_last`, so
 /// that deciding carry-or-finish, the carried entry's new key and the
-/// window's free-chain test touch no chain (the chain is read only for a
-/// finish or to add the point).
+/// window's free-chain test touch no chain. One block of assembly
+/// ([`walk_m4`]) walks the row's edge points: it carries the entries left
+/// of each window, scans the window and adds the point to the chain it
+/// picks; it stops for what it leaves here: an entry to finish or to
+/// insert by moving entries, or a full list ([`carry_one`]), and a point
+/// that starts a chain.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -796,74 +821,63 @@ fn link_row_m4<const C: usize, const S: usize>(
     tol: i32,
     gap: u16,
 ) -> usize {
-    let mut nl = 0usize;
-    // A chain is finished when `v − v_last > gap`, i.e. `v_last < v − gap`:
-    // its entry (last row in bits 16..32) is below `thr`.
-    let thr = (v.saturating_sub(gap) as u32) << 16;
-    // Carry entry `o` to the next row's list (key: its chain's last
-    // column), or finish its chain.
-    let carry = |o: Entry,
-                 chains: &[Chain; C],
-                 u_last: &[i32; C],
-                 store: &mut Store<C, S>,
-                 new: &mut [Entry; C],
-                 nl: &mut usize| {
-        let slot = o.slot();
-        if o.idx < thr {
-            if let Some(c) = chains.get(slot as usize) {
-                store.finish(c, slot, th, sigma_e2);
-            }
-        } else if let Some(&key) = u_last.get(slot as usize) {
-            insert_sorted!(new, nl, Entry { key, idx: o.idx });
-        }
+    let index = |p: usize, base: usize, size: usize| p.wrapping_sub(base) / size;
+    const E: usize = core::mem::size_of::<Entry>();
+    const P: usize = core::mem::size_of::<EdgePoint>();
+    let mut w = Walk {
+        p: old.as_ptr(),
+        pe: old.as_ptr().wrapping_add(old.len()),
+        q: new.as_mut_ptr(),
+        last: i32::MIN,
+        // A chain is finished when `v − v_last > gap`, i.e. `v_last < v −
+        // gap`: its entry (last row in bits 16..32) is below `thr`.
+        thr: (v.saturating_sub(gap) as u32) << 16,
+        u_last: u_last.as_mut_ptr(),
+        qe: new.as_mut_ptr().wrapping_add(C),
+        n: C as u32,
+        tol,
+        v_tag: (v as u32) << 16,
+        chains: chains.as_mut_ptr(),
+        v: v as u32,
+        e: edges.as_ptr(),
+        e_end: edges.as_ptr().wrapping_add(edges.len()),
     };
-    let mut i = 0usize;
-    for e in edges {
+    loop {
+        let r = walk_m4(&mut w);
+        if r == 2 {
+            break;
+        }
+        if r == 1 {
+            // The entry at `w.p`, left for `carry_one`.
+            let i = index(w.p as usize, old.as_ptr() as usize, E);
+            let mut nl = index(w.q as usize, new.as_ptr() as usize, E);
+            if let Some(&o) = old.get(i) {
+                w.last = carry_one(o, w.thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
+            }
+            w.p = old.as_ptr().wrapping_add(i + 1);
+            w.q = new.as_mut_ptr().wrapping_add(nl);
+            continue;
+        }
+        // The point at `w.e` (then the next one): a chain to start (`r ==
+        // 0`), or the entry at `r` whose slot is out of range.
+        let k = index(w.e as usize, edges.as_ptr() as usize, P);
+        w.e = edges.as_ptr().wrapping_add(k + 1);
+        let Some(e) = edges.get(k) else {
+            continue;
+        };
         let u = e.u_fx;
-        let (lo, hi) = (u - tol, u + tol);
-        // Chains entirely left of the window can no longer be continued.
-        while let Some(&o) = old.get(i) {
-            if o.key >= lo {
-                break;
-            }
-            carry(o, chains, u_last, store, new, &mut nl);
-            i += 1;
-        }
-        // Nearest free chain (not yet extended in this row) of the same
-        // polarity within the window (first in list order on ties): with
-        // `x = idx ^ e_cmp`, bit 15 set (same polarity) and bits 16..32
-        // not all clear (last row not `v`).
         let e_tag = m4_tag(v, e.polarity);
-        let e_cmp = e_tag ^ 0x8000;
-        let mut best = usize::MAX;
-        let mut best_d = i32::MAX;
-        let mut j = i;
-        while let Some(o) = old.get(j) {
-            if o.key > hi {
-                break;
+        if r != 0 {
+            let j = index(r, old.as_ptr() as usize, E);
+            if let Some(o) = old.get_mut(j) {
+                o.idx = o.slot() as u32 | e_tag;
             }
-            let d = (o.key - u).abs();
-            let x = o.idx ^ e_cmp;
-            if d < best_d && x & 0x8000 != 0 && x >> 16 != 0 {
-                best = j;
-                best_d = d;
-            }
-            j += 1;
-        }
-        if let Some(o) = old.get_mut(best) {
-            let slot = o.slot();
-            if let Some(c) = chains.get_mut(slot as usize) {
-                c.add(e, v);
-            }
-            if let Some(k) = u_last.get_mut(slot as usize) {
-                *k = u;
-            }
-            o.idx = slot as u32 | e_tag;
         } else if let Some(idx) = store.alloc() {
             if let (Some(c), Some(k)) = (chains.get_mut(idx as usize), u_last.get_mut(idx as usize))
             {
                 *c = Chain::start(e, v);
                 *k = u;
+                let mut nl = index(w.q as usize, new.as_ptr() as usize, E);
                 insert_sorted!(
                     &mut *new,
                     &mut nl,
@@ -872,15 +886,340 @@ fn link_row_m4<const C: usize, const S: usize>(
                         idx: idx as u32 | e_tag,
                     }
                 );
+                w.last = new.get(nl.wrapping_sub(1)).map_or(i32::MIN, |e| e.key);
+                w.q = new.as_mut_ptr().wrapping_add(nl);
             }
         } else {
             store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
         }
     }
-    for &o in old.get(i..).unwrap_or(&[]) {
-        carry(o, chains, u_last, store, new, &mut nl);
+    // The entries at `i32::MAX` (the block carried those left of it).
+    let mut nl = index(w.q as usize, new.as_ptr() as usize, E);
+    for &o in old
+        .get(index(w.p as usize, old.as_ptr() as usize, E)..)
+        .unwrap_or(&[])
+    {
+        carry_one(o, w.thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
     }
     nl
+}
+
+/// [`link_row_m4`]'s state for [`walk_m4`] (`repr(C)`: the assembly
+/// loads and stores its fields by the offsets checked below).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[repr(C)]
+struct Walk {
+    /// The next entry of the row's list, and its end (offsets 0, 4).
+    p: *const Entry,
+    pe: *const Entry,
+    /// The end of the next row's list so far (8), and the key of its last
+    /// entry (its largest; `i32::MIN` if none) (12).
+    q: *mut Entry,
+    last: i32,
+    /// Entries below `thr` are to be finished (16).
+    thr: u32,
+    /// The chains' last columns, `n` (= `C`) of them (20; `n` at 28).
+    u_last: *mut i32,
+    /// The end of the next row's array (24).
+    qe: *mut Entry,
+    n: u32,
+    /// The window's half width, 1/[`SUBPIXEL`] px (32).
+    tol: i32,
+    /// The row `v` in bits 16..32 (36), the chains (40), `v` (44).
+    v_tag: u32,
+    chains: *mut Chain,
+    v: u32,
+    /// The next edge point and the end of the row's points (48, 52).
+    e: *const EdgePoint,
+    e_end: *const EdgePoint,
+}
+
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(unsafe_code)]
+const _: () = {
+    use core::mem::offset_of;
+    assert!(offset_of!(Walk, p) == 0 && offset_of!(Walk, pe) == 4);
+    assert!(offset_of!(Walk, q) == 8 && offset_of!(Walk, last) == 12);
+    assert!(offset_of!(Walk, thr) == 16 && offset_of!(Walk, u_last) == 20);
+    assert!(offset_of!(Walk, qe) == 24 && offset_of!(Walk, n) == 28);
+    assert!(offset_of!(Walk, tol) == 32 && offset_of!(Walk, v_tag) == 36);
+    assert!(offset_of!(Walk, chains) == 40 && offset_of!(Walk, v) == 44);
+    assert!(offset_of!(Walk, e) == 48 && offset_of!(Walk, e_end) == 52);
+    assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
+    assert!(core::mem::size_of::<Entry>() == 8);
+    // The block reads a point's polarity as its byte: 0 rising, 1 falling.
+    // SAFETY: `Polarity` is a one-byte fieldless enum (checked), so the
+    // transmute reads its one byte.
+    assert!(core::mem::size_of::<Polarity>() == 1);
+    assert!(unsafe { core::mem::transmute::<Polarity, u8>(Polarity::Rising) } == 0);
+    assert!(unsafe { core::mem::transmute::<Polarity, u8>(Polarity::Falling) } == 1);
+};
+
+/// [`link_row_m4`]'s carry of entry `o` when the run leaves it: finish its
+/// chain (`idx < thr`) or insert it into `new` (stable, by its new key
+/// `u_last[slot]`); returns the key of `new`'s last entry (`i32::MIN` if
+/// empty). Out of line: a finish or an insertion that moves entries is
+/// rare.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn carry_one<const C: usize, const S: usize>(
+    o: Entry,
+    thr: u32,
+    chains: &[Chain; C],
+    u_last: &[i32; C],
+    store: &mut Store<C, S>,
+    new: &mut [Entry; C],
+    nl: &mut usize,
+    th: &Thresholds,
+    sigma_e2: f32,
+) -> i32 {
+    let slot = o.slot();
+    if o.idx < thr {
+        if let Some(c) = chains.get(slot as usize) {
+            store.finish(c, slot, th, sigma_e2);
+        }
+    } else if let Some(&key) = u_last.get(slot as usize) {
+        insert_sorted!(new, nl, Entry { key, idx: o.idx });
+    }
+    new.get(nl.wrapping_sub(1)).map_or(i32::MIN, |e| e.key)
+}
+
+/// [`link_row_m4`]'s walk from the point `w.e` on, one block of assembly.
+///
+/// Per point at column `u`, the carry run (19 instructions per entry):
+/// while the next entry `*p` has a key below `u − tol`, its chain is not
+/// to be finished (`idx >= thr`), its slot `s` is below `n`, its new key
+/// `u_last[s]` is at least `last` (so that the stable insertion appends)
+/// and `q < qe`, append `(u_last[s], idx)` at `q`; an entry left of the
+/// window for another reason returns 1 (for [`carry_one`]). Then the
+/// window (17 instructions per entry in it): the nearest entry from `p`
+/// on with key at most `u + tol` whose chain is free for the point (`x =
+/// idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15 set, the
+/// same polarity, and bits 16..32 not all clear, last row not `v`), the
+/// first on ties. None: returns 0 (a chain to start). Else its tag
+/// becomes `slot | m4_tag(v, polarity)`, `u_last[slot] = u`, and the
+/// point is added to chain `slot` as the portable `Chain::add` does (31
+/// instructions), or, if `slot >= n`, the entry's address is returned.
+/// After the last point the same carry run with `lo = i32::MAX`, then
+/// returns 2. `w.p`, `w.q`, `w.last` and `w.e` follow.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(unsafe_code)]
+#[inline(always)]
+fn walk_m4(w: &mut Walk) -> usize {
+    let res: usize;
+    // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
+    // `link_row_m4` from its slices: `p .. pe` are entries of the row's
+    // list, `q .. qe` the free part of the next row's array (different
+    // arrays, both moved only by whole entries within them), `e .. e_end`
+    // the row's points, `u_last` and `chains` arrays of `n` elements. The
+    // block reads `[p, p + 8)` only while `p < pe`, writes `[q, q + 8)`
+    // only while `q < qe`, reads a point (`u_fx`, `contrast`, `polarity`,
+    // `sides` at their `offset_of!`) only while `e < e_end`, and reads or
+    // writes `u_last[s]` and chain `s` (64 bytes, `repr(C)`, offsets
+    // checked at `Chain`) only for `s < n`. It writes the entries it
+    // appends, the tag of the entry it picks, that chain's sums and
+    // `u_last` element, and `w.p`, `w.q`, `w.last`, `w.e`; nothing else;
+    // no stack; it sets the condition flags (and GE, by `UQSUB16`).
+    unsafe {
+        core::arch::asm!(
+            "ldrd r0, r1, [lr]",
+            "ldr r10, [lr, #48]",
+            // Next point.
+            "10:",
+            "ldr r8, [lr, #52]",
+            "cmp r10, r8",
+            "bhs 30f",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "ldr r11, [r10, #{ou}]",
+            "ldr r12, [lr, #32]",
+            "sub r12, r11, r12",
+            "b 12f",
+            // The carry run to lo = r12.
+            "11:",
+            "strd r8, r9, [r2], #8",
+            "mov r3, r8",
+            "adds r0, r0, #8",
+            "12:",
+            "cmp r0, r1",
+            "bhs 14f",
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 14f",
+            "cmp r9, r5",
+            "blo 13f",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13f",
+            "ldr r8, [r4, r11, lsl #2]",
+            "cmp r8, r3",
+            "blt 13f",
+            "ldr r11, [lr, #24]",
+            "cmp r2, r11",
+            "blo 11b",
+            // An entry left of the window for `carry_one`.
+            "13:",
+            "strd r2, r3, [lr, #8]",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "movs r0, #1",
+            "b 40f",
+            // The window from p on: r12 = hi, r5 = e_cmp, r4 = best
+            // distance, r3 = best, r2 = the scan.
+            "14:",
+            "strd r2, r3, [lr, #8]",
+            "ldr r11, [r10, #{ou}]",
+            "ldr r12, [lr, #32]",
+            "add r12, r11, r12",
+            "ldrb r5, [r10, #{op}]",
+            "ldr r9, [lr, #36]",
+            "orr r5, r9, r5, lsl #15",
+            "mvn r4, #0x80000000",
+            "movs r3, #0",
+            "mov r2, r0",
+            "b 16f",
+            "15:",
+            "adds r2, r2, #8",
+            "16:",
+            "cmp r2, r1",
+            "bhs 17f",
+            "ldrd r8, r9, [r2]",
+            "cmp r8, r12",
+            "bgt 17f",
+            "subs r8, r8, r11",
+            "it mi",
+            "rsbmi r8, r8, #0",
+            "cmp r8, r4",
+            "bge 15b",
+            "eor r9, r9, r5",
+            "lsrs r9, r9, #16",
+            "itt hi",
+            "movhi r3, r2",
+            "movhi r4, r8",
+            "b 15b",
+            "17:",
+            "cmp r3, #0",
+            "beq 18f",
+            // Add the point to the chain of entry r3: its slot r9.
+            "ldr r9, [r3, #4]",
+            "ubfx r9, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r9, r8",
+            "bhs 19f",
+            "eor r5, r5, #0x8000",
+            "orr r5, r5, r9",
+            "str r5, [r3, #4]",
+            "ldr r8, [lr, #20]",
+            "str r11, [r8, r9, lsl #2]",
+            "ldr r8, [lr, #40]",
+            "add r3, r8, r9, lsl #6",
+            // r2 = du, r4 = dv (v − v_first, saturated), then the sums.
+            "ldr r8, [r3, #32]",
+            "sub r2, r11, r8",
+            "ldrh r8, [r3, #56]",
+            "ldr r9, [lr, #44]",
+            "uqsub16 r4, r9, r8",
+            "strh r9, [r3, #58]",
+            "ldrd r8, r9, [r3]",
+            "umlal r8, r9, r4, r4",
+            "strd r8, r9, [r3]",
+            "ldrd r8, r9, [r3, #8]",
+            "adds r8, r8, r2",
+            "adc r9, r9, r2, asr #31",
+            "strd r8, r9, [r3, #8]",
+            "ldrd r8, r9, [r3, #16]",
+            "smlal r8, r9, r2, r4",
+            "strd r8, r9, [r3, #16]",
+            "ldrd r8, r9, [r3, #24]",
+            "smlal r8, r9, r2, r2",
+            "strd r8, r9, [r3, #24]",
+            "ldrd r8, r9, [r3, #36]",
+            "adds r8, r8, #1",
+            "add r9, r9, r4",
+            "strd r8, r9, [r3, #36]",
+            "ldrh r5, [r10, #{oc}]",
+            "ldrb r12, [r10, #{os0}]",
+            "ldrb r2, [r10, #{os1}]",
+            "ldrd r8, r9, [r3, #44]",
+            "add r8, r8, r5",
+            "add r9, r9, r12",
+            "strd r8, r9, [r3, #44]",
+            "ldr r8, [r3, #52]",
+            "add r8, r8, r2",
+            "str r8, [r3, #52]",
+            "add r10, r10, #{pe}",
+            "b 10b",
+            // No chain: start one (`link_row_m4`).
+            "18:",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "movs r0, #0",
+            "b 40f",
+            // A slot out of range: the entry to `link_row_m4`.
+            "19:",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "mov r0, r3",
+            "b 40f",
+            // After the last point: the carry run to i32::MAX.
+            "30:",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "mvn r12, #0x80000000",
+            "b 32f",
+            "31:",
+            "strd r8, r9, [r2], #8",
+            "mov r3, r8",
+            "adds r0, r0, #8",
+            "32:",
+            "cmp r0, r1",
+            "bhs 34f",
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 34f",
+            "cmp r9, r5",
+            "blo 13b",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13b",
+            "ldr r8, [r4, r11, lsl #2]",
+            "cmp r8, r3",
+            "blt 13b",
+            "ldr r11, [lr, #24]",
+            "cmp r2, r11",
+            "blo 31b",
+            "b 13b",
+            "34:",
+            "strd r2, r3, [lr, #8]",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "movs r0, #2",
+            "40:",
+            ou = const core::mem::offset_of!(EdgePoint, u_fx),
+            oc = const core::mem::offset_of!(EdgePoint, contrast),
+            op = const core::mem::offset_of!(EdgePoint, polarity),
+            os0 = const core::mem::offset_of!(EdgePoint, sides),
+            os1 = const core::mem::offset_of!(EdgePoint, sides) + 1,
+            pe = const core::mem::size_of::<EdgePoint>(),
+            in("lr") w as *mut Walk,
+            lateout("r0") res,
+            out("r1") _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
+            out("r8") _,
+            out("r9") _,
+            out("r10") _,
+            out("r11") _,
+            out("r12") _,
+            options(nostack)
+        );
+    }
+    res
 }
 
 #[cfg(test)]
