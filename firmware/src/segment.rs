@@ -999,8 +999,8 @@ fn carry_one<const C: usize, const S: usize>(
 /// same polarity, and bits 16..32 not all clear, last row not `v`), the
 /// first on ties. None: returns 0 (a chain to start). Else its tag
 /// becomes `slot | m4_tag(v, polarity)`, `u_last[slot] = u`, and the
-/// point is added to chain `slot` as the portable `Chain::add` does (31
-/// instructions), or, if `slot >= n`, the entry's address is returned.
+/// point is added to chain `slot` as the portable `Chain::add` does (26
+/// instructions, `LDM`/`STM` of the sums), or, if `slot >= n`, the entry's address is returned.
 /// After the last point the same carry run with `lo = i32::MAX`, then
 /// returns 2. `w.p`, `w.q`, `w.last` and `w.e` follow.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -1115,40 +1115,35 @@ fn walk_m4(w: &mut Walk) -> usize {
             "str r11, [r8, r9, lsl #2]",
             "ldr r8, [lr, #40]",
             "add r3, r8, r9, lsl #6",
-            // r2 = du, r4 = dv (v − v_first, saturated), then the sums.
+            // r2 = du, r4 = dv (v − v_first, saturated), then the sums:
+            // svv, su at 0 and suv, suu at 16 (four words each), n, sv,
+            // sk, si at 36 (five words).
             "ldr r8, [r3, #32]",
             "sub r2, r11, r8",
             "ldrh r8, [r3, #56]",
             "ldr r9, [lr, #44]",
             "uqsub16 r4, r9, r8",
             "strh r9, [r3, #58]",
-            "ldrd r8, r9, [r3]",
-            "umlal r8, r9, r4, r4",
-            "strd r8, r9, [r3]",
-            "ldrd r8, r9, [r3, #8]",
-            "adds r8, r8, r2",
-            "adc r9, r9, r2, asr #31",
-            "strd r8, r9, [r3, #8]",
-            "ldrd r8, r9, [r3, #16]",
-            "smlal r8, r9, r2, r4",
-            "strd r8, r9, [r3, #16]",
-            "ldrd r8, r9, [r3, #24]",
-            "smlal r8, r9, r2, r2",
-            "strd r8, r9, [r3, #24]",
-            "ldrd r8, r9, [r3, #36]",
-            "adds r8, r8, #1",
+            "ldm r3!, {{r5, r8, r9, r11}}",
+            "umlal r5, r8, r4, r4",
+            "adds r9, r9, r2",
+            "adc r11, r11, r2, asr #31",
+            "stmdb r3, {{r5, r8, r9, r11}}",
+            "ldm r3!, {{r5, r8, r9, r11}}",
+            "smlal r5, r8, r2, r4",
+            "smlal r9, r11, r2, r2",
+            "stmdb r3, {{r5, r8, r9, r11}}",
+            "adds r2, r3, #4",
+            "ldm r2, {{r5, r8, r9, r11, r12}}",
+            "adds r5, r5, #1",
+            "add r8, r8, r4",
+            "ldrh r4, [r10, #{oc}]",
             "add r9, r9, r4",
-            "strd r8, r9, [r3, #36]",
-            "ldrh r5, [r10, #{oc}]",
-            "ldrb r12, [r10, #{os0}]",
-            "ldrb r2, [r10, #{os1}]",
-            "ldrd r8, r9, [r3, #44]",
-            "add r8, r8, r5",
-            "add r9, r9, r12",
-            "strd r8, r9, [r3, #44]",
-            "ldr r8, [r3, #52]",
-            "add r8, r8, r2",
-            "str r8, [r3, #52]",
+            "ldrb r4, [r10, #{os0}]",
+            "add r11, r11, r4",
+            "ldrb r4, [r10, #{os1}]",
+            "add r12, r12, r4",
+            "stm r2, {{r5, r8, r9, r11, r12}}",
             "add r10, r10, #{pe}",
             "b 10b",
             // No chain: start one (`link_row_m4`).
