@@ -801,10 +801,10 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 /// that deciding carry-or-finish, the carried entry's new key and the
 /// window's free-chain test touch no chain. One block of assembly
 /// ([`walk_m4`]) walks the row's edge points: it carries the entries left
-/// of each window, scans the window and adds the point to the chain it
-/// picks; it stops for what it leaves here: an entry to finish or to
-/// insert by moving entries, or a full list ([`carry_one`]), and a point
-/// that starts a chain.
+/// of each window (finishing short chains), scans the window, adds the
+/// point to the chain it picks or starts one; it stops for what it leaves
+/// here: a chain to fit, an insertion that moves entries or a full list
+/// ([`carry_one`]), and a start that cannot append or finds no slot.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -824,47 +824,60 @@ fn link_row_m4<const C: usize, const S: usize>(
     let index = |p: usize, base: usize, size: usize| p.wrapping_sub(base) / size;
     const E: usize = core::mem::size_of::<Entry>();
     const P: usize = core::mem::size_of::<EdgePoint>();
-    let mut w = Walk {
-        p: old.as_ptr(),
-        pe: old.as_ptr().wrapping_add(old.len()),
-        q: new.as_mut_ptr(),
-        last: i32::MIN,
-        // A chain is finished when `v − v_last > gap`, i.e. `v_last < v −
-        // gap`: its entry (last row in bits 16..32) is below `thr`.
-        thr: (v.saturating_sub(gap) as u32) << 16,
-        u_last: u_last.as_mut_ptr(),
-        qe: new.as_mut_ptr().wrapping_add(C),
-        n: C as u32,
-        tol,
-        v_tag: (v as u32) << 16,
-        chains: chains.as_mut_ptr(),
-        v: v as u32,
-        e: edges.as_ptr(),
-        e_end: edges.as_ptr().wrapping_add(edges.len()),
-    };
+    // The walk's cursors between blocks: the next entry of `old`, the
+    // length of `new`, the key of its last entry (`i32::MIN` if none), the
+    // next point.
+    let (mut i, mut nl, mut last, mut k) = (0usize, 0usize, i32::MIN, 0usize);
+    // A chain is finished when `v − v_last > gap`, i.e. `v_last < v −
+    // gap`: its entry (last row in bits 16..32) is below `thr`.
+    let thr = (v.saturating_sub(gap) as u32) << 16;
     loop {
+        // The block's pointers, derived afresh from the slices for each
+        // block (the code here uses the slices in between).
+        let mut w = Walk {
+            p: old.as_ptr().wrapping_add(i),
+            pe: old.as_ptr().wrapping_add(old.len()),
+            q: new.as_mut_ptr().wrapping_add(nl),
+            last,
+            thr,
+            u_last: u_last.as_mut_ptr(),
+            qe: new.as_mut_ptr().wrapping_add(C),
+            n: C as u32,
+            tol,
+            v_tag: (v as u32) << 16,
+            chains: chains.as_mut_ptr(),
+            v: v as u32,
+            e: edges.as_ptr().wrapping_add(k),
+            e_end: edges.as_ptr().wrapping_add(edges.len()),
+            chains_counter: &mut store.counters.chains,
+            short_counter: &mut store.counters.rejected_short,
+            free: store.free.as_mut_ptr(),
+            free_len: &mut store.free_len,
+            fresh: &mut store.fresh,
+            n_min: th.n_min.max(3) as u32,
+        };
         let r = walk_m4(&mut w);
+        i = index(w.p as usize, old.as_ptr() as usize, E);
+        nl = index(w.q as usize, new.as_ptr() as usize, E);
+        last = w.last;
+        k = index(w.e as usize, edges.as_ptr() as usize, P);
         if r == 2 {
             break;
         }
         if r == 1 {
-            // The entry at `w.p`, left for `carry_one`.
-            let i = index(w.p as usize, old.as_ptr() as usize, E);
-            let mut nl = index(w.q as usize, new.as_ptr() as usize, E);
+            // The entry at `i`, left for `carry_one`.
             if let Some(&o) = old.get(i) {
-                w.last = carry_one(o, w.thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
+                last = carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
             }
-            w.p = old.as_ptr().wrapping_add(i + 1);
-            w.q = new.as_mut_ptr().wrapping_add(nl);
+            i += 1;
             continue;
         }
-        // The point at `w.e` (then the next one): a chain to start (`r ==
-        // 0`), or the entry at `r` whose slot is out of range.
-        let k = index(w.e as usize, edges.as_ptr() as usize, P);
-        w.e = edges.as_ptr().wrapping_add(k + 1);
+        // The point `k` (then the next one): a chain to start (`r == 0`),
+        // or the entry at address `r` whose slot is out of range.
         let Some(e) = edges.get(k) else {
-            continue;
+            break;
         };
+        k += 1;
         let u = e.u_fx;
         let e_tag = m4_tag(v, e.polarity);
         if r != 0 {
@@ -873,11 +886,11 @@ fn link_row_m4<const C: usize, const S: usize>(
                 o.idx = o.slot() as u32 | e_tag;
             }
         } else if let Some(idx) = store.alloc() {
-            if let (Some(c), Some(k)) = (chains.get_mut(idx as usize), u_last.get_mut(idx as usize))
+            if let (Some(c), Some(ul)) =
+                (chains.get_mut(idx as usize), u_last.get_mut(idx as usize))
             {
                 *c = Chain::start(e, v);
-                *k = u;
-                let mut nl = index(w.q as usize, new.as_ptr() as usize, E);
+                *ul = u;
                 insert_sorted!(
                     &mut *new,
                     &mut nl,
@@ -886,20 +899,15 @@ fn link_row_m4<const C: usize, const S: usize>(
                         idx: idx as u32 | e_tag,
                     }
                 );
-                w.last = new.get(nl.wrapping_sub(1)).map_or(i32::MIN, |e| e.key);
-                w.q = new.as_mut_ptr().wrapping_add(nl);
+                last = new.get(nl.wrapping_sub(1)).map_or(i32::MIN, |e| e.key);
             }
         } else {
             store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
         }
     }
     // The entries at `i32::MAX` (the block carried those left of it).
-    let mut nl = index(w.q as usize, new.as_ptr() as usize, E);
-    for &o in old
-        .get(index(w.p as usize, old.as_ptr() as usize, E)..)
-        .unwrap_or(&[])
-    {
-        carry_one(o, w.thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
+    for &o in old.get(i..).unwrap_or(&[]) {
+        carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
     }
     nl
 }
@@ -932,6 +940,16 @@ struct Walk {
     /// The next edge point and the end of the row's points (48, 52).
     e: *const EdgePoint,
     e_end: *const EdgePoint,
+    /// For a short chain's finish and a chain's start: the counters of
+    /// finished and of short chains (56, 60), the free slots' stack and
+    /// its length (64, 68), the first never used slot (72), and `N_min`
+    /// (at least 3) (76).
+    chains_counter: *mut u32,
+    short_counter: *mut u32,
+    free: *mut u16,
+    free_len: *mut usize,
+    fresh: *mut usize,
+    n_min: u32,
 }
 
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -945,6 +963,9 @@ const _: () = {
     assert!(offset_of!(Walk, tol) == 32 && offset_of!(Walk, v_tag) == 36);
     assert!(offset_of!(Walk, chains) == 40 && offset_of!(Walk, v) == 44);
     assert!(offset_of!(Walk, e) == 48 && offset_of!(Walk, e_end) == 52);
+    assert!(offset_of!(Walk, chains_counter) == 56 && offset_of!(Walk, short_counter) == 60);
+    assert!(offset_of!(Walk, free) == 64 && offset_of!(Walk, free_len) == 68);
+    assert!(offset_of!(Walk, fresh) == 72 && offset_of!(Walk, n_min) == 76);
     assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
     assert!(core::mem::size_of::<Entry>() == 8);
     // The block reads a point's polarity as its byte: 0 rising, 1 falling.
@@ -988,39 +1009,48 @@ fn carry_one<const C: usize, const S: usize>(
 /// [`link_row_m4`]'s walk from the point `w.e` on, one block of assembly.
 ///
 /// Per point at column `u`, the carry run (19 instructions per entry):
-/// while the next entry `*p` has a key below `u − tol`, its chain is not
-/// to be finished (`idx >= thr`), its slot `s` is below `n`, its new key
-/// `u_last[s]` is at least `last` (so that the stable insertion appends)
-/// and `q < qe`, append `(u_last[s], idx)` at `q`; an entry left of the
-/// window for another reason returns 1 (for [`carry_one`]). Then the
-/// window (17 instructions per entry in it): the nearest entry from `p`
-/// on with key at most `u + tol` whose chain is free for the point (`x =
-/// idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15 set, the
-/// same polarity, and bits 16..32 not all clear, last row not `v`), the
-/// first on ties. None: returns 0 (a chain to start). Else its tag
-/// becomes `slot | m4_tag(v, polarity)`, `u_last[slot] = u`, and the
-/// point is added to chain `slot` as the portable `Chain::add` does (26
-/// instructions, `LDM`/`STM` of the sums), or, if `slot >= n`, the entry's address is returned.
-/// After the last point the same carry run with `lo = i32::MAX`, then
-/// returns 2. `w.p`, `w.q`, `w.last` and `w.e` follow.
+/// while the next entry `*p` has a key below `u − tol`, its slot `s` is
+/// below `n`, and either its chain is to be finished (`idx < thr`) and is
+/// short (`n < n_min`; 31 instructions: the two counters and the free
+/// stack, as `Store::finish`), or its new key `u_last[s]` is at least
+/// `last` (so that the stable insertion appends) and `q < qe`: finish it,
+/// or append `(u_last[s], idx)` at `q`. An entry left of the window for
+/// another reason (or a full free stack) returns 1 (for [`carry_one`]).
+/// Then the window (17 instructions per entry in it): the nearest entry
+/// from `p` on with key at most `u + tol` whose chain is free for the
+/// point (`x = idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15
+/// set, the same polarity, and bits 16..32 not all clear, last row not
+/// `v`), the first on ties. If there is one, its tag becomes `slot |
+/// m4_tag(v, polarity)`, `u_last[slot] = u`, and the point is added to
+/// chain `slot` as the portable `Chain::add` does (26 instructions,
+/// `LDM`/`STM` of the sums); if `slot >= n` the entry's address is
+/// returned instead. If there is none, a chain starts as `Store::alloc`
+/// and `Chain::start` do (about 50 instructions) when a slot is free and
+/// the entry `(u, slot | m4_tag(v, polarity))` can be appended to the
+/// next row's list; else returns 0 (for `link_row_m4`). After the last
+/// point the same carry run with `lo = i32::MAX`, then returns 2. `w.p`,
+/// `w.q`, `w.last` and `w.e` follow.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(unsafe_code)]
 #[inline(always)]
 fn walk_m4(w: &mut Walk) -> usize {
     let res: usize;
     // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
-    // `link_row_m4` from its slices: `p .. pe` are entries of the row's
-    // list, `q .. qe` the free part of the next row's array (different
-    // arrays, both moved only by whole entries within them), `e .. e_end`
-    // the row's points, `u_last` and `chains` arrays of `n` elements. The
-    // block reads `[p, p + 8)` only while `p < pe`, writes `[q, q + 8)`
-    // only while `q < qe`, reads a point (`u_fx`, `contrast`, `polarity`,
-    // `sides` at their `offset_of!`) only while `e < e_end`, and reads or
-    // writes `u_last[s]` and chain `s` (64 bytes, `repr(C)`, offsets
-    // checked at `Chain`) only for `s < n`. It writes the entries it
-    // appends, the tag of the entry it picks, that chain's sums and
-    // `u_last` element, and `w.p`, `w.q`, `w.last`, `w.e`; nothing else;
-    // no stack; it sets the condition flags (and GE, by `UQSUB16`).
+    // `link_row_m4` from its slices and `Store`'s fields just before the
+    // block: `p .. pe` are entries of the row's list, `q .. qe` the free
+    // part of the next row's array (different arrays, both moved only by
+    // whole entries within them), `e .. e_end` the row's points,
+    // `u_last`, `chains` and `free` arrays of `n` (= `C`) elements, the
+    // other pointers single fields. The block reads `[p, p + 8)` only
+    // while `p < pe`, writes `[q, q + 8)` only while `q < qe`, reads a
+    // point (`u_fx`, `contrast`, `polarity`, `sides` at their
+    // `offset_of!`) only while `e < e_end`, reads or writes `u_last[s]`,
+    // chain `s` (64 bytes, `repr(C)`, offsets checked at `Chain`) and
+    // `free[f]` only for `s < n`, `f < n`. It writes the entries it
+    // appends, the tag of the entry it picks, the chains it adds to or
+    // starts and their `u_last` elements, the two counters, `free`,
+    // `free_len`, `fresh`, and `w.p`, `w.q`, `w.last`, `w.e`; nothing
+    // else; no stack; it sets the condition flags (and GE, by `UQSUB16`).
     unsafe {
         core::arch::asm!(
             "ldrd r0, r1, [lr]",
@@ -1048,7 +1078,7 @@ fn walk_m4(w: &mut Walk) -> usize {
             "cmp r8, r12",
             "bge 14f",
             "cmp r9, r5",
-            "blo 13f",
+            "blo 20f",
             "ubfx r11, r9, #0, #15",
             "ldr r8, [lr, #28]",
             "cmp r11, r8",
@@ -1146,12 +1176,145 @@ fn walk_m4(w: &mut Walk) -> usize {
             "stm r2, {{r5, r8, r9, r11, r12}}",
             "add r10, r10, #{pe}",
             "b 10b",
-            // No chain: start one (`link_row_m4`).
+            // No chain: start one in slot r4 (the free stack's top, else
+            // the first never used) if it can be appended to the next
+            // row's list; else `link_row_m4` starts it.
             "18:",
+            "ldrd r2, r3, [lr, #8]",
+            "cmp r11, r3",
+            "blt 28f",
+            "ldr r8, [lr, #24]",
+            "cmp r2, r8",
+            "bhs 28f",
+            "ldr r12, [lr, #28]",
+            "ldr r8, [lr, #68]",
+            "ldr r9, [r8]",
+            "cmp r9, #0",
+            "beq 25f",
+            "subs r9, r9, #1",
+            "cmp r9, r12",
+            "bhs 28f",
+            "ldr r4, [lr, #64]",
+            "ldrh r4, [r4, r9, lsl #1]",
+            "cmp r4, r12",
+            "bhs 28f",
+            "str r9, [r8]",
+            "b 26f",
+            "25:",
+            "ldr r8, [lr, #72]",
+            "ldr r4, [r8]",
+            "cmp r4, r12",
+            "bhs 28f",
+            "adds r9, r4, #1",
+            "str r9, [r8]",
+            "26:",
+            "ldr r8, [lr, #40]",
+            "add r8, r8, r4, lsl #6",
+            "movs r9, #0",
+            "movs r12, #0",
+            "strd r9, r12, [r8]",
+            "strd r9, r12, [r8, #8]",
+            "strd r9, r12, [r8, #16]",
+            "strd r9, r12, [r8, #24]",
+            "movs r9, #1",
+            "strd r11, r9, [r8, #32]",
+            "ldrh r9, [r10, #{oc}]",
+            "strd r12, r9, [r8, #40]",
+            "ldrb r9, [r10, #{os0}]",
+            "ldrb r12, [r10, #{os1}]",
+            "strd r9, r12, [r8, #48]",
+            "ldr r9, [lr, #44]",
+            "strh r9, [r8, #56]",
+            "strh r9, [r8, #58]",
+            "ldrb r9, [r10, #{op}]",
+            "strb r9, [r8, #60]",
+            "ldr r8, [lr, #20]",
+            "str r11, [r8, r4, lsl #2]",
+            "eor r5, r5, #0x8000",
+            "orr r5, r5, r4",
+            "strd r11, r5, [r2], #8",
+            "strd r2, r11, [lr, #8]",
+            "add r10, r10, #{pe}",
+            "b 10b",
+            "28:",
             "str r0, [lr]",
             "str r10, [lr, #48]",
             "movs r0, #0",
             "b 40f",
+            // A chain to finish (r9 = its entry's idx): a short one here,
+            // then back to the run at 12; else for `carry_one`.
+            "20:",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #40]",
+            "add r8, r8, r11, lsl #6",
+            "ldr r8, [r8, #36]",
+            "ldr r9, [lr, #76]",
+            "cmp r8, r9",
+            "bhs 13b",
+            "ldr r8, [lr, #68]",
+            "ldr r9, [r8]",
+            "ldr r8, [lr, #28]",
+            "cmp r9, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #64]",
+            "strh r11, [r8, r9, lsl #1]",
+            "adds r9, r9, #1",
+            "ldr r8, [lr, #68]",
+            "str r9, [r8]",
+            "ldr r8, [lr, #56]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "ldr r8, [lr, #60]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "adds r0, r0, #8",
+            "b 12b",
+            // A chain to finish (r9 = its entry's idx): a short one here,
+            // then back to the run at 32; else for `carry_one`.
+            "21:",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #40]",
+            "add r8, r8, r11, lsl #6",
+            "ldr r8, [r8, #36]",
+            "ldr r9, [lr, #76]",
+            "cmp r8, r9",
+            "bhs 13b",
+            "ldr r8, [lr, #68]",
+            "ldr r9, [r8]",
+            "ldr r8, [lr, #28]",
+            "cmp r9, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #64]",
+            "strh r11, [r8, r9, lsl #1]",
+            "adds r9, r9, #1",
+            "ldr r8, [lr, #68]",
+            "str r9, [r8]",
+            "ldr r8, [lr, #56]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "ldr r8, [lr, #60]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "adds r0, r0, #8",
+            "b 32f",
             // A slot out of range: the entry to `link_row_m4`.
             "19:",
             "str r0, [lr]",
@@ -1175,7 +1338,7 @@ fn walk_m4(w: &mut Walk) -> usize {
             "cmp r8, r12",
             "bge 34f",
             "cmp r9, r5",
-            "blo 13b",
+            "blo 21b",
             "ubfx r11, r9, #0, #15",
             "ldr r8, [lr, #28]",
             "cmp r11, r8",
