@@ -3,8 +3,9 @@
 //!
 //! `no_std`, no heap, no `alloc`, and no panics on any input: every
 //! capacity is a const generic, every overflow is counted. `unsafe` only
-//! around SIMD instructions that touch no memory (the Cortex-M4F's DSP
-//! instructions and the x86-64 SSE2 edge scan).
+//! around SIMD instructions (the Cortex-M4F's DSP instructions and the
+//! x86-64 SSE2 edge scan) and the Cortex-M4F's assembly row walk of the
+//! linker.
 //!
 //! # Data flow
 //!
@@ -153,11 +154,12 @@
 //! assert_eq!(summary.mixtures, 0); // a flat image has no segments
 //! ```
 #![no_std]
-// `unsafe` exists in two places, each allowed there by name: the
-// Cortex-M4F DSP instruction wrappers in `edge/m4.rs` (register-only
-// `asm!`) and `scan_row`'s call of the x86-64 SSE2 scan in `edge.rs` (a
+// `unsafe` exists in three places, each allowed there by name: the
+// Cortex-M4F DSP instruction wrappers in `edge/m4.rs` (`asm!`),
+// `scan_row`'s call of the x86-64 SSE2 scan in `edge.rs` (a
 // `#[target_feature(enable = "sse2")]` function; SSE2 is part of the
-// x86-64 baseline).
+// x86-64 baseline), and the Cortex-M4F row walk in `segment.rs` (`asm!`
+// on the linker's own arrays, bounds checked in the assembly).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -9,11 +9,17 @@
 //!
 //! Per row the linker does one merge pass over the row's edge points
 //! (increasing column) and the active chains (kept sorted by their last
-//! column), so the cost is `O(edges + chains)` per row. (On hosts the
-//! list entries also carry each chain's last row and polarity, so the walk
-//! decides from the list alone; the Cortex-M4 reads the chains.) Sums are
-//! exact integers relative to the chain's first point (columns in
-//! 1/[`SUBPIXEL`] px); floating point is used once per finished chain.
+//! column), so the cost is `O(edges + chains)` per row. The list entries
+//! also carry each chain's last row and polarity, so the walk decides
+//! carry-or-finish and the window's candidates from the list alone. On the
+//! Cortex-M4 the walk is one block of inline assembly (`walk_m4`: the
+//! carry run, the window scan, adding a point, starting a chain and
+//! finishing a short one), with the chains' last columns in a side array
+//! and the rest (fits, insertions that move entries, capacity overflows)
+//! in Rust; it produces the same chains, segments and counters in the same
+//! order as the portable walk. Sums are exact integers relative to the
+//! chain's first point (columns in 1/[`SUBPIXEL`] px); floating point is
+//! used once per finished chain.
 
 use crate::config::Thresholds;
 use crate::edge::{EdgePoint, Polarity, SUBPIXEL};
@@ -336,7 +342,7 @@ struct Entry {
     /// entry alone. Hosts: the slot in the low 16 bits, the last row
     /// modulo 2^12 in bits 16..28, the polarity in bit 28 (`Falling`).
     /// Cortex-M4: the slot in bits 0..15, the polarity in bit 15, the
-    /// last row (all 16 bits) in bits 16..32 (see [`m4_tag`]).
+    /// last row (all 16 bits) in bits 16..32 (see `m4_tag`).
     idx: u32,
 }
 
@@ -821,6 +827,10 @@ fn link_row_m4<const C: usize, const S: usize>(
     tol: i32,
     gap: u16,
 ) -> usize {
+    if edges.is_empty() && old.is_empty() {
+        // Nothing to carry, nothing to link (a blank row).
+        return 0;
+    }
     let index = |p: usize, base: usize, size: usize| p.wrapping_sub(base) / size;
     const E: usize = core::mem::size_of::<Entry>();
     const P: usize = core::mem::size_of::<EdgePoint>();
