@@ -32,13 +32,36 @@ pub const MAX_ROWS: usize = 4096;
 pub const MAX_WIDTH: usize = 4096;
 
 /// An active chain: running sums of its edge points, relative to its first
-/// point (`du` in 1/[`SUBPIXEL`] px, `dv` in rows). On the Cortex-M4 the
-/// layout is `repr(C)` in this order (64 bytes), which the assembly that
-/// adds points there relies on (`walk_m4`): `svv` 0, `su` 8, `suv` 16,
-/// `suu` 24, `u_first` 32, `n` 36, `sv` 40, `sk` 44, `si` 48 and 52,
-/// `v_first` 56, `v_last` 58, `polarity` 60.
+/// point (`du` in 1/[`SUBPIXEL`] px, `dv` in rows).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
 #[derive(Clone, Copy, Debug)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), repr(C))]
+struct Chain {
+    u_first: i32,
+    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
+    /// `u_last`, next to the other chains' last columns).
+    u_last: i32,
+    v_first: u16,
+    v_last: u16,
+    polarity: Polarity,
+    n: u32,
+    sv: u32,
+    svv: u64,
+    su: i64,
+    suv: i64,
+    suu: i64,
+    sk: u32,
+    /// Sums of the side intensities `[left, right]`, grey levels.
+    si: [u32; 2],
+}
+
+/// An active chain (Cortex-M4): the same sums without the last column
+/// (in [`Linker`]'s `u_last`), `repr(C)` in this order (64 bytes), which
+/// the assembly that adds points and starts chains relies on (`walk_m4`):
+/// `svv` 0, `su` 8, `suv` 16, `suu` 24, `u_first` 32, `n` 36, `sv` 40,
+/// `sk` 44, `si` 48 and 52, `v_first` 56, `v_last` 58, `polarity` 60.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
 struct Chain {
     svv: u64,
     su: i64,
@@ -53,10 +76,6 @@ struct Chain {
     v_first: u16,
     v_last: u16,
     polarity: Polarity,
-    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
-    /// `u_last`, next to the other chains' last columns).
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    u_last: i32,
 }
 
 // The offsets `walk_m4`'s assembly uses (Cortex-M4).
@@ -73,6 +92,7 @@ const _: () = {
     assert!(core::mem::offset_of!(Chain, si) == 48);
     assert!(core::mem::offset_of!(Chain, v_first) == 56);
     assert!(core::mem::offset_of!(Chain, v_last) == 58);
+    assert!(core::mem::offset_of!(Chain, polarity) == 60);
     assert!(core::mem::size_of::<Chain>() == 64);
 };
 
@@ -127,10 +147,7 @@ impl Chain {
         self.sk = self.sk.wrapping_add(e.contrast as u32);
         self.si[0] = self.si[0].wrapping_add(e.sides[0] as u32);
         self.si[1] = self.si[1].wrapping_add(e.sides[1] as u32);
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-        {
-            self.u_last = e.u_fx;
-        }
+        self.u_last = e.u_fx;
         self.v_last = v;
     }
 
@@ -334,7 +351,7 @@ pub struct Linker<const C: usize, const S: usize> {
 /// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
 /// and its slot.
 #[derive(Clone, Copy, Debug)]
-#[repr(C)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), repr(C))]
 struct Entry {
     key: i32,
     /// The slot and the chain's last row and polarity, so that the row's
