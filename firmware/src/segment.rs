@@ -200,7 +200,7 @@ impl Chain {
             return Err(Reject::Slanted);
         }
         let rss = (rss_num_f / (nsvv_f * nf)) / (scale * scale);
-        let rms = libm::sqrtf(rss / nf);
+        let rms = sqrt(rss / nf);
         let straight = rms <= th.r_max;
         if !straight {
             return Err(Reject::Residual);
@@ -222,6 +222,42 @@ impl Chain {
             sides: [self.si[0] as f32 / nf, self.si[1] as f32 / nf],
             var_edge: if s2 > sigma_e2 { s2 } else { sigma_e2 },
         })
+    }
+}
+
+/// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` on hosts, the FPU's
+/// `VSQRT.F32` on the Cortex-M4F (also correctly rounded, so the same
+/// value; five instructions instead of about 110 per fitted chain).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+fn sqrt(x: f32) -> f32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let r: u32;
+        // SAFETY: register-only FPU instructions: `s0` is saved in `t` and
+        // restored, so no register but the outputs changes; no memory, no
+        // stack; `VSQRT` is defined for every input and may set FPSCR's
+        // cumulative exception flags, which nothing reads. (The operands
+        // go through core registers: `sreg` operands need a target
+        // feature the Rust target does not name.)
+        unsafe {
+            core::arch::asm!(
+                "vmov {t}, s0",
+                "vmov s0, {x}",
+                "vsqrt.f32 s0, s0",
+                "vmov {r}, s0",
+                "vmov s0, {t}",
+                t = out(reg) _,
+                r = lateout(reg) r,
+                x = in(reg) x.to_bits(),
+                options(pure, nomem, nostack, preserves_flags)
+            );
+        }
+        f32::from_bits(r)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        libm::sqrtf(x)
     }
 }
 
