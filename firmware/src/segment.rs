@@ -9,11 +9,17 @@
 //!
 //! Per row the linker does one merge pass over the row's edge points
 //! (increasing column) and the active chains (kept sorted by their last
-//! column), so the cost is `O(edges + chains)` per row. (On hosts the
-//! list entries also carry each chain's last row and polarity, so the walk
-//! decides from the list alone; the Cortex-M4 reads the chains.) Sums are
-//! exact integers relative to the chain's first point (columns in
-//! 1/[`SUBPIXEL`] px); floating point is used once per finished chain.
+//! column), so the cost is `O(edges + chains)` per row. The list entries
+//! also carry each chain's last row and polarity, so the walk decides
+//! carry-or-finish and the window's candidates from the list alone. On the
+//! Cortex-M4 the walk is one block of inline assembly (`walk_m4`: the
+//! carry run, the window scan, adding a point, starting a chain and
+//! finishing a short one), with the chains' last columns in a side array
+//! and the rest (fits, insertions that move entries, capacity overflows)
+//! in Rust; it produces the same chains, segments and counters in the same
+//! order as the portable walk. Sums are exact integers relative to the
+//! chain's first point (columns in 1/[`SUBPIXEL`] px); floating point is
+//! used once per finished chain.
 
 use crate::config::Thresholds;
 use crate::edge::{EdgePoint, Polarity, SUBPIXEL};
@@ -27,9 +33,12 @@ pub const MAX_WIDTH: usize = 4096;
 
 /// An active chain: running sums of its edge points, relative to its first
 /// point (`du` in 1/[`SUBPIXEL`] px, `dv` in rows).
+#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
 #[derive(Clone, Copy, Debug)]
 struct Chain {
     u_first: i32,
+    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
+    /// `u_last`, next to the other chains' last columns).
     u_last: i32,
     v_first: u16,
     v_last: u16,
@@ -45,9 +54,52 @@ struct Chain {
     si: [u32; 2],
 }
 
+/// An active chain (Cortex-M4): the same sums without the last column
+/// (in [`Linker`]'s `u_last`), `repr(C)` in this order (64 bytes), which
+/// the assembly that adds points and starts chains relies on (`walk_m4`):
+/// `svv` 0, `su` 8, `suv` 16, `suu` 24, `u_first` 32, `n` 36, `sv` 40,
+/// `sk` 44, `si` 48 and 52, `v_first` 56, `v_last` 58, `polarity` 60.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[derive(Clone, Copy, Debug)]
+#[repr(C)]
+struct Chain {
+    svv: u64,
+    su: i64,
+    suv: i64,
+    suu: i64,
+    u_first: i32,
+    n: u32,
+    sv: u32,
+    sk: u32,
+    /// Sums of the side intensities `[left, right]`, grey levels.
+    si: [u32; 2],
+    v_first: u16,
+    v_last: u16,
+    polarity: Polarity,
+}
+
+// The offsets `walk_m4`'s assembly uses (Cortex-M4).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+const _: () = {
+    assert!(core::mem::offset_of!(Chain, svv) == 0);
+    assert!(core::mem::offset_of!(Chain, su) == 8);
+    assert!(core::mem::offset_of!(Chain, suv) == 16);
+    assert!(core::mem::offset_of!(Chain, suu) == 24);
+    assert!(core::mem::offset_of!(Chain, u_first) == 32);
+    assert!(core::mem::offset_of!(Chain, n) == 36);
+    assert!(core::mem::offset_of!(Chain, sv) == 40);
+    assert!(core::mem::offset_of!(Chain, sk) == 44);
+    assert!(core::mem::offset_of!(Chain, si) == 48);
+    assert!(core::mem::offset_of!(Chain, v_first) == 56);
+    assert!(core::mem::offset_of!(Chain, v_last) == 58);
+    assert!(core::mem::offset_of!(Chain, polarity) == 60);
+    assert!(core::mem::size_of::<Chain>() == 64);
+};
+
 impl Chain {
     const EMPTY: Chain = Chain {
         u_first: 0,
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         u_last: 0,
         v_first: 0,
         v_last: 0,
@@ -65,6 +117,7 @@ impl Chain {
     fn start(e: &EdgePoint, v: u16) -> Chain {
         Chain {
             u_first: e.u_fx,
+            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
             u_last: e.u_fx,
             v_first: v,
             v_last: v,
@@ -76,10 +129,9 @@ impl Chain {
         }
     }
 
-    // Out of line on the Cortex-M4 (fewer instructions in the caller's
-    // loop); inline on hosts.
-    #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), inline(never))]
-    #[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), inline(always))]
+    /// Add edge point `e` of row `v` to the sums.
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[inline(always)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
         // so every sum below fits its type with a wide margin and wrapping
@@ -148,7 +200,7 @@ impl Chain {
             return Err(Reject::Slanted);
         }
         let rss = (rss_num_f / (nsvv_f * nf)) / (scale * scale);
-        let rms = libm::sqrtf(rss / nf);
+        let rms = sqrt(rss / nf);
         let straight = rms <= th.r_max;
         if !straight {
             return Err(Reject::Residual);
@@ -170,6 +222,42 @@ impl Chain {
             sides: [self.si[0] as f32 / nf, self.si[1] as f32 / nf],
             var_edge: if s2 > sigma_e2 { s2 } else { sigma_e2 },
         })
+    }
+}
+
+/// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` on hosts, the FPU's
+/// `VSQRT.F32` on the Cortex-M4F (also correctly rounded, so the same
+/// value; five instructions instead of about 110 per fitted chain).
+#[inline(always)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+fn sqrt(x: f32) -> f32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    {
+        let r: u32;
+        // SAFETY: register-only FPU instructions: `s0` is saved in `t` and
+        // restored, so no register but the outputs changes; no memory, no
+        // stack; `VSQRT` is defined for every input and may set FPSCR's
+        // cumulative exception flags, which nothing reads. (The operands
+        // go through core registers: `sreg` operands need a target
+        // feature the Rust target does not name.)
+        unsafe {
+            core::arch::asm!(
+                "vmov {t}, s0",
+                "vmov s0, {x}",
+                "vsqrt.f32 s0, s0",
+                "vmov {r}, s0",
+                "vmov s0, {t}",
+                t = out(reg) _,
+                r = lateout(reg) r,
+                x = in(reg) x.to_bits(),
+                options(pure, nomem, nostack, preserves_flags)
+            );
+        }
+        f32::from_bits(r)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    {
+        libm::sqrtf(x)
     }
 }
 
@@ -285,6 +373,10 @@ pub struct Linker<const C: usize, const S: usize> {
     cur: usize,
     order_len: usize,
     store: Store<C, S>,
+    /// Last column of the chain in each slot, 1/[`SUBPIXEL`] px (the
+    /// Cortex-M4 walk: a carried chain's new key is one load from here).
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    u_last: [i32; C],
     /// Largest row pushed since the reset (hosts): the entries' tags (row
     /// modulo 2^12) decide exactly while rows do not decrease and stay
     /// below [`MAX_ROWS`].
@@ -295,21 +387,41 @@ pub struct Linker<const C: usize, const S: usize> {
 /// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
 /// and its slot.
 #[derive(Clone, Copy, Debug)]
+#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), repr(C))]
 struct Entry {
     key: i32,
-    /// The slot (low 16 bits); on hosts also the chain's last row (bits
-    /// 16..28) and polarity (bit 28, `Falling`), so that the row's walk
-    /// decides carry-or-finish and the window's candidates from the entry
-    /// alone.
+    /// The slot and the chain's last row and polarity, so that the row's
+    /// walk decides carry-or-finish and the window's candidates from the
+    /// entry alone. Hosts: the slot in the low 16 bits, the last row
+    /// modulo 2^12 in bits 16..28, the polarity in bit 28 (`Falling`).
+    /// Cortex-M4: the slot in bits 0..15, the polarity in bit 15, the
+    /// last row (all 16 bits) in bits 16..32 (see `m4_tag`).
     idx: u32,
 }
 
 impl Entry {
     /// The chain's slot.
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     #[inline(always)]
     fn slot(&self) -> u16 {
         self.idx as u16
     }
+
+    /// The chain's slot.
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[inline(always)]
+    fn slot(&self) -> u16 {
+        (self.idx & 0x7fff) as u16
+    }
+}
+
+/// The tag bits of a Cortex-M4 [`Entry`] of a chain whose last point is in
+/// row `v` with polarity `p`: `v` in bits 16..32, bit 15 set for `Rising`
+/// (inverted, so that a same-polarity entry has bit 15 set after `^`).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+fn m4_tag(v: u16, p: Polarity) -> u32 {
+    (v as u32) << 16 | ((p == Polarity::Rising) as u32) << 15
 }
 
 /// The tag bits of an [`Entry`] of a chain whose last point is in row `v`
@@ -447,16 +559,24 @@ impl<const C: usize, const S: usize> Default for Linker<C, S> {
 
 impl<const C: usize, const S: usize> Linker<C, S> {
     const CHECK: () = assert!(C <= u16::MAX as usize, "chain capacity must fit u16");
+    /// The Cortex-M4 entries hold the slot in 15 bits.
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    const CHECK_M4: () = assert!(C <= 1 << 15, "chain capacity must fit 15 bits");
 
     /// An empty linker (cheap, `const`).
     pub const fn new() -> Self {
         #[allow(clippy::let_unit_value)]
         let _ = Self::CHECK;
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[allow(clippy::let_unit_value)]
+        let _ = Self::CHECK_M4;
         Self {
             chains: [Chain::EMPTY; C],
             lists: [[Entry { key: 0, idx: 0 }; C]; 2],
             cur: 0,
             order_len: 0,
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            u_last: [0; C],
             #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
             v_max: 0,
             store: Store {
@@ -529,6 +649,8 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             cur,
             order_len,
             store,
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            u_last,
             ..
         } = self;
         let counters = &mut store.counters;
@@ -560,71 +682,11 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
         {
             let [l0, l1] = lists;
-            let (old, new) = if *cur == 0 { (&*l0, l1) } else { (&*l1, l0) };
-            let old = &old[..(*order_len).min(C)];
-            let mut nl = 0usize;
-            // Stable insertion of (key, idx) into the next row's list.
-            let insert = |new: &mut [Entry; C], nl: &mut usize, key: i32, idx: u32| {
-                insert_sorted!(new, nl, Entry { key, idx })
-            };
-            // Carry chain `idx` to the next row's list, or finish it.
-            let carry = |idx: u32,
-                         chains: &[Chain; C],
-                         store: &mut Store<C, S>,
-                         new: &mut [Entry; C],
-                         nl: &mut usize| {
-                let Some(c) = chains.get(idx as usize) else {
-                    return;
-                };
-                if v.saturating_sub(c.v_last) > gap {
-                    store.finish(c, idx as u16, th, sigma_e2);
-                } else {
-                    insert(new, nl, c.u_last, idx);
-                }
-            };
-            let mut i = 0usize;
-            for e in edges {
-                let (lo, hi) = (e.u_fx - tol, e.u_fx + tol);
-                // Chains entirely left of the window can no longer be continued.
-                while let Some(o) = old.get(i) {
-                    if o.key >= lo {
-                        break;
-                    }
-                    carry(o.idx, chains, store, new, &mut nl);
-                    i += 1;
-                }
-                // Nearest free chain of the same polarity within the window
-                // (first in list order on ties).
-                let mut best = None;
-                let mut best_d = i32::MAX;
-                for o in old.get(i..).unwrap_or(&[]) {
-                    if o.key > hi {
-                        break;
-                    }
-                    let d = (o.key - e.u_fx).abs();
-                    if d < best_d {
-                        if let Some(c) = chains.get(o.idx as usize) {
-                            if c.polarity == e.polarity && c.v_last != v {
-                                best = Some(o.idx);
-                                best_d = d;
-                            }
-                        }
-                    }
-                }
-                if let Some(c) = best.and_then(|b| chains.get_mut(b as usize)) {
-                    c.add(e, v);
-                } else if let Some(idx) = store.alloc() {
-                    if let Some(c) = chains.get_mut(idx as usize) {
-                        *c = Chain::start(e, v);
-                        insert(new, &mut nl, e.u_fx, idx as u32);
-                    }
-                } else {
-                    store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
-                }
-            }
-            for o in old.get(i..).unwrap_or(&[]) {
-                carry(o.idx, chains, store, new, &mut nl);
-            }
+            let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
+            let old = &mut old[..(*order_len).min(C)];
+            let nl = link_row_m4::<C, S>(
+                chains, u_last, store, old, new, v, edges, th, sigma_e2, tol, gap,
+            );
             *cur ^= 1;
             *order_len = nl;
         }
@@ -790,6 +852,595 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
         carry(o, chains, store, new, &mut nl);
     }
     nl
+}
+
+/// [`Linker::push_row`]'s merge walk on the Cortex-M4: the host's walk
+/// with the entries tagged by [`m4_tag`] (all 16 bits of the last row, so
+/// exact for any row order) and the chains' last columns in `u_last`, so
+/// that deciding carry-or-finish, the carried entry's new key and the
+/// window's free-chain test touch no chain. One block of assembly
+/// ([`walk_m4`]) walks the row's edge points: it carries the entries left
+/// of each window (finishing short chains), scans the window, adds the
+/// point to the chain it picks or starts one; it stops for what it leaves
+/// here: a chain to fit, an insertion that moves entries or a full list
+/// ([`carry_one`]), and a start that cannot append or finds no slot.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn link_row_m4<const C: usize, const S: usize>(
+    chains: &mut [Chain; C],
+    u_last: &mut [i32; C],
+    store: &mut Store<C, S>,
+    old: &mut [Entry],
+    new: &mut [Entry; C],
+    v: u16,
+    edges: &[EdgePoint],
+    th: &Thresholds,
+    sigma_e2: f32,
+    tol: i32,
+    gap: u16,
+) -> usize {
+    if edges.is_empty() && old.is_empty() {
+        // Nothing to carry, nothing to link (a blank row).
+        return 0;
+    }
+    let index = |p: usize, base: usize, size: usize| p.wrapping_sub(base) / size;
+    const E: usize = core::mem::size_of::<Entry>();
+    const P: usize = core::mem::size_of::<EdgePoint>();
+    // The walk's cursors between blocks: the next entry of `old`, the
+    // length of `new`, the key of its last entry (`i32::MIN` if none), the
+    // next point.
+    let (mut i, mut nl, mut last, mut k) = (0usize, 0usize, i32::MIN, 0usize);
+    // A chain is finished when `v − v_last > gap`, i.e. `v_last < v −
+    // gap`: its entry (last row in bits 16..32) is below `thr`.
+    let thr = (v.saturating_sub(gap) as u32) << 16;
+    loop {
+        // The block's pointers, derived afresh from the slices for each
+        // block (the code here uses the slices in between).
+        let mut w = Walk {
+            p: old.as_ptr().wrapping_add(i),
+            pe: old.as_ptr().wrapping_add(old.len()),
+            q: new.as_mut_ptr().wrapping_add(nl),
+            last,
+            thr,
+            u_last: u_last.as_mut_ptr(),
+            qe: new.as_mut_ptr().wrapping_add(C),
+            n: C as u32,
+            tol,
+            v_tag: (v as u32) << 16,
+            chains: chains.as_mut_ptr(),
+            v: v as u32,
+            e: edges.as_ptr().wrapping_add(k),
+            e_end: edges.as_ptr().wrapping_add(edges.len()),
+            chains_counter: &mut store.counters.chains,
+            short_counter: &mut store.counters.rejected_short,
+            free: store.free.as_mut_ptr(),
+            free_len: &mut store.free_len,
+            fresh: &mut store.fresh,
+            n_min: th.n_min.max(3) as u32,
+        };
+        let r = walk_m4(&mut w);
+        i = index(w.p as usize, old.as_ptr() as usize, E);
+        nl = index(w.q as usize, new.as_ptr() as usize, E);
+        last = w.last;
+        k = index(w.e as usize, edges.as_ptr() as usize, P);
+        if r == 2 {
+            break;
+        }
+        if r == 1 {
+            // The entry at `i`, left for `carry_one`.
+            if let Some(&o) = old.get(i) {
+                last = carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
+            }
+            i += 1;
+            continue;
+        }
+        // The point `k` (then the next one): a chain to start (`r == 0`),
+        // or the entry at address `r` whose slot is out of range.
+        let Some(e) = edges.get(k) else {
+            break;
+        };
+        k += 1;
+        let u = e.u_fx;
+        let e_tag = m4_tag(v, e.polarity);
+        if r != 0 {
+            let j = index(r, old.as_ptr() as usize, E);
+            if let Some(o) = old.get_mut(j) {
+                o.idx = o.slot() as u32 | e_tag;
+            }
+        } else if let Some(idx) = store.alloc() {
+            if let (Some(c), Some(ul)) =
+                (chains.get_mut(idx as usize), u_last.get_mut(idx as usize))
+            {
+                *c = Chain::start(e, v);
+                *ul = u;
+                insert_sorted!(
+                    &mut *new,
+                    &mut nl,
+                    Entry {
+                        key: u,
+                        idx: idx as u32 | e_tag,
+                    }
+                );
+                last = new.get(nl.wrapping_sub(1)).map_or(i32::MIN, |e| e.key);
+            }
+        } else {
+            store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
+        }
+    }
+    // The entries at `i32::MAX` (the block carried those left of it).
+    for &o in old.get(i..).unwrap_or(&[]) {
+        carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
+    }
+    nl
+}
+
+/// [`link_row_m4`]'s state for [`walk_m4`] (`repr(C)`: the assembly
+/// loads and stores its fields by the offsets checked below).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[repr(C)]
+struct Walk {
+    /// The next entry of the row's list, and its end (offsets 0, 4).
+    p: *const Entry,
+    pe: *const Entry,
+    /// The end of the next row's list so far (8), and the key of its last
+    /// entry (its largest; `i32::MIN` if none) (12).
+    q: *mut Entry,
+    last: i32,
+    /// Entries below `thr` are to be finished (16).
+    thr: u32,
+    /// The chains' last columns, `n` (= `C`) of them (20; `n` at 28).
+    u_last: *mut i32,
+    /// The end of the next row's array (24).
+    qe: *mut Entry,
+    n: u32,
+    /// The window's half width, 1/[`SUBPIXEL`] px (32).
+    tol: i32,
+    /// The row `v` in bits 16..32 (36), the chains (40), `v` (44).
+    v_tag: u32,
+    chains: *mut Chain,
+    v: u32,
+    /// The next edge point and the end of the row's points (48, 52).
+    e: *const EdgePoint,
+    e_end: *const EdgePoint,
+    /// For a short chain's finish and a chain's start: the counters of
+    /// finished and of short chains (56, 60), the free slots' stack and
+    /// its length (64, 68), the first never used slot (72), and `N_min`
+    /// (at least 3) (76).
+    chains_counter: *mut u32,
+    short_counter: *mut u32,
+    free: *mut u16,
+    free_len: *mut usize,
+    fresh: *mut usize,
+    n_min: u32,
+}
+
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(unsafe_code)]
+const _: () = {
+    use core::mem::offset_of;
+    assert!(offset_of!(Walk, p) == 0 && offset_of!(Walk, pe) == 4);
+    assert!(offset_of!(Walk, q) == 8 && offset_of!(Walk, last) == 12);
+    assert!(offset_of!(Walk, thr) == 16 && offset_of!(Walk, u_last) == 20);
+    assert!(offset_of!(Walk, qe) == 24 && offset_of!(Walk, n) == 28);
+    assert!(offset_of!(Walk, tol) == 32 && offset_of!(Walk, v_tag) == 36);
+    assert!(offset_of!(Walk, chains) == 40 && offset_of!(Walk, v) == 44);
+    assert!(offset_of!(Walk, e) == 48 && offset_of!(Walk, e_end) == 52);
+    assert!(offset_of!(Walk, chains_counter) == 56 && offset_of!(Walk, short_counter) == 60);
+    assert!(offset_of!(Walk, free) == 64 && offset_of!(Walk, free_len) == 68);
+    assert!(offset_of!(Walk, fresh) == 72 && offset_of!(Walk, n_min) == 76);
+    assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
+    assert!(core::mem::size_of::<Entry>() == 8);
+    // The block reads a point's polarity as its byte: 0 rising, 1 falling.
+    // SAFETY: `Polarity` is a one-byte fieldless enum (checked), so the
+    // transmute reads its one byte.
+    assert!(core::mem::size_of::<Polarity>() == 1);
+    assert!(unsafe { core::mem::transmute::<Polarity, u8>(Polarity::Rising) } == 0);
+    assert!(unsafe { core::mem::transmute::<Polarity, u8>(Polarity::Falling) } == 1);
+};
+
+/// [`link_row_m4`]'s carry of entry `o` when the run leaves it: finish its
+/// chain (`idx < thr`) or insert it into `new` (stable, by its new key
+/// `u_last[slot]`); returns the key of `new`'s last entry (`i32::MIN` if
+/// empty). Out of line: a finish or an insertion that moves entries is
+/// rare.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(clippy::too_many_arguments)]
+#[inline(never)]
+fn carry_one<const C: usize, const S: usize>(
+    o: Entry,
+    thr: u32,
+    chains: &[Chain; C],
+    u_last: &[i32; C],
+    store: &mut Store<C, S>,
+    new: &mut [Entry; C],
+    nl: &mut usize,
+    th: &Thresholds,
+    sigma_e2: f32,
+) -> i32 {
+    let slot = o.slot();
+    if o.idx < thr {
+        if let Some(c) = chains.get(slot as usize) {
+            store.finish(c, slot, th, sigma_e2);
+        }
+    } else if let Some(&key) = u_last.get(slot as usize) {
+        insert_sorted!(new, nl, Entry { key, idx: o.idx });
+    }
+    new.get(nl.wrapping_sub(1)).map_or(i32::MIN, |e| e.key)
+}
+
+/// [`link_row_m4`]'s walk from the point `w.e` on, one block of assembly.
+///
+/// Per point at column `u`, the carry run (19 instructions per entry):
+/// while the next entry `*p` has a key below `u − tol`, its slot `s` is
+/// below `n`, and either its chain is to be finished (`idx < thr`) and is
+/// short (`n < n_min`; 31 instructions: the two counters and the free
+/// stack, as `Store::finish`), or its new key `u_last[s]` is at least
+/// `last` (so that the stable insertion appends) and `q < qe`: finish it,
+/// or append `(u_last[s], idx)` at `q`. An entry left of the window for
+/// another reason (or a full free stack) returns 1 (for [`carry_one`]).
+/// Then the window (17 instructions per entry in it): the nearest entry
+/// from `p` on with key at most `u + tol` whose chain is free for the
+/// point (`x = idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15
+/// set, the same polarity, and bits 16..32 not all clear, last row not
+/// `v`), the first on ties. If there is one, its tag becomes `slot |
+/// m4_tag(v, polarity)`, `u_last[slot] = u`, and the point is added to
+/// chain `slot` as the portable `Chain::add` does (26 instructions,
+/// `LDM`/`STM` of the sums); if `slot >= n` the entry's address is
+/// returned instead. If there is none, a chain starts as `Store::alloc`
+/// and `Chain::start` do (about 50 instructions) when a slot is free and
+/// the entry `(u, slot | m4_tag(v, polarity))` can be appended to the
+/// next row's list; else returns 0 (for `link_row_m4`). After the last
+/// point the same carry run with `lo = i32::MAX`, then returns 2. `w.p`,
+/// `w.q`, `w.last` and `w.e` follow.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(unsafe_code)]
+#[inline(always)]
+fn walk_m4(w: &mut Walk) -> usize {
+    let res: usize;
+    // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
+    // `link_row_m4` from its slices and `Store`'s fields just before the
+    // block: `p .. pe` are entries of the row's list, `q .. qe` the free
+    // part of the next row's array (different arrays, both moved only by
+    // whole entries within them), `e .. e_end` the row's points,
+    // `u_last`, `chains` and `free` arrays of `n` (= `C`) elements, the
+    // other pointers single fields. The block reads `[p, p + 8)` only
+    // while `p < pe`, writes `[q, q + 8)` only while `q < qe`, reads a
+    // point (`u_fx`, `contrast`, `polarity`, `sides` at their
+    // `offset_of!`) only while `e < e_end`, reads or writes `u_last[s]`,
+    // chain `s` (64 bytes, `repr(C)`, offsets checked at `Chain`) and
+    // `free[f]` only for `s < n`, `f < n`. It writes the entries it
+    // appends, the tag of the entry it picks, the chains it adds to or
+    // starts and their `u_last` elements, the two counters, `free`,
+    // `free_len`, `fresh`, and `w.p`, `w.q`, `w.last`, `w.e`; nothing
+    // else; no stack; it sets the condition flags (and GE, by `UQSUB16`).
+    unsafe {
+        core::arch::asm!(
+            "ldrd r0, r1, [lr]",
+            "ldr r10, [lr, #48]",
+            // Next point.
+            "10:",
+            "ldr r8, [lr, #52]",
+            "cmp r10, r8",
+            "bhs 30f",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "ldr r11, [r10, #{ou}]",
+            "ldr r12, [lr, #32]",
+            "sub r12, r11, r12",
+            "b 12f",
+            // The carry run to lo = r12.
+            "11:",
+            "strd r8, r9, [r2], #8",
+            "mov r3, r8",
+            "adds r0, r0, #8",
+            "12:",
+            "cmp r0, r1",
+            "bhs 14f",
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 14f",
+            "cmp r9, r5",
+            "blo 20f",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13f",
+            "ldr r8, [r4, r11, lsl #2]",
+            "cmp r8, r3",
+            "blt 13f",
+            "ldr r11, [lr, #24]",
+            "cmp r2, r11",
+            "blo 11b",
+            // An entry left of the window for `carry_one`.
+            "13:",
+            "strd r2, r3, [lr, #8]",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "movs r0, #1",
+            "b 40f",
+            // The window from p on: r12 = hi, r5 = e_cmp, r4 = best
+            // distance, r3 = best, r2 = the scan.
+            "14:",
+            "strd r2, r3, [lr, #8]",
+            "ldr r11, [r10, #{ou}]",
+            "ldr r12, [lr, #32]",
+            "add r12, r11, r12",
+            "ldrb r5, [r10, #{op}]",
+            "ldr r9, [lr, #36]",
+            "orr r5, r9, r5, lsl #15",
+            "mvn r4, #0x80000000",
+            "movs r3, #0",
+            "mov r2, r0",
+            "b 16f",
+            "15:",
+            "adds r2, r2, #8",
+            "16:",
+            "cmp r2, r1",
+            "bhs 17f",
+            "ldrd r8, r9, [r2]",
+            "cmp r8, r12",
+            "bgt 17f",
+            "subs r8, r8, r11",
+            "it mi",
+            "rsbmi r8, r8, #0",
+            "cmp r8, r4",
+            "bge 15b",
+            "eor r9, r9, r5",
+            "lsrs r9, r9, #16",
+            "itt hi",
+            "movhi r3, r2",
+            "movhi r4, r8",
+            "b 15b",
+            "17:",
+            "cmp r3, #0",
+            "beq 18f",
+            // Add the point to the chain of entry r3: its slot r9.
+            "ldr r9, [r3, #4]",
+            "ubfx r9, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r9, r8",
+            "bhs 19f",
+            "eor r5, r5, #0x8000",
+            "orr r5, r5, r9",
+            "str r5, [r3, #4]",
+            "ldr r8, [lr, #20]",
+            "str r11, [r8, r9, lsl #2]",
+            "ldr r8, [lr, #40]",
+            "add r3, r8, r9, lsl #6",
+            // r2 = du, r4 = dv (v − v_first, saturated), then the sums:
+            // svv, su at 0 and suv, suu at 16 (four words each), n, sv,
+            // sk, si at 36 (five words).
+            "ldr r8, [r3, #32]",
+            "sub r2, r11, r8",
+            "ldrh r8, [r3, #56]",
+            "ldr r9, [lr, #44]",
+            "uqsub16 r4, r9, r8",
+            "strh r9, [r3, #58]",
+            "ldm r3!, {{r5, r8, r9, r11}}",
+            "umlal r5, r8, r4, r4",
+            "adds r9, r9, r2",
+            "adc r11, r11, r2, asr #31",
+            "stmdb r3, {{r5, r8, r9, r11}}",
+            "ldm r3!, {{r5, r8, r9, r11}}",
+            "smlal r5, r8, r2, r4",
+            "smlal r9, r11, r2, r2",
+            "stmdb r3, {{r5, r8, r9, r11}}",
+            "adds r2, r3, #4",
+            "ldm r2, {{r5, r8, r9, r11, r12}}",
+            "adds r5, r5, #1",
+            "add r8, r8, r4",
+            "ldrh r4, [r10, #{oc}]",
+            "add r9, r9, r4",
+            "ldrb r4, [r10, #{os0}]",
+            "add r11, r11, r4",
+            "ldrb r4, [r10, #{os1}]",
+            "add r12, r12, r4",
+            "stm r2, {{r5, r8, r9, r11, r12}}",
+            "add r10, r10, #{pe}",
+            "b 10b",
+            // No chain: start one in slot r4 (the free stack's top, else
+            // the first never used) if it can be appended to the next
+            // row's list; else `link_row_m4` starts it.
+            "18:",
+            "ldrd r2, r3, [lr, #8]",
+            "cmp r11, r3",
+            "blt 28f",
+            "ldr r8, [lr, #24]",
+            "cmp r2, r8",
+            "bhs 28f",
+            "ldr r12, [lr, #28]",
+            "ldr r8, [lr, #68]",
+            "ldr r9, [r8]",
+            "cmp r9, #0",
+            "beq 25f",
+            "subs r9, r9, #1",
+            "cmp r9, r12",
+            "bhs 28f",
+            "ldr r4, [lr, #64]",
+            "ldrh r4, [r4, r9, lsl #1]",
+            "cmp r4, r12",
+            "bhs 28f",
+            "str r9, [r8]",
+            "b 26f",
+            "25:",
+            "ldr r8, [lr, #72]",
+            "ldr r4, [r8]",
+            "cmp r4, r12",
+            "bhs 28f",
+            "adds r9, r4, #1",
+            "str r9, [r8]",
+            "26:",
+            "ldr r8, [lr, #40]",
+            "add r8, r8, r4, lsl #6",
+            "movs r9, #0",
+            "movs r12, #0",
+            "strd r9, r12, [r8]",
+            "strd r9, r12, [r8, #8]",
+            "strd r9, r12, [r8, #16]",
+            "strd r9, r12, [r8, #24]",
+            "movs r9, #1",
+            "strd r11, r9, [r8, #32]",
+            "ldrh r9, [r10, #{oc}]",
+            "strd r12, r9, [r8, #40]",
+            "ldrb r9, [r10, #{os0}]",
+            "ldrb r12, [r10, #{os1}]",
+            "strd r9, r12, [r8, #48]",
+            "ldr r9, [lr, #44]",
+            "strh r9, [r8, #56]",
+            "strh r9, [r8, #58]",
+            "ldrb r9, [r10, #{op}]",
+            "strb r9, [r8, #60]",
+            "ldr r8, [lr, #20]",
+            "str r11, [r8, r4, lsl #2]",
+            "eor r5, r5, #0x8000",
+            "orr r5, r5, r4",
+            "strd r11, r5, [r2], #8",
+            "strd r2, r11, [lr, #8]",
+            "add r10, r10, #{pe}",
+            "b 10b",
+            "28:",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "movs r0, #0",
+            "b 40f",
+            // A chain to finish (r9 = its entry's idx): a short one here,
+            // then back to the run at 12; else for `carry_one`.
+            "20:",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #40]",
+            "add r8, r8, r11, lsl #6",
+            "ldr r8, [r8, #36]",
+            "ldr r9, [lr, #76]",
+            "cmp r8, r9",
+            "bhs 13b",
+            "ldr r8, [lr, #68]",
+            "ldr r9, [r8]",
+            "ldr r8, [lr, #28]",
+            "cmp r9, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #64]",
+            "strh r11, [r8, r9, lsl #1]",
+            "adds r9, r9, #1",
+            "ldr r8, [lr, #68]",
+            "str r9, [r8]",
+            "ldr r8, [lr, #56]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "ldr r8, [lr, #60]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "adds r0, r0, #8",
+            "b 12b",
+            // A chain to finish (r9 = its entry's idx): a short one here,
+            // then back to the run at 32; else for `carry_one`.
+            "21:",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #40]",
+            "add r8, r8, r11, lsl #6",
+            "ldr r8, [r8, #36]",
+            "ldr r9, [lr, #76]",
+            "cmp r8, r9",
+            "bhs 13b",
+            "ldr r8, [lr, #68]",
+            "ldr r9, [r8]",
+            "ldr r8, [lr, #28]",
+            "cmp r9, r8",
+            "bhs 13b",
+            "ldr r8, [lr, #64]",
+            "strh r11, [r8, r9, lsl #1]",
+            "adds r9, r9, #1",
+            "ldr r8, [lr, #68]",
+            "str r9, [r8]",
+            "ldr r8, [lr, #56]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "ldr r8, [lr, #60]",
+            "ldr r9, [r8]",
+            "adds r9, r9, #1",
+            "it cs",
+            "mvncs r9, #0",
+            "str r9, [r8]",
+            "adds r0, r0, #8",
+            "b 32f",
+            // A slot out of range: the entry to `link_row_m4`.
+            "19:",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "mov r0, r3",
+            "b 40f",
+            // After the last point: the carry run to i32::MAX.
+            "30:",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "mvn r12, #0x80000000",
+            "b 32f",
+            "31:",
+            "strd r8, r9, [r2], #8",
+            "mov r3, r8",
+            "adds r0, r0, #8",
+            "32:",
+            "cmp r0, r1",
+            "bhs 34f",
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 34f",
+            "cmp r9, r5",
+            "blo 21b",
+            "ubfx r11, r9, #0, #15",
+            "ldr r8, [lr, #28]",
+            "cmp r11, r8",
+            "bhs 13b",
+            "ldr r8, [r4, r11, lsl #2]",
+            "cmp r8, r3",
+            "blt 13b",
+            "ldr r11, [lr, #24]",
+            "cmp r2, r11",
+            "blo 31b",
+            "b 13b",
+            "34:",
+            "strd r2, r3, [lr, #8]",
+            "str r0, [lr]",
+            "str r10, [lr, #48]",
+            "movs r0, #2",
+            "40:",
+            ou = const core::mem::offset_of!(EdgePoint, u_fx),
+            oc = const core::mem::offset_of!(EdgePoint, contrast),
+            op = const core::mem::offset_of!(EdgePoint, polarity),
+            os0 = const core::mem::offset_of!(EdgePoint, sides),
+            os1 = const core::mem::offset_of!(EdgePoint, sides) + 1,
+            pe = const core::mem::size_of::<EdgePoint>(),
+            in("lr") w as *mut Walk,
+            lateout("r0") res,
+            out("r1") _,
+            out("r2") _,
+            out("r3") _,
+            out("r4") _,
+            out("r5") _,
+            out("r8") _,
+            out("r9") _,
+            out("r10") _,
+            out("r11") _,
+            out("r12") _,
+            options(nostack)
+        );
+    }
+    res
 }
 
 #[cfg(test)]
