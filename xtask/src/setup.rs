@@ -48,7 +48,9 @@ impl Route {
     }
 
     /// A `cargo` command for thumb builds on this route, with `args` (for
-    /// example `["build", "--release"]`) followed by the route's own flags.
+    /// example `["build", "--release"]`) followed by the route's own flags
+    /// (before a `--`, so that `clippy ... -- -D warnings` keeps its
+    /// lint flags last).
     pub fn cargo(self, args: &[&str]) -> Command {
         match self {
             Route::Rustup => {
@@ -60,14 +62,17 @@ impl Route {
                 let mut c = Command::new("/usr/bin/cargo");
                 c.env("RUSTC", "/usr/bin/rustc")
                     .env("RUSTC_BOOTSTRAP", "1")
-                    .env("CARGO_TARGET_THUMBV7EM_NONE_EABIHF_LINKER", "ld.lld-19")
-                    .args(args)
+                    .env("CARGO_TARGET_THUMBV7EM_NONE_EABIHF_LINKER", "ld.lld-19");
+                let split = args.iter().position(|a| *a == "--").unwrap_or(args.len());
+                let (cargo_args, tool_args) = args.split_at(split);
+                c.args(cargo_args)
                     .args([
                         "-Z",
                         "build-std=core,compiler_builtins",
                         "-Z",
                         "build-std-features=compiler-builtins-mem",
-                    ]);
+                    ])
+                    .args(tool_args);
                 c
             }
         }

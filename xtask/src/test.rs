@@ -2,7 +2,7 @@
 //!
 //! Steps, each failing loudly: setup; `cargo fmt --check` on both
 //! workspaces; `cargo clippy -D warnings` on both; `protocol` and `firmware`
-//! built for the thumb target (proving `no_std` without heap); every board
+//! built and linted (clippy) for the thumb target (proving `no_std` without heap); every board
 //! built; `cargo test` on the host workspace (which includes the QEMU
 //! hardware-in-the-loop tests, fed the board ELFs built before). The output
 //! ends with one summary line `glance: N passed, N failed, N skipped`.
@@ -28,6 +28,22 @@ pub fn thumb_libs(route: Route) -> Result<(), String> {
         let manifest = root.join(krate).join("Cargo.toml");
         let manifest = manifest.to_string_lossy().into_owned();
         let mut c = route.cargo(&["build", "--manifest-path", &manifest, "--target", THUMB]);
+        c.env("CARGO_TARGET_DIR", root.join("target").join("thumb-libs"));
+        sh::run(&mut c)?;
+        // Clippy on the thumb target too: the boards workspace's clippy
+        // does not lint these path dependencies, and their Cortex-M4 code
+        // (`cfg(target_arch = "arm")`) is not compiled on the host.
+        let mut c = route.cargo(&[
+            "clippy",
+            "--manifest-path",
+            &manifest,
+            "--lib",
+            "--target",
+            THUMB,
+            "--",
+            "-D",
+            "warnings",
+        ]);
         c.env("CARGO_TARGET_DIR", root.join("target").join("thumb-libs"));
         sh::run(&mut c)?;
     }
