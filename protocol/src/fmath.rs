@@ -1,5 +1,5 @@
-//! Cheaper forms of the `libm` functions the hypothesis encoder (and the
-//! firmware's segment fit) call, each equal to `libm`'s bit for bit
+//! Cheaper forms of the `libm` functions the hypothesis encoder calls
+//! (public for the firmware's use), each equal to `libm`'s bit for bit
 //! (tested over every `f32`): the output must not depend on which form
 //! ran, on the board or on the host.
 //!

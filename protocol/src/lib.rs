@@ -23,7 +23,7 @@
 //!   [`FrameError`]s counted in [`DecoderStats`].
 //! - [`version`]: [`check_version`] for the handshake.
 //! - [`fmath`]: `sqrtf` (the Cortex-M4F's `VSQRT` there) and `roundf`,
-//!   bit for bit `libm`'s, for the encoder and the firmware's segment fit.
+//!   bit for bit `libm`'s, for the encoder (and the firmware).
 //!   Its M4 `sqrtf` is the crate's only `unsafe` (`deny(unsafe_code)`
 //!   elsewhere).
 //!
