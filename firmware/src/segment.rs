@@ -245,38 +245,11 @@ fn i64_to_f32(x: i64) -> f32 {
 
 /// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` on hosts, the FPU's
 /// `VSQRT.F32` on the Cortex-M4F (also correctly rounded, so the same
-/// value; five instructions instead of about 110 per fitted chain).
+/// value; five instructions instead of about 110 per fitted chain), as
+/// [`glance_protocol::fmath::sqrtf`].
 #[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
 fn sqrt(x: f32) -> f32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-    {
-        let r: u32;
-        // SAFETY: register-only FPU instructions: `s0` is saved in `t` and
-        // restored, so no register but the outputs changes; no memory, no
-        // stack; `VSQRT` is defined for every input and may set FPSCR's
-        // cumulative exception flags, which nothing reads. (The operands
-        // go through core registers: `sreg` operands need a target
-        // feature the Rust target does not name.)
-        unsafe {
-            core::arch::asm!(
-                "vmov {t}, s0",
-                "vmov s0, {x}",
-                "vsqrt.f32 s0, s0",
-                "vmov {r}, s0",
-                "vmov s0, {t}",
-                t = out(reg) _,
-                r = lateout(reg) r,
-                x = in(reg) x.to_bits(),
-                options(pure, nomem, nostack, preserves_flags)
-            );
-        }
-        f32::from_bits(r)
-    }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-    {
-        libm::sqrtf(x)
-    }
+    glance_protocol::fmath::sqrtf(x)
 }
 
 /// A fitted vertical line segment of one image (SPEC §2.3): `u(v) = a +

@@ -498,7 +498,7 @@ mod tests {
     /// `encode_unweighted` + `with_weight` give the same.
     #[test]
     fn encode_is_the_reference() {
-        let mut rng = Rng(0x5EED_0F_C0DE);
+        let mut rng = Rng(0x005E_ED0F_C0DE);
         let special = |rng: &mut Rng| -> f32 {
             match rng.next_u64() % 16 {
                 0 => f32::NAN,
