@@ -124,7 +124,10 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "every f32: a few seconds; run with --ignored"]
+    #[cfg_attr(
+        debug_assertions,
+        ignore = "every f32: seconds in --release (as `cargo xtask test` runs it), minutes in a debug build"
+    )]
     fn round_is_libm_round_everywhere() {
         check_round(1);
     }

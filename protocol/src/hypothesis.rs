@@ -630,7 +630,10 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "every f32 of the range: several seconds; run with --ignored"]
+    #[cfg_attr(
+        debug_assertions,
+        ignore = "every f32 of the range: seconds in --release (as `cargo xtask test` runs it), minutes in a debug build"
+    )]
     fn sigma_code_is_libm_s_everywhere() {
         check_sigma_code(1);
     }
