@@ -75,7 +75,7 @@ mod tests {
         a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan())
     }
 
-    /// All 2³² patterns with `--ignored` (about a minute); every 61st here.
+    /// All 2³² patterns in release builds (`round_is_libm_round_everywhere`, seconds); every 61st here.
     fn check_round(step: u32) {
         for x in patterns(0, step) {
             assert!(
