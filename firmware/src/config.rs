@@ -398,14 +398,36 @@ impl Thresholds {
         }
         Ok(())
     }
+
+    /// Parse the setting `NAME=VALUE` (a command line's `--set`; spaces
+    /// around either part are ignored) and check it as [`set`](Self::set)
+    /// would, without setting anything: the name and the value.
+    ///
+    /// ```
+    /// use glance_firmware::{SetError, Thresholds};
+    /// assert_eq!(Thresholds::parse_setting("rho_min = 0.3"), Ok(("rho_min", 0.3)));
+    /// assert_eq!(Thresholds::parse_setting("gap"), Err(SetError::NoValue));
+    /// assert_eq!(Thresholds::parse_setting("gap=two"), Err(SetError::NotANumber));
+    /// ```
+    pub fn parse_setting(s: &str) -> Result<(&str, f64), SetError> {
+        let (name, value) = s.split_once('=').ok_or(SetError::NoValue)?;
+        let (name, value) = (name.trim(), value.trim());
+        let value: f64 = value.parse().map_err(|_| SetError::NotANumber)?;
+        let mut probe = Thresholds::DEFAULT;
+        probe.set(name, value)?;
+        Ok((name, value))
+    }
 }
 
-/// Why [`Thresholds::set`] refused a value.
+/// Why [`Thresholds::set`] or [`Thresholds::parse_setting`] refused a
+/// value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum SetError {
     /// No field has that name.
     Unknown,
+    /// A setting without `=` ([`Thresholds::parse_setting`]).
+    NoValue,
     /// The value is NaN or infinite.
     NotANumber,
     /// An integer field got a value that is not a whole number in
@@ -420,6 +442,7 @@ impl core::fmt::Display for SetError {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             SetError::Unknown => write!(f, "unknown threshold"),
+            SetError::NoValue => write!(f, "expected NAME=VALUE"),
             SetError::NotANumber => write!(f, "not a number"),
             SetError::NotWhole { max } => write!(f, "not a whole number in 0..={max}"),
         }

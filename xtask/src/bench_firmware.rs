@@ -112,19 +112,10 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--digest" => digest = true,
             "--set" => {
                 let kv = it.next().ok_or("--set needs NAME=VALUE")?;
-                let (k, v) = kv
-                    .split_once('=')
-                    .ok_or_else(|| format!("--set {kv}: expected NAME=VALUE"))?;
-                let x: f64 = v
-                    .trim()
-                    .parse()
-                    .map_err(|_| format!("--set {kv}: {v:?} is not a number"))?;
                 // The board checks again; checking here names the option.
-                let mut probe = glance_firmware::Thresholds::DEFAULT;
-                probe
-                    .set(k.trim(), x)
+                let (k, x) = glance_firmware::Thresholds::parse_setting(kv)
                     .map_err(|e| format!("--set {kv}: {e}"))?;
-                sets.push((k.trim().to_string(), x));
+                sets.push((k.to_string(), x));
             }
             "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
             "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),

@@ -74,18 +74,20 @@ pub fn set_threshold(th: &mut Thresholds, name: &str, value: f64) -> Result<(), 
     })
 }
 
-/// Parse `name=value` (a `--set` argument).
+/// Parse `name=value` (a `--set` argument; `Thresholds::parse_setting`).
 pub fn parse_setting(s: &str) -> Result<(String, f64), String> {
-    let (k, v) = s
-        .split_once('=')
-        .ok_or_else(|| format!("`{s}`: expected name=value"))?;
-    let v: f64 = v
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}`: {v:?} is not a number"))?;
-    let mut th = Thresholds::DEFAULT;
-    set_threshold(&mut th, k.trim(), v)?;
-    Ok((k.trim().to_string(), v))
+    let (name, value) = Thresholds::parse_setting(s).map_err(|e| {
+        let name = s.split_once('=').map_or(s, |(k, _)| k).trim();
+        match e {
+            glance_firmware::SetError::NoValue => format!("`{s}`: expected name=value"),
+            glance_firmware::SetError::Unknown => format!(
+                "unknown threshold `{name}` (known: {})",
+                THRESHOLD_NAMES.join(", ")
+            ),
+            other => format!("threshold `{name}` in `{s}`: {other}"),
+        }
+    })?;
+    Ok((name.to_string(), value))
 }
 
 /// A left segment as the core reported it, in disparity space.
