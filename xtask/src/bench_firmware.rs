@@ -22,8 +22,9 @@
 //! `preset=NAME` word.
 //!
 //! `--scene flat` benchmarks a uniform grey frame (the per-pixel floor of
-//! the scan, no edge point). `--profile` repeats the run under QEMU's translation-block trace and
-//! prints guest instructions per function (a ~500 MB temporary log under
+//! the scan, no edge point). `--profile` repeats the run, without the board's scan self-check (its
+//! `nocheck` word), under QEMU's translation-block trace and
+//! prints guest instructions per function (a ~1 GB temporary log under
 //! `target/bench-firmware/`, deleted afterwards).
 //!
 //! The mps2-an386 board is run in QEMU with `-icount shift=0,align=off,sleep=off`
@@ -198,7 +199,11 @@ pub fn run(args: &[String]) -> Result<(), String> {
     if profile {
         note("profile: the same run with QEMU's TB trace (-d in_asm,exec,nochain)");
         let log = work.join("trace.log");
-        let mut cmd = q.command()?;
+        // Without the board's scan self-check, whose reference scans of
+        // 8 400 rows would otherwise be most of the trace.
+        let mut traced = q.clone();
+        traced.words.push("nocheck".into());
+        let mut cmd = traced.command()?;
         cmd.args(["-d", "in_asm,exec,nochain", "-D"]).arg(&log);
         qemu::die_with_parent(&mut cmd);
         let out = cmd
@@ -210,7 +215,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         let by_symbol = profile_by_symbol(&log)?;
         let _ = std::fs::remove_file(&log);
         let total: u64 = by_symbol.iter().map(|(_, n)| n).sum();
-        eprintln!("instructions by function (whole run: calibration loop, separate edge-scan pass and pipeline):");
+        eprintln!("instructions by function (whole run without the self-check: calibration loop, the separate edge-scan pass and the pipeline):");
         for (name, n) in by_symbol.iter().take(20) {
             eprintln!(
                 "{n:>12} {:>5.1}%  {name}",

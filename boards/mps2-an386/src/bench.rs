@@ -10,7 +10,10 @@
 //! Not timed either: a self-check of this target's edge scan (the
 //! Cortex-M4F DSP path of `edge::scan_row`) against the plain reference
 //! `EdgeScanner`, on every row of the first frame and on synthetic rows, at
-//! several thresholds (`scan_check_rows`, `scan_check_mismatches`). The
+//! several thresholds (`scan_check_rows`, `scan_check_mismatches`); the
+//! `nocheck` word skips it (both then read 0), so that an instruction
+//! trace of the run (`cargo xtask bench firmware --profile`) is the
+//! pipeline's. The
 //! output is one line on semihosting stdout that `cargo xtask bench
 //! firmware` parses:
 //!
@@ -160,7 +163,13 @@ fn self_check(rows: &mut RowSource<WIDTH>, t_g: u8) -> Option<(u32, u32)> {
 }
 
 /// Run the benchmark; prints the result line. False on a row-file error.
-pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks, digest: bool) -> bool {
+pub fn run(
+    core: &mut Qvga,
+    mut rows: RowSource<WIDTH>,
+    ticks: &Ticks,
+    digest: bool,
+    check: bool,
+) -> bool {
     // Paint again below this frame: the mark is the stack the pipeline
     // needs below its caller, whatever the compiler inlines into `main`
     // (this frame holds the bench's own row and edge buffers).
@@ -239,9 +248,14 @@ pub fn run(core: &mut Qvga, mut rows: RowSource<WIDTH>, ticks: &Ticks, digest: b
     // not the pipeline's).
     let stack_used = crate::stack::used();
     let t_g = core.config().thresholds.t_g;
-    let Some((check_rows, check_bad)) = self_check(&mut rows, t_g) else {
-        hprintln!("glance-bench error: row file (self-check)");
-        return false;
+    let (check_rows, check_bad) = if check {
+        let Some(counts) = self_check(&mut rows, t_g) else {
+            hprintln!("glance-bench error: row file (self-check)");
+            return false;
+        };
+        counts
+    } else {
+        (0, 0)
     };
     hprintln!(
         "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}{}",

@@ -150,7 +150,13 @@ fn main() -> ! {
             hprintln!("glance-bench error: no usable rows=PATH");
             exit(false);
         };
-        let ok = bench::run(core, rows, &ticks, cmdline.has("digest"));
+        let ok = bench::run(
+            core,
+            rows,
+            &ticks,
+            cmdline.has("digest"),
+            !cmdline.has("nocheck"),
+        );
         exit(ok);
     }
     // SAFETY: UART0 is used only by the link.
