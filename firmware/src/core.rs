@@ -14,8 +14,9 @@
 use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
 use crate::matching::{
-    best_left_scores_kept, match_segment_found_into, match_segment_replay_into,
-    match_segment_traced_into, CandidateCache, ColumnIndex, Mixture, Support,
+    best_left_scores_kept, best_left_scores_lent, match_segment_found_into,
+    match_segment_replay_into, match_segment_traced_into, Candidate, CandidateCache, ColumnIndex,
+    Mixture, Support,
 };
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
@@ -43,6 +44,21 @@ impl<E, F: FnMut(&Mixture) -> Result<(), E>> MixtureSink for FnSink<F> {
     type Error = E;
     fn mixture(&mut self, m: &Mixture) -> Result<(), E> {
         (self.0)(m)
+    }
+}
+
+/// Count mixture `m` of a frame into `counters` and `summary` and hand it
+/// to `sink` (a refusal is counted).
+fn emit<M: MixtureSink>(counters: &mut Counters, summary: &mut Summary, sink: &mut M, m: &Mixture) {
+    let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
+    counters.candidates_dropped = counters.candidates_dropped.saturating_add(dropped);
+    if m.hypotheses.is_empty() {
+        counters.unmatched = counters.unmatched.saturating_add(1);
+    }
+    summary.mixtures = summary.mixtures.saturating_add(1);
+    summary.hypotheses = summary.hypotheses.saturating_add(m.hypotheses.len() as u32);
+    if sink.mixture(m).is_err() {
+        counters.sink_errors = counters.sink_errors.saturating_add(1);
     }
 }
 
@@ -321,6 +337,15 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
         };
         let rights = self.right.segments();
         self.columns.build(&self.config, W, rights);
+        let support = Support::<S>::enabled(&self.config);
+        if P == 0 && !support && self.config.thresholds.uniqueness > 0.0 {
+            self.match_lent(sink, &mut summary);
+            self.counters.left = self.left.counters();
+            self.counters.right = self.right.counters();
+            summary.counters = self.counters;
+            return summary;
+        }
+        let rights = self.right.segments();
         let best: &[f32] = if self.config.thresholds.uniqueness > 0.0 {
             best_left_scores_kept(
                 &self.config,
@@ -335,7 +360,6 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             self.cache.clear();
             &[]
         };
-        let support = Support::<S>::enabled(&self.config);
         // Every mixture is built here in turn (no copy of its hypotheses).
         let mut m = Mixture::EMPTY;
         if support {
@@ -448,22 +472,66 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             if support {
                 self.support.apply(i, &mut m);
             }
-            let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
-            self.counters.candidates_dropped =
-                self.counters.candidates_dropped.saturating_add(dropped);
-            if m.hypotheses.is_empty() {
-                self.counters.unmatched = self.counters.unmatched.saturating_add(1);
-            }
-            summary.mixtures = summary.mixtures.saturating_add(1);
-            summary.hypotheses = summary.hypotheses.saturating_add(m.hypotheses.len() as u32);
-            if sink.mixture(&m).is_err() {
-                self.counters.sink_errors = self.counters.sink_errors.saturating_add(1);
-            }
+            emit(&mut self.counters, &mut summary, sink, &m);
         }
         self.counters.left = self.left.counters();
         self.counters.right = self.right.counters();
         summary.counters = self.counters;
         summary
+    }
+
+    /// [`finish`](Self::finish)'s matching with the uniqueness term and
+    /// without the support or a [`CandidateCache`] (the boards' way with
+    /// [`Thresholds::REAL_CAMERA_BOARD`]): the uniqueness pass keeps each
+    /// candidate's right index and score in the support's memory
+    /// ([`Support::lend`]), and the matching pass rebuilds the candidates
+    /// from them ([`Candidate::rebuild`]) instead of testing the pairs
+    /// again (the left segments that did not fit are matched over their
+    /// window). The same mixtures.
+    fn match_lent<M: MixtureSink>(&mut self, sink: &mut M, summary: &mut Summary) {
+        let lefts = self.left.segments();
+        let rights = self.right.segments();
+        let mut lent = self.support.lend();
+        best_left_scores_lent(
+            &self.config,
+            lefts,
+            rights,
+            &mut self.columns,
+            &mut self.best,
+            &mut lent,
+        );
+        let best = &self.best;
+        let mut m = Mixture::EMPTY;
+        for (i, l) in lefts.iter().enumerate() {
+            match lent.take(i) {
+                Some(kept) => {
+                    let found = kept.filter_map(|(ri, score)| {
+                        Some((ri, Candidate::rebuild(l, rights.get(ri)?, score)?))
+                    });
+                    match_segment_found_into(
+                        &self.config,
+                        i as u16,
+                        l,
+                        rights,
+                        found,
+                        best,
+                        &mut |_| {},
+                        &mut m,
+                    );
+                }
+                None => match_segment_traced_into(
+                    &self.config,
+                    i as u16,
+                    l,
+                    rights,
+                    &mut self.columns,
+                    best,
+                    &mut |_| {},
+                    &mut m,
+                ),
+            }
+            emit(&mut self.counters, summary, sink, &m);
+        }
     }
 
     /// Left segments of the current (or last finished) frame.

@@ -362,6 +362,53 @@ fn fmax_num(x: f32, y: f32) -> f32 {
     x.max(y)
 }
 
+/// The rows `[v0, v1]` segments `l` and `r` both cover (`None` without a
+/// shared row).
+#[inline(always)]
+fn shared_rows(l: &Segment, r: &Segment) -> Option<(u16, u16)> {
+    let v0 = l.v_top.max(r.v_top);
+    let v1 = l.v_bot.min(r.v_bot);
+    (v1 >= v0).then_some((v0, v1))
+}
+
+/// The middle `v_m` of the shared rows `[v0, v1]` and the columns
+/// `u_l(v_m)`, `u_r(v_m)` there (px): the [`Candidate`]'s, bit for bit.
+#[inline(always)]
+fn columns_at_middle(l: &Segment, r: &Segment, v0: u16, v1: u16) -> (f32, f32, f32) {
+    let v_m = 0.5 * (v0 as f32 + v1 as f32);
+    (v_m, l.u_at(v_m), r.u_at(v_m))
+}
+
+/// The number of shared rows `[v0, v1]` and the overlap ratio `ρ`
+/// (against the longer segment): the [`Candidate`]'s, bit for bit.
+#[inline(always)]
+fn overlap_ratio(l: &Segment, r: &Segment, v0: u16, v1: u16) -> (f32, f32) {
+    let overlap = (v1 - v0) as f32 + 1.0;
+    let longer = l.rows().max(r.rows()) as f32;
+    (overlap, overlap / longer)
+}
+
+impl Candidate {
+    /// The candidate [`candidate`] finds for `l` and `r` when it passes
+    /// every gate with score `score`, computed again from the segments
+    /// (the same bits: the same expressions on the same values) without
+    /// the gates and the score's `libm` calls. `None` without a shared
+    /// row (never the case for a pair that passed).
+    #[inline(always)]
+    pub fn rebuild(l: &Segment, r: &Segment, score: f32) -> Option<Candidate> {
+        let (v0, v1) = shared_rows(l, r)?;
+        let (v_m, u_left, u_right) = columns_at_middle(l, r, v0, v1);
+        let (_, rho) = overlap_ratio(l, r, v0, v1);
+        Some(Candidate {
+            v_m,
+            u_left,
+            u_right,
+            rho,
+            score,
+        })
+    }
+}
+
 /// Test right segment `r` as a candidate for left segment `l` (module
 /// docs): its score, or the first gate it fails.
 pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
@@ -369,17 +416,11 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     if r.polarity != l.polarity {
         return Err(Gate::Polarity);
     }
-    let v0 = l.v_top.max(r.v_top);
-    let v1 = l.v_bot.min(r.v_bot);
-    if v1 < v0 {
-        return Err(Gate::Overlap);
-    }
+    let (v0, v1) = shared_rows(l, r).ok_or(Gate::Overlap)?;
     // The cheap gates first (most pairs fail the disparity range); the
     // divisions of the overlap ratio and the logarithm of the contrast
     // ratio only for the few left.
-    let v_m = 0.5 * (v0 as f32 + v1 as f32);
-    let ul = l.u_at(v_m);
-    let ur = r.u_at(v_m);
+    let (v_m, ul, ur) = columns_at_middle(l, r, v0, v1);
     let d = ul - ur;
     if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
         return Err(Gate::Disparity);
@@ -389,9 +430,7 @@ pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Ga
     if !ok {
         return Err(Gate::Direction);
     }
-    let overlap = (v1 - v0) as f32 + 1.0;
-    let longer = l.rows().max(r.rows()) as f32;
-    let rho = overlap / longer;
+    let (overlap, rho) = overlap_ratio(l, r, v0, v1);
     let rho_gate = if th.rho_shorter {
         overlap / l.rows().min(r.rows()).max(1) as f32
     } else {
@@ -477,6 +516,62 @@ pub fn best_left_scores_kept<const S: usize, const P: usize>(
     index: &mut ColumnIndex<S>,
     best: &mut [f32],
     cache: &mut CandidateCache<P>,
+) {
+    best_left_scores_into(cfg, lefts, rights, index, best, cache);
+}
+
+/// [`best_left_scores_kept`] into the compact store the support lends
+/// while it is off ([`Support::lend`]).
+pub fn best_left_scores_lent<const S: usize>(
+    cfg: &Config,
+    lefts: &[Segment],
+    rights: &[Segment],
+    index: &mut ColumnIndex<S>,
+    best: &mut [f32],
+    cache: &mut LentCandidates<'_>,
+) {
+    best_left_scores_into(cfg, lefts, rights, index, best, cache);
+}
+
+/// Where the uniqueness pass keeps the candidates it finds, left segment
+/// after left segment ([`CandidateCache`], [`LentCandidates`]).
+trait Keep {
+    /// Forget everything (a new frame).
+    fn clear(&mut self);
+    /// Start keeping the next left segment's candidates.
+    fn begin(&mut self);
+    /// Keep candidate `c` of right segment `ri` (or give up, on this left
+    /// segment and every later one).
+    fn push(&mut self, ri: usize, c: Candidate);
+    /// The current left segment's candidates are all found.
+    fn end(&mut self);
+}
+
+impl<const P: usize> Keep for CandidateCache<P> {
+    fn clear(&mut self) {
+        CandidateCache::clear(self);
+    }
+    #[inline(always)]
+    fn begin(&mut self) {
+        CandidateCache::begin(self);
+    }
+    #[inline(always)]
+    fn push(&mut self, ri: usize, c: Candidate) {
+        CandidateCache::push(self, ri, c);
+    }
+    #[inline(always)]
+    fn end(&mut self) {
+        CandidateCache::end(self);
+    }
+}
+
+fn best_left_scores_into<const S: usize>(
+    cfg: &Config,
+    lefts: &[Segment],
+    rights: &[Segment],
+    index: &mut ColumnIndex<S>,
+    best: &mut [f32],
+    cache: &mut impl Keep,
 ) {
     for b in best.iter_mut() {
         *b = 0.0;
@@ -679,6 +774,146 @@ impl<'a> Kept<'a> {
             let k = self.right.binary_search(&ri).ok()?;
             Some((ri as usize, *self.candidate.get(k)?))
         })
+    }
+}
+
+/// The candidates of a frame's left segments as the uniqueness pass
+/// ([`best_left_scores_lent`]) found them, for the matching pass, in
+/// memory the neighbourhood support lends while it is off
+/// ([`Support::lend`]): per candidate only its right index and score
+/// (the rest is cheap to compute again, [`Candidate::rebuild`]), per left
+/// segment their count, while they fit. As with [`CandidateCache`], from
+/// the first left segment that does not fit on nothing is kept, and those
+/// are matched over their [`ColumnIndex::window`] again: the same
+/// candidates, so the same mixtures.
+///
+/// Capacity: `min(right.len(), score.len() / 2)` candidates (each score
+/// is two `u16` halves) of `counts.len()` left segments; `4 S` candidates
+/// of `S` left segments in a `Support<S>`'s memory.
+#[derive(Debug)]
+pub struct LentCandidates<'a> {
+    /// Per kept left segment, its number of candidates.
+    counts: &'a mut [u16],
+    /// Per slot, the right index of a candidate.
+    right: &'a mut [u16],
+    /// Per slot `k`, the score's bits: high half at `2k`, low at `2k + 1`.
+    score: &'a mut [u16],
+    /// Slots in use.
+    len: usize,
+    /// The first slot of the left segment being kept.
+    start: usize,
+    /// Left segments `0..complete` are kept whole.
+    complete: usize,
+    /// A left segment did not fit: no later one is kept.
+    full: bool,
+    /// The next slot [`take`](Self::take) reads, and the left segment it
+    /// belongs to (`usize::MAX`: out of order, nothing more to take).
+    read: usize,
+    next_left: usize,
+}
+
+impl<'a> LentCandidates<'a> {
+    /// An empty store over the given memory (its contents are ignored).
+    pub fn new(counts: &'a mut [u16], right: &'a mut [u16], score: &'a mut [u16]) -> Self {
+        Self {
+            counts,
+            right,
+            score,
+            len: 0,
+            start: 0,
+            complete: 0,
+            full: false,
+            read: 0,
+            next_left: 0,
+        }
+    }
+
+    /// Candidate slots.
+    pub fn capacity(&self) -> usize {
+        self.right.len().min(self.score.len() / 2)
+    }
+
+    /// Left segments kept whole.
+    pub fn kept(&self) -> usize {
+        self.complete
+    }
+
+    /// The kept candidates of left segment `li` (right index and score, in
+    /// increasing right index), or `None` if it was not kept. In order
+    /// from 0, each once, as for [`CandidateCache::take`].
+    pub fn take(&mut self, li: usize) -> Option<impl Iterator<Item = (usize, f32)> + '_> {
+        if li != self.next_left || li >= self.complete {
+            self.next_left = usize::MAX;
+            return None;
+        }
+        let first = self.read;
+        let end = first + *self.counts.get(li)? as usize;
+        let right = self.right.get(first..end)?;
+        let score = self.score.get(2 * first..2 * end)?;
+        self.read = end;
+        self.next_left += 1;
+        Some(right.iter().zip(score.chunks_exact(2)).map(|(&ri, s)| {
+            let bits = (*s.first().unwrap_or(&0) as u32) << 16 | *s.get(1).unwrap_or(&0) as u32;
+            (ri as usize, f32::from_bits(bits))
+        }))
+    }
+}
+
+impl Keep for LentCandidates<'_> {
+    fn clear(&mut self) {
+        self.len = 0;
+        self.start = 0;
+        self.complete = 0;
+        self.full = self.capacity() == 0;
+        self.read = 0;
+        self.next_left = 0;
+    }
+
+    #[inline(always)]
+    fn begin(&mut self) {
+        self.start = self.len;
+    }
+
+    #[inline(always)]
+    fn push(&mut self, ri: usize, c: Candidate) {
+        if self.full {
+            return;
+        }
+        let at = self.len;
+        let bits = c.score.to_bits();
+        match (
+            u16::try_from(ri),
+            self.right.get_mut(at),
+            self.score.get_mut(2 * at..2 * at + 2),
+        ) {
+            (Ok(r), Some(slot_r), Some(slot_s)) => {
+                *slot_r = r;
+                slot_s.copy_from_slice(&[(bits >> 16) as u16, bits as u16]);
+                self.len += 1;
+            }
+            _ => {
+                self.len = self.start;
+                self.full = true;
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn end(&mut self) {
+        if self.full {
+            return;
+        }
+        let count = self.len - self.start;
+        match (u16::try_from(count), self.counts.get_mut(self.complete)) {
+            (Ok(c), Some(slot)) => {
+                *slot = c;
+                self.complete += 1;
+            }
+            _ => {
+                self.len = self.start;
+                self.full = true;
+            }
+        }
     }
 }
 
@@ -1466,6 +1701,22 @@ impl<const S: usize> Support<S> {
     pub fn enabled(cfg: &Config) -> bool {
         let th = &cfg.thresholds;
         th.support > 0.0 && th.support.is_finite() && th.support_iterations > 0
+    }
+
+    /// Lend the support's memory, while it is off, as a store of the
+    /// uniqueness pass's candidates ([`LentCandidates`]: `4 S` of them, of
+    /// `S` left segments). Nothing recorded survives: the support must be
+    /// [`clear`](Self::clear)ed before it is used again (as a frame with
+    /// it on does first).
+    pub fn lend(&mut self) -> LentCandidates<'_> {
+        self.len = 0;
+        self.replay_len = 0;
+        self.replay_done = 0;
+        LentCandidates::new(
+            &mut self.order,
+            self.disparity.as_flattened_mut(),
+            self.weight.as_flattened_mut().as_flattened_mut(),
+        )
     }
 
     /// Forget the recorded mixtures (start of a frame).
