@@ -1473,9 +1473,16 @@ pub fn match_segment_found_into(
         if kept.len() >= k_keep {
             kept.pop();
         }
-        if kept.insert(pos, h).is_err() {
+        // `insert`, without its `memmove` call: at the end, then moved
+        // down to `pos` (at most K − 1 swaps).
+        if kept.push(h).is_err() {
             // Unreachable: a slot was freed above.
             continue;
+        }
+        let mut j = kept.len() - 1;
+        while j > pos {
+            kept.swap(j - 1, j);
+            j -= 1;
         }
         changed(ri);
     }
