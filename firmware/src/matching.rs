@@ -2767,6 +2767,68 @@ mod tests {
         assert!(cache.take(0).is_none());
     }
 
+    /// The support's lent memory keeps the uniqueness pass's candidates as
+    /// right index and score, and the candidates rebuilt from them give
+    /// the window's mixtures bit for bit, with room for all, for some
+    /// (the rest fall back to the window) and for none; out of order,
+    /// nothing is taken.
+    #[test]
+    fn lent_candidates_give_the_window_mixtures() {
+        let mut rnd = xorshift(0x0bad_cafe_5eed_1234_u64);
+        let mut index = ColumnIndex::<64>::new();
+        let mut sup = Support::<64>::new();
+        let (mut kept, mut not_kept, mut trials_cut) = (0usize, 0usize, 0usize);
+        for trial in 0..200 {
+            let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
+            index.build(&cfg, 320, &rights);
+            let mut best = [0.0f32; 64];
+            best_left_scores_indexed(&cfg, &lefts, &rights, &mut index, &mut best);
+            // The support's own memory, and smaller stores over it.
+            let mut lent = sup.lend();
+            assert_eq!(lent.capacity(), 4 * 64);
+            let (mut counts, mut right, mut score) = ([0u16; 64], [0u16; 64], [0u16; 128]);
+            let cut = 1 + trial % 8;
+            let mut small = LentCandidates::new(&mut counts, &mut right[..cut], &mut score);
+            let mut none = LentCandidates::new(&mut [], &mut [], &mut []);
+            for store in [&mut lent, &mut small, &mut none] {
+                let mut again = [0.0f32; 64];
+                best_left_scores_lent(&cfg, &lefts, &rights, &mut index, &mut again, store);
+                assert_eq!(again.map(f32::to_bits), best.map(f32::to_bits));
+                if store.kept() < lefts.len() {
+                    trials_cut += 1;
+                }
+                for (i, l) in lefts.iter().enumerate() {
+                    let plain =
+                        match_segment_indexed(&cfg, i as u16, l, &rights, &mut index, &best);
+                    let Some(found) = store.take(i) else {
+                        not_kept += 1;
+                        continue;
+                    };
+                    kept += 1;
+                    let found = found.map(|(ri, s)| {
+                        let c = Candidate::rebuild(l, &rights[ri], s).expect("a shared row");
+                        assert_eq!(Ok(c), candidate(&cfg, l, &rights[ri]));
+                        (ri, c)
+                    });
+                    let m =
+                        match_segment_found(&cfg, i as u16, l, &rights, found, &best, &mut |_| {});
+                    assert_eq!(std::format!("{m:?}"), std::format!("{plain:?}"), "left {i}");
+                }
+            }
+        }
+        assert!(
+            kept > 0 && not_kept > 0 && trials_cut > 0,
+            "{kept} {not_kept} {trials_cut}"
+        );
+        let mut lent = sup.lend();
+        lent.clear();
+        assert!(lent.take(1).is_none());
+        assert!(lent.take(0).is_none(), "out of order: nothing more");
+        // The support works after lending its memory.
+        sup.clear();
+        assert!(sup.replay(0).is_none());
+    }
+
     /// Fill `cache` by the uniqueness pass of `frame` and check, for every
     /// left segment it kept, that its candidates give the window's mixture
     /// and trace, and after a rewind the replay's mixture for that trace.
