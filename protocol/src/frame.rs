@@ -165,15 +165,18 @@ pub(crate) fn crc32(bytes: &[u8]) -> u32 {
 }
 
 /// The position of the first zero byte of `bytes`, a word at a time (a
-/// word has a zero byte exactly when `(w − 0x01…01) & !w & 0x80…80 != 0`).
+/// word has a zero byte exactly when `(w − 0x01…01) & !w & 0x80…80 != 0`,
+/// and the lowest byte that test flags is the first zero: a flag above a
+/// zero byte can come from its borrow, never one below).
 #[inline(always)]
 fn first_zero(bytes: &[u8]) -> Option<usize> {
     let mut words = bytes.chunks_exact(4);
     let mut at = 0;
     for c in &mut words {
         let w = u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-        if w.wrapping_sub(0x0101_0101) & !w & 0x8080_8080 != 0 {
-            return c.iter().position(|&b| b == 0).map(|k| at + k);
+        let flags = w.wrapping_sub(0x0101_0101) & !w & 0x8080_8080;
+        if flags != 0 {
+            return Some(at + (flags.trailing_zeros() / 8) as usize);
         }
         at += 4;
     }
@@ -847,5 +850,36 @@ impl<M: WireMessage, const N: usize> Iterator for Feed<'_, '_, M, N> {
             }
         }
         None
+    }
+}
+
+#[cfg(test)]
+mod first_zero_tests {
+    use super::first_zero;
+
+    /// The word-at-a-time search finds the first zero byte as a plain
+    /// search does: every 4-byte word over the bytes that stress the
+    /// borrow (0, 1, 0x7F, 0x80, 0x81, 0xFF), in slices of every length
+    /// and offset within a longer buffer.
+    #[test]
+    fn first_zero_is_the_plain_search() {
+        let bytes = [0u8, 1, 0x7F, 0x80, 0x81, 0xFF];
+        let mut checked = 0;
+        for i in 0..bytes.len().pow(6) {
+            let mut buf = [0u8; 6];
+            let mut k = i;
+            for b in buf.iter_mut() {
+                *b = bytes[k % bytes.len()];
+                k /= bytes.len();
+            }
+            for start in 0..buf.len() {
+                for end in start..=buf.len() {
+                    let s = &buf[start..end];
+                    assert_eq!(first_zero(s), s.iter().position(|&b| b == 0), "{s:?}");
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 100_000);
     }
 }
