@@ -412,65 +412,113 @@ impl Candidate {
 /// Test right segment `r` as a candidate for left segment `l` (module
 /// docs): its score, or the first gate it fails.
 pub fn candidate(cfg: &Config, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
-    let th = &cfg.thresholds;
-    if r.polarity != l.polarity {
-        return Err(Gate::Polarity);
-    }
-    let (v0, v1) = shared_rows(l, r).ok_or(Gate::Overlap)?;
-    // The cheap gates first (most pairs fail the disparity range); the
-    // divisions of the overlap ratio and the logarithm of the contrast
-    // ratio only for the few left.
-    let (v_m, ul, ur) = columns_at_middle(l, r, v0, v1);
-    let d = ul - ur;
-    if !(d >= th.d_min && d <= th.d_max && d > 0.0) {
-        return Err(Gate::Disparity);
-    }
-    let dc = l.slope - r.slope;
-    let ok = libm::fabsf(dc) <= th.dc_max;
-    if !ok {
-        return Err(Gate::Direction);
-    }
-    let (overlap, rho) = overlap_ratio(l, r, v0, v1);
-    let rho_gate = if th.rho_shorter {
-        overlap / l.rows().min(r.rows()).max(1) as f32
-    } else {
-        rho
-    };
-    let ok = rho_gate >= th.rho_min; // NaN thresholds reject
-    if !ok {
-        return Err(Gate::Overlap);
-    }
-    if !(l.contrast > 0.0 && r.contrast > 0.0) {
-        return Err(Gate::Contrast);
-    }
-    let lk = libm::logf(l.contrast / r.contrast);
-    let ok = libm::fabsf(lk) <= 3.0 * th.sigma_k;
-    if !ok {
-        return Err(Gate::Contrast);
-    }
-    let inv_2sc2 = 1.0 / fmax_num(2.0 * th.sigma_c * th.sigma_c, f32::MIN_POSITIVE);
-    let inv_2sk2 = 1.0 / fmax_num(2.0 * th.sigma_k * th.sigma_k, f32::MIN_POSITIVE);
-    let mut score = rho * libm::expf(-dc * dc * inv_2sc2) * libm::expf(-lk * lk * inv_2sk2);
-    if th.sigma_i > 0.0 {
-        let e0 = l.sides[0] - r.sides[0];
-        let e1 = l.sides[1] - r.sides[1];
-        let (near, far) = if e0 * e0 <= e1 * e1 {
-            (e0, e1)
-        } else {
-            (e1, e0)
-        };
-        score *= libm::expf(-near * near / (2.0 * th.sigma_i * th.sigma_i));
-        if th.sigma_i_far > 0.0 {
-            score *= libm::expf(-far * far / (2.0 * th.sigma_i_far * th.sigma_i_far));
+    Scorer::new(cfg).candidate(l, r)
+}
+
+/// What [`candidate`] takes from the thresholds, with the score's
+/// constants computed once (the same expressions, so the same bits) for
+/// the many pairs of a frame.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Scorer {
+    d_min: f32,
+    d_max: f32,
+    dc_max: f32,
+    rho_shorter: bool,
+    rho_min: f32,
+    /// `3 σ_k`.
+    contrast_gate: f32,
+    /// `1 / max(2 σ_c², MIN_POSITIVE)`, `1 / max(2 σ_k², MIN_POSITIVE)`.
+    inv_2sc2: f32,
+    inv_2sk2: f32,
+    /// `σ_i > 0`, and `2 σ_i²`.
+    sides: bool,
+    two_si2: f32,
+    /// `σ_i,far > 0`, and `2 σ_i,far²`.
+    far: bool,
+    two_sf2: f32,
+}
+
+impl Scorer {
+    /// The constants of `cfg`'s thresholds.
+    #[inline(always)]
+    pub(crate) fn new(cfg: &Config) -> Self {
+        let th = &cfg.thresholds;
+        Self {
+            d_min: th.d_min,
+            d_max: th.d_max,
+            dc_max: th.dc_max,
+            rho_shorter: th.rho_shorter,
+            rho_min: th.rho_min,
+            contrast_gate: 3.0 * th.sigma_k,
+            inv_2sc2: 1.0 / fmax_num(2.0 * th.sigma_c * th.sigma_c, f32::MIN_POSITIVE),
+            inv_2sk2: 1.0 / fmax_num(2.0 * th.sigma_k * th.sigma_k, f32::MIN_POSITIVE),
+            sides: th.sigma_i > 0.0,
+            two_si2: 2.0 * th.sigma_i * th.sigma_i,
+            far: th.sigma_i_far > 0.0,
+            two_sf2: 2.0 * th.sigma_i_far * th.sigma_i_far,
         }
     }
-    Ok(Candidate {
-        v_m,
-        u_left: ul,
-        u_right: ur,
-        rho,
-        score,
-    })
+
+    /// [`candidate`].
+    pub(crate) fn candidate(&self, l: &Segment, r: &Segment) -> Result<Candidate, Gate> {
+        if r.polarity != l.polarity {
+            return Err(Gate::Polarity);
+        }
+        let (v0, v1) = shared_rows(l, r).ok_or(Gate::Overlap)?;
+        // The cheap gates first (most pairs fail the disparity range); the
+        // divisions of the overlap ratio and the logarithm of the contrast
+        // ratio only for the few left.
+        let (v_m, ul, ur) = columns_at_middle(l, r, v0, v1);
+        let d = ul - ur;
+        if !(d >= self.d_min && d <= self.d_max && d > 0.0) {
+            return Err(Gate::Disparity);
+        }
+        let dc = l.slope - r.slope;
+        let ok = libm::fabsf(dc) <= self.dc_max;
+        if !ok {
+            return Err(Gate::Direction);
+        }
+        let (overlap, rho) = overlap_ratio(l, r, v0, v1);
+        let rho_gate = if self.rho_shorter {
+            overlap / l.rows().min(r.rows()).max(1) as f32
+        } else {
+            rho
+        };
+        let ok = rho_gate >= self.rho_min; // NaN thresholds reject
+        if !ok {
+            return Err(Gate::Overlap);
+        }
+        if !(l.contrast > 0.0 && r.contrast > 0.0) {
+            return Err(Gate::Contrast);
+        }
+        let lk = libm::logf(l.contrast / r.contrast);
+        let ok = libm::fabsf(lk) <= self.contrast_gate;
+        if !ok {
+            return Err(Gate::Contrast);
+        }
+        let mut score =
+            rho * libm::expf(-dc * dc * self.inv_2sc2) * libm::expf(-lk * lk * self.inv_2sk2);
+        if self.sides {
+            let e0 = l.sides[0] - r.sides[0];
+            let e1 = l.sides[1] - r.sides[1];
+            let (near, far) = if e0 * e0 <= e1 * e1 {
+                (e0, e1)
+            } else {
+                (e1, e0)
+            };
+            score *= libm::expf(-near * near / self.two_si2);
+            if self.far {
+                score *= libm::expf(-far * far / self.two_sf2);
+            }
+        }
+        Ok(Candidate {
+            v_m,
+            u_left: ul,
+            u_right: ur,
+            rho,
+            score,
+        })
+    }
 }
 
 /// For every right segment, the best score any left segment gives it
@@ -577,13 +625,14 @@ fn best_left_scores_into<const S: usize>(
         *b = 0.0;
     }
     cache.clear();
+    let scorer = Scorer::new(cfg);
     for l in lefts {
         cache.begin();
         for ri in index.window(cfg, l, rights) {
             let Some(r) = rights.get(ri) else {
                 continue;
             };
-            if let Ok(c) = candidate(cfg, l, r) {
+            if let Ok(c) = scorer.candidate(l, r) {
                 if let Some(b) = best.get_mut(ri) {
                     if c.score > *b {
                         *b = c.score;
@@ -1364,8 +1413,9 @@ fn match_over(
     changed: &mut impl FnMut(usize),
     out: &mut Mixture,
 ) {
+    let scorer = Scorer::new(cfg);
     let found = indices.filter_map(|ri| {
-        let c = candidate(cfg, l, rights.get(ri)?).ok()?;
+        let c = scorer.candidate(l, rights.get(ri)?).ok()?;
         Some((ri, c))
     });
     match_segment_found_into(cfg, index, l, rights, found, best, changed, out);
@@ -1425,7 +1475,15 @@ pub fn match_segment_found_into(
         if th.uniqueness > 0.0 {
             if let Some(&b) = best.get(ri) {
                 if b > 0.0 && score < b {
-                    score *= libm::powf(score / b, th.uniqueness);
+                    // `powf(x, 1)` is `x` for every `x` that is not NaN
+                    // (`libm`'s first special case), and `score / b` is
+                    // not NaN here (`0 <= score < b`).
+                    let x = score / b;
+                    score *= if th.uniqueness == 1.0 {
+                        x
+                    } else {
+                        libm::powf(x, th.uniqueness)
+                    };
                 }
             }
         }
@@ -2765,6 +2823,18 @@ mod tests {
         cache.clear();
         assert!(cache.take(1).is_none());
         assert!(cache.take(0).is_none());
+    }
+
+    /// The uniqueness term's shortcut for `γ = 1`: `libm::powf(x, 1)` is
+    /// `x`, bit for bit, over `[0, 1]` (every 97th `f32` there, and the
+    /// ends).
+    #[test]
+    fn powf_of_one_is_the_identity() {
+        let one = 1.0f32.to_bits();
+        for bits in (0..=one).step_by(97).chain([one, 1]) {
+            let x = f32::from_bits(bits);
+            assert_eq!(libm::powf(x, 1.0).to_bits(), bits, "{x:e}");
+        }
     }
 
     /// The support's lent memory keeps the uniqueness pass's candidates as
