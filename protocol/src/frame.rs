@@ -331,6 +331,20 @@ impl<'b> BodyWriter<'b> {
     /// (the same bytes as its derived `Serialize`, which the tests check,
     /// in about half the instructions).
     pub(crate) fn mixture(&mut self, m: &Mixture) -> Result<(), FrameError> {
+        // On a local copy, so that the position stays in a register
+        // instead of being stored after every byte.
+        let mut w = BodyWriter {
+            buf: &mut *self.buf,
+            pos: self.pos,
+        };
+        let written = w.mixture_fields(m);
+        self.pos = w.pos;
+        written
+    }
+
+    /// [`mixture`](Self::mixture)'s fields.
+    #[inline(always)]
+    fn mixture_fields(&mut self, m: &Mixture) -> Result<(), FrameError> {
         let g = &m.segment;
         self.varint(m.segment_index.into())?;
         self.varint(g.v_top.into())?;
