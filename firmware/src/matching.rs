@@ -1017,6 +1017,10 @@ fn column_span(s: &Segment) -> (f32, f32) {
 /// and are left out; with a non-finite `d_min` or `d_max` the window is
 /// every right segment.
 ///
+/// Unbanded (the boards' case), a table of column buckets per polarity
+/// (in the window scratch's words beyond its bit set) gives a window's
+/// first and last entry without a binary search; the window is the same.
+///
 /// Memory: eighteen bytes per right segment slot (`18 S`).
 #[derive(Clone, Debug)]
 pub struct ColumnIndex<const S: usize> {
@@ -1037,8 +1041,19 @@ pub struct ColumnIndex<const S: usize> {
     max_extent: [f32; 2],
     /// The short segments are sorted by band (else all are in group 0).
     banded: bool,
+    /// Unbanded: the entries of the rising polarity (they come first).
+    rising: usize,
+    /// Unbanded: the column buckets of [`starts`](Self::starts), their
+    /// count (0: none), first column and width, px.
+    buckets: usize,
+    bucket_x0: f32,
+    bucket_px: f32,
     /// Scratch: the window being read, a bit set over right indices
-    /// (bit `i % 16` of word `i / 16`; all clear between windows).
+    /// (bit `i % 16` of word `i / 16`; all clear between windows), in the
+    /// first `S / 16` words; after them, when unbanded, per polarity and
+    /// bucket edge `x0 + c · px` the entries of that polarity whose
+    /// `a_r` is below it (so that a window finds its first and last entry
+    /// without a binary search).
     window: [u16; S],
 }
 
@@ -1110,6 +1125,10 @@ impl<const S: usize> ColumnIndex<S> {
             rights: 0,
             max_extent: [0.0; 2],
             banded: false,
+            rising: 0,
+            buckets: 0,
+            bucket_x0: 0.0,
+            bucket_px: 0.0,
             window: [0; S],
         }
     }
@@ -1144,6 +1163,8 @@ impl<const S: usize> ColumnIndex<S> {
     pub fn clear(&mut self) {
         self.len = 0;
         self.rights = 0;
+        self.rising = 0;
+        self.buckets = 0;
     }
 
     /// [`build`](Self::build) with the banding chosen (tests force both).
@@ -1178,6 +1199,107 @@ impl<const S: usize> ColumnIndex<S> {
         if let Some(order) = self.order.get_mut(..self.len) {
             order.sort_unstable();
         }
+        self.starts();
+    }
+
+    /// Words of `window` that hold the bit set.
+    const BIT_WORDS: usize = S.div_ceil(16);
+
+    /// Fill the bucket table of an unbanded index (none when banded, or
+    /// without room for at least two buckets).
+    fn starts(&mut self) {
+        self.buckets = 0;
+        if self.banded {
+            return;
+        }
+        let order = self.order.get(..self.len).unwrap_or(&[]);
+        let falling = |e: u64| (e >> 48) & 1 == 1;
+        self.rising = order.partition_point(|&e| !falling(e));
+        let per = (S.saturating_sub(Self::BIT_WORDS) / 2).min(u16::MAX as usize);
+        if per < 3 || self.len > u16::MAX as usize {
+            return;
+        }
+        let nb = per - 1;
+        // The columns of the entries' `a_r` (from their keys: the first
+        // and last of each polarity).
+        let unkey = |k: u32| {
+            f32::from_bits(if k & 0x8000_0000 != 0 {
+                k & 0x7FFF_FFFF
+            } else {
+                !k
+            })
+        };
+        let a_of = |e: u64| unkey((e >> 16) as u32);
+        let ends = [
+            order.first(),
+            order.get(self.rising.wrapping_sub(1)),
+            order.get(self.rising),
+            order.last(),
+        ];
+        let (mut x0, mut x1) = (f32::INFINITY, f32::NEG_INFINITY);
+        for e in ends.into_iter().flatten() {
+            x0 = x0.min(a_of(*e));
+            x1 = x1.max(a_of(*e));
+        }
+        let px = (x1 + 1.0 - x0) / nb as f32;
+        // The edges `x0 + c · px` and a window's bucket `(x − x0) / px` are
+        // then exact to far less than the bucket of slack.
+        let magnitude = libm::fabsf(x0) + libm::fabsf(x1) + 1.0;
+        if !(px.is_finite() && px >= magnitude * (1.0 / 1_048_576.0)) {
+            return;
+        }
+        self.bucket_x0 = x0;
+        self.bucket_px = px;
+        // Per polarity, the entries below each edge (a merge of the sorted
+        // entries with the increasing edges).
+        for (p, part) in [(0, 0..self.rising), (1, self.rising..self.len)] {
+            let entries = order.get(part).unwrap_or(&[]);
+            let mut below = 0usize;
+            for c in 0..per {
+                let edge = key(x0 + c as f32 * px);
+                while entries
+                    .get(below)
+                    .is_some_and(|&e| ((e >> 16) as u32) < edge)
+                {
+                    below += 1;
+                }
+                if c == nb {
+                    // The last edge is past every entry (whatever the
+                    // rounding of `x0 + nb · px`).
+                    below = entries.len();
+                }
+                if let Some(slot) = self.window.get_mut(Self::BIT_WORDS + p * per + c) {
+                    *slot = below as u16;
+                }
+            }
+        }
+        self.buckets = nb;
+    }
+
+    /// Entries of polarity `p` below the bucket edge at or below `x`
+    /// (`down`), or at or above it (else), with one bucket of slack
+    /// against rounding: a lower bound, or an upper bound, of those whose
+    /// `a_r < x`.
+    #[inline(always)]
+    fn bucket_count(&self, p: usize, x: f32, down: bool) -> usize {
+        let nb = self.buckets;
+        let t = (x - self.bucket_x0) / self.bucket_px;
+        let c = if down {
+            // floor − 1, at least 0.
+            if t >= 1.0 {
+                ((t as usize).saturating_sub(1)).min(nb)
+            } else {
+                0
+            }
+        } else if t >= 0.0 {
+            // floor + 2, at most `nb` (the last edge is past every entry).
+            ((t as usize).saturating_add(2)).min(nb)
+        } else {
+            1.min(nb)
+        };
+        self.window
+            .get(Self::BIT_WORDS + p * (nb + 1) + c)
+            .map_or(0, |&n| n as usize)
     }
 
     /// The right indices that can be candidates of `l` (see the type's
@@ -1216,6 +1338,36 @@ impl<const S: usize> ColumnIndex<S> {
                         1..=0
                     }
                 };
+                if self.buckets > 0 {
+                    // Unbanded: one group, its entries of `l`'s polarity
+                    // from the bucket table.
+                    let p = (l.polarity == Polarity::Falling) as usize;
+                    let base = if p == 1 { self.rising } else { 0 };
+                    let extent = self.max_extent[0];
+                    let first = base + self.bucket_count(p, lo - extent, true);
+                    let end = base + self.bucket_count(p, hi, false);
+                    let hi_key = key(hi);
+                    for &e in order.get(first..end.max(first)).unwrap_or(&[]) {
+                        let i = (e & 0xffff) as usize;
+                        if ((e >> 16) as u32) <= hi_key
+                            && self.spans.get(i).is_some_and(|sp| {
+                                sp.b >= lo && sp.v_top <= l.v_bot && sp.v_bot >= l.v_top
+                            })
+                        {
+                            mark(&mut self.window, i);
+                        }
+                    }
+                    let (pos, end) = if first_word == usize::MAX {
+                        (0, 0)
+                    } else {
+                        (first_word, last_word + 1)
+                    };
+                    return Window {
+                        bits: &mut self.window,
+                        pos,
+                        end,
+                    };
+                }
                 let groups = core::iter::once(0).chain(bands.map(|b| b + 1));
                 for g in groups {
                     let extent = self.max_extent[(g > 0) as usize];
@@ -2983,8 +3135,16 @@ mod tests {
     fn column_index_matches_the_full_scan() {
         let mut rnd = xorshift(0x9e37_79b9_7f4a_7c15_u64);
         let mut index = ColumnIndex::<64>::new();
+        let mut small = ColumnIndex::<5>::new();
+        let best_full_few = |cfg: &Config, lefts: &[Segment], few: &[Segment]| {
+            let mut b = [0.0f32; 5];
+            best_left_scores(cfg, lefts, few, &mut b);
+            b.map(f32::to_bits)
+        };
         let mut windows = 0usize;
         let mut full = 0usize;
+        // Trials without and with the bucket table.
+        let mut bucketed = [0usize; 2];
         for trial in 0..300 {
             let make = |rnd: &mut dyn FnMut() -> f32| {
                 let top = (rnd() * 200.0) as u16;
@@ -2996,8 +3156,17 @@ mod tests {
                 if rnd() < 0.5 {
                     s.polarity = Polarity::Falling;
                 }
-                if rnd() < 0.02 {
+                let odd = rnd();
+                if odd < 0.02 {
                     s.u_mean = f32::NAN;
+                } else if odd < 0.03 {
+                    // Far columns: the bucket table's range overflows.
+                    s.u_mean = if rnd() < 0.5 { 3.0e38 } else { -3.0e38 };
+                } else if odd < 0.04 {
+                    s.u_mean = -1.0e6;
+                } else if odd < 0.05 {
+                    // Clustered far columns: buckets finer than an ulp.
+                    s.u_mean = 1.0e6 + rnd();
                 }
                 s
             };
@@ -3024,6 +3193,7 @@ mod tests {
             if trial % 3 == 0 {
                 index.build_sorted(&rights, true);
             }
+            bucketed[(index.buckets > 0) as usize] += 1;
             let mut best_full = [0.0f32; 64];
             let mut best_indexed = [0.0f32; 64];
             best_left_scores(&cfg, &lefts, &rights, &mut best_full);
@@ -3040,8 +3210,25 @@ mod tests {
                 windows += index.window(&cfg, l, &rights).count();
                 full += rights.len();
             }
+            // An index too small for a bucket table (the sorted search),
+            // over the right segments it has slots for.
+            let few = &rights[..rights.len().min(5)];
+            small.build(&cfg, 320, few);
+            let mut best_few = [0.0f32; 5];
+            best_left_scores_indexed(&cfg, &lefts, few, &mut small, &mut best_few);
+            assert_eq!(best_full_few(&cfg, &lefts, few), best_few.map(f32::to_bits));
+            for (i, l) in lefts.iter().enumerate() {
+                let a = match_segment_unique(&cfg, i as u16, l, few, &best_few);
+                let b = match_segment_indexed(&cfg, i as u16, l, few, &mut small, &best_few);
+                assert_eq!(
+                    std::format!("{a:?}"),
+                    std::format!("{b:?}"),
+                    "trial {trial}"
+                );
+            }
         }
         // The index does prune (else this test checks nothing useful).
         assert!(windows * 2 < full, "windows {windows} of {full}");
+        assert!(bucketed[0] > 50 && bucketed[1] > 100, "{bucketed:?}");
     }
 }
