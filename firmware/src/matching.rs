@@ -1209,7 +1209,7 @@ impl<const S: usize> ColumnIndex<S> {
     /// without room for at least two buckets).
     fn starts(&mut self) {
         self.buckets = 0;
-        if self.banded {
+        if self.banded || self.len == 0 {
             return;
         }
         let order = self.order.get(..self.len).unwrap_or(&[]);

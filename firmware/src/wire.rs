@@ -385,7 +385,7 @@ impl Mixture {
         }
         // Those that `WireHypothesis::encode` takes with their weight.
         let encodable = |h: &crate::Hypothesis, shape: &Option<proto::WireHypothesis>| {
-            shape.is_some_and(|s| s.with_weight(h.weight).is_ok())
+            shape.is_some() && proto::WireHypothesis::accepts_weight(h.weight)
         };
         let kept: f32 = self
             .hypotheses

@@ -362,6 +362,13 @@ impl WireHypothesis {
         })
     }
 
+    /// Whether [`with_weight(weight)`](Self::with_weight) succeeds (the
+    /// check alone, without quantising the weight).
+    #[inline]
+    pub fn accepts_weight(weight: f32) -> bool {
+        weight.is_finite() && (-ROUNDING_TOLERANCE..=1.0 + ROUNDING_TOLERANCE).contains(&weight)
+    }
+
     /// This hypothesis with weight `weight` in `[0, 1]` (finite, within
     /// [`ROUNDING_TOLERANCE`]; see [`encode_unweighted`](Self::encode_unweighted)).
     pub fn with_weight(self, weight: f32) -> Result<Self, EncodeError> {
@@ -491,6 +498,38 @@ mod tests {
             sigma_z,
             rho,
         })
+    }
+
+    /// `accepts_weight` is `with_weight(..).is_ok()`: every 4099th `f32`
+    /// and the edges of the tolerance.
+    #[test]
+    fn accepts_weight_is_with_weight_ok() {
+        let h = WireHypothesis::encode_unweighted([0.1, 2.0], [[1e-4, 0.0], [0.0, 1e-3]]).unwrap();
+        let edges = [
+            -ROUNDING_TOLERANCE,
+            1.0 + ROUNDING_TOLERANCE,
+            f32::NAN,
+            f32::INFINITY,
+            -0.0,
+        ];
+        let edges = edges.iter().flat_map(|&x| {
+            [
+                x,
+                f32::from_bits(x.to_bits() + 1),
+                f32::from_bits(x.to_bits().wrapping_sub(1)),
+            ]
+        });
+        for w in (0..=u32::MAX)
+            .step_by(4099)
+            .map(f32::from_bits)
+            .chain(edges)
+        {
+            assert_eq!(
+                WireHypothesis::accepts_weight(w),
+                h.with_weight(w).is_ok(),
+                "{w:e}"
+            );
+        }
     }
 
     /// Random hypotheses over every path of the encoder (finite and not,
