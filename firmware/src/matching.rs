@@ -2263,16 +2263,22 @@ impl<const S: usize> Support<S> {
         }
         let mut support = [0.0f32; MAX_HYPOTHESES];
         for p in range.filter_map(|k| get_pair(&self.pairs, extra, k)) {
-            // Branch-free, so that the lanes `k` run side by side and the
-            // sums stay in registers; a hypothesis without a compatible
-            // one (or a neighbour without a slot, which cannot happen)
-            // adds exactly 0.
+            // A hypothesis without a compatible one (or a neighbour
+            // without a slot, which cannot happen) adds exactly 0.
             let wj = buf.get(p.j as usize).copied().unwrap_or_default();
             let mut best = [0u16; MAX_HYPOTHESES];
             for (k, b) in best.iter_mut().enumerate() {
-                for (kj, &w) in wj.iter().enumerate() {
-                    let on = (p.mask >> (k * MAX_HYPOTHESES + kj)) & 1;
-                    *b = (*b).max(w & 0u16.wrapping_sub(on));
+                // Only the compatible ones (few of the `K`): the largest
+                // weight among them, 0 without one (weights are not
+                // negative, so the same as the maximum over all with the
+                // others masked to 0).
+                let mut row = (p.mask >> (k * MAX_HYPOTHESES)) & ((1 << MAX_HYPOTHESES) - 1);
+                while row != 0 {
+                    let kj = row.trailing_zeros() as usize;
+                    row &= row - 1;
+                    if let Some(&w) = wj.get(kj) {
+                        *b = (*b).max(w);
+                    }
                 }
             }
             for (s, &b) in support.iter_mut().zip(best.iter()) {
