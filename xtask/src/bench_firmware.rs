@@ -58,6 +58,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::process::Command;
 
+use crate::m4cycles;
 use crate::qemu::{self, Link, QemuRun};
 use crate::sh;
 
@@ -196,7 +197,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         ));
     }
     let kv = parse_bench_line(&stdout)?;
-    if profile {
+    let traced = if profile {
         note("profile: the same run with QEMU's TB trace (-d in_asm,exec,nochain)");
         let log = work.join("trace.log");
         // Without the board's scan self-check, whose reference scans of
@@ -212,17 +213,24 @@ pub fn run(args: &[String]) -> Result<(), String> {
         if !out.status.success() {
             return Err(format!("profiling run failed ({})", out.status));
         }
-        let by_symbol = profile_by_symbol(&log)?;
+        let file = std::fs::File::open(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        let by_symbol = m4cycles::profile(std::io::BufReader::new(file));
         let _ = std::fs::remove_file(&log);
-        let total: u64 = by_symbol.iter().map(|(_, n)| n).sum();
-        eprintln!("instructions by function (whole run without the self-check: calibration loop, the separate edge-scan pass and the pipeline):");
-        for (name, n) in by_symbol.iter().take(20) {
+        let total: u64 = by_symbol.iter().map(|s| s.instructions).sum();
+        eprintln!("instructions by function (whole run without the self-check: calibration loop, the separate edge-scan pass and the pipeline), and estimated Cortex-M4 cycles per instruction (nominal):");
+        for s in by_symbol.iter().take(20) {
             eprintln!(
-                "{n:>12} {:>5.1}%  {name}",
-                100.0 * *n as f64 / total.max(1) as f64
+                "{:>12} {:>5.1}%  CPI {:.2}  {}",
+                s.instructions,
+                100.0 * s.instructions as f64 / total.max(1) as f64,
+                s.cycles[1] as f64 / s.instructions.max(1) as f64,
+                s.name
             );
         }
-    }
+        Some(by_symbol)
+    } else {
+        None
+    };
 
     let calib_iter = field(&kv, "calib_iterations")?;
     let calib_ticks = field(&kv, "calib_ticks")?;
@@ -267,6 +275,40 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--digest: the board printed no mixture_digest (an ELF from before it?)".into(),
         );
     }
+    // Estimated Cortex-M4 cycles (`--profile`): the trace's cycles per
+    // instruction of the edge scan and of the rest of the pipeline (the
+    // calibration loop left out), applied to the exact instruction counts.
+    let cycles = traced.as_ref().map(|by_symbol| {
+        let part = |pick: &dyn Fn(&str) -> bool| {
+            let (mut i, mut c) = (0u64, [0u64; 3]);
+            for s in by_symbol.iter().filter(|s| pick(&s.name)) {
+                i += s.instructions;
+                for (a, b) in c.iter_mut().zip(s.cycles) {
+                    *a += b;
+                }
+            }
+            c.map(|c| c as f64 / i.max(1) as f64)
+        };
+        let is_scan = |n: &str| n.contains("glance_firmware4edge");
+        let cpi_scan = part(&|n: &str| is_scan(n));
+        let cpi_rest = part(&|n: &str| !is_scan(n) && !n.contains("calibrate"));
+        let scan_px = per_px(scan_instr);
+        let rest_px = per_px(rows_instr + finish_instr) - scan_px;
+        let per_pixel: Vec<f64> = (0..3)
+            .map(|k| cpi_scan[k] * scan_px + cpi_rest[k] * rest_px)
+            .collect();
+        let fps: Vec<f64> = per_pixel
+            .iter()
+            .map(|c| 168e6 / (c * 2.0 * w * h))
+            .collect();
+        serde_json::json!({
+            "model": "Cortex-M4 TRM instruction timings, zero wait states; low / nominal / high bracket the pipeline refill (1/2/3), SDIV (2/7/12) and load pipelining",
+            "cycles_per_pixel": per_pixel,
+            "stereo_fps_at_168_mhz": fps,
+            "cycles_per_instruction_edge_scan": cpi_scan,
+            "cycles_per_instruction_rest": cpi_rest,
+        })
+    });
     let report = serde_json::json!({
         "board": "mps2-an386 (QEMU, Cortex-M4F)",
         "scene": scene,
@@ -298,6 +340,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "bytes_per_hypothesis": if hypotheses > 0.0 { wire_bytes / hypotheses } else { f64::NAN },
         "bytes_per_mixture": if mixtures > 0.0 { wire_bytes / mixtures } else { f64::NAN },
         "mixture_digest": digest_field,
+        "estimated_cortex_m4_cycles": cycles,
         "board_fields": kv,
         "targets": {
             "instructions_per_pixel_max": 8,
@@ -323,66 +366,25 @@ pub fn run(args: &[String]) -> Result<(), String> {
             mixtures,
             hypotheses
         );
+        if let Some(c) = &cycles {
+            let v = |k: &str, i: usize| c[k][i].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "estimated Cortex-M4 cycles/pixel/camera {:.1} (range {:.1}-{:.1}; CPI edge scan {:.2}, rest {:.2}): {:.0} stereo fps at 168 MHz (range {:.0}-{:.0}), zero wait states",
+                v("cycles_per_pixel", 1),
+                v("cycles_per_pixel", 0),
+                v("cycles_per_pixel", 2),
+                v("cycles_per_instruction_edge_scan", 1),
+                v("cycles_per_instruction_rest", 1),
+                v("stereo_fps_at_168_mhz", 1),
+                v("stereo_fps_at_168_mhz", 2),
+                v("stereo_fps_at_168_mhz", 0),
+            );
+        }
         if let Some(d) = &digest_field {
             println!("mixture digest {d} (FNV-1a of the mixture frames; the instruction counts above include hashing them)");
         }
     }
     Ok(())
-}
-
-/// Guest instructions per function from a QEMU `-d in_asm,exec,nochain`
-/// log: every translated block's instruction count (from `in_asm`) times
-/// its executions (`Trace` lines), summed by the symbol QEMU names;
-/// largest first.
-fn profile_by_symbol(log: &std::path::Path) -> Result<Vec<(String, u64)>, String> {
-    use std::io::BufRead;
-    let f = std::fs::File::open(log).map_err(|e| format!("{}: {e}", log.display()))?;
-    let mut size: std::collections::HashMap<u32, u64> = Default::default();
-    let mut count: std::collections::HashMap<u32, (u64, String)> = Default::default();
-    let (mut in_block, mut first_pc, mut n) = (false, None::<u32>, 0u64);
-    for line in std::io::BufReader::new(f).lines().map_while(Result::ok) {
-        if line.starts_with("IN:") {
-            (in_block, first_pc, n) = (true, None, 0);
-            continue;
-        }
-        if in_block {
-            if let Some(hex) = line.strip_prefix("0x") {
-                if first_pc.is_none() {
-                    first_pc = u32::from_str_radix(hex.get(..8).unwrap_or(""), 16).ok();
-                }
-                n += 1;
-                continue;
-            }
-            if let Some(pc) = first_pc {
-                size.insert(pc, n);
-            }
-            in_block = false;
-        }
-        if let Some(rest) = line.strip_prefix("Trace ") {
-            // Trace 0: 0xHOST [flags/PC/flags/flags] symbol
-            let Some((fields, name)) = rest.split_once("] ") else {
-                continue;
-            };
-            let Some(pc) = fields
-                .split('/')
-                .nth(1)
-                .and_then(|p| u32::from_str_radix(p, 16).ok())
-            else {
-                continue;
-            };
-            let e = count
-                .entry(pc)
-                .or_insert_with(|| (0, name.trim().to_string()));
-            e.0 += 1;
-        }
-    }
-    let mut by: std::collections::HashMap<String, u64> = Default::default();
-    for (pc, (execs, name)) in count {
-        *by.entry(name).or_default() += execs * size.get(&pc).copied().unwrap_or(0);
-    }
-    let mut v: Vec<(String, u64)> = by.into_iter().collect();
-    v.sort_by_key(|e| std::cmp::Reverse(e.1));
-    Ok(v)
 }
 
 #[cfg(test)]

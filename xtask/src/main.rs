@@ -9,6 +9,7 @@
 mod bench;
 mod bench_firmware;
 mod bench_planner;
+mod m4cycles;
 mod qemu;
 mod setup;
 mod setup_extra;

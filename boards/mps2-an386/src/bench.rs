@@ -34,7 +34,9 @@ use crate::WIDTH;
 /// Iterations of the calibration loop (2 instructions each).
 const CALIB_ITERATIONS: u32 = 1_000_000;
 
-/// Time `CALIB_ITERATIONS` iterations of `subs r0, #1; bne 1b`.
+/// Time `CALIB_ITERATIONS` iterations of `subs r0, #1; bne 1b`. Not
+/// inlined, so that a profile can tell the loop from the pipeline.
+#[inline(never)]
 fn calibrate(ticks: &Ticks) -> u32 {
     let t0 = ticks.now();
     // SAFETY: a register-only countdown loop.
