@@ -189,6 +189,31 @@ fn qemu_board_streams_the_host_native_mixtures_of_a_real_pair() {
             .any(|l| l.starts_with("INFO") && l.contains("capture 7")),
         "defmt log lacks the capture line: {lines:?}"
     );
+    // The link's capture timing (timer 0 ticks): the rows' work, its worst
+    // row pair and the finish are logged and consistent.
+    let timing = lines
+        .iter()
+        .find(|l| l.starts_with("INFO") && l.contains("capture 7 timing at 25000000 counts/s"))
+        .unwrap_or_else(|| panic!("defmt log lacks the capture timing: {lines:?}"));
+    let count = |label: &str| -> u64 {
+        let rest = timing
+            .split_once(label)
+            .unwrap_or_else(|| panic!("`{label}` missing in {timing:?}"))
+            .1;
+        rest.trim_start()
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no count after `{label}` in {timing:?}"))
+    };
+    let (rows, worst, finish) = (
+        count("rows "),
+        count("worst row pair "),
+        count("finish and send "),
+    );
+    eprintln!("{timing}");
+    assert!(rows > 0 && finish > 0, "{timing}");
+    assert!(0 < worst && worst <= rows, "{timing}");
     drop(board);
     let _ = std::fs::remove_dir_all(&s.dir);
 }

@@ -65,6 +65,35 @@ pub const FIRMWARE_VERSION: FirmwareVersion = FirmwareVersion {
     patch: 0,
 };
 
+/// A free-running up-counter that times the core's work on each capture:
+/// the Cortex-M4's cycle counter (`DWT.CYCCNT`) on silicon, a timer
+/// elsewhere.
+#[derive(Clone, Copy, Debug)]
+pub struct Clock {
+    /// The counter now (it may wrap; differences are taken wrapping).
+    pub now: fn() -> u32,
+    /// Counts per second (the core clock for `DWT.CYCCNT`).
+    pub hz: u32,
+}
+
+/// How long the last capture's core work took, in [`Clock`] counts.
+///
+/// With a line-locked camera (rows arriving by DMA into two line buffers,
+/// as on the STM32F4), `worst_row_pair` must fit in one camera line time,
+/// or lines are lost: it, not the mean, bounds the frame rate.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CaptureTiming {
+    /// Row pairs pushed through the core.
+    pub row_pairs: u32,
+    /// All `push_rows` calls together (edge scan and linking), saturating.
+    pub rows: u32,
+    /// The longest single `push_rows` call.
+    pub worst_row_pair: u32,
+    /// `finish`: matching, encoding and writing the mixtures to the link
+    /// (which blocks while the UART drains, so this includes sending).
+    pub finish_and_send: u32,
+}
+
 /// A board's link: the firmware core, the frame encoder and decoder.
 pub struct Board<'c, const W: usize, const C: usize, const S: usize> {
     core: &'c mut StereoCore<W, C, S>,
@@ -74,6 +103,8 @@ pub struct Board<'c, const W: usize, const C: usize, const S: usize> {
     buf: [u8; MAX_FRAME_LEN],
     connected: bool,
     frames_rejected: u32,
+    clock: Option<Clock>,
+    last_timing: Option<CaptureTiming>,
 }
 
 /// Why [`Board::serve`] returned: the link itself failed.
@@ -91,7 +122,22 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
             buf: [0; MAX_FRAME_LEN],
             connected: false,
             frames_rejected: 0,
+            clock: None,
+            last_timing: None,
         }
+    }
+
+    /// Time every capture's core work with `clock` (logged at `info` and
+    /// kept in [`Board::last_timing`]).
+    pub fn with_clock(mut self, clock: Clock) -> Self {
+        self.clock = Some(clock);
+        self
+    }
+
+    /// The timing of the last capture (`None` without a [`Clock`] or
+    /// before the first capture).
+    pub fn last_timing(&self) -> Option<CaptureTiming> {
+        self.last_timing
     }
 
     /// Host frames rejected so far (bad CRC, malformed, unknown tag, ...).
@@ -231,12 +277,21 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
             &BoardMessage::ObservationBegin(ObservationBegin { seq, frame_id }),
         )?;
         self.core.begin(frame_id);
+        let now = self.clock.map(|c| c.now);
+        let mut timing = CaptureTiming::default();
         let mut camera_failed = None;
         loop {
             match camera.next_row(&mut left, &mut right) {
                 Ok(Some(_)) => {
+                    let t0 = now.map(|f| f());
                     // Refusals are counted by the core and reported below.
                     let _ = self.core.push_rows(&left, &right);
+                    if let (Some(f), Some(t0)) = (now, t0) {
+                        let dt = f().wrapping_sub(t0);
+                        timing.row_pairs = timing.row_pairs.saturating_add(1);
+                        timing.rows = timing.rows.saturating_add(dt);
+                        timing.worst_row_pair = timing.worst_row_pair.max(dt);
+                    }
                 }
                 Ok(None) => break,
                 Err(_) => {
@@ -255,6 +310,7 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
                 }),
             )?;
         }
+        let t0 = now.map(|f| f());
         let mut sink = wire::FrameSink::new(&mut *link, &mut self.enc);
         let summary = self.core.finish(&mut sink);
         let end = sink.observation_end(seq, &summary);
@@ -262,6 +318,21 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
             "capture {=u16}: {=u16} left, {=u16} right segments, {=u16} mixtures sent",
             seq, summary.segments_left, summary.segments_right, end.mixtures_sent
         );
+        if let (Some(clock), Some(t0)) = (self.clock, t0) {
+            timing.finish_and_send = (clock.now)().wrapping_sub(t0);
+            self.last_timing = Some(timing);
+            // Counts per pixel per camera, the benchmark's unit.
+            let pixels = 2.0 * W as f32 * timing.row_pairs.max(1) as f32;
+            info!(
+                "capture {=u16} timing at {=u32} counts/s: rows {=u32} ({=f32} per pixel per camera), worst row pair {=u32}, finish and send {=u32}",
+                seq,
+                clock.hz,
+                timing.rows,
+                timing.rows as f32 / pixels,
+                timing.worst_row_pair,
+                timing.finish_and_send
+            );
+        }
         self.send(link, &BoardMessage::ObservationEnd(end))
     }
 }

@@ -167,7 +167,8 @@ fn main() -> ! {
         glance_board_link::BoardInfo {
             name: "qemu-mps2-an386",
         },
-    );
+    )
+    .with_clock(ticks.clock());
     defmt::info!("waiting for the host on UART0");
     let glance_board_link::LinkError(e) = board.serve(&mut link, &mut camera);
     defmt::error!("link failed: {}", defmt::Debug2Format(&e));

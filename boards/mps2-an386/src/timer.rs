@@ -38,8 +38,24 @@ impl Ticks {
     /// Ticks elapsed since `start` (wrapping), an up-counter.
     #[inline(always)]
     pub fn now(&self) -> u32 {
-        // SAFETY: reading the timer's value register has no side effect.
-        let v = unsafe { read_volatile((BASE + VALUE) as *const u32) };
-        u32::MAX - v
+        read_ticks()
     }
+
+    /// The timer as the link's capture [`Clock`](glance_board_link::Clock):
+    /// 25 MHz ticks (40 instructions each under `-icount shift=0`; without
+    /// `-icount`, QEMU's virtual time follows the host's clock).
+    pub fn clock(&self) -> glance_board_link::Clock {
+        glance_board_link::Clock {
+            now: read_ticks,
+            hz: 25_000_000,
+        }
+    }
+}
+
+/// The up-counting tick count (needs a started [`Ticks`] to mean anything).
+#[inline(always)]
+fn read_ticks() -> u32 {
+    // SAFETY: reading the timer's value register has no side effect.
+    let v = unsafe { read_volatile((BASE + VALUE) as *const u32) };
+    u32::MAX - v
 }

@@ -24,7 +24,7 @@ const LINE_TIMEOUT_POLLS: u32 = 2_000_000;
 
 #[entry]
 fn main() -> ! {
-    let Some(dp) = pac::Peripherals::take() else {
+    let (Some(dp), Some(mut cp)) = (pac::Peripherals::take(), cortex_m::Peripherals::take()) else {
         defmt::panic!("peripherals taken twice");
     };
     // DCMI and DMA2 clocks (AHB2 and AHB1).
@@ -88,6 +88,16 @@ fn main() -> ! {
             name: "nucleo-f446re",
         },
     );
+    if !emulated {
+        // Time each capture's core work in core clock cycles (QEMU models
+        // no DWT, so the emulated board goes without).
+        cp.DCB.enable_trace();
+        cp.DWT.enable_cycle_counter();
+        board = board.with_clock(glance_board_link::Clock {
+            now: cortex_m::peripheral::DWT::cycle_count,
+            hz: rcc.clocks.sysclk().raw(),
+        });
+    }
     loop {
         let glance_board_link::LinkError(e) = board.serve(&mut link, &mut camera);
         // A USART reception error (framing, noise, overrun): keep serving;
