@@ -245,6 +245,10 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let pixels_per_camera = frames * w * h;
     let rows_instr = field(&kv, "rows_ticks")? * INSTRUCTIONS_PER_TICK;
     let finish_instr = field(&kv, "finish_ticks")? * INSTRUCTIONS_PER_TICK;
+    // The longest single row pair (absent from ELFs before it).
+    let worst_row_instr = field(&kv, "worst_row_ticks")
+        .ok()
+        .map(|t| t * INSTRUCTIONS_PER_TICK);
     let per_px = |i: f64| i / (2.0 * pixels_per_camera);
     let scan_instr = field(&kv, "scan_ticks")? * INSTRUCTIONS_PER_TICK;
     let edge_points = field(&kv, "edge_points")?;
@@ -297,6 +301,15 @@ pub fn run(args: &[String]) -> Result<(), String> {
         let per_pixel: Vec<f64> = (0..3)
             .map(|k| cpi_scan[k] * scan_px + cpi_rest[k] * rest_px)
             .collect();
+        // The worst row pair at the rows' blended cycles per instruction.
+        let link_px = per_px(rows_instr - scan_instr);
+        let worst: Vec<Option<f64>> = (0..3)
+            .map(|k| {
+                let cpi_rows = (cpi_scan[k] * scan_px + cpi_rest[k] * link_px)
+                    / (scan_px + link_px).max(f64::MIN_POSITIVE);
+                worst_row_instr.map(|i| i * cpi_rows)
+            })
+            .collect();
         let fps: Vec<f64> = per_pixel
             .iter()
             .map(|c| 168e6 / (c * 2.0 * w * h))
@@ -307,6 +320,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "stereo_fps_at_168_mhz": fps,
             "cycles_per_instruction_edge_scan": cpi_scan,
             "cycles_per_instruction_rest": cpi_rest,
+            "worst_row_pair_cycles": worst,
         })
     });
     let report = serde_json::json!({
@@ -328,6 +342,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "edge_points_per_pixel": edge_points / (2.0 * pixels_per_camera),
         "instructions_per_edge_point_linking": if edge_points > 0.0 { (rows_instr - scan_instr) / edge_points } else { f64::NAN },
         "instructions_per_frame": (rows_instr + finish_instr) / frames,
+        "instructions_worst_row_pair": worst_row_instr,
         "flash_bytes": sizes.flash,
         "static_ram_bytes": static_ram,
         "data_bytes": sizes.data,
@@ -369,7 +384,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         if let Some(c) = &cycles {
             let v = |k: &str, i: usize| c[k][i].as_f64().unwrap_or(f64::NAN);
             println!(
-                "estimated Cortex-M4 cycles/pixel/camera {:.1} (range {:.1}-{:.1}; CPI edge scan {:.2}, rest {:.2}): {:.0} stereo fps at 168 MHz (range {:.0}-{:.0}), zero wait states",
+                "estimated Cortex-M4 cycles/pixel/camera {:.1} (range {:.1}-{:.1}; CPI edge scan {:.2}, rest {:.2}): {:.0} stereo fps at 168 MHz (range {:.0}-{:.0}), zero wait states; worst row pair {:.0} cycles",
                 v("cycles_per_pixel", 1),
                 v("cycles_per_pixel", 0),
                 v("cycles_per_pixel", 2),
@@ -378,6 +393,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
                 v("stereo_fps_at_168_mhz", 1),
                 v("stereo_fps_at_168_mhz", 2),
                 v("stereo_fps_at_168_mhz", 0),
+                v("worst_row_pair_cycles", 1),
             );
         }
         if let Some(d) = &digest_field {

@@ -18,7 +18,7 @@
 //! firmware` parses:
 //!
 //! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
-//! rows_ticks=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
+//! rows_ticks=.. worst_row_ticks=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=.. scan_check_rows=.. scan_check_mismatches=..`
 //! and, with the `digest` word, ` mixture_digest=0x........` (FNV-1a of
 //! every byte of every mixture frame, in order, over all frames).
@@ -180,6 +180,8 @@ pub fn run(
     let mut left = [0u8; WIDTH];
     let mut right = [0u8; WIDTH];
     let (mut rows_ticks, mut finish_ticks, mut scan_ticks) = (0u64, 0u64, 0u64);
+    // The longest single `push_rows` (a line-locked camera's budget).
+    let mut worst_row_ticks = 0u32;
     let mut edges = 0u32;
     let mut scratch = [EdgePoint::EMPTY; WIDTH];
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
@@ -220,7 +222,9 @@ pub fn run(
             edges += (nl + nr) as u32;
             let t0 = ticks.now();
             let r = core.push_rows(&left, &right);
-            rows_ticks += u64::from(ticks.now().wrapping_sub(t0));
+            let dt = ticks.now().wrapping_sub(t0);
+            rows_ticks += u64::from(dt);
+            worst_row_ticks = worst_row_ticks.max(dt);
             if r.is_err() {
                 hprintln!("glance-bench error: row refused");
                 return false;
@@ -260,13 +264,14 @@ pub fn run(
         (0, 0)
     };
     hprintln!(
-        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}{}",
+        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} worst_row_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}{}",
         frames,
         WIDTH,
         rows.height(),
         CALIB_ITERATIONS,
         calib_ticks,
         rows_ticks,
+        worst_row_ticks,
         finish_ticks,
         scan_ticks,
         edges,
