@@ -146,8 +146,9 @@ enum State {
 /// The stereo core for `W`-pixel rows, at most `C` active chains and `S`
 /// segments per camera, and `P` candidate-cache slots (default 0: none;
 /// the host's full-size evaluation keeps the uniqueness pass's candidates
-/// for the matching pass, with the same mixtures). See the crate docs for
-/// the data flow.
+/// for the matching pass, with the same mixtures; with `P = 0` and the
+/// support off, the support's memory keeps them instead, see
+/// `match_lent`). See the crate docs for the data flow.
 #[derive(Clone, Debug)]
 pub struct StereoCore<const W: usize, const C: usize, const S: usize, const P: usize = 0> {
     config: Config,
