@@ -400,6 +400,155 @@ impl<'r> Flat<'r> {
 /// `I(u+2..u+5)`.
 #[inline(always)]
 pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
+    point_sides(w, k, u, word_at(w, k), word_at(w, k + 7))
+}
+
+/// [`point`] on the Cortex-M4F: the same arithmetic as one block of inline
+/// assembly (the portable [`point`] is its twin, tested against the
+/// reference on hosts; on the board the benchmark's self-check and the
+/// QEMU tests compare this one with `EdgeScanner`), about 45 instructions
+/// with no spill. `w[k..k+11]` = `I(u−5..=u+5)`.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+#[allow(unsafe_code)]
+fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
+    let Some(b) = w.get(k..).and_then(|s| s.first_chunk::<11>()) else {
+        return point(w, k, u);
+    };
+    let (u_fx, ac, sign, sides): (i32, u32, u32, u32);
+    // SAFETY: reads the words at p + {0, 2, 4, 6, 7} with `p` = `b`'s
+    // address, i.e. bytes 0..11 of `b` (11 bytes, borrowed for the whole
+    // block); unaligned word loads are allowed on the Cortex-M4 for normal
+    // memory. Registers only otherwise, no stack; it sets the condition and
+    // GE flags (not `preserves_flags`). Both `SDIV` divisors are non-zero:
+    // `2·den > ac >= 1` on the centroid paths, and the parabola's `al − 2ac
+    // + ar < 0` because `u` is a local maximum (`ac > al`, `ac >= ar`, which
+    // [`maxima4`] established), so neither traps even with
+    // `CCR.DIV_0_TRP` set. Every output is an early-clobber register.
+    unsafe {
+        core::arch::asm!(
+            // g1 = [g(u−2), g(u)], g2 = [g(u−1), g(u+1)]; wb = the even
+            // bytes [I(u−1), I(u+1)].
+            "ldr {wa}, [{p}, #2]",
+            "ldr {wb}, [{p}, #4]",
+            "uxtb16 {t}, {wb}, ror #8",
+            "uxtb16 {wb}, {wb}",
+            "uxtb16 {g2}, {wa}, ror #8",
+            "ssub16 {g2}, {t}, {g2}",
+            "uxtb16 {wa}, {wa}",
+            "ssub16 {g1}, {wb}, {wa}",
+            // one = ±[1, 1] (the sign of g(u)); ac = |g(u)|; x = al − ar.
+            "mov {one}, #0x10001",
+            "orr {one}, {one}, {g1}, asr #31",
+            "smultb {ac}, {g1}, {one}",
+            "smusd {x}, {g2}, {one}",
+            "cmp {x}, #0",
+            "bmi 2f",
+            // p = u − 1: window a = g1, b = g2.
+            "smuad {t}, {g1}, {one}",
+            "smlad {t}, {g2}, {one}, {t}",
+            "cmp {ac}, {t}, lsl #1",
+            "bge 4f",
+            "add {x}, {t}, {t}, lsl #8",
+            "smultb {wa}, {g2}, {one}",
+            "add {x}, {x}, {wa}, lsl #10",
+            "smusd {wa}, {g1}, {one}",
+            "sub {x}, {x}, {wa}, lsl #9",
+            "lsl {t}, {t}, #1",
+            "sdiv {x}, {x}, {t}",
+            "bic {x}, {x}, {x}, asr #31",
+            "cmp {x}, #512",
+            "it gt",
+            "movgt {x}, #512",
+            "add {x}, {x}, {u}, lsl #8",
+            "sub {x}, {x}, #384",
+            "b 5f",
+            // p = u: window a = g2, b = g3 = [g(u), g(u+2)] (into wb).
+            "2:",
+            "ldr {wa}, [{p}, #6]",
+            "uxtb16 {wa}, {wa}",
+            "ssub16 {wb}, {wa}, {wb}",
+            "smuad {t}, {g2}, {one}",
+            "smlad {t}, {wb}, {one}, {t}",
+            "cmp {ac}, {t}, lsl #1",
+            "bge 4f",
+            "add {x}, {t}, {t}, lsl #8",
+            "smultb {wa}, {wb}, {one}",
+            "add {x}, {x}, {wa}, lsl #10",
+            "smusd {wa}, {g2}, {one}",
+            "sub {x}, {x}, {wa}, lsl #9",
+            "lsl {t}, {t}, #1",
+            "sdiv {x}, {x}, {t}",
+            "bic {x}, {x}, {x}, asr #31",
+            "cmp {x}, #512",
+            "it gt",
+            "movgt {x}, #512",
+            "add {x}, {x}, {u}, lsl #8",
+            "sub {x}, {x}, #128",
+            "b 5f",
+            // Degenerate window: the parabola, (al − ar)·128 / (al + ar −
+            // 2ac) clamped to ±128.
+            "4:",
+            "smusd {x}, {g2}, {one}",
+            "lsl {x}, {x}, #7",
+            "smuad {t}, {g2}, {one}",
+            "sub {t}, {t}, {ac}, lsl #1",
+            "sdiv {x}, {x}, {t}",
+            "cmn {x}, #128",
+            "it lt",
+            "mvnlt {x}, #127",
+            "cmp {x}, #128",
+            "it gt",
+            "movgt {x}, #128",
+            "add {x}, {x}, {u}, lsl #8",
+            // Side means (sum + 2) / 4 of I(u−5..=u−2) and I(u+2..=u+5).
+            "5:",
+            "ldr {wa}, [{p}]",
+            "ldr {wb}, [{p}, #7]",
+            "mov {g1}, #0",
+            "mov {g2}, #2",
+            "usada8 {wa}, {wa}, {g1}, {g2}",
+            "usada8 {wb}, {wb}, {g1}, {g2}",
+            "lsr {wa}, {wa}, #2",
+            "bic {wb}, {wb}, #3",
+            "orr {wa}, {wa}, {wb}, lsl #6",
+            p = in(reg) b.as_ptr(),
+            u = in(reg) u,
+            wa = out(reg) sides,
+            wb = out(reg) _,
+            t = out(reg) _,
+            g1 = out(reg) _,
+            g2 = out(reg) _,
+            one = out(reg) sign,
+            ac = out(reg) ac,
+            x = out(reg) u_fx,
+            options(pure, readonly, nostack)
+        );
+    }
+    EdgePoint {
+        u_fx,
+        contrast: ac as u16,
+        sides: (sides as u16).to_le_bytes(),
+        polarity: if sign >> 31 != 0 {
+            Polarity::Falling
+        } else {
+            Polarity::Rising
+        },
+    }
+}
+
+/// [`point`] with the side words given: `left` = `I(u−5..=u−2)` and
+/// `right` = `I(u+2..=u+5)` as little-endian words (the row ends take
+/// them from a buffer with the row's end pixel repeated, see
+/// [`left_end`]).
+#[inline(always)]
+fn point_sides<const N: usize>(
+    w: &[u8; N],
+    k: usize,
+    u: usize,
+    left: u32,
+    right: u32,
+) -> EdgePoint {
     const EVEN: u32 = 0x00ff_00ff;
     let wa = word_at(w, k + 2); // I(u−3..=u)
     let wb = word_at(w, k + 4); // I(u−1..=u+2)
@@ -433,8 +582,8 @@ pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoin
         u as i32 * SUBPIXEL + q.clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
     // Rounded means (sum + 2) / 4, at most 255.
-    let side = |i: usize| usada8(word_at(w, k + i), 0, 2) >> 2;
-    let sides = (side(0) | side(7) << 8) as u16;
+    let side = |x: u32| usada8(x, 0, 2) >> 2;
+    let sides = (side(left) | side(right) << 8) as u16;
     EdgePoint {
         u_fx,
         contrast: ac,
@@ -499,6 +648,9 @@ fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, tp: u32, sink: &mut Sin
         // `% GROUP`: lets the compiler see k + 11 <= GROUP_BYTES (no
         // bounds checks).
         let k = (H + lane) % GROUP;
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        sink.push(point_m4(w, k, u + k));
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         sink.push(point(w, k, u + k));
     }
 }
@@ -535,6 +687,140 @@ fn group(ctx: &mut Ctx, o: usize, x: Lanes) {
     if x[3] != 0 {
         word::<12>(w, u, ctx.tp, &mut ctx.sink);
     }
+}
+
+/// Shortest row whose columns 1..=4 [`left_end`] takes.
+const LEFT_MIN: usize = 12;
+
+/// Bytes of [`right_end`]'s buffer: `V(n−28..n+4)`.
+const RIGHT_BYTES: usize = 32;
+
+/// Four bytes of `w` from `i` as a little-endian word, 0 past its end (no
+/// panic; the callers stay inside).
+#[inline(always)]
+fn word_get<const N: usize>(w: &[u8; N], i: usize) -> u32 {
+    w.get(i..)
+        .and_then(|s| s.first_chunk::<4>())
+        .map_or(0, |b| u32::from_le_bytes(*b))
+}
+
+/// Little-endian words as bytes.
+#[inline(always)]
+fn bytes_of<const W: usize, const N: usize>(words: [u32; W]) -> [u8; N] {
+    let mut b = [0u8; N];
+    for (c, x) in b.chunks_exact_mut(4).zip(words) {
+        c.copy_from_slice(&x.to_le_bytes());
+    }
+    b
+}
+
+/// The edge points among columns 1..=4 of a row of at least [`LEFT_MIN`]
+/// pixels (`false`, nothing pushed, for a shorter one), from the row's
+/// *virtual* bytes: `V(k) = I(k)` inside the row, and before it the first
+/// two pixels in turn, `V(−j) = I(j mod 2)`. Then every gradient `V(k+1)
+/// − V(k−1)` at a column `k <= 0` is 0, which is what
+/// [`EdgeScanner`](super::EdgeScanner) takes outside columns `1..=n−2`, so
+/// [`maxima4`] and [`point`] (local-maximum test and centroid window)
+/// apply unchanged to `V(−4..12)`. The left side means clamp the columns
+/// to the row instead (`I(0)` repeated), which is a second buffer
+/// `R(−4..4)`. [`right_end`] does the same at the other end.
+#[inline(always)]
+fn left_end(row: &[u8], tp: u32, sink: &mut Sink) -> bool {
+    let Some(r) = row.first_chunk::<LEFT_MIN>() else {
+        return false;
+    };
+    let w0 = word_at(r, 0);
+    // V(−4..0) = I(0), I(1), I(0), I(1); R(−4..0) = I(0) four times.
+    let vb: [u8; 16] = bytes_of([
+        (w0 & 0xffff) * 0x0001_0001,
+        w0,
+        word_at(r, 4),
+        word_at(r, 8),
+    ]);
+    let rb: [u8; 8] = bytes_of([(w0 & 0xff) * 0x0101_0101, w0]);
+    // Column c = 1 is V index 5: the words V(c−2..), .., V(c+2..).
+    let mut m = maxima4(
+        word_at(&vb, 3),
+        word_at(&vb, 4),
+        word_at(&vb, 5),
+        word_at(&vb, 6),
+        word_at(&vb, 7),
+        tp,
+    );
+    while m != 0 {
+        let lane = (m.trailing_zeros() / 8) as usize % 4;
+        m &= m - 1;
+        // Column u = 1 + lane, its bytes V(u−5..=u+5) at vb[lane..].
+        sink.push(point_sides(
+            &vb,
+            lane,
+            1 + lane,
+            word_at(&rb, lane),
+            word_at(&vb, lane + 7),
+        ));
+    }
+    true
+}
+
+/// The edge points among the last columns `c0..=n−2` of a row of `n >=
+/// RIGHT_BYTES − 4` pixels (`c0 >= n − 20`; `false`, nothing pushed,
+/// otherwise), four columns per step, from the virtual bytes `V(n−28..n+4)`
+/// with, after the row, its last two pixels in turn (`V(n−1+j) =
+/// I(n−1−(j mod 2))`, so every gradient at a column `>= n−1` is 0; see
+/// [`left_end`]) and the right side means from `R(n−4..n+4)` (`I(n−1)`
+/// repeated) where they reach past the row.
+#[inline(always)]
+fn right_end(row: &[u8], c0: usize, tm: u32, tp: u32, sink: &mut Sink) -> bool {
+    let n = row.len();
+    let Some(r) = n
+        .checked_sub(RIGHT_BYTES - 4)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<{ RIGHT_BYTES - 4 }>())
+    else {
+        return false;
+    };
+    if c0 + 20 < n {
+        return false;
+    }
+    let at = |i: usize| word_at(r, i);
+    let last = at(24); // I(n−4..n)
+                       // V(n..n+4) = I(n−2), I(n−1), I(n−2), I(n−1); R(n..n+4) = I(n−1) ×4.
+    let vb: [u8; RIGHT_BYTES] = bytes_of([
+        at(0),
+        at(4),
+        at(8),
+        at(12),
+        at(16),
+        at(20),
+        last,
+        (last >> 16) * 0x0001_0001,
+    ]);
+    let rb: [u8; 8] = bytes_of([last, (last >> 24) * 0x0101_0101]);
+    let vw = |i: usize| word_get(&vb, i);
+    let mut c = c0;
+    while c + 1 < n {
+        // V index of column c (8..=26).
+        let i = c + RIGHT_BYTES - 4 - n;
+        if lanes_over(vw(i - 1), vw(i + 1), tm) != 0 {
+            let mut m = maxima4(vw(i - 2), vw(i - 1), vw(i), vw(i + 1), vw(i + 2), tp);
+            while m != 0 {
+                let lane = (m.trailing_zeros() / 8) as usize;
+                m &= m - 1;
+                // Column u <= n − 2 (the virtual gradients after it are 0),
+                // its bytes V(u−5..=u+5) at vb[k..], k <= 21.
+                let u = c + lane;
+                let k = (i + lane - 5).min(RIGHT_BYTES - 11);
+                let right = match (u + 6).checked_sub(n) {
+                    // R(u+2..=u+5) at rb[j..], j <= 4.
+                    Some(j) => word_get(&rb, j),
+                    None => word_at(&vb, k + 7),
+                };
+                sink.push(point_sides(&vb, k, u, word_at(&vb, k), right));
+            }
+        }
+        c += 4;
+    }
+    true
 }
 
 /// [`edge_at`](super::edge_at) for the columns near the row's ends, this
@@ -583,10 +869,12 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         return (cap - sink.slots.len(), sink.dropped);
     };
     // Columns 1..=4 (not interior).
-    while x != 0 {
-        let (lane, rest) = next_lane(x);
-        x = rest;
-        sink.push_some(border(row, 1 + lane));
+    if x != 0 && !left_end(row, tp, &mut sink) {
+        while x != 0 {
+            let (lane, rest) = next_lane(x);
+            x = rest;
+            sink.push_some(border(row, 1 + lane));
+        }
     }
     // Interior columns sixteen per step (the group at byte offset o:
     // columns o + 5 ..), the flat runs in `Flat::next`.
@@ -599,7 +887,10 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         u = flat.last + 5 + GROUP;
     }
     let mut sink = ctx.sink;
-    // The last columns four per step, then the last word (columns
+    if right_end(row, u, tm, tp, &mut sink) {
+        return (cap - sink.slots.len(), sink.dropped);
+    }
+    // Shorter rows: the last columns four per step, then the last word (columns
     // n−5..=n−2) for those of them not yet examined.
     while let Some(mut x) = test(u) {
         while x != 0 {
