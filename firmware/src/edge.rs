@@ -736,6 +736,27 @@ mod tests {
                     splat(t),
                 );
                 assert_eq!(m & !0x8080_8080, 0, "case {case}");
+                // maxima4x (the same test given the threshold lanes): a
+                // non-zero byte exactly at maxima4's lanes.
+                let tm = splat(t - 1);
+                let x = m4::lanes_over(at(c0 - 1), at(c0 + 1), tm);
+                let mx = m4::maxima4x(
+                    at(c0 - 2),
+                    at(c0 - 1),
+                    at(c0),
+                    at(c0 + 1),
+                    at(c0 + 2),
+                    x,
+                    tm,
+                );
+                for k in 0..4 {
+                    assert_eq!(
+                        mx >> (8 * k) & 0xff != 0,
+                        m >> (8 * k + 7) & 1 != 0,
+                        "case {case} maxima4x column {}",
+                        c0 + k
+                    );
+                }
                 for k in 0..4 {
                     let c = c0 + k;
                     let want = passes(w[c - 1], w[c + 1], tt, span) && edge_at(&w, c).is_some();

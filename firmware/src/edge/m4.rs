@@ -91,6 +91,11 @@ dsp_fn! {
         bytes(a, b, |x, y, _| x.saturating_sub(y))
     }
 
+    /// `UQADD8`: per byte lane `a + b` saturated at 255.
+    uqadd8 = "uqadd8" (a: u32, b: u32) -> u32 {
+        bytes(a, b, |x, y, _| x.saturating_add(y))
+    }
+
     /// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
     /// bytes, so it never wraps).
     ssub16 = "ssub16" (a: u32, b: u32) -> u32 {
@@ -231,6 +236,27 @@ pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u3
     );
     let z = sel_ge(ac, tp, LANE_BITS, 0);
     let z = sel_ge(ac, right, z, 0);
+    sel_ge(left, ac, 0, z)
+}
+
+/// [`maxima4`] for a word whose threshold lanes `x` =
+/// [`lanes_over`]`(a, b, tm)` are known (the flat-run loop has them; `tm`
+/// = `T_g − 1` per lane): a byte lane is non-zero exactly where that
+/// column is an edge point (its value is otherwise arbitrary). `|g| =
+/// x + tm` wherever `x != 0` (one `UQADD8` instead of three instructions),
+/// and `x` itself is the threshold test, so no lane constant is needed.
+#[inline(always)]
+pub(super) fn maxima4x(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, x: u32, tm: u32) -> u32 {
+    let ac = uqadd8(x, tm);
+    let (left, right) = sel_ge2(
+        b,
+        a,
+        uqsub8(w0, wm2),
+        uqsub8(wm2, w0),
+        uqsub8(w2, w0),
+        uqsub8(w0, w2),
+    );
+    let z = sel_ge(ac, right, x, 0);
     sel_ge(left, ac, 0, z)
 }
 
@@ -631,20 +657,21 @@ fn next_lane(m: u32) -> (usize, u32) {
 /// multiple of 4 below [`GROUP`]), of the group at `u` whose bytes are
 /// `w` = `I(u−5..u+5+GROUP)`.
 #[inline(always)]
-fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, tp: u32, sink: &mut Sink) {
+fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, x: u32, tm: u32, sink: &mut Sink) {
     // Words at I(c−2..), I(c−1..), I(c..), I(c+1..), I(c+2..).
-    let mut m = maxima4(
+    let mut m = maxima4x(
         word_at(w, H + 3),
         word_at(w, H + 4),
         word_at(w, H + 5),
         word_at(w, H + 6),
         word_at(w, H + 7),
-        tp,
+        x,
+        tm,
     );
     while m != 0 {
-        // One bit per lane (bit 7).
-        let lane = (m.trailing_zeros() / 8) as usize;
-        m &= m - 1;
+        // A non-zero byte per lane.
+        let (lane, rest) = next_lane(m);
+        m = rest;
         // `% GROUP`: lets the compiler see k + 11 <= GROUP_BYTES (no
         // bounds checks).
         let k = (H + lane) % GROUP;
@@ -655,10 +682,10 @@ fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, tp: u32, sink: &mut Sin
     }
 }
 
-/// What the flagged groups need: the row, `T_g` per lane and the sink.
+/// What the flagged groups need: the row, `T_g − 1` per lane and the sink.
 struct Ctx<'r, 'o> {
     row: &'r [u8],
-    tp: u32,
+    tm: u32,
     sink: Sink<'o>,
 }
 
@@ -676,16 +703,16 @@ fn group(ctx: &mut Ctx, o: usize, x: Lanes) {
     };
     let u = o + 5;
     if x[0] != 0 {
-        word::<0>(w, u, ctx.tp, &mut ctx.sink);
+        word::<0>(w, u, x[0], ctx.tm, &mut ctx.sink);
     }
     if x[1] != 0 {
-        word::<4>(w, u, ctx.tp, &mut ctx.sink);
+        word::<4>(w, u, x[1], ctx.tm, &mut ctx.sink);
     }
     if x[2] != 0 {
-        word::<8>(w, u, ctx.tp, &mut ctx.sink);
+        word::<8>(w, u, x[2], ctx.tm, &mut ctx.sink);
     }
     if x[3] != 0 {
-        word::<12>(w, u, ctx.tp, &mut ctx.sink);
+        word::<12>(w, u, x[3], ctx.tm, &mut ctx.sink);
     }
 }
 
@@ -878,7 +905,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
     }
     // Interior columns sixteen per step (the group at byte offset o:
     // columns o + 5 ..), the flat runs in `Flat::next`.
-    let mut ctx = Ctx { row, tp, sink };
+    let mut ctx = Ctx { row, tm, sink };
     let mut u = 5;
     if let Some(mut flat) = Flat::new(row) {
         while let Some((o, x)) = flat.next(tm) {
