@@ -441,7 +441,9 @@ fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
     let Some(b) = w.get(k..).and_then(|s| s.first_chunk::<11>()) else {
         return point(w, k, u);
     };
-    let (u_fx, ac, sign, sides): (i32, u32, u32, u32);
+    // `acs` = ac | sides << 16 (the two halfwords stored next to each other
+    // where the layout allows it).
+    let (u_fx, sign, acs): (i32, u32, u32);
     // SAFETY: reads the words at p + {0, 2, 4, 6, 7} with `p` = `b`'s
     // address, i.e. bytes 0..11 of `b` (11 bytes, borrowed for the whole
     // block); unaligned word loads are allowed on the Cortex-M4 for normal
@@ -538,23 +540,24 @@ fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
             "lsr {wa}, {wa}, #2",
             "bic {wb}, {wb}, #3",
             "orr {wa}, {wa}, {wb}, lsl #6",
+            "orr {wa}, {ac}, {wa}, lsl #16",
             p = in(reg) b.as_ptr(),
             u = in(reg) u,
-            wa = out(reg) sides,
+            wa = out(reg) acs,
             wb = out(reg) _,
             t = out(reg) _,
             g1 = out(reg) _,
             g2 = out(reg) _,
             one = out(reg) sign,
-            ac = out(reg) ac,
+            ac = out(reg) _,
             x = out(reg) u_fx,
             options(pure, readonly, nostack)
         );
     }
     EdgePoint {
         u_fx,
-        contrast: ac as u16,
-        sides: (sides as u16).to_le_bytes(),
+        contrast: acs as u16,
+        sides: ((acs >> 16) as u16).to_le_bytes(),
         polarity: if sign >> 31 != 0 {
             Polarity::Falling
         } else {
