@@ -840,6 +840,47 @@ mod tests {
         assert!(checked > 1_500_000);
     }
 
+    /// The Cortex-M4F scan's row ends (`m4::left_end` for rows of at least
+    /// 12 pixels, `m4::right_end` for at least 28, the plain `edge_at`
+    /// below): every length 0..=72 around both limits, with edges, plateaus,
+    /// opposite-polarity neighbours and saturated pixels packed into the
+    /// first and last six columns (where the virtual bytes past the row
+    /// and the clamped side means are used), at thresholds across 0..=255.
+    #[test]
+    fn m4_row_ends_match_reference_scanner() {
+        let mut rng = SplitMix64::new(80);
+        let mut out = [EdgePoint::EMPTY; 80];
+        let mut points = 0usize;
+        for n in 0..=72usize {
+            for case in 0..60usize {
+                let mut buf = [0u8; 72];
+                let row = &mut buf[..n];
+                for (i, p) in row.iter_mut().enumerate() {
+                    let end = i < 6 || i + 6 >= n;
+                    *p = match case % 5 {
+                        0 => rng.next_u64() as u8,
+                        1 if end => [0u8, 255][(rng.next_u64() & 1) as usize],
+                        2 if end => [10u8, 10, 200, 200, 10, 90][(i + case) % 6],
+                        3 if end => (rng.next_u64() % 48) as u8 + 100,
+                        _ => 100 + (rng.next_u64() % 3) as u8,
+                    };
+                }
+                let t = [0u8, 1, 2, 3, 16, 40, 128, 255][case % 8];
+                let want: std::vec::Vec<EdgePoint> = EdgeScanner::new(row, t).collect();
+                let cap = if case % 6 == 5 { case % 4 } else { out.len() };
+                let (len, dropped) = m4::scan_row(row, t, &mut out[..cap]);
+                assert_eq!(
+                    &out[..len],
+                    &want[..len.min(want.len())],
+                    "n {n} case {case}"
+                );
+                assert_eq!(len + dropped as usize, want.len(), "n {n} case {case}");
+                points += want.len();
+            }
+        }
+        assert!(points > 10_000, "{points} points");
+    }
+
     #[test]
     fn threshold_boundary() {
         // |g| = 16 exactly passes T_g = 16, 15 does not.
