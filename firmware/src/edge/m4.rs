@@ -10,10 +10,13 @@
 //! Per row: columns 1..=4 as one word; then sixteen columns per step while
 //! the bytes `I(u−5..u+21)` exist (the threshold test of four words in an
 //! assembly loop, 30 instructions per sixteen flat pixels); a flagged word
-//! gets the local-maximum test of its four columns at once ([`maxima4`]),
-//! and each edge point the sub-pixel centroid and side means from five word loads
-//! ([`point`]); the last columns four at a time; the columns within five
-//! pixels of the row's ends by the plain code ([`border`]).
+//! gets the local-maximum test of its four columns at once ([`maxima4x`]),
+//! and each edge point the sub-pixel centroid and side means from five word
+//! loads ([`point`]); on the board the loop, the word tests, the points and
+//! their stores are one block of assembly (`Flat::run_m4`). The columns
+//! within five pixels of the row's ends use the same word code on virtual
+//! bytes past the ends ([`left_end`], [`right_end`]); rows too short for
+//! those take the plain code ([`border`]).
 
 use super::{edge_at_fast_with, edge_at_with, subpixel_body, EdgePoint, Polarity, SUBPIXEL};
 
@@ -277,7 +280,7 @@ type Lanes = [u32; 4];
 /// GROUP_BYTES <= row.len()`) is the columns `o + 5 .. o + 5 + GROUP`,
 /// whose bytes `I(o..o+GROUP_BYTES)` exist. `p` is `base + o + 4 − GROUP`
 /// of the group before the next one to examine (`base` = the row's
-/// address); only [`Flat::next`] changes it, in steps of [`GROUP`] and
+/// address); only `Flat::run_m4` changes it, in steps of [`GROUP`] and
 /// never past `end` = `base + last + 4`.
 struct Flat<'r> {
     row: &'r [u8],
@@ -313,114 +316,37 @@ impl<'r> Flat<'r> {
 
     /// The next group with a column `|g| >= T_g` (`tm` = `T_g − 1` per
     /// lane), as its offset `o` and its four words' threshold lanes
-    /// ([`lanes_over`]), or `None` when none is left. On the Cortex-M4F one
-    /// loop of inline assembly, 30 instructions per 16 columns (eight word
-    /// loads, sixteen `UQSUB8`/`ORR`, the test and the loop).
+    /// ([`lanes_over`]), or `None` when none is left (hosts; the Cortex-M4F
+    /// runs `Flat::run_m4` instead).
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     #[inline(always)]
-    #[cfg_attr(
-        all(target_arch = "arm", target_abi = "eabihf"),
-        allow(unsafe_code, dead_code)
-    )]
     fn next(&mut self, tm: u32) -> Option<(usize, Lanes)> {
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-        {
-            if self.p >= self.end {
-                return None;
+        while self.o <= self.last {
+            let o = self.o;
+            self.o += GROUP;
+            let w = self.row.get(o..)?.first_chunk::<GROUP_BYTES>()?;
+            let x: Lanes = core::array::from_fn(|h| {
+                lanes_over(word_at(w, 4 * h + 4), word_at(w, 4 * h + 6), tm)
+            });
+            if x.iter().any(|&x| x != 0) {
+                return Some((o, x));
             }
-            let (x0, x1, x2, x3, any): (u32, u32, u32, u32, u32);
-            // SAFETY: with `p = base + o + 4 − 16` for the group `o` before
-            // the next one (see `Flat`: `p < end` here, both are `base + 4`
-            // modulo 16), the loop reads the words at q + {0, 2, .., 14}
-            // for q = p + 16, p + 32, .., at most `end` = `base + last +
-            // 4`, i.e. bytes 4 .. 22 of groups up to `last`, which are
-            // inside `row` (`last + 26 <= row.len()`); unaligned word loads
-            // are allowed on the Cortex-M4 for normal memory (the scan's
-            // other word loads rely on the same). Registers only
-            // otherwise, no stack; it sets the condition flags (not
-            // `preserves_flags`). Every output is an early-clobber
-            // register.
-            unsafe {
-                core::arch::asm!(
-                    "2:",
-                    "ldr {a}, [{p}, #16]!",
-                    "ldr {b}, [{p}, #2]",
-                    "uqsub8 {x0}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x0}",
-                    "uqsub8 {x0}, {a}, {tm}",
-                    "ldr {a}, [{p}, #4]",
-                    "ldr {b}, [{p}, #6]",
-                    "uqsub8 {x1}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x1}",
-                    "uqsub8 {x1}, {a}, {tm}",
-                    "ldr {a}, [{p}, #8]",
-                    "ldr {b}, [{p}, #10]",
-                    "uqsub8 {x2}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x2}",
-                    "uqsub8 {x2}, {a}, {tm}",
-                    "ldr {a}, [{p}, #12]",
-                    "ldr {b}, [{p}, #14]",
-                    "uqsub8 {x3}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x3}",
-                    "uqsub8 {x3}, {a}, {tm}",
-                    "orr {a}, {x0}, {x1}",
-                    "orr {b}, {x2}, {x3}",
-                    "orrs {a}, {a}, {b}",
-                    "bne 3f",
-                    "cmp {p}, {end}",
-                    "blo 2b",
-                    "3:",
-                    p = inout(reg) self.p,
-                    end = in(reg) self.end,
-                    tm = in(reg) tm,
-                    x0 = out(reg) x0,
-                    x1 = out(reg) x1,
-                    x2 = out(reg) x2,
-                    x3 = out(reg) x3,
-                    a = out(reg) any,
-                    b = out(reg) _,
-                    options(pure, readonly, nostack)
-                );
-            }
-            // `min`: o <= last holds anyway; it lets the compiler see it.
-            let o = self
-                .p
-                .wrapping_sub(self.row.as_ptr() as usize + 4)
-                .min(self.last);
-            // `any` = x0 | x1 | x2 | x3 of the last group examined: 0 when
-            // the loop ran to the end without a flagged group.
-            (any != 0).then_some((o, [x0, x1, x2, x3]))
         }
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-        {
-            while self.o <= self.last {
-                let o = self.o;
-                self.o += GROUP;
-                let w = self.row.get(o..)?.first_chunk::<GROUP_BYTES>()?;
-                let x: Lanes = core::array::from_fn(|h| {
-                    lanes_over(word_at(w, 4 * h + 4), word_at(w, 4 * h + 6), tm)
-                });
-                if x.iter().any(|&x| x != 0) {
-                    return Some((o, x));
-                }
-            }
-            None
-        }
+        None
     }
 }
 
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 impl Flat<'_> {
     /// The flat runs *and* the flagged groups of the row on the Cortex-M4F,
-    /// in one block of inline assembly: the loop of [`Flat::next`]; at a
+    /// in one block of inline assembly: the loop of `Flat::next` (30
+    /// instructions per 16 columns: eight word loads, sixteen
+    /// `UQSUB8`/`ORR`, the test and the loop); at a
     /// flagged group, each flagged word's [`maxima4x`] and each edge
     /// point's [`point`] (as [`point_m4`]), stored into `sink` in column
     /// order; then on with the loop. It returns `None` at the row's last
     /// group, or a flagged group (its offset and threshold lanes, as
-    /// [`Flat::next`]) for the caller when fewer than 16 slots are free,
+    /// `Flat::next`) for the caller when fewer than 16 slots are free,
     /// after the points before it. About 8 instructions per flagged group
     /// (the lanes to a scratch array and back), 20 per flagged word and 48
     /// per edge point.
@@ -452,10 +378,11 @@ impl Flat<'_> {
         ];
         let mut out = out0;
         let slow: u32;
-        // SAFETY: the flat loop reads as `Flat::next`'s does (`p` = `base +
-        // o + 4 − 16` of the group before the next one, `p < end` checked
-        // above, at most `end` = `base + last + 4`), i.e. bytes 4 .. 22 of
-        // groups up to `last`. At a flagged group o (p = base + o + 4) the
+        // SAFETY: with `p = base + o + 4 − 16` for the group `o` before the
+        // next one (see `Flat`: `p < end` checked above, both are `base + 4`
+        // modulo 16), the flat loop reads the words at q + {0, 2, .., 14}
+        // for q = p + 16, p + 32, .., at most `end` = `base + last + 4`,
+        // i.e. bytes 4 .. 22 of groups up to `last`. At a flagged group o (p = base + o + 4) the
         // word tests read p + H − 1 .. p + H + 7 and the points p + lane + H
         // − 4 .. + 11 (lane <= 3, H <= 12), all within I(o..o+26), which
         // `row` holds (`last + 26 <= row.len()`). It writes `sc` (8 words,
@@ -1581,7 +1508,8 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
         }
     }
     // Interior columns sixteen per step (the group at byte offset o:
-    // columns o + 5 ..), the flat runs in `Flat::next`.
+    // columns o + 5 ..): the flat runs and the flagged groups in
+    // `Flat::run_m4` (hosts: `Flat::next` and `group`).
     let mut ctx = Ctx { row, tm, sink };
     let mut u = 5;
     if let Some(mut flat) = Flat::new(row) {
