@@ -356,12 +356,8 @@ impl Flat<'_> {
         if self.p >= self.end {
             return None;
         }
-        let rest = core::mem::take(&mut sink.slots).into_slice();
-        let out0 = rest.as_mut_ptr();
-        // The last slot address from which 16 points still fit.
-        let room = (out0 as usize)
-            .wrapping_add(rest.len() * layout::SIZE)
-            .saturating_sub(GROUP * layout::SIZE);
+        // The first free slot (`len <= buf.len()`).
+        let out0 = sink.buf.as_mut_ptr().wrapping_add(sink.len);
         let base = self.row.as_ptr() as usize;
         // [x0, x1, x2, x3, end, tm, kfx, room]; kfx = 896 − 256·base
         // (wrapping): u_fx = 256·(q + 5 − base) + centroid − 384 for the
@@ -374,7 +370,7 @@ impl Flat<'_> {
             self.end as u32,
             tm,
             896u32.wrapping_sub((base as u32).wrapping_mul(256)),
-            room as u32,
+            sink.room as u32,
         ];
         let mut out = out0;
         let slow: u32;
@@ -386,10 +382,10 @@ impl Flat<'_> {
         // word tests read p + H − 1 .. p + H + 7 and the points p + lane + H
         // − 4 .. + 11 (lane <= 3, H <= 12), all within I(o..o+26), which
         // `row` holds (`last + 26 <= row.len()`). It writes `sc` (8 words,
-        // its own array) and the points into `rest`: before a flagged group
-        // it checks `out <= room`, so the group's at most 16 points (one per
-        // column) fit in `rest` (`room` = its end minus 16 slots, or 0 if it
-        // has fewer); each store is at `out` + an `EdgePoint` field offset
+        // its own array) and the points into `sink.buf` from its first free
+        // slot `out0`: before a flagged group it checks `out <= room`, so the
+        // group's at most 16 points (one per column) fit in `sink.buf`
+        // (`room` = its end minus 16 slots, or 0 if it has fewer); each store is at `out` + an `EdgePoint` field offset
         // (`layout`, checked at compile time; polarity 0 or 1), then `out`
         // advances by one slot. Unaligned word and halfword accesses are
         // allowed on the Cortex-M4 for normal memory. No stack; it sets the
@@ -973,8 +969,7 @@ impl Flat<'_> {
                 options(nostack)
             );
         }
-        let n = (out as usize).wrapping_sub(out0 as usize) / layout::SIZE;
-        sink.slots = rest.get_mut(n..).unwrap_or_default().iter_mut();
+        sink.len += (out as usize).wrapping_sub(out0 as usize) / layout::SIZE;
         if slow == 0 {
             return None;
         }
@@ -1226,18 +1221,38 @@ fn point_sides<const N: usize>(
     }
 }
 
-/// Where [`scan_row`] stores: the free slots of the caller's buffer, and
-/// how many points did not fit.
+/// Where [`scan_row`] stores: the caller's buffer, how many points it
+/// holds (`len <= buf.len()`) and how many did not fit.
 struct Sink<'a> {
-    slots: core::slice::IterMut<'a, EdgePoint>,
+    buf: &'a mut [EdgePoint],
+    len: usize,
     dropped: u32,
+    /// The address of the last slot from which 16 points still fit in
+    /// `buf` (0 if it has fewer than 16 slots), for `Flat::run_m4`.
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    room: usize,
 }
 
-impl Sink<'_> {
+impl<'a> Sink<'a> {
+    fn new(buf: &'a mut [EdgePoint]) -> Self {
+        Sink {
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            room: (buf.as_ptr() as usize)
+                .wrapping_add(core::mem::size_of_val(buf))
+                .saturating_sub(GROUP * core::mem::size_of::<EdgePoint>()),
+            buf,
+            len: 0,
+            dropped: 0,
+        }
+    }
+
     #[inline(always)]
     fn push(&mut self, e: EdgePoint) {
-        match self.slots.next() {
-            Some(slot) => *slot = e,
+        match self.buf.get_mut(self.len) {
+            Some(slot) => {
+                *slot = e;
+                self.len += 1;
+            }
             None => self.dropped = self.dropped.saturating_add(1),
         }
     }
@@ -1472,11 +1487,7 @@ fn edge_near_end(row: &[u8], u: usize) -> Option<EdgePoint> {
 /// [`scan_row`](super::scan_row) on the Cortex-M4F.
 pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let n = row.len();
-    let cap = out.len();
-    let mut sink = Sink {
-        slots: out.iter_mut(),
-        dropped: 0,
-    };
+    let mut sink = Sink::new(out);
     let t1 = t_g.max(1) - 1;
     let tm = u32::from(t1) * 0x0101_0101;
     let tp = tm + 0x0101_0101; // T_g per lane (<= 255)
@@ -1497,7 +1508,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
                 }
             }
         }
-        return (cap - sink.slots.len(), sink.dropped);
+        return (sink.len, sink.dropped);
     };
     // Columns 1..=4 (not interior).
     if x != 0 && !left_end(row, tp, &mut sink) {
@@ -1525,7 +1536,7 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
     }
     let mut sink = ctx.sink;
     if right_end(row, u, tm, tp, &mut sink) {
-        return (cap - sink.slots.len(), sink.dropped);
+        return (sink.len, sink.dropped);
     }
     // Shorter rows: the last columns four per step, then the last word (columns
     // n−5..=n−2) for those of them not yet examined.
@@ -1549,5 +1560,5 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
             }
         }
     }
-    (cap - sink.slots.len(), sink.dropped)
+    (sink.len, sink.dropped)
 }
