@@ -37,21 +37,23 @@ mod x86;
 /// to right.
 pub use glance_protocol::Polarity;
 
-/// One edge point of a row.
+/// One edge point of a row. `repr(C)`: the Cortex-M4F scan stores
+/// `u_fx`, `contrast` and `sides` (bytes 0..8) with one `STRD`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct EdgePoint {
     /// Sub-pixel column, 1/[`SUBPIXEL`] px.
     pub u_fx: i32,
     /// Contrast `|g(u)|` at the integer maximum, grey levels (1..=255).
     pub contrast: u16,
-    /// Gradient sign.
-    pub polarity: Polarity,
     /// Mean intensity on each side of the edge, grey levels: `[left,
     /// right]` = the rounded means of `I(u−5..=u−2)` and `I(u+2..=u+5)`
     /// around the integer maximum `u` (columns clamped to the row),
     /// outside the gradient's support.
     pub sides: [u8; 2],
+    /// Gradient sign.
+    pub polarity: Polarity,
 }
 
 impl EdgePoint {

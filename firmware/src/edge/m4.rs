@@ -385,9 +385,10 @@ impl Flat<'_> {
         // its own array) and the points into `sink.buf` from its first free
         // slot `out0`: before a flagged group it checks `out <= room`, so the
         // group's at most 16 points (one per column) fit in `sink.buf`
-        // (`room` = its end minus 16 slots, or 0 if it has fewer); each store is at `out` + an `EdgePoint` field offset
-        // (`layout`, checked at compile time; polarity 0 or 1), then `out`
-        // advances by one slot. Unaligned word and halfword accesses are
+        // (`room` = its end minus 16 slots, or 0 if it has fewer); a point is one `STRD` of bytes 0..8 (`u_fx`, `contrast`,
+        // `sides`) at `out`, a slot, hence 4-byte aligned as `STRD` needs,
+        // and one `STRB` of the polarity (0 or 1) at its offset (`layout`,
+        // checked at compile time), then `out` advances by one slot. Unaligned word and halfword accesses are
         // allowed on the Cortex-M4 for normal memory. No stack; it sets the
         // condition and GE flags (not `preserves_flags`), and the `SEL`s
         // read the GE flags of the `USUB8` before them (`UQSUB8`/`UQADD8` do
@@ -551,7 +552,6 @@ impl Flat<'_> {
                 "add {r6}, {r6}, {r7}",
                 "sub {r6}, {r6}, #640",
                 "33:",
-                "str {r6}, [{out}, #{uo}]",
                 "ldr {r2}, [{r8}, #-4]",
                 "ldr {r3}, [{r8}, #3]",
                 "mov {r4}, #0",
@@ -561,8 +561,8 @@ impl Flat<'_> {
                 "lsr {r2}, {r2}, #2",
                 "bic {r3}, {r3}, #3",
                 "orr {r2}, {r2}, {r3}, lsl #6",
-                "strh {r1}, [{out}, #{co}]",
-                "strh {r2}, [{out}, #{so}]",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
                 "add {out}, {out}, #{size}",
                 "cmp {r0}, #0",
                 "bne 30b",
@@ -676,7 +676,6 @@ impl Flat<'_> {
                 "add {r6}, {r6}, {r7}",
                 "add {r6}, {r6}, #384",
                 "43:",
-                "str {r6}, [{out}, #{uo}]",
                 "ldr {r2}, [{r8}, #0]",
                 "ldr {r3}, [{r8}, #7]",
                 "mov {r4}, #0",
@@ -686,8 +685,8 @@ impl Flat<'_> {
                 "lsr {r2}, {r2}, #2",
                 "bic {r3}, {r3}, #3",
                 "orr {r2}, {r2}, {r3}, lsl #6",
-                "strh {r1}, [{out}, #{co}]",
-                "strh {r2}, [{out}, #{so}]",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
                 "add {out}, {out}, #{size}",
                 "cmp {r0}, #0",
                 "bne 40b",
@@ -801,7 +800,6 @@ impl Flat<'_> {
                 "add {r6}, {r6}, {r7}",
                 "add {r6}, {r6}, #1408",
                 "53:",
-                "str {r6}, [{out}, #{uo}]",
                 "ldr {r2}, [{r8}, #4]",
                 "ldr {r3}, [{r8}, #11]",
                 "mov {r4}, #0",
@@ -811,8 +809,8 @@ impl Flat<'_> {
                 "lsr {r2}, {r2}, #2",
                 "bic {r3}, {r3}, #3",
                 "orr {r2}, {r2}, {r3}, lsl #6",
-                "strh {r1}, [{out}, #{co}]",
-                "strh {r2}, [{out}, #{so}]",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
                 "add {out}, {out}, #{size}",
                 "cmp {r0}, #0",
                 "bne 50b",
@@ -926,7 +924,6 @@ impl Flat<'_> {
                 "add {r6}, {r6}, {r7}",
                 "add {r6}, {r6}, #2432",
                 "63:",
-                "str {r6}, [{out}, #{uo}]",
                 "ldr {r2}, [{r8}, #8]",
                 "ldr {r3}, [{r8}, #15]",
                 "mov {r4}, #0",
@@ -936,8 +933,8 @@ impl Flat<'_> {
                 "lsr {r2}, {r2}, #2",
                 "bic {r3}, {r3}, #3",
                 "orr {r2}, {r2}, {r3}, lsl #6",
-                "strh {r1}, [{out}, #{co}]",
-                "strh {r2}, [{out}, #{so}]",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
                 "add {out}, {out}, #{size}",
                 "cmp {r0}, #0",
                 "bne 60b",
@@ -961,9 +958,6 @@ impl Flat<'_> {
                 r6 = out(reg) _,
                 r7 = out(reg) _,
                 r8 = out(reg) slow,
-                uo = const layout::U_FX,
-                co = const layout::CONTRAST,
-                so = const layout::SIDES,
                 po = const layout::POLARITY,
                 size = const layout::SIZE,
                 options(nostack)
@@ -1000,6 +994,10 @@ mod layout {
             )
         };
         assert!(r == 0 && f == 1);
+        // `STRD` of u_fx and contrast | sides << 16 (`EdgePoint` is
+        // `repr(C)`, 4-byte aligned).
+        assert!(U_FX == 0 && CONTRAST == 4 && SIDES == 6);
+        assert!(core::mem::align_of::<EdgePoint>() == 4);
         assert!(U_FX + 4 <= SIZE && CONTRAST + 2 <= SIZE && SIDES + 2 <= SIZE);
         assert!(POLARITY < SIZE && SIZE < 256);
     };
