@@ -375,6 +375,18 @@ impl Flat<'_> {
         ];
         let mut out = out0;
         let slow: u32;
+        // Layout of the block: the flat loop (label 1, bound check at 9);
+        // at a flagged group (2) the lanes go to sc[0..4] and the capacity
+        // is checked (slow exit 7); then one block per word H = 0, 4, 8, 12
+        // (labels 3x, 4x, 5x, 6x): its lanes from sc, `maxima4x` on the
+        // words at p + H − 1 .. p + H + 3, and four lane blocks j = 0..=3
+        // (labels (h+3)(j+1)k), each `point_m4`'s code for the column whose
+        // bytes start at p + D, D = H − 4 + j, with D·256 folded into the
+        // column constant; the same code in all sixteen, only the offsets
+        // differ. Registers: r0 = the flat loop's bound, then the word's
+        // lanes m; r1 = T_g − 1, then |g|; r2..r5 the lanes, then the
+        // gradients and the sign word; r6, r7 scratch, the column and the
+        // window sum; r8 the exit status (1 = slow).
         // SAFETY: with `p = base + o + 4 − 16` for the group `o` before the
         // next one (see `Flat`: `p < end` checked above, both are `base + 4`
         // modulo 16), the flat loop reads the words at q + {0, 2, .., 14}
