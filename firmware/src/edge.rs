@@ -37,21 +37,23 @@ mod x86;
 /// to right.
 pub use glance_protocol::Polarity;
 
-/// One edge point of a row.
+/// One edge point of a row. `repr(C)`: the Cortex-M4F scan stores
+/// `u_fx`, `contrast` and `sides` (bytes 0..8) with one `STRD`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[repr(C)]
 pub struct EdgePoint {
     /// Sub-pixel column, 1/[`SUBPIXEL`] px.
     pub u_fx: i32,
     /// Contrast `|g(u)|` at the integer maximum, grey levels (1..=255).
     pub contrast: u16,
-    /// Gradient sign.
-    pub polarity: Polarity,
     /// Mean intensity on each side of the edge, grey levels: `[left,
     /// right]` = the rounded means of `I(u−5..=u−2)` and `I(u+2..=u+5)`
     /// around the integer maximum `u` (columns clamped to the row),
     /// outside the gradient's support.
     pub sides: [u8; 2],
+    /// Gradient sign.
+    pub polarity: Polarity,
 }
 
 impl EdgePoint {
@@ -736,6 +738,27 @@ mod tests {
                     splat(t),
                 );
                 assert_eq!(m & !0x8080_8080, 0, "case {case}");
+                // maxima4x (the same test given the threshold lanes): a
+                // non-zero byte exactly at maxima4's lanes.
+                let tm = splat(t - 1);
+                let x = m4::lanes_over(at(c0 - 1), at(c0 + 1), tm);
+                let mx = m4::maxima4x(
+                    at(c0 - 2),
+                    at(c0 - 1),
+                    at(c0),
+                    at(c0 + 1),
+                    at(c0 + 2),
+                    x,
+                    tm,
+                );
+                for k in 0..4 {
+                    assert_eq!(
+                        mx >> (8 * k) & 0xff != 0,
+                        m >> (8 * k + 7) & 1 != 0,
+                        "case {case} maxima4x column {}",
+                        c0 + k
+                    );
+                }
                 for k in 0..4 {
                     let c = c0 + k;
                     let want = passes(w[c - 1], w[c + 1], tt, span) && edge_at(&w, c).is_some();
@@ -817,6 +840,47 @@ mod tests {
             assert_eq!(floor_div_mul(x, den), int(x, d), "x {x} d {d}");
         }
         assert!(checked > 1_500_000);
+    }
+
+    /// The Cortex-M4F scan's row ends (`m4::left_end` for rows of at least
+    /// 12 pixels, `m4::right_end` for at least 28, the plain `edge_at`
+    /// below): every length 0..=72 around both limits, with edges, plateaus,
+    /// opposite-polarity neighbours and saturated pixels packed into the
+    /// first and last six columns (where the virtual bytes past the row
+    /// and the clamped side means are used), at thresholds across 0..=255.
+    #[test]
+    fn m4_row_ends_match_reference_scanner() {
+        let mut rng = SplitMix64::new(80);
+        let mut out = [EdgePoint::EMPTY; 80];
+        let mut points = 0usize;
+        for n in 0..=72usize {
+            for case in 0..60usize {
+                let mut buf = [0u8; 72];
+                let row = &mut buf[..n];
+                for (i, p) in row.iter_mut().enumerate() {
+                    let end = i < 6 || i + 6 >= n;
+                    *p = match case % 5 {
+                        0 => rng.next_u64() as u8,
+                        1 if end => [0u8, 255][(rng.next_u64() & 1) as usize],
+                        2 if end => [10u8, 10, 200, 200, 10, 90][(i + case) % 6],
+                        3 if end => (rng.next_u64() % 48) as u8 + 100,
+                        _ => 100 + (rng.next_u64() % 3) as u8,
+                    };
+                }
+                let t = [0u8, 1, 2, 3, 16, 40, 128, 255][case % 8];
+                let want: std::vec::Vec<EdgePoint> = EdgeScanner::new(row, t).collect();
+                let cap = if case % 6 == 5 { case % 4 } else { out.len() };
+                let (len, dropped) = m4::scan_row(row, t, &mut out[..cap]);
+                assert_eq!(
+                    &out[..len],
+                    &want[..len.min(want.len())],
+                    "n {n} case {case}"
+                );
+                assert_eq!(len + dropped as usize, want.len(), "n {n} case {case}");
+                points += want.len();
+            }
+        }
+        assert!(points > 10_000, "{points} points");
     }
 
     #[test]

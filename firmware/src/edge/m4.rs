@@ -10,10 +10,13 @@
 //! Per row: columns 1..=4 as one word; then sixteen columns per step while
 //! the bytes `I(u−5..u+21)` exist (the threshold test of four words in an
 //! assembly loop, 30 instructions per sixteen flat pixels); a flagged word
-//! gets the local-maximum test of its four columns at once ([`maxima4`]),
-//! and each edge point the sub-pixel centroid and side means from five word loads
-//! ([`point`]); the last columns four at a time; the columns within five
-//! pixels of the row's ends by the plain code ([`border`]).
+//! gets the local-maximum test of its four columns at once ([`maxima4x`]),
+//! and each edge point the sub-pixel centroid and side means from five word
+//! loads ([`point`]); on the board the loop, the word tests, the points and
+//! their stores are one block of assembly (`Flat::run_m4`). The columns
+//! within five pixels of the row's ends use the same word code on virtual
+//! bytes past the ends ([`left_end`], [`right_end`]); rows too short for
+//! those take the plain code ([`border`]).
 
 use super::{edge_at_fast_with, edge_at_with, subpixel_body, EdgePoint, Polarity, SUBPIXEL};
 
@@ -89,6 +92,11 @@ dsp_fn! {
     /// `UQSUB8`: per byte lane `a − b` saturated at 0.
     uqsub8 = "uqsub8" (a: u32, b: u32) -> u32 {
         bytes(a, b, |x, y, _| x.saturating_sub(y))
+    }
+
+    /// `UQADD8`: per byte lane `a + b` saturated at 255.
+    uqadd8 = "uqadd8" (a: u32, b: u32) -> u32 {
+        bytes(a, b, |x, y, _| x.saturating_add(y))
     }
 
     /// `SSUB16`: per signed halfword `a − b` (wrapping; the operands here are
@@ -234,6 +242,27 @@ pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u3
     sel_ge(left, ac, 0, z)
 }
 
+/// [`maxima4`] for a word whose threshold lanes `x` =
+/// [`lanes_over`]`(a, b, tm)` are known (the flat-run loop has them; `tm`
+/// = `T_g − 1` per lane): a byte lane is non-zero exactly where that
+/// column is an edge point (its value is otherwise arbitrary). `|g| =
+/// x + tm` wherever `x != 0` (one `UQADD8` instead of three instructions),
+/// and `x` itself is the threshold test, so no lane constant is needed.
+#[inline(always)]
+pub(super) fn maxima4x(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, x: u32, tm: u32) -> u32 {
+    let ac = uqadd8(x, tm);
+    let (left, right) = sel_ge2(
+        b,
+        a,
+        uqsub8(w0, wm2),
+        uqsub8(wm2, w0),
+        uqsub8(w2, w0),
+        uqsub8(w0, w2),
+    );
+    let z = sel_ge(ac, right, x, 0);
+    sel_ge(left, ac, 0, z)
+}
+
 /// Bytes of a group of [`GROUP`] columns: `I(o..o+GROUP_BYTES)` for the
 /// columns `o + 5 .. o + 5 + GROUP` (the point code reads five pixels
 /// either side).
@@ -251,7 +280,7 @@ type Lanes = [u32; 4];
 /// GROUP_BYTES <= row.len()`) is the columns `o + 5 .. o + 5 + GROUP`,
 /// whose bytes `I(o..o+GROUP_BYTES)` exist. `p` is `base + o + 4 − GROUP`
 /// of the group before the next one to examine (`base` = the row's
-/// address); only [`Flat::next`] changes it, in steps of [`GROUP`] and
+/// address); only `Flat::run_m4` changes it, in steps of [`GROUP`] and
 /// never past `end` = `base + last + 4`.
 struct Flat<'r> {
     row: &'r [u8],
@@ -287,100 +316,1780 @@ impl<'r> Flat<'r> {
 
     /// The next group with a column `|g| >= T_g` (`tm` = `T_g − 1` per
     /// lane), as its offset `o` and its four words' threshold lanes
-    /// ([`lanes_over`]), or `None` when none is left. On the Cortex-M4F one
-    /// loop of inline assembly, 30 instructions per 16 columns (eight word
-    /// loads, sixteen `UQSUB8`/`ORR`, the test and the loop).
+    /// ([`lanes_over`]), or `None` when none is left (hosts; the Cortex-M4F
+    /// runs `Flat::run_m4` instead).
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
     #[inline(always)]
-    #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
     fn next(&mut self, tm: u32) -> Option<(usize, Lanes)> {
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
-        {
-            if self.p >= self.end {
-                return None;
+        while self.o <= self.last {
+            let o = self.o;
+            self.o += GROUP;
+            let w = self.row.get(o..)?.first_chunk::<GROUP_BYTES>()?;
+            let x: Lanes = core::array::from_fn(|h| {
+                lanes_over(word_at(w, 4 * h + 4), word_at(w, 4 * h + 6), tm)
+            });
+            if x.iter().any(|&x| x != 0) {
+                return Some((o, x));
             }
-            let (x0, x1, x2, x3, any): (u32, u32, u32, u32, u32);
-            // SAFETY: with `p = base + o + 4 − 16` for the group `o` before
-            // the next one (see `Flat`: `p < end` here, both are `base + 4`
-            // modulo 16), the loop reads the words at q + {0, 2, .., 14}
-            // for q = p + 16, p + 32, .., at most `end` = `base + last +
-            // 4`, i.e. bytes 4 .. 22 of groups up to `last`, which are
-            // inside `row` (`last + 26 <= row.len()`); unaligned word loads
-            // are allowed on the Cortex-M4 for normal memory (the scan's
-            // other word loads rely on the same). Registers only
-            // otherwise, no stack; it sets the condition flags (not
-            // `preserves_flags`). Every output is an early-clobber
-            // register.
-            unsafe {
-                core::arch::asm!(
-                    "2:",
-                    "ldr {a}, [{p}, #16]!",
-                    "ldr {b}, [{p}, #2]",
-                    "uqsub8 {x0}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x0}",
-                    "uqsub8 {x0}, {a}, {tm}",
-                    "ldr {a}, [{p}, #4]",
-                    "ldr {b}, [{p}, #6]",
-                    "uqsub8 {x1}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x1}",
-                    "uqsub8 {x1}, {a}, {tm}",
-                    "ldr {a}, [{p}, #8]",
-                    "ldr {b}, [{p}, #10]",
-                    "uqsub8 {x2}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x2}",
-                    "uqsub8 {x2}, {a}, {tm}",
-                    "ldr {a}, [{p}, #12]",
-                    "ldr {b}, [{p}, #14]",
-                    "uqsub8 {x3}, {b}, {a}",
-                    "uqsub8 {a}, {a}, {b}",
-                    "orr {a}, {a}, {x3}",
-                    "uqsub8 {x3}, {a}, {tm}",
-                    "orr {a}, {x0}, {x1}",
-                    "orr {b}, {x2}, {x3}",
-                    "orrs {a}, {a}, {b}",
-                    "bne 3f",
-                    "cmp {p}, {end}",
-                    "blo 2b",
-                    "3:",
-                    p = inout(reg) self.p,
-                    end = in(reg) self.end,
-                    tm = in(reg) tm,
-                    x0 = out(reg) x0,
-                    x1 = out(reg) x1,
-                    x2 = out(reg) x2,
-                    x3 = out(reg) x3,
-                    a = out(reg) any,
-                    b = out(reg) _,
-                    options(pure, readonly, nostack)
-                );
-            }
-            // `min`: o <= last holds anyway; it lets the compiler see it.
-            let o = self
-                .p
-                .wrapping_sub(self.row.as_ptr() as usize + 4)
-                .min(self.last);
-            // `any` = x0 | x1 | x2 | x3 of the last group examined: 0 when
-            // the loop ran to the end without a flagged group.
-            (any != 0).then_some((o, [x0, x1, x2, x3]))
         }
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
-        {
-            while self.o <= self.last {
-                let o = self.o;
-                self.o += GROUP;
-                let w = self.row.get(o..)?.first_chunk::<GROUP_BYTES>()?;
-                let x: Lanes = core::array::from_fn(|h| {
-                    lanes_over(word_at(w, 4 * h + 4), word_at(w, 4 * h + 6), tm)
-                });
-                if x.iter().any(|&x| x != 0) {
-                    return Some((o, x));
-                }
-            }
-            None
-        }
+        None
     }
+}
+
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+impl Flat<'_> {
+    /// The flat runs *and* the flagged groups of the row on the Cortex-M4F,
+    /// in one block of inline assembly: the loop of `Flat::next` (30
+    /// instructions per 16 columns: eight word loads, sixteen
+    /// `UQSUB8`/`ORR`, the test and the loop); at a
+    /// flagged group, each flagged word's [`maxima4x`] and each edge
+    /// point's [`point`] (as [`point_m4`]), stored into `sink` in column
+    /// order; then on with the loop. It returns `None` at the row's last
+    /// group, or a flagged group (its offset and threshold lanes, as
+    /// `Flat::next`) for the caller when fewer than 16 slots are free,
+    /// after the points before it. About 10 instructions per flagged group
+    /// (the lanes to a scratch array and back), 21 per flagged word, 2 per
+    /// lane of a word with points (the four lanes are unrolled, so a point
+    /// needs no lane arithmetic) and about 50 per edge point.
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    fn run_m4(&mut self, tm: u32, sink: &mut Sink) -> Option<(usize, Lanes)> {
+        if self.p >= self.end {
+            return None;
+        }
+        // The first free slot (`len <= buf.len()`).
+        let out0 = sink.buf.as_mut_ptr().wrapping_add(sink.len);
+        let base = self.row.as_ptr() as usize;
+        // [x0, x1, x2, x3, end, tm, kfx, room]; kfx = 896 − 256·base
+        // (wrapping): u_fx = 256·(q + 5 − base) + centroid − 384 for the
+        // point whose bytes start at q = address of I(u−5).
+        let mut sc: [u32; 8] = [
+            0,
+            0,
+            0,
+            0,
+            self.end as u32,
+            tm,
+            896u32.wrapping_sub((base as u32).wrapping_mul(256)),
+            sink.room as u32,
+        ];
+        let mut out = out0;
+        let slow: u32;
+        // Layout of the block: the flat loop (label 1, bound check at 9);
+        // at a flagged group (2) the lanes go to sc[0..4] and the capacity
+        // is checked (slow exit 7); then one block per word H = 0, 4, 8, 12
+        // (labels 3x, 4x, 5x, 6x): its lanes from sc, `maxima4x` on the
+        // words at p + H − 1 .. p + H + 3, and four lane blocks j = 0..=3
+        // (labels (h+3)(j+1)k), each `point_m4`'s code for the column whose
+        // bytes start at p + D, D = H − 4 + j, with D·256 folded into the
+        // column constant; the same code in all sixteen, only the offsets
+        // differ. Registers: r0 = the flat loop's bound, then the word's
+        // lanes m; r1 = T_g − 1, then |g|; r2..r5 the lanes, then the
+        // gradients and the sign word; r6, r7 scratch, the column and the
+        // window sum; r8 the exit status (1 = slow).
+        // SAFETY: with `p = base + o + 4 − 16` for the group `o` before the
+        // next one (see `Flat`: `p < end` checked above, both are `base + 4`
+        // modulo 16), the flat loop reads the words at q + {0, 2, .., 14}
+        // for q = p + 16, p + 32, .., at most `end` = `base + last + 4`,
+        // i.e. bytes 4 .. 22 of groups up to `last`. At a flagged group o (p = base + o + 4) the
+        // word tests read p + H − 1 .. p + H + 7 and the points p + lane + H
+        // − 4 .. + 11 (lane <= 3, H <= 12), all within I(o..o+26), which
+        // `row` holds (`last + 26 <= row.len()`). It writes `sc` (8 words,
+        // its own array) and the points into `sink.buf` from its first free
+        // slot `out0`: before a flagged group it checks `out <= room`, so the
+        // group's at most 16 points (one per column) fit in `sink.buf`
+        // (`room` = its end minus 16 slots, or 0 if it has fewer); a point is one `STRD` of bytes 0..8 (`u_fx`, `contrast`,
+        // `sides`) at `out`, a slot, hence 4-byte aligned as `STRD` needs,
+        // and one `STRB` of the polarity (0 or 1) at its offset (`layout`,
+        // checked at compile time), then `out` advances by one slot. Unaligned word and halfword accesses are
+        // allowed on the Cortex-M4 for normal memory. No stack; it sets the
+        // condition and GE flags (not `preserves_flags`), and the `SEL`s
+        // read the GE flags of the `USUB8` before them (`UQSUB8`/`UQADD8` do
+        // not change them). Both `SDIV` divisors are non-zero (see
+        // `point_m4`: `2·den > ac >= 1`, and `al − 2ac + ar < 0` at a local
+        // maximum, which `maxima4x` established), so neither traps even
+        // with `CCR.DIV_0_TRP` set.
+        unsafe {
+            core::arch::asm!(
+                "ldr {r0}, [{s}, #16]",
+                "ldr {r1}, [{s}, #20]",
+                "mov {r8}, #0",
+                "b 9f",
+                "1:",
+                "ldr {r6}, [{p}, #16]!",
+                "ldr {r7}, [{p}, #2]",
+                "uqsub8 {r2}, {r7}, {r6}",
+                "uqsub8 {r6}, {r6}, {r7}",
+                "orr {r6}, {r6}, {r2}",
+                "uqsub8 {r2}, {r6}, {r1}",
+                "ldr {r6}, [{p}, #4]",
+                "ldr {r7}, [{p}, #6]",
+                "uqsub8 {r3}, {r7}, {r6}",
+                "uqsub8 {r6}, {r6}, {r7}",
+                "orr {r6}, {r6}, {r3}",
+                "uqsub8 {r3}, {r6}, {r1}",
+                "ldr {r6}, [{p}, #8]",
+                "ldr {r7}, [{p}, #10]",
+                "uqsub8 {r4}, {r7}, {r6}",
+                "uqsub8 {r6}, {r6}, {r7}",
+                "orr {r6}, {r6}, {r4}",
+                "uqsub8 {r4}, {r6}, {r1}",
+                "ldr {r6}, [{p}, #12]",
+                "ldr {r7}, [{p}, #14]",
+                "uqsub8 {r5}, {r7}, {r6}",
+                "uqsub8 {r6}, {r6}, {r7}",
+                "orr {r6}, {r6}, {r5}",
+                "uqsub8 {r5}, {r6}, {r1}",
+                "orr {r6}, {r2}, {r3}",
+                "orr {r7}, {r4}, {r5}",
+                "orrs {r6}, {r6}, {r7}",
+                "bne 2f",
+                "9:",
+                "cmp {p}, {r0}",
+                "blo 1b",
+                "b 8f",
+                "2:",
+                "str {r2}, [{s}, #0]",
+                "str {r3}, [{s}, #4]",
+                "str {r4}, [{s}, #8]",
+                "str {r5}, [{s}, #12]",
+                "ldr {r6}, [{s}, #28]",
+                "cmp {out}, {r6}",
+                "bhi 7f",
+                "ldr {r2}, [{s}, #0]",
+                "cmp {r2}, #0",
+                "beq 39f",
+                "ldr {r6}, [{p}, #0]",
+                "ldr {r7}, [{p}, #2]",
+                "usub8 {r6}, {r7}, {r6}",
+                "ldr {r6}, [{p}, #1]",
+                "ldr {r7}, [{p}, #-1]",
+                "uqsub8 {r4}, {r6}, {r7}",
+                "uqsub8 {r7}, {r7}, {r6}",
+                "sel {r4}, {r4}, {r7}",
+                "ldr {r7}, [{p}, #3]",
+                "uqsub8 {r5}, {r7}, {r6}",
+                "uqsub8 {r7}, {r6}, {r7}",
+                "sel {r5}, {r5}, {r7}",
+                "ldr {r1}, [{s}, #20]",
+                "uqadd8 {r6}, {r2}, {r1}",
+                "mov {r7}, #0",
+                "usub8 {r5}, {r6}, {r5}",
+                "sel {r5}, {r2}, {r7}",
+                "usub8 {r4}, {r4}, {r6}",
+                "sel {r0}, {r7}, {r5}",
+                "cmp {r0}, #0",
+                "beq 39f",
+                "tst {r0}, #255",
+                "beq 319f",
+                "ldr {r2}, [{p}, #-2]",
+                "ldr {r3}, [{p}, #0]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 311f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 312f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #1024",
+                "b 313f",
+                "311:",
+                "ldr {r2}, [{p}, #2]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 312f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #768",
+                "b 313f",
+                "312:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #640",
+                "313:",
+                "ldr {r2}, [{p}, #-4]",
+                "ldr {r3}, [{p}, #3]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "319:",
+                "tst {r0}, #65280",
+                "beq 329f",
+                "ldr {r2}, [{p}, #-1]",
+                "ldr {r3}, [{p}, #1]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 321f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 322f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #768",
+                "b 323f",
+                "321:",
+                "ldr {r2}, [{p}, #3]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 322f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #512",
+                "b 323f",
+                "322:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #384",
+                "323:",
+                "ldr {r2}, [{p}, #-3]",
+                "ldr {r3}, [{p}, #4]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "329:",
+                "tst {r0}, #16711680",
+                "beq 339f",
+                "ldr {r2}, [{p}, #0]",
+                "ldr {r3}, [{p}, #2]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 331f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 332f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #512",
+                "b 333f",
+                "331:",
+                "ldr {r2}, [{p}, #4]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 332f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #256",
+                "b 333f",
+                "332:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #128",
+                "333:",
+                "ldr {r2}, [{p}, #-2]",
+                "ldr {r3}, [{p}, #5]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "339:",
+                "tst {r0}, #4278190080",
+                "beq 349f",
+                "ldr {r2}, [{p}, #1]",
+                "ldr {r3}, [{p}, #3]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 341f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 342f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "sub {r6}, {r6}, #256",
+                "b 343f",
+                "341:",
+                "ldr {r2}, [{p}, #5]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 342f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #0",
+                "b 343f",
+                "342:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #128",
+                "343:",
+                "ldr {r2}, [{p}, #-1]",
+                "ldr {r3}, [{p}, #6]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "349:",
+                "39:",
+                "ldr {r2}, [{s}, #4]",
+                "cmp {r2}, #0",
+                "beq 49f",
+                "ldr {r6}, [{p}, #4]",
+                "ldr {r7}, [{p}, #6]",
+                "usub8 {r6}, {r7}, {r6}",
+                "ldr {r6}, [{p}, #5]",
+                "ldr {r7}, [{p}, #3]",
+                "uqsub8 {r4}, {r6}, {r7}",
+                "uqsub8 {r7}, {r7}, {r6}",
+                "sel {r4}, {r4}, {r7}",
+                "ldr {r7}, [{p}, #7]",
+                "uqsub8 {r5}, {r7}, {r6}",
+                "uqsub8 {r7}, {r6}, {r7}",
+                "sel {r5}, {r5}, {r7}",
+                "ldr {r1}, [{s}, #20]",
+                "uqadd8 {r6}, {r2}, {r1}",
+                "mov {r7}, #0",
+                "usub8 {r5}, {r6}, {r5}",
+                "sel {r5}, {r2}, {r7}",
+                "usub8 {r4}, {r4}, {r6}",
+                "sel {r0}, {r7}, {r5}",
+                "cmp {r0}, #0",
+                "beq 49f",
+                "tst {r0}, #255",
+                "beq 419f",
+                "ldr {r2}, [{p}, #2]",
+                "ldr {r3}, [{p}, #4]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 411f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 412f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #0",
+                "b 413f",
+                "411:",
+                "ldr {r2}, [{p}, #6]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 412f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #256",
+                "b 413f",
+                "412:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #384",
+                "413:",
+                "ldr {r2}, [{p}, #0]",
+                "ldr {r3}, [{p}, #7]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "419:",
+                "tst {r0}, #65280",
+                "beq 429f",
+                "ldr {r2}, [{p}, #3]",
+                "ldr {r3}, [{p}, #5]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 421f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 422f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #256",
+                "b 423f",
+                "421:",
+                "ldr {r2}, [{p}, #7]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 422f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #512",
+                "b 423f",
+                "422:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #640",
+                "423:",
+                "ldr {r2}, [{p}, #1]",
+                "ldr {r3}, [{p}, #8]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "429:",
+                "tst {r0}, #16711680",
+                "beq 439f",
+                "ldr {r2}, [{p}, #4]",
+                "ldr {r3}, [{p}, #6]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 431f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 432f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #512",
+                "b 433f",
+                "431:",
+                "ldr {r2}, [{p}, #8]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 432f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #768",
+                "b 433f",
+                "432:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #896",
+                "433:",
+                "ldr {r2}, [{p}, #2]",
+                "ldr {r3}, [{p}, #9]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "439:",
+                "tst {r0}, #4278190080",
+                "beq 449f",
+                "ldr {r2}, [{p}, #5]",
+                "ldr {r3}, [{p}, #7]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 441f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 442f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #768",
+                "b 443f",
+                "441:",
+                "ldr {r2}, [{p}, #9]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 442f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1024",
+                "b 443f",
+                "442:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1152",
+                "443:",
+                "ldr {r2}, [{p}, #3]",
+                "ldr {r3}, [{p}, #10]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "449:",
+                "49:",
+                "ldr {r2}, [{s}, #8]",
+                "cmp {r2}, #0",
+                "beq 59f",
+                "ldr {r6}, [{p}, #8]",
+                "ldr {r7}, [{p}, #10]",
+                "usub8 {r6}, {r7}, {r6}",
+                "ldr {r6}, [{p}, #9]",
+                "ldr {r7}, [{p}, #7]",
+                "uqsub8 {r4}, {r6}, {r7}",
+                "uqsub8 {r7}, {r7}, {r6}",
+                "sel {r4}, {r4}, {r7}",
+                "ldr {r7}, [{p}, #11]",
+                "uqsub8 {r5}, {r7}, {r6}",
+                "uqsub8 {r7}, {r6}, {r7}",
+                "sel {r5}, {r5}, {r7}",
+                "ldr {r1}, [{s}, #20]",
+                "uqadd8 {r6}, {r2}, {r1}",
+                "mov {r7}, #0",
+                "usub8 {r5}, {r6}, {r5}",
+                "sel {r5}, {r2}, {r7}",
+                "usub8 {r4}, {r4}, {r6}",
+                "sel {r0}, {r7}, {r5}",
+                "cmp {r0}, #0",
+                "beq 59f",
+                "tst {r0}, #255",
+                "beq 519f",
+                "ldr {r2}, [{p}, #6]",
+                "ldr {r3}, [{p}, #8]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 511f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 512f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1024",
+                "b 513f",
+                "511:",
+                "ldr {r2}, [{p}, #10]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 512f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1280",
+                "b 513f",
+                "512:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1408",
+                "513:",
+                "ldr {r2}, [{p}, #4]",
+                "ldr {r3}, [{p}, #11]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "519:",
+                "tst {r0}, #65280",
+                "beq 529f",
+                "ldr {r2}, [{p}, #7]",
+                "ldr {r3}, [{p}, #9]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 521f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 522f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1280",
+                "b 523f",
+                "521:",
+                "ldr {r2}, [{p}, #11]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 522f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1536",
+                "b 523f",
+                "522:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1664",
+                "523:",
+                "ldr {r2}, [{p}, #5]",
+                "ldr {r3}, [{p}, #12]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "529:",
+                "tst {r0}, #16711680",
+                "beq 539f",
+                "ldr {r2}, [{p}, #8]",
+                "ldr {r3}, [{p}, #10]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 531f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 532f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1536",
+                "b 533f",
+                "531:",
+                "ldr {r2}, [{p}, #12]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 532f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1792",
+                "b 533f",
+                "532:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1920",
+                "533:",
+                "ldr {r2}, [{p}, #6]",
+                "ldr {r3}, [{p}, #13]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "539:",
+                "tst {r0}, #4278190080",
+                "beq 549f",
+                "ldr {r2}, [{p}, #9]",
+                "ldr {r3}, [{p}, #11]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 541f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 542f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #1792",
+                "b 543f",
+                "541:",
+                "ldr {r2}, [{p}, #13]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 542f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2048",
+                "b 543f",
+                "542:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2176",
+                "543:",
+                "ldr {r2}, [{p}, #7]",
+                "ldr {r3}, [{p}, #14]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "549:",
+                "59:",
+                "ldr {r2}, [{s}, #12]",
+                "cmp {r2}, #0",
+                "beq 69f",
+                "ldr {r6}, [{p}, #12]",
+                "ldr {r7}, [{p}, #14]",
+                "usub8 {r6}, {r7}, {r6}",
+                "ldr {r6}, [{p}, #13]",
+                "ldr {r7}, [{p}, #11]",
+                "uqsub8 {r4}, {r6}, {r7}",
+                "uqsub8 {r7}, {r7}, {r6}",
+                "sel {r4}, {r4}, {r7}",
+                "ldr {r7}, [{p}, #15]",
+                "uqsub8 {r5}, {r7}, {r6}",
+                "uqsub8 {r7}, {r6}, {r7}",
+                "sel {r5}, {r5}, {r7}",
+                "ldr {r1}, [{s}, #20]",
+                "uqadd8 {r6}, {r2}, {r1}",
+                "mov {r7}, #0",
+                "usub8 {r5}, {r6}, {r5}",
+                "sel {r5}, {r2}, {r7}",
+                "usub8 {r4}, {r4}, {r6}",
+                "sel {r0}, {r7}, {r5}",
+                "cmp {r0}, #0",
+                "beq 69f",
+                "tst {r0}, #255",
+                "beq 619f",
+                "ldr {r2}, [{p}, #10]",
+                "ldr {r3}, [{p}, #12]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 611f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 612f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2048",
+                "b 613f",
+                "611:",
+                "ldr {r2}, [{p}, #14]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 612f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2304",
+                "b 613f",
+                "612:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2432",
+                "613:",
+                "ldr {r2}, [{p}, #8]",
+                "ldr {r3}, [{p}, #15]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "619:",
+                "tst {r0}, #65280",
+                "beq 629f",
+                "ldr {r2}, [{p}, #11]",
+                "ldr {r3}, [{p}, #13]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 621f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 622f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2304",
+                "b 623f",
+                "621:",
+                "ldr {r2}, [{p}, #15]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 622f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2560",
+                "b 623f",
+                "622:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2688",
+                "623:",
+                "ldr {r2}, [{p}, #9]",
+                "ldr {r3}, [{p}, #16]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "629:",
+                "tst {r0}, #16711680",
+                "beq 639f",
+                "ldr {r2}, [{p}, #12]",
+                "ldr {r3}, [{p}, #14]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 631f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 632f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2560",
+                "b 633f",
+                "631:",
+                "ldr {r2}, [{p}, #16]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 632f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2816",
+                "b 633f",
+                "632:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2944",
+                "633:",
+                "ldr {r2}, [{p}, #10]",
+                "ldr {r3}, [{p}, #17]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "639:",
+                "tst {r0}, #4278190080",
+                "beq 649f",
+                "ldr {r2}, [{p}, #13]",
+                "ldr {r3}, [{p}, #15]",
+                "uxtb16 {r4}, {r3}, ror #8",
+                "uxtb16 {r3}, {r3}",
+                "uxtb16 {r5}, {r2}, ror #8",
+                "ssub16 {r5}, {r4}, {r5}",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r2}, {r3}, {r2}",
+                "mov {r4}, #0x10001",
+                "orr {r4}, {r4}, {r2}, asr #31",
+                "lsr {r1}, {r4}, #31",
+                "strb {r1}, [{out}, #{po}]",
+                "smultb {r1}, {r2}, {r4}",
+                "smusd {r6}, {r5}, {r4}",
+                "cmp {r6}, #0",
+                "bmi 641f",
+                "smuad {r7}, {r2}, {r4}",
+                "smlad {r7}, {r5}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 642f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r3}, {r5}, {r4}",
+                "add {r6}, {r6}, {r3}, lsl #10",
+                "smusd {r3}, {r2}, {r4}",
+                "sub {r6}, {r6}, {r3}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #2816",
+                "b 643f",
+                "641:",
+                "ldr {r2}, [{p}, #17]",
+                "uxtb16 {r2}, {r2}",
+                "ssub16 {r3}, {r2}, {r3}",
+                "smuad {r7}, {r5}, {r4}",
+                "smlad {r7}, {r3}, {r4}, {r7}",
+                "cmp {r1}, {r7}, lsl #1",
+                "bge 642f",
+                "add {r6}, {r7}, {r7}, lsl #8",
+                "smultb {r2}, {r3}, {r4}",
+                "add {r6}, {r6}, {r2}, lsl #10",
+                "smusd {r2}, {r5}, {r4}",
+                "sub {r6}, {r6}, {r2}, lsl #9",
+                "lsl {r7}, {r7}, #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "bic {r6}, {r6}, {r6}, asr #31",
+                "cmp {r6}, #512",
+                "it gt",
+                "movgt {r6}, #512",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #3072",
+                "b 643f",
+                "642:",
+                "smusd {r6}, {r5}, {r4}",
+                "lsl {r6}, {r6}, #7",
+                "smuad {r7}, {r5}, {r4}",
+                "sub {r7}, {r7}, {r1}, lsl #1",
+                "sdiv {r6}, {r6}, {r7}",
+                "cmn {r6}, #128",
+                "it lt",
+                "mvnlt {r6}, #127",
+                "cmp {r6}, #128",
+                "it gt",
+                "movgt {r6}, #128",
+                "ldr {r7}, [{s}, #24]",
+                "add {r6}, {r6}, {p}, lsl #8",
+                "add {r6}, {r6}, {r7}",
+                "add {r6}, {r6}, #3200",
+                "643:",
+                "ldr {r2}, [{p}, #11]",
+                "ldr {r3}, [{p}, #18]",
+                "mov {r4}, #0",
+                "mov {r5}, #2",
+                "usada8 {r2}, {r2}, {r4}, {r5}",
+                "usada8 {r3}, {r3}, {r4}, {r5}",
+                "lsr {r2}, {r2}, #2",
+                "bic {r3}, {r3}, #3",
+                "orr {r2}, {r2}, {r3}, lsl #6",
+                "orr {r2}, {r1}, {r2}, lsl #16",
+                "strd {r6}, {r2}, [{out}]",
+                "add {out}, {out}, #{size}",
+                "649:",
+                "69:",
+                "ldr {r0}, [{s}, #16]",
+                "ldr {r1}, [{s}, #20]",
+                "b 9b",
+                "7:",
+                "mov {r8}, #1",
+                "8:",
+
+                p = inout(reg) self.p,
+                s = in(reg) sc.as_mut_ptr(),
+                out = inout(reg) out,
+                r0 = out(reg) _,
+                r1 = out(reg) _,
+                r2 = out(reg) _,
+                r3 = out(reg) _,
+                r4 = out(reg) _,
+                r5 = out(reg) _,
+                r6 = out(reg) _,
+                r7 = out(reg) _,
+                r8 = out(reg) slow,
+                po = const layout::POLARITY,
+                size = const layout::SIZE,
+                options(nostack)
+            );
+        }
+        sink.len += (out as usize).wrapping_sub(out0 as usize) / layout::SIZE;
+        if slow == 0 {
+            return None;
+        }
+        let o = self.p.wrapping_sub(base + 4).min(self.last);
+        Some((o, [sc[0], sc[1], sc[2], sc[3]]))
+    }
+}
+
+/// Byte offsets and size of [`EdgePoint`] for the assembly's stores
+/// (checked below: `polarity` is one byte, `Rising` = 0, `Falling` = 1).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+mod layout {
+    use super::{EdgePoint, Polarity};
+    use core::mem::{offset_of, size_of};
+    pub const U_FX: usize = offset_of!(EdgePoint, u_fx);
+    pub const CONTRAST: usize = offset_of!(EdgePoint, contrast);
+    pub const SIDES: usize = offset_of!(EdgePoint, sides);
+    pub const POLARITY: usize = offset_of!(EdgePoint, polarity);
+    pub const SIZE: usize = size_of::<EdgePoint>();
+    #[allow(unsafe_code)]
+    const _: () = {
+        // SAFETY: `transmute` checks at compile time that `Polarity` is one
+        // byte; every byte is a valid `u8`.
+        let (r, f) = unsafe {
+            (
+                core::mem::transmute::<Polarity, u8>(Polarity::Rising),
+                core::mem::transmute::<Polarity, u8>(Polarity::Falling),
+            )
+        };
+        assert!(r == 0 && f == 1);
+        // `STRD` of u_fx and contrast | sides << 16 (`EdgePoint` is
+        // `repr(C)`, 4-byte aligned).
+        assert!(U_FX == 0 && CONTRAST == 4 && SIDES == 6);
+        assert!(core::mem::align_of::<EdgePoint>() == 4);
+        assert!(U_FX + 4 <= SIZE && CONTRAST + 2 <= SIZE && SIDES + 2 <= SIZE);
+        assert!(POLARITY < SIZE && SIZE < 256);
+    };
 }
 
 /// The edge point at interior column `u` (`5 <= u <= len−6`), which
@@ -400,6 +2109,158 @@ impl<'r> Flat<'r> {
 /// `I(u+2..u+5)`.
 #[inline(always)]
 pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
+    point_sides(w, k, u, word_at(w, k), word_at(w, k + 7))
+}
+
+/// [`point`] on the Cortex-M4F: the same arithmetic as one block of inline
+/// assembly (the portable [`point`] is its twin, tested against the
+/// reference on hosts; on the board the benchmark's self-check and the
+/// QEMU tests compare this one with `EdgeScanner`), about 45 instructions
+/// with no spill. `w[k..k+11]` = `I(u−5..=u+5)`.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[inline(always)]
+#[allow(unsafe_code)]
+fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
+    let Some(b) = w.get(k..).and_then(|s| s.first_chunk::<11>()) else {
+        return point(w, k, u);
+    };
+    // `acs` = ac | sides << 16 (the two halfwords stored next to each other
+    // where the layout allows it).
+    let (u_fx, sign, acs): (i32, u32, u32);
+    // SAFETY: reads the words at p + {0, 2, 4, 6, 7} with `p` = `b`'s
+    // address, i.e. bytes 0..11 of `b` (11 bytes, borrowed for the whole
+    // block); unaligned word loads are allowed on the Cortex-M4 for normal
+    // memory. Registers only otherwise, no stack; it sets the condition and
+    // GE flags (not `preserves_flags`). Both `SDIV` divisors are non-zero:
+    // `2·den > ac >= 1` on the centroid paths, and the parabola's `al − 2ac
+    // + ar < 0` because `u` is a local maximum (`ac > al`, `ac >= ar`, which
+    // [`maxima4`] established), so neither traps even with
+    // `CCR.DIV_0_TRP` set. Every output is an early-clobber register.
+    unsafe {
+        core::arch::asm!(
+            // g1 = [g(u−2), g(u)], g2 = [g(u−1), g(u+1)]; wb = the even
+            // bytes [I(u−1), I(u+1)].
+            "ldr {wa}, [{p}, #2]",
+            "ldr {wb}, [{p}, #4]",
+            "uxtb16 {t}, {wb}, ror #8",
+            "uxtb16 {wb}, {wb}",
+            "uxtb16 {g2}, {wa}, ror #8",
+            "ssub16 {g2}, {t}, {g2}",
+            "uxtb16 {wa}, {wa}",
+            "ssub16 {g1}, {wb}, {wa}",
+            // one = ±[1, 1] (the sign of g(u)); ac = |g(u)|; x = al − ar.
+            "mov {one}, #0x10001",
+            "orr {one}, {one}, {g1}, asr #31",
+            "smultb {ac}, {g1}, {one}",
+            "smusd {x}, {g2}, {one}",
+            "cmp {x}, #0",
+            "bmi 2f",
+            // p = u − 1: window a = g1, b = g2.
+            "smuad {t}, {g1}, {one}",
+            "smlad {t}, {g2}, {one}, {t}",
+            "cmp {ac}, {t}, lsl #1",
+            "bge 4f",
+            "add {x}, {t}, {t}, lsl #8",
+            "smultb {wa}, {g2}, {one}",
+            "add {x}, {x}, {wa}, lsl #10",
+            "smusd {wa}, {g1}, {one}",
+            "sub {x}, {x}, {wa}, lsl #9",
+            "lsl {t}, {t}, #1",
+            "sdiv {x}, {x}, {t}",
+            "bic {x}, {x}, {x}, asr #31",
+            "cmp {x}, #512",
+            "it gt",
+            "movgt {x}, #512",
+            "add {x}, {x}, {u}, lsl #8",
+            "sub {x}, {x}, #384",
+            "b 5f",
+            // p = u: window a = g2, b = g3 = [g(u), g(u+2)] (into wb).
+            "2:",
+            "ldr {wa}, [{p}, #6]",
+            "uxtb16 {wa}, {wa}",
+            "ssub16 {wb}, {wa}, {wb}",
+            "smuad {t}, {g2}, {one}",
+            "smlad {t}, {wb}, {one}, {t}",
+            "cmp {ac}, {t}, lsl #1",
+            "bge 4f",
+            "add {x}, {t}, {t}, lsl #8",
+            "smultb {wa}, {wb}, {one}",
+            "add {x}, {x}, {wa}, lsl #10",
+            "smusd {wa}, {g2}, {one}",
+            "sub {x}, {x}, {wa}, lsl #9",
+            "lsl {t}, {t}, #1",
+            "sdiv {x}, {x}, {t}",
+            "bic {x}, {x}, {x}, asr #31",
+            "cmp {x}, #512",
+            "it gt",
+            "movgt {x}, #512",
+            "add {x}, {x}, {u}, lsl #8",
+            "sub {x}, {x}, #128",
+            "b 5f",
+            // Degenerate window: the parabola, (al − ar)·128 / (al + ar −
+            // 2ac) clamped to ±128.
+            "4:",
+            "smusd {x}, {g2}, {one}",
+            "lsl {x}, {x}, #7",
+            "smuad {t}, {g2}, {one}",
+            "sub {t}, {t}, {ac}, lsl #1",
+            "sdiv {x}, {x}, {t}",
+            "cmn {x}, #128",
+            "it lt",
+            "mvnlt {x}, #127",
+            "cmp {x}, #128",
+            "it gt",
+            "movgt {x}, #128",
+            "add {x}, {x}, {u}, lsl #8",
+            // Side means (sum + 2) / 4 of I(u−5..=u−2) and I(u+2..=u+5).
+            "5:",
+            "ldr {wa}, [{p}]",
+            "ldr {wb}, [{p}, #7]",
+            "mov {g1}, #0",
+            "mov {g2}, #2",
+            "usada8 {wa}, {wa}, {g1}, {g2}",
+            "usada8 {wb}, {wb}, {g1}, {g2}",
+            "lsr {wa}, {wa}, #2",
+            "bic {wb}, {wb}, #3",
+            "orr {wa}, {wa}, {wb}, lsl #6",
+            "orr {wa}, {ac}, {wa}, lsl #16",
+            p = in(reg) b.as_ptr(),
+            u = in(reg) u,
+            wa = out(reg) acs,
+            wb = out(reg) _,
+            t = out(reg) _,
+            g1 = out(reg) _,
+            g2 = out(reg) _,
+            one = out(reg) sign,
+            ac = out(reg) _,
+            x = out(reg) u_fx,
+            options(pure, readonly, nostack)
+        );
+    }
+    EdgePoint {
+        u_fx,
+        contrast: acs as u16,
+        sides: ((acs >> 16) as u16).to_le_bytes(),
+        polarity: if sign >> 31 != 0 {
+            Polarity::Falling
+        } else {
+            Polarity::Rising
+        },
+    }
+}
+
+/// [`point`] with the side words given: `left` = `I(u−5..=u−2)` and
+/// `right` = `I(u+2..=u+5)` as little-endian words (the row ends take
+/// them from a buffer with the row's end pixel repeated, see
+/// [`left_end`]).
+#[inline(always)]
+fn point_sides<const N: usize>(
+    w: &[u8; N],
+    k: usize,
+    u: usize,
+    left: u32,
+    right: u32,
+) -> EdgePoint {
     const EVEN: u32 = 0x00ff_00ff;
     let wa = word_at(w, k + 2); // I(u−3..=u)
     let wb = word_at(w, k + 4); // I(u−1..=u+2)
@@ -433,8 +2294,8 @@ pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoin
         u as i32 * SUBPIXEL + q.clamp(-SUBPIXEL / 2, SUBPIXEL / 2)
     };
     // Rounded means (sum + 2) / 4, at most 255.
-    let side = |i: usize| usada8(word_at(w, k + i), 0, 2) >> 2;
-    let sides = (side(0) | side(7) << 8) as u16;
+    let side = |x: u32| usada8(x, 0, 2) >> 2;
+    let sides = (side(left) | side(right) << 8) as u16;
     EdgePoint {
         u_fx,
         contrast: ac,
@@ -447,18 +2308,38 @@ pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoin
     }
 }
 
-/// Where [`scan_row`] stores: the free slots of the caller's buffer, and
-/// how many points did not fit.
+/// Where [`scan_row`] stores: the caller's buffer, how many points it
+/// holds (`len <= buf.len()`) and how many did not fit.
 struct Sink<'a> {
-    slots: core::slice::IterMut<'a, EdgePoint>,
+    buf: &'a mut [EdgePoint],
+    len: usize,
     dropped: u32,
+    /// The address of the last slot from which 16 points still fit in
+    /// `buf` (0 if it has fewer than 16 slots), for `Flat::run_m4`.
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    room: usize,
 }
 
-impl Sink<'_> {
+impl<'a> Sink<'a> {
+    fn new(buf: &'a mut [EdgePoint]) -> Self {
+        Sink {
+            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            room: (buf.as_ptr() as usize)
+                .wrapping_add(core::mem::size_of_val(buf))
+                .saturating_sub(GROUP * core::mem::size_of::<EdgePoint>()),
+            buf,
+            len: 0,
+            dropped: 0,
+        }
+    }
+
     #[inline(always)]
     fn push(&mut self, e: EdgePoint) {
-        match self.slots.next() {
-            Some(slot) => *slot = e,
+        match self.buf.get_mut(self.len) {
+            Some(slot) => {
+                *slot = e;
+                self.len += 1;
+            }
             None => self.dropped = self.dropped.saturating_add(1),
         }
     }
@@ -482,31 +2363,35 @@ fn next_lane(m: u32) -> (usize, u32) {
 /// multiple of 4 below [`GROUP`]), of the group at `u` whose bytes are
 /// `w` = `I(u−5..u+5+GROUP)`.
 #[inline(always)]
-fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, tp: u32, sink: &mut Sink) {
+fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, x: u32, tm: u32, sink: &mut Sink) {
     // Words at I(c−2..), I(c−1..), I(c..), I(c+1..), I(c+2..).
-    let mut m = maxima4(
+    let mut m = maxima4x(
         word_at(w, H + 3),
         word_at(w, H + 4),
         word_at(w, H + 5),
         word_at(w, H + 6),
         word_at(w, H + 7),
-        tp,
+        x,
+        tm,
     );
     while m != 0 {
-        // One bit per lane (bit 7).
-        let lane = (m.trailing_zeros() / 8) as usize;
-        m &= m - 1;
+        // A non-zero byte per lane.
+        let (lane, rest) = next_lane(m);
+        m = rest;
         // `% GROUP`: lets the compiler see k + 11 <= GROUP_BYTES (no
         // bounds checks).
         let k = (H + lane) % GROUP;
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        sink.push(point_m4(w, k, u + k));
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         sink.push(point(w, k, u + k));
     }
 }
 
-/// What the flagged groups need: the row, `T_g` per lane and the sink.
+/// What the flagged groups need: the row, `T_g − 1` per lane and the sink.
 struct Ctx<'r, 'o> {
     row: &'r [u8],
-    tp: u32,
+    tm: u32,
     sink: Sink<'o>,
 }
 
@@ -524,17 +2409,151 @@ fn group(ctx: &mut Ctx, o: usize, x: Lanes) {
     };
     let u = o + 5;
     if x[0] != 0 {
-        word::<0>(w, u, ctx.tp, &mut ctx.sink);
+        word::<0>(w, u, x[0], ctx.tm, &mut ctx.sink);
     }
     if x[1] != 0 {
-        word::<4>(w, u, ctx.tp, &mut ctx.sink);
+        word::<4>(w, u, x[1], ctx.tm, &mut ctx.sink);
     }
     if x[2] != 0 {
-        word::<8>(w, u, ctx.tp, &mut ctx.sink);
+        word::<8>(w, u, x[2], ctx.tm, &mut ctx.sink);
     }
     if x[3] != 0 {
-        word::<12>(w, u, ctx.tp, &mut ctx.sink);
+        word::<12>(w, u, x[3], ctx.tm, &mut ctx.sink);
     }
+}
+
+/// Shortest row whose columns 1..=4 [`left_end`] takes.
+const LEFT_MIN: usize = 12;
+
+/// Bytes of [`right_end`]'s buffer: `V(n−28..n+4)`.
+const RIGHT_BYTES: usize = 32;
+
+/// Four bytes of `w` from `i` as a little-endian word, 0 past its end (no
+/// panic; the callers stay inside).
+#[inline(always)]
+fn word_get<const N: usize>(w: &[u8; N], i: usize) -> u32 {
+    w.get(i..)
+        .and_then(|s| s.first_chunk::<4>())
+        .map_or(0, |b| u32::from_le_bytes(*b))
+}
+
+/// Little-endian words as bytes.
+#[inline(always)]
+fn bytes_of<const W: usize, const N: usize>(words: [u32; W]) -> [u8; N] {
+    let mut b = [0u8; N];
+    for (c, x) in b.chunks_exact_mut(4).zip(words) {
+        c.copy_from_slice(&x.to_le_bytes());
+    }
+    b
+}
+
+/// The edge points among columns 1..=4 of a row of at least [`LEFT_MIN`]
+/// pixels (`false`, nothing pushed, for a shorter one), from the row's
+/// *virtual* bytes: `V(k) = I(k)` inside the row, and before it the first
+/// two pixels in turn, `V(−j) = I(j mod 2)`. Then every gradient `V(k+1)
+/// − V(k−1)` at a column `k <= 0` is 0, which is what
+/// [`EdgeScanner`](super::EdgeScanner) takes outside columns `1..=n−2`, so
+/// [`maxima4`] and [`point`] (local-maximum test and centroid window)
+/// apply unchanged to `V(−4..12)`. The left side means clamp the columns
+/// to the row instead (`I(0)` repeated), which is a second buffer
+/// `R(−4..4)`. [`right_end`] does the same at the other end.
+#[inline(always)]
+fn left_end(row: &[u8], tp: u32, sink: &mut Sink) -> bool {
+    let Some(r) = row.first_chunk::<LEFT_MIN>() else {
+        return false;
+    };
+    let w0 = word_at(r, 0);
+    // V(−4..0) = I(0), I(1), I(0), I(1); R(−4..0) = I(0) four times.
+    let vb: [u8; 16] = bytes_of([
+        (w0 & 0xffff) * 0x0001_0001,
+        w0,
+        word_at(r, 4),
+        word_at(r, 8),
+    ]);
+    let rb: [u8; 8] = bytes_of([(w0 & 0xff) * 0x0101_0101, w0]);
+    // Column c = 1 is V index 5: the words V(c−2..), .., V(c+2..).
+    let mut m = maxima4(
+        word_at(&vb, 3),
+        word_at(&vb, 4),
+        word_at(&vb, 5),
+        word_at(&vb, 6),
+        word_at(&vb, 7),
+        tp,
+    );
+    while m != 0 {
+        let lane = (m.trailing_zeros() / 8) as usize % 4;
+        m &= m - 1;
+        // Column u = 1 + lane, its bytes V(u−5..=u+5) at vb[lane..].
+        sink.push(point_sides(
+            &vb,
+            lane,
+            1 + lane,
+            word_at(&rb, lane),
+            word_at(&vb, lane + 7),
+        ));
+    }
+    true
+}
+
+/// The edge points among the last columns `c0..=n−2` of a row of `n >=
+/// RIGHT_BYTES − 4` pixels (`c0 >= n − 20`; `false`, nothing pushed,
+/// otherwise), four columns per step, from the virtual bytes `V(n−28..n+4)`
+/// with, after the row, its last two pixels in turn (`V(n−1+j) =
+/// I(n−1−(j mod 2))`, so every gradient at a column `>= n−1` is 0; see
+/// [`left_end`]) and the right side means from `R(n−4..n+4)` (`I(n−1)`
+/// repeated) where they reach past the row.
+#[inline(always)]
+fn right_end(row: &[u8], c0: usize, tm: u32, tp: u32, sink: &mut Sink) -> bool {
+    let n = row.len();
+    let Some(r) = n
+        .checked_sub(RIGHT_BYTES - 4)
+        .and_then(|s| row.get(s..))
+        .and_then(|s| s.first_chunk::<{ RIGHT_BYTES - 4 }>())
+    else {
+        return false;
+    };
+    if c0 + 20 < n {
+        return false;
+    }
+    let at = |i: usize| word_at(r, i);
+    let last = at(24); // I(n−4..n)
+                       // V(n..n+4) = I(n−2), I(n−1), I(n−2), I(n−1); R(n..n+4) = I(n−1) ×4.
+    let vb: [u8; RIGHT_BYTES] = bytes_of([
+        at(0),
+        at(4),
+        at(8),
+        at(12),
+        at(16),
+        at(20),
+        last,
+        (last >> 16) * 0x0001_0001,
+    ]);
+    let rb: [u8; 8] = bytes_of([last, (last >> 24) * 0x0101_0101]);
+    let vw = |i: usize| word_get(&vb, i);
+    let mut c = c0;
+    while c + 1 < n {
+        // V index of column c (8..=26).
+        let i = c + RIGHT_BYTES - 4 - n;
+        if lanes_over(vw(i - 1), vw(i + 1), tm) != 0 {
+            let mut m = maxima4(vw(i - 2), vw(i - 1), vw(i), vw(i + 1), vw(i + 2), tp);
+            while m != 0 {
+                let lane = (m.trailing_zeros() / 8) as usize;
+                m &= m - 1;
+                // Column u <= n − 2 (the virtual gradients after it are 0),
+                // its bytes V(u−5..=u+5) at vb[k..], k <= 21.
+                let u = c + lane;
+                let k = (i + lane - 5).min(RIGHT_BYTES - 11);
+                let right = match (u + 6).checked_sub(n) {
+                    // R(u+2..=u+5) at rb[j..], j <= 4.
+                    Some(j) => word_get(&rb, j),
+                    None => word_at(&vb, k + 7),
+                };
+                sink.push(point_sides(&vb, k, u, word_at(&vb, k), right));
+            }
+        }
+        c += 4;
+    }
+    true
 }
 
 /// [`edge_at`](super::edge_at) for the columns near the row's ends, this
@@ -555,11 +2574,7 @@ fn edge_near_end(row: &[u8], u: usize) -> Option<EdgePoint> {
 /// [`scan_row`](super::scan_row) on the Cortex-M4F.
 pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     let n = row.len();
-    let cap = out.len();
-    let mut sink = Sink {
-        slots: out.iter_mut(),
-        dropped: 0,
-    };
+    let mut sink = Sink::new(out);
     let t1 = t_g.max(1) - 1;
     let tm = u32::from(t1) * 0x0101_0101;
     let tp = tm + 0x0101_0101; // T_g per lane (<= 255)
@@ -580,26 +2595,37 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
                 }
             }
         }
-        return (cap - sink.slots.len(), sink.dropped);
+        return (sink.len, sink.dropped);
     };
     // Columns 1..=4 (not interior).
-    while x != 0 {
-        let (lane, rest) = next_lane(x);
-        x = rest;
-        sink.push_some(border(row, 1 + lane));
+    if x != 0 && !left_end(row, tp, &mut sink) {
+        while x != 0 {
+            let (lane, rest) = next_lane(x);
+            x = rest;
+            sink.push_some(border(row, 1 + lane));
+        }
     }
     // Interior columns sixteen per step (the group at byte offset o:
-    // columns o + 5 ..), the flat runs in `Flat::next`.
-    let mut ctx = Ctx { row, tp, sink };
+    // columns o + 5 ..): the flat runs and the flagged groups in
+    // `Flat::run_m4` (hosts: `Flat::next` and `group`).
+    let mut ctx = Ctx { row, tm, sink };
     let mut u = 5;
     if let Some(mut flat) = Flat::new(row) {
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        while let Some((o, x)) = flat.run_m4(tm, &mut ctx.sink) {
+            group(&mut ctx, o, x);
+        }
+        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
         while let Some((o, x)) = flat.next(tm) {
             group(&mut ctx, o, x);
         }
         u = flat.last + 5 + GROUP;
     }
     let mut sink = ctx.sink;
-    // The last columns four per step, then the last word (columns
+    if right_end(row, u, tm, tp, &mut sink) {
+        return (sink.len, sink.dropped);
+    }
+    // Shorter rows: the last columns four per step, then the last word (columns
     // n−5..=n−2) for those of them not yet examined.
     while let Some(mut x) = test(u) {
         while x != 0 {
@@ -621,5 +2647,5 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
             }
         }
     }
-    (cap - sink.slots.len(), sink.dropped)
+    (sink.len, sink.dropped)
 }
