@@ -157,36 +157,78 @@ impl Chain {
         self.n < th.n_min.max(3) as u32
     }
 
+    /// `(n·S_vv, n·S_uv, n·S_uu)` (exact) by i64 arithmetic, when the sums
+    /// are small enough for every product and difference to be exact:
+    /// `n < 2^16`, `svv`, `|suv|`, `suu` (as unsigned) below `2^46` and
+    /// `sv`, `|su|` below `2^31`, so that each product is below `2^62` in
+    /// magnitude and each difference below `2^63` (every chain of an image
+    /// at most 512 px wide and [`MAX_ROWS`] high: `|du| < 2^17`, `n <=
+    /// 2^12`, so `suu < 2^46`). `None` otherwise (the caller uses i128).
+    #[inline(always)]
+    fn moments_i64(&self) -> Option<(i64, i64, i64)> {
+        const B: u64 = 1 << 46;
+        let small = self.n < 1 << 16
+            && self.svv < B
+            && self.suv.unsigned_abs() < B
+            && (self.suu as u64) < B
+            && self.sv < 1 << 31
+            && i32::try_from(self.su).is_ok();
+        if !small {
+            return None;
+        }
+        let n = self.n as i64;
+        let (sv, su) = (self.sv as i64, self.su);
+        Some((
+            n * self.svv as i64 - sv * sv,
+            n * self.suv - su * sv,
+            n * self.suu - su * su,
+        ))
+    }
+
     /// Fit and test the chain.
     fn segment(&self, th: &Thresholds, sigma_e2: f32) -> Result<Segment, Reject> {
         let n = self.n;
         if self.is_short(th) {
             return Err(Reject::Short);
         }
-        let ni = n as i128;
-        let (sv, su) = (self.sv as i128, self.su as i128);
-        // n·S_vv, n·S_uv, n·S_uu (exact; units rows², fx·rows, fx²).
-        let nsvv = ni * self.svv as i128 - sv * sv;
-        let nsuv = ni * self.suv as i128 - su * sv;
-        let nsuu = ni * self.suu as i128 - su * su;
-        if nsvv <= 0 {
+        // n·S_vv, n·S_uv, n·S_uu (exact; units rows², fx·rows, fx²), and
+        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0, as
+        // f32. When all three moments fit an i32 (every realistic chain)
+        // the product is an exact i64 and the conversions are cheap; the
+        // i128 path gives the same values otherwise (both round the same
+        // exact integers). The moments come from i64 arithmetic when the
+        // sums are small enough for it to be exact (`moments_i64`), else
+        // from i128.
+        let m = match self.moments_i64() {
+            Some((a, b, c)) => match (i32::try_from(a), i32::try_from(b), i32::try_from(c)) {
+                (Ok(a), Ok(b), Ok(c)) => Ok((a, b, c)),
+                _ => Err((a as i128, b as i128, c as i128)),
+            },
+            None => {
+                let ni = n as i128;
+                let (sv, su) = (self.sv as i128, self.su as i128);
+                let a = ni * self.svv as i128 - sv * sv;
+                let b = ni * self.suv as i128 - su * sv;
+                let c = ni * self.suu as i128 - su * su;
+                match (i32::try_from(a), i32::try_from(b), i32::try_from(c)) {
+                    (Ok(a), Ok(b), Ok(c)) => Ok((a, b, c)),
+                    _ => Err((a, b, c)),
+                }
+            }
+        };
+        let nsvv_positive = match m {
+            Ok((a, _, _)) => a > 0,
+            Err((a, _, _)) => a > 0,
+        };
+        if !nsvv_positive {
             return Err(Reject::Short);
         }
-        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0, and
-        // the three moments as f32. When all three fit an i32 (every
-        // realistic chain) the product is an exact i64 and the conversions
-        // are cheap; the i128 path gives the same values otherwise (both
-        // round the same exact integers).
-        let (nsvv_f, nsuv_f, rss_num_f) = match (
-            i32::try_from(nsvv),
-            i32::try_from(nsuv),
-            i32::try_from(nsuu),
-        ) {
-            (Ok(a), Ok(b), Ok(c)) => {
+        let (nsvv_f, nsuv_f, rss_num_f) = match m {
+            Ok((a, b, c)) => {
                 let rss = (c as i64 * a as i64 - b as i64 * b as i64).max(0);
                 (a as f32, b as f32, i64_to_f32(rss))
             }
-            _ => {
+            Err((nsvv, nsuv, nsuu)) => {
                 let rss = (nsuu * nsvv - nsuv * nsuv).max(0);
                 (nsvv as f32, nsuv as f32, rss as f32)
             }
@@ -225,14 +267,22 @@ impl Chain {
     }
 }
 
-/// `x as f32` (the same correctly rounded value), on the Cortex-M4 by one
-/// conversion from `i32` when it fits (it converts an `i64` in software).
+/// `x as f32` (the same correctly rounded value), on the Cortex-M4 by
+/// hardware conversions from `u32` ([`u64_to_f32`]; it converts an `i64`
+/// in software).
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     match i32::try_from(x) {
         Ok(y) => y as f32,
-        Err(_) => x as f32,
+        Err(_) => {
+            let m = u64_to_f32(x.unsigned_abs());
+            if x < 0 {
+                -m
+            } else {
+                m
+            }
+        }
     }
 }
 
@@ -241,6 +291,26 @@ fn i64_to_f32(x: i64) -> f32 {
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     x as f32
+}
+
+/// `x as f32`, correctly rounded (to nearest, ties to even), from one
+/// `u32` conversion: the 32 bits from `x`'s leading one, with bit 0 set if
+/// any bit below them is (so the rounding sees them), converted, then
+/// scaled by a power of two (exact). Used by the Cortex-M4 (where `u32 as
+/// f32` is one `VCVT`), tested on hosts against `as f32`.
+#[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), allow(dead_code))]
+#[inline(always)]
+fn u64_to_f32(x: u64) -> f32 {
+    let hi = (x >> 32) as u32;
+    if hi == 0 {
+        return x as u32 as f32;
+    }
+    let s = hi.leading_zeros();
+    let m = x << s;
+    let top = (m >> 32) as u32 | (m as u32 != 0) as u32;
+    // 2^(32 − s), 1 <= 32 − s <= 32: a normal f32.
+    let scale = f32::from_bits((127 + 32 - s) << 23);
+    top as f32 * scale
 }
 
 /// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` on hosts, the FPU's
@@ -1510,6 +1580,91 @@ mod tests {
             })
             .collect();
         (segs, l.counters())
+    }
+
+    #[test]
+    fn u64_to_f32_rounds_as_the_cast() {
+        let mut r = SplitMix64::new(7);
+        let check = |x: u64| {
+            assert_eq!(u64_to_f32(x).to_bits(), (x as f32).to_bits(), "{x:#x}");
+            let y = x as i64;
+            assert_eq!(i64_to_f32(y).to_bits(), (y as f32).to_bits(), "{y}");
+        };
+        for k in 0..64 {
+            let p = 1u64 << k;
+            // Powers of two, their neighbours, and the ties around every
+            // rounding position (25 significant bits, then more).
+            for d in [0, 1, 2, 3] {
+                check(p.wrapping_add(d));
+                check(p.wrapping_sub(d));
+            }
+            for t in 0..40 {
+                let tie = p | p.checked_shr(24 + t).unwrap_or(0);
+                check(tie);
+                check(tie.wrapping_add(1));
+                check(tie.wrapping_sub(1));
+                check(tie | 1);
+            }
+        }
+        for _ in 0..200_000 {
+            let x = r.next_u64();
+            check(x);
+            check(x >> (x % 64));
+            check(x & 0xffff_ff80_0000_0000);
+            check((x & 0xffff_ff80_0000_0000) | 1 << (x % 39));
+        }
+        check(u64::MAX);
+        check(i64::MIN as u64);
+        check(i64::MAX as u64);
+    }
+
+    #[test]
+    fn fit_moments_in_i64_are_the_exact_ones() {
+        // The i64 moments, where given, equal the i128 ones: at the bounds
+        // of `moments_i64` and at random sums below and above them.
+        let mut r = SplitMix64::new(11);
+        const B: u64 = 1 << 46;
+        let pick = |r: &mut SplitMix64, lim: u64| match r.next_u64() % 4 {
+            0 => lim - 1,
+            1 => lim,
+            2 => r.next_u64() % lim,
+            _ => r.next_u64() >> (r.next_u64() % 64),
+        };
+        let mut given = 0;
+        for _ in 0..100_000 {
+            let sign = |r: &mut SplitMix64, x: u64| {
+                if r.next_u64() % 2 == 0 {
+                    x as i64
+                } else {
+                    (x as i64).wrapping_neg()
+                }
+            };
+            let c = Chain {
+                n: pick(&mut r, 1 << 16) as u32,
+                svv: pick(&mut r, B),
+                suv: {
+                    let x = pick(&mut r, B);
+                    sign(&mut r, x)
+                },
+                suu: pick(&mut r, B) as i64,
+                sv: pick(&mut r, 1 << 31) as u32,
+                su: {
+                    let x = pick(&mut r, 1 << 31);
+                    sign(&mut r, x)
+                },
+                ..Chain::EMPTY
+            };
+            let Some((a, b, cc)) = c.moments_i64() else {
+                continue;
+            };
+            given += 1;
+            let ni = c.n as i128;
+            let (sv, su) = (c.sv as i128, c.su as i128);
+            assert_eq!(a as i128, ni * c.svv as i128 - sv * sv, "{c:?}");
+            assert_eq!(b as i128, ni * c.suv as i128 - su * sv, "{c:?}");
+            assert_eq!(cc as i128, ni * c.suu as i128 - su * su, "{c:?}");
+        }
+        assert!(given > 1_000, "{given}");
     }
 
     #[test]
