@@ -430,7 +430,7 @@ pub struct Linker<const C: usize, const S: usize> {
     /// Two lists of active chains (sorted by key = last column at the
     /// start of a row): `cur` is this row's, the other one is built for the
     /// next row; they swap roles instead of being copied.
-    lists: [[Entry; C]; 2],
+    lists: [List<C>; 2],
     cur: usize,
     order_len: usize,
     store: Store<C, S>,
@@ -475,6 +475,36 @@ impl Entry {
         (self.idx & 0x7fff) as u16
     }
 }
+
+/// A row's list of active chains: entries `e[..len]` (sorted by key), and
+/// on the Cortex-M4 room for one more after them, `e[len]` or `end` (so
+/// `repr(C)`), where the walk writes its sentinel ([`SENTINEL`]).
+#[derive(Clone, Debug)]
+#[repr(C)]
+struct List<const C: usize> {
+    e: [Entry; C],
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    end: Entry,
+}
+
+impl<const C: usize> List<C> {
+    /// All zero bytes (so a linker is; the walk writes the sentinel).
+    const EMPTY: List<C> = List {
+        e: [Entry { key: 0, idx: 0 }; C],
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        end: Entry { key: 0, idx: 0 },
+    };
+}
+
+/// The entry after the last one of the row's list on the Cortex-M4: its
+/// key `i32::MAX` ends `walk_m4`'s carry runs (no key is above it) and its
+/// window scans (no window's end is above it but one at `i32::MAX`, which
+/// the walk scans with a bound instead), without a test of the list's end.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+const SENTINEL: Entry = Entry {
+    key: i32::MAX,
+    idx: 0,
+};
 
 /// The tag bits of a Cortex-M4 [`Entry`] of a chain whose last point is in
 /// row `v` with polarity `p`: `v` in bits 16..32, bit 15 set for `Rising`
@@ -633,7 +663,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let _ = Self::CHECK_M4;
         Self {
             chains: [Chain::EMPTY; C],
-            lists: [[Entry { key: 0, idx: 0 }; C]; 2],
+            lists: [List::EMPTY; 2],
             cur: 0,
             order_len: 0,
             #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -727,7 +757,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         {
             let [l0, l1] = lists;
             let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
-            let old = &mut old[..(*order_len).min(C)];
+            let (old, new) = (&mut old.e[..(*order_len).min(C)], &mut new.e);
             let nl = if tags {
                 link_row_host::<C, S, true>(
                     chains, store, old, new, v, edges, th, sigma_e2, tol, gap,
@@ -744,9 +774,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         {
             let [l0, l1] = lists;
             let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
-            let old = &mut old[..(*order_len).min(C)];
+            let len = (*order_len).min(C);
             let nl = link_row_m4::<C, S>(
-                chains, u_last, store, old, new, v, edges, th, sigma_e2, tol, gap,
+                chains, u_last, store, old, len, &mut new.e, v, edges, th, sigma_e2, tol, gap,
             );
             *cur ^= 1;
             *order_len = nl;
@@ -758,9 +788,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let n = self.order_len.min(C);
         self.order_len = 0;
         let list = if self.cur == 0 {
-            &self.lists[0]
+            &self.lists[0].e
         } else {
-            &self.lists[1]
+            &self.lists[1].e
         };
         for o in &list[..n] {
             let idx = o.slot();
@@ -932,7 +962,8 @@ fn link_row_m4<const C: usize, const S: usize>(
     chains: &mut [Chain; C],
     u_last: &mut [i32; C],
     store: &mut Store<C, S>,
-    old: &mut [Entry],
+    old_list: &mut List<C>,
+    len: usize,
     new: &mut [Entry; C],
     v: u16,
     edges: &[EdgePoint],
@@ -941,9 +972,15 @@ fn link_row_m4<const C: usize, const S: usize>(
     tol: i32,
     gap: u16,
 ) -> usize {
-    if edges.is_empty() && old.is_empty() {
+    let len = len.min(C);
+    if edges.is_empty() && len == 0 {
         // Nothing to carry, nothing to link (a blank row).
         return 0;
+    }
+    // The sentinel after the row's entries.
+    match old_list.e.get_mut(len) {
+        Some(s) => *s = SENTINEL,
+        None => old_list.end = SENTINEL,
     }
     let index = |p: usize, base: usize, size: usize| p.wrapping_sub(base) / size;
     const E: usize = core::mem::size_of::<Entry>();
@@ -956,11 +993,15 @@ fn link_row_m4<const C: usize, const S: usize>(
     // gap`: its entry (last row in bits 16..32) is below `thr`.
     let thr = (v.saturating_sub(gap) as u32) << 16;
     loop {
-        // The block's pointers, derived afresh from the slices for each
-        // block (the code here uses the slices in between).
+        // The block's pointers, derived afresh from the slices (and the
+        // row's list, for the sentinel) for each block (the code here uses
+        // the slices in between).
+        let base = core::ptr::from_mut(&mut *old_list)
+            .cast::<Entry>()
+            .cast_const();
         let mut w = Walk {
-            p: old.as_ptr().wrapping_add(i),
-            pe: old.as_ptr().wrapping_add(old.len()),
+            p: base.wrapping_add(i),
+            pe: base.wrapping_add(len),
             q: new.as_mut_ptr().wrapping_add(nl),
             last,
             thr,
@@ -981,6 +1022,7 @@ fn link_row_m4<const C: usize, const S: usize>(
             n_min: th.n_min.max(3) as u32,
         };
         let r = walk_m4(&mut w);
+        let old = old_list.e.get_mut(..len).unwrap_or(&mut []);
         i = index(w.p as usize, old.as_ptr() as usize, E);
         nl = index(w.q as usize, new.as_ptr() as usize, E);
         last = w.last;
@@ -1030,6 +1072,7 @@ fn link_row_m4<const C: usize, const S: usize>(
         }
     }
     // The entries at `i32::MAX` (the block carried those left of it).
+    let old = old_list.e.get(..len).unwrap_or(&[]);
     for &o in old.get(i..).unwrap_or(&[]) {
         carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
     }
@@ -1134,8 +1177,9 @@ fn carry_one<const C: usize, const S: usize>(
 /// point's window and after the row's last point): label `$append` appends
 /// the entry in `r8`, `r9` at `q` and moves on; label `$test` takes the
 /// next entry while it is left of `lo` (`r12`), going to `$done` at the
-/// window (or the list's end), to `$finish` for a chain to finish, to
-/// `$exit` for one `carry_one` must take.
+/// window (or the list's end: the sentinel's key is above every `lo`), to
+/// `$finish` for a chain to finish, to `$exit` for one `carry_one` must
+/// take. It keeps `r11` (the point's column) and uses `r1`, `r8`, `r9`.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 macro_rules! carry_run_asm {
     ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal) => {
@@ -1147,10 +1191,6 @@ macro_rules! carry_run_asm {
             "adds r0, r0, #8\n",
             $test,
             ":\n",
-            "cmp r0, r1\n",
-            "bhs ",
-            $done,
-            "\n",
             "ldrd r8, r9, [r0]\n",
             "cmp r8, r12\n",
             "bge ",
@@ -1160,19 +1200,19 @@ macro_rules! carry_run_asm {
             "blo ",
             $finish,
             "\n",
-            "ubfx r11, r9, #0, #15\n",
+            "ubfx r1, r9, #0, #15\n",
             "ldr r8, [lr, #28]\n",
-            "cmp r11, r8\n",
+            "cmp r1, r8\n",
             "bhs ",
             $exit,
             "\n",
-            "ldr r8, [r4, r11, lsl #2]\n",
+            "ldr r8, [r4, r1, lsl #2]\n",
             "cmp r8, r3\n",
             "blt ",
             $exit,
             "\n",
-            "ldr r11, [lr, #24]\n",
-            "cmp r2, r11\n",
+            "ldr r1, [lr, #24]\n",
+            "cmp r2, r1\n",
             "blo ",
             $append,
             "b\n",
@@ -1180,7 +1220,8 @@ macro_rules! carry_run_asm {
     };
 }
 
-/// `walk_m4`'s finish of a short chain (`r9` = its entry's `idx`) as
+/// `walk_m4`'s finish of a short chain (`r9` = its entry's `idx`; uses
+/// `r1`, `r8`, `r9`) as
 /// assembly lines, for its two carry runs: at label `$label`, the chain
 /// (slot in range, `n < n_min`, room on the free stack; else to label
 /// `13` for `carry_one`) is counted as finished and short, its slot
@@ -1191,12 +1232,12 @@ macro_rules! short_finish_asm {
         concat!(
             $label,
             ":\n",
-            "ubfx r11, r9, #0, #15\n",
+            "ubfx r1, r9, #0, #15\n",
             "ldr r8, [lr, #28]\n",
-            "cmp r11, r8\n",
+            "cmp r1, r8\n",
             "bhs 13b\n",
             "ldr r8, [lr, #40]\n",
-            "add r8, r8, r11, lsl #6\n",
+            "add r8, r8, r1, lsl #6\n",
             "ldr r8, [r8, #36]\n",
             "ldr r9, [lr, #76]\n",
             "cmp r8, r9\n",
@@ -1207,7 +1248,7 @@ macro_rules! short_finish_asm {
             "cmp r9, r8\n",
             "bhs 13b\n",
             "ldr r8, [lr, #64]\n",
-            "strh r11, [r8, r9, lsl #1]\n",
+            "strh r1, [r8, r9, lsl #1]\n",
             "adds r9, r9, #1\n",
             "ldr r8, [lr, #68]\n",
             "str r9, [r8]\n",
@@ -1266,8 +1307,11 @@ fn walk_m4(w: &mut Walk) -> usize {
     // part of the next row's array (different arrays, both moved only by
     // whole entries within them), `e .. e_end` the row's points,
     // `u_last`, `chains` and `free` arrays of `n` (= `C`) elements, the
-    // other pointers single fields. The block reads `[p, p + 8)` only
-    // while `p < pe`, writes `[q, q + 8)` only while `q < qe`, reads a
+    // other pointers single fields; the row's list has one more entry at
+    // `pe`, the sentinel (`List`, `SENTINEL`). The block reads `[p, p + 8)`
+    // only while `p <= pe` (a carry run and a window scan stop at the
+    // sentinel's key, `i32::MAX`, or at `pe` if the window's end is
+    // `i32::MAX`, so `p` never passes `pe`), writes `[q, q + 8)` only while `q < qe`, reads a
     // point (`u_fx`, `contrast`, `polarity`, `sides` at their
     // `offset_of!`) only while `e < e_end`, reads or writes `u_last[s]`,
     // chain `s` (64 bytes, `repr(C)`, offsets checked at `Chain`) and
@@ -1278,7 +1322,7 @@ fn walk_m4(w: &mut Walk) -> usize {
     // else; no stack; it sets the condition flags (and GE, by `UQSUB16`).
     unsafe {
         core::arch::asm!(
-            "ldrd r0, r1, [lr]",
+            "ldr r0, [lr]",
             "ldr r10, [lr, #48]",
             // Next point.
             "10:",
@@ -1302,9 +1346,11 @@ fn walk_m4(w: &mut Walk) -> usize {
             "b 40f",
             // The window from p on: r12 = hi, r5 = e_cmp, r4 = best
             // distance, r3 = best, r2 = the scan.
+            // The scan stops at the first key above hi: at the sentinel at
+            // the latest, unless hi = i32::MAX (then the scan at 22 bounds
+            // it by the list's end, r1).
             "14:",
             "strd r2, r3, [lr, #8]",
-            "ldr r11, [r10, #{ou}]",
             "ldr r12, [lr, #32]",
             "add r12, r11, r12",
             "ldrb r5, [r10, #{op}]",
@@ -1313,12 +1359,13 @@ fn walk_m4(w: &mut Walk) -> usize {
             "mvn r4, #0x80000000",
             "movs r3, #0",
             "mov r2, r0",
-            "b 16f",
+            "cmp r12, r4",
+            "bne 16f",
+            "ldr r1, [lr, #4]",
+            "b 23f",
             "15:",
             "adds r2, r2, #8",
             "16:",
-            "cmp r2, r1",
-            "bhs 17f",
             "ldrd r8, r9, [r2]",
             "cmp r8, r12",
             "bgt 17f",
@@ -1457,6 +1504,26 @@ fn walk_m4(w: &mut Walk) -> usize {
             "str r10, [lr, #48]",
             "mov r0, r3",
             "b 40f",
+            // The window scan of 15 with hi = i32::MAX, to the list's end.
+            "22:",
+            "adds r2, r2, #8",
+            "23:",
+            "cmp r2, r1",
+            "bhs 17b",
+            "ldrd r8, r9, [r2]",
+            "cmp r8, r12",
+            "bgt 17b",
+            "subs r8, r8, r11",
+            "it mi",
+            "rsbmi r8, r8, #0",
+            "cmp r8, r4",
+            "bge 22b",
+            "eor r9, r9, r5",
+            "lsrs r9, r9, #16",
+            "itt hi",
+            "movhi r3, r2",
+            "movhi r4, r8",
+            "b 22b",
             // After the last point: the carry run to i32::MAX.
             "30:",
             "ldrd r2, r3, [lr, #8]",
