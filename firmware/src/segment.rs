@@ -1021,7 +1021,7 @@ fn link_row_m4<const C: usize, const S: usize>(
             fresh: &mut store.fresh,
             n_min: th.n_min.max(3) as u32,
         };
-        let r = walk_m4(&mut w);
+        let r = walk_m4::<C>(&mut w);
         let old = old_list.e.get_mut(..len).unwrap_or(&mut []);
         i = index(w.p as usize, old.as_ptr() as usize, E);
         nl = index(w.q as usize, new.as_ptr() as usize, E);
@@ -1201,8 +1201,7 @@ macro_rules! carry_run_asm {
             $finish,
             "\n",
             "ubfx r1, r9, #0, #15\n",
-            "ldr r8, [lr, #28]\n",
-            "cmp r1, r8\n",
+            "cmp r1, #{n}\n",
             "bhs ",
             $exit,
             "\n",
@@ -1220,6 +1219,25 @@ macro_rules! carry_run_asm {
     };
 }
 
+/// Whether `x` is a Thumb-2 modified immediate that `CMP` takes (an 8-bit
+/// value, or one with its top bit set shifted left by at most 24; the
+/// replicated byte patterns are not needed here). Tested on hosts.
+#[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), allow(dead_code))]
+const fn thumb_imm(x: usize) -> bool {
+    if x < 256 {
+        return true;
+    }
+    let mut s = 0;
+    while s <= 24 {
+        let m = x >> s;
+        if m >= 128 && m < 256 && m << s == x {
+            return true;
+        }
+        s += 1;
+    }
+    false
+}
+
 /// `walk_m4`'s finish of a short chain (`r9` = its entry's `idx`; uses
 /// `r1`, `r8`, `r9`) as
 /// assembly lines, for its two carry runs: at label `$label`, the chain
@@ -1233,8 +1251,7 @@ macro_rules! short_finish_asm {
             $label,
             ":\n",
             "ubfx r1, r9, #0, #15\n",
-            "ldr r8, [lr, #28]\n",
-            "cmp r1, r8\n",
+            "cmp r1, #{n}\n",
             "bhs 13b\n",
             "ldr r8, [lr, #40]\n",
             "add r8, r8, r1, lsl #6\n",
@@ -1244,8 +1261,7 @@ macro_rules! short_finish_asm {
             "bhs 13b\n",
             "ldr r8, [lr, #68]\n",
             "ldr r9, [r8]\n",
-            "ldr r8, [lr, #28]\n",
-            "cmp r9, r8\n",
+            "cmp r9, #{n}\n",
             "bhs 13b\n",
             "ldr r8, [lr, #64]\n",
             "strh r1, [r8, r9, lsl #1]\n",
@@ -1299,7 +1315,7 @@ macro_rules! short_finish_asm {
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(unsafe_code)]
 #[inline(always)]
-fn walk_m4(w: &mut Walk) -> usize {
+fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
     let res: usize;
     // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
     // `link_row_m4` from its slices and `Store`'s fields just before the
@@ -1386,8 +1402,7 @@ fn walk_m4(w: &mut Walk) -> usize {
             // Add the point to the chain of entry r3: its slot r9.
             "ldr r9, [r3, #4]",
             "ubfx r9, r9, #0, #15",
-            "ldr r8, [lr, #28]",
-            "cmp r9, r8",
+            "cmp r9, #{n}",
             "bhs 19f",
             "eor r5, r5, #0x8000",
             "orr r5, r5, r9",
@@ -1544,6 +1559,10 @@ fn walk_m4(w: &mut Walk) -> usize {
             os0 = const core::mem::offset_of!(EdgePoint, sides),
             os1 = const core::mem::offset_of!(EdgePoint, sides) + 1,
             pe = const core::mem::size_of::<EdgePoint>(),
+            n = const {
+                assert!(thumb_imm(C), "walk_m4 compares with C as an immediate");
+                C
+            },
             in("lr") w as *mut Walk,
             lateout("r0") res,
             out("r1") _,
@@ -1647,6 +1666,26 @@ mod tests {
             })
             .collect();
         (segs, l.counters())
+    }
+
+    #[test]
+    fn thumb_immediates_are_the_encodable_ones() {
+        // The Thumb-2 modified immediates without the replicated patterns:
+        // 0..=255, and 1bcdefgh shifted left by 1..=24.
+        let mut all = std::collections::BTreeSet::new();
+        all.extend(0..256usize);
+        for m in 128..256usize {
+            for s in 1..=24 {
+                all.insert(m << s);
+            }
+        }
+        for x in 0..(1usize << 20) {
+            assert_eq!(thumb_imm(x), all.contains(&x), "{x}");
+        }
+        for &x in &all {
+            assert!(thumb_imm(x), "{x}");
+        }
+        assert!(thumb_imm(96) && thumb_imm(1 << 15) && !thumb_imm(257) && !thumb_imm(1000 + 1));
     }
 
     #[test]
