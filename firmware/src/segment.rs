@@ -13,10 +13,10 @@
 //! also carry each chain's last row and polarity, so the walk decides
 //! carry-or-finish and the window's candidates from the list alone. On the
 //! Cortex-M4 the walk is one block of inline assembly (`walk_m4`: the
-//! carry run, the window scan, adding a point, starting a chain and
-//! finishing a short one), with the chains' last columns in a side array
-//! and the rest (fits, insertions that move entries, capacity overflows)
-//! in Rust; it produces the same chains, segments and counters in the same
+//! carry run, the window scan, adding a point, starting a chain,
+//! finishing a short one and inserting a carried entry in order), with the
+//! chains' last columns in a side array and the rest (fits, capacity
+//! overflows) in Rust; it produces the same chains, segments and counters in the same
 //! order as the portable walk. Sums are exact integers relative to the
 //! chain's first point (columns in 1/[`SUBPIXEL`] px); floating point is
 //! used once per finished chain.
@@ -953,8 +953,8 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 /// ([`walk_m4`]) walks the row's edge points: it carries the entries left
 /// of each window (finishing short chains), scans the window, adds the
 /// point to the chain it picks or starts one; it stops for what it leaves
-/// here: a chain to fit, an insertion that moves entries or a full list
-/// ([`carry_one`]), and a start that cannot append or finds no slot.
+/// here: a chain to fit or a full list ([`carry_one`]), and a start that
+/// cannot append or finds no slot.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -1020,6 +1020,7 @@ fn link_row_m4<const C: usize, const S: usize>(
             free_len: &mut store.free_len,
             fresh: &mut store.fresh,
             n_min: th.n_min.max(3) as u32,
+            qb: new.as_mut_ptr(),
         };
         let r = walk_m4::<C>(&mut w);
         let old = old_list.e.get_mut(..len).unwrap_or(&mut []);
@@ -1117,6 +1118,8 @@ struct Walk {
     free_len: *mut usize,
     fresh: *mut usize,
     n_min: u32,
+    /// The start of the next row's array (80), for an insertion.
+    qb: *mut Entry,
 }
 
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -1133,6 +1136,7 @@ const _: () = {
     assert!(offset_of!(Walk, chains_counter) == 56 && offset_of!(Walk, short_counter) == 60);
     assert!(offset_of!(Walk, free) == 64 && offset_of!(Walk, free_len) == 68);
     assert!(offset_of!(Walk, fresh) == 72 && offset_of!(Walk, n_min) == 76);
+    assert!(offset_of!(Walk, qb) == 80);
     assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
     assert!(core::mem::size_of::<Entry>() == 8);
     // The block reads a point's polarity as its byte: 0 rising, 1 falling.
@@ -1146,8 +1150,7 @@ const _: () = {
 /// [`link_row_m4`]'s carry of entry `o` when the run leaves it: finish its
 /// chain (`idx < thr`) or insert it into `new` (stable, by its new key
 /// `u_last[slot]`); returns the key of `new`'s last entry (`i32::MIN` if
-/// empty). Out of line: a finish or an insertion that moves entries is
-/// rare.
+/// empty). Out of line: a long chain's finish (or a full list) is rare.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
@@ -1179,7 +1182,10 @@ fn carry_one<const C: usize, const S: usize>(
 /// next entry while it is left of `lo` (`r12`), going to `$done` at the
 /// window (or the list's end: the sentinel's key is above every `lo`), to
 /// `$finish` for a chain to finish, to `$exit` for one `carry_one` must
-/// take. It keeps `r11` (the point's column) and uses `r1`, `r8`, `r9`.
+/// take (a slot out of range, a full list). An entry whose new key is
+/// below `last` is inserted in order (labels 55 to 57, with three words
+/// pushed on the stack). It keeps `r11` (the point's column) and uses
+/// `r1`, `r8`, `r9`.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 macro_rules! carry_run_asm {
     ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal) => {
@@ -1207,13 +1213,43 @@ macro_rules! carry_run_asm {
             "\n",
             "ldr r8, [r4, r1, lsl #2]\n",
             "cmp r8, r3\n",
-            "blt ",
-            $exit,
-            "\n",
+            "blt 55f\n",
             "ldr r1, [lr, #24]\n",
             "cmp r2, r1\n",
             "blo ",
             $append,
+            "b\n",
+            "b ",
+            $exit,
+            "\n",
+            // The new key is below `last`: the stable insertion moves the
+            // entries with a larger key up by one (from `q` down to `qb`),
+            // as `insert_sorted!` does; `last` stays.
+            "55:\n",
+            "ldr r1, [lr, #24]\n",
+            "cmp r2, r1\n",
+            "bhs ",
+            $exit,
+            "\n",
+            "push {{r3, r5, r12}}\n",
+            "ldr r12, [lr, #80]\n",
+            "mov r1, r2\n",
+            "56:\n",
+            "cmp r1, r12\n",
+            "bls 57f\n",
+            "ldrd r3, r5, [r1, #-8]\n",
+            "cmp r3, r8\n",
+            "ble 57f\n",
+            "strd r3, r5, [r1]\n",
+            "subs r1, r1, #8\n",
+            "b 56b\n",
+            "57:\n",
+            "strd r8, r9, [r1]\n",
+            "pop {{r3, r5, r12}}\n",
+            "adds r2, r2, #8\n",
+            "adds r0, r0, #8\n",
+            "b ",
+            $test,
             "b\n",
         )
     };
@@ -1290,21 +1326,23 @@ macro_rules! short_finish_asm {
 
 /// [`link_row_m4`]'s walk from the point `w.e` on, one block of assembly.
 ///
-/// Per point at column `u`, the carry run (19 instructions per entry):
-/// while the next entry `*p` has a key below `u − tol`, its slot `s` is
-/// below `n`, and either its chain is to be finished (`idx < thr`) and is
-/// short (`n < n_min`; 31 instructions: the two counters and the free
-/// stack, as `Store::finish`), or its new key `u_last[s]` is at least
-/// `last` (so that the stable insertion appends) and `q < qe`: finish it,
-/// or append `(u_last[s], idx)` at `q`. An entry left of the window for
-/// another reason (or a full free stack) returns 1 (for [`carry_one`]).
-/// Then the window (17 instructions per entry in it): the nearest entry
+/// Per point at column `u`, the carry run (17 instructions per entry):
+/// while the next entry `*p` has a key below `u − tol` (the sentinel at
+/// `pe` ends it), its slot `s` is below `n`, and either its chain is to be
+/// finished (`idx < thr`) and is short (`n < n_min`; 32 instructions: the
+/// two counters and the free stack, as `Store::finish`), or `q < qe`:
+/// finish it, or insert `(u_last[s], idx)` into the next row's list
+/// (stable; an append at `q` if the new key is at least `last`, else
+/// entries move up as in `insert_sorted!`). An entry left of the window
+/// for another reason (a long chain to finish, a full free stack or list)
+/// returns 1 (for [`carry_one`]).
+/// Then the window (15 instructions per entry in it): the nearest entry
 /// from `p` on with key at most `u + tol` whose chain is free for the
 /// point (`x = idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15
 /// set, the same polarity, and bits 16..32 not all clear, last row not
 /// `v`), the first on ties. If there is one, its tag becomes `slot |
 /// m4_tag(v, polarity)`, `u_last[slot] = u`, and the point is added to
-/// chain `slot` as the portable `Chain::add` does (26 instructions,
+/// chain `slot` as the portable `Chain::add` does (about 38 instructions,
 /// `LDM`/`STM` of the sums); if `slot >= n` the entry's address is
 /// returned instead. If there is none, a chain starts as `Store::alloc`
 /// and `Chain::start` do (about 50 instructions) when a slot is free and
@@ -1324,10 +1362,12 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
     // whole entries within them), `e .. e_end` the row's points,
     // `u_last`, `chains` and `free` arrays of `n` (= `C`) elements, the
     // other pointers single fields; the row's list has one more entry at
-    // `pe`, the sentinel (`List`, `SENTINEL`). The block reads `[p, p + 8)`
-    // only while `p <= pe` (a carry run and a window scan stop at the
-    // sentinel's key, `i32::MAX`, or at `pe` if the window's end is
-    // `i32::MAX`, so `p` never passes `pe`), writes `[q, q + 8)` only while `q < qe`, reads a
+    // `pe`, the sentinel (`List`, `SENTINEL`), and `qb .. qe` is the whole
+    // next row's array. The block reads entries of the row's list only up
+    // to `pe` (a carry run and a window scan stop at the sentinel's key,
+    // `i32::MAX`, or at `pe` if the window's end is `i32::MAX`), writes
+    // `[q, q + 8)` only while `q < qe` (an insertion moves entries of
+    // `qb .. q` up by one, reading `[c − 8, c)` only for `c > qb`), reads a
     // point (`u_fx`, `contrast`, `polarity`, `sides` at their
     // `offset_of!`) only while `e < e_end`, reads or writes `u_last[s]`,
     // chain `s` (64 bytes, `repr(C)`, offsets checked at `Chain`) and
@@ -1335,7 +1375,8 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
     // appends, the tag of the entry it picks, the chains it adds to or
     // starts and their `u_last` elements, the two counters, `free`,
     // `free_len`, `fresh`, and `w.p`, `w.q`, `w.last`, `w.e`; nothing
-    // else; no stack; it sets the condition flags (and GE, by `UQSUB16`).
+    // else. It pushes three words on the stack and pops them (an
+    // insertion); it sets the condition flags (and GE, by `UQSUB16`).
     unsafe {
         core::arch::asm!(
             "ldr r0, [lr]",
@@ -1546,7 +1587,6 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
             "mvn r12, #0x80000000",
             "b 32f",
             carry_run_asm!("31", "32", "34f", "21b", "13b"),
-            "b 13b",
             "34:",
             "strd r2, r3, [lr, #8]",
             "str r0, [lr]",
@@ -1575,7 +1615,6 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
             out("r10") _,
             out("r11") _,
             out("r12") _,
-            options(nostack)
         );
     }
     res
