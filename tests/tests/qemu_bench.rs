@@ -4,10 +4,10 @@
 //! have Cortex-M4-only code (inline assembly, FPU instructions) that host
 //! tests cannot run. Here the mps2-an386 board runs its `bench` mode under
 //! QEMU on frames built to reach their corner cases (chain and segment
-//! capacity overflows, gaps, slanted and broken chains, adjacent edges of
-//! opposite polarity, blank rows, saturated pixels) and on a real pair,
-//! under several threshold sets, and prints an FNV-1a digest of every
-//! mixture frame it produced; the host-native core (the portable code)
+//! capacity overflows, gaps, slanted and broken chains, chains that cross,
+//! adjacent edges of opposite polarity, blank rows, saturated pixels) and
+//! on a real pair, under several threshold sets, and prints an FNV-1a
+//! digest of every mixture frame it produced; the host-native core (the portable code)
 //! must produce the same bytes and counters.
 //!
 //! Needs the board ELF (built by `cargo xtask test` before the tests) and
@@ -221,7 +221,40 @@ fn synthetic_frames() -> Vec<(Grey, Grey)> {
         })
     };
     out.push((stripes(0), stripes(5)));
-    // 5. A uniform frame (no edge point at all).
+    // 5. Vertical rising edges present in even rows only (a ramp too
+    //    gentle for an edge point in odd rows, so their chains are carried
+    //    over the odd rows with their old keys), each crossed back and
+    //    forth by a falling edge (±0.6 px per row), the first pair near
+    //    the rows' start: carried entries whose new keys come out of the
+    //    list's order and are inserted before others (the board's walk
+    //    moves the entries itself), down to the list's start.
+    let crossing = |shift: f32, seed: u64| {
+        let n = noise(seed, 2);
+        frame(move |v, u| {
+            let x = u as f32;
+            let mut level = 120;
+            for j in 0..8 {
+                let c = 8.0 + 40.0 * j as f32 + shift;
+                let t = ((v + 7 * j) % 40) as f32 / 40.0;
+                let tri = if t < 0.5 {
+                    4.0 * t - 1.0
+                } else {
+                    3.0 - 4.0 * t
+                };
+                if v % 2 == 0 {
+                    level += if x > c { 70 } else { 0 };
+                } else {
+                    level += (70.0 * ((x - c + 8.0) / 16.0).clamp(0.0, 1.0)) as i32;
+                }
+                if x > c + 6.0 * tri {
+                    level -= 70;
+                }
+            }
+            clamp(level + n(v, u))
+        })
+    };
+    out.push((crossing(0.0, 7), crossing(-5.0, 8)));
+    // 6. A uniform frame (no edge point at all).
     out.push((frame(|_, _| 77), frame(|_, _| 77)));
     out
 }
