@@ -7,8 +7,8 @@
 //! capacity overflows, gaps, slanted and broken chains, chains that cross,
 //! adjacent edges of opposite polarity, blank rows, saturated pixels) and
 //! on a real pair, under several threshold sets, and prints an FNV-1a
-//! digest of every mixture frame it produced; the host-native core (the portable code)
-//! must produce the same bytes and counters.
+//! digest of every mixture frame it produced; the host-native core (the
+//! portable code) must produce the same bytes and counters.
 //!
 //! Needs the board ELF (built by `cargo xtask test` before the tests) and
 //! `qemu-system-arm`; without them the test records itself as skipped in
