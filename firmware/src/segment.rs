@@ -14,9 +14,9 @@
 //! carry-or-finish and the window's candidates from the list alone. On the
 //! Cortex-M4 the walk is one block of inline assembly (`walk_m4`: the
 //! carry run, the window scan, adding a point, starting a chain,
-//! finishing a short one and inserting a carried entry in order), with the
-//! chains' last columns in a side array and the rest (fits, capacity
-//! overflows) in Rust; it produces the same chains, segments and counters in the same
+//! finishing a short one and inserting a carried entry in order; it calls
+//! the fit of a long one), with the chains' last columns in a side array
+//! and the rest (capacity overflows) in Rust; it produces the same chains, segments and counters in the same
 //! order as the portable walk. Sums are exact integers relative to the
 //! chain's first point (columns in 1/[`SUBPIXEL`] px); floating point is
 //! used once per finished chain.
@@ -952,9 +952,10 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 /// window's free-chain test touch no chain. One block of assembly
 /// ([`walk_m4`]) walks the row's edge points: it carries the entries left
 /// of each window (finishing short chains), scans the window, adds the
-/// point to the chain it picks or starts one; it stops for what it leaves
-/// here: a chain to fit or a full list ([`carry_one`]), and a start that
-/// cannot append or finds no slot.
+/// point to the chain it picks or starts one, and has the chains to fit
+/// finished by a call ([`finish_long`]); it stops for what it leaves here:
+/// a full free stack or list ([`carry_one`]), and a start that cannot
+/// append or finds no slot.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -996,33 +997,57 @@ fn link_row_m4<const C: usize, const S: usize>(
         // The block's pointers, derived afresh from the slices (and the
         // row's list, for the sentinel) for each block (the code here uses
         // the slices in between).
+        // One raw root each for the row's list, the next row's array and
+        // the store (whose fields the block and `finish_long` both write).
         let base = core::ptr::from_mut(&mut *old_list)
             .cast::<Entry>()
             .cast_const();
+        let nb = new.as_mut_ptr();
+        let sp = core::ptr::from_mut(&mut *store);
+        let cp = chains.as_mut_ptr();
+        let ctx = FinishCtx::<C, S> {
+            store: sp,
+            chains: cp,
+            th,
+            sigma_e2,
+        };
+        // SAFETY: `sp` comes from `store` (valid, exclusive here): the
+        // field addresses only (no read, no reference).
+        #[allow(unsafe_code)]
+        let (cc, sc, fp, fl, fr) = unsafe {
+            (
+                core::ptr::addr_of_mut!((*sp).counters.chains),
+                core::ptr::addr_of_mut!((*sp).counters.rejected_short),
+                core::ptr::addr_of_mut!((*sp).free).cast::<u16>(),
+                core::ptr::addr_of_mut!((*sp).free_len),
+                core::ptr::addr_of_mut!((*sp).fresh),
+            )
+        };
         let mut w = Walk {
             p: base.wrapping_add(i),
             pe: base.wrapping_add(len),
-            q: new.as_mut_ptr().wrapping_add(nl),
+            q: nb.wrapping_add(nl),
             last,
             thr,
             u_last: u_last.as_mut_ptr(),
-            qe: new.as_mut_ptr().wrapping_add(C),
+            qe: nb.wrapping_add(C),
             n: C as u32,
             tol,
             v_tag: (v as u32) << 16,
-            chains: chains.as_mut_ptr(),
+            chains: cp,
             v: v as u32,
             e: edges.as_ptr().wrapping_add(k),
             e_end: edges.as_ptr().wrapping_add(edges.len()),
-            chains_counter: &mut store.counters.chains,
-            short_counter: &mut store.counters.rejected_short,
-            free: store.free.as_mut_ptr(),
-            free_len: &mut store.free_len,
-            fresh: &mut store.fresh,
+            chains_counter: cc,
+            short_counter: sc,
+            free: fp,
+            free_len: fl,
+            fresh: fr,
             n_min: th.n_min.max(3) as u32,
-            qb: new.as_mut_ptr(),
+            qb: nb,
+            ctx: core::ptr::from_ref(&ctx).cast::<()>(),
         };
-        let r = walk_m4::<C>(&mut w);
+        let r = walk_m4::<C, S>(&mut w);
         let old = old_list.e.get_mut(..len).unwrap_or(&mut []);
         i = index(w.p as usize, old.as_ptr() as usize, E);
         nl = index(w.q as usize, new.as_ptr() as usize, E);
@@ -1120,6 +1145,39 @@ struct Walk {
     n_min: u32,
     /// The start of the next row's array (80), for an insertion.
     qb: *mut Entry,
+    /// The `FinishCtx<C, S>` for [`finish_long`] (84).
+    ctx: *const (),
+}
+
+/// What [`finish_long`] needs to finish a long chain from inside
+/// [`walk_m4`]: the store and the chains (the same raw pointers as the
+/// block's), the thresholds and `σ_e²`.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+struct FinishCtx<'a, const C: usize, const S: usize> {
+    store: *mut Store<C, S>,
+    chains: *mut Chain,
+    th: &'a Thresholds,
+    sigma_e2: f32,
+}
+
+/// [`walk_m4`]'s call (`BL`, AAPCS) for a chain to finish that is not
+/// short: [`Store::finish`] of chain `slot` (`slot < C`, checked again),
+/// as [`carry_one`] would, without leaving the block.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(unsafe_code)]
+extern "C" fn finish_long<const C: usize, const S: usize>(ctx: *const (), slot: u32) {
+    // SAFETY: `ctx` is the `FinishCtx<C, S>` that `link_row_m4` built for
+    // the block that calls this (alive on its stack); its `store` and
+    // `chains` point at the linker's `Store` and `C` chains, which no
+    // reference aliases while the block runs (the block itself does not
+    // touch them during the call), so the references made here are
+    // exclusive (store) and shared (chains) for the call.
+    let ctx = unsafe { &*ctx.cast::<FinishCtx<'_, C, S>>() };
+    let store = unsafe { &mut *ctx.store };
+    let chains = unsafe { &*ctx.chains.cast::<[Chain; C]>() };
+    if let Some(c) = chains.get(slot as usize) {
+        store.finish(c, slot as u16, ctx.th, ctx.sigma_e2);
+    }
 }
 
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -1136,7 +1194,7 @@ const _: () = {
     assert!(offset_of!(Walk, chains_counter) == 56 && offset_of!(Walk, short_counter) == 60);
     assert!(offset_of!(Walk, free) == 64 && offset_of!(Walk, free_len) == 68);
     assert!(offset_of!(Walk, fresh) == 72 && offset_of!(Walk, n_min) == 76);
-    assert!(offset_of!(Walk, qb) == 80);
+    assert!(offset_of!(Walk, qb) == 80 && offset_of!(Walk, ctx) == 84);
     assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
     assert!(core::mem::size_of::<Entry>() == 8);
     // The block reads a point's polarity as its byte: 0 rising, 1 falling.
@@ -1150,7 +1208,8 @@ const _: () = {
 /// [`link_row_m4`]'s carry of entry `o` when the run leaves it: finish its
 /// chain (`idx < thr`) or insert it into `new` (stable, by its new key
 /// `u_last[slot]`); returns the key of `new`'s last entry (`i32::MIN` if
-/// empty). Out of line: a long chain's finish (or a full list) is rare.
+/// empty). Out of line: the block leaves only a full free stack or list
+/// here, which is rare.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
@@ -1294,7 +1353,7 @@ macro_rules! short_finish_asm {
             "ldr r8, [r8, #36]\n",
             "ldr r9, [lr, #76]\n",
             "cmp r8, r9\n",
-            "bhs 13b\n",
+            "bhs 58f\n",
             "ldr r8, [lr, #68]\n",
             "ldr r9, [r8]\n",
             "cmp r9, #{n}\n",
@@ -1320,6 +1379,22 @@ macro_rules! short_finish_asm {
             "b ",
             $back,
             "\n",
+            // A long chain (slot r1): `finish_long(ctx, slot)`, with `p`,
+            // `q`, `last` kept in `w` and `r12`, `lr` on the stack (the
+            // callee keeps r4, r5, r8..r11).
+            "58:\n",
+            "str r0, [lr]\n",
+            "strd r2, r3, [lr, #8]\n",
+            "push {{r12, lr}}\n",
+            "ldr r0, [lr, #84]\n",
+            "bl {finish}\n",
+            "pop {{r12, lr}}\n",
+            "ldr r0, [lr]\n",
+            "ldrd r2, r3, [lr, #8]\n",
+            "adds r0, r0, #8\n",
+            "b ",
+            $back,
+            "\n",
         )
     };
 }
@@ -1333,9 +1408,10 @@ macro_rules! short_finish_asm {
 /// two counters and the free stack, as `Store::finish`), or `q < qe`:
 /// finish it, or insert `(u_last[s], idx)` into the next row's list
 /// (stable; an append at `q` if the new key is at least `last`, else
-/// entries move up as in `insert_sorted!`). An entry left of the window
-/// for another reason (a long chain to finish, a full free stack or list)
-/// returns 1 (for [`carry_one`]).
+/// entries move up as in `insert_sorted!`). A chain to finish that is not
+/// short is finished by a call of [`finish_long`] (`BL`, about 10
+/// instructions around it). An entry left of the window for another
+/// reason (a full free stack or list) returns 1 (for [`carry_one`]).
 /// Then the window (15 instructions per entry in it): the nearest entry
 /// from `p` on with key at most `u + tol` whose chain is free for the
 /// point (`x = idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15
@@ -1353,7 +1429,7 @@ macro_rules! short_finish_asm {
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(unsafe_code)]
 #[inline(always)]
-fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
+fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
     let res: usize;
     // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
     // `link_row_m4` from its slices and `Store`'s fields just before the
@@ -1375,8 +1451,12 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
     // appends, the tag of the entry it picks, the chains it adds to or
     // starts and their `u_last` elements, the two counters, `free`,
     // `free_len`, `fresh`, and `w.p`, `w.q`, `w.last`, `w.e`; nothing
-    // else. It pushes three words on the stack and pops them (an
-    // insertion); it sets the condition flags (and GE, by `UQSUB16`).
+    // else, but for its call of `finish_long` (AAPCS, stack aligned as at
+    // the block's entry, r4..r11 kept by the callee), which writes what
+    // `Store::finish` writes (the segments, counters and free stack, by
+    // the same raw pointers: `w` holds `p`, `q`, `last` meanwhile). It
+    // pushes three words on the stack (an insertion) or two (the call)
+    // and pops them; it sets the condition flags (and GE, by `UQSUB16`).
     unsafe {
         core::arch::asm!(
             "ldr r0, [lr]",
@@ -1599,6 +1679,7 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
             os0 = const core::mem::offset_of!(EdgePoint, sides),
             os1 = const core::mem::offset_of!(EdgePoint, sides) + 1,
             pe = const core::mem::size_of::<EdgePoint>(),
+            finish = sym finish_long::<C, S>,
             n = const {
                 assert!(thumb_imm(C), "walk_m4 compares with C as an immediate");
                 C
@@ -1615,6 +1696,24 @@ fn walk_m4<const C: usize>(w: &mut Walk) -> usize {
             out("r10") _,
             out("r11") _,
             out("r12") _,
+            // `finish_long` (AAPCS) may change s0..s15 too (r0..r3, r12
+            // are outputs above, lr is restored).
+            out("s0") _,
+            out("s1") _,
+            out("s2") _,
+            out("s3") _,
+            out("s4") _,
+            out("s5") _,
+            out("s6") _,
+            out("s7") _,
+            out("s8") _,
+            out("s9") _,
+            out("s10") _,
+            out("s11") _,
+            out("s12") _,
+            out("s13") _,
+            out("s14") _,
+            out("s15") _,
         );
     }
     res
