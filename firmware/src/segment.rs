@@ -993,75 +993,85 @@ fn link_row_m4<const C: usize, const S: usize>(
     // A chain is finished when `v − v_last > gap`, i.e. `v_last < v −
     // gap`: its entry (last row in bits 16..32) is below `thr`.
     let thr = (v.saturating_sub(gap) as u32) << 16;
+    // One block of the walk from the cursors: its result and the cursors
+    // after it (a macro: the first block is built outside the loop, so
+    // that the Walk is written once per row, not copied from spill slots).
+    macro_rules! block {
+        () => {{
+            // The block's pointers, derived afresh for each block (the code
+            // here uses the slices in between): one raw root each for the
+            // row's list (with the sentinel), the next row's array and the
+            // store (whose fields the block and `finish_long` both write).
+            let base = core::ptr::from_mut(&mut *old_list)
+                .cast::<Entry>()
+                .cast_const();
+            let nb = new.as_mut_ptr();
+            let sp = core::ptr::from_mut(&mut *store);
+            let cp = chains.as_mut_ptr();
+            let ctx = FinishCtx::<C, S> {
+                store: sp,
+                chains: cp,
+                th,
+                sigma_e2,
+            };
+            // SAFETY: `sp` comes from `store` (valid, exclusive here): the
+            // field addresses only (no read, no reference).
+            #[allow(unsafe_code)]
+            let (cc, sc, fp, fl, fr) = unsafe {
+                (
+                    core::ptr::addr_of_mut!((*sp).counters.chains),
+                    core::ptr::addr_of_mut!((*sp).counters.rejected_short),
+                    core::ptr::addr_of_mut!((*sp).free).cast::<u16>(),
+                    core::ptr::addr_of_mut!((*sp).free_len),
+                    core::ptr::addr_of_mut!((*sp).fresh),
+                )
+            };
+            let mut w = Walk {
+                p: base.wrapping_add(i),
+                pe: base.wrapping_add(len),
+                q: nb.wrapping_add(nl),
+                last,
+                thr,
+                u_last: u_last.as_mut_ptr(),
+                qe: nb.wrapping_add(C),
+                n: C as u32,
+                tol,
+                v_tag: (v as u32) << 16,
+                chains: cp,
+                v: v as u32,
+                e: edges.as_ptr().wrapping_add(k),
+                e_end: edges.as_ptr().wrapping_add(edges.len()),
+                chains_counter: cc,
+                short_counter: sc,
+                free: fp,
+                free_len: fl,
+                fresh: fr,
+                n_min: th.n_min.max(3) as u32,
+                qb: nb,
+                ctx: core::ptr::from_ref(&ctx).cast::<()>(),
+            };
+            let r = walk_m4::<C, S>(&mut w);
+            (r, w.p as usize, w.q as usize, w.last, w.e as usize)
+        }};
+    }
+    let mut b = block!();
     loop {
-        // The block's pointers, derived afresh from the slices (and the
-        // row's list, for the sentinel) for each block (the code here uses
-        // the slices in between).
-        // One raw root each for the row's list, the next row's array and
-        // the store (whose fields the block and `finish_long` both write).
-        let base = core::ptr::from_mut(&mut *old_list)
-            .cast::<Entry>()
-            .cast_const();
-        let nb = new.as_mut_ptr();
-        let sp = core::ptr::from_mut(&mut *store);
-        let cp = chains.as_mut_ptr();
-        let ctx = FinishCtx::<C, S> {
-            store: sp,
-            chains: cp,
-            th,
-            sigma_e2,
-        };
-        // SAFETY: `sp` comes from `store` (valid, exclusive here): the
-        // field addresses only (no read, no reference).
-        #[allow(unsafe_code)]
-        let (cc, sc, fp, fl, fr) = unsafe {
-            (
-                core::ptr::addr_of_mut!((*sp).counters.chains),
-                core::ptr::addr_of_mut!((*sp).counters.rejected_short),
-                core::ptr::addr_of_mut!((*sp).free).cast::<u16>(),
-                core::ptr::addr_of_mut!((*sp).free_len),
-                core::ptr::addr_of_mut!((*sp).fresh),
-            )
-        };
-        let mut w = Walk {
-            p: base.wrapping_add(i),
-            pe: base.wrapping_add(len),
-            q: nb.wrapping_add(nl),
-            last,
-            thr,
-            u_last: u_last.as_mut_ptr(),
-            qe: nb.wrapping_add(C),
-            n: C as u32,
-            tol,
-            v_tag: (v as u32) << 16,
-            chains: cp,
-            v: v as u32,
-            e: edges.as_ptr().wrapping_add(k),
-            e_end: edges.as_ptr().wrapping_add(edges.len()),
-            chains_counter: cc,
-            short_counter: sc,
-            free: fp,
-            free_len: fl,
-            fresh: fr,
-            n_min: th.n_min.max(3) as u32,
-            qb: nb,
-            ctx: core::ptr::from_ref(&ctx).cast::<()>(),
-        };
-        let r = walk_m4::<C, S>(&mut w);
+        let (r, wp, wq, wlast, we) = b;
         let old = old_list.e.get_mut(..len).unwrap_or(&mut []);
-        i = index(w.p as usize, old.as_ptr() as usize, E);
-        nl = index(w.q as usize, new.as_ptr() as usize, E);
-        last = w.last;
-        k = index(w.e as usize, edges.as_ptr() as usize, P);
+        i = index(wp, old.as_ptr() as usize, E);
+        nl = index(wq, new.as_ptr() as usize, E);
+        last = wlast;
         if r == 2 {
             break;
         }
+        k = index(we, edges.as_ptr() as usize, P);
         if r == 1 {
             // The entry at `i`, left for `carry_one`.
             if let Some(&o) = old.get(i) {
                 last = carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
             }
             i += 1;
+            b = block!();
             continue;
         }
         // The point `k` (then the next one): a chain to start (`r == 0`),
@@ -1096,6 +1106,7 @@ fn link_row_m4<const C: usize, const S: usize>(
         } else {
             store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
         }
+        b = block!();
     }
     // The entries at `i32::MAX` (the block carried those left of it).
     let old = old_list.e.get(..len).unwrap_or(&[]);
@@ -1428,7 +1439,7 @@ macro_rules! short_finish_asm {
 /// `w.q`, `w.last` and `w.e` follow.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(unsafe_code)]
-#[inline(always)]
+#[inline(never)]
 fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
     let res: usize;
     // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
