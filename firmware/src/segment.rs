@@ -57,8 +57,9 @@ struct Chain {
 /// An active chain (Cortex-M4): the same sums without the last column
 /// (in [`Linker`]'s `u_last`), `repr(C)` in this order (64 bytes), which
 /// the assembly that adds points and starts chains relies on (`walk_m4`):
-/// `svv` 0, `su` 8, `suv` 16, `suu` 24, `u_first` 32, `n` 36, `sv` 40,
-/// `sk` 44, `si` 48 and 52, `v_first` 56, `v_last` 58, `polarity` 60.
+/// `svv` 0, `su` 8, `suv` 16, `suu` 24, `n` 32, `sv` 36, `sk` 40, `si` 44
+/// and 48, `u_first` 52, `v_first` 56, `v_last` 58, `polarity` 60 (the
+/// sums a point adds to in four, four and five consecutive words).
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[derive(Clone, Copy, Debug)]
 #[repr(C)]
@@ -67,12 +68,12 @@ struct Chain {
     su: i64,
     suv: i64,
     suu: i64,
-    u_first: i32,
     n: u32,
     sv: u32,
     sk: u32,
     /// Sums of the side intensities `[left, right]`, grey levels.
     si: [u32; 2],
+    u_first: i32,
     v_first: u16,
     v_last: u16,
     polarity: Polarity,
@@ -85,11 +86,11 @@ const _: () = {
     assert!(core::mem::offset_of!(Chain, su) == 8);
     assert!(core::mem::offset_of!(Chain, suv) == 16);
     assert!(core::mem::offset_of!(Chain, suu) == 24);
-    assert!(core::mem::offset_of!(Chain, u_first) == 32);
-    assert!(core::mem::offset_of!(Chain, n) == 36);
-    assert!(core::mem::offset_of!(Chain, sv) == 40);
-    assert!(core::mem::offset_of!(Chain, sk) == 44);
-    assert!(core::mem::offset_of!(Chain, si) == 48);
+    assert!(core::mem::offset_of!(Chain, n) == 32);
+    assert!(core::mem::offset_of!(Chain, sv) == 36);
+    assert!(core::mem::offset_of!(Chain, sk) == 40);
+    assert!(core::mem::offset_of!(Chain, si) == 44);
+    assert!(core::mem::offset_of!(Chain, u_first) == 52);
     assert!(core::mem::offset_of!(Chain, v_first) == 56);
     assert!(core::mem::offset_of!(Chain, v_last) == 58);
     assert!(core::mem::offset_of!(Chain, polarity) == 60);
@@ -1361,7 +1362,7 @@ macro_rules! short_finish_asm {
             "bhs 13b\n",
             "ldr r8, [lr, #40]\n",
             "add r8, r8, r1, lsl #6\n",
-            "ldr r8, [r8, #36]\n",
+            "ldr r8, [r8, #32]\n",
             "ldr r9, [lr, #76]\n",
             "cmp r8, r9\n",
             "bhs 58f\n",
@@ -1545,8 +1546,8 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "add r3, r8, r9, lsl #6",
             // r2 = du, r4 = dv (v − v_first, saturated), then the sums:
             // svv, su at 0 and suv, suu at 16 (four words each), n, sv,
-            // sk, si at 36 (five words).
-            "ldr r8, [r3, #32]",
+            // sk, si at 32 (five words).
+            "ldr r8, [r3, #52]",
             "sub r2, r11, r8",
             "ldrh r8, [r3, #56]",
             "ldr r9, [lr, #44]",
@@ -1561,8 +1562,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "smlal r5, r8, r2, r4",
             "smlal r9, r11, r2, r2",
             "stmdb r3, {{r5, r8, r9, r11}}",
-            "adds r2, r3, #4",
-            "ldm r2, {{r5, r8, r9, r11, r12}}",
+            "ldm r3, {{r5, r8, r9, r11, r12}}",
             "adds r5, r5, #1",
             "add r8, r8, r4",
             "ldrh r4, [r10, #{oc}]",
@@ -1571,7 +1571,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "add r11, r11, r4",
             "ldrb r4, [r10, #{os1}]",
             "add r12, r12, r4",
-            "stm r2, {{r5, r8, r9, r11, r12}}",
+            "stm r3, {{r5, r8, r9, r11, r12}}",
             "add r10, r10, #{pe}",
             "b 10b",
             // No chain: start one in slot r4 (the free stack's top, else
@@ -1615,12 +1615,12 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "strd r9, r12, [r8, #16]",
             "strd r9, r12, [r8, #24]",
             "movs r9, #1",
-            "strd r11, r9, [r8, #32]",
+            "strd r9, r12, [r8, #32]",
             "ldrh r9, [r10, #{oc}]",
-            "strd r12, r9, [r8, #40]",
-            "ldrb r9, [r10, #{os0}]",
-            "ldrb r12, [r10, #{os1}]",
-            "strd r9, r12, [r8, #48]",
+            "ldrb r12, [r10, #{os0}]",
+            "strd r9, r12, [r8, #40]",
+            "ldrb r9, [r10, #{os1}]",
+            "strd r9, r11, [r8, #48]",
             "ldr r9, [lr, #44]",
             "strh r9, [r8, #56]",
             "strh r9, [r8, #58]",
