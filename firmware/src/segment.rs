@@ -1028,6 +1028,7 @@ fn link_row_m4<const C: usize, const S: usize>(
                 )
             };
             let mut w = Walk {
+                e_cmp: [(v as u32) << 16, (v as u32) << 16 | 1 << 15],
                 p: base.wrapping_add(i),
                 pe: base.wrapping_add(len),
                 q: nb.wrapping_add(nl),
@@ -1122,9 +1123,9 @@ fn link_row_m4<const C: usize, const S: usize>(
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[repr(C)]
 struct Walk {
-    /// The next entry of the row's list, and its end (offsets 0, 4).
-    p: *const Entry,
-    pe: *const Entry,
+    /// `e_cmp` of a rising and of a falling point: `v_tag`, and `v_tag |
+    /// 1 << 15` (offsets 0, 4; one load indexed by the polarity's byte).
+    e_cmp: [u32; 2],
     /// The end of the next row's list so far (8), and the key of its last
     /// entry (its largest; `i32::MIN` if none) (12).
     q: *mut Entry,
@@ -1159,6 +1160,9 @@ struct Walk {
     qb: *mut Entry,
     /// The `FinishCtx<C, S>` for [`finish_long`] (84).
     ctx: *const (),
+    /// The next entry of the row's list, and its end (88, 92).
+    p: *const Entry,
+    pe: *const Entry,
 }
 
 /// What [`finish_long`] needs to finish a long chain from inside
@@ -1196,7 +1200,7 @@ extern "C" fn finish_long<const C: usize, const S: usize>(ctx: *const (), slot: 
 #[allow(unsafe_code)]
 const _: () = {
     use core::mem::offset_of;
-    assert!(offset_of!(Walk, p) == 0 && offset_of!(Walk, pe) == 4);
+    assert!(offset_of!(Walk, e_cmp) == 0 && core::mem::size_of::<[u32; 2]>() == 8);
     assert!(offset_of!(Walk, q) == 8 && offset_of!(Walk, last) == 12);
     assert!(offset_of!(Walk, thr) == 16 && offset_of!(Walk, u_last) == 20);
     assert!(offset_of!(Walk, qe) == 24 && offset_of!(Walk, n) == 28);
@@ -1207,6 +1211,7 @@ const _: () = {
     assert!(offset_of!(Walk, free) == 64 && offset_of!(Walk, free_len) == 68);
     assert!(offset_of!(Walk, fresh) == 72 && offset_of!(Walk, n_min) == 76);
     assert!(offset_of!(Walk, qb) == 80 && offset_of!(Walk, ctx) == 84);
+    assert!(offset_of!(Walk, p) == 88 && offset_of!(Walk, pe) == 92);
     assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
     assert!(core::mem::size_of::<Entry>() == 8);
     // The block reads a point's polarity as its byte: 0 rising, 1 falling.
@@ -1395,13 +1400,13 @@ macro_rules! short_finish_asm {
             // `q`, `last` kept in `w` and `r12`, `lr` on the stack (the
             // callee keeps r4, r5, r8..r11).
             "58:\n",
-            "str r0, [lr]\n",
+            "str r0, [lr, #88]\n",
             "strd r2, r3, [lr, #8]\n",
             "push {{r12, lr}}\n",
             "ldr r0, [lr, #84]\n",
             "bl {finish}\n",
             "pop {{r12, lr}}\n",
-            "ldr r0, [lr]\n",
+            "ldr r0, [lr, #88]\n",
             "ldrd r2, r3, [lr, #8]\n",
             "adds r0, r0, #8\n",
             "b ",
@@ -1471,7 +1476,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
     // and pops them; it sets the condition flags (and GE, by `UQSUB16`).
     unsafe {
         core::arch::asm!(
-            "ldr r0, [lr]",
+            "ldr r0, [lr, #88]",
             "ldr r10, [lr, #48]",
             // Next point.
             "10:",
@@ -1489,7 +1494,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             // An entry left of the window for `carry_one`.
             "13:",
             "strd r2, r3, [lr, #8]",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "movs r0, #1",
             "b 40f",
@@ -1503,14 +1508,13 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "ldr r12, [lr, #32]",
             "add r12, r11, r12",
             "ldrb r5, [r10, #{op}]",
-            "ldr r9, [lr, #36]",
-            "orr r5, r9, r5, lsl #15",
+            "ldr r5, [lr, r5, lsl #2]",
             "mvn r4, #0x80000000",
             "movs r3, #0",
             "mov r2, r0",
             "cmp r12, r4",
             "bne 16f",
-            "ldr r1, [lr, #4]",
+            "ldr r1, [lr, #92]",
             "b 23f",
             "15:",
             "adds r2, r2, #8",
@@ -1635,7 +1639,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "add r10, r10, #{pe}",
             "b 10b",
             "28:",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "movs r0, #0",
             "b 40f",
@@ -1647,7 +1651,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             short_finish_asm!("21", "32f"),
             // A slot out of range: the entry to `link_row_m4`.
             "19:",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "mov r0, r3",
             "b 40f",
@@ -1680,7 +1684,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             carry_run_asm!("31", "32", "34f", "21b", "13b"),
             "34:",
             "strd r2, r3, [lr, #8]",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "movs r0, #2",
             "40:",
