@@ -1255,7 +1255,8 @@ fn carry_one<const C: usize, const S: usize>(
 /// `walk_m4`'s carry run as assembly lines, for its two copies (before a
 /// point's window and after the row's last point): label `$append` appends
 /// the entry in `r8`, `r9` at `q` and moves on; label `$test` takes the
-/// next entry while it is left of `lo` (`r12`), going to `$done` at the
+/// next entry while it is left of `lo` (`r12`; `$mid` once it is known to
+/// be, with the entry in `r8`, `r9`), going to `$done` at the
 /// window (or the list's end: the sentinel's key is above every `lo`), to
 /// `$finish` for a chain to finish, to `$exit` for one `carry_one` must
 /// take (a slot out of range, a full list). An entry whose new key is
@@ -1264,7 +1265,7 @@ fn carry_one<const C: usize, const S: usize>(
 /// `r1`, `r8`, `r9`.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 macro_rules! carry_run_asm {
-    ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal) => {
+    ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal, $mid:literal) => {
         concat!(
             $append,
             ":\n",
@@ -1278,6 +1279,8 @@ macro_rules! carry_run_asm {
             "bge ",
             $done,
             "\n",
+            $mid,
+            ":\n",
             "cmp r9, r5\n",
             "blo ",
             $finish,
@@ -1483,14 +1486,18 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "ldr r8, [lr, #52]",
             "cmp r10, r8",
             "bhs 30f",
-            "ldrd r2, r3, [lr, #8]",
-            "ldrd r5, r4, [lr, #16]",
             "ldr r11, [r10, #{ou}]",
             "ldr r12, [lr, #32]",
             "sub r12, r11, r12",
-            "b 12f",
+            // No entry to carry: the window (q and last stay in `w`).
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 59f",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "b 60f",
             // The carry run to lo = r12.
-            carry_run_asm!("11", "12", "14f", "20f", "13f"),
+            carry_run_asm!("11", "12", "14f", "20f", "13f", "60"),
             // An entry left of the window for `carry_one`.
             "13:",
             "strd r2, r3, [lr, #8]",
@@ -1505,6 +1512,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             // it by the list's end, r1).
             "14:",
             "strd r2, r3, [lr, #8]",
+            "59:",
             "ldr r12, [lr, #32]",
             "add r12, r11, r12",
             "ldrb r5, [r10, #{op}]",
@@ -1588,24 +1596,22 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "ldr r8, [lr, #24]",
             "cmp r2, r8",
             "bhs 28f",
-            "ldr r12, [lr, #28]",
             "ldr r8, [lr, #68]",
             "ldr r9, [r8]",
-            "cmp r9, #0",
-            "beq 25f",
             "subs r9, r9, #1",
-            "cmp r9, r12",
+            "blo 25f",
+            "cmp r9, #{n}",
             "bhs 28f",
             "ldr r4, [lr, #64]",
             "ldrh r4, [r4, r9, lsl #1]",
-            "cmp r4, r12",
+            "cmp r4, #{n}",
             "bhs 28f",
             "str r9, [r8]",
             "b 26f",
             "25:",
             "ldr r8, [lr, #72]",
             "ldr r4, [r8]",
-            "cmp r4, r12",
+            "cmp r4, #{n}",
             "bhs 28f",
             "adds r9, r4, #1",
             "str r9, [r8]",
@@ -1625,11 +1631,11 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "strd r9, r12, [r8, #40]",
             "ldrb r9, [r10, #{os1}]",
             "strd r9, r11, [r8, #48]",
+            // v_first = v_last = v, the polarity (and zero padding).
             "ldr r9, [lr, #44]",
-            "strh r9, [r8, #56]",
-            "strh r9, [r8, #58]",
-            "ldrb r9, [r10, #{op}]",
-            "strb r9, [r8, #60]",
+            "orr r9, r9, r9, lsl #16",
+            "ldrb r12, [r10, #{op}]",
+            "strd r9, r12, [r8, #56]",
             "ldr r8, [lr, #20]",
             "str r11, [r8, r4, lsl #2]",
             "eor r5, r5, #0x8000",
@@ -1681,7 +1687,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "ldrd r5, r4, [lr, #16]",
             "mvn r12, #0x80000000",
             "b 32f",
-            carry_run_asm!("31", "32", "34f", "21b", "13b"),
+            carry_run_asm!("31", "32", "34f", "21b", "13b", "62"),
             "34:",
             "strd r2, r3, [lr, #8]",
             "str r0, [lr, #88]",
