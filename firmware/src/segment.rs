@@ -1214,6 +1214,11 @@ const _: () = {
     assert!(offset_of!(Walk, p) == 88 && offset_of!(Walk, pe) == 92);
     assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
     assert!(core::mem::size_of::<Entry>() == 8);
+    // The block reads a point's contrast and sides as one word: the
+    // contrast in its low half, the sides in bytes 2 and 3.
+    assert!(offset_of!(EdgePoint, contrast) % 4 == 0);
+    assert!(offset_of!(EdgePoint, sides) == offset_of!(EdgePoint, contrast) + 2);
+    let _types: fn(&EdgePoint) -> (u16, [u8; 2]) = |e| (e.contrast, e.sides);
     // The block reads a point's polarity as its byte: 0 rising, 1 falling.
     // SAFETY: `Polarity` is a one-byte fieldless enum (checked), so the
     // transmute reads its one byte.
@@ -1577,12 +1582,11 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "ldm r3, {{r5, r8, r9, r11, r12}}",
             "adds r5, r5, #1",
             "add r8, r8, r4",
-            "ldrh r4, [r10, #{oc}]",
-            "add r9, r9, r4",
-            "ldrb r4, [r10, #{os0}]",
-            "add r11, r11, r4",
-            "ldrb r4, [r10, #{os1}]",
-            "add r12, r12, r4",
+            // The point's contrast and sides, one word (checked below).
+            "ldr r4, [r10, #{oc}]",
+            "uxtah r9, r9, r4",
+            "uxtab r11, r11, r4, ror #16",
+            "add r12, r12, r4, lsr #24",
             "stm r3, {{r5, r8, r9, r11, r12}}",
             "add r10, r10, #{pe}",
             "b 10b",
