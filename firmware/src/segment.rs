@@ -1446,7 +1446,7 @@ macro_rules! short_finish_asm {
 /// chain `slot` as the portable `Chain::add` does (about 38 instructions,
 /// `LDM`/`STM` of the sums); if `slot >= n` the entry's address is
 /// returned instead. If there is none, a chain starts as `Store::alloc`
-/// and `Chain::start` do (about 50 instructions) when a slot is free and
+/// and `Chain::start` do (about 45 instructions) when a slot is free and
 /// the entry `(u, slot | m4_tag(v, polarity))` can be appended to the
 /// next row's list; else returns 0 (for `link_row_m4`). After the last
 /// point the same carry run with `lo = i32::MAX`, then returns 2. `w.p`,
