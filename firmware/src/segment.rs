@@ -1486,30 +1486,7 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
         core::arch::asm!(
             "ldr r0, [lr, #88]",
             "ldr r10, [lr, #48]",
-            // Next point.
-            "10:",
-            "ldr r8, [lr, #52]",
-            "cmp r10, r8",
-            "bhs 30f",
-            "ldr r11, [r10, #{ou}]",
-            "ldr r12, [lr, #32]",
-            "sub r12, r11, r12",
-            // No entry to carry: the window (q and last stay in `w`).
-            "ldrd r8, r9, [r0]",
-            "cmp r8, r12",
-            "bge 59f",
-            "ldrd r2, r3, [lr, #8]",
-            "ldrd r5, r4, [lr, #16]",
-            "b 60f",
-            // The carry run to lo = r12.
-            carry_run_asm!("11", "12", "14f", "20f", "13f", "60"),
-            // An entry left of the window for `carry_one`.
-            "13:",
-            "strd r2, r3, [lr, #8]",
-            "str r0, [lr, #88]",
-            "str r10, [lr, #48]",
-            "movs r0, #1",
-            "b 40f",
+            "b 10f",
             // The window from p on: r12 = hi, r5 = e_cmp, r4 = best
             // distance, r3 = best, r2 = the scan.
             // The scan stops at the first key above hi: at the sentinel at
@@ -1589,7 +1566,30 @@ fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
             "add r12, r12, r4, lsr #24",
             "stm r3, {{r5, r8, r9, r11, r12}}",
             "add r10, r10, #{pe}",
-            "b 10b",
+            // Next point (after an add, without a branch).
+            "10:",
+            "ldr r8, [lr, #52]",
+            "cmp r10, r8",
+            "bhs 30f",
+            "ldr r11, [r10, #{ou}]",
+            "ldr r12, [lr, #32]",
+            "sub r12, r11, r12",
+            // No entry to carry: the window (q and last stay in `w`).
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 59b",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "b 60f",
+            // The carry run to lo = r12.
+            carry_run_asm!("11", "12", "14b", "20f", "13f", "60"),
+            // An entry left of the window for `carry_one`.
+            "13:",
+            "strd r2, r3, [lr, #8]",
+            "str r0, [lr, #88]",
+            "str r10, [lr, #48]",
+            "movs r0, #1",
+            "b 40f",
             // No chain: start one in slot r4 (the free stack's top, else
             // the first never used) if it can be appended to the next
             // row's list; else `link_row_m4` starts it.
