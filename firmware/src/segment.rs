@@ -13,10 +13,10 @@
 //! also carry each chain's last row and polarity, so the walk decides
 //! carry-or-finish and the window's candidates from the list alone. On the
 //! Cortex-M4 the walk is one block of inline assembly (`walk_m4`: the
-//! carry run, the window scan, adding a point, starting a chain and
-//! finishing a short one), with the chains' last columns in a side array
-//! and the rest (fits, insertions that move entries, capacity overflows)
-//! in Rust; it produces the same chains, segments and counters in the same
+//! carry run, the window scan, adding a point, starting a chain,
+//! finishing a short one and inserting a carried entry in order; it calls
+//! the fit of a long one), with the chains' last columns in a side array
+//! and the rest (capacity overflows) in Rust; it produces the same chains, segments and counters in the same
 //! order as the portable walk. Sums are exact integers relative to the
 //! chain's first point (columns in 1/[`SUBPIXEL`] px); floating point is
 //! used once per finished chain.
@@ -57,8 +57,9 @@ struct Chain {
 /// An active chain (Cortex-M4): the same sums without the last column
 /// (in [`Linker`]'s `u_last`), `repr(C)` in this order (64 bytes), which
 /// the assembly that adds points and starts chains relies on (`walk_m4`):
-/// `svv` 0, `su` 8, `suv` 16, `suu` 24, `u_first` 32, `n` 36, `sv` 40,
-/// `sk` 44, `si` 48 and 52, `v_first` 56, `v_last` 58, `polarity` 60.
+/// `svv` 0, `su` 8, `suv` 16, `suu` 24, `n` 32, `sv` 36, `sk` 40, `si` 44
+/// and 48, `u_first` 52, `v_first` 56, `v_last` 58, `polarity` 60 (the
+/// sums a point adds to in four, four and five consecutive words).
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[derive(Clone, Copy, Debug)]
 #[repr(C)]
@@ -67,12 +68,12 @@ struct Chain {
     su: i64,
     suv: i64,
     suu: i64,
-    u_first: i32,
     n: u32,
     sv: u32,
     sk: u32,
     /// Sums of the side intensities `[left, right]`, grey levels.
     si: [u32; 2],
+    u_first: i32,
     v_first: u16,
     v_last: u16,
     polarity: Polarity,
@@ -85,11 +86,11 @@ const _: () = {
     assert!(core::mem::offset_of!(Chain, su) == 8);
     assert!(core::mem::offset_of!(Chain, suv) == 16);
     assert!(core::mem::offset_of!(Chain, suu) == 24);
-    assert!(core::mem::offset_of!(Chain, u_first) == 32);
-    assert!(core::mem::offset_of!(Chain, n) == 36);
-    assert!(core::mem::offset_of!(Chain, sv) == 40);
-    assert!(core::mem::offset_of!(Chain, sk) == 44);
-    assert!(core::mem::offset_of!(Chain, si) == 48);
+    assert!(core::mem::offset_of!(Chain, n) == 32);
+    assert!(core::mem::offset_of!(Chain, sv) == 36);
+    assert!(core::mem::offset_of!(Chain, sk) == 40);
+    assert!(core::mem::offset_of!(Chain, si) == 44);
+    assert!(core::mem::offset_of!(Chain, u_first) == 52);
     assert!(core::mem::offset_of!(Chain, v_first) == 56);
     assert!(core::mem::offset_of!(Chain, v_last) == 58);
     assert!(core::mem::offset_of!(Chain, polarity) == 60);
@@ -157,36 +158,78 @@ impl Chain {
         self.n < th.n_min.max(3) as u32
     }
 
+    /// `(n·S_vv, n·S_uv, n·S_uu)` (exact) by i64 arithmetic, when the sums
+    /// are small enough for every product and difference to be exact:
+    /// `n < 2^16`, `svv`, `|suv|`, `suu` (as unsigned) below `2^46` and
+    /// `sv`, `|su|` below `2^31`, so that each product is below `2^62` in
+    /// magnitude and each difference below `2^63` (every chain of an image
+    /// at most 512 px wide and [`MAX_ROWS`] high: `|du| < 2^17`, `n <=
+    /// 2^12`, so `suu < 2^46`). `None` otherwise (the caller uses i128).
+    #[inline(always)]
+    fn moments_i64(&self) -> Option<(i64, i64, i64)> {
+        const B: u64 = 1 << 46;
+        let small = self.n < 1 << 16
+            && self.svv < B
+            && self.suv.unsigned_abs() < B
+            && (self.suu as u64) < B
+            && self.sv < 1 << 31
+            && i32::try_from(self.su).is_ok();
+        if !small {
+            return None;
+        }
+        let n = self.n as i64;
+        let (sv, su) = (self.sv as i64, self.su);
+        Some((
+            n * self.svv as i64 - sv * sv,
+            n * self.suv - su * sv,
+            n * self.suu - su * su,
+        ))
+    }
+
     /// Fit and test the chain.
     fn segment(&self, th: &Thresholds, sigma_e2: f32) -> Result<Segment, Reject> {
         let n = self.n;
         if self.is_short(th) {
             return Err(Reject::Short);
         }
-        let ni = n as i128;
-        let (sv, su) = (self.sv as i128, self.su as i128);
-        // n·S_vv, n·S_uv, n·S_uu (exact; units rows², fx·rows, fx²).
-        let nsvv = ni * self.svv as i128 - sv * sv;
-        let nsuv = ni * self.suv as i128 - su * sv;
-        let nsuu = ni * self.suu as i128 - su * su;
-        if nsvv <= 0 {
+        // n·S_vv, n·S_uv, n·S_uu (exact; units rows², fx·rows, fx²), and
+        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0, as
+        // f32. When all three moments fit an i32 (every realistic chain)
+        // the product is an exact i64 and the conversions are cheap; the
+        // i128 path gives the same values otherwise (both round the same
+        // exact integers). The moments come from i64 arithmetic when the
+        // sums are small enough for it to be exact (`moments_i64`), else
+        // from i128.
+        let m = match self.moments_i64() {
+            Some((a, b, c)) => match (i32::try_from(a), i32::try_from(b), i32::try_from(c)) {
+                (Ok(a), Ok(b), Ok(c)) => Ok((a, b, c)),
+                _ => Err((a as i128, b as i128, c as i128)),
+            },
+            None => {
+                let ni = n as i128;
+                let (sv, su) = (self.sv as i128, self.su as i128);
+                let a = ni * self.svv as i128 - sv * sv;
+                let b = ni * self.suv as i128 - su * sv;
+                let c = ni * self.suu as i128 - su * su;
+                match (i32::try_from(a), i32::try_from(b), i32::try_from(c)) {
+                    (Ok(a), Ok(b), Ok(c)) => Ok((a, b, c)),
+                    _ => Err((a, b, c)),
+                }
+            }
+        };
+        let nsvv_positive = match m {
+            Ok((a, _, _)) => a > 0,
+            Err((a, _, _)) => a > 0,
+        };
+        if !nsvv_positive {
             return Err(Reject::Short);
         }
-        // n²·S_vv·RSS = (n S_uu)(n S_vv) − (n S_uv)², exact and >= 0, and
-        // the three moments as f32. When all three fit an i32 (every
-        // realistic chain) the product is an exact i64 and the conversions
-        // are cheap; the i128 path gives the same values otherwise (both
-        // round the same exact integers).
-        let (nsvv_f, nsuv_f, rss_num_f) = match (
-            i32::try_from(nsvv),
-            i32::try_from(nsuv),
-            i32::try_from(nsuu),
-        ) {
-            (Ok(a), Ok(b), Ok(c)) => {
+        let (nsvv_f, nsuv_f, rss_num_f) = match m {
+            Ok((a, b, c)) => {
                 let rss = (c as i64 * a as i64 - b as i64 * b as i64).max(0);
                 (a as f32, b as f32, i64_to_f32(rss))
             }
-            _ => {
+            Err((nsvv, nsuv, nsuu)) => {
                 let rss = (nsuu * nsvv - nsuv * nsuv).max(0);
                 (nsvv as f32, nsuv as f32, rss as f32)
             }
@@ -225,14 +268,22 @@ impl Chain {
     }
 }
 
-/// `x as f32` (the same correctly rounded value), on the Cortex-M4 by one
-/// conversion from `i32` when it fits (it converts an `i64` in software).
+/// `x as f32` (the same correctly rounded value), on the Cortex-M4 by
+/// hardware conversions from `u32` ([`u64_to_f32`]; it converts an `i64`
+/// in software).
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     match i32::try_from(x) {
         Ok(y) => y as f32,
-        Err(_) => x as f32,
+        Err(_) => {
+            let m = u64_to_f32(x.unsigned_abs());
+            if x < 0 {
+                -m
+            } else {
+                m
+            }
+        }
     }
 }
 
@@ -241,6 +292,26 @@ fn i64_to_f32(x: i64) -> f32 {
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     x as f32
+}
+
+/// `x as f32`, correctly rounded (to nearest, ties to even), from one
+/// `u32` conversion: the 32 bits from `x`'s leading one, with bit 0 set if
+/// any bit below them is (so the rounding sees them), converted, then
+/// scaled by a power of two (exact). Used by the Cortex-M4 (where `u32 as
+/// f32` is one `VCVT`), tested on hosts against `as f32`.
+#[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), allow(dead_code))]
+#[inline(always)]
+fn u64_to_f32(x: u64) -> f32 {
+    let hi = (x >> 32) as u32;
+    if hi == 0 {
+        return x as u32 as f32;
+    }
+    let s = hi.leading_zeros();
+    let m = x << s;
+    let top = (m >> 32) as u32 | (m as u32 != 0) as u32;
+    // 2^(32 − s), 1 <= 32 − s <= 32: a normal f32.
+    let scale = f32::from_bits((127 + 32 - s) << 23);
+    top as f32 * scale
 }
 
 /// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` on hosts, the FPU's
@@ -360,7 +431,7 @@ pub struct Linker<const C: usize, const S: usize> {
     /// Two lists of active chains (sorted by key = last column at the
     /// start of a row): `cur` is this row's, the other one is built for the
     /// next row; they swap roles instead of being copied.
-    lists: [[Entry; C]; 2],
+    lists: [List<C>; 2],
     cur: usize,
     order_len: usize,
     store: Store<C, S>,
@@ -405,6 +476,36 @@ impl Entry {
         (self.idx & 0x7fff) as u16
     }
 }
+
+/// A row's list of active chains: entries `e[..len]` (sorted by key), and
+/// on the Cortex-M4 room for one more after them, `e[len]` or `end` (so
+/// `repr(C)`), where the walk writes its sentinel ([`SENTINEL`]).
+#[derive(Clone, Debug)]
+#[repr(C)]
+struct List<const C: usize> {
+    e: [Entry; C],
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    end: Entry,
+}
+
+impl<const C: usize> List<C> {
+    /// All zero bytes (so a linker is; the walk writes the sentinel).
+    const EMPTY: List<C> = List {
+        e: [Entry { key: 0, idx: 0 }; C],
+        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        end: Entry { key: 0, idx: 0 },
+    };
+}
+
+/// The entry after the last one of the row's list on the Cortex-M4: its
+/// key `i32::MAX` ends `walk_m4`'s carry runs (no key is above it) and its
+/// window scans (no window's end is above it but one at `i32::MAX`, which
+/// the walk scans with a bound instead), without a test of the list's end.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+const SENTINEL: Entry = Entry {
+    key: i32::MAX,
+    idx: 0,
+};
 
 /// The tag bits of a Cortex-M4 [`Entry`] of a chain whose last point is in
 /// row `v` with polarity `p`: `v` in bits 16..32, bit 15 set for `Rising`
@@ -563,7 +664,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let _ = Self::CHECK_M4;
         Self {
             chains: [Chain::EMPTY; C],
-            lists: [[Entry { key: 0, idx: 0 }; C]; 2],
+            lists: [List::EMPTY; 2],
             cur: 0,
             order_len: 0,
             #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
@@ -657,7 +758,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         {
             let [l0, l1] = lists;
             let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
-            let old = &mut old[..(*order_len).min(C)];
+            let (old, new) = (&mut old.e[..(*order_len).min(C)], &mut new.e);
             let nl = if tags {
                 link_row_host::<C, S, true>(
                     chains, store, old, new, v, edges, th, sigma_e2, tol, gap,
@@ -674,9 +775,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         {
             let [l0, l1] = lists;
             let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
-            let old = &mut old[..(*order_len).min(C)];
+            let len = (*order_len).min(C);
             let nl = link_row_m4::<C, S>(
-                chains, u_last, store, old, new, v, edges, th, sigma_e2, tol, gap,
+                chains, u_last, store, old, len, &mut new.e, v, edges, th, sigma_e2, tol, gap,
             );
             *cur ^= 1;
             *order_len = nl;
@@ -688,9 +789,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         let n = self.order_len.min(C);
         self.order_len = 0;
         let list = if self.cur == 0 {
-            &self.lists[0]
+            &self.lists[0].e
         } else {
-            &self.lists[1]
+            &self.lists[1].e
         };
         for o in &list[..n] {
             let idx = o.slot();
@@ -852,9 +953,10 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 /// window's free-chain test touch no chain. One block of assembly
 /// ([`walk_m4`]) walks the row's edge points: it carries the entries left
 /// of each window (finishing short chains), scans the window, adds the
-/// point to the chain it picks or starts one; it stops for what it leaves
-/// here: a chain to fit, an insertion that moves entries or a full list
-/// ([`carry_one`]), and a start that cannot append or finds no slot.
+/// point to the chain it picks or starts one, and has the chains to fit
+/// finished by a call ([`finish_long`]); it stops for what it leaves here:
+/// a full free stack or list ([`carry_one`]), and a start that cannot
+/// append or finds no slot.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
@@ -862,7 +964,8 @@ fn link_row_m4<const C: usize, const S: usize>(
     chains: &mut [Chain; C],
     u_last: &mut [i32; C],
     store: &mut Store<C, S>,
-    old: &mut [Entry],
+    old_list: &mut List<C>,
+    len: usize,
     new: &mut [Entry; C],
     v: u16,
     edges: &[EdgePoint],
@@ -871,9 +974,15 @@ fn link_row_m4<const C: usize, const S: usize>(
     tol: i32,
     gap: u16,
 ) -> usize {
-    if edges.is_empty() && old.is_empty() {
+    let len = len.min(C);
+    if edges.is_empty() && len == 0 {
         // Nothing to carry, nothing to link (a blank row).
         return 0;
+    }
+    // The sentinel after the row's entries.
+    match old_list.e.get_mut(len) {
+        Some(s) => *s = SENTINEL,
+        None => old_list.end = SENTINEL,
     }
     let index = |p: usize, base: usize, size: usize| p.wrapping_sub(base) / size;
     const E: usize = core::mem::size_of::<Entry>();
@@ -885,45 +994,86 @@ fn link_row_m4<const C: usize, const S: usize>(
     // A chain is finished when `v − v_last > gap`, i.e. `v_last < v −
     // gap`: its entry (last row in bits 16..32) is below `thr`.
     let thr = (v.saturating_sub(gap) as u32) << 16;
+    // One block of the walk from the cursors: its result and the cursors
+    // after it (a macro: the first block is built outside the loop, so
+    // that the Walk is written once per row, not copied from spill slots).
+    macro_rules! block {
+        () => {{
+            // The block's pointers, derived afresh for each block (the code
+            // here uses the slices in between): one raw root each for the
+            // row's list (with the sentinel), the next row's array and the
+            // store (whose fields the block and `finish_long` both write).
+            let base = core::ptr::from_mut(&mut *old_list)
+                .cast::<Entry>()
+                .cast_const();
+            let nb = new.as_mut_ptr();
+            let sp = core::ptr::from_mut(&mut *store);
+            let cp = chains.as_mut_ptr();
+            let ctx = FinishCtx::<C, S> {
+                store: sp,
+                chains: cp,
+                th,
+                sigma_e2,
+            };
+            // SAFETY: `sp` comes from `store` (valid, exclusive here): the
+            // field addresses only (no read, no reference).
+            #[allow(unsafe_code)]
+            let (cc, sc, fp, fl, fr) = unsafe {
+                (
+                    core::ptr::addr_of_mut!((*sp).counters.chains),
+                    core::ptr::addr_of_mut!((*sp).counters.rejected_short),
+                    core::ptr::addr_of_mut!((*sp).free).cast::<u16>(),
+                    core::ptr::addr_of_mut!((*sp).free_len),
+                    core::ptr::addr_of_mut!((*sp).fresh),
+                )
+            };
+            let mut w = Walk {
+                e_cmp: [(v as u32) << 16, (v as u32) << 16 | 1 << 15],
+                p: base.wrapping_add(i),
+                pe: base.wrapping_add(len),
+                q: nb.wrapping_add(nl),
+                last,
+                thr,
+                u_last: u_last.as_mut_ptr(),
+                qe: nb.wrapping_add(C),
+                n: C as u32,
+                tol,
+                v_tag: (v as u32) << 16,
+                chains: cp,
+                v: v as u32,
+                e: edges.as_ptr().wrapping_add(k),
+                e_end: edges.as_ptr().wrapping_add(edges.len()),
+                chains_counter: cc,
+                short_counter: sc,
+                free: fp,
+                free_len: fl,
+                fresh: fr,
+                n_min: th.n_min.max(3) as u32,
+                qb: nb,
+                ctx: core::ptr::from_ref(&ctx).cast::<()>(),
+            };
+            let r = walk_m4::<C, S>(&mut w);
+            (r, w.p as usize, w.q as usize, w.last, w.e as usize)
+        }};
+    }
+    let mut b = block!();
     loop {
-        // The block's pointers, derived afresh from the slices for each
-        // block (the code here uses the slices in between).
-        let mut w = Walk {
-            p: old.as_ptr().wrapping_add(i),
-            pe: old.as_ptr().wrapping_add(old.len()),
-            q: new.as_mut_ptr().wrapping_add(nl),
-            last,
-            thr,
-            u_last: u_last.as_mut_ptr(),
-            qe: new.as_mut_ptr().wrapping_add(C),
-            n: C as u32,
-            tol,
-            v_tag: (v as u32) << 16,
-            chains: chains.as_mut_ptr(),
-            v: v as u32,
-            e: edges.as_ptr().wrapping_add(k),
-            e_end: edges.as_ptr().wrapping_add(edges.len()),
-            chains_counter: &mut store.counters.chains,
-            short_counter: &mut store.counters.rejected_short,
-            free: store.free.as_mut_ptr(),
-            free_len: &mut store.free_len,
-            fresh: &mut store.fresh,
-            n_min: th.n_min.max(3) as u32,
-        };
-        let r = walk_m4(&mut w);
-        i = index(w.p as usize, old.as_ptr() as usize, E);
-        nl = index(w.q as usize, new.as_ptr() as usize, E);
-        last = w.last;
-        k = index(w.e as usize, edges.as_ptr() as usize, P);
+        let (r, wp, wq, wlast, we) = b;
+        let old = old_list.e.get_mut(..len).unwrap_or(&mut []);
+        i = index(wp, old.as_ptr() as usize, E);
+        nl = index(wq, new.as_ptr() as usize, E);
+        last = wlast;
         if r == 2 {
             break;
         }
+        k = index(we, edges.as_ptr() as usize, P);
         if r == 1 {
             // The entry at `i`, left for `carry_one`.
             if let Some(&o) = old.get(i) {
                 last = carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
             }
             i += 1;
+            b = block!();
             continue;
         }
         // The point `k` (then the next one): a chain to start (`r == 0`),
@@ -958,8 +1108,10 @@ fn link_row_m4<const C: usize, const S: usize>(
         } else {
             store.counters.chain_overflow = store.counters.chain_overflow.saturating_add(1);
         }
+        b = block!();
     }
     // The entries at `i32::MAX` (the block carried those left of it).
+    let old = old_list.e.get(..len).unwrap_or(&[]);
     for &o in old.get(i..).unwrap_or(&[]) {
         carry_one(o, thr, chains, u_last, store, new, &mut nl, th, sigma_e2);
     }
@@ -971,9 +1123,9 @@ fn link_row_m4<const C: usize, const S: usize>(
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[repr(C)]
 struct Walk {
-    /// The next entry of the row's list, and its end (offsets 0, 4).
-    p: *const Entry,
-    pe: *const Entry,
+    /// `e_cmp` of a rising and of a falling point: `v_tag`, and `v_tag |
+    /// 1 << 15` (offsets 0, 4; one load indexed by the polarity's byte).
+    e_cmp: [u32; 2],
     /// The end of the next row's list so far (8), and the key of its last
     /// entry (its largest; `i32::MIN` if none) (12).
     q: *mut Entry,
@@ -1004,13 +1156,51 @@ struct Walk {
     free_len: *mut usize,
     fresh: *mut usize,
     n_min: u32,
+    /// The start of the next row's array (80), for an insertion.
+    qb: *mut Entry,
+    /// The `FinishCtx<C, S>` for [`finish_long`] (84).
+    ctx: *const (),
+    /// The next entry of the row's list, and its end (88, 92).
+    p: *const Entry,
+    pe: *const Entry,
+}
+
+/// What [`finish_long`] needs to finish a long chain from inside
+/// [`walk_m4`]: the store and the chains (the same raw pointers as the
+/// block's), the thresholds and `σ_e²`.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+struct FinishCtx<'a, const C: usize, const S: usize> {
+    store: *mut Store<C, S>,
+    chains: *mut Chain,
+    th: &'a Thresholds,
+    sigma_e2: f32,
+}
+
+/// [`walk_m4`]'s call (`BL`, AAPCS) for a chain to finish that is not
+/// short: [`Store::finish`] of chain `slot` (`slot < C`, checked again),
+/// as [`carry_one`] would, without leaving the block.
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[allow(unsafe_code)]
+extern "C" fn finish_long<const C: usize, const S: usize>(ctx: *const (), slot: u32) {
+    // SAFETY: `ctx` is the `FinishCtx<C, S>` that `link_row_m4` built for
+    // the block that calls this (alive on its stack); its `store` and
+    // `chains` point at the linker's `Store` and `C` chains, which no
+    // reference aliases while the block runs (the block itself does not
+    // touch them during the call), so the references made here are
+    // exclusive (store) and shared (chains) for the call.
+    let ctx = unsafe { &*ctx.cast::<FinishCtx<'_, C, S>>() };
+    let store = unsafe { &mut *ctx.store };
+    let chains = unsafe { &*ctx.chains.cast::<[Chain; C]>() };
+    if let Some(c) = chains.get(slot as usize) {
+        store.finish(c, slot as u16, ctx.th, ctx.sigma_e2);
+    }
 }
 
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(unsafe_code)]
 const _: () = {
     use core::mem::offset_of;
-    assert!(offset_of!(Walk, p) == 0 && offset_of!(Walk, pe) == 4);
+    assert!(offset_of!(Walk, e_cmp) == 0 && core::mem::size_of::<[u32; 2]>() == 8);
     assert!(offset_of!(Walk, q) == 8 && offset_of!(Walk, last) == 12);
     assert!(offset_of!(Walk, thr) == 16 && offset_of!(Walk, u_last) == 20);
     assert!(offset_of!(Walk, qe) == 24 && offset_of!(Walk, n) == 28);
@@ -1020,8 +1210,15 @@ const _: () = {
     assert!(offset_of!(Walk, chains_counter) == 56 && offset_of!(Walk, short_counter) == 60);
     assert!(offset_of!(Walk, free) == 64 && offset_of!(Walk, free_len) == 68);
     assert!(offset_of!(Walk, fresh) == 72 && offset_of!(Walk, n_min) == 76);
+    assert!(offset_of!(Walk, qb) == 80 && offset_of!(Walk, ctx) == 84);
+    assert!(offset_of!(Walk, p) == 88 && offset_of!(Walk, pe) == 92);
     assert!(offset_of!(Entry, key) == 0 && offset_of!(Entry, idx) == 4);
     assert!(core::mem::size_of::<Entry>() == 8);
+    // The block reads a point's contrast and sides as one word: the
+    // contrast in its low half, the sides in bytes 2 and 3.
+    assert!(offset_of!(EdgePoint, contrast) % 4 == 0);
+    assert!(offset_of!(EdgePoint, sides) == offset_of!(EdgePoint, contrast) + 2);
+    let _types: fn(&EdgePoint) -> (u16, [u8; 2]) = |e| (e.contrast, e.sides);
     // The block reads a point's polarity as its byte: 0 rising, 1 falling.
     // SAFETY: `Polarity` is a one-byte fieldless enum (checked), so the
     // transmute reads its one byte.
@@ -1033,8 +1230,8 @@ const _: () = {
 /// [`link_row_m4`]'s carry of entry `o` when the run leaves it: finish its
 /// chain (`idx < thr`) or insert it into `new` (stable, by its new key
 /// `u_last[slot]`); returns the key of `new`'s last entry (`i32::MIN` if
-/// empty). Out of line: a finish or an insertion that moves entries is
-/// rare.
+/// empty). Out of line: the block leaves only a full free stack or list
+/// here, which is rare.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
@@ -1063,12 +1260,17 @@ fn carry_one<const C: usize, const S: usize>(
 /// `walk_m4`'s carry run as assembly lines, for its two copies (before a
 /// point's window and after the row's last point): label `$append` appends
 /// the entry in `r8`, `r9` at `q` and moves on; label `$test` takes the
-/// next entry while it is left of `lo` (`r12`), going to `$done` at the
-/// window (or the list's end), to `$finish` for a chain to finish, to
-/// `$exit` for one `carry_one` must take.
+/// next entry while it is left of `lo` (`r12`; `$mid` once it is known to
+/// be, with the entry in `r8`, `r9`), going to `$done` at the
+/// window (or the list's end: the sentinel's key is above every `lo`), to
+/// `$finish` for a chain to finish, to `$exit` for one `carry_one` must
+/// take (a slot out of range, a full list). An entry whose new key is
+/// below `last` is inserted in order (labels 55 to 57, with three words
+/// pushed on the stack). It keeps `r11` (the point's column) and uses
+/// `r1`, `r8`, `r9`.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 macro_rules! carry_run_asm {
-    ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal) => {
+    ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal, $mid:literal) => {
         concat!(
             $append,
             ":\n",
@@ -1077,40 +1279,87 @@ macro_rules! carry_run_asm {
             "adds r0, r0, #8\n",
             $test,
             ":\n",
-            "cmp r0, r1\n",
-            "bhs ",
-            $done,
-            "\n",
             "ldrd r8, r9, [r0]\n",
             "cmp r8, r12\n",
             "bge ",
             $done,
             "\n",
+            $mid,
+            ":\n",
             "cmp r9, r5\n",
             "blo ",
             $finish,
             "\n",
-            "ubfx r11, r9, #0, #15\n",
-            "ldr r8, [lr, #28]\n",
-            "cmp r11, r8\n",
+            "ubfx r1, r9, #0, #15\n",
+            "cmp r1, #{n}\n",
             "bhs ",
             $exit,
             "\n",
-            "ldr r8, [r4, r11, lsl #2]\n",
+            "ldr r8, [r4, r1, lsl #2]\n",
             "cmp r8, r3\n",
-            "blt ",
-            $exit,
-            "\n",
-            "ldr r11, [lr, #24]\n",
-            "cmp r2, r11\n",
+            "blt 55f\n",
+            "ldr r1, [lr, #24]\n",
+            "cmp r2, r1\n",
             "blo ",
             $append,
+            "b\n",
+            "b ",
+            $exit,
+            "\n",
+            // The new key is below `last`: the stable insertion moves the
+            // entries with a larger key up by one (from `q` down to `qb`),
+            // as `insert_sorted!` does; `last` stays.
+            "55:\n",
+            "ldr r1, [lr, #24]\n",
+            "cmp r2, r1\n",
+            "bhs ",
+            $exit,
+            "\n",
+            "push {{r3, r5, r12}}\n",
+            "ldr r12, [lr, #80]\n",
+            "mov r1, r2\n",
+            "56:\n",
+            "cmp r1, r12\n",
+            "bls 57f\n",
+            "ldrd r3, r5, [r1, #-8]\n",
+            "cmp r3, r8\n",
+            "ble 57f\n",
+            "strd r3, r5, [r1]\n",
+            "subs r1, r1, #8\n",
+            "b 56b\n",
+            "57:\n",
+            "strd r8, r9, [r1]\n",
+            "pop {{r3, r5, r12}}\n",
+            "adds r2, r2, #8\n",
+            "adds r0, r0, #8\n",
+            "b ",
+            $test,
             "b\n",
         )
     };
 }
 
-/// `walk_m4`'s finish of a short chain (`r9` = its entry's `idx`) as
+/// Whether `x` is a Thumb-2 modified immediate that `CMP` takes (an 8-bit
+/// value, or one with its top bit set shifted left by at most 24; the
+/// replicated byte patterns are not needed here). Tested on hosts.
+#[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), allow(dead_code))]
+const fn thumb_imm(x: usize) -> bool {
+    if x < 256 {
+        return true;
+    }
+    let mut s = 0;
+    while s <= 24 {
+        let m = x >> s;
+        if m >= 128 && m < 256 && m << s == x {
+            return true;
+        }
+        s += 1;
+    }
+    false
+}
+
+/// `walk_m4`'s finish of a short chain (`r9` = its entry's `idx`; uses
+/// `r1`, `r8`, `r9`) as
 /// assembly lines, for its two carry runs: at label `$label`, the chain
 /// (slot in range, `n < n_min`, room on the free stack; else to label
 /// `13` for `carry_one`) is counted as finished and short, its slot
@@ -1121,23 +1370,21 @@ macro_rules! short_finish_asm {
         concat!(
             $label,
             ":\n",
-            "ubfx r11, r9, #0, #15\n",
-            "ldr r8, [lr, #28]\n",
-            "cmp r11, r8\n",
+            "ubfx r1, r9, #0, #15\n",
+            "cmp r1, #{n}\n",
             "bhs 13b\n",
             "ldr r8, [lr, #40]\n",
-            "add r8, r8, r11, lsl #6\n",
-            "ldr r8, [r8, #36]\n",
+            "add r8, r8, r1, lsl #6\n",
+            "ldr r8, [r8, #32]\n",
             "ldr r9, [lr, #76]\n",
             "cmp r8, r9\n",
-            "bhs 13b\n",
+            "bhs 58f\n",
             "ldr r8, [lr, #68]\n",
             "ldr r9, [r8]\n",
-            "ldr r8, [lr, #28]\n",
-            "cmp r9, r8\n",
+            "cmp r9, #{n}\n",
             "bhs 13b\n",
             "ldr r8, [lr, #64]\n",
-            "strh r11, [r8, r9, lsl #1]\n",
+            "strh r1, [r8, r9, lsl #1]\n",
             "adds r9, r9, #1\n",
             "ldr r8, [lr, #68]\n",
             "str r9, [r8]\n",
@@ -1157,38 +1404,57 @@ macro_rules! short_finish_asm {
             "b ",
             $back,
             "\n",
+            // A long chain (slot r1): `finish_long(ctx, slot)`, with `p`,
+            // `q`, `last` kept in `w` and `r12`, `lr` on the stack (the
+            // callee keeps r4, r5, r8..r11).
+            "58:\n",
+            "str r0, [lr, #88]\n",
+            "strd r2, r3, [lr, #8]\n",
+            "push {{r12, lr}}\n",
+            "ldr r0, [lr, #84]\n",
+            "bl {finish}\n",
+            "pop {{r12, lr}}\n",
+            "ldr r0, [lr, #88]\n",
+            "ldrd r2, r3, [lr, #8]\n",
+            "adds r0, r0, #8\n",
+            "b ",
+            $back,
+            "\n",
         )
     };
 }
 
 /// [`link_row_m4`]'s walk from the point `w.e` on, one block of assembly.
 ///
-/// Per point at column `u`, the carry run (19 instructions per entry):
-/// while the next entry `*p` has a key below `u − tol`, its slot `s` is
-/// below `n`, and either its chain is to be finished (`idx < thr`) and is
-/// short (`n < n_min`; 31 instructions: the two counters and the free
-/// stack, as `Store::finish`), or its new key `u_last[s]` is at least
-/// `last` (so that the stable insertion appends) and `q < qe`: finish it,
-/// or append `(u_last[s], idx)` at `q`. An entry left of the window for
-/// another reason (or a full free stack) returns 1 (for [`carry_one`]).
-/// Then the window (17 instructions per entry in it): the nearest entry
+/// Per point at column `u`, the carry run (17 instructions per entry):
+/// while the next entry `*p` has a key below `u − tol` (the sentinel at
+/// `pe` ends it), its slot `s` is below `n`, and either its chain is to be
+/// finished (`idx < thr`) and is short (`n < n_min`; 32 instructions: the
+/// two counters and the free stack, as `Store::finish`), or `q < qe`:
+/// finish it, or insert `(u_last[s], idx)` into the next row's list
+/// (stable; an append at `q` if the new key is at least `last`, else
+/// entries move up as in `insert_sorted!`). A chain to finish that is not
+/// short is finished by a call of [`finish_long`] (`BL`, about 10
+/// instructions around it). An entry left of the window for another
+/// reason (a full free stack or list) returns 1 (for [`carry_one`]).
+/// Then the window (15 instructions per entry in it): the nearest entry
 /// from `p` on with key at most `u + tol` whose chain is free for the
 /// point (`x = idx ^ e_cmp`, `e_cmp = v_tag | falling << 15`, has bit 15
 /// set, the same polarity, and bits 16..32 not all clear, last row not
 /// `v`), the first on ties. If there is one, its tag becomes `slot |
 /// m4_tag(v, polarity)`, `u_last[slot] = u`, and the point is added to
-/// chain `slot` as the portable `Chain::add` does (26 instructions,
+/// chain `slot` as the portable `Chain::add` does (about 38 instructions,
 /// `LDM`/`STM` of the sums); if `slot >= n` the entry's address is
 /// returned instead. If there is none, a chain starts as `Store::alloc`
-/// and `Chain::start` do (about 50 instructions) when a slot is free and
+/// and `Chain::start` do (about 45 instructions) when a slot is free and
 /// the entry `(u, slot | m4_tag(v, polarity))` can be appended to the
 /// next row's list; else returns 0 (for `link_row_m4`). After the last
 /// point the same carry run with `lo = i32::MAX`, then returns 2. `w.p`,
 /// `w.q`, `w.last` and `w.e` follow.
 #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
 #[allow(unsafe_code)]
-#[inline(always)]
-fn walk_m4(w: &mut Walk) -> usize {
+#[inline(never)]
+fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {
     let res: usize;
     // SAFETY: `w` is `repr(C)` (the offsets checked above) and set up by
     // `link_row_m4` from its slices and `Store`'s fields just before the
@@ -1196,8 +1462,13 @@ fn walk_m4(w: &mut Walk) -> usize {
     // part of the next row's array (different arrays, both moved only by
     // whole entries within them), `e .. e_end` the row's points,
     // `u_last`, `chains` and `free` arrays of `n` (= `C`) elements, the
-    // other pointers single fields. The block reads `[p, p + 8)` only
-    // while `p < pe`, writes `[q, q + 8)` only while `q < qe`, reads a
+    // other pointers single fields; the row's list has one more entry at
+    // `pe`, the sentinel (`List`, `SENTINEL`), and `qb .. qe` is the whole
+    // next row's array. The block reads entries of the row's list only up
+    // to `pe` (a carry run and a window scan stop at the sentinel's key,
+    // `i32::MAX`, or at `pe` if the window's end is `i32::MAX`), writes
+    // `[q, q + 8)` only while `q < qe` (an insertion moves entries of
+    // `qb .. q` up by one, reading `[c − 8, c)` only for `c > qb`), reads a
     // point (`u_fx`, `contrast`, `polarity`, `sides` at their
     // `offset_of!`) only while `e < e_end`, reads or writes `u_last[s]`,
     // chain `s` (64 bytes, `repr(C)`, offsets checked at `Chain`) and
@@ -1205,50 +1476,39 @@ fn walk_m4(w: &mut Walk) -> usize {
     // appends, the tag of the entry it picks, the chains it adds to or
     // starts and their `u_last` elements, the two counters, `free`,
     // `free_len`, `fresh`, and `w.p`, `w.q`, `w.last`, `w.e`; nothing
-    // else; no stack; it sets the condition flags (and GE, by `UQSUB16`).
+    // else, but for its call of `finish_long` (AAPCS, stack aligned as at
+    // the block's entry, r4..r11 kept by the callee), which writes what
+    // `Store::finish` writes (the segments, counters and free stack, by
+    // the same raw pointers: `w` holds `p`, `q`, `last` meanwhile). It
+    // pushes three words on the stack (an insertion) or two (the call)
+    // and pops them; it sets the condition flags (and GE, by `UQSUB16`).
     unsafe {
         core::arch::asm!(
-            "ldrd r0, r1, [lr]",
+            "ldr r0, [lr, #88]",
             "ldr r10, [lr, #48]",
-            // Next point.
-            "10:",
-            "ldr r8, [lr, #52]",
-            "cmp r10, r8",
-            "bhs 30f",
-            "ldrd r2, r3, [lr, #8]",
-            "ldrd r5, r4, [lr, #16]",
-            "ldr r11, [r10, #{ou}]",
-            "ldr r12, [lr, #32]",
-            "sub r12, r11, r12",
-            "b 12f",
-            // The carry run to lo = r12.
-            carry_run_asm!("11", "12", "14f", "20f", "13f"),
-            // An entry left of the window for `carry_one`.
-            "13:",
-            "strd r2, r3, [lr, #8]",
-            "str r0, [lr]",
-            "str r10, [lr, #48]",
-            "movs r0, #1",
-            "b 40f",
+            "b 10f",
             // The window from p on: r12 = hi, r5 = e_cmp, r4 = best
             // distance, r3 = best, r2 = the scan.
+            // The scan stops at the first key above hi: at the sentinel at
+            // the latest, unless hi = i32::MAX (then the scan at 22 bounds
+            // it by the list's end, r1).
             "14:",
             "strd r2, r3, [lr, #8]",
-            "ldr r11, [r10, #{ou}]",
+            "59:",
             "ldr r12, [lr, #32]",
             "add r12, r11, r12",
             "ldrb r5, [r10, #{op}]",
-            "ldr r9, [lr, #36]",
-            "orr r5, r9, r5, lsl #15",
+            "ldr r5, [lr, r5, lsl #2]",
             "mvn r4, #0x80000000",
             "movs r3, #0",
             "mov r2, r0",
-            "b 16f",
+            "cmp r12, r4",
+            "bne 16f",
+            "ldr r1, [lr, #92]",
+            "b 23f",
             "15:",
             "adds r2, r2, #8",
             "16:",
-            "cmp r2, r1",
-            "bhs 17f",
             "ldrd r8, r9, [r2]",
             "cmp r8, r12",
             "bgt 17f",
@@ -1269,8 +1529,7 @@ fn walk_m4(w: &mut Walk) -> usize {
             // Add the point to the chain of entry r3: its slot r9.
             "ldr r9, [r3, #4]",
             "ubfx r9, r9, #0, #15",
-            "ldr r8, [lr, #28]",
-            "cmp r9, r8",
+            "cmp r9, #{n}",
             "bhs 19f",
             "eor r5, r5, #0x8000",
             "orr r5, r5, r9",
@@ -1281,8 +1540,8 @@ fn walk_m4(w: &mut Walk) -> usize {
             "add r3, r8, r9, lsl #6",
             // r2 = du, r4 = dv (v − v_first, saturated), then the sums:
             // svv, su at 0 and suv, suu at 16 (four words each), n, sv,
-            // sk, si at 36 (five words).
-            "ldr r8, [r3, #32]",
+            // sk, si at 32 (five words).
+            "ldr r8, [r3, #52]",
             "sub r2, r11, r8",
             "ldrh r8, [r3, #56]",
             "ldr r9, [lr, #44]",
@@ -1297,19 +1556,40 @@ fn walk_m4(w: &mut Walk) -> usize {
             "smlal r5, r8, r2, r4",
             "smlal r9, r11, r2, r2",
             "stmdb r3, {{r5, r8, r9, r11}}",
-            "adds r2, r3, #4",
-            "ldm r2, {{r5, r8, r9, r11, r12}}",
+            "ldm r3, {{r5, r8, r9, r11, r12}}",
             "adds r5, r5, #1",
             "add r8, r8, r4",
-            "ldrh r4, [r10, #{oc}]",
-            "add r9, r9, r4",
-            "ldrb r4, [r10, #{os0}]",
-            "add r11, r11, r4",
-            "ldrb r4, [r10, #{os1}]",
-            "add r12, r12, r4",
-            "stm r2, {{r5, r8, r9, r11, r12}}",
+            // The point's contrast and sides, one word (checked below).
+            "ldr r4, [r10, #{oc}]",
+            "uxtah r9, r9, r4",
+            "uxtab r11, r11, r4, ror #16",
+            "add r12, r12, r4, lsr #24",
+            "stm r3, {{r5, r8, r9, r11, r12}}",
             "add r10, r10, #{pe}",
-            "b 10b",
+            // Next point (after an add, without a branch).
+            "10:",
+            "ldr r8, [lr, #52]",
+            "cmp r10, r8",
+            "bhs 30f",
+            "ldr r11, [r10, #{ou}]",
+            "ldr r12, [lr, #32]",
+            "sub r12, r11, r12",
+            // No entry to carry: the window (q and last stay in `w`).
+            "ldrd r8, r9, [r0]",
+            "cmp r8, r12",
+            "bge 59b",
+            "ldrd r2, r3, [lr, #8]",
+            "ldrd r5, r4, [lr, #16]",
+            "b 60f",
+            // The carry run to lo = r12.
+            carry_run_asm!("11", "12", "14b", "20f", "13f", "60"),
+            // An entry left of the window for `carry_one`.
+            "13:",
+            "strd r2, r3, [lr, #8]",
+            "str r0, [lr, #88]",
+            "str r10, [lr, #48]",
+            "movs r0, #1",
+            "b 40f",
             // No chain: start one in slot r4 (the free stack's top, else
             // the first never used) if it can be appended to the next
             // row's list; else `link_row_m4` starts it.
@@ -1320,24 +1600,22 @@ fn walk_m4(w: &mut Walk) -> usize {
             "ldr r8, [lr, #24]",
             "cmp r2, r8",
             "bhs 28f",
-            "ldr r12, [lr, #28]",
             "ldr r8, [lr, #68]",
             "ldr r9, [r8]",
-            "cmp r9, #0",
-            "beq 25f",
             "subs r9, r9, #1",
-            "cmp r9, r12",
+            "blo 25f",
+            "cmp r9, #{n}",
             "bhs 28f",
             "ldr r4, [lr, #64]",
             "ldrh r4, [r4, r9, lsl #1]",
-            "cmp r4, r12",
+            "cmp r4, #{n}",
             "bhs 28f",
             "str r9, [r8]",
             "b 26f",
             "25:",
             "ldr r8, [lr, #72]",
             "ldr r4, [r8]",
-            "cmp r4, r12",
+            "cmp r4, #{n}",
             "bhs 28f",
             "adds r9, r4, #1",
             "str r9, [r8]",
@@ -1351,17 +1629,17 @@ fn walk_m4(w: &mut Walk) -> usize {
             "strd r9, r12, [r8, #16]",
             "strd r9, r12, [r8, #24]",
             "movs r9, #1",
-            "strd r11, r9, [r8, #32]",
+            "strd r9, r12, [r8, #32]",
             "ldrh r9, [r10, #{oc}]",
-            "strd r12, r9, [r8, #40]",
-            "ldrb r9, [r10, #{os0}]",
-            "ldrb r12, [r10, #{os1}]",
-            "strd r9, r12, [r8, #48]",
+            "ldrb r12, [r10, #{os0}]",
+            "strd r9, r12, [r8, #40]",
+            "ldrb r9, [r10, #{os1}]",
+            "strd r9, r11, [r8, #48]",
+            // v_first = v_last = v, the polarity (and zero padding).
             "ldr r9, [lr, #44]",
-            "strh r9, [r8, #56]",
-            "strh r9, [r8, #58]",
-            "ldrb r9, [r10, #{op}]",
-            "strb r9, [r8, #60]",
+            "orr r9, r9, r9, lsl #16",
+            "ldrb r12, [r10, #{op}]",
+            "strd r9, r12, [r8, #56]",
             "ldr r8, [lr, #20]",
             "str r11, [r8, r4, lsl #2]",
             "eor r5, r5, #0x8000",
@@ -1371,7 +1649,7 @@ fn walk_m4(w: &mut Walk) -> usize {
             "add r10, r10, #{pe}",
             "b 10b",
             "28:",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "movs r0, #0",
             "b 40f",
@@ -1383,21 +1661,40 @@ fn walk_m4(w: &mut Walk) -> usize {
             short_finish_asm!("21", "32f"),
             // A slot out of range: the entry to `link_row_m4`.
             "19:",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "mov r0, r3",
             "b 40f",
+            // The window scan of 15 with hi = i32::MAX, to the list's end.
+            "22:",
+            "adds r2, r2, #8",
+            "23:",
+            "cmp r2, r1",
+            "bhs 17b",
+            "ldrd r8, r9, [r2]",
+            "cmp r8, r12",
+            "bgt 17b",
+            "subs r8, r8, r11",
+            "it mi",
+            "rsbmi r8, r8, #0",
+            "cmp r8, r4",
+            "bge 22b",
+            "eor r9, r9, r5",
+            "lsrs r9, r9, #16",
+            "itt hi",
+            "movhi r3, r2",
+            "movhi r4, r8",
+            "b 22b",
             // After the last point: the carry run to i32::MAX.
             "30:",
             "ldrd r2, r3, [lr, #8]",
             "ldrd r5, r4, [lr, #16]",
             "mvn r12, #0x80000000",
             "b 32f",
-            carry_run_asm!("31", "32", "34f", "21b", "13b"),
-            "b 13b",
+            carry_run_asm!("31", "32", "34f", "21b", "13b", "62"),
             "34:",
             "strd r2, r3, [lr, #8]",
-            "str r0, [lr]",
+            "str r0, [lr, #88]",
             "str r10, [lr, #48]",
             "movs r0, #2",
             "40:",
@@ -1407,6 +1704,11 @@ fn walk_m4(w: &mut Walk) -> usize {
             os0 = const core::mem::offset_of!(EdgePoint, sides),
             os1 = const core::mem::offset_of!(EdgePoint, sides) + 1,
             pe = const core::mem::size_of::<EdgePoint>(),
+            finish = sym finish_long::<C, S>,
+            n = const {
+                assert!(thumb_imm(C), "walk_m4 compares with C as an immediate");
+                C
+            },
             in("lr") w as *mut Walk,
             lateout("r0") res,
             out("r1") _,
@@ -1419,7 +1721,24 @@ fn walk_m4(w: &mut Walk) -> usize {
             out("r10") _,
             out("r11") _,
             out("r12") _,
-            options(nostack)
+            // `finish_long` (AAPCS) may change s0..s15 too (r0..r3, r12
+            // are outputs above, lr is restored).
+            out("s0") _,
+            out("s1") _,
+            out("s2") _,
+            out("s3") _,
+            out("s4") _,
+            out("s5") _,
+            out("s6") _,
+            out("s7") _,
+            out("s8") _,
+            out("s9") _,
+            out("s10") _,
+            out("s11") _,
+            out("s12") _,
+            out("s13") _,
+            out("s14") _,
+            out("s15") _,
         );
     }
     res
@@ -1510,6 +1829,111 @@ mod tests {
             })
             .collect();
         (segs, l.counters())
+    }
+
+    #[test]
+    fn thumb_immediates_are_the_encodable_ones() {
+        // The Thumb-2 modified immediates without the replicated patterns:
+        // 0..=255, and 1bcdefgh shifted left by 1..=24.
+        let mut all = std::collections::BTreeSet::new();
+        all.extend(0..256usize);
+        for m in 128..256usize {
+            for s in 1..=24 {
+                all.insert(m << s);
+            }
+        }
+        for x in 0..(1usize << 20) {
+            assert_eq!(thumb_imm(x), all.contains(&x), "{x}");
+        }
+        for &x in &all {
+            assert!(thumb_imm(x), "{x}");
+        }
+        assert!(thumb_imm(96) && thumb_imm(1 << 15) && !thumb_imm(257) && !thumb_imm(1000 + 1));
+    }
+
+    #[test]
+    fn u64_to_f32_rounds_as_the_cast() {
+        let mut r = SplitMix64::new(7);
+        let check = |x: u64| {
+            assert_eq!(u64_to_f32(x).to_bits(), (x as f32).to_bits(), "{x:#x}");
+            let y = x as i64;
+            assert_eq!(i64_to_f32(y).to_bits(), (y as f32).to_bits(), "{y}");
+        };
+        for k in 0..64 {
+            let p = 1u64 << k;
+            // Powers of two, their neighbours, and the ties around every
+            // rounding position (25 significant bits, then more).
+            for d in [0, 1, 2, 3] {
+                check(p.wrapping_add(d));
+                check(p.wrapping_sub(d));
+            }
+            for t in 0..40 {
+                let tie = p | p.checked_shr(24 + t).unwrap_or(0);
+                check(tie);
+                check(tie.wrapping_add(1));
+                check(tie.wrapping_sub(1));
+                check(tie | 1);
+            }
+        }
+        for _ in 0..200_000 {
+            let x = r.next_u64();
+            check(x);
+            check(x >> (x % 64));
+            check(x & 0xffff_ff80_0000_0000);
+            check((x & 0xffff_ff80_0000_0000) | 1 << (x % 39));
+        }
+        check(u64::MAX);
+        check(i64::MIN as u64);
+        check(i64::MAX as u64);
+    }
+
+    #[test]
+    fn fit_moments_in_i64_are_the_exact_ones() {
+        // The i64 moments, where given, equal the i128 ones: at the bounds
+        // of `moments_i64` and at random sums below and above them.
+        let mut r = SplitMix64::new(11);
+        const B: u64 = 1 << 46;
+        let pick = |r: &mut SplitMix64, lim: u64| match r.next_u64() % 4 {
+            0 => lim - 1,
+            1 => lim,
+            2 => r.next_u64() % lim,
+            _ => r.next_u64() >> (r.next_u64() % 64),
+        };
+        let mut given = 0;
+        for _ in 0..100_000 {
+            let sign = |r: &mut SplitMix64, x: u64| {
+                if r.next_u64() % 2 == 0 {
+                    x as i64
+                } else {
+                    (x as i64).wrapping_neg()
+                }
+            };
+            let c = Chain {
+                n: pick(&mut r, 1 << 16) as u32,
+                svv: pick(&mut r, B),
+                suv: {
+                    let x = pick(&mut r, B);
+                    sign(&mut r, x)
+                },
+                suu: pick(&mut r, B) as i64,
+                sv: pick(&mut r, 1 << 31) as u32,
+                su: {
+                    let x = pick(&mut r, 1 << 31);
+                    sign(&mut r, x)
+                },
+                ..Chain::EMPTY
+            };
+            let Some((a, b, cc)) = c.moments_i64() else {
+                continue;
+            };
+            given += 1;
+            let ni = c.n as i128;
+            let (sv, su) = (c.sv as i128, c.su as i128);
+            assert_eq!(a as i128, ni * c.svv as i128 - sv * sv, "{c:?}");
+            assert_eq!(b as i128, ni * c.suv as i128 - su * sv, "{c:?}");
+            assert_eq!(cc as i128, ni * c.suu as i128 - su * su, "{c:?}");
+        }
+        assert!(given > 1_000, "{given}");
     }
 
     #[test]
