@@ -18,7 +18,7 @@
 //! firmware` parses:
 //!
 //! `glance-bench frames=.. width=.. height=.. calib_iterations=.. calib_ticks=..
-//! rows_ticks=.. worst_row_ticks=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
+//! rows_ticks=.. worst_row_ticks=.. worst_row=.. finish_ticks=.. scan_ticks=.. edge_points=.. segments_left=.. segments_right=.. mixtures=..
 //! hypotheses=.. mixture_wire_bytes=.. overflows=.. stack_bytes_used=.. scan_check_rows=.. scan_check_mismatches=..`
 //! and, with the `digest` word, ` mixture_digest=0x........` (FNV-1a of
 //! every byte of every mixture frame, in order, over all frames).
@@ -181,7 +181,7 @@ pub fn run(
     let mut right = [0u8; WIDTH];
     let (mut rows_ticks, mut finish_ticks, mut scan_ticks) = (0u64, 0u64, 0u64);
     // The longest single `push_rows` (a line-locked camera's budget).
-    let mut worst_row_ticks = 0u32;
+    let (mut worst_row_ticks, mut worst_row) = (0u32, 0u16);
     let mut edges = 0u32;
     let mut scratch = [EdgePoint::EMPTY; WIDTH];
     let (mut seg_l, mut seg_r, mut overflows) = (0u32, 0u32, 0u32);
@@ -203,14 +203,14 @@ pub fn run(
         };
         core.begin(k);
         loop {
-            match rows.next_row(&mut left, &mut right) {
-                Ok(Some(_)) => {}
+            let v = match rows.next_row(&mut left, &mut right) {
+                Ok(Some(v)) => v,
                 Ok(None) => break,
                 Err(e) => {
                     hprintln!("glance-bench error: row file: {:?}", e);
                     return false;
                 }
-            }
+            };
             // The edge scan alone (`scan_row`, the first stage of
             // `push_rows`, on both rows), to split the row cost into
             // scanning and linking.
@@ -224,7 +224,9 @@ pub fn run(
             let r = core.push_rows(&left, &right);
             let dt = ticks.now().wrapping_sub(t0);
             rows_ticks += u64::from(dt);
-            worst_row_ticks = worst_row_ticks.max(dt);
+            if dt > worst_row_ticks {
+                (worst_row_ticks, worst_row) = (dt, v);
+            }
             if r.is_err() {
                 hprintln!("glance-bench error: row refused");
                 return false;
@@ -264,7 +266,7 @@ pub fn run(
         (0, 0)
     };
     hprintln!(
-        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} worst_row_ticks={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}{}",
+        "glance-bench frames={} width={} height={} calib_iterations={} calib_ticks={} rows_ticks={} worst_row_ticks={} worst_row={} finish_ticks={} scan_ticks={} edge_points={} segments_left={} segments_right={} mixtures={} hypotheses={} mixture_wire_bytes={} unmatched={} overflows={} stack_bytes_used={} scan_check_rows={} scan_check_mismatches={}{}",
         frames,
         WIDTH,
         rows.height(),
@@ -272,6 +274,7 @@ pub fn run(
         calib_ticks,
         rows_ticks,
         worst_row_ticks,
+        worst_row,
         finish_ticks,
         scan_ticks,
         edges,
