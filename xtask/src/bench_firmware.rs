@@ -1,6 +1,11 @@
 //! `cargo xtask bench firmware [--json] [--scene NAME] [--elf ELF] [--profile]
-//! [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]...`:
-//! the firmware core's cost on the Cortex-M4 target.
+//! [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]...
+//! [--all]`: the firmware core's cost on the Cortex-M4 target.
+//!
+//! `--all` runs every scene (the four pairs and `flat`) under every preset,
+//! each twice (counts, then `--digest`), and prints one table: the check
+//! that a change meant only to make the core faster left every output byte
+//! as it was (compare the digest column before and after).
 //!
 //! `--set NAME=VALUE` (repeatable) overrides one threshold of the preset on
 //! the board (its `th.NAME=0xBITS` word, the `f64`'s bits; names and units as
@@ -97,11 +102,28 @@ fn parse_bench_line(out: &str) -> Result<BTreeMap<String, String>, String> {
         .collect())
 }
 
-/// Run the benchmark and print its figures.
-pub fn run(args: &[String]) -> Result<(), String> {
+/// The command line of `bench firmware`.
+struct Options {
+    json: bool,
+    profile: bool,
+    digest: bool,
+    all: bool,
+    sets: Vec<(String, f64)>,
+    scene: String,
+    elf: Option<PathBuf>,
+    preset: String,
+}
+
+/// The presets `--preset` takes (the board's `preset=NAME` word).
+const PRESETS: [&str; 3] = ["spec", "real-camera", "real-camera-board"];
+/// The scenes `--all` runs: the four pairs and the uniform frame.
+const ALL_SCENES: [&str; 5] = ["tsukuba", "teddy", "motorcycle", "books", "flat"];
+
+fn parse_options(args: &[String]) -> Result<Options, String> {
     let mut json = false;
     let mut profile = false;
     let mut digest = false;
+    let mut all = false;
     let mut sets: Vec<(String, f64)> = Vec::new();
     let mut scene = qemu::DEFAULT_SCENE.to_string();
     let mut elf = None;
@@ -112,6 +134,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "--json" => json = true,
             "--profile" => profile = true,
             "--digest" => digest = true,
+            "--all" => all = true,
             "--set" => {
                 let kv = it.next().ok_or("--set needs NAME=VALUE")?;
                 // The board checks again; checking here names the option.
@@ -126,7 +149,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
                     .next()
                     .ok_or("--preset needs spec|real-camera|real-camera-board")?
                     .clone();
-                if !["spec", "real-camera", "real-camera-board"].contains(&preset.as_str()) {
+                if !PRESETS.contains(&preset.as_str()) {
                     return Err(format!(
                         "--preset {preset}: expected spec, real-camera or real-camera-board"
                     ));
@@ -135,13 +158,44 @@ pub fn run(args: &[String]) -> Result<(), String> {
             other => return Err(format!("unknown option `{other}`")),
         }
     }
-    let elf = match elf {
+    Ok(Options {
+        json,
+        profile,
+        digest,
+        all,
+        sets,
+        scene,
+        elf,
+        preset,
+    })
+}
+
+/// Run the benchmark and print its figures.
+pub fn run(args: &[String]) -> Result<(), String> {
+    let o = parse_options(args)?;
+    let elf = match o.elf.clone() {
         Some(e) => e,
         None => {
             note("build: boards workspace (release)");
             qemu::build_board(true)?
         }
     };
+    if o.all {
+        return run_all(&o, &elf);
+    }
+    let report = measure(&elf, &o.scene, &o.preset, &o.sets, o.digest, o.profile)?;
+    print_report(&report, o.json)
+}
+
+/// One run of the board on `scene` under `preset`: the report (JSON).
+fn measure(
+    elf: &std::path::Path,
+    scene: &str,
+    preset: &str,
+    sets: &[(String, f64)],
+    digest: bool,
+    profile: bool,
+) -> Result<serde_json::Value, String> {
     note(&format!(
         "row file: `{scene}` from {} scaled to 320x240 grey",
         qemu::stereo_dir().display()
@@ -156,7 +210,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
         };
         (g.clone(), g)
     } else {
-        qemu::board_pair(&scene)?
+        qemu::board_pair(scene)?
     };
     let work = sh::root().join("target").join("bench-firmware");
     let rows = work.join(format!("{scene}.rows"));
@@ -164,7 +218,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let rows = std::fs::canonicalize(&rows).map_err(|e| format!("{}: {e}", rows.display()))?;
 
     let q = QemuRun {
-        elf: elf.clone(),
+        elf: elf.to_path_buf(),
         link: Link::Null,
         defmt_log: Some(work.join("defmt.bin")),
         words: [
@@ -255,7 +309,7 @@ pub fn run(args: &[String]) -> Result<(), String> {
     let hypotheses = field(&kv, "hypotheses")?;
     let mixtures = field(&kv, "mixtures")?;
     let wire_bytes = field(&kv, "mixture_wire_bytes")?;
-    let sizes = qemu::elf_sizes(&elf)?;
+    let sizes = qemu::elf_sizes(elf)?;
     let static_ram = sizes.data + sizes.bss + sizes.uninit;
     let stack = field(&kv, "stack_bytes_used").unwrap_or(f64::NAN);
     // The board's self-check of its edge scan against the reference (an
@@ -362,43 +416,109 @@ pub fn run(args: &[String]) -> Result<(), String> {
             "static_ram_bytes_max": 32768,
         },
     });
+    Ok(report)
+}
+
+/// Print one report: as JSON, or as the summary lines.
+fn print_report(report: &serde_json::Value, json: bool) -> Result<(), String> {
     if json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+            serde_json::to_string_pretty(report).map_err(|e| e.to_string())?
         );
-    } else {
+        return Ok(());
+    }
+    let f = |k: &str| report[k].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "firmware on mps2-an386: {:.2} instructions/pixel/camera (rows {:.2} = edge scan {:.2} + linking {:.2}; finish {:.2}); flash {} B; static RAM {} B; {:.1} bytes/hypothesis ({:.0} mixtures, {:.0} hypotheses)",
+        f("instructions_per_pixel"),
+        f("instructions_per_pixel_rows"),
+        f("instructions_per_pixel_edge_scan"),
+        f("instructions_per_pixel_linking"),
+        f("instructions_per_pixel_finish"),
+        report["flash_bytes"],
+        report["static_ram_bytes"],
+        f("bytes_per_hypothesis"),
+        f("mixtures"),
+        f("hypotheses")
+    );
+    let c = &report["estimated_cortex_m4_cycles"];
+    if !c.is_null() {
+        let v = |k: &str, i: usize| c[k][i].as_f64().unwrap_or(f64::NAN);
         println!(
-            "firmware on mps2-an386: {:.2} instructions/pixel/camera (rows {:.2} = edge scan {:.2} + linking {:.2}; finish {:.2}); flash {} B; static RAM {} B; {:.1} bytes/hypothesis ({} mixtures, {} hypotheses)",
-            per_px(rows_instr + finish_instr),
-            per_px(rows_instr),
-            per_px(scan_instr),
-            per_px(rows_instr - scan_instr),
-            per_px(finish_instr),
-            sizes.flash,
-            static_ram,
-            wire_bytes / hypotheses.max(1.0),
-            mixtures,
-            hypotheses
+            "estimated Cortex-M4 cycles/pixel/camera {:.1} (range {:.1}-{:.1}; CPI edge scan {:.2}, rest {:.2}): {:.0} stereo fps at 168 MHz (range {:.0}-{:.0}), zero wait states; worst row pair {:.0} cycles",
+            v("cycles_per_pixel", 1),
+            v("cycles_per_pixel", 0),
+            v("cycles_per_pixel", 2),
+            v("cycles_per_instruction_edge_scan", 1),
+            v("cycles_per_instruction_rest", 1),
+            v("stereo_fps_at_168_mhz", 1),
+            v("stereo_fps_at_168_mhz", 2),
+            v("stereo_fps_at_168_mhz", 0),
+            v("worst_row_pair_cycles", 1),
         );
-        if let Some(c) = &cycles {
-            let v = |k: &str, i: usize| c[k][i].as_f64().unwrap_or(f64::NAN);
-            println!(
-                "estimated Cortex-M4 cycles/pixel/camera {:.1} (range {:.1}-{:.1}; CPI edge scan {:.2}, rest {:.2}): {:.0} stereo fps at 168 MHz (range {:.0}-{:.0}), zero wait states; worst row pair {:.0} cycles",
-                v("cycles_per_pixel", 1),
-                v("cycles_per_pixel", 0),
-                v("cycles_per_pixel", 2),
-                v("cycles_per_instruction_edge_scan", 1),
-                v("cycles_per_instruction_rest", 1),
-                v("stereo_fps_at_168_mhz", 1),
-                v("stereo_fps_at_168_mhz", 2),
-                v("stereo_fps_at_168_mhz", 0),
-                v("worst_row_pair_cycles", 1),
-            );
+    }
+    if let Some(d) = report["mixture_digest"].as_str() {
+        println!("mixture digest {d} (FNV-1a of the mixture frames; the instruction counts above include hashing them)");
+    }
+    Ok(())
+}
+
+/// `--all`: every scene under every preset, each run twice (the counts,
+/// then the mixture digest, whose hashing would inflate `finish`); a
+/// Markdown table, or a JSON array with `--json`. `--set` applies to all.
+fn run_all(o: &Options, elf: &std::path::Path) -> Result<(), String> {
+    let mut rows = Vec::new();
+    for preset in PRESETS {
+        for scene in ALL_SCENES {
+            let counts = measure(elf, scene, preset, &o.sets, false, false)?;
+            let digested = measure(elf, scene, preset, &o.sets, true, false)?;
+            rows.push(serde_json::json!({
+                "preset": preset,
+                "scene": scene,
+                "instructions_per_pixel": counts["instructions_per_pixel"],
+                "instructions_per_pixel_edge_scan": counts["instructions_per_pixel_edge_scan"],
+                "instructions_per_pixel_linking": counts["instructions_per_pixel_linking"],
+                "instructions_per_pixel_finish": counts["instructions_per_pixel_finish"],
+                "mixtures": counts["mixtures"],
+                "hypotheses": counts["hypotheses"],
+                "static_ram_bytes": counts["static_ram_bytes"],
+                "flash_bytes": counts["flash_bytes"],
+                "stack_bytes_used": counts["stack_bytes_used"],
+                "mixture_digest": digested["mixture_digest"],
+            }));
         }
-        if let Some(d) = &digest_field {
-            println!("mixture digest {d} (FNV-1a of the mixture frames; the instruction counts above include hashing them)");
-        }
+    }
+    if o.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())?
+        );
+        return Ok(());
+    }
+    println!("| preset | scene | instructions per pixel per camera = scan + linking + finish | mixtures / hypotheses | stack B | digest |");
+    println!("|---|---|---|---|---|---|");
+    for r in &rows {
+        let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "| `{}` | {} | {:.2} = {:.2} + {:.2} + {:.2} | {:.0} / {:.0} | {:.0} | `{}` |",
+            r["preset"].as_str().unwrap_or("?"),
+            r["scene"].as_str().unwrap_or("?"),
+            f("instructions_per_pixel"),
+            f("instructions_per_pixel_edge_scan"),
+            f("instructions_per_pixel_linking"),
+            f("instructions_per_pixel_finish"),
+            f("mixtures"),
+            f("hypotheses"),
+            f("stack_bytes_used"),
+            r["mixture_digest"].as_str().unwrap_or("?"),
+        );
+    }
+    if let Some(r) = rows.first() {
+        println!(
+            "static RAM {} B, flash {} B",
+            r["static_ram_bytes"], r["flash_bytes"]
+        );
     }
     Ok(())
 }

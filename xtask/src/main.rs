@@ -26,7 +26,7 @@ commands:
   test               setup, then fmt, clippy, docs, thumb builds, board builds, all tests
   qemu [ELF] [--rows FILE] [--scene NAME]
                      run the firmware on QEMU mps2-an386, UART0 on a pty (path printed)
-  bench firmware [--json] [--scene NAME] [--profile] [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]...
+  bench firmware [--json] [--scene NAME] [--profile] [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]... [--all]
                      instructions per pixel, flash, static RAM, bytes per hypothesis
   bench planner [--json]
                      planner: reference scenes, pruning per depth, scaling rows
