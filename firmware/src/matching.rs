@@ -1357,16 +1357,7 @@ impl<const S: usize> ColumnIndex<S> {
                             mark(&mut self.window, i);
                         }
                     }
-                    let (pos, end) = if first_word == usize::MAX {
-                        (0, 0)
-                    } else {
-                        (first_word, last_word + 1)
-                    };
-                    return Window {
-                        bits: &mut self.window,
-                        pos,
-                        end,
-                    };
+                    return Window::over(&mut self.window, first_word, last_word);
                 }
                 let groups = core::iter::once(0).chain(bands.map(|b| b + 1));
                 for g in groups {
@@ -1388,16 +1379,7 @@ impl<const S: usize> ColumnIndex<S> {
                 }
             }
         }
-        let (pos, end) = if first_word == usize::MAX {
-            (0, 0)
-        } else {
-            (first_word, last_word + 1)
-        };
-        Window {
-            bits: &mut self.window,
-            pos,
-            end,
-        }
+        Window::over(&mut self.window, first_word, last_word)
     }
 }
 
@@ -1408,6 +1390,19 @@ pub struct Window<'a> {
     bits: &'a mut [u16],
     pos: usize,
     end: usize,
+}
+
+impl<'a> Window<'a> {
+    /// The window over `bits`' words `first_word..=last_word` (none when
+    /// `first_word` is `usize::MAX`: nothing was marked).
+    fn over(bits: &'a mut [u16], first_word: usize, last_word: usize) -> Self {
+        let (pos, end) = if first_word == usize::MAX {
+            (0, 0)
+        } else {
+            (first_word, last_word + 1)
+        };
+        Window { bits, pos, end }
+    }
 }
 
 impl Iterator for Window<'_> {
