@@ -229,17 +229,25 @@ const LANE_BITS: u32 = 0x8080_8080;
 #[inline(always)]
 pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u32 {
     let ac = uqsub8(b, a) | uqsub8(a, b);
-    let (left, right) = sel_ge2(
+    let (left, right) = neighbours(wm2, a, w0, b, w2);
+    let z = sel_ge(ac, tp, LANE_BITS, 0);
+    let z = sel_ge(ac, right, z, 0);
+    sel_ge(left, ac, 0, z)
+}
+
+/// The same-sign neighbour magnitudes `(left, right)` of [`maxima4`]'s
+/// columns: per byte lane, `P` or `N` of the column left and right of each
+/// (`P` where the column's own `g >= 0`, from `b − a`'s GE flags).
+#[inline(always)]
+fn neighbours(wm2: u32, a: u32, w0: u32, b: u32, w2: u32) -> (u32, u32) {
+    sel_ge2(
         b,
         a,
         uqsub8(w0, wm2),
         uqsub8(wm2, w0),
         uqsub8(w2, w0),
         uqsub8(w0, w2),
-    );
-    let z = sel_ge(ac, tp, LANE_BITS, 0);
-    let z = sel_ge(ac, right, z, 0);
-    sel_ge(left, ac, 0, z)
+    )
 }
 
 /// [`maxima4`] for a word whose threshold lanes `x` =
@@ -251,14 +259,7 @@ pub(super) fn maxima4(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, tp: u32) -> u3
 #[inline(always)]
 pub(super) fn maxima4x(wm2: u32, a: u32, w0: u32, b: u32, w2: u32, x: u32, tm: u32) -> u32 {
     let ac = uqadd8(x, tm);
-    let (left, right) = sel_ge2(
-        b,
-        a,
-        uqsub8(w0, wm2),
-        uqsub8(wm2, w0),
-        uqsub8(w2, w0),
-        uqsub8(w0, w2),
-    );
+    let (left, right) = neighbours(wm2, a, w0, b, w2);
     let z = sel_ge(ac, right, x, 0);
     sel_ge(left, ac, 0, z)
 }
