@@ -337,6 +337,77 @@ impl<'r> Flat<'r> {
     }
 }
 
+/// Assembly text shared by [`point_m4`] and [`lane_m4!`] (register names
+/// as parameters): the centroid of a window from its sum `$t` (`2·den`
+/// after it) and the gradient pairs `$a`, `$b` (`$wa` scratch, `$one` =
+/// ±[1, 1]), floor-divided and clamped to `0..=512`, into `$x` (1/256 px).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[rustfmt::skip]
+macro_rules! centroid_clamp_m4 {
+    ($x:literal, $t:literal, $wa:literal, $a:literal, $b:literal, $one:literal) => {
+        concat!(
+            "add ", $x, ", ", $t, ", ", $t, ", lsl #8\n",
+            "smultb ", $wa, ", ", $a, ", ", $one, "\n",
+            "add ", $x, ", ", $x, ", ", $wa, ", lsl #10\n",
+            "smusd ", $wa, ", ", $b, ", ", $one, "\n",
+            "sub ", $x, ", ", $x, ", ", $wa, ", lsl #9\n",
+            "lsl ", $t, ", ", $t, ", #1\n",
+            "sdiv ", $x, ", ", $x, ", ", $t, "\n",
+            "bic ", $x, ", ", $x, ", ", $x, ", asr #31\n",
+            "cmp ", $x, ", #512\n",
+            "it gt\n",
+            "movgt ", $x, ", #512\n",
+        )
+    };
+}
+
+/// Assembly text shared by [`point_m4`] and [`lane_m4!`]: a degenerate
+/// window's parabola, `(al − ar)·128 / (al + ar − 2ac)` from the gradient
+/// pair `$g` and the contrast `$ac`, clamped to ±128, into `$x` (`$t`
+/// scratch).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[rustfmt::skip]
+macro_rules! parabola_clamp_m4 {
+    ($x:literal, $t:literal, $g:literal, $ac:literal, $one:literal) => {
+        concat!(
+            "smusd ", $x, ", ", $g, ", ", $one, "\n",
+            "lsl ", $x, ", ", $x, ", #7\n",
+            "smuad ", $t, ", ", $g, ", ", $one, "\n",
+            "sub ", $t, ", ", $t, ", ", $ac, ", lsl #1\n",
+            "sdiv ", $x, ", ", $x, ", ", $t, "\n",
+            "cmn ", $x, ", #128\n",
+            "it lt\n",
+            "mvnlt ", $x, ", #127\n",
+            "cmp ", $x, ", #128\n",
+            "it gt\n",
+            "movgt ", $x, ", #128\n",
+        )
+    };
+}
+
+/// Assembly text shared by [`point_m4`] and [`lane_m4!`]: the side means
+/// `(sum + 2) / 4` of the four bytes at `p + $off` and at `p + $off + 7`,
+/// packed with the contrast `$ac` as `ac | left << 16 | right << 24` into
+/// `$wa` (`$wb`, `$z`, `$two` scratch).
+#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[rustfmt::skip]
+macro_rules! side_means_m4 {
+    ($wa:literal, $wb:literal, $z:literal, $two:literal, $ac:literal, $off:expr) => {
+        concat!(
+            "ldr ", $wa, ", [{p}, #(", $off, ")]\n",
+            "ldr ", $wb, ", [{p}, #(", $off, " + 7)]\n",
+            "mov ", $z, ", #0\n",
+            "mov ", $two, ", #2\n",
+            "usada8 ", $wa, ", ", $wa, ", ", $z, ", ", $two, "\n",
+            "usada8 ", $wb, ", ", $wb, ", ", $z, ", ", $two, "\n",
+            "lsr ", $wa, ", ", $wa, ", #2\n",
+            "bic ", $wb, ", ", $wb, ", #3\n",
+            "orr ", $wa, ", ", $wa, ", ", $wb, ", lsl #6\n",
+            "orr ", $wa, ", ", $ac, ", ", $wa, ", lsl #16\n",
+        )
+    };
+}
+
 /// The template of one flagged word of `Flat::run_m4` (inline assembly
 /// text, Cortex-M4F): word `H` (0, 4, 8, 12) of the flagged group at `p`,
 /// its lanes at `sc[H / 4]`. [`maxima4x`] on the words at `p + H − 1 ..
@@ -427,32 +498,13 @@ macro_rules! lane_m4 {
             centroid_m4!("{r2}", "{r3}", "{r5}", $h, $j, 256),
             "b ", $hl, $jl, "3f\n",
             $hl, $jl, "2:\n",
-            "smusd {r6}, {r5}, {r4}\n",
-            "lsl {r6}, {r6}, #7\n",
-            "smuad {r7}, {r5}, {r4}\n",
-            "sub {r7}, {r7}, {r1}, lsl #1\n",
-            "sdiv {r6}, {r6}, {r7}\n",
-            "cmn {r6}, #128\n",
-            "it lt\n",
-            "mvnlt {r6}, #127\n",
-            "cmp {r6}, #128\n",
-            "it gt\n",
-            "movgt {r6}, #128\n",
+            parabola_clamp_m4!("{r6}", "{r7}", "{r5}", "{r1}", "{r4}"),
             "ldr {r7}, [{s}, #24]\n",
             "add {r6}, {r6}, {p}, lsl #8\n",
             "add {r6}, {r6}, {r7}\n",
             "add {r6}, {r6}, #((", $h, " - 4 + ", $j, ") * 256 + 384)\n",
             $hl, $jl, "3:\n",
-            "ldr {r2}, [{p}, #(", $h, " - 4 + ", $j, ")]\n",
-            "ldr {r3}, [{p}, #(", $h, " - 4 + ", $j, " + 7)]\n",
-            "mov {r4}, #0\n",
-            "mov {r5}, #2\n",
-            "usada8 {r2}, {r2}, {r4}, {r5}\n",
-            "usada8 {r3}, {r3}, {r4}, {r5}\n",
-            "lsr {r2}, {r2}, #2\n",
-            "bic {r3}, {r3}, #3\n",
-            "orr {r2}, {r2}, {r3}, lsl #6\n",
-            "orr {r2}, {r1}, {r2}, lsl #16\n",
+            side_means_m4!("{r2}", "{r3}", "{r4}", "{r5}", "{r1}", concat!($h, " - 4 + ", $j)),
             "strd {r6}, {r2}, [{out}]\n",
             "add {out}, {out}, #{size}\n",
             $hl, $jl, "9:\n",
@@ -469,17 +521,7 @@ macro_rules! lane_m4 {
 macro_rules! centroid_m4 {
     ($t:literal, $a:literal, $b:literal, $h:literal, $j:literal, $add:literal) => {
         concat!(
-            "add {r6}, {r7}, {r7}, lsl #8\n",
-            "smultb ", $t, ", ", $a, ", {r4}\n",
-            "add {r6}, {r6}, ", $t, ", lsl #10\n",
-            "smusd ", $t, ", ", $b, ", {r4}\n",
-            "sub {r6}, {r6}, ", $t, ", lsl #9\n",
-            "lsl {r7}, {r7}, #1\n",
-            "sdiv {r6}, {r6}, {r7}\n",
-            "bic {r6}, {r6}, {r6}, asr #31\n",
-            "cmp {r6}, #512\n",
-            "it gt\n",
-            "movgt {r6}, #512\n",
+            centroid_clamp_m4!("{r6}", "{r7}", $t, $a, $b, "{r4}"),
             "ldr {r7}, [{s}, #24]\n",
             "add {r6}, {r6}, {p}, lsl #8\n",
             "add {r6}, {r6}, {r7}\n",
@@ -745,17 +787,7 @@ fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
             "smlad {t}, {g2}, {one}, {t}",
             "cmp {ac}, {t}, lsl #1",
             "bge 4f",
-            "add {x}, {t}, {t}, lsl #8",
-            "smultb {wa}, {g2}, {one}",
-            "add {x}, {x}, {wa}, lsl #10",
-            "smusd {wa}, {g1}, {one}",
-            "sub {x}, {x}, {wa}, lsl #9",
-            "lsl {t}, {t}, #1",
-            "sdiv {x}, {x}, {t}",
-            "bic {x}, {x}, {x}, asr #31",
-            "cmp {x}, #512",
-            "it gt",
-            "movgt {x}, #512",
+            centroid_clamp_m4!("{x}", "{t}", "{wa}", "{g2}", "{g1}", "{one}"),
             "add {x}, {x}, {u}, lsl #8",
             "sub {x}, {x}, #384",
             "b 5f",
@@ -768,47 +800,18 @@ fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
             "smlad {t}, {wb}, {one}, {t}",
             "cmp {ac}, {t}, lsl #1",
             "bge 4f",
-            "add {x}, {t}, {t}, lsl #8",
-            "smultb {wa}, {wb}, {one}",
-            "add {x}, {x}, {wa}, lsl #10",
-            "smusd {wa}, {g2}, {one}",
-            "sub {x}, {x}, {wa}, lsl #9",
-            "lsl {t}, {t}, #1",
-            "sdiv {x}, {x}, {t}",
-            "bic {x}, {x}, {x}, asr #31",
-            "cmp {x}, #512",
-            "it gt",
-            "movgt {x}, #512",
+            centroid_clamp_m4!("{x}", "{t}", "{wa}", "{wb}", "{g2}", "{one}"),
             "add {x}, {x}, {u}, lsl #8",
             "sub {x}, {x}, #128",
             "b 5f",
             // Degenerate window: the parabola, (al − ar)·128 / (al + ar −
             // 2ac) clamped to ±128.
             "4:",
-            "smusd {x}, {g2}, {one}",
-            "lsl {x}, {x}, #7",
-            "smuad {t}, {g2}, {one}",
-            "sub {t}, {t}, {ac}, lsl #1",
-            "sdiv {x}, {x}, {t}",
-            "cmn {x}, #128",
-            "it lt",
-            "mvnlt {x}, #127",
-            "cmp {x}, #128",
-            "it gt",
-            "movgt {x}, #128",
+            parabola_clamp_m4!("{x}", "{t}", "{g2}", "{ac}", "{one}"),
             "add {x}, {x}, {u}, lsl #8",
             // Side means (sum + 2) / 4 of I(u−5..=u−2) and I(u+2..=u+5).
             "5:",
-            "ldr {wa}, [{p}]",
-            "ldr {wb}, [{p}, #7]",
-            "mov {g1}, #0",
-            "mov {g2}, #2",
-            "usada8 {wa}, {wa}, {g1}, {g2}",
-            "usada8 {wb}, {wb}, {g1}, {g2}",
-            "lsr {wa}, {wa}, #2",
-            "bic {wb}, {wb}, #3",
-            "orr {wa}, {wa}, {wb}, lsl #6",
-            "orr {wa}, {ac}, {wa}, lsl #16",
+            side_means_m4!("{wa}", "{wb}", "{g1}", "{g2}", "{ac}", "0"),
             p = in(reg) b.as_ptr(),
             u = in(reg) u,
             wa = out(reg) acs,
