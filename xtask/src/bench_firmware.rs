@@ -30,7 +30,9 @@
 //! the scan, no edge point). `--profile` repeats the run, without the board's scan self-check (its
 //! `nocheck` word), under QEMU's translation-block trace and
 //! prints guest instructions per function (a ~1 GB temporary log under
-//! `target/bench-firmware/`, deleted afterwards).
+//! `target/bench-firmware/`, deleted afterwards), with the estimated
+//! Cortex-M4 cycles of `m4cycles` (JSON `estimated_cortex_m4_cycles`:
+//! cycles per pixel, stereo fps at 168 MHz, the worst row pair's cycles).
 //!
 //! The mps2-an386 board is run in QEMU with `-icount shift=0,align=off,sleep=off`
 //! (every guest instruction advances virtual time by exactly 1 ns) and the
