@@ -27,7 +27,7 @@ pub const SUBPIXEL: i32 = 256;
 /// [`Segment::var_edge`](crate::segment::Segment::var_edge).
 pub const SIGMA_E2: f32 = 3.0e-5;
 
-#[cfg(any(test, all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(any(test, glance_m4))]
 mod m4;
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 mod x86;
@@ -227,23 +227,23 @@ fn centroid(s: [i32; 4], shift: i32, ac: i32, al: i32, ar: i32) -> i32 {
 /// every multiple of every `d` in the range.
 #[inline(always)]
 fn floor_div_clamped(x: i32, den: i32) -> i32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     {
         x.div_euclid(2 * den).clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2)
     }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     {
         floor_div_mul(x, den)
     }
 }
 
 /// Largest centroid denominator `den` (four gradients of at most 255).
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 const DEN_MAX: usize = 4 * 255;
 
 /// `RECIPROCAL[den] = ceil(2^31 / (2·den))` for `den = 1..=1020` (entry
 /// 0 unused): the multipliers of [`floor_div_mul`].
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 static RECIPROCAL: [u32; DEN_MAX + 1] = {
     let mut t = [0u32; DEN_MAX + 1];
     let mut den = 1;
@@ -257,7 +257,7 @@ static RECIPROCAL: [u32; DEN_MAX + 1] = {
 
 /// The multiply-by-reciprocal twin of [`floor_div_clamped`] (hosts;
 /// tested on every target).
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 #[inline(always)]
 fn floor_div_mul(x: i32, den: i32) -> i32 {
     const LO: i32 = SUBPIXEL / 2;
@@ -332,7 +332,7 @@ fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
 /// The edge point at column `u`, which has `|g(u)| >= T_g`, if `u` is a
 /// local maximum; exactly [`edge_at`] for every `u`, with a fast path for
 /// the interior columns `3..=len−4` ([`interior_edge`]).
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 #[inline(always)]
 fn edge_at_fast(row: &[u8], u: usize) -> Option<EdgePoint> {
     edge_at_fast_with(row, u, edge_at)
@@ -378,7 +378,7 @@ fn interior_edge<const N: usize>(w: &[u8; N], k: usize, u: usize) -> Option<Edge
     // The same centroid as `subpixel`, p = u (ar > al) or u − 1. Hosts
     // choose without a branch (the side is a coin toss on real images);
     // the Cortex-M4 branches (fewer instructions, cheap branches).
-    let delta = if cfg!(all(target_arch = "arm", target_abi = "eabihf")) {
+    let delta = if cfg!(glance_m4) {
         let (s0, s1, s2, s3, shift) = if ar > al {
             (al, ac, ar, sg(i(6) - i(4)), 0)
         } else {
@@ -434,7 +434,7 @@ fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
 /// other sign has `P = 0`, which the signed test also passes), a falling
 /// one the same with `N`. Plain lane-by-lane code on byte arrays, which
 /// the host compiler turns into a few vector instructions.
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 #[inline(always)]
 fn maxima16<const EARLY: bool>(w: &[u8; 22], t1: u8) -> u32 {
     // Byte views `I(u−3+o ..)`, sixteen lanes each.
@@ -509,11 +509,11 @@ fn maxima16<const EARLY: bool>(w: &[u8; 22], t1: u8) -> u32 {
 /// and on other hosts per edge point (`interior_edge`). All use `edge_at`
 /// within five pixels of the row's ends.
 pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     {
         m4::scan_row(row, t_g, out)
     }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     {
         scan_row_wide(row, t_g, out, false)
     }
@@ -523,7 +523,7 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
 /// x86-64 [`x86::interior`], with the sub-pixel fits eight at a time;
 /// elsewhere, or with `portable`, [`interior16`] and one fit per edge
 /// point), the columns near the ends one at a time.
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 #[inline(always)]
 fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint], portable: bool) -> (usize, u32) {
     let n = row.len();
@@ -584,7 +584,7 @@ fn scan_row_wide(row: &[u8], t_g: u8, out: &mut [EdgePoint], portable: bool) -> 
 /// [`maxima16`] while the bytes `I(u−5..u+21)` exist (hosts: the compiler
 /// vectorises it); `found(c)` for every edge point's column `c`, in
 /// increasing order. Returns the first column not examined.
-#[cfg(any(test, not(all(target_arch = "arm", target_abi = "eabihf"))))]
+#[cfg(any(test, not(glance_m4)))]
 #[inline(always)]
 fn interior16(row: &[u8], mut u: usize, t1: u8, mut found: impl FnMut(usize)) -> usize {
     while let Some(w) = u

@@ -326,7 +326,7 @@ impl Candidate {
 /// stays `x.max(y)` (the same value but for the order of `-0` and `+0`,
 /// which the matcher never compares: its differences of equal values are
 /// `+0`).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[inline(always)]
 fn fmax(x: f32, y: f32) -> f32 {
     if x.is_nan() || x < y {
@@ -337,7 +337,7 @@ fn fmax(x: f32, y: f32) -> f32 {
 }
 
 /// `f32::max` (see the Cortex-M4 form).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[inline(always)]
 fn fmax(x: f32, y: f32) -> f32 {
     x.max(y)
@@ -345,7 +345,7 @@ fn fmax(x: f32, y: f32) -> f32 {
 
 /// [`fmax`] for a `y` that is not NaN, in one comparison on the
 /// Cortex-M4 (`x >= y` is false exactly when `x` is NaN or smaller).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[inline(always)]
 fn fmax_num(x: f32, y: f32) -> f32 {
     if x >= y {
@@ -356,7 +356,7 @@ fn fmax_num(x: f32, y: f32) -> f32 {
 }
 
 /// [`fmax`] for a `y` that is not NaN.
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[inline(always)]
 fn fmax_num(x: f32, y: f32) -> f32 {
     x.max(y)

@@ -33,7 +33,7 @@ pub const MAX_WIDTH: usize = 4096;
 
 /// An active chain: running sums of its edge points, relative to its first
 /// point (`du` in 1/[`SUBPIXEL`] px, `dv` in rows).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[derive(Clone, Copy, Debug)]
 struct Chain {
     u_first: i32,
@@ -60,7 +60,7 @@ struct Chain {
 /// `svv` 0, `su` 8, `suv` 16, `suu` 24, `n` 32, `sv` 36, `sk` 40, `si` 44
 /// and 48, `u_first` 52, `v_first` 56, `v_last` 58, `polarity` 60 (the
 /// sums a point adds to in four, four and five consecutive words).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[derive(Clone, Copy, Debug)]
 #[repr(C)]
 struct Chain {
@@ -80,7 +80,7 @@ struct Chain {
 }
 
 // The offsets `walk_m4`'s assembly uses (Cortex-M4).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 const _: () = {
     assert!(core::mem::offset_of!(Chain, svv) == 0);
     assert!(core::mem::offset_of!(Chain, su) == 8);
@@ -100,7 +100,7 @@ const _: () = {
 impl Chain {
     const EMPTY: Chain = Chain {
         u_first: 0,
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         u_last: 0,
         v_first: 0,
         v_last: 0,
@@ -118,7 +118,7 @@ impl Chain {
     fn start(e: &EdgePoint, v: u16) -> Chain {
         Chain {
             u_first: e.u_fx,
-            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+            #[cfg(not(glance_m4))]
             u_last: e.u_fx,
             v_first: v,
             v_last: v,
@@ -131,7 +131,7 @@ impl Chain {
     }
 
     /// Add edge point `e` of row `v` to the sums.
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     #[inline(always)]
     fn add(&mut self, e: &EdgePoint, v: u16) {
         // Bounds (MAX_ROWS, MAX_WIDTH): dv < 2^12, |du| < 2^20, n <= 2^12,
@@ -271,7 +271,7 @@ impl Chain {
 /// `x as f32` (the same correctly rounded value), on the Cortex-M4 by
 /// hardware conversions from `u32` ([`u64_to_f32`]; it converts an `i64`
 /// in software).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     match i32::try_from(x) {
@@ -288,7 +288,7 @@ fn i64_to_f32(x: i64) -> f32 {
 }
 
 /// `x as f32` (one instruction on the host).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[inline(always)]
 fn i64_to_f32(x: i64) -> f32 {
     x as f32
@@ -299,7 +299,7 @@ fn i64_to_f32(x: i64) -> f32 {
 /// any bit below them is (so the rounding sees them), converted, then
 /// scaled by a power of two (exact). Used by the Cortex-M4 (where `u32 as
 /// f32` is one `VCVT`), tested on hosts against `as f32`.
-#[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), allow(dead_code))]
+#[cfg_attr(not(glance_m4), allow(dead_code))]
 #[inline(always)]
 fn u64_to_f32(x: u64) -> f32 {
     let hi = (x >> 32) as u32;
@@ -437,19 +437,19 @@ pub struct Linker<const C: usize, const S: usize> {
     store: Store<C, S>,
     /// Last column of the chain in each slot, 1/[`SUBPIXEL`] px (the
     /// Cortex-M4 walk: a carried chain's new key is one load from here).
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     u_last: [i32; C],
     /// Largest row pushed since the reset (hosts): the entries' tags (row
     /// modulo 2^12) decide exactly while rows do not decrease and stay
     /// below [`MAX_ROWS`].
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     v_max: u16,
 }
 
 /// An active chain in a row's list: its last column (1/[`SUBPIXEL`] px)
 /// and its slot.
 #[derive(Clone, Copy, Debug)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), repr(C))]
+#[cfg_attr(glance_m4, repr(C))]
 struct Entry {
     key: i32,
     /// The slot and the chain's last row and polarity, so that the row's
@@ -463,14 +463,14 @@ struct Entry {
 
 impl Entry {
     /// The chain's slot.
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     #[inline(always)]
     fn slot(&self) -> u16 {
         self.idx as u16
     }
 
     /// The chain's slot.
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     #[inline(always)]
     fn slot(&self) -> u16 {
         (self.idx & 0x7fff) as u16
@@ -484,7 +484,7 @@ impl Entry {
 #[repr(C)]
 struct List<const C: usize> {
     e: [Entry; C],
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     end: Entry,
 }
 
@@ -492,7 +492,7 @@ impl<const C: usize> List<C> {
     /// All zero bytes (so a linker is; the walk writes the sentinel).
     const EMPTY: List<C> = List {
         e: [Entry { key: 0, idx: 0 }; C],
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[cfg(glance_m4)]
         end: Entry { key: 0, idx: 0 },
     };
 }
@@ -501,7 +501,7 @@ impl<const C: usize> List<C> {
 /// key `i32::MAX` ends `walk_m4`'s carry runs (no key is above it) and its
 /// window scans (no window's end is above it but one at `i32::MAX`, which
 /// the walk scans with a bound instead), without a test of the list's end.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 const SENTINEL: Entry = Entry {
     key: i32::MAX,
     idx: 0,
@@ -510,7 +510,7 @@ const SENTINEL: Entry = Entry {
 /// The tag bits of a Cortex-M4 [`Entry`] of a chain whose last point is in
 /// row `v` with polarity `p`: `v` in bits 16..32, bit 15 set for `Rising`
 /// (inverted, so that a same-polarity entry has bit 15 set after `^`).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[inline(always)]
 fn m4_tag(v: u16, p: Polarity) -> u32 {
     (v as u32) << 16 | ((p == Polarity::Rising) as u32) << 15
@@ -518,7 +518,7 @@ fn m4_tag(v: u16, p: Polarity) -> u32 {
 
 /// The tag bits of an [`Entry`] of a chain whose last point is in row `v`
 /// with polarity `p` (`v < MAX_ROWS = 2^12`).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[inline(always)]
 fn entry_tag(v: u16, p: Polarity) -> u32 {
     ((v as u32 & 0xfff) | ((p == Polarity::Falling) as u32) << 12) << 16
@@ -652,14 +652,14 @@ impl<const C: usize, const S: usize> Default for Linker<C, S> {
 impl<const C: usize, const S: usize> Linker<C, S> {
     const CHECK: () = assert!(C <= u16::MAX as usize, "chain capacity must fit u16");
     /// The Cortex-M4 entries hold the slot in 15 bits.
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     const CHECK_M4: () = assert!(C <= 1 << 15, "chain capacity must fit 15 bits");
 
     /// An empty linker (cheap, `const`).
     pub const fn new() -> Self {
         #[allow(clippy::let_unit_value)]
         let _ = Self::CHECK;
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[cfg(glance_m4)]
         #[allow(clippy::let_unit_value)]
         let _ = Self::CHECK_M4;
         Self {
@@ -667,9 +667,9 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             lists: [List::EMPTY; 2],
             cur: 0,
             order_len: 0,
-            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            #[cfg(glance_m4)]
             u_last: [0; C],
-            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+            #[cfg(not(glance_m4))]
             v_max: 0,
             store: Store {
                 free: [0; C],
@@ -685,7 +685,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
     /// Forget all chains, segments and counters (in place, O(1)).
     pub fn reset(&mut self) {
         self.order_len = 0;
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         {
             self.v_max = 0;
         }
@@ -729,7 +729,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         sigma_e2: f32,
         dropped: u32,
     ) {
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         let tags = {
             let exact = v < MAX_ROWS as u16 && v >= self.v_max;
             self.v_max = self.v_max.max(v);
@@ -741,7 +741,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             cur,
             order_len,
             store,
-            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            #[cfg(glance_m4)]
             u_last,
             ..
         } = self;
@@ -754,7 +754,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
         // ±link_tol px in 1/SUBPIXEL px (NaN and negative act as 0).
         let tol = (th.link_tol.clamp(0.0, 8.0) * SUBPIXEL as f32) as i32;
         let gap = th.gap as u16;
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         {
             let [l0, l1] = lists;
             let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
@@ -771,7 +771,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
             *cur ^= 1;
             *order_len = nl;
         }
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[cfg(glance_m4)]
         {
             let [l0, l1] = lists;
             let (old, new) = if *cur == 0 { (l0, l1) } else { (l1, l0) };
@@ -809,7 +809,7 @@ impl<const C: usize, const S: usize> Linker<C, S> {
 /// window of at most two entries (the usual case) compared by selects.
 /// Without `TAGS` (rows pushed out of order or beyond [`MAX_ROWS`]) the
 /// decisions read the chains; the tags are kept either way.
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
@@ -957,7 +957,7 @@ fn link_row_host<const C: usize, const S: usize, const TAGS: bool>(
 /// finished by a call ([`finish_long`]); it stops for what it leaves here:
 /// a full free stack or list ([`carry_one`]), and a start that cannot
 /// append or finds no slot.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn link_row_m4<const C: usize, const S: usize>(
@@ -1120,7 +1120,7 @@ fn link_row_m4<const C: usize, const S: usize>(
 
 /// [`link_row_m4`]'s state for [`walk_m4`] (`repr(C)`: the assembly
 /// loads and stores its fields by the offsets checked below).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[repr(C)]
 struct Walk {
     /// `e_cmp` of a rising and of a falling point: `v_tag`, and `v_tag |
@@ -1168,7 +1168,7 @@ struct Walk {
 /// What [`finish_long`] needs to finish a long chain from inside
 /// [`walk_m4`]: the store and the chains (the same raw pointers as the
 /// block's), the thresholds and `σ_e²`.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 struct FinishCtx<'a, const C: usize, const S: usize> {
     store: *mut Store<C, S>,
     chains: *mut Chain,
@@ -1179,7 +1179,7 @@ struct FinishCtx<'a, const C: usize, const S: usize> {
 /// [`walk_m4`]'s call (`BL`, AAPCS) for a chain to finish that is not
 /// short: [`Store::finish`] of chain `slot` (`slot < C`, checked again),
 /// as [`carry_one`] would, without leaving the block.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[allow(unsafe_code)]
 extern "C" fn finish_long<const C: usize, const S: usize>(ctx: *const (), slot: u32) {
     // SAFETY: `ctx` is the `FinishCtx<C, S>` that `link_row_m4` built for
@@ -1196,7 +1196,7 @@ extern "C" fn finish_long<const C: usize, const S: usize>(ctx: *const (), slot: 
     }
 }
 
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[allow(unsafe_code)]
 const _: () = {
     use core::mem::offset_of;
@@ -1232,7 +1232,7 @@ const _: () = {
 /// `u_last[slot]`); returns the key of `new`'s last entry (`i32::MIN` if
 /// empty). Out of line: the block leaves only a full free stack or list
 /// here, which is rare.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[allow(clippy::too_many_arguments)]
 #[inline(never)]
 fn carry_one<const C: usize, const S: usize>(
@@ -1268,7 +1268,7 @@ fn carry_one<const C: usize, const S: usize>(
 /// below `last` is inserted in order (labels 55 to 57, with three words
 /// pushed on the stack). It keeps `r11` (the point's column) and uses
 /// `r1`, `r8`, `r9`.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 macro_rules! carry_run_asm {
     ($append:literal, $test:literal, $done:literal, $finish:literal, $exit:literal, $mid:literal) => {
         concat!(
@@ -1342,7 +1342,7 @@ macro_rules! carry_run_asm {
 /// Whether `x` is a Thumb-2 modified immediate that `CMP` takes (an 8-bit
 /// value, or one with its top bit set shifted left by at most 24; the
 /// replicated byte patterns are not needed here). Tested on hosts.
-#[cfg_attr(not(all(target_arch = "arm", target_abi = "eabihf")), allow(dead_code))]
+#[cfg_attr(not(glance_m4), allow(dead_code))]
 const fn thumb_imm(x: usize) -> bool {
     if x < 256 {
         return true;
@@ -1364,7 +1364,7 @@ const fn thumb_imm(x: usize) -> bool {
 /// (slot in range, `n < n_min`, room on the free stack; else to label
 /// `13` for `carry_one`) is counted as finished and short, its slot
 /// pushed on the free stack, and the walk goes on at `$back`.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 macro_rules! short_finish_asm {
     ($label:literal, $back:literal) => {
         concat!(
@@ -1451,7 +1451,7 @@ macro_rules! short_finish_asm {
 /// next row's list; else returns 0 (for `link_row_m4`). After the last
 /// point the same carry run with `lo = i32::MAX`, then returns 2. `w.p`,
 /// `w.q`, `w.last` and `w.e` follow.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[allow(unsafe_code)]
 #[inline(never)]
 fn walk_m4<const C: usize, const S: usize>(w: &mut Walk) -> usize {

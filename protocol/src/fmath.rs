@@ -9,7 +9,7 @@
 //!   conversion to `i32` and back.
 
 /// Square root, correctly rounded (as `libm::sqrtf`).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[inline(always)]
 #[allow(unsafe_code)]
 pub fn sqrtf(x: f32) -> f32 {
@@ -35,7 +35,7 @@ pub fn sqrtf(x: f32) -> f32 {
 }
 
 /// Square root, correctly rounded (as `libm::sqrtf`).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 #[inline(always)]
 pub fn sqrtf(x: f32) -> f32 {
     libm::sqrtf(x)

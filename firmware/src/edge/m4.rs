@@ -30,7 +30,7 @@ pub(super) fn word_at<const N: usize>(w: &[u8; N], i: usize) -> u32 {
 
 /// One DSP instruction `INSN r, a, b[, c]` (`asm!`; register operands
 /// only): `dsp!("usub8", a, b)`, `dsp!("smlad", a, b, c)`.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 macro_rules! dsp {
     ($insn:literal, $a:expr, $($op:ident = $x:expr),+) => {{
         let r: u32;
@@ -57,14 +57,14 @@ macro_rules! dsp {
 }
 
 /// Byte lanes of `a` and `b` combined by `f` (the portable twins).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 fn bytes(a: u32, b: u32, f: impl Fn(u8, u8, usize) -> u8) -> u32 {
     let (a, b) = (a.to_le_bytes(), b.to_le_bytes());
     u32::from_le_bytes(core::array::from_fn(|k| f(a[k], b[k], k)))
 }
 
 /// Signed halfwords `[lo, hi]` of a word (the portable twins).
-#[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+#[cfg(not(glance_m4))]
 fn halves(a: u32) -> [i32; 2] {
     [a as i16 as i32, (a >> 16) as i16 as i32]
 }
@@ -75,14 +75,14 @@ macro_rules! dsp_fn {
     ($($(#[$doc:meta])* $name:ident = $insn:literal ($($arg:ident: $ty:ty),+) -> $ret:ty $twin:block)+) => {$(
         $(#[$doc])*
         #[inline(always)]
-        #[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+        #[cfg_attr(glance_m4, allow(unsafe_code))]
         pub(super) fn $name($($arg: $ty),+) -> $ret {
-            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            #[cfg(glance_m4)]
             #[allow(clippy::unnecessary_cast)]
             {
                 dsp!($insn, $($arg),+) as $ret
             }
-            #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+            #[cfg(not(glance_m4))]
             $twin
         }
     )+};
@@ -138,9 +138,9 @@ dsp_fn! {
 
 /// `USUB8` then `SEL`: per byte lane `a >= b` (unsigned) `? x : y`.
 #[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+#[cfg_attr(glance_m4, allow(unsafe_code))]
 pub(super) fn sel_ge(a: u32, b: u32, x: u32, y: u32) -> u32 {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     {
         let r: u32;
         // SAFETY: two register-only DSP instructions (`USUB8` sets the GE
@@ -162,7 +162,7 @@ pub(super) fn sel_ge(a: u32, b: u32, x: u32, y: u32) -> u32 {
         }
         r
     }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     {
         let (x, y) = (x.to_le_bytes(), y.to_le_bytes());
         bytes(a, b, |p, q, k| if p >= q { x[k] } else { y[k] })
@@ -172,9 +172,9 @@ pub(super) fn sel_ge(a: u32, b: u32, x: u32, y: u32) -> u32 {
 /// `USUB8` then two `SEL`: per byte lane `a >= b ? x1 : y1` and
 /// `a >= b ? x2 : y2` (one flag-setting subtraction for both).
 #[inline(always)]
-#[cfg_attr(all(target_arch = "arm", target_abi = "eabihf"), allow(unsafe_code))]
+#[cfg_attr(glance_m4, allow(unsafe_code))]
 pub(super) fn sel_ge2(a: u32, b: u32, x1: u32, y1: u32, x2: u32, y2: u32) -> (u32, u32) {
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     {
         let (r1, r2): (u32, u32);
         // SAFETY: three register-only DSP instructions (`USUB8` sets the
@@ -200,7 +200,7 @@ pub(super) fn sel_ge2(a: u32, b: u32, x1: u32, y1: u32, x2: u32, y2: u32) -> (u3
         }
         (r1, r2)
     }
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     {
         (sel_ge(a, b, x1, y1), sel_ge(a, b, x2, y2))
     }
@@ -285,11 +285,11 @@ type Lanes = [u32; 4];
 /// never past `end` = `base + last + 4`.
 struct Flat<'r> {
     row: &'r [u8],
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     p: usize,
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     end: usize,
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     o: usize,
     last: usize,
 }
@@ -299,7 +299,7 @@ impl<'r> Flat<'r> {
     /// [`GROUP_BYTES`] bytes.
     fn new(row: &'r [u8]) -> Option<Self> {
         let last = row.len().checked_sub(GROUP_BYTES)? / GROUP * GROUP;
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[cfg(glance_m4)]
         {
             let base = row.as_ptr() as usize;
             Some(Flat {
@@ -309,7 +309,7 @@ impl<'r> Flat<'r> {
                 last,
             })
         }
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         {
             Some(Flat { row, o: 0, last })
         }
@@ -319,7 +319,7 @@ impl<'r> Flat<'r> {
     /// lane), as its offset `o` and its four words' threshold lanes
     /// ([`lanes_over`]), or `None` when none is left (hosts; the Cortex-M4F
     /// runs `Flat::run_m4` instead).
-    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+    #[cfg(not(glance_m4))]
     #[inline(always)]
     fn next(&mut self, tm: u32) -> Option<(usize, Lanes)> {
         while self.o <= self.last {
@@ -341,7 +341,7 @@ impl<'r> Flat<'r> {
 /// as parameters): the centroid of a window from its sum `$t` (`2·den`
 /// after it) and the gradient pairs `$a`, `$b` (`$wa` scratch, `$one` =
 /// ±[1, 1]), floor-divided and clamped to `0..=512`, into `$x` (1/256 px).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[rustfmt::skip]
 macro_rules! centroid_clamp_m4 {
     ($x:literal, $t:literal, $wa:literal, $a:literal, $b:literal, $one:literal) => {
@@ -365,7 +365,7 @@ macro_rules! centroid_clamp_m4 {
 /// window's parabola, `(al − ar)·128 / (al + ar − 2ac)` from the gradient
 /// pair `$g` and the contrast `$ac`, clamped to ±128, into `$x` (`$t`
 /// scratch).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[rustfmt::skip]
 macro_rules! parabola_clamp_m4 {
     ($x:literal, $t:literal, $g:literal, $ac:literal, $one:literal) => {
@@ -389,7 +389,7 @@ macro_rules! parabola_clamp_m4 {
 /// `(sum + 2) / 4` of the four bytes at `p + $off` and at `p + $off + 7`,
 /// packed with the contrast `$ac` as `ac | left << 16 | right << 24` into
 /// `$wa` (`$wb`, `$z`, `$two` scratch).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[rustfmt::skip]
 macro_rules! side_means_m4 {
     ($wa:literal, $wb:literal, $z:literal, $two:literal, $ac:literal, $off:expr) => {
@@ -414,7 +414,7 @@ macro_rules! side_means_m4 {
 /// p + H + 3` gives one bit per edge point; then [`lane_m4!`] for each of
 /// its four lanes. `$hl` is the label prefix (`H / 4 + 3`: labels `39`,
 /// `49`, ... end the word; its lanes' labels are `$hl` `J + 1` `k`).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[rustfmt::skip]
 macro_rules! word_m4 {
     ($h:literal, $hl:literal) => {
@@ -458,7 +458,7 @@ macro_rules! word_m4 {
 /// offsets, and `D · 256` into the column constant), stored at `{out}`.
 /// Labels: `…1` the right-hand centroid window, `…2` a degenerate window
 /// (the parabola), `…3` the side means and the store; `…9` skips the lane.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[rustfmt::skip]
 macro_rules! lane_m4 {
     ($h:literal, $j:literal, $hl:literal, $jl:literal) => {
@@ -516,7 +516,7 @@ macro_rules! lane_m4 {
 /// `{r7}` and the gradient pairs `$a`, `$b` (with `$t` as scratch), the
 /// clamped sub-pixel centroid and then the column in 1/256 px into `{r6}`,
 /// `$add` / 256 px right of the lane's column `D = H − 4 + J`.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[rustfmt::skip]
 macro_rules! centroid_m4 {
     ($t:literal, $a:literal, $b:literal, $h:literal, $j:literal, $add:literal) => {
@@ -530,7 +530,7 @@ macro_rules! centroid_m4 {
     };
 }
 
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 impl Flat<'_> {
     /// The flat runs *and* the flagged groups of the row on the Cortex-M4F,
     /// in one block of inline assembly: the loop of `Flat::next` (30
@@ -690,7 +690,7 @@ impl Flat<'_> {
 
 /// Byte offsets and size of [`EdgePoint`] for the assembly's stores
 /// (checked below: `polarity` is one byte, `Rising` = 0, `Falling` = 1).
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 mod layout {
     use super::{EdgePoint, Polarity};
     use core::mem::{offset_of, size_of};
@@ -744,7 +744,7 @@ pub(super) fn point<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoin
 /// reference on hosts; on the board the benchmark's self-check and the
 /// QEMU tests compare this one with `EdgeScanner`), about 45 instructions
 /// with no spill. `w[k..k+11]` = `I(u−5..=u+5)`.
-#[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+#[cfg(glance_m4)]
 #[inline(always)]
 #[allow(unsafe_code)]
 fn point_m4<const N: usize>(w: &[u8; N], k: usize, u: usize) -> EdgePoint {
@@ -904,14 +904,14 @@ struct Sink<'a> {
     dropped: u32,
     /// The address of the last slot from which 16 points still fit in
     /// `buf` (0 if it has fewer than 16 slots), for `Flat::run_m4`.
-    #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+    #[cfg(glance_m4)]
     room: usize,
 }
 
 impl<'a> Sink<'a> {
     fn new(buf: &'a mut [EdgePoint]) -> Self {
         Sink {
-            #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+            #[cfg(glance_m4)]
             room: (buf.as_ptr() as usize)
                 .wrapping_add(core::mem::size_of_val(buf))
                 .saturating_sub(GROUP * core::mem::size_of::<EdgePoint>()),
@@ -969,9 +969,9 @@ fn word<const H: usize>(w: &[u8; GROUP_BYTES], u: usize, x: u32, tm: u32, sink: 
         // `% GROUP`: lets the compiler see k + 11 <= GROUP_BYTES (no
         // bounds checks).
         let k = (H + lane) % GROUP;
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[cfg(glance_m4)]
         sink.push(point_m4(w, k, u + k));
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         sink.push(point(w, k, u + k));
     }
 }
@@ -1199,11 +1199,11 @@ pub(super) fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u3
     let mut ctx = Ctx { row, tm, sink };
     let mut u = 5;
     if let Some(mut flat) = Flat::new(row) {
-        #[cfg(all(target_arch = "arm", target_abi = "eabihf"))]
+        #[cfg(glance_m4)]
         while let Some((o, x)) = flat.run_m4(tm, &mut ctx.sink) {
             group(&mut ctx, o, x);
         }
-        #[cfg(not(all(target_arch = "arm", target_abi = "eabihf")))]
+        #[cfg(not(glance_m4))]
         while let Some((o, x)) = flat.next(tm) {
             group(&mut ctx, o, x);
         }
