@@ -166,6 +166,7 @@
 #[cfg(test)]
 extern crate std;
 
+mod arch;
 pub mod config;
 pub mod core;
 pub mod edge;

@@ -33,7 +33,7 @@ use core::arch::x86_64::{
     _mm_unpacklo_epi16, _mm_unpacklo_epi32, _mm_unpacklo_epi8, _mm_xor_si128,
 };
 
-use super::{edge_at_fast, maxima16, EdgePoint, Polarity, SUBPIXEL};
+use crate::edge::{edge_at_fast, maxima16, EdgePoint, Polarity, SUBPIXEL};
 
 /// Edge points per batch (lanes of 16 bits in a 128-bit vector).
 const LANES: usize = 8;
@@ -85,7 +85,7 @@ static COUNT: [u8; 256] = {
 ///
 /// The CPU must have SSE2 (every x86-64 CPU has).
 #[target_feature(enable = "sse2")]
-pub(super) fn interior(
+pub(crate) fn interior(
     row: &[u8],
     mut u: usize,
     t1: u8,
