@@ -9,6 +9,7 @@
 
 /// Parameters of the rectified, parallel stereo rig as the firmware uses them
 /// (f32; the host keeps an f64 twin in `glance_host::rig::Rig`).
+#[non_exhaustive]
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Rig {
@@ -59,6 +60,7 @@ impl Default for Rig {
 /// All of them are on the wire (protocol version 3's `Configure`: SPEC's in
 /// `glance_protocol::Thresholds`, the others in
 /// `glance_protocol::MatchingSettings`; see [`crate::wire`]).
+#[non_exhaustive]
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Thresholds {
@@ -458,6 +460,7 @@ impl Default for Thresholds {
 /// Everything the stereo core needs to know: rig and thresholds. Capacities
 /// (image width, chains, segments) are const generics of
 /// [`StereoCore`](crate::StereoCore), not configuration.
+#[non_exhaustive]
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Config {

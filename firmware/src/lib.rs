@@ -154,6 +154,11 @@
 //! assert_eq!(summary.mixtures, 0); // a flat image has no segments
 //! ```
 #![no_std]
+// No unwrap, expect or panic outside the tests: every failure is a value.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 // `unsafe` exists in three places, each allowed there by name: the
 // Cortex-M4F DSP instruction wrappers in `edge/m4.rs` (`asm!`),
 // `scan_row`'s call of the x86-64 SSE2 scan in `edge.rs` (a

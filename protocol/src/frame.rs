@@ -188,6 +188,7 @@ fn first_zero(bytes: &[u8]) -> Option<usize> {
 }
 
 /// Why a frame could not be built or was rejected.
+#[non_exhaustive]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum FrameError {

@@ -79,6 +79,7 @@ const RHO_LIM: f32 = f32::from_bits(0x3F7F_FF32);
 pub const ROUNDING_TOLERANCE: f32 = 1e-3;
 
 /// Why a hypothesis could not be encoded.
+#[non_exhaustive]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum EncodeError {

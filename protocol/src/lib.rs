@@ -65,6 +65,11 @@
 //! `protocol/fuzz` holds a cargo-fuzz target for the decoder; see
 //! `protocol/README.md`.
 #![no_std]
+// No unwrap, expect or panic outside the tests: every failure is a value.
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -576,6 +576,7 @@ pub struct Pong {
 }
 
 /// Board → host messages.
+#[non_exhaustive]
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum BoardMessage {
@@ -596,6 +597,7 @@ pub enum BoardMessage {
 }
 
 /// Host → board messages.
+#[non_exhaustive]
 #[derive(Clone, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum HostMessage {

@@ -249,6 +249,8 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
                 }
             }
             HostMessage::Capture { seq } => self.capture(seq, link, camera),
+            // A message of a later protocol version: ignored.
+            _ => Ok(()),
         }
     }
 

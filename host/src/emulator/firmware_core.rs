@@ -25,12 +25,10 @@ pub const SIM_SIGMA_E2: f32 = 0.963;
 
 /// The configuration of the simulated board: [`Config::DEFAULT`] with
 /// `rig.sigma_e2 =` [`SIM_SIGMA_E2`].
-pub const SIM_CONFIG: Config = Config {
-    rig: glance_firmware::Rig {
-        sigma_e2: SIM_SIGMA_E2,
-        ..glance_firmware::Rig::DEFAULT
-    },
-    thresholds: glance_firmware::Thresholds::DEFAULT,
+pub const SIM_CONFIG: Config = {
+    let mut c = Config::DEFAULT;
+    c.rig.sigma_e2 = SIM_SIGMA_E2;
+    c
 };
 
 /// The firmware core behind the simulated board.

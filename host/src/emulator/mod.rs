@@ -466,6 +466,8 @@ impl<C: BoardCore> Board<C> {
                 }
             }
             HostMessage::Capture { seq } => return self.capture(pty, seq),
+            // A message of a later protocol version: ignored, as a board does.
+            _ => {}
         }
         Interrupt::None
     }

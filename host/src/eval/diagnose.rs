@@ -232,21 +232,12 @@ pub fn diagnose(
         ..MissBreakdown::default()
     };
     let base = cfg.thresholds.for_right();
-    let loose = Thresholds {
-        n_min: 3,
-        r_max: 4.0,
-        c_max: 1.0,
-        ..base
-    };
-    let linked = Thresholds {
-        link_tol: 2.0,
-        gap: base.gap.max(4),
-        ..loose
-    };
-    let faint = Thresholds {
-        t_g: (base.t_g / 2).max(1),
-        ..linked
-    };
+    let mut loose = base;
+    (loose.n_min, loose.r_max, loose.c_max) = (3, 4.0, 1.0);
+    let mut linked = loose;
+    (linked.link_tol, linked.gap) = (2.0, base.gap.max(4));
+    let mut faint = linked;
+    faint.t_g = (base.t_g / 2).max(1);
     let mut passes: Vec<(MissCause, Option<Vec<Segment>>)> = vec![
         (MissCause::NotAccepted, None),
         (MissCause::Linking, None),
@@ -429,7 +420,8 @@ mod tests {
         };
         let th = Thresholds::REAL_CAMERA;
         assert!(extract(&img, &th).is_empty());
-        let faint = Thresholds { t_g: 8, ..th };
+        let mut faint = th;
+        faint.t_g = 8;
         let s = extract(&img, &faint);
         assert_eq!(s.len(), 1, "{s:?}");
         assert!((s[0].u_mean - 29.5).abs() < 0.1, "{s:?}");

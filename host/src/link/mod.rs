@@ -630,6 +630,8 @@ impl Link {
                             self.stats.version_mismatch += 1;
                             self.version_error = Some(v);
                         }
+                        // An error of a later protocol version.
+                        _ => self.stats.bad_body += 1,
                     }
                 }
             }
