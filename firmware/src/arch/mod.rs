@@ -1,5 +1,5 @@
 //! Target-specific code: every `asm!` block and every Cortex-M4-only path
-//! of the crate ([`cortex_m4`], compiled under the cfg alias `glance_m4`
+//! of the crate (`cortex_m4`, compiled under the cfg alias `glance_m4`
 //! that `build.rs` defines for `thumbv7em-none-eabihf`), and the x86-64
 //! SSE2 edge scan ([`x86_64`]). The portable code elsewhere in the crate
 //! is the reference: every faster path here gives the same bits, and the

@@ -10,7 +10,7 @@ use super::edge_at;
 use super::{centroid, EdgePoint, Polarity, SUBPIXEL};
 
 /// Exact `|g(u)| >= t` test of one column (same arithmetic as the
-/// [`EdgeScanner`]).
+/// [`EdgeScanner`](super::EdgeScanner)).
 #[inline(always)]
 pub(crate) fn passes(a: u8, b: u8, t: i32, span: u32) -> bool {
     (b as i32 - a as i32 + t - 1) as u32 > span
@@ -114,7 +114,7 @@ pub(crate) fn mask16(lo: &[u8; 16], hi: &[u8; 16], t1: u8) -> u32 {
 }
 
 /// Bit `k` set iff interior column `u + k` (`k < 16`) is an edge point:
-/// `|g| > t1` and a local maximum in the sense of [`EdgeScanner`], with
+/// `|g| > t1` and a local maximum in the sense of [`EdgeScanner`](super::EdgeScanner), with
 /// `w` = `I(u−3..u+19)`. Per column, with `P = max(g, 0)` and
 /// `N = max(−g, 0)` (saturating byte differences), a rising point is
 /// `P(u) > t1`, `P(u) > P(u−1)`, `P(u) >= P(u+1)` (a neighbour of the
@@ -178,8 +178,8 @@ pub(crate) fn maxima16<const EARLY: bool>(w: &[u8; 22], t1: u8) -> u32 {
     lo | hi << 8
 }
 
-/// [`scan_row`] of hosts: the interior columns sixteen per step (on
-/// x86-64 [`x86::interior`], with the sub-pixel fits eight at a time;
+/// [`scan_row`](super::scan_row) of hosts: the interior columns sixteen per step (on
+/// x86-64 [`x86::interior`](crate::arch::x86_64::edge::interior), with the sub-pixel fits eight at a time;
 /// elsewhere, or with `portable`, [`interior16`] and one fit per edge
 /// point), the columns near the ends one at a time.
 #[cfg(any(test, not(glance_m4)))]

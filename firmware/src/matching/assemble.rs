@@ -69,7 +69,7 @@ pub fn match_segment(cfg: &Config, index: u16, l: &Segment, rights: &[Segment]) 
 
 /// [`match_segment`] with the uniqueness term: with `best[j]` the best
 /// score right segment `j` gets from any left segment
-/// ([`best_left_scores`]), a candidate's score is multiplied by
+/// ([`best_left_scores`](super::best_left_scores)), a candidate's score is multiplied by
 /// `(s / best[j])^γ`, `γ` = [`Thresholds::uniqueness`](crate::Thresholds::uniqueness):
 /// a right edge that another left edge matches better is less likely this
 /// one's twin (each edge has at most one twin). Right segments without a
@@ -181,7 +181,7 @@ pub fn match_segment_replay_into(
 }
 
 /// [`match_segment_found_into`] over the right indices `indices`
-/// (increasing), each tested by [`candidate`].
+/// (increasing), each tested by [`candidate`](super::candidate).
 #[allow(clippy::too_many_arguments)]
 fn match_over(
     cfg: &Config,
@@ -205,7 +205,7 @@ fn match_over(
 /// candidates `found` (right index and [`Candidate`], in increasing right
 /// index), calling `changed(ri)` for every right segment that changed the
 /// kept hypotheses. [`match_segment_traced`] gives it the candidates of
-/// its window; the candidates a [`CandidateCache`] kept give the same
+/// its window; the candidates a [`CandidateCache`](super::CandidateCache) kept give the same
 /// mixture without testing a pair.
 pub fn match_segment_found(
     cfg: &Config,

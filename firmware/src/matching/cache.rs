@@ -10,7 +10,7 @@ use crate::segment::Segment;
 /// For every right segment, the best score any left segment gives it
 /// (0 when it is nobody's candidate), into `best` (one slot per right
 /// segment; extra right segments are ignored). The uniqueness term of
-/// [`match_segment_unique`] divides by it.
+/// [`match_segment_unique`](super::match_segment_unique) divides by it.
 pub fn best_left_scores(cfg: &Config, lefts: &[Segment], rights: &[Segment], best: &mut [f32]) {
     for b in best.iter_mut() {
         *b = 0.0;
@@ -55,7 +55,7 @@ pub fn best_left_scores_kept<const S: usize, const P: usize>(
 }
 
 /// [`best_left_scores_kept`] into the compact store the support lends
-/// while it is off ([`Support::lend`]).
+/// while it is off ([`Support::lend`](super::Support::lend)).
 pub fn best_left_scores_lent<const S: usize>(
     cfg: &Config,
     lefts: &[Segment],
@@ -293,7 +293,7 @@ pub struct Kept<'a> {
 
 impl<'a> Kept<'a> {
     /// All of them (right index, candidate), in increasing right index:
-    /// what [`match_segment_traced`] finds in the window.
+    /// what [`match_segment_traced`](super::match_segment_traced) finds in the window.
     pub fn all(self) -> impl Iterator<Item = (usize, Candidate)> + 'a {
         self.right
             .iter()
@@ -302,7 +302,7 @@ impl<'a> Kept<'a> {
     }
 
     /// Those of the right segments `changes`, in that order: what
-    /// [`match_segment_replay`] finds for a trace (a right segment without
+    /// [`match_segment_replay`](super::match_segment_replay) finds for a trace (a right segment without
     /// a kept candidate has none, and is left out as the replay leaves it).
     pub fn only(self, changes: &'a [u16]) -> impl Iterator<Item = (usize, Candidate)> + 'a {
         changes.iter().filter_map(move |&ri| {
@@ -315,7 +315,7 @@ impl<'a> Kept<'a> {
 /// The candidates of a frame's left segments as the uniqueness pass
 /// ([`best_left_scores_lent`]) found them, for the matching pass, in
 /// memory the neighbourhood support lends while it is off
-/// ([`Support::lend`]): per candidate only its right index and score
+/// ([`Support::lend`](super::Support::lend)): per candidate only its right index and score
 /// (the rest is cheap to compute again, [`Candidate::rebuild`]), per left
 /// segment their count, while they fit. As with [`CandidateCache`], from
 /// the first left segment that does not fit on nothing is kept, and those

@@ -31,7 +31,7 @@ fn column_span(s: &Segment) -> (f32, f32) {
 /// (1 px of slack against rounding), of the same polarity, covering at
 /// least one of its rows. It is an exact pre-filter: a right segment
 /// outside it fails the polarity, overlap or disparity gate of
-/// [`candidate`], so the
+/// [`candidate`](super::candidate), so the
 /// mixtures are the same as with the full scan, and the window is given
 /// in increasing right index so that ties keep the same order. Right
 /// segments with a non-finite span cannot pass a finite disparity gate

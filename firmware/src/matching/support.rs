@@ -48,9 +48,9 @@ const DISPARITY_STEPS: f32 = 16.0;
 /// hypothesis `k` of a mixture is the recorded one). The support changes
 /// weights and their order, never the hypotheses themselves, so recall is
 /// unchanged. To recompute a mixture cheaply, trace its first match
-/// ([`begin_trace`](Self::begin_trace), [`match_segment_traced`] calling
+/// ([`begin_trace`](Self::begin_trace), [`match_segment_traced`](super::match_segment_traced) calling
 /// [`trace`](Self::trace), [`end_trace`](Self::end_trace)) and rebuild it
-/// from the [`replay`](Self::replay) with [`match_segment_replay`] (only
+/// from the [`replay`](Self::replay) with [`match_segment_replay`](super::match_segment_replay) (only
 /// the right segments that changed it; the same mixture).
 ///
 /// **Cost.** [`relax`](Self::relax) finds each segment's neighbours once
@@ -81,7 +81,7 @@ pub struct Support<const S: usize> {
     /// indices by increasing `u_mean` (so each segment meets only those
     /// whose column can be within the radius).
     order: [u16; S],
-    /// Largest [`reach`] of the recorded left segments, px.
+    /// Largest [`reach`](relax::reach) of the recorded left segments, px.
     reach_max: f32,
     /// Scratch of [`relax`](Self::relax): the neighbours of the left
     /// segments, found once per frame (the tests and the compatibility of
@@ -190,7 +190,7 @@ impl<const S: usize> Support<S> {
     }
 
     /// Trace one right segment that changed the mixture being traced
-    /// (from [`match_segment_traced`]).
+    /// (from [`match_segment_traced`](super::match_segment_traced)).
     pub fn trace(&mut self, ri: usize) {
         if self.replay_full {
             return;
@@ -226,7 +226,7 @@ impl<const S: usize> Support<S> {
 
     /// The complete trace of the mixture of left segment `i`: its
     /// candidate count and the right segments that changed it (for
-    /// [`match_segment_replay`]); `None` when it was not traced or did not
+    /// [`match_segment_replay`](super::match_segment_replay)); `None` when it was not traced or did not
     /// fit. Traces are read in the order they were made.
     pub fn replay(&mut self, i: usize) -> Option<(u16, &[u16])> {
         let at = self.replay_at;
@@ -287,7 +287,7 @@ impl<const S: usize> Support<S> {
     }
 
     /// Every mixture of the first pass was traced whole (so the second
-    /// pass replays all of them and needs no [`ColumnIndex`]).
+    /// pass replays all of them and needs no [`ColumnIndex`](super::ColumnIndex)).
     pub fn traced_all(&self) -> bool {
         !self.replay_full
     }

@@ -14,7 +14,7 @@ use crate::edge::{EdgePoint, Polarity, SUBPIXEL};
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Chain {
     pub(crate) u_first: i32,
-    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`]'s
+    /// Last column (hosts; the Cortex-M4 keeps it in [`Linker`](super::Linker)'s
     /// `u_last`, next to the other chains' last columns).
     pub(crate) u_last: i32,
     pub(crate) v_first: u16,
@@ -101,7 +101,7 @@ impl Chain {
     /// `n < 2^16`, `svv`, `|suv|`, `suu` (as unsigned) below `2^46` and
     /// `sv`, `|su|` below `2^31`, so that each product is below `2^62` in
     /// magnitude and each difference below `2^63` (every chain of an image
-    /// at most 512 px wide and [`MAX_ROWS`] high: `|du| < 2^17`, `n <=
+    /// at most 512 px wide and [`MAX_ROWS`](super::MAX_ROWS) high: `|du| < 2^17`, `n <=
     /// 2^12`, so `suu < 2^46`). `None` otherwise (the caller uses i128).
     #[inline(always)]
     pub(crate) fn moments_i64(&self) -> Option<(i64, i64, i64)> {

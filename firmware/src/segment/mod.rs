@@ -18,7 +18,7 @@
 //! the fit of a long one), with the chains' last columns in a side array
 //! and the rest (capacity overflows) in Rust; it produces the same chains, segments and counters in the same
 //! order as the portable walk. Sums are exact integers relative to the
-//! chain's first point (columns in 1/[`SUBPIXEL`] px); floating point is
+//! chain's first point (columns in 1/[`SUBPIXEL`](crate::edge::SUBPIXEL) px); floating point is
 //! used once per finished chain.
 
 mod fit;

@@ -1,9 +1,9 @@
-//! The interior of [`scan_row`](super::scan_row) on x86-64 hosts (SSE2,
+//! The interior of [`scan_row`](crate::edge::scan_row) on x86-64 hosts (SSE2,
 //! part of every x86-64 CPU): exactly the points of
-//! [`interior_edge`](super::interior_edge) at the columns
-//! [`maxima16`](super::maxima16) flags, without a branch per edge point.
+//! `interior_edge` at the columns
+//! `maxima16` flags, without a branch per edge point.
 //!
-//! Per sixteen columns, the mask of edge points ([`maxima16`](super::maxima16)
+//! Per sixteen columns, the mask of edge points (`maxima16`
 //! without its early exit) becomes their columns in a short queue by a
 //! table of bit positions ([`SET_BITS`]), with no branch per chunk or per
 //! point. Eight queued columns at a time are then fitted together
@@ -14,7 +14,7 @@
 //! instructions each.
 //!
 //! The centroid's `floor((2·num + den) / (2·den))` is one `f32` division
-//! here, exact for these operands: see [`floor_div_f32`], its scalar twin,
+//! here, exact for these operands: see `floor_div_f32`, its scalar twin,
 //! which `floor_div_f32_matches_integer_division` checks on every
 //! denominator against the integer division.
 //!
@@ -76,7 +76,7 @@ static COUNT: [u8; 256] = {
 /// column not examined.
 ///
 /// Per step, the edge points' columns are found by
-/// [`maxima16`](super::maxima16) (without its early exit) and appended to
+/// `maxima16` (without its early exit) and appended to
 /// a short queue without a branch (the positions of each byte of the mask
 /// from [`SET_BITS`]); whenever eight are queued they are fitted at once
 /// ([`points8`]), and the last few at the end.
