@@ -81,7 +81,7 @@ pub struct Support<const S: usize> {
     /// indices by increasing `u_mean` (so each segment meets only those
     /// whose column can be within the radius).
     order: [u16; S],
-    /// Largest [`reach`](relax::reach) of the recorded left segments, px.
+    /// Largest `reach` of the recorded left segments, px.
     reach_max: f32,
     /// Scratch of [`relax`](Self::relax): the neighbours of the left
     /// segments, found once per frame (the tests and the compatibility of

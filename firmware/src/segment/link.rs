@@ -68,7 +68,7 @@ impl Entry {
 
 /// A row's list of active chains: entries `e[..len]` (sorted by key), and
 /// on the Cortex-M4 room for one more after them, `e[len]` or `end` (so
-/// `repr(C)`), where the walk writes its sentinel ([`SENTINEL`](crate::arch::cortex_m4::link)).
+/// `repr(C)`), where the walk writes its sentinel (`SENTINEL`, in `arch::cortex_m4::link`).
 #[derive(Clone, Debug)]
 #[repr(C)]
 pub(crate) struct List<const C: usize> {
