@@ -11,26 +11,35 @@
 //! before rounding to 8 bits. Everything is `no_std` so boards and the host
 //! simulator may reuse it.
 
+use rand_xoshiro::rand_core::{Rng as _, SeedableRng as _};
+
 use crate::config::Rig;
 use crate::edge::Polarity;
 
-/// SplitMix64: a small, fast, deterministic PRNG for tests.
+/// The project's seeded PRNG: splitmix64 (Steele, Lea and Flood 2014;
+/// Vigna's `splitmix64.c`), from the `rand_xoshiro` crate, with the
+/// derived draws the tests, the benchmarks and the simulator use. The
+/// stream of [`next_u64`](Self::next_u64) from a seed is the reference
+/// splitmix64 stream (state `seed`, `+ 0x9E37_79B9_7F4A_7C15` per draw;
+/// test `tests::stream_is_the_reference_splitmix64`), so outputs derived
+/// from it do not depend on where the generator is written.
 #[derive(Clone, Debug)]
-pub struct SplitMix64(u64);
+pub struct SplitMix64(rand_xoshiro::SplitMix64);
 
 impl SplitMix64 {
-    /// A generator from a seed.
-    pub const fn new(seed: u64) -> Self {
-        Self(seed)
+    /// A generator from a seed (the splitmix64 state).
+    pub fn new(seed: u64) -> Self {
+        Self(rand_xoshiro::SplitMix64::seed_from_u64(seed))
     }
 
     /// Next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
+    }
+
+    /// Uniform in `[0, 1)`, 53 bits (`(next_u64 >> 11) · 2⁻⁵³`).
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
     /// Uniform in `[0, 1)`.
@@ -239,6 +248,65 @@ impl<const N: usize> Scene<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// splitmix64 as it was written in this project before it came from
+    /// `rand_xoshiro` (the constants of Vigna's `splitmix64.c`).
+    fn reference_next(state: &mut u64) -> u64 {
+        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = *state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// The crate's stream is the reference one, draw for draw, for the
+    /// seeds the tests and tools use and for random ones; and its first
+    /// draws from seed 1477776061723855037 are those of `splitmix64.c`.
+    #[test]
+    fn stream_is_the_reference_splitmix64() {
+        let mut seeds = std::vec![0u64, 1, 3, 5, 7, 9, 11, 42, 77, 0x005e_ede2, u64::MAX];
+        let mut pick = 0x0123_4567_89ab_cdefu64;
+        seeds.extend((0..50).map(|_| reference_next(&mut pick)));
+        for seed in seeds {
+            let (mut ours, mut state) = (SplitMix64::new(seed), seed);
+            for _ in 0..10_000 {
+                assert_eq!(ours.next_u64(), reference_next(&mut state), "seed {seed}");
+            }
+        }
+        let mut r = SplitMix64::new(1_477_776_061_723_855_037);
+        let first = [
+            1_985_237_415_132_408_290u64,
+            2_979_275_885_539_914_483,
+            13_511_426_838_097_143_398,
+        ];
+        for want in first {
+            assert_eq!(r.next_u64(), want);
+        }
+    }
+
+    /// The derived draws are the old formulas of the old stream, bit for bit.
+    #[test]
+    fn derived_draws_are_unchanged() {
+        let (mut r, mut state) = (SplitMix64::new(99), 99u64);
+        for _ in 0..10_000 {
+            let x = reference_next(&mut state);
+            assert_eq!(
+                r.uniform().to_bits(),
+                ((x >> 40) as f32 / (1u64 << 24) as f32).to_bits()
+            );
+            let x = reference_next(&mut state);
+            assert_eq!(
+                r.next_f64().to_bits(),
+                ((x >> 11) as f64 / (1u64 << 53) as f64).to_bits()
+            );
+            let x = reference_next(&mut state);
+            let s = (x & 0xff) + ((x >> 8) & 0xff) + ((x >> 16) & 0xff) + ((x >> 24) & 0xff);
+            assert_eq!(
+                r.gauss().to_bits(),
+                ((s as f32 - 510.0) * (1.0 / 147.801_9)).to_bits()
+            );
+        }
+    }
 
     #[test]
     fn gauss_has_unit_variance() {

@@ -464,14 +464,11 @@ fn crc_is_crc_32_iso_hdlc() {
 
 /// A body of `len` bytes, each zero with probability `zeros` / 256.
 fn random_body(len: usize, zeros: u8, seed: u64) -> Vec<u8> {
-    let mut state = seed;
+    use rand_xoshiro::rand_core::{Rng as _, SeedableRng as _};
+    let mut rng = rand_xoshiro::SplitMix64::seed_from_u64(seed);
     (0..len)
         .map(|_| {
-            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = state;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
+            let z = rng.next_u64();
             if (z as u8) < zeros {
                 0
             } else {

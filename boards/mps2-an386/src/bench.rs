@@ -26,6 +26,8 @@
 use cortex_m_semihosting::hprintln;
 use glance_firmware::{edge::scan_row, wire::FrameSink, EdgePoint, EdgeScanner, Qvga};
 use glance_protocol::FrameEncoder;
+use rand_xoshiro::rand_core::{Rng as _, SeedableRng as _};
+use rand_xoshiro::SplitMix64;
 
 use crate::rows::RowSource;
 use crate::timer::Ticks;
@@ -101,15 +103,9 @@ fn scan_matches(row: &[u8; WIDTH], t_g: u8, scratch: &mut [EdgePoint; WIDTH]) ->
 
 /// Synthetic rows for the self-check: random bytes, noisy steps,
 /// saturated 0/255 and nearly flat rows (as the firmware's host test),
-/// from a splitmix64 sequence.
-fn synthetic_row(case: u32, state: &mut u64, row: &mut [u8; WIDTH]) {
-    let mut next = || {
-        *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = *state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    };
+/// from a splitmix64 sequence (`rand_xoshiro`, the project's one PRNG).
+fn synthetic_row(case: u32, rng: &mut SplitMix64, row: &mut [u8; WIDTH]) {
+    let mut next = || rng.next_u64();
     let mut level = (next() % 256) as i32;
     for p in row.iter_mut() {
         let r = next();
@@ -153,9 +149,9 @@ fn self_check(rows: &mut RowSource<WIDTH>, t_g: u8) -> Option<(u32, u32)> {
             }
         }
     }
-    let mut state = 77u64;
+    let mut rng = SplitMix64::seed_from_u64(77);
     for case in 0..400u32 {
-        synthetic_row(case, &mut state, &mut left);
+        synthetic_row(case, &mut rng, &mut left);
         for t in CHECK_T_G {
             checked += 1;
             bad += u32::from(!scan_matches(&left, t, &mut scratch));

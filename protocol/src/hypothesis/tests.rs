@@ -100,7 +100,7 @@ fn accepts_weight_is_with_weight_ok() {
 /// `encode_unweighted` + `with_weight` give the same.
 #[test]
 fn encode_is_the_reference() {
-    let mut rng = Rng(0x005E_ED0F_C0DE);
+    let mut rng = Rng::new(0x005E_ED0F_C0DE);
     let special = |rng: &mut Rng| -> f32 {
         match rng.next_u64() % 16 {
             0 => f32::NAN,
@@ -244,15 +244,16 @@ fn rho_lim_is_libm_tanh_6() {
     assert_eq!(RHO_LIM.to_bits(), libm::tanhf(max_t).to_bits());
 }
 
-/// splitmix64, deterministic.
-struct Rng(u64);
+/// splitmix64 (`rand_xoshiro`), deterministic, with a uniform `f64` draw.
+struct Rng(rand_xoshiro::SplitMix64);
 impl Rng {
+    fn new(seed: u64) -> Self {
+        use rand_xoshiro::rand_core::SeedableRng;
+        Rng(rand_xoshiro::SplitMix64::seed_from_u64(seed))
+    }
     fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        use rand_xoshiro::rand_core::Rng as _;
+        self.0.next_u64()
     }
     fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * ((self.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
@@ -347,7 +348,7 @@ fn check(weight: f32, mean: [f32; 2], sx: f64, sz: f64, rho: f64) {
 
 #[test]
 fn precision_over_default_rig_range() {
-    let mut rng = Rng(1);
+    let mut rng = Rng::new(1);
     for _ in 0..20_000 {
         let z = rng.uniform(0.5, 12.0);
         let x = z * rng.uniform(-0.5, 0.5);
@@ -362,7 +363,7 @@ fn precision_over_default_rig_range() {
 
 #[test]
 fn precision_on_spec_covariances() {
-    let mut rng = Rng(2);
+    let mut rng = Rng::new(2);
     for _ in 0..20_000 {
         let z = rng.uniform(0.5, 12.0);
         let x = z * rng.uniform(-0.49, 0.49);
@@ -480,7 +481,7 @@ fn triangulate(ul: f64, ur: f64, var_l: f64, var_r: f64) -> ([f64; 2], [[f64; 2]
 /// hypothesis.
 #[test]
 fn default_rig_average_size() {
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     let mut buf = [0u8; 64];
     let (mut bytes, mut count) = (0usize, 0usize);
     let mut sizes = Vec::new();
