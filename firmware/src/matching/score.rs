@@ -1,6 +1,8 @@
 //! The candidate gates and the score of a pair of segments (SPEC §3), and
 //! the triangulation of a match with its linearised covariance.
 
+use nalgebra::{Matrix2, Vector2};
+
 use crate::arch::fmax_num;
 use crate::config::Config;
 use crate::segment::Segment;
@@ -25,14 +27,12 @@ pub fn triangulate(
     let z = rig.f * b / d;
     let x = b * s / (2.0 * d);
     let d2 = d * d;
-    let j00 = b * (d - s) / (2.0 * d2);
-    let j01 = b * (d + s) / (2.0 * d2);
-    let j10 = -rig.f * b / d2;
-    let j11 = rig.f * b / d2;
-    let cxx = j00 * j00 * var_l + j01 * j01 * var_r;
-    let cxz = j00 * j10 * var_l + j01 * j11 * var_r;
-    let czz = j10 * j10 * var_l + j11 * j11 * var_r;
-    Some(([x, z], [[cxx, cxz], [cxz, czz]]))
+    // The Jacobian's columns, ∂(X, Z)/∂u_l and ∂(X, Z)/∂u_r; then
+    // `Σ = J diag(σ_l², σ_r²) Jᵀ = σ_l² j_l j_lᵀ + σ_r² j_r j_rᵀ`.
+    let j_l = Vector2::new(b * (d - s) / (2.0 * d2), -rig.f * b / d2);
+    let j_r = Vector2::new(b * (d + s) / (2.0 * d2), rig.f * b / d2);
+    let cov: Matrix2<f32> = j_l * j_l.transpose() * var_l + j_r * j_r.transpose() * var_r;
+    Some(([x, z], cov.transpose().into()))
 }
 
 /// Variances of the columns `u_l(v_m)`, `u_r(v_m)` of a match, px²: SPEC

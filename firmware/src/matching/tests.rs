@@ -783,3 +783,41 @@ fn column_index_matches_the_full_scan() {
     assert!(windows * 2 < full, "windows {windows} of {full}");
     assert!(bucketed[0] > 50 && bucketed[1] > 100, "{bucketed:?}");
 }
+
+/// The covariance propagation with nalgebra's fixed-size types gives the
+/// scalar formulas' bits (`cxx = j00² σ_l² + j01² σ_r²`, ...), on random
+/// and on degenerate columns.
+#[test]
+fn triangulate_is_the_scalar_propagation() {
+    let scalar = |cfg: &Config, ul: f32, ur: f32, var_l: f32, var_r: f32| {
+        let rig = &cfg.rig;
+        let d = ul - ur;
+        let s = ul + ur - 2.0 * rig.cx;
+        let b = rig.baseline;
+        let d2 = d * d;
+        let j00 = b * (d - s) / (2.0 * d2);
+        let j01 = b * (d + s) / (2.0 * d2);
+        let j10 = -rig.f * b / d2;
+        let j11 = rig.f * b / d2;
+        let cxx = j00 * j00 * var_l + j01 * j01 * var_r;
+        let cxz = j00 * j10 * var_l + j01 * j11 * var_r;
+        let czz = j10 * j10 * var_l + j11 * j11 * var_r;
+        ([rig.f * b / d, b * s / (2.0 * d)], [[cxx, cxz], [cxz, czz]])
+    };
+    let bits = |c: [[f32; 2]; 2]| c.map(|r| r.map(f32::to_bits));
+    let mut rnd = xorshift(0x7a1a_6e5d_0c0f_fee1);
+    for cfg in [Config::DEFAULT, Config::REAL_CAMERA] {
+        for k in 0..100_000 {
+            let ul = rnd() * 400.0 - 40.0;
+            let ur = if k % 97 == 0 { ul - 1e-7 } else { ul - rnd() * 90.0 };
+            let (var_l, var_r) = (rnd() * 0.1, if k % 13 == 0 { 0.0 } else { rnd() * 0.1 });
+            let Some((mean, cov)) = triangulate(&cfg, ul, ur, var_l, var_r) else {
+                assert!(ul - ur <= 0.0);
+                continue;
+            };
+            let (m, c) = scalar(&cfg, ul, ur, var_l, var_r);
+            assert_eq!(mean.map(f32::to_bits), [m[1], m[0]].map(f32::to_bits));
+            assert_eq!(bits(cov), bits(c), "{ul} {ur} {var_l} {var_r}");
+        }
+    }
+}
