@@ -159,12 +159,13 @@
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
-// `unsafe` exists in three places, each allowed there by name: the
-// Cortex-M4F DSP instruction wrappers in `edge/m4.rs` (`asm!`),
-// `scan_row`'s call of the x86-64 SSE2 scan in `edge.rs` (a
-// `#[target_feature(enable = "sse2")]` function; SSE2 is part of the
-// x86-64 baseline), and the Cortex-M4F row walk in `segment.rs` (`asm!`
-// on the linker's own arrays, bounds checked in the assembly).
+// `unsafe` exists in the target-specific code under `arch` and in one call
+// of it, each allowed there by name: the Cortex-M4F assembly
+// (`arch/cortex_m4`: the DSP instruction wrappers and the edge scan's
+// blocks in `edge/`, the linker's row walk in `link/`, on the linker's own
+// arrays and bounds checked in the assembly), and `edge::scan`'s call of
+// the x86-64 SSE2 scan in `arch/x86_64` (a `#[target_feature(enable =
+// "sse2")]` function; SSE2 is part of the x86-64 baseline).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

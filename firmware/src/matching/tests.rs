@@ -809,7 +809,11 @@ fn triangulate_is_the_scalar_propagation() {
     for cfg in [Config::DEFAULT, Config::REAL_CAMERA] {
         for k in 0..100_000 {
             let ul = rnd() * 400.0 - 40.0;
-            let ur = if k % 97 == 0 { ul - 1e-7 } else { ul - rnd() * 90.0 };
+            let ur = if k % 97 == 0 {
+                ul - 1e-7
+            } else {
+                ul - rnd() * 90.0
+            };
             let (var_l, var_r) = (rnd() * 0.1, if k % 13 == 0 { 0.0 } else { rnd() * 0.1 });
             let Some((mean, cov)) = triangulate(&cfg, ul, ur, var_l, var_r) else {
                 assert!(ul - ur <= 0.0);
