@@ -265,10 +265,8 @@ impl Thresholds {
     /// `boards/README.md`). The neighbourhood support is off: at board
     /// scale it changes the top hypothesis of one segment in the four
     /// Middlebury scenes (`glance eval stereo --board --set support=1`,
-    /// docs/evaluation.md) and would cost the Cortex-M4 about 14
-    /// instructions per pixel per camera (tsukuba at 320×240: 57.6 with it,
-    /// 44.0 without). What the daemon sends a board by
-    /// default.
+    /// docs/evaluation.md) and would multiply the Cortex-M4's `finish` cost
+    /// (docs/measurements.md). What the daemon sends a board by default.
     pub const REAL_CAMERA_BOARD: Thresholds = Thresholds {
         n_min_right: 0,
         r_max_right: 0.0,

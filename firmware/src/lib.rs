@@ -58,22 +58,12 @@
 //! and a correlated variance per match in the error model (`corr_var`
 //! 0.0834 px², calibrated on motorcycle). Per pixel only the side
 //! intensities of each edge point are added; the rest is per finished
-//! chain or per candidate pair. Measured on the Middlebury pairs
-//! (docs/evaluation.md; same left segments):
-//!
-//! | scene | recall default → real-camera | top-1 error default → real-camera |
-//! |---|---|---|
-//! | books | 48.4 → 71.3 % | 63.4 → 40.9 % |
-//! | motorcycle | 50.7 → 85.0 % | 56.2 → 24.8 % |
-//! | teddy | 39.6 → 84.6 % | 63.7 → 28.6 % |
-//! | tsukuba | 69.3 → 96.0 % | 36.0 → 8.0 % |
-//!
-//! (`GLANCE_STEREO_DATA=../shared/data/stereo cargo run --release -p
-//! glance-host -- eval stereo ../shared/data/stereo`; the default column
-//! with the `--set` list of docs/evaluation.md's history table.) The wider
-//! linking window (`link_tol` 1.5 px) is available but measured worse
-//! (chains absorb neighbouring texture and fail the residual test), so it
-//! stays at SPEC's ±1 px.
+//! chain or per candidate pair. Recall and top-1 error of both presets on
+//! the Middlebury pairs are in `docs/measurements.md` (command
+//! `cargo run --release -- eval stereo ../shared/data/stereo --preset
+//! spec|real-camera`). The wider linking window (`link_tol` 1.5 px) is
+//! available but measured worse (chains absorb neighbouring texture and
+//! fail the residual test), so it stays at the contract's ±1 px.
 //!
 //! # API (what boards, the simulator and the evaluation call)
 //!
@@ -114,24 +104,20 @@
 //! # Memory and speed
 //!
 //! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
-//! `size_of::<Qvga>()` = 29 368 bytes (two linkers of 96 chains and 96
-//! segments, a 96-entry edge buffer, 96 uniqueness scores, the 96-slot
-//! column index of the right segments); one
+//! [`Qvga`] holds two linkers of 96 chains and 96 segments, a 96-entry
+//! edge buffer, 96 uniqueness scores, the neighbourhood support's tables
+//! and the 96-slot column index of the right segments, under 32 KiB; one
 //! [`Mixture`] on the stack is 280 bytes; [`wire::send`] uses a 256-byte
 //! frame buffer on the stack. [`StereoCore::unconfigured`] is all zero
 //! bytes, so a board's `static` of it sits in `.bss` (no flash image).
 //!
-//! Instructions per pixel per camera on a Cortex-M4 (QEMU `mps2-an386`,
-//! `-icount shift=0`, `cargo xtask bench firmware`), whole core
-//! (`push_rows` for 240 row pairs + `finish`): a uniform frame 3.9; the
-//! real `tsukuba` pair at 320×240 41.8 (teddy 37.2, books 38.6,
-//! motorcycle 60.5). A flat run costs about 2 instructions per pixel (the
-//! exact `UQSUB8` test of eight columns per step in [`edge::scan_row`]);
-//! each column with `|g| >= T_g` (about 0.2 per pixel on real pairs)
-//! costs about 75 more in the local-maximum test, sub-pixel fit and side
-//! intensities, and each edge point (about 0.1 per pixel) about 190 in
-//! linking. **The ≤ 8 target is met on flat runs only**: textured images
-//! spend their budget per edge point (see `docs/measurements.md`).
+//! Cost on a Cortex-M4 (QEMU `mps2-an386`, `-icount shift=0`, `cargo
+//! xtask bench firmware`): a flat run costs under 3 instructions per pixel
+//! (the exact `UQSUB8` test of several columns per step in the edge scan);
+//! a textured image spends its budget per edge point (the local-maximum
+//! test, sub-pixel fit and side intensities in the scan, then linking),
+//! and `finish` per segment pair. The current figures per scene and preset
+//! are in `docs/measurements.md`.
 //!
 //! On a host the scan finds threshold crossings and local maxima sixteen
 //! columns per step with code the compiler vectorises; `cargo xtask bench

@@ -37,7 +37,7 @@
 //!   σ codes below 16384) every field takes at most 2 bytes, so a
 //!   hypothesis is at most 12 bytes (11 when `|X| < 64 mm` or
 //!   `|ρ| < 0.124`); the test `tests::default_rig_average_size` measures
-//!   the average on realistic mixtures (11.96 bytes).
+//!   the average on realistic mixtures (about 12 bytes, docs/measurements.md).
 //!
 //! # Example
 //! ```
