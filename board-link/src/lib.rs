@@ -11,7 +11,9 @@
 //! The loop never panics on link data: bad frames are answered with an
 //! `Error` frame (`ErrorCode::FRAME`) and counted; camera failures end the
 //! capture with `Error` (`ErrorCode::CAMERA`) and an `ObservationEnd`.
-//! It does not depend on any MCU, so the host tests build it too.
+//! It does not depend on any MCU: the simulated board runs this same loop
+//! on the host (over a pseudo-terminal), and the tests below run it over an
+//! in-memory link.
 #![no_std]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
@@ -53,9 +55,9 @@ pub trait Camera<const W: usize> {
 /// What a board says about itself in `Hello` (the rig comes from the
 /// core's configuration).
 #[derive(Clone, Copy, Debug)]
-pub struct BoardInfo {
+pub struct BoardInfo<'a> {
     /// Board name (at most `MAX_BOARD_NAME` bytes; longer names are cut).
-    pub name: &'static str,
+    pub name: &'a str,
 }
 
 /// The firmware version of this crate.
@@ -97,7 +99,7 @@ pub struct CaptureTiming {
 /// A board's link: the firmware core, the frame encoder and decoder.
 pub struct Board<'c, const W: usize, const C: usize, const S: usize> {
     core: &'c mut StereoCore<W, C, S>,
-    info: BoardInfo,
+    info: BoardInfo<'c>,
     enc: FrameEncoder,
     dec: FrameDecoder<HostMessage>,
     buf: [u8; MAX_FRAME_LEN],
@@ -113,7 +115,7 @@ pub struct LinkError<E>(pub E);
 
 impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
     /// A board around `core` (which the board keeps in a `static`).
-    pub fn new(core: &'c mut StereoCore<W, C, S>, info: BoardInfo) -> Self {
+    pub fn new(core: &'c mut StereoCore<W, C, S>, info: BoardInfo<'c>) -> Self {
         Board {
             core,
             info,
@@ -322,13 +324,12 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
             timing.finish_and_send = (clock.now)().wrapping_sub(t0);
             self.last_timing = Some(timing);
             // Counts per pixel per camera, the benchmark's unit.
-            let pixels = 2.0 * W as f32 * timing.row_pairs.max(1) as f32;
             info!(
                 "capture {=u16} timing at {=u32} counts/s: rows {=u32} ({=f32} per pixel per camera), worst row pair {=u32}, finish and send {=u32}",
                 seq,
                 clock.hz,
                 timing.rows,
-                timing.rows as f32 / pixels,
+                timing.rows as f32 / (2.0 * W as f32 * timing.row_pairs.max(1) as f32),
                 timing.worst_row_pair,
                 timing.finish_and_send
             );
@@ -336,3 +337,6 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
         self.send(link, &BoardMessage::ObservationEnd(end))
     }
 }
+
+#[cfg(test)]
+mod tests;

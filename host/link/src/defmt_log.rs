@@ -3,7 +3,7 @@
 //!
 //! Owns the decoding of the raw defmt byte stream a board sends, either in
 //! `Log` frames on the protocol link ([`crate::link::Link`]) or on a
-//! separate channel (the QEMU board's UART1, [`crate::emulator::qemu`]).
+//! separate channel (the QEMU board's UART1, `glance_sim::qemu`).
 //! Bytes arrive in arbitrary chunks: a defmt frame split between two
 //! chunks is decoded when its end arrives. With the `rzcobs` encoding
 //! (what defmt uses by default) every frame ends at a `0x00` byte, so one

@@ -1,14 +1,14 @@
 //! Cost of the disambiguation check and of one fusion step, which the
 //! planner and the daemon call per candidate viewpoint and per capture.
-//! `cargo bench -p glance-host --bench disambiguation`.
+//! `cargo bench -p glance-model --bench disambiguation`.
 
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use glance::disambiguation::{aim_point, DisambiguationModel, Lattice};
-use glance::fusion::{Observation, ObservedMixture, WorldMap};
-use glance::gauss::{Feature, Hypothesis};
-use glance::geometry::Pose;
+use glance_model::disambiguation::{aim_point, DisambiguationModel, Lattice};
+use glance_model::fusion::{Observation, ObservedMixture, WorldMap};
+use glance_model::gauss::{Feature, Hypothesis};
+use glance_model::geometry::Pose;
 use nalgebra::Vector2;
 
 fn feature(model: &DisambiguationModel, first: &Pose) -> Feature {
@@ -57,7 +57,7 @@ fn bench(c: &mut Criterion) {
             let p = Vector2::new(-1.0 + 0.1 * k as f64, 3.0 + 0.05 * k as f64);
             let g = model.true_match(&first, &p).unwrap();
             let r = first.rotation();
-            let cam = glance::gauss::Gaussian2::new(
+            let cam = glance_model::gauss::Gaussian2::new(
                 first.world_to_camera(&g.mean),
                 r.transpose() * g.cov * r,
             );

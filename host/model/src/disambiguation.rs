@@ -641,53 +641,6 @@ impl<'a> View<'a> {
     }
 }
 
-/// The full visibility ([`crate::visibility`]) and disambiguation models
-/// behind the planner's [`crate::planner::Observability`] seam: plan with
-/// `planner::plan_with(&problem, &ModelObservability::for_problem(&problem), &options)`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ModelObservability {
-    /// The check (rig, segment heights, threshold).
-    pub model: DisambiguationModel,
-    /// Occluders, world frame.
-    pub obstacles: Vec<Obstacle>,
-}
-
-impl ModelObservability {
-    /// From the planner's polygon obstacles (closed polygons here).
-    pub fn new(model: DisambiguationModel, obstacles: &[crate::planner::Obstacle]) -> Self {
-        Self {
-            model,
-            obstacles: obstacles
-                .iter()
-                .map(|o| Obstacle {
-                    vertices: o.polygon.clone(),
-                    closed: true,
-                })
-                .collect(),
-        }
-    }
-
-    /// For a planning problem: its rig, segment heights and obstacles.
-    pub fn for_problem(problem: &crate::planner::PlanningProblem) -> Self {
-        Self::new(
-            DisambiguationModel::with_heights(problem.rig, problem.segment),
-            &problem.obstacles,
-        )
-    }
-}
-
-impl crate::planner::Observability for ModelObservability {
-    fn visible(&self, pose: &Pose, p: &Vector2<f64>) -> bool {
-        is_visible(&self.model.rig, pose, p, &self.obstacles)
-    }
-
-    /// An unambiguous feature has nothing to resolve (true, as the trait
-    /// asks); otherwise [`DisambiguationModel::resolves`].
-    fn resolves(&self, pose: &Pose, feature: &Feature) -> bool {
-        feature.hypotheses.len() < 2 || self.model.resolves(pose, feature, &self.obstacles)
-    }
-}
-
 /// A rectangular lattice of candidate viewpoint positions (world frame, m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Lattice {

@@ -2,8 +2,8 @@
 //! disparity range, and occlusion by the obstacles of the scene.
 //!
 //! This module owns the top-view [`Obstacle`] type (a polyline or polygon in
-//! the world frame, metres) that the scene, the simulator and the planner
-//! share, and the single question "can the rig at this pose see a vertical
+//! the world frame, metres) that the scene files, the planner, the daemon's
+//! prior map and the fusion share, and the single question "can the rig at this pose see a vertical
 //! segment standing at this floor point?" ([`visibility`]).
 //!
 //! A vertical segment at world point `p` is *visible* from a pose when
@@ -72,23 +72,74 @@ impl Obstacle {
         (0..count).map(move |i| (self.vertices[i], self.vertices[(i + 1) % n]))
     }
 
+    /// A closed polygon through `vertices` (world frame, metres).
+    pub fn polygon(vertices: Vec<Vector2<f64>>) -> Self {
+        Self {
+            vertices,
+            closed: true,
+        }
+    }
+
     /// Whether the segment `a → b` crosses an edge of this obstacle anywhere
     /// farther than [`OCCLUSION_TOLERANCE`] from `b`.
     pub fn blocks(&self, a: &Vector2<f64>, b: &Vector2<f64>) -> bool {
+        self.blocks_within(a, b, OCCLUSION_TOLERANCE)
+    }
+
+    /// Whether the segment `a → b` crosses an edge of this obstacle anywhere
+    /// farther than `tolerance` metres from `b` (a feature on the
+    /// obstacle's own corner is not occluded by it).
+    pub fn blocks_within(&self, a: &Vector2<f64>, b: &Vector2<f64>, tolerance: f64) -> bool {
         let len = (b - a).norm();
-        if len <= OCCLUSION_TOLERANCE {
+        if len <= tolerance {
             return false;
         }
-        let t_max = 1.0 - OCCLUSION_TOLERANCE / len;
+        let t_max = 1.0 - tolerance / len;
         self.edges()
             .any(|(p, q)| matches!(segment_crossing(a, b, &p, &q), Some(t) if t < t_max))
     }
+
+    /// True when `p` is inside the polygon (even-odd rule; an open chain
+    /// is taken as closed).
+    pub fn contains(&self, p: &Vector2<f64>) -> bool {
+        let n = self.vertices.len();
+        let mut inside = false;
+        for i in 0..n {
+            let a = self.vertices[i];
+            let b = self.vertices[(i + 1) % n];
+            if (a.y > p.y) != (b.y > p.y) {
+                let x = a.x + (p.y - a.y) * (b.x - a.x) / (b.y - a.y);
+                if p.x < x {
+                    inside = !inside;
+                }
+            }
+        }
+        inside
+    }
+
+    /// Distance (m) from `p` to the nearest edge.
+    pub fn boundary_distance(&self, p: &Vector2<f64>) -> f64 {
+        self.edges()
+            .map(|(a, b)| point_segment_distance(p, &a, &b))
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// Distance (m) from `p` to the segment `a → b`.
+fn point_segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    let ab = b - a;
+    let l2 = ab.norm_squared();
+    let t = if l2 > 0.0 {
+        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm()
 }
 
 /// Parameter `t ∈ [0, 1]` along `a → b` where it meets segment `p → q`, if the
-/// two segments intersect (parallel segments never count). Shared with the
-/// planner's minimal visibility model.
-pub(crate) fn segment_crossing(
+/// two segments intersect (parallel segments never count).
+pub fn segment_crossing(
     a: &Vector2<f64>,
     b: &Vector2<f64>,
     p: &Vector2<f64>,

@@ -12,11 +12,11 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use glance::gauss::{Feature, Gaussian2, Hypothesis};
-use glance::geometry::Pose;
-use glance::planner::{plan, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
-use glance::rig::Rig;
-use glance::scene::Scene;
+use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_planner::scene::Scene;
+use glance_planner::{plan, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
 use nalgebra::{Matrix2, Vector2};
 use serde_json::json;
 
@@ -139,7 +139,7 @@ fn main() {
     let json_out = std::env::args().any(|a| a == "--json");
     let quick = std::env::args().any(|a| a == "--quick");
     let runs = if quick { 1 } else { 5 };
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenes");
     let mut scenes = Vec::new();
     // `fig11_max3`: the fig11 scene allowing three observations instead of
     // two (no exhaustive run: it would not finish).
@@ -149,7 +149,9 @@ fn main() {
         ("fig11_max3", "fig11", Some(3)),
     ] {
         let path = dir.join(format!("{file}.toml"));
-        let mut problem = Scene::load(&path)
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut problem = Scene::from_toml_str(&text)
             .and_then(|s| s.problem())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         if let Some(m) = max_obs {
@@ -159,10 +161,11 @@ fn main() {
         let exhaustive_cost = if max_obs.is_none() {
             let ex = plan(
                 &problem,
-                &PlannerOptions {
-                    exhaustive: true,
-                    budget: Some(Duration::from_secs(if quick { 2 } else { 20 })),
-                    ..PlannerOptions::default()
+                &{
+                    let mut o = PlannerOptions::default();
+                    o.exhaustive = true;
+                    o.budget = Some(Duration::from_secs(if quick { 2 } else { 20 }));
+                    o
                 },
             );
             ex.proven_optimal.then_some(ex.expected_cost)
@@ -203,10 +206,8 @@ fn main() {
     }
     for (c, d, t) in cases {
         let p = scaling_problem(c, d, t);
-        let o = PlannerOptions {
-            budget: Some(Duration::from_secs(if quick { 2 } else { 30 })),
-            ..PlannerOptions::default()
-        };
+        let mut o = PlannerOptions::default();
+        o.budget = Some(Duration::from_secs(if quick { 2 } else { 30 }));
         let (wall, cpu, r) = timed(&p, &o, if quick { 1 } else { 3 });
         eprintln!(
             "bench planner: scaling candidates {} depth {d} targets {t}: wall {wall:.1} ms, cpu {cpu:.1} ms, plan depth {}, expected {:.3} s{}",

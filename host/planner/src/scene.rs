@@ -5,7 +5,9 @@
 //! its validation: a bad file is rejected with an error that names the
 //! field and why, e.g. `gaps[1].features[0].hypotheses[2].weight: must be
 //! in [0, 1]`. All coordinates are world-frame metres (SPEC §1), times are
-//! seconds, angles degrees (`*_deg`).
+//! seconds, angles degrees (`*_deg`). A scene is parsed from its text
+//! ([`Scene::from_toml_str`]); reading the file is the caller's job (the
+//! `glance plan` command), so the planner does no I/O.
 //!
 //! ```toml
 //! name = "fig9"
@@ -24,7 +26,7 @@
 //! bottom = 0.0
 //! top = 1.0
 //!
-//! [rig]                         # optional; any glance::rig::Rig field
+//! [rig]                         # optional; any glance_model::rig::Rig field
 //! sigma_e2 = 0.0833
 //!
 //! [[obstacles]]
@@ -53,15 +55,15 @@
 //! # clearance = 0.3             # from obstacles (default: robot width / 2)
 //! ```
 
-use std::path::Path;
-
 use nalgebra::{Matrix2, Vector2};
 use serde::Deserialize;
 
-use crate::gauss::{Feature, Gaussian2, Hypothesis};
-use crate::geometry::Pose;
-use crate::planner::{Detour, Gap, Obstacle, PlanningProblem, ProblemError, RobotModel};
-use crate::rig::Rig;
+use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_model::visibility::Obstacle;
+
+use crate::problem::{Detour, Gap, PlanningProblem, ProblemError, RobotModel};
 
 /// A scene file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -230,14 +232,6 @@ pub struct SceneViewpoints {
 /// Why a scene file was rejected.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
-    /// The file could not be read.
-    #[error("cannot read {path}: {source}")]
-    Io {
-        /// The path.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
     /// Not valid TOML or not the scene schema (the message names the key).
     #[error("{0}")]
     Parse(String),
@@ -269,15 +263,6 @@ impl Scene {
     /// Parse a scene from TOML text (schema errors name the key).
     pub fn from_toml_str(text: &str) -> Result<Scene, SceneError> {
         toml::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))
-    }
-
-    /// Read and parse a scene file.
-    pub fn load(path: &Path) -> Result<Scene, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_toml_str(&text)
     }
 
     /// Validate and build the planning problem.
@@ -417,9 +402,7 @@ impl Scene {
         let obstacles: Vec<Obstacle> = self
             .obstacles
             .iter()
-            .map(|o| Obstacle {
-                polygon: o.polygon.iter().map(v2).collect(),
-            })
+            .map(|o| Obstacle::polygon(o.polygon.iter().map(v2).collect()))
             .collect();
 
         let vp = &self.viewpoints;
@@ -495,7 +478,7 @@ impl Scene {
 mod tests {
     use super::*;
 
-    const GOOD: &str = include_str!("../scenes/wide.toml");
+    const GOOD: &str = include_str!("../../scenes/wide.toml");
 
     fn err_of(text: &str) -> String {
         match Scene::from_toml_str(text).and_then(|s| s.problem()) {
@@ -508,16 +491,16 @@ mod tests {
     fn reference_scenes_load() {
         for (name, text) in [
             ("wide", GOOD),
-            ("narrow", include_str!("../scenes/narrow.toml")),
-            ("undecided", include_str!("../scenes/undecided.toml")),
-            ("fig9", include_str!("../scenes/fig9.toml")),
-            ("fig11", include_str!("../scenes/fig11.toml")),
+            ("narrow", include_str!("../../scenes/narrow.toml")),
+            ("undecided", include_str!("../../scenes/undecided.toml")),
+            ("fig9", include_str!("../../scenes/fig9.toml")),
+            ("fig11", include_str!("../../scenes/fig11.toml")),
         ] {
             let s = Scene::from_toml_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
             let p = s.problem().unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(!p.viewpoints.is_empty(), "{name}");
         }
-        let p = Scene::from_toml_str(include_str!("../scenes/fig11.toml"))
+        let p = Scene::from_toml_str(include_str!("../../scenes/fig11.toml"))
             .unwrap()
             .problem()
             .unwrap();

@@ -4,28 +4,15 @@
 use nalgebra::{Matrix2, Vector2};
 
 use super::*;
-use crate::gauss::{Feature, Gaussian2, Hypothesis};
-use crate::geometry::Pose;
-use crate::rig::Rig;
 use crate::scene::Scene;
+use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_model::disambiguation::{aim_point, Lattice};
+use glance_model::rng::SeededRng;
+use glance_model::visibility::Obstacle;
 
-/// splitmix64: a tiny deterministic PRNG for the random scenes.
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
-fn feature(rng: &mut SplitMix, id: u32, at: Vector2<f64>) -> Feature {
+fn feature(rng: &mut SeededRng, id: u32, at: Vector2<f64>) -> Feature {
     let sx = rng.uniform(0.01, 0.06);
     let sy = rng.uniform(0.02, 0.1);
     let cov = Matrix2::new(sx * sx, 0.0, 0.0, sy * sy);
@@ -53,7 +40,7 @@ fn feature(rng: &mut SplitMix, id: u32, at: Vector2<f64>) -> Feature {
 /// A small random problem: one or two gaps, features possibly ambiguous,
 /// a 35-point lattice.
 fn random_problem(seed: u64) -> PlanningProblem {
-    let mut rng = SplitMix(seed);
+    let mut rng = SeededRng::new(seed);
     let two = rng.uniform(0.0, 1.0) < 0.5;
     let y = rng.uniform(3.0, 4.5);
     let robot = RobotModel {
@@ -91,7 +78,7 @@ fn random_problem(seed: u64) -> PlanningProblem {
         robot,
         Rig::default(),
         viewpoints,
-        1 + (rng.next() % 2) as u32,
+        1 + (rng.next_u64() % 2) as u32,
     )
     .expect("random problem is valid");
     p.rig.sigma_e2 = rng.uniform(0.5, 8.0);
@@ -186,11 +173,7 @@ fn every_lower_bound_is_below_the_exact_value() {
 #[test]
 fn root_bounds_are_admissible_and_the_optimum_is_their_minimum() {
     let p = random_problem(7);
-    let obs = MinimalObservability {
-        rig: &p.rig,
-        obstacles: &p.obstacles,
-        segment: p.segment,
-    };
+    let obs = MinimalObservability::for_problem(&p);
     let tables = Tables::build(&p, &obs);
     let cfg = search::SearchConfig {
         exhaustive: true,
@@ -331,14 +314,14 @@ fn undecided_slices_keep_probability_and_stay_in_the_band() {
 #[test]
 fn upper_slice_caps_bound_the_slice_caps() {
     let robot = 0.55;
-    let mut rng = SplitMix(11);
+    let mut rng = SeededRng::new(11);
     let mut up = Vec::new();
     for _ in 0..500 {
         let s1 = rng.uniform(0.002, 0.05);
         let (lo, hi) = (robot - 3.0 * s1, robot + 3.0 * s1);
         let w0 = rng.uniform(lo - 0.05, hi + 0.05);
         let sw = rng.uniform(0.001, 0.1);
-        let n = 1 + (rng.next() % 6) as usize;
+        let n = 1 + (rng.next_u64() % 6) as usize;
         // With one observation left the caps are also eq. 5's P_passable
         // at the best viewpoint's variance.
         let best_var = (rng.uniform(0.0, 1.0) < 0.5).then(|| rng.uniform(1e-6, 4e-3));
@@ -347,11 +330,11 @@ fn upper_slice_caps_bound_the_slice_caps() {
             .map(|m| {
                 let q = search::pass_cap(m, s1 * s1, robot);
                 best_var.map_or(q, |bv| {
-                    let w = crate::width::Width {
+                    let w = glance_model::width::Width {
                         mean: m,
                         var: s1 * s1,
                     };
-                    q.min(crate::width::outcome(&w, bv, robot).passable)
+                    q.min(glance_model::width::outcome(&w, bv, robot).passable)
                 })
             })
             .collect();
@@ -368,8 +351,89 @@ fn normal_quantile_inverts_the_cdf() {
     for p in [1e-10, 1e-4, 0.02, 0.3, 0.5, 0.77, 0.99, 1.0 - 1e-9] {
         let x = search::normal_quantile(p);
         assert!(
-            (crate::width::normal_cdf(x) - p).abs() < 1e-12 * p.max(1e-3),
+            (glance_model::width::normal_cdf(x) - p).abs() < 1e-12 * p.max(1e-3),
             "{p}"
         );
     }
+}
+
+#[test]
+fn planner_seam_uses_the_full_models() {
+    let s = glance_model::testkit::scene();
+    let feature = s.feature();
+    let boxes = [Obstacle::polygon(vec![
+        Vector2::new(1.95, 0.45),
+        Vector2::new(2.2, 0.45),
+        Vector2::new(2.2, 0.65),
+        Vector2::new(1.95, 0.65),
+    ])];
+    let full = ModelObservability::new(s.model, &boxes);
+    assert_eq!(full.obstacles.len(), 1);
+    assert!(full.obstacles[0].closed);
+    let minimal = MinimalObservability {
+        rig: &s.model.rig,
+        obstacles: &boxes,
+        segment: (s.model.z_bottom, s.model.z_top),
+    };
+    // The two models agree on the clear cases: a lateral view resolves, a
+    // view along the first left ray does not, a view past the box is
+    // occluded, and an unambiguous feature has nothing to resolve.
+    let lateral = s.lateral();
+    assert!(full.resolves(&lateral, &feature), "full model");
+    assert!(
+        minimal.resolves(&lateral, &feature),
+        "planner's minimal model"
+    );
+    let along = s.on_first_left_ray(0.5);
+    assert!(!full.resolves(&along, &feature) && !minimal.resolves(&along, &feature));
+    let behind_box = Pose::looking_at(Vector2::new(2.6, -0.2), s.t);
+    assert!(!full.visible(&behind_box, &s.t));
+    assert!(!full.resolves(&behind_box, &feature));
+    let single = Feature {
+        id: 1,
+        hypotheses: vec![feature.hypotheses[0]],
+    };
+    assert!(full.resolves(&behind_box, &single));
+    // Over a lattice they mostly agree (the minimal model checks the centre
+    // sight line and the covariance at fewer points).
+    let lattice = Lattice {
+        x0: -2.0,
+        x1: 2.0,
+        y0: -1.0,
+        y1: 2.0,
+        step: 0.25,
+    };
+    let poses = lattice.poses_looking_at(&aim_point(&feature));
+    let agree = poses
+        .iter()
+        .filter(|p| full.resolves(p, &feature) == minimal.resolves(p, &feature))
+        .count();
+    assert!(agree * 10 >= poses.len() * 9, "{agree} of {}", poses.len());
+}
+
+#[test]
+fn planner_plans_with_the_full_models() {
+    let problem = Scene::from_toml_str(include_str!("../../scenes/fig11.toml"))
+        .unwrap()
+        .problem()
+        .unwrap();
+    let options = PlannerOptions::default();
+    let full = plan_with(
+        &problem,
+        &ModelObservability::for_problem(&problem),
+        &options,
+    );
+    let minimal = plan_minimal(&problem, &options);
+    // `plan` is the library entry point and uses the full models.
+    let default = plan(&problem, &options);
+    assert!((default.expected_cost - full.expected_cost).abs() <= 1e-9 * full.expected_cost);
+    for p in [&full, &minimal] {
+        assert!(p.expected_cost.is_finite() && p.expected_cost > 0.0);
+        assert!(p.expected_cost <= p.initial_incumbent * (1.0 + 1e-12));
+        assert!(p.proven_optimal);
+    }
+    eprintln!(
+        "fig11: full models {:.3} s, minimal {:.3} s, incumbent {:.3} s",
+        full.expected_cost, minimal.expected_cost, full.initial_incumbent
+    );
 }

@@ -1,6 +1,8 @@
 //! The daemon's reasoning between observations: fuse each observation into
-//! the world map ([`crate::fusion`]), find the map features that bound the
-//! gaps of the prior map, and plan ([`crate::planner`]).
+//! the world map ([`glance_model::fusion`]), find the map features that
+//! bound the gaps of the prior map, and plan ([`glance_planner`]). It sees
+//! only model types: what the link received is converted at the crate
+//! boundary ([`crate::wire::observation`]).
 //!
 //! The prior map (what the robot knows before looking, from a scene file):
 //! the obstacles' outlines (they occlude views and keep viewpoints out),
@@ -30,13 +32,12 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use crate::fusion::{FusionReport, Observation as FusedObservation, ObservedMixture, WorldMap};
-use crate::gauss::{Feature, Gaussian2, CHI2_2_99};
-use crate::geometry::Pose;
-use crate::link::Observation;
-use crate::planner::{self, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
-use crate::rig::Rig;
-use crate::visibility;
+use glance_model::fusion::{FusionReport, Observation, WorldMap};
+use glance_model::gauss::{Feature, Gaussian2, CHI2_2_99};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_model::visibility::Obstacle;
+use glance_planner::{Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
 
 /// Standard deviation (m) of where the prior map expects a gap edge, along
 /// the line through the gap's two expected edges: with the χ²(2, 0.99)
@@ -79,8 +80,8 @@ pub struct ViewpointLattice {
 /// What the robot knows before looking.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PriorMap {
-    /// Obstacle outlines (world frame, m).
-    pub obstacles: Vec<Vec<Vector2<f64>>>,
+    /// Obstacle outlines (closed polygons, world frame, m).
+    pub obstacles: Vec<Obstacle>,
     /// The gaps.
     pub gaps: Vec<GapPrior>,
     /// The detour route to the goal.
@@ -103,8 +104,6 @@ pub struct Brain {
     pub map: WorldMap,
     /// The board's rig (from its `Hello`).
     pub rig: Rig,
-    fusion_obstacles: Vec<visibility::Obstacle>,
-    planner_obstacles: Vec<planner::Obstacle>,
     /// Planner options.
     pub options: PlannerOptions,
 }
@@ -121,49 +120,17 @@ pub enum NoPlan {
 impl Brain {
     /// A brain with an empty map.
     pub fn new(prior: PriorMap, rig: Rig) -> Self {
-        let fusion_obstacles = prior
-            .obstacles
-            .iter()
-            .map(|o| visibility::Obstacle {
-                vertices: o.clone(),
-                closed: true,
-            })
-            .collect();
-        let planner_obstacles = prior
-            .obstacles
-            .iter()
-            .map(|o| planner::Obstacle { polygon: o.clone() })
-            .collect();
         Self {
             prior,
             map: WorldMap::new(),
             rig,
-            fusion_obstacles,
-            planner_obstacles,
             options: PlannerOptions::default(),
         }
     }
 
-    /// Fuse an observation captured at `pose`.
-    pub fn fuse(&mut self, pose: &Pose, obs: &Observation) -> FusionReport {
-        let mixtures = obs
-            .mixtures
-            .iter()
-            .filter_map(|m| {
-                let mut om =
-                    ObservedMixture::from_decoded(m.hypotheses.iter().map(|h| h.decode()))?;
-                om.segment = Some(crate::fusion::SegmentGeometry {
-                    v_top: m.segment.v_top as f64,
-                    v_bottom: m.segment.v_bot as f64,
-                    column: m.segment.a() as f64,
-                    slope: m.segment.c() as f64,
-                    contrast: m.segment.contrast() as f64,
-                });
-                Some(om)
-            })
-            .collect();
-        let fo = FusedObservation::new(*pose, mixtures);
-        self.map.fuse(&fo, &self.rig, &self.fusion_obstacles)
+    /// Fuse an observation (its capture pose is in it).
+    pub fn fuse(&mut self, obs: &Observation) -> FusionReport {
+        self.map.fuse(obs, &self.rig, &self.prior.obstacles)
     }
 
     /// The map feature bounding edge `side` (0 or 1) of `gap`, restricted
@@ -215,7 +182,7 @@ impl Brain {
             (l.x[0], l.x[1]),
             (l.y[0].max(pose.y), l.y[1]),
             l.spacing,
-            &self.planner_obstacles,
+            &self.prior.obstacles,
             self.prior.robot.width / 2.0,
         );
         let mut p = PlanningProblem::from_map(
@@ -230,7 +197,7 @@ impl Brain {
         )
         .map_err(|e| NoPlan::Problem(e.to_string()))?;
         p.goal = self.prior.goal;
-        p.obstacles = self.planner_obstacles.clone();
+        p.obstacles = self.prior.obstacles.clone();
         p.validate().map_err(|e| NoPlan::Problem(e.to_string()))?;
         Ok((p, unseen))
     }
@@ -238,7 +205,7 @@ impl Brain {
     /// Plan from `pose`.
     pub fn plan(&self, pose: &Pose) -> Result<(PlanningProblem, Plan, Vec<String>), NoPlan> {
         let (problem, unseen) = self.problem(pose)?;
-        let plan = planner::plan(&problem, &self.options);
+        let plan = glance_planner::plan(&problem, &self.options);
         Ok((problem, plan, unseen))
     }
 }
@@ -309,7 +276,7 @@ pub fn edge_feature<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gauss::Hypothesis;
+    use glance_model::gauss::Hypothesis;
     use nalgebra::Matrix2;
 
     fn hyp(w: f64, x: f64, y: f64, sx: f64, sy: f64) -> Hypothesis {

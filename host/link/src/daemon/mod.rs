@@ -9,22 +9,21 @@
 //! `shutdown` event.
 
 pub mod brain;
-pub mod signal;
+
 
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use glance_protocol::{Counters, Hello, Mixture};
-use nalgebra::{Matrix2, Vector2};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_protocol::{Counters, Hello};
 use serde::Serialize;
 
-use crate::emulator::rig_from_params;
-use crate::gauss::Gaussian2;
-use crate::geometry::Pose;
-use crate::link::{Link, LinkConfig, LinkError, LinkStats, Observation};
-use crate::rig::Rig;
+use crate::defmt_log::DefmtLog;
+use crate::wire::{rig_from_params, world_hypotheses};
+use crate::{Link, LinkConfig, LinkError, LinkStats, WireObservation};
 
 /// Where the robot is: odometry on a real robot, the simulator in the demo.
 pub trait PoseSource {
@@ -175,24 +174,6 @@ impl From<&Counters> for CountersJson {
     }
 }
 
-/// The hypotheses of a wire mixture in the world frame, seen from `pose`:
-/// `μ_w = R μ + t`, `Σ_w = R Σ Rᵀ` (SPEC §4). Non-finite or non-SPD ones are
-/// dropped.
-pub fn world_hypotheses(pose: &Pose, m: &Mixture) -> Vec<(f64, Gaussian2)> {
-    m.hypotheses
-        .iter()
-        .filter_map(|h| {
-            let (w, mean, cov) = h.decode();
-            let mean = Vector2::new(mean[0] as f64, mean[1] as f64);
-            let xz = 0.5 * (cov[0][1] as f64 + cov[1][0] as f64);
-            let cov = Matrix2::new(cov[0][0] as f64, xz, xz, cov[1][1] as f64);
-            let g = Gaussian2::new(pose.camera_to_world(&mean), pose.covariance_to_world(&cov));
-            (w.is_finite() && g.mean.iter().all(|x| x.is_finite()) && g.is_spd())
-                .then_some((w as f64, g))
-        })
-        .collect()
-}
-
 /// The handshake event of a `Hello`.
 pub fn handshake_event(h: &Hello) -> Event {
     Event::Handshake {
@@ -207,7 +188,7 @@ pub fn handshake_event(h: &Hello) -> Event {
 }
 
 /// The observation event of an observation seen from `pose`.
-pub fn observation_event(obs: &Observation, pose: &Pose, link: &LinkStats, detail: bool) -> Event {
+pub fn observation_event(obs: &WireObservation, pose: &Pose, link: &LinkStats, detail: bool) -> Event {
     Event::Observation {
         seq: obs.seq,
         frame_id: obs.frame_id,
@@ -263,6 +244,7 @@ impl<W: Write> EventWriter<W> {
 
 /// Settings of `glance daemon`.
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct DaemonConfig {
     /// The link.
     pub link: LinkConfig,
@@ -277,6 +259,21 @@ pub struct DaemonConfig {
     /// Board ELF whose defmt table decodes the board's `Log` frames
     /// (printed on stderr; `None`: they are counted undecodable).
     pub elf: Option<std::path::PathBuf>,
+}
+
+impl DaemonConfig {
+    /// Observations every 0.5 s over `link` until stopped, without detail,
+    /// prior map or ELF.
+    pub fn new(link: LinkConfig) -> Self {
+        Self {
+            link,
+            interval: Duration::from_millis(500),
+            max_observations: None,
+            detail: false,
+            prior: None,
+            elf: None,
+        }
+    }
 }
 
 /// Report `message` as a fatal error event and return it as the daemon's
@@ -309,7 +306,7 @@ pub fn run<W: Write>(
         Some(p) => {
             // Read and checked once; a bad ELF is a configuration error.
             let bytes = std::fs::read(p).map_err(|e| format!("--elf {}: {e}", p.display()))?;
-            crate::link::defmt_log::DefmtLog::from_elf_bytes(&bytes)
+            DefmtLog::from_elf_bytes(&bytes)
                 .map_err(|e| format!("--elf {}: {e}", p.display()))?;
             Some(bytes)
         }
@@ -343,7 +340,7 @@ pub fn run<W: Write>(
         backoff = config.link.backoff_initial;
         link.set_stop_flag(stop.clone());
         if let Some(bytes) = &elf {
-            if let Ok(d) = crate::link::defmt_log::DefmtLog::from_elf_bytes(bytes) {
+            if let Ok(d) = DefmtLog::from_elf_bytes(bytes) {
                 link.set_defmt(d);
             }
         }
@@ -370,7 +367,7 @@ pub fn run<W: Write>(
                         .emit(&observation_event(&obs, &p, link.stats(), config.detail))
                         .map_err(io)?;
                     if let Some(b) = brain.as_mut() {
-                        b.fuse(&p, &obs);
+                        b.fuse(&crate::wire::observation(p, &obs));
                         match b.plan(&p) {
                             Ok((_, plan, _)) => {
                                 let v = serde_json::to_value(&plan)
@@ -442,26 +439,6 @@ fn sleep_unless(stop: &AtomicBool, d: Duration) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glance_protocol::WireHypothesis;
-
-    #[test]
-    fn world_hypotheses_rotate_with_the_pose() {
-        let mut m = Mixture::default();
-        let h = WireHypothesis::encode(1.0, [0.5, 2.0], [[1e-4, 0.0], [0.0, 4e-3]]).unwrap();
-        m.hypotheses.push(h).unwrap();
-        // Looking along +y from (1, 1): camera X is world x, Z is world y.
-        let pose = Pose::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
-        let w = world_hypotheses(&pose, &m);
-        assert_eq!(w.len(), 1);
-        let (_, g) = w[0];
-        assert!(
-            (g.mean - Vector2::new(1.5, 3.0)).norm() < 1e-3,
-            "{:?}",
-            g.mean
-        );
-        // Depth variance lies along world y.
-        assert!(g.cov[(1, 1)] > 10.0 * g.cov[(0, 0)]);
-    }
 
     #[test]
     fn events_are_single_json_lines() {

@@ -1,72 +1,9 @@
 use super::*;
 use crate::gauss::Hypothesis;
+use crate::rng::SeededRng;
+use crate::testkit::scene;
 use crate::visibility::optical_centres;
 use core::f64::consts::FRAC_PI_2;
-
-/// The first observation of the tests: rig at the origin looking along +y,
-/// a real segment at T = (0.3, 3.0), and a false match of T's left segment
-/// with a wrong right segment 4 px further right (so F lies on the ray
-/// L1→T, in front of T).
-pub(crate) struct Scene {
-    pub model: DisambiguationModel,
-    pub first: Pose,
-    pub t: Vector2<f64>,
-    pub true_obs: Gaussian2,
-    pub false_obs: Gaussian2,
-}
-
-pub(crate) fn scene() -> Scene {
-    let model = DisambiguationModel::default();
-    let first = Pose::new(0.0, 0.0, FRAC_PI_2);
-    let t = Vector2::new(0.3, 3.0);
-    let tc = first.world_to_camera(&t);
-    let (ul, ur) = model.rig.project(&tc).unwrap();
-    let true_obs = model.true_match(&first, &t).unwrap();
-    let false_obs = model.false_match(&first, &t, true, ul - ur + 4.0).unwrap();
-    Scene {
-        model,
-        first,
-        t,
-        true_obs,
-        false_obs,
-    }
-}
-
-impl Scene {
-    pub fn feature(&self) -> Feature {
-        Feature {
-            id: 0,
-            hypotheses: vec![
-                Hypothesis {
-                    weight: 0.6,
-                    position: self.true_obs,
-                },
-                Hypothesis {
-                    weight: 0.4,
-                    position: self.false_obs,
-                },
-            ],
-        }
-    }
-
-    /// A viewpoint whose left optical centre lies on the line L1→T, a
-    /// fraction `s` of the way from L1 to T, heading along that line.
-    pub fn on_first_left_ray(&self, s: f64) -> Pose {
-        let (l1, _) = optical_centres(&self.model.rig, &self.first);
-        let l2 = l1 + (self.t - l1) * s;
-        let dir = self.t - l1;
-        let theta = dir.y.atan2(dir.x);
-        let probe = Pose::new(0.0, 0.0, theta);
-        // Centre = left centre + (b/2) camera +X.
-        let c = l2 + probe.rotation().column(0) * (self.model.rig.baseline / 2.0);
-        Pose::new(c.x, c.y, theta)
-    }
-
-    /// A viewpoint off to the side, looking at T.
-    pub fn lateral(&self) -> Pose {
-        Pose::looking_at(Vector2::new(1.8, 0.8), self.t)
-    }
-}
 
 #[test]
 fn false_match_lies_on_the_left_ray_in_front() {
@@ -283,89 +220,6 @@ fn three_hypotheses_need_every_ordering() {
     assert!(!s.model.resolves(&v, &f, &[]));
 }
 
-#[test]
-fn planner_seam_uses_the_full_models() {
-    use crate::planner::{MinimalObservability, Observability, Obstacle as PlannerObstacle};
-    let s = scene();
-    let feature = s.feature();
-    let boxes = [PlannerObstacle {
-        polygon: vec![
-            Vector2::new(1.95, 0.45),
-            Vector2::new(2.2, 0.45),
-            Vector2::new(2.2, 0.65),
-            Vector2::new(1.95, 0.65),
-        ],
-    }];
-    let full = ModelObservability::new(s.model, &boxes);
-    assert_eq!(full.obstacles.len(), 1);
-    assert!(full.obstacles[0].closed);
-    let minimal = MinimalObservability {
-        rig: &s.model.rig,
-        obstacles: &boxes,
-        segment: (s.model.z_bottom, s.model.z_top),
-    };
-    // The two models agree on the clear cases: a lateral view resolves, a
-    // view along the first left ray does not, a view past the box is
-    // occluded, and an unambiguous feature has nothing to resolve.
-    let lateral = s.lateral();
-    assert!(full.resolves(&lateral, &feature), "full model");
-    assert!(
-        minimal.resolves(&lateral, &feature),
-        "planner's minimal model"
-    );
-    let along = s.on_first_left_ray(0.5);
-    assert!(!full.resolves(&along, &feature) && !minimal.resolves(&along, &feature));
-    let behind_box = Pose::looking_at(Vector2::new(2.6, -0.2), s.t);
-    assert!(!full.visible(&behind_box, &s.t));
-    assert!(!full.resolves(&behind_box, &feature));
-    let single = Feature {
-        id: 1,
-        hypotheses: vec![feature.hypotheses[0]],
-    };
-    assert!(full.resolves(&behind_box, &single));
-    // Over a lattice they mostly agree (the minimal model checks the centre
-    // sight line and the covariance at fewer points).
-    let lattice = Lattice {
-        x0: -2.0,
-        x1: 2.0,
-        y0: -1.0,
-        y1: 2.0,
-        step: 0.25,
-    };
-    let poses = lattice.poses_looking_at(&aim_point(&feature));
-    let agree = poses
-        .iter()
-        .filter(|p| full.resolves(p, &feature) == minimal.resolves(p, &feature))
-        .count();
-    assert!(agree * 10 >= poses.len() * 9, "{agree} of {}", poses.len());
-}
-
-#[test]
-fn planner_plans_with_the_full_models() {
-    use crate::planner::{plan, plan_minimal, plan_with, PlannerOptions};
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/fig11.toml");
-    let problem = crate::scene::Scene::load(&path).unwrap().problem().unwrap();
-    let options = PlannerOptions::default();
-    let full = plan_with(
-        &problem,
-        &ModelObservability::for_problem(&problem),
-        &options,
-    );
-    let minimal = plan_minimal(&problem, &options);
-    // `plan` is the library entry point and uses the full models.
-    let default = plan(&problem, &options);
-    assert!((default.expected_cost - full.expected_cost).abs() <= 1e-9 * full.expected_cost);
-    for p in [&full, &minimal] {
-        assert!(p.expected_cost.is_finite() && p.expected_cost > 0.0);
-        assert!(p.expected_cost <= p.initial_incumbent * (1.0 + 1e-12));
-        assert!(p.proven_optimal);
-    }
-    eprintln!(
-        "fig11: full models {:.3} s, minimal {:.3} s, incumbent {:.3} s",
-        full.expected_cost, minimal.expected_cost, full.initial_incumbent
-    );
-}
-
 /// The check as it was before the fast path: every case's minimum from
 /// [`DisambiguationModel::case_minima`] (the full seed search), then the
 /// threshold, pair by pair with each pair's own visibility tests.
@@ -407,77 +261,60 @@ fn resolves_reference(
     }) && !hs.is_empty()
 }
 
-/// splitmix64, uniform in `[0, 1)`.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, a: f64, b: f64) -> f64 {
-        a + (b - a) * self.next()
-    }
-}
-
 /// A random first observation: a true position `t`, a false hypothesis on
 /// one of its first-view rays (or, one time in four, a random Gaussian near
 /// it), and a second viewpoint around `t` looking near it.
 fn random_pair(
-    rng: &mut Rng,
+    rng: &mut SeededRng,
     model: &DisambiguationModel,
 ) -> Option<(Pose, Vector2<f64>, Gaussian2)> {
     let first = Pose::new(
-        rng.range(-1.0, 1.0),
-        rng.range(-1.0, 1.0),
-        FRAC_PI_2 + rng.range(-0.3, 0.3),
+        rng.uniform(-1.0, 1.0),
+        rng.uniform(-1.0, 1.0),
+        FRAC_PI_2 + rng.uniform(-0.3, 0.3),
     );
-    let range = rng.range(1.0, 8.0);
-    let bearing = first.theta + rng.range(-0.4, 0.4);
+    let range = rng.uniform(1.0, 8.0);
+    let bearing = first.theta + rng.uniform(-0.4, 0.4);
     let t = first.position() + Vector2::new(bearing.cos(), bearing.sin()) * range;
-    let f = if rng.next() < 0.25 {
-        let s = rng.range(0.005, 0.1);
-        let c = rng.range(-0.5, 0.5) * s * s;
+    let f = if rng.next_f64() < 0.25 {
+        let s = rng.uniform(0.005, 0.1);
+        let c = rng.uniform(-0.5, 0.5) * s * s;
         Gaussian2::new(
-            t + Vector2::new(rng.range(-0.6, 0.6), rng.range(-0.6, 0.6)),
-            Matrix2::new(s * s, c, c, s * s * rng.range(0.5, 4.0)),
+            t + Vector2::new(rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6)),
+            Matrix2::new(s * s, c, c, s * s * rng.uniform(0.5, 4.0)),
         )
     } else {
         let tc = first.world_to_camera(&t);
         let (ul, ur) = model.rig.project(&tc)?;
-        let d = (ul - ur) + rng.range(-0.6, 0.6) * (ul - ur).max(4.0);
-        model.false_match(&first, &t, rng.next() < 0.5, d)?
+        let d = (ul - ur) + rng.uniform(-0.6, 0.6) * (ul - ur).max(4.0);
+        model.false_match(&first, &t, rng.next_f64() < 0.5, d)?
     };
-    let r = rng.range(0.8, 7.0);
-    let around = rng.range(-2.5, 2.5) + first.theta + core::f64::consts::PI;
+    let r = rng.uniform(0.8, 7.0);
+    let around = rng.uniform(-2.5, 2.5) + first.theta + core::f64::consts::PI;
     let p = t + Vector2::new(around.cos(), around.sin()) * r;
-    let aim = t + Vector2::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5));
+    let aim = t + Vector2::new(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5));
     Some((Pose::looking_at(p, aim), t, f))
 }
 
-fn random_model(rng: &mut Rng) -> DisambiguationModel {
+fn random_model(rng: &mut SeededRng) -> DisambiguationModel {
     let rig = Rig {
-        sigma_e2: if rng.next() < 0.5 {
+        sigma_e2: if rng.next_f64() < 0.5 {
             1.0 / 12.0
         } else {
-            rng.range(0.1, 6.0)
+            rng.uniform(0.1, 6.0)
         },
         ..Rig::default()
     };
-    let bottom = rng.range(0.0, 0.4);
+    let bottom = rng.uniform(0.0, 0.4);
     DisambiguationModel {
-        seed_step: [4.0, 2.0, 7.5][(rng.next() * 3.0) as usize],
-        ..DisambiguationModel::with_heights(rig, (bottom, bottom + rng.range(0.2, 1.6)))
+        seed_step: [4.0, 2.0, 7.5][(rng.next_f64() * 3.0) as usize],
+        ..DisambiguationModel::with_heights(rig, (bottom, bottom + rng.uniform(0.2, 1.6)))
     }
 }
 
 #[test]
 fn fast_pair_check_matches_the_reference_on_random_inputs() {
-    let mut rng = Rng(0x5EED_0005);
+    let mut rng = SeededRng::new(0x5EED_0005);
     let (mut yes, mut no, mut edge) = (0, 0, 0);
     for _ in 0..6000 {
         let model = random_model(&mut rng);
@@ -519,7 +356,7 @@ fn fast_pair_check_matches_the_reference_on_random_inputs() {
 
 #[test]
 fn fast_feature_check_matches_the_reference_with_occluders() {
-    let mut rng = Rng(0x5EED_0007);
+    let mut rng = SeededRng::new(0x5EED_0007);
     let (mut yes, mut no) = (0, 0);
     for _ in 0..1500 {
         let model = random_model(&mut rng);
@@ -539,22 +376,22 @@ fn fast_feature_check_matches_the_reference_with_occluders() {
                 position: f,
             },
         ];
-        if rng.next() < 0.3 {
+        if rng.next_f64() < 0.3 {
             hypotheses.push(Hypothesis {
                 weight: 0.2,
                 position: Gaussian2::new(
-                    t + Vector2::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5)),
+                    t + Vector2::new(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)),
                     f.cov,
                 ),
             });
         }
         let feature = Feature { id: 3, hypotheses };
         // A box somewhere between the viewpoint and the feature, half the time.
-        let obstacles: Vec<Obstacle> = if rng.next() < 0.5 {
+        let obstacles: Vec<Obstacle> = if rng.next_f64() < 0.5 {
             let c = v.position()
-                + (t - v.position()) * rng.range(0.2, 0.8)
-                + Vector2::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0));
-            let h = rng.range(0.05, 0.4);
+                + (t - v.position()) * rng.uniform(0.2, 0.8)
+                + Vector2::new(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0));
+            let h = rng.uniform(0.05, 0.4);
             vec![Obstacle {
                 vertices: vec![
                     c + Vector2::new(-h, -h),

@@ -37,7 +37,7 @@
 
 mod observation;
 
-pub use observation::{Observation, ObservedHypothesis, ObservedMixture, SegmentGeometry};
+pub use observation::{Observation, ObservedHypothesis, ObservedMixture, ObservedSegment};
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};

@@ -18,9 +18,11 @@ pub struct ObservedHypothesis {
     pub position: Gaussian2,
 }
 
-/// Image geometry of the left segment behind a mixture (pixels; `v` down).
+/// Image geometry of the left segment behind an observed mixture (pixels;
+/// `v` down). The wire carries it as `glance_protocol::SegmentGeometry`;
+/// the link converts.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SegmentGeometry {
+pub struct ObservedSegment {
     /// Top row of the segment.
     pub v_top: f64,
     /// Bottom row of the segment.
@@ -33,7 +35,7 @@ pub struct SegmentGeometry {
     pub contrast: f64,
 }
 
-impl SegmentGeometry {
+impl ObservedSegment {
     /// The heights above the floor `(z_bottom, z_top)` (metres) that this
     /// segment spans at camera depth `z` (metres) on `rig`:
     /// `h = mount_height − (v − cy) z / f`.
@@ -50,7 +52,7 @@ pub struct ObservedMixture {
     /// Camera-frame hypotheses.
     pub hypotheses: Vec<ObservedHypothesis>,
     /// Image geometry of the left segment, if reported.
-    pub segment: Option<SegmentGeometry>,
+    pub segment: Option<ObservedSegment>,
 }
 
 impl ObservedMixture {
@@ -99,31 +101,6 @@ impl ObservedMixture {
             h.weight /= s;
         }
         Some(m)
-    }
-}
-
-impl SegmentGeometry {
-    /// The image geometry of a wire segment (`glance_protocol`), pixels.
-    pub fn from_wire(s: &glance_protocol::SegmentGeometry) -> Self {
-        let mid = 0.5 * (s.v_top as f32 + s.v_bot as f32);
-        Self {
-            v_top: s.v_top as f64,
-            v_bottom: s.v_bot as f64,
-            column: s.column_at(mid) as f64,
-            slope: s.c() as f64,
-            contrast: s.contrast() as f64,
-        }
-    }
-}
-
-impl ObservedMixture {
-    /// A mixture received from the board: its hypotheses through
-    /// [`ObservedMixture::from_decoded`] (garbage dropped, renormalised) and
-    /// its segment geometry. `None` when no usable hypothesis remains.
-    pub fn from_wire(m: &glance_protocol::Mixture) -> Option<Self> {
-        let mut out = Self::from_decoded(m.hypotheses.iter().map(|h| h.decode()))?;
-        out.segment = Some(SegmentGeometry::from_wire(&m.segment));
-        Some(out)
     }
 }
 
@@ -226,50 +203,10 @@ mod tests {
     }
 
     #[test]
-    fn wire_mixture_converts() {
-        use glance_protocol::{Mixture, Polarity, WireHypothesis};
-        let mut m = Mixture {
-            segment_index: 3,
-            segment: glance_protocol::SegmentGeometry::new(
-                40,
-                160,
-                121,
-                100.0,
-                150.25,
-                0.01,
-                35.0,
-                Polarity::Rising,
-            ),
-            ..Default::default()
-        };
-        let cov = [[4e-6f32, 1e-6], [1e-6, 9e-4]];
-        for (w, x, z) in [(0.7f32, 0.1f32, 2.0f32), (0.3, 0.05, 1.6)] {
-            let h = WireHypothesis::encode(w, [x, z], cov).unwrap();
-            m.hypotheses.push(h).unwrap();
-        }
-        let o = ObservedMixture::from_wire(&m).unwrap();
-        assert_eq!(o.hypotheses.len(), 2);
-        let s: f64 = o.hypotheses.iter().map(|h| h.weight).sum();
-        assert!((s - 1.0).abs() < 1e-9);
-        for (h, (w, x, z)) in o.hypotheses.iter().zip([(0.7, 0.1, 2.0), (0.3, 0.05, 1.6)]) {
-            assert!((h.weight - w).abs() < 1e-3);
-            assert!((h.position.mean - Vector2::new(x, z)).norm() < 2e-3);
-            assert!(h.position.is_spd());
-            assert!((h.position.cov[(1, 1)] - 9e-4).abs() < 1e-4);
-        }
-        let seg = o.segment.unwrap();
-        assert_eq!((seg.v_top, seg.v_bottom), (40.0, 160.0));
-        assert!((seg.column - 150.25).abs() < 0.05);
-        // A mixture with no hypotheses is refused.
-        m.hypotheses.clear();
-        assert!(ObservedMixture::from_wire(&m).is_none());
-    }
-
-    #[test]
     fn segment_heights_from_rows() {
         let rig = Rig::default();
         // At 3.2 m, 1 px is 1 cm: the principal row is the mount height.
-        let s = SegmentGeometry {
+        let s = ObservedSegment {
             v_top: rig.cy - 50.0,
             v_bottom: rig.cy + 20.0,
             column: 100.0,

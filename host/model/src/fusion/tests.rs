@@ -1,24 +1,20 @@
 use super::*;
 use crate::disambiguation::DisambiguationModel;
 use crate::geometry::Pose;
+use crate::rng::SeededRng;
 use crate::visibility::optical_centres;
 use core::f64::consts::FRAC_PI_2;
 use nalgebra::Matrix2;
 
-/// Deterministic splitmix64 in `[0, 1)`.
-struct Mix(u64);
-impl Mix {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        (z ^ (z >> 31)) as f64 / (u64::MAX as f64 + 1.0)
-    }
-    fn spd(&mut self, scale: f64) -> Matrix2<f64> {
-        let a = Matrix2::new(self.next(), self.next(), self.next(), self.next()) * scale;
-        a * a.transpose() + Matrix2::identity() * scale * scale * 0.01
-    }
+/// A random symmetric positive definite covariance of about `scale`² m².
+fn spd(rng: &mut SeededRng, scale: f64) -> Matrix2<f64> {
+    let a = Matrix2::new(
+        rng.next_f64_rounded(),
+        rng.next_f64_rounded(),
+        rng.next_f64_rounded(),
+        rng.next_f64_rounded(),
+    ) * scale;
+    a * a.transpose() + Matrix2::identity() * scale * scale * 0.01
 }
 
 /// A world-frame Gaussian as the camera-frame one seen from `pose`.
@@ -183,14 +179,14 @@ fn fusing_in_either_order_gives_the_same_map() {
 fn covariance_stays_spd_over_many_fusions() {
     let rig = Rig::default();
     let pose = Pose::new(0.0, 0.0, FRAC_PI_2);
-    let mut rng = Mix(7);
+    let mut rng = SeededRng::new(7);
     let mut map = WorldMap::new();
     let centre = Vector2::new(0.1, 2.5);
     let mut last_det = f64::INFINITY;
     for k in 0..200 {
         // Ill-conditioned covariances at random orientations, scale 1–30 mm.
-        let scale = 0.001 + 0.03 * rng.next();
-        let g = Gaussian2::new(centre, rng.spd(scale));
+        let scale = 0.001 + 0.03 * rng.next_f64_rounded();
+        let g = Gaussian2::new(centre, spd(&mut rng, scale));
         map.fuse(
             &Observation::new(pose, vec![mixture(&pose, &[(1.0, g)])]),
             &rig,
@@ -369,9 +365,9 @@ fn fused_uncertainty_is_truthful() {
     // Pixel noise drawn from the quantization model, two views, fused: the
     // normalised estimation error squared of the result follows χ²(2).
     let rig = Rig::default();
-    let mut rng = Mix(42);
+    let mut rng = SeededRng::new(42);
     let mut gauss = || {
-        let (u1, u2) = (rng.next().max(1e-300), rng.next());
+        let (u1, u2) = (rng.next_f64_rounded().max(1e-300), rng.next_f64_rounded());
         (-2.0 * u1.ln()).sqrt() * (core::f64::consts::TAU * u2).cos()
     };
     let t = Vector2::new(0.2, 3.0);
@@ -463,7 +459,7 @@ fn prediction_for_the_planner() {
     let mut m = mixture(&first, &[(1.0, tg)]);
     let z = first.world_to_camera(&t).y;
     let rig = model.rig;
-    m.segment = Some(SegmentGeometry {
+    m.segment = Some(ObservedSegment {
         v_top: rig.cy - rig.f * (1.0 - rig.mount_height) / z,
         v_bottom: rig.cy + rig.f * rig.mount_height / z,
         column: 100.0,

@@ -1,0 +1,514 @@
+//! What the planner precomputes once per problem ([`Tables`]): indices,
+//! costs from every viewpoint, validity of every (viewpoint, target gap),
+//! predicted observation variances, the eq. 5 outcomes of first
+//! observations, and the viewpoint grid for region pruning.
+
+use nalgebra::Vector2;
+
+use glance_model::gauss::Feature;
+use glance_model::geometry::Pose;
+use glance_model::width::{decided, distance, outcome, predicted_obs_var, Outcome, Width};
+
+use crate::observability::Observability;
+use crate::problem::{polyline_length, Detour, PlanningProblem};
+
+
+/// Largest number of features a problem may have (bitmasks are `u32`).
+pub const MAX_FEATURES: usize = 16;
+/// Largest number of gaps a problem may have.
+pub const MAX_GAPS: usize = 8;
+/// Largest number of hypotheses per feature.
+pub const MAX_HYPOTHESES: usize = 8;
+
+/// A position in the search: a candidate viewpoint index or the start.
+pub type Pos = usize;
+
+/// What the planner precomputes once per problem: indices, costs from every
+/// viewpoint, validity of every (viewpoint, target gap), predicted
+/// observation variances and the eq. 5 outcomes of first observations.
+///
+/// The SPEC §5 disambiguation check (the expensive part: a search along
+/// four half-lines per ordered pair of hypotheses) is *not* precomputed: it
+/// is evaluated on first use per (viewpoint, target gap, feature) and
+/// memoised ([`Tables::resolves_feature`], [`Tables::resolve_mask`]), so
+/// only the checks the search actually asks for are paid for.
+pub struct Tables<'a> {
+    /// Number of candidate viewpoints; position `n_v` is the start.
+    pub n_v: usize,
+    /// Positions (m): viewpoints then the start.
+    pub pos: Vec<Vector2<f64>>,
+    /// For each gap, the indices of its two features.
+    pub gap_features: Vec<[usize; 2]>,
+    /// Hypothesis count per feature.
+    pub n_hyp: Vec<usize>,
+    /// Hypothesis weights per feature.
+    pub weights: Vec<Vec<f64>>,
+    /// `through[p * n_g + g]`: time (s) to go through gap `g` from position `p`.
+    pub through: Vec<f64>,
+    /// `detour[p]`: time (s) of the detour from position `p`.
+    pub detour: Vec<f64>,
+    /// Prior width of gap `g` under hypotheses `(ha, hb)`:
+    /// `prior[g][ha * MAX_HYPOTHESES + hb]`.
+    pub prior: Vec<Vec<Width>>,
+    /// `valid[v * n_g + g]`: the rig at `v` looking at gap `g` sees both of
+    /// its features (every hypothesis).
+    pub valid: Vec<bool>,
+    /// Memo of the SPEC §5 check, `resolve_memo[(v * n_g + g) * n_f + f]`:
+    /// 0 not computed yet, 1 feature `f` not resolved from `v` looking at
+    /// `g`, 2 resolved.
+    resolve_memo: Vec<std::cell::Cell<u8>>,
+    /// Memo of the cell counts, `count_memo[(c * n_g + g) * 4 + need]`
+    /// (`u32::MAX`: not computed yet); see [`Tables::cell_count`].
+    count_memo: Vec<std::cell::Cell<u32>>,
+    /// The observability model the memo is filled from.
+    obs: &'a dyn Observability,
+    /// The problem's features (world frame).
+    features: &'a [Feature],
+    /// SPEC §5 checks run so far (statistics).
+    pub resolve_checks: std::cell::Cell<u64>,
+    /// Heading (rad) of the rig at `v` looking at gap `g`.
+    pub heading: Vec<f64>,
+    /// Predicted width observation variance (m²) at `v` for gap `g` under
+    /// `(ha, hb)`: `obs_var[(v * n_g + g) * H² + ha * H + hb]`, `H = MAX_HYPOTHESES`.
+    pub obs_var: Vec<f64>,
+    /// Eq. 5 outcome of the first observation, same index as `obs_var`.
+    pub first: Vec<Outcome>,
+    /// The viewpoint grid for region pruning.
+    pub cells: Vec<Cell>,
+    /// Smallest predicted width observation variance (m²) over all
+    /// viewpoints per `(g, ha, hb)`: index `(g * H + ha) * H + hb`.
+    pub min_obs_var: Vec<f64>,
+    /// Per gap: first waypoint of the route and the route's length (m).
+    pub gap_routes: Vec<(Vector2<f64>, f64)>,
+    /// The detour: `Ok((first waypoint, length))` (m) or `Err(cost)` (s)
+    /// from the start.
+    pub detour_kind: Result<(Vector2<f64>, f64), f64>,
+    /// Robot width (m).
+    pub robot_width: f64,
+    /// Speed (m/s).
+    pub speed: f64,
+    /// Observation time (s).
+    pub t_obs: f64,
+}
+
+/// A cell of the viewpoint grid used for region pruning.
+#[derive(Clone, Debug)]
+pub struct Cell {
+    /// Lower-left corner of the members' bounding box (m).
+    pub lo: Vector2<f64>,
+    /// Upper-right corner (m).
+    pub hi: Vector2<f64>,
+    /// Viewpoint indices in the cell.
+    pub members: Vec<usize>,
+    /// Smallest predicted width observation variance (m²) over the members,
+    /// per `(g, ha, hb)`: index `(g * H + ha) * H + hb`, `H = MAX_HYPOTHESES`.
+    pub min_var: Vec<f64>,
+    /// Eq. 5 `P_passable` of a first observation with that smallest
+    /// variance (an upper bound over the members), same index.
+    pub min_var_pass: Vec<f64>,
+}
+
+fn box_distance(lo: &Vector2<f64>, hi: &Vector2<f64>, p: &Vector2<f64>) -> f64 {
+    let dx = (lo.x - p.x).max(0.0).max(p.x - hi.x);
+    let dy = (lo.y - p.y).max(0.0).max(p.y - hi.y);
+    (dx * dx + dy * dy).sqrt()
+}
+
+/// Index into the per-(viewpoint, gap, ha, hb) tables.
+pub fn hyp_index(n_g: usize, v: usize, g: usize, ha: usize, hb: usize) -> usize {
+    ((v * n_g + g) * MAX_HYPOTHESES + ha) * MAX_HYPOTHESES + hb
+}
+
+impl<'a> Tables<'a> {
+    /// Precompute everything for `problem` with the given observability
+    /// model (the SPEC §5 checks are left to first use).
+    #[allow(clippy::needless_range_loop)]
+    pub fn build(problem: &'a PlanningProblem, obs: &'a dyn Observability) -> Tables<'a> {
+        let n_v = problem.viewpoints.len();
+        let n_g = problem.gaps.len();
+        let mut pos = problem.viewpoints.clone();
+        pos.push(problem.pose.position());
+        let speed = problem.robot.speed;
+        let gap_features: Vec<[usize; 2]> = problem
+            .gaps
+            .iter()
+            .map(|g| {
+                [
+                    problem.feature_index(g.features[0]).unwrap_or(0),
+                    problem.feature_index(g.features[1]).unwrap_or(0),
+                ]
+            })
+            .collect();
+        let n_hyp: Vec<usize> = problem
+            .features
+            .iter()
+            .map(|f| f.hypotheses.len())
+            .collect();
+        let weights: Vec<Vec<f64>> = problem
+            .features
+            .iter()
+            .map(|f| {
+                // Renormalise so every joint weight sums to 1 exactly.
+                let sum: f64 = f.hypotheses.iter().map(|h| h.weight).sum();
+                f.hypotheses
+                    .iter()
+                    .map(|h| if sum > 0.0 { h.weight / sum } else { 0.0 })
+                    .collect()
+            })
+            .collect();
+
+        let mut through = Vec::with_capacity(pos.len() * n_g);
+        let mut detour = Vec::with_capacity(pos.len());
+        let start = problem.pose.position();
+        for p in &pos {
+            for g in &problem.gaps {
+                let first = g.route.first().copied().unwrap_or(*p);
+                through.push(((p - first).norm() + polyline_length(&g.route)) / speed);
+            }
+            detour.push(match &problem.detour {
+                Detour::Route(r) => {
+                    let first = r.first().copied().unwrap_or(*p);
+                    ((p - first).norm() + polyline_length(r)) / speed
+                }
+                Detour::Cost(c) => c + (p - start).norm() / speed,
+            });
+        }
+
+        let h2 = MAX_HYPOTHESES * MAX_HYPOTHESES;
+        let mut prior = vec![
+            vec![
+                Width {
+                    mean: 0.0,
+                    var: 0.0
+                };
+                h2
+            ];
+            n_g
+        ];
+        for (g, [fa, fb]) in gap_features.iter().enumerate() {
+            for (ha, a) in problem.features[*fa].hypotheses.iter().enumerate() {
+                for (hb, b) in problem.features[*fb].hypotheses.iter().enumerate() {
+                    let (mean, var) = distance(&a.position, &b.position);
+                    prior[g][ha * MAX_HYPOTHESES + hb] = Width { mean, var };
+                }
+            }
+        }
+
+        let mut valid = vec![false; n_v * n_g];
+        let mut heading = vec![0.0; n_v * n_g];
+        let mut obs_var = vec![f64::NAN; n_v * n_g * h2];
+        let mut first = vec![
+            Outcome {
+                passable: 0.0,
+                impassable: 0.0,
+                undecided: 1.0,
+                band_low: 0.0,
+                band_high: 0.0,
+                posterior_sigma: 0.0,
+                mean_sigma: 0.0,
+            };
+            n_v * n_g * h2
+        ];
+        let (zb, zt) = problem.segment;
+        for v in 0..n_v {
+            let vp = pos[v];
+            for (g, [fa, fb]) in gap_features.iter().enumerate() {
+                let fa_ = &problem.features[*fa];
+                let fb_ = &problem.features[*fb];
+                // Look at the midpoint of the two mixtures' means.
+                let mid = (mixture_mean(fa_) + mixture_mean(fb_)) / 2.0;
+                let pose = Pose::looking_at(vp, mid);
+                let i = v * n_g + g;
+                heading[i] = pose.theta;
+                let sees_all = |f: &Feature| {
+                    f.hypotheses
+                        .iter()
+                        .all(|h| obs.visible(&pose, &h.position.mean))
+                };
+                if !(sees_all(fa_) && sees_all(fb_)) {
+                    continue;
+                }
+                let mut ok = true;
+                for (ha, a) in fa_.hypotheses.iter().enumerate() {
+                    for (hb, b) in fb_.hypotheses.iter().enumerate() {
+                        let k = hyp_index(n_g, v, g, ha, hb);
+                        match predicted_obs_var(
+                            &problem.rig,
+                            &pose,
+                            &a.position.mean,
+                            &b.position.mean,
+                            zb,
+                            zt,
+                        ) {
+                            Some(var) if var.is_finite() => {
+                                obs_var[k] = var;
+                                first[k] = outcome(
+                                    &prior[g][ha * MAX_HYPOTHESES + hb],
+                                    var,
+                                    problem.robot.width,
+                                );
+                            }
+                            _ => ok = false,
+                        }
+                    }
+                }
+                valid[i] = ok;
+            }
+        }
+        // Viewpoint grid: about 25 viewpoints per cell.
+        let mut cells = Vec::new();
+        if n_v > 0 {
+            let (mut lo, mut hi) = (pos[0], pos[0]);
+            for p in &pos[..n_v] {
+                lo = lo.inf(p);
+                hi = hi.sup(p);
+            }
+            let area = ((hi.x - lo.x) * (hi.y - lo.y)).max(1e-6);
+            let side = (area * 25.0 / n_v as f64).sqrt().max(1e-3);
+            let nx = (((hi.x - lo.x) / side).floor() as usize + 1).min(1024);
+            let ny = (((hi.y - lo.y) / side).floor() as usize + 1).min(1024);
+            let mut grid: Vec<Vec<usize>> = vec![Vec::new(); nx * ny];
+            for (v, p) in pos[..n_v].iter().enumerate() {
+                let ix = (((p.x - lo.x) / side) as usize).min(nx - 1);
+                let iy = (((p.y - lo.y) / side) as usize).min(ny - 1);
+                grid[iy * nx + ix].push(v);
+            }
+            for members in grid.into_iter().filter(|m| !m.is_empty()) {
+                let (mut clo, mut chi) = (pos[members[0]], pos[members[0]]);
+                for &v in &members {
+                    clo = clo.inf(&pos[v]);
+                    chi = chi.sup(&pos[v]);
+                }
+                let h2 = MAX_HYPOTHESES * MAX_HYPOTHESES;
+                let mut min_var = vec![f64::INFINITY; n_g * h2];
+                for &v in &members {
+                    for g in 0..n_g {
+                        for k in 0..h2 {
+                            let x = obs_var[(v * n_g + g) * h2 + k];
+                            if x.is_finite() && x < min_var[g * h2 + k] {
+                                min_var[g * h2 + k] = x;
+                            }
+                        }
+                    }
+                }
+                let min_var_pass = (0..n_g * h2)
+                    .map(|i| {
+                        let var = min_var[i];
+                        if var.is_finite() {
+                            outcome(&prior[i / h2][i % h2], var, problem.robot.width).passable
+                        } else {
+                            1.0
+                        }
+                    })
+                    .collect();
+                cells.push(Cell {
+                    lo: clo,
+                    hi: chi,
+                    members,
+                    min_var,
+                    min_var_pass,
+                });
+            }
+        }
+        let gap_routes = problem
+            .gaps
+            .iter()
+            .map(|g| {
+                (
+                    g.route.first().copied().unwrap_or_default(),
+                    polyline_length(&g.route),
+                )
+            })
+            .collect();
+        let detour_kind = match &problem.detour {
+            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), polyline_length(r))),
+            Detour::Cost(c) => Err(*c),
+        };
+        let n_f = problem.features.len();
+        let n_cells = cells.len();
+        let mut min_obs_var = vec![f64::INFINITY; n_g * h2];
+        for c in &cells {
+            for (m, x) in min_obs_var.iter_mut().zip(&c.min_var) {
+                *m = m.min(*x);
+            }
+        }
+        Tables {
+            resolve_memo: (0..n_v * n_g * n_f)
+                .map(|_| std::cell::Cell::new(0))
+                .collect(),
+            count_memo: (0..n_cells * n_g * 4)
+                .map(|_| std::cell::Cell::new(u32::MAX))
+                .collect(),
+            obs,
+            features: &problem.features,
+            resolve_checks: std::cell::Cell::new(0),
+            min_obs_var,
+            cells,
+            gap_routes,
+            detour_kind,
+            n_v,
+            pos,
+            gap_features,
+            n_hyp,
+            weights,
+            through,
+            detour,
+            prior,
+            valid,
+            heading,
+            obs_var,
+            first,
+            robot_width: problem.robot.width,
+            speed,
+            t_obs: problem.robot.observation_time,
+        }
+    }
+
+    /// Whether an observation from viewpoint `v` looking at gap `g` resolves
+    /// the ambiguity of feature `f` (SPEC §5; false for an unambiguous
+    /// feature or one not seen under every hypothesis). Memoised.
+    pub fn resolves_feature(&self, v: usize, g: usize, f: usize) -> bool {
+        let n_f = self.features.len();
+        let i = (v * self.n_g() + g) * n_f + f;
+        match self.resolve_memo[i].get() {
+            1 => return false,
+            2 => return true,
+            _ => {}
+        }
+        let feature = &self.features[f];
+        let pose = Pose::new(
+            self.pos[v].x,
+            self.pos[v].y,
+            self.heading[v * self.n_g() + g],
+        );
+        let ok = feature.is_ambiguous()
+            && feature
+                .hypotheses
+                .iter()
+                .all(|h| self.obs.visible(&pose, &h.position.mean))
+            && {
+                self.resolve_checks.set(self.resolve_checks.get() + 1);
+                self.obs.resolves(&pose, feature)
+            };
+        self.resolve_memo[i].set(if ok { 2 } else { 1 });
+        ok
+    }
+
+    /// The features of `mask` (bit per feature) that an observation from
+    /// `v` looking at gap `g` resolves (memoised SPEC §5 checks).
+    pub fn resolve_mask(&self, v: usize, g: usize, mask: u32) -> u32 {
+        let mut out = 0;
+        let mut m = mask;
+        while m != 0 {
+            let f = m.trailing_zeros() as usize;
+            m &= m - 1;
+            if f < self.features.len() && self.resolves_feature(v, g, f) {
+                out |= 1 << f;
+            }
+        }
+        out
+    }
+
+    /// Whether viewpoint `v` is a candidate for observing gap `g` when the
+    /// features of `need` (a subset of the gap's two) must be resolved: it
+    /// sees the gap and resolves every feature of `need`. Short-circuits.
+    pub fn candidate(&self, v: usize, g: usize, need: u32) -> bool {
+        if !self.valid[v * self.n_g() + g] {
+            return false;
+        }
+        let mut m = need;
+        while m != 0 {
+            let f = m.trailing_zeros() as usize;
+            m &= m - 1;
+            if !self.resolves_feature(v, g, f) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Number of members of cell `c` that are candidates for gap `g` when
+    /// neither, the first, the second or both of its features must be
+    /// resolved (`need = need_a | need_b << 1`). Memoised.
+    pub fn cell_count(&self, c: usize, g: usize, need: u32) -> u32 {
+        let i = (c * self.n_g() + g) * 4 + (need as usize & 3);
+        let m = self.count_memo[i].get();
+        if m != u32::MAX {
+            return m;
+        }
+        let [fa, fb] = self.gap_features[g];
+        let mut mask = 0u32;
+        if need & 1 != 0 {
+            mask |= 1 << fa;
+        }
+        if need & 2 != 0 {
+            mask |= 1 << fb;
+        }
+        let n = self.cells[c]
+            .members
+            .iter()
+            .filter(|&&v| self.candidate(v, g, mask))
+            .count() as u32;
+        self.count_memo[i].set(n);
+        n
+    }
+
+    /// Prior width of the gap of per-hypothesis table index `k` under
+    /// hypotheses `(ha, hb)`.
+    pub fn prior_of(&self, ha: usize, hb: usize, k: usize) -> Width {
+        let per_v = self.n_g() * MAX_HYPOTHESES * MAX_HYPOTHESES;
+        let g = (k % per_v) / (MAX_HYPOTHESES * MAX_HYPOTHESES);
+        self.prior[g][ha * MAX_HYPOTHESES + hb]
+    }
+
+    /// Lower bounds over a cell of the motion time from `p` and of the
+    /// terminal costs (s): `(motion, detour, through per gap)`.
+    pub fn cell_costs(&self, cell: &Cell, p: Pos) -> (f64, f64, Vec<f64>) {
+        let s = self.speed;
+        let m = box_distance(&cell.lo, &cell.hi, &self.pos[p]) / s;
+        let det = match self.detour_kind {
+            Ok((first, len)) => (box_distance(&cell.lo, &cell.hi, &first) + len) / s,
+            Err(c) => c + box_distance(&cell.lo, &cell.hi, &self.pos[self.n_v]) / s,
+        };
+        let thr = self
+            .gap_routes
+            .iter()
+            .map(|(first, len)| (box_distance(&cell.lo, &cell.hi, first) + len) / s)
+            .collect();
+        (m, det, thr)
+    }
+
+    /// Number of gaps.
+    pub fn n_g(&self) -> usize {
+        self.gap_features.len()
+    }
+
+    /// Motion time (s) between two positions (straight line).
+    pub fn motion(&self, a: Pos, b: Pos) -> f64 {
+        (self.pos[a] - self.pos[b]).norm() / self.speed
+    }
+
+    /// Whether a width is already decided (3σ rule).
+    pub fn decided(&self, w: &Width) -> Option<bool> {
+        decided(w, self.robot_width)
+    }
+}
+
+/// Weighted mean of a mixture (m).
+pub fn mixture_mean(f: &Feature) -> Vector2<f64> {
+    let mut m = Vector2::zeros();
+    let mut s = 0.0;
+    for h in &f.hypotheses {
+        m += h.position.mean * h.weight;
+        s += h.weight;
+    }
+    if s > 0.0 {
+        m / s
+    } else {
+        f.hypotheses
+            .first()
+            .map(|h| h.position.mean)
+            .unwrap_or_default()
+    }
+}
+
