@@ -1,47 +1,49 @@
 //! Talking to the firmware on QEMU's mps2-an386 board from a test.
 //!
-//! * [`board_elf`]: the board ELF that `cargo xtask test` builds before the
-//!   tests (`boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386`).
+//! * [`board_elf`], [`stm32f4_elf`]: the board ELFs that `cargo xtask test`
+//!   builds before the tests.
 //! * [`stereo_pair_320x240`]: a real stereo pair from the stereo data folder
 //!   as 8-bit grey, area-resampled to the board's 320×240 (the same
-//!   conversion `cargo xtask bench firmware` uses).
-//! * [`write_rows_file`]: the board's row file (format documented in
-//!   `boards/mps2-an386/src/rows.rs`: 16-byte header `GLROWS\0\x01`, u16
-//!   width, u16 height, u32 frames, then per row `[left W | right W]`).
-//! * [`QemuProcess`]: QEMU started with UART0 on a pty, UART1's defmt
-//!   stream in a file, and the row file on the board's semihosting command
-//!   line; killed on drop. [`QemuBoard`] also opens the pty (`serialport`,
-//!   raw) and speaks frames.
-//! * [`QemuProcess::spawn_netduinoplus2`]: the STM32F4 board's own binary
-//!   ([`stm32f4_elf`]) on QEMU's netduinoplus2, USART2 on a pty.
+//!   conversion `glance eval stereo --board` uses).
+//! * [`write_rows_file`], [`write_frames_file`]: the board's row file
+//!   ([`glance_sim::qemu::rows`]).
+//! * [`spawn`], [`spawn_netduinoplus2`]: QEMU started through the
+//!   project's launcher ([`glance_sim::qemu::QemuRun`]), its link on a pty;
+//!   [`QemuBoard`] also opens the pty (`serialport`, raw) and speaks frames.
 //! * [`decode_defmt`]: the defmt log, decoded with the ELF's table.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
+use glance_link::defmt_log::DefmtLog;
 use glance_protocol::{
     encode_frame_vec, BoardMessage, Configuration, ErrorCode, FrameDecoder, HostMessage,
     CONNECTION_PREAMBLE,
 };
+use glance_sim::qemu::{self as launcher, rows, Echo, QemuRun};
+
+pub use glance_sim::qemu::QemuProcess;
 
 /// Board image size.
 pub const W: usize = 320;
 /// Board image height.
 pub const H: usize = 240;
 
+/// How long QEMU may take to name its pty.
+const PTY_LIMIT: Duration = Duration::from_secs(10);
+
 /// The repository root.
 pub fn repo_root() -> PathBuf {
-    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    here.parent().map(Path::to_path_buf).unwrap_or(here)
+    launcher::repo_root()
 }
 
 /// The mps2-an386 ELF, if it has been built: `GLANCE_QEMU_ELF` (which
 /// `cargo xtask test` sets to the ELF it built), else
 /// `boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386`.
 pub fn board_elf() -> Option<PathBuf> {
-    let p = glance::emulator::qemu::elf_path(&repo_root());
+    let p = launcher::elf_path(&repo_root());
     p.is_file().then_some(p)
 }
 
@@ -49,23 +51,13 @@ pub fn board_elf() -> Option<PathBuf> {
 /// `GLANCE_STM32F4_ELF` (which `cargo xtask test` sets), else
 /// `boards/target/thumbv7em-none-eabihf/release/glance-stm32f4`.
 pub fn stm32f4_elf() -> Option<PathBuf> {
-    let p = std::env::var_os("GLANCE_STM32F4_ELF")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            repo_root().join("boards/target/thumbv7em-none-eabihf/release/glance-stm32f4")
-        });
+    let p = launcher::stm32f4_elf_path(&repo_root());
     p.is_file().then_some(p)
 }
 
 /// Whether `qemu-system-arm` can be started.
 pub fn have_qemu() -> bool {
-    Command::new("qemu-system-arm")
-        .arg("--version")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .map(|s| s.success())
-        .unwrap_or(false)
+    launcher::qemu_available()
 }
 
 /// Record a skipped test in `GLANCE_SKIP_LOG` (and on stderr).
@@ -90,140 +82,48 @@ pub fn stereo_dir() -> PathBuf {
 }
 
 /// An 8-bit grey image (the host's evaluation loader and resampler).
-pub use glance::eval::image::GreyImage as Grey;
+pub use glance_eval::image::GreyImage as Grey;
 
 /// The pair `scene` (`left.png`, `right.png`) as 320×240 grey, or why not:
-/// decoded by `glance::eval::image` (BT.601 luma for colour) and
-/// area-averaged by [`Grey::resample`] (`xtask bench firmware` keeps a twin
-/// of both, since the xtask must build before setup installs the host's
-/// system libraries).
+/// decoded by `glance_eval::image` (BT.601 luma for colour) and
+/// area-averaged by [`Grey::resample`].
 pub fn stereo_pair_320x240(scene: &str) -> Result<(Grey, Grey), String> {
     let dir = stereo_dir().join(scene);
     let load =
-        |name: &str| glance::eval::image::read_grey_png(&dir.join(name)).map_err(|e| e.to_string());
+        |name: &str| glance_eval::image::read_grey_png(&dir.join(name)).map_err(|e| e.to_string());
     let (l, r) = (load("left.png")?, load("right.png")?);
     Ok((l.resample(W, H), r.resample(W, H)))
 }
 
 /// Write a row file holding one stereo frame.
-pub fn write_rows_file(path: &Path, left: &Grey, right: &Grey) -> std::io::Result<()> {
+pub fn write_rows_file(path: &Path, left: &Grey, right: &Grey) -> Result<(), String> {
     write_frames_file(path, &[(left.clone(), right.clone())])
 }
 
 /// Write a row file of several stereo frames, all of the first frame's
-/// size (`boards/mps2-an386/src/rows.rs` documents the format).
-pub fn write_frames_file(path: &Path, frames: &[(Grey, Grey)]) -> std::io::Result<()> {
+/// size.
+pub fn write_frames_file(path: &Path, frames: &[(Grey, Grey)]) -> Result<(), String> {
     let (w, h) = frames.first().map_or((0, 0), |(l, _)| (l.width, l.height));
-    let mut out = Vec::with_capacity(16 + frames.len() * 2 * w * h);
-    out.extend_from_slice(b"GLROWS\0\x01");
-    out.extend_from_slice(&(w as u16).to_le_bytes());
-    out.extend_from_slice(&(h as u16).to_le_bytes());
-    out.extend_from_slice(&(frames.len() as u32).to_le_bytes());
-    for (left, right) in frames {
-        for v in 0..h {
-            out.extend_from_slice(left.row(v).unwrap_or_default());
-            out.extend_from_slice(right.row(v).unwrap_or_default());
-        }
-    }
-    std::fs::write(path, out)
+    let pairs: Vec<rows::FramePair<'_>> = frames
+        .iter()
+        .map(|(l, r)| (l.data.as_slice(), r.data.as_slice()))
+        .collect();
+    rows::write(path, w, h, &pairs)
 }
 
-/// A running QEMU board whose pty nobody has opened yet (for a host-side
-/// link that opens it itself); killed on drop.
-pub struct QemuProcess {
-    child: Child,
-    /// The pty QEMU named for UART0.
-    pub pty: String,
+/// Start QEMU's mps2-an386 (UART0 on a pty, UART1 into `defmt_log`,
+/// semihosting words `words`) and wait until it names the pty; its
+/// semihosting output goes to stderr.
+pub fn spawn(elf: &Path, words: &[String], defmt_log: &Path) -> Result<QemuProcess, String> {
+    let run = QemuRun::mps2(elf, Some(defmt_log.to_path_buf()), words.to_vec());
+    QemuProcess::spawn(&run, Echo::Stderr, PTY_LIMIT)
 }
 
-impl QemuProcess {
-    /// Start QEMU's mps2-an386 (UART0 on a pty, UART1 into `defmt_log`,
-    /// semihosting words `words`) and wait until it names the pty.
-    pub fn spawn(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
-        let mut semi = String::from("enable=on,target=native,arg=glance");
-        for w in words {
-            semi.push_str(",arg=");
-            semi.push_str(&w.replace(',', ",,"));
-        }
-        let mut c = Command::new("qemu-system-arm");
-        c.args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
-            .args(["-display", "none", "-monitor", "none"])
-            .args(["-serial", "pty"])
-            .arg("-serial")
-            .arg(format!("file:{}", defmt_log.display()))
-            .args(["-semihosting-config", &semi])
-            .arg("-kernel")
-            .arg(elf);
-        Self::spawn_command(c)
-    }
-
-    /// Start QEMU's netduinoplus2 (an STM32F405) on `elf` with USART2, the
-    /// NUCLEO-F446RE's link, on a pty (QEMU's serial ports follow the
-    /// SoC's USART order: USART1 is the first, unused here).
-    pub fn spawn_netduinoplus2(elf: &Path) -> Result<Self, String> {
-        let mut c = Command::new("qemu-system-arm");
-        c.args(["-machine", "netduinoplus2"])
-            .args(["-display", "none", "-monitor", "none"])
-            .args(["-serial", "null", "-serial", "pty"])
-            .arg("-kernel")
-            .arg(elf);
-        Self::spawn_command(c)
-    }
-
-    /// Run `c` (a QEMU command line with one `-serial pty`) and wait until
-    /// QEMU names the pty on its stdout.
-    fn spawn_command(mut c: Command) -> Result<Self, String> {
-        let mut child = c
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
-        let Some(stdout) = child.stdout.take() else {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err("no QEMU stdout".into());
-        };
-        let mut stdout = BufReader::new(stdout);
-        let mut pty = None;
-        let mut line = String::new();
-        while pty.is_none() {
-            line.clear();
-            if stdout.read_line(&mut line).map_err(|e| e.to_string())? == 0 {
-                let _ = child.kill();
-                let _ = child.wait();
-                return Err("QEMU ended before naming its pty".into());
-            }
-            pty = line
-                .trim()
-                .strip_prefix("char device redirected to ")
-                .and_then(|r| r.split_whitespace().next())
-                .map(str::to_owned);
-        }
-        // Keep draining QEMU's stdout (semihosting output) so it never blocks.
-        std::thread::spawn(move || {
-            let mut sink = Vec::new();
-            let _ = stdout.read_to_end(&mut sink);
-            if !sink.is_empty() {
-                eprint!("{}", String::from_utf8_lossy(&sink));
-            }
-        });
-        Ok(QemuProcess {
-            child,
-            pty: pty.unwrap_or_default(),
-        })
-    }
-
-    /// Whether QEMU is still running.
-    pub fn running(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(None))
-    }
-}
-
-impl Drop for QemuProcess {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+/// Start QEMU's netduinoplus2 (an STM32F405) on `elf` with USART2, the
+/// NUCLEO-F446RE's link, on a pty (QEMU's serial ports follow the SoC's
+/// USART order: USART1 is the first, unused here).
+pub fn spawn_netduinoplus2(elf: &Path) -> Result<QemuProcess, String> {
+    QemuProcess::spawn(&QemuRun::netduinoplus2(elf), Echo::Stderr, PTY_LIMIT)
 }
 
 /// A running QEMU board with its link open.
@@ -242,7 +142,7 @@ impl QemuBoard {
     /// Start the board on `elf` with the semihosting words `words`
     /// (e.g. `rows=/path`), UART1's log into `defmt_log`.
     pub fn start(elf: &Path, words: &[String], defmt_log: &Path) -> Result<Self, String> {
-        let process = QemuProcess::spawn(elf, words, defmt_log)?;
+        let process = spawn(elf, words, defmt_log)?;
         Self::attach(process, defmt_log)
     }
 
@@ -298,7 +198,7 @@ impl QemuBoard {
                 Err(e) if e.kind() == std::io::ErrorKind::TimedOut => 0,
                 Err(e) => return Err(format!("reading the pty: {e}")),
             };
-            if let Ok(Some(status)) = self.process.child.try_wait() {
+            if let Some(status) = self.process.try_wait() {
                 return Err(format!("QEMU ended with {status}"));
             }
             let mut failed = None;
@@ -391,39 +291,20 @@ impl QemuBoard {
     }
 
     /// Stop QEMU and return its exit status, if it had ended.
-    pub fn stop(mut self) -> Option<std::process::ExitStatus> {
-        let ended = self.process.child.try_wait().ok().flatten();
-        let _ = self.process.child.kill();
-        let _ = self.process.child.wait();
-        ended
+    pub fn stop(self) -> Option<ExitStatus> {
+        self.process.stop()
     }
 }
 
 /// Decode a defmt stream with `elf`'s table: one `LEVEL message` string
-/// per log frame.
+/// per log frame (`PRINT` for `println!`); an error if any frame does not
+/// decode.
 pub fn decode_defmt(elf: &Path, stream: &[u8]) -> Result<Vec<String>, String> {
-    let bytes = std::fs::read(elf).map_err(|e| e.to_string())?;
-    let table = defmt_decoder::Table::parse(&bytes)
-        .map_err(|e| e.to_string())?
-        .ok_or("no defmt table in the ELF")?;
-    let mut dec = table.new_stream_decoder();
-    dec.received(stream);
-    let mut out = Vec::new();
-    loop {
-        match dec.decode() {
-            Ok(f) => out.push(format!(
-                "{} {}",
-                f.level()
-                    .map(|l| l.as_str().to_uppercase())
-                    .unwrap_or_default(),
-                f.display_message()
-            )),
-            Err(defmt_decoder::DecodeError::UnexpectedEof) => return Ok(out),
-            Err(defmt_decoder::DecodeError::Malformed) => {
-                return Err("malformed defmt stream".into())
-            }
-        }
+    let out = DefmtLog::from_elf(elf)?.feed(stream);
+    if out.undecodable > 0 {
+        return Err(format!("{} defmt frames do not decode", out.undecodable));
     }
+    Ok(out.lines)
 }
 
 /// Run QEMU to completion on `elf` with `words` (no link) and return its
@@ -432,36 +313,8 @@ pub fn run_to_exit(
     elf: &Path,
     words: &[String],
     limit: Duration,
-) -> Result<(std::process::ExitStatus, String), String> {
-    let mut semi = String::from("enable=on,target=native,arg=glance");
-    for w in words {
-        semi.push_str(",arg=");
-        semi.push_str(w);
-    }
-    let mut child = Command::new("qemu-system-arm")
-        .args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
-        .args(["-display", "none", "-monitor", "none"])
-        .args(["-serial", "null", "-serial", "null"])
-        .args(["-semihosting-config", &semi])
-        .arg("-kernel")
-        .arg(elf)
-        .stdout(Stdio::piped())
-        .spawn()
-        .map_err(|e| e.to_string())?;
-    let start = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().map_err(|e| e.to_string())? {
-            let mut out = String::new();
-            if let Some(mut s) = child.stdout.take() {
-                let _ = s.read_to_string(&mut out);
-            }
-            return Ok((status, out));
-        }
-        if start.elapsed() > limit {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err("QEMU did not exit in time".into());
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
+) -> Result<(ExitStatus, String), String> {
+    let mut run = QemuRun::mps2(elf, None, words.to_vec());
+    run.serial[0] = launcher::Serial::Null;
+    launcher::run_to_exit(&run, limit)
 }

@@ -7,11 +7,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use glance::cli::eval::StereoArgs;
-use glance::eval::board::board_d_max;
-use glance::eval::peer::{self, PeerScene};
-use glance::eval::report::evaluate;
-use glance::eval::run::{run_core, CoreOptions};
-use glance::eval::scene::{data_dir, Scene};
+use glance_eval::board::board_d_max;
+use glance_eval::peer::{self, PeerScene};
+use glance_eval::report::evaluate;
+use glance_eval::run::{run_core, CoreOptions};
+use glance_eval::scene::{data_dir, Scene};
 
 fn root() -> PathBuf {
     let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));

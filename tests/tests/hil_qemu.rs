@@ -7,12 +7,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use glance::demo::DemoScene;
-use glance::emulator::qemu::{elf_path, qemu_available, QemuBoard};
-use glance::emulator::FirmwareCore;
-use glance::link::{Link, LinkConfig};
-use glance::rig::Rig;
-use glance::sim::StereoCamera;
+use glance_link::{Link, LinkConfig};
+use glance_model::rig::Rig;
+use glance_sim::demo::DemoScene;
+use glance_sim::native::FirmwareCore;
+use glance_sim::qemu::{elf_path, qemu_available, QemuBoard};
+use glance_sim::StereoCamera;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -35,7 +35,7 @@ fn skip(name: &str, why: &str) {
     eprintln!("{name}: skipped: {why}");
 }
 
-fn board(name: &str) -> Option<(QemuBoard, glance::sim::StereoFrame)> {
+fn board(name: &str) -> Option<(QemuBoard, glance_sim::StereoFrame)> {
     let elf = elf_path(&root());
     if !qemu_available() {
         skip(name, "qemu-system-arm is not installed");
@@ -99,13 +99,14 @@ fn hil_qemu_full_demo_reaches_the_goal() {
         return skip(name, &format!("no board ELF at {}", elf.display()));
     }
     let run = |board| {
-        let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
+        let mut opts = glance_sim::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
         opts.board = board;
         let mut log = Vec::new();
-        glance::demo::run(&opts, &mut log)
+        glance_sim::demo::run(&opts, &mut log)
             .unwrap_or_else(|e| panic!("{e}\n{}", String::from_utf8_lossy(&log)))
+            .report
     };
-    let r = run(glance::demo::BoardKind::Qemu);
+    let r = run(glance_sim::demo::BoardKind::Qemu);
     assert!(r.reached_goal, "{r:?}");
     assert_eq!(r.board, "qemu-mps2-an386");
     assert_eq!(r.frames_bad, 0);
@@ -115,9 +116,9 @@ fn hil_qemu_full_demo_reaches_the_goal() {
     // The board's defmt log (UART1), decoded with the ELF QEMU runs.
     assert!(r.log_messages >= 3, "{r:?}");
     assert_eq!(r.logs_undecodable, 0);
-    let sim = run(glance::demo::BoardKind::Sim);
+    let sim = run(glance_sim::demo::BoardKind::Sim);
     let actions =
-        |r: &glance::demo::DemoReport| r.steps.iter().map(|s| s.action.clone()).collect::<Vec<_>>();
+        |r: &glance_sim::demo::DemoReport| r.steps.iter().map(|s| s.action.clone()).collect::<Vec<_>>();
     assert_eq!(
         actions(&r),
         actions(&sim),
@@ -155,7 +156,7 @@ impl std::io::Write for Script {
 
 #[test]
 fn hil_qemu_board_log_is_decoded_in_log_frames() {
-    use glance::link::defmt_log::DefmtLog;
+    use glance_link::defmt_log::DefmtLog;
     use glance_protocol::{BoardMessage, FrameEncoder, Hello, Log, MAX_FRAME_LEN, MAX_LOG};
     let name = "hil_qemu_board_log_is_decoded_in_log_frames";
     let Some((mut b, _)) = board(name) else {
@@ -207,10 +208,10 @@ fn hil_qemu_board_log_is_decoded_in_log_frames() {
     c.capture_timeout = Duration::from_millis(200);
     c.capture_attempts = 1;
     c.reconnect_attempts = 1;
-    let opener: glance::link::Opener = Box::new(move || {
+    let opener: glance_link::Opener = Box::new(move || {
         script
             .take()
-            .map(|s| Box::new(s) as Box<dyn glance::link::Transport>)
+            .map(|s| Box::new(s) as Box<dyn glance_link::Transport>)
             .ok_or_else(|| std::io::Error::other("opened once"))
     });
     let mut l = Link::with_opener(c, opener).expect("handshake");

@@ -6,21 +6,20 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use glance::demo::DemoScene;
-use glance::emulator::{frame_seed, EmulatorConfig, Faults, FirmwareCore, SimBoard};
-use glance::link::{Link, LinkConfig, LinkError};
-use glance::sim::StereoCamera;
+use glance_link::{Link, LinkConfig, LinkError};
+use glance_sim::board::{frame_seed, EmulatorConfig, Faults, SimBoard};
+use glance_sim::demo::DemoScene;
+use glance_sim::native::{FirmwareCore, SIM_CONFIG};
+use glance_sim::StereoCamera;
 use glance_protocol::PROTOCOL_VERSION;
 
-fn start(config: EmulatorConfig) -> (SimBoard, DemoScene) {
+/// A simulated board looking at the demo world from its start, booting
+/// with the simulator's calibrated configuration (`SIM_CONFIG`).
+fn start(mut config: EmulatorConfig) -> (SimBoard, DemoScene) {
     let scene = DemoScene::builtin().expect("demo scene");
-    let board = SimBoard::start(
-        Arc::new(scene.world.clone()),
-        scene.start_pose(),
-        FirmwareCore::simulated(),
-        config,
-    )
-    .expect("simulated board starts");
+    config.boot = SIM_CONFIG;
+    let board = SimBoard::start(Arc::new(scene.world.clone()), scene.start_pose(), config)
+        .expect("simulated board starts");
     (board, scene)
 }
 
@@ -49,10 +48,8 @@ fn hil_sim_handshake() {
 
 #[test]
 fn hil_sim_observation_equals_in_process_pipeline() {
-    let config = EmulatorConfig {
-        seed: 77,
-        ..Default::default()
-    };
+    let mut config = EmulatorConfig::default();
+    config.seed = 77;
     let (board, scene) = start(config.clone());
     let mut link = open(&board).expect("handshake");
     let obs = link.capture().expect("an observation");
@@ -72,10 +69,9 @@ fn hil_sim_observation_equals_in_process_pipeline() {
 
 #[test]
 fn hil_sim_another_protocol_version_is_a_clear_error() {
-    let (board, _) = start(EmulatorConfig {
-        protocol_version: PROTOCOL_VERSION + 1,
-        ..Default::default()
-    });
+    let mut config = EmulatorConfig::default();
+    config.protocol_version = PROTOCOL_VERSION + 1;
+    let (board, _) = start(config);
     let e = match open(&board) {
         Err(e) => e,
         Ok(_) => panic!("a board speaking another version was accepted"),
@@ -93,26 +89,25 @@ fn hil_sim_another_protocol_version_is_a_clear_error() {
 
 #[test]
 fn hil_sim_reset_in_mid_observation() {
-    let (board, _) = start(EmulatorConfig {
-        faults: Faults {
-            reset_at_capture: Some(0),
-            ..Default::default()
-        },
-        ..Default::default()
-    });
+    let mut config = EmulatorConfig::default();
+    config.faults.reset_at_capture = Some(0);
+    let (board, _) = start(config);
     let mut link = open(&board).expect("handshake");
     let obs = link.capture().expect("an observation after the reset");
     assert_eq!(board.stats().resets_injected, 1);
     assert_eq!(link.stats().board_resets, 1);
-    assert_eq!(link.stats().observations_discarded, 1);
-    // The broken capture 0 was discarded, capture 1 accepted whole.
-    assert_eq!(obs.frame_id, 1);
+    // Like a real board, the reset one is silent until the host speaks
+    // again: capture 0 times out, capture 1 shows the frame numbers
+    // starting again (the reset) and is discarded, capture 2 is accepted
+    // whole.
+    assert_eq!(link.stats().observations_discarded, 2);
+    assert_eq!(obs.frame_id, 2);
     assert!(obs.is_complete());
     let sent: Vec<_> = board
         .stats()
         .mixtures
         .into_iter()
-        .filter(|m| m.frame_id == 1)
+        .filter(|m| m.frame_id == 2)
         .map(|m| m.mixture)
         .collect();
     assert_eq!(obs.mixtures, sent);
@@ -120,14 +115,10 @@ fn hil_sim_reset_in_mid_observation() {
 
 #[test]
 fn hil_sim_port_closed_and_reopened() {
-    let (board, _) = start(EmulatorConfig {
-        faults: Faults {
-            close_at_capture: Some(1),
-            reopen_after: Duration::from_millis(400),
-            ..Default::default()
-        },
-        ..Default::default()
-    });
+    let mut config = EmulatorConfig::default();
+    config.faults.close_at_capture = Some(1);
+    config.faults.reopen_after = Duration::from_millis(400);
+    let (board, _) = start(config);
     let mut link = open(&board).expect("handshake");
     let a = link.capture().expect("first observation");
     let b = link.capture().expect("observation across the pulled cable");
@@ -140,15 +131,11 @@ fn hil_sim_port_closed_and_reopened() {
 
 #[test]
 fn hil_sim_byte_faults_are_counted_and_never_accepted() {
-    let (board, _) = start(EmulatorConfig {
-        faults: Faults {
-            corrupt_rate: 0.005,
-            drop_rate: 0.005,
-            seed: 11,
-            ..Default::default()
-        },
-        ..Default::default()
-    });
+    let mut config = EmulatorConfig::default();
+    config.faults.corrupt_rate = 0.005;
+    config.faults.drop_rate = 0.005;
+    config.faults.seed = 11;
+    let (board, _) = start(config);
     let mut link = open(&board).expect("handshake through faults");
     let mut accepted = Vec::new();
     for _ in 0..4 {
@@ -174,15 +161,15 @@ fn hil_sim_byte_faults_are_counted_and_never_accepted() {
     assert_eq!(st.mixtures, accepted.len() as u64);
 }
 
-fn demo(fault_rate: f64, faults: Faults) -> glance::demo::DemoReport {
-    let mut opts = glance::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
+fn demo(fault_rate: f64, faults: Faults) -> glance_sim::demo::DemoReport {
+    let mut opts = glance_sim::demo::DemoOptions::new(DemoScene::builtin().expect("scene"));
     opts.fault_rate = fault_rate;
     opts.faults = faults;
     opts.seed = 5;
     let mut log = Vec::new();
-    let r = glance::demo::run(&opts, &mut log);
+    let r = glance_sim::demo::run(&opts, &mut log);
     let text = String::from_utf8_lossy(&log).into_owned();
-    r.unwrap_or_else(|e| panic!("demo failed: {e}\n{text}"))
+    r.unwrap_or_else(|e| panic!("demo failed: {e}\n{text}")).report
 }
 
 #[test]
@@ -226,7 +213,7 @@ fn hil_sim_full_demo_reaches_the_goal() {
     assert!((end[0] - goal[0]).hypot(end[1] - goal[1]) < 0.05, "{end:?}");
     // Looking again paid: cheaper than the wide gap right after the first
     // look (its route from the start plus that look).
-    let wide = glance::demo::DemoScene::builtin()
+    let wide = glance_sim::demo::DemoScene::builtin()
         .expect("scene")
         .route_length(0)
         .expect("the wide gap's route")
@@ -254,15 +241,11 @@ fn hil_sim_full_demo_through_one_percent_byte_faults() {
 
 #[test]
 fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
-    let r = demo(
-        0.0,
-        Faults {
-            reset_at_capture: Some(0),
-            close_at_capture: Some(1),
-            reopen_after: Duration::from_millis(300),
-            ..Default::default()
-        },
-    );
+    let mut faults = Faults::default();
+    faults.reset_at_capture = Some(0);
+    faults.close_at_capture = Some(1);
+    faults.reopen_after = Duration::from_millis(300);
+    let r = demo(0.0, faults);
     assert!(r.reached_goal, "{r:?}");
     assert_eq!(r.board_resets, 1);
     assert!(r.reconnects >= 1);
@@ -271,7 +254,7 @@ fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
 
 #[test]
 fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
-    use glance::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+    use glance_link::daemon::{self, DaemonConfig, EventWriter, FixedPose};
     use std::sync::atomic::AtomicBool;
     let (board, scene) = start(EmulatorConfig::default());
     let mut link = LinkConfig::new(board.path().to_string_lossy());
@@ -280,14 +263,11 @@ fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
     let mut c = glance_firmware::Config::DEFAULT;
     c.rig.sigma_e2 = 0.5;
     link.configuration = Some(c.to_wire());
-    let config = DaemonConfig {
-        link,
-        interval: Duration::from_millis(10),
-        max_observations: Some(2),
-        detail: true,
-        prior: Some(scene.prior()),
-        elf: None,
-    };
+    let mut config = DaemonConfig::new(link);
+    config.interval = Duration::from_millis(10);
+    config.max_observations = Some(2);
+    config.detail = true;
+    config.prior = Some(scene.prior());
     let mut buf = Vec::new();
     let mut events = EventWriter::new(&mut buf);
     let mut pose = FixedPose(scene.start_pose());
@@ -324,17 +304,11 @@ fn hil_sim_daemon_emits_json_events_and_stops_cleanly() {
 
 #[test]
 fn hil_sim_daemon_stops_on_the_stop_flag() {
-    use glance::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+    use glance_link::daemon::{self, DaemonConfig, EventWriter, FixedPose};
     use std::sync::atomic::{AtomicBool, Ordering};
     let (board, scene) = start(EmulatorConfig::default());
-    let config = DaemonConfig {
-        link: LinkConfig::new(board.path().to_string_lossy()),
-        interval: Duration::from_millis(50),
-        max_observations: None,
-        detail: false,
-        prior: None,
-        elf: None,
-    };
+    let mut config = DaemonConfig::new(LinkConfig::new(board.path().to_string_lossy()));
+    config.interval = Duration::from_millis(50);
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
     let t = std::thread::spawn(move || {

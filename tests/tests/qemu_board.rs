@@ -395,17 +395,17 @@ fn qemu_board_serves_the_host_link() {
         return;
     };
     let log = s.dir.join("defmt.bin");
-    let mut process = qemu::QemuProcess::spawn(&s.elf, &[format!("rows={}", rows.display())], &log)
+    let mut process = qemu::spawn(&s.elf, &[format!("rows={}", rows.display())], &log)
         .expect("QEMU starts");
     // The host daemon's own link (host/src/link): handshake, the
     // configuration `glance daemon` sends by default (`--preset
     // real-camera-board`), and capture.
     use glance::cli::daemon::configuration;
-    use glance::preset::Preset;
-    let mut lc = glance::link::LinkConfig::new(process.pty.clone());
+    use glance_eval::preset::Preset;
+    let mut lc = glance_link::LinkConfig::new(process.pty.clone());
     lc.configuration = Some(configuration(Preset::RealCameraBoard, None).expect("the preset"));
     let mut link =
-        glance::link::Link::open(lc).expect("the host link handshakes with the QEMU board");
+        glance_link::Link::open(lc).expect("the host link handshakes with the QEMU board");
     let hello = link.hello().expect("Hello kept by the link").clone();
     assert_eq!(hello.board.as_str(), "qemu-mps2-an386");
     let obs = link.capture().expect("an observation");

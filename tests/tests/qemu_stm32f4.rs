@@ -14,9 +14,9 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use glance::link::{Link, LinkConfig};
+use glance_link::{Link, LinkConfig};
 use glance_firmware::Config;
-use glance_tests::qemu::{self, QemuBoard, QemuProcess};
+use glance_tests::qemu::{self, QemuBoard};
 
 /// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a
 /// loaded 2-core machine).
@@ -42,7 +42,7 @@ fn setup(test: &str) -> Option<PathBuf> {
 fn qemu_stm32f4_link_handshakes_configures_and_reports_the_missing_camera() {
     let test = "qemu_stm32f4_link_handshakes_configures_and_reports_the_missing_camera";
     let Some(elf) = setup(test) else { return };
-    let process = QemuProcess::spawn_netduinoplus2(&elf).expect("QEMU starts");
+    let process = qemu::spawn_netduinoplus2(&elf).expect("QEMU starts");
     let mut c = LinkConfig::new(&process.pty);
     c.hello_timeout = Duration::from_secs(3);
     c.capture_timeout = Duration::from_secs(10);
@@ -73,7 +73,7 @@ fn qemu_stm32f4_link_handshakes_configures_and_reports_the_missing_camera() {
 fn qemu_stm32f4_survives_garbage_and_a_bad_configuration() {
     let test = "qemu_stm32f4_survives_garbage_and_a_bad_configuration";
     let Some(elf) = setup(test) else { return };
-    let process = QemuProcess::spawn_netduinoplus2(&elf).expect("QEMU starts");
+    let process = qemu::spawn_netduinoplus2(&elf).expect("QEMU starts");
     // The binary logs over RTT, not on a QEMU serial port: no defmt file.
     let mut board = QemuBoard::attach(process, &std::env::temp_dir().join("glance-no-defmt.bin"))
         .expect("open the pty");

@@ -2,7 +2,7 @@
 //! 320×240) sees of a real pair, and its ground truth at that scale.
 //!
 //! * **Images**: left and right area-resampled to [`BOARD_WIDTH`] ×
-//!   [`BOARD_HEIGHT`] ([`GreyImage::resample`](crate::eval::image::GreyImage::resample), the conversion the QEMU
+//!   [`BOARD_HEIGHT`] ([`GreyImage::resample`](crate::image::GreyImage::resample), the conversion the QEMU
 //!   tests and `cargo xtask bench firmware` use). Rows stay rows, so the
 //!   pair stays rectified and disparities scale by `sx = 320 / W`.
 //! * **Ground truth** ([`scale_truth`]): a board pixel's footprint is the

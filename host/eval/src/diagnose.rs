@@ -385,7 +385,7 @@ mod tests {
             seg(0, 39, 120.0, Polarity::Rising),
         ];
         let detail = |l: &Segment, gt: f64, outcome: Outcome| SegmentDetail {
-            line: crate::eval::truth::SegmentLine {
+            line: crate::truth::SegmentLine {
                 v_top: u32::from(l.v_top),
                 v_bot: u32::from(l.v_bot),
                 a: f64::from(l.u_mean),

@@ -1,6 +1,9 @@
-//! Evaluation of the firmware core on real rectified stereo pairs with
-//! ground-truth disparity (issue 9), side by side with OpenCV, and the core's
-//! host throughput against OpenCV's FastLineDetector (issue 4's benchmark).
+//! # glance-eval
+//!
+//! The evaluation of the firmware core on real rectified stereo pairs with
+//! ground-truth disparity, side by side with OpenCV, the core's host
+//! throughput against OpenCV's FastLineDetector, and the figures (the
+//! paper's and the demo's) as SVG.
 //!
 //! | module | owns |
 //! |---|---|
@@ -12,17 +15,24 @@
 //! | [`diagnose`] | why a missed segment's true match is not among its hypotheses |
 //! | [`run`], [`report`] | running the core on a scene, scoring it, σ_e² calibration, throughput |
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
-//! | [`svg`] | the per-scene overlay |
+//! | [`overlay`] | the per-scene overlay |
+//! | [`preset`] | the firmware's named threshold presets, as the command line names them |
+//! | [`figures`] | the paper's figures 3, 5, 9, plans, and the demo's figures |
+
+#![deny(unsafe_code)]
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
 pub mod board;
 pub mod calib;
 pub mod diagnose;
+pub mod figures;
 pub mod image;
 pub mod metrics;
 pub mod occlusion;
+pub mod overlay;
 pub mod peer;
+pub mod preset;
 pub mod report;
 pub mod run;
 pub mod scene;
-pub mod svg;
 pub mod truth;

@@ -95,8 +95,8 @@ pub fn segment_visible(gt: &DisparityMap, truth: &SegmentTruth) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::truth::test_maps::{block_map, vertical};
-    use crate::eval::truth::{segment_truth, GT_WINDOW};
+    use crate::truth::test_maps::{block_map, vertical};
+    use crate::truth::{segment_truth, GT_WINDOW};
 
     /// A block at columns 50..60 with disparity 30 over a background of
     /// 10: in the right view it covers columns 20..29, so the background

@@ -13,11 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use super::image::GreyImage;
 
-/// The repository root (this crate's parent folder, fixed at build time).
-pub fn repo_root() -> PathBuf {
-    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    here.parent().map(Path::to_path_buf).unwrap_or(here)
-}
+use glance_sim::qemu::repo_root;
 
 /// The Python interpreter for the peer: `GLANCE_PYTHON`, else the venv made
 /// by `cargo xtask setup` (`.xtask/py`), else `python3` on the `PATH`.

@@ -402,10 +402,10 @@ pub fn run_core(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::calib::Calib;
-    use crate::eval::image::GreyImage;
-    use crate::eval::metrics::top_hypothesis;
-    use crate::eval::scene::DisparityMap;
+    use crate::calib::Calib;
+    use crate::image::GreyImage;
+    use crate::metrics::top_hypothesis;
+    use crate::scene::DisparityMap;
 
     /// A synthetic pair: dark bars on a bright background, the right image
     /// shifted by `d` px, width `w` (not an instance width, to test padding).
@@ -531,7 +531,7 @@ mod tests {
     /// but not in the large instance of the same width.
     #[test]
     fn board_instance_matches_the_resampled_pair_and_has_the_board_capacity() {
-        use crate::eval::board::board_scene;
+        use crate::board::board_scene;
         let s = board_scene(&bars(640, 480, 18));
         assert_eq!((s.left.width, s.left.height), (320, 240));
         assert_eq!(s.gt.get(100, 100), Some(9.0));

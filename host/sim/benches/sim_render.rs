@@ -2,15 +2,15 @@
 //! world (SPEC §1 default rig), 16× horizontal supersampling, with noise.
 //! Target: a few milliseconds per pair.
 //!
-//! `cargo bench -p glance-host --bench sim_render`
+//! `cargo bench -p glance-sim --bench sim_render`
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use glance::geometry::Pose;
-use glance::rig::Rig;
-use glance::sim::{StereoCamera, StereoFrame};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_sim::{StereoCamera, StereoFrame};
 
 fn render(c: &mut Criterion) {
-    let scene = glance::demo::DemoScene::builtin().expect("the built-in demo scene parses");
+    let scene = glance_sim::demo::DemoScene::builtin().expect("the built-in demo scene parses");
     let cam = StereoCamera::new(Rig::default(), 2.0);
     let pose = Pose::new(
         scene.robot.start[0],

@@ -21,10 +21,10 @@
 
 use nalgebra::Vector2;
 
-use crate::geometry::Pose;
-use crate::rig::Rig;
-use crate::sim::noise::SplitMix64;
-use crate::sim::world::{Texture, World};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_model::rng::SeededRng;
+use crate::world::{Texture, World};
 
 /// One rendered, rectified stereo pair, row-major, `width × height` bytes each.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -110,7 +110,7 @@ impl StereoCamera {
         // A table of standard normal samples (Box–Muller, fixed seed); pixels
         // draw from it with random indices, far cheaper than one Box–Muller
         // per pixel and plenty for simulated sensor noise.
-        let mut g = SplitMix64::new(0x5eed_ca3e);
+        let mut g = SeededRng::new(0x5eed_ca3e);
         let mut noise = Vec::with_capacity(NOISE_TABLE);
         while noise.len() < NOISE_TABLE {
             let (a, b) = g.normal_pair();
@@ -141,7 +141,7 @@ impl StereoCamera {
         }
         let faces = prepare_faces(world);
         let b2 = self.rig.baseline / 2.0;
-        let mut rng = SplitMix64::new(seed);
+        let mut rng = SeededRng::new(seed);
         let left_eye = pose.camera_to_world(&Vector2::new(-b2, 0.0));
         let right_eye = pose.camera_to_world(&Vector2::new(b2, 0.0));
         self.render_eye(world, &faces, pose, &left_eye, &mut rng, &mut frame.left);
@@ -154,7 +154,7 @@ impl StereoCamera {
         faces: &[Face<'_>],
         pose: &Pose,
         eye: &Vector2<f64>,
-        rng: &mut SplitMix64,
+        rng: &mut SeededRng,
         out: &mut [u8],
     ) {
         let rig = &self.rig;
@@ -294,7 +294,7 @@ fn prepare_faces(world: &World) -> Vec<Face<'_>> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::world::Prism;
+    use crate::world::Prism;
 
     fn one_box() -> World {
         let mut w = World::default();

@@ -8,8 +8,8 @@
 use nalgebra::Vector2;
 use serde::Serialize;
 
-use crate::geometry::Pose;
-use crate::sim::world::World;
+use glance_model::geometry::Pose;
+use crate::world::World;
 
 /// Why a move was refused.
 #[derive(Clone, Debug, PartialEq)]
@@ -109,7 +109,7 @@ impl Robot {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::world::{Prism, Texture};
+    use crate::world::{Prism, Texture};
 
     #[test]
     fn drives_and_accounts_time() {

@@ -14,13 +14,10 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use crate::gauss::Gaussian2;
-use crate::planner::model::{MinimalObservability, Tables};
-use crate::planner::search::{Search, SearchConfig};
-use crate::planner::PlanNode;
-use crate::sim::StereoCamera;
-
-use super::{DemoScene, FigureLog};
+use glance_model::gauss::Gaussian2;
+use glance_planner::{first_look_bounds, MinimalObservability, PlanNode};
+use glance_sim::demo::{DemoScene, FigureLog};
+use glance_sim::StereoCamera;
 
 const SCALE: f64 = 50.0;
 const X0: f64 = -4.6;
@@ -229,45 +226,19 @@ fn action_name(n: &PlanNode) -> String {
 fn lower_bound_map(
     dir: &Path,
     scene: &DemoScene,
-    problem: &crate::planner::PlanningProblem,
+    problem: &glance_planner::PlanningProblem,
     incumbent: f64,
 ) -> Result<(), String> {
-    let obs = MinimalObservability {
-        rig: &problem.rig,
-        obstacles: &problem.obstacles,
-        segment: problem.segment,
-    };
-    let tables = Tables::build(problem, &obs);
-    let search = Search::new(
-        &tables,
-        SearchConfig {
-            exhaustive: false,
-            undecided_nodes: 3,
-            deadline: None,
-            check_bounds: false,
-        },
-        problem.max_observations as usize,
-    );
-    let root = search.root();
-    let n_g = tables.n_g();
-    let bounds: Vec<f64> = (0..tables.n_v)
-        .map(|v| {
-            (0..n_g)
-                .filter(|g| tables.valid[v * n_g + g])
-                .map(|g| search.candidate_bound(&root, tables.n_v, v, g))
-                .fold(f64::INFINITY, f64::min)
-        })
-        .collect();
-    let lo = bounds.iter().copied().fold(f64::INFINITY, f64::min);
+    let bounds = first_look_bounds(problem, &MinimalObservability::for_problem(problem));
+    let lo = bounds.iter().map(|(_, b)| *b).fold(f64::INFINITY, f64::min);
     let mut s = Svg::new(
         scene,
         &format!(
             "lower bounds of first observation points (incumbent {incumbent:.1} s, best {lo:.1} s)"
         ),
     );
-    for (v, b) in bounds.iter().enumerate() {
-        let p = tables.pos[v];
-        let (x, y) = px(p.x, p.y);
+    for (p, b) in &bounds {
+        let (x, y) = px(p[0], p[1]);
         let fill = if b.is_finite() && *b < incumbent {
             let t = ((b - lo) / (incumbent - lo).max(1e-9)).clamp(0.0, 1.0);
             let r = (255.0 * t) as u8;
@@ -287,7 +258,7 @@ fn lower_bound_map(
 }
 
 fn camera_png(dir: &Path, scene: &DemoScene) -> Result<(), String> {
-    let cam = StereoCamera::new(crate::rig::Rig::default(), 2.0);
+    let cam = StereoCamera::new(glance_model::rig::Rig::default(), 2.0);
     let frame = cam.render(&scene.world, &scene.start_pose(), 1);
     let path = dir.join("camera-left.png");
     let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;

@@ -15,10 +15,10 @@ use nalgebra::Vector2;
 use plotters::prelude::*;
 
 use super::raster::{self, contour, fill_cells, viridis, Grid};
-use crate::geometry::Pose;
-use crate::rig::Rig;
-use crate::visibility::is_visible;
-use crate::width::predicted_obs_var;
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_model::visibility::is_visible;
+use glance_model::width::predicted_obs_var;
 
 /// The two features of the figure (world frame, metres).
 pub const FEATURES: [(f64, f64); 2] = [(-0.4, 0.0), (0.4, 0.0)];

@@ -21,11 +21,11 @@ use nalgebra::{Matrix2, Vector2};
 use plotters::prelude::*;
 
 use super::raster::{self, fill_cells, grey, Grid};
-use crate::disambiguation::DisambiguationModel;
-use crate::gauss::{Feature, Gaussian2, Hypothesis};
-use crate::geometry::Pose;
-use crate::rig::Rig;
-use crate::visibility::optical_centres;
+use glance_model::disambiguation::DisambiguationModel;
+use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
+use glance_model::geometry::Pose;
+use glance_model::rig::Rig;
+use glance_model::visibility::optical_centres;
 
 /// The viewpoint of the figure: the origin, looking along `+y`.
 pub fn viewpoint() -> Pose {

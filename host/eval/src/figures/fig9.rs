@@ -5,11 +5,11 @@
 use std::path::Path;
 
 use super::svg::{heat, TopView};
-use crate::planner::root_lower_bounds;
-use crate::scene::Scene;
+use glance_planner::root_lower_bounds;
+use glance_planner::scene::Scene;
 
 /// The Fig. 9 scene, embedded.
-pub const SCENE: &str = include_str!("../../scenes/fig9.toml");
+pub const SCENE: &str = include_str!("../../../scenes/fig9.toml");
 
 /// Render Fig. 9 as an SVG document.
 pub fn render() -> Result<String, String> {
@@ -37,7 +37,7 @@ pub fn render() -> Result<String, String> {
         }
     }
     for o in &problem.obstacles {
-        let pts: Vec<[f64; 2]> = o.polygon.iter().map(|q| [q.x, q.y]).collect();
+        let pts: Vec<[f64; 2]> = o.vertices.iter().map(|q| [q.x, q.y]).collect();
         v.polygon(&pts, "#999999", "#555555");
     }
     for f in &problem.features {

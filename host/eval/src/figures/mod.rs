@@ -6,3 +6,4 @@ pub mod fig9;
 pub mod plan_svg;
 pub mod raster;
 pub mod svg;
+pub mod demo;

@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use super::svg::TopView;
-use crate::planner::{Plan, PlanNode, PlanningProblem};
+use glance_planner::{Plan, PlanNode, PlanningProblem};
 
 /// One drawn path: polyline, probability, whether it is the next move.
 struct Path2 {
@@ -67,7 +67,7 @@ pub fn render(problem: &PlanningProblem, plan: &Plan) -> String {
             ys.push(p.y);
         }
     }
-    if let crate::planner::Detour::Route(r) = &problem.detour {
+    if let glance_planner::Detour::Route(r) = &problem.detour {
         for p in r {
             xs.push(p.x);
             ys.push(p.y);
@@ -87,7 +87,7 @@ pub fn render(problem: &PlanningProblem, plan: &Plan) -> String {
     let mut v = TopView::new(x0, x1, y0, y1, scale);
     for o in &problem.obstacles {
         let pts: Vec<[f64; 2]> = o
-            .polygon
+            .vertices
             .iter()
             .map(|q| [q.x.clamp(x0, x1), q.y.clamp(y0, y1)])
             .collect();
@@ -170,12 +170,12 @@ pub fn write(problem: &PlanningProblem, plan: &Plan, out: &Path) -> Result<(), S
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planner::{plan, PlannerOptions};
-    use crate::scene::Scene;
+    use glance_planner::{plan, PlannerOptions};
+    use glance_planner::scene::Scene;
 
     #[test]
     fn plan_svg_draws_next_move_solid_and_later_paths_dashed() {
-        let p = Scene::from_toml_str(include_str!("../../scenes/undecided.toml"))
+        let p = Scene::from_toml_str(include_str!("../../../scenes/undecided.toml"))
             .unwrap()
             .problem()
             .unwrap();

@@ -6,10 +6,11 @@ use std::time::Duration;
 
 use clap::Args;
 
-use crate::daemon::{self, DaemonConfig, EventWriter, FixedPose};
-use crate::geometry::Pose;
-use crate::link::LinkConfig;
-use crate::preset::Preset;
+use glance_eval::preset::Preset;
+use glance_link::daemon::{self, DaemonConfig, EventWriter, FixedPose};
+use glance_link::{signal, LinkConfig};
+use glance_model::geometry::Pose;
+use glance_sim::demo::DemoScene;
 
 /// Arguments of `glance daemon`.
 #[derive(Debug, Args)]
@@ -98,18 +99,16 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     link.baud = args.baud;
     link.hello_timeout = seconds("hello-timeout", args.hello_timeout)?;
     link.configuration = Some(configuration(args.preset, args.sigma_e2)?);
-    let config = DaemonConfig {
-        link,
-        interval: seconds("interval", args.interval)?,
-        max_observations: args.count,
-        detail: args.mixtures,
-        prior: match &args.scene {
-            Some(p) => Some(crate::demo::DemoScene::load(p)?.prior()),
-            None => None,
-        },
-        elf: args.elf,
+    let mut config = DaemonConfig::new(link);
+    config.interval = seconds("interval", args.interval)?;
+    config.max_observations = args.count;
+    config.detail = args.mixtures;
+    config.prior = match &args.scene {
+        Some(p) => Some(DemoScene::load(p)?.prior()),
+        None => None,
     };
-    let stop = daemon::signal::install();
+    config.elf = args.elf;
+    let stop = signal::install();
     let stdout = std::io::stdout();
     let mut events = EventWriter::new(stdout.lock());
     let mut pose = FixedPose(args.pose);

@@ -1,12 +1,12 @@
 //! `glance demo` (arguments and handler): the whole loop with no hardware.
 //! Progress and plans on stdout, link logs on stderr, and as the last line
-//! of stdout one JSON object with the result ([`crate::demo::DemoReport`]).
+//! of stdout one JSON object with the result (`glance_sim::demo::DemoReport`).
 
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::demo::{self, BoardKind, DemoOptions, DemoScene};
+use glance_sim::demo::{self, BoardKind, DemoOptions, DemoScene};
 
 /// Which board runs the firmware.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -60,13 +60,16 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     };
     opts.fault_rate = args.fault_rate;
     opts.seed = args.seed;
-    opts.out_dir = Some(args.out);
     opts.elf = args.elf;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let report = demo::run(&opts, &mut out)?;
-    let line = serde_json::to_string(&report).map_err(|e| e.to_string())?;
+    let run = demo::run(&opts, &mut out)?;
+    glance_eval::figures::demo::write_all(&args.out, &opts.scene, &run.figures)?;
     use std::io::Write;
+    writeln!(out, "figures written to {}", args.out.display()).map_err(|e| e.to_string())?;
+    let mut report = run.report;
+    report.figures = Some(args.out.display().to_string());
+    let line = serde_json::to_string(&report).map_err(|e| e.to_string())?;
     writeln!(out, "{line}").map_err(|e| e.to_string())?;
     if report.reached_goal {
         Ok(())

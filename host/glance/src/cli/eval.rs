@@ -4,7 +4,7 @@
 //!   on real stereo pairs with ground truth, beside OpenCV's StereoSGBM
 //!   (bad-1 at the same segment pixels) and FastLineDetector (throughput),
 //!   one row (or JSON object) per scene. `--board` evaluates at the QVGA
-//!   board's scale and capacities (`crate::eval::board`), `--preset` picks
+//!   board's scale and capacities (`glance_eval::board`), `--preset` picks
 //!   the thresholds.
 //! * `glance eval bench DIR...`: throughput only, core vs FastLineDetector
 //!   (the benchmark of issue 4; `cargo xtask bench core` runs it).
@@ -17,14 +17,14 @@ use std::path::{Path, PathBuf};
 use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 
-use crate::eval::board::board_scene;
-use crate::eval::peer::{self, PeerReport, PeerScene};
-use crate::eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
-use crate::eval::run::{parse_setting, run_core, CoreOptions, StageTimes};
-use crate::eval::scene::{Scene, RANGE_RULE};
-use crate::eval::svg;
-use crate::eval::truth::GT_WINDOW;
-use crate::preset::Preset;
+use glance_eval::board::board_scene;
+use glance_eval::peer::{self, PeerReport, PeerScene};
+use glance_eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
+use glance_eval::run::{parse_setting, run_core, CoreOptions, StageTimes};
+use glance_eval::scene::{Scene, RANGE_RULE};
+use glance_eval::overlay as svg;
+use glance_eval::truth::GT_WINDOW;
+use glance_eval::preset::Preset;
 
 /// Evaluation subcommands.
 #[derive(Debug, Subcommand)]
@@ -530,10 +530,10 @@ pub fn stereo(
         ));
     }
     if quality {
-        md.push_str("\nMissed segments by cause (host/src/eval/diagnose.rs):\n\n");
+        md.push_str("\nMissed segments by cause (host/eval/src/diagnose.rs):\n\n");
         let mut head = String::from("| scene | missed | recalled, not top-1 |");
         let mut rule = String::from("|---|---|---|");
-        for k in crate::eval::diagnose::MissCause::KEYS {
+        for k in glance_eval::diagnose::MissCause::KEYS {
             head.push_str(&format!(" {k} |"));
             rule.push_str("---|");
         }
@@ -546,7 +546,7 @@ pub fn stereo(
                 "| {} | {} | {} |",
                 e.name, e.misses.missed, e.misses.recalled_not_top
             ));
-            for k in crate::eval::diagnose::MissCause::KEYS {
+            for k in glance_eval::diagnose::MissCause::KEYS {
                 md.push_str(&format!(
                     " {} |",
                     e.misses.causes.get(k).copied().unwrap_or(0)
@@ -573,7 +573,7 @@ mod tests {
     use super::*;
 
     fn write_grey_png(path: &Path, w: usize, h: usize, data: &[u8]) {
-        let img = crate::eval::image::GreyImage {
+        let img = glance_eval::image::GreyImage {
             width: w,
             height: h,
             data: data.to_vec(),

@@ -17,9 +17,9 @@ pub struct FigureArgs {
 /// Write the requested figure.
 pub fn run(args: FigureArgs) -> Result<(), String> {
     match args.number {
-        3 => crate::figures::fig3::write(&args.out),
-        5 => crate::figures::fig5::write(&args.out),
-        9 => crate::figures::fig9::write(&args.out),
+        3 => glance_eval::figures::fig3::write(&args.out),
+        5 => glance_eval::figures::fig5::write(&args.out),
+        9 => glance_eval::figures::fig9::write(&args.out),
         n => Err(format!(
             "no figure {n}: glance draws figures 3, 5 and 9 (and plans with `glance plan --svg`)"
         )),

@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use clap::Args;
 
-use crate::planner::{plan, plan_minimal, PlannerOptions};
-use crate::scene::Scene;
+use glance_planner::scene::Scene;
+use glance_planner::{plan, plan_minimal, PlannerOptions};
 
 /// Arguments of `glance plan`.
 #[derive(Debug, Args)]
@@ -37,16 +37,16 @@ pub struct PlanArgs {
 
 /// Run `glance plan`.
 pub fn run(args: PlanArgs) -> Result<(), String> {
-    let scene = Scene::load(&args.scene).map_err(|e| e.to_string())?;
+    let text = std::fs::read_to_string(&args.scene)
+        .map_err(|e| format!("cannot read {}: {e}", args.scene.display()))?;
+    let scene = Scene::from_toml_str(&text).map_err(|e| e.to_string())?;
     let problem = scene
         .problem()
         .map_err(|e| format!("{}: {e}", args.scene.display()))?;
-    let options = PlannerOptions {
-        exhaustive: args.exhaustive,
-        budget: args.budget_ms.map(Duration::from_millis),
-        undecided_nodes: args.undecided_nodes,
-        check_bounds: false,
-    };
+    let mut options = PlannerOptions::default();
+    options.exhaustive = args.exhaustive;
+    options.budget = args.budget_ms.map(Duration::from_millis);
+    options.undecided_nodes = args.undecided_nodes;
     let p = if args.minimal_models {
         plan_minimal(&problem, &options)
     } else {
@@ -58,7 +58,7 @@ pub fn run(args: PlanArgs) -> Result<(), String> {
         print!("scene {}\n{}", scene.name, p.to_text());
     }
     if let Some(out) = &args.svg {
-        crate::figures::plan_svg::write(&problem, &p, out)?;
+        glance_eval::figures::plan_svg::write(&problem, &p, out)?;
         if !args.json {
             println!("wrote {}", out.display());
         }

@@ -1,15 +1,15 @@
-//! The production [`BoardCore`]: the firmware's no_std stereo core
-//! (`glance_firmware::Qvga`, 320-pixel rows) running natively, with the
-//! firmware's own wire conversions (`glance_firmware::wire`, the same code
-//! the boards run): a mixture with no hypothesis is not sent, hypotheses
-//! that cannot be encoded are dropped and counted, `Configure` is applied
-//! all-or-nothing and refused with the index of the first bad field.
+//! The firmware's no_std stereo core (`glance_firmware::Qvga`, 320-pixel
+//! rows) run natively on one rendered frame, in this process, with the
+//! firmware's own wire conversions (`glance_firmware::wire`, the rules the
+//! boards' frame sink follows): a mixture with no hypothesis is not sent,
+//! hypotheses that cannot be encoded are dropped and counted. What the
+//! simulated board ([`crate::board`]) sends for the same frame, computed
+//! without the link, for tests and tools that compare the two.
 
 use glance_firmware::{Config, Mixture as CoreMixture, Qvga};
-use glance_protocol::{Capacities, Configuration, Counters, Mixture, RigParams};
+use glance_protocol::{Counters, Mixture};
 
-use super::BoardCore;
-use crate::sim::StereoFrame;
+use crate::camera::StereoFrame;
 
 /// Image width of the firmware core the simulated board runs, pixels.
 pub const WIDTH: usize = 320;
@@ -33,10 +33,9 @@ pub const SIM_CONFIG: Config = Config {
     thresholds: glance_firmware::Thresholds::DEFAULT,
 };
 
-/// The firmware core behind the simulated board.
+/// The firmware core, run natively.
 pub struct FirmwareCore {
     core: Box<Qvga>,
-    default: Config,
 }
 
 impl FirmwareCore {
@@ -54,46 +53,12 @@ impl FirmwareCore {
     pub fn with_config(config: Config) -> Self {
         Self {
             core: Box::new(Qvga::new(config)),
-            default: config,
         }
     }
 
     /// Run one frame in-process (what the board does on `Capture`): the
     /// wire mixtures in segment order and the `ObservationEnd` counters.
     pub fn run(&mut self, frame_id: u32, frame: &StereoFrame) -> (Vec<Mixture>, Counters) {
-        let mut out = Vec::new();
-        let c = self.observe(frame_id, frame, &mut out);
-        (out, c)
-    }
-}
-
-impl Default for FirmwareCore {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-impl BoardCore for FirmwareCore {
-    fn rig(&self) -> RigParams {
-        self.core.config().rig_params(WIDTH as u16)
-    }
-
-    fn capacities(&self) -> Capacities {
-        self.core.capacities()
-    }
-
-    fn configure(&mut self, configuration: &Configuration) -> Result<(), u32> {
-        let mut c = *self.core.config();
-        c.apply(configuration).map_err(|e| e.field)?;
-        self.core.set_config(c);
-        Ok(())
-    }
-
-    fn reset_config(&mut self) {
-        self.core.set_config(self.default);
-    }
-
-    fn observe(&mut self, frame_id: u32, frame: &StereoFrame, out: &mut Vec<Mixture>) -> Counters {
         self.core.begin(frame_id);
         for (l, r) in frame.rows() {
             // A wrong length is counted by the core (rows_bad_length).
@@ -101,6 +66,7 @@ impl BoardCore for FirmwareCore {
         }
         // The rules of `glance_firmware::wire::FrameSink`, collecting
         // instead of writing frames.
+        let mut out = Vec::new();
         let mut unencodable = 0u32;
         let mut unsent = 0u32;
         let mut sink = glance_firmware::FnSink(|m: &CoreMixture| -> Result<(), ()> {
@@ -117,16 +83,23 @@ impl BoardCore for FirmwareCore {
             Ok(())
         });
         let summary = self.core.finish(&mut sink);
-        summary.wire_counters(unencodable, unsent)
+        (out, summary.wire_counters(unencodable, unsent))
+    }
+}
+
+impl Default for FirmwareCore {
+    fn default() -> Self {
+        Self::new()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::camera::StereoCamera;
     use crate::demo::DemoScene;
-    use crate::rig::Rig;
-    use crate::sim::StereoCamera;
+    use glance_link::wire::world_hypotheses;
+    use glance_model::rig::Rig;
 
     #[test]
     fn the_demo_world_gives_mixtures_near_true_corners() {
@@ -149,7 +122,7 @@ mod tests {
         let near = mixtures
             .iter()
             .filter(|m| {
-                crate::daemon::world_hypotheses(&pose, m)
+                world_hypotheses(&pose, m)
                     .iter()
                     .any(|(_, g)| {
                         let range = (g.mean - pose.position()).norm();
@@ -176,8 +149,8 @@ mod tests {
     /// Returns `(mean NEES, median NEES, count, count inside the χ²(2)
     /// 95 % region)`.
     fn nees_on_demo_world(config: Config) -> (f64, f64, usize, usize) {
-        use crate::gauss::Gaussian2;
-        use crate::geometry::Pose;
+        use glance_model::gauss::Gaussian2;
+        use glance_model::geometry::Pose;
         let scene = DemoScene::builtin().unwrap();
         let cam = StereoCamera::new(Rig::default(), 2.0);
         let edges = scene.world.vertical_edges();
@@ -197,7 +170,7 @@ mod tests {
                 let mut core = FirmwareCore::with_config(config);
                 let (mixtures, _) = core.run(0, &frame);
                 for m in &mixtures {
-                    let hyps = crate::daemon::world_hypotheses(pose, m);
+                    let hyps = world_hypotheses(pose, m);
                     let Some((_, g)) = hyps.iter().max_by(|a, b| a.0.total_cmp(&b.0)) else {
                         continue;
                     };
@@ -264,32 +237,5 @@ mod tests {
         assert!((0.9..=0.99).contains(&cov1), "calibrated coverage {cov1}");
         assert!(med0 > 10.0, "{med0}");
         assert!(med1 < 2.0 * std::f64::consts::LN_2, "{med1}");
-    }
-
-    #[test]
-    fn configure_is_range_checked_and_reset_restores_defaults() {
-        let mut core = FirmwareCore::new();
-        let mut t = SIM_CONFIG.to_wire();
-        t.thresholds.k = 2;
-        assert!(core.configure(&t).is_ok());
-        assert_eq!(core.core.config().thresholds.k, 2);
-        assert_eq!(
-            core.rig().sigma_e2,
-            SIM_SIGMA_E2,
-            "Hello reports the rig set"
-        );
-        t.thresholds.rho_min = 1.5;
-        assert_eq!(core.configure(&t), Err(7));
-        t.thresholds.rho_min = 0.5;
-        t.rig.sigma_e2 = f32::NAN;
-        assert_eq!(core.configure(&t), Err(17));
-        assert_eq!(
-            core.core.config().thresholds.k,
-            2,
-            "a refused Configure changes nothing"
-        );
-        assert_eq!(core.core.config().rig.sigma_e2, SIM_SIGMA_E2);
-        core.reset_config();
-        assert_eq!(*core.core.config(), Config::DEFAULT);
     }
 }
