@@ -1,5 +1,5 @@
 //! `cargo xtask bench core`: the host throughput benchmark of the firmware
-//! core (issue 4) beside OpenCV's FastLineDetector, on the real pairs in
+//! core beside OpenCV's FastLineDetector, on the real pairs in
 //! `../shared/data/stereo` (or `GLANCE_STEREO_DATA`), converted to grey.
 //!
 //! It builds the `glance` binary with the `bench-core` profile (release
@@ -15,16 +15,8 @@ use std::process::Command;
 
 use crate::sh::{self, step};
 
-/// Run a benchmark by name.
-pub fn run(args: &[String]) -> Result<(), String> {
-    match args.first().map(String::as_str) {
-        Some("core") => core(&args[1..]),
-        Some(other) => Err(format!("unknown benchmark `{other}` (known: core)")),
-        None => Err("usage: cargo xtask bench core [glance eval bench options]".into()),
-    }
-}
-
-fn core(extra: &[String]) -> Result<(), String> {
+/// `cargo xtask bench core [glance eval bench options]`.
+pub fn core(extra: &[String]) -> Result<(), String> {
     let data = crate::qemu::stereo_dir();
     if !data.is_dir() {
         return Err(format!(
@@ -46,7 +38,7 @@ fn core(extra: &[String]) -> Result<(), String> {
                 "bench-core",
                 "-q",
                 "-p",
-                "glance-host",
+                "glance",
                 "--bin",
                 "glance",
                 "--",

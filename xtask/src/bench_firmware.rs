@@ -66,7 +66,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 use crate::m4cycles;
-use crate::qemu::{self, Link, QemuRun};
+use crate::qemu::{self, QemuRun, Serial};
 use crate::sh;
 
 /// Progress on stderr: stdout carries only the result.
@@ -105,14 +105,33 @@ fn parse_bench_line(out: &str) -> Result<BTreeMap<String, String>, String> {
 }
 
 /// The command line of `bench firmware`.
-struct Options {
+#[derive(Debug, clap::Args)]
+pub struct Options {
+    /// Print the figures as JSON.
+    #[arg(long)]
     json: bool,
+    /// Also estimate Cortex-M4 cycles per function from QEMU's trace.
+    #[arg(long)]
     profile: bool,
+    /// Also hash the mixture bytes on the board.
+    #[arg(long)]
     digest: bool,
+    /// Every scene of the stereo data and the uniform frame, under every
+    /// preset, with digests.
+    #[arg(long)]
     all: bool,
+    /// One threshold over the preset, `NAME=VALUE` (names as
+    /// `Thresholds::set`); repeatable.
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
     sets: Vec<(String, f64)>,
+    /// The stereo pair (a folder of the stereo data, or `flat`).
+    #[arg(long, default_value = qemu::DEFAULT_SCENE)]
     scene: String,
+    /// The board ELF (default: build the boards workspace first).
+    #[arg(long)]
     elf: Option<PathBuf>,
+    /// The board's threshold preset.
+    #[arg(long, default_value = "spec", value_parser = PRESETS)]
     preset: String,
 }
 
@@ -121,60 +140,16 @@ const PRESETS: [&str; 3] = ["spec", "real-camera", "real-camera-board"];
 /// The scenes `--all` runs: the four pairs and the uniform frame.
 const ALL_SCENES: [&str; 5] = ["tsukuba", "teddy", "motorcycle", "books", "flat"];
 
-fn parse_options(args: &[String]) -> Result<Options, String> {
-    let mut json = false;
-    let mut profile = false;
-    let mut digest = false;
-    let mut all = false;
-    let mut sets: Vec<(String, f64)> = Vec::new();
-    let mut scene = qemu::DEFAULT_SCENE.to_string();
-    let mut elf = None;
-    let mut preset = "spec".to_string();
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--json" => json = true,
-            "--profile" => profile = true,
-            "--digest" => digest = true,
-            "--all" => all = true,
-            "--set" => {
-                let kv = it.next().ok_or("--set needs NAME=VALUE")?;
-                // The board checks again; checking here names the option.
-                let (k, x) = glance_firmware::Thresholds::parse_setting(kv)
-                    .map_err(|e| format!("--set {kv}: {e}"))?;
-                sets.push((k.to_string(), x));
-            }
-            "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
-            "--elf" => elf = Some(PathBuf::from(it.next().ok_or("--elf needs a path")?)),
-            "--preset" => {
-                preset = it
-                    .next()
-                    .ok_or("--preset needs spec|real-camera|real-camera-board")?
-                    .clone();
-                if !PRESETS.contains(&preset.as_str()) {
-                    return Err(format!(
-                        "--preset {preset}: expected spec, real-camera or real-camera-board"
-                    ));
-                }
-            }
-            other => return Err(format!("unknown option `{other}`")),
-        }
-    }
-    Ok(Options {
-        json,
-        profile,
-        digest,
-        all,
-        sets,
-        scene,
-        elf,
-        preset,
-    })
+/// `--set NAME=VALUE`, checked here to name the option (the board checks
+/// again).
+fn parse_set(kv: &str) -> Result<(String, f64), String> {
+    glance_firmware::Thresholds::parse_setting(kv)
+        .map(|(k, x)| (k.to_string(), x))
+        .map_err(|e| format!("{kv}: {e}"))
 }
 
 /// Run the benchmark and print its figures.
-pub fn run(args: &[String]) -> Result<(), String> {
-    let o = parse_options(args)?;
+pub fn run(o: Options) -> Result<(), String> {
     let elf = match o.elf.clone() {
         Some(e) => e,
         None => {
@@ -219,11 +194,10 @@ fn measure(
     qemu::write_rows_file(&rows, &[pair])?;
     let rows = std::fs::canonicalize(&rows).map_err(|e| format!("{}: {e}", rows.display()))?;
 
-    let q = QemuRun {
-        elf: elf.to_path_buf(),
-        link: Link::Null,
-        defmt_log: Some(work.join("defmt.bin")),
-        words: [
+    let mut q = QemuRun::mps2(
+        elf,
+        Some(work.join("defmt.bin")),
+        [
             "bench".into(),
             format!("rows={}", rows.display()),
             format!("preset={preset}"),
@@ -235,8 +209,9 @@ fn measure(
                 .map(|(k, v)| format!("th.{k}={:#x}", v.to_bits())),
         )
         .collect(),
-        icount: true,
-    };
+    );
+    q.serial[0] = Serial::Null;
+    q.icount = true;
     let mut cmd: Command = q.command()?;
     qemu::die_with_parent(&mut cmd);
     note("QEMU mps2-an386 with -icount shift=0,align=off,sleep=off");

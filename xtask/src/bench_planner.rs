@@ -1,5 +1,5 @@
 //! `cargo xtask bench planner [--json] [--quick]`: runs the planner
-//! benchmark (`host/examples/bench_planner.rs`) in release mode and forwards
+//! benchmark (`host/planner/examples/bench_planner.rs`) in release mode and forwards
 //! its output. JSON shape: `{"scenes": [{"name", "wall_ms", "cpu_ms",
 //! "expected_cost", "exhaustive_cost", "candidates_by_depth",
 //! "pruned_fraction_by_depth"}], "scaling": [{"candidates", "depth",
@@ -8,10 +8,23 @@
 
 use std::process::Command;
 
+use clap::Args;
+
 use crate::sh;
 
-/// Run the planner benchmark with `args` (`--json`, `--quick`).
-pub fn run(args: &[String]) -> Result<(), String> {
+/// The command line of `bench planner`.
+#[derive(Debug, Args)]
+pub struct Options {
+    /// Print the figures as JSON.
+    #[arg(long)]
+    json: bool,
+    /// One run per scene and short budgets (a smoke test).
+    #[arg(long)]
+    quick: bool,
+}
+
+/// Run the planner benchmark.
+pub fn run(o: &Options) -> Result<(), String> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let mut c = Command::new(cargo);
     c.current_dir(sh::root()).args([
@@ -19,12 +32,13 @@ pub fn run(args: &[String]) -> Result<(), String> {
         "--quiet",
         "--release",
         "-p",
-        "glance-host",
+        "glance-planner",
         "--example",
         "bench_planner",
         "--",
     ]);
-    c.args(args);
+    c.args(o.json.then_some("--json"))
+        .args(o.quick.then_some("--quick"));
     let status = c
         .status()
         .map_err(|e| format!("cannot start the planner benchmark: {e}"))?;

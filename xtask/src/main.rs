@@ -3,8 +3,10 @@
 //! * `cargo xtask setup` — make this machine able to build and test
 //!   everything (idempotent; prints each step).
 //! * `cargo xtask test` — the README's test command and CI's only step.
-//!
-//! Later subcommands (`qemu`, `bench`) live in their own modules.
+//! * `cargo xtask qemu`, `cargo xtask bench ...` — the firmware in QEMU,
+//!   and the benchmarks; each lives in its own module.
+
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
 
 mod bench;
 mod bench_firmware;
@@ -18,40 +20,56 @@ mod test;
 
 use std::process::ExitCode;
 
-const USAGE: &str = "\
-usage: cargo xtask <command>
+use clap::{Parser, Subcommand};
 
-commands:
-  setup              install toolchain components, the thumb target, system packages
-  test               setup, then fmt, clippy, docs, thumb builds, board builds, all tests
-  qemu [ELF] [--rows FILE] [--scene NAME]
-                     run the firmware on QEMU mps2-an386, UART0 on a pty (path printed)
-  bench firmware [--json] [--scene NAME] [--profile] [--digest] [--preset spec|real-camera|real-camera-board] [--set NAME=VALUE]... [--all]
-                     instructions per pixel, flash, static RAM, bytes per hypothesis
-  bench planner [--json]
-                     planner: reference scenes, pruning per depth, scaling rows
-  bench core         throughput of the firmware core vs OpenCV FastLineDetector (Mpx/s)
-";
+/// Project automation: setup, test, qemu, bench.
+#[derive(Debug, Parser)]
+#[command(name = "cargo xtask", about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Install toolchain components, the thumb target, system packages.
+    Setup,
+    /// Setup, then fmt, clippy, docs, thumb builds, board builds, all tests.
+    Test {
+        /// Passed on to `cargo test` (for example a test filter).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// Run the firmware on QEMU mps2-an386, UART0 on a pty (path printed).
+    Qemu(qemu::QemuArgs),
+    /// The benchmarks.
+    #[command(subcommand)]
+    Bench(Bench),
+}
+
+#[derive(Debug, Subcommand)]
+enum Bench {
+    /// Instructions per pixel, flash, static RAM, bytes per hypothesis.
+    Firmware(bench_firmware::Options),
+    /// Planner: reference scenes, pruning per depth, scaling rows.
+    Planner(bench_planner::Options),
+    /// Throughput of the firmware core vs OpenCV FastLineDetector (Mpx/s).
+    Core {
+        /// Passed on to `glance eval bench` (e.g. `--repeat 9 --json`).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+}
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let result = match args.first().map(String::as_str) {
-        Some("setup") => setup::run().map(|_| ()),
-        Some("test") => test::run(&args[1..]),
-        Some("qemu") => qemu::run(&args[1..]),
-        Some("bench") => match args.get(1).map(String::as_str) {
-            Some("firmware") => bench_firmware::run(&args[2..]),
-            Some("planner") => bench_planner::run(&args[2..]),
-            Some("core") => bench::run(&args[1..]),
-            _ => Err(format!(
-                "usage: cargo xtask bench firmware|planner|core [--json]\n{USAGE}"
-            )),
-        },
-        Some("-h" | "--help" | "help") | None => {
-            print!("{USAGE}");
-            Ok(())
-        }
-        Some(other) => Err(format!("unknown command `{other}`\n{USAGE}")),
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Setup => setup::run().map(|_| ()),
+        Command::Test { args } => test::run(&args),
+        Command::Qemu(a) => qemu::run(a),
+        Command::Bench(Bench::Firmware(o)) => bench_firmware::run(o),
+        Command::Bench(Bench::Planner(o)) => bench_planner::run(&o),
+        Command::Bench(Bench::Core { args }) => bench::core(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

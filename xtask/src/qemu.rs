@@ -10,34 +10,29 @@
 //! release first; without `--rows` a row file is made from a real stereo
 //! pair (`--scene`, default `tsukuba`) scaled to 320×240 grey.
 //!
-//! Also the shared pieces of `bench firmware`: locating the stereo data,
-//! PNG decoding to grey, area resampling, the row file format (see
-//! `boards/mps2-an386/src/rows.rs`), the QEMU command line, the ELF's
-//! section sizes.
+//! QEMU is started through the project's one launcher
+//! (`glance_sim::qemu::QemuRun`), the row file written by its one writer
+//! (`glance_sim::qemu::rows`). Also the shared pieces of `bench firmware`:
+//! locating the stereo data, PNG decoding to grey, area resampling, the
+//! ELF's section sizes.
 
-use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use glance_link::defmt_log::DefmtLog;
+pub use glance_sim::qemu::{rows, QemuRun, Serial, ELF_REL, STM32F4_ELF_REL};
+use glance_sim::qemu::{Echo, QemuProcess};
 
 use crate::setup;
 use crate::sh::{self, step};
 use crate::test::boards_cargo;
-
-/// The mps2-an386 board's ELF, relative to the repository root.
-pub const ELF_REL: &str = "boards/target/thumbv7em-none-eabihf/release/glance-mps2-an386";
-/// The STM32F4 board's ELF, relative to the repository root (its serial
-/// path runs on QEMU's netduinoplus2 in the tests).
-pub const STM32F4_ELF_REL: &str = "boards/target/thumbv7em-none-eabihf/release/glance-stm32f4";
 /// The board's row width and frame height (SPEC §1 default rig).
 pub const BOARD_W: usize = 320;
 /// Rows per frame on the board.
 pub const BOARD_H: usize = 240;
 /// Stereo pair used when none is named.
 pub const DEFAULT_SCENE: &str = "tsukuba";
-
-/// Magic of the row file (format version 1).
-pub const ROWS_MAGIC: [u8; 8] = *b"GLROWS\0\x01";
 
 /// An 8-bit grey image, row-major, `u` fastest.
 #[derive(Clone, Debug, PartialEq)]
@@ -171,131 +166,17 @@ pub fn board_pair(scene: &str) -> Result<(Grey, Grey), String> {
     ))
 }
 
-/// Write a row file (format of `boards/mps2-an386/src/rows.rs`) holding
-/// `frames` stereo frames of equal size.
+/// Write a row file holding `frames` stereo frames of equal size.
 pub fn write_rows_file(path: &Path, frames: &[(Grey, Grey)]) -> Result<(), String> {
     let (w, h) = match frames.first() {
         Some((l, _)) => (l.width, l.height),
         None => return Err("no frame to write".into()),
     };
-    let mut out = Vec::with_capacity(16 + frames.len() * 2 * w * h);
-    out.extend_from_slice(&ROWS_MAGIC);
-    out.extend_from_slice(
-        &u16::try_from(w)
-            .map_err(|_| "width too large")?
-            .to_le_bytes(),
-    );
-    out.extend_from_slice(
-        &u16::try_from(h)
-            .map_err(|_| "height too large")?
-            .to_le_bytes(),
-    );
-    out.extend_from_slice(&(frames.len() as u32).to_le_bytes());
-    for (l, r) in frames {
-        if (l.width, l.height, r.width, r.height) != (w, h, w, h) {
-            return Err("frames differ in size".into());
-        }
-        for v in 0..h {
-            out.extend_from_slice(&l.pixels[v * w..(v + 1) * w]);
-            out.extend_from_slice(&r.pixels[v * w..(v + 1) * w]);
-        }
-    }
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    }
-    std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))
-}
-
-/// How UART0 (the protocol link) is wired.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Link {
-    /// A pseudo-terminal (`-serial pty`).
-    Pty,
-    /// Nothing (`-serial null`).
-    Null,
-}
-
-/// One QEMU run of the mps2-an386 board.
-#[derive(Clone, Debug)]
-pub struct QemuRun {
-    /// The board ELF (`-kernel`).
-    pub elf: PathBuf,
-    /// UART0's wiring.
-    pub link: Link,
-    /// Where UART1's defmt stream goes (`-serial file:...`), or nowhere.
-    pub defmt_log: Option<PathBuf>,
-    /// Words of the board's semihosting command line (`rows=...`, `bench`).
-    pub words: Vec<String>,
-    /// Deterministic instruction counting (`-icount shift=0,align=off,sleep=off`).
-    pub icount: bool,
-}
-
-/// QEMU's `-opt a=b,c=d` syntax: a comma inside a value is written twice.
-fn qemu_escape(s: &str) -> String {
-    s.replace(',', ",,")
-}
-
-impl QemuRun {
-    /// The QEMU command for this run.
-    pub fn command(&self) -> Result<Command, String> {
-        let mut c = Command::new("qemu-system-arm");
-        c.args(["-machine", "mps2-an386", "-cpu", "cortex-m4"])
-            .args(["-display", "none", "-monitor", "none"]);
-        c.args([
-            "-serial",
-            match self.link {
-                Link::Pty => "pty",
-                Link::Null => "null",
-            },
-        ]);
-        match &self.defmt_log {
-            Some(p) => c.arg("-serial").arg(format!("file:{}", p.display())),
-            None => c.args(["-serial", "null"]),
-        };
-        let mut semi = String::from("enable=on,target=native,arg=glance");
-        for w in &self.words {
-            if w.chars().any(char::is_whitespace) {
-                return Err(format!(
-                    "board argument `{w}` contains white space (the board splits its command line at spaces)"
-                ));
-            }
-            semi.push_str(",arg=");
-            semi.push_str(&qemu_escape(w));
-        }
-        c.args(["-semihosting-config", &semi]);
-        if self.icount {
-            c.args(["-icount", "shift=0,align=off,sleep=off"]);
-        }
-        c.arg("-kernel").arg(&self.elf);
-        Ok(c)
-    }
-}
-
-/// Read QEMU's stdout until it names the pty (`char device redirected to
-/// /dev/pts/N (label serial0)`), within `limit`. Returns the path and the
-/// lines read before it.
-pub fn wait_for_pty(
-    stdout: &mut BufReader<std::process::ChildStdout>,
-    limit: Duration,
-) -> Result<String, String> {
-    let start = Instant::now();
-    let mut line = String::new();
-    while start.elapsed() < limit {
-        line.clear();
-        let n = stdout
-            .read_line(&mut line)
-            .map_err(|e| format!("reading QEMU's output: {e}"))?;
-        if n == 0 {
-            return Err("QEMU ended before naming its pty".into());
-        }
-        if let Some(rest) = line.trim().strip_prefix("char device redirected to ") {
-            if let Some(path) = rest.split_whitespace().next() {
-                return Ok(path.to_string());
-            }
-        }
-        print!("{line}");
-    }
-    Err("QEMU did not name its pty in time".into())
+    let pairs: Vec<rows::FramePair<'_>> = frames
+        .iter()
+        .map(|(l, r)| (l.pixels.as_slice(), r.pixels.as_slice()))
+        .collect();
+    rows::write(path, w, h, &pairs)
 }
 
 /// Sizes of an ELF's allocated sections, in bytes.
@@ -341,35 +222,6 @@ pub fn elf_sizes(elf: &Path) -> Result<ElfSizes, String> {
     Ok(s)
 }
 
-/// Decode a defmt byte stream with the ELF's table; one string per log
-/// frame (`LEVEL message`). Undecodable bytes end the decoding with a note.
-pub fn decode_defmt(elf_bytes: &[u8], stream: &[u8]) -> Result<Vec<String>, String> {
-    let table = defmt_decoder::Table::parse(elf_bytes)
-        .map_err(|e| format!("defmt table: {e}"))?
-        .ok_or("the ELF has no defmt table")?;
-    let mut dec = table.new_stream_decoder();
-    dec.received(stream);
-    let mut out = Vec::new();
-    loop {
-        match dec.decode() {
-            Ok(frame) => out.push(format!(
-                "{} {}",
-                frame
-                    .level()
-                    .map(|l| l.as_str().to_uppercase())
-                    .unwrap_or_else(|| "PRINT".into()),
-                frame.display_message()
-            )),
-            Err(defmt_decoder::DecodeError::UnexpectedEof) => break,
-            Err(defmt_decoder::DecodeError::Malformed) => {
-                out.push("(malformed defmt data)".into());
-                break;
-            }
-        }
-    }
-    Ok(out)
-}
-
 /// Build the boards workspace in release (as `cargo xtask test` does:
 /// building one package alone would unify features differently and
 /// rebuild) and return the mps2-an386 ELF.
@@ -413,25 +265,23 @@ pub fn die_with_parent(cmd: &mut Command) {
     }
 }
 
-fn kill(child: &mut Child) {
-    let _ = child.kill();
-    let _ = child.wait();
+/// The command line of `cargo xtask qemu`.
+#[derive(Debug, clap::Args)]
+pub struct QemuArgs {
+    /// The board ELF (default: build the boards workspace first).
+    elf: Option<PathBuf>,
+    /// The row file the board's camera reads (default: one made from
+    /// `--scene`).
+    #[arg(long)]
+    rows: Option<PathBuf>,
+    /// The stereo pair the row file is made from, scaled to 320x240 grey.
+    #[arg(long, default_value = DEFAULT_SCENE)]
+    scene: String,
 }
 
 /// `cargo xtask qemu [ELF] [--rows FILE] [--scene NAME]`.
-pub fn run(args: &[String]) -> Result<(), String> {
-    let mut elf = None;
-    let mut rows = None;
-    let mut scene = DEFAULT_SCENE.to_string();
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--rows" => rows = Some(PathBuf::from(it.next().ok_or("--rows needs a FILE")?)),
-            "--scene" => scene = it.next().ok_or("--scene needs a NAME")?.clone(),
-            s if s.starts_with('-') => return Err(format!("unknown option `{s}`")),
-            s => elf = Some(PathBuf::from(s)),
-        }
-    }
+pub fn run(args: QemuArgs) -> Result<(), String> {
+    let QemuArgs { elf, rows, scene } = args;
     let elf = match elf {
         Some(e) => e,
         None => {
@@ -454,55 +304,33 @@ pub fn run(args: &[String]) -> Result<(), String> {
     std::fs::create_dir_all(&work).map_err(|e| format!("{}: {e}", work.display()))?;
     let log = work.join("defmt.bin");
     let _ = std::fs::remove_file(&log);
-    let elf_bytes = std::fs::read(&elf).map_err(|e| format!("{}: {e}", elf.display()))?;
-    let q = QemuRun {
-        elf: elf.clone(),
-        link: Link::Pty,
-        defmt_log: Some(log.clone()),
-        words: vec![format!("rows={}", rows.display())],
-        icount: false,
-    };
+    let mut defmt = DefmtLog::from_elf(&elf)?;
+    let q = QemuRun::mps2(
+        elf.clone(),
+        Some(log.clone()),
+        vec![format!("rows={}", rows.display())],
+    );
     let mut cmd = q.command()?;
     die_with_parent(&mut cmd);
     step("QEMU mps2-an386 (stop with Ctrl-C)");
     println!("xtask: $ {}", sh::show(&cmd));
-    let mut child = cmd
-        .stdout(Stdio::piped())
-        .spawn()
-        .map_err(|e| format!("cannot start qemu-system-arm: {e}"))?;
-    let Some(stdout) = child.stdout.take() else {
-        kill(&mut child);
-        return Err("no QEMU stdout".into());
-    };
-    let mut stdout = BufReader::new(stdout);
-    let pty = match wait_for_pty(&mut stdout, Duration::from_secs(10)) {
-        Ok(p) => p,
-        Err(e) => {
-            kill(&mut child);
-            return Err(e);
-        }
-    };
-    println!("glance: link on {pty}");
-    // Forward semihosting output while following the defmt log.
-    std::thread::spawn(move || {
-        let mut buf = [0u8; 512];
-        let mut out = std::io::stdout();
-        while let Ok(n) = stdout.read(&mut buf) {
-            if n == 0 {
-                break;
-            }
-            let _ = std::io::Write::write_all(&mut out, &buf[..n]);
-        }
-    });
-    let mut shown = 0;
+    // Semihosting output is forwarded to stdout while the defmt log is
+    // followed.
+    let mut qemu = QemuProcess::spawn_command(cmd, Echo::Stdout, Duration::from_secs(10))?;
+    println!("glance: link on {}", qemu.pty);
+    let mut read = 0usize;
     loop {
-        let done = child.try_wait().map_err(|e| e.to_string())?;
+        let done = qemu.try_wait();
         let stream = std::fs::read(&log).unwrap_or_default();
-        if let Ok(lines) = decode_defmt(&elf_bytes, &stream) {
-            for l in lines.iter().skip(shown) {
+        if let Some(new) = stream.get(read..) {
+            read = stream.len();
+            let out = defmt.feed(new);
+            for l in out.lines {
                 println!("defmt: {l}");
             }
-            shown = shown.max(lines.len());
+            if out.undecodable > 0 {
+                println!("defmt: ({} malformed frames)", out.undecodable);
+            }
         }
         if let Some(status) = done {
             return if status.success() {
@@ -544,25 +372,5 @@ mod tests {
         };
         let r = resample(&img, 3, 3);
         assert_eq!(r.pixels, [10, 105, 200].repeat(3));
-    }
-
-    #[test]
-    fn qemu_command_escapes_commas_and_refuses_spaces() {
-        let q = QemuRun {
-            elf: "x.elf".into(),
-            link: Link::Null,
-            defmt_log: None,
-            words: vec!["rows=/a,b".into()],
-            icount: true,
-        };
-        let c = q.command().expect("command");
-        let args: Vec<String> = c.get_args().map(|a| a.to_string_lossy().into()).collect();
-        assert!(args.contains(&"enable=on,target=native,arg=glance,arg=rows=/a,,b".to_string()));
-        assert!(args.contains(&"shift=0,align=off,sleep=off".to_string()));
-        let bad = QemuRun {
-            words: vec!["rows=/a b".into()],
-            ..q
-        };
-        assert!(bad.command().is_err());
     }
 }
