@@ -96,14 +96,24 @@ impl Camera<W> for Bars {
         self.frames += 1;
         Ok(self.frames - 1)
     }
-    fn next_row(&mut self, left: &mut [u8; W], right: &mut [u8; W]) -> Result<Option<u16>, CameraFault> {
+    fn next_row(
+        &mut self,
+        left: &mut [u8; W],
+        right: &mut [u8; W],
+    ) -> Result<Option<u16>, CameraFault> {
         if self.fail_at == Some(self.row) {
             return Err(CameraFault);
         }
         if self.row >= H {
             return Ok(None);
         }
-        let grey = |u: usize| if (100..130).contains(&u) || (200..216).contains(&u) { 200 } else { 40 };
+        let grey = |u: usize| {
+            if (100..130).contains(&u) || (200..216).contains(&u) {
+                200
+            } else {
+                40
+            }
+        };
         for u in 0..W {
             left[u] = grey(u);
             right[u] = grey(u + 12);
@@ -129,7 +139,11 @@ fn serve_bytes(bytes: Vec<u8>, chunk: usize, camera: &mut Bars) -> (Vec<BoardMes
     };
     let LinkError(e) = board.serve(&mut link, camera);
     assert_eq!(e, Drained);
-    assert_eq!(link.tx.first(), Some(&CONNECTION_PREAMBLE[0]), "the preamble comes first");
+    assert_eq!(
+        link.tx.first(),
+        Some(&CONNECTION_PREAMBLE[0]),
+        "the preamble comes first"
+    );
     let mut dec = FrameDecoder::<BoardMessage>::new();
     let mut out = Vec::new();
     for (k, r) in dec.feed(&link.tx).enumerate() {
@@ -247,7 +261,9 @@ fn a_capture_streams_begin_mixtures_and_end() {
         .collect();
     assert!(mixtures.len() >= 2, "{got:?}");
     assert!(mixtures.iter().all(|m| !m.hypotheses.is_empty()));
-    assert!(mixtures.windows(2).all(|w| w[0].segment_index < w[1].segment_index));
+    assert!(mixtures
+        .windows(2)
+        .all(|w| w[0].segment_index < w[1].segment_index));
     match got.last() {
         Some(BoardMessage::ObservationEnd(e)) => {
             assert_eq!(e.seq, 9);

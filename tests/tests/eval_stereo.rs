@@ -1,5 +1,5 @@
 //! End-to-end: the firmware core on the shared real stereo pairs, scored
-//! against their ground truth (issue 9), with sane bounds that a broken
+//! against their ground truth, with sane bounds that a broken
 //! loader, ground-truth rule or core would violate. The OpenCV peer is
 //! checked when it is installed (`cargo xtask setup`).
 

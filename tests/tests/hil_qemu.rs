@@ -117,8 +117,9 @@ fn hil_qemu_full_demo_reaches_the_goal() {
     assert!(r.log_messages >= 3, "{r:?}");
     assert_eq!(r.logs_undecodable, 0);
     let sim = run(glance_sim::demo::BoardKind::Sim);
-    let actions =
-        |r: &glance_sim::demo::DemoReport| r.steps.iter().map(|s| s.action.clone()).collect::<Vec<_>>();
+    let actions = |r: &glance_sim::demo::DemoReport| {
+        r.steps.iter().map(|s| s.action.clone()).collect::<Vec<_>>()
+    };
     assert_eq!(
         actions(&r),
         actions(&sim),

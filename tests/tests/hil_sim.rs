@@ -7,11 +7,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use glance_link::{Link, LinkConfig, LinkError};
+use glance_protocol::PROTOCOL_VERSION;
 use glance_sim::board::{frame_seed, EmulatorConfig, Faults, SimBoard};
 use glance_sim::demo::DemoScene;
 use glance_sim::native::{FirmwareCore, SIM_CONFIG};
 use glance_sim::StereoCamera;
-use glance_protocol::PROTOCOL_VERSION;
 
 /// A simulated board looking at the demo world from its start, booting
 /// with the simulator's calibrated configuration (`SIM_CONFIG`).
@@ -169,7 +169,8 @@ fn demo(fault_rate: f64, faults: Faults) -> glance_sim::demo::DemoReport {
     let mut log = Vec::new();
     let r = glance_sim::demo::run(&opts, &mut log);
     let text = String::from_utf8_lossy(&log).into_owned();
-    r.unwrap_or_else(|e| panic!("demo failed: {e}\n{text}")).report
+    r.unwrap_or_else(|e| panic!("demo failed: {e}\n{text}"))
+        .report
 }
 
 #[test]
@@ -177,7 +178,7 @@ fn hil_sim_full_demo_reaches_the_goal() {
     let r = demo(0.0, Faults::default());
     assert!(r.reached_goal, "{r:?}");
     assert_eq!(r.collisions, 0);
-    // The loop of issue 8: the first look leaves the narrow gap undecided,
+    // The demo's loop: the first look leaves the narrow gap undecided,
     // the plan chooses to move and look again (nothing forces it), the
     // robot moves, observes again, and then goes through.
     assert!(r.observations >= 2, "{r:?}");

@@ -395,9 +395,9 @@ fn qemu_board_serves_the_host_link() {
         return;
     };
     let log = s.dir.join("defmt.bin");
-    let mut process = qemu::spawn(&s.elf, &[format!("rows={}", rows.display())], &log)
-        .expect("QEMU starts");
-    // The host daemon's own link (host/src/link): handshake, the
+    let mut process =
+        qemu::spawn(&s.elf, &[format!("rows={}", rows.display())], &log).expect("QEMU starts");
+    // The host daemon's own link (`glance_link`): handshake, the
     // configuration `glance daemon` sends by default (`--preset
     // real-camera-board`), and capture.
     use glance::cli::daemon::configuration;

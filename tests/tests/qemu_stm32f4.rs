@@ -14,8 +14,8 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use glance_link::{Link, LinkConfig};
 use glance_firmware::Config;
+use glance_link::{Link, LinkConfig};
 use glance_tests::qemu::{self, QemuBoard};
 
 /// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a

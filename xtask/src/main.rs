@@ -6,7 +6,10 @@
 //! * `cargo xtask qemu`, `cargo xtask bench ...` — the firmware in QEMU,
 //!   and the benchmarks; each lives in its own module.
 
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
 mod bench;
 mod bench_firmware;

@@ -34,9 +34,8 @@ fn peer_ready() -> bool {
         ]))
 }
 
-/// The OpenCV peer of the evaluation (issue 9) and of the core benchmark
-/// (issue 4): a venv at `.xtask/py` with opencv-contrib-python-headless and
-/// numpy from PyPI.
+/// The OpenCV peer of the evaluation and of the core benchmark: a venv at
+/// `.xtask/py` with opencv-contrib-python-headless and numpy from PyPI.
 fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
     let venv = peer_venv();
     step(&format!(

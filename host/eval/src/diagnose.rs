@@ -1,4 +1,4 @@
-//! Why a missed segment's true match is not among its hypotheses (issue 9).
+//! Why a missed segment's true match is not among its hypotheses.
 //!
 //! A left segment with ground truth `d_gt` is *missed* when no hypothesis is
 //! within 1 px of it. A right segment is *at the truth* when it shares a row

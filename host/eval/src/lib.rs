@@ -20,7 +20,10 @@
 //! | [`figures`] | the paper's figures 3, 5, 9, plans, and the demo's figures |
 
 #![deny(unsafe_code)]
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
 pub mod board;
 pub mod calib;

@@ -1,4 +1,4 @@
-//! Per-scene metrics of the core's mixtures against ground truth (issue 9).
+//! Per-scene metrics of the core's mixtures against ground truth.
 //!
 //! All quantities are in disparity pixels. A hypothesis is *correct* when
 //! `|d − d_gt| <= 1 px` ([`TOLERANCE`]). For each left segment with ground

@@ -1,6 +1,6 @@
 //! A scene's evaluation from one core run: ground truth per segment,
 //! scores, metrics, the pixels handed to the SGBM peer, throughput, and the
-//! calibration of the quantization model's `σ_e²` (issue 9).
+//! calibration of the quantization model's `σ_e²`.
 //!
 //! **Error-model calibration** (not tuned per scene): on one calibration
 //! scene (by default `motorcycle`, the only shared scene with float,

@@ -21,7 +21,6 @@
 //! (up to [`LinkConfig::complete_attempts`]) while mixtures are missing; if
 //! every attempt lost some, the most complete one is returned, flagged.
 
-
 use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 

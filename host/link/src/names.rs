@@ -68,13 +68,19 @@ mod tests {
 
     #[test]
     fn field_names_follow_the_wire_structs() {
-        assert_eq!(config_field_name(glance_protocol::CONFIG_RIG_FIELD), "rig.f");
+        assert_eq!(
+            config_field_name(glance_protocol::CONFIG_RIG_FIELD),
+            "rig.f"
+        );
         assert_eq!(
             config_field_name(glance_protocol::CONFIG_MATCHING_FIELD),
             "matching.link_tol"
         );
         assert_eq!(config_field_name(17), "rig.sigma_e2");
         assert_eq!(config_field_name(34), "matching.support_iterations");
-        assert_eq!(config_field_name(glance_protocol::CONFIG_FIELDS), "unknown field");
+        assert_eq!(
+            config_field_name(glance_protocol::CONFIG_FIELDS),
+            "unknown field"
+        );
     }
 }

@@ -72,7 +72,10 @@ pub fn observed_mixture(m: &Mixture) -> Option<ObservedMixture> {
 /// The model's observation of what the link received, captured at `pose`:
 /// every usable mixture, camera frame.
 pub fn observation(pose: Pose, obs: &WireObservation) -> Observation {
-    Observation::new(pose, obs.mixtures.iter().filter_map(observed_mixture).collect())
+    Observation::new(
+        pose,
+        obs.mixtures.iter().filter_map(observed_mixture).collect(),
+    )
 }
 
 /// The hypotheses of a wire mixture in the world frame, seen from `pose`:
@@ -130,7 +133,16 @@ mod tests {
     fn wire_mixture_converts() {
         let mut m = Mixture {
             segment_index: 3,
-            segment: SegmentGeometry::new(40, 160, 121, 100.0, 150.25, 0.01, 35.0, Polarity::Rising),
+            segment: SegmentGeometry::new(
+                40,
+                160,
+                121,
+                100.0,
+                150.25,
+                0.01,
+                35.0,
+                Polarity::Rising,
+            ),
             ..Default::default()
         };
         let cov = [[4e-6f32, 1e-6], [1e-6, 9e-4]];

@@ -78,8 +78,8 @@ mod tests {
             for _ in 0..1000 {
                 let old = (reference_next(&mut s) >> 11) as f64 / (1u64 << 53) as f64;
                 assert_eq!(g.next_f64().to_bits(), old.to_bits());
-                let old = 0.2 + (0.5 - 0.2) * (reference_next(&mut s) >> 11) as f64
-                    / (1u64 << 53) as f64;
+                let old =
+                    0.2 + (0.5 - 0.2) * (reference_next(&mut s) >> 11) as f64 / (1u64 << 53) as f64;
                 assert_eq!(g.uniform(0.2, 0.5).to_bits(), old.to_bits());
                 let old = reference_next(&mut s) as f64 / (u64::MAX as f64 + 1.0);
                 assert_eq!(g.next_f64_rounded().to_bits(), old.to_bits());

@@ -149,8 +149,8 @@ fn main() {
         ("fig11_max3", "fig11", Some(3)),
     ] {
         let path = dir.join(format!("{file}.toml"));
-        let text = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let text =
+            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
         let mut problem = Scene::from_toml_str(&text)
             .and_then(|s| s.problem())
             .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
@@ -159,15 +159,12 @@ fn main() {
         }
         let (wall, cpu, r) = timed(&problem, &PlannerOptions::default(), runs);
         let exhaustive_cost = if max_obs.is_none() {
-            let ex = plan(
-                &problem,
-                &{
-                    let mut o = PlannerOptions::default();
-                    o.exhaustive = true;
-                    o.budget = Some(Duration::from_secs(if quick { 2 } else { 20 }));
-                    o
-                },
-            );
+            let ex = plan(&problem, &{
+                let mut o = PlannerOptions::default();
+                o.exhaustive = true;
+                o.budget = Some(Duration::from_secs(if quick { 2 } else { 20 }));
+                o
+            });
             ex.proven_optimal.then_some(ex.expected_cost)
         } else {
             None

@@ -20,9 +20,11 @@
 //! println!("{}", p.to_text());
 //! ```
 
-
 #![deny(unsafe_code)]
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
 pub mod observability;
 mod plan;
@@ -68,7 +70,6 @@ impl Default for PlannerOptions {
     }
 }
 
-
 /// Plan with the full visibility and disambiguation models
 /// ([`ModelObservability`], SPEC §5).
 pub fn plan(problem: &PlanningProblem, options: &PlannerOptions) -> Plan {
@@ -79,7 +80,11 @@ pub fn plan(problem: &PlanningProblem, options: &PlannerOptions) -> Plan {
 /// Plan with the planner's own, simpler observability model
 /// ([`MinimalObservability`]).
 pub fn plan_minimal(problem: &PlanningProblem, options: &PlannerOptions) -> Plan {
-    plan_with(problem, &MinimalObservability::for_problem(problem), options)
+    plan_with(
+        problem,
+        &MinimalObservability::for_problem(problem),
+        options,
+    )
 }
 
 /// Plan with a given observability model (visibility + disambiguation).
@@ -124,7 +129,6 @@ pub fn plan_tables(
     }
 }
 
-
 /// A candidate viewpoint (m) and its lower bound (s), if any target is valid.
 pub type ViewpointBound = ([f64; 2], Option<f64>);
 
@@ -154,13 +158,15 @@ pub fn root_lower_bounds(problem: &PlanningProblem) -> (f64, Vec<ViewpointBound>
     (incumbent, out)
 }
 
-
 /// The lower bound (s) of a first observation from each candidate
 /// viewpoint, the smallest over the gaps whose features it sees under every
 /// hypothesis (whether it resolves them or not; `+∞` where it sees none),
 /// with the visibility and disambiguation model `obs`. The demo's
 /// lower-bound map.
-pub fn first_look_bounds(problem: &PlanningProblem, obs: &dyn Observability) -> Vec<([f64; 2], f64)> {
+pub fn first_look_bounds(
+    problem: &PlanningProblem,
+    obs: &dyn Observability,
+) -> Vec<([f64; 2], f64)> {
     let tables = Tables::build(problem, obs);
     let cfg = SearchConfig {
         exhaustive: false,

@@ -79,7 +79,10 @@ impl Observability for MinimalObservability<'_> {
             return false;
         }
         let from = pose.position();
-        !self.obstacles.iter().any(|o| o.blocks_within(&from, p, 0.02))
+        !self
+            .obstacles
+            .iter()
+            .any(|o| o.blocks_within(&from, p, 0.02))
     }
 
     fn resolves(&self, pose: &Pose, feature: &Feature) -> bool {
@@ -203,4 +206,3 @@ impl Observability for ModelObservability {
         feature.hypotheses.len() < 2 || self.model.resolves(pose, feature, &self.obstacles)
     }
 }
-

@@ -119,12 +119,16 @@ pub struct Plan {
     pub candidate_viewpoints: usize,
 }
 
-
 fn pt(v: &nalgebra::Vector2<f64>) -> [f64; 2] {
     [v.x, v.y]
 }
 
-pub(crate) fn build(problem: &PlanningProblem, search: &Search, s: &State, path_p: f64) -> PlanNode {
+pub(crate) fn build(
+    problem: &PlanningProblem,
+    search: &Search,
+    s: &State,
+    path_p: f64,
+) -> PlanNode {
     let t = search.t;
     let p = s.pos as usize;
     let here = pt(&t.pos[p]);
@@ -294,4 +298,3 @@ fn text_node(n: &PlanNode, indent: usize, s: &mut String) {
         }
     }
 }
-

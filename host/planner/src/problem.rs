@@ -12,7 +12,6 @@ use glance_model::visibility::Obstacle;
 
 use crate::tables::{MAX_FEATURES, MAX_GAPS, MAX_HYPOTHESES};
 
-
 /// The robot as the planner sees it.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RobotModel {
@@ -351,4 +350,3 @@ fn validate_route(path: &str, route: &[Vector2<f64>]) -> Result<(), ProblemError
     }
     Ok(())
 }
-

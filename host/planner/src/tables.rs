@@ -12,7 +12,6 @@ use glance_model::width::{decided, distance, outcome, predicted_obs_var, Outcome
 use crate::observability::Observability;
 use crate::problem::{polyline_length, Detour, PlanningProblem};
 
-
 /// Largest number of features a problem may have (bitmasks are `u32`).
 pub const MAX_FEATURES: usize = 16;
 /// Largest number of gaps a problem may have.
@@ -511,4 +510,3 @@ pub fn mixture_mean(f: &Feature) -> Vector2<f64> {
             .unwrap_or_default()
     }
 }
-

@@ -5,10 +5,10 @@ use nalgebra::{Matrix2, Vector2};
 
 use super::*;
 use crate::scene::Scene;
+use glance_model::disambiguation::{aim_point, Lattice};
 use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
 use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
-use glance_model::disambiguation::{aim_point, Lattice};
 use glance_model::rng::SeededRng;
 use glance_model::visibility::Obstacle;
 

@@ -21,10 +21,10 @@
 
 use nalgebra::Vector2;
 
+use crate::world::{Texture, World};
 use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
 use glance_model::rng::SeededRng;
-use crate::world::{Texture, World};
 
 /// One rendered, rectified stereo pair, row-major, `width × height` bytes each.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -11,12 +11,15 @@
 //! | [`demo`] | the demo loop: observe, fuse, plan, move, until the goal |
 
 #![deny(unsafe_code)]
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::panic))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 
 pub mod board;
 pub mod camera;
-pub mod native;
 pub mod demo;
+pub mod native;
 pub mod qemu;
 pub mod robot;
 pub mod world;

@@ -122,14 +122,12 @@ mod tests {
         let near = mixtures
             .iter()
             .filter(|m| {
-                world_hypotheses(&pose, m)
-                    .iter()
-                    .any(|(_, g)| {
-                        let range = (g.mean - pose.position()).norm();
-                        edges
-                            .iter()
-                            .any(|e| (e.position - g.mean).norm() < 0.1 + 0.06 * range)
-                    })
+                world_hypotheses(&pose, m).iter().any(|(_, g)| {
+                    let range = (g.mean - pose.position()).norm();
+                    edges
+                        .iter()
+                        .any(|e| (e.position - g.mean).norm() < 0.1 + 0.06 * range)
+                })
             })
             .count();
         assert!(

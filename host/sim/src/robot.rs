@@ -8,8 +8,8 @@
 use nalgebra::Vector2;
 use serde::Serialize;
 
-use glance_model::geometry::Pose;
 use crate::world::World;
+use glance_model::geometry::Pose;
 
 /// Why a move was refused.
 #[derive(Clone, Debug, PartialEq)]

@@ -170,8 +170,8 @@ pub fn write(problem: &PlanningProblem, plan: &Plan, out: &Path) -> Result<(), S
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glance_planner::{plan, PlannerOptions};
     use glance_planner::scene::Scene;
+    use glance_planner::{plan, PlannerOptions};
 
     #[test]
     fn plan_svg_draws_next_move_solid_and_later_paths_dashed() {

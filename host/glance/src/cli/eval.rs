@@ -7,7 +7,7 @@
 //!   board's scale and capacities (`glance_eval::board`), `--preset` picks
 //!   the thresholds.
 //! * `glance eval bench DIR...`: throughput only, core vs FastLineDetector
-//!   (the benchmark of issue 4; `cargo xtask bench core` runs it).
+//!   (`cargo xtask bench core` runs it).
 //!
 //! A `DIR` without `calib.txt` stands for its sub-folders that have one, so
 //! `glance eval stereo ../shared/data/stereo` evaluates every shared scene.
@@ -18,13 +18,13 @@ use clap::{Args, Subcommand};
 use serde_json::{json, Value};
 
 use glance_eval::board::board_scene;
+use glance_eval::overlay as svg;
 use glance_eval::peer::{self, PeerReport, PeerScene};
+use glance_eval::preset::Preset;
 use glance_eval::report::{calibrate_corr_var, mpx_per_s, with_diagnosis, Calibration, SceneEval};
 use glance_eval::run::{parse_setting, run_core, CoreOptions, StageTimes};
 use glance_eval::scene::{Scene, RANGE_RULE};
-use glance_eval::overlay as svg;
 use glance_eval::truth::GT_WINDOW;
-use glance_eval::preset::Preset;
 
 /// Evaluation subcommands.
 #[derive(Debug, Subcommand)]

@@ -10,7 +10,6 @@
 
 pub mod brain;
 
-
 use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -188,7 +187,12 @@ pub fn handshake_event(h: &Hello) -> Event {
 }
 
 /// The observation event of an observation seen from `pose`.
-pub fn observation_event(obs: &WireObservation, pose: &Pose, link: &LinkStats, detail: bool) -> Event {
+pub fn observation_event(
+    obs: &WireObservation,
+    pose: &Pose,
+    link: &LinkStats,
+    detail: bool,
+) -> Event {
     Event::Observation {
         seq: obs.seq,
         frame_id: obs.frame_id,
@@ -306,8 +310,7 @@ pub fn run<W: Write>(
         Some(p) => {
             // Read and checked once; a bad ELF is a configuration error.
             let bytes = std::fs::read(p).map_err(|e| format!("--elf {}: {e}", p.display()))?;
-            DefmtLog::from_elf_bytes(&bytes)
-                .map_err(|e| format!("--elf {}: {e}", p.display()))?;
+            DefmtLog::from_elf_bytes(&bytes).map_err(|e| format!("--elf {}: {e}", p.display()))?;
             Some(bytes)
         }
         None => None,

@@ -25,8 +25,12 @@ pub(super) struct TargetCombo {
     pub(super) best_var: Option<f64>,
 }
 
-
 impl Search<'_> {
+    /// The worlds of state `s` for the lower bound: one per joint
+    /// hypothesis of the unresolved features bounding unmeasured gaps, with
+    /// its weight, the gaps passable in it (cost: the drive) and the gaps
+    /// still undecided in it (cost: one more observation, then the drive;
+    /// only while observations are left).
     pub fn worlds(&self, s: &State) -> Vec<World> {
         let t = self.t;
         let n_g = t.n_g();
@@ -469,7 +473,13 @@ impl Search<'_> {
     /// bounds, from prebuilt programs (sorted by `(ha, hb)`, so the eq. 5
     /// outcome and the slice caps are computed once per pair); `exact`
     /// as in [`Self::slice_caps`].
-    pub(super) fn programs_expectation(&self, progs: &[TargetCombo], v: usize, g: usize, exact: bool) -> f64 {
+    pub(super) fn programs_expectation(
+        &self,
+        progs: &[TargetCombo],
+        v: usize,
+        g: usize,
+        exact: bool,
+    ) -> f64 {
         let t = self.t;
         let n_g = t.n_g();
         let mut key = (usize::MAX, usize::MAX);
@@ -524,7 +534,6 @@ impl Search<'_> {
         }
         e
     }
-
 
     /// Lower bound (s) of observing gap `g` from `v` at state `s` from
     /// position `p`: motion + observation time + the expectation over

@@ -250,7 +250,6 @@ fn for_each_combo(t: &Tables, mask: u32, mut f: impl FnMut(f64, &[(usize, usize)
     }
 }
 
-
 impl<'a> Search<'a> {
     /// A search over `t` allowing `max_obs` observations.
     pub fn new(t: &'a Tables<'a>, cfg: SearchConfig, max_obs: usize) -> Self {
@@ -384,12 +383,6 @@ impl<'a> Search<'a> {
         best
     }
 
-    /// The worlds of state `s` for the lower bound: one per joint
-    /// hypothesis of the unresolved features bounding unmeasured gaps, with
-    /// its weight, the gaps passable in it (cost: the drive) and the gaps
-    /// still undecided in it (cost: one more observation, then the drive;
-    /// only while observations are left).
-
     /// The children of observing gap `g` from viewpoint `v` in state `s`.
     pub fn children(&self, s: &State, v: usize, g: usize) -> Vec<Child> {
         let t = self.t;
@@ -482,5 +475,4 @@ impl<'a> Search<'a> {
         });
         out
     }
-
 }

@@ -21,7 +21,6 @@ pub fn pass_cap(mean: f64, var: f64, robot: f64) -> f64 {
     (p / PHI3).min(1.0)
 }
 
-
 /// Inverse of the standard normal CDF (Acklam's rational approximation
 /// refined by one Halley step; relative error below 1e-13 in the body).
 pub fn normal_quantile(p: f64) -> f64 {
@@ -203,4 +202,3 @@ pub(super) fn last_cap(q: f64, m: f64, var: f64, robot: f64, best_var: Option<f6
         None => q,
     }
 }
-

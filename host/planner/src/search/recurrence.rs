@@ -335,5 +335,4 @@ impl Search<'_> {
         }
         r.value
     }
-
 }

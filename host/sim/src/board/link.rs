@@ -88,7 +88,12 @@ pub(crate) struct SimLink {
 }
 
 impl SimLink {
-    pub(crate) fn new(pty: Pty, path: PathBuf, config: &EmulatorConfig, shared: Arc<Shared>) -> Self {
+    pub(crate) fn new(
+        pty: Pty,
+        path: PathBuf,
+        config: &EmulatorConfig,
+        shared: Arc<Shared>,
+    ) -> Self {
         Self {
             pty: Some(pty),
             path,

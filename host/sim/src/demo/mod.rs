@@ -526,4 +526,3 @@ fn describe_hypotheses<'a>(hs: impl Iterator<Item = (f64, &'a Gaussian2)>) -> St
     .collect::<Vec<_>>()
     .join(" | ")
 }
-

@@ -288,4 +288,3 @@ mod tests {
         assert!(e.contains("speed"), "{e}");
     }
 }
-

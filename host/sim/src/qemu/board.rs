@@ -34,9 +34,18 @@ impl QemuBoard {
     pub fn start(elf: &Path, work: &Path, frame: &StereoFrame) -> Result<Self, String> {
         std::fs::create_dir_all(work).map_err(|e| format!("{}: {e}", work.display()))?;
         let rows = work.join("camera.rows");
-        rows::write(&rows, frame.width, frame.height, &[(&frame.left, &frame.right)])?;
+        rows::write(
+            &rows,
+            frame.width,
+            frame.height,
+            &[(&frame.left, &frame.right)],
+        )?;
         let log = work.join("defmt.bin");
-        let run = QemuRun::mps2(elf, Some(log.clone()), vec![format!("rows={}", rows.display())]);
+        let run = QemuRun::mps2(
+            elf,
+            Some(log.clone()),
+            vec![format!("rows={}", rows.display())],
+        );
         let mut command = run.command()?;
         command.stderr(Stdio::null());
         let process = QemuProcess::spawn_command(command, Echo::Drop, Duration::from_secs(10))?;

@@ -161,7 +161,11 @@ impl QemuProcess {
 
     /// [`spawn`](Self::spawn) of a prepared command (e.g. with a `pre_exec`
     /// hook added).
-    pub fn spawn_command(mut command: Command, echo: Echo, limit: Duration) -> Result<Self, String> {
+    pub fn spawn_command(
+        mut command: Command,
+        echo: Echo,
+        limit: Duration,
+    ) -> Result<Self, String> {
         let mut child = command
             .stdout(Stdio::piped())
             .spawn()

@@ -18,7 +18,11 @@ pub type FramePair<'a> = (&'a [u8], &'a [u8]);
 
 /// The frames' rows interleaved as the board reads them, without the
 /// header. Every image must be `width × height` bytes.
-pub fn frame_bytes(width: usize, height: usize, frames: &[FramePair<'_>]) -> Result<Vec<u8>, String> {
+pub fn frame_bytes(
+    width: usize,
+    height: usize,
+    frames: &[FramePair<'_>],
+) -> Result<Vec<u8>, String> {
     let size = width * height;
     let mut out = Vec::with_capacity(frames.len() * 2 * size);
     for (k, (l, r)) in frames.iter().enumerate() {
@@ -29,7 +33,10 @@ pub fn frame_bytes(width: usize, height: usize, frames: &[FramePair<'_>]) -> Res
                 r.len()
             ));
         }
-        for (lr, rr) in l.chunks_exact(width.max(1)).zip(r.chunks_exact(width.max(1))) {
+        for (lr, rr) in l
+            .chunks_exact(width.max(1))
+            .zip(r.chunks_exact(width.max(1)))
+        {
             out.extend_from_slice(lr);
             out.extend_from_slice(rr);
         }
@@ -40,7 +47,8 @@ pub fn frame_bytes(width: usize, height: usize, frames: &[FramePair<'_>]) -> Res
 /// A whole row file of `frames`, all `width × height`.
 pub fn encode(width: usize, height: usize, frames: &[FramePair<'_>]) -> Result<Vec<u8>, String> {
     let w = u16::try_from(width).map_err(|_| format!("width {width} does not fit the row file"))?;
-    let h = u16::try_from(height).map_err(|_| format!("height {height} does not fit the row file"))?;
+    let h =
+        u16::try_from(height).map_err(|_| format!("height {height} does not fit the row file"))?;
     let n = u32::try_from(frames.len()).map_err(|_| "too many frames for the row file")?;
     let mut out = Vec::with_capacity(HEADER_LEN as usize + frames.len() * 2 * width * height);
     out.extend_from_slice(&ROWS_MAGIC);
@@ -54,7 +62,12 @@ pub fn encode(width: usize, height: usize, frames: &[FramePair<'_>]) -> Result<V
 /// Write a row file of `frames` at `path` (its folder made if needed): a
 /// new file renamed over the old one, so a board never reads a half-written
 /// one.
-pub fn write(path: &Path, width: usize, height: usize, frames: &[FramePair<'_>]) -> Result<(), String> {
+pub fn write(
+    path: &Path,
+    width: usize,
+    height: usize,
+    frames: &[FramePair<'_>],
+) -> Result<(), String> {
     let bytes = encode(width, height, frames)?;
     let err = |e: std::io::Error| format!("{}: {e}", path.display());
     if let Some(dir) = path.parent() {
