@@ -5,6 +5,7 @@ use glance_firmware::Config;
 
 /// A named firmware configuration (thresholds with the default rig).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+#[non_exhaustive]
 pub enum Preset {
     /// `Config::DEFAULT`: SPEC §2–§3 as written (synthetic cameras, the
     /// board's boot configuration).

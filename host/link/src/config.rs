@@ -19,7 +19,7 @@ pub struct LinkConfig {
     /// Longest silence within an observation before the capture is retried.
     pub capture_timeout: Duration,
     /// Capture attempts (timeouts, resets, broken observations) before
-    /// [`Link::capture`] fails.
+    /// [`Link::capture`](crate::Link::capture) fails.
     pub capture_attempts: u32,
     /// Captures to try for an observation with no mixture missing.
     pub complete_attempts: u32,

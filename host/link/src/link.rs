@@ -36,6 +36,7 @@ use crate::stats::LinkStats;
 
 /// Why the link failed.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum LinkError {
     /// The board speaks another protocol version.
     #[error("{0}")]

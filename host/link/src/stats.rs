@@ -57,8 +57,8 @@ pub struct LinkStats {
     /// `Log` frames from the board.
     pub logs: u64,
     /// defmt log messages decoded (from `Log` frames or a separate log
-    /// channel fed with [`Link::feed_board_log`]) with the board ELF's
-    /// table ([`Link::set_defmt`]), printed on the logger (stderr).
+    /// channel fed with [`Link::feed_board_log`](crate::Link::feed_board_log)) with the board ELF's
+    /// table ([`Link::set_defmt`](crate::Link::set_defmt)), printed on the logger (stderr).
     pub log_messages: u64,
     /// defmt frames that did not decode, plus every `Log` frame received
     /// while no ELF is known (nothing received is dropped uncounted).

@@ -118,6 +118,7 @@ pub struct CaseMinimum {
 
 /// The rig and the knobs of the check.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct DisambiguationModel {
     /// The stereo rig (intrinsics, baseline, disparity range, `σ_e²`).
     pub rig: Rig,

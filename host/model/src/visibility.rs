@@ -160,6 +160,7 @@ pub fn segment_crossing(
 
 /// Why a point is or is not seen (see the module docs for the tests, in order).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Visibility {
     /// Seen by both cameras, in range, not occluded.
     Visible,

@@ -231,6 +231,7 @@ pub struct SceneViewpoints {
 
 /// Why a scene file was rejected.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum SceneError {
     /// Not valid TOML or not the scene schema (the message names the key).
     #[error("{0}")]

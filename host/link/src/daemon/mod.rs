@@ -77,6 +77,7 @@ pub struct MixtureJson {
 /// The events of the daemon, one JSON object per line, tagged by `event`.
 #[derive(Clone, Debug, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
+#[non_exhaustive]
 pub enum Event {
     /// The board answered the handshake.
     Handshake {

@@ -57,6 +57,7 @@ pub const MAX_HYPOTHESES: usize = 8;
 
 /// Tunables of the update; [`Default`] gives the documented constants.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[non_exhaustive]
 pub struct FusionConfig {
     /// Mahalanobis gate (χ²(2) quantile), dimensionless.
     pub gate: f64,

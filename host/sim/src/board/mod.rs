@@ -5,10 +5,10 @@
 //! `/dev/ttyACM0`, and talks to the code a real board runs.
 //!
 //! What is simulated around that loop:
-//! - the camera ([`camera::SimCamera`]): each `Capture` renders the stereo
+//! - the camera (`camera::SimCamera`): each `Capture` renders the stereo
 //!   pair at the robot's current pose ([`SimBoard::set_pose`]) with seeded
 //!   noise ([`frame_seed`]) and delivers its rows;
-//! - the wire ([`link::SimLink`], an `embedded_io` link over the pty), which
+//! - the wire (`link::SimLink`, an `embedded_io` link over the pty), which
 //!   injects the faults of [`Faults`] into the board → host bytes: each byte
 //!   is dropped with probability `drop_rate` or replaced by a different
 //!   random byte with probability `corrupt_rate`; at a chosen capture the

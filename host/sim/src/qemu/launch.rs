@@ -21,6 +21,7 @@ pub enum Machine {
 
 /// Where one of QEMU's serial ports goes.
 #[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Serial {
     /// A pseudo-terminal (`-serial pty`); QEMU names it on its stdout.
     Pty,
