@@ -3,9 +3,6 @@
 //! loader, ground-truth rule or core would violate. The OpenCV peer is
 //! checked when it is installed (`cargo xtask setup`).
 
-use std::io::Write;
-use std::path::{Path, PathBuf};
-
 use glance::cli::eval::StereoArgs;
 use glance_eval::board::board_d_max;
 use glance_eval::peer::{self, PeerScene};
@@ -13,28 +10,12 @@ use glance_eval::report::evaluate;
 use glance_eval::run::{run_core, CoreOptions};
 use glance_eval::scene::{data_dir, Scene};
 
-fn root() -> PathBuf {
-    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    here.parent().map(Path::to_path_buf).unwrap_or(here)
-}
-
-fn skip(test: &str, reason: &str) {
-    if let Some(log) = std::env::var_os("GLANCE_SKIP_LOG") {
-        if let Ok(mut f) = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(log)
-        {
-            let _ = writeln!(f, "{test}: {reason}");
-        }
-    }
-    eprintln!("skipped {test}: {reason}");
-}
+use glance_tests::qemu::{repo_root, skip};
 
 const SCENES: &[&str] = &["tsukuba", "teddy", "motorcycle", "books"];
 
 fn load(test: &str) -> Option<Vec<Scene>> {
-    let dir = data_dir(&root());
+    let dir = data_dir(&repo_root());
     if !SCENES
         .iter()
         .all(|s| dir.join(s).join("calib.txt").is_file())

@@ -4,7 +4,6 @@
 //! board ELF (`GLANCE_QEMU_ELF`, else `boards/target/thumbv7em-none-eabihf/
 //! release/glance-mps2-an386`, built by `cargo xtask test`) is missing.
 
-use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use glance_link::{Link, LinkConfig};
@@ -14,29 +13,10 @@ use glance_sim::native::FirmwareCore;
 use glance_sim::qemu::{elf_path, qemu_available, QemuBoard};
 use glance_sim::StereoCamera;
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_default()
-}
-
-fn skip(name: &str, why: &str) {
-    if let Some(p) = std::env::var_os("GLANCE_SKIP_LOG") {
-        use std::io::Write;
-        if let Ok(mut f) = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(p)
-        {
-            let _ = writeln!(f, "{name}: {why}");
-        }
-    }
-    eprintln!("{name}: skipped: {why}");
-}
+use glance_tests::qemu::{repo_root, skip};
 
 fn board(name: &str) -> Option<(QemuBoard, glance_sim::StereoFrame)> {
-    let elf = elf_path(&root());
+    let elf = elf_path(&repo_root());
     if !qemu_available() {
         skip(name, "qemu-system-arm is not installed");
         return None;
@@ -91,7 +71,7 @@ fn hil_qemu_observation_equals_in_process_pipeline() {
 #[test]
 fn hil_qemu_full_demo_reaches_the_goal() {
     let name = "hil_qemu_full_demo_reaches_the_goal";
-    let elf = elf_path(&root());
+    let elf = elf_path(&repo_root());
     if !qemu_available() {
         return skip(name, "qemu-system-arm is not installed");
     }
@@ -165,7 +145,7 @@ fn hil_qemu_board_log_is_decoded_in_log_frames() {
     };
     // The board's real defmt stream (its UART1) after a handshake and a
     // capture, decoded by the demo's path.
-    let elf = elf_path(&root());
+    let elf = elf_path(&repo_root());
     let mut link = open(&b);
     link.set_defmt(DefmtLog::from_elf(&elf).expect("the ELF has a defmt table"));
     link.capture().expect("an observation");
