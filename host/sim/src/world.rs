@@ -21,6 +21,7 @@
 //! texture = { kind = "plain", level = 150.0 }
 //! ```
 
+use glance_model::visibility::point_segment_distance;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -469,17 +470,6 @@ impl World {
         }
         out
     }
-}
-
-/// Distance from point `p` to segment `a→b` (metres).
-pub fn point_segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
-    let ab = b - a;
-    let l2 = ab.norm_squared();
-    if l2 <= 0.0 {
-        return (p - a).norm();
-    }
-    let t = ((p - a).dot(&ab) / l2).clamp(0.0, 1.0);
-    (p - (a + ab * t)).norm()
 }
 
 fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
