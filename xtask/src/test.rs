@@ -1,8 +1,9 @@
 //! `cargo xtask test`: the README's test command and CI's only step.
 //!
 //! Steps, each failing loudly: setup; `cargo fmt --check` on both
-//! workspaces; `cargo clippy -D warnings` on both; `protocol` and `firmware`
-//! built and linted (clippy) for the thumb target (proving `no_std` without heap); every board
+//! workspaces; `cargo clippy -D warnings` on both; `protocol`, `firmware`
+//! and `board-link` built and linted (clippy) for the thumb target
+//! (proving `no_std` without heap); every board
 //! built; `cargo test` on the host workspace (which includes the QEMU
 //! hardware-in-the-loop tests, fed the board ELFs built before). The output
 //! ends with one summary line `glance: N passed, N failed, N skipped`.
@@ -24,7 +25,7 @@ fn cargo() -> Command {
 /// Build the no_std libraries for the thumb target.
 pub fn thumb_libs(route: Route) -> Result<(), String> {
     let root = sh::root();
-    for krate in ["protocol", "firmware"] {
+    for krate in ["protocol", "firmware", "board-link"] {
         let manifest = root.join(krate).join("Cargo.toml");
         let manifest = manifest.to_string_lossy().into_owned();
         let mut c = route.cargo(&["build", "--manifest-path", &manifest, "--target", THUMB]);
