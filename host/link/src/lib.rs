@@ -6,7 +6,7 @@
 //!
 //! | module | owns |
 //! |---|---|
-//! | [`link`], [`capture`] | the conversation of `glance_protocol`: handshake, configuration, captures with retries, reconnects |
+//! | [`link`] (and `capture`) | the conversation of `glance_protocol`: handshake, configuration, captures with retries, reconnects |
 //! | [`config`], [`stats`] | the link's settings and what it saw |
 //! | [`wire`] | the wire types (`glance_protocol`, `f32`) to the model's (`glance_model`, `f64`) and back |
 //! | [`defmt_log`] | the board's defmt log, decoded with its ELF |
@@ -19,7 +19,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
-pub mod capture;
+mod capture;
 pub mod config;
 pub mod daemon;
 pub mod defmt_log;
