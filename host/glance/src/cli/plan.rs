@@ -1,0 +1,67 @@
+//! `glance plan SCENE [--json] [--svg FILE] [--exhaustive] [--budget-ms N]`:
+//! plan from a scene file and print the plan (text or JSON).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+
+use glance_planner::scene::Scene;
+use glance_planner::{plan, plan_minimal, PlannerOptions};
+
+/// Arguments of `glance plan`.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// The scene file (TOML; see `host/scenes/`).
+    pub scene: PathBuf,
+    /// Print the plan as JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Also draw the plan on the top view (SVG), as in the paper's Fig. 11.
+    #[arg(long)]
+    pub svg: Option<PathBuf>,
+    /// Turn pruning off (verification; slow on large scenes).
+    #[arg(long)]
+    pub exhaustive: bool,
+    /// Anytime budget in milliseconds: return the incumbent when it runs out.
+    #[arg(long)]
+    pub budget_ms: Option<u64>,
+    /// Use the planner's own simple visibility/disambiguation predicate
+    /// instead of the full models.
+    #[arg(long)]
+    pub minimal_models: bool,
+    /// Slices of the undecided band of eq. 5.
+    #[arg(long, default_value_t = 3)]
+    pub undecided_nodes: usize,
+}
+
+/// Run `glance plan`.
+pub fn run(args: PlanArgs) -> Result<(), String> {
+    let text = std::fs::read_to_string(&args.scene)
+        .map_err(|e| format!("cannot read {}: {e}", args.scene.display()))?;
+    let scene = Scene::from_toml_str(&text).map_err(|e| e.to_string())?;
+    let problem = scene
+        .problem()
+        .map_err(|e| format!("{}: {e}", args.scene.display()))?;
+    let mut options = PlannerOptions::default();
+    options.exhaustive = args.exhaustive;
+    options.budget = args.budget_ms.map(Duration::from_millis);
+    options.undecided_nodes = args.undecided_nodes;
+    let p = if args.minimal_models {
+        plan_minimal(&problem, &options)
+    } else {
+        plan(&problem, &options)
+    };
+    if args.json {
+        println!("{}", p.to_json());
+    } else {
+        print!("scene {}\n{}", scene.name, p.to_text());
+    }
+    if let Some(out) = &args.svg {
+        glance_eval::figures::plan_svg::write(&problem, &p, out)?;
+        if !args.json {
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}

@@ -1,8 +1,0 @@
-//! The paper's figures as SVG (plotters' SVG backend).
-
-pub mod fig3;
-pub mod fig5;
-pub mod fig9;
-pub mod plan_svg;
-pub mod raster;
-pub mod svg;
