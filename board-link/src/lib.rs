@@ -16,6 +16,10 @@
 //! in-memory link.
 #![no_std]
 #![forbid(unsafe_code)]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
+)]
 #![warn(missing_docs)]
 
 use glance_firmware::{wire, Config, StereoCore};

@@ -1,8 +1,8 @@
 //! Configuration of the stereo core: the rig (camera model and the
 //! quantization-error model) and the thresholds of extraction and matching,
-//! in one [`Config`] (SPEC §1–§3).
+//! in one [`Config`] (model.md §1–§3).
 //!
-//! All defaults are for the default rig of SPEC §1 (320×240 8-bit grey,
+//! All defaults are for the default rig of model.md §1 (320×240 8-bit grey,
 //! `f = 320 px`, `cx = 159.5`, `cy = 119.5`, `b = 0.15 m`). Columns `u` and
 //! rows `v` are pixels with the centre of pixel `k` at coordinate `k`
 //! (so `cx = 159.5` is the centre of a 320-pixel row).
@@ -28,7 +28,7 @@ pub struct Rig {
     /// `Hello`).
     pub mount_height: f32,
     /// Per-edge-point variance of the horizontal position, px²: the
-    /// quantization error of the sub-pixel detector (SPEC §2.4).
+    /// quantization error of the sub-pixel detector (model.md §2.4).
     ///
     /// Default [`SIGMA_E2`](crate::edge::SIGMA_E2), measured by the test
     /// `edge::tests::sigma_e2_measured_on_synthetic_edges`. A segment uses
@@ -38,7 +38,7 @@ pub struct Rig {
 }
 
 impl Rig {
-    /// The default rig (SPEC §1).
+    /// The default rig (model.md §1).
     pub const DEFAULT: Rig = Rig {
         f: 320.0,
         cx: 159.5,
@@ -56,8 +56,8 @@ impl Default for Rig {
     }
 }
 
-/// Thresholds of segment extraction (SPEC §2) and stereo matching (SPEC §3).
-/// All of them are on the wire (protocol version 3's `Configure`: SPEC's in
+/// Thresholds of segment extraction (model.md §2) and stereo matching (model.md §3).
+/// All of them are on the wire (protocol version 3's `Configure`: the contract's in
 /// `glance_protocol::Thresholds`, the others in
 /// `glance_protocol::MatchingSettings`; see [`crate::wire`]).
 #[non_exhaustive]
@@ -98,11 +98,11 @@ pub struct Thresholds {
     /// [`MAX_HYPOTHESES`](crate::MAX_HYPOTHESES); 0 acts as 1).
     pub k: u8,
     /// Linking window, px: an edge point continues a chain whose last point
-    /// is within `±link_tol` (default 1, SPEC §2.2; clamped to `0..=8`).
+    /// is within `±link_tol` (default 1, model.md §2.2; clamped to `0..=8`).
     pub link_tol: f32,
     /// Overlap gate relative to the *shorter* segment: when `true`, a
     /// candidate needs `overlap / min(rows_l, rows_r) >= ρ_min` instead of
-    /// SPEC §3's `overlap / max(..)` (the score keeps SPEC's ρ). A right
+    /// model.md §3's `overlap / max(..)` (the score keeps the contract's ρ). A right
     /// edge broken into pieces then offers every piece as a candidate.
     /// Default `false`.
     pub rho_shorter: bool,
@@ -144,7 +144,7 @@ pub struct Thresholds {
     /// 0: off, the default.
     pub uniqueness: f32,
     /// Variance of the error common to all rows of a match, px² (0: off,
-    /// the default). SPEC §2.4's model takes the rows'
+    /// the default). model.md §2.4's model takes the rows'
     /// edge errors as independent, so they average down with `1/n`; on
     /// real edges part of the error is the same in every row (blur,
     /// texture, aliasing, and the two sensors integrating different
@@ -231,12 +231,12 @@ impl Thresholds {
     /// 0.0834 px², calibrated on the Middlebury motorcycle pair; the
     /// evaluation recalibrates it every run). No per-pixel cost beyond the
     /// side intensities of each edge point. Measured on the Middlebury
-    /// scenes (docs/evaluation.md, same left segments) against SPEC's
+    /// scenes (docs/evaluation.md, same left segments) against the contract's
     /// defaults: recall books 48.4→71.3 %, motorcycle 50.7→85.0 %, teddy
     /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→31.3,
     /// 56.2→16.8, 63.7→18.7, 36.0→6.0 % (40.9, 24.8, 28.6, 8.0 % before
     /// the support). The synthetic tests use
-    /// [`DEFAULT`](Self::DEFAULT) (SPEC §2–§3 as written).
+    /// [`DEFAULT`](Self::DEFAULT) (model.md §2–§3 as written).
     pub const REAL_CAMERA: Thresholds = Thresholds {
         dc_max: 0.2,
         rho_shorter: true,
@@ -469,7 +469,7 @@ pub struct Config {
 }
 
 impl Config {
-    /// Defaults for the default rig (SPEC §1).
+    /// Defaults for the default rig (model.md §1).
     pub const DEFAULT: Config = Config {
         rig: Rig::DEFAULT,
         thresholds: Thresholds::DEFAULT,

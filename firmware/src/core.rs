@@ -1,4 +1,4 @@
-//! The streaming stereo pipeline: rows in, mixtures out (SPEC §2–§3).
+//! The streaming stereo pipeline: rows in, mixtures out (model.md §2–§3).
 //!
 //! ```text
 //! begin(frame_id) ─► push_rows(left, right) × H ─► finish(sink) ─► Summary

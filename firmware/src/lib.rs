@@ -1,5 +1,5 @@
 //! glance firmware core: vertical line segments from streamed stereo rows,
-//! their quantization-error covariance, and stereo mixtures (SPEC §2–§3).
+//! their quantization-error covariance, and stereo mixtures (model.md §2–§3).
 //!
 //! `no_std`, no heap, no `alloc`, and no panics on any input: every
 //! capacity is a const generic, every overflow is counted. `unsafe` only
@@ -41,7 +41,7 @@
 //!
 //! # Real cameras: [`Thresholds::REAL_CAMERA`]
 //!
-//! [`Config::DEFAULT`] is SPEC §2–§3 as written, and the synthetic tests use
+//! [`Config::DEFAULT`] is model.md §2–§3 as written, and the synthetic tests use
 //! it. On real pairs a straight edge breaks into chains that differ between
 //! the views, so [`Thresholds::REAL_CAMERA`] (used by `glance eval stereo`)
 //! keeps the left segments (the observations) as they are and loosens only
@@ -70,7 +70,7 @@
 //! - [`Config`] `{ rig: `[`Rig`]`, thresholds: `[`Thresholds`]` }`, with
 //!   [`Config::DEFAULT`] for the default rig; [`Config::apply`] takes the
 //!   host's `Configure` (`glance_protocol::Configuration`: every
-//!   threshold — SPEC's and the matching settings beyond it, so either
+//!   threshold — the contract's and the matching settings beyond it, so either
 //!   preset, [`Config::DEFAULT`] or [`Config::REAL_CAMERA`] — and the rig,
 //!   σ_e² included), all or nothing, and names the first bad field
 //!   ([`wire::BadConfig`]).

@@ -88,7 +88,7 @@ mod tests;
 /// Protocol version spoken by this crate (the first field of `Hello`).
 /// Version 2: `Configure` carries a [`Configuration`] (thresholds and
 /// rig) instead of [`Thresholds`] alone. Version 3: the [`Configuration`]
-/// also carries [`MatchingSettings`] (every firmware tunable beyond SPEC),
+/// also carries [`MatchingSettings`] (every firmware tunable beyond the contract),
 /// so a host can set any firmware preset.
 pub const PROTOCOL_VERSION: u16 = 3;
 

@@ -46,7 +46,7 @@
 //!   order (its postcard form is the variant index).
 //!
 //! Units: SI (metres) for positions, pixels and rows for image geometry,
-//! as SPEC §1 says; fixed-point fields say their scale in their name
+//! as model.md §1 says; fixed-point fields say their scale in their name
 //! (`_q6` = ×64, `_q12` = ×4096, `_q4` = ×16) and have `f32` accessors.
 
 use heapless::{String, Vec};
@@ -97,7 +97,7 @@ pub struct FirmwareVersion {
     pub patch: u16,
 }
 
-/// The board's stereo rig (SPEC §1), in SI units and pixels. The host
+/// The board's stereo rig (model.md §1), in SI units and pixels. The host
 /// builds its rig model from these instead of assuming the defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -116,7 +116,7 @@ pub struct RigParams {
     pub height: u16,
     /// Height of the optical centres above the floor, metres.
     pub mount_height: f32,
-    /// Variance of one edge point's horizontal position, px² (SPEC §2.4).
+    /// Variance of one edge point's horizontal position, px² (model.md §2.4).
     pub sigma_e2: f32,
     /// Smallest disparity the matcher accepts, pixels.
     pub d_min: f32,
@@ -125,7 +125,7 @@ pub struct RigParams {
 }
 
 impl Default for RigParams {
-    /// The default rig of SPEC §1 (320×240, f = 320 px, b = 0.15 m,
+    /// The default rig of model.md §1 (320×240, f = 320 px, b = 0.15 m,
     /// σ_e² = 1/12 px², disparities 4–96 px).
     fn default() -> Self {
         Self {
@@ -177,7 +177,7 @@ pub struct Hello {
     pub capacities: Capacities,
 }
 
-/// The firmware's tunables in wire form (SPEC §2–§3). The firmware maps
+/// The firmware's tunables in wire form (model.md §2–§3). The firmware maps
 /// them onto its configuration and answers a bad value with an
 /// [`ErrorReport`] of code [`ErrorCode::BAD_CONFIG`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -209,7 +209,7 @@ pub struct Thresholds {
     pub k: u8,
 }
 
-/// The rig settings a host may set on a board (SPEC §1, §2.4): the camera
+/// The rig settings a host may set on a board (model.md §1, §2.4): the camera
 /// model and the quantization-error model. The image size and the
 /// disparity range are not here: the size is the board's hardware, the
 /// range is in [`Thresholds`].
@@ -227,7 +227,7 @@ pub struct RigSettings {
     /// Height of the optical centres above the floor, metres (`0..=100`).
     pub mount_height: f32,
     /// Variance of one edge point's horizontal position, px²
-    /// (`0 < σ_e² <= 10000`; SPEC §2.4).
+    /// (`0 < σ_e² <= 10000`; model.md §2.4).
     pub sigma_e2: f32,
 }
 
@@ -250,11 +250,11 @@ impl RigSettings {
     }
 }
 
-/// The firmware's tunables beyond SPEC's [`Thresholds`] (protocol
+/// The firmware's tunables beyond the contract's [`Thresholds`] (protocol
 /// version 3): the right image's acceptance, the linking window, how
 /// candidates are gated and merged, the side-intensity, uniqueness and
 /// correlated-error terms of the weight, and the neighbourhood support.
-/// A firmware preset (SPEC as written, or the real-camera preset) is a
+/// A firmware preset (the contract as written, or the real-camera preset) is a
 /// [`Thresholds`] and a [`MatchingSettings`]; "0: off" fields disable
 /// their term, "0: same as left" fields fall back to the left image's
 /// threshold. Ranges in brackets are what the firmware accepts; anything
@@ -312,8 +312,8 @@ pub struct MatchingSettings {
 }
 
 /// The body of [`HostMessage::Configure`] (protocol version 3): every
-/// firmware tunable — SPEC's thresholds, the rig, and the matching
-/// settings beyond SPEC — applied all or nothing. A refused value is
+/// firmware tunable — the contract's thresholds, the rig, and the matching
+/// settings beyond the contract — applied all or nothing. A refused value is
 /// answered with an [`ErrorReport`] of code [`ErrorCode::BAD_CONFIG`] whose
 /// `detail` is the field's index in declaration order: 0–11 the fields of
 /// [`Thresholds`], 12–17 those of [`RigSettings`] (12 = `f`, …,
@@ -326,11 +326,11 @@ pub struct MatchingSettings {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Configuration {
-    /// Extraction and matching thresholds (SPEC §2–§3).
+    /// Extraction and matching thresholds (model.md §2–§3).
     pub thresholds: Thresholds,
     /// Camera and quantization-error model.
     pub rig: RigSettings,
-    /// The firmware's tunables beyond SPEC.
+    /// The firmware's tunables beyond the contract.
     pub matching: MatchingSettings,
 }
 
@@ -368,7 +368,7 @@ pub enum Polarity {
     Falling,
 }
 
-/// A left segment's image geometry (SPEC §2.3): the line
+/// A left segment's image geometry (model.md §2.3): the line
 /// `u = a + c (v - v̄)` over rows `v_top..=v_bot`, in fixed point.
 ///
 /// | field         | unit            | scale | resolution   |
@@ -460,7 +460,7 @@ impl SegmentGeometry {
     }
 }
 
-/// `Mixture`: one left segment and its stereo hypotheses (SPEC §3), in the
+/// `Mixture`: one left segment and its stereo hypotheses (model.md §3), in the
 /// camera frame. An unambiguous segment has one hypothesis of weight 1.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]

@@ -17,7 +17,7 @@ use glance_tests::qemu::{self, QemuBoard};
 /// The pair every test feeds the board (384×288, exactly 1.2× the board's
 /// 320×240 in both axes).
 const SCENE: &str = "tsukuba";
-/// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a
+/// Time for the first reply (CONTRIBUTING.md: allow 1.5 s; slack for a
 /// loaded 2-core machine).
 const FIRST_REPLY: Duration = Duration::from_secs(10);
 /// Time for a whole capture's stream.
@@ -298,7 +298,7 @@ fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
     }
     assert_eq!(board_end, native_end, "ObservationEnd differs");
     // The configuration took effect: the same rows give other mixtures
-    // under SPEC's thresholds, and other weights without the support.
+    // under the contract's thresholds, and other weights without the support.
     let (spec, _) = host_native(Config::DEFAULT, &left, &right, 11, begin.frame_id);
     assert_ne!(spec, native, "REAL_CAMERA and DEFAULT agree: not applied?");
     let mut no_support = real;

@@ -18,7 +18,7 @@ use glance_firmware::Config;
 use glance_link::{Link, LinkConfig};
 use glance_tests::qemu::{self, QemuBoard};
 
-/// Time for the first reply (DEVELOPERS.md: allow 1.5 s; slack for a
+/// Time for the first reply (CONTRIBUTING.md: allow 1.5 s; slack for a
 /// loaded 2-core machine).
 const FIRST_REPLY: Duration = Duration::from_secs(10);
 

@@ -27,7 +27,7 @@ use glance_sim::qemu::{Echo, QemuProcess};
 use crate::setup;
 use crate::sh::{self, step};
 use crate::test::boards_cargo;
-/// The board's row width and frame height (SPEC §1 default rig).
+/// The board's row width and frame height (model.md §1 default rig).
 pub const BOARD_W: usize = 320;
 /// Rows per frame on the board.
 pub const BOARD_H: usize = 240;

@@ -33,7 +33,7 @@ mod uart;
 use cortex_m_rt::{entry, exception, ExceptionFrame};
 use cortex_m_semihosting::{debug, hprintln};
 
-/// Pixels per camera row on this board (SPEC §1 default rig).
+/// Pixels per camera row on this board (model.md §1 default rig).
 pub const WIDTH: usize = 320;
 /// Rows per frame on this board.
 pub const HEIGHT: u16 = 240;

@@ -1,4 +1,4 @@
-//! Edge points on one image row (SPEC §2.1): horizontal differentiation
+//! Edge points on one image row (model.md §2.1): horizontal differentiation
 //! `g(u) = I(u+1) − I(u−1)`, local maxima of `|g|` with `|g| >= T_g`,
 //! sub-pixel position (a four-sample centroid, see [`EdgeScanner`]),
 //! polarity and contrast.
@@ -16,7 +16,7 @@
 pub const SUBPIXEL: i32 = 256;
 
 /// Per-edge variance of the sub-pixel column, px², of the detector on
-/// noise-free 8-bit edges (the quantization error, SPEC §2.4): area-sampled
+/// noise-free 8-bit edges (the quantization error, model.md §2.4): area-sampled
 /// step edges at uniformly random sub-pixel positions, contrast uniform in
 /// 24..200 grey levels, intensities rounded to 8 bits. Measured by
 /// `edge::tests::sigma_e2_measured_on_synthetic_edges`: 3.0e-5 px², i.e.
@@ -93,7 +93,7 @@ fn grad(row: &[u8], u: usize) -> i32 {
 /// maximum is `|g(u)| > σ g(u−1)` and `|g(u)| >= σ g(u+1)` with `σ = sign g(u)`
 /// (a plateau yields one point, its left end).
 ///
-/// **Sub-pixel position (a documented deviation from SPEC §2.1's
+/// **Sub-pixel position (a documented deviation from model.md §2.1's
 /// parabola).** Let `p, p+1` be the maximum and its larger neighbour. The
 /// column is the centroid of the signed samples `g(p−1..=p+2)`. On an
 /// area-sampled step edge `g` is non-zero on three pixels, which lie in

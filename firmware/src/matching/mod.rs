@@ -1,4 +1,4 @@
-//! Stereo matching of segments and the mixtures it produces (SPEC §3).
+//! Stereo matching of segments and the mixtures it produces (model.md §3).
 //!
 //! For a left segment `l`, every right segment `r` of the same polarity is a
 //! candidate when, with `[v0, v1]` the rows both cover and
@@ -37,10 +37,10 @@
 //! a new one, the same.
 //!
 //! Triangulation: `Z = f b / d`, `X = b s / (2 d)`, `s = u_l + u_r − 2 cx`;
-//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in SPEC §3, with the column
-//! variances of [`column_vars`] (SPEC §2.4 plus half of `corr_var` each).
+//! covariance `J diag(σ_l², σ_r²) Jᵀ`, `J` as in model.md §3, with the column
+//! variances of [`column_vars`] (model.md §2.4 plus half of `corr_var` each).
 //!
-//! **Overlap approximation.** SPEC §2.4 asks for the column of each segment
+//! **Overlap approximation.** model.md §2.4 asks for the column of each segment
 //! from its edges in the overlap rows. The firmware keeps only whole-segment
 //! sums, so it evaluates each segment's *whole* fit at `v_m`, with the exact
 //! variance of that estimate, `σ² (1/n + (v_m − v̄)²/S_vv)`. For a straight

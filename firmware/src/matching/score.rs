@@ -1,4 +1,4 @@
-//! The candidate gates and the score of a pair of segments (SPEC §3), and
+//! The candidate gates and the score of a pair of segments (model.md §3), and
 //! the triangulation of a match with its linearised covariance.
 
 use nalgebra::{Matrix2, Vector2};
@@ -35,7 +35,7 @@ pub fn triangulate(
     Some(([x, z], cov.transpose().into()))
 }
 
-/// Variances of the columns `u_l(v_m)`, `u_r(v_m)` of a match, px²: SPEC
+/// Variances of the columns `u_l(v_m)`, `u_r(v_m)` of a match, px²: model.md
 /// §2.4's `σ² (1/n + (v_m − v̄)²/S_vv)` of each segment plus half of
 /// [`Thresholds::corr_var`](crate::Thresholds::corr_var) each (a NaN,
 /// infinite or negative `corr_var` adds nothing).
@@ -49,7 +49,7 @@ pub fn column_vars(cfg: &Config, l: &Segment, r: &Segment, v_m: f32) -> (f32, f3
     (l.var_at(v_m) + half, r.var_at(v_m) + half)
 }
 
-/// The gate of SPEC §3 a right segment failed as a candidate for a left
+/// The gate of model.md §3 a right segment failed as a candidate for a left
 /// one. [`candidate`] tests them cheapest first: polarity, shared rows
 /// (failing as `Overlap`), disparity, direction, overlap ratio, contrast.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -67,7 +67,7 @@ pub enum Gate {
     Contrast,
 }
 
-/// A right segment that passed every gate of SPEC §3 for a left segment.
+/// A right segment that passed every gate of model.md §3 for a left segment.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Candidate {
     /// Row `v_m` in the middle of the shared rows.
@@ -76,7 +76,7 @@ pub struct Candidate {
     pub u_left: f32,
     /// Right column `u_r(v_m)`, px.
     pub u_right: f32,
-    /// Overlap ratio `ρ` (against the longer segment, SPEC §3).
+    /// Overlap ratio `ρ` (against the longer segment, model.md §3).
     pub rho: f32,
     /// Unnormalised score `s`.
     pub score: f32,

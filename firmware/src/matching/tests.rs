@@ -36,7 +36,7 @@ fn seg(v_top: u16, v_bot: u16, u: f32) -> Segment {
 }
 
 /// A right edge broken into three pieces of 30 rows under a 100-row
-/// left segment: SPEC's gate (ρ against the longer segment) drops every
+/// left segment: the contract's gate (ρ against the longer segment) drops every
 /// piece; the real-camera preset offers them and merges them into one
 /// hypothesis at the true disparity, beside a distractor.
 #[test]

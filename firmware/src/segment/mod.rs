@@ -1,6 +1,6 @@
 //! Linking of edge points into vertical chains and the streaming
 //! least-squares line fit that turns a finished chain into a [`Segment`]
-//! (SPEC §2.2–§2.4). One [`Linker`] per camera.
+//! (model.md §2.2–§2.4). One [`Linker`] per camera.
 //!
 //! Memory is fixed by the const generics: at most `C` active chains and `S`
 //! stored segments per camera. An edge point that finds no free chain is
@@ -41,7 +41,7 @@ pub const MAX_ROWS: usize = 4096;
 /// Largest image width the core accepts (a compile-time check).
 pub const MAX_WIDTH: usize = 4096;
 
-/// A fitted vertical line segment of one image (SPEC §2.3): `u(v) = a +
+/// A fitted vertical line segment of one image (model.md §2.3): `u(v) = a +
 /// c (v − v̄)` over rows `v_top..=v_bot`. Columns and rows in pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -82,7 +82,7 @@ impl Segment {
         self.u_mean + self.slope * (v - self.v_mean)
     }
 
-    /// Variance of [`u_at`](Self::u_at), px² (SPEC §2.4):
+    /// Variance of [`u_at`](Self::u_at), px² (model.md §2.4):
     /// `σ² (1/n + (v − v̄)² / S_vv)` with `σ² = var_edge`.
     pub fn var_at(&self, v: f32) -> f32 {
         let dv = v - self.v_mean;

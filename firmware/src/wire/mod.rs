@@ -83,7 +83,7 @@ impl Thresholds {
     /// `3 <= n_min <= MAX_ROWS`, `c_max >= 0`, `r_max > 0`,
     /// `0 < d_min < d_max`, `0 <= ρ_min <= 1`, `Δc_max >= 0`, `σ_c > 0`,
     /// `σ_k > 0` (all finite), `1 <= k <= MAX_HYPOTHESES`. The settings
-    /// beyond SPEC are [`Thresholds::DEFAULT`]'s (see
+    /// beyond the contract are [`Thresholds::DEFAULT`]'s (see
     /// [`Thresholds::from_wire_full`] for all of them).
     pub fn from_wire(t: &proto::Thresholds) -> Result<Thresholds, BadConfig> {
         let checks = [
@@ -202,7 +202,7 @@ fn matching_checks(m: &proto::MatchingSettings) -> [bool; 17] {
 }
 
 impl Thresholds {
-    /// The settings beyond SPEC in wire form (fields 18–34 of a
+    /// The settings beyond the contract in wire form (fields 18–34 of a
     /// `Configure`).
     pub fn matching_to_wire(&self) -> proto::MatchingSettings {
         proto::MatchingSettings {
@@ -226,9 +226,9 @@ impl Thresholds {
         }
     }
 
-    /// Every threshold from the wire, validated: SPEC's
+    /// Every threshold from the wire, validated: the contract's
     /// ([`Thresholds::from_wire`], fields 0–11) and the settings beyond
-    /// SPEC ([`proto::MatchingSettings`], fields 18–34): every `f32`
+    /// the contract ([`proto::MatchingSettings`], fields 18–34): every `f32`
     /// finite, and
     ///
     ///

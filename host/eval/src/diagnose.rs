@@ -6,7 +6,7 @@
 //! shared rows is within [`TOLERANCE`] of `d_gt` (the matcher's own
 //! disparity). Each miss gets the first cause that applies:
 //!
-//! 1. some right segment at the truth passed every gate of SPEC §3, but it
+//! 1. some right segment at the truth passed every gate of model.md §3, but it
 //!    ranks below `K` other candidates ([`MissCause::TopK`]) or, ranked in
 //!    the top `K`, was merged into a wrong hypothesis within `merge_d`
 //!    ([`MissCause::Merged`]);

@@ -9,7 +9,7 @@
 //! - true weight: the weight of the correct hypothesis nearest the truth
 //!   (0 when none);
 //! - `z = (d − d_gt) / σ_d` of that hypothesis, `σ_d² = σ_l² + σ_r²` from
-//!   the quantization model (SPEC §2.4).
+//!   the quantization model (model.md §2.4).
 
 use serde::Serialize;
 

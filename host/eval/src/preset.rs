@@ -7,7 +7,7 @@ use glance_firmware::Config;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 #[non_exhaustive]
 pub enum Preset {
-    /// `Config::DEFAULT`: SPEC §2–§3 as written (synthetic cameras, the
+    /// `Config::DEFAULT`: model.md §2–§3 as written (synthetic cameras, the
     /// board's boot configuration).
     Spec,
     /// `Config::REAL_CAMERA`: real, textured, slightly blurred edges, with

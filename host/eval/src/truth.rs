@@ -21,7 +21,7 @@ use super::scene::DisparityMap;
 /// Half width of the per-row window, pixels.
 pub const GT_WINDOW: i64 = 2;
 
-/// The image geometry of a segment the rule needs (SPEC §2): rows
+/// The image geometry of a segment the rule needs (model.md §2): rows
 /// `v_top..=v_bot` (pixels, top down) and the fitted line
 /// `u = a + c (v − v̄)` (pixels).
 #[derive(Clone, Copy, Debug, PartialEq)]

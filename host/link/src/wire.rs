@@ -79,7 +79,7 @@ pub fn observation(pose: Pose, obs: &WireObservation) -> Observation {
 }
 
 /// The hypotheses of a wire mixture in the world frame, seen from `pose`:
-/// `μ_w = R μ + t`, `Σ_w = R Σ Rᵀ` (SPEC §4). Non-finite or non-SPD ones are
+/// `μ_w = R μ + t`, `Σ_w = R Σ Rᵀ` (model.md §4). Non-finite or non-SPD ones are
 /// dropped; the weights are as sent (not renormalised).
 pub fn world_hypotheses(pose: &Pose, m: &Mixture) -> Vec<(f64, Gaussian2)> {
     m.hypotheses

@@ -1,4 +1,4 @@
-//! Viewpoints that resolve a matching ambiguity (SPEC §5, paper §3.4).
+//! Viewpoints that resolve a matching ambiguity (model.md §5, paper §3.4).
 //!
 //! A feature seen from a first viewpoint has a true position `T` and a false
 //! one `F` (unknown which is which, so every hypothesis is taken as `T` in
@@ -367,7 +367,7 @@ impl DisambiguationModel {
     }
 }
 
-/// One viewpoint of the SPEC §5 check with its rotation computed once: the
+/// One viewpoint of the model.md §5 check with its rotation computed once: the
 /// fast form of [`DisambiguationModel::case_minima`] that only answers
 /// whether every case's minimum exceeds the threshold.
 ///
@@ -424,7 +424,7 @@ impl<'a> View<'a> {
     ///
     /// On the half-line the false match is `a + Z u` with `Z = f b / d`
     /// (world, m); its covariance `Σ_g` has `λ_max ≤ tr Σ_g = σ² ‖J‖²_F =
-    /// σ² (b² (d² + s²) / 2 + 2 f² b²) / d⁴` (SPEC §3's Jacobian, `s` linear
+    /// σ² (b² (d² + s²) / 2 + 2 f² b²) / d⁴` (model.md §3's Jacobian, `s` linear
     /// in `d`), so over the interval `λ_max(Σ_g + Σ_f) ≤ σ² (b² (d_b² +
     /// max s²) / 2 + 2 f² b²) / d_a⁴ + tr Σ_f` and eq. 4 is at least the
     /// squared distance from `F` to the interval's segment over that.
@@ -465,7 +465,7 @@ impl<'a> View<'a> {
             // jump end inside it.
             let (pa, pb) = (d_a * (1.0 - 1e-9), d_b * (1.0 + 1e-9));
             // Camera frame: Σ_g = σ² b² / d⁴ · C(d), C = [(d² + s²)/2, f s;
-            // f s, 2 f²] (SPEC §3's Jacobian). Over the piece, with `s`
+            // f s, 2 f²] (model.md §3's Jacobian). Over the piece, with `s`
             // between `s_1` and `s_2` (linear in `d`), mid-point `s_m` and
             // half-range `h`: C(d) ⪯ C̄ = [(d_b² + max s²)/2 + f h, f s_m;
             // f s_m, 2 f² + f h] (the difference has diagonal ≤ −f h and

@@ -1,10 +1,10 @@
 //! Gaussians, hypotheses and features: the paper's uncertainty vocabulary on
-//! the floor plane (SPEC §3–§4). Positions in metres, covariances in m².
+//! the floor plane (model.md §3–§4). Positions in metres, covariances in m².
 
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-/// χ²(2 dof) quantile at 0.99: the Mahalanobis gate (SPEC §4).
+/// χ²(2 dof) quantile at 0.99: the Mahalanobis gate (model.md §4).
 pub const CHI2_2_99: f64 = 9.21;
 
 /// A 2-D Gaussian on the floor: mean (m) and covariance (m²), world or camera
@@ -73,7 +73,7 @@ pub struct Hypothesis {
 }
 
 /// A feature: an uncertain vertical segment on the floor plan, kept as a
-/// mixture of hypotheses whose weights sum to 1 (SPEC §4).
+/// mixture of hypotheses whose weights sum to 1 (model.md §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Feature {
     /// Stable identifier within a map or scene.

@@ -1,4 +1,4 @@
-//! Frames and poses (SPEC §1).
+//! Frames and poses (model.md §1).
 //!
 //! * World frame (top view): `x` right, `y` forward, angles counter-clockwise
 //!   from `+x`, metres and radians.

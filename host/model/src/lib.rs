@@ -5,11 +5,11 @@
 //!
 //! | module | owns |
 //! |---|---|
-//! | [`geometry`], [`gauss`], [`rig`] | frames and poses, Gaussians and mixtures, the stereo rig and its quantization model (SPEC §1–§3) |
+//! | [`geometry`], [`gauss`], [`rig`] | frames and poses, Gaussians and mixtures, the stereo rig and its quantization model (model.md §1–§3) |
 //! | [`width`] | distances and widths between uncertain points, and the outcome of observing one (eqs. 2–3, 5) |
 //! | [`visibility`] | what a viewpoint sees: field of view, disparity range, occlusion by [`visibility::Obstacle`]s |
-//! | [`fusion`] | the world map of features and its Bayesian update by observations (SPEC §4) |
-//! | [`disambiguation`] | viewpoints that resolve a false match, and the search area (SPEC §5) |
+//! | [`fusion`] | the world map of features and its Bayesian update by observations (model.md §4) |
+//! | [`disambiguation`] | viewpoints that resolve a false match, and the search area (model.md §5) |
 //! | [`rng`] | the one seeded generator of simulated noise and random tests |
 //!
 //! The planner (`glance-planner`) is built on this crate; the link, the

@@ -1,5 +1,5 @@
 //! The stereo rig on the host side (f64) and the quantization-error model used
-//! to *predict* what an observation from a viewpoint will tell (SPEC §1–§3).
+//! to *predict* what an observation from a viewpoint will tell (model.md §1–§3).
 //!
 //! The firmware computes the same model in `f32` from the measured segments;
 //! this module computes it from geometry alone, for viewpoints not yet
@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::gauss::Gaussian2;
 use crate::geometry::Pose;
 
-/// Parameters of a rectified, parallel stereo rig (SPEC §1 defaults).
+/// Parameters of a rectified, parallel stereo rig (model.md §1 defaults).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Rig {
@@ -83,7 +83,7 @@ impl Rig {
         Some((ul, ur))
     }
 
-    /// Camera-frame point `(X, Z)` from image columns (SPEC §3):
+    /// Camera-frame point `(X, Z)` from image columns (model.md §3):
     /// `Z = f b / d`, `X = b s / (2 d)`, with `d = u_l − u_r`,
     /// `s = u_l + u_r − 2 cx`.
     pub fn triangulate(&self, ul: f64, ur: f64) -> Option<Vector2<f64>> {
@@ -98,7 +98,7 @@ impl Rig {
         ))
     }
 
-    /// Jacobian `∂(X, Z)/∂(u_l, u_r)` at image columns (SPEC §3).
+    /// Jacobian `∂(X, Z)/∂(u_l, u_r)` at image columns (model.md §3).
     pub fn jacobian(&self, ul: f64, ur: f64) -> Matrix2<f64> {
         let d = ul - ur;
         let s = ul + ur - 2.0 * self.cx;
@@ -136,7 +136,7 @@ impl Rig {
     /// Predicted camera-frame position and covariance of a vertical segment
     /// at camera-frame point `p`, spanning `rows` image rows in both images:
     /// each column is a least-squares fit over `rows` edge points evaluated at
-    /// their centre, so its variance is `σ_e² / rows` (SPEC §2.4).
+    /// their centre, so its variance is `σ_e² / rows` (model.md §2.4).
     pub fn predict_camera(&self, p: &Vector2<f64>, rows: f64) -> Option<Gaussian2> {
         let (ul, ur) = self.project(p)?;
         if rows < 1.0 {

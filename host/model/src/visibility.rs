@@ -1,4 +1,4 @@
-//! Visibility of floor points from a viewpoint (SPEC §4–§5): field of view,
+//! Visibility of floor points from a viewpoint (model.md §4–§5): field of view,
 //! disparity range, and occlusion by the obstacles of the scene.
 //!
 //! This module owns the top-view [`Obstacle`] type (a polyline or polygon in

@@ -1,4 +1,4 @@
-//! Distances and widths between features (SPEC §4, §6; paper eqs. 2, 3, 5).
+//! Distances and widths between features (model.md §4, §6; paper eqs. 2, 3, 5).
 //!
 //! All lengths in metres, variances in m².
 
@@ -40,7 +40,7 @@ pub struct Width {
     pub var: f64,
 }
 
-/// The result of planning one observation of a width (SPEC §4, paper §4.1).
+/// The result of planning one observation of a width (model.md §4, paper §4.1).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PredictedFusion {
     /// Posterior variance after the observation, `σ₁² = σ₀² σ_obs² / (σ₀² + σ_obs²)`.
@@ -152,7 +152,7 @@ pub fn decided(width: &Width, robot_width: f64) -> Option<bool> {
 
 /// Predicted observation variance `σ_obs²` (m²) of the width between two
 /// world points seen from `pose`, from the quantization model of `rig`
-/// (SPEC §2.4, §4): each point's covariance is predicted for a vertical
+/// (model.md §2.4, §4): each point's covariance is predicted for a vertical
 /// segment spanning `[z_bottom, z_top]` metres above the floor, and combined
 /// by eq. 3. `None` when either point cannot be predicted (behind the rig or
 /// spanning no image rows); visibility is the caller's concern.

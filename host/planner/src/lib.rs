@@ -1,4 +1,4 @@
-//! The vision-motion planner (SPEC §6; paper §2 and §4).
+//! The vision-motion planner (model.md §6; paper §2 and §4).
 //!
 //! Owns the AND/OR search that minimises the expected time to the goal
 //! (motion + observation), branch and bound with the lower bound from the
@@ -71,7 +71,7 @@ impl Default for PlannerOptions {
 }
 
 /// Plan with the full visibility and disambiguation models
-/// ([`ModelObservability`], SPEC §5).
+/// ([`ModelObservability`], model.md §5).
 pub fn plan(problem: &PlanningProblem, options: &PlannerOptions) -> Plan {
     let obs = ModelObservability::for_problem(problem);
     plan_with(problem, &obs, options)

@@ -1,6 +1,6 @@
 //! The seam between the planner and the visibility/disambiguation models:
 //! whether a point is seen from a pose (field of view, range, occlusion)
-//! and whether a viewpoint resolves a feature's ambiguity (SPEC §5).
+//! and whether a viewpoint resolves a feature's ambiguity (model.md §5).
 //!
 //! [`Observability`] is the seam; [`ModelObservability`] plugs in the full
 //! models of `glance-model` ([`glance_model::visibility`],
@@ -26,7 +26,7 @@ pub trait Observability {
     fn visible(&self, pose: &Pose, p: &Vector2<f64>) -> bool;
 
     /// Whether an observation from `pose` resolves the ambiguity of
-    /// `feature` (SPEC §5): every hypothesis taken as the true one in turn,
+    /// `feature` (model.md §5): every hypothesis taken as the true one in turn,
     /// a repeated false match could not be confused with the others.
     fn resolves(&self, pose: &Pose, feature: &Feature) -> bool;
 }
@@ -37,7 +37,7 @@ pub trait Observability {
 /// * Visible: range within `[min_range, max_range]` of the rig, bearing
 ///   within the half field of view, the sight line not crossing an obstacle
 ///   (crossings within 2 cm of the point are its own corner).
-/// * Resolves (SPEC §5, closed form): for each hypothesis `T` and each other
+/// * Resolves (model.md §5, closed form): for each hypothesis `T` and each other
 ///   hypothesis `F`, a repeated false match lies on the ray from the new
 ///   left or right optical centre through `T`. On each ray the minimum over
 ///   positions of the Mahalanobis distance to `F` is found in closed form

@@ -1,7 +1,7 @@
 //! The planning problem: the planner's input, built either from a scene
 //! file ([`crate::scene`]) or from a live map
 //! ([`PlanningProblem::from_map`]), and its validation. All positions are
-//! world-frame metres (SPEC §1), costs are seconds.
+//! world-frame metres (model.md §1), costs are seconds.
 
 use nalgebra::Vector2;
 
@@ -70,7 +70,7 @@ pub struct PlanningProblem {
     pub pose: Pose,
     /// The pose the current mixtures were captured from: a new viewpoint
     /// resolves an ambiguity when it looks from a different enough direction
-    /// (SPEC §5). Usually the same as `pose`.
+    /// (model.md §5). Usually the same as `pose`.
     pub capture: Pose,
     /// The goal (world frame, m); informational, routes end there.
     pub goal: Vector2<f64>,

@@ -4,7 +4,7 @@
 //! Owns the file format, its parsing (serde, unknown fields rejected) and
 //! its validation: a bad file is rejected with an error that names the
 //! field and why, e.g. `gaps[1].features[0].hypotheses[2].weight: must be
-//! in [0, 1]`. All coordinates are world-frame metres (SPEC §1), times are
+//! in [0, 1]`. All coordinates are world-frame metres (model.md §1), times are
 //! seconds, angles degrees (`*_deg`). A scene is parsed from its text
 //! ([`Scene::from_toml_str`]); reading the file is the caller's job (the
 //! `glance plan` command), so the planner does no I/O.
@@ -83,7 +83,7 @@ pub struct Scene {
     /// Segment heights.
     #[serde(default)]
     pub segment: SceneSegment,
-    /// Rig (defaults of SPEC §1 for missing fields).
+    /// Rig (defaults of model.md §1 for missing fields).
     #[serde(default)]
     pub rig: Rig,
     /// Obstacles.

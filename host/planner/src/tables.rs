@@ -26,7 +26,7 @@ pub type Pos = usize;
 /// viewpoint, validity of every (viewpoint, target gap), predicted
 /// observation variances and the eq. 5 outcomes of first observations.
 ///
-/// The SPEC §5 disambiguation check (the expensive part: a search along
+/// The model.md §5 disambiguation check (the expensive part: a search along
 /// four half-lines per ordered pair of hypotheses) is *not* precomputed: it
 /// is evaluated on first use per (viewpoint, target gap, feature) and
 /// memoised ([`Tables::resolves_feature`], [`Tables::resolve_mask`]), so
@@ -52,7 +52,7 @@ pub struct Tables<'a> {
     /// `valid[v * n_g + g]`: the rig at `v` looking at gap `g` sees both of
     /// its features (every hypothesis).
     pub valid: Vec<bool>,
-    /// Memo of the SPEC §5 check, `resolve_memo[(v * n_g + g) * n_f + f]`:
+    /// Memo of the model.md §5 check, `resolve_memo[(v * n_g + g) * n_f + f]`:
     /// 0 not computed yet, 1 feature `f` not resolved from `v` looking at
     /// `g`, 2 resolved.
     resolve_memo: Vec<std::cell::Cell<u8>>,
@@ -63,7 +63,7 @@ pub struct Tables<'a> {
     obs: &'a dyn Observability,
     /// The problem's features (world frame).
     features: &'a [Feature],
-    /// SPEC §5 checks run so far (statistics).
+    /// model.md §5 checks run so far (statistics).
     pub resolve_checks: std::cell::Cell<u64>,
     /// Heading (rad) of the rig at `v` looking at gap `g`.
     pub heading: Vec<f64>,
@@ -120,7 +120,7 @@ pub fn hyp_index(n_g: usize, v: usize, g: usize, ha: usize, hb: usize) -> usize 
 
 impl<'a> Tables<'a> {
     /// Precompute everything for `problem` with the given observability
-    /// model (the SPEC §5 checks are left to first use).
+    /// model (the model.md §5 checks are left to first use).
     #[allow(clippy::needless_range_loop)]
     pub fn build(problem: &'a PlanningProblem, obs: &'a dyn Observability) -> Tables<'a> {
         let n_v = problem.viewpoints.len();
@@ -364,7 +364,7 @@ impl<'a> Tables<'a> {
     }
 
     /// Whether an observation from viewpoint `v` looking at gap `g` resolves
-    /// the ambiguity of feature `f` (SPEC §5; false for an unambiguous
+    /// the ambiguity of feature `f` (model.md §5; false for an unambiguous
     /// feature or one not seen under every hypothesis). Memoised.
     pub fn resolves_feature(&self, v: usize, g: usize, f: usize) -> bool {
         let n_f = self.features.len();
@@ -394,7 +394,7 @@ impl<'a> Tables<'a> {
     }
 
     /// The features of `mask` (bit per feature) that an observation from
-    /// `v` looking at gap `g` resolves (memoised SPEC §5 checks).
+    /// `v` looking at gap `g` resolves (memoised model.md §5 checks).
     pub fn resolve_mask(&self, v: usize, g: usize, mask: u32) -> u32 {
         let mut out = 0;
         let mut m = mask;

@@ -1,5 +1,5 @@
 //! Speed of the simulated stereo camera: one 320×240 stereo pair of the demo
-//! world (SPEC §1 default rig), 16× horizontal supersampling, with noise.
+//! world (model.md §1 default rig), 16× horizontal supersampling, with noise.
 //! Target: a few milliseconds per pair.
 //!
 //! `cargo bench -p glance-sim --bench sim_render`

@@ -1,5 +1,5 @@
 //! The simulated stereo camera: renders a rectified 8-bit grey stereo pair of
-//! a [`World`] from any robot pose, for any [`Rig`] (SPEC §1 default:
+//! a [`World`] from any robot pose, for any [`Rig`] (model.md §1 default:
 //! 320×240, `f = 320 px`, `b = 0.15 m`, optical centres 0.5 m above the floor).
 //!
 //! Because every obstacle is a vertical prism and the optical axes are

@@ -37,7 +37,7 @@ pub struct FirmwareCore {
 }
 
 impl FirmwareCore {
-    /// The core with the firmware's default configuration (SPEC §1 rig).
+    /// The core with the firmware's default configuration (model.md §1 rig).
     pub fn new() -> Self {
         Self::with_config(Config::DEFAULT)
     }

@@ -1,5 +1,5 @@
 //! The simulated robot: a disc of diameter `width` that drives along
-//! polylines at constant speed and turns in place (SPEC §1 defaults:
+//! polylines at constant speed and turns in place (model.md §1 defaults:
 //! width 0.55 m, speed 0.4 m/s). It keeps the realised path and its cost
 //! (seconds of motion; observation time is added by whoever observes), and
 //! refuses a leg that would bring it closer than `width / 2` to an obstacle

@@ -1,7 +1,7 @@
 //! The simulated world: a floor with obstacles that are vertical prisms
 //! (a polygonal footprint extruded from the floor to a height), each face
 //! carrying a texture that varies only along the face, so every texture edge
-//! and every corner is a vertical 3-D line (SPEC §1, §7).
+//! and every corner is a vertical 3-D line (model.md §1, §7).
 //!
 //! Frames and units: world frame (top view, `x` right, `y` forward), metres;
 //! grey levels are 0–255.

@@ -1,5 +1,5 @@
 //! The compact stereo hypothesis: a weight, a mean `(X, Z)` and a 2×2
-//! covariance in the camera frame (SPEC §1, §3), in about 12 bytes.
+//! covariance in the camera frame (model.md §1, §3), in about 12 bytes.
 //!
 //! This module owns the quantisation; [`WireHypothesis::encode`] (or
 //! [`WireHypothesis::encode_unweighted`] then

@@ -260,9 +260,9 @@ impl Rng {
     }
 }
 
-/// SPEC §3 covariance of the point `(X, Z)` on the default rig, with
+/// model.md §3 covariance of the point `(X, Z)` on the default rig, with
 /// each column's variance from a fit over `n` rows evaluated at the
-/// fit's centre plus an offset `dv` (SPEC §2.4), in f64.
+/// fit's centre plus an offset `dv` (model.md §2.4), in f64.
 fn spec_cov(x: f64, z: f64, n: f64, dv: f64) -> [[f64; 2]; 2] {
     let (f, cx, b) = (320.0, 159.5, 0.15);
     let sigma_e2 = 1.0 / 12.0;
@@ -453,7 +453,7 @@ fn encode_errors() {
     assert_eq!(c[0][0], sigma_value(0) * sigma_value(0));
 }
 
-/// SPEC §3 triangulation and covariance from image columns on the
+/// model.md §3 triangulation and covariance from image columns on the
 /// default rig, with per-column variances (px²): `(mean, cov)`.
 fn triangulate(ul: f64, ur: f64, var_l: f64, var_r: f64) -> ([f64; 2], [[f64; 2]; 2]) {
     let (f, cx, b) = (320.0, 159.5, 0.15);
@@ -476,7 +476,7 @@ fn triangulate(ul: f64, ur: f64, var_l: f64, var_r: f64) -> ([f64; 2], [[f64; 2]
 /// 1–4 candidate right segments at disparities that put the point at
 /// 0.5–12 m (d = 4–96 px), each column's variance from a fit over
 /// 20–200 rows with σ_e² = 1/12 px² evaluated within the fit
-/// (SPEC §2.4), SPEC §3 triangulation and covariance, weights
+/// (model.md §2.4), model.md §3 triangulation and covariance, weights
 /// normalised. Reports and bounds the average encoded size of a
 /// hypothesis.
 #[test]

@@ -1,6 +1,6 @@
 //! Paper Fig. 3: the variance `σ_d²` of the distance between two features at
 //! `(−0.4, 0)` and `(0.4, 0)` (eqs. 2–3), predicted by the quantization model
-//! for every viewpoint of a grid in front of them (SPEC §7).
+//! for every viewpoint of a grid in front of them (model.md §7).
 //!
 //! Each viewpoint looks at the midpoint `(0, 0)` with the default [`Rig`];
 //! both features are vertical segments from the floor to [`SEGMENT_TOP`].

@@ -1,5 +1,5 @@
 //! Paper Fig. 5: the mixtures of three ambiguous vertical segments, drawn as
-//! probability density on the floor (darker = more probable) (SPEC §7).
+//! probability density on the floor (darker = more probable) (model.md §7).
 //!
 //! The scene stands in for the paper's bookshelf (its Fig. 4): the rig at the
 //! origin looks along `+y` at three segments `A`, `B`, `C` about 3 m away,

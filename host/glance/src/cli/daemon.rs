@@ -49,7 +49,7 @@ pub struct DaemonArgs {
     /// `glance_firmware::Thresholds::REAL_CAMERA_BOARD`), `real-camera`
     /// (`Thresholds::REAL_CAMERA`, what `glance eval stereo` measures at
     /// full size with large tables; its looser right acceptance overflows a
-    /// QVGA board's right table) or `spec` (SPEC §2–§3 as written,
+    /// QVGA board's right table) or `spec` (model.md §2–§3 as written,
     /// `Thresholds::DEFAULT`, for synthetic cameras). Sent in `Configure`
     /// with the default rig after every handshake, including after a board
     /// reset (a board boots with `spec`).

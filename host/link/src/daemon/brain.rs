@@ -18,7 +18,7 @@
 //! perpendicular to it (which corner of an obstacle's end face is the
 //! silhouette depends on the viewpoint). A map hypothesis `h` can be that
 //! edge when its Mahalanobis distance `(μ_h − at)ᵀ (Σ_h + Σ_p)⁻¹ (μ_h − at)`
-//! is inside the χ²(2, 0.99) gate (9.21, the fusion gate of SPEC §4). The edge is the feature whose
+//! is inside the χ²(2, 0.99) gate (9.21, the fusion gate of model.md §4). The edge is the feature whose
 //! nearest hypothesis of weight at least [`EDGE_MIN_WEIGHT`] is nearest in
 //! that distance. The planner gets that feature restricted to its
 //! hypotheses inside the gate, weights renormalised: a hypothesis that puts

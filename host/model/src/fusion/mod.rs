@@ -1,5 +1,5 @@
 //! The world map of features and its Bayesian update by observations
-//! (SPEC §4). See `docs/fusion.md` for the model in prose.
+//! (model.md §4). See `docs/fusion.md` for the model in prose.
 //!
 //! This module owns [`WorldMap`] (world-frame features, each a mixture of
 //! hypotheses), the [`Observation`] it consumes (camera-frame mixtures of one
@@ -77,7 +77,7 @@ impl Default for FusionConfig {
     }
 }
 
-/// Gaussian fusion in information form (SPEC §4):
+/// Gaussian fusion in information form (model.md §4):
 /// `Σ = (Σ_a⁻¹ + Σ_b⁻¹)⁻¹`, `μ = Σ (Σ_a⁻¹ μ_a + Σ_b⁻¹ μ_b)`. The result is
 /// symmetrised. `None` when a covariance is singular.
 pub fn fuse_gaussians(a: &Gaussian2, b: &Gaussian2) -> Option<Gaussian2> {
@@ -159,7 +159,7 @@ pub struct FusionReport {
     pub pruned: usize,
 }
 
-/// The world-frame map of features (SPEC §4).
+/// The world-frame map of features (model.md §4).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct WorldMap {
     /// The features, in creation order.

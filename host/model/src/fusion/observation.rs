@@ -1,5 +1,5 @@
 //! What one capture tells: the mixtures of its left segments in the camera
-//! frame, and the robot pose at capture (SPEC §3–§4).
+//! frame, and the robot pose at capture (model.md §3–§4).
 
 use nalgebra::{Matrix2, Matrix2x3, Matrix3, Vector2};
 use serde::{Deserialize, Serialize};
@@ -126,7 +126,7 @@ impl Observation {
         }
     }
 
-    /// A camera-frame Gaussian in the world frame (SPEC §4):
+    /// A camera-frame Gaussian in the world frame (model.md §4):
     /// `μ_w = R μ + t`, `Σ_w = R Σ Rᵀ + J_p Σ_p J_pᵀ` where
     /// `J_p = ∂μ_w/∂(x, y, θ) = [I | ∂R/∂θ μ]` and `Σ_p` the pose covariance.
     pub fn to_world(&self, g: &Gaussian2) -> Gaussian2 {

@@ -1,4 +1,4 @@
-//! The AND/OR search: the recurrence of SPEC §6 with branch and bound.
+//! The AND/OR search: the recurrence of model.md §6 with branch and bound.
 //!
 //! * An OR node is a [`State`] at a position: choose a terminal action (go
 //!   through a gap known passable, or the detour) or an observation
@@ -167,7 +167,7 @@ pub struct Stats {
     pub and_nodes: u64,
     /// Full candidate lower bounds computed.
     pub bounds_computed: u64,
-    /// SPEC §5 disambiguation checks run (each memoised per viewpoint,
+    /// model.md §5 disambiguation checks run (each memoised per viewpoint,
     /// target and feature, computed only when the search asks).
     pub resolve_checks: u64,
     /// Bounds found above the exact value of their candidate (only counted

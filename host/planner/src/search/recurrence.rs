@@ -1,4 +1,4 @@
-//! The recurrence of SPEC §6 itself: the OR node (the best of the terminal
+//! The recurrence of model.md §6 itself: the OR node (the best of the terminal
 //! actions and the candidate observations, pruned by their bounds) and the
 //! AND node (the expectation over an observation's outcomes), memoised.
 

@@ -17,7 +17,7 @@ use glance_planner::RobotModel;
 
 use crate::world::World;
 
-/// The robot section of a demo scene (SPEC §1 defaults).
+/// The robot section of a demo scene (model.md §1 defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DemoRobot {
