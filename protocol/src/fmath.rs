@@ -1,45 +1,15 @@
-//! Cheaper forms of the `libm` functions the hypothesis encoder calls
-//! (public for the firmware's use), each equal to `libm`'s bit for bit
-//! (tested over every `f32`): the output must not depend on which form
-//! ran, on the board or on the host.
+//! A cheaper form of the `libm` function the encoders call most (public
+//! for the firmware's use), equal to `libm`'s bit for bit (tested over
+//! every `f32`): the output must not depend on which form ran, on the
+//! board or on the host.
 //!
-//! - [`sqrtf`]: the Cortex-M4F's `VSQRT.F32` on that target, `libm::sqrtf`
-//!   elsewhere (both correctly rounded, so the same value);
 //! - [`roundf`]: `libm::roundf`'s formula with the truncation done by a
 //!   conversion to `i32` and back.
-
-/// Square root, correctly rounded (as `libm::sqrtf`).
-#[cfg(glance_m4)]
-#[inline(always)]
-#[allow(unsafe_code)]
-pub fn sqrtf(x: f32) -> f32 {
-    let y: u32;
-    // SAFETY: register-only: S0 is saved in `saved` and restored (the
-    // Rust target names no single-precision-only FPU feature that would
-    // let S registers be operands), no memory, no stack; VSQRT changes
-    // only the FPSCR's cumulative exception bits, which nothing reads.
-    unsafe {
-        core::arch::asm!(
-            "vmov {saved}, s0",
-            "vmov s0, {x}",
-            "vsqrt.f32 s0, s0",
-            "vmov {y}, s0",
-            "vmov s0, {saved}",
-            x = in(reg) x.to_bits(),
-            y = lateout(reg) y,
-            saved = out(reg) _,
-            options(pure, nomem, nostack, preserves_flags),
-        );
-    }
-    f32::from_bits(y)
-}
-
-/// Square root, correctly rounded (as `libm::sqrtf`).
-#[cfg(not(glance_m4))]
-#[inline(always)]
-pub fn sqrtf(x: f32) -> f32 {
-    libm::sqrtf(x)
-}
+//!
+//! The square root of the hypothesis encoder is the caller's
+//! ([`WireHypothesis::encode_unweighted_with`](crate::WireHypothesis::encode_unweighted_with)):
+//! the firmware passes its Cortex-M4F `VSQRT`, everything else `libm::sqrtf`
+//! (both correctly rounded, so the same value).
 
 /// `libm::trunc` of an `f32`: toward zero, keeping the sign of zero;
 /// `|x| >= 2^23` (already integral), infinities and NaN unchanged.
@@ -130,12 +100,5 @@ mod tests {
     )]
     fn round_is_libm_round_everywhere() {
         check_round(1);
-    }
-
-    #[test]
-    fn sqrt_is_libm_sqrt() {
-        for x in patterns(0, 9973) {
-            assert!(same(sqrtf(x), libm::sqrtf(x)), "{x:e}");
-        }
     }
 }

@@ -22,10 +22,8 @@
 //!   place in the caller's buffer), [`FrameDecoder`] with typed
 //!   [`FrameError`]s counted in [`DecoderStats`].
 //! - [`version`]: [`check_version`] for the handshake.
-//! - [`fmath`]: `sqrtf` (the Cortex-M4F's `VSQRT` there) and `roundf`,
-//!   bit for bit `libm`'s, for the encoder (and the firmware).
-//!   Its M4 `sqrtf` is the crate's only `unsafe` (`deny(unsafe_code)`
-//!   elsewhere).
+//! - [`fmath`]: `roundf`, bit for bit `libm`'s, for the encoders (and the
+//!   firmware).
 //!
 //! # A conversation
 //!
@@ -70,7 +68,7 @@
     not(test),
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
-#![deny(unsafe_code)]
+#![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
 #[cfg(feature = "std")]

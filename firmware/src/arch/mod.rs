@@ -8,7 +8,7 @@
 //! the instructions).
 //!
 //! The few arithmetic helpers with a Cortex-M4 form are chosen here, once:
-//! [`fmax`], [`fmax_num`], [`i64_to_f32`].
+//! [`fmax`], [`fmax_num`], [`i64_to_f32`], [`sqrtf`].
 
 #[cfg(any(test, glance_m4))]
 pub(crate) mod cortex_m4;
@@ -16,7 +16,16 @@ pub(crate) mod cortex_m4;
 pub(crate) mod x86_64;
 
 #[cfg(glance_m4)]
-pub(crate) use cortex_m4::fmath::{fmax, fmax_num, i64_to_f32};
+pub(crate) use cortex_m4::fmath::{fmax, fmax_num, i64_to_f32, sqrtf};
+
+/// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` here, the FPU's
+/// `VSQRT.F32` on the Cortex-M4F (also correctly rounded, so the same
+/// value).
+#[cfg(not(glance_m4))]
+#[inline(always)]
+pub(crate) fn sqrtf(x: f32) -> f32 {
+    libm::sqrtf(x)
+}
 
 /// `f32::max` (the Cortex-M4 form differs only in the order of `-0` and
 /// `+0`, see `cortex_m4::fmath::fmax`).

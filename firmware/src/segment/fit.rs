@@ -206,13 +206,12 @@ impl Chain {
     }
 }
 
-/// `√x`, correctly rounded (IEEE 754): `libm::sqrtf` on hosts, the FPU's
-/// `VSQRT.F32` on the Cortex-M4F (also correctly rounded, so the same
-/// value; five instructions instead of about 110 per fitted chain), as
-/// [`glance_protocol::fmath::sqrtf`].
+/// `√x`, correctly rounded ([`crate::arch::sqrtf`]: the FPU's `VSQRT.F32`
+/// on the Cortex-M4F, five instructions instead of about 110 per fitted
+/// chain).
 #[inline(always)]
 fn sqrt(x: f32) -> f32 {
-    glance_protocol::fmath::sqrtf(x)
+    crate::arch::sqrtf(x)
 }
 
 /// Why a finished chain is not a segment.

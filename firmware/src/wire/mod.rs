@@ -381,7 +381,9 @@ impl Mixture {
         // Each hypothesis quantised once; its weight after renormalising.
         let mut shapes = [None; MAX_HYPOTHESES];
         for (shape, h) in shapes.iter_mut().zip(&self.hypotheses) {
-            *shape = proto::WireHypothesis::encode_unweighted(h.mean, h.cov).ok();
+            *shape =
+                proto::WireHypothesis::encode_unweighted_with(h.mean, h.cov, crate::arch::sqrtf)
+                    .ok();
         }
         // Those that `WireHypothesis::encode` takes with their weight.
         let encodable = |h: &crate::Hypothesis, shape: &Option<proto::WireHypothesis>| {

@@ -321,6 +321,19 @@ impl WireHypothesis {
     /// fail, possibly another error), so a hypothesis whose weight changes
     /// is quantised once.
     pub fn encode_unweighted(mean: [f32; 2], cov: [[f32; 2]; 2]) -> Result<Self, EncodeError> {
+        Self::encode_unweighted_with(mean, cov, libm::sqrtf)
+    }
+
+    /// [`encode_unweighted`](Self::encode_unweighted) with the caller's
+    /// square root, which must be correctly rounded (IEEE 754, as
+    /// `libm::sqrtf`) so that the code does not depend on which one ran:
+    /// the firmware passes the Cortex-M4F's `VSQRT.F32`.
+    #[inline]
+    pub fn encode_unweighted_with(
+        mean: [f32; 2],
+        cov: [[f32; 2]; 2],
+        sqrt: impl Fn(f32) -> f32,
+    ) -> Result<Self, EncodeError> {
         let finite =
             mean.iter().all(|v| v.is_finite()) && cov.iter().flatten().all(|v| v.is_finite());
         if !finite {
@@ -338,7 +351,7 @@ impl WireHypothesis {
         if vx <= 0.0 || vz <= 0.0 {
             return Err(EncodeError::NotPositiveDefinite);
         }
-        let (sx, sz) = (fmath::sqrtf(vx), fmath::sqrtf(vz));
+        let (sx, sz) = (sqrt(vx), sqrt(vz));
         let sigma_x = sigma_code(sx)?;
         let sigma_z = sigma_code(sz)?;
         // Correlation in f64-free form: the product can overflow f32 only

@@ -1,6 +1,33 @@
 //! Arithmetic helpers in the forms the Cortex-M4F runs cheaply, each the
 //! same value as its portable form in `arch` (tested on hosts).
 
+/// Square root, correctly rounded (as `libm::sqrtf`): the FPU's
+/// `VSQRT.F32`, five instructions instead of about 110.
+#[cfg(glance_m4)]
+#[inline(always)]
+#[allow(unsafe_code)]
+pub(crate) fn sqrtf(x: f32) -> f32 {
+    let y: u32;
+    // SAFETY: register-only: S0 is saved in `saved` and restored (the
+    // Rust target names no single-precision-only FPU feature that would
+    // let S registers be operands), no memory, no stack; VSQRT changes
+    // only the FPSCR's cumulative exception bits, which nothing reads.
+    unsafe {
+        core::arch::asm!(
+            "vmov {saved}, s0",
+            "vmov s0, {x}",
+            "vsqrt.f32 s0, s0",
+            "vmov {y}, s0",
+            "vmov s0, {saved}",
+            x = in(reg) x.to_bits(),
+            y = lateout(reg) y,
+            saved = out(reg) _,
+            options(pure, nomem, nostack, preserves_flags),
+        );
+    }
+    f32::from_bits(y)
+}
+
 /// `f32::max`. On the Cortex-M4 that is a call of `libm`'s `fmaxf` (`y`
 /// when `x` is NaN or smaller, else `x`), done here inline; the portable
 /// form stays `x.max(y)` (the same value but for the order of `-0` and
