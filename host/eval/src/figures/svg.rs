@@ -30,6 +30,19 @@ impl TopView {
         ((x - self.x0) * self.scale, (self.y0 - y) * self.scale)
     }
 
+    /// The `points` attribute of world points `pts`: pixel pairs `x,y`
+    /// (two decimals), separated by spaces.
+    fn points(&self, pts: &[[f64; 2]]) -> String {
+        let p: Vec<String> = pts
+            .iter()
+            .map(|q| {
+                let (x, y) = self.px(q[0], q[1]);
+                format!("{x:.2},{y:.2}")
+            })
+            .collect();
+        p.join(" ")
+    }
+
     /// Append raw SVG.
     pub fn raw(&mut self, s: &str) {
         self.body.push_str(s);
@@ -49,29 +62,16 @@ impl TopView {
 
     /// A closed polygon.
     pub fn polygon(&mut self, pts: &[[f64; 2]], fill: &str, stroke: &str) {
-        let p: Vec<String> = pts
-            .iter()
-            .map(|q| {
-                let (x, y) = self.px(q[0], q[1]);
-                format!("{x:.2},{y:.2}")
-            })
-            .collect();
+        let p = self.points(pts);
         let _ = writeln!(
             self.body,
-            "<polygon points=\"{}\" fill=\"{fill}\" stroke=\"{stroke}\"/>",
-            p.join(" ")
+            "<polygon points=\"{p}\" fill=\"{fill}\" stroke=\"{stroke}\"/>"
         );
     }
 
     /// A polyline; `dash` like `"6,4"` or empty for solid.
     pub fn polyline(&mut self, pts: &[[f64; 2]], stroke: &str, width: f64, dash: &str) {
-        let p: Vec<String> = pts
-            .iter()
-            .map(|q| {
-                let (x, y) = self.px(q[0], q[1]);
-                format!("{x:.2},{y:.2}")
-            })
-            .collect();
+        let p = self.points(pts);
         let dash = if dash.is_empty() {
             String::new()
         } else {
@@ -79,8 +79,7 @@ impl TopView {
         };
         let _ = writeln!(
             self.body,
-            "<polyline points=\"{}\" fill=\"none\" stroke=\"{stroke}\" stroke-width=\"{width}\"{dash} marker-end=\"url(#arrow)\"/>",
-            p.join(" ")
+            "<polyline points=\"{p}\" fill=\"none\" stroke=\"{stroke}\" stroke-width=\"{width}\"{dash} marker-end=\"url(#arrow)\"/>"
         );
     }
 
