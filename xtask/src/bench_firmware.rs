@@ -183,7 +183,7 @@ fn measure(
         let g = qemu::Grey {
             width: qemu::BOARD_W,
             height: qemu::BOARD_H,
-            pixels: vec![128; qemu::BOARD_W * qemu::BOARD_H],
+            data: vec![128; qemu::BOARD_W * qemu::BOARD_H],
         };
         (g.clone(), g)
     } else {

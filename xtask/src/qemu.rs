@@ -13,8 +13,9 @@
 //! QEMU is started through the project's one launcher
 //! (`glance_sim::qemu::QemuRun`), the row file written by its one writer
 //! (`glance_sim::qemu::rows`). Also the shared pieces of `bench firmware`:
-//! locating the stereo data, PNG decoding to grey, area resampling, the
-//! ELF's section sizes.
+//! locating the stereo data, a pair at the board's size (decoded and
+//! area-resampled by `glance_eval::image`, as `glance eval stereo --board`
+//! does), the ELF's section sizes.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -34,16 +35,10 @@ pub const BOARD_H: usize = 240;
 /// Stereo pair used when none is named.
 pub const DEFAULT_SCENE: &str = "tsukuba";
 
-/// An 8-bit grey image, row-major, `u` fastest.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Grey {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// `width * height` bytes.
-    pub pixels: Vec<u8>,
-}
+/// An 8-bit grey image, row-major, `u` fastest: the evaluation's
+/// (`glance_eval::image`), so a bench frame is the pair `glance eval stereo
+/// --board` reads.
+pub use glance_eval::image::GreyImage as Grey;
 
 /// The stereo data folder: `GLANCE_STEREO_DATA`, else `../shared/data/stereo`
 /// relative to the repository root.
@@ -59,110 +54,17 @@ pub fn stereo_dir() -> PathBuf {
         })
 }
 
-/// Decode a PNG (grey, grey+alpha, RGB, RGBA or palette; 8 or 16 bit) to
-/// 8-bit grey (ITU-R BT.601 luma for colour).
-pub fn grey_png(path: &Path) -> Result<Grey, String> {
-    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut dec = png::Decoder::new(std::io::BufReader::new(file));
-    dec.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
-    let mut reader = dec
-        .read_info()
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut buf = vec![0; reader.output_buffer_size()];
-    let info = reader
-        .next_frame(&mut buf)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    let (w, h) = (info.width as usize, info.height as usize);
-    let channels = match info.color_type {
-        png::ColorType::Grayscale => 1,
-        png::ColorType::GrayscaleAlpha => 2,
-        png::ColorType::Rgb => 3,
-        png::ColorType::Rgba => 4,
-        png::ColorType::Indexed => return Err(format!("{}: palette not expanded", path.display())),
-    };
-    if info.bit_depth != png::BitDepth::Eight {
-        return Err(format!("{}: unexpected bit depth", path.display()));
-    }
-    let data = buf.get(..w * h * channels).ok_or("short PNG frame")?;
-    let pixels = data
-        .chunks_exact(channels)
-        .map(|p| match channels {
-            1 | 2 => p[0],
-            _ => {
-                let y = 0.299 * f64::from(p[0]) + 0.587 * f64::from(p[1]) + 0.114 * f64::from(p[2]);
-                y.round().clamp(0.0, 255.0) as u8
-            }
-        })
-        .collect();
-    Ok(Grey {
-        width: w,
-        height: h,
-        pixels,
-    })
-}
-
-/// Weights of an area resampling of `n_in` samples onto `n_out`: for every
-/// output sample, `(first input index, weights)`; weights sum to 1.
-fn area_weights(n_in: usize, n_out: usize) -> Vec<(usize, Vec<f64>)> {
-    let scale = n_in as f64 / n_out as f64;
-    (0..n_out)
-        .map(|o| {
-            let (a, b) = (o as f64 * scale, (o + 1) as f64 * scale);
-            let first = a.floor() as usize;
-            let last = (b.ceil() as usize).min(n_in);
-            let w: Vec<f64> = (first..last)
-                .map(|i| ((i + 1) as f64).min(b) - (i as f64).max(a))
-                .map(|c| c.max(0.0) / scale)
-                .collect();
-            (first, w)
-        })
-        .collect()
-}
-
-/// Resample `img` to `w × h` by area averaging (separable box filter with
-/// exact fractional coverage). Rows stay rows, so a rectified pair stays
-/// rectified (disparities scale by `w / img.width`).
-pub fn resample(img: &Grey, w: usize, h: usize) -> Grey {
-    let wx = area_weights(img.width, w);
-    let wy = area_weights(img.height, h);
-    let mut tmp = vec![0f64; w * img.height];
-    for y in 0..img.height {
-        let row = &img.pixels[y * img.width..(y + 1) * img.width];
-        for (x, (first, ws)) in wx.iter().enumerate() {
-            tmp[y * w + x] = ws
-                .iter()
-                .enumerate()
-                .map(|(k, wk)| wk * f64::from(row[first + k]))
-                .sum();
-        }
-    }
-    let mut pixels = vec![0u8; w * h];
-    for (y, (first, ws)) in wy.iter().enumerate() {
-        for x in 0..w {
-            let v: f64 = ws
-                .iter()
-                .enumerate()
-                .map(|(k, wk)| wk * tmp[(first + k) * w + x])
-                .sum();
-            pixels[y * w + x] = v.round().clamp(0.0, 255.0) as u8;
-        }
-    }
-    Grey {
-        width: w,
-        height: h,
-        pixels,
-    }
-}
-
 /// Load the pair `scene` from the stereo folder, scaled to the board's
-/// 320×240 grey.
+/// 320×240 grey: decoded by `glance_eval::image` (BT.601 luma for colour)
+/// and area-averaged by [`Grey::resample`].
 pub fn board_pair(scene: &str) -> Result<(Grey, Grey), String> {
     let dir = stereo_dir().join(scene);
-    let left = grey_png(&dir.join("left.png"))?;
-    let right = grey_png(&dir.join("right.png"))?;
+    let load =
+        |name: &str| glance_eval::image::read_grey_png(&dir.join(name)).map_err(|e| e.to_string());
+    let (left, right) = (load("left.png")?, load("right.png")?);
     Ok((
-        resample(&left, BOARD_W, BOARD_H),
-        resample(&right, BOARD_W, BOARD_H),
+        left.resample(BOARD_W, BOARD_H),
+        right.resample(BOARD_W, BOARD_H),
     ))
 }
 
@@ -174,7 +76,7 @@ pub fn write_rows_file(path: &Path, frames: &[(Grey, Grey)]) -> Result<(), Strin
     };
     let pairs: Vec<rows::FramePair<'_>> = frames
         .iter()
-        .map(|(l, r)| (l.pixels.as_slice(), r.pixels.as_slice()))
+        .map(|(l, r)| (l.data.as_slice(), r.data.as_slice()))
         .collect();
     rows::write(path, w, h, &pairs)
 }
@@ -340,37 +242,5 @@ pub fn run(args: QemuArgs) -> Result<(), String> {
             };
         }
         std::thread::sleep(Duration::from_millis(200));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn area_weights_cover_the_input_once() {
-        let w = area_weights(384, 320);
-        let mut cover = vec![0f64; 384];
-        for (first, ws) in &w {
-            let scale = 384.0 / 320.0;
-            for (k, wk) in ws.iter().enumerate() {
-                cover[first + k] += wk * scale;
-            }
-        }
-        assert!(cover.iter().all(|c| (c - 1.0).abs() < 1e-9), "{cover:?}");
-        assert!(w
-            .iter()
-            .all(|(_, ws)| (ws.iter().sum::<f64>() - 1.0).abs() < 1e-9));
-    }
-
-    #[test]
-    fn resample_keeps_a_constant_and_a_step() {
-        let img = Grey {
-            width: 6,
-            height: 3,
-            pixels: [10, 10, 10, 200, 200, 200].repeat(3),
-        };
-        let r = resample(&img, 3, 3);
-        assert_eq!(r.pixels, [10, 105, 200].repeat(3));
     }
 }

@@ -572,5 +572,30 @@ mod tests {
             data: vec![77; 9],
         };
         assert_eq!(flat.resample(2, 2).data, vec![77; 4]);
+        // 6 → 3 columns: a constant stays, a step's middle pixel averages it.
+        let step = GreyImage {
+            width: 6,
+            height: 3,
+            data: [10, 10, 10, 200, 200, 200].repeat(3),
+        };
+        assert_eq!(step.resample(3, 3).data, [10, 105, 200].repeat(3));
+    }
+
+    /// The board's 384 → 320 columns: every input sample is covered once
+    /// in all, and every output's weights sum to 1.
+    #[test]
+    fn area_weights_cover_the_input_once() {
+        let w = area_weights(384, 320);
+        let mut cover = vec![0f64; 384];
+        for (first, ws) in &w {
+            let scale = 384.0 / 320.0;
+            for (k, wk) in ws.iter().enumerate() {
+                cover[first + k] += wk * scale;
+            }
+        }
+        assert!(cover.iter().all(|c| (c - 1.0).abs() < 1e-9), "{cover:?}");
+        assert!(w
+            .iter()
+            .all(|(_, ws)| (ws.iter().sum::<f64>() - 1.0).abs() < 1e-9));
     }
 }
