@@ -129,6 +129,19 @@ pub fn plan_tables(
     }
 }
 
+/// The search the start's bound maps read ([`root_lower_bounds`],
+/// [`first_look_bounds`]): pruning on, the default undecided slices, no
+/// deadline.
+fn bound_search<'a>(tables: &'a Tables<'a>, problem: &PlanningProblem) -> Search<'a> {
+    let cfg = SearchConfig {
+        exhaustive: false,
+        undecided_nodes: PlannerOptions::default().undecided_nodes,
+        deadline: None,
+        check_bounds: false,
+    };
+    Search::new(tables, cfg, problem.max_observations as usize)
+}
+
 /// A candidate viewpoint (m) and its lower bound (s), if any target is valid.
 pub type ViewpointBound = ([f64; 2], Option<f64>);
 
@@ -138,13 +151,7 @@ pub type ViewpointBound = ([f64; 2], Option<f64>);
 pub fn root_lower_bounds(problem: &PlanningProblem) -> (f64, Vec<ViewpointBound>) {
     let obs = ModelObservability::for_problem(problem);
     let tables = Tables::build(problem, &obs);
-    let cfg = SearchConfig {
-        exhaustive: false,
-        undecided_nodes: PlannerOptions::default().undecided_nodes,
-        deadline: None,
-        check_bounds: false,
-    };
-    let search = Search::new(&tables, cfg, problem.max_observations as usize);
+    let search = bound_search(&tables, problem);
     let root = search.root();
     let incumbent = search.best_terminal(&root, root.pos as usize).0;
     let out = (0..tables.n_v)
@@ -168,13 +175,7 @@ pub fn first_look_bounds(
     obs: &dyn Observability,
 ) -> Vec<([f64; 2], f64)> {
     let tables = Tables::build(problem, obs);
-    let cfg = SearchConfig {
-        exhaustive: false,
-        undecided_nodes: PlannerOptions::default().undecided_nodes,
-        deadline: None,
-        check_bounds: false,
-    };
-    let search = Search::new(&tables, cfg, problem.max_observations as usize);
+    let search = bound_search(&tables, problem);
     let root = search.root();
     let n_g = tables.n_g();
     (0..tables.n_v)

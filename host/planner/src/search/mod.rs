@@ -401,6 +401,17 @@ impl<'a> Search<'a> {
             let hb = self.hyp_of(&base, fb).unwrap_or(0);
             let hyps: Vec<(usize, usize)> = assign.to_vec();
             let k = hyp_index(n_g, v, g, ha, hb);
+            // The child in which gap `g` is known as `know`.
+            let child = |prob: f64, know: GapKnow, kind: OutcomeKind, hypotheses| {
+                let mut state = base.clone();
+                state.gaps[g] = know;
+                Child {
+                    prob,
+                    hypotheses,
+                    outcome: kind,
+                    state,
+                }
+            };
             let (prior, o) = match s.gaps[g] {
                 GapKnow::Measured(m, var) => {
                     let w = Width {
@@ -412,42 +423,24 @@ impl<'a> Search<'a> {
                 _ => {
                     let w = t.prior[g][ha * MAX_HYPOTHESES + hb];
                     if let Some(pass) = t.decided(&w) {
-                        let mut st = base.clone();
-                        st.gaps[g] = if pass {
+                        let know = if pass {
                             GapKnow::Passable
                         } else {
                             GapKnow::Impassable
                         };
-                        out.push(Child {
-                            prob: wc,
-                            hypotheses: hyps,
-                            outcome: OutcomeKind::Settled(pass),
-                            state: st,
-                        });
+                        out.push(child(wc, know, OutcomeKind::Settled(pass), hyps));
                         return;
                     }
                     (w, t.first[k])
                 }
             };
-            if o.passable > 0.0 {
-                let mut st = base.clone();
-                st.gaps[g] = GapKnow::Passable;
-                out.push(Child {
-                    prob: wc * o.passable,
-                    hypotheses: hyps.clone(),
-                    outcome: OutcomeKind::Passable,
-                    state: st,
-                });
-            }
-            if o.impassable > 0.0 {
-                let mut st = base.clone();
-                st.gaps[g] = GapKnow::Impassable;
-                out.push(Child {
-                    prob: wc * o.impassable,
-                    hypotheses: hyps.clone(),
-                    outcome: OutcomeKind::Impassable,
-                    state: st,
-                });
+            for (p, know, kind) in [
+                (o.passable, GapKnow::Passable, OutcomeKind::Passable),
+                (o.impassable, GapKnow::Impassable, OutcomeKind::Impassable),
+            ] {
+                if p > 0.0 {
+                    out.push(child(wc * p, know, kind, hyps.clone()));
+                }
             }
             if o.undecided > 1e-12 {
                 let n = self.cfg.undecided_nodes.max(1);
@@ -462,14 +455,9 @@ impl<'a> Search<'a> {
                 );
                 let var1 = o.posterior_sigma * o.posterior_sigma;
                 for (kk, m) in means.into_iter().enumerate() {
-                    let mut st = base.clone();
-                    st.gaps[g] = GapKnow::Measured(m.to_bits(), var1.to_bits());
-                    out.push(Child {
-                        prob: wc * o.undecided / n as f64,
-                        hypotheses: hyps.clone(),
-                        outcome: OutcomeKind::Undecided { k: kk, n, mean: m },
-                        state: st,
-                    });
+                    let know = GapKnow::Measured(m.to_bits(), var1.to_bits());
+                    let kind = OutcomeKind::Undecided { k: kk, n, mean: m };
+                    out.push(child(wc * o.undecided / n as f64, know, kind, hyps.clone()));
                 }
             }
         });
