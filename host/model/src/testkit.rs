@@ -5,7 +5,7 @@ use core::f64::consts::FRAC_PI_2;
 
 use nalgebra::Vector2;
 
-use crate::disambiguation::DisambiguationModel;
+use crate::disambiguation::{DisambiguationModel, Lattice};
 use crate::gauss::{Feature, Gaussian2, Hypothesis};
 use crate::geometry::Pose;
 use crate::visibility::optical_centres;
@@ -82,5 +82,17 @@ impl Scene {
     /// A viewpoint off to the side, looking at T.
     pub fn lateral(&self) -> Pose {
         Pose::looking_at(Vector2::new(1.8, 0.8), self.t)
+    }
+
+    /// The viewpoint lattice around the first viewpoint: `x` in
+    /// `[-2, 2]` m, `y` in `[-1, 2]` m, every 0.25 m (17 × 13 points).
+    pub fn lattice(&self) -> Lattice {
+        Lattice {
+            x0: -2.0,
+            x1: 2.0,
+            y0: -1.0,
+            y1: 2.0,
+            step: 0.25,
+        }
     }
 }

@@ -5,7 +5,7 @@ use nalgebra::{Matrix2, Vector2};
 
 use super::*;
 use crate::scene::Scene;
-use glance_model::disambiguation::{aim_point, Lattice};
+use glance_model::disambiguation::aim_point;
 use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
 use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
@@ -200,12 +200,14 @@ fn scene(text: &str) -> PlanningProblem {
     Scene::from_toml_str(text).unwrap().problem().unwrap()
 }
 
+/// The plan of scene file `text` with the default options.
+fn plan_default(text: &str) -> Plan {
+    plan(&scene(text), &PlannerOptions::default())
+}
+
 #[test]
 fn clearly_wider_gap_goes_through() {
-    let r = plan(
-        &scene(include_str!("../../scenes/wide.toml")),
-        &PlannerOptions::default(),
-    );
+    let r = plan_default(include_str!("../../scenes/wide.toml"));
     assert!(
         matches!(r.root, PlanNode::GoThrough { gap: 0, .. }),
         "{}",
@@ -215,19 +217,13 @@ fn clearly_wider_gap_goes_through() {
 
 #[test]
 fn clearly_narrower_gap_takes_the_detour() {
-    let r = plan(
-        &scene(include_str!("../../scenes/narrow.toml")),
-        &PlannerOptions::default(),
-    );
+    let r = plan_default(include_str!("../../scenes/narrow.toml"));
     assert!(matches!(r.root, PlanNode::Detour { .. }), "{}", r.to_text());
 }
 
 #[test]
 fn undecided_gap_with_cheap_observation_observes_first() {
-    let r = plan(
-        &scene(include_str!("../../scenes/undecided.toml")),
-        &PlannerOptions::default(),
-    );
+    let r = plan_default(include_str!("../../scenes/undecided.toml"));
     assert!(
         matches!(r.root, PlanNode::Observe { gap: 0, .. }),
         "{}",
@@ -279,10 +275,7 @@ fn budget_returns_the_incumbent_flagged() {
 
 #[test]
 fn json_has_next_move_branches_and_statistics() {
-    let r = plan(
-        &scene(include_str!("../../scenes/undecided.toml")),
-        &PlannerOptions::default(),
-    );
+    let r = plan_default(include_str!("../../scenes/undecided.toml"));
     let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
     assert_eq!(v["root"]["action"], "observe");
     let branches = v["root"]["branches"].as_array().unwrap();
@@ -396,13 +389,7 @@ fn planner_seam_uses_the_full_models() {
     assert!(full.resolves(&behind_box, &single));
     // Over a lattice they mostly agree (the minimal model checks the centre
     // sight line and the covariance at fewer points).
-    let lattice = Lattice {
-        x0: -2.0,
-        x1: 2.0,
-        y0: -1.0,
-        y1: 2.0,
-        step: 0.25,
-    };
+    let lattice = s.lattice();
     let poses = lattice.poses_looking_at(&aim_point(&feature));
     let agree = poses
         .iter()

@@ -151,13 +151,7 @@ fn unseen_features_are_not_resolved() {
 fn search_area_over_a_lattice() {
     let s = scene();
     let feature = s.feature();
-    let lattice = Lattice {
-        x0: -2.0,
-        x1: 2.0,
-        y0: -1.0,
-        y1: 2.0,
-        step: 0.25,
-    };
+    let lattice = s.lattice();
     let (nx, ny) = lattice.dims();
     assert_eq!((nx, ny), (17, 13));
     let poses = lattice.poses_looking_at(&aim_point(&feature));
