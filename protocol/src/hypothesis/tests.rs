@@ -265,25 +265,19 @@ impl Rng {
 /// fit's centre plus an offset `dv` (model.md §2.4), in f64.
 fn spec_cov(x: f64, z: f64, n: f64, dv: f64) -> [[f64; 2]; 2] {
     let (f, cx, b) = (320.0, 159.5, 0.15);
-    let sigma_e2 = 1.0 / 12.0;
     let ul = cx + f * (x + b / 2.0) / z;
     let ur = cx + f * (x - b / 2.0) / z;
-    let d = ul - ur;
-    let s = ul + ur - 2.0 * cx;
-    // S_vv for n consecutive rows: n(n²-1)/12.
+    let var = column_var(n, dv);
+    triangulate(ul, ur, var, var).1
+}
+
+/// model.md §2.4 variance (px²) of a column fitted over `n` consecutive
+/// rows with σ_e² = 1/12 px², evaluated `dv` rows from the fit's centre:
+/// `σ_e² (1/n + dv²/S_vv)`, `S_vv = n(n²−1)/12`.
+fn column_var(n: f64, dv: f64) -> f64 {
+    let sigma_e2 = 1.0 / 12.0;
     let svv = n * (n * n - 1.0) / 12.0;
-    let var = sigma_e2 * (1.0 / n + dv * dv / svv);
-    let j = [
-        [b * (d - s) / (2.0 * d * d), b * (d + s) / (2.0 * d * d)],
-        [-f * b / (d * d), f * b / (d * d)],
-    ];
-    let mut c = [[0.0; 2]; 2];
-    for (r, row) in c.iter_mut().enumerate() {
-        for (k, out) in row.iter_mut().enumerate() {
-            *out = j[r][0] * var * j[k][0] + j[r][1] * var * j[k][1];
-        }
-    }
-    c
+    sigma_e2 * (1.0 / n + dv * dv / svv)
 }
 
 fn to_f32(c: [[f64; 2]; 2]) -> [[f32; 2]; 2] {
@@ -485,10 +479,6 @@ fn default_rig_average_size() {
     let mut buf = [0u8; 64];
     let (mut bytes, mut count) = (0usize, 0usize);
     let mut sizes = Vec::new();
-    let var = |n: f64, dv: f64| {
-        let svv = n * (n * n - 1.0) / 12.0;
-        (1.0 / 12.0) * (1.0 / n + dv * dv / svv)
-    };
     while count < 10_000 {
         let ul = rng.uniform(4.0, 319.0);
         let k = 1 + (rng.next_u64() % 4) as usize;
@@ -503,8 +493,8 @@ fn default_rig_average_size() {
                 continue;
             }
             let n_r = rng.uniform(20.0, 200.0).floor();
-            let v_l = var(n_l, rng.uniform(-0.5, 0.5) * n_l);
-            let v_r = var(n_r, rng.uniform(-0.5, 0.5) * n_r);
+            let v_l = column_var(n_l, rng.uniform(-0.5, 0.5) * n_l);
+            let v_r = column_var(n_r, rng.uniform(-0.5, 0.5) * n_r);
             let (mu, c) = triangulate(ul, ur, v_l, v_r);
             assert!((mu[1] - z).abs() < 1e-9);
             let h =
