@@ -99,7 +99,8 @@
 //!   [`Config::rig_params`], [`Mixture::to_wire`],
 //!   [`Summary::wire_counters`], [`wire::FrameSink::observation_end`].
 //! - Tests and tools: feature `testkit` (module `testkit`: `SplitMix64`,
-//!   `step_row`, `Scene` of `Bar`s with exact `TrueEdge`s).
+//!   `step_row`, `vertical_segment`, `Scene` of `Bar`s with exact
+//!   `TrueEdge`s).
 //!
 //! # Memory and speed
 //!

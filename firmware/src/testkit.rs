@@ -15,6 +15,7 @@ use rand_xoshiro::rand_core::{Rng as _, SeedableRng as _};
 
 use crate::config::Rig;
 use crate::edge::Polarity;
+use crate::segment::Segment;
 
 /// The project's seeded PRNG: splitmix64 (Steele, Lea and Flood 2014;
 /// Vigna's `splitmix64.c`), from the `rand_xoshiro` crate, with the
@@ -76,6 +77,30 @@ fn to_u8(x: f32) -> u8 {
 /// Length of `[a, b] ∩ [lo, hi]`.
 fn overlap(a: f32, b: f32, lo: f32, hi: f32) -> f32 {
     (b.min(hi) - a.max(lo)).max(0.0)
+}
+
+/// A straight vertical segment of polarity `polarity` over rows
+/// `v_top..=v_bot` at column `u` (px), as the chain fit gives it for one
+/// edge point per row: slope 0, `S_vv = n (n² − 1) / 12`, residual 0.1 px,
+/// contrast 40 between sides 60 and 120 (grey levels), edge variance
+/// 0.01 px². The matchers' tests build their segments from it.
+pub fn vertical_segment(v_top: u16, v_bot: u16, u: f32, polarity: Polarity) -> Segment {
+    let n = v_bot - v_top + 1;
+    let nf = f32::from(n);
+    Segment {
+        v_top,
+        v_bot,
+        n,
+        polarity,
+        u_mean: u,
+        v_mean: 0.5 * (f32::from(v_top) + f32::from(v_bot)),
+        slope: 0.0,
+        s_vv: nf * (nf * nf - 1.0) / 12.0,
+        rms: 0.1,
+        contrast: 40.0,
+        sides: [60.0, 120.0],
+        var_edge: 0.01,
+    }
 }
 
 /// A row with a step edge at column `u_edge` (px): intensity `left` before,

@@ -16,23 +16,9 @@ fn xorshift(seed: u64) -> impl FnMut() -> f32 {
     }
 }
 
+/// A rising vertical segment over rows `v_top..=v_bot` at column `u`.
 fn seg(v_top: u16, v_bot: u16, u: f32) -> Segment {
-    let n = v_bot - v_top + 1;
-    let nf = n as f32;
-    Segment {
-        v_top,
-        v_bot,
-        n,
-        polarity: Polarity::Rising,
-        u_mean: u,
-        v_mean: 0.5 * (v_top as f32 + v_bot as f32),
-        slope: 0.0,
-        s_vv: nf * (nf * nf - 1.0) / 12.0,
-        rms: 0.1,
-        contrast: 40.0,
-        sides: [60.0, 120.0],
-        var_edge: 0.01,
-    }
+    crate::testkit::vertical_segment(v_top, v_bot, u, Polarity::Rising)
 }
 
 /// A right edge broken into three pieces of 30 rows under a 100-row
@@ -274,6 +260,28 @@ fn support_respects_the_disparity_gradient_limit() {
     assert!((top_disparity(&out[1]) - 20.3).abs() < 1e-4, "{:?}", out[1]);
 }
 
+/// 0 to 4 random `(weight, disparity)` pairs from `rnd`: weights
+/// `0.05 + rnd()`, each drawn before its disparity `disparity(rnd)`,
+/// normalised to sum 1 and sorted by decreasing weight.
+fn random_hypotheses<R: FnMut() -> f32>(
+    rnd: &mut R,
+    disparity: impl Fn(&mut R) -> f32,
+) -> std::vec::Vec<(f32, f32)> {
+    let k = (rnd() * 4.999) as usize;
+    let mut hyps = std::vec::Vec::new();
+    let mut total = 0.0;
+    for _ in 0..k {
+        let w = 0.05 + rnd();
+        total += w;
+        hyps.push((w, disparity(rnd)));
+    }
+    for h in hyps.iter_mut() {
+        h.0 /= total;
+    }
+    hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+    hyps
+}
+
 /// Jacobi order: relabelling the left segments gives the same relaxed
 /// weights (to the fixed point); and random mixtures, including
 /// non-finite columns and disparities, mismatched and unrecorded
@@ -293,23 +301,13 @@ fn support_is_order_free_and_total() {
             if trial % 17 == 0 && i == 0 {
                 l.u_mean = f32::NAN;
             }
-            let k = (rnd() * 4.999) as usize;
-            let mut hyps = std::vec::Vec::new();
-            let mut total = 0.0;
-            for _ in 0..k {
-                let w = 0.05 + rnd();
-                total += w;
-                let d = if trial % 23 == 0 {
+            let hyps = random_hypotheses(&mut rnd, |rnd| {
+                if trial % 23 == 0 {
                     f32::INFINITY
                 } else {
                     1.0 + rnd() * 40.0
-                };
-                hyps.push((w, d));
-            }
-            for h in hyps.iter_mut() {
-                h.0 /= total;
-            }
-            hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+                }
+            });
             ms.push(mixture(i as u16, &l, &hyps));
             lefts.push(l);
         }
@@ -369,18 +367,7 @@ fn cached_neighbours_give_the_searched_weights() {
             let top = (rnd() * 80.0) as u16;
             let mut l = seg(top, top + 3 + (rnd() * 50.0) as u16, 100.0 + rnd() * 80.0);
             l.slope = (rnd() - 0.5) * 0.5;
-            let k = (rnd() * 4.999) as usize;
-            let mut hyps = std::vec::Vec::new();
-            let mut total = 0.0;
-            for _ in 0..k {
-                let w = 0.05 + rnd();
-                total += w;
-                hyps.push((w, 5.0 + rnd() * 10.0));
-            }
-            for h in hyps.iter_mut() {
-                h.0 /= total;
-            }
-            hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+            let hyps = random_hypotheses(&mut rnd, |rnd| 5.0 + rnd() * 10.0);
             ms.push(mixture(i as u16, &l, &hyps));
             lefts.push(l);
         }

@@ -295,24 +295,29 @@ pub fn diagnose(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glance_firmware::testkit::vertical_segment as seg;
     use glance_firmware::Polarity;
 
-    fn seg(v_top: u16, v_bot: u16, u: f32, polarity: Polarity) -> Segment {
-        let n = v_bot - v_top + 1;
-        let nf = f32::from(n);
-        Segment {
-            v_top,
-            v_bot,
-            n,
-            polarity,
-            u_mean: u,
-            v_mean: 0.5 * (f32::from(v_top) + f32::from(v_bot)),
-            slope: 0.0,
-            s_vv: nf * (nf * nf - 1.0) / 12.0,
-            rms: 0.1,
-            contrast: 40.0,
-            sides: [60.0, 120.0],
-            var_edge: 0.01,
+    /// A `w × h` image of grey level `background`, `step` from column
+    /// `u0` on in rows `0..rows`.
+    fn step_image(
+        w: usize,
+        h: usize,
+        rows: usize,
+        u0: usize,
+        background: u8,
+        step: u8,
+    ) -> GreyImage {
+        let mut data = vec![background; w * h];
+        for v in 0..rows {
+            for u in u0..w {
+                data[v * w + u] = step;
+            }
+        }
+        GreyImage {
+            width: w,
+            height: h,
+            data,
         }
     }
 
@@ -355,18 +360,7 @@ mod tests {
     /// counted.
     #[test]
     fn misses_are_told_apart_by_the_looser_extractions() {
-        let (w, h) = (128usize, 40usize);
-        let mut data = vec![60u8; w * h];
-        for v in 0..3 {
-            for u in 80..w {
-                data[v * w + u] = 160;
-            }
-        }
-        let img = GreyImage {
-            width: w,
-            height: h,
-            data,
-        };
+        let img = step_image(128, 40, 3, 80, 60, 160);
         let mut cfg = Config::REAL_CAMERA;
         cfg.thresholds.d_min = 1.0;
         cfg.thresholds.d_max = 60.0;
@@ -406,18 +400,7 @@ mod tests {
     fn looser_extraction_finds_a_faint_right_edge() {
         // A 10-level step: |g| = 10 on two pixels, below T_g = 16; found
         // with the halved threshold only.
-        let (w, h) = (64usize, 40usize);
-        let mut data = vec![100u8; w * h];
-        for v in 0..h {
-            for u in 30..w {
-                data[v * w + u] = 110;
-            }
-        }
-        let img = GreyImage {
-            width: w,
-            height: h,
-            data,
-        };
+        let img = step_image(64, 40, 40, 30, 100, 110);
         let th = Thresholds::REAL_CAMERA;
         assert!(extract(&img, &th).is_empty());
         let mut faint = th;
