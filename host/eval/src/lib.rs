@@ -18,6 +18,7 @@
 //! | [`overlay`] | the per-scene overlay |
 //! | [`preset`] | the firmware's named threshold presets, as the command line names them |
 //! | [`figures`] | the paper's figures 3, 5, 9, plans, and the demo's figures |
+//! | `testkit` | test fixtures (feature `testkit`): a synthetic pair of bars |
 
 #![deny(unsafe_code)]
 #![cfg_attr(
@@ -38,4 +39,6 @@ pub mod preset;
 pub mod report;
 pub mod run;
 pub mod scene;
+#[cfg(any(test, feature = "testkit"))]
+pub mod testkit;
 pub mod truth;

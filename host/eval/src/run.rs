@@ -403,37 +403,19 @@ pub fn run_core(
 mod tests {
     use super::*;
     use crate::calib::Calib;
-    use crate::image::GreyImage;
     use crate::metrics::top_hypothesis;
     use crate::scene::DisparityMap;
 
     /// A synthetic pair: dark bars on a bright background, the right image
     /// shifted by `d` px, width `w` (not an instance width, to test padding).
     fn bars(w: usize, h: usize, d: usize) -> Scene {
-        let mut left = vec![200u8; w * h];
-        let mut right = vec![200u8; w * h];
-        for v in 0..h {
-            for (start, len) in [(60usize, 12usize), (150, 20)] {
-                for u in start..start + len {
-                    left[v * w + u] = 40;
-                    right[v * w + u - d] = 40;
-                }
-            }
-        }
+        let (left, right) = crate::testkit::bars_pair(w, h, d);
         let calib = Calib::parse("ndisp=32\ngt_file=x\ngt_encoding=png8_gray\n").unwrap();
         Scene {
             name: "bars".into(),
             dir: ".".into(),
-            left: GreyImage {
-                width: w,
-                height: h,
-                data: left,
-            },
-            right: GreyImage {
-                width: w,
-                height: h,
-                data: right,
-            },
+            left,
+            right,
             gt: DisparityMap {
                 width: w,
                 height: h,

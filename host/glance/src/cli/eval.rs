@@ -572,12 +572,9 @@ pub fn stereo(
 mod tests {
     use super::*;
 
-    fn write_grey_png(path: &Path, w: usize, h: usize, data: &[u8]) {
-        let img = glance_eval::image::GreyImage {
-            width: w,
-            height: h,
-            data: data.to_vec(),
-        };
+    use glance_eval::image::GreyImage;
+
+    fn write_grey_png(path: &Path, img: &GreyImage) {
         std::fs::write(path, img.to_png().unwrap()).unwrap();
     }
 
@@ -587,19 +584,15 @@ mod tests {
         let dir = root.join("bars");
         std::fs::create_dir_all(&dir).unwrap();
         let (w, h, d) = (300usize, 60usize, 9usize);
-        let mut left = vec![200u8; w * h];
-        let mut right = vec![200u8; w * h];
-        for v in 0..h {
-            for (start, len) in [(60usize, 12usize), (150, 20)] {
-                for u in start..start + len {
-                    left[v * w + u] = 40;
-                    right[v * w + u - d] = 40;
-                }
-            }
-        }
-        write_grey_png(&dir.join("left.png"), w, h, &left);
-        write_grey_png(&dir.join("right.png"), w, h, &right);
-        write_grey_png(&dir.join("gt.png"), w, h, &vec![(4 * d) as u8; w * h]);
+        let (left, right) = glance_eval::testkit::bars_pair(w, h, d);
+        let gt = GreyImage {
+            width: w,
+            height: h,
+            data: vec![(4 * d) as u8; w * h],
+        };
+        write_grey_png(&dir.join("left.png"), &left);
+        write_grey_png(&dir.join("right.png"), &right);
+        write_grey_png(&dir.join("gt.png"), &gt);
         std::fs::write(
             dir.join("calib.txt"),
             "width=300\nheight=60\nndisp=32\ngt_file=gt.png\ngt_encoding=png8_gray\ngt_scale=4\ngt_invalid=0\n",
