@@ -175,29 +175,26 @@ pub fn run(cmd: EvalCommand) -> Result<(), String> {
             if let Some(dir) = &a.csv_dir {
                 write_csv(dir, &out.scenes)?;
             }
-            if a.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&out.json).map_err(|e| e.to_string())?
-                );
-            } else {
-                print!("{}", out.markdown);
-            }
-            Ok(())
+            print_report(a.json, &out.json, &out.markdown)
         }
         EvalCommand::Bench(a) => {
             let out = stereo(&a.dirs, &a.core, None, false)?;
-            if a.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&out.json).map_err(|e| e.to_string())?
-                );
-            } else {
-                print!("{}", out.bench_markdown);
-            }
-            Ok(())
+            print_report(a.json, &out.json, &out.bench_markdown)
         }
     }
+}
+
+/// Print `json` (pretty) if `as_json`, else the `markdown` table.
+fn print_report(as_json: bool, json: &Value, markdown: &str) -> Result<(), String> {
+    if as_json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(json).map_err(|e| e.to_string())?
+        );
+    } else {
+        print!("{markdown}");
+    }
+    Ok(())
 }
 
 /// Write one CSV per scene: `v_top,v_bot,u,slope,gt,outcome,` then
