@@ -37,13 +37,13 @@ pub struct DemoRobot {
 }
 
 fn default_width() -> f64 {
-    0.55
+    RobotModel::default().width
 }
 fn default_speed() -> f64 {
-    0.4
+    RobotModel::default().speed
 }
 fn default_observation_time() -> f64 {
-    3.0
+    RobotModel::default().observation_time
 }
 
 /// The detour: a route known to be passable (metres, world frame), from the
