@@ -15,7 +15,7 @@ use crate::config::{Config, Rig, Thresholds};
 use crate::edge::{scan_row, EdgePoint};
 use crate::matching::{
     best_left_scores_kept, best_left_scores_lent, match_segment_found_into,
-    match_segment_replay_into, match_segment_traced_into, Candidate, CandidateCache, ColumnIndex,
+    match_segment_kept_into, match_segment_replay_into, Candidate, CandidateCache, ColumnIndex,
     Mixture, Support,
 };
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
@@ -371,28 +371,17 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             for (i, l) in self.left.segments().iter().enumerate() {
                 self.support.begin_trace(i);
                 let trace = &mut |ri| self.support.trace(ri);
-                match self.cache.take(i) {
-                    Some(kept) => match_segment_found_into(
-                        &self.config,
-                        i as u16,
-                        l,
-                        rights,
-                        kept.all(),
-                        best,
-                        trace,
-                        &mut m,
-                    ),
-                    None => match_segment_traced_into(
-                        &self.config,
-                        i as u16,
-                        l,
-                        rights,
-                        &mut self.columns,
-                        best,
-                        trace,
-                        &mut m,
-                    ),
-                }
+                match_segment_kept_into(
+                    &self.config,
+                    i as u16,
+                    l,
+                    rights,
+                    self.cache.take(i).map(|kept| kept.all()),
+                    &mut self.columns,
+                    best,
+                    trace,
+                    &mut m,
+                );
                 self.support.end_trace(&m);
                 self.support.record(i, &m);
             }
@@ -449,21 +438,12 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                     candidates,
                     &mut m,
                 ),
-                (None, Some(kept)) => match_segment_found_into(
+                (None, kept) => match_segment_kept_into(
                     &self.config,
                     i as u16,
                     l,
                     rights,
-                    kept.all(),
-                    best,
-                    &mut |_| {},
-                    &mut m,
-                ),
-                (None, None) => match_segment_traced_into(
-                    &self.config,
-                    i as u16,
-                    l,
-                    rights,
+                    kept.map(|kept| kept.all()),
                     &mut self.columns,
                     best,
                     &mut |_| {},
@@ -504,33 +484,22 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
         let best = &self.best;
         let mut m = Mixture::EMPTY;
         for (i, l) in lefts.iter().enumerate() {
-            match lent.take(i) {
-                Some(kept) => {
-                    let found = kept.filter_map(|(ri, score)| {
-                        Some((ri, Candidate::rebuild(l, rights.get(ri)?, score)?))
-                    });
-                    match_segment_found_into(
-                        &self.config,
-                        i as u16,
-                        l,
-                        rights,
-                        found,
-                        best,
-                        &mut |_| {},
-                        &mut m,
-                    );
-                }
-                None => match_segment_traced_into(
-                    &self.config,
-                    i as u16,
-                    l,
-                    rights,
-                    &mut self.columns,
-                    best,
-                    &mut |_| {},
-                    &mut m,
-                ),
-            }
+            let kept = lent.take(i).map(|kept| {
+                kept.filter_map(|(ri, score)| {
+                    Some((ri, Candidate::rebuild(l, rights.get(ri)?, score)?))
+                })
+            });
+            match_segment_kept_into(
+                &self.config,
+                i as u16,
+                l,
+                rights,
+                kept,
+                &mut self.columns,
+                best,
+                &mut |_| {},
+                &mut m,
+            );
             emit(&mut self.counters, summary, sink, &m);
         }
     }

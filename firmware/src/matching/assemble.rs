@@ -147,6 +147,28 @@ pub fn match_segment_traced_into<const S: usize>(
     match_over(cfg, index, l, rights, window, best, changed, out);
 }
 
+/// The mixture of `l` into `out` from the candidates a store kept for it
+/// (`kept`: a [`CandidateCache`](super::CandidateCache)'s, or rebuilt
+/// from the support's lent memory) when there are, else over the window of
+/// `columns` ([`match_segment_traced_into`]): the same mixture either way.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn match_segment_kept_into<const S: usize>(
+    cfg: &Config,
+    index: u16,
+    l: &Segment,
+    rights: &[Segment],
+    kept: Option<impl Iterator<Item = (usize, Candidate)>>,
+    columns: &mut ColumnIndex<S>,
+    best: &[f32],
+    changed: &mut impl FnMut(usize),
+    out: &mut Mixture,
+) {
+    match kept {
+        Some(found) => match_segment_found_into(cfg, index, l, rights, found, best, changed, out),
+        None => match_segment_traced_into(cfg, index, l, rights, columns, best, changed, out),
+    }
+}
+
 /// The mixture of [`match_segment_traced`] again, from the right segments
 /// it reported (`changes`) and its candidate count `candidates`.
 pub fn match_segment_replay(

@@ -58,6 +58,7 @@ mod support;
 #[cfg(test)]
 mod tests;
 
+pub(crate) use assemble::match_segment_kept_into;
 pub use assemble::{
     match_segment, match_segment_found, match_segment_found_into, match_segment_indexed,
     match_segment_replay, match_segment_replay_into, match_segment_traced,
