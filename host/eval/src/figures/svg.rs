@@ -95,14 +95,7 @@ impl TopView {
     /// Text at a world point.
     pub fn text(&mut self, x: f64, y: f64, size: f64, s: &str) {
         let (px, py) = self.px(x, y);
-        let s = s
-            .replace('&', "&amp;")
-            .replace('<', "&lt;")
-            .replace('>', "&gt;");
-        let _ = writeln!(
-            self.body,
-            "<text x=\"{px:.2}\" y=\"{py:.2}\" font-family=\"sans-serif\" font-size=\"{size}\">{s}</text>"
-        );
+        self.text_px(px, py, size, s);
     }
 
     /// Text at pixel coordinates.
