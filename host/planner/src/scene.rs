@@ -122,13 +122,17 @@ pub struct SceneRobot {
     pub capture_heading_deg: Option<f64>,
 }
 
-fn default_width() -> f64 {
+/// A scene robot's width when the file leaves it out (m):
+/// [`RobotModel`]'s default (also the demo scene's).
+pub fn default_width() -> f64 {
     RobotModel::default().width
 }
-fn default_speed() -> f64 {
+/// A scene robot's speed when the file leaves it out (m/s).
+pub fn default_speed() -> f64 {
     RobotModel::default().speed
 }
-fn default_obs_time() -> f64 {
+/// A scene robot's observation time when the file leaves it out (s).
+pub fn default_obs_time() -> f64 {
     RobotModel::default().observation_time
 }
 

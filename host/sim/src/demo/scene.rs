@@ -26,24 +26,14 @@ pub struct DemoRobot {
     /// Start heading, degrees counter-clockwise from `+x`.
     pub heading_deg: f64,
     /// Robot width `W`, metres.
-    #[serde(default = "default_width")]
+    #[serde(default = "glance_planner::scene::default_width")]
     pub width: f64,
     /// Speed, m/s.
-    #[serde(default = "default_speed")]
+    #[serde(default = "glance_planner::scene::default_speed")]
     pub speed: f64,
     /// Cost of one observation, seconds.
-    #[serde(default = "default_observation_time")]
+    #[serde(default = "glance_planner::scene::default_obs_time")]
     pub observation_time: f64,
-}
-
-fn default_width() -> f64 {
-    RobotModel::default().width
-}
-fn default_speed() -> f64 {
-    RobotModel::default().speed
-}
-fn default_observation_time() -> f64 {
-    RobotModel::default().observation_time
 }
 
 /// The detour: a route known to be passable (metres, world frame), from the
