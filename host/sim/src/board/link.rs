@@ -181,14 +181,7 @@ impl SimLink {
                 _ => {}
             }
         }
-        let damaged = self.inject(&bytes)?;
-        if message.is_some() {
-            let mut s = lock(&self.shared.stats);
-            s.frames_sent += 1;
-            if damaged {
-                s.frames_damaged += 1;
-            }
-        }
+        self.inject(&bytes, message.is_some())?;
         match interrupt_after {
             Some(i) => self.interrupt(i),
             None => Ok(()),
@@ -214,8 +207,9 @@ impl SimLink {
         Ok(())
     }
 
-    /// Send bytes through the fault generator; `true` if any was damaged.
-    fn inject(&mut self, bytes: &[u8]) -> Result<bool, SimLinkError> {
+    /// Send bytes through the fault generator, counting them (and, if they
+    /// are a `frame`, the frame) in the board's statistics.
+    fn inject(&mut self, bytes: &[u8], frame: bool) -> Result<(), SimLinkError> {
         let (corrupt, drop_rate) = (self.faults.corrupt_rate, self.faults.drop_rate);
         let mut out = Vec::with_capacity(bytes.len());
         let (mut corrupted, mut dropped) = (0u64, 0u64);
@@ -232,18 +226,26 @@ impl SimLink {
             }
             out.push(b);
         }
+        // Counted before the bytes leave: a host that has read a frame
+        // finds it in the board's statistics.
         {
             let mut s = lock(&self.shared.stats);
             s.bytes_sent += bytes.len() as u64;
             s.bytes_corrupted += corrupted;
             s.bytes_dropped += dropped;
+            if frame {
+                s.frames_sent += 1;
+                if corrupted + dropped > 0 {
+                    s.frames_damaged += 1;
+                }
+            }
         }
         // A host that is gone makes writes fail or block only until the
         // pty buffer is full; a failed write is a lost frame, as on a wire.
         if let Some(pty) = self.pty.as_mut() {
             let _ = pty.master.write_all(&out);
         }
-        Ok(corrupted + dropped > 0)
+        Ok(())
     }
 }
 
