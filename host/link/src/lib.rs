@@ -11,6 +11,8 @@
 //! | [`wire`] | the wire types (`glance_protocol`, `f32`) to the model's (`glance_model`, `f64`) and back |
 //! | [`defmt_log`] | the board's defmt log, decoded with its ELF |
 //! | [`daemon`] | the planning daemon: capture, fuse, plan, report JSON events |
+//! | [`receiver`] | bytes as read → frames → messages, every outcome counted (the live link's and the replay's) |
+//! | [`record`] | the [`record::Recorder`] seam a recording or a live view plugs into |
 //! | [`signal`] | Ctrl-C and SIGTERM as a flag the daemon polls |
 
 #![deny(unsafe_code)]
@@ -25,6 +27,8 @@ pub mod daemon;
 pub mod defmt_log;
 pub mod link;
 mod names;
+pub mod receiver;
+pub mod record;
 pub mod signal;
 pub mod stats;
 pub mod wire;

@@ -24,14 +24,18 @@
 use std::io::{ErrorKind, Read, Write};
 use std::time::{Duration, Instant};
 
+use std::sync::Arc;
+
 use glance_protocol::{
-    BoardMessage, Counters, FrameDecoder, FrameEncoder, FrameError, Hello, HostMessage, Mixture,
-    VersionMismatch, CONNECTION_PREAMBLE, MAX_FRAME_LEN,
+    BoardMessage, Counters, FrameEncoder, Hello, HostMessage, Mixture, VersionMismatch,
+    CONNECTION_PREAMBLE, MAX_FRAME_LEN,
 };
 
 use crate::config::LinkConfig;
 use crate::defmt_log::DefmtLog;
 use crate::names::{board_error_text, config_field_name};
+use crate::receiver::{Received, Receiver};
+use crate::record::Recorder;
 use crate::stats::LinkStats;
 
 /// Why the link failed.
@@ -134,9 +138,8 @@ pub struct Link {
     pub(crate) config: LinkConfig,
     pub(crate) opener: Opener,
     pub(crate) port: Option<Box<dyn Transport>>,
-    pub(crate) decoder: FrameDecoder<BoardMessage>,
+    pub(crate) receiver: Receiver,
     pub(crate) encoder: FrameEncoder,
-    pub(crate) last_seq: Option<u16>,
     pub(crate) hello: Option<Hello>,
     pub(crate) stats: LinkStats,
     pub(crate) next_capture: u16,
@@ -150,6 +153,7 @@ pub struct Link {
     /// capture began (it reset): the capture is broken.
     pub(crate) restarted: bool,
     pub(crate) defmt: Option<DefmtLog>,
+    pub(crate) recorder: Option<Arc<dyn Recorder>>,
 }
 
 impl Link {
@@ -161,13 +165,21 @@ impl Link {
 
     /// Open through a custom opener and handshake.
     pub fn with_opener(config: LinkConfig, opener: Opener) -> Result<Self, LinkError> {
+        Self::with_opener_recorded(config, opener, None)
+    }
+
+    /// Open through a custom opener and handshake, every frame recorded.
+    pub fn with_opener_recorded(
+        config: LinkConfig,
+        opener: Opener,
+        recorder: Option<Arc<dyn Recorder>>,
+    ) -> Result<Self, LinkError> {
         let mut link = Self {
             config,
             opener,
             port: None,
-            decoder: FrameDecoder::new(),
+            receiver: Receiver::new(),
             encoder: FrameEncoder::new(),
-            last_seq: None,
             hello: None,
             stats: LinkStats::default(),
             next_capture: 0,
@@ -178,7 +190,11 @@ impl Link {
             unconfigured: false,
             restarted: false,
             defmt: None,
+            recorder: None,
         };
+        if let Some(r) = recorder {
+            link.set_recorder(r);
+        }
         link.connect()?;
         Ok(link)
     }
@@ -186,6 +202,23 @@ impl Link {
     /// Send human-readable log lines somewhere else than stderr.
     pub fn set_logger(&mut self, log: Box<dyn FnMut(&str) + Send>) {
         self.log = log;
+    }
+
+    /// Hand every frame received and every board log line to `recorder`
+    /// (from now on: the handshake of [`Link::open`] is not recorded;
+    /// [`Link::open_recorded`] records it too).
+    pub fn set_recorder(&mut self, recorder: Arc<dyn Recorder>) {
+        self.receiver.set_recorder(recorder.clone());
+        self.recorder = Some(recorder);
+    }
+
+    /// [`Link::open`] with every frame recorded from the first.
+    pub fn open_recorded(
+        config: LinkConfig,
+        recorder: Option<Arc<dyn Recorder>>,
+    ) -> Result<Self, LinkError> {
+        let opener = serial_opener(config.path.clone(), config.baud);
+        Self::with_opener_recorded(config, opener, recorder)
     }
 
     /// Stop waiting as soon as `flag` is set (Ctrl-C).
@@ -209,6 +242,9 @@ impl Link {
         self.stats.log_messages += out.lines.len() as u64;
         self.stats.logs_undecodable += out.undecodable;
         for l in out.lines {
+            if let Some(r) = &self.recorder {
+                r.board_log(&l);
+            }
             let m = format!("board: {l}");
             self.say(&m);
         }
@@ -289,8 +325,7 @@ impl Link {
         self.port = Some(port);
         self.pending.clear();
         // A partial frame of the old connection is cut off, not decoded.
-        self.decoder.reset();
-        self.last_seq = None;
+        self.receiver.reset(&mut self.stats);
     }
 
     /// Reopen after the port failed: backoff, reopen, handshake.
@@ -299,8 +334,7 @@ impl Link {
         self.say(&m);
         self.port = None;
         self.stats.reconnects += 1;
-        self.decoder.reset();
-        self.last_seq = None;
+        self.receiver.reset(&mut self.stats);
         self.connect()
     }
 
@@ -476,67 +510,31 @@ impl Link {
         }
     }
 
-    /// Decode received bytes; count every outcome; queue the messages.
+    /// Decode received bytes (counted by the [`Receiver`]); act on what
+    /// they meant; queue the messages.
     fn ingest(&mut self, bytes: &[u8]) {
-        self.stats.bytes += bytes.len() as u64;
-        let mut outcomes = Vec::new();
-        self.decoder.push(bytes, |r| outcomes.push(r));
-        for r in outcomes {
+        let mut received = Vec::new();
+        self.receiver.push(bytes, &mut self.stats, &mut received);
+        for r in received {
             match r {
-                Ok(frame) => {
-                    self.stats.frames_ok += 1;
-                    if let Some(last) = self.last_seq {
-                        let gap = frame.seq.wrapping_sub(last.wrapping_add(1));
-                        // Numbers that start again from 0, or go back, are
-                        // a board that restarted (a reset or a power cycle:
-                        // only a start numbers frames from 0), not a loss.
-                        // It is back at its boot configuration.
-                        if gap >= u16::MAX / 2 || (frame.seq == 0 && gap != 0) {
-                            self.stats.board_resets += 1;
-                            self.unconfigured = true;
-                            self.restarted = true;
-                        } else {
-                            self.stats.frames_missing += gap as u64;
-                        }
-                    }
-                    self.last_seq = Some(frame.seq);
-                    match frame.message {
-                        BoardMessage::Log(log) => {
-                            self.stats.logs += 1;
-                            if self.defmt.is_some() {
-                                self.feed_board_log(&log.data);
-                            } else {
-                                self.stats.logs_undecodable += 1;
-                            }
-                        }
-                        BoardMessage::Error(e) => {
-                            self.stats.board_errors += 1;
-                            let m = board_error_text(&e);
-                            self.say(&m);
-                            self.pending.push_back(BoardMessage::Error(e));
-                        }
-                        m => self.pending.push_back(m),
+                Received::Restarted => {
+                    self.unconfigured = true;
+                    self.restarted = true;
+                }
+                Received::Version(v) => self.version_error = Some(v),
+                Received::Message(BoardMessage::Log(log)) => {
+                    if self.defmt.is_some() {
+                        self.feed_board_log(&log.data);
+                    } else {
+                        self.stats.logs_undecodable += 1;
                     }
                 }
-                Err(e) => {
-                    self.stats.frames_bad += 1;
-                    match e {
-                        FrameError::BadCrc => self.stats.bad_crc += 1,
-                        FrameError::Cobs => self.stats.cobs += 1,
-                        FrameError::TooShort | FrameError::TooLong | FrameError::BufferTooSmall => {
-                            self.stats.bad_length += 1
-                        }
-                        FrameError::UnknownTag(_) | FrameError::Malformed(_) => {
-                            self.stats.bad_body += 1
-                        }
-                        FrameError::VersionMismatch(v) => {
-                            self.stats.version_mismatch += 1;
-                            self.version_error = Some(v);
-                        }
-                        // An error of a later protocol version.
-                        _ => self.stats.bad_body += 1,
-                    }
+                Received::Message(BoardMessage::Error(e)) => {
+                    let m = board_error_text(&e);
+                    self.say(&m);
+                    self.pending.push_back(BoardMessage::Error(e));
                 }
+                Received::Message(m) => self.pending.push_back(m),
             }
         }
     }

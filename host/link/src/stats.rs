@@ -1,14 +1,15 @@
 //! What a link saw ([`LinkStats`]): every byte received is counted in
 //! exactly one frame outcome.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Everything the link saw. Every byte received ends up in exactly one
 /// frame outcome: a good frame (`frames_ok`), a rejected one
 /// (`frames_bad`, by kind in `decoder`), or the tail of a frame cut off by
 /// a reconnect (`bytes_cut`). Frames the board sent that never arrived are
 /// counted from the gaps in the frame sequence numbers (`frames_missing`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct LinkStats {
     /// Frames that passed the CRC and decoded.
     pub frames_ok: u64,

@@ -59,6 +59,8 @@ pub struct DaemonArgs {
     /// in place of the firmware default, with the preset's thresholds.
     #[arg(long)]
     pub sigma_e2: Option<f32>,
+    #[command(flatten)]
+    pub record: super::record::RecordArgs,
 }
 
 /// The `Configure` the daemon sends: the preset, with `sigma_e2` (px²) in
@@ -112,7 +114,13 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     let stdout = std::io::stdout();
     let mut events = EventWriter::new(stdout.lock());
     let mut pose = FixedPose(args.pose);
-    daemon::run(&config, &mut pose, &mut events, stop).map(|_| ())
+    let recorder = args.record.start()?;
+    let out = match super::record::as_recorder(&recorder) {
+        Some(r) => daemon::run_recorded(&config, &mut pose, &mut events, stop, r),
+        None => daemon::run(&config, &mut pose, &mut events, stop),
+    };
+    super::record::finish(recorder)?;
+    out.map(|_| ())
 }
 
 #[cfg(test)]

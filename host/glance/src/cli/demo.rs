@@ -39,6 +39,8 @@ pub struct DemoArgs {
     /// --board qemu, the ELF QEMU runs).
     #[arg(long)]
     pub elf: Option<PathBuf>,
+    #[command(flatten)]
+    pub record: super::record::RecordArgs,
 }
 
 /// Run `glance demo`.
@@ -63,7 +65,10 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     opts.elf = args.elf;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let run = demo::run(&opts, &mut out)?;
+    let recorder = args.record.start()?;
+    let run = demo::run_recorded(&opts, &mut out, super::record::as_recorder(&recorder));
+    super::record::finish(recorder)?;
+    let run = run?;
     glance_eval::figures::demo::write_all(&args.out, &opts.scene, &run.figures)?;
     use std::io::Write;
     writeln!(out, "figures written to {}", args.out.display()).map_err(|e| e.to_string())?;

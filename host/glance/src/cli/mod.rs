@@ -8,6 +8,7 @@ pub mod demo;
 pub mod eval;
 pub mod figure;
 pub mod plan;
+pub mod record;
 
 /// glance: stereo uncertainty and vision-motion planning for a mobile robot.
 #[derive(Debug, Parser)]
@@ -25,6 +26,8 @@ enum Command {
     Plan(plan::PlanArgs),
     /// The planning daemon on a serial port.
     Daemon(daemon::DaemonArgs),
+    /// Decode, fuse and plan again from a recording; check every plan equals the recorded one.
+    Replay(record::ReplayArgs),
     /// Write one of the paper's figures as SVG.
     Figure(figure::FigureArgs),
     /// Evaluation on real data.
@@ -39,6 +42,7 @@ pub fn run() -> Result<(), String> {
         Command::Demo(a) => demo::run(a),
         Command::Plan(a) => plan::run(a),
         Command::Daemon(a) => daemon::run(a),
+        Command::Replay(a) => record::run_replay(a),
         Command::Figure(a) => figure::run(a),
         Command::Eval(c) => eval::run(c),
     }

@@ -78,7 +78,7 @@ pub struct ViewpointLattice {
 }
 
 /// What the robot knows before looking.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PriorMap {
     /// Obstacle outlines (closed polygons, world frame, m).
     pub obstacles: Vec<Obstacle>,

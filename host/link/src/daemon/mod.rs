@@ -21,6 +21,7 @@ use glance_protocol::{Counters, Hello};
 use serde::Serialize;
 
 use crate::defmt_log::DefmtLog;
+use crate::record::{NoRecorder, Recorder, Session};
 use crate::wire::{rig_from_params, world_hypotheses};
 use crate::{Link, LinkConfig, LinkError, LinkStats, WireObservation};
 
@@ -228,20 +229,38 @@ pub fn observation_event(
     }
 }
 
-/// Writes events as JSON lines and flushes each one.
+/// Writes events as JSON lines and flushes each one (and hands each to a
+/// [`Recorder`], when one is set).
 pub struct EventWriter<W: Write> {
     out: W,
+    recorder: Option<Arc<dyn Recorder>>,
 }
 
 impl<W: Write> EventWriter<W> {
     /// Events to `out`.
     pub fn new(out: W) -> Self {
-        Self { out }
+        Self {
+            out,
+            recorder: None,
+        }
+    }
+
+    /// Hand every event to `recorder` too (as its JSON line).
+    pub fn set_recorder(&mut self, recorder: Arc<dyn Recorder>) {
+        self.recorder = Some(recorder);
     }
 
     /// Write one event as one line.
     pub fn emit(&mut self, e: &Event) -> std::io::Result<()> {
         let line = serde_json::to_string(e).map_err(std::io::Error::other)?;
+        if let Some(r) = &self.recorder {
+            let level = match e {
+                Event::Error { fatal: true, .. } => 4,
+                Event::Error { .. } => 3,
+                _ => 2,
+            };
+            r.event(level, &line);
+        }
         writeln!(self.out, "{line}")?;
         self.out.flush()
     }
@@ -302,6 +321,20 @@ pub fn run<W: Write>(
     events: &mut EventWriter<W>,
     stop: Arc<AtomicBool>,
 ) -> Result<u64, String> {
+    run_recorded(config, pose, events, stop, Arc::new(NoRecorder))
+}
+
+/// [`run`], telling `recorder` every frame received, the session, each
+/// observation, map and plan, the board's log and the events
+/// ([`crate::record`]).
+pub fn run_recorded<W: Write>(
+    config: &DaemonConfig,
+    pose: &mut dyn PoseSource,
+    events: &mut EventWriter<W>,
+    stop: Arc<AtomicBool>,
+    recorder: Arc<dyn Recorder>,
+) -> Result<u64, String> {
+    events.set_recorder(recorder.clone());
     let io = |e: std::io::Error| format!("event stream: {e}");
     let mut observations = 0u64;
     let mut backoff = config.link.backoff_initial;
@@ -317,7 +350,7 @@ pub fn run<W: Write>(
         None => None,
     };
     'connect: while !stop.load(Ordering::Relaxed) {
-        let mut link = match Link::open(config.link.clone()) {
+        let mut link = match Link::open_recorded(config.link.clone(), Some(recorder.clone())) {
             Ok(l) => l,
             Err(LinkError::Interrupted) => break,
             // Retrying cannot help: report once and stop.
@@ -353,6 +386,16 @@ pub fn run<W: Write>(
             if let (None, Some(prior)) = (&brain, &config.prior) {
                 brain = Some(brain::Brain::new(prior.clone(), rig_from_params(&h.rig)));
             }
+            let rig = brain
+                .as_ref()
+                .map_or_else(|| rig_from_params(&h.rig), |b| b.rig);
+            let options = brain.as_ref().map(|b| b.options).unwrap_or_default();
+            recorder.session(&Session {
+                hello: h,
+                rig: &rig,
+                prior: brain.as_ref().map(|b| &b.prior),
+                options: &options,
+            });
         }
         loop {
             if stop.load(Ordering::Relaxed) {
@@ -364,15 +407,20 @@ pub fn run<W: Write>(
                 break 'connect;
             }
             let p = pose.pose();
+            recorder.pose(&p);
             match link.capture() {
                 Ok(obs) => {
                     observations += 1;
+                    recorder.observation(&obs, &p, link.stats());
                     events
                         .emit(&observation_event(&obs, &p, link.stats(), config.detail))
                         .map_err(io)?;
                     if let Some(b) = brain.as_mut() {
                         b.fuse(&crate::wire::observation(p, &obs));
-                        match b.plan(&p) {
+                        recorder.map(obs.seq, &b.map);
+                        let outcome = b.plan(&p);
+                        recorder.plan(obs.seq, &p, &outcome);
+                        match outcome {
                             Ok((_, plan, _)) => {
                                 let v = serde_json::to_value(&plan)
                                     .unwrap_or_else(|e| serde_json::Value::String(e.to_string()));

@@ -15,6 +15,8 @@ mod scene;
 
 use std::sync::Arc;
 
+use glance_link::record::{NoRecorder, Recorder, Session};
+
 use nalgebra::Vector2;
 use serde::Serialize;
 
@@ -172,7 +174,22 @@ pub struct DemoRun {
 /// Run the demo loop, writing human-readable progress to `out` (the final
 /// JSON line is the caller's to print, the figures the caller's to draw).
 pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, String> {
-    let w = |out: &mut dyn std::io::Write, s: String| {
+    run_recorded(opts, out, None)
+}
+
+/// [`run`], telling `recorder` (when given) every frame received, the
+/// session, each observation with the stereo pair behind it, map, plan and
+/// pose, the board's log and each progress line ([`glance_link::record`]).
+pub fn run_recorded(
+    opts: &DemoOptions,
+    out: &mut dyn std::io::Write,
+    recorder: Option<Arc<dyn Recorder>>,
+) -> Result<DemoRun, String> {
+    let images = recorder.is_some();
+    let rec: Arc<dyn Recorder> = recorder.unwrap_or_else(|| Arc::new(NoRecorder));
+    let r = rec.clone();
+    let w = move |out: &mut dyn std::io::Write, s: String| {
+        r.event(2, &s);
         let _ = writeln!(out, "{s}");
     };
     let scene = &opts.scene;
@@ -199,7 +216,8 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
             )
             .map_err(|e| format!("cannot start the simulated board: {e}"))?;
             w(out, format!("simulated board on {}", b.path().display()));
-            DemoBoard::Sim(b)
+            let camera = StereoCamera::new(EmulatorConfig::default().camera, 2.0);
+            DemoBoard::Sim(b, camera, opts.seed)
         }
         BoardKind::Qemu => {
             if opts.fault_rate > 0.0 {
@@ -231,10 +249,10 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
     // thresholds and the simulator's calibrated σ_e² (SIM_CONFIG), set
     // again after every board reset.
     lc.configuration = Some(SIM_CONFIG.to_wire());
-    let mut link = Link::open(lc).map_err(|e| e.to_string())?;
+    let mut link = Link::open_recorded(lc, Some(rec.clone())).map_err(|e| e.to_string())?;
     let elf = opts.elf.clone().or_else(|| match &board {
         DemoBoard::Qemu(_, _, elf) => Some(elf.clone()),
-        DemoBoard::Sim(_) => None,
+        DemoBoard::Sim(..) => None,
     });
     if let Some(elf) = &elf {
         link.set_defmt(glance_link::defmt_log::DefmtLog::from_elf(elf)?);
@@ -256,6 +274,12 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
     );
     let rig = rig_from_params(&hello.rig);
     let mut brain = Brain::new(scene.prior(), rig);
+    rec.session(&Session {
+        hello: &hello,
+        rig: &brain.rig,
+        prior: Some(&brain.prior),
+        options: &brain.options,
+    });
     let goal = Vector2::new(scene.goal[0], scene.goal[1]);
     let t_obs = scene.robot.observation_time;
     let mut observations = 0u64;
@@ -268,14 +292,22 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
     let mut accepted: Vec<glance_protocol::Mixture> = Vec::new();
     const MAX_RELOOKS: u32 = 3;
     for step in 0..opts.max_steps {
-        board.show(&world, robot.pose, opts.seed.wrapping_add(step as u64 + 1))?;
+        let show_seed = opts.seed.wrapping_add(step as u64 + 1);
+        board.show(&world, robot.pose, show_seed)?;
+        rec.pose(&robot.pose);
         let obs = link.capture();
         board.drain_log(&mut link);
         let obs = obs.map_err(|e| format!("observation {step}: {e}"))?;
         observations += 1;
         accepted.extend(obs.mixtures.iter().cloned());
         let pose = robot.pose;
+        if images {
+            let f = board.frame(&world, pose, obs.frame_id, show_seed);
+            rec.images(obs.frame_id, f.width as u32, f.height as u32, &f.left, &f.right);
+        }
+        rec.observation(&obs, &pose, link.stats());
         let report = brain.fuse(&observation(pose, &obs));
+        rec.map(obs.seq, &brain.map);
         w(
             out,
             format!(
@@ -321,6 +353,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
             path: Vec::new(),
         };
         let planned = brain.plan(&pose);
+        rec.plan(obs.seq, &pose, &planned);
         // A gap the prior map expects but the map lacks, after an
         // observation that lost mixtures on the link: look again from here
         // (one more observation) before settling for less.
@@ -438,6 +471,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
         if let Some(h) = heading {
             robot.turn_to(h);
         }
+        rec.pose(&robot.pose);
         if (robot.pose.position() - goal).norm() < 0.05 {
             reached = true;
             break;
@@ -474,7 +508,7 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
     // Ground truth only the simulator has: was every accepted mixture one
     // the board sent, bit for bit?
     let (frames_sent, wrong) = match &board {
-        DemoBoard::Sim(b) => {
+        DemoBoard::Sim(b, ..) => {
             let sent = b.stats();
             let wrong = accepted
                 .iter()
