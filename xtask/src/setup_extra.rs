@@ -12,8 +12,16 @@ pub type Step = fn(&mut bool) -> Result<(), String>;
 /// Every extra step, in order.
 pub const STEPS: &[Step] = &[opencv_peer];
 
-/// PyPI packages of the OpenCV peer (`scripts/opencv_peer.py`).
-const PEER_PACKAGES: &[&str] = &["opencv-contrib-python-headless", "numpy"];
+/// PyPI packages of the OpenCV peer (`scripts/opencv_peer.py`), of the
+/// calibration samples (`scripts/calibration_samples.py`) and of the
+/// independent MCAP reader of the recording tests (`mcap`, with
+/// `zstandard` for its compressed chunks).
+const PEER_PACKAGES: &[&str] = &[
+    "opencv-contrib-python-headless",
+    "numpy",
+    "mcap",
+    "zstandard",
+];
 
 /// The virtual environment holding the OpenCV peer's packages.
 pub fn peer_venv() -> PathBuf {
@@ -30,12 +38,13 @@ fn peer_ready() -> bool {
     py.is_file()
         && sh::ok(Command::new(&py).args([
             "-c",
-            "import cv2, numpy; cv2.ximgproc.createFastLineDetector(); cv2.StereoSGBM_create()",
+            "import cv2, numpy, mcap.reader, zstandard; cv2.ximgproc.createFastLineDetector(); cv2.StereoSGBM_create()",
         ]))
 }
 
-/// The OpenCV peer of the evaluation and of the core benchmark: a venv at
-/// `.xtask/py` with opencv-contrib-python-headless and numpy from PyPI.
+/// The OpenCV peer of the evaluation and of the core benchmark, and the
+/// MCAP reader of the recording tests: a venv at `.xtask/py` with
+/// [`PEER_PACKAGES`] from PyPI.
 fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
     let venv = peer_venv();
     step(&format!(
@@ -76,7 +85,7 @@ fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
     )?;
     if !peer_ready() {
         return Err(format!(
-            "the OpenCV peer in {} still cannot import cv2.ximgproc",
+            "the Python venv {} still cannot import cv2.ximgproc, mcap and zstandard",
             venv.display()
         ));
     }

@@ -208,8 +208,7 @@ mod tests {
     fn frames_reach_the_recorder_whole_whatever_the_chunks() {
         let mut wire = Vec::new();
         for seq in 0..3u16 {
-            let f =
-                encode_frame_vec(seq, &BoardMessage::Mixture(Mixture::default())).unwrap();
+            let f = encode_frame_vec(seq, &BoardMessage::Mixture(Mixture::default())).unwrap();
             wire.extend_from_slice(&f);
         }
         let frames = Arc::new(Frames::default());

@@ -90,7 +90,10 @@ fn json_channel(ctx: &Arc<Context>, topic: &'static str) -> Result<Arc<RawChanne
     let schema = Schema::new(
         topics::schema_name(topic).unwrap_or("glance"),
         "jsonschema",
-        topics::json_schema(topic).unwrap_or("{}").as_bytes().to_vec(),
+        topics::json_schema(topic)
+            .unwrap_or("{}")
+            .as_bytes()
+            .to_vec(),
     );
     ctx.channel_builder(topic)
         .message_encoding("json")
@@ -149,9 +152,7 @@ impl FoxgloveRecorder {
             wire: json(topics::WIRE)?,
             observation: json(topics::OBSERVATION)?,
             plan: json(topics::PLAN)?,
-            observation_ellipses: ctx
-                .channel_builder(topics::OBSERVATION_ELLIPSES)
-                .build(),
+            observation_ellipses: ctx.channel_builder(topics::OBSERVATION_ELLIPSES).build(),
             map: ctx.channel_builder(topics::MAP).build(),
             plan_path: ctx.channel_builder(topics::PLAN_PATH).build(),
             tf: ctx.channel_builder(topics::TF).build(),
@@ -255,7 +256,11 @@ pub fn plan_record(seq: u16, pose: &Pose, outcome: &PlanOutcome) -> PlanRecord {
 
 /// The observation's JSON (the daemon's `observation` event with every
 /// mixture in the world frame).
-pub fn observation_record(obs: &WireObservation, pose: &Pose, stats: &LinkStats) -> serde_json::Value {
+pub fn observation_record(
+    obs: &WireObservation,
+    pose: &Pose,
+    stats: &LinkStats,
+) -> serde_json::Value {
     serde_json::to_value(observation_event(obs, pose, stats, true)).unwrap_or_default()
 }
 
@@ -291,7 +296,11 @@ impl Recorder for FoxgloveRecorder {
 
     fn observation(&self, obs: &WireObservation, pose: &Pose, stats: &LinkStats) {
         let t = now_nanos();
-        Self::json(&self.ch.observation, t, &observation_record(obs, pose, stats));
+        Self::json(
+            &self.ch.observation,
+            t,
+            &observation_record(obs, pose, stats),
+        );
         let hyps: Vec<Vec<(f64, glance_model::gauss::Gaussian2)>> = obs
             .mixtures
             .iter()
@@ -320,7 +329,10 @@ impl Recorder for FoxgloveRecorder {
             map.features().map(|f| {
                 (
                     f.id,
-                    f.hypotheses.iter().map(|h| (h.weight, &h.position)).collect(),
+                    f.hypotheses
+                        .iter()
+                        .map(|h| (h.weight, &h.position))
+                        .collect(),
                 )
             }),
         );

@@ -154,7 +154,10 @@ impl Assembler {
             }
             Received::Message(BoardMessage::Mixture(m)) => {
                 if let Some((_, _, ms)) = &mut self.current {
-                    if ms.last().is_some_and(|l| l.segment_index >= m.segment_index) {
+                    if ms
+                        .last()
+                        .is_some_and(|l| l.segment_index >= m.segment_index)
+                    {
                         self.current = None;
                     } else {
                         ms.push(m);
@@ -218,7 +221,8 @@ impl Replayer {
         let s: SessionRecord = match serde_json::from_slice(data) {
             Ok(s) => s,
             Err(e) => {
-                self.report.differ(format!("{}: unreadable: {e}", topics::SESSION));
+                self.report
+                    .differ(format!("{}: unreadable: {e}", topics::SESSION));
                 return Ok(());
             }
         };
@@ -245,11 +249,19 @@ impl Replayer {
     fn wire(&mut self, data: &[u8]) {
         let rec: WireRecord = match serde_json::from_slice(data) {
             Ok(r) => r,
-            Err(e) => return self.report.differ(format!("{}: unreadable: {e}", topics::WIRE)),
+            Err(e) => {
+                return self
+                    .report
+                    .differ(format!("{}: unreadable: {e}", topics::WIRE))
+            }
         };
         let bytes = match base64::engine::general_purpose::STANDARD.decode(&rec.bytes) {
             Ok(b) => b,
-            Err(e) => return self.report.differ(format!("{}: bad base64: {e}", topics::WIRE)),
+            Err(e) => {
+                return self
+                    .report
+                    .differ(format!("{}: bad base64: {e}", topics::WIRE))
+            }
         };
         let mut received = Vec::new();
         self.receiver.push(&bytes, &mut self.stats, &mut received);
@@ -306,8 +318,9 @@ impl Replayer {
         if ours.to_string() == recorded.to_string() {
             self.report.observations_equal += 1;
         } else {
-            self.report
-                .differ(format!("observation {seq}: mixtures differ from the recorded ones"));
+            self.report.differ(format!(
+                "observation {seq}: mixtures differ from the recorded ones"
+            ));
         }
         if let Some(b) = self.brain.as_mut() {
             b.fuse(&observation(pose, &obs));
@@ -318,7 +331,11 @@ impl Replayer {
     fn plan(&mut self, data: &[u8]) {
         let recorded: serde_json::Value = match serde_json::from_slice(data) {
             Ok(v) => v,
-            Err(e) => return self.report.differ(format!("{}: unreadable: {e}", topics::PLAN)),
+            Err(e) => {
+                return self
+                    .report
+                    .differ(format!("{}: unreadable: {e}", topics::PLAN))
+            }
         };
         self.report.plans += 1;
         let seq = recorded["seq"].as_u64().unwrap_or(u64::MAX);
@@ -328,25 +345,34 @@ impl Replayer {
             return;
         }
         let Some(ours) = self.pending_plan.take() else {
-            return self
-                .report
-                .differ(format!("plan after observation {seq}: not made again (no prior map or observation)"));
+            return self.report.differ(format!(
+                "plan after observation {seq}: not made again (no prior map or observation)"
+            ));
         };
         let ours = serde_json::to_value(&ours).unwrap_or_default();
         if without_clock(ours).to_string() == without_clock(recorded).to_string() {
             self.report.plans_equal += 1;
         } else {
-            self.report
-                .differ(format!("plan after observation {seq}: differs from the recorded one"));
+            self.report.differ(format!(
+                "plan after observation {seq}: differs from the recorded one"
+            ));
         }
     }
 }
 
 /// Replay the MCAP file `bytes` (the whole file, or what is left of it).
 pub fn replay(bytes: &[u8], options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
-    let stream =
-        mcap::MessageStream::new_with_options(bytes, Options::IgnoreEndMagic | Options::ValidateChunkCrcs)
-            .map_err(|e| ReplayError::NotMcap(e.to_string()))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(ReplayError::NotMcap(format!(
+            "it does not start with the MCAP magic ({} bytes)",
+            bytes.len()
+        )));
+    }
+    let stream = mcap::MessageStream::new_with_options(
+        bytes,
+        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
+    )
+    .map_err(|e| ReplayError::NotMcap(e.to_string()))?;
     let mut r = Replayer {
         report: ReplayReport::default(),
         receiver: Receiver::new(),
@@ -385,6 +411,12 @@ pub fn replay(bytes: &[u8], options: &ReplayOptions) -> Result<ReplayReport, Rep
         }
     }
     let rep = &mut r.report;
+    if rep.damage.is_none() && !rep.stopped_at_until && !bytes.ends_with(mcap::MAGIC) {
+        rep.damage = Some(format!(
+            "the file ends after {} readable messages, before its summary and closing magic (truncated)",
+            rep.messages
+        ));
+    }
     if rep.messages == 0 && rep.damage.is_none() {
         rep.differ("the recording has no messages".into());
     }

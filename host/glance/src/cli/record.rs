@@ -80,8 +80,8 @@ pub fn run_replay(args: ReplayArgs) -> Result<(), String> {
     }
     let name = args.file.display().to_string();
     let bytes = std::fs::read(&args.file).map_err(|e| format!("{name}: {e}"))?;
-    let report = replay(&bytes, &ReplayOptions { until: args.until })
-        .map_err(|e| format!("{name}: {e}"))?;
+    let report =
+        replay(&bytes, &ReplayOptions { until: args.until }).map_err(|e| format!("{name}: {e}"))?;
     if args.json {
         println!(
             "{}",

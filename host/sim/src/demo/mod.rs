@@ -303,7 +303,13 @@ pub fn run_recorded(
         let pose = robot.pose;
         if images {
             let f = board.frame(&world, pose, obs.frame_id, show_seed);
-            rec.images(obs.frame_id, f.width as u32, f.height as u32, &f.left, &f.right);
+            rec.images(
+                obs.frame_id,
+                f.width as u32,
+                f.height as u32,
+                &f.left,
+                &f.right,
+            );
         }
         rec.observation(&obs, &pose, link.stats());
         let report = brain.fuse(&observation(pose, &obs));
