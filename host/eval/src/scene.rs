@@ -200,6 +200,28 @@ impl Scene {
         }
     }
 
+    /// Use the rig of `c` (an OpenCV or ROS calibration) in place of
+    /// `calib.txt`'s `f`, `cx`, `cy` and baseline; its image size, when
+    /// given, must be the scene's.
+    pub fn set_calibration(
+        &mut self,
+        c: &glance_model::calibration::StereoCalibration,
+    ) -> Result<(), String> {
+        if let Some((w, h)) = c.size {
+            if (w as usize, h as usize) != (self.left.width, self.left.height) {
+                return Err(format!(
+                    "{}: --calib is for {w}×{h} images, the scene's are {}×{}",
+                    self.name, self.left.width, self.left.height
+                ));
+            }
+        }
+        self.calib.f = Some(c.f);
+        self.calib.cx = Some(c.cx);
+        self.calib.cy = Some(c.cy);
+        self.calib.baseline_mm = Some(c.baseline * 1000.0);
+        Ok(())
+    }
+
     /// The rig used to run the core: the scene's calibration where known,
     /// else a nominal one (`f` = width px, `b` = 0.1 m, centred principal
     /// point). Metrics are in disparity, which does not depend on `f b`.

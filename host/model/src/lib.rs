@@ -21,6 +21,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod calibration;
 pub mod disambiguation;
 pub mod fusion;
 pub mod gauss;

@@ -61,6 +61,8 @@ pub struct DaemonArgs {
     pub sigma_e2: Option<f32>,
     #[command(flatten)]
     pub record: super::record::RecordArgs,
+    #[arg(long = "calib", value_name = "FILE", help = super::calib::HELP)]
+    pub calib: Vec<std::path::PathBuf>,
 }
 
 /// The `Configure` the daemon sends: the preset, with `sigma_e2` (px²) in
@@ -100,8 +102,17 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     let mut link = LinkConfig::new(&args.port);
     link.baud = args.baud;
     link.hello_timeout = seconds("hello-timeout", args.hello_timeout)?;
-    link.configuration = Some(configuration(args.preset, args.sigma_e2)?);
+    let mut wire = configuration(args.preset, args.sigma_e2)?;
+    let calibration = super::calib::read(&args.calib)?;
+    if let Some(c) = &calibration {
+        wire.rig.f = c.f as f32;
+        wire.rig.cx = c.cx as f32;
+        wire.rig.cy = c.cy as f32;
+        wire.rig.baseline = c.baseline as f32;
+    }
+    link.configuration = Some(wire);
     let mut config = DaemonConfig::new(link);
+    config.image_size = calibration.and_then(|c| c.size);
     config.interval = seconds("interval", args.interval)?;
     config.max_observations = args.count;
     config.detail = args.mixtures;

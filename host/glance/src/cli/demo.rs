@@ -41,6 +41,8 @@ pub struct DemoArgs {
     pub elf: Option<PathBuf>,
     #[command(flatten)]
     pub record: super::record::RecordArgs,
+    #[arg(long = "calib", value_name = "FILE", help = super::calib::HELP)]
+    pub calib: Vec<PathBuf>,
 }
 
 /// Run `glance demo`.
@@ -63,6 +65,7 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     opts.fault_rate = args.fault_rate;
     opts.seed = args.seed;
     opts.elf = args.elf;
+    opts.calibration = super::calib::read(&args.calib)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
     let recorder = args.record.start()?;

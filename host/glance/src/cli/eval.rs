@@ -75,6 +75,12 @@ pub struct CoreArgs {
     /// (glance_firmware::Qvga, 96 chains and 96 segments per camera).
     #[arg(long)]
     board: bool,
+    /// Rig calibration in place of each scene's calib.txt f, cx, cy and
+    /// baseline: one OpenCV cv::FileStorage YAML file, or --calib LEFT
+    /// --calib RIGHT for a ROS camera_info pair (its image size must be
+    /// the scene's).
+    #[arg(long = "calib", value_name = "FILE")]
+    calib: Vec<PathBuf>,
 }
 
 impl CoreArgs {
@@ -306,6 +312,11 @@ pub fn stereo(
         .iter()
         .map(|d| Scene::load(d))
         .collect::<Result<_, _>>()?;
+    if let Some(c) = super::calib::read(&args.calib)? {
+        for s in &mut scenes {
+            s.set_calibration(&c)?;
+        }
+    }
     if args.board {
         scenes = scenes.iter().map(board_scene).collect();
     }

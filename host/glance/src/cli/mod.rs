@@ -3,6 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod calib;
 pub mod daemon;
 pub mod demo;
 pub mod eval;

@@ -283,6 +283,9 @@ pub struct DaemonConfig {
     /// Board ELF whose defmt table decodes the board's `Log` frames
     /// (printed on stderr; `None`: they are counted undecodable).
     pub elf: Option<std::path::PathBuf>,
+    /// The image size `(width, height)` the rig's calibration is for: a
+    /// board whose `Hello` reports another is refused.
+    pub image_size: Option<(u32, u32)>,
 }
 
 impl DaemonConfig {
@@ -296,6 +299,7 @@ impl DaemonConfig {
             detail: false,
             prior: None,
             elf: None,
+            image_size: None,
         }
     }
 }
@@ -383,6 +387,17 @@ pub fn run_recorded<W: Write>(
         }
         if let Some(h) = link.hello() {
             events.emit(&handshake_event(h)).map_err(io)?;
+            if let Some((w, ht)) = config.image_size {
+                if (u32::from(h.rig.width), u32::from(h.rig.height)) != (w, ht) {
+                    return Err(fatal(
+                        events,
+                        format!(
+                            "the calibration is for {w}×{ht} images, the board's cameras deliver {}×{}",
+                            h.rig.width, h.rig.height
+                        ),
+                    ));
+                }
+            }
             if let (None, Some(prior)) = (&brain, &config.prior) {
                 brain = Some(brain::Brain::new(prior.clone(), rig_from_params(&h.rig)));
             }

@@ -66,6 +66,10 @@ pub struct DemoOptions {
     /// Board ELF whose defmt table decodes the board's log (`None`: with
     /// [`BoardKind::Qemu`] the ELF QEMU runs, else no decoding).
     pub elf: Option<std::path::PathBuf>,
+    /// The rig's calibration (`None`: the model.md §1 rig): the simulated
+    /// cameras see through it and the board is configured with it. Its
+    /// image size, when given, must be the boards' 320×240.
+    pub calibration: Option<glance_model::calibration::StereoCalibration>,
 }
 
 impl DemoOptions {
@@ -79,6 +83,7 @@ impl DemoOptions {
             max_steps: 8,
             faults: Default::default(),
             elf: None,
+            calibration: None,
         }
     }
 }
@@ -193,6 +198,7 @@ pub fn run_recorded(
         let _ = writeln!(out, "{s}");
     };
     let scene = &opts.scene;
+    let camera_rig = demo_rig(opts.calibration.as_ref())?;
     let world = Arc::new(scene.world.clone());
     let mut robot = Robot::new(scene.start_pose(), scene.robot.width, scene.robot.speed);
     let mut board = match opts.board {
@@ -211,12 +217,13 @@ pub fn run_recorded(
                 EmulatorConfig {
                     seed: opts.seed,
                     faults,
+                    camera: camera_rig,
                     ..Default::default()
                 },
             )
             .map_err(|e| format!("cannot start the simulated board: {e}"))?;
             w(out, format!("simulated board on {}", b.path().display()));
-            let camera = StereoCamera::new(EmulatorConfig::default().camera, 2.0);
+            let camera = StereoCamera::new(camera_rig, EmulatorConfig::default().noise_sigma);
             DemoBoard::Sim(b, camera, opts.seed)
         }
         BoardKind::Qemu => {
@@ -230,7 +237,7 @@ pub fn run_recorded(
                     elf.display()
                 ));
             }
-            let camera = StereoCamera::new(glance_model::rig::Rig::default(), 2.0);
+            let camera = StereoCamera::new(camera_rig, EmulatorConfig::default().noise_sigma);
             let frame = camera.render(&world, &robot.pose, opts.seed);
             let work =
                 std::env::temp_dir().join(format!("glance-demo-qemu-{}", std::process::id()));
@@ -248,7 +255,12 @@ pub fn run_recorded(
     // Both boards get the same configuration: the firmware's default
     // thresholds and the simulator's calibrated σ_e² (SIM_CONFIG), set
     // again after every board reset.
-    lc.configuration = Some(SIM_CONFIG.to_wire());
+    let mut config = SIM_CONFIG;
+    config.rig.f = camera_rig.f as f32;
+    config.rig.cx = camera_rig.cx as f32;
+    config.rig.cy = camera_rig.cy as f32;
+    config.rig.baseline = camera_rig.baseline as f32;
+    lc.configuration = Some(config.to_wire());
     let mut link = Link::open_recorded(lc, Some(rec.clone())).map_err(|e| e.to_string())?;
     let elf = opts.elf.clone().or_else(|| match &board {
         DemoBoard::Qemu(_, _, elf) => Some(elf.clone()),
@@ -549,6 +561,25 @@ pub fn run_recorded(
         steps,
     };
     Ok(DemoRun { report, figures })
+}
+
+/// The simulated cameras' rig: the model.md §1 rig, or its calibration's
+/// `f`, `cx`, `cy`, `b` (whose image size, when given, must be the
+/// boards' [`crate::native::WIDTH`] × 240).
+fn demo_rig(
+    c: Option<&glance_model::calibration::StereoCalibration>,
+) -> Result<glance_model::rig::Rig, String> {
+    let rig = glance_model::rig::Rig::default();
+    let Some(c) = c else { return Ok(rig) };
+    if let Some((w, h)) = c.size {
+        if (w, h) != (rig.width, rig.height) {
+            return Err(format!(
+                "--calib: the calibration is for {w}×{h} images, the boards' cameras deliver {}×{}",
+                rig.width, rig.height
+            ));
+        }
+    }
+    Ok(c.apply(&rig))
 }
 
 /// Hypotheses as `weight@(x, y)±σ` (m; σ of the less certain axis),
