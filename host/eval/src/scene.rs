@@ -385,6 +385,18 @@ mod tests {
         let (f, cx, _, b, nominal) = s.rig();
         assert!(nominal);
         assert_eq!((f, cx, b), (4.0, 1.5, 0.1));
+        // A calibration (OpenCV's or ROS's) in place of calib.txt's rig.
+        let mut s = s;
+        let mut c = glance_model::calibration::from_opencv(
+            "P1: {rows: 3, cols: 4, data: [500, 0, 1.5, 0, 0, 500, 0.5, 0, 0, 0, 1, 0]}\n\
+             P2: {rows: 3, cols: 4, data: [500, 0, 1.5, -60, 0, 500, 0.5, 0, 0, 0, 1, 0]}\n",
+        )
+        .unwrap();
+        s.set_calibration(&c).unwrap();
+        assert_eq!(s.rig(), (500.0, 1.5, 0.5, 0.12, false));
+        c.size = Some((5, 2));
+        let e = s.set_calibration(&c).unwrap_err();
+        assert!(e.contains("5×2") && e.contains("4×2"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
 

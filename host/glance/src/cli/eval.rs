@@ -630,6 +630,7 @@ mod tests {
             no_peer: true,
             preset: None,
             board: false,
+            calib: vec![],
         }
     }
 
