@@ -19,6 +19,9 @@ use crate::stats::LinkStats;
 const MAX_CARRY: usize = 4 * glance_protocol::MAX_FRAME_LEN;
 
 /// What one received frame meant to the link.
+// Short-lived (one chunk's worth in a Vec), moved on at once: boxing the
+// message would cost an allocation per frame for nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, PartialEq)]
 pub enum Received {
     /// A message that passed the CRC (a `Log`'s body included).

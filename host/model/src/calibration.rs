@@ -244,7 +244,7 @@ fn check_rotation(r: &Matrix3<f64>, key: &str) -> Result<(), CalibrationError> {
 /// a projection matrix; skew refused.
 fn intrinsics(k: &DMatrix<f64>, key: &str) -> Result<[f64; 4], CalibrationError> {
     let [fx, fy] = [k[(0, 0)], k[(1, 1)]];
-    if !(fx > 0.0 && fy > 0.0) {
+    if fx.is_nan() || fy.is_nan() || fx <= 0.0 || fy <= 0.0 {
         return Err(err(key, "focal lengths must be positive"));
     }
     if k[(0, 1)].abs() > 1e-9 * fx || k[(1, 0)] != 0.0 || k[(2, 0)] != 0.0 || k[(2, 1)] != 0.0 {
@@ -304,7 +304,7 @@ fn rig_of(
         ));
     }
     let b = -t.x;
-    if !(b > 0.0) {
+    if b.is_nan() || b <= 0.0 {
         return Err(err(kt, format!("the right camera is at x = {} m: it must be to the right of the left one (x < 0 in OpenCV's T)", t.x)));
     }
     if b > MAX_BASELINE {

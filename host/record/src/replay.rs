@@ -204,6 +204,12 @@ fn without_clock(mut v: serde_json::Value) -> serde_json::Value {
     v
 }
 
+/// Equal as JSON text: every number printed in its shortest round-trip
+/// form, so equal text is equal bits (`-0.0` and `0.0` differ).
+fn same_text(a: &serde_json::Value, b: &serde_json::Value) -> bool {
+    serde_json::to_string(a).ok() == serde_json::to_string(b).ok()
+}
+
 /// The replay's state between messages.
 struct Replayer {
     report: ReplayReport,
@@ -315,7 +321,7 @@ impl Replayer {
             .unwrap_or(1);
         let mut ours = observation_record(&obs, &pose, &LinkStats::default());
         ours["link"] = recorded["link"].clone();
-        if ours.to_string() == recorded.to_string() {
+        if same_text(&ours, &recorded) {
             self.report.observations_equal += 1;
         } else {
             self.report.differ(format!(
@@ -350,7 +356,7 @@ impl Replayer {
             ));
         };
         let ours = serde_json::to_value(&ours).unwrap_or_default();
-        if without_clock(ours).to_string() == without_clock(recorded).to_string() {
+        if same_text(&without_clock(ours), &without_clock(recorded)) {
             self.report.plans_equal += 1;
         } else {
             self.report.differ(format!(
@@ -444,6 +450,6 @@ mod tests {
         let b = serde_json::json!({"plan": {"expected_cost": 1.5, "stats": {"wall_ms": 9.0, "memo_hits": 2}}});
         assert_eq!(without_clock(a.clone()), without_clock(b));
         let c = serde_json::json!({"plan": {"expected_cost": 1.5000000000000002, "stats": {"wall_ms": 3.0, "memo_hits": 2}}});
-        assert_ne!(without_clock(a).to_string(), without_clock(c).to_string());
+        assert!(!same_text(&without_clock(a), &without_clock(c)));
     }
 }
