@@ -113,8 +113,11 @@ impl FoxgloveRecorder {
         };
         let mcap = match record {
             Some(path) => {
+                // zstd's fastest level: compression is the recorder's
+                // largest cost at the default level (3).
                 let options = McapWriteOptions::new()
                     .compression(Some(McapCompression::Zstd))
+                    .compression_level(1)
                     .chunk_size(Some(CHUNK_SIZE))
                     .profile("glance");
                 let handle = ctx

@@ -1,5 +1,6 @@
 //! What glance knows, as Foxglove's well-known messages: hypotheses as 2σ
-//! ellipses and plans as lines in a scene update, the robot pose and the
+//! ellipses (flat elliptic cylinders, one primitive each) and plans as lines
+//! in a scene update, the robot pose and the
 //! rig as frame transforms, camera images as `mono8` raw images.
 //!
 //! Frames (Foxglove's 3D panel, z up): `world` is the model's world frame
@@ -10,8 +11,9 @@
 //! `rig`.
 
 use foxglove::messages::{
-    line_primitive, Color, FrameTransform, FrameTransforms, LinePrimitive, Point3, Quaternion,
-    RawImage, SceneEntity, SceneEntityDeletion, SceneUpdate, Timestamp, Vector3,
+    line_primitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive,
+    Point3, Pose as FoxglovePose, Quaternion, RawImage, SceneEntity, SceneEntityDeletion,
+    SceneUpdate, Timestamp, Vector3,
 };
 use glance_model::gauss::Gaussian2;
 use glance_model::geometry::Pose;
@@ -24,8 +26,8 @@ pub const ROBOT_FRAME: &str = "base_link";
 /// The rig's (optical) frame id.
 pub const RIG_FRAME: &str = "rig";
 
-/// Points on each ellipse outline.
-const ELLIPSE_POINTS: usize = 36;
+/// Height of an ellipse's disc, metres.
+const ELLIPSE_HEIGHT: f64 = 0.01;
 
 /// A foxglove timestamp of Unix nanoseconds.
 pub fn timestamp(nanos: u64) -> Timestamp {
@@ -41,23 +43,48 @@ fn point(x: f64, y: f64) -> Point3 {
     Point3 { x, y, z: 0.0 }
 }
 
-/// The 2σ outline of a Gaussian on the floor (world frame, m): the points
-/// `μ + 2 L (cos t, sin t)` with `Σ = L Lᵀ` (Cholesky). `None` when the
-/// covariance is not SPD or not finite.
-pub fn ellipse_2sigma(g: &Gaussian2) -> Option<Vec<Point3>> {
-    let l = g.cov.cholesky()?.l();
-    if !l.iter().all(|x| x.is_finite()) || !g.mean.iter().all(|x| x.is_finite()) {
+/// The 2σ ellipse of a Gaussian on the floor (world frame): its semi-axes
+/// `(2√λ₁, 2√λ₂)` (m, `λ₁ ≥ λ₂` the eigenvalues of `Σ`) and the angle (rad,
+/// from +x) of the first. `None` when the covariance is not SPD or not
+/// finite.
+pub fn ellipse_2sigma(g: &Gaussian2) -> Option<(f64, f64, f64)> {
+    let (a, b, c) = (g.cov[(0, 0)], g.cov[(0, 1)], g.cov[(1, 1)]);
+    if ![a, b, c, g.mean.x, g.mean.y].iter().all(|x| x.is_finite()) || !g.is_spd() {
         return None;
     }
-    Some(
-        (0..ELLIPSE_POINTS)
-            .map(|k| {
-                let t = k as f64 * std::f64::consts::TAU / ELLIPSE_POINTS as f64;
-                let p = g.mean + 2.0 * l * nalgebra::Vector2::new(t.cos(), t.sin());
-                point(p.x, p.y)
-            })
-            .collect(),
-    )
+    let mid = 0.5 * (a + c);
+    let r = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+    let (l1, l2) = (mid + r, (mid - r).max(0.0));
+    let angle = 0.5 * (2.0 * b).atan2(a - c);
+    Some((2.0 * l1.sqrt(), 2.0 * l2.sqrt(), angle))
+}
+
+/// A Gaussian's 2σ ellipse as a flat cylinder on the floor.
+fn ellipse_disc(g: &Gaussian2, color: Color) -> Option<CylinderPrimitive> {
+    let (a, b, angle) = ellipse_2sigma(g)?;
+    Some(CylinderPrimitive {
+        pose: Some(FoxglovePose {
+            position: Some(Vector3 {
+                x: g.mean.x,
+                y: g.mean.y,
+                z: 0.5 * ELLIPSE_HEIGHT,
+            }),
+            orientation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: (0.5 * angle).sin(),
+                w: (0.5 * angle).cos(),
+            }),
+        }),
+        size: Some(Vector3 {
+            x: 2.0 * a,
+            y: 2.0 * b,
+            z: ELLIPSE_HEIGHT,
+        }),
+        bottom_scale: 1.0,
+        top_scale: 1.0,
+        color: Some(color),
+    })
 }
 
 /// One entity per mixture: its hypotheses' 2σ ellipses, more opaque the
@@ -75,17 +102,10 @@ pub fn mixtures_update<'a>(
             timestamp: Some(ts),
             frame_id: WORLD_FRAME.into(),
             id: format!("{prefix}{id}"),
-            lines: hyps
+            cylinders: hyps
                 .into_iter()
                 .filter_map(|(w, g)| {
-                    Some(LinePrimitive {
-                        r#type: line_primitive::Type::LineLoop as i32,
-                        thickness: 2.0,
-                        scale_invariant: true,
-                        points: ellipse_2sigma(g)?,
-                        color: Some(rgba(rgb.0, rgb.1, rgb.2, 0.25 + 0.75 * w.clamp(0.0, 1.0))),
-                        ..Default::default()
-                    })
+                    ellipse_disc(g, rgba(rgb.0, rgb.1, rgb.2, 0.2 + 0.7 * w.clamp(0.0, 1.0)))
                 })
                 .collect(),
             ..Default::default()
@@ -224,18 +244,19 @@ mod tests {
     #[test]
     fn the_ellipse_is_at_two_sigma() {
         let g = Gaussian2::new(Vector2::new(1.0, 2.0), Matrix2::new(0.04, 0.0, 0.0, 0.01));
-        let pts = ellipse_2sigma(&g).unwrap();
-        assert_eq!(pts.len(), ELLIPSE_POINTS);
-        // t = 0: 2σ_x to the right; a quarter turn: 2σ_y up.
-        assert!((pts[0].x - 1.4).abs() < 1e-12 && (pts[0].y - 2.0).abs() < 1e-12);
-        let q = &pts[ELLIPSE_POINTS / 4];
-        assert!((q.x - 1.0).abs() < 1e-12 && (q.y - 2.2).abs() < 1e-12);
-        // Every point has Mahalanobis distance 2.
-        let inv = g.cov.try_inverse().unwrap();
-        for p in &pts {
-            let d = Vector2::new(p.x - 1.0, p.y - 2.0);
-            assert!(((d.transpose() * inv * d)[(0, 0)] - 4.0).abs() < 1e-9);
-        }
+        let (a, b, angle) = ellipse_2sigma(&g).unwrap();
+        assert!((a - 0.4).abs() < 1e-12 && (b - 0.2).abs() < 1e-12 && angle.abs() < 1e-12);
+        // Rotated by 30°: the same axes, the angle of the long one.
+        let t = 30f64.to_radians();
+        let r = Matrix2::new(t.cos(), -t.sin(), t.sin(), t.cos());
+        let g = Gaussian2::new(Vector2::new(0.0, 0.0), r * g.cov * r.transpose());
+        let (a, b, angle) = ellipse_2sigma(&g).unwrap();
+        assert!((a - 0.4).abs() < 1e-12 && (b - 0.2).abs() < 1e-12);
+        assert!((angle - t).abs() < 1e-12, "{angle}");
+        // The disc spans the 2σ ellipse: its size is the two diameters.
+        let d = ellipse_disc(&g, rgba(1.0, 1.0, 1.0, 1.0)).unwrap();
+        let size = d.size.unwrap();
+        assert!((size.x - 0.8).abs() < 1e-12 && (size.y - 0.4).abs() < 1e-12);
         let bad = Gaussian2::new(Vector2::new(0.0, 0.0), Matrix2::new(1.0, 2.0, 2.0, 1.0));
         assert!(ellipse_2sigma(&bad).is_none());
     }
