@@ -9,7 +9,7 @@
 //! | [`topics`] | the channels: topic names, glance's JSON records and their schemas |
 //! | [`scene`] | hypotheses as 2σ ellipses, plans as lines, the pose as frame transforms, images as `mono8` |
 //! | [`recorder`] | [`FoxgloveRecorder`], the [`glance_link::record::Recorder`] of `--record` and `--live` |
-//! | [`replay`] | `glance replay`: decoding, fusion and planning run again on a recording's frames and poses |
+//! | [`replay`](mod@replay) | `glance replay`: decoding, fusion and planning run again on a recording's frames and poses |
 //!
 //! The link and the simulator know only the `Recorder` trait
 //! (`glance_link::record`); this crate is the one that depends on the SDK.
