@@ -121,18 +121,7 @@ impl Link {
                                 self.stats.frames_unexpected += 1;
                                 return Err(Broken::Retry("ObservationBegin lost".into()));
                             };
-                            // Segments without a match are not sent, so
-                            // indices may skip; the count is what was sent.
-                            let sent = e.mixtures_sent as usize;
-                            let missing = sent.saturating_sub(mixtures.len());
-                            return Ok(WireObservation {
-                                seq,
-                                frame_id,
-                                mixtures,
-                                counters: e.counters,
-                                missing: missing.min(u16::MAX as usize) as u16,
-                                attempts: 1,
-                            });
+                            return Ok(WireObservation::ended(frame_id, mixtures, &e));
                         }
                         BoardMessage::Hello(h) => {
                             // Nobody asked for it in this capture: the board

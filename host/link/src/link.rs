@@ -27,8 +27,8 @@ use std::time::{Duration, Instant};
 use std::sync::Arc;
 
 use glance_protocol::{
-    BoardMessage, Counters, FrameEncoder, Hello, HostMessage, Mixture, VersionMismatch,
-    CONNECTION_PREAMBLE, MAX_FRAME_LEN,
+    BoardMessage, Counters, FrameEncoder, Hello, HostMessage, Mixture, ObservationEnd,
+    VersionMismatch, CONNECTION_PREAMBLE, MAX_FRAME_LEN,
 };
 
 use crate::config::LinkConfig;
@@ -100,6 +100,22 @@ pub struct WireObservation {
 }
 
 impl WireObservation {
+    /// The observation of capture `end.seq`: the mixtures received after
+    /// its `ObservationBegin` (camera frame `frame_id`), the missing ones
+    /// counted from what the board says it sent (segments without a match
+    /// are not sent, so indices may skip). One attempt.
+    pub fn ended(frame_id: u32, mixtures: Vec<Mixture>, end: &ObservationEnd) -> Self {
+        let missing = (end.mixtures_sent as usize).saturating_sub(mixtures.len());
+        Self {
+            seq: end.seq,
+            frame_id,
+            mixtures,
+            counters: end.counters,
+            missing: missing.min(u16::MAX as usize) as u16,
+            attempts: 1,
+        }
+    }
+
     /// True when every mixture the board sent arrived.
     pub fn is_complete(&self) -> bool {
         self.missing == 0

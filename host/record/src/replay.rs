@@ -167,18 +167,8 @@ impl Assembler {
             Received::Message(BoardMessage::ObservationEnd(e)) => {
                 if let Some((seq, frame_id, mixtures)) = self.current.take() {
                     if seq == e.seq {
-                        let missing = (e.mixtures_sent as usize).saturating_sub(mixtures.len());
-                        self.done.insert(
-                            seq,
-                            WireObservation {
-                                seq,
-                                frame_id,
-                                mixtures,
-                                counters: e.counters,
-                                missing: missing.min(u16::MAX as usize) as u16,
-                                attempts: 1,
-                            },
-                        );
+                        self.done
+                            .insert(seq, WireObservation::ended(frame_id, mixtures, &e));
                     }
                 }
             }
