@@ -99,3 +99,30 @@ pub fn run_replay(args: ReplayArgs) -> Result<(), String> {
         Err(format!("{name}: the replay differs from the recording"))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        record: RecordArgs,
+    }
+
+    #[test]
+    fn live_defaults_to_loopback_and_takes_an_address() {
+        let a = Cli::try_parse_from(["glance"]).unwrap().record;
+        assert_eq!((a.record, a.live), (None, None));
+        let a = Cli::try_parse_from(["glance", "--live"]).unwrap().record;
+        assert_eq!(a.live, Some(LIVE_DEFAULT.parse().unwrap()));
+        assert!(a.live.unwrap().ip().is_loopback());
+        let a = Cli::try_parse_from(["glance", "--live", "0.0.0.0:9000", "--record", "r.mcap"])
+            .unwrap()
+            .record;
+        assert_eq!(a.live, Some("0.0.0.0:9000".parse().unwrap()));
+        assert_eq!(a.record, Some(PathBuf::from("r.mcap")));
+        assert!(Cli::try_parse_from(["glance", "--live", "localhost"]).is_err());
+    }
+}
