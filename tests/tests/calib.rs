@@ -24,12 +24,9 @@ fn demo(
     run(&opts, &mut log).map(|r| r.report)
 }
 
-/// The report without the simulator's racy ground-truth count of frames
-/// sent (sampled while the board may still be counting its last frame).
+/// The whole report as JSON.
 fn comparable(r: &DemoReport) -> serde_json::Value {
-    let mut v = serde_json::to_value(r).unwrap();
-    v.as_object_mut().unwrap().remove("frames_sent");
-    v
+    serde_json::to_value(r).unwrap()
 }
 
 #[test]

@@ -181,13 +181,14 @@ impl SimLink {
                 _ => {}
             }
         }
-        let damaged = self.inject(&bytes)?;
+        // Counted before the bytes leave: a host that has read the frame
+        // must never see it uncounted.
         if message.is_some() {
-            let mut s = lock(&self.shared.stats);
-            s.frames_sent += 1;
-            if damaged {
-                s.frames_damaged += 1;
-            }
+            lock(&self.shared.stats).frames_sent += 1;
+        }
+        let damaged = self.inject(&bytes)?;
+        if message.is_some() && damaged {
+            lock(&self.shared.stats).frames_damaged += 1;
         }
         match interrupt_after {
             Some(i) => self.interrupt(i),
