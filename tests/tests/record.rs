@@ -108,16 +108,29 @@ fn record_damaged_files_replay_their_readable_part() {
         }
     }
     assert!(damaged > 20);
-    // A flipped byte in the middle: a chunk CRC (or decompression) error,
-    // the chunks before it replayed.
-    let mut bad = bytes.clone();
-    let mid = bad.len() / 2;
-    bad[mid] ^= 0x5a;
-    let r = replay(&bad, &ReplayOptions::default()).unwrap();
-    let d = r.damage.clone().expect("damage reported");
-    assert!(r.messages < full.messages, "{d}");
-    assert!(r.messages > 0, "{d}");
-    assert_eq!(r.plans_equal, r.plans);
+    // A flipped byte anywhere: a chunk CRC (or decompression) error, the
+    // chunks before it replayed and equal; the damaged chunk never reaches
+    // the replay.
+    let mut flipped_damage = 0;
+    for pos in (8..bytes.len() - 8).step_by(bytes.len() / 40) {
+        let mut bad = bytes.clone();
+        bad[pos] ^= 0x5a;
+        let r = replay(&bad, &ReplayOptions::default()).unwrap();
+        assert_eq!(r.frames_differ, 0, "flip at {pos}: {}", r.to_text());
+        assert_eq!(
+            r.observations_equal,
+            r.observations,
+            "flip at {pos}: {}",
+            r.to_text()
+        );
+        assert_eq!(r.plans_equal, r.plans, "flip at {pos}: {}", r.to_text());
+        assert!(r.differences.is_empty(), "flip at {pos}: {}", r.to_text());
+        if r.damage.is_some() {
+            assert!(r.messages < full.messages);
+            flipped_damage += 1;
+        }
+    }
+    assert!(flipped_damage > 20, "{flipped_damage}");
 }
 
 #[test]

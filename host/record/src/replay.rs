@@ -356,6 +356,58 @@ impl Replayer {
     }
 }
 
+/// A channel declaration (`Some(topic)`) or a message: channel id, log
+/// time (Unix ns), data.
+type Item = (u16, Option<String>, u64, Vec<u8>);
+
+/// The channels and messages of one top-level record, a chunk's only
+/// after its contents were checked: decompressed to its stated size, and
+/// its CRC (when it has one) equal to that of the decompressed bytes.
+fn chunk_records(record: mcap::records::Record<'_>) -> Result<Vec<Item>, String> {
+    use mcap::records::Record;
+    match record {
+        Record::Channel(c) => Ok(vec![(c.id, Some(c.topic), 0, Vec::new())]),
+        Record::Message { header, data } => Ok(vec![(
+            header.channel_id,
+            None,
+            header.log_time,
+            data.into_owned(),
+        )]),
+        Record::Chunk { header, data } => {
+            let raw = match header.compression.as_str() {
+                "" => data.to_vec(),
+                "zstd" => zstd::bulk::decompress(&data, header.uncompressed_size as usize)
+                    .map_err(|e| format!("a chunk does not decompress ({e})"))?,
+                other => {
+                    return Err(format!(
+                        "a chunk compressed with {other:?}, which replay does not read"
+                    ))
+                }
+            };
+            if raw.len() as u64 != header.uncompressed_size {
+                return Err(format!(
+                    "a chunk of {} bytes where its header says {}",
+                    raw.len(),
+                    header.uncompressed_size
+                ));
+            }
+            let crc = crc32fast::hash(&raw);
+            if header.uncompressed_crc != 0 && crc != header.uncompressed_crc {
+                return Err(format!(
+                    "chunk CRC failed (expected {:08X}, got {crc:08X})",
+                    header.uncompressed_crc
+                ));
+            }
+            let mut out = Vec::new();
+            for rec in mcap::read::ChunkReader::new(header, &data).map_err(|e| e.to_string())? {
+                out.extend(chunk_records(rec.map_err(|e| e.to_string())?)?);
+            }
+            Ok(out)
+        }
+        _ => Ok(Vec::new()),
+    }
+}
+
 /// Replay the MCAP file `bytes` (the whole file, or what is left of it).
 pub fn replay(bytes: &[u8], options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     if !bytes.starts_with(mcap::MAGIC) {
@@ -364,11 +416,8 @@ pub fn replay(bytes: &[u8], options: &ReplayOptions) -> Result<ReplayReport, Rep
             bytes.len()
         )));
     }
-    let stream = mcap::MessageStream::new_with_options(
-        bytes,
-        Options::IgnoreEndMagic | Options::ValidateChunkCrcs,
-    )
-    .map_err(|e| ReplayError::NotMcap(e.to_string()))?;
+    let records = mcap::read::LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())
+        .map_err(|e| ReplayError::NotMcap(e.to_string()))?;
     let mut r = Replayer {
         report: ReplayReport::default(),
         receiver: Receiver::new(),
@@ -378,9 +427,12 @@ pub fn replay(bytes: &[u8], options: &ReplayOptions) -> Result<ReplayReport, Rep
         brain: None,
         pending_plan: None,
     };
+    let mut topics: HashMap<u16, String> = HashMap::new();
     let mut first: Option<u64> = None;
-    for item in stream {
-        let m = match item {
+    'file: for record in records {
+        // A chunk is checked whole (decompressed, its CRC) before any of
+        // its messages is replayed: damage never reaches the replay.
+        let messages = match record.map_err(|e| e.to_string()).and_then(chunk_records) {
             Ok(m) => m,
             Err(e) => {
                 r.report.damage = Some(format!(
@@ -390,20 +442,29 @@ pub fn replay(bytes: &[u8], options: &ReplayOptions) -> Result<ReplayReport, Rep
                 break;
             }
         };
-        let t0 = *first.get_or_insert(m.log_time);
-        let t = m.log_time.saturating_sub(t0) as f64 * 1e-9;
-        if options.until.is_some_and(|u| t > u) {
-            r.report.stopped_at_until = true;
-            break;
-        }
-        r.report.messages += 1;
-        r.report.seconds = t;
-        match m.channel.topic.as_str() {
-            topics::SESSION => r.session(&m.data)?,
-            topics::WIRE => r.wire(&m.data),
-            topics::OBSERVATION => r.observation(&m.data),
-            topics::PLAN => r.plan(&m.data),
-            _ => {}
+        for (channel_id, topic, log_time, data) in messages {
+            if let Some(t) = topic {
+                topics.insert(channel_id, t);
+                continue;
+            }
+            let t0 = *first.get_or_insert(log_time);
+            let t = log_time.saturating_sub(t0) as f64 * 1e-9;
+            if options.until.is_some_and(|u| t > u) {
+                r.report.stopped_at_until = true;
+                break 'file;
+            }
+            r.report.messages += 1;
+            r.report.seconds = t;
+            match topics.get(&channel_id).map(String::as_str) {
+                Some(topics::SESSION) => r.session(&data)?,
+                Some(topics::WIRE) => r.wire(&data),
+                Some(topics::OBSERVATION) => r.observation(&data),
+                Some(topics::PLAN) => r.plan(&data),
+                Some(_) => {}
+                None => r
+                    .report
+                    .differ(format!("a message on unknown channel {channel_id}")),
+            }
         }
     }
     let rep = &mut r.report;
