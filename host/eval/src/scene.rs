@@ -200,6 +200,28 @@ impl Scene {
         }
     }
 
+    /// Use the rig of `c` (an OpenCV or ROS calibration) in place of
+    /// `calib.txt`'s `f`, `cx`, `cy` and baseline; its image size, when
+    /// given, must be the scene's.
+    pub fn set_calibration(
+        &mut self,
+        c: &glance_model::calibration::StereoCalibration,
+    ) -> Result<(), String> {
+        if let Some((w, h)) = c.size {
+            if (w as usize, h as usize) != (self.left.width, self.left.height) {
+                return Err(format!(
+                    "{}: --calib is for {w}×{h} images, the scene's are {}×{}",
+                    self.name, self.left.width, self.left.height
+                ));
+            }
+        }
+        self.calib.f = Some(c.f);
+        self.calib.cx = Some(c.cx);
+        self.calib.cy = Some(c.cy);
+        self.calib.baseline_mm = Some(c.baseline * 1000.0);
+        Ok(())
+    }
+
     /// The rig used to run the core: the scene's calibration where known,
     /// else a nominal one (`f` = width px, `b` = 0.1 m, centred principal
     /// point). Metrics are in disparity, which does not depend on `f b`.
@@ -363,6 +385,18 @@ mod tests {
         let (f, cx, _, b, nominal) = s.rig();
         assert!(nominal);
         assert_eq!((f, cx, b), (4.0, 1.5, 0.1));
+        // A calibration (OpenCV's or ROS's) in place of calib.txt's rig.
+        let mut s = s;
+        let mut c = glance_model::calibration::from_opencv(
+            "P1: {rows: 3, cols: 4, data: [500, 0, 1.5, 0, 0, 500, 0.5, 0, 0, 0, 1, 0]}\n\
+             P2: {rows: 3, cols: 4, data: [500, 0, 1.5, -60, 0, 500, 0.5, 0, 0, 0, 1, 0]}\n",
+        )
+        .unwrap();
+        s.set_calibration(&c).unwrap();
+        assert_eq!(s.rig(), (500.0, 1.5, 0.5, 0.12, false));
+        c.size = Some((5, 2));
+        let e = s.set_calibration(&c).unwrap_err();
+        assert!(e.contains("5×2") && e.contains("4×2"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
 

@@ -39,6 +39,10 @@ pub struct DemoArgs {
     /// --board qemu, the ELF QEMU runs).
     #[arg(long)]
     pub elf: Option<PathBuf>,
+    #[command(flatten)]
+    pub record: super::record::RecordArgs,
+    #[arg(long = "calib", value_name = "FILE", help = super::calib::HELP)]
+    pub calib: Vec<PathBuf>,
 }
 
 /// Run `glance demo`.
@@ -61,9 +65,13 @@ pub fn run(args: DemoArgs) -> Result<(), String> {
     opts.fault_rate = args.fault_rate;
     opts.seed = args.seed;
     opts.elf = args.elf;
+    opts.calibration = super::calib::read(&args.calib)?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    let run = demo::run(&opts, &mut out)?;
+    let recorder = args.record.start()?;
+    let run = demo::run_recorded(&opts, &mut out, super::record::as_recorder(&recorder));
+    super::record::finish(recorder)?;
+    let run = run?;
     glance_eval::figures::demo::write_all(&args.out, &opts.scene, &run.figures)?;
     use std::io::Write;
     writeln!(out, "figures written to {}", args.out.display()).map_err(|e| e.to_string())?;
