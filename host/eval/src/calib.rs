@@ -81,6 +81,94 @@ fn parse_matrix(s: &str) -> Option<[f64; 9]> {
     nums.try_into().ok()
 }
 
+/// The `key=value` lines of a calibration file (`#` comments and blank
+/// lines skipped; keys and values trimmed); the error names the line.
+pub fn parse_keys(text: &str) -> Result<BTreeMap<String, String>, String> {
+    let mut raw = BTreeMap::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let (k, v) = line
+            .split_once('=')
+            .ok_or_else(|| format!("line {}: expected key=value, got {line:?}", i + 1))?;
+        raw.insert(k.trim().to_string(), v.trim().to_string());
+    }
+    Ok(raw)
+}
+
+/// A finite number under `key`, `None` when absent; the error names it.
+pub fn key_number(raw: &BTreeMap<String, String>, key: &str) -> Result<Option<f64>, String> {
+    raw.get(key)
+        .map(|v| {
+            v.parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| format!("key `{key}`: {v:?} is not a number"))
+        })
+        .transpose()
+}
+
+/// A whole number under `key`, `None` when absent; the error names it.
+pub fn key_uint(raw: &BTreeMap<String, String>, key: &str) -> Result<Option<u64>, String> {
+    raw.get(key)
+        .map(|v| {
+            v.parse::<u64>()
+                .map_err(|_| format!("key `{key}`: {v:?} is not a whole number"))
+        })
+        .transpose()
+}
+
+/// A camera matrix `[a b c; d e f; g h i]` under `key`, `None` when absent.
+pub fn key_matrix(raw: &BTreeMap<String, String>, key: &str) -> Result<Option<[f64; 9]>, String> {
+    raw.get(key)
+        .map(|v| {
+            parse_matrix(v).ok_or_else(|| {
+                format!("key `{key}`: {v:?} is not a 3x3 matrix [a b c; d e f; g h i]")
+            })
+        })
+        .transpose()
+}
+
+/// The ground-truth divisor under `key` (default 1), positive.
+pub fn key_gt_scale(raw: &BTreeMap<String, String>, key: &str) -> Result<f64, String> {
+    let s = key_number(raw, key)?.unwrap_or(1.0);
+    if s <= 0.0 {
+        return Err(format!("key `{key}`: {s} must be positive"));
+    }
+    Ok(s)
+}
+
+impl GtEncoding {
+    /// The encoding named by the value of `key` (required).
+    pub fn from_key(key: &str, value: Option<&String>) -> Result<GtEncoding, String> {
+        match value.map(String::as_str) {
+            Some("png8_palette_gray") | Some("png_palette_gray") => Ok(GtEncoding::PngPaletteGray),
+            Some("png8_gray") | Some("png16_gray") | Some("png_gray") => Ok(GtEncoding::PngGray),
+            Some("pfm_float32") | Some("pfm") => Ok(GtEncoding::Pfm),
+            Some(other) => Err(format!(
+                "key `{key}`: unknown encoding {other:?} (want png8_palette_gray, png8_gray, png16_gray or pfm_float32)"
+            )),
+            None => Err(format!("key `{key}` is missing")),
+        }
+    }
+}
+
+impl GtInvalid {
+    /// The unknown marker named by the value of `key` (default 0).
+    pub fn from_key(key: &str, value: Option<&String>) -> Result<GtInvalid, String> {
+        match value.map(String::as_str) {
+            Some("inf") | Some("+inf") | Some("Inf") => Ok(GtInvalid::Inf),
+            Some(v) => v
+                .parse::<f64>()
+                .map(GtInvalid::Value)
+                .map_err(|_| format!("key `{key}`: {v:?} is neither a number nor inf")),
+            None => Ok(GtInvalid::Value(0.0)),
+        }
+    }
+}
+
 impl Calib {
     /// Read and parse a calibration file.
     pub fn read(path: &Path) -> Result<Calib, CalibError> {
@@ -96,70 +184,17 @@ impl Calib {
 
     /// Parse the text of a calibration file; the error names the key.
     pub fn parse(text: &str) -> Result<Calib, String> {
-        let mut raw = BTreeMap::new();
-        for (i, line) in text.lines().enumerate() {
-            let line = line.trim();
-            if line.is_empty() || line.starts_with('#') {
-                continue;
-            }
-            let (k, v) = line
-                .split_once('=')
-                .ok_or_else(|| format!("line {}: expected key=value, got {line:?}", i + 1))?;
-            raw.insert(k.trim().to_string(), v.trim().to_string());
-        }
-        let num = |k: &str| -> Result<Option<f64>, String> {
-            raw.get(k)
-                .map(|v| {
-                    v.parse::<f64>()
-                        .ok()
-                        .filter(|x| x.is_finite())
-                        .ok_or_else(|| format!("key `{k}`: {v:?} is not a number"))
-                })
-                .transpose()
-        };
-        let uint = |k: &str| -> Result<Option<u64>, String> {
-            raw.get(k)
-                .map(|v| {
-                    v.parse::<u64>()
-                        .map_err(|_| format!("key `{k}`: {v:?} is not a whole number"))
-                })
-                .transpose()
-        };
-        let cam0 = raw
-            .get("cam0")
-            .map(|v| {
-                parse_matrix(v).ok_or_else(|| {
-                    format!("key `cam0`: {v:?} is not a 3x3 matrix [a b c; d e f; g h i]")
-                })
-            })
-            .transpose()?;
+        let raw = parse_keys(text)?;
+        let num = |k: &str| key_number(&raw, k);
+        let uint = |k: &str| key_uint(&raw, k);
+        let cam0 = key_matrix(&raw, "cam0")?;
         let gt_file = raw
             .get("gt_file")
             .cloned()
             .ok_or("key `gt_file` is missing")?;
-        let gt_encoding = match raw.get("gt_encoding").map(String::as_str) {
-            Some("png8_palette_gray") | Some("png_palette_gray") => GtEncoding::PngPaletteGray,
-            Some("png8_gray") | Some("png16_gray") | Some("png_gray") => GtEncoding::PngGray,
-            Some("pfm_float32") | Some("pfm") => GtEncoding::Pfm,
-            Some(other) => {
-                return Err(format!(
-                    "key `gt_encoding`: unknown encoding {other:?} (want png8_palette_gray, png8_gray, png16_gray or pfm_float32)"
-                ))
-            }
-            None => return Err("key `gt_encoding` is missing".into()),
-        };
-        let gt_scale = num("gt_scale")?.unwrap_or(1.0);
-        if gt_scale <= 0.0 {
-            return Err(format!("key `gt_scale`: {gt_scale} must be positive"));
-        }
-        let gt_invalid = match raw.get("gt_invalid").map(String::as_str) {
-            Some("inf") | Some("+inf") | Some("Inf") => GtInvalid::Inf,
-            Some(v) => GtInvalid::Value(
-                v.parse::<f64>()
-                    .map_err(|_| format!("key `gt_invalid`: {v:?} is neither a number nor inf"))?,
-            ),
-            None => GtInvalid::Value(0.0),
-        };
+        let gt_encoding = GtEncoding::from_key("gt_encoding", raw.get("gt_encoding"))?;
+        let gt_scale = key_gt_scale(&raw, "gt_scale")?;
+        let gt_invalid = GtInvalid::from_key("gt_invalid", raw.get("gt_invalid"))?;
         let ndisp = uint("ndisp")?
             .map(|n| u32::try_from(n).map_err(|_| format!("key `ndisp`: {n} is too large")))
             .transpose()?;

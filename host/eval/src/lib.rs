@@ -17,6 +17,7 @@
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
 //! | [`overlay`] | the per-scene overlay |
 //! | [`preset`] | the firmware's named threshold presets, as the command line names them |
+//! | [`multiview`] | several viewpoints: every pair of a multi-view set fused in one world frame, false matches resolved, the planner on real mixtures |
 //! | [`figures`] | the paper's figures 3, 5, 9, plans, and the demo's figures |
 
 #![deny(unsafe_code)]
@@ -31,6 +32,7 @@ pub mod diagnose;
 pub mod figures;
 pub mod image;
 pub mod metrics;
+pub mod multiview;
 pub mod occlusion;
 pub mod overlay;
 pub mod peer;

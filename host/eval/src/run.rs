@@ -98,6 +98,11 @@ pub struct ObservedSegment {
     /// Its hypotheses: weight, disparity `u_l − u_r` (px) and
     /// `σ_d = sqrt(σ_l² + σ_r²)` (px).
     pub hypotheses: Vec<DisparityHypothesis>,
+    /// The firmware's mixture as the core emitted it (camera-frame
+    /// hypotheses in the same order as `hypotheses`, with their image
+    /// measurements), for evaluations that need positions, not only
+    /// disparities.
+    pub mixture: Mixture,
 }
 
 /// One run of the core on a scene.
@@ -274,6 +279,7 @@ fn observed(m: &Mixture) -> ObservedSegment {
                 sigma_d: f64::from(h.image.var_disparity()).max(0.0).sqrt(),
             })
             .collect(),
+        mixture: m.clone(),
     }
 }
 

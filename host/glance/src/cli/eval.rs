@@ -8,6 +8,7 @@
 //!   the thresholds.
 //! * `glance eval bench DIR...`: throughput only, core vs FastLineDetector
 //!   (`cargo xtask bench core` runs it).
+//! * `glance eval multiview DIR...`: several viewpoints ([`super::multiview`]).
 //!
 //! A `DIR` without `calib.txt` stands for its sub-folders that have one, so
 //! `glance eval stereo ../shared/data/stereo` evaluates every shared scene.
@@ -33,6 +34,9 @@ pub enum EvalCommand {
     Stereo(StereoArgs),
     /// Throughput of the firmware core vs OpenCV's FastLineDetector.
     Bench(BenchArgs),
+    /// Several viewpoints: every pair of a multi-view set fused, false
+    /// matches resolved, the planner choosing the next position.
+    Multiview(super::multiview::MultiviewArgs),
 }
 
 /// Options of the core shared by both subcommands.
@@ -185,6 +189,7 @@ pub fn run(cmd: EvalCommand) -> Result<(), String> {
             }
             Ok(())
         }
+        EvalCommand::Multiview(a) => super::multiview::run(a),
         EvalCommand::Bench(a) => {
             let out = stereo(&a.dirs, &a.core, None, false)?;
             if a.json {

@@ -7,6 +7,7 @@ pub mod daemon;
 pub mod demo;
 pub mod eval;
 pub mod figure;
+pub mod multiview;
 pub mod plan;
 
 /// glance: stereo uncertainty and vision-motion planning for a mobile robot.
