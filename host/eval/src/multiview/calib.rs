@@ -111,11 +111,13 @@ impl ViewSetCalib {
         )?;
         match raw.get("view_spacing_unit").map(String::as_str) {
             None | Some("mm") => {}
-            Some(u) => return Err(format!(
+            Some(u) => {
+                return Err(format!(
                 "key `view_spacing_unit`: {u:?}: the spacing must be metric (mm) to place the rigs"
-            )),
+            ))
+            }
         }
-        if !(spacing > 0.0) {
+        if spacing.is_nan() || spacing <= 0.0 {
             return Err(format!("key `view_spacing`: {spacing} must be positive"));
         }
         let pair: Vec<usize> = raw

@@ -382,10 +382,13 @@ fn write(dir: &Path, name: &str, text: &str) -> Result<PathBuf, String> {
     Ok(p)
 }
 
+/// A pixel for the peer: `(segment index, u, v, row ground truth px)`.
+pub type PeerPixel = (usize, i64, i64, f64);
+
 /// The ground truth and pixels (as [`SceneEval::pixels`]) of the segments
 /// with ground truth that have at least one hypothesis: the reference
 /// pair's segments that become features.
-pub fn matched_pixels(e: &SceneEval) -> (Vec<f64>, Vec<(usize, i64, i64, f64)>) {
+pub fn matched_pixels(e: &SceneEval) -> (Vec<f64>, Vec<PeerPixel>) {
     let mut gts = Vec::new();
     let mut pixels = Vec::new();
     let mut index = 0usize;

@@ -186,7 +186,7 @@ impl Geometry {
             }
         }
         let total: f64 = hs.iter().map(|h| h.weight).sum();
-        if hs.is_empty() || !(total > 0.0) {
+        if hs.is_empty() || total.is_nan() || total <= 0.0 {
             return None;
         }
         for h in &mut hs {

@@ -42,3 +42,6 @@ pub mod truth;
 pub use eval::{evaluate, MultiviewEval, MultiviewOptions};
 pub use planning::GapChoice;
 pub use set::data_dir;
+
+#[cfg(test)]
+mod tests;
