@@ -24,7 +24,7 @@ use crate::scene::{DisparityMap, Scene};
 use glance_model::fusion::Observation;
 
 /// Largest number of positions whose every order is fused (`n!` orders).
-pub const MAX_ORDERED_POSITIONS: usize = 6;
+pub const MAX_ORDERED_POSITIONS: usize = 5;
 
 /// What to run.
 #[derive(Clone, Debug, Default)]

@@ -67,6 +67,12 @@ pub struct StepMetrics {
     pub false_kept_unassociated: usize,
     /// The same for the true hypotheses not removed.
     pub true_kept_unassociated: usize,
+    /// False hypotheses kept in a feature a later position was associated
+    /// with: a later capture confirmed them (a repeated false match close
+    /// enough to gate, or a hypothesis unseen from there).
+    pub false_kept_confirmed: usize,
+    /// Median `|d − d_gt|` of those, px.
+    pub false_kept_confirmed_error: Option<f64>,
     /// Features of the first look whose heaviest hypothesis has a verdict.
     pub judged: usize,
     /// Fraction of `judged` whose heaviest hypothesis is false.
@@ -112,6 +118,11 @@ fn mean_std(xs: &[f64]) -> (Option<f64>, Option<f64>) {
     (Some(m), Some(v.sqrt()))
 }
 
+fn median(xs: &mut [f64]) -> Option<f64> {
+    xs.sort_by(f64::total_cmp);
+    xs.get(xs.len() / 2).copied().filter(|m| m.is_finite())
+}
+
 fn rate(num: usize, den: usize) -> Option<f64> {
     (den > 0).then(|| num as f64 / den as f64)
 }
@@ -127,6 +138,7 @@ pub fn step_metrics(
     let position = map.positions.last().copied().unwrap_or(0);
     let (mut n_false, mut gone_false, mut n_true, mut gone_true) = (0, 0, 0, 0);
     let (mut false_unassociated, mut true_unassociated) = (0, 0);
+    let mut confirmed_errors = Vec::new();
     for (id, t) in map.tracks.iter().filter(|(_, t)| t.step < step) {
         let unassociated = map.map.feature(*id).is_some_and(|f| f.observations <= 1);
         for (g, v) in &t.entered {
@@ -137,6 +149,10 @@ pub fn step_metrics(
                     n_false += 1;
                     gone_false += usize::from(gone);
                     false_unassociated += kept_alone;
+                    if !gone && !unassociated {
+                        let j = truth.judge(&t.rows, &g.mean);
+                        confirmed_errors.push(j.nearest.map_or(f64::NAN, f64::abs));
+                    }
                 }
                 Verdict::True => {
                     n_true += 1;
@@ -211,6 +227,8 @@ pub fn step_metrics(
         true_refuted: rate(gone_true, n_true),
         false_kept_unassociated: false_unassociated,
         true_kept_unassociated: true_unassociated,
+        false_kept_confirmed: confirmed_errors.len(),
+        false_kept_confirmed_error: median(&mut confirmed_errors),
         judged,
         top1_error: rate(wrong, judged),
         judged_all,

@@ -131,6 +131,18 @@ pub fn markdown(e: &MultiviewEval) -> String {
         e.order
     );
     steps_table(&mut out, &e.steps);
+    if let Some(l) = e.steps.last().filter(|l| l.false_hypotheses > 0) {
+        out.push_str(&format!(
+            "\nAfter the last look, of the {} false hypotheses entered before it: {} refuted, {} kept in features no later capture was associated with, {} kept in features a later capture was associated with (confirmed; median |d − d_gt| {} px). Of the {} true ones, {} are in features no later capture was associated with.\n",
+            l.false_hypotheses,
+            l.false_hypotheses - l.false_kept_unassociated - l.false_kept_confirmed,
+            l.false_kept_unassociated,
+            l.false_kept_confirmed,
+            num(l.false_kept_confirmed_error),
+            l.true_hypotheses,
+            l.true_kept_unassociated,
+        ));
+    }
     if e.best_order != e.order {
         out.push_str(&format!("\nBest order {:?}:\n\n", e.best_order));
         steps_table(&mut out, &e.best_steps);

@@ -57,6 +57,9 @@ pub struct Judged {
     pub verdict: Verdict,
     /// Residual in disparity, px, and the view, for a true hypothesis.
     pub residual: Option<(f64, usize)>,
+    /// The residual of smallest magnitude over the views that know a
+    /// surface along their ray, px (true or not; `None` when unknown).
+    pub nearest: Option<f64>,
 }
 
 impl Truth<'_> {
@@ -68,29 +71,33 @@ impl Truth<'_> {
             return Judged {
                 verdict: Verdict::Unknown,
                 residual: None,
+                nearest: None,
             };
         }
         let d = g.stored_disparity(p.y);
-        let mut known = false;
+        let mut nearest: Option<f64> = None;
         let mut best: Option<(f64, usize)> = None;
         for &(view, gt) in &self.views {
             let Some(t) = segment_truth(gt, &rows.line_in(g, view, p), GT_WINDOW) else {
                 continue;
             };
-            known = true;
             let r = d - t.d;
+            if nearest.is_none_or(|n| r.abs() < n.abs()) {
+                nearest = Some(r);
+            }
             if r.abs() <= TOLERANCE && best.is_none_or(|(b, _)| r.abs() < b.abs()) {
                 best = Some((r, view));
             }
         }
-        let verdict = match (best, known) {
+        let verdict = match (best, nearest) {
             (Some(_), _) => Verdict::True,
-            (None, true) => Verdict::False,
-            (None, false) => Verdict::Unknown,
+            (None, Some(_)) => Verdict::False,
+            (None, None) => Verdict::Unknown,
         };
         Judged {
             verdict,
             residual: best,
+            nearest,
         }
     }
 }
@@ -146,10 +153,9 @@ mod tests {
         assert!(r.abs() < 1e-9 && view == 1, "{j:?}");
         // 1.5 px of disparity in front of it: false.
         let y = g.f * g.baseline / (80.0 + 1.5);
-        assert_eq!(
-            truth.judge(&rows, &Vector2::new(0.1, y)).verdict,
-            Verdict::False
-        );
+        let j = truth.judge(&rows, &Vector2::new(0.1, y));
+        assert_eq!(j.verdict, Verdict::False);
+        assert!((j.nearest.unwrap() - 1.5).abs() < 1e-9, "{j:?}");
         // 0.8 px off: still true.
         let y = g.f * g.baseline / (80.0 - 0.8);
         assert_eq!(

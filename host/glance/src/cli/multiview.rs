@@ -57,13 +57,26 @@ pub struct MultiviewArgs {
     order: Option<Vec<usize>>,
     /// Plan for the gap between these two features of the first
     /// position's map (ids as in the JSON), e.g. `12,15`.
-    #[arg(long, value_delimiter = ',', num_args = 2, conflicts_with = "band")]
-    gap: Option<Vec<u32>>,
+    #[arg(long, value_parser = parse_pair, conflicts_with = "band")]
+    gap: Option<(u32, u32)>,
     /// Plan for every neighbouring pair of features on these rows of the
     /// reference view, e.g. `500,610`; default: the tenth of the image
     /// height around the principal row.
-    #[arg(long, value_delimiter = ',', num_args = 2)]
-    band: Option<Vec<u32>>,
+    #[arg(long, value_parser = parse_pair)]
+    band: Option<(u32, u32)>,
+}
+
+/// Parse `A,B` (two whole numbers).
+fn parse_pair(s: &str) -> Result<(u32, u32), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("`{s}`: expected two numbers A,B"))?;
+    let n = |t: &str| {
+        t.trim()
+            .parse::<u32>()
+            .map_err(|_| format!("`{s}`: {t:?} is not a whole number"))
+    };
+    Ok((n(a)?, n(b)?))
 }
 
 #[derive(Debug, clap::Parser)]
@@ -100,10 +113,10 @@ impl MultiviewArgs {
         } else {
             Preset::RealCamera
         });
-        let pair = |v: &Option<Vec<u32>>| v.as_ref().and_then(|v| Some((*v.first()?, *v.get(1)?)));
-        let gaps = pair(&self.gap)
+        let gaps = self
+            .gap
             .map(|(a, b)| GapChoice::Features(a, b))
-            .or_else(|| pair(&self.band).map(|(a, b)| GapChoice::Band(a.min(b), a.max(b))));
+            .or_else(|| self.band.map(|(a, b)| GapChoice::Band(a.min(b), a.max(b))));
         MultiviewOptions {
             core: CoreOptions {
                 preset,
@@ -183,4 +196,57 @@ pub fn run(a: MultiviewArgs) -> Result<(), String> {
         print!("{}", out.markdown);
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn options_follow_the_arguments() {
+        let a = MultiviewArgs::parse_args(&["x"]).unwrap();
+        let o = a.options();
+        assert_eq!(
+            (o.core.preset, o.core.board, o.peer),
+            (Preset::RealCamera, false, true)
+        );
+        assert_eq!((o.order, o.gaps), (None, None));
+        let a = MultiviewArgs::parse_args(&[
+            "x",
+            "--board",
+            "--no-peer",
+            "--order",
+            "1,2,0",
+            "--band",
+            "90,60",
+            "--set",
+            "rho_min=0.4",
+        ])
+        .unwrap();
+        let o = a.options();
+        assert_eq!(
+            (o.core.preset, o.core.board, o.peer),
+            (Preset::RealCameraBoard, true, false)
+        );
+        assert_eq!(o.order, Some(vec![1, 2, 0]));
+        assert_eq!(o.gaps, Some(GapChoice::Band(60, 90)));
+        assert_eq!(o.core.thresholds, vec![("rho_min".to_string(), 0.4)]);
+        let a = MultiviewArgs::parse_args(&["x", "--gap", "4,7"]).unwrap();
+        assert_eq!(a.options().gaps, Some(GapChoice::Features(4, 7)));
+        assert!(MultiviewArgs::parse_args(&["x", "--gap", "4,7", "--band", "1,2"]).is_err());
+        assert!(MultiviewArgs::parse_args(&["x", "--set", "nope=1"]).is_err());
+    }
+
+    #[test]
+    fn folders_without_sets_are_refused_by_name() {
+        let root = std::env::temp_dir().join(format!("glance-cli-mv-{}", std::process::id()));
+        std::fs::create_dir_all(root.join("stereo-scene")).unwrap();
+        // A single-pair scene folder (no `views` key) is not a set.
+        std::fs::write(root.join("stereo-scene").join("calib.txt"), "gt_file=a\n").unwrap();
+        let e = set_dirs(std::slice::from_ref(&root)).unwrap_err();
+        assert!(e.contains("no set sub-folders"), "{e}");
+        let e = set_dirs(&[root.join("missing")]).unwrap_err();
+        assert!(e.contains("missing"), "{e}");
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }
