@@ -65,6 +65,9 @@ pub struct StepMetrics {
     /// position was associated with (fusion leaves such a feature as it
     /// was: the update refutes only within an associated feature).
     pub false_kept_unassociated: usize,
+    /// Of `false_kept_unassociated`, those in a feature that entered the
+    /// map without any true hypothesis.
+    pub false_kept_unassociated_without_true: usize,
     /// The same for the true hypotheses not removed.
     pub true_kept_unassociated: usize,
     /// False hypotheses kept in a feature a later position was associated
@@ -138,9 +141,11 @@ pub fn step_metrics(
     let position = map.positions.last().copied().unwrap_or(0);
     let (mut n_false, mut gone_false, mut n_true, mut gone_true) = (0, 0, 0, 0);
     let (mut false_unassociated, mut true_unassociated) = (0, 0);
+    let mut false_unassociated_without_true = 0;
     let mut confirmed_errors = Vec::new();
     for (id, t) in map.tracks.iter().filter(|(_, t)| t.step < step) {
         let unassociated = map.map.feature(*id).is_some_and(|f| f.observations <= 1);
+        let without_true = t.entered.iter().all(|(_, v)| *v != Verdict::True);
         for (g, v) in &t.entered {
             let gone = !map.survives(*id, g);
             let kept_alone = usize::from(!gone && unassociated);
@@ -149,6 +154,7 @@ pub fn step_metrics(
                     n_false += 1;
                     gone_false += usize::from(gone);
                     false_unassociated += kept_alone;
+                    false_unassociated_without_true += kept_alone * usize::from(without_true);
                     if !gone && !unassociated {
                         let j = truth.judge(&t.rows, &g.mean);
                         confirmed_errors.push(j.nearest.map_or(f64::NAN, f64::abs));
@@ -226,6 +232,7 @@ pub fn step_metrics(
         true_hypotheses: n_true,
         true_refuted: rate(gone_true, n_true),
         false_kept_unassociated: false_unassociated,
+        false_kept_unassociated_without_true: false_unassociated_without_true,
         true_kept_unassociated: true_unassociated,
         false_kept_confirmed: confirmed_errors.len(),
         false_kept_confirmed_error: median(&mut confirmed_errors),

@@ -133,10 +133,11 @@ pub fn markdown(e: &MultiviewEval) -> String {
     steps_table(&mut out, &e.steps);
     if let Some(l) = e.steps.last().filter(|l| l.false_hypotheses > 0) {
         out.push_str(&format!(
-            "\nAfter the last look, of the {} false hypotheses entered before it: {} refuted, {} kept in features no later capture was associated with, {} kept in features a later capture was associated with (confirmed; median |d − d_gt| {} px). Of the {} true ones, {} are in features no later capture was associated with.\n",
+            "\nAfter the last look, of the {} false hypotheses entered before it: {} refuted, {} kept in features no later capture was associated with ({} of them in features without a true hypothesis), {} kept in features a later capture was associated with (confirmed; median |d − d_gt| {} px). Of the {} true ones, {} are in features no later capture was associated with.\n",
             l.false_hypotheses,
             l.false_hypotheses - l.false_kept_unassociated - l.false_kept_confirmed,
             l.false_kept_unassociated,
+            l.false_kept_unassociated_without_true,
             l.false_kept_confirmed,
             num(l.false_kept_confirmed_error),
             l.true_hypotheses,
