@@ -41,6 +41,7 @@
 use nalgebra::Vector2;
 use serde::Serialize;
 
+use glance_model::fusion::MapFeature;
 use glance_model::gauss::Feature;
 use glance_planner::{plan, Detour, Gap, PlanNode, PlannerOptions, PlanningProblem, RobotModel};
 
@@ -310,26 +311,16 @@ pub fn plan_gaps(
                 .map(|f| f.id)
                 .collect();
             let after = observed.iter().find(|(p, _)| *p == k).map(|(_, m)| m);
-            g.resolved = g
-                .predicted
-                .iter()
-                .copied()
-                .filter(|id| {
-                    after
-                        .and_then(|m| m.map.feature(*id))
-                        .is_some_and(|f| !is_ambiguous(&f.feature))
-                })
-                .collect();
-            g.not_seen_again = g
-                .predicted
-                .iter()
-                .copied()
-                .filter(|id| {
-                    after
-                        .and_then(|m| m.map.feature(*id))
-                        .is_none_or(|f| f.observations <= 1)
-                })
-                .collect();
+            // The predicted features whose state after the capture passes `test`.
+            let those = |test: &dyn Fn(Option<&MapFeature>) -> bool| -> Vec<u32> {
+                g.predicted
+                    .iter()
+                    .copied()
+                    .filter(|id| test(after.and_then(|m| m.map.feature(*id))))
+                    .collect()
+            };
+            g.resolved = those(&|f| f.is_some_and(|f| !is_ambiguous(&f.feature)));
+            g.not_seen_again = those(&|f| f.is_none_or(|f| f.observations <= 1));
             let ok = g.resolved.len() == g.predicted.len();
             g.confirmed = Some(ok);
             out.observe += 1;
