@@ -12,7 +12,7 @@ use super::geometry::{Geometry, SegmentRows};
 use super::metrics::{self, run_order, Consistency, StepMetrics};
 use super::planning::{default_band, plan_gaps, GapChoice, Planning};
 use super::predict::{pairwise, predict, Prediction};
-use super::sequence::{FusedMap, PositionObservation};
+use super::sequence::PositionObservation;
 use super::set::ViewSet;
 use super::truth::Truth;
 use crate::board::{board_scene, scale_truth, BOARD_HEIGHT, BOARD_WIDTH};
@@ -171,8 +171,12 @@ pub fn evaluate(dir: &Path, opts: &MultiviewOptions) -> Result<MultiviewEval, St
     for (_, s) in &scenes {
         runs.push(run_core(s, &opts.core, 0)?.0);
     }
-    let ref_index = positions.iter().position(|&k| k == reference).unwrap_or(0);
-    let (ref_scene, ref_run) = (&scenes[ref_index].1, &runs[ref_index]);
+    let (ref_scene, ref_run) = scenes
+        .iter()
+        .zip(&runs)
+        .find(|((k, _), _)| *k == reference)
+        .map(|((_, s), r)| (s, r))
+        .ok_or_else(|| format!("{}: the reference pair did not load", set.name))?;
     let th = &ref_run.config.thresholds;
     let geometry = Geometry::new(
         &set.calib,
@@ -231,10 +235,10 @@ pub fn evaluate(dir: &Path, opts: &MultiviewOptions) -> Result<MultiviewEval, St
 
     let order = match &opts.order {
         Some(o) => {
-            for k in o {
-                if !positions.contains(k) {
+            for (i, k) in o.iter().enumerate() {
+                if !positions.contains(k) || o[..i].contains(k) {
                     return Err(format!(
-                        "--order: {k} is not a position of {} (positions: {positions:?})",
+                        "--order: {k} is not a position of {} or comes twice (positions: {positions:?})",
                         set.name
                     ));
                 }
@@ -302,53 +306,21 @@ pub fn evaluate(dir: &Path, opts: &MultiviewOptions) -> Result<MultiviewEval, St
         (None, None, None)
     };
 
-    let mut figures = Vec::new();
-    if let Some(dir) = &opts.svg_dir {
-        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-        let mut maps = Vec::new();
-        let mut m = FusedMap::new();
-        for &k in &order {
-            if let Some(o) = observations.iter().find(|o| o.position == k) {
-                m.add(o, &truth);
-                maps.push(m.clone());
-            }
+    let figures = match &opts.svg_dir {
+        Some(dir) => {
+            let title = format!("{}{}", set.name, if board { " at board scale" } else { "" });
+            let stem = format!("{}{}", set.name, if board { "-board" } else { "" });
+            let looks = figure::Looks {
+                observations: &observations,
+                order: &order,
+                steps: &steps,
+                geometry: &geometry,
+                truth: &truth,
+            };
+            looks.write(dir, &stem, &title)?
         }
-        let refs: Vec<&FusedMap> = maps.iter().collect();
-        let bounds = figure::extent(&refs);
-        let stem = format!("{}{}", set.name, if board { "-board" } else { "" });
-        let mut panels = Vec::new();
-        for (i, (m, s)) in maps.iter().zip(&steps).enumerate() {
-            let head = format!(
-                "{}{}: after look {} (positions {:?})",
-                set.name,
-                if board { " at board scale" } else { "" },
-                i + 1,
-                m.positions
-            );
-            let rates = format!(
-                "top-1 error {} (first look's features), false refuted {}, true refuted {}",
-                pct(s.top1_error),
-                pct(s.false_refuted),
-                pct(s.true_refuted)
-            );
-            let lines = [head.clone(), rates.clone(), figure::LEGEND.to_string()];
-            let svg = figure::render(m, &geometry, &truth, bounds, 1200.0, &lines);
-            figures.push(write(dir, &format!("{stem}-look{}.svg", i + 1), &svg)?);
-            let short = [
-                format!("look {}: positions {:?}", i + 1, m.positions),
-                rates,
-            ];
-            panels.push(figure::render(m, &geometry, &truth, bounds, 520.0, &short));
-        }
-        let caption = format!(
-            "{}{}, the fused map from above before and after each look. {}",
-            set.name,
-            if board { " at board scale" } else { "" },
-            figure::LEGEND
-        );
-        let all = figure::side_by_side(&panels, 520.0, &caption);
-        figures.push(write(dir, &format!("{stem}-looks.svg"), &all)?);
-    }
+        None => Vec::new(),
+    };
 
     Ok(MultiviewEval {
         scene: set.name.clone(),
@@ -373,13 +345,6 @@ pub fn evaluate(dir: &Path, opts: &MultiviewOptions) -> Result<MultiviewEval, St
         planning,
         figures,
     })
-}
-
-/// Write `text` to `dir/name`; the error names the file.
-fn write(dir: &Path, name: &str, text: &str) -> Result<PathBuf, String> {
-    let p = dir.join(name);
-    std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
-    Ok(p)
 }
 
 /// A pixel for the peer: `(segment index, u, v, row ground truth px)`.

@@ -6,8 +6,12 @@
 //! ringed. One SVG per look ([`render`]) and the looks side by side
 //! ([`side_by_side`]).
 
+use std::path::{Path, PathBuf};
+
+use super::eval::pct;
 use super::geometry::Geometry;
-use super::sequence::FusedMap;
+use super::metrics::StepMetrics;
+use super::sequence::{FusedMap, PositionObservation};
 use super::truth::{Truth, Verdict};
 use crate::figures::fig5::ellipse;
 use crate::figures::svg::TopView;
@@ -143,4 +147,75 @@ pub fn side_by_side(panels: &[String], width: f64, caption: &str) -> String {
         w = width * panels.len() as f64,
         h = height + 24.0,
     )
+}
+
+/// What the figures of one run draw: the captures fused in `order`, with
+/// the metrics after each.
+pub struct Looks<'a> {
+    /// Every position's capture.
+    pub observations: &'a [PositionObservation],
+    /// The order of the looks.
+    pub order: &'a [usize],
+    /// The metrics after each look (same order).
+    pub steps: &'a [StepMetrics],
+    /// The rigs.
+    pub geometry: &'a Geometry,
+    /// The ground truth.
+    pub truth: &'a Truth<'a>,
+}
+
+impl Looks<'_> {
+    /// Write `<stem>-look<N>.svg` for every look and `<stem>-looks.svg`
+    /// (all side by side) into `dir`, titled `title`; returns the paths.
+    pub fn write(&self, dir: &Path, stem: &str, title: &str) -> Result<Vec<PathBuf>, String> {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let mut maps = Vec::new();
+        let mut m = FusedMap::new();
+        for &k in self.order {
+            if let Some(o) = self.observations.iter().find(|o| o.position == k) {
+                m.add(o, self.truth);
+                maps.push(m.clone());
+            }
+        }
+        let bounds = extent(&maps.iter().collect::<Vec<_>>());
+        let (g, t) = (self.geometry, self.truth);
+        let mut paths = Vec::new();
+        let mut panels = Vec::new();
+        for (i, (m, s)) in maps.iter().zip(self.steps).enumerate() {
+            let rates = format!(
+                "top-1 error {} (first look's features), false refuted {}, true refuted {}",
+                pct(s.top1_error),
+                pct(s.false_refuted),
+                pct(s.true_refuted)
+            );
+            let lines = [
+                format!(
+                    "{title}: after look {} (positions {:?})",
+                    i + 1,
+                    m.positions
+                ),
+                rates.clone(),
+                LEGEND.to_string(),
+            ];
+            let svg = render(m, g, t, bounds, 1200.0, &lines);
+            paths.push(write(dir, &format!("{stem}-look{}.svg", i + 1), &svg)?);
+            let short = [
+                format!("look {}: positions {:?}", i + 1, m.positions),
+                rates,
+            ];
+            panels.push(render(m, g, t, bounds, 520.0, &short));
+        }
+        let caption =
+            format!("{title}, the fused map from above before and after each look. {LEGEND}");
+        let all = side_by_side(&panels, 520.0, &caption);
+        paths.push(write(dir, &format!("{stem}-looks.svg"), &all)?);
+        Ok(paths)
+    }
+}
+
+/// Write `text` to `dir/name`; the error names the file.
+fn write(dir: &Path, name: &str, text: &str) -> Result<PathBuf, String> {
+    let p = dir.join(name);
+    std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+    Ok(p)
 }
