@@ -8,6 +8,7 @@
 
 use glance::cli::multiview::MultiviewArgs;
 use glance_eval::multiview::data_dir;
+use glance_eval::peer;
 
 use glance_tests::qemu::{repo_root, skip};
 
@@ -104,6 +105,43 @@ fn books_at_board_scale_fuse_three_positions_and_check_the_predictions() {
     }
     assert!(out.markdown.contains("| 3 | 2 (+40) |"), "{}", out.markdown);
     let _ = std::fs::remove_dir_all(&svg);
+}
+
+/// With the OpenCV peer: SGBM's bad-1 on the reference pair, at every
+/// segment's pixels (as `glance eval stereo --board` measures it on the
+/// same pair) and at the pixels of the segments that became features.
+#[test]
+fn books_at_board_scale_put_sgbm_beside_the_fused_map() {
+    let test = "books_at_board_scale_put_sgbm_beside_the_fused_map";
+    let dir = data_dir(&repo_root()).join("books");
+    if !dir.join("calib.txt").is_file() {
+        skip(test, &format!("no multi-view data in {}", dir.display()));
+        return;
+    }
+    let py = peer::python();
+    let ok = std::process::Command::new(&py)
+        .args(["-c", "import cv2; cv2.ximgproc.createFastLineDetector()"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
+    if !ok {
+        let why = format!(
+            "{} cannot import cv2.ximgproc (run cargo xtask setup)",
+            py.display()
+        );
+        skip(test, &why);
+        return;
+    }
+    let d = dir.display().to_string();
+    let args = MultiviewArgs::parse_args(&[&d, "--board"]).expect("arguments parse");
+    let e = &args.evaluate().expect("the evaluation runs").sets[0];
+    let features = e.sgbm_bad1.expect("SGBM at the features' pixels");
+    let segments = e
+        .sgbm_bad1_segments
+        .expect("SGBM at every segment's pixels");
+    assert!(features > 0.0 && features < 0.6, "{features}");
+    assert!(segments > 0.0 && segments < 0.6, "{segments}");
+    assert!(e.opencv_version.is_some());
 }
 
 /// Bad input is an error that names the file, not a panic.
