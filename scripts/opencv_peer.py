@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""OpenCV peer of `glance eval stereo` (issue 9) and `cargo xtask bench core` (issue 4).
+"""OpenCV peer of `glance eval stereo` and `cargo xtask bench core`.
 
 Called by the Rust evaluation in the same run:
 
