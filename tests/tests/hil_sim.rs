@@ -244,11 +244,15 @@ fn hil_sim_full_demo_through_one_percent_byte_faults() {
 fn hil_sim_full_demo_through_a_reset_and_a_pulled_cable() {
     let mut faults = Faults::default();
     faults.reset_at_capture = Some(0);
-    faults.close_at_capture = Some(1);
+    // The cable is pulled in the capture after the one the restarted board
+    // answers first: pulled in that one, the restarted board's first
+    // frames could vanish with the cable, and nothing the host reads would
+    // tell a reset from lost frames.
+    faults.close_at_capture = Some(2);
     faults.reopen_after = Duration::from_millis(300);
     let r = demo(0.0, faults);
     assert!(r.reached_goal, "{r:?}");
-    assert_eq!(r.board_resets, 1);
+    assert_eq!(r.board_resets, 1, "{r:?}");
     assert!(r.reconnects >= 1);
     assert_eq!(r.wrong_mixtures_accepted, Some(0));
 }

@@ -112,6 +112,16 @@ fn record_damaged_files_replay_their_readable_part() {
     // chunks before it replayed and equal; the damaged chunk never reaches
     // the replay.
     let mut flipped_damage = 0;
+    // Where the messages end: the Data End record (13 bytes) just before
+    // the summary, whose offset the footer (the 20 bytes before the closing
+    // magic) gives. A flip after that point damages no message.
+    let footer = bytes.len() - 8 - 20;
+    let summary_start = u64::from_le_bytes(bytes[footer..footer + 8].try_into().unwrap());
+    assert!(
+        (13..footer as u64).contains(&summary_start),
+        "a summary: {summary_start}"
+    );
+    let messages_end = summary_start as usize - 13;
     for pos in (8..bytes.len() - 8).step_by(bytes.len() / 40) {
         let mut bad = bytes.clone();
         bad[pos] ^= 0x5a;
@@ -126,7 +136,11 @@ fn record_damaged_files_replay_their_readable_part() {
         assert_eq!(r.plans_equal, r.plans, "flip at {pos}: {}", r.to_text());
         assert!(r.differences.is_empty(), "flip at {pos}: {}", r.to_text());
         if r.damage.is_some() {
-            assert!(r.messages < full.messages);
+            assert!(
+                r.messages < full.messages || pos >= messages_end,
+                "flip at {pos} (messages end at {messages_end}): {}",
+                r.to_text()
+            );
             flipped_damage += 1;
         }
     }

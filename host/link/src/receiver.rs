@@ -64,11 +64,12 @@ impl Receiver {
     }
 
     /// A new connection: the partial frame of the old one is cut off, not
-    /// decoded (counted in `bytes_cut`), and the frame numbering starts
-    /// afresh.
+    /// decoded (counted in `bytes_cut`). The frame numbering goes on: a
+    /// reopened port does not restart the board, so the frames it sent
+    /// while the port was closed count as missing, and a board that did
+    /// restart meanwhile and numbers from 0 again counts as a restart.
     pub fn reset(&mut self, stats: &mut LinkStats) {
         self.decoder.reset();
-        self.last_seq = None;
         stats.bytes_cut += self.carry.len() as u64;
         let bytes = std::mem::take(&mut self.carry);
         if bytes.is_empty() {
@@ -250,5 +251,21 @@ mod tests {
         assert_eq!(stats.frames_missing, 2);
         assert_eq!(stats.board_resets, 1);
         assert!(out.contains(&Received::Restarted));
+    }
+
+    #[test]
+    fn the_numbering_goes_on_across_a_reopened_port() {
+        let mut rx = Receiver::new();
+        let mut stats = LinkStats::default();
+        let mut out = Vec::new();
+        let frame =
+            |seq| encode_frame_vec(seq, &BoardMessage::Mixture(Mixture::default())).unwrap();
+        rx.push(&frame(7), &mut stats, &mut out);
+        rx.reset(&mut stats); // reopened; the board restarted meanwhile
+        rx.push(&frame(0), &mut stats, &mut out);
+        assert_eq!(stats.board_resets, 1);
+        rx.reset(&mut stats); // reopened; the board kept running
+        rx.push(&frame(3), &mut stats, &mut out);
+        assert_eq!((stats.board_resets, stats.frames_missing), (1, 2));
     }
 }
