@@ -27,8 +27,10 @@
 )]
 
 pub mod observability;
+pub mod paths;
 mod plan;
 pub mod problem;
+pub mod roadmap;
 pub mod scene;
 pub mod search;
 pub mod tables;
@@ -38,6 +40,7 @@ use std::time::{Duration, Instant};
 pub use observability::{MinimalObservability, ModelObservability, Observability};
 pub use plan::{Branch, Plan, PlanNode};
 pub use problem::{polyline_length, Detour, Gap, PlanningProblem, ProblemError, RobotModel};
+pub use roadmap::Roadmap;
 pub use search::Stats;
 pub use tables::Tables;
 
@@ -129,6 +132,21 @@ pub fn plan_tables(
     }
 }
 
+/// The shortest collision-free path (m) from `a` to `b` among the
+/// problem's obstacles inflated by the robot's clearance (`width / 2 +
+/// margin`, [`roadmap`]): its length and its polyline from `a` to `b`,
+/// world frame. `None` when either end is not clear or no path exists.
+/// The planner prices and plans every move with these paths; a caller
+/// asking many queries builds [`PlanningProblem::roadmap`] once and asks
+/// [`Roadmap::shortest_path`].
+pub fn shortest_path(
+    problem: &PlanningProblem,
+    a: nalgebra::Vector2<f64>,
+    b: nalgebra::Vector2<f64>,
+) -> Option<(f64, Vec<nalgebra::Vector2<f64>>)> {
+    problem.roadmap().shortest_path(a, b)
+}
+
 /// The search the start's bound maps read ([`root_lower_bounds`],
 /// [`first_look_bounds`]): pruning on, the default undecided slices, no
 /// deadline.
@@ -191,3 +209,5 @@ pub fn first_look_bounds(
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_walls;

@@ -18,14 +18,18 @@ pub enum PlanNode {
         name: String,
         /// Time to the goal (s).
         cost: f64,
-        /// Waypoints driven (m): from here, then the gap's route.
+        /// The polyline driven (m, world frame): from here the shortest
+        /// collision-free path to the route's first waypoint, then the
+        /// gap's route.
         path: Vec<[f64; 2]>,
     },
     /// Take the detour.
     Detour {
         /// Time to the goal (s).
         cost: f64,
-        /// Waypoints driven (m), when the detour is a route.
+        /// The polyline driven (m, world frame): from here through the
+        /// detour's waypoints (for a fixed-cost detour: back to the start),
+        /// each leg the shortest collision-free path.
         path: Vec<[f64; 2]>,
     },
     /// Move to a viewpoint and observe a gap.
@@ -40,6 +44,9 @@ pub enum PlanNode {
         name: String,
         /// Motion time to the viewpoint (s).
         motion_cost: f64,
+        /// The move to the viewpoint (m, world frame): the shortest
+        /// collision-free path from here.
+        path: Vec<[f64; 2]>,
         /// Observation time (s).
         observation_time: f64,
         /// Expected time to the goal from here (s).
@@ -137,8 +144,12 @@ pub(crate) fn build(
         .unwrap_or_else(|| search.best_terminal(s, p));
     match choice {
         Choice::Through(g) => {
-            let mut path = vec![here];
-            path.extend(problem.gaps[g].route.iter().map(pt));
+            let route = &problem.gaps[g].route;
+            let mut path: Vec<[f64; 2]> = match route.first() {
+                Some(first) => t.paths.polyline_to(p, *first).iter().map(pt).collect(),
+                None => vec![here],
+            };
+            path.extend(route.iter().skip(1).map(pt));
             PlanNode::GoThrough {
                 gap: g,
                 name: problem.gaps[g].name.clone(),
@@ -149,11 +160,14 @@ pub(crate) fn build(
         Choice::Detour => {
             let path = match &problem.detour {
                 Detour::Route(r) => {
-                    let mut path = vec![here];
-                    path.extend(r.iter().map(pt));
+                    let mut path: Vec<[f64; 2]> = match r.first() {
+                        Some(first) => t.paths.polyline_to(p, *first).iter().map(pt).collect(),
+                        None => vec![here],
+                    };
+                    path.extend(t.paths.polyline_along(r).iter().skip(1).map(pt));
                     path
                 }
-                Detour::Cost(_) => vec![here, pt(&problem.pose.position())],
+                Detour::Cost(_) => t.paths.polyline(p, t.n_v).iter().map(pt).collect(),
             };
             PlanNode::Detour {
                 cost: t.detour[p],
@@ -196,6 +210,7 @@ pub(crate) fn build(
                 gap: g,
                 name: problem.gaps[g].name.clone(),
                 motion_cost: t.motion(p, v),
+                path: t.paths.polyline(p, v).iter().map(pt).collect(),
                 observation_time: t.t_obs,
                 expected_cost: value,
                 branches,

@@ -10,6 +10,7 @@ use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
 use glance_model::visibility::Obstacle;
 
+use crate::roadmap::{self_intersection, Roadmap};
 use crate::tables::{MAX_FEATURES, MAX_GAPS, MAX_HYPOTHESES};
 
 /// The robot as the planner sees it.
@@ -21,6 +22,15 @@ pub struct RobotModel {
     pub speed: f64,
     /// Time for one observation (capture, match, fuse), seconds.
     pub observation_time: f64,
+    /// Safety margin (m): the robot's centre keeps `width / 2 + margin`
+    /// from every obstacle ([`crate::roadmap`]).
+    #[serde(default = "default_margin")]
+    pub margin: f64,
+}
+
+/// The default safety margin (m).
+pub fn default_margin() -> f64 {
+    0.02
 }
 
 impl Default for RobotModel {
@@ -29,7 +39,16 @@ impl Default for RobotModel {
             width: 0.55,
             speed: 0.4,
             observation_time: 3.0,
+            margin: default_margin(),
         }
+    }
+}
+
+impl RobotModel {
+    /// Clearance (m) the robot's centre keeps from obstacles:
+    /// `width / 2 + margin`.
+    pub fn clearance(&self) -> f64 {
+        self.width / 2.0 + self.margin
     }
 }
 
@@ -190,6 +209,9 @@ impl PlanningProblem {
         if !(r.speed > 0.0 && r.speed.is_finite()) {
             return Err(err("robot.speed", "must be a positive number of m/s"));
         }
+        if !(r.margin >= 0.0 && r.margin.is_finite()) {
+            return Err(err("robot.margin", "must be a non-negative number of metres"));
+        }
         if !(r.observation_time >= 0.0 && r.observation_time.is_finite()) {
             return Err(err(
                 "robot.observation_time",
@@ -264,7 +286,14 @@ impl PlanningProblem {
                     "vertices must be finite",
                 ));
             }
+            if let Some((a, b)) = self_intersection(o) {
+                return Err(err(
+                    format!("obstacles[{i}].polygon"),
+                    format!("self-intersecting: edges {a} and {b} cross"),
+                ));
+            }
         }
+        self.validate_motion()?;
         if self.max_observations > 8 {
             return Err(err(
                 "max_observations",
@@ -286,6 +315,85 @@ impl PlanningProblem {
         }
         if !(rig.sigma_e2 > 0.0 && rig.sigma_e2.is_finite()) {
             return Err(err("rig.sigma_e2", "must be a positive number of px²"));
+        }
+        Ok(())
+    }
+
+    /// The roadmap of the obstacles inflated by the robot's clearance.
+    pub fn roadmap(&self) -> Roadmap {
+        Roadmap::new(&self.obstacles, self.robot.clearance())
+    }
+
+    /// The obstacle `p` lies inside, or comes within the clearance of.
+    fn collision(&self, p: &Vector2<f64>) -> Option<String> {
+        let c = self.robot.clearance();
+        self.obstacles.iter().enumerate().find_map(|(i, o)| {
+            if o.closed && o.contains(p) {
+                Some(format!("inside obstacles[{i}]"))
+            } else if o.boundary_distance(p) < c - 1e-9 {
+                Some(format!(
+                    "within {c:.3} m (robot width / 2 + margin) of obstacles[{i}]"
+                ))
+            } else {
+                None
+            }
+        })
+    }
+
+    /// The start and the goal are clear of the obstacles, the goal and the
+    /// detour's waypoints are reachable, no viewpoint or route waypoint
+    /// lies inside an obstacle.
+    fn validate_motion(&self) -> Result<(), ProblemError> {
+        if self.obstacles.is_empty() {
+            return Ok(());
+        }
+        let start = self.pose.position();
+        if let Some(why) = self.collision(&start) {
+            return Err(err("robot.start", why));
+        }
+        if let Some(why) = self.collision(&self.goal) {
+            return Err(err("goal", why));
+        }
+        let inside = |p: &Vector2<f64>| {
+            self.obstacles
+                .iter()
+                .position(|o| o.closed && o.contains(p))
+        };
+        for (k, v) in self.viewpoints.iter().enumerate() {
+            if let Some(i) = inside(v) {
+                return Err(err(format!("viewpoints[{k}]"), format!("inside obstacles[{i}]")));
+            }
+        }
+        for (gi, g) in self.gaps.iter().enumerate() {
+            for (k, p) in g.route.iter().enumerate() {
+                if let Some(i) = inside(p) {
+                    return Err(err(
+                        format!("gaps[{gi}].route[{k}]"),
+                        format!("inside obstacles[{i}]"),
+                    ));
+                }
+            }
+        }
+        let map = self.roadmap();
+        let from = map.anchor(start);
+        if !map.distance(&from, &map.anchor(self.goal)).is_finite() {
+            return Err(err(
+                "goal",
+                "unreachable from robot.start: no collision-free path among the obstacles",
+            ));
+        }
+        if let Detour::Route(r) = &self.detour {
+            for (k, p) in r.iter().enumerate() {
+                if let Some(why) = self.collision(p) {
+                    return Err(err(format!("detour.route[{k}]"), why));
+                }
+                if !map.distance(&from, &map.anchor(*p)).is_finite() {
+                    return Err(err(
+                        format!("detour.route[{k}]"),
+                        "unreachable from robot.start: no collision-free path among the obstacles",
+                    ));
+                }
+            }
         }
         Ok(())
     }

@@ -18,6 +18,7 @@
 //! start = [-2.5, 0.0]           # where the robot is now
 //! heading_deg = 90.0
 //! width = 0.55                  # W of eq. 5
+//! # margin = 0.02               # m: the centre keeps width/2 + margin from obstacles
 //! speed = 0.4                   # m/s
 //! observation_time = 3.0        # s
 //! # capture = [-2.5, 0.0]       # where the mixtures were seen (default: start)
@@ -52,7 +53,7 @@
 //! x = [-3.0, 3.0]
 //! y = [0.0, 4.5]
 //! spacing = 0.1
-//! # clearance = 0.3             # from obstacles (default: robot width / 2)
+//! # clearance = 0.3             # from obstacles (default: width / 2 + margin)
 //! ```
 
 use nalgebra::{Matrix2, Vector2};
@@ -114,6 +115,10 @@ pub struct SceneRobot {
     /// Observation time (s).
     #[serde(default = "default_obs_time")]
     pub observation_time: f64,
+    /// Safety margin (m): the robot's centre keeps `width / 2 + margin`
+    /// from every obstacle.
+    #[serde(default = "crate::problem::default_margin")]
+    pub margin: f64,
     /// Where the current mixtures were captured (default: start).
     #[serde(default)]
     pub capture: Option<[f64; 2]>,
@@ -228,7 +233,8 @@ pub struct SceneViewpoints {
     pub y: [f64; 2],
     /// Lattice spacing (m).
     pub spacing: f64,
-    /// Minimum distance to obstacles (m; default robot width / 2).
+    /// Minimum distance to obstacles (m; default robot width / 2 +
+    /// margin: the robot's clearance, nearer points are unreachable).
     #[serde(default)]
     pub clearance: Option<f64>,
 }
@@ -265,6 +271,19 @@ fn finite2(path: &str, p: &[f64; 2]) -> Result<(), SceneError> {
 }
 
 impl Scene {
+    /// An error about `obstacles[i]` also names the obstacle.
+    fn name_obstacle(&self, mut e: ProblemError) -> ProblemError {
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let tag = format!("obstacles[{i}]");
+            if !o.name.is_empty()
+                && (e.reason.ends_with(&tag) || e.reason.contains(&format!("{tag} ")) || e.field.starts_with(&tag))
+            {
+                e.reason.push_str(&format!(" (obstacle \"{}\")", o.name));
+            }
+        }
+        e
+    }
+
     /// Parse a scene from TOML text (schema errors name the key).
     pub fn from_toml_str(text: &str) -> Result<Scene, SceneError> {
         toml::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))
@@ -288,6 +307,7 @@ impl Scene {
             width: r.width,
             speed: r.speed,
             observation_time: r.observation_time,
+            margin: r.margin,
         };
 
         // Features, defined inline in the gaps.
@@ -439,7 +459,7 @@ impl Scene {
                 format!("the lattice would have {count:.0} points; at most 200000"),
             ));
         }
-        let clearance = vp.clearance.unwrap_or(r.width / 2.0);
+        let clearance = vp.clearance.unwrap_or(r.width / 2.0 + r.margin);
         if !(clearance >= 0.0 && clearance.is_finite()) {
             return Err(invalid(
                 "viewpoints.clearance",
@@ -474,7 +494,7 @@ impl Scene {
             viewpoints,
             max_observations: self.max_observations,
         };
-        problem.validate()?;
+        problem.validate().map_err(|e| self.name_obstacle(e))?;
         Ok(problem)
     }
 }

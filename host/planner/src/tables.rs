@@ -10,6 +10,7 @@ use glance_model::geometry::Pose;
 use glance_model::width::{decided, distance, outcome, predicted_obs_var, Outcome, Width};
 
 use crate::observability::Observability;
+use crate::paths::Paths;
 use crate::problem::{polyline_length, Detour, PlanningProblem};
 
 /// Largest number of features a problem may have (bitmasks are `u32`).
@@ -84,6 +85,8 @@ pub struct Tables<'a> {
     pub detour_kind: Result<(Vector2<f64>, f64), f64>,
     /// Robot width (m).
     pub robot_width: f64,
+    /// Collision-free path lengths and polylines.
+    pub paths: Paths,
     /// Speed (m/s).
     pub speed: f64,
     /// Observation time (s).
@@ -156,20 +159,18 @@ impl<'a> Tables<'a> {
             })
             .collect();
 
+        // Collision-free path lengths (crate::paths): a blocked gap costs
+        // `∞` to go through, an unreachable viewpoint is no candidate.
+        let paths = Paths::build(problem, &pos);
         let mut through = Vec::with_capacity(pos.len() * n_g);
         let mut detour = Vec::with_capacity(pos.len());
-        let start = problem.pose.position();
-        for p in &pos {
-            for g in &problem.gaps {
-                let first = g.route.first().copied().unwrap_or(*p);
-                through.push(((p - first).norm() + polyline_length(&g.route)) / speed);
+        for p in 0..pos.len() {
+            for (g, gap) in problem.gaps.iter().enumerate() {
+                through.push((paths.approach[p * n_g + g] + polyline_length(&gap.route)) / speed);
             }
             detour.push(match &problem.detour {
-                Detour::Route(r) => {
-                    let first = r.first().copied().unwrap_or(*p);
-                    ((p - first).norm() + polyline_length(r)) / speed
-                }
-                Detour::Cost(c) => c + (p - start).norm() / speed,
+                Detour::Route(_) => paths.detour[p] / speed,
+                Detour::Cost(c) => c + paths.detour[p] / speed,
             });
         }
 
@@ -212,6 +213,9 @@ impl<'a> Tables<'a> {
         for v in 0..n_v {
             let vp = pos[v];
             for (g, [fa, fb]) in gap_features.iter().enumerate() {
+                if !(paths.reachable[v] && paths.gap_clear[g]) {
+                    continue;
+                }
                 let fa_ = &problem.features[*fa];
                 let fb_ = &problem.features[*fb];
                 // Look at the midpoint of the two mixtures' means.
@@ -312,15 +316,18 @@ impl<'a> Tables<'a> {
         let gap_routes = problem
             .gaps
             .iter()
-            .map(|g| {
-                (
-                    g.route.first().copied().unwrap_or_default(),
-                    polyline_length(&g.route),
-                )
+            .enumerate()
+            .map(|(gi, g)| {
+                let len = if paths.gap_clear[gi] {
+                    polyline_length(&g.route)
+                } else {
+                    f64::INFINITY
+                };
+                (g.route.first().copied().unwrap_or_default(), len)
             })
             .collect();
         let detour_kind = match &problem.detour {
-            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), polyline_length(r))),
+            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), paths.detour_legs)),
             Detour::Cost(c) => Err(*c),
         };
         let n_f = problem.features.len();
@@ -358,6 +365,7 @@ impl<'a> Tables<'a> {
             obs_var,
             first,
             robot_width: problem.robot.width,
+            paths,
             speed,
             t_obs: problem.robot.observation_time,
         }
@@ -482,9 +490,11 @@ impl<'a> Tables<'a> {
         self.gap_features.len()
     }
 
-    /// Motion time (s) between two positions (straight line).
+    /// Motion time (s) between two positions: the shortest collision-free
+    /// path's length over the speed ([`crate::paths`]).
+    #[inline]
     pub fn motion(&self, a: Pos, b: Pos) -> f64 {
-        (self.pos[a] - self.pos[b]).norm() / self.speed
+        self.paths.length(a, b) / self.speed
     }
 
     /// Whether a width is already decided (3σ rule).

@@ -39,7 +39,7 @@ fn feature(rng: &mut SeededRng, id: u32, at: Vector2<f64>) -> Feature {
 
 /// A small random problem: one or two gaps, features possibly ambiguous,
 /// a 35-point lattice.
-fn random_problem(seed: u64) -> PlanningProblem {
+pub(crate) fn random_problem(seed: u64) -> PlanningProblem {
     let mut rng = SeededRng::new(seed);
     let two = rng.uniform(0.0, 1.0) < 0.5;
     let y = rng.uniform(3.0, 4.5);
@@ -47,6 +47,7 @@ fn random_problem(seed: u64) -> PlanningProblem {
         width: 0.55,
         speed: 0.4,
         observation_time: rng.uniform(0.5, 5.0),
+        ..RobotModel::default()
     };
     let w1 = rng.uniform(0.35, 0.9);
     let x0 = rng.uniform(-1.0, 0.0);
@@ -85,7 +86,7 @@ fn random_problem(seed: u64) -> PlanningProblem {
     p
 }
 
-fn opts(exhaustive: bool) -> PlannerOptions {
+pub(crate) fn opts(exhaustive: bool) -> PlannerOptions {
     PlannerOptions {
         exhaustive,
         undecided_nodes: 2,

@@ -183,7 +183,7 @@ impl Brain {
             (l.y[0].max(pose.y), l.y[1]),
             l.spacing,
             &self.prior.obstacles,
-            self.prior.robot.width / 2.0,
+            self.prior.robot.clearance(),
         );
         let mut p = PlanningProblem::from_map(
             *pose,

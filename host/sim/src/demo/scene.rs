@@ -174,6 +174,7 @@ impl DemoScene {
                 width: self.robot.width,
                 speed: self.robot.speed,
                 observation_time: self.robot.observation_time,
+                ..RobotModel::default()
             },
         }
     }

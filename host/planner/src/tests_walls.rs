@@ -1,0 +1,275 @@
+//! Random scenes with walls between the start, the viewpoint lattice and
+//! the gaps (straight lines cross them): branch and bound equals
+//! exhaustive search, every bound is admissible, and no planned path comes
+//! within the robot's clearance of an obstacle — the last checked here by
+//! a segment–polygon distance of the test's own, not the planner's code.
+
+use nalgebra::Vector2;
+
+use super::tests::{opts, random_problem};
+use super::*;
+use glance_model::rng::SeededRng;
+use glance_model::visibility::Obstacle;
+
+type V2 = Vector2<f64>;
+
+/// A thin wall (a 4 cm thick rectangle) from `a` to `b`.
+fn wall(a: V2, b: V2) -> Obstacle {
+    let d = (b - a).normalize();
+    let n = V2::new(-d.y, d.x) * 0.02;
+    Obstacle::polygon(vec![a + n, b + n, b - n, a - n])
+}
+
+/// A random problem of [`random_problem`] with three walls: one across a
+/// lattice row (between the start and the viewpoints behind it), one
+/// along a lattice column, one between the lattice and the gaps. The
+/// lattice keeps the points inside no wall; those within the clearance
+/// of one stay in it, unreachable.
+fn walled_problem(seed: u64, max_observations: u32) -> PlanningProblem {
+    let mut p = random_problem(seed);
+    let mut rng = SeededRng::new(seed ^ 0x5eed_0f_a11);
+    let y_gap = p.gaps[0].route[0].y;
+    let row = [1.0, 1.5][(rng.next_u64() % 2) as usize];
+    let x0 = rng.uniform(-1.4, 0.2);
+    let col = [-1.0, -0.5, 0.5, 1.0][(rng.next_u64() % 4) as usize];
+    let y1 = rng.uniform(1.6, 2.0);
+    let xg = rng.uniform(-1.0, 0.4);
+    let yw = rng.uniform(2.65, (y_gap - 0.45).max(2.7));
+    p.obstacles = vec![
+        wall(V2::new(x0, row), V2::new(x0 + rng.uniform(0.8, 1.4), row)),
+        wall(V2::new(col, 0.6), V2::new(col, y1)),
+        wall(V2::new(xg, yw), V2::new(xg + rng.uniform(0.5, 1.0), yw)),
+    ];
+    p.viewpoints = PlanningProblem::lattice((-1.5, 1.5), (0.5, 2.5), 0.5, &p.obstacles, 0.0);
+    p.max_observations = max_observations;
+    if max_observations >= 3 {
+        p.viewpoints
+            .retain(|v| ((v.x + v.y) * 2.0).round() as i64 % 2 == 0);
+    }
+    p.validate().expect("walled problem is valid");
+    p
+}
+
+fn segment_distance(a: &V2, b: &V2, c: &V2, d: &V2) -> f64 {
+    let cross = |o: &V2, p: &V2, q: &V2| (p.x - o.x) * (q.y - o.y) - (p.y - o.y) * (q.x - o.x);
+    let (d1, d2, d3, d4) = (cross(c, d, a), cross(c, d, b), cross(a, b, c), cross(a, b, d));
+    if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
+        return 0.0;
+    }
+    let pt = |p: &V2, s: &V2, e: &V2| {
+        let se = e - s;
+        let t = if se.norm_squared() > 0.0 {
+            ((p - s).dot(&se) / se.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (p - (s + se * t)).norm()
+    };
+    pt(a, c, d).min(pt(b, c, d)).min(pt(c, a, b)).min(pt(d, a, b))
+}
+
+/// Distance (m) from the segment `a → b` to the polygon `poly` (0 when it
+/// touches or enters it).
+fn segment_polygon_distance(a: &V2, b: &V2, poly: &[V2]) -> f64 {
+    let n = poly.len();
+    let inside = |p: &V2| {
+        let mut c = false;
+        for i in 0..n {
+            let (u, v) = (poly[i], poly[(i + 1) % n]);
+            if (u.y > p.y) != (v.y > p.y) && p.x < u.x + (p.y - u.y) * (v.x - u.x) / (v.y - u.y)
+            {
+                c = !c;
+            }
+        }
+        c
+    };
+    if inside(a) || inside(b) {
+        return 0.0;
+    }
+    (0..n)
+        .map(|i| segment_distance(a, b, &poly[i], &poly[(i + 1) % n]))
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn polyline(path: &[[f64; 2]]) -> Vec<V2> {
+    path.iter().map(|p| V2::new(p[0], p[1])).collect()
+}
+
+/// Every path of the plan tree from position `at`: starts there, keeps the
+/// clearance from every obstacle; a move's length over the speed is its
+/// motion cost. Returns the number of paths checked.
+fn check_paths(p: &PlanningProblem, node: &PlanNode, at: V2) -> usize {
+    let clearance = p.robot.clearance();
+    let check = |path: &[V2], what: &str| {
+        assert!(
+            (path[0] - at).norm() < 1e-9,
+            "{what} starts at {:?}, not {at:?}",
+            path[0]
+        );
+        for w in path.windows(2) {
+            for (i, o) in p.obstacles.iter().enumerate() {
+                let d = segment_polygon_distance(&w[0], &w[1], &o.vertices);
+                assert!(
+                    d >= clearance - 1e-6,
+                    "{what}: leg {:?} → {:?} within {d} m of obstacle {i}",
+                    w[0],
+                    w[1]
+                );
+            }
+        }
+    };
+    match node {
+        PlanNode::GoThrough { path, .. } => {
+            check(&polyline(path), "go through");
+            1
+        }
+        PlanNode::Detour { path, .. } => {
+            check(&polyline(path), "detour");
+            1
+        }
+        PlanNode::Observe {
+            viewpoint,
+            path,
+            motion_cost,
+            branches,
+            ..
+        } => {
+            let path = polyline(path);
+            check(&path, "move");
+            let to = V2::new(viewpoint[0], viewpoint[1]);
+            assert!((path[path.len() - 1] - to).norm() < 1e-9);
+            let len = polyline_length(&path);
+            assert!(
+                (len / p.robot.speed - motion_cost).abs() <= 1e-9 * motion_cost.max(1.0),
+                "move cost {motion_cost} s but path {len} m"
+            );
+            1 + branches
+                .iter()
+                .map(|b| check_paths(p, &b.then, to))
+                .sum::<usize>()
+        }
+    }
+}
+
+/// Whether any straight line from the start to a viewpoint, or from a
+/// viewpoint to a gap's first waypoint, comes within the clearance of a
+/// wall (the scene exercises the paths).
+fn straight_lines_blocked(p: &PlanningProblem) -> bool {
+    let c = p.robot.clearance();
+    let start = p.pose.position();
+    let near = |a: &V2, b: &V2| {
+        p.obstacles
+            .iter()
+            .any(|o| segment_polygon_distance(a, b, &o.vertices) < c)
+    };
+    p.viewpoints.iter().any(|v| {
+        near(&start, v) || p.gaps.iter().any(|g| near(v, &g.route[0]))
+    })
+}
+
+fn compare(seed: u64, max_observations: u32) -> (bool, usize, bool) {
+    let p = walled_problem(seed, max_observations);
+    let bb = plan(&p, &opts(false));
+    let ex = plan(&p, &opts(true));
+    assert!(bb.proven_optimal && ex.proven_optimal);
+    let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
+    assert!(
+        rel <= 1e-9,
+        "seed {seed} ({max_observations} obs): B&B {} vs exhaustive {}",
+        bb.expected_cost,
+        ex.expected_cost
+    );
+    assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+    let n = check_paths(&p, &bb.root, p.pose.position()) + check_paths(&p, &ex.root, p.pose.position());
+    let bent = plan_bends(&bb.root);
+    assert!(straight_lines_blocked(&p), "seed {seed}: no straight line crosses a wall");
+    (matches!(bb.root, PlanNode::Observe { .. }), n, bent)
+}
+
+/// Whether some path of the plan is not a straight segment.
+fn plan_bends(n: &PlanNode) -> bool {
+    match n {
+        PlanNode::GoThrough { path, .. } | PlanNode::Detour { path, .. } => path.len() > 3,
+        PlanNode::Observe { path, branches, .. } => {
+            path.len() > 2 || branches.iter().any(|b| plan_bends(&b.then))
+        }
+    }
+}
+
+#[test]
+fn branch_and_bound_equals_exhaustive_among_walls_with_two_observations() {
+    let (mut observing, mut paths, mut bent) = (0, 0, 0);
+    for seed in 0..50u64 {
+        let (o, n, b) = compare(seed, 2);
+        observing += o as usize;
+        paths += n;
+        bent += b as usize;
+    }
+    assert!(observing >= 10, "only {observing} scenes observe");
+    assert!(bent >= 5, "only {bent} plans go around a wall");
+    assert!(paths >= 100, "{paths}");
+}
+
+#[test]
+fn branch_and_bound_equals_exhaustive_among_walls_with_three_observations() {
+    let (mut observing, mut bent) = (0, 0);
+    for seed in 300..350u64 {
+        let (o, _, b) = compare(seed, 3);
+        observing += o as usize;
+        bent += b as usize;
+    }
+    assert!(observing >= 10, "only {observing} scenes observe");
+    assert!(bent >= 5, "only {bent} plans go around a wall");
+}
+
+#[test]
+fn every_lower_bound_is_admissible_among_walls() {
+    let mut checked = 0;
+    for seed in 0..50u64 {
+        for obs in [2, 3] {
+            let p = walled_problem(seed + 1000 * obs as u64, obs);
+            let r = plan(
+                &p,
+                &PlannerOptions {
+                    check_bounds: true,
+                    undecided_nodes: 2,
+                    ..PlannerOptions::default()
+                },
+            );
+            assert_eq!(
+                r.stats.bound_violations, 0,
+                "seed {seed} ({obs} obs): bound above exact by {}",
+                r.stats.max_bound_excess
+            );
+            checked += r.stats.bounds_computed;
+        }
+    }
+    assert!(checked > 1000, "only {checked} bounds checked");
+}
+
+#[test]
+fn unreachable_viewpoints_are_no_candidates_and_the_goal_is_reached_around_walls() {
+    // A room around the lattice's left half: its viewpoints are unreachable.
+    let mut p = walled_problem(3, 2);
+    let room = [
+        V2::new(-1.75, 0.3),
+        V2::new(-0.75, 0.3),
+        V2::new(-0.75, 2.7),
+        V2::new(-1.75, 2.7),
+    ];
+    for i in 0..4 {
+        p.obstacles.push(wall(room[i], room[(i + 1) % 4]));
+    }
+    p.viewpoints = PlanningProblem::lattice((-1.5, 1.5), (0.5, 2.5), 0.5, &p.obstacles, 0.0);
+    p.validate().unwrap();
+    let obs = MinimalObservability::for_problem(&p);
+    let t = Tables::build(&p, &obs);
+    for (v, q) in p.viewpoints.iter().enumerate() {
+        if q.x < -0.75 {
+            assert!(!t.paths.reachable[v], "{q:?} inside the room is reachable");
+            assert!((0..p.gaps.len()).all(|g| !t.valid[v * p.gaps.len() + g]));
+        }
+    }
+    let r = plan(&p, &opts(false));
+    check_paths(&p, &r.root, p.pose.position());
+}
