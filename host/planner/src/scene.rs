@@ -614,4 +614,66 @@ mod tests {
             err_of(&bad)
         );
     }
+
+    #[test]
+    fn start_inside_an_obstacle_names_the_field_and_the_obstacle() {
+        let bad = GOOD.replacen("start = [0.0, 0.0]", "start = [-1.0, 4.5]", 1);
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with("robot.start: inside obstacles[0] (obstacle \"left\")"),
+            "{e}"
+        );
+        let near = GOOD.replacen("start = [0.0, 0.0]", "start = [-1.0, 3.8]", 1);
+        let e = err_of(&near);
+        assert!(e.starts_with("robot.start: within 0.295 m"), "{e}");
+        assert!(e.contains("obstacles[0] (obstacle \"left\")"), "{e}");
+    }
+
+    #[test]
+    fn goal_inside_an_obstacle_or_walled_in_is_refused() {
+        let bad = GOOD.replacen("goal = [0.0, 8.0]", "goal = [2.0, 4.5]", 1);
+        let e = err_of(&bad);
+        assert!(e.starts_with("goal: inside obstacles[1] (obstacle \"right\")"), "{e}");
+    }
+
+    #[test]
+    fn an_unreachable_goal_is_refused() {
+        // Four walls around the goal: it is cut off.
+        let mut cut = GOOD.to_string();
+        for (x0, y0, x1, y1) in [
+            (-1.0, 7.0, 1.0, 7.1),
+            (-1.0, 8.9, 1.0, 9.0),
+            (-1.0, 7.0, -0.9, 9.0),
+            (0.9, 7.0, 1.0, 9.0),
+        ] {
+            cut.push_str(&format!(
+                "\n[[obstacles]]\nname = \"cage\"\npolygon = [[{x0}, {y0}], [{x1}, {y0}], [{x1}, {y1}], [{x0}, {y1}]]\n"
+            ));
+        }
+        let e = err_of(&cut);
+        assert!(e.starts_with("goal: unreachable from robot.start"), "{e}");
+    }
+
+    #[test]
+    fn a_self_intersecting_polygon_names_the_obstacle() {
+        let bad = GOOD.replacen(
+            "polygon = [[0.6, 4.0], [3.0, 4.0], [3.0, 5.0], [0.6, 5.0]]",
+            "polygon = [[0.6, 4.0], [3.0, 5.0], [3.0, 4.0], [0.6, 5.0]]",
+            1,
+        );
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with("obstacles[1].polygon: self-intersecting: edges 0 and 2 cross (obstacle \"right\")"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_viewpoint_inside_an_obstacle_is_refused() {
+        let mut p = Scene::from_toml_str(GOOD).unwrap().problem().unwrap();
+        p.viewpoints.push(nalgebra::Vector2::new(2.0, 4.5));
+        let e = p.validate().unwrap_err().to_string();
+        let k = p.viewpoints.len() - 1;
+        assert!(e.starts_with(&format!("viewpoints[{k}]: inside obstacles[1]")), "{e}");
+    }
 }
