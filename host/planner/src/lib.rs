@@ -118,8 +118,8 @@ pub fn plan_tables(
     let root = search.root();
     let initial_incumbent = search.best_terminal(&root, root.pos as usize).0;
     let expected_cost = search.solve(&root);
-    let node = plan::build(problem, &search, &root, 1.0);
     let mut stats = search.stats.clone();
+    let node = plan::build(problem, &mut search, &root, 1.0);
     stats.resolve_checks = tables.resolve_checks.get();
     stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     Plan {
@@ -159,6 +159,28 @@ fn bound_search<'a>(tables: &'a Tables<'a>, problem: &PlanningProblem) -> Search
     };
     Search::new(tables, cfg, problem.max_observations as usize)
 }
+
+/// Estimated number of observations (AND nodes) an exhaustive search of
+/// `problem` evaluates with the full models (see
+/// [`search::Search::exhaustive_estimate`]); exhaustive search takes about
+/// 5 µs per observation on one core, in memory bounded by the root's
+/// candidates times their outcomes.
+pub fn exhaustive_estimate(problem: &PlanningProblem, options: &PlannerOptions) -> f64 {
+    let obs = ModelObservability::for_problem(problem);
+    let tables = Tables::build(problem, &obs);
+    let cfg = SearchConfig {
+        exhaustive: true,
+        undecided_nodes: options.undecided_nodes.max(1),
+        deadline: None,
+        check_bounds: false,
+    };
+    let search = Search::new(&tables, cfg, problem.max_observations as usize);
+    search.exhaustive_estimate(&search.root())
+}
+
+/// The default limit on [`exhaustive_estimate`] above which `glance plan
+/// --exhaustive` refuses (about four minutes).
+pub const EXHAUSTIVE_LIMIT: f64 = 5e7;
 
 /// A candidate viewpoint (m) and its lower bound (s), if any target is valid.
 pub type ViewpointBound = ([f64; 2], Option<f64>);

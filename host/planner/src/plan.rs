@@ -132,7 +132,7 @@ fn pt(v: &nalgebra::Vector2<f64>) -> [f64; 2] {
 
 pub(crate) fn build(
     problem: &PlanningProblem,
-    search: &Search,
+    search: &mut Search,
     s: &State,
     path_p: f64,
 ) -> PlanNode {
@@ -140,7 +140,7 @@ pub(crate) fn build(
     let p = s.pos as usize;
     let here = pt(&t.pos[p]);
     let (value, choice) = search
-        .solved(s)
+        .solve_state(s)
         .unwrap_or_else(|| search.best_terminal(s, p));
     match choice {
         Choice::Through(g) => {

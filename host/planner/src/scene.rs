@@ -520,6 +520,7 @@ mod tests {
             ("undecided", include_str!("../../scenes/undecided.toml")),
             ("fig9", include_str!("../../scenes/fig9.toml")),
             ("fig11", include_str!("../../scenes/fig11.toml")),
+            ("walls", include_str!("../../scenes/walls.toml")),
         ] {
             let s = Scene::from_toml_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
             let p = s.problem().unwrap_or_else(|e| panic!("{name}: {e}"));

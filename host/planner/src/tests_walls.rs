@@ -273,3 +273,84 @@ fn unreachable_viewpoints_are_no_candidates_and_the_goal_is_reached_around_walls
     let r = plan(&p, &opts(false));
     check_paths(&p, &r.root, p.pose.position());
 }
+
+fn scene_problem(text: &str) -> PlanningProblem {
+    crate::scene::Scene::from_toml_str(text)
+        .unwrap()
+        .problem()
+        .unwrap()
+}
+
+#[test]
+fn the_walls_scene_plans_around_its_wall() {
+    let p = scene_problem(include_str!("../../scenes/walls.toml"));
+    let r = plan(&p, &PlannerOptions::default());
+    assert!(r.proven_optimal);
+    let start = p.pose.position();
+    let wall = &p.obstacles[0].vertices;
+    let c = p.robot.clearance();
+    let PlanNode::Observe {
+        viewpoint, path, ..
+    } = &r.root
+    else {
+        panic!("walls: the plan does not observe first: {:?}", r.root);
+    };
+    let v = V2::new(viewpoint[0], viewpoint[1]);
+    // The straight lines to the chosen viewpoint and to a gap's entrance
+    // cross the wall; the planned move bends around it.
+    assert!(segment_polygon_distance(&start, &v, wall) < c);
+    assert!(p
+        .gaps
+        .iter()
+        .any(|g| segment_polygon_distance(&start, &g.route[0], wall) < c));
+    assert!(path.len() > 2, "{path:?}");
+    assert!(check_paths(&p, &r.root, start) >= 3);
+    // It costs more than the same scene without the wall.
+    let open = scene_problem(include_str!("../../scenes/fig11.toml"));
+    let r0 = plan(&open, &PlannerOptions::default());
+    assert!(r.expected_cost > r0.expected_cost + 0.5);
+}
+
+#[test]
+fn the_fig11_plan_observes_the_narrow_gap_then_looks_again_where_needed() {
+    // Paper Fig. 11: observe first; where the first look leaves the
+    // narrow gap impassable or undecided, a second look (at the wide gap
+    // after an impassable one) decides what to drive; where it finds the narrow gap
+    // passable, go through.
+    let p = scene_problem(include_str!("../../scenes/fig11.toml"));
+    let r = plan(&p, &PlannerOptions::default());
+    let PlanNode::Observe {
+        gap, branches, ..
+    } = &r.root
+    else {
+        panic!("fig11 does not observe first: {:?}", r.root);
+    };
+    assert_eq!(p.gaps[*gap].name, "narrow gap (C-D)");
+    assert_eq!(r.root.depth(), 2);
+    let (mut through, mut second) = (0, 0);
+    for b in branches {
+        match (&b.outcome[..], &b.then) {
+            ("passable", PlanNode::GoThrough { gap: g, .. }) => {
+                assert_eq!(g, gap);
+                through += 1;
+            }
+            (o, PlanNode::Observe { gap: g2, branches: bb, .. })
+                if o == "impassable" || o.starts_with("undecided") =>
+            {
+                if o == "impassable" {
+                    assert_ne!(g2, gap, "after an impassable narrow gap, look at the wide one");
+                }
+                assert!(bb.iter().all(|x| x.then.depth() == 0));
+                assert!(bb
+                    .iter()
+                    .any(|x| matches!(x.then, PlanNode::Detour { .. })));
+                second += 1;
+            }
+            (o, n) if o == "impassable" || o.starts_with("undecided") => {
+                panic!("branch {o} without a second look: {n:?}")
+            }
+            _ => {}
+        }
+    }
+    assert!(through >= 1 && second >= 1, "{through} {second}");
+}

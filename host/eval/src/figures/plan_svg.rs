@@ -26,10 +26,17 @@ fn collect(node: &PlanNode, from: [f64; 2], prob: f64, first: bool, out: &mut Ve
         }
         PlanNode::Observe {
             viewpoint,
+            path,
             branches,
             ..
         } => {
-            push(out, vec![from, *viewpoint], prob, first);
+            // The collision-free move (around obstacles), as planned.
+            let pts = if path.len() >= 2 {
+                path.clone()
+            } else {
+                vec![from, *viewpoint]
+            };
+            push(out, pts, prob, first);
             for b in branches {
                 collect(&b.then, *viewpoint, b.path_probability, false, out);
             }

@@ -1,4 +1,4 @@
-//! `glance plan SCENE [--json] [--svg FILE] [--exhaustive] [--budget-ms N]`:
+//! `glance plan SCENE [--json] [--svg FILE] [--exhaustive [--exhaustive-limit N]] [--budget-ms N]`:
 //! plan from a scene file and print the plan (text or JSON).
 
 use std::path::PathBuf;
@@ -23,6 +23,10 @@ pub struct PlanArgs {
     /// Turn pruning off (verification; slow on large scenes).
     #[arg(long)]
     pub exhaustive: bool,
+    /// Largest estimated number of observations `--exhaustive` evaluates
+    /// before refusing (default 5e7, a few minutes).
+    #[arg(long)]
+    pub exhaustive_limit: Option<f64>,
     /// Anytime budget in milliseconds: return the incumbent when it runs out.
     #[arg(long)]
     pub budget_ms: Option<u64>,
@@ -47,6 +51,20 @@ pub fn run(args: PlanArgs) -> Result<(), String> {
     options.exhaustive = args.exhaustive;
     options.budget = args.budget_ms.map(Duration::from_millis);
     options.undecided_nodes = args.undecided_nodes;
+    if args.exhaustive {
+        let limit = args
+            .exhaustive_limit
+            .unwrap_or(glance_planner::EXHAUSTIVE_LIMIT);
+        let work = glance_planner::exhaustive_estimate(&problem, &options);
+        if work > limit {
+            return Err(format!(
+                "{}: exhaustive search would evaluate about {work:.1e} observations (about {:.0} s at 5 µs each), above the limit of {limit:.1e}; raise it with --exhaustive-limit {:.0e} or plan with fewer max_observations",
+                args.scene.display(),
+                work * 5e-6,
+                work * 1.1
+            ));
+        }
+    }
     let p = if args.minimal_models {
         plan_minimal(&problem, &options)
     } else {

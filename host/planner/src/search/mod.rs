@@ -210,6 +210,8 @@ pub struct Search<'a> {
     pub timed_out: bool,
     max_obs: usize,
     ticks: u32,
+    /// A state kept whatever the memo policy (see `remember`).
+    memo_top: Option<State>,
 }
 
 /// Joint hypotheses of the features in `mask` (bit i = feature i), skipping
@@ -270,6 +272,7 @@ impl<'a> Search<'a> {
             timed_out: false,
             max_obs,
             ticks: 0,
+            memo_top: None,
         }
     }
 

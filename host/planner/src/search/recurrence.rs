@@ -5,6 +5,37 @@
 use super::*;
 
 impl Search<'_> {
+    /// Store an OR node's result. Exhaustive search keeps only the root
+    /// and the states one observation below it (and the state a plan is
+    /// being read for, [`Self::solve_state`]): deeper states are not
+    /// shared between parents often enough to pay for their memory, so the
+    /// search runs depth-first in memory bounded by the root's candidates
+    /// times their outcomes.
+    fn remember(&mut self, s: &State, m: Memo) {
+        if self.cfg.exhaustive
+            && self.depth(s) > 1
+            && self.memo_top.as_ref() != Some(s)
+        {
+            return;
+        }
+        self.memo.insert(s.clone(), m);
+    }
+
+    /// The optimal value and choice of `s`, solving it if the search did
+    /// not keep it (exhaustive search below depth 1).
+    pub fn solve_state(&mut self, s: &State) -> Option<(f64, Choice)> {
+        if let Some(x) = self.solved(s) {
+            return Some(x);
+        }
+        if !self.cfg.exhaustive {
+            return None;
+        }
+        self.memo_top = Some(s.clone());
+        self.or_value(s, f64::INFINITY);
+        self.memo_top = None;
+        self.solved(s)
+    }
+
     pub(super) fn depth(&self, s: &State) -> usize {
         self.max_obs.saturating_sub(s.obs_left as usize)
     }
@@ -59,7 +90,7 @@ impl Search<'_> {
         // observation is not cheaper than the incumbent.
         let no_choice = s.obs_left == 0 || !any_undecided;
         if no_choice || self.out_of_time() {
-            self.memo.insert(s.clone(), Memo::Exact(best, choice));
+            self.remember(s, Memo::Exact(best, choice));
             return Val {
                 value: best,
                 exact: true,
@@ -72,14 +103,14 @@ impl Search<'_> {
             let cut = tau.min(best);
             if lb_obs >= cut {
                 if best < tau {
-                    self.memo.insert(s.clone(), Memo::Exact(best, choice));
+                    self.remember(s, Memo::Exact(best, choice));
                     return Val {
                         value: best,
                         exact: true,
                     };
                 }
                 let lb = best.min(lb_obs);
-                self.memo.insert(s.clone(), Memo::AtLeast(lb));
+                self.remember(s, Memo::AtLeast(lb));
                 return Val {
                     value: lb,
                     exact: false,
@@ -237,14 +268,14 @@ impl Search<'_> {
         self.stats.candidates_by_depth[depth] += n_cand;
         self.stats.pruned_by_depth[depth] += n_pruned;
         if best < tau || exhaustive || self.timed_out {
-            self.memo.insert(s.clone(), Memo::Exact(best, choice));
+            self.remember(s, Memo::Exact(best, choice));
             Val {
                 value: best,
                 exact: true,
             }
         } else {
             let lb = best.min(lb_rest).max(tau);
-            self.memo.insert(s.clone(), Memo::AtLeast(lb));
+            self.remember(s, Memo::AtLeast(lb));
             Val {
                 value: lb,
                 exact: false,
@@ -312,6 +343,39 @@ impl Search<'_> {
             };
         }
         Val { value, exact: true }
+    }
+
+    /// Estimated number of observations (AND nodes) an exhaustive search
+    /// from `root` evaluates: with `C` candidates at the root and `B`
+    /// outcomes per observation on average (both counted),
+    /// `Σ_{d=1..D} C^d B^(d−1)` for `D` observations (deeper states are
+    /// taken to have as many candidates as the root).
+    pub fn exhaustive_estimate(&self, root: &State) -> f64 {
+        let t = self.t;
+        let n_g = t.n_g();
+        let unresolved = self.unresolved_mask(root);
+        let (mut c, mut kids) = (0.0f64, 0.0f64);
+        for v in 0..t.n_v {
+            for g in 0..n_g {
+                let [fa, fb] = t.gap_features[g];
+                let need = unresolved & ((1 << fa) | (1 << fb));
+                if self.gap_status(root, g) == GapStatus::Undecided && t.candidate(v, g, need) {
+                    c += 1.0;
+                    kids += self.children(root, v, g).len() as f64;
+                }
+            }
+        }
+        if c == 0.0 {
+            return 0.0;
+        }
+        let b = kids / c;
+        let mut total = 0.0;
+        let mut level = c;
+        for _ in 0..root.obs_left {
+            total += level;
+            level *= c * b;
+        }
+        total
     }
 
     /// The stored choice and value of an OR node solved exactly.

@@ -393,9 +393,15 @@ pub fn run(opts: &DemoOptions, out: &mut dyn std::io::Write) -> Result<DemoRun, 
                         viewpoint,
                         heading,
                         name,
+                        path,
                         ..
                     } => (
-                        vec![*viewpoint],
+                        // The planner's collision-free move to the viewpoint.
+                        if path.is_empty() {
+                            vec![*viewpoint]
+                        } else {
+                            path.clone()
+                        },
                         format!(
                             "observe {name} from ({:.2}, {:.2})",
                             viewpoint[0], viewpoint[1]
