@@ -28,9 +28,12 @@ pub struct RobotModel {
     pub margin: f64,
 }
 
-/// The default safety margin (m).
+/// The default safety margin (m): none. Eq. 5 decides a gap's
+/// passability against the width `W` alone, so a margin in motion but not
+/// in eq. 5 would leave gaps that eq. 5 calls passable undrivable; a scene
+/// that wants one sets `robot.margin`.
 pub fn default_margin() -> f64 {
-    0.02
+    0.0
 }
 
 impl Default for RobotModel {

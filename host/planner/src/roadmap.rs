@@ -161,6 +161,8 @@ impl Roadmap {
         let r = radius.max(0.0);
         let mut pieces = Vec::new();
         if r > 0.0 {
+            // A micrometre more, so rounding never brings a path inside `r`.
+            let r = r + 1e-6;
             let rc = r / (core::f64::consts::PI / CORNER_SIDES as f64).cos();
             for o in obstacles {
                 for (a, b) in o.edges() {

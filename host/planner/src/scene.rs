@@ -626,7 +626,7 @@ mod tests {
         );
         let near = GOOD.replacen("start = [0.0, 0.0]", "start = [-1.0, 3.8]", 1);
         let e = err_of(&near);
-        assert!(e.starts_with("robot.start: within 0.295 m"), "{e}");
+        assert!(e.starts_with("robot.start: within 0.275 m"), "{e}");
         assert!(e.contains("obstacles[0] (obstacle \"left\")"), "{e}");
     }
 

@@ -42,6 +42,8 @@ fn walled_problem(seed: u64, max_observations: u32) -> PlanningProblem {
     ];
     p.viewpoints = PlanningProblem::lattice((-1.5, 1.5), (0.5, 2.5), 0.5, &p.obstacles, 0.0);
     p.max_observations = max_observations;
+    // A safety margin on top of the half width.
+    p.robot.margin = 0.03;
     if max_observations >= 3 {
         p.viewpoints
             .retain(|v| ((v.x + v.y) * 2.0).round() as i64 % 2 == 0);
