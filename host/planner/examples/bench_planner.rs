@@ -1,9 +1,10 @@
 //! Planner benchmark (run by `cargo xtask bench planner [--json]`).
 //!
-//! For the reference scenes `fig9` and `fig11`: median wall time of several
-//! runs, expected cost, the exhaustive expected cost where it finishes
-//! within a budget (else `null`), candidates and fraction pruned per depth.
-//! Also `fig11_max3`: fig11 allowing three observations. Then scaling rows
+//! For the reference scenes `fig9`, `fig11` and `walls`: median wall time
+//! of several runs, expected cost, the exhaustive expected cost where its
+//! work estimate is small enough to run (else `null`), candidates and
+//! fraction pruned per depth. Also `fig11_max3`: fig11 allowing three
+//! observations. Then scaling rows
 //! over candidates (100 → 10 000), depth (1 → 4) and targets (1 → 4) on
 //! generated Fig. 11-like scenes. Every row also has `cpu_ms`, the median
 //! thread CPU time (the one-core figure on a shared machine). Rows whose
@@ -16,7 +17,12 @@ use glance_model::gauss::{Feature, Gaussian2, Hypothesis};
 use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
 use glance_planner::scene::Scene;
-use glance_planner::{plan, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel};
+use glance_planner::{
+    exhaustive_estimate, plan, Detour, Gap, Plan, PlannerOptions, PlanningProblem, RobotModel,
+};
+
+/// Largest exhaustive-search estimate (observations) the bench runs.
+const EXHAUSTIVE_BENCH: f64 = 1.5e7;
 use nalgebra::{Matrix2, Vector2};
 use serde_json::json;
 
@@ -142,11 +148,14 @@ fn main() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../scenes");
     let mut scenes = Vec::new();
     // `fig11_max3`: the fig11 scene allowing three observations instead of
-    // two (no exhaustive run: it would not finish).
+    // two; `walls`: fig11 with a wall across the floor. The exhaustive
+    // search runs where its estimate is at most `EXHAUSTIVE_BENCH`
+    // observations (fig11, walls: about a minute each on one core).
     for (name, file, max_obs) in [
         ("fig9", "fig9", None),
         ("fig11", "fig11", None),
         ("fig11_max3", "fig11", Some(3)),
+        ("walls", "walls", None),
     ] {
         let path = dir.join(format!("{file}.toml"));
         let text =
@@ -158,11 +167,11 @@ fn main() {
             problem.max_observations = m;
         }
         let (wall, cpu, r) = timed(&problem, &PlannerOptions::default(), runs);
-        let exhaustive_cost = if max_obs.is_none() {
+        let work = exhaustive_estimate(&problem, &PlannerOptions::default());
+        let exhaustive_cost = if !quick && work <= EXHAUSTIVE_BENCH {
             let ex = plan(&problem, &{
                 let mut o = PlannerOptions::default();
                 o.exhaustive = true;
-                o.budget = Some(Duration::from_secs(if quick { 2 } else { 20 }));
                 o
             });
             ex.proven_optimal.then_some(ex.expected_cost)
@@ -178,12 +187,14 @@ fn main() {
                 .iter()
                 .map(|f| format!("{:.1} %", 100.0 * f))
                 .collect::<Vec<_>>(),
-            exhaustive_cost.map_or("not finished in budget".to_string(), |c| format!("{c:.4} s"))
+            exhaustive_cost.map_or("not run".to_string(), |c| format!("{c:.4} s"))
         );
         scenes.push(json!({
             "name": name,
             "wall_ms": wall,
             "cpu_ms": cpu,
+            "threads": 1,
+            "exhaustive_estimate": work,
             "expected_cost": r.expected_cost,
             "exhaustive_cost": exhaustive_cost,
             "candidates_by_depth": r.stats.candidates_by_depth,
