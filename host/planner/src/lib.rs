@@ -182,6 +182,38 @@ pub fn exhaustive_estimate(problem: &PlanningProblem, options: &PlannerOptions) 
 /// --exhaustive` refuses (about four minutes).
 pub const EXHAUSTIVE_LIMIT: f64 = 5e7;
 
+/// The search area of one ambiguous feature (paper Fig. 11(a)): the
+/// feature's id and the candidate viewpoints (m, world frame) from which a
+/// look at a gap it bounds sees it under every hypothesis and resolves its
+/// ambiguity (model.md §5), with the full models.
+pub type SearchArea = (u32, Vec<[f64; 2]>);
+
+/// The search area of every ambiguous feature of `problem` (Fig. 11(a)).
+pub fn search_areas(problem: &PlanningProblem) -> Vec<SearchArea> {
+    let obs = ModelObservability::for_problem(problem);
+    let tables = Tables::build(problem, &obs);
+    let n_g = tables.n_g();
+    problem
+        .features
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.is_ambiguous())
+        .map(|(fi, f)| {
+            let area = (0..tables.n_v)
+                .filter(|&v| {
+                    (0..n_g).any(|g| {
+                        tables.gap_features[g].contains(&fi)
+                            && tables.valid[v * n_g + g]
+                            && tables.resolves_feature(v, g, fi)
+                    })
+                })
+                .map(|v| [tables.pos[v].x, tables.pos[v].y])
+                .collect();
+            (f.id, area)
+        })
+        .collect()
+}
+
 /// A candidate viewpoint (m) and its lower bound (s), if any target is valid.
 pub type ViewpointBound = ([f64; 2], Option<f64>);
 

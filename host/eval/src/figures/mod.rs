@@ -4,6 +4,7 @@ pub mod demo;
 pub mod fig3;
 pub mod fig5;
 pub mod fig9;
+pub mod fig11;
 pub mod plan_svg;
 pub mod raster;
 pub mod svg;
