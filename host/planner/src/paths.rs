@@ -20,6 +20,12 @@ use crate::roadmap::{Anchor, Roadmap};
 
 type V2 = Vector2<f64>;
 
+/// The smallest rotation (rad, in `[0, π]`) from heading `a` to heading `b`.
+pub fn turn(a: f64, b: f64) -> f64 {
+    let d = (b - a).rem_euclid(core::f64::consts::TAU);
+    d.min(core::f64::consts::TAU - d)
+}
+
 /// Collision-free path lengths and polylines for one problem.
 pub struct Paths {
     /// The inflated obstacles and their visibility graph.
@@ -138,6 +144,33 @@ impl Paths {
         } else {
             self.roadmap.distance(self.anchor(a), self.anchor(b))
         }
+    }
+
+    /// Total rotation (rad) of the move between positions `a` and `b`
+    /// starting with heading `from` and ending with heading `to`: the robot
+    /// turns on the spot to face each leg of the path in turn, then to
+    /// `to`; with no move, from `from` to `to`.
+    pub fn rotation(&self, a: usize, b: usize, from: f64, to: f64) -> f64 {
+        let d = self.pos[b] - self.pos[a];
+        if d.norm() < 1e-9 {
+            return turn(from, to);
+        }
+        if self.straight || self.roadmap.free_segment(&self.pos[a], &self.pos[b]) {
+            let h = d.y.atan2(d.x);
+            return turn(from, h) + turn(h, to);
+        }
+        let path = self.polyline(a, b);
+        let mut total = 0.0;
+        let mut h = from;
+        for w in path.windows(2) {
+            let e = w[1] - w[0];
+            if e.norm() > 1e-12 {
+                let next = e.y.atan2(e.x);
+                total += turn(h, next);
+                h = next;
+            }
+        }
+        total + turn(h, to)
     }
 
     /// The move between positions `a` and `b` as a polyline (m), from `a`

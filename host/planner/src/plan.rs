@@ -209,7 +209,7 @@ pub(crate) fn build(
                 heading: t.heading[v * t.n_g() + g],
                 gap: g,
                 name: problem.gaps[g].name.clone(),
-                motion_cost: t.motion(p, v),
+                motion_cost: search.observe_motion(s, p, v, g),
                 path: t.paths.polyline(p, v).iter().map(pt).collect(),
                 observation_time: t.t_obs,
                 expected_cost: value,

@@ -26,6 +26,15 @@ pub struct RobotModel {
     /// from every obstacle ([`crate::roadmap`]).
     #[serde(default = "default_margin")]
     pub margin: f64,
+    /// Turn rate (degrees per second): turning on the spot costs time in
+    /// the motion to a viewpoint.
+    #[serde(default = "default_turn_rate_deg")]
+    pub turn_rate_deg: f64,
+}
+
+/// The default turn rate (degrees per second).
+pub fn default_turn_rate_deg() -> f64 {
+    90.0
 }
 
 /// The default safety margin (m): none. Eq. 5 decides a gap's
@@ -43,6 +52,7 @@ impl Default for RobotModel {
             speed: 0.4,
             observation_time: 3.0,
             margin: default_margin(),
+            turn_rate_deg: default_turn_rate_deg(),
         }
     }
 }
@@ -214,6 +224,12 @@ impl PlanningProblem {
         }
         if !(r.margin >= 0.0 && r.margin.is_finite()) {
             return Err(err("robot.margin", "must be a non-negative number of metres"));
+        }
+        if !(r.turn_rate_deg > 0.0 && r.turn_rate_deg.is_finite()) {
+            return Err(err(
+                "robot.turn_rate_deg",
+                "must be a positive number of degrees per second",
+            ));
         }
         if !(r.observation_time >= 0.0 && r.observation_time.is_finite()) {
             return Err(err(

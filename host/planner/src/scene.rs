@@ -19,6 +19,7 @@
 //! heading_deg = 90.0
 //! width = 0.55                  # W of eq. 5
 //! # margin = 0.02               # m: the centre keeps width/2 + margin from obstacles
+//! # turn_rate_deg = 90.0        # turning on the spot, degrees per second
 //! speed = 0.4                   # m/s
 //! observation_time = 3.0        # s
 //! # capture = [-2.5, 0.0]       # where the mixtures were seen (default: start)
@@ -119,6 +120,9 @@ pub struct SceneRobot {
     /// from every obstacle.
     #[serde(default = "crate::problem::default_margin")]
     pub margin: f64,
+    /// Turn rate (degrees per second).
+    #[serde(default = "crate::problem::default_turn_rate_deg")]
+    pub turn_rate_deg: f64,
     /// Where the current mixtures were captured (default: start).
     #[serde(default)]
     pub capture: Option<[f64; 2]>,
@@ -308,6 +312,7 @@ impl Scene {
             speed: r.speed,
             observation_time: r.observation_time,
             margin: r.margin,
+            turn_rate_deg: r.turn_rate_deg,
         };
 
         // Features, defined inline in the gaps.

@@ -89,6 +89,10 @@ pub struct Tables<'a> {
     pub paths: Paths,
     /// Speed (m/s).
     pub speed: f64,
+    /// Turn rate (rad/s).
+    pub turn_rate: f64,
+    /// Heading of the rig at the start (rad).
+    pub start_heading: f64,
     /// Observation time (s).
     pub t_obs: f64,
 }
@@ -367,6 +371,8 @@ impl<'a> Tables<'a> {
             robot_width: problem.robot.width,
             paths,
             speed,
+            turn_rate: problem.robot.turn_rate_deg.to_radians(),
+            start_heading: problem.pose.theta,
             t_obs: problem.robot.observation_time,
         }
     }
@@ -495,6 +501,14 @@ impl<'a> Tables<'a> {
     #[inline]
     pub fn motion(&self, a: Pos, b: Pos) -> f64 {
         self.paths.length(a, b) / self.speed
+    }
+
+    /// Motion time (s) of the move from position `a`, heading `from`
+    /// (rad), to viewpoint `b`, arriving with heading `to`: the drive plus
+    /// the turns on the spot at the start, at every bend of the path and
+    /// at the end, at the turn rate ([`crate::paths::Paths::rotation`]).
+    pub fn observe_motion(&self, a: Pos, from: f64, b: Pos, to: f64) -> f64 {
+        self.motion(a, b) + self.paths.rotation(a, b, from, to) / self.turn_rate
     }
 
     /// Whether a width is already decided (3σ rule).

@@ -97,10 +97,22 @@ fn polyline(path: &[[f64; 2]]) -> Vec<V2> {
     path.iter().map(|p| V2::new(p[0], p[1])).collect()
 }
 
-/// Every path of the plan tree from position `at`: starts there, keeps the
-/// clearance from every obstacle; a move's length over the speed is its
-/// motion cost. Returns the number of paths checked.
+/// The smallest rotation (rad) between two headings.
+fn angle_between(a: f64, b: f64) -> f64 {
+    let d = (b - a).rem_euclid(std::f64::consts::TAU);
+    d.min(std::f64::consts::TAU - d)
+}
+
+/// Every path of the plan tree from position `at` with heading `heading`:
+/// starts there, keeps the clearance from every obstacle; a move's motion
+/// cost is its length over the speed plus its turns (to each leg, then to
+/// the viewpoint's heading) over the turn rate. Returns the number of
+/// paths checked.
 fn check_paths(p: &PlanningProblem, node: &PlanNode, at: V2) -> usize {
+    check_paths_from(p, node, at, p.pose.theta)
+}
+
+fn check_paths_from(p: &PlanningProblem, node: &PlanNode, at: V2, from: f64) -> usize {
     let clearance = p.robot.clearance();
     let check = |path: &[V2], what: &str| {
         assert!(
@@ -131,6 +143,7 @@ fn check_paths(p: &PlanningProblem, node: &PlanNode, at: V2) -> usize {
         }
         PlanNode::Observe {
             viewpoint,
+            heading,
             path,
             motion_cost,
             branches,
@@ -141,13 +154,24 @@ fn check_paths(p: &PlanningProblem, node: &PlanNode, at: V2) -> usize {
             let to = V2::new(viewpoint[0], viewpoint[1]);
             assert!((path[path.len() - 1] - to).norm() < 1e-9);
             let len = polyline_length(&path);
+            let mut h = from;
+            let mut rot = 0.0;
+            for w in path.windows(2) {
+                let e = w[1] - w[0];
+                if e.norm() > 1e-9 {
+                    rot += angle_between(h, e.y.atan2(e.x));
+                    h = e.y.atan2(e.x);
+                }
+            }
+            rot += angle_between(h, *heading);
+            let expect = len / p.robot.speed + rot / p.robot.turn_rate_deg.to_radians();
             assert!(
-                (len / p.robot.speed - motion_cost).abs() <= 1e-9 * motion_cost.max(1.0),
-                "move cost {motion_cost} s but path {len} m"
+                (expect - motion_cost).abs() <= 1e-9 * motion_cost.max(1.0),
+                "move cost {motion_cost} s but path {len} m and turns {rot} rad give {expect} s"
             );
             1 + branches
                 .iter()
-                .map(|b| check_paths(p, &b.then, to))
+                .map(|b| check_paths_from(p, &b.then, to, *heading))
                 .sum::<usize>()
         }
     }

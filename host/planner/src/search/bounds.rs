@@ -440,13 +440,13 @@ impl Search<'_> {
     pub(super) fn bound_from_programs(
         &self,
         progs: &[TargetCombo],
-        p: Pos,
+        motion: f64,
         v: usize,
         g: usize,
         cutoff: f64,
     ) -> Option<f64> {
         let t = self.t;
-        let base = t.motion(p, v) + t.t_obs;
+        let base = motion + t.t_obs;
         if progs.iter().any(|c| c.measured.is_some()) {
             // Perfect sensor pre-check: P_passable ≤ P(w > W) = p* for an
             // undecided width, and the passable bound ≤ the undecided bound
@@ -542,7 +542,7 @@ impl Search<'_> {
     pub fn candidate_bound(&self, s: &State, p: Pos, v: usize, g: usize) -> f64 {
         let newly = self.t.resolve_mask(v, g, self.unresolved_mask(s));
         let progs = self.target_programs(s, g, newly);
-        self.bound_from_programs(&progs, p, v, g, f64::INFINITY)
+        self.bound_from_programs(&progs, self.observe_motion(s, p, v, g), v, g, f64::INFINITY)
             .unwrap_or(f64::INFINITY)
     }
 

@@ -72,6 +72,9 @@ pub struct State {
     pub resolved: [u8; MAX_FEATURES],
     /// Per gap: what is known of its width.
     pub gaps: [GapKnow; MAX_GAPS],
+    /// The gap the rig looked at last from `pos` (its heading there), or
+    /// [`UNRESOLVED`] at the start (the start heading).
+    pub look: u8,
 }
 
 /// One world of the lower bound: a joint hypothesis with its weight.
@@ -283,7 +286,25 @@ impl<'a> Search<'a> {
             obs_left: self.max_obs.min(u8::MAX as usize) as u8,
             resolved: [UNRESOLVED; MAX_FEATURES],
             gaps: [GapKnow::Unmeasured; MAX_GAPS],
+            look: UNRESOLVED,
         }
+    }
+
+    /// Heading (rad) of the rig in state `s`.
+    pub fn heading_of(&self, s: &State) -> f64 {
+        if s.look == UNRESOLVED {
+            self.t.start_heading
+        } else {
+            self.t.heading[s.pos as usize * self.t.n_g() + s.look as usize]
+        }
+    }
+
+    /// Motion time (s) of observing gap `g` from viewpoint `v` in state
+    /// `s` from position `p`: the drive plus the turns
+    /// ([`Tables::observe_motion`]).
+    pub fn observe_motion(&self, s: &State, p: Pos, v: usize, g: usize) -> f64 {
+        self.t
+            .observe_motion(p, self.heading_of(s), v, self.t.heading[v * self.t.n_g() + g])
     }
 
     fn through(&self, p: Pos, g: usize) -> f64 {
@@ -396,6 +417,7 @@ impl<'a> Search<'a> {
         for_each_combo(t, newly, |wc, assign| {
             let mut base = s.clone();
             base.pos = v as u32;
+            base.look = g as u8;
             base.obs_left = s.obs_left.saturating_sub(1);
             for &(fi, h) in assign {
                 base.resolved[fi] = h as u8;

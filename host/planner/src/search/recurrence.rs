@@ -218,7 +218,8 @@ impl Search<'_> {
                 let prog = progs
                     .entry((g, newly))
                     .or_insert_with(|| self.target_programs(s, g, newly));
-                match self.bound_from_programs(prog, p, v, g, cut) {
+                let motion = self.observe_motion(s, p, v, g);
+                match self.bound_from_programs(prog, motion, v, g, cut) {
                     Some(b) if last_level && b < cut => {
                         best = b;
                         choice = Choice::Observe(v, g);
@@ -289,7 +290,7 @@ impl Search<'_> {
         self.stats.and_nodes += 1;
         let t = self.t;
         let p = s.pos as usize;
-        let base = t.motion(p, v) + t.t_obs;
+        let base = self.observe_motion(s, p, v, g) + t.t_obs;
         if self.cfg.exhaustive {
             let kids = self.children(s, v, g);
             let mut sum = 0.0;
