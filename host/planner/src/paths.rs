@@ -76,8 +76,8 @@ impl Paths {
         let start = n_p - 1;
         let start_ok = paths.roadmap.free_point(&pos[start]);
         let from_start = paths.one_to_many(pos[start]);
-        for p in 0..n_p {
-            paths.reachable[p] = start_ok && from_start[p].is_finite();
+        for (r, d) in paths.reachable.iter_mut().zip(&from_start) {
+            *r = start_ok && d.is_finite();
         }
         for (g, gap) in problem.gaps.iter().enumerate() {
             let r = &gap.route;
@@ -89,9 +89,9 @@ impl Paths {
                 _ => vec![f64::INFINITY; n_p],
             };
             paths.gap_clear[g] = clear && to_first[start].is_finite();
-            for p in 0..n_p {
+            for (p, d) in to_first.iter().enumerate() {
                 if paths.gap_clear[g] && paths.reachable[p] {
-                    paths.approach[p * n_g + g] = to_first[p];
+                    paths.approach[p * n_g + g] = *d;
                 }
             }
         }
@@ -108,8 +108,8 @@ impl Paths {
                     Some(first) => paths.one_to_many(*first),
                     None => vec![f64::INFINITY; n_p],
                 };
-                for p in 0..n_p {
-                    paths.detour[p] = to_first[p] + legs;
+                for (d, to) in paths.detour.iter_mut().zip(&to_first) {
+                    *d = to + legs;
                 }
             }
             Detour::Cost(_) => paths.detour = from_start,

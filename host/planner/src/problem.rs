@@ -223,7 +223,10 @@ impl PlanningProblem {
             return Err(err("robot.speed", "must be a positive number of m/s"));
         }
         if !(r.margin >= 0.0 && r.margin.is_finite()) {
-            return Err(err("robot.margin", "must be a non-negative number of metres"));
+            return Err(err(
+                "robot.margin",
+                "must be a non-negative number of metres",
+            ));
         }
         if !(r.turn_rate_deg > 0.0 && r.turn_rate_deg.is_finite()) {
             return Err(err(
@@ -380,7 +383,10 @@ impl PlanningProblem {
         };
         for (k, v) in self.viewpoints.iter().enumerate() {
             if let Some(i) = inside(v) {
-                return Err(err(format!("viewpoints[{k}]"), format!("inside obstacles[{i}]")));
+                return Err(err(
+                    format!("viewpoints[{k}]"),
+                    format!("inside obstacles[{i}]"),
+                ));
             }
         }
         for (gi, g) in self.gaps.iter().enumerate() {

@@ -177,8 +177,8 @@ impl Roadmap {
                 for v in &o.vertices {
                     let corner = (0..CORNER_SIDES)
                         .map(|j| {
-                            let th = (j as f64 + 0.5) * core::f64::consts::TAU
-                                / CORNER_SIDES as f64;
+                            let th =
+                                (j as f64 + 0.5) * core::f64::consts::TAU / CORNER_SIDES as f64;
                             v + V2::new(th.cos(), th.sin()) * rc
                         })
                         .collect();
@@ -475,8 +475,12 @@ mod tests {
             closed: false,
         };
         let m = Roadmap::new(&[room, box_], 0.2);
-        assert!(m.shortest_path(V2::new(0.0, 0.0), V2::new(3.0, 0.0)).is_none());
-        assert!(m.shortest_path(V2::new(0.0, 0.0), V2::new(0.3, 0.2)).is_some());
+        assert!(m
+            .shortest_path(V2::new(0.0, 0.0), V2::new(3.0, 0.0))
+            .is_none());
+        assert!(m
+            .shortest_path(V2::new(0.0, 0.0), V2::new(0.3, 0.2))
+            .is_some());
     }
 
     #[test]

@@ -280,7 +280,9 @@ impl Scene {
         for (i, o) in self.obstacles.iter().enumerate() {
             let tag = format!("obstacles[{i}]");
             if !o.name.is_empty()
-                && (e.reason.ends_with(&tag) || e.reason.contains(&format!("{tag} ")) || e.field.starts_with(&tag))
+                && (e.reason.ends_with(&tag)
+                    || e.reason.contains(&format!("{tag} "))
+                    || e.field.starts_with(&tag))
             {
                 e.reason.push_str(&format!(" (obstacle \"{}\")", o.name));
             }
@@ -639,7 +641,10 @@ mod tests {
     fn goal_inside_an_obstacle_or_walled_in_is_refused() {
         let bad = GOOD.replacen("goal = [0.0, 8.0]", "goal = [2.0, 4.5]", 1);
         let e = err_of(&bad);
-        assert!(e.starts_with("goal: inside obstacles[1] (obstacle \"right\")"), "{e}");
+        assert!(
+            e.starts_with("goal: inside obstacles[1] (obstacle \"right\")"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -669,7 +674,9 @@ mod tests {
         );
         let e = err_of(&bad);
         assert!(
-            e.starts_with("obstacles[1].polygon: self-intersecting: edges 0 and 2 cross (obstacle \"right\")"),
+            e.starts_with(
+                "obstacles[1].polygon: self-intersecting: edges 0 and 2 cross (obstacle \"right\")"
+            ),
             "{e}"
         );
     }
@@ -680,6 +687,9 @@ mod tests {
         p.viewpoints.push(nalgebra::Vector2::new(2.0, 4.5));
         let e = p.validate().unwrap_err().to_string();
         let k = p.viewpoints.len() - 1;
-        assert!(e.starts_with(&format!("viewpoints[{k}]: inside obstacles[1]")), "{e}");
+        assert!(
+            e.starts_with(&format!("viewpoints[{k}]: inside obstacles[1]")),
+            "{e}"
+        );
     }
 }

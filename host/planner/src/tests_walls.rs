@@ -27,7 +27,7 @@ fn wall(a: V2, b: V2) -> Obstacle {
 /// of one stay in it, unreachable.
 fn walled_problem(seed: u64, max_observations: u32) -> PlanningProblem {
     let mut p = random_problem(seed);
-    let mut rng = SeededRng::new(seed ^ 0x5eed_0f_a11);
+    let mut rng = SeededRng::new(seed ^ 0x0005_eed0_fa11);
     let y_gap = p.gaps[0].route[0].y;
     let row = [1.0, 1.5][(rng.next_u64() % 2) as usize];
     let x0 = rng.uniform(-1.4, 0.2);
@@ -54,7 +54,12 @@ fn walled_problem(seed: u64, max_observations: u32) -> PlanningProblem {
 
 fn segment_distance(a: &V2, b: &V2, c: &V2, d: &V2) -> f64 {
     let cross = |o: &V2, p: &V2, q: &V2| (p.x - o.x) * (q.y - o.y) - (p.y - o.y) * (q.x - o.x);
-    let (d1, d2, d3, d4) = (cross(c, d, a), cross(c, d, b), cross(a, b, c), cross(a, b, d));
+    let (d1, d2, d3, d4) = (
+        cross(c, d, a),
+        cross(c, d, b),
+        cross(a, b, c),
+        cross(a, b, d),
+    );
     if d1 * d2 < 0.0 && d3 * d4 < 0.0 {
         return 0.0;
     }
@@ -67,7 +72,10 @@ fn segment_distance(a: &V2, b: &V2, c: &V2, d: &V2) -> f64 {
         };
         (p - (s + se * t)).norm()
     };
-    pt(a, c, d).min(pt(b, c, d)).min(pt(c, a, b)).min(pt(d, a, b))
+    pt(a, c, d)
+        .min(pt(b, c, d))
+        .min(pt(c, a, b))
+        .min(pt(d, a, b))
 }
 
 /// Distance (m) from the segment `a → b` to the polygon `poly` (0 when it
@@ -78,8 +86,7 @@ fn segment_polygon_distance(a: &V2, b: &V2, poly: &[V2]) -> f64 {
         let mut c = false;
         for i in 0..n {
             let (u, v) = (poly[i], poly[(i + 1) % n]);
-            if (u.y > p.y) != (v.y > p.y) && p.x < u.x + (p.y - u.y) * (v.x - u.x) / (v.y - u.y)
-            {
+            if (u.y > p.y) != (v.y > p.y) && p.x < u.x + (p.y - u.y) * (v.x - u.x) / (v.y - u.y) {
                 c = !c;
             }
         }
@@ -188,9 +195,9 @@ fn straight_lines_blocked(p: &PlanningProblem) -> bool {
             .iter()
             .any(|o| segment_polygon_distance(a, b, &o.vertices) < c)
     };
-    p.viewpoints.iter().any(|v| {
-        near(&start, v) || p.gaps.iter().any(|g| near(v, &g.route[0]))
-    })
+    p.viewpoints
+        .iter()
+        .any(|v| near(&start, v) || p.gaps.iter().any(|g| near(v, &g.route[0])))
 }
 
 fn compare(seed: u64, max_observations: u32) -> (bool, usize, bool) {
@@ -206,9 +213,13 @@ fn compare(seed: u64, max_observations: u32) -> (bool, usize, bool) {
         ex.expected_cost
     );
     assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
-    let n = check_paths(&p, &bb.root, p.pose.position()) + check_paths(&p, &ex.root, p.pose.position());
+    let n =
+        check_paths(&p, &bb.root, p.pose.position()) + check_paths(&p, &ex.root, p.pose.position());
     let bent = plan_bends(&bb.root);
-    assert!(straight_lines_blocked(&p), "seed {seed}: no straight line crosses a wall");
+    assert!(
+        straight_lines_blocked(&p),
+        "seed {seed}: no straight line crosses a wall"
+    );
     (matches!(bb.root, PlanNode::Observe { .. }), n, bent)
 }
 
@@ -345,10 +356,7 @@ fn the_fig11_plan_observes_the_narrow_gap_then_looks_again_where_needed() {
     // passable, go through.
     let p = scene_problem(include_str!("../../scenes/fig11.toml"));
     let r = plan(&p, &PlannerOptions::default());
-    let PlanNode::Observe {
-        gap, branches, ..
-    } = &r.root
-    else {
+    let PlanNode::Observe { gap, branches, .. } = &r.root else {
         panic!("fig11 does not observe first: {:?}", r.root);
     };
     assert_eq!(p.gaps[*gap].name, "narrow gap (C-D)");
@@ -360,16 +368,22 @@ fn the_fig11_plan_observes_the_narrow_gap_then_looks_again_where_needed() {
                 assert_eq!(g, gap);
                 through += 1;
             }
-            (o, PlanNode::Observe { gap: g2, branches: bb, .. })
-                if o == "impassable" || o.starts_with("undecided") =>
-            {
+            (
+                o,
+                PlanNode::Observe {
+                    gap: g2,
+                    branches: bb,
+                    ..
+                },
+            ) if o == "impassable" || o.starts_with("undecided") => {
                 if o == "impassable" {
-                    assert_ne!(g2, gap, "after an impassable narrow gap, look at the wide one");
+                    assert_ne!(
+                        g2, gap,
+                        "after an impassable narrow gap, look at the wide one"
+                    );
                 }
                 assert!(bb.iter().all(|x| x.then.depth() == 0));
-                assert!(bb
-                    .iter()
-                    .any(|x| matches!(x.then, PlanNode::Detour { .. })));
+                assert!(bb.iter().any(|x| matches!(x.then, PlanNode::Detour { .. })));
                 second += 1;
             }
             (o, n) if o == "impassable" || o.starts_with("undecided") => {

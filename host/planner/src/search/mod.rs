@@ -303,8 +303,12 @@ impl<'a> Search<'a> {
     /// `s` from position `p`: the drive plus the turns
     /// ([`Tables::observe_motion`]).
     pub fn observe_motion(&self, s: &State, p: Pos, v: usize, g: usize) -> f64 {
-        self.t
-            .observe_motion(p, self.heading_of(s), v, self.t.heading[v * self.t.n_g() + g])
+        self.t.observe_motion(
+            p,
+            self.heading_of(s),
+            v,
+            self.t.heading[v * self.t.n_g() + g],
+        )
     }
 
     fn through(&self, p: Pos, g: usize) -> f64 {

@@ -3,6 +3,7 @@
 //! AND node (the expectation over an observation's outcomes), memoised.
 
 use super::*;
+use crate::paths::turn;
 
 impl Search<'_> {
     /// Store an OR node's result. Exhaustive search keeps only the root
@@ -12,10 +13,7 @@ impl Search<'_> {
     /// search runs depth-first in memory bounded by the root's candidates
     /// times their outcomes.
     fn remember(&mut self, s: &State, m: Memo) {
-        if self.cfg.exhaustive
-            && self.depth(s) > 1
-            && self.memo_top.as_ref() != Some(s)
-        {
+        if self.cfg.exhaustive && self.depth(s) > 1 && self.memo_top.as_ref() != Some(s) {
             return;
         }
         self.memo.insert(s.clone(), m);
@@ -183,6 +181,7 @@ impl Search<'_> {
         // evaluated by their bound alone, and the cut-off tightens as the
         // best one improves.
         let last_level = !exhaustive && s.obs_left == 1;
+        let from = self.heading_of(s);
         let state_worlds = if exhaustive {
             Vec::new()
         } else {
@@ -190,7 +189,12 @@ impl Search<'_> {
         };
         let mut cut = cutoff0;
         for &v in &members {
-            let valid_here = (0..n_g).filter(|&g| is_candidate(v, g)).count() as u64;
+            let mut valid_here = 0u64;
+            let mut turn_lb = f64::INFINITY;
+            for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
+                valid_here += 1;
+                turn_lb = turn_lb.min(turn(from, t.heading[v * n_g + g]));
+            }
             if valid_here == 0 {
                 continue;
             }
@@ -199,8 +203,11 @@ impl Search<'_> {
                 // Cheap bound first. Every observation from v costs at least the motion plus
                 // the relaxed bound at v plus the observation time, and at
                 // least the motion plus the state bound at v (observing
-                // from v is one of the choices of the state at v).
+                // from v is one of the choices of the state at v). The
+                // motion includes at least the turn from the heading now
+                // to the nearest heading of a target at v.
                 let c0 = t.motion(p, v)
+                    + turn_lb / t.turn_rate
                     + (t.t_obs + self.relaxed_worlds(&state_worlds, v))
                         .max(self.eval_worlds(&state_worlds, v));
                 if c0 >= cut {
