@@ -394,3 +394,36 @@ fn the_fig11_plan_observes_the_narrow_gap_then_looks_again_where_needed() {
     }
     assert!(through >= 1 && second >= 1, "{through} {second}");
 }
+
+#[test]
+fn a_target_outside_the_field_of_view_is_not_observable() {
+    // Every (viewpoint, target) the planner keeps sees every hypothesis of
+    // both features within the horizontal field of view 2·atan(w/2/f) of
+    // its heading (with the slack of the cameras' offset by half the
+    // baseline), and some lattice points are refused for it.
+    let p = scene_problem(include_str!("../../scenes/fig11.toml"));
+    let obs = ModelObservability::for_problem(&p);
+    let t = Tables::build(&p, &obs);
+    let half = (p.rig.width as f64 / 2.0 / p.rig.f).atan();
+    let n_g = p.gaps.len();
+    let (mut kept, mut refused) = (0, 0);
+    for v in 0..t.n_v {
+        for g in 0..n_g {
+            let h = t.heading[v * n_g + g];
+            let inside = t.gap_features[g].iter().all(|&f| {
+                p.features[f].hypotheses.iter().all(|hy| {
+                    let d = hy.position.mean - t.pos[v];
+                    let slack = (p.rig.baseline / 2.0 / d.norm()).atan();
+                    angle_between(h, d.y.atan2(d.x)) <= half + slack
+                })
+            });
+            if t.valid[v * n_g + g] {
+                kept += 1;
+                assert!(inside, "viewpoint {:?} keeps gap {g} outside its view", t.pos[v]);
+            } else if !inside {
+                refused += 1;
+            }
+        }
+    }
+    assert!(kept > 100 && refused > 0, "{kept} kept, {refused} refused for the view");
+}
