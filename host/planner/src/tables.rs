@@ -112,6 +112,10 @@ pub struct Cell {
     /// Eq. 5 `P_passable` of a first observation with that smallest
     /// variance (an upper bound over the members), same index.
     pub min_var_pass: Vec<f64>,
+    /// Per gap: an arc `(centre, half width)` (rad) holding every member's
+    /// heading towards the gap; a turn from `h` to any of them is at least
+    /// `turn(h, centre) − half width`.
+    pub heading_arc: Vec<(f64, f64)>,
 }
 
 fn box_distance(lo: &Vector2<f64>, hi: &Vector2<f64>, p: &Vector2<f64>) -> f64 {
@@ -308,12 +312,29 @@ impl<'a> Tables<'a> {
                         }
                     })
                     .collect();
+                // Per gap, an arc (centre, half width, rad) holding the
+                // members' headings towards it.
+                let heading_arc = (0..n_g)
+                    .map(|g| {
+                        let (sx, sy) = members.iter().fold((0.0, 0.0), |(x, y), &v| {
+                            let h: f64 = heading[v * n_g + g];
+                            (x + h.cos(), y + h.sin())
+                        });
+                        let c = sy.atan2(sx);
+                        let half = members
+                            .iter()
+                            .map(|&v| crate::paths::turn(c, heading[v * n_g + g]))
+                            .fold(0.0, f64::max);
+                        (c, half)
+                    })
+                    .collect();
                 cells.push(Cell {
                     lo: clo,
                     hi: chi,
                     members,
                     min_var,
                     min_var_pass,
+                    heading_arc,
                 });
             }
         }

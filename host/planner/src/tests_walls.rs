@@ -419,11 +419,18 @@ fn a_target_outside_the_field_of_view_is_not_observable() {
             });
             if t.valid[v * n_g + g] {
                 kept += 1;
-                assert!(inside, "viewpoint {:?} keeps gap {g} outside its view", t.pos[v]);
+                assert!(
+                    inside,
+                    "viewpoint {:?} keeps gap {g} outside its view",
+                    t.pos[v]
+                );
             } else if !inside {
                 refused += 1;
             }
         }
     }
-    assert!(kept > 100 && refused > 0, "{kept} kept, {refused} refused for the view");
+    assert!(
+        kept > 100 && refused > 0,
+        "{kept} kept, {refused} refused for the view"
+    );
 }

@@ -132,6 +132,7 @@ impl Search<'_> {
         // a lower bound over the cell (distances to the cell's box, the
         // most optimistic resolution of hypotheses) reaches the cut-off.
         let mut members: Vec<usize> = Vec::with_capacity(t.n_v);
+        let from = self.heading_of(s);
         if exhaustive {
             members.extend(0..t.n_v);
         } else {
@@ -157,7 +158,11 @@ impl Search<'_> {
                     }
                     let prog =
                         cell_progs[g].get_or_insert_with(|| self.target_programs(s, g, unresolved));
-                    lb = lb.min(self.cell_bound(prog, g, cell, det_lb, &thr_lb));
+                    // Every move into the cell to look at g turns at least
+                    // from the heading now to the members' arc towards g.
+                    let (c, half) = cell.heading_arc[g];
+                    let turn_lb = (turn(from, c) - half).max(0.0) / t.turn_rate;
+                    lb = lb.min(turn_lb + self.cell_bound(prog, g, cell, det_lb, &thr_lb));
                 }
                 if m_lb + t.t_obs + lb >= cutoff0 {
                     n_cand += n_here;
@@ -181,7 +186,6 @@ impl Search<'_> {
         // evaluated by their bound alone, and the cut-off tightens as the
         // best one improves.
         let last_level = !exhaustive && s.obs_left == 1;
-        let from = self.heading_of(s);
         let state_worlds = if exhaustive {
             Vec::new()
         } else {
