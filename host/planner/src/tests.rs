@@ -94,23 +94,30 @@ pub(crate) fn opts(exhaustive: bool) -> PlannerOptions {
     }
 }
 
+/// Plan `p` with branch and bound and exhaustively: both proven optimal,
+/// equal to a relative 1e-9, the B&B plan's tree worth its value. Returns
+/// both plans.
+pub(crate) fn assert_bb_equals_exhaustive(p: &PlanningProblem, what: &str) -> (Plan, Plan) {
+    let bb = plan(p, &opts(false));
+    let ex = plan(p, &opts(true));
+    assert!(bb.proven_optimal && ex.proven_optimal);
+    let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
+    assert!(
+        rel <= 1e-9,
+        "{what}: B&B {} vs exhaustive {}",
+        bb.expected_cost,
+        ex.expected_cost
+    );
+    // The plan's value is what the reconstructed tree says.
+    assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+    (bb, ex)
+}
+
 #[test]
 fn branch_and_bound_equals_exhaustive_on_random_scenes() {
     let mut observing = 0;
     for seed in 0..60u64 {
-        let p = random_problem(seed);
-        let bb = plan(&p, &opts(false));
-        let ex = plan(&p, &opts(true));
-        assert!(bb.proven_optimal && ex.proven_optimal);
-        let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
-        assert!(
-            rel <= 1e-9,
-            "seed {seed}: B&B {} vs exhaustive {}",
-            bb.expected_cost,
-            ex.expected_cost
-        );
-        // The plan's value is what the reconstructed tree says.
-        assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+        let (bb, _) = assert_bb_equals_exhaustive(&random_problem(seed), &format!("seed {seed}"));
         if matches!(bb.root, PlanNode::Observe { .. }) {
             observing += 1;
         }
@@ -148,25 +155,30 @@ fn branch_and_bound_equals_exhaustive_with_three_observations() {
     );
 }
 
+/// Plan `p` comparing every candidate's bound with its exact value; no
+/// bound may exceed it. Returns the number of bounds checked.
+pub(crate) fn assert_bounds_admissible(p: &PlanningProblem, what: &str) -> u64 {
+    let r = plan(
+        p,
+        &PlannerOptions {
+            check_bounds: true,
+            undecided_nodes: 2,
+            ..PlannerOptions::default()
+        },
+    );
+    assert_eq!(
+        r.stats.bound_violations, 0,
+        "{what}: bound above exact by {}",
+        r.stats.max_bound_excess
+    );
+    r.stats.bounds_computed
+}
+
 #[test]
 fn every_lower_bound_is_below_the_exact_value() {
     let mut checked = 0;
     for seed in 100..160u64 {
-        let p = random_problem(seed);
-        let r = plan(
-            &p,
-            &PlannerOptions {
-                check_bounds: true,
-                undecided_nodes: 2,
-                ..PlannerOptions::default()
-            },
-        );
-        assert_eq!(
-            r.stats.bound_violations, 0,
-            "seed {seed}: bound above exact by {}",
-            r.stats.max_bound_excess
-        );
-        checked += r.stats.bounds_computed;
+        checked += assert_bounds_admissible(&random_problem(seed), &format!("seed {seed}"));
     }
     assert!(checked > 1000, "only {checked} bounds checked");
 }

@@ -6,7 +6,7 @@
 
 use nalgebra::Vector2;
 
-use super::tests::{opts, random_problem};
+use super::tests::{assert_bb_equals_exhaustive, assert_bounds_admissible, opts, random_problem};
 use super::*;
 use glance_model::rng::SeededRng;
 use glance_model::visibility::Obstacle;
@@ -202,17 +202,8 @@ fn straight_lines_blocked(p: &PlanningProblem) -> bool {
 
 fn compare(seed: u64, max_observations: u32) -> (bool, usize, bool) {
     let p = walled_problem(seed, max_observations);
-    let bb = plan(&p, &opts(false));
-    let ex = plan(&p, &opts(true));
-    assert!(bb.proven_optimal && ex.proven_optimal);
-    let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
-    assert!(
-        rel <= 1e-9,
-        "seed {seed} ({max_observations} obs): B&B {} vs exhaustive {}",
-        bb.expected_cost,
-        ex.expected_cost
-    );
-    assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+    let (bb, ex) =
+        assert_bb_equals_exhaustive(&p, &format!("seed {seed} ({max_observations} obs)"));
     let n =
         check_paths(&p, &bb.root, p.pose.position()) + check_paths(&p, &ex.root, p.pose.position());
     let bent = plan_bends(&bb.root);
@@ -265,20 +256,7 @@ fn every_lower_bound_is_admissible_among_walls() {
     for seed in 0..50u64 {
         for obs in [2, 3] {
             let p = walled_problem(seed + 1000 * obs as u64, obs);
-            let r = plan(
-                &p,
-                &PlannerOptions {
-                    check_bounds: true,
-                    undecided_nodes: 2,
-                    ..PlannerOptions::default()
-                },
-            );
-            assert_eq!(
-                r.stats.bound_violations, 0,
-                "seed {seed} ({obs} obs): bound above exact by {}",
-                r.stats.max_bound_excess
-            );
-            checked += r.stats.bounds_computed;
+            checked += assert_bounds_admissible(&p, &format!("seed {seed} ({obs} obs)"));
         }
     }
     assert!(checked > 1000, "only {checked} bounds checked");

@@ -71,8 +71,7 @@ pub fn render() -> Result<String, String> {
 
 /// Write Fig. 11(a) as SVG to `out`.
 pub fn write(out: &Path) -> Result<(), String> {
-    let svg = render()?;
-    std::fs::write(out, svg).map_err(|e| format!("cannot write {}: {e}", out.display()))
+    super::svg::write_svg(out, &render()?)
 }
 
 #[cfg(test)]

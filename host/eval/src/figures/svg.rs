@@ -123,6 +123,11 @@ impl TopView {
     }
 }
 
+/// Write an SVG document `svg` to `out`.
+pub fn write_svg(out: &std::path::Path, svg: &str) -> Result<(), String> {
+    std::fs::write(out, svg).map_err(|e| format!("cannot write {}: {e}", out.display()))
+}
+
 /// A blue→red colour for `t` in `[0, 1]`.
 pub fn heat(t: f64) -> String {
     let t = t.clamp(0.0, 1.0);
