@@ -1,10 +1,11 @@
 //! `cargo xtask bench planner [--json] [--quick]`: runs the planner
 //! benchmark (`host/planner/examples/bench_planner.rs`) in release mode and forwards
 //! its output. JSON shape: `{"scenes": [{"name", "wall_ms", "cpu_ms",
-//! "expected_cost", "exhaustive_cost", "candidates_by_depth",
-//! "pruned_fraction_by_depth"}], "scaling": [{"candidates", "depth",
-//! "targets", "wall_ms", "cpu_ms"}]}`; scenes `fig9`, `fig11` and
-//! `fig11_max3` (fig11 with three observations).
+//! "threads", "expected_cost", "exhaustive_cost", "exhaustive_estimate",
+//! "candidates_by_depth", "pruned_fraction_by_depth"}], "scaling":
+//! [{"candidates", "depth", "targets", "wall_ms", "cpu_ms"}]}`; scenes
+//! `fig9`, `fig11`, `fig11_max3` (fig11 with three observations) and
+//! `walls`.
 
 use std::process::Command;
 
