@@ -27,8 +27,10 @@
 )]
 
 pub mod observability;
+pub mod paths;
 mod plan;
 pub mod problem;
+pub mod roadmap;
 pub mod scene;
 pub mod search;
 pub mod tables;
@@ -38,6 +40,7 @@ use std::time::{Duration, Instant};
 pub use observability::{MinimalObservability, ModelObservability, Observability};
 pub use plan::{Branch, Plan, PlanNode};
 pub use problem::{polyline_length, Detour, Gap, PlanningProblem, ProblemError, RobotModel};
+pub use roadmap::Roadmap;
 pub use search::Stats;
 pub use tables::Tables;
 
@@ -115,8 +118,8 @@ pub fn plan_tables(
     let root = search.root();
     let initial_incumbent = search.best_terminal(&root, root.pos as usize).0;
     let expected_cost = search.solve(&root);
-    let node = plan::build(problem, &search, &root, 1.0);
     let mut stats = search.stats.clone();
+    let node = plan::build(problem, &mut search, &root, 1.0);
     stats.resolve_checks = tables.resolve_checks.get();
     stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     Plan {
@@ -127,6 +130,21 @@ pub fn plan_tables(
         stats,
         candidate_viewpoints: tables.n_v,
     }
+}
+
+/// The shortest collision-free path (m) from `a` to `b` among the
+/// problem's obstacles inflated by the robot's clearance (`width / 2 +
+/// margin`, [`roadmap`]): its length and its polyline from `a` to `b`,
+/// world frame. `None` when either end is not clear or no path exists.
+/// The planner prices and plans every move with these paths; a caller
+/// asking many queries builds [`PlanningProblem::roadmap`] once and asks
+/// [`Roadmap::shortest_path`].
+pub fn shortest_path(
+    problem: &PlanningProblem,
+    a: nalgebra::Vector2<f64>,
+    b: nalgebra::Vector2<f64>,
+) -> Option<(f64, Vec<nalgebra::Vector2<f64>>)> {
+    problem.roadmap().shortest_path(a, b)
 }
 
 /// The search the start's bound maps read ([`root_lower_bounds`],
@@ -140,6 +158,60 @@ fn bound_search<'a>(tables: &'a Tables<'a>, problem: &PlanningProblem) -> Search
         check_bounds: false,
     };
     Search::new(tables, cfg, problem.max_observations as usize)
+}
+
+/// Estimated number of observations (AND nodes) an exhaustive search of
+/// `problem` evaluates with the full models (see
+/// [`search::Search::exhaustive_estimate`]); exhaustive search takes about
+/// 5 µs per observation on one core, in memory bounded by the root's
+/// candidates times their outcomes.
+pub fn exhaustive_estimate(problem: &PlanningProblem, options: &PlannerOptions) -> f64 {
+    let obs = ModelObservability::for_problem(problem);
+    let tables = Tables::build(problem, &obs);
+    let cfg = SearchConfig {
+        exhaustive: true,
+        undecided_nodes: options.undecided_nodes.max(1),
+        deadline: None,
+        check_bounds: false,
+    };
+    let search = Search::new(&tables, cfg, problem.max_observations as usize);
+    search.exhaustive_estimate(&search.root())
+}
+
+/// The default limit on [`exhaustive_estimate`] above which `glance plan
+/// --exhaustive` refuses (about four minutes).
+pub const EXHAUSTIVE_LIMIT: f64 = 5e7;
+
+/// The search area of one ambiguous feature (paper Fig. 11(a)): the
+/// feature's id and the candidate viewpoints (m, world frame) from which a
+/// look at a gap it bounds sees it under every hypothesis and resolves its
+/// ambiguity (model.md §5), with the full models.
+pub type SearchArea = (u32, Vec<[f64; 2]>);
+
+/// The search area of every ambiguous feature of `problem` (Fig. 11(a)).
+pub fn search_areas(problem: &PlanningProblem) -> Vec<SearchArea> {
+    let obs = ModelObservability::for_problem(problem);
+    let tables = Tables::build(problem, &obs);
+    let n_g = tables.n_g();
+    problem
+        .features
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| f.is_ambiguous())
+        .map(|(fi, f)| {
+            let area = (0..tables.n_v)
+                .filter(|&v| {
+                    (0..n_g).any(|g| {
+                        tables.gap_features[g].contains(&fi)
+                            && tables.valid[v * n_g + g]
+                            && tables.resolves_feature(v, g, fi)
+                    })
+                })
+                .map(|v| [tables.pos[v].x, tables.pos[v].y])
+                .collect();
+            (f.id, area)
+        })
+        .collect()
 }
 
 /// A candidate viewpoint (m) and its lower bound (s), if any target is valid.
@@ -191,3 +263,5 @@ pub fn first_look_bounds(
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_walls;

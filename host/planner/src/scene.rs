@@ -18,6 +18,8 @@
 //! start = [-2.5, 0.0]           # where the robot is now
 //! heading_deg = 90.0
 //! width = 0.55                  # W of eq. 5
+//! # margin = 0.02               # m: the centre keeps width/2 + margin from obstacles
+//! # turn_rate_deg = 90.0        # turning on the spot, degrees per second
 //! speed = 0.4                   # m/s
 //! observation_time = 3.0        # s
 //! # capture = [-2.5, 0.0]       # where the mixtures were seen (default: start)
@@ -52,7 +54,7 @@
 //! x = [-3.0, 3.0]
 //! y = [0.0, 4.5]
 //! spacing = 0.1
-//! # clearance = 0.3             # from obstacles (default: robot width / 2)
+//! # clearance = 0.3             # from obstacles (default: width / 2 + margin)
 //! ```
 
 use nalgebra::{Matrix2, Vector2};
@@ -114,6 +116,13 @@ pub struct SceneRobot {
     /// Observation time (s).
     #[serde(default = "default_obs_time")]
     pub observation_time: f64,
+    /// Safety margin (m): the robot's centre keeps `width / 2 + margin`
+    /// from every obstacle.
+    #[serde(default = "crate::problem::default_margin")]
+    pub margin: f64,
+    /// Turn rate (degrees per second).
+    #[serde(default = "crate::problem::default_turn_rate_deg")]
+    pub turn_rate_deg: f64,
     /// Where the current mixtures were captured (default: start).
     #[serde(default)]
     pub capture: Option<[f64; 2]>,
@@ -228,7 +237,8 @@ pub struct SceneViewpoints {
     pub y: [f64; 2],
     /// Lattice spacing (m).
     pub spacing: f64,
-    /// Minimum distance to obstacles (m; default robot width / 2).
+    /// Minimum distance to obstacles (m; default robot width / 2 +
+    /// margin: the robot's clearance, nearer points are unreachable).
     #[serde(default)]
     pub clearance: Option<f64>,
 }
@@ -265,6 +275,21 @@ fn finite2(path: &str, p: &[f64; 2]) -> Result<(), SceneError> {
 }
 
 impl Scene {
+    /// An error about `obstacles[i]` also names the obstacle.
+    fn name_obstacle(&self, mut e: ProblemError) -> ProblemError {
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let tag = format!("obstacles[{i}]");
+            if !o.name.is_empty()
+                && (e.reason.ends_with(&tag)
+                    || e.reason.contains(&format!("{tag} "))
+                    || e.field.starts_with(&tag))
+            {
+                e.reason.push_str(&format!(" (obstacle \"{}\")", o.name));
+            }
+        }
+        e
+    }
+
     /// Parse a scene from TOML text (schema errors name the key).
     pub fn from_toml_str(text: &str) -> Result<Scene, SceneError> {
         toml::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))
@@ -288,6 +313,8 @@ impl Scene {
             width: r.width,
             speed: r.speed,
             observation_time: r.observation_time,
+            margin: r.margin,
+            turn_rate_deg: r.turn_rate_deg,
         };
 
         // Features, defined inline in the gaps.
@@ -439,7 +466,7 @@ impl Scene {
                 format!("the lattice would have {count:.0} points; at most 200000"),
             ));
         }
-        let clearance = vp.clearance.unwrap_or(r.width / 2.0);
+        let clearance = vp.clearance.unwrap_or(r.width / 2.0 + r.margin);
         if !(clearance >= 0.0 && clearance.is_finite()) {
             return Err(invalid(
                 "viewpoints.clearance",
@@ -474,7 +501,7 @@ impl Scene {
             viewpoints,
             max_observations: self.max_observations,
         };
-        problem.validate()?;
+        problem.validate().map_err(|e| self.name_obstacle(e))?;
         Ok(problem)
     }
 }
@@ -500,6 +527,7 @@ mod tests {
             ("undecided", include_str!("../../scenes/undecided.toml")),
             ("fig9", include_str!("../../scenes/fig9.toml")),
             ("fig11", include_str!("../../scenes/fig11.toml")),
+            ("walls", include_str!("../../scenes/walls.toml")),
         ] {
             let s = Scene::from_toml_str(text).unwrap_or_else(|e| panic!("{name}: {e}"));
             let p = s.problem().unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -592,6 +620,76 @@ mod tests {
             err_of(&bad).contains("max_observations"),
             "{}",
             err_of(&bad)
+        );
+    }
+
+    #[test]
+    fn start_inside_an_obstacle_names_the_field_and_the_obstacle() {
+        let bad = GOOD.replacen("start = [0.0, 0.0]", "start = [-1.0, 4.5]", 1);
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with("robot.start: inside obstacles[0] (obstacle \"left\")"),
+            "{e}"
+        );
+        let near = GOOD.replacen("start = [0.0, 0.0]", "start = [-1.0, 3.8]", 1);
+        let e = err_of(&near);
+        assert!(e.starts_with("robot.start: within 0.275 m"), "{e}");
+        assert!(e.contains("obstacles[0] (obstacle \"left\")"), "{e}");
+    }
+
+    #[test]
+    fn goal_inside_an_obstacle_or_walled_in_is_refused() {
+        let bad = GOOD.replacen("goal = [0.0, 8.0]", "goal = [2.0, 4.5]", 1);
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with("goal: inside obstacles[1] (obstacle \"right\")"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn an_unreachable_goal_is_refused() {
+        // Four walls around the goal: it is cut off.
+        let mut cut = GOOD.to_string();
+        for (x0, y0, x1, y1) in [
+            (-1.0, 7.0, 1.0, 7.1),
+            (-1.0, 8.9, 1.0, 9.0),
+            (-1.0, 7.0, -0.9, 9.0),
+            (0.9, 7.0, 1.0, 9.0),
+        ] {
+            cut.push_str(&format!(
+                "\n[[obstacles]]\nname = \"cage\"\npolygon = [[{x0}, {y0}], [{x1}, {y0}], [{x1}, {y1}], [{x0}, {y1}]]\n"
+            ));
+        }
+        let e = err_of(&cut);
+        assert!(e.starts_with("goal: unreachable from robot.start"), "{e}");
+    }
+
+    #[test]
+    fn a_self_intersecting_polygon_names_the_obstacle() {
+        let bad = GOOD.replacen(
+            "polygon = [[0.6, 4.0], [3.0, 4.0], [3.0, 5.0], [0.6, 5.0]]",
+            "polygon = [[0.6, 4.0], [3.0, 5.0], [3.0, 4.0], [0.6, 5.0]]",
+            1,
+        );
+        let e = err_of(&bad);
+        assert!(
+            e.starts_with(
+                "obstacles[1].polygon: self-intersecting: edges 0 and 2 cross (obstacle \"right\")"
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_viewpoint_inside_an_obstacle_is_refused() {
+        let mut p = Scene::from_toml_str(GOOD).unwrap().problem().unwrap();
+        p.viewpoints.push(nalgebra::Vector2::new(2.0, 4.5));
+        let e = p.validate().unwrap_err().to_string();
+        let k = p.viewpoints.len() - 1;
+        assert!(
+            e.starts_with(&format!("viewpoints[{k}]: inside obstacles[1]")),
+            "{e}"
         );
     }
 }

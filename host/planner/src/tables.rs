@@ -10,6 +10,7 @@ use glance_model::geometry::Pose;
 use glance_model::width::{decided, distance, outcome, predicted_obs_var, Outcome, Width};
 
 use crate::observability::Observability;
+use crate::paths::Paths;
 use crate::problem::{polyline_length, Detour, PlanningProblem};
 
 /// Largest number of features a problem may have (bitmasks are `u32`).
@@ -84,8 +85,14 @@ pub struct Tables<'a> {
     pub detour_kind: Result<(Vector2<f64>, f64), f64>,
     /// Robot width (m).
     pub robot_width: f64,
+    /// Collision-free path lengths and polylines.
+    pub paths: Paths,
     /// Speed (m/s).
     pub speed: f64,
+    /// Turn rate (rad/s).
+    pub turn_rate: f64,
+    /// Heading of the rig at the start (rad).
+    pub start_heading: f64,
     /// Observation time (s).
     pub t_obs: f64,
 }
@@ -105,6 +112,10 @@ pub struct Cell {
     /// Eq. 5 `P_passable` of a first observation with that smallest
     /// variance (an upper bound over the members), same index.
     pub min_var_pass: Vec<f64>,
+    /// Per gap: an arc `(centre, half width)` (rad) holding every member's
+    /// heading towards the gap; a turn from `h` to any of them is at least
+    /// `turn(h, centre) − half width`.
+    pub heading_arc: Vec<(f64, f64)>,
 }
 
 fn box_distance(lo: &Vector2<f64>, hi: &Vector2<f64>, p: &Vector2<f64>) -> f64 {
@@ -156,20 +167,18 @@ impl<'a> Tables<'a> {
             })
             .collect();
 
+        // Collision-free path lengths (crate::paths): a blocked gap costs
+        // `∞` to go through, an unreachable viewpoint is no candidate.
+        let paths = Paths::build(problem, &pos);
         let mut through = Vec::with_capacity(pos.len() * n_g);
         let mut detour = Vec::with_capacity(pos.len());
-        let start = problem.pose.position();
-        for p in &pos {
-            for g in &problem.gaps {
-                let first = g.route.first().copied().unwrap_or(*p);
-                through.push(((p - first).norm() + polyline_length(&g.route)) / speed);
+        for p in 0..pos.len() {
+            for (g, gap) in problem.gaps.iter().enumerate() {
+                through.push((paths.approach[p * n_g + g] + polyline_length(&gap.route)) / speed);
             }
             detour.push(match &problem.detour {
-                Detour::Route(r) => {
-                    let first = r.first().copied().unwrap_or(*p);
-                    ((p - first).norm() + polyline_length(r)) / speed
-                }
-                Detour::Cost(c) => c + (p - start).norm() / speed,
+                Detour::Route(_) => paths.detour[p] / speed,
+                Detour::Cost(c) => c + paths.detour[p] / speed,
             });
         }
 
@@ -212,6 +221,9 @@ impl<'a> Tables<'a> {
         for v in 0..n_v {
             let vp = pos[v];
             for (g, [fa, fb]) in gap_features.iter().enumerate() {
+                if !(paths.reachable[v] && paths.gap_clear[g]) {
+                    continue;
+                }
                 let fa_ = &problem.features[*fa];
                 let fb_ = &problem.features[*fb];
                 // Look at the midpoint of the two mixtures' means.
@@ -300,27 +312,47 @@ impl<'a> Tables<'a> {
                         }
                     })
                     .collect();
+                // Per gap, an arc (centre, half width, rad) holding the
+                // members' headings towards it.
+                let heading_arc = (0..n_g)
+                    .map(|g| {
+                        let (sx, sy) = members.iter().fold((0.0, 0.0), |(x, y), &v| {
+                            let h: f64 = heading[v * n_g + g];
+                            (x + h.cos(), y + h.sin())
+                        });
+                        let c = sy.atan2(sx);
+                        let half = members
+                            .iter()
+                            .map(|&v| crate::paths::turn(c, heading[v * n_g + g]))
+                            .fold(0.0, f64::max);
+                        (c, half)
+                    })
+                    .collect();
                 cells.push(Cell {
                     lo: clo,
                     hi: chi,
                     members,
                     min_var,
                     min_var_pass,
+                    heading_arc,
                 });
             }
         }
         let gap_routes = problem
             .gaps
             .iter()
-            .map(|g| {
-                (
-                    g.route.first().copied().unwrap_or_default(),
-                    polyline_length(&g.route),
-                )
+            .enumerate()
+            .map(|(gi, g)| {
+                let len = if paths.gap_clear[gi] {
+                    polyline_length(&g.route)
+                } else {
+                    f64::INFINITY
+                };
+                (g.route.first().copied().unwrap_or_default(), len)
             })
             .collect();
         let detour_kind = match &problem.detour {
-            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), polyline_length(r))),
+            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), paths.detour_legs)),
             Detour::Cost(c) => Err(*c),
         };
         let n_f = problem.features.len();
@@ -358,7 +390,10 @@ impl<'a> Tables<'a> {
             obs_var,
             first,
             robot_width: problem.robot.width,
+            paths,
             speed,
+            turn_rate: problem.robot.turn_rate_deg.to_radians(),
+            start_heading: problem.pose.theta,
             t_obs: problem.robot.observation_time,
         }
     }
@@ -482,9 +517,19 @@ impl<'a> Tables<'a> {
         self.gap_features.len()
     }
 
-    /// Motion time (s) between two positions (straight line).
+    /// Motion time (s) between two positions: the shortest collision-free
+    /// path's length over the speed ([`crate::paths`]).
+    #[inline]
     pub fn motion(&self, a: Pos, b: Pos) -> f64 {
-        (self.pos[a] - self.pos[b]).norm() / self.speed
+        self.paths.length(a, b) / self.speed
+    }
+
+    /// Motion time (s) of the move from position `a`, heading `from`
+    /// (rad), to viewpoint `b`, arriving with heading `to`: the drive plus
+    /// the turns on the spot at the start, at every bend of the path and
+    /// at the end, at the turn rate ([`crate::paths::Paths::rotation`]).
+    pub fn observe_motion(&self, a: Pos, from: f64, b: Pos, to: f64) -> f64 {
+        self.motion(a, b) + self.paths.rotation(a, b, from, to) / self.turn_rate
     }
 
     /// Whether a width is already decided (3σ rule).

@@ -39,7 +39,7 @@ fn feature(rng: &mut SeededRng, id: u32, at: Vector2<f64>) -> Feature {
 
 /// A small random problem: one or two gaps, features possibly ambiguous,
 /// a 35-point lattice.
-fn random_problem(seed: u64) -> PlanningProblem {
+pub(crate) fn random_problem(seed: u64) -> PlanningProblem {
     let mut rng = SeededRng::new(seed);
     let two = rng.uniform(0.0, 1.0) < 0.5;
     let y = rng.uniform(3.0, 4.5);
@@ -47,6 +47,7 @@ fn random_problem(seed: u64) -> PlanningProblem {
         width: 0.55,
         speed: 0.4,
         observation_time: rng.uniform(0.5, 5.0),
+        ..RobotModel::default()
     };
     let w1 = rng.uniform(0.35, 0.9);
     let x0 = rng.uniform(-1.0, 0.0);
@@ -85,7 +86,7 @@ fn random_problem(seed: u64) -> PlanningProblem {
     p
 }
 
-fn opts(exhaustive: bool) -> PlannerOptions {
+pub(crate) fn opts(exhaustive: bool) -> PlannerOptions {
     PlannerOptions {
         exhaustive,
         undecided_nodes: 2,
@@ -93,23 +94,30 @@ fn opts(exhaustive: bool) -> PlannerOptions {
     }
 }
 
+/// Plan `p` with branch and bound and exhaustively: both proven optimal,
+/// equal to a relative 1e-9, the B&B plan's tree worth its value. Returns
+/// both plans.
+pub(crate) fn assert_bb_equals_exhaustive(p: &PlanningProblem, what: &str) -> (Plan, Plan) {
+    let bb = plan(p, &opts(false));
+    let ex = plan(p, &opts(true));
+    assert!(bb.proven_optimal && ex.proven_optimal);
+    let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
+    assert!(
+        rel <= 1e-9,
+        "{what}: B&B {} vs exhaustive {}",
+        bb.expected_cost,
+        ex.expected_cost
+    );
+    // The plan's value is what the reconstructed tree says.
+    assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+    (bb, ex)
+}
+
 #[test]
 fn branch_and_bound_equals_exhaustive_on_random_scenes() {
     let mut observing = 0;
     for seed in 0..60u64 {
-        let p = random_problem(seed);
-        let bb = plan(&p, &opts(false));
-        let ex = plan(&p, &opts(true));
-        assert!(bb.proven_optimal && ex.proven_optimal);
-        let rel = (bb.expected_cost - ex.expected_cost).abs() / ex.expected_cost;
-        assert!(
-            rel <= 1e-9,
-            "seed {seed}: B&B {} vs exhaustive {}",
-            bb.expected_cost,
-            ex.expected_cost
-        );
-        // The plan's value is what the reconstructed tree says.
-        assert!((bb.root.cost() - bb.expected_cost).abs() <= 1e-9 * bb.expected_cost);
+        let (bb, _) = assert_bb_equals_exhaustive(&random_problem(seed), &format!("seed {seed}"));
         if matches!(bb.root, PlanNode::Observe { .. }) {
             observing += 1;
         }
@@ -147,25 +155,30 @@ fn branch_and_bound_equals_exhaustive_with_three_observations() {
     );
 }
 
+/// Plan `p` comparing every candidate's bound with its exact value; no
+/// bound may exceed it. Returns the number of bounds checked.
+pub(crate) fn assert_bounds_admissible(p: &PlanningProblem, what: &str) -> u64 {
+    let r = plan(
+        p,
+        &PlannerOptions {
+            check_bounds: true,
+            undecided_nodes: 2,
+            ..PlannerOptions::default()
+        },
+    );
+    assert_eq!(
+        r.stats.bound_violations, 0,
+        "{what}: bound above exact by {}",
+        r.stats.max_bound_excess
+    );
+    r.stats.bounds_computed
+}
+
 #[test]
 fn every_lower_bound_is_below_the_exact_value() {
     let mut checked = 0;
     for seed in 100..160u64 {
-        let p = random_problem(seed);
-        let r = plan(
-            &p,
-            &PlannerOptions {
-                check_bounds: true,
-                undecided_nodes: 2,
-                ..PlannerOptions::default()
-            },
-        );
-        assert_eq!(
-            r.stats.bound_violations, 0,
-            "seed {seed}: bound above exact by {}",
-            r.stats.max_bound_excess
-        );
-        checked += r.stats.bounds_computed;
+        checked += assert_bounds_admissible(&random_problem(seed), &format!("seed {seed}"));
     }
     assert!(checked > 1000, "only {checked} bounds checked");
 }

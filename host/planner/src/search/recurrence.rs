@@ -3,8 +3,37 @@
 //! AND node (the expectation over an observation's outcomes), memoised.
 
 use super::*;
+use crate::paths::turn;
 
 impl Search<'_> {
+    /// Store an OR node's result. Exhaustive search keeps only the root
+    /// and the states one observation below it (and the state a plan is
+    /// being read for, [`Self::solve_state`]): deeper states are not
+    /// shared between parents often enough to pay for their memory, so the
+    /// search runs depth-first in memory bounded by the root's candidates
+    /// times their outcomes.
+    fn remember(&mut self, s: &State, m: Memo) {
+        if self.cfg.exhaustive && self.depth(s) > 1 && self.memo_top.as_ref() != Some(s) {
+            return;
+        }
+        self.memo.insert(s.clone(), m);
+    }
+
+    /// The optimal value and choice of `s`, solving it if the search did
+    /// not keep it (exhaustive search below depth 1).
+    pub fn solve_state(&mut self, s: &State) -> Option<(f64, Choice)> {
+        if let Some(x) = self.solved(s) {
+            return Some(x);
+        }
+        if !self.cfg.exhaustive {
+            return None;
+        }
+        self.memo_top = Some(s.clone());
+        self.or_value(s, f64::INFINITY);
+        self.memo_top = None;
+        self.solved(s)
+    }
+
     pub(super) fn depth(&self, s: &State) -> usize {
         self.max_obs.saturating_sub(s.obs_left as usize)
     }
@@ -59,7 +88,7 @@ impl Search<'_> {
         // observation is not cheaper than the incumbent.
         let no_choice = s.obs_left == 0 || !any_undecided;
         if no_choice || self.out_of_time() {
-            self.memo.insert(s.clone(), Memo::Exact(best, choice));
+            self.remember(s, Memo::Exact(best, choice));
             return Val {
                 value: best,
                 exact: true,
@@ -72,14 +101,14 @@ impl Search<'_> {
             let cut = tau.min(best);
             if lb_obs >= cut {
                 if best < tau {
-                    self.memo.insert(s.clone(), Memo::Exact(best, choice));
+                    self.remember(s, Memo::Exact(best, choice));
                     return Val {
                         value: best,
                         exact: true,
                     };
                 }
                 let lb = best.min(lb_obs);
-                self.memo.insert(s.clone(), Memo::AtLeast(lb));
+                self.remember(s, Memo::AtLeast(lb));
                 return Val {
                     value: lb,
                     exact: false,
@@ -103,6 +132,7 @@ impl Search<'_> {
         // a lower bound over the cell (distances to the cell's box, the
         // most optimistic resolution of hypotheses) reaches the cut-off.
         let mut members: Vec<usize> = Vec::with_capacity(t.n_v);
+        let from = self.heading_of(s);
         if exhaustive {
             members.extend(0..t.n_v);
         } else {
@@ -128,7 +158,11 @@ impl Search<'_> {
                     }
                     let prog =
                         cell_progs[g].get_or_insert_with(|| self.target_programs(s, g, unresolved));
-                    lb = lb.min(self.cell_bound(prog, g, cell, det_lb, &thr_lb));
+                    // Every move into the cell to look at g turns at least
+                    // from the heading now to the members' arc towards g.
+                    let (c, half) = cell.heading_arc[g];
+                    let turn_lb = (turn(from, c) - half).max(0.0) / t.turn_rate;
+                    lb = lb.min(turn_lb + self.cell_bound(prog, g, cell, det_lb, &thr_lb));
                 }
                 if m_lb + t.t_obs + lb >= cutoff0 {
                     n_cand += n_here;
@@ -159,7 +193,12 @@ impl Search<'_> {
         };
         let mut cut = cutoff0;
         for &v in &members {
-            let valid_here = (0..n_g).filter(|&g| is_candidate(v, g)).count() as u64;
+            let mut valid_here = 0u64;
+            let mut turn_lb = f64::INFINITY;
+            for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
+                valid_here += 1;
+                turn_lb = turn_lb.min(turn(from, t.heading[v * n_g + g]));
+            }
             if valid_here == 0 {
                 continue;
             }
@@ -168,8 +207,11 @@ impl Search<'_> {
                 // Cheap bound first. Every observation from v costs at least the motion plus
                 // the relaxed bound at v plus the observation time, and at
                 // least the motion plus the state bound at v (observing
-                // from v is one of the choices of the state at v).
+                // from v is one of the choices of the state at v). The
+                // motion includes at least the turn from the heading now
+                // to the nearest heading of a target at v.
                 let c0 = t.motion(p, v)
+                    + turn_lb / t.turn_rate
                     + (t.t_obs + self.relaxed_worlds(&state_worlds, v))
                         .max(self.eval_worlds(&state_worlds, v));
                 if c0 >= cut {
@@ -187,7 +229,8 @@ impl Search<'_> {
                 let prog = progs
                     .entry((g, newly))
                     .or_insert_with(|| self.target_programs(s, g, newly));
-                match self.bound_from_programs(prog, p, v, g, cut) {
+                let motion = self.observe_motion(s, p, v, g);
+                match self.bound_from_programs(prog, motion, v, g, cut) {
                     Some(b) if last_level && b < cut => {
                         best = b;
                         choice = Choice::Observe(v, g);
@@ -237,14 +280,14 @@ impl Search<'_> {
         self.stats.candidates_by_depth[depth] += n_cand;
         self.stats.pruned_by_depth[depth] += n_pruned;
         if best < tau || exhaustive || self.timed_out {
-            self.memo.insert(s.clone(), Memo::Exact(best, choice));
+            self.remember(s, Memo::Exact(best, choice));
             Val {
                 value: best,
                 exact: true,
             }
         } else {
             let lb = best.min(lb_rest).max(tau);
-            self.memo.insert(s.clone(), Memo::AtLeast(lb));
+            self.remember(s, Memo::AtLeast(lb));
             Val {
                 value: lb,
                 exact: false,
@@ -258,7 +301,7 @@ impl Search<'_> {
         self.stats.and_nodes += 1;
         let t = self.t;
         let p = s.pos as usize;
-        let base = t.motion(p, v) + t.t_obs;
+        let base = self.observe_motion(s, p, v, g) + t.t_obs;
         if self.cfg.exhaustive {
             let kids = self.children(s, v, g);
             let mut sum = 0.0;
@@ -312,6 +355,39 @@ impl Search<'_> {
             };
         }
         Val { value, exact: true }
+    }
+
+    /// Estimated number of observations (AND nodes) an exhaustive search
+    /// from `root` evaluates: with `C` candidates at the root and `B`
+    /// outcomes per observation on average (both counted),
+    /// `Σ_{d=1..D} C^d B^(d−1)` for `D` observations (deeper states are
+    /// taken to have as many candidates as the root).
+    pub fn exhaustive_estimate(&self, root: &State) -> f64 {
+        let t = self.t;
+        let n_g = t.n_g();
+        let unresolved = self.unresolved_mask(root);
+        let (mut c, mut kids) = (0.0f64, 0.0f64);
+        for v in 0..t.n_v {
+            for g in 0..n_g {
+                let [fa, fb] = t.gap_features[g];
+                let need = unresolved & ((1 << fa) | (1 << fb));
+                if self.gap_status(root, g) == GapStatus::Undecided && t.candidate(v, g, need) {
+                    c += 1.0;
+                    kids += self.children(root, v, g).len() as f64;
+                }
+            }
+        }
+        if c == 0.0 {
+            return 0.0;
+        }
+        let b = kids / c;
+        let mut total = 0.0;
+        let mut level = c;
+        for _ in 0..root.obs_left {
+            total += level;
+            level *= c * b;
+        }
+        total
     }
 
     /// The stored choice and value of an OR node solved exactly.
