@@ -22,6 +22,7 @@ pub mod demo;
 pub mod native;
 pub mod qemu;
 pub mod robot;
+pub mod suite;
 pub mod world;
 
 pub use camera::{StereoCamera, StereoFrame};
