@@ -100,6 +100,12 @@ pub struct StereoCamera {
     pub noise_sigma: f64,
     /// Sub-columns averaged per pixel column (≥ 1).
     pub supersample: u32,
+    /// Gain of the right camera relative to the left (1: equal): the right
+    /// image's levels are scaled by it before the noise.
+    pub right_gain: f64,
+    /// Horizontal blur of both images, standard deviation in pixels (0:
+    /// none): a Gaussian across the columns of each row, after the noise.
+    pub blur_px: f64,
     noise: Vec<f32>,
 }
 
@@ -121,6 +127,8 @@ impl StereoCamera {
             rig,
             noise_sigma,
             supersample: 16,
+            right_gain: 1.0,
+            blur_px: 0.0,
             noise,
         }
     }
@@ -144,8 +152,29 @@ impl StereoCamera {
         let mut rng = SeededRng::new(seed);
         let left_eye = pose.camera_to_world(&Vector2::new(-b2, 0.0));
         let right_eye = pose.camera_to_world(&Vector2::new(b2, 0.0));
-        self.render_eye(world, &faces, pose, &left_eye, &mut rng, &mut frame.left);
-        self.render_eye(world, &faces, pose, &right_eye, &mut rng, &mut frame.right);
+        self.render_eye(
+            world,
+            &faces,
+            pose,
+            &left_eye,
+            1.0,
+            &mut rng,
+            &mut frame.left,
+        );
+        let gain = self.right_gain as f32;
+        self.render_eye(
+            world,
+            &faces,
+            pose,
+            &right_eye,
+            gain,
+            &mut rng,
+            &mut frame.right,
+        );
+        if self.blur_px > 0.0 {
+            blur_rows(&mut frame.left, w, self.blur_px);
+            blur_rows(&mut frame.right, w, self.blur_px);
+        }
     }
 
     fn render_eye(
@@ -154,6 +183,7 @@ impl StereoCamera {
         faces: &[Face<'_>],
         pose: &Pose,
         eye: &Vector2<f64>,
+        gain: f32,
         rng: &mut SeededRng,
         out: &mut [u8],
     ) {
@@ -260,9 +290,31 @@ impl StereoCamera {
                 let n = self.noise[(bits as usize) & (NOISE_TABLE - 1)];
                 bits >>= 12;
                 nbits -= 12;
-                let g = a * inv_ss + sigma * n;
+                let g = a * inv_ss * gain + sigma * n;
                 out[v * w + u] = g.round().clamp(0.0, 255.0) as u8;
             }
+        }
+    }
+}
+
+/// Blur each row of a `w`-column image with a Gaussian of `sigma` pixels
+/// (radius `⌈2σ⌉`, edges clamped).
+fn blur_rows(img: &mut [u8], w: usize, sigma: f64) {
+    let r = (2.0 * sigma).ceil() as usize;
+    let k: Vec<f32> = (0..=2 * r)
+        .map(|i| (-((i as f64 - r as f64).powi(2)) / (2.0 * sigma * sigma)).exp() as f32)
+        .collect();
+    let sum: f32 = k.iter().sum();
+    let mut row = vec![0u8; w];
+    for line in img.chunks_exact_mut(w) {
+        row.copy_from_slice(line);
+        for (u, out) in line.iter_mut().enumerate() {
+            let mut acc = 0f32;
+            for (i, kw) in k.iter().enumerate() {
+                let c = (u + i).saturating_sub(r).min(w - 1);
+                acc += kw * row[c] as f32;
+            }
+            *out = (acc / sum).round().clamp(0.0, 255.0) as u8;
         }
     }
 }

@@ -8,7 +8,6 @@ use glance_board_link::Camera;
 
 use super::{frame_seed, lock, EmulatorConfig, Shared, WIDTH};
 use crate::camera::{StereoCamera, StereoFrame};
-use crate::world::World;
 
 /// A camera that cannot fail (the frame's width is checked when the board
 /// starts).
@@ -17,23 +16,21 @@ pub(crate) enum NoFault {}
 
 /// The camera controller of the simulated board.
 pub(crate) struct SimCamera {
-    world: Arc<World>,
     camera: StereoCamera,
     frame: StereoFrame,
-    seed: u64,
     shared: Arc<Shared>,
     /// The next row to deliver.
     row: usize,
 }
 
 impl SimCamera {
-    pub(crate) fn new(world: Arc<World>, config: &EmulatorConfig, shared: Arc<Shared>) -> Self {
+    pub(crate) fn new(config: &EmulatorConfig, shared: Arc<Shared>) -> Self {
         let rig = config.camera;
+        let mut camera = StereoCamera::new(rig, config.noise_sigma);
+        camera.blur_px = config.blur_px;
         Self {
-            world,
-            camera: StereoCamera::new(rig, config.noise_sigma),
+            camera,
             frame: StereoFrame::new(rig.width as usize, rig.height as usize),
-            seed: config.seed,
             shared,
             row: 0,
         }
@@ -54,12 +51,16 @@ impl Camera<WIDTH> for SimCamera {
             s.capture_poses.push(pose);
             id
         };
-        self.camera.render_into(
-            &self.world,
-            &pose,
-            frame_seed(self.seed, frame_id),
-            &mut self.frame,
-        );
+        let (world, seed) = {
+            let s = lock(&self.shared.scene);
+            self.camera.right_gain = s.right_gain;
+            (
+                s.world.clone(),
+                frame_seed(s.seed, frame_id.wrapping_sub(s.first_frame)),
+            )
+        };
+        self.camera
+            .render_into(&world, &pose, seed, &mut self.frame);
         self.row = 0;
         Ok(frame_id)
     }

@@ -90,6 +90,10 @@ pub struct EmulatorConfig {
     pub seed: u64,
     /// Faults to inject.
     pub faults: Faults,
+    /// Gain of the right camera relative to the left (1: equal).
+    pub right_gain: f64,
+    /// Horizontal blur of the cameras, pixels (0: none).
+    pub blur_px: f64,
 }
 
 impl Default for EmulatorConfig {
@@ -102,6 +106,8 @@ impl Default for EmulatorConfig {
             noise_sigma: 2.0,
             seed: 1,
             faults: Faults::default(),
+            right_gain: 1.0,
+            blur_px: 0.0,
         }
     }
 }
@@ -152,8 +158,18 @@ pub struct BoardStats {
     pub capture_poses: Vec<Pose>,
 }
 
+/// The world the cameras see and how their noise is seeded: frame `i`
+/// uses [`frame_seed`]`(seed, i − first_frame)`.
+pub(crate) struct Scene {
+    pub(crate) world: Arc<World>,
+    pub(crate) seed: u64,
+    pub(crate) first_frame: u32,
+    pub(crate) right_gain: f64,
+}
+
 /// What the board's thread and the host share.
 struct Shared {
+    scene: Mutex<Scene>,
     pose: Mutex<Pose>,
     stats: Mutex<BoardStats>,
     stop: AtomicBool,
@@ -192,11 +208,17 @@ impl SimBoard {
         let pty = Pty::open()?;
         link::link_path(&pty.slave_path, &path)?;
         let shared = Arc::new(Shared {
+            scene: Mutex::new(Scene {
+                world,
+                seed: config.seed,
+                first_frame: 0,
+                right_gain: config.right_gain,
+            }),
             pose: Mutex::new(pose),
             stats: Mutex::new(BoardStats::default()),
             stop: AtomicBool::new(false),
         });
-        let camera = SimCamera::new(world, &config, shared.clone());
+        let camera = SimCamera::new(&config, shared.clone());
         let link = SimLink::new(pty, path.clone(), &config, shared.clone());
         let thread = std::thread::Builder::new()
             .name("sim-board".into())
@@ -217,6 +239,21 @@ impl SimBoard {
     /// Move the simulated robot (and so the cameras) to `pose`.
     pub fn set_pose(&self, pose: Pose) {
         *lock(&self.shared.pose) = pose;
+    }
+
+    /// Show the cameras another world from now on (a board kept running
+    /// between the worlds of a benchmark): its frames' noise is seeded by
+    /// `seed` and their count since this call, so a world's frames do not
+    /// depend on what the board saw before; `right_gain` is the right
+    /// camera's gain relative to the left.
+    pub fn set_world(&self, world: Arc<World>, seed: u64, right_gain: f64) {
+        let first_frame = lock(&self.shared.stats).captures;
+        *lock(&self.shared.scene) = Scene {
+            world,
+            seed,
+            first_frame,
+            right_gain,
+        };
     }
 
     /// The robot pose the cameras see from.
