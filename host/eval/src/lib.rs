@@ -29,6 +29,7 @@
 
 pub mod board;
 pub mod calib;
+pub mod closed_loop;
 pub mod diagnose;
 pub mod figures;
 pub mod image;

@@ -3,6 +3,7 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod calib;
 pub mod daemon;
 pub mod demo;
@@ -35,6 +36,9 @@ enum Command {
     /// Evaluation on real data.
     #[command(subcommand)]
     Eval(eval::EvalCommand),
+    /// Benchmarks: policies in closed loop on random worlds of a scene suite.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Parse the command line and run it; the error is printed by `main`.
@@ -47,5 +51,6 @@ pub fn run() -> Result<(), String> {
         Command::Replay(a) => record::run_replay(a),
         Command::Figure(a) => figure::run(a),
         Command::Eval(c) => eval::run(c),
+        Command::Bench(c) => bench::run(c),
     }
 }

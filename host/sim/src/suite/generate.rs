@@ -12,8 +12,9 @@
 //! line; the gap routes and the detour go around them with waypoints
 //! beside their ends.
 //!
-//! The prior map the robot plans with has the panels at the nominal gap
-//! width `W + mean(width_offset)`: the true widths are only observed.
+//! The prior map the robot plans with has the panels ending short of the
+//! nominal gap edges (width `W + mean(width_offset)`): the true widths
+//! are only observed.
 
 use nalgebra::Vector2;
 use serde::Serialize;
@@ -31,6 +32,10 @@ use crate::world::{Prism, Texture, World};
 const HALF: f64 = 2.0;
 /// Depth of the panels of the gap line, metres.
 const PANEL_DEPTH: f64 = 0.06;
+/// How far short of a gap's nominal edges the prior map's panels end,
+/// metres (more than the largest distance of a true edge from its
+/// nominal place, a quarter of the width range).
+const PRIOR_SLACK: f64 = 0.1;
 /// Extra clearance kept from obstacles by generated waypoints, metres.
 const MARGIN: f64 = 0.08;
 
@@ -179,12 +184,24 @@ pub fn generate(suite: &Suite, seed: u64) -> Result<GeneratedWorld, WorldError> 
     // Walls across the floor before the gap line.
     let n_walls = count(&mut rng, suite.walls.count) as usize;
     let mut walls: Vec<(f64, f64, f64)> = Vec::new();
+    // Two walls are 0.9 m apart in y or in x (a robot's passage and the
+    // way round): redrawn up to 20 times, else left out.
     for _ in 0..n_walls {
-        let len = u(&mut rng, suite.walls.length);
-        let y = rng.uniform(1.2, (d - 1.4).max(1.3));
-        let cx = rng.uniform(-HALF + len / 2.0, HALF - len / 2.0);
-        walls.push((cx - len / 2.0, cx + len / 2.0, y));
+        for _ in 0..20 {
+            let len = u(&mut rng, suite.walls.length);
+            let y = rng.uniform(1.2, (d - 1.4).max(1.3));
+            let cx = rng.uniform(-HALF + len / 2.0, HALF - len / 2.0);
+            let (a, b) = (cx - len / 2.0, cx + len / 2.0);
+            let apart = |&(a2, b2, y2): &(f64, f64, f64)| {
+                (y - y2).abs() >= 0.9 || a - b2 >= 0.9 || a2 - b >= 0.9
+            };
+            if walls.iter().all(apart) {
+                walls.push((a, b, y));
+                break;
+            }
+        }
     }
+    let n_walls = walls.len();
     for (i, &(a, b, y)) in walls.iter().enumerate() {
         let level = rng.uniform(60.0, 200.0);
         world.prisms.push(Prism::rect(
@@ -315,34 +332,34 @@ pub fn generate(suite: &Suite, seed: u64) -> Result<GeneratedWorld, WorldError> 
         viewpoints,
         world,
     };
-    // The prior map: the true walls, the panels at the nominal widths.
+    // The prior map: the true walls; the panels end PRIOR_SLACK short of
+    // the nominal edges (the map knows roughly where a panel ends, not the
+    // true widths: no true edge lies inside a prior outline, and fusion
+    // refutes no width hypothesis near an edge).
     let mut prior = scene.prior();
     let mut nominal_world = World {
         prisms: Vec::new(),
         ..scene.world.clone()
     };
-    let mut nx = -HALF;
-    for &(cx, _) in &gaps {
-        nominal_world.prisms.push(Prism::rect(
+    let panel = |a: f64, b: f64| {
+        Prism::rect(
             "",
-            nx,
+            a,
             d,
-            cx - nominal / 2.0,
+            b,
             d + PANEL_DEPTH,
             1.0,
             Texture::Plain { level: 0.0 },
-        ));
-        nx = cx + nominal / 2.0;
+        )
+    };
+    let mut nx = -HALF;
+    for &(cx, _) in &gaps {
+        nominal_world
+            .prisms
+            .push(panel(nx, cx - nominal / 2.0 - PRIOR_SLACK));
+        nx = cx + nominal / 2.0 + PRIOR_SLACK;
     }
-    nominal_world.prisms.push(Prism::rect(
-        "",
-        nx,
-        d,
-        HALF,
-        d + PANEL_DEPTH,
-        1.0,
-        Texture::Plain { level: 0.0 },
-    ));
+    nominal_world.prisms.push(panel(nx, HALF));
     let n_panels = n_gaps + 1;
     prior.obstacles = nominal_world
         .prisms
@@ -507,7 +524,7 @@ mod tests {
                 a.detour_extra
             );
         }
-        assert!(built >= 50, "{built} of 60 built");
+        assert!(built >= 57, "{built} of 60 built");
         assert!((15..=45).contains(&with_bars), "{with_bars}");
         assert!(walls > 30, "{walls}");
     }
