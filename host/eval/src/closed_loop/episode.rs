@@ -197,9 +197,21 @@ fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
 }
 
-/// After a refused leg: back along the trail to the start (every leg of it
-/// was driven, so it is clear), then the detour.
+/// The detour from where the robot is: straight to the detour's first
+/// waypoint when the world allows it, else back along the trail to the
+/// start (every leg of it was driven, so it is clear) and the detour.
 fn fall_back(robot: &mut Robot, odo: &mut Odometry, g: &GeneratedWorld) -> Result<(), String> {
+    if let Some(first) = g.scene.detour.route.first() {
+        let here = robot.pose.position();
+        if g.scene
+            .world
+            .clearance(&here, &Vector2::new(first[0], first[1]))
+            >= robot.width / 2.0
+        {
+            return follow_leg(robot, odo, &g.scene.world, &g.scene.detour.route)
+                .map_err(|r| format!("the detour is refused at ({:.2}, {:.2})", r.to.x, r.to.y));
+        }
+    }
     let back: Vec<[f64; 2]> = robot.trail.iter().rev().skip(1).copied().collect();
     follow_leg(robot, odo, &g.scene.world, &back).map_err(|r| {
         format!(
@@ -421,6 +433,7 @@ pub fn run(
         MAX_STEPS
     };
     let mut done = false;
+    let mut first_plan_at: Option<u32> = None;
     for _ in 0..steps {
         let wire = station.capture(odo.truth)?;
         row.observations += 1;
@@ -436,6 +449,17 @@ pub fn run(
             &mut loss_rng,
         );
         brain.fuse(&obs);
+        // The plan made at the first plan looks at most M times ahead;
+        // each replan gets what is left of that budget, so the robot
+        // executes the tree it was promised (replanning with a fresh
+        // horizon after every look can look forever at a gap no look
+        // decides).
+        if let Some(first) = first_plan_at {
+            brain.prior.max_observations = g
+                .prior
+                .max_observations
+                .saturating_sub(row.observations - first);
+        }
         let t0 = Instant::now();
         let planned = brain.plan(&robot.pose);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -444,6 +468,9 @@ pub fn run(
         row.plan_ms_max = row.plan_ms_max.max(ms);
         let (path, through, heading) = match planned {
             Ok((problem, plan, _)) => {
+                if first_plan_at.is_none() {
+                    first_plan_at = Some(row.observations);
+                }
                 if row.expected_at_start.is_none() {
                     // The first plan's expectation plus what was spent
                     // before it (the observations, any exploring move).

@@ -123,6 +123,15 @@ pub fn generate(suite: &Suite, seed: u64) -> Result<GeneratedWorld, WorldError> 
         };
         gaps.push((cx, w + u(&mut rng, g.width_offset)));
     }
+    let mut edge = -HALF;
+    for &(cx, gw) in &gaps {
+        if cx - gw / 2.0 - edge < 0.1 {
+            return Err(err(format!(
+                "{n_gaps} gaps up to {widest:.2} m wide do not fit the 4 m hallway (a panel under 0.1 m)"
+            )));
+        }
+        edge = cx + gw / 2.0;
+    }
     let t = &suite.textures;
     let bars_at = (rng.next_f64() < t.bars_next_to_gap)
         .then(|| ((rng.next_f64() * n_gaps as f64) as usize).min(n_gaps - 1));
