@@ -32,33 +32,24 @@ fn of<'a>(rows: &'a [EpisodeRow], world: usize, policy: &str) -> &'a EpisodeRow 
         .unwrap()
 }
 
-/// What a row says about the world and the robot (not the planning time).
-fn outcome(
-    r: &EpisodeRow,
-) -> (
-    usize,
-    u64,
-    String,
-    u64,
-    u32,
-    u32,
-    u32,
-    u32,
-    Vec<(u64, bool)>,
-) {
-    (
+/// What a row says about the world and the robot (not the planning time),
+/// bit for bit.
+fn outcome(r: &EpisodeRow) -> String {
+    let preds: Vec<(u64, bool)> = r
+        .predictions
+        .iter()
+        .map(|(p, t)| (p.to_bits(), *t))
+        .collect();
+    format!(
+        "{} {} {} {:x} {} {} {} {} {preds:?}",
         r.world,
         r.seed,
-        r.policy.clone(),
+        r.policy,
         r.cost.to_bits(),
         r.observations,
         r.refused_legs,
         r.impassable_gap,
-        r.go_through,
-        r.predictions
-            .iter()
-            .map(|(p, t)| (p.to_bits(), *t))
-            .collect(),
+        r.go_through
     )
 }
 

@@ -156,8 +156,7 @@ impl StereoCamera {
             world,
             &faces,
             pose,
-            &left_eye,
-            1.0,
+            (&left_eye, 1.0),
             &mut rng,
             &mut frame.left,
         );
@@ -166,8 +165,7 @@ impl StereoCamera {
             world,
             &faces,
             pose,
-            &right_eye,
-            gain,
+            (&right_eye, gain),
             &mut rng,
             &mut frame.right,
         );
@@ -182,8 +180,7 @@ impl StereoCamera {
         world: &World,
         faces: &[Face<'_>],
         pose: &Pose,
-        eye: &Vector2<f64>,
-        gain: f32,
+        (eye, gain): (&Vector2<f64>, f32),
         rng: &mut SeededRng,
         out: &mut [u8],
     ) {
