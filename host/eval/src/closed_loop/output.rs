@@ -27,7 +27,7 @@ pub fn write(report: &BenchReport, dir: &Path) -> Result<(), String> {
     Ok(())
 }
 
-/// Read a `report.json` written by [`write`] (a directory or the file).
+/// Read a `report.json` written by [`write()`] (a directory or the file).
 pub fn read(path: &Path) -> Result<BenchReport, String> {
     let file = if path.is_dir() {
         path.join("report.json")
