@@ -3,17 +3,15 @@
 //! of the default suite (docs/closed-loop.md), with invariants that a
 //! wrong pipeline, cost accounting or seeding breaks.
 //!
-//! The worlds here have no walls across the floor: the planner prices
-//! straight legs, and a straight leg across a wall is refused by the
-//! simulated robot (the default suite's walled worlds count those refusals
-//! as `refused_legs`).
+//! The worlds have the default suite's walls across the floor: the
+//! planner's moves are collision-free paths around them, so a refused leg
+//! is a collision the planner caused.
 
 use glance_eval::closed_loop::{self, BenchOptions, EpisodeRow, Policy};
 use glance_sim::suite::Suite;
 
 fn options(worlds: usize, policies: Vec<Policy>, jobs: usize) -> BenchOptions {
-    let mut suite = Suite::builtin().unwrap();
-    suite.walls.count = [0, 0];
+    let suite = Suite::builtin().unwrap();
     BenchOptions {
         suite,
         worlds,

@@ -170,8 +170,9 @@ pub struct Refused {
 /// Follow a planned path: the robot drives its legs in order from where it
 /// is, each checked against the true world first; the first leg the world
 /// does not allow is refused (the legs before it were driven). This is the
-/// one place where a plan's waypoints become motion: a planner that gives
-/// collision-free paths replaces `path` here.
+/// one place where a plan's waypoints become motion; the plan's paths are
+/// the planner's collision-free paths among the map's obstacles, so a leg
+/// is refused only where the true world differs from the map.
 pub fn follow_leg(
     robot: &mut Robot,
     odo: &mut Odometry,
@@ -483,9 +484,17 @@ pub fn run(
                     PlanNode::GoThrough { path, gap, .. } => (path, Some(gap), None),
                     PlanNode::Detour { path, .. } if !path.is_empty() => (path, None, None),
                     PlanNode::Detour { .. } => (scene.detour.route.clone(), None, None),
+                    // The planner's collision-free move (around the map's
+                    // obstacles inflated by the robot's clearance).
                     PlanNode::Observe {
-                        viewpoint, heading, ..
-                    } => (vec![viewpoint], None, Some(heading)),
+                        viewpoint,
+                        heading,
+                        path,
+                        ..
+                    } => {
+                        let path = if path.is_empty() { vec![viewpoint] } else { path };
+                        (path, None, Some(heading))
+                    }
                 }
             }
             Err(NoPlan::NoGapSeen) => match explore(&brain, &robot.pose) {

@@ -380,6 +380,7 @@ pub fn generate(suite: &Suite, seed: u64) -> Result<GeneratedWorld, WorldError> 
         width: w,
         speed: suite.robot.speed,
         observation_time: suite.robot.observation_time,
+        ..RobotModel::default()
     };
     let right_gain = 1.0 + rng.uniform(-1.0, 1.0) * suite.sensing.gain_difference;
     let detour_extra = polyline(start, &detour) - shortest;
