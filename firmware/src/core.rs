@@ -95,7 +95,7 @@ pub struct Counters {
     /// Right camera linker counters.
     pub right: LinkCounters,
     /// Candidate matches that passed the gates but were not among the `K`
-    /// best.
+    /// best (or whose weight was 0, see `Mixture::drop_weightless`).
     pub candidates_dropped: u32,
     /// Left segments without any candidate match (their mixture has no
     /// hypothesis).

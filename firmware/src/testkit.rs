@@ -331,3 +331,6 @@ mod tests {
         assert_eq!(row, [0, 0, 0, 0, 150, 200, 200, 200]);
     }
 }
+
+pub mod configure;
+pub mod paths;

@@ -498,10 +498,10 @@ fn triangulation_inverts_projection_and_covariance_is_linearised() {
         assert!((m[0] - x).abs() < 1e-4 && (m[1] - z).abs() < 1e-4);
         // Numerical Jacobian.
         let h = 1e-2;
-        let (pl, _) = triangulate(&cfg, ul + h, ur, 0.0, 0.0).unwrap();
-        let (ml, _) = triangulate(&cfg, ul - h, ur, 0.0, 0.0).unwrap();
-        let (pr, _) = triangulate(&cfg, ul, ur + h, 0.0, 0.0).unwrap();
-        let (mr, _) = triangulate(&cfg, ul, ur - h, 0.0, 0.0).unwrap();
+        let (pl, _) = triangulate(&cfg, ul + h, ur, 0.01, 0.02).unwrap();
+        let (ml, _) = triangulate(&cfg, ul - h, ur, 0.01, 0.02).unwrap();
+        let (pr, _) = triangulate(&cfg, ul, ur + h, 0.01, 0.02).unwrap();
+        let (mr, _) = triangulate(&cfg, ul, ur - h, 0.01, 0.02).unwrap();
         let jl = [(pl[0] - ml[0]) / (2.0 * h), (pl[1] - ml[1]) / (2.0 * h)];
         let jr = [(pr[0] - mr[0]) / (2.0 * h), (pr[1] - mr[1]) / (2.0 * h)];
         let want = [

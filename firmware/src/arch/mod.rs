@@ -10,7 +10,7 @@
 //! The few arithmetic helpers with a Cortex-M4 form are chosen here, once:
 //! [`fmax`], [`fmax_num`], [`i64_to_f32`], [`sqrtf`].
 
-#[cfg(any(test, glance_m4))]
+#[cfg(any(test, feature = "testkit", glance_m4))]
 pub(crate) mod cortex_m4;
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 pub(crate) mod x86_64;

@@ -35,7 +35,7 @@ mod tests;
 use scan::scan_row_wide;
 #[cfg(any(test, not(glance_m4)))]
 pub(crate) use scan::{edge_at_fast, maxima16};
-#[cfg(any(test, glance_m4))]
+#[cfg(any(test, feature = "testkit", glance_m4))]
 pub(crate) use scan::{edge_at_fast_with, passes};
 
 /// Sign of the gradient at an edge point (the wire type, so segments and
@@ -361,4 +361,12 @@ pub fn scan_row(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
     {
         scan_row_wide(row, t_g, out, false)
     }
+}
+
+/// [`scan_row`] by the portable word-parallel scan of hosts, whatever the
+/// target has (the reference the x86-64 SSE2 scan is checked against;
+/// `testkit::paths`).
+#[cfg(all(any(test, feature = "testkit"), not(glance_m4)))]
+pub(crate) fn scan_row_portable(row: &[u8], t_g: u8, out: &mut [EdgePoint]) -> (usize, u32) {
+    scan_row_wide(row, t_g, out, true)
 }

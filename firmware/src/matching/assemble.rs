@@ -333,5 +333,6 @@ pub fn match_segment_found_into(
             uniform
         };
     }
+    out.drop_weightless();
     out.candidates = candidates;
 }

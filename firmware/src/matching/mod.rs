@@ -198,4 +198,13 @@ impl Mixture {
     pub fn weight_sum(&self) -> f32 {
         self.hypotheses.iter().map(|h| h.weight).sum()
     }
+
+    /// Drop the hypotheses whose weight is not positive (a score that
+    /// underflowed to 0 beside a positive one, or a relaxed weight that
+    /// rounded to 0): they carry no probability, so the others' weights
+    /// still sum to 1, and every hypothesis has a weight in `(0, 1]`.
+    /// They count as candidates not kept (`Counters::candidates_dropped`).
+    pub fn drop_weightless(&mut self) {
+        self.hypotheses.retain(|h| h.weight > 0.0);
+    }
 }

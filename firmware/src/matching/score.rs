@@ -8,7 +8,15 @@ use crate::config::Config;
 use crate::segment::Segment;
 
 /// Triangulate columns `(u_l, u_r)` with variances `(var_l, var_r)`:
-/// mean `[X, Z]` (m) and covariance (m²), or `None` if `d <= 0`.
+/// mean `[X, Z]` (m) and covariance (m²), or `None` if `d <= 0` or the
+/// result is not a usable Gaussian: a mean that is not finite, or a
+/// covariance that is not numerically positive definite in `f32` (a
+/// diagonal entry not positive, `XX·ZZ` below the smallest normal `f32`
+/// or not finite, or `XX·ZZ <= XZ² (1 + 2⁻²⁰)`, i.e. a correlation within
+/// about 5·10⁻⁷ of ±1; with the `f32` rounding of the products that margin
+/// makes the exact determinant of the returned entries positive). Only
+/// extreme rigs reach these (a baseline or variances so small that the
+/// entries underflow).
 pub fn triangulate(
     cfg: &Config,
     ul: f32,
@@ -32,6 +40,16 @@ pub fn triangulate(
     let j_l = Vector2::new(b * (d - s) / (2.0 * d2), -rig.f * b / d2);
     let j_r = Vector2::new(b * (d + s) / (2.0 * d2), rig.f * b / d2);
     let cov: Matrix2<f32> = j_l * j_l.transpose() * var_l + j_r * j_r.transpose() * var_r;
+    let (xx, xz, zz) = (cov[(0, 0)], cov[(0, 1)], cov[(1, 1)]);
+    let p = xx * zz;
+    let spd = xx > 0.0
+        && zz > 0.0
+        && p.is_finite()
+        && p >= f32::MIN_POSITIVE
+        && p > xz * xz * (1.0 + 1.0 / 1_048_576.0);
+    if !(spd && x.is_finite() && z.is_finite()) {
+        return None;
+    }
     Some(([x, z], cov.transpose().into()))
 }
 

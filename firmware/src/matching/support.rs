@@ -323,6 +323,7 @@ impl<const S: usize> Support<S> {
                 h.image.score = h.weight * total_s;
             }
         }
+        m.drop_weightless();
         // Insertion sort, descending weight, stable (at most K entries).
         let hs = &mut m.hypotheses;
         for a in 1..hs.len() {

@@ -815,13 +815,57 @@ fn triangulate_is_the_scalar_propagation() {
                 ul - rnd() * 90.0
             };
             let (var_l, var_r) = (rnd() * 0.1, if k % 13 == 0 { 0.0 } else { rnd() * 0.1 });
+            let (m, c) = scalar(&cfg, ul, ur, var_l, var_r);
             let Some((mean, cov)) = triangulate(&cfg, ul, ur, var_l, var_r) else {
-                assert!(ul - ur <= 0.0);
+                // Not in front, or a singular covariance (a zero variance).
+                let det = c[0][0] as f64 * c[1][1] as f64 - (c[0][1] as f64).powi(2);
+                assert!(
+                    ul - ur <= 0.0
+                        || var_l == 0.0
+                        || var_r == 0.0
+                        || det <= 2e-6 * (c[0][0] as f64 * c[1][1] as f64),
+                    "{ul} {ur} {var_l} {var_r}"
+                );
                 continue;
             };
-            let (m, c) = scalar(&cfg, ul, ur, var_l, var_r);
             assert_eq!(mean.map(f32::to_bits), [m[1], m[0]].map(f32::to_bits));
             assert_eq!(bits(cov), bits(c), "{ul} {ur} {var_l} {var_r}");
         }
     }
+}
+
+/// A candidate whose score underflows to 0 beside a positive one is not
+/// a hypothesis (its weight would be 0): every weight is in `(0, 1]`,
+/// and it counts as a candidate not kept (a case the core's fuzzer found).
+#[test]
+fn zero_score_candidates_are_not_hypotheses() {
+    let l = seg(0, 99, 100.0);
+    let mut slanted = seg(0, 99, 70.0);
+    slanted.slope = 0.05;
+    let rights = [seg(0, 99, 80.0), slanted];
+    let mut cfg = Config::DEFAULT;
+    // exp(−0.05² / (2 · 0.001²)) = exp(−1250): 0 in f32.
+    cfg.thresholds.sigma_c = 1e-3;
+    let m = match_segment(&cfg, 0, &l, &rights);
+    assert_eq!(m.candidates, 2, "{m:?}");
+    assert_eq!(m.hypotheses.len(), 1, "{m:?}");
+    assert_eq!(m.hypotheses[0].weight, 1.0);
+    assert!((m.hypotheses[0].image.disparity() - 20.0).abs() < 1e-3);
+}
+
+/// A rig so small that the covariance's entries underflow (a valid
+/// `Configure`: baseline 1e-30 m) gives no hypothesis rather than one
+/// with a zero covariance; a zero variance (a singular covariance) none
+/// either (a case the core's fuzzer found).
+#[test]
+fn singular_covariances_give_no_hypothesis() {
+    let mut cfg = Config::DEFAULT;
+    assert!(triangulate(&cfg, 100.0, 80.0, 0.04, 0.04).is_some());
+    assert!(triangulate(&cfg, 100.0, 80.0, 0.04, 0.0).is_none());
+    cfg.rig.baseline = 1e-30;
+    assert!(triangulate(&cfg, 100.0, 80.0, 0.04, 0.04).is_none());
+    let l = seg(0, 99, 100.0);
+    let m = match_segment(&cfg, 0, &l, &[seg(0, 99, 80.0)]);
+    assert_eq!(m.candidates, 1, "{m:?}");
+    assert!(m.hypotheses.is_empty(), "{m:?}");
 }

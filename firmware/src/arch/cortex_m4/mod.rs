@@ -3,11 +3,12 @@
 //! (`link`, board only), and the arithmetic helpers whose plain Rust form
 //! costs more there ([`fmath`]).
 //!
-//! On hosts this module is compiled for the tests only, without its
-//! assembly: the edge scan runs with portable twins of the DSP
+//! On hosts this module is compiled for the tests (and the edge scan for
+//! the `testkit` feature's `testkit::paths`), without its assembly: the edge scan runs with portable twins of the DSP
 //! instructions, and the helpers are compared with their portable forms.
 
 pub(crate) mod edge;
+#[cfg(any(test, glance_m4))]
 pub(crate) mod fmath;
 #[cfg(glance_m4)]
 pub(crate) mod link;
