@@ -151,6 +151,12 @@ impl<'c, const W: usize, const C: usize, const S: usize> Board<'c, W, C, S> {
         self.frames_rejected
     }
 
+    /// The configuration in force (what the last accepted `Configure` or
+    /// `Reset` set).
+    pub fn config(&self) -> &Config {
+        self.core.config()
+    }
+
     /// The `Hello` of this board with its current configuration.
     pub fn hello(&self) -> Hello {
         self.core.hello(self.info.name, FIRMWARE_VERSION)
