@@ -32,6 +32,7 @@ pub mod problem;
 pub mod scene;
 pub mod search;
 pub mod tables;
+pub mod toml_de;
 
 use std::time::{Duration, Instant};
 

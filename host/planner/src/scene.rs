@@ -233,7 +233,8 @@ pub struct SceneViewpoints {
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum SceneError {
-    /// Not valid TOML or not the scene schema (the message names the key).
+    /// Not valid TOML or not the scene schema (the message names the
+    /// field's path and the line).
     #[error("{0}")]
     Parse(String),
     /// A field has a bad value.
@@ -261,9 +262,10 @@ fn finite2(path: &str, p: &[f64; 2]) -> Result<(), SceneError> {
 }
 
 impl Scene {
-    /// Parse a scene from TOML text (schema errors name the key).
+    /// Parse a scene from TOML text (schema errors name the field's path,
+    /// [`crate::toml_de`]).
     pub fn from_toml_str(text: &str) -> Result<Scene, SceneError> {
-        toml::from_str(text).map_err(|e| SceneError::Parse(e.to_string()))
+        crate::toml_de::from_str(text).map_err(SceneError::Parse)
     }
 
     /// Validate and build the planning problem.
@@ -486,6 +488,18 @@ mod tests {
             Ok(_) => panic!("accepted a bad scene"),
             Err(e) => e.to_string(),
         }
+    }
+
+    /// A bad value inside a value that spans lines is reported with its
+    /// field's path (the TOML parser's own message shows only the line it
+    /// is on; a case the scene fuzzer found).
+    #[test]
+    fn errors_inside_multi_line_values_name_the_field() {
+        let text = GOOD.replacen("polygon = [", "polygon = [\n  [1.0, \"x\"],", 1);
+        let e = err_of(&text);
+        assert!(e.starts_with("obstacles[0].polygon[0][1]: "), "{e}");
+        let e = err_of(&GOOD.replacen("spacing", "spacing_m", 1));
+        assert!(e.starts_with("viewpoints.spacing_m: unknown field"), "{e}");
     }
 
     #[test]

@@ -92,7 +92,7 @@ pub const BUILTIN_SCENE: &str = include_str!("../../../scenes/demo.toml");
 impl DemoScene {
     /// Parse and validate a scene; errors name the offending field.
     pub fn parse(text: &str) -> Result<Self, String> {
-        let mut s: DemoScene = toml::from_str(text).map_err(|e| e.to_string())?;
+        let mut s: DemoScene = glance_planner::toml_de::from_str(text)?;
         s.validate()?;
         Ok(s)
     }
