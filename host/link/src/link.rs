@@ -509,6 +509,14 @@ impl Link {
                                 self.stats.logs_undecodable += 1;
                             }
                         }
+                        BoardMessage::Hello(h)
+                            if crate::wire::rig_params_problem(&h.rig).is_some() =>
+                        {
+                            self.stats.frames_refused += 1;
+                            let why = crate::wire::rig_params_problem(&h.rig).unwrap_or_default();
+                            let m = format!("Hello refused: {why}");
+                            self.say(&m);
+                        }
                         BoardMessage::Error(e) => {
                             self.stats.board_errors += 1;
                             let m = board_error_text(&e);
@@ -541,3 +549,6 @@ impl Link {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -4,7 +4,8 @@
 use serde::Serialize;
 
 /// Everything the link saw. Every byte received ends up in exactly one
-/// frame outcome: a good frame (`frames_ok`), a rejected one
+/// frame outcome: a good frame (`frames_ok`, of which `frames_refused`
+/// carried unusable values), a rejected one
 /// (`frames_bad`, by kind in `decoder`), or the tail of a frame cut off by
 /// a reconnect (`bytes_cut`). Frames the board sent that never arrived are
 /// counted from the gaps in the frame sequence numbers (`frames_missing`).
@@ -31,6 +32,10 @@ pub struct LinkStats {
     pub bad_body: u64,
     /// `Hello` frames announcing another protocol version.
     pub version_mismatch: u64,
+    /// Frames that decoded but carry values the host cannot use (a
+    /// `Hello` whose rig has a NaN, an infinity or a value out of range,
+    /// `wire::rig_params_problem`): refused, never used.
+    pub frames_refused: u64,
     /// Frames that were valid but not expected where they came (a stale
     /// mixture of an abandoned capture, a duplicate `Hello`, …).
     pub frames_unexpected: u64,

@@ -13,6 +13,37 @@ use nalgebra::{Matrix2, Vector2};
 
 use crate::link::WireObservation;
 
+/// Why the rig of a board's `Hello` cannot be used, naming the first bad
+/// field (`rig.f`, …), or `None` when it can: every value finite, `f`,
+/// `baseline`, `sigma_e2`, `d_min`, the width and the height positive,
+/// `mount_height` not negative, `d_max > d_min`. A `Hello` with such a rig
+/// is refused at the link (counted in `LinkStats::frames_refused`), so
+/// NaN or infinity from the wire never reaches the map or the planner.
+pub fn rig_params_problem(p: &RigParams) -> Option<String> {
+    let fields = [
+        ("f", p.f, p.f > 0.0),
+        ("cx", p.cx, true),
+        ("cy", p.cy, true),
+        ("baseline", p.baseline, p.baseline > 0.0),
+        ("mount_height", p.mount_height, p.mount_height >= 0.0),
+        ("sigma_e2", p.sigma_e2, p.sigma_e2 > 0.0),
+        ("d_min", p.d_min, p.d_min > 0.0),
+        ("d_max", p.d_max, p.d_max > p.d_min),
+    ];
+    for (name, v, ok) in fields {
+        if !v.is_finite() {
+            return Some(format!("rig.{name} is {v}, not a finite number"));
+        }
+        if !ok {
+            return Some(format!("rig.{name} = {v} is out of range"));
+        }
+    }
+    if p.width == 0 || p.height == 0 {
+        return Some(format!("rig size {}×{} px is empty", p.width, p.height));
+    }
+    None
+}
+
 /// The host rig model of wire rig parameters.
 pub fn rig_from_params(p: &RigParams) -> Rig {
     Rig {

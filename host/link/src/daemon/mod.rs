@@ -72,6 +72,20 @@ pub struct MixtureJson {
     pub rows: [u16; 2],
     /// The hypotheses, best first.
     pub hypotheses: Vec<HypothesisJson>,
+    /// [`mixture_digest`] of the wire mixture: which mixture the board
+    /// sent this is (the soak checks every accepted one against the board's).
+    pub digest: u64,
+}
+
+/// A 64-bit digest of a wire mixture (FNV-1a of its frame with sequence
+/// number 0): equal for equal mixtures, every field included.
+pub fn mixture_digest(m: &glance_protocol::Mixture) -> u64 {
+    let bytes =
+        glance_protocol::encode_frame_vec(0, &glance_protocol::BoardMessage::Mixture(m.clone()))
+            .unwrap_or_default();
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
 /// The events of the daemon, one JSON object per line, tagged by `event`.
@@ -221,6 +235,7 @@ pub fn observation_event(
                             ],
                         })
                         .collect(),
+                    digest: mixture_digest(m),
                 })
                 .collect()
         }),

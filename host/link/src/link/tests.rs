@@ -1,0 +1,191 @@
+//! The link against an in-memory board that answers `Identify` with
+//! `Hello`s whose rig carries hostile values.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Mutex};
+
+use glance_protocol::{
+    encode_frame_vec, Capacities, FirmwareVersion, FrameDecoder, Hello, RigParams, PROTOCOL_VERSION,
+};
+use proptest::prelude::*;
+
+use super::*;
+
+fn good_rig() -> RigParams {
+    RigParams {
+        f: 320.0,
+        cx: 159.5,
+        cy: 119.5,
+        baseline: 0.15,
+        width: 320,
+        height: 240,
+        mount_height: 0.5,
+        sigma_e2: 3e-5,
+        d_min: 4.0,
+        d_max: 96.0,
+    }
+}
+
+fn hello(rig: RigParams) -> Hello {
+    Hello {
+        protocol_version: PROTOCOL_VERSION,
+        board: heapless::String::try_from("mem").unwrap_or_default(),
+        firmware: FirmwareVersion {
+            major: 0,
+            minor: 1,
+            patch: 0,
+        },
+        rig,
+        capacities: Capacities {
+            max_width: 320,
+            max_edges_per_row: 96,
+            max_chains: 96,
+            max_segments: 96,
+            max_hypotheses: 4,
+        },
+    }
+}
+
+/// A board in memory: answers each `Identify` with the next rig of
+/// `rigs` (the last one again when they run out).
+struct MemBoard {
+    rigs: VecDeque<RigParams>,
+    host: FrameDecoder<HostMessage>,
+    out: VecDeque<u8>,
+    seq: u16,
+}
+
+#[derive(Clone)]
+struct Shared(Arc<Mutex<MemBoard>>);
+
+impl Read for Shared {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let mut b = self.0.lock().unwrap();
+        if b.out.is_empty() {
+            drop(b);
+            std::thread::sleep(Duration::from_millis(1));
+            return Err(ErrorKind::TimedOut.into());
+        }
+        let n = buf.len().min(b.out.len());
+        for x in buf.iter_mut().take(n) {
+            *x = b.out.pop_front().unwrap();
+        }
+        Ok(n)
+    }
+}
+
+impl Write for Shared {
+    fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+        let mut b = self.0.lock().unwrap();
+        let msgs: Vec<HostMessage> = b
+            .host
+            .feed(data)
+            .filter_map(|r| r.ok())
+            .map(|f| f.message)
+            .collect();
+        for m in msgs {
+            if m == HostMessage::Identify {
+                let rig = if b.rigs.len() > 1 {
+                    b.rigs.pop_front().unwrap()
+                } else {
+                    b.rigs[0]
+                };
+                let frame = encode_frame_vec(b.seq, &BoardMessage::Hello(hello(rig))).unwrap();
+                b.seq += 1;
+                b.out.extend(frame);
+            }
+        }
+        Ok(data.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+fn open(rigs: Vec<RigParams>) -> Result<Link, LinkError> {
+    let board = Shared(Arc::new(Mutex::new(MemBoard {
+        rigs: rigs.into(),
+        host: FrameDecoder::new(),
+        out: VecDeque::new(),
+        seq: 0,
+    })));
+    let mut config = LinkConfig::new("mem");
+    config.hello_timeout = Duration::from_millis(30);
+    config.hello_attempts = 3;
+    config.reconnect_attempts = 1;
+    Link::with_opener(
+        config,
+        Box::new(move || Ok(Box::new(board.clone()) as Box<dyn Transport>)),
+    )
+}
+
+/// The rig with field `k` (in `RigParams` order, sizes last) set to `v`.
+fn with_field(k: usize, v: f32) -> RigParams {
+    let mut r = good_rig();
+    match k {
+        0 => r.f = v,
+        1 => r.cx = v,
+        2 => r.cy = v,
+        3 => r.baseline = v,
+        4 => r.mount_height = v,
+        5 => r.sigma_e2 = v,
+        6 => r.d_min = v,
+        _ => r.d_max = v,
+    }
+    r
+}
+
+#[test]
+fn a_good_hello_is_taken() {
+    let link = open(vec![good_rig()]).unwrap();
+    assert_eq!(link.hello().unwrap().rig, good_rig());
+    assert_eq!(link.stats().frames_refused, 0);
+}
+
+#[test]
+fn a_board_that_only_sends_hostile_rigs_gets_no_handshake() {
+    assert!(matches!(
+        open(vec![with_field(0, f32::NAN)]),
+        Err(LinkError::NoHello { .. })
+    ));
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+    /// NaN, infinities and out-of-range values in any rig field of a
+    /// `Hello` are refused at the link and counted; the next good `Hello`
+    /// is the one the link keeps (so the daemon's map and planner get
+    /// only a finite rig).
+    #[test]
+    fn hostile_rigs_are_refused_and_counted(
+        k in 0usize..8,
+        v in prop_oneof![
+            Just(f32::NAN),
+            Just(f32::INFINITY),
+            Just(f32::NEG_INFINITY),
+            Just(-1.0f32),
+        ],
+        zero_size in any::<bool>(),
+    ) {
+        let mut bad = with_field(k, v);
+        if zero_size {
+            bad.width = 0;
+        }
+        // cx, cy may be negative (any finite value), so −1 is no fault there.
+        let hostile = !v.is_finite() || zero_size || ![1, 2].contains(&k);
+        prop_assert_eq!(crate::wire::rig_params_problem(&bad).is_some(), hostile);
+        let link = open(vec![bad, good_rig()]).unwrap();
+        let h = link.hello().unwrap();
+        if hostile {
+            prop_assert_eq!(h.rig, good_rig());
+            prop_assert_eq!(link.stats().frames_refused, 1);
+        } else {
+            prop_assert_eq!(h.rig, bad);
+            prop_assert_eq!(link.stats().frames_refused, 0);
+        }
+        let rig = crate::wire::rig_from_params(&h.rig);
+        prop_assert!([rig.f, rig.cx, rig.cy, rig.baseline, rig.sigma_e2, rig.d_min, rig.d_max]
+            .iter()
+            .all(|x| x.is_finite()));
+    }
+}
