@@ -19,6 +19,7 @@ mod qemu;
 mod setup;
 mod setup_extra;
 mod sh;
+mod soak;
 mod test;
 
 use std::process::ExitCode;
@@ -48,6 +49,9 @@ enum Command {
     /// The benchmarks.
     #[command(subcommand)]
     Bench(Bench),
+    /// The daemon against a board for minutes, through byte faults, board
+    /// resets and port reopenings; checks what it accepted.
+    Soak(soak::SoakArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -73,6 +77,7 @@ fn main() -> ExitCode {
         Command::Bench(Bench::Firmware(o)) => bench_firmware::run(o),
         Command::Bench(Bench::Planner(o)) => bench_planner::run(&o),
         Command::Bench(Bench::Core { args }) => bench::core(&args),
+        Command::Soak(a) => soak::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -67,9 +67,17 @@ pub enum LinkError {
         /// What went wrong last.
         last: String,
     },
-    /// The board refused the configuration or does not report it back.
+    /// The board refused the configuration (`Error(BAD_CONFIG)`, naming
+    /// the field): retrying cannot help.
     #[error("the board refused the configuration: {0}")]
     Configure(String),
+    /// No `Hello` reporting the configured rig came back (the `Configure`
+    /// or the answers were lost): retried like a lost port.
+    #[error("the board did not confirm the configuration: no Hello reporting the configured rig after {attempts} attempts")]
+    Unconfirmed {
+        /// Attempts made.
+        attempts: u32,
+    },
     /// The link was asked to stop.
     #[error("interrupted")]
     Interrupted,
@@ -386,7 +394,8 @@ impl Link {
     /// Send [`LinkConfig::configuration`] (if any), then `Identify`, and
     /// check that the `Hello` reports the rig that was set. A refusal
     /// (`Error` of code `BAD_CONFIG`) is fatal: it names the field. A lost
-    /// answer is tried again (`hello_attempts` times).
+    /// answer is tried again (`hello_attempts` times), then the whole
+    /// handshake is ([`LinkError::Unconfirmed`] is not fatal).
     pub(crate) fn configure_board(&mut self) -> Result<(), LinkError> {
         let Some(c) = self.config.configuration else {
             self.unconfigured = false;
@@ -439,10 +448,9 @@ impl Link {
                 return Err(LinkError::Interrupted);
             }
         }
-        Err(LinkError::Configure(format!(
-            "no Hello reporting the configured rig after {} attempts",
-            self.config.hello_attempts
-        )))
+        Err(LinkError::Unconfirmed {
+            attempts: self.config.hello_attempts,
+        })
     }
 
     /// Read until one message arrives, the deadline passes, or the port fails.

@@ -189,3 +189,74 @@ proptest! {
             .all(|x| x.is_finite()));
     }
 }
+
+/// A board that takes `lost` `Configure`s before one arrives (a noisy
+/// line): the link handshakes again instead of giving up, since only a
+/// refusal (`BAD_CONFIG`) is final (a case the soak found: at 1 % byte
+/// faults a `Configure` and its `Hello` get through together about one
+/// time in seven).
+#[test]
+fn an_unconfirmed_configuration_is_tried_again() {
+    let configures = Arc::new(Mutex::new(0u32));
+    struct Lossy {
+        inner: Shared,
+        configures: Arc<Mutex<u32>>,
+        lost: u32,
+    }
+    impl Read for Lossy {
+        fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+            self.inner.read(buf)
+        }
+    }
+    impl Write for Lossy {
+        fn write(&mut self, data: &[u8]) -> std::io::Result<usize> {
+            let mut dec = FrameDecoder::<HostMessage>::new();
+            for f in dec.feed(data).flatten() {
+                if let HostMessage::Configure(c) = f.message {
+                    let mut n = self.configures.lock().unwrap();
+                    *n += 1;
+                    if *n > self.lost {
+                        let mut b = self.inner.0.lock().unwrap();
+                        let mut rig = good_rig();
+                        (rig.f, rig.cx, rig.cy, rig.baseline) =
+                            (c.rig.f, c.rig.cx, c.rig.cy, c.rig.baseline);
+                        (rig.mount_height, rig.sigma_e2) = (c.rig.mount_height, c.rig.sigma_e2);
+                        b.rigs = VecDeque::from([rig]);
+                    }
+                }
+            }
+            self.inner.write(data)
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let inner = Shared(Arc::new(Mutex::new(MemBoard {
+        rigs: VecDeque::from([good_rig()]),
+        host: FrameDecoder::new(),
+        out: VecDeque::new(),
+        seq: 0,
+    })));
+    let mut config = LinkConfig::new("mem");
+    config.hello_timeout = Duration::from_millis(20);
+    config.hello_attempts = 2;
+    config.reconnect_attempts = 4;
+    config.backoff_initial = Duration::from_millis(1);
+    let mut c = glance_firmware::Config::DEFAULT.to_wire();
+    c.rig.sigma_e2 = 0.963;
+    config.configuration = Some(c);
+    let n = configures.clone();
+    let link = Link::with_opener(
+        config,
+        Box::new(move || {
+            Ok(Box::new(Lossy {
+                inner: inner.clone(),
+                configures: n.clone(),
+                lost: 3,
+            }) as Box<dyn Transport>)
+        }),
+    )
+    .unwrap();
+    assert_eq!(link.hello().unwrap().rig.sigma_e2, 0.963);
+    assert_eq!(*configures.lock().unwrap(), 4);
+}
