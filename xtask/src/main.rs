@@ -5,6 +5,8 @@
 //! * `cargo xtask test` — the README's test command and CI's only step.
 //! * `cargo xtask qemu`, `cargo xtask bench ...` — the firmware in QEMU,
 //!   and the benchmarks; each lives in its own module.
+//! * `cargo xtask soak`, `cargo xtask fuzz`, `cargo xtask miri` — the
+//!   daemon for minutes through faults, the fuzz targets, Miri.
 
 #![cfg_attr(
     not(test),
@@ -14,7 +16,9 @@
 mod bench;
 mod bench_firmware;
 mod bench_planner;
+mod fuzz;
 mod m4cycles;
+mod miri;
 mod qemu;
 mod setup;
 mod setup_extra;
@@ -52,6 +56,10 @@ enum Command {
     /// The daemon against a board for minutes, through byte faults, board
     /// resets and port reopenings; checks what it accepted.
     Soak(soak::SoakArgs),
+    /// Every cargo-fuzz target, one after another (nightly; not in CI).
+    Fuzz(fuzz::FuzzArgs),
+    /// Miri on the no_std crates' tests and the host's unsafe code (nightly).
+    Miri(miri::MiriArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -78,6 +86,8 @@ fn main() -> ExitCode {
         Command::Bench(Bench::Planner(o)) => bench_planner::run(&o),
         Command::Bench(Bench::Core { args }) => bench::core(&args),
         Command::Soak(a) => soak::run(&a),
+        Command::Fuzz(a) => fuzz::run(&a),
+        Command::Miri(a) => miri::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -83,3 +83,76 @@ fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
     note("ready");
     Ok(())
 }
+
+/// The nightly tools of `cargo xtask fuzz` and `cargo xtask miri` (not
+/// part of CI's set-up): the nightly toolchain, with `cargo-fuzz`
+/// (`fuzz`) or the `miri` and `rust-src` components and Miri's sysroot
+/// (`miri`). Each install is bounded in time; what is in place is kept.
+pub fn nightly_tools(fuzz: bool, miri: bool) -> Result<(), String> {
+    use std::time::Duration;
+    step("nightly toolchain");
+    let nightly_ok = || sh::ok(Command::new("cargo").args(["+nightly", "--version"]));
+    if nightly_ok() {
+        note("in place");
+    } else {
+        sh::run_with_timeout(
+            Command::new("rustup").args([
+                "toolchain",
+                "install",
+                "nightly",
+                "--profile",
+                "minimal",
+            ]),
+            Duration::from_secs(600),
+        );
+        if !nightly_ok() {
+            return Err("no nightly toolchain: run `rustup toolchain install nightly`".into());
+        }
+    }
+    if fuzz {
+        step("cargo-fuzz");
+        if sh::ok(Command::new("cargo").args(["fuzz", "--version"])) {
+            note("in place");
+        } else {
+            sh::run_with_timeout(
+                Command::new("cargo").args(["install", "cargo-fuzz", "--locked"]),
+                Duration::from_secs(900),
+            );
+            if !sh::ok(Command::new("cargo").args(["fuzz", "--version"])) {
+                return Err("cargo-fuzz missing: run `cargo install cargo-fuzz`".into());
+            }
+        }
+    }
+    if miri {
+        step("Miri (nightly components miri, rust-src; its sysroot)");
+        let miri_ok = || sh::ok(Command::new("cargo").args(["+nightly", "miri", "--version"]));
+        if miri_ok() {
+            note("in place");
+        } else {
+            sh::run_with_timeout(
+                Command::new("rustup").args([
+                    "component",
+                    "add",
+                    "--toolchain",
+                    "nightly",
+                    "miri",
+                    "rust-src",
+                ]),
+                Duration::from_secs(300),
+            );
+            if !miri_ok() {
+                return Err(
+                    "Miri missing: run `rustup component add --toolchain nightly miri rust-src`"
+                        .into(),
+                );
+            }
+        }
+        if !sh::run_with_timeout(
+            Command::new("cargo").args(["+nightly", "miri", "setup"]),
+            Duration::from_secs(600),
+        ) {
+            return Err("`cargo +nightly miri setup` failed or timed out".into());
+        }
+    }
+    Ok(())
+}

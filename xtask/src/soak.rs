@@ -20,7 +20,9 @@
 //! The daemon runs `--preset spec --sigma-e2 0.963` (the demo's
 //! configuration for the synthetic cameras), `--scene host/scenes/demo.toml`
 //! (the prior map it plans with) from the scene's start pose, with
-//! `--interval 0` and `--mixtures` (the digests of what it accepted).
+//! `--interval 0`, `--capture-timeout 2` (5 with QEMU; a lost
+//! `ObservationEnd` costs that long) and `--mixtures` (the digests of
+//! what it accepted).
 //! The QEMU board's camera shows the start view; the simulated board's
 //! renders it with new noise every frame.
 
@@ -50,9 +52,10 @@ use wire::{Board, Schedule, Wire};
 pub const RSS_GROWTH_BOUND_KIB: u64 = 8 * 1024;
 
 /// Longest time between two observations that passes: a reset costs the
-/// daemon one capture timeout (5 s) and a handshake; a pulled cable a
-/// reconnect with backoff.
-pub const MAX_STALL: Duration = Duration::from_secs(30);
+/// daemon a capture timeout (2 s, 5 s with QEMU) and a handshake, a lost frame of the
+/// observation a capture timeout, a pulled cable a reconnect with
+/// backoff; several can follow one another at 1 % byte faults.
+pub const MAX_STALL: Duration = Duration::from_secs(60);
 
 /// Which board the daemon talks to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -174,11 +177,16 @@ pub struct SoakReport {
     pub plans: u64,
     /// Frames the board sent (intact, before the wire's faults).
     pub frames_sent: u64,
-    /// Frames the daemon rejected (CRC, COBS, length, body) or found
-    /// missing (sequence gaps).
+    /// Frames the board sent that the daemon did not receive intact
+    /// (`frames_sent` less the daemon's `frames_ok`).
     pub frames_lost: u64,
+    /// Of them, those the daemon rejected (CRC, COBS, length, body); the
+    /// others were cut by a dropped delimiter or lost at a reset.
+    pub frames_bad: u64,
     /// Bytes the wire damaged (both directions).
     pub bytes_damaged: u64,
+    /// Bytes the daemon's pty could not take (while it was away).
+    pub bytes_unread: u64,
     /// Board resets and port reopenings injected.
     pub resets: usize,
     pub reopens: usize,
@@ -205,6 +213,8 @@ pub struct SoakReport {
     pub first_observation_s: f64,
     /// Error events of the daemon (not fatal ones: it recovered).
     pub daemon_errors: u64,
+    /// The daemon's own final counts (`LinkStats` of its shutdown event).
+    pub daemon_link: Value,
 }
 
 /// Run a soak; `Err` names each invariant that failed.
@@ -285,6 +295,11 @@ pub fn soak(args: &SoakArgs) -> Result<SoakReport, String> {
         wire.path.display()
     ));
     let log = std::fs::File::create(work.join("daemon.log")).map_err(|e| e.to_string())?;
+    // QEMU's core is slower and shares the machine: a longer silence.
+    let capture_timeout = match args.board {
+        BoardKind::Sim => "2",
+        BoardKind::Qemu => "5",
+    };
     let pose_arg = format!("{},{},{}", pose.x, pose.y, pose.theta.to_degrees());
     let mut daemon = Command::new(&glance)
         .args(["daemon", "--port"])
@@ -299,6 +314,8 @@ pub fn soak(args: &SoakArgs) -> Result<SoakReport, String> {
             "0.963",
             "--hello-timeout",
             "2",
+            "--capture-timeout",
+            capture_timeout,
         ])
         .stdout(Stdio::piped())
         .stderr(log)
@@ -357,8 +374,17 @@ pub fn soak(args: &SoakArgs) -> Result<SoakReport, String> {
     }
     let status = daemon.wait().map_err(|e| e.to_string())?;
     let ws = wire.stop();
-    let _ = std::fs::remove_dir_all(&work);
-    acc.report(args, &ws, status.success())
+    let r = acc.report(args, &ws, status.success());
+    match &r {
+        Ok(_) => {
+            let _ = std::fs::remove_dir_all(&work);
+        }
+        Err(_) => note(&format!(
+            "the daemon's log: {}",
+            work.join("daemon.log").display()
+        )),
+    }
+    r
 }
 
 /// The daemon's events, as they come.
@@ -440,8 +466,10 @@ impl Accumulator {
             cycles: self.cycles,
             plans: self.plans,
             frames_sent: ws.frames_sent,
-            frames_lost: count("frames_bad") + count("frames_missing"),
+            frames_lost: ws.frames_sent.saturating_sub(count("frames_ok")),
+            frames_bad: count("frames_bad"),
             bytes_damaged: ws.bytes_damaged,
+            bytes_unread: ws.bytes_unread,
             resets: ws.resets_at.len(),
             reopens: ws.reopens_at.len(),
             recoveries,
@@ -457,6 +485,7 @@ impl Accumulator {
             longest_stall_s: stall,
             first_observation_s: self.observations_at.first().copied().unwrap_or(f64::NAN),
             daemon_errors: self.errors,
+            daemon_link: link.clone(),
         };
         let p = &mut self.problems;
         p.extend(ws.errors.iter().map(|e| format!("wire: {e}")));

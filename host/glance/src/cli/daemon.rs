@@ -41,6 +41,10 @@ pub struct DaemonArgs {
     /// Seconds to wait for the board's Hello (QEMU needs about 1.5).
     #[arg(long, default_value_t = 1.5)]
     pub hello_timeout: f64,
+    /// Seconds of silence in a capture after which it is given up and
+    /// repeated (a lost ObservationEnd costs this long).
+    #[arg(long, default_value_t = 5.0)]
+    pub capture_timeout: f64,
     /// Board ELF whose defmt table decodes the board's Log frames.
     #[arg(long)]
     pub elf: Option<std::path::PathBuf>,
@@ -98,6 +102,7 @@ pub fn run(args: DaemonArgs) -> Result<(), String> {
     let mut link = LinkConfig::new(&args.port);
     link.baud = args.baud;
     link.hello_timeout = seconds("hello-timeout", args.hello_timeout)?;
+    link.capture_timeout = seconds("capture-timeout", args.capture_timeout)?;
     link.configuration = Some(configuration(args.preset, args.sigma_e2)?);
     let mut config = DaemonConfig::new(link);
     config.interval = seconds("interval", args.interval)?;

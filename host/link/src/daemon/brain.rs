@@ -274,6 +274,8 @@ pub fn edge_feature<'a>(
 }
 
 #[cfg(test)]
+mod hostile;
+#[cfg(test)]
 mod tests {
     use super::*;
     use glance_model::gauss::Hypothesis;

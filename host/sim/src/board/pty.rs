@@ -3,7 +3,7 @@
 //! USB serial port.
 //!
 //! This is the one place of the host crate that calls the C library
-//! directly (`openpty`, `poll`), hence the local `allow(unsafe_code)`. Every
+//! directly (`openpty`, `fcntl`, `poll`), hence the local `allow(unsafe_code)`. Every
 //! unsafe block passes only pointers to live, correctly sized locals and
 //! takes ownership of the file descriptors the call returns exactly once.
 
@@ -57,6 +57,17 @@ impl Pty {
         // SAFETY: openpty succeeded, so both are open descriptors we own.
         let (master, slave) =
             unsafe { (OwnedFd::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
+        // Not inherited by child processes (openpty does not set
+        // close-on-exec): a child holding the master would keep the
+        // terminal up after the board closes it, so the host would never
+        // see its cable pulled.
+        for fd in [master.as_raw_fd(), slave.as_raw_fd()] {
+            // SAFETY: fcntl on a descriptor owned above, with an int flag.
+            let rc = unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
+            if rc != 0 {
+                return Err(io::Error::last_os_error());
+            }
+        }
         // SAFETY: openpty wrote a NUL-terminated path into `name`.
         let path = unsafe { CStr::from_ptr(name.as_ptr()) }
             .to_string_lossy()
@@ -98,6 +109,18 @@ impl Pty {
 mod tests {
     use super::*;
     use std::io::{Read, Write};
+
+    /// Child processes do not inherit the pair (a child holding the
+    /// master kept a pulled cable plugged in; the soak found it).
+    #[test]
+    fn the_pair_is_closed_on_exec() {
+        let pty = Pty::open().unwrap();
+        for fd in [pty.master.as_raw_fd(), pty._slave.as_raw_fd()] {
+            // SAFETY: fcntl F_GETFD on a live descriptor.
+            let flags = unsafe { libc::fcntl(fd, libc::F_GETFD) };
+            assert!(flags >= 0 && flags & libc::FD_CLOEXEC != 0, "{flags}");
+        }
+    }
 
     #[test]
     fn bytes_pass_both_ways_unchanged() {
