@@ -334,3 +334,17 @@ mod tests {
 
 pub mod configure;
 pub mod paths;
+
+/// The number of cases of a randomised test: `n`, or `n / 100` (at least
+/// 2) under Miri, which interprets the code some hundred times slower.
+pub const fn scaled(n: usize) -> usize {
+    if cfg!(miri) {
+        if n / 100 > 2 {
+            n / 100
+        } else {
+            2
+        }
+    } else {
+        n
+    }
+}

@@ -277,7 +277,8 @@ pub fn soak(args: &SoakArgs) -> Result<SoakReport, String> {
         }
     };
     let mut rng = SeededRng::new(args.seed ^ 0x50a6);
-    let tail = (0.2 * seconds).clamp(10.0, 60.0);
+    // No fault in the last part of the run: time to see the recovery.
+    let tail = (0.2 * seconds).clamp(20.0, 60.0);
     let schedule = Schedule::random(seconds, args.every, tail, &mut rng);
     let wire = Wire::start(
         board,
@@ -538,4 +539,17 @@ impl Accumulator {
 /// `cargo xtask soak`.
 pub fn run(args: &SoakArgs) -> Result<(), String> {
     soak(args).map(|_| ())
+}
+
+/// The soak of `cargo xtask test`: one minute on the simulated board at
+/// 1 % byte faults, a board reset and a port reopening every 30 s.
+pub fn ci() -> Result<SoakReport, String> {
+    soak(&SoakArgs {
+        minutes: 1.0,
+        board: BoardKind::Sim,
+        fault_rate: 0.01,
+        every: 30.0,
+        seed: 1,
+        json: None,
+    })
 }

@@ -5,7 +5,9 @@
 //! and `board-link` built and linted (clippy) for the thumb target
 //! (proving `no_std` without heap); every board
 //! built; `cargo test` on the host workspace (which includes the QEMU
-//! hardware-in-the-loop tests, fed the board ELFs built before). The output
+//! hardware-in-the-loop tests, fed the board ELFs built before); a
+//! one-minute soak of the daemon (`soak::ci`, counted as one test; not
+//! run when a test filter is given). The output
 //! ends with one summary line `glance: N passed, N failed, N skipped`.
 //!
 //! Tests that need data or tools this machine lacks report themselves as
@@ -185,7 +187,17 @@ pub fn run(args: &[String]) -> Result<(), String> {
     sh::run(&mut boards_cargo(route, &["build", "--release"]))?;
 
     step("tests: host workspace (unit, property, end-to-end, QEMU)");
-    let t = host_tests(args)?;
+    let mut t = host_tests(args)?;
+    if args.is_empty() {
+        step("soak: the daemon for 1 minute against the simulated board (1 % byte faults, resets, reopenings)");
+        match crate::soak::ci() {
+            Ok(_) => t.passed += 1,
+            Err(e) => {
+                println!("xtask: {e}");
+                t.failed += 1;
+            }
+        }
+    }
     println!(
         "xtask: {} test suites; {} passed, {} failed, {} skipped",
         t.suites, t.passed, t.failed, t.ignored

@@ -122,7 +122,6 @@ fn take<'a>(data: &mut &'a [u8], n: usize) -> &'a [u8] {
     a
 }
 
-
 fuzz_target!(|data: &[u8]| {
     let mut data = data;
     let head = take(&mut data, 4);
@@ -167,8 +166,13 @@ fuzz_target!(|data: &[u8]| {
             }
             2 => encode_frame_vec(host_seq, &HostMessage::Identify).unwrap_or_default(),
             3 => encode_frame_vec(host_seq, &HostMessage::Reset).unwrap_or_default(),
-            4 => encode_frame_vec(host_seq, &HostMessage::Ping { nonce: u32::from(op) << 8 })
-                .unwrap_or_default(),
+            4 => encode_frame_vec(
+                host_seq,
+                &HostMessage::Ping {
+                    nonce: u32::from(op) << 8,
+                },
+            )
+            .unwrap_or_default(),
             5 => encode_frame_vec(host_seq, &HostMessage::Capture { seq: u16::from(op) })
                 .unwrap_or_default(),
             _ => {
@@ -202,8 +206,10 @@ fuzz_target!(|data: &[u8]| {
         // What a decoder of the host's bytes (fed as the board's is, across
         // operations) completes: the messages the board must act on,
         // `None` for a frame it must reject.
-        let frames: Vec<Option<HostMessage>> =
-            host.feed(&bytes).map(|r| r.ok().map(|f| f.message)).collect();
+        let frames: Vec<Option<HostMessage>> = host
+            .feed(&bytes)
+            .map(|r| r.ok().map(|f| f.message))
+            .collect();
         let after = *board.config();
         let mut expect_config = before;
         let mut r = replies.iter();

@@ -78,13 +78,19 @@ fn check_mixture(m: &Mixture) {
 
 fn accounting(s: &Summary) {
     let c = &s.counters;
-    for (side, l, kept) in [("left", &c.left, s.segments_left), ("right", &c.right, s.segments_right)] {
+    for (side, l, kept) in [
+        ("left", &c.left, s.segments_left),
+        ("right", &c.right, s.segments_right),
+    ] {
         let finished = kept as u64
             + l.segment_overflow as u64
             + l.rejected_short as u64
             + l.rejected_slanted as u64
             + l.rejected_residual as u64;
-        assert_eq!(l.chains as u64, finished, "{side}: chains not accounted for: {c:?}");
+        assert_eq!(
+            l.chains as u64, finished,
+            "{side}: chains not accounted for: {c:?}"
+        );
     }
 }
 
@@ -174,7 +180,11 @@ fuzz_target!(|data: &[u8]| {
 
     // The plain matcher on the core's own segments.
     let want = reference(&cfg, small.left_segments(), small.right_segments());
-    assert_eq!(format!("{mixtures:?}"), format!("{want:?}"), "core vs plain matcher");
+    assert_eq!(
+        format!("{mixtures:?}"),
+        format!("{want:?}"),
+        "core vs plain matcher"
+    );
 
     // Every dropped segment is counted: against a core with room for all.
     if roomy_summary.counters.overflows() > 0 {
@@ -182,8 +192,18 @@ fuzz_target!(|data: &[u8]| {
     }
     let c = &summary.counters;
     for (side, lc, mine, all) in [
-        ("left", &c.left, small.left_segments(), roomy.left_segments()),
-        ("right", &c.right, small.right_segments(), roomy.right_segments()),
+        (
+            "left",
+            &c.left,
+            small.left_segments(),
+            roomy.left_segments(),
+        ),
+        (
+            "right",
+            &c.right,
+            small.right_segments(),
+            roomy.right_segments(),
+        ),
     ] {
         if lc.edges_dropped == 0 && lc.chain_overflow == 0 {
             assert_eq!(
@@ -191,7 +211,11 @@ fuzz_target!(|data: &[u8]| {
                 all.len(),
                 "{side}: segments kept + dropped != segments found"
             );
-            assert_eq!(format!("{mine:?}"), format!("{:?}", &all[..mine.len()]), "{side}");
+            assert_eq!(
+                format!("{mine:?}"),
+                format!("{:?}", &all[..mine.len()]),
+                "{side}"
+            );
         }
     }
 });

@@ -4,7 +4,7 @@
 use super::scan::mask16;
 use super::*;
 use crate::arch::cortex_m4;
-use crate::testkit::{step_row, SplitMix64};
+use crate::testkit::{scaled, step_row, SplitMix64};
 
 #[test]
 fn finds_ideal_step_exactly() {
@@ -31,7 +31,7 @@ fn finds_ideal_step_exactly() {
 fn scan_row_matches_reference_scanner() {
     let mut rng = SplitMix64::new(77);
     let mut out = [EdgePoint::EMPTY; 400];
-    for case in 0..3000usize {
+    for case in 0..scaled(3000) {
         let n = (rng.next_u64() % 330) as usize;
         let mut buf = [0u8; 330];
         let row = &mut buf[..n];
@@ -89,7 +89,7 @@ fn scan_row_matches_reference_scanner() {
 #[test]
 fn lane_tests_are_exact() {
     let mut rng = SplitMix64::new(78);
-    for case in 0..20_000usize {
+    for case in 0..scaled(20_000) {
         let mut lo = [0u8; 16];
         let mut hi = [0u8; 16];
         let spread = [2u64, 8, 20, 256][case % 4];
@@ -213,7 +213,7 @@ fn floor_div_matches_integer_division() {
     let int = |x: i32, d: i32| x.div_euclid(d).clamp(-SUBPIXEL / 2, 3 * SUBPIXEL / 2);
     let x_max = 2 * 4 * 255 * SUBPIXEL + 1020;
     let mut checked = 0u64;
-    for den in 1..=DEN_MAX as i32 {
+    for den in (1..=DEN_MAX as i32).step_by(3000 / scaled(3000)) {
         let d = 2 * den;
         // x = k·d − 1 and k·d from below the clamp's low end to above
         // the high end, and the whole numerator range's ends.
@@ -230,7 +230,7 @@ fn floor_div_matches_integer_division() {
         }
     }
     let mut rng = SplitMix64::new(79);
-    for _ in 0..200_000 {
+    for _ in 0..scaled(200_000) {
         let den = 1 + (rng.next_u64() % DEN_MAX as u64) as i32;
         let d = 2 * den;
         let x = (rng.next_u64() % (2 * x_max as u64 + 1)) as i32 - x_max;
@@ -251,7 +251,7 @@ fn m4_row_ends_match_reference_scanner() {
     let mut out = [EdgePoint::EMPTY; 80];
     let mut points = 0usize;
     for n in 0..=72usize {
-        for case in 0..60usize {
+        for case in 0..scaled(60) {
             let mut buf = [0u8; 72];
             let row = &mut buf[..n];
             for (i, p) in row.iter_mut().enumerate() {
@@ -297,6 +297,7 @@ fn threshold_boundary() {
 /// sub-pixel positions and contrasts, 8-bit rounding; the mean squared
 /// error of the detected column.
 #[test]
+#[cfg_attr(miri, ignore = "statistical: 20 000 synthetic edges")]
 fn sigma_e2_measured_on_synthetic_edges() {
     let mut rng = SplitMix64::new(0x005e_ede2);
     let mut row = [0u8; 48];

@@ -12,12 +12,28 @@ use libfuzzer_sys::fuzz_target;
 
 /// Top-level fields of the planner's scene files.
 const SCENE: &[&str] = &[
-    "name", "description", "max_observations", "goal", "robot", "segment", "rig", "obstacles",
-    "gaps", "detour", "viewpoints",
+    "name",
+    "description",
+    "max_observations",
+    "goal",
+    "robot",
+    "segment",
+    "rig",
+    "obstacles",
+    "gaps",
+    "detour",
+    "viewpoints",
 ];
 /// Top-level fields of the demo's scene files (`world.*` for the world).
 const DEMO: &[&str] = &[
-    "name", "description", "goal", "max_observations", "robot", "detour", "gaps", "viewpoints",
+    "name",
+    "description",
+    "goal",
+    "max_observations",
+    "robot",
+    "detour",
+    "gaps",
+    "viewpoints",
     "world",
 ];
 

@@ -34,5 +34,8 @@ pub fn check_parser(data: &[u8], schema: &[&str], parse: impl Fn(&str) -> Result
         let root = path.split(['.', '[']).next().unwrap_or("");
         path == "." || doc.contains_key(root) || schema.contains(&root)
     });
-    assert!(named, "the error does not name a field: {e:?}\n--- input ---\n{text}");
+    assert!(
+        named,
+        "the error does not name a field: {e:?}\n--- input ---\n{text}"
+    );
 }

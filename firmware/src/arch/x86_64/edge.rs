@@ -390,7 +390,7 @@ mod tests {
     /// rounding error could show) and across the clamp's ends.
     #[test]
     fn floor_div_f32_matches_integer_division() {
-        for den in 1..=1020i32 {
+        for den in (1..=1020i32).step_by(if cfg!(miri) { 101 } else { 1 }) {
             let d = 2 * den;
             for t in [-1020, -600, -1, 0, 1, 255, 700, 1020] {
                 let x = 2 * SUBPIXEL * t + (SUBPIXEL + 1) * den;
