@@ -41,7 +41,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Install toolchain components, the thumb target, system packages.
-    Setup,
+    Setup {
+        /// Also the nightly tools of `fuzz` and `miri` (not needed by CI).
+        #[arg(long)]
+        nightly: bool,
+    },
     /// Setup, then fmt, clippy, docs, thumb builds, board builds, all tests.
     Test {
         /// Passed on to `cargo test` (for example a test filter).
@@ -79,7 +83,13 @@ enum Bench {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Setup => setup::run().map(|_| ()),
+        Command::Setup { nightly } => setup::run().and_then(|_| {
+            if nightly {
+                setup_extra::nightly_tools(true, true)
+            } else {
+                Ok(())
+            }
+        }),
         Command::Test { args } => test::run(&args),
         Command::Qemu(a) => qemu::run(a),
         Command::Bench(Bench::Firmware(o)) => bench_firmware::run(o),
