@@ -76,6 +76,7 @@ fn static_memory_of_qvga_fits_32_kib() {
 /// segment column is unbiased (< 0.05 px) and its predicted variance
 /// matches the empirical one over many noise draws (within 20 %).
 #[test]
+#[cfg_attr(miri, ignore = "statistical: hundreds of synthetic frames")]
 fn step_edge_position_unbiased_and_variance_predicted() {
     let mut core = Qvga::new(Config::DEFAULT);
     let mut rng = SplitMix64::new(42);
@@ -197,6 +198,7 @@ fn associate<'a>(m: &Mixture, edges: &'a [TrueEdge]) -> Option<&'a TrueEdge> {
 /// [1.6, 2.4]) and the true match is among the hypotheses in ≥ 99 % of the
 /// left segments.
 #[test]
+#[cfg_attr(miri, ignore = "statistical: hundreds of synthetic frames")]
 fn random_bar_scenes_nees_and_recall() {
     let cfg = Config::DEFAULT;
     let mut core = Qvga::new(cfg);
@@ -437,6 +439,7 @@ fn adversarial_rows_never_panic_and_report_overflows() {
 /// length, the left column at the overlap centre comes from the whole left
 /// fit, off its centre; its stated variance matches the empirical one.
 #[test]
+#[cfg_attr(miri, ignore = "statistical: hundreds of synthetic frames")]
 fn partial_overlap_variance_is_truthful() {
     let mut core = Qvga::new(Config::DEFAULT);
     let mut rng = SplitMix64::new(11);

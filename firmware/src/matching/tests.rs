@@ -282,7 +282,7 @@ fn support_respects_the_disparity_gradient_limit() {
 fn support_is_order_free_and_total() {
     let mut rnd = xorshift(0x2545_f491_4f6c_dd1d_u64);
     let cfg = support_cfg();
-    for trial in 0..200 {
+    for trial in 0..crate::testkit::scaled(200) {
         let n = 1 + (rnd() * 8.0) as usize;
         let mut lefts = std::vec::Vec::new();
         let mut ms = std::vec::Vec::new();
@@ -357,7 +357,7 @@ fn cached_neighbours_give_the_searched_weights() {
     let mut rnd = xorshift(0x1234_5678_9abc_def1_u64);
     let (mut cached_some, mut partial, mut complete) = (0usize, 0usize, 0usize);
     let mut lent_more = 0usize;
-    for trial in 0..150 {
+    for trial in 0..crate::testkit::scaled(150) {
         let mut cfg = support_cfg();
         cfg.thresholds.support_radius = 10.0 + rnd() * 40.0;
         cfg.thresholds.support_dg = 0.1 + rnd();
@@ -465,7 +465,7 @@ fn replayed_trace_is_the_same_mixture() {
     let mut rnd = xorshift(0x0bad_cafe_dead_beef_u64);
     let mut index = ColumnIndex::<64>::new();
     let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
-    for trial in 0..200 {
+    for trial in 0..crate::testkit::scaled(200) {
         let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
         index.build(&cfg, 320, &rights);
         let mut best = [0.0f32; 64];
@@ -519,7 +519,7 @@ fn kept_candidates_give_the_window_mixtures() {
     let mut roomy = CandidateCache::<64>::new();
     let mut tight = CandidateCache::<12>::new();
     let mut counts = [0usize; 2];
-    for _ in 0..200 {
+    for _ in 0..crate::testkit::scaled(200) {
         let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
         index.build(&cfg, 320, &rights);
         let mut best = [0.0f32; 64];
@@ -562,7 +562,7 @@ fn lent_candidates_give_the_window_mixtures() {
     let mut index = ColumnIndex::<64>::new();
     let mut sup = Support::<64>::new();
     let (mut kept, mut not_kept, mut trials_cut) = (0usize, 0usize, 0usize);
-    for trial in 0..200 {
+    for trial in 0..crate::testkit::scaled(200) {
         let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
         index.build(&cfg, 320, &rights);
         let mut best = [0.0f32; 64];
@@ -697,7 +697,7 @@ fn column_index_matches_the_full_scan() {
     let mut full = 0usize;
     // Trials without and with the bucket table.
     let mut bucketed = [0usize; 2];
-    for trial in 0..300 {
+    for trial in 0..crate::testkit::scaled(300) {
         let make = |rnd: &mut dyn FnMut() -> f32| {
             let top = (rnd() * 200.0) as u16;
             let len = 2 + (rnd() * 80.0) as u16;
@@ -781,7 +781,11 @@ fn column_index_matches_the_full_scan() {
     }
     // The index does prune (else this test checks nothing useful).
     assert!(windows * 2 < full, "windows {windows} of {full}");
-    assert!(bucketed[0] > 50 && bucketed[1] > 100, "{bucketed:?}");
+    // (Under Miri too few trials for the counts.)
+    assert!(
+        cfg!(miri) || (bucketed[0] > 50 && bucketed[1] > 100),
+        "{bucketed:?}"
+    );
 }
 
 /// The covariance propagation with nalgebra's fixed-size types gives the
@@ -807,7 +811,7 @@ fn triangulate_is_the_scalar_propagation() {
     let bits = |c: [[f32; 2]; 2]| c.map(|r| r.map(f32::to_bits));
     let mut rnd = xorshift(0x7a1a_6e5d_0c0f_fee1);
     for cfg in [Config::DEFAULT, Config::REAL_CAMERA] {
-        for k in 0..100_000 {
+        for k in 0..crate::testkit::scaled(100_000) {
             let ul = rnd() * 400.0 - 40.0;
             let ur = if k % 97 == 0 {
                 ul - 1e-7

@@ -101,7 +101,7 @@ fn fit_moments_in_i64_are_the_exact_ones() {
         _ => r.next_u64() >> (r.next_u64() % 64),
     };
     let mut given = 0;
-    for _ in 0..100_000 {
+    for _ in 0..crate::testkit::scaled(100_000) {
         let sign = |r: &mut SplitMix64, x: u64| {
             if r.next_u64() % 2 == 0 {
                 x as i64

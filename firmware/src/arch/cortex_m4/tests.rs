@@ -2,7 +2,7 @@
 
 use super::fmath::{floor_div_clamped, fmax, fmax_num, i64_to_f32, u64_to_f32};
 use super::thumb_imm;
-use crate::testkit::SplitMix64;
+use crate::testkit::{scaled, SplitMix64};
 
 #[test]
 fn thumb_immediates_are_the_encodable_ones() {
@@ -15,7 +15,7 @@ fn thumb_immediates_are_the_encodable_ones() {
             all.insert(m << s);
         }
     }
-    for x in 0..(1usize << 20) {
+    for x in (0..(1usize << 20)).step_by((1 << 20) / scaled(1 << 20)) {
         assert_eq!(thumb_imm(x), all.contains(&x), "{x}");
     }
     for &x in &all {
@@ -48,7 +48,7 @@ fn u64_to_f32_rounds_as_the_cast() {
             check(tie | 1);
         }
     }
-    for _ in 0..200_000 {
+    for _ in 0..scaled(200_000) {
         let x = r.next_u64();
         check(x);
         check(x >> (x % 64));
@@ -94,7 +94,7 @@ fn fmax_forms_agree() {
             check(x, y);
         }
     }
-    for _ in 0..100_000 {
+    for _ in 0..scaled(100_000) {
         let x = f32::from_bits(r.next_u64() as u32);
         let y = f32::from_bits(r.next_u64() as u32);
         check(x, y);
@@ -107,7 +107,7 @@ fn fmax_forms_agree() {
 fn floor_div_forms_agree() {
     let x_max = 2 * 4 * 255 * crate::edge::SUBPIXEL + 1020;
     let mut r = SplitMix64::new(17);
-    for den in 1..=1020 {
+    for den in (1..=1020).step_by(3000 / scaled(3000)) {
         for x in [-x_max, x_max, 0, 1, -1, den, -den, 2 * den - 1] {
             assert_eq!(
                 floor_div_clamped(x, den),
@@ -116,7 +116,7 @@ fn floor_div_forms_agree() {
             );
         }
     }
-    for _ in 0..200_000 {
+    for _ in 0..scaled(200_000) {
         let den = 1 + (r.next_u64() % 1020) as i32;
         let x = (r.next_u64() % (2 * x_max as u64 + 1)) as i32 - x_max;
         assert_eq!(
