@@ -63,9 +63,9 @@ mod tests {
 
     #[test]
     fn round_is_libm_round() {
-        check_round(61);
+        check_round(crate::testkit::stride(61) as u32);
         // Ties and their neighbours, and the edges of the fast path.
-        for k in -70_000i32..70_000 {
+        for k in (-70_000i32..70_000).step_by(crate::testkit::stride(1)) {
             for x in [k as f32 + 0.5, k as f32 - 0.5, k as f32] {
                 for y in [
                     x,

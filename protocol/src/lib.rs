@@ -81,6 +81,8 @@ pub mod message;
 pub mod version;
 
 #[cfg(test)]
+mod testkit;
+#[cfg(test)]
 mod tests;
 
 /// Protocol version spoken by this crate (the first field of `Hello`).

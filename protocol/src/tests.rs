@@ -568,7 +568,7 @@ impl serde::Serialize for BoardMessageBody<'_> {
 // ---------------------------------------------------------------- round trips
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: crate::testkit::cases(512), ..ProptestConfig::default() })]
 
     #[test]
     fn board_messages_round_trip(m in board_message(), seq in any::<u16>()) {

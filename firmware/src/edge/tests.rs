@@ -236,7 +236,8 @@ fn floor_div_matches_integer_division() {
         let x = (rng.next_u64() % (2 * x_max as u64 + 1)) as i32 - x_max;
         assert_eq!(floor_div_mul(x, den), int(x, d), "x {x} d {d}");
     }
-    assert!(checked > 1_500_000);
+    // (Fewer denominators under Miri: the sweep's step.)
+    assert!(checked > 1_500_000 / (3000 / scaled(3000)) as u64);
 }
 
 /// The Cortex-M4F scan's row ends (`cortex_m4::edge::left_end` for rows of at least
@@ -277,7 +278,10 @@ fn m4_row_ends_match_reference_scanner() {
             points += want.len();
         }
     }
-    assert!(points > 10_000, "{points} points");
+    assert!(
+        points > if cfg!(miri) { 100 } else { 10_000 },
+        "{points} points"
+    );
 }
 
 #[test]

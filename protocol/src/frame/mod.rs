@@ -275,7 +275,7 @@ mod first_zero_tests {
     fn first_zero_is_the_plain_search() {
         let bytes = [0u8, 1, 0x7F, 0x80, 0x81, 0xFF];
         let mut checked = 0;
-        for i in 0..bytes.len().pow(6) {
+        for i in (0..bytes.len().pow(6)).step_by(if cfg!(miri) { 101 } else { 1 }) {
             let mut buf = [0u8; 6];
             let mut k = i;
             for b in buf.iter_mut() {
@@ -290,6 +290,6 @@ mod first_zero_tests {
                 }
             }
         }
-        assert!(checked > 100_000);
+        assert!(checked > if cfg!(miri) { 1_000 } else { 100_000 });
     }
 }

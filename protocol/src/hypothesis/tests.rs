@@ -83,7 +83,7 @@ fn accepts_weight_is_with_weight_ok() {
         ]
     });
     for w in (0..=u32::MAX)
-        .step_by(4099)
+        .step_by(crate::testkit::stride(4099))
         .map(f32::from_bits)
         .chain(edges)
     {
@@ -118,7 +118,7 @@ fn encode_is_the_reference() {
         }
     };
     let mut ok = 0;
-    for i in 0..400_000 {
+    for i in 0..crate::testkit::scaled(400_000) {
         let (w, mean, cov) = if i % 2 == 0 {
             // Realistic: SPD covariances of the default rig's range.
             let x = rng.uniform(-8.0, 8.0);
@@ -171,6 +171,7 @@ fn sigma_number(c: Result<u16, EncodeError>) -> i32 {
 /// and the code is monotone around it: so a mantissa at least
 /// `SIGMA_MARGIN` from every ideal threshold has the table's code.
 #[test]
+#[cfg_attr(miri, ignore = "exhaustive: every mantissa near every threshold")]
 fn sigma_thresholds_are_near_ideal() {
     let mut worst = 0i64;
     for e in -24i32..=20 {
@@ -211,14 +212,16 @@ fn sigma_thresholds_are_near_ideal() {
 fn check_sigma_code(step: u32) {
     let first = 0x3200_0000u32; // 2^-27
     let last = 0x4B00_0000u32; // 2^23
-    for b in (first..last).step_by(step as usize) {
+    for b in (first..last).step_by(crate::testkit::stride(step as usize)) {
         let s = f32::from_bits(b);
         assert_eq!(sigma_code(s), sigma_code_libm(s), "{s:e} ({b:#010x})");
     }
-    for b in (0..=u32::MAX)
-        .step_by(4099)
-        .chain([0, 0x7F80_0000, 0x7FC0_0000, 0x8000_0000])
-    {
+    for b in (0..=u32::MAX).step_by(crate::testkit::stride(4099)).chain([
+        0,
+        0x7F80_0000,
+        0x7FC0_0000,
+        0x8000_0000,
+    ]) {
         let s = f32::from_bits(b);
         assert_eq!(sigma_code(s), sigma_code_libm(s), "{s:e} ({b:#010x})");
     }
@@ -349,7 +352,7 @@ fn check(weight: f32, mean: [f32; 2], sx: f64, sz: f64, rho: f64) {
 #[test]
 fn precision_over_default_rig_range() {
     let mut rng = Rng::new(1);
-    for _ in 0..20_000 {
+    for _ in 0..crate::testkit::scaled(20_000) {
         let z = rng.uniform(0.5, 12.0);
         let x = z * rng.uniform(-0.5, 0.5);
         // σ from 0.1 mm to 2 m, log-uniform.
@@ -364,7 +367,7 @@ fn precision_over_default_rig_range() {
 #[test]
 fn precision_on_spec_covariances() {
     let mut rng = Rng::new(2);
-    for _ in 0..20_000 {
+    for _ in 0..crate::testkit::scaled(20_000) {
         let z = rng.uniform(0.5, 12.0);
         let x = z * rng.uniform(-0.49, 0.49);
         let n = rng.uniform(20.0, 200.0).floor();
@@ -379,7 +382,7 @@ fn precision_on_spec_covariances() {
 fn every_code_decodes_spd() {
     // Every ρ code against the smallest, largest and a spread of σ codes.
     let sigmas = [0u16, 1, 2560, 6400, 11263, SIGMA_CODE_MAX];
-    for rho in -RHO_CODE_MAX..=RHO_CODE_MAX {
+    for rho in (-RHO_CODE_MAX..=RHO_CODE_MAX).step_by(crate::testkit::stride(1)) {
         for &a in &sigmas {
             for &b in &sigmas {
                 let h = WireHypothesis {
@@ -489,7 +492,7 @@ fn default_rig_average_size() {
         let svv = n * (n * n - 1.0) / 12.0;
         (1.0 / 12.0) * (1.0 / n + dv * dv / svv)
     };
-    while count < 10_000 {
+    while count < crate::testkit::scaled(10_000) {
         let ul = rng.uniform(4.0, 319.0);
         let k = 1 + (rng.next_u64() % 4) as usize;
         let mut ws: Vec<f64> = (0..k).map(|_| rng.uniform(0.05, 1.0)).collect();
