@@ -873,3 +873,23 @@ fn singular_covariances_give_no_hypothesis() {
     assert_eq!(m.candidates, 1, "{m:?}");
     assert!(m.hypotheses.is_empty(), "{m:?}");
 }
+
+/// A candidate whose score underflows to 0 stays out of the mixture
+/// through the support's relaxation too: its 16-bit store keeps every
+/// weight at least 1/65535, so a zero-weight hypothesis recorded there
+/// came back with weight 1.5·10⁻⁵ (as four of the `real-camera` preset's
+/// on motorcycle at 320×240 did).
+#[test]
+fn zero_score_candidates_stay_out_through_the_support() {
+    let l = seg(0, 99, 100.0);
+    let mut slanted = seg(0, 99, 70.0);
+    slanted.slope = 0.05;
+    let rights = [seg(0, 99, 80.0), slanted];
+    let mut cfg = support_cfg();
+    cfg.thresholds.sigma_c = 1e-3;
+    let m = match_segment(&cfg, 0, &l, &rights);
+    assert_eq!(m.candidates, 2, "{m:?}");
+    let out = relaxed(&cfg, &[l], &[m]);
+    assert_eq!(out[0].hypotheses.len(), 1, "{out:?}");
+    assert_eq!(out[0].hypotheses[0].weight, 1.0, "{out:?}");
+}
