@@ -573,7 +573,7 @@ mod fuzz {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: crate::testkit::scaled(128) as u32, ..ProptestConfig::default() })]
         /// Any rows (any lengths, any bytes), any thresholds, any rig: no
         /// panic (overflow checks included in debug builds), consistent
         /// counts, weights that sum to 1 whenever they are finite.

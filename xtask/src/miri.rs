@@ -66,7 +66,11 @@ pub fn run(args: &MiriArgs) -> Result<(), String> {
         "--features",
         "libm/force-soft-floats",
     ])
-    .env("MIRIFLAGS", "-Zmiri-strict-provenance");
+    // Isolation off: proptest reads its regression files.
+    .env(
+        "MIRIFLAGS",
+        "-Zmiri-strict-provenance -Zmiri-disable-isolation",
+    );
     if let Some(f) = &args.filter {
         c.args(["--", f]);
     }

@@ -508,7 +508,7 @@ fn replayed_trace_is_the_same_mixture() {
             assert_eq!(std::format!("{again:?}"), std::format!("{m:?}"));
         }
     }
-    assert!(shorter > 0 && replayed > 0 && missing > 0);
+    assert!(cfg!(miri) || (shorter > 0 && replayed > 0 && missing > 0));
 }
 
 #[test]
@@ -545,7 +545,8 @@ fn kept_candidates_give_the_window_mixtures() {
 #[test]
 fn powf_of_one_is_the_identity() {
     let one = 1.0f32.to_bits();
-    for bits in (0..=one).step_by(97).chain([one, 1]) {
+    let step = if cfg!(miri) { 97 * 1009 } else { 97 };
+    for bits in (0..=one).step_by(step).chain([one, 1]) {
         let x = f32::from_bits(bits);
         assert_eq!(libm::powf(x, 1.0).to_bits(), bits, "{x:e}");
     }
@@ -780,7 +781,11 @@ fn column_index_matches_the_full_scan() {
         }
     }
     // The index does prune (else this test checks nothing useful).
-    assert!(windows * 2 < full, "windows {windows} of {full}");
+    // (Under Miri too few trials for the counts.)
+    assert!(
+        cfg!(miri) || windows * 2 < full,
+        "windows {windows} of {full}"
+    );
     // (Under Miri too few trials for the counts.)
     assert!(
         cfg!(miri) || (bucketed[0] > 50 && bucketed[1] > 100),

@@ -358,7 +358,7 @@ mod any_configure {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: crate::testkit::scaled(512) as u32, ..ProptestConfig::default() })]
         /// Any `Configure` body: no panic; refused with an index below
         /// `CONFIG_FIELDS` and nothing changed, or applied whole (it
         /// reads back as sent).
