@@ -11,7 +11,8 @@
 //! the mixtures accepted and how many of them the board never sent (wrong
 //! mixtures accepted, by digest), the daemon's resident memory at the
 //! first observation and at the end, and the longest stall (the longest
-//! time between two observations). It fails unless: no wrong mixture was
+//! time between two observations, when it began and the injected faults
+//! within it). It fails unless: no wrong mixture was
 //! accepted, every fault was recovered from, the memory grew by at most
 //! [`RSS_GROWTH_BOUND_KIB`], at least one cycle per [`MAX_STALL`] on
 //! average was made, no stall exceeded [`MAX_STALL`], and the daemon
@@ -207,9 +208,12 @@ pub struct SoakReport {
     pub rss_end_kib: u64,
     pub rss_max_kib: u64,
     pub rss_growth_bound_kib: u64,
-    /// Longest time between two observations, and from the start to the
-    /// first one, seconds.
+    /// Longest time between two observations, when it began (from the
+    /// start) and how many injected faults fell in it; from the start to
+    /// the first observation; seconds.
     pub longest_stall_s: f64,
+    pub longest_stall_from_s: f64,
+    pub faults_in_longest_stall: usize,
     pub first_observation_s: f64,
     /// Error events of the daemon (not fatal ones: it recovered).
     pub daemon_errors: u64,
@@ -455,11 +459,15 @@ impl Accumulator {
             .iter()
             .filter(|&&t| self.observations_at.iter().any(|&o| o > t))
             .count();
-        let stall = self
+        let (stall, stall_from) = self
             .observations_at
             .windows(2)
-            .map(|w| w[1] - w[0])
-            .fold(0.0f64, f64::max);
+            .map(|w| (w[1] - w[0], w[0]))
+            .fold((0.0f64, 0.0f64), |a, b| if b.0 > a.0 { b } else { a });
+        let faults_in_stall = faults
+            .iter()
+            .filter(|&&t| t >= stall_from && t <= stall_from + stall)
+            .count();
         let r = SoakReport {
             board: format!("{:?}", args.board).to_lowercase(),
             minutes: args.minutes,
@@ -484,6 +492,8 @@ impl Accumulator {
             rss_max_kib: self.rss_max,
             rss_growth_bound_kib: RSS_GROWTH_BOUND_KIB,
             longest_stall_s: stall,
+            longest_stall_from_s: stall_from,
+            faults_in_longest_stall: faults_in_stall,
             first_observation_s: self.observations_at.first().copied().unwrap_or(f64::NAN),
             daemon_errors: self.errors,
             daemon_link: link.clone(),
