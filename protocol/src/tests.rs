@@ -769,7 +769,8 @@ fn every_single_bit_flip_is_rejected() {
     let mut flips = 0;
     for wire in sample_frames() {
         for i in 0..wire.len() {
-            for bit in 0..8 {
+            // Under Miri one bit of each byte (a different one byte to byte).
+            for bit in (0..8).filter(|b| !cfg!(miri) || *b == i % 8) {
                 let mut bad = wire.clone();
                 bad[i] ^= 1 << bit;
                 // Terminate in case the delimiter itself was hit.
@@ -789,7 +790,7 @@ fn every_single_bit_flip_is_rejected() {
             }
         }
     }
-    assert!(flips > 1000);
+    assert!(flips > if cfg!(miri) { 100 } else { 1000 });
 }
 
 /// Every strict prefix of a frame, terminated, is rejected.
