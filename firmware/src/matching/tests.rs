@@ -540,8 +540,8 @@ fn kept_candidates_give_the_window_mixtures() {
 }
 
 /// The uniqueness term's shortcut for `γ = 1`: `libm::powf(x, 1)` is
-/// `x`, bit for bit, over `[0, 1]` (every 97th `f32` there, and the
-/// ends).
+/// `x`, bit for bit, over `[0, 1]` (every 97th `f32` there, every
+/// 97 873rd under Miri, and the ends).
 #[test]
 fn powf_of_one_is_the_identity() {
     let one = 1.0f32.to_bits();
