@@ -134,7 +134,7 @@ fn fit_moments_in_i64_are_the_exact_ones() {
         assert_eq!(b as i128, ni * c.suv as i128 - su * sv, "{c:?}");
         assert_eq!(cc as i128, ni * c.suu as i128 - su * su, "{c:?}");
     }
-    assert!(given > 1_000, "{given}");
+    assert!(given > crate::testkit::scaled(100_000) / 100, "{given}");
 }
 
 #[test]
