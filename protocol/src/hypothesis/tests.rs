@@ -157,7 +157,10 @@ fn encode_is_the_reference() {
             assert!(split.is_err());
         }
     }
-    assert!(ok > 150_000, "{ok} encodable");
+    assert!(
+        ok > crate::testkit::scaled(400_000) * 3 / 8,
+        "{ok} encodable"
+    );
 }
 
 /// The σ code as a number: an error (beyond the range) counts as
