@@ -76,6 +76,7 @@ fn static_memory_of_qvga_fits_32_kib() {
 /// segment column is unbiased (< 0.05 px) and its predicted variance
 /// matches the empirical one over many noise draws (within 20 %).
 #[test]
+#[cfg_attr(miri, ignore = "statistical: hundreds of synthetic frames")]
 fn step_edge_position_unbiased_and_variance_predicted() {
     let mut core = Qvga::new(Config::DEFAULT);
     let mut rng = SplitMix64::new(42);
@@ -197,6 +198,7 @@ fn associate<'a>(m: &Mixture, edges: &'a [TrueEdge]) -> Option<&'a TrueEdge> {
 /// [1.6, 2.4]) and the true match is among the hypotheses in ≥ 99 % of the
 /// left segments.
 #[test]
+#[cfg_attr(miri, ignore = "statistical: hundreds of synthetic frames")]
 fn random_bar_scenes_nees_and_recall() {
     let cfg = Config::DEFAULT;
     let mut core = Qvga::new(cfg);
@@ -437,6 +439,7 @@ fn adversarial_rows_never_panic_and_report_overflows() {
 /// length, the left column at the overlap centre comes from the whole left
 /// fit, off its centre; its stated variance matches the empirical one.
 #[test]
+#[cfg_attr(miri, ignore = "statistical: hundreds of synthetic frames")]
 fn partial_overlap_variance_is_truthful() {
     let mut core = Qvga::new(Config::DEFAULT);
     let mut rng = SplitMix64::new(11);
@@ -498,10 +501,10 @@ fn triangulation_inverts_projection_and_covariance_is_linearised() {
         assert!((m[0] - x).abs() < 1e-4 && (m[1] - z).abs() < 1e-4);
         // Numerical Jacobian.
         let h = 1e-2;
-        let (pl, _) = triangulate(&cfg, ul + h, ur, 0.0, 0.0).unwrap();
-        let (ml, _) = triangulate(&cfg, ul - h, ur, 0.0, 0.0).unwrap();
-        let (pr, _) = triangulate(&cfg, ul, ur + h, 0.0, 0.0).unwrap();
-        let (mr, _) = triangulate(&cfg, ul, ur - h, 0.0, 0.0).unwrap();
+        let (pl, _) = triangulate(&cfg, ul + h, ur, 0.01, 0.02).unwrap();
+        let (ml, _) = triangulate(&cfg, ul - h, ur, 0.01, 0.02).unwrap();
+        let (pr, _) = triangulate(&cfg, ul, ur + h, 0.01, 0.02).unwrap();
+        let (mr, _) = triangulate(&cfg, ul, ur - h, 0.01, 0.02).unwrap();
         let jl = [(pl[0] - ml[0]) / (2.0 * h), (pl[1] - ml[1]) / (2.0 * h)];
         let jr = [(pr[0] - mr[0]) / (2.0 * h), (pr[1] - mr[1]) / (2.0 * h)];
         let want = [
@@ -570,7 +573,7 @@ mod fuzz {
     }
 
     proptest! {
-        #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+        #![proptest_config(ProptestConfig { cases: crate::testkit::scaled(128) as u32, ..ProptestConfig::default() })]
         /// Any rows (any lengths, any bytes), any thresholds, any rig: no
         /// panic (overflow checks included in debug builds), consistent
         /// counts, weights that sum to 1 whenever they are finite.

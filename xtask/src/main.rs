@@ -5,6 +5,8 @@
 //! * `cargo xtask test` — the README's test command and CI's only step.
 //! * `cargo xtask qemu`, `cargo xtask bench ...` — the firmware in QEMU,
 //!   and the benchmarks; each lives in its own module.
+//! * `cargo xtask soak`, `cargo xtask fuzz`, `cargo xtask miri` — the
+//!   daemon for minutes through faults, the fuzz targets, Miri.
 
 #![cfg_attr(
     not(test),
@@ -14,11 +16,14 @@
 mod bench;
 mod bench_firmware;
 mod bench_planner;
+mod fuzz;
 mod m4cycles;
+mod miri;
 mod qemu;
 mod setup;
 mod setup_extra;
 mod sh;
+mod soak;
 mod test;
 
 use std::process::ExitCode;
@@ -36,7 +41,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Install toolchain components, the thumb target, system packages.
-    Setup,
+    Setup {
+        /// Also the nightly tools of `fuzz` and `miri` (not needed by CI).
+        #[arg(long)]
+        nightly: bool,
+    },
     /// Setup, then fmt, clippy, docs, thumb builds, board builds, all tests.
     Test {
         /// Passed on to `cargo test` (for example a test filter).
@@ -48,6 +57,13 @@ enum Command {
     /// The benchmarks.
     #[command(subcommand)]
     Bench(Bench),
+    /// The daemon against a board for minutes, through byte faults, board
+    /// resets and port reopenings; checks what it accepted.
+    Soak(soak::SoakArgs),
+    /// Every cargo-fuzz target, one after another (nightly; not in CI).
+    Fuzz(fuzz::FuzzArgs),
+    /// Miri on the no_std crates' tests and the host's unsafe code (nightly).
+    Miri(miri::MiriArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -67,12 +83,21 @@ enum Bench {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Setup => setup::run().map(|_| ()),
+        Command::Setup { nightly } => setup::run().and_then(|_| {
+            if nightly {
+                setup_extra::nightly_tools(true, true)
+            } else {
+                Ok(())
+            }
+        }),
         Command::Test { args } => test::run(&args),
         Command::Qemu(a) => qemu::run(a),
         Command::Bench(Bench::Firmware(o)) => bench_firmware::run(o),
         Command::Bench(Bench::Planner(o)) => bench_planner::run(&o),
         Command::Bench(Bench::Core { args }) => bench::core(&args),
+        Command::Soak(a) => soak::run(&a),
+        Command::Fuzz(a) => fuzz::run(&a),
+        Command::Miri(a) => miri::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -355,5 +355,6 @@ pub fn match_segment_found_into(
             uniform
         };
     }
+    out.drop_weightless();
     out.candidates = candidates;
 }

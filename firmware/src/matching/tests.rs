@@ -290,7 +290,7 @@ fn random_hypotheses<R: FnMut() -> f32>(
 fn support_is_order_free_and_total() {
     let mut rnd = xorshift(0x2545_f491_4f6c_dd1d_u64);
     let cfg = support_cfg();
-    for trial in 0..200 {
+    for trial in 0..crate::testkit::scaled(200) {
         let n = 1 + (rnd() * 8.0) as usize;
         let mut lefts = std::vec::Vec::new();
         let mut ms = std::vec::Vec::new();
@@ -355,7 +355,7 @@ fn cached_neighbours_give_the_searched_weights() {
     let mut rnd = xorshift(0x1234_5678_9abc_def1_u64);
     let (mut cached_some, mut partial, mut complete) = (0usize, 0usize, 0usize);
     let mut lent_more = 0usize;
-    for trial in 0..150 {
+    for trial in 0..crate::testkit::scaled(150) {
         let mut cfg = support_cfg();
         cfg.thresholds.support_radius = 10.0 + rnd() * 40.0;
         cfg.thresholds.support_dg = 0.1 + rnd();
@@ -452,7 +452,7 @@ fn replayed_trace_is_the_same_mixture() {
     let mut rnd = xorshift(0x0bad_cafe_dead_beef_u64);
     let mut index = ColumnIndex::<64>::new();
     let (mut shorter, mut replayed, mut missing) = (0usize, 0usize, 0usize);
-    for trial in 0..200 {
+    for trial in 0..crate::testkit::scaled(200) {
         let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
         index.build(&cfg, 320, &rights);
         let mut best = [0.0f32; 64];
@@ -495,7 +495,7 @@ fn replayed_trace_is_the_same_mixture() {
             assert_eq!(std::format!("{again:?}"), std::format!("{m:?}"));
         }
     }
-    assert!(shorter > 0 && replayed > 0 && missing > 0);
+    assert!(cfg!(miri) || (shorter > 0 && replayed > 0 && missing > 0));
 }
 
 #[test]
@@ -506,7 +506,7 @@ fn kept_candidates_give_the_window_mixtures() {
     let mut roomy = CandidateCache::<64>::new();
     let mut tight = CandidateCache::<12>::new();
     let mut counts = [0usize; 2];
-    for _ in 0..200 {
+    for _ in 0..crate::testkit::scaled(200) {
         let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
         index.build(&cfg, 320, &rights);
         let mut best = [0.0f32; 64];
@@ -527,12 +527,13 @@ fn kept_candidates_give_the_window_mixtures() {
 }
 
 /// The uniqueness term's shortcut for `γ = 1`: `libm::powf(x, 1)` is
-/// `x`, bit for bit, over `[0, 1]` (every 97th `f32` there, and the
-/// ends).
+/// `x`, bit for bit, over `[0, 1]` (every 97th `f32` there, every
+/// 97 873rd under Miri, and the ends).
 #[test]
 fn powf_of_one_is_the_identity() {
     let one = 1.0f32.to_bits();
-    for bits in (0..=one).step_by(97).chain([one, 1]) {
+    let step = if cfg!(miri) { 97 * 1009 } else { 97 };
+    for bits in (0..=one).step_by(step).chain([one, 1]) {
         let x = f32::from_bits(bits);
         assert_eq!(libm::powf(x, 1.0).to_bits(), bits, "{x:e}");
     }
@@ -549,7 +550,7 @@ fn lent_candidates_give_the_window_mixtures() {
     let mut index = ColumnIndex::<64>::new();
     let mut sup = Support::<64>::new();
     let (mut kept, mut not_kept, mut trials_cut) = (0usize, 0usize, 0usize);
-    for trial in 0..200 {
+    for trial in 0..crate::testkit::scaled(200) {
         let (lefts, rights, cfg) = random_real_camera_frame(&mut rnd);
         index.build(&cfg, 320, &rights);
         let mut best = [0.0f32; 64];
@@ -684,7 +685,7 @@ fn column_index_matches_the_full_scan() {
     let mut full = 0usize;
     // Trials without and with the bucket table.
     let mut bucketed = [0usize; 2];
-    for trial in 0..300 {
+    for trial in 0..crate::testkit::scaled(300) {
         let make = |rnd: &mut dyn FnMut() -> f32| {
             let top = (rnd() * 200.0) as u16;
             let len = 2 + (rnd() * 80.0) as u16;
@@ -767,8 +768,16 @@ fn column_index_matches_the_full_scan() {
         }
     }
     // The index does prune (else this test checks nothing useful).
-    assert!(windows * 2 < full, "windows {windows} of {full}");
-    assert!(bucketed[0] > 50 && bucketed[1] > 100, "{bucketed:?}");
+    // (Under Miri too few trials for the counts.)
+    assert!(
+        cfg!(miri) || windows * 2 < full,
+        "windows {windows} of {full}"
+    );
+    // (Under Miri too few trials for the counts.)
+    assert!(
+        cfg!(miri) || (bucketed[0] > 50 && bucketed[1] > 100),
+        "{bucketed:?}"
+    );
 }
 
 /// The covariance propagation with nalgebra's fixed-size types gives the
@@ -794,7 +803,7 @@ fn triangulate_is_the_scalar_propagation() {
     let bits = |c: [[f32; 2]; 2]| c.map(|r| r.map(f32::to_bits));
     let mut rnd = xorshift(0x7a1a_6e5d_0c0f_fee1);
     for cfg in [Config::DEFAULT, Config::REAL_CAMERA] {
-        for k in 0..100_000 {
+        for k in 0..crate::testkit::scaled(100_000) {
             let ul = rnd() * 400.0 - 40.0;
             let ur = if k % 97 == 0 {
                 ul - 1e-7
@@ -802,13 +811,77 @@ fn triangulate_is_the_scalar_propagation() {
                 ul - rnd() * 90.0
             };
             let (var_l, var_r) = (rnd() * 0.1, if k % 13 == 0 { 0.0 } else { rnd() * 0.1 });
+            let (m, c) = scalar(&cfg, ul, ur, var_l, var_r);
             let Some((mean, cov)) = triangulate(&cfg, ul, ur, var_l, var_r) else {
-                assert!(ul - ur <= 0.0);
+                // Not in front, or a singular covariance (a zero variance).
+                let det = c[0][0] as f64 * c[1][1] as f64 - (c[0][1] as f64).powi(2);
+                assert!(
+                    ul - ur <= 0.0
+                        || var_l == 0.0
+                        || var_r == 0.0
+                        || det <= 2e-6 * (c[0][0] as f64 * c[1][1] as f64),
+                    "{ul} {ur} {var_l} {var_r}"
+                );
                 continue;
             };
-            let (m, c) = scalar(&cfg, ul, ur, var_l, var_r);
             assert_eq!(mean.map(f32::to_bits), [m[1], m[0]].map(f32::to_bits));
             assert_eq!(bits(cov), bits(c), "{ul} {ur} {var_l} {var_r}");
         }
     }
+}
+
+/// A candidate whose score underflows to 0 beside a positive one is not
+/// a hypothesis (its weight would be 0): every weight is in `(0, 1]`,
+/// and it counts as a candidate not kept (a case the core's fuzzer found).
+#[test]
+fn zero_score_candidates_are_not_hypotheses() {
+    let l = seg(0, 99, 100.0);
+    let mut slanted = seg(0, 99, 70.0);
+    slanted.slope = 0.05;
+    let rights = [seg(0, 99, 80.0), slanted];
+    let mut cfg = Config::DEFAULT;
+    // exp(−0.05² / (2 · 0.001²)) = exp(−1250): 0 in f32.
+    cfg.thresholds.sigma_c = 1e-3;
+    let m = match_segment(&cfg, 0, &l, &rights);
+    assert_eq!(m.candidates, 2, "{m:?}");
+    assert_eq!(m.hypotheses.len(), 1, "{m:?}");
+    assert_eq!(m.hypotheses[0].weight, 1.0);
+    assert!((m.hypotheses[0].image.disparity() - 20.0).abs() < 1e-3);
+}
+
+/// A rig so small that the covariance's entries underflow (a valid
+/// `Configure`: baseline 1e-30 m) gives no hypothesis rather than one
+/// with a zero covariance; a zero variance (a singular covariance) none
+/// either (a case the core's fuzzer found).
+#[test]
+fn singular_covariances_give_no_hypothesis() {
+    let mut cfg = Config::DEFAULT;
+    assert!(triangulate(&cfg, 100.0, 80.0, 0.04, 0.04).is_some());
+    assert!(triangulate(&cfg, 100.0, 80.0, 0.04, 0.0).is_none());
+    cfg.rig.baseline = 1e-30;
+    assert!(triangulate(&cfg, 100.0, 80.0, 0.04, 0.04).is_none());
+    let l = seg(0, 99, 100.0);
+    let m = match_segment(&cfg, 0, &l, &[seg(0, 99, 80.0)]);
+    assert_eq!(m.candidates, 1, "{m:?}");
+    assert!(m.hypotheses.is_empty(), "{m:?}");
+}
+
+/// A candidate whose score underflows to 0 stays out of the mixture
+/// through the support's relaxation too: its 16-bit store keeps every
+/// weight at least 1/65535, so a zero-weight hypothesis recorded there
+/// came back with weight 1.5·10⁻⁵ (as four of the `real-camera` preset's
+/// on motorcycle at 320×240 did).
+#[test]
+fn zero_score_candidates_stay_out_through_the_support() {
+    let l = seg(0, 99, 100.0);
+    let mut slanted = seg(0, 99, 70.0);
+    slanted.slope = 0.05;
+    let rights = [seg(0, 99, 80.0), slanted];
+    let mut cfg = support_cfg();
+    cfg.thresholds.sigma_c = 1e-3;
+    let m = match_segment(&cfg, 0, &l, &rights);
+    assert_eq!(m.candidates, 2, "{m:?}");
+    let out = relaxed(&cfg, &[l], &[m]);
+    assert_eq!(out[0].hypotheses.len(), 1, "{out:?}");
+    assert_eq!(out[0].hypotheses[0].weight, 1.0, "{out:?}");
 }

@@ -101,7 +101,7 @@ fn fit_moments_in_i64_are_the_exact_ones() {
         _ => r.next_u64() >> (r.next_u64() % 64),
     };
     let mut given = 0;
-    for _ in 0..100_000 {
+    for _ in 0..crate::testkit::scaled(100_000) {
         let sign = |r: &mut SplitMix64, x: u64| {
             if r.next_u64() % 2 == 0 {
                 x as i64
@@ -134,7 +134,7 @@ fn fit_moments_in_i64_are_the_exact_ones() {
         assert_eq!(b as i128, ni * c.suv as i128 - su * sv, "{c:?}");
         assert_eq!(cc as i128, ni * c.suu as i128 - su * su, "{c:?}");
     }
-    assert!(given > 1_000, "{given}");
+    assert!(given > crate::testkit::scaled(100_000) / 100, "{given}");
 }
 
 #[test]

@@ -71,9 +71,17 @@ pub enum LinkError {
         /// What went wrong last.
         last: String,
     },
-    /// The board refused the configuration or does not report it back.
+    /// The board refused the configuration (`Error(BAD_CONFIG)`, naming
+    /// the field): retrying cannot help.
     #[error("the board refused the configuration: {0}")]
     Configure(String),
+    /// No `Hello` reporting the configured rig came back (the `Configure`
+    /// or the answers were lost): retried like a lost port.
+    #[error("the board did not confirm the configuration: no Hello reporting the configured rig after {attempts} attempts")]
+    Unconfirmed {
+        /// Attempts made.
+        attempts: u32,
+    },
     /// The link was asked to stop.
     #[error("interrupted")]
     Interrupted,
@@ -436,7 +444,8 @@ impl Link {
     /// Send [`LinkConfig::configuration`] (if any), then `Identify`, and
     /// check that the `Hello` reports the rig that was set. A refusal
     /// (`Error` of code `BAD_CONFIG`) is fatal: it names the field. A lost
-    /// answer is tried again (`hello_attempts` times).
+    /// answer is tried again (`hello_attempts` times), then the whole
+    /// handshake is ([`LinkError::Unconfirmed`] is not fatal).
     pub(crate) fn configure_board(&mut self) -> Result<(), LinkError> {
         let Some(c) = self.config.configuration else {
             self.unconfigured = false;
@@ -489,10 +498,9 @@ impl Link {
                 return Err(LinkError::Interrupted);
             }
         }
-        Err(LinkError::Configure(format!(
-            "no Hello reporting the configured rig after {} attempts",
-            self.config.hello_attempts
-        )))
+        Err(LinkError::Unconfirmed {
+            attempts: self.config.hello_attempts,
+        })
     }
 
     /// Read until one message arrives, the deadline passes, or the port fails.
@@ -545,6 +553,16 @@ impl Link {
                         self.stats.logs_undecodable += 1;
                     }
                 }
+                Received::Message(BoardMessage::Hello(h))
+                    if crate::wire::rig_params_problem(&h.rig).is_some() =>
+                {
+                    // NaN, infinity or an out-of-range rig value: refused
+                    // and counted, never used for triangulation.
+                    self.stats.frames_refused += 1;
+                    let why = crate::wire::rig_params_problem(&h.rig).unwrap_or_default();
+                    let m = format!("Hello refused: {why}");
+                    self.say(&m);
+                }
                 Received::Message(BoardMessage::Error(e)) => {
                     let m = board_error_text(&e);
                     self.say(&m);
@@ -555,3 +573,6 @@ impl Link {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -34,6 +34,7 @@ pub mod roadmap;
 pub mod scene;
 pub mod search;
 pub mod tables;
+pub mod toml_de;
 
 use std::time::{Duration, Instant};
 
