@@ -404,7 +404,7 @@ fn explore(brain: &Brain, pose: &Pose) -> Option<([f64; 2], f64)> {
         })
 }
 
-/// Run `policy` (`glance` or `look-once`) on world `g` (index `index`) through `station`.
+/// Run `policy` (`glance`, `glance-prior` or `look-once`) on world `g` (index `index`) through `station`.
 pub fn run(
     station: &mut Station,
     g: &GeneratedWorld,
@@ -435,21 +435,26 @@ pub fn run(
     };
     let mut done = false;
     let mut first_plan_at: Option<u32> = None;
-    for _ in 0..steps {
-        let wire = station.capture(odo.truth)?;
-        row.observations += 1;
-        let mut obs = observation(robot.pose, &wire);
-        if odo.cov.iter().any(|c| *c != 0.0) {
-            obs.pose_cov = Some(odo.cov);
+    // glance-prior plans from the prior map before its first look: looking
+    // at all is the plan's choice.
+    brain.plan_unseen = policy == Policy::GlancePrior;
+    for step in 0..steps {
+        if step > 0 || !brain.plan_unseen {
+            let wire = station.capture(odo.truth)?;
+            row.observations += 1;
+            let mut obs = observation(robot.pose, &wire);
+            if odo.cov.iter().any(|c| *c != 0.0) {
+                obs.pose_cov = Some(odo.cov);
+            }
+            lose_truth(
+                &mut obs,
+                &odo.truth,
+                &edges,
+                realism.truth_missing,
+                &mut loss_rng,
+            );
+            brain.fuse(&obs);
         }
-        lose_truth(
-            &mut obs,
-            &odo.truth,
-            &edges,
-            realism.truth_missing,
-            &mut loss_rng,
-        );
-        brain.fuse(&obs);
         // The plan made at the first plan looks at most M times ahead;
         // each replan gets what is left of that budget, so the robot
         // executes the tree it was promised (replanning with a fresh
@@ -492,13 +497,19 @@ pub fn run(
                         path,
                         ..
                     } => {
-                        let path = if path.is_empty() { vec![viewpoint] } else { path };
+                        let path = if path.is_empty() {
+                            vec![viewpoint]
+                        } else {
+                            path
+                        };
                         (path, None, Some(heading))
                     }
                 }
             }
             Err(NoPlan::NoGapSeen) => match explore(&brain, &robot.pose) {
-                Some((v, h)) if policy == Policy::Glance && row.explorations < MAX_EXPLORATIONS => {
+                Some((v, h))
+                    if policy != Policy::LookOnce && row.explorations < MAX_EXPLORATIONS =>
+                {
                     row.explorations += 1;
                     (vec![v], None, Some(h))
                 }

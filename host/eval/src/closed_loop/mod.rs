@@ -26,8 +26,14 @@ pub use summary::{BenchReport, PolicySummary};
 /// A policy of the benchmark.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Policy {
-    /// The branch-and-bound plan, replanning after every observation.
+    /// The branch-and-bound plan, replanning after every observation; the
+    /// first plan after a look from the start.
     Glance,
+    /// As `glance`, but the first plan is made from the prior map before
+    /// any look (a gap not seen yet enters the plan with the prior map's
+    /// expected edges), so whether and where to look first is the plan's
+    /// choice too.
+    GlancePrior,
     /// Always the detour.
     Detour,
     /// One observation from the start, then a gap known passable (eq. 5)
@@ -39,8 +45,9 @@ pub enum Policy {
 
 impl Policy {
     /// Every policy, in table order.
-    pub const ALL: [Policy; 4] = [
+    pub const ALL: [Policy; 5] = [
         Policy::Glance,
+        Policy::GlancePrior,
         Policy::Detour,
         Policy::LookOnce,
         Policy::Oracle,
@@ -50,6 +57,7 @@ impl Policy {
     pub fn name(self) -> &'static str {
         match self {
             Policy::Glance => "glance",
+            Policy::GlancePrior => "glance-prior",
             Policy::Detour => "detour",
             Policy::LookOnce => "look-once",
             Policy::Oracle => "oracle",
@@ -128,7 +136,7 @@ pub fn run(
                 let needs_board = opts
                     .policies
                     .iter()
-                    .any(|p| matches!(p, Policy::Glance | Policy::LookOnce));
+                    .any(|p| matches!(p, Policy::Glance | Policy::GlancePrior | Policy::LookOnce));
                 let mut station = if needs_board {
                     match station::Station::start(
                         s.noise_sigma,
@@ -200,7 +208,8 @@ fn one_world(
     for &p in &opts.policies {
         let row = match p {
             Policy::Detour | Policy::Oracle => Ok(episode::offline(&g, index, p, costs)),
-            Policy::Glance | Policy::LookOnce => match station.as_deref_mut() {
+            Policy::Glance | Policy::GlancePrior | Policy::LookOnce => match station.as_deref_mut()
+            {
                 Some(st) => episode::run(st, &g, index, p, realism, costs),
                 None => Err("no simulated board".into()),
             },

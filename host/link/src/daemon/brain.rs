@@ -33,7 +33,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use glance_model::fusion::{FusionReport, Observation, WorldMap};
-use glance_model::gauss::{Feature, Gaussian2, CHI2_2_99};
+use glance_model::gauss::{Feature, Gaussian2, Hypothesis, CHI2_2_99};
 use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
 use glance_model::visibility::Obstacle;
@@ -106,6 +106,11 @@ pub struct Brain {
     pub rig: Rig,
     /// Planner options.
     pub options: PlannerOptions,
+    /// Plan with the prior map's expected edge ([`edge_prior`], one
+    /// hypothesis) where no map feature bounds a gap yet, so that looking
+    /// at a gap not seen so far is a choice of the plan (and so is not
+    /// looking at all). Off: such gaps are left out of the problem.
+    pub plan_unseen: bool,
 }
 
 /// Why no plan could be made.
@@ -125,6 +130,7 @@ impl Brain {
             map: WorldMap::new(),
             rig,
             options: PlannerOptions::default(),
+            plan_unseen: false,
         }
     }
 
@@ -155,13 +161,29 @@ impl Brain {
         let mut gaps = Vec::new();
         let mut unseen = Vec::new();
         for g in &self.prior.gaps {
-            let fa = self.edge_feature(g, 0, None);
-            let fb = fa
-                .as_ref()
-                .and_then(|fa| self.edge_feature(g, 1, Some(fa.id)));
-            let (Some(fa), Some(fb)) = (fa, fb) else {
-                unseen.push(g.name.clone());
-                continue;
+            let [fa, fb] = pair::gap_edges(&self.map, g);
+            let (fa, fb) = match (fa, fb) {
+                (Some(fa), Some(fb)) => (fa, fb),
+                // Both edges from the prior map: a width from one observed
+                // edge and one expected edge mixes a world-frame observation
+                // (its capture pose's error in it) with the prior's place.
+                _ if self.plan_unseen => {
+                    unseen.push(g.name.clone());
+                    let gi = gaps.len() + unseen.len();
+                    let expected = |side: usize| Feature {
+                        // Out of the map's range of ids (it counts up from 0).
+                        id: u32::MAX - 2 * gi as u32 - side as u32,
+                        hypotheses: vec![Hypothesis {
+                            weight: 1.0,
+                            position: edge_prior(g, side),
+                        }],
+                    };
+                    (expected(0), expected(1))
+                }
+                _ => {
+                    unseen.push(g.name.clone());
+                    continue;
+                }
             };
             for f in [&fa, &fb] {
                 if !features.iter().any(|x| x.id == f.id) {
@@ -272,6 +294,8 @@ pub fn edge_feature<'a>(
     }
     Some(kept)
 }
+
+mod pair;
 
 #[cfg(test)]
 mod hostile;

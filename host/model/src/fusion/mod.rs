@@ -34,12 +34,22 @@
 //! With every hypothesis visible the rule is symmetric in map and
 //! observation, so fusing two observations in either order gives the same
 //! map (tested).
+//!
+//! **Relative covariance.** Beside each hypothesis's world covariance
+//! (which includes the capture pose's uncertainty, step 1) the map keeps
+//! its *relative* covariance ([`MapFeature::relative_cov`]): the same
+//! fusion of the same pairs with the pose term left out. A rigid error of
+//! the capture pose moves every point of one capture together, so it
+//! cancels in the distance between two features seen in the same
+//! captures: a gap's width (eq. 3) is known to the relative covariance,
+//! its place in the world only to the world covariance. Relative drift
+//! between captures that saw only one edge each is not in it.
 
 mod observation;
 
 pub use observation::{Observation, ObservedHypothesis, ObservedMixture, ObservedSegment};
 
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::gauss::{Feature, Gaussian2, Hypothesis, CHI2_2_99};
@@ -106,6 +116,12 @@ pub struct MapFeature {
     pub heights: Option<(f64, f64)>,
     /// How many observations have been fused into it.
     pub observations: u32,
+    /// Per hypothesis (in order), its covariance (m², world frame) without
+    /// the capture poses' uncertainty (module docs, *relative covariance*).
+    /// Empty for a feature that did not come from observations: its world
+    /// covariances stand.
+    #[serde(default)]
+    pub relative_cov: Vec<Matrix2<f64>>,
 }
 
 /// Heights `(z_bottom, z_top)` (m) assumed for a feature whose segment
@@ -113,6 +129,19 @@ pub struct MapFeature {
 pub const DEFAULT_HEIGHTS: (f64, f64) = (0.0, 1.5);
 
 impl MapFeature {
+    /// The mixture with each hypothesis's relative covariance in place of
+    /// its world covariance (module docs): what the distance between two
+    /// features seen in the same captures is known to.
+    pub fn relative(&self) -> Feature {
+        let mut f = self.feature.clone();
+        if self.relative_cov.len() == f.hypotheses.len() {
+            for (h, c) in f.hypotheses.iter_mut().zip(&self.relative_cov) {
+                h.position.cov = *c;
+            }
+        }
+        f
+    }
+
     /// The segment's heights above the floor, or [`DEFAULT_HEIGHTS`].
     pub fn heights_or_default(&self) -> (f64, f64) {
         self.heights.unwrap_or(DEFAULT_HEIGHTS)
@@ -202,17 +231,32 @@ impl WorldMap {
         hypotheses: Vec<Hypothesis>,
         heights: Option<(f64, f64)>,
     ) -> Option<u32> {
+        let tracked = hypotheses
+            .into_iter()
+            .map(|h| (h, h.position.cov))
+            .collect();
+        self.insert_tracked(tracked, heights)
+    }
+
+    /// [`WorldMap::insert`] with each hypothesis's relative covariance.
+    fn insert_tracked(
+        &mut self,
+        hypotheses: Vec<Tracked>,
+        heights: Option<(f64, f64)>,
+    ) -> Option<u32> {
         let id = self.next_id;
-        let mut feature = Feature { id, hypotheses };
-        prune(&mut feature, &self.config);
-        if feature.hypotheses.is_empty() {
+        let mut hypotheses = hypotheses;
+        prune(&mut hypotheses, &self.config);
+        if hypotheses.is_empty() {
             return None;
         }
+        let (hypotheses, relative_cov) = hypotheses.into_iter().unzip();
         self.next_id = self.next_id.wrapping_add(1);
         self.features.push(MapFeature {
-            feature,
+            feature: Feature { id, hypotheses },
             heights,
             observations: 1,
+            relative_cov,
         });
         Some(id)
     }
@@ -223,14 +267,29 @@ impl WorldMap {
     pub fn fuse(&mut self, obs: &Observation, rig: &Rig, obstacles: &[Obstacle]) -> FusionReport {
         let cfg = self.config;
         let mut report = FusionReport::default();
-        let world: Vec<Vec<Hypothesis>> = obs
+        let tracked: Vec<Vec<Tracked>> = obs
             .mixtures
             .iter()
             .map(|m| {
-                let mut hs = obs.world_hypotheses(m);
-                hs.retain(valid);
+                let mut hs: Vec<Tracked> = m
+                    .hypotheses
+                    .iter()
+                    .map(|h| {
+                        let w = Hypothesis {
+                            weight: h.weight,
+                            position: obs.to_world(&h.position),
+                        };
+                        let r = obs.pose.covariance_to_world(&h.position.cov);
+                        (w, (r + r.transpose()) * 0.5)
+                    })
+                    .collect();
+                hs.retain(|(h, _)| valid(h));
                 hs
             })
+            .collect();
+        let world: Vec<Vec<Hypothesis>> = tracked
+            .iter()
+            .map(|hs| hs.iter().map(|(h, _)| *h).collect())
             .collect();
 
         // Evidence of every (mixture, feature) pair with a gated hypothesis pair.
@@ -255,15 +314,7 @@ impl WorldMap {
             mixture_taken[mi] = true;
             feature_taken[fi] = true;
             let mf = &mut self.features[fi];
-            update_feature(
-                &mut mf.feature,
-                &world[mi],
-                obs,
-                rig,
-                obstacles,
-                &cfg,
-                &mut report,
-            );
+            update_feature(mf, &tracked[mi], obs, rig, obstacles, &cfg, &mut report);
             mf.observations = mf.observations.saturating_add(1);
             if let Some(h) = heights_of(&obs.mixtures[mi], &world[mi], obs, rig) {
                 mf.heights = Some(h);
@@ -276,7 +327,7 @@ impl WorldMap {
                 continue;
             }
             let heights = heights_of(&obs.mixtures[mi], hs, obs, rig);
-            if let Some(id) = self.insert(hs.clone(), heights) {
+            if let Some(id) = self.insert_tracked(tracked[mi].clone(), heights) {
                 report.created.push(id);
             }
         }
@@ -305,22 +356,42 @@ fn pairs<'a>(
     })
 }
 
+/// A hypothesis with its relative covariance (module docs).
+type Tracked = (Hypothesis, Matrix2<f64>);
+
+/// The relative covariance of the fusion of two hypotheses whose relative
+/// covariances are `a` and `b` (information form, as [`fuse_gaussians`]);
+/// `a` when singular.
+fn fuse_relative(a: &Matrix2<f64>, b: &Matrix2<f64>) -> Matrix2<f64> {
+    let g = |c: &Matrix2<f64>| Gaussian2::new(Vector2::zeros(), *c);
+    fuse_gaussians(&g(a), &g(b)).map_or(*a, |f| f.cov)
+}
+
 /// Steps 4–6 of the module docs for one associated (feature, mixture) pair.
 fn update_feature(
-    feature: &mut Feature,
-    observed: &[Hypothesis],
+    mf: &mut MapFeature,
+    observed: &[Tracked],
     obs: &Observation,
     rig: &Rig,
     obstacles: &[Obstacle],
     cfg: &FusionConfig,
     report: &mut FusionReport,
 ) {
-    let gated: Vec<_> = pairs(&feature.hypotheses, observed, cfg.gate).collect();
+    let feature = &mf.feature;
+    let relative = |i: usize| {
+        mf.relative_cov
+            .get(i)
+            .copied()
+            .filter(|_| mf.relative_cov.len() == feature.hypotheses.len())
+            .unwrap_or(feature.hypotheses[i].position.cov)
+    };
+    let seen: Vec<Hypothesis> = observed.iter().map(|(h, _)| *h).collect();
+    let gated: Vec<_> = pairs(&feature.hypotheses, &seen, cfg.gate).collect();
     let mut confirmed = vec![false; feature.hypotheses.len()];
     for &(i, _, _, _) in &gated {
         confirmed[i] = true;
     }
-    let mut unseen: Vec<Hypothesis> = Vec::new();
+    let mut unseen: Vec<Tracked> = Vec::new();
     for (i, h) in feature.hypotheses.iter().enumerate() {
         if confirmed[i] {
             continue;
@@ -328,50 +399,59 @@ fn update_feature(
         if is_visible(rig, &obs.pose, &h.position.mean, obstacles) {
             report.refuted += 1;
         } else {
-            unseen.push(*h);
+            unseen.push((*h, relative(i)));
         }
     }
     report.kept_unseen += unseen.len();
-    let unseen_mass: f64 = unseen.iter().map(|h| h.weight).sum();
+    let unseen_mass: f64 = unseen.iter().map(|(h, _)| h.weight).sum();
     let confirmed_mass = (1.0 - unseen_mass).max(0.0);
     let total: f64 = gated.iter().map(|p| p.3).sum();
-    let mut next: Vec<Hypothesis> = gated
+    let mut next: Vec<Tracked> = gated
         .iter()
-        .map(|&(_, _, position, l)| Hypothesis {
-            weight: if total > 0.0 {
-                confirmed_mass * l / total
-            } else {
-                0.0
-            },
-            position,
+        .map(|&(i, j, position, l)| {
+            let h = Hypothesis {
+                weight: if total > 0.0 {
+                    confirmed_mass * l / total
+                } else {
+                    0.0
+                },
+                position,
+            };
+            (h, fuse_relative(&relative(i), &observed[j].1))
         })
         .collect();
     next.extend(unseen);
-    feature.hypotheses = next;
-    report.pruned += prune(feature, cfg);
+    report.pruned += prune(&mut next, cfg);
+    let (hypotheses, relative_cov) = next.into_iter().unzip();
+    mf.feature.hypotheses = hypotheses;
+    mf.relative_cov = relative_cov;
 }
 
 /// Drop hypotheses below ε (after normalising), keep the heaviest
 /// `max_hypotheses`, renormalise. Returns how many were dropped. A feature
 /// whose weights are all zero keeps its hypotheses, equally weighted.
-fn prune(feature: &mut Feature, cfg: &FusionConfig) -> usize {
-    let before = feature.hypotheses.len();
-    feature.hypotheses.retain(valid);
-    let s: f64 = feature.hypotheses.iter().map(|h| h.weight).sum();
+fn prune(hypotheses: &mut Vec<Tracked>, cfg: &FusionConfig) -> usize {
+    let before = hypotheses.len();
+    hypotheses.retain(|(h, _)| valid(h));
+    let normalize = |hs: &mut Vec<Tracked>| {
+        let s: f64 = hs.iter().map(|(h, _)| h.weight).sum();
+        if s > 0.0 {
+            hs.iter_mut().for_each(|(h, _)| h.weight /= s);
+        }
+    };
+    let s: f64 = hypotheses.iter().map(|(h, _)| h.weight).sum();
     if s.is_nan() || s <= 0.0 {
-        let n = feature.hypotheses.len() as f64;
-        for h in &mut feature.hypotheses {
+        let n = hypotheses.len() as f64;
+        for (h, _) in hypotheses.iter_mut() {
             h.weight = 1.0 / n;
         }
     }
-    feature.normalize();
-    feature.hypotheses.retain(|h| h.weight >= cfg.epsilon);
-    feature
-        .hypotheses
-        .sort_by(|a, b| b.weight.total_cmp(&a.weight));
-    feature.hypotheses.truncate(cfg.max_hypotheses.max(1));
-    feature.normalize();
-    before - feature.hypotheses.len()
+    normalize(hypotheses);
+    hypotheses.retain(|(h, _)| h.weight >= cfg.epsilon);
+    hypotheses.sort_by(|a, b| b.0.weight.total_cmp(&a.0.weight));
+    hypotheses.truncate(cfg.max_hypotheses.max(1));
+    normalize(hypotheses);
+    before - hypotheses.len()
 }
 
 /// A usable hypothesis: finite, non-negative weight, finite mean, symmetric

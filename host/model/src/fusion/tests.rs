@@ -4,7 +4,7 @@ use crate::geometry::Pose;
 use crate::rng::SeededRng;
 use crate::visibility::optical_centres;
 use core::f64::consts::FRAC_PI_2;
-use nalgebra::Matrix2;
+use nalgebra::{Matrix2, Matrix3};
 
 /// A random symmetric positive definite covariance of about `scale`² m².
 fn spd(rng: &mut SeededRng, scale: f64) -> Matrix2<f64> {
@@ -469,4 +469,56 @@ fn prediction_for_the_planner() {
     map.fuse(&Observation::new(first, vec![m]), &rig, &[]);
     let (zb, zt) = map.features[0].heights_or_default();
     assert!(zb.abs() < 1e-9 && (zt - 1.0).abs() < 1e-9, "{zb} {zt}");
+}
+
+/// The relative covariance is the fusion of the same pairs without the pose
+/// term: with an uncertain capture pose the world covariances grow, the
+/// relative ones equal those of a known pose; the distance between two
+/// features of one capture keeps the sensor's precision.
+#[test]
+fn relative_covariance_leaves_the_pose_out() {
+    let rig = Rig::default();
+    let p1 = Pose::new(0.0, 0.0, FRAC_PI_2);
+    let p2 = Pose::new(0.5, 1.0, 1.7);
+    let m = DisambiguationModel::new(rig);
+    let pts = [Vector2::new(-0.3, 3.0), Vector2::new(0.3, 3.1)];
+    let capture = |pose: &Pose| -> Vec<ObservedMixture> {
+        pts.iter()
+            .map(|p| mixture(pose, &[(1.0, m.true_match(pose, p).unwrap())]))
+            .collect()
+    };
+    // Translation σ 5 cm, heading σ 2°.
+    let pose_cov = Matrix3::new(
+        0.0025,
+        0.0,
+        0.0,
+        0.0,
+        0.0025,
+        0.0,
+        0.0,
+        0.0,
+        2f64.to_radians().powi(2),
+    );
+    let mut known = WorldMap::new();
+    let mut uncertain = WorldMap::new();
+    for pose in [p1, p2] {
+        known.fuse(&Observation::new(pose, capture(&pose)), &rig, &[]);
+        let mut obs = Observation::new(pose, capture(&pose));
+        obs.pose_cov = Some(pose_cov);
+        uncertain.fuse(&obs, &rig, &[]);
+    }
+    assert_eq!(known.features.len(), 2);
+    assert_eq!(uncertain.features.len(), 2);
+    for (k, u) in known.features.iter().zip(&uncertain.features) {
+        let (hk, hu) = (&k.feature.hypotheses[0], &u.feature.hypotheses[0]);
+        assert_eq!(u.relative_cov.len(), 1);
+        // Known pose: relative and world covariances are one and the same.
+        assert!((k.relative_cov[0] - hk.position.cov).norm() < 1e-15);
+        // Uncertain pose: the relative one is the known-pose fusion.
+        assert!((u.relative_cov[0] - hk.position.cov).norm() < 1e-9 * hk.position.cov.norm());
+        assert!(hu.position.cov.trace() > 10.0 * u.relative_cov[0].trace());
+        // `relative()` puts it in place of the world covariance.
+        assert_eq!(u.relative().hypotheses[0].position.cov, u.relative_cov[0]);
+        assert_eq!(u.relative().hypotheses[0].position.mean, hu.position.mean);
+    }
 }

@@ -209,6 +209,7 @@ proptest! {
                 feature: Feature { id, hypotheses },
                 heights: Some((0.0, 1.0)),
                 observations: 1,
+                relative_cov: Vec::new(),
             });
         }
         let pose = Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);
