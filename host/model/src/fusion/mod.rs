@@ -42,14 +42,24 @@
 //! the capture pose moves every point of one capture together, so it
 //! cancels in the distance between two features seen in the same
 //! captures: a gap's width (eq. 3) is known to the relative covariance,
-//! its place in the world only to the world covariance. Relative drift
-//! between captures that saw only one edge each is not in it.
+//! its place in the world only to the world covariance. A feature's
+//! relative covariance is relative to its *anchor*, the latest capture
+//! that saw it ([`MapFeature::anchor`]): when a capture updates it, what it
+//! knew moves to the new capture's frame with the pose uncertainty gained
+//! in between (the odometry increment `Σ_p(new) − Σ_p(anchor)`,
+//! [`pose_increment`], through [`pose_term`]) before the fusion, and the
+//! new capture becomes its anchor. Two features of one anchor are compared
+//! with their relative covariances alone (a gap seen whole in one capture
+//! has its width to the sensor's precision); two of different anchors with
+//! the increment between the anchors ([`MapFeature::relative_to`]).
 
 mod observation;
 
-pub use observation::{Observation, ObservedHypothesis, ObservedMixture, ObservedSegment};
+pub use observation::{
+    pose_term, Observation, ObservedHypothesis, ObservedMixture, ObservedSegment,
+};
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Matrix3, Vector2};
 use serde::{Deserialize, Serialize};
 
 use crate::gauss::{Feature, Gaussian2, Hypothesis, CHI2_2_99};
@@ -122,6 +132,35 @@ pub struct MapFeature {
     /// covariances stand.
     #[serde(default)]
     pub relative_cov: Vec<Matrix2<f64>>,
+    /// The latest capture that updated it (module docs, *relative
+    /// covariance*); `None` for a feature inserted from elsewhere.
+    #[serde(default)]
+    pub anchor: Option<Capture>,
+}
+
+/// A capture as the map remembers it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Capture {
+    /// Its number among the map's captures, from 0.
+    pub index: u32,
+    /// The capture pose, world frame.
+    pub pose: Pose,
+    /// The capture pose's covariance `(x, y, θ)` (zero for a known pose).
+    pub pose_cov: Matrix3<f64>,
+}
+
+/// The pose uncertainty gained from capture `a` to capture `b` (both pose
+/// covariances of one odometry track): `Σ_b − Σ_a` when that is positive
+/// semi-definite (the track's increment), else `Σ_a + Σ_b` (the two are not
+/// one track: independent errors).
+pub fn pose_increment(a: &Matrix3<f64>, b: &Matrix3<f64>) -> Matrix3<f64> {
+    let d = b - a;
+    let d = (d + d.transpose()) * 0.5;
+    let scale = a.norm().max(b.norm()).max(1e-300);
+    match d.symmetric_eigen().eigenvalues.min() {
+        m if m >= -1e-12 * scale => d,
+        _ => a + b,
+    }
 }
 
 /// Heights `(z_bottom, z_top)` (m) assumed for a feature whose segment
@@ -137,6 +176,24 @@ impl MapFeature {
         if self.relative_cov.len() == f.hypotheses.len() {
             for (h, c) in f.hypotheses.iter_mut().zip(&self.relative_cov) {
                 h.position.cov = *c;
+            }
+        }
+        f
+    }
+
+    /// [`MapFeature::relative`] for comparing with `other` (e.g. a gap's
+    /// other edge): when the two have different anchors, this one's
+    /// hypotheses also get the pose uncertainty gained between the anchors
+    /// ([`pose_increment`], [`pose_term`] at this anchor's pose).
+    pub fn relative_to(&self, other: &MapFeature) -> Feature {
+        let mut f = self.relative();
+        if let (Some(a), Some(b)) = (&self.anchor, &other.anchor) {
+            if a.index != b.index {
+                let inc = pose_increment(&b.pose_cov, &a.pose_cov);
+                for h in &mut f.hypotheses {
+                    let cam = a.pose.world_to_camera(&h.position.mean);
+                    h.position.cov += pose_term(&a.pose, &inc, &cam);
+                }
             }
         }
         f
@@ -196,6 +253,9 @@ pub struct WorldMap {
     /// Update tunables.
     pub config: FusionConfig,
     next_id: u32,
+    /// Captures fused so far.
+    #[serde(default)]
+    captures: u32,
 }
 
 impl WorldMap {
@@ -235,7 +295,7 @@ impl WorldMap {
             .into_iter()
             .map(|h| (h, h.position.cov))
             .collect();
-        self.insert_tracked(tracked, heights)
+        self.insert_tracked(tracked, heights, None)
     }
 
     /// [`WorldMap::insert`] with each hypothesis's relative covariance.
@@ -243,6 +303,7 @@ impl WorldMap {
         &mut self,
         hypotheses: Vec<Tracked>,
         heights: Option<(f64, f64)>,
+        anchor: Option<Capture>,
     ) -> Option<u32> {
         let id = self.next_id;
         let mut hypotheses = hypotheses;
@@ -257,6 +318,7 @@ impl WorldMap {
             heights,
             observations: 1,
             relative_cov,
+            anchor,
         });
         Some(id)
     }
@@ -267,6 +329,7 @@ impl WorldMap {
     pub fn fuse(&mut self, obs: &Observation, rig: &Rig, obstacles: &[Obstacle]) -> FusionReport {
         let cfg = self.config;
         let mut report = FusionReport::default();
+
         let tracked: Vec<Vec<Tracked>> = obs
             .mixtures
             .iter()
@@ -287,6 +350,16 @@ impl WorldMap {
                 hs
             })
             .collect();
+        // A capture with nothing usable leaves the map as it was.
+        if tracked.iter().all(Vec::is_empty) {
+            return report;
+        }
+        let capture = Capture {
+            index: self.captures,
+            pose: obs.pose,
+            pose_cov: obs.pose_cov.unwrap_or_else(Matrix3::zeros),
+        };
+        self.captures = self.captures.wrapping_add(1);
         let world: Vec<Vec<Hypothesis>> = tracked
             .iter()
             .map(|hs| hs.iter().map(|(h, _)| *h).collect())
@@ -314,7 +387,16 @@ impl WorldMap {
             mixture_taken[mi] = true;
             feature_taken[fi] = true;
             let mf = &mut self.features[fi];
-            update_feature(mf, &tracked[mi], obs, rig, obstacles, &cfg, &mut report);
+            update_feature(
+                mf,
+                &tracked[mi],
+                &capture,
+                obs,
+                rig,
+                obstacles,
+                &cfg,
+                &mut report,
+            );
             mf.observations = mf.observations.saturating_add(1);
             if let Some(h) = heights_of(&obs.mixtures[mi], &world[mi], obs, rig) {
                 mf.heights = Some(h);
@@ -327,7 +409,7 @@ impl WorldMap {
                 continue;
             }
             let heights = heights_of(&obs.mixtures[mi], hs, obs, rig);
-            if let Some(id) = self.insert_tracked(tracked[mi].clone(), heights) {
+            if let Some(id) = self.insert_tracked(tracked[mi].clone(), heights, Some(capture)) {
                 report.created.push(id);
             }
         }
@@ -371,6 +453,7 @@ fn fuse_relative(a: &Matrix2<f64>, b: &Matrix2<f64>) -> Matrix2<f64> {
 fn update_feature(
     mf: &mut MapFeature,
     observed: &[Tracked],
+    capture: &Capture,
     obs: &Observation,
     rig: &Rig,
     obstacles: &[Obstacle],
@@ -378,12 +461,26 @@ fn update_feature(
     report: &mut FusionReport,
 ) {
     let feature = &mf.feature;
+    // Re-anchoring at this capture: what the feature knew, relative to its
+    // old anchor, moves to this capture's frame with the pose uncertainty
+    // gained in between (module docs).
+    let increment = mf
+        .anchor
+        .map(|a| pose_increment(&a.pose_cov, &capture.pose_cov));
     let relative = |i: usize| {
-        mf.relative_cov
+        let h = &feature.hypotheses[i];
+        let own = mf
+            .relative_cov
             .get(i)
             .copied()
             .filter(|_| mf.relative_cov.len() == feature.hypotheses.len())
-            .unwrap_or(feature.hypotheses[i].position.cov)
+            .unwrap_or(h.position.cov);
+        match &increment {
+            Some(inc) => {
+                own + pose_term(&obs.pose, inc, &obs.pose.world_to_camera(&h.position.mean))
+            }
+            None => own,
+        }
     };
     let seen: Vec<Hypothesis> = observed.iter().map(|(h, _)| *h).collect();
     let gated: Vec<_> = pairs(&feature.hypotheses, &seen, cfg.gate).collect();
@@ -425,6 +522,9 @@ fn update_feature(
     let (hypotheses, relative_cov) = next.into_iter().unzip();
     mf.feature.hypotheses = hypotheses;
     mf.relative_cov = relative_cov;
+    if mf.anchor.is_some() {
+        mf.anchor = Some(*capture);
+    }
 }
 
 /// Drop hypotheses below ε (after normalising), keep the heaviest

@@ -104,6 +104,17 @@ impl ObservedMixture {
     }
 }
 
+/// The world-frame covariance (m²) that a pose covariance `pc` (m², m·rad,
+/// rad²) of `pose` adds to a point at camera-frame `camera_mean` (m):
+/// `J_p Σ_p J_pᵀ` with `J_p = ∂μ_w/∂(x, y, θ) = [I | ∂R/∂θ μ]` (model.md §4).
+pub fn pose_term(pose: &Pose, pc: &Matrix3<f64>, camera_mean: &Vector2<f64>) -> Matrix2<f64> {
+    let (s, c) = pose.theta.sin_cos();
+    // R = [[s, c], [-c, s]] ⇒ ∂R/∂θ = [[c, -s], [s, c]].
+    let dr = Matrix2::new(c, -s, s, c) * camera_mean;
+    let jp = Matrix2x3::new(1.0, 0.0, dr.x, 0.0, 1.0, dr.y);
+    jp * pc * jp.transpose()
+}
+
 /// One capture: the robot pose at capture and the mixtures of its segments.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Observation {
@@ -133,11 +144,7 @@ impl Observation {
         let mean = self.pose.camera_to_world(&g.mean);
         let mut cov = self.pose.covariance_to_world(&g.cov);
         if let Some(pc) = &self.pose_cov {
-            let (s, c) = self.pose.theta.sin_cos();
-            // R = [[s, c], [-c, s]] ⇒ ∂R/∂θ = [[c, -s], [s, c]].
-            let dr = Matrix2::new(c, -s, s, c) * g.mean;
-            let jp = Matrix2x3::new(1.0, 0.0, dr.x, 0.0, 1.0, dr.y);
-            cov += jp * pc * jp.transpose();
+            cov += pose_term(&self.pose, pc, &g.mean);
         }
         cov = (cov + cov.transpose()) * 0.5;
         Gaussian2::new(mean, cov)

@@ -522,3 +522,61 @@ fn relative_covariance_leaves_the_pose_out() {
         assert_eq!(u.relative().hypotheses[0].position.mean, hu.position.mean);
     }
 }
+
+/// The odometry increment between captures: re-observing a feature after
+/// the pose grew uncertain moves what it knew to the new capture with the
+/// increment; two features last seen by different captures are compared
+/// with the increment between them.
+#[test]
+fn relative_covariance_carries_the_increment_between_captures() {
+    let rig = Rig::default();
+    let m = DisambiguationModel::new(rig);
+    let p1 = Pose::new(0.0, 0.0, FRAC_PI_2);
+    let p2 = Pose::new(0.3, 1.0, FRAC_PI_2);
+    let a = Vector2::new(-0.3, 3.0);
+    let b = Vector2::new(0.3, 3.0);
+    let p2_cov = Matrix3::from_diagonal(&nalgebra::Vector3::new(0.0025, 0.0025, 0.0012));
+    let obs = |pose: Pose, pts: &[Vector2<f64>], cov: Option<Matrix3<f64>>| {
+        let mut o = Observation::new(
+            pose,
+            pts.iter()
+                .map(|p| mixture(&pose, &[(1.0, m.true_match(&pose, p).unwrap())]))
+                .collect(),
+        );
+        o.pose_cov = cov;
+        o
+    };
+    // Capture 0 (known pose) sees a; capture 1 (uncertain pose) sees a and b.
+    let mut map = WorldMap::new();
+    map.fuse(&obs(p1, &[a], None), &rig, &[]);
+    map.fuse(&obs(p2, &[a, b], Some(p2_cov)), &rig, &[]);
+    assert_eq!(map.features.len(), 2);
+    let (fa, fb) = (&map.features[0], &map.features[1]);
+    assert_eq!(fa.anchor.map(|c| c.index), Some(1));
+    assert_eq!(fb.anchor.map(|c| c.index), Some(1));
+    // a's relative covariance: capture 0's, moved by the increment, fused
+    // with capture 1's sensor covariance.
+    let g0 = m.true_match(&p1, &a).unwrap();
+    let g1 = m.true_match(&p2, &a).unwrap();
+    let moved = g0.cov + pose_term(&p2, &p2_cov, &p2.world_to_camera(&g0.mean));
+    let want = fuse_gaussians(
+        &Gaussian2::new(Vector2::zeros(), moved),
+        &Gaussian2::new(Vector2::zeros(), g1.cov),
+    )
+    .unwrap()
+    .cov;
+    assert!((fa.relative_cov[0] - want).norm() < 1e-6 * want.norm());
+    // One anchor: no cross term.
+    assert_eq!(fb.relative_to(fa), fb.relative());
+    // A third feature seen only at the known pose: compared with b across
+    // anchors, b gets the increment.
+    let mut map2 = map.clone();
+    map2.fuse(&obs(p1, &[Vector2::new(1.5, 3.0)], None), &rig, &[]);
+    let fc = map2.features.last().unwrap();
+    assert_eq!(fc.anchor.map(|c| c.index), Some(2));
+    let across = fb.relative_to(fc).hypotheses[0].position.cov;
+    assert!(across.trace() > 10.0 * fb.relative_cov[0].trace());
+    // pose_increment: a grown track gives the difference, others the sum.
+    assert_eq!(pose_increment(&Matrix3::zeros(), &p2_cov), p2_cov);
+    assert_eq!(pose_increment(&p2_cov, &Matrix3::zeros()), p2_cov);
+}

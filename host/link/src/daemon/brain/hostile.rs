@@ -210,6 +210,7 @@ proptest! {
                 heights: Some((0.0, 1.0)),
                 observations: 1,
                 relative_cov: Vec::new(),
+                anchor: None,
             });
         }
         let pose = Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_2);

@@ -28,9 +28,13 @@ use glance_model::gauss::{Feature, Gaussian2};
 
 use super::{edge_feature, edge_prior, GapPrior, EDGE_MIN_WEIGHT};
 
-/// The hypotheses of `f` (world covariances) with their relative ones.
-fn tracked(mf: &MapFeature) -> impl Iterator<Item = (f64, Gaussian2, Gaussian2)> + '_ {
-    let relative = mf.relative();
+/// The hypotheses of `mf` (world covariances) with their relative ones,
+/// relative to `other`'s anchor when given ([`MapFeature::relative_to`]).
+fn tracked<'a>(
+    mf: &'a MapFeature,
+    other: Option<&MapFeature>,
+) -> impl Iterator<Item = (f64, Gaussian2, Gaussian2)> + 'a {
+    let relative = other.map_or_else(|| mf.relative(), |o| mf.relative_to(o));
     mf.feature
         .hypotheses
         .clone()
@@ -71,22 +75,23 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
     };
     let (left, right) = (gated(0), gated(1));
     // In-gate hypotheses of weight ≥ EDGE_MIN_WEIGHT, with relative covariances.
-    let strong = |mf: &MapFeature, kept: &Feature| -> Vec<(Gaussian2, Gaussian2)> {
-        tracked(mf)
+    let strong = |mf: &MapFeature, kept: &Feature, other: Option<&MapFeature>| {
+        tracked(mf, other)
             .filter(|(w, g, _)| {
                 *w >= EDGE_MIN_WEIGHT && kept.hypotheses.iter().any(|h| h.position.mean == g.mean)
             })
             .map(|(_, g, r)| (g, r))
-            .collect()
+            .collect::<Vec<_>>()
     };
     let mut best: Option<(f64, usize, usize)> = None;
     for (i, (ma, ka)) in left.iter().enumerate() {
-        let ha = strong(ma, ka);
+        let ha = strong(ma, ka, None);
         for (j, (mb, kb)) in right.iter().enumerate() {
             if ma.feature.id == mb.feature.id {
                 continue;
             }
-            let hb = strong(mb, kb);
+            // Edge 1 relative to edge 0's anchor.
+            let hb = strong(mb, kb, Some(ma));
             for a in &ha {
                 for b in &hb {
                     let s = score(a, b, gap);
@@ -97,9 +102,10 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
             }
         }
     }
-    let relative = |mf: &MapFeature, mut kept: Feature| {
+    let relative = |mf: &MapFeature, mut kept: Feature, other: Option<&MapFeature>| {
         for h in &mut kept.hypotheses {
-            if let Some((_, _, r)) = tracked(mf).find(|(_, g, _)| g.mean == h.position.mean) {
+            if let Some((_, _, r)) = tracked(mf, other).find(|(_, g, _)| g.mean == h.position.mean)
+            {
                 h.position.cov = r.cov;
             }
         }
@@ -107,15 +113,15 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
     };
     match best {
         Some((_, i, j)) => [
-            Some(relative(left[i].0, left[i].1.clone())),
-            Some(relative(right[j].0, right[j].1.clone())),
+            Some(relative(left[i].0, left[i].1.clone(), None)),
+            Some(relative(right[j].0, right[j].1.clone(), Some(left[i].0))),
         ],
         // No pair: the single-edge choice for each side seen.
         None => {
             let one = |side: usize, list: &[(&MapFeature, Feature)], exclude: Option<u32>| {
                 let f = edge_feature(map.features(), &edge_prior(gap, side), exclude)?;
                 let (mf, kept) = list.iter().find(|(mf, _)| mf.feature.id == f.id)?;
-                Some(relative(mf, kept.clone()))
+                Some(relative(mf, kept.clone(), None))
             };
             let a = one(0, &left, None);
             let b = one(1, &right, a.as_ref().map(|f| f.id));
