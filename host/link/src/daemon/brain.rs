@@ -28,6 +28,10 @@
 //! a hypothesis or changes the relative weights of those it keeps, so the
 //! widths the planner sees are the observed ones. The map itself keeps
 //! every hypothesis (fusion and refutation work on all of them).
+//!
+//! A gap's two edges are chosen together among the features that gate
+//! ([`pair`]: the pair's place and its shape), and the planner gets them
+//! with their relative covariances (model.md §4.1, §4.9).
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -295,7 +299,7 @@ pub fn edge_feature<'a>(
     Some(kept)
 }
 
-mod pair;
+pub mod pair;
 
 #[cfg(test)]
 mod hostile;
