@@ -391,7 +391,6 @@ impl WorldMap {
                 mf,
                 &tracked[mi],
                 &capture,
-                obs,
                 rig,
                 obstacles,
                 &cfg,
@@ -454,7 +453,6 @@ fn update_feature(
     mf: &mut MapFeature,
     observed: &[Tracked],
     capture: &Capture,
-    obs: &Observation,
     rig: &Rig,
     obstacles: &[Obstacle],
     cfg: &FusionConfig,
@@ -477,7 +475,11 @@ fn update_feature(
             .unwrap_or(h.position.cov);
         match &increment {
             Some(inc) => {
-                own + pose_term(&obs.pose, inc, &obs.pose.world_to_camera(&h.position.mean))
+                own + pose_term(
+                    &capture.pose,
+                    inc,
+                    &capture.pose.world_to_camera(&h.position.mean),
+                )
             }
             None => own,
         }
@@ -493,7 +495,7 @@ fn update_feature(
         if confirmed[i] {
             continue;
         }
-        if is_visible(rig, &obs.pose, &h.position.mean, obstacles) {
+        if is_visible(rig, &capture.pose, &h.position.mean, obstacles) {
             report.refuted += 1;
         } else {
             unseen.push((*h, relative(i)));
