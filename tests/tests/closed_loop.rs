@@ -57,13 +57,15 @@ fn twenty_worlds_keep_the_invariants_and_repeat_from_the_seed() {
         Policy::Detour,
         Policy::LookOnce,
         Policy::Glance,
+        Policy::GlancePrior,
+        Policy::Nbv,
         Policy::Oracle,
     ];
     let report = closed_loop::run(&options(20, policies.clone(), 2), &|_, _| {}).unwrap();
     assert!(report.world_errors.is_empty(), "{:?}", report.world_errors);
     assert_eq!(report.worlds, 20);
     let rows = &report.rows;
-    assert_eq!(rows.len(), 80);
+    assert_eq!(rows.len(), 20 * policies.len());
     let mut clearly_worse = Vec::new();
     for w in 0..20 {
         let glance = of(rows, w, "glance");
@@ -73,6 +75,13 @@ fn twenty_worlds_keep_the_invariants_and_repeat_from_the_seed() {
         assert_eq!(glance.refused_legs, 0, "world {w}: {glance:?}");
         assert!(glance.reached, "world {w}");
         assert!(glance.observations >= 1 && glance.plans >= 1);
+        // The other planning policies arrive too; nbv looks first as glance.
+        for name in ["glance-prior", "nbv"] {
+            let r = of(rows, w, name);
+            assert!(r.reached, "world {w}: {name} {r:?}");
+            assert!(r.plans >= 1, "world {w}: {name}");
+        }
+        assert!(of(rows, w, "nbv").observations >= 1);
         // The oracle is the floor of every policy, world by world.
         for p in &policies {
             let r = of(rows, w, p.name());

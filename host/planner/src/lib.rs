@@ -26,6 +26,7 @@
     deny(clippy::unwrap_used, clippy::expect_used, clippy::panic)
 )]
 
+pub mod greedy;
 pub mod observability;
 pub mod paths;
 mod plan;
@@ -38,6 +39,7 @@ pub mod toml_de;
 
 use std::time::{Duration, Instant};
 
+pub use greedy::next_best_view;
 pub use observability::{MinimalObservability, ModelObservability, Observability};
 pub use plan::{Branch, Plan, PlanNode};
 pub use problem::{polyline_length, Detour, Gap, PlanningProblem, ProblemError, RobotModel};

@@ -130,18 +130,15 @@ fn pt(v: &nalgebra::Vector2<f64>) -> [f64; 2] {
     [v.x, v.y]
 }
 
-pub(crate) fn build(
+/// The plan node of a terminal choice (`Through` or `Detour`) from
+/// position `p` of the tables.
+pub(crate) fn terminal_node(
     problem: &PlanningProblem,
-    search: &mut Search,
-    s: &State,
-    path_p: f64,
+    t: &crate::tables::Tables,
+    p: usize,
+    choice: Choice,
 ) -> PlanNode {
-    let t = search.t;
-    let p = s.pos as usize;
     let here = pt(&t.pos[p]);
-    let (value, choice) = search
-        .solve_state(s)
-        .unwrap_or_else(|| search.best_terminal(s, p));
     match choice {
         Choice::Through(g) => {
             let route = &problem.gaps[g].route;
@@ -157,7 +154,7 @@ pub(crate) fn build(
                 path,
             }
         }
-        Choice::Detour => {
+        _ => {
             let path = match &problem.detour {
                 Detour::Route(r) => {
                     let mut path: Vec<[f64; 2]> = match r.first() {
@@ -174,6 +171,22 @@ pub(crate) fn build(
                 path,
             }
         }
+    }
+}
+
+pub(crate) fn build(
+    problem: &PlanningProblem,
+    search: &mut Search,
+    s: &State,
+    path_p: f64,
+) -> PlanNode {
+    let t = search.t;
+    let p = s.pos as usize;
+    let (value, choice) = search
+        .solve_state(s)
+        .unwrap_or_else(|| search.best_terminal(s, p));
+    match choice {
+        Choice::Through(_) | Choice::Detour => terminal_node(problem, t, p, choice),
         Choice::Observe(v, g) => {
             let kids = search.children(s, v, g);
             let branches = kids

@@ -437,3 +437,39 @@ fn planner_plans_with_the_full_models() {
         full.expected_cost, minimal.expected_cost, full.initial_incumbent
     );
 }
+
+#[test]
+fn next_best_view_goes_through_detours_or_looks_when_a_look_pays() {
+    let wide = scene(include_str!("../../scenes/wide.toml"));
+    assert!(matches!(
+        next_best_view(&wide),
+        PlanNode::GoThrough { gap: 0, .. }
+    ));
+    let narrow = scene(include_str!("../../scenes/narrow.toml"));
+    assert!(matches!(next_best_view(&narrow), PlanNode::Detour { .. }));
+    let mut undecided = scene(include_str!("../../scenes/undecided.toml"));
+    let terminal = plan(&undecided, &PlannerOptions::default()).initial_incumbent;
+    match next_best_view(&undecided) {
+        PlanNode::Observe {
+            gap,
+            branches,
+            expected_cost,
+            motion_cost,
+            observation_time,
+            ..
+        } => {
+            assert_eq!(gap, 0);
+            assert!(branches.is_empty());
+            // It looks only when the one-look estimate beats acting now.
+            assert!(expected_cost < terminal, "{expected_cost} vs {terminal}");
+            assert!(expected_cost > motion_cost + observation_time);
+        }
+        other => panic!("{other:?}"),
+    }
+    // No look left: the best terminal action.
+    undecided.max_observations = 0;
+    assert!(!matches!(
+        next_best_view(&undecided),
+        PlanNode::Observe { .. }
+    ));
+}

@@ -404,7 +404,7 @@ fn explore(brain: &Brain, pose: &Pose) -> Option<([f64; 2], f64)> {
         })
 }
 
-/// Run `policy` (`glance`, `glance-prior` or `look-once`) on world `g` (index `index`) through `station`.
+/// Run `policy` (`glance`, `glance-prior`, `nbv` or `look-once`) on world `g` (index `index`) through `station`.
 pub fn run(
     station: &mut Station,
     g: &GeneratedWorld,
@@ -467,25 +467,34 @@ pub fn run(
                 .saturating_sub(row.observations - first);
         }
         let t0 = Instant::now();
-        let planned = brain.plan(&robot.pose);
+        let planned = if policy == Policy::Nbv {
+            brain.problem(&robot.pose).map(|(problem, _)| {
+                let next = glance_planner::next_best_view(&problem);
+                let expected = next.cost();
+                (problem, next, expected)
+            })
+        } else {
+            brain
+                .plan(&robot.pose)
+                .map(|(problem, plan, _)| (problem, plan.root, plan.expected_cost))
+        };
         let ms = t0.elapsed().as_secs_f64() * 1e3;
         row.plans += 1;
         row.plan_ms += ms;
         row.plan_ms_max = row.plan_ms_max.max(ms);
         let (path, through, heading) = match planned {
-            Ok((problem, plan, _)) => {
+            Ok((problem, root, expected_cost)) => {
                 if first_plan_at.is_none() {
                     first_plan_at = Some(row.observations);
                 }
                 if row.expected_at_start.is_none() {
                     // The first plan's expectation plus what was spent
                     // before it (the observations, any exploring move).
-                    row.expected_at_start = Some(
-                        plan.expected_cost + robot.motion_time() + row.observations as f64 * t_obs,
-                    );
+                    row.expected_at_start =
+                        Some(expected_cost + robot.motion_time() + row.observations as f64 * t_obs);
                     row.predictions = passable_predictions(&problem, g);
                 }
-                match plan.root {
+                match root {
                     PlanNode::GoThrough { path, gap, .. } => (path, Some(gap), None),
                     PlanNode::Detour { path, .. } if !path.is_empty() => (path, None, None),
                     PlanNode::Detour { .. } => (scene.detour.route.clone(), None, None),

@@ -39,17 +39,22 @@ pub enum Policy {
     /// One observation from the start, then a gap known passable (eq. 5)
     /// or the detour.
     LookOnce,
+    /// Greedy next-best-view: after each look, the look with the largest
+    /// chance of deciding a gap per second among those that pay
+    /// ([`glance_planner::greedy`]), until a gap is passable or no look pays.
+    Nbv,
     /// Knows the true widths: the cheapest passable route, no observation.
     Oracle,
 }
 
 impl Policy {
     /// Every policy, in table order.
-    pub const ALL: [Policy; 5] = [
+    pub const ALL: [Policy; 6] = [
         Policy::Glance,
         Policy::GlancePrior,
         Policy::Detour,
         Policy::LookOnce,
+        Policy::Nbv,
         Policy::Oracle,
     ];
 
@@ -60,6 +65,7 @@ impl Policy {
             Policy::GlancePrior => "glance-prior",
             Policy::Detour => "detour",
             Policy::LookOnce => "look-once",
+            Policy::Nbv => "nbv",
             Policy::Oracle => "oracle",
         }
     }
@@ -72,7 +78,7 @@ impl Policy {
             .ok_or_else(|| {
                 let known: Vec<&str> = Self::ALL.iter().map(|p| p.name()).collect();
                 format!(
-                    "--policies: unknown policy {s:?} (implemented: {}; nbv and pomcp are not)",
+                    "--policies: unknown policy {s:?} (implemented: {}; pomcp is not)",
                     known.join(", ")
                 )
             })
@@ -133,10 +139,12 @@ pub fn run(
             let (next, out, finished, fatal, indices, realism) =
                 (&next, &out, &finished, &fatal, &indices, &realism);
             scope.spawn(move || {
-                let needs_board = opts
-                    .policies
-                    .iter()
-                    .any(|p| matches!(p, Policy::Glance | Policy::GlancePrior | Policy::LookOnce));
+                let needs_board = opts.policies.iter().any(|p| {
+                    matches!(
+                        p,
+                        Policy::Glance | Policy::GlancePrior | Policy::LookOnce | Policy::Nbv
+                    )
+                });
                 let mut station = if needs_board {
                     match station::Station::start(
                         s.noise_sigma,
@@ -208,11 +216,12 @@ fn one_world(
     for &p in &opts.policies {
         let row = match p {
             Policy::Detour | Policy::Oracle => Ok(episode::offline(&g, index, p, costs)),
-            Policy::Glance | Policy::GlancePrior | Policy::LookOnce => match station.as_deref_mut()
-            {
-                Some(st) => episode::run(st, &g, index, p, realism, costs),
-                None => Err("no simulated board".into()),
-            },
+            Policy::Glance | Policy::GlancePrior | Policy::LookOnce | Policy::Nbv => {
+                match station.as_deref_mut() {
+                    Some(st) => episode::run(st, &g, index, p, realism, costs),
+                    None => Err("no simulated board".into()),
+                }
+            }
         }
         .map_err(named)?;
         rows.push(row);

@@ -31,11 +31,11 @@ pub struct ClosedLoopArgs {
     /// Seed of the run.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Policies, comma-separated (glance, glance-prior, detour, look-once, oracle).
+    /// Policies, comma-separated (glance, glance-prior, detour, look-once, nbv, oracle).
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "glance,glance-prior,detour,look-once,oracle"
+        default_value = "glance,glance-prior,detour,look-once,nbv,oracle"
     )]
     pub policies: Vec<String>,
     /// Fraction of board → host bytes damaged on the link.
