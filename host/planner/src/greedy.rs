@@ -62,7 +62,7 @@ pub fn next_best_view(problem: &PlanningProblem) -> PlanNode {
             let motion = search.observe_motion(&root, p, v, g);
             let look = motion + t.t_obs;
             let expected = look + p_pass * t.through[v * n_g + g] + (1.0 - p_pass) * t.detour[v];
-            if !(expected < best) || look <= 0.0 {
+            if expected.is_nan() || expected >= best || look <= 0.0 {
                 continue;
             }
             let score = p_dec / look;
