@@ -19,14 +19,25 @@
 //!   ([`glance_model::fusion`]) and the prior edges' covariances.
 //!
 //! Candidates for each edge are the features the single-edge gate admits
-//! ([`super::edge_feature`]); each candidate is represented by its
-//! in-gate hypothesis of weight at least [`super::EDGE_MIN_WEIGHT`] that
-//! scores best. The pair with the smallest sum wins.
+//! ([`super::edge_feature`]), each hypothesis of weight at least
+//! [`super::EDGE_MIN_WEIGHT`] inside it a candidate position. Among the
+//! plausible pairs (sum below [`PAIR_GATE`]) the **narrowest** wins (width
+//! along the prior's gap line; ties by the smaller sum): every candidate is
+//! a real vertical edge, and the edges on an obstacle's face (texture,
+//! shelf bars, the next corner) lie outward of the corner that bounds the
+//! gap, so the inner one is the corner, or, when the corner was not seen,
+//! an edge seen through the gap: a width too small, never one too large.
+//! Nearest to the prior's expectation would prefer whichever edge makes
+//! the width nominal. With no plausible pair, the smallest sum.
 
 use glance_model::fusion::{MapFeature, WorldMap};
 use glance_model::gauss::{Feature, Gaussian2};
 
 use super::{edge_feature, edge_prior, GapPrior, EDGE_MIN_WEIGHT};
+
+/// χ²(4, 0.99): a pair whose two squared distances sum beyond this is not
+/// plausible.
+pub const PAIR_GATE: f64 = 13.277;
 
 /// The hypotheses of `mf` (world covariances) with their relative ones,
 /// relative to `other`'s anchor when given ([`MapFeature::relative_to`]).
@@ -83,7 +94,10 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
             .map(|(_, g, r)| (g, r))
             .collect::<Vec<_>>()
     };
-    let mut best: Option<(f64, usize, usize)> = None;
+    let (pa, pb) = (edge_prior(gap, 0).mean, edge_prior(gap, 1).mean);
+    let along = (pb - pa).try_normalize(1e-12);
+    // (score, width along the gap line, left, right)
+    let mut pairs: Vec<(f64, f64, usize, usize)> = Vec::new();
     for (i, (ma, ka)) in left.iter().enumerate() {
         let ha = strong(ma, ka, None);
         for (j, (mb, kb)) in right.iter().enumerate() {
@@ -95,13 +109,21 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
             for a in &ha {
                 for b in &hb {
                     let s = score(a, b, gap);
-                    if s.is_finite() && best.is_none_or(|(bs, _, _)| s < bs) {
-                        best = Some((s, i, j));
+                    let d = b.0.mean - a.0.mean;
+                    let w = along.map_or(d.norm(), |u| d.dot(&u));
+                    if s.is_finite() {
+                        pairs.push((s, w, i, j));
                     }
                 }
             }
         }
     }
+    let best = pairs
+        .iter()
+        .filter(|p| p.0 < PAIR_GATE)
+        .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.total_cmp(&y.0)))
+        .or_else(|| pairs.iter().min_by(|x, y| x.0.total_cmp(&y.0)))
+        .map(|&(s, _, i, j)| (s, i, j));
     let relative = |mf: &MapFeature, mut kept: Feature, other: Option<&MapFeature>| {
         for h in &mut kept.hypotheses {
             if let Some((_, _, r)) = tracked(mf, other).find(|(_, g, _)| g.mean == h.position.mean)
@@ -185,6 +207,23 @@ mod tests {
         // The planner gets the relative covariances.
         let cov = b.unwrap().hypotheses[0].position.cov;
         assert!((cov - Matrix2::identity() * 0.003f64.powi(2)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn the_inner_of_two_plausible_edges_bounds_the_gap() {
+        // A gap narrower than the prior's 0.575 m: its true right corner at
+        // 0.52, and a texture edge on the right panel's face 0.06 m
+        // outward, at the nominal 0.58. Nearest to the expectation is the
+        // texture edge (a nominal width); the inner edge is the corner.
+        let mut map = WorldMap::new();
+        let left = at(&mut map, 0.0, 0.005);
+        let corner = at(&mut map, 0.52, 0.005);
+        let texture = at(&mut map, 0.58, 0.005);
+        let alone = edge_feature(map.features(), &edge_prior(&gap(), 1), Some(left)).unwrap();
+        assert_eq!(alone.id, texture);
+        let [a, b] = gap_edges(&map, &gap());
+        assert_eq!(a.map(|f| f.id), Some(left));
+        assert_eq!(b.map(|f| f.id), Some(corner));
     }
 
     #[test]
