@@ -11,18 +11,11 @@ use proptest::prelude::*;
 
 use super::*;
 
+/// The default rig with the simulated board's σ_e² (model.md §2.4.3).
 fn good_rig() -> RigParams {
     RigParams {
-        f: 320.0,
-        cx: 159.5,
-        cy: 119.5,
-        baseline: 0.15,
-        width: 320,
-        height: 240,
-        mount_height: 0.5,
         sigma_e2: 3e-5,
-        d_min: 4.0,
-        d_max: 96.0,
+        ..RigParams::default()
     }
 }
 
