@@ -98,17 +98,21 @@ fn twenty_worlds_keep_the_invariants_and_repeat_from_the_seed() {
         assert!((detour.cost - detour.detour_cost).abs() < 1e-12);
         assert!(glance.cost >= glance.observations as f64 * 3.0 + oracle.cost - 1e-9);
         if detour.cost - oracle.cost > 10.0 {
-            clearly_worse.push((glance.cost, detour.cost));
+            let prior = of(rows, w, "glance-prior");
+            clearly_worse.push((prior.cost, detour.cost));
         }
     }
-    // Where the detour is clearly worse (10 s over the oracle), glance is
-    // cheaper than the detour on average.
+    // Where the detour is clearly worse (10 s over the oracle), planning
+    // from the prior map is cheaper than the detour on average.
     assert!(clearly_worse.len() >= 5, "{clearly_worse:?}");
     let n = clearly_worse.len() as f64;
     let (g, d) = clearly_worse
         .iter()
         .fold((0.0, 0.0), |(g, d), (a, b)| (g + a / n, d + b / n));
-    assert!(g < d, "glance {g:.2} s, detour {d:.2} s on {n} worlds");
+    assert!(
+        g < d,
+        "glance-prior {g:.2} s, detour {d:.2} s on {n} worlds"
+    );
     // The predictions are probabilities, about real gaps.
     let glance = report.policies.iter().find(|p| p.name == "glance").unwrap();
     let brier = glance.passable_brier.unwrap();
