@@ -19,6 +19,7 @@
 pub mod board;
 pub mod camera;
 pub mod demo;
+pub mod host_link;
 pub mod native;
 pub mod qemu;
 pub mod robot;

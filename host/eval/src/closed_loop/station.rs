@@ -6,11 +6,10 @@
 use std::sync::Arc;
 
 use glance_link::wire::rig_from_params;
-use glance_link::{Link, LinkConfig, WireObservation};
+use glance_link::{Link, WireObservation};
 use glance_model::geometry::Pose;
 use glance_model::rig::Rig;
 use glance_sim::board::{EmulatorConfig, Faults, SimBoard};
-use glance_sim::native::SIM_CONFIG;
 use glance_sim::World;
 
 /// A running simulated board with the host's link to it.
@@ -45,17 +44,11 @@ impl Station {
         config.blur_px = blur_px;
         let board = SimBoard::start(world, Pose::new(0.0, 0.0, 0.0), config)
             .map_err(|e| format!("cannot start the simulated board: {e}"))?;
-        let mut lc = LinkConfig::new(board.path().to_string_lossy().into_owned());
-        lc.capture_timeout = std::time::Duration::from_millis(600);
-        lc.hello_timeout = std::time::Duration::from_millis(600);
-        lc.hello_attempts = 8;
-        lc.capture_attempts = 32;
-        let mut config = SIM_CONFIG;
-        config.rig.f = camera.f as f32;
-        config.rig.cx = camera.cx as f32;
-        config.rig.cy = camera.cy as f32;
-        config.rig.baseline = camera.baseline as f32;
-        lc.configuration = Some(config.to_wire());
+        let lc = glance_sim::host_link::link_config(
+            board.path().to_string_lossy().into_owned(),
+            &camera,
+            false,
+        );
         let link = Link::open(lc).map_err(|e| e.to_string())?;
         let hello = link
             .hello()

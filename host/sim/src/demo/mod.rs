@@ -22,7 +22,7 @@ use serde::Serialize;
 
 use glance_link::daemon::brain::{Brain, NoPlan};
 use glance_link::wire::{observation, rig_from_params, world_hypotheses};
-use glance_link::{Link, LinkConfig};
+use glance_link::Link;
 use glance_model::fusion::WorldMap;
 use glance_model::gauss::Gaussian2;
 use glance_model::geometry::Pose;
@@ -31,7 +31,6 @@ use glance_planner::{Plan, PlanNode, PlanningProblem};
 use self::board::DemoBoard;
 use crate::board::{EmulatorConfig, Faults, SimBoard};
 use crate::camera::StereoCamera;
-use crate::native::SIM_CONFIG;
 use crate::robot::Robot;
 
 pub use scene::{DemoDetour, DemoRobot, DemoScene, BUILTIN_SCENE};
@@ -246,21 +245,10 @@ pub fn run_recorded(
             DemoBoard::Qemu(q, camera, elf)
         }
     };
-    let mut lc = LinkConfig::new(board.path());
+    // Both boards get the same configuration, set again after every board
+    // reset (crate::host_link).
     let qemu = matches!(board, DemoBoard::Qemu(..));
-    lc.capture_timeout = std::time::Duration::from_millis(if qemu { 20_000 } else { 600 });
-    lc.hello_timeout = std::time::Duration::from_millis(if qemu { 2000 } else { 600 });
-    lc.hello_attempts = 8;
-    lc.capture_attempts = 32;
-    // Both boards get the same configuration: the firmware's default
-    // thresholds and the simulator's calibrated σ_e² (SIM_CONFIG), set
-    // again after every board reset.
-    let mut config = SIM_CONFIG;
-    config.rig.f = camera_rig.f as f32;
-    config.rig.cx = camera_rig.cx as f32;
-    config.rig.cy = camera_rig.cy as f32;
-    config.rig.baseline = camera_rig.baseline as f32;
-    lc.configuration = Some(config.to_wire());
+    let lc = crate::host_link::link_config(board.path(), &camera_rig, qemu);
     let mut link = Link::open_recorded(lc, Some(rec.clone())).map_err(|e| e.to_string())?;
     let elf = opts.elf.clone().or_else(|| match &board {
         DemoBoard::Qemu(_, _, elf) => Some(elf.clone()),
