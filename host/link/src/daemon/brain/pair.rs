@@ -60,9 +60,14 @@ fn d2(d: nalgebra::Vector2<f64>, cov: nalgebra::Matrix2<f64>) -> f64 {
         .map_or(f64::INFINITY, |i| (d.transpose() * i * d)[(0, 0)])
 }
 
-/// The pair score of the module docs for one hypothesis per edge.
-fn score(a: &(Gaussian2, Gaussian2), b: &(Gaussian2, Gaussian2), gap: &GapPrior) -> f64 {
-    let (pa, pb) = (edge_prior(gap, 0), edge_prior(gap, 1));
+/// The pair score of the module docs for one hypothesis per edge, the
+/// prior map expecting the edges at `pa` and `pb` ([`edge_prior`]).
+fn score(
+    a: &(Gaussian2, Gaussian2),
+    b: &(Gaussian2, Gaussian2),
+    pa: &Gaussian2,
+    pb: &Gaussian2,
+) -> f64 {
     let mid = (a.0.mean + b.0.mean) * 0.5 - (pa.mean + pb.mean) * 0.5;
     let mid_cov = (a.0.cov + b.0.cov + pa.cov + pb.cov) * 0.25;
     let shape = (b.0.mean - a.0.mean) - (pb.mean - pa.mean);
@@ -74,12 +79,12 @@ fn score(a: &(Gaussian2, Gaussian2), b: &(Gaussian2, Gaussian2), gap: &GapPrior)
 /// in-gate hypotheses as [`super::edge_feature`] gives them; `None` for a
 /// side no feature passes the gate for. The two are different features.
 pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
+    let priors = [edge_prior(gap, 0), edge_prior(gap, 1)];
     let gated = |side: usize| -> Vec<(&MapFeature, Feature)> {
-        let prior = edge_prior(gap, side);
         map.features
             .iter()
             .filter_map(|mf| {
-                let kept = edge_feature(std::iter::once(&mf.feature), &prior, None)?;
+                let kept = edge_feature(std::iter::once(&mf.feature), &priors[side], None)?;
                 Some((mf, kept))
             })
             .collect()
@@ -94,8 +99,8 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
             .map(|(_, g, r)| (g, r))
             .collect::<Vec<_>>()
     };
-    let (pa, pb) = (edge_prior(gap, 0).mean, edge_prior(gap, 1).mean);
-    let along = (pb - pa).try_normalize(1e-12);
+    let [pa, pb] = &priors;
+    let along = (pb.mean - pa.mean).try_normalize(1e-12);
     // (score, width along the gap line, left, right)
     let mut pairs: Vec<(f64, f64, usize, usize)> = Vec::new();
     for (i, (ma, ka)) in left.iter().enumerate() {
@@ -108,7 +113,7 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
             let hb = strong(mb, kb, Some(ma));
             for a in &ha {
                 for b in &hb {
-                    let s = score(a, b, gap);
+                    let s = score(a, b, pa, pb);
                     let d = b.0.mean - a.0.mean;
                     let w = along.map_or(d.norm(), |u| d.dot(&u));
                     if s.is_finite() {
@@ -123,18 +128,18 @@ pub fn gap_edges(map: &WorldMap, gap: &GapPrior) -> [Option<Feature>; 2] {
         .filter(|p| p.0 < PAIR_GATE)
         .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.total_cmp(&y.0)))
         .or_else(|| pairs.iter().min_by(|x, y| x.0.total_cmp(&y.0)))
-        .map(|&(s, _, i, j)| (s, i, j));
+        .map(|&(_, _, i, j)| (i, j));
     let relative = |mf: &MapFeature, mut kept: Feature, other: Option<&MapFeature>| {
+        let all: Vec<_> = tracked(mf, other).collect();
         for h in &mut kept.hypotheses {
-            if let Some((_, _, r)) = tracked(mf, other).find(|(_, g, _)| g.mean == h.position.mean)
-            {
+            if let Some((_, _, r)) = all.iter().find(|(_, g, _)| g.mean == h.position.mean) {
                 h.position.cov = r.cov;
             }
         }
         kept
     };
     match best {
-        Some((_, i, j)) => [
+        Some((i, j)) => [
             Some(relative(left[i].0, left[i].1.clone(), None)),
             Some(relative(right[j].0, right[j].1.clone(), Some(left[i].0))),
         ],
