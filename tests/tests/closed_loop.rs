@@ -84,7 +84,7 @@ fn twenty_worlds_keep_the_invariants_and_repeat_from_the_seed() {
         assert!(of(rows, w, "nbv").observations >= 1);
         // The oracle is the floor of every policy, world by world.
         for p in &policies {
-            let r = of(rows, w, p.name());
+            let r = of(rows, w, &p.name());
             assert!(
                 oracle.cost <= r.cost + 1e-9,
                 "world {w}: oracle {} > {} {}",
@@ -162,4 +162,92 @@ fn a_world_that_does_not_build_is_reported_with_its_seed_and_the_run_goes_on() {
     );
     assert_eq!(r.worlds + r.world_errors.len(), 12);
     assert!(r.worlds > 0);
+}
+
+/// `None` (the test reported as skipped) without `pomdp-py` in the venv.
+fn pomcp_peer(test: &str) -> Option<closed_loop::pomcp::PomcpPeer> {
+    if !closed_loop::pomcp::PomcpPeer::available() {
+        glance_tests::qemu::skip(
+            test,
+            "no Python venv with pomdp-py at .xtask/py (run `cargo xtask setup`)",
+        );
+        return None;
+    }
+    Some(closed_loop::pomcp::PomcpPeer::start().unwrap())
+}
+
+/// A one-gap model: the gap's width `N(mean, 0.01²)`, looks perfect.
+fn one_gap(mean: f64) -> glance_planner::pomdp::PomdpModel {
+    use glance_planner::pomdp::{PomdpGap, PomdpLook, PomdpModel, PomdpTerminals};
+    PomdpModel {
+        robot_width: 0.55,
+        observation_time: 3.0,
+        looks_left: 1,
+        features: vec![vec![0.5, 0.5], vec![1.0]],
+        gaps: vec![PomdpGap {
+            features: [0, 1],
+            width: vec![vec![[mean, 1e-4]], vec![[mean - 0.2, 1e-4]]],
+        }],
+        start: PomdpTerminals {
+            through: vec![20.0],
+            detour: 40.0,
+        },
+        looks: vec![PomdpLook {
+            gap: 0,
+            viewpoint: [0.0, 1.0],
+            obs_var: vec![vec![1e-6], vec![1e-6]],
+            terminals: PomdpTerminals {
+                through: vec![19.0],
+                detour: 41.0,
+            },
+            motion: vec![1.0, 0.0],
+        }],
+    }
+}
+
+#[test]
+fn pomcp_peer_decides_what_the_generative_model_says() {
+    let Some(mut peer) = pomcp_peer("pomcp_peer_decides_what_the_generative_model_says") else {
+        return;
+    };
+    use glance_planner::pomdp::PomdpAction;
+    // Both hypotheses passable (0.9, 0.7 m): go through without looking.
+    let d = peer.decide(&one_gap(0.9), 0.2, 1).unwrap();
+    assert_eq!(d.action, PomdpAction::Through(0), "{d:?}");
+    assert!(d.sims > 100, "{d:?}");
+    // Half the time 0.5 m: through costs 20 + 0.5 · 40 = 40 s, the detour
+    // 40 s, a look (4 s) that decides it 4 + 0.5 · 19 + 0.5 · 41 = 34 s.
+    let d = peer.decide(&one_gap(0.7), 0.5, 2).unwrap();
+    assert_eq!(d.action, PomdpAction::Look(0), "{d:?}");
+    let e = d.expected.unwrap();
+    assert!((e - 34.0).abs() < 3.0, "{d:?}");
+    // Neither passable: the detour.
+    let d = peer.decide(&one_gap(0.3), 0.2, 3).unwrap();
+    assert_eq!(d.action, PomdpAction::Detour, "{d:?}");
+    // A malformed model is an error, and the peer goes on.
+    let mut bad = one_gap(0.9);
+    bad.gaps[0].features = [0, 7];
+    assert!(peer.decide(&bad, 0.05, 4).is_err());
+    assert!(peer.decide(&one_gap(0.9), 0.05, 5).is_ok());
+}
+
+#[test]
+fn pomcp_drives_the_pipeline_on_the_same_worlds() {
+    if pomcp_peer("pomcp_drives_the_pipeline_on_the_same_worlds").is_none() {
+        return;
+    }
+    let policies = vec![Policy::Glance, Policy::Pomcp(1), Policy::Oracle];
+    let report = closed_loop::run(&options(6, policies, 2), &|_, _| {}).unwrap();
+    assert!(report.world_errors.is_empty(), "{:?}", report.world_errors);
+    for w in 0..6 {
+        let r = of(&report.rows, w, "pomcp");
+        let oracle = of(&report.rows, w, "oracle");
+        assert!(r.reached, "world {w}: {r:?}");
+        assert!(r.observations >= 1 && r.plans >= 1, "world {w}: {r:?}");
+        assert!(r.plan_ms > 0.0);
+        assert!(oracle.cost <= r.cost + 1e-9, "world {w}");
+        assert!(r.cost >= r.observations as f64 * 3.0 + oracle.cost - 1e-9);
+    }
+    let s = report.policies.iter().find(|p| p.name == "pomcp").unwrap();
+    assert_eq!(s.worlds, 6);
 }

@@ -15,12 +15,14 @@ pub const STEPS: &[Step] = &[opencv_peer];
 /// PyPI packages of the OpenCV peer (`scripts/opencv_peer.py`), of the
 /// calibration samples (`scripts/calibration_samples.py`) and of the
 /// independent MCAP reader of the recording tests (`mcap`, with
-/// `zstandard` for its compressed chunks).
+/// `zstandard` for its compressed chunks), and the POMCP peer of the
+/// closed-loop benchmark (`scripts/pomcp_peer.py`, `pomdp-py`).
 const PEER_PACKAGES: &[&str] = &[
     "opencv-contrib-python-headless",
     "numpy",
     "mcap",
     "zstandard",
+    "pomdp-py",
 ];
 
 /// The virtual environment holding the OpenCV peer's packages.
@@ -38,17 +40,18 @@ fn peer_ready() -> bool {
     py.is_file()
         && sh::ok(Command::new(&py).args([
             "-c",
-            "import cv2, numpy, mcap.reader, zstandard; cv2.ximgproc.createFastLineDetector(); cv2.StereoSGBM_create()",
+            "import cv2, numpy, mcap.reader, zstandard, pomdp_py; cv2.ximgproc.createFastLineDetector(); cv2.StereoSGBM_create()",
         ]))
 }
 
-/// The OpenCV peer of the evaluation and of the core benchmark, and the
+/// The OpenCV peer of the evaluation and of the core benchmark, the POMCP
+/// peer of the closed-loop benchmark, and the
 /// MCAP reader of the recording tests: a venv at `.xtask/py` with
 /// [`PEER_PACKAGES`] from PyPI.
 fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
     let venv = peer_venv();
     step(&format!(
-        "OpenCV peer: {} in {}",
+        "Python peers (OpenCV, POMCP, MCAP reader): {} in {}",
         PEER_PACKAGES.join(" "),
         venv.display()
     ));
@@ -85,7 +88,7 @@ fn opencv_peer(apt_updated: &mut bool) -> Result<(), String> {
     )?;
     if !peer_ready() {
         return Err(format!(
-            "the Python venv {} still cannot import cv2.ximgproc, mcap and zstandard",
+            "the Python venv {} still cannot import cv2.ximgproc, mcap, zstandard and pomdp_py",
             venv.display()
         ));
     }

@@ -30,6 +30,7 @@ pub mod greedy;
 pub mod observability;
 pub mod paths;
 mod plan;
+pub mod pomdp;
 pub mod problem;
 pub mod roadmap;
 pub mod scene;

@@ -26,6 +26,7 @@ use glance_planner::{PlanNode, PlanningProblem};
 use glance_sim::suite::GeneratedWorld;
 use glance_sim::{Robot, World};
 
+use super::pomcp::{self, PomcpPeer};
 use super::station::Station;
 use super::Policy;
 
@@ -323,7 +324,7 @@ fn blank_row(g: &GeneratedWorld, index: usize, policy: Policy, costs: (f64, f64)
     EpisodeRow {
         world: index,
         seed: g.seed,
-        policy: policy.name().into(),
+        policy: policy.name(),
         cost: 0.0,
         oracle_cost: costs.0,
         detour_cost: costs.1,
@@ -404,9 +405,12 @@ fn explore(brain: &Brain, pose: &Pose) -> Option<([f64; 2], f64)> {
         })
 }
 
-/// Run `policy` (`glance`, `glance-prior`, `nbv` or `look-once`) on world `g` (index `index`) through `station`.
+/// Run a policy that looks (`glance`, `glance-prior`, `nbv`, `look-once`,
+/// `pomcp`, `pomcp-100`; the last two ask `peer`) on world `g` (index
+/// `index`) through `station`.
 pub fn run(
     station: &mut Station,
+    mut peer: Option<&mut PomcpPeer>,
     g: &GeneratedWorld,
     index: usize,
     policy: Policy,
@@ -467,18 +471,26 @@ pub fn run(
                 .saturating_sub(row.observations - first);
         }
         let t0 = Instant::now();
+        let mut pomcp_ms = None;
         let planned = if policy == Policy::Nbv {
             brain.problem(&robot.pose).map(|(problem, _)| {
                 let next = glance_planner::next_best_view(&problem);
                 let expected = next.cost();
                 (problem, next, expected)
             })
+        } else if let Some(factor) = policy.pomcp_factor() {
+            let peer = peer.as_deref_mut().ok_or("no POMCP peer")?;
+            let seed = g.seed ^ u64::from(step) << 32;
+            pomcp::plan(&brain, &robot.pose, peer, factor, seed)?.map(|d| {
+                pomcp_ms = Some(d.ms);
+                (d.problem, d.node, d.expected)
+            })
         } else {
             brain
                 .plan(&robot.pose)
                 .map(|(problem, plan, _)| (problem, plan.root, plan.expected_cost))
         };
-        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        let ms = pomcp_ms.unwrap_or_else(|| t0.elapsed().as_secs_f64() * 1e3);
         row.plans += 1;
         row.plan_ms += ms;
         row.plan_ms_max = row.plan_ms_max.max(ms);

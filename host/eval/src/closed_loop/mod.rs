@@ -11,6 +11,7 @@
 
 pub mod episode;
 pub mod output;
+pub mod pomcp;
 pub mod station;
 pub mod summary;
 
@@ -45,21 +46,36 @@ pub enum Policy {
     Nbv,
     /// Knows the true widths: the cheapest passable route, no observation.
     Oracle,
+    /// POMCP (`pomdp-py`, [`pomcp`]) on the decision problem the planner
+    /// sees, replanning after every observation as `glance` does, with `K`
+    /// times the planning time glance takes on the same problem: named
+    /// `pomcp` for `K = 1`, else `pomcp-K`.
+    Pomcp(u32),
 }
 
 impl Policy {
     /// Every policy, in table order.
-    pub const ALL: [Policy; 6] = [
+    pub const ALL: [Policy; 8] = [
         Policy::Glance,
         Policy::GlancePrior,
         Policy::Detour,
         Policy::LookOnce,
         Policy::Nbv,
+        Policy::Pomcp(1),
+        Policy::Pomcp(100),
         Policy::Oracle,
     ];
 
     /// Its name on the command line and in the table.
-    pub fn name(self) -> &'static str {
+    pub fn name(self) -> String {
+        match self {
+            Policy::Pomcp(1) => "pomcp".into(),
+            Policy::Pomcp(k) => format!("pomcp-{k}"),
+            other => other.fixed_name().into(),
+        }
+    }
+
+    fn fixed_name(self) -> &'static str {
         match self {
             Policy::Glance => "glance",
             Policy::GlancePrior => "glance-prior",
@@ -67,18 +83,41 @@ impl Policy {
             Policy::LookOnce => "look-once",
             Policy::Nbv => "nbv",
             Policy::Oracle => "oracle",
+            Policy::Pomcp(_) => "pomcp",
         }
+    }
+
+    /// POMCP's planning time as a multiple of glance's at the same
+    /// decision (`None`: not a POMCP policy).
+    pub fn pomcp_factor(self) -> Option<f64> {
+        match self {
+            Policy::Pomcp(k) => Some(f64::from(k)),
+            _ => None,
+        }
+    }
+
+    /// Whether the policy looks (runs on the simulated board).
+    pub fn looks(self) -> bool {
+        !matches!(self, Policy::Detour | Policy::Oracle)
     }
 
     /// The policy named `s`.
     pub fn parse(s: &str) -> Result<Self, String> {
+        if let Some(k) = s.strip_prefix("pomcp-") {
+            return match k.parse::<u32>() {
+                Ok(k) if k >= 1 => Ok(Policy::Pomcp(k)),
+                _ => Err(format!(
+                    "--policies: {s:?}: the POMCP budget factor must be a whole number >= 1"
+                )),
+            };
+        }
         Self::ALL
             .into_iter()
             .find(|p| p.name() == s)
             .ok_or_else(|| {
-                let known: Vec<&str> = Self::ALL.iter().map(|p| p.name()).collect();
+                let known: Vec<String> = Self::ALL.iter().map(|p| p.name()).collect();
                 format!(
-                    "--policies: unknown policy {s:?} (implemented: {}; pomcp is not)",
+                    "--policies: unknown policy {s:?} (known: {}, pomcp-K)",
                     known.join(", ")
                 )
             })
@@ -139,12 +178,17 @@ pub fn run(
             let (next, out, finished, fatal, indices, realism) =
                 (&next, &out, &finished, &fatal, &indices, &realism);
             scope.spawn(move || {
-                let needs_board = opts.policies.iter().any(|p| {
-                    matches!(
-                        p,
-                        Policy::Glance | Policy::GlancePrior | Policy::LookOnce | Policy::Nbv
-                    )
-                });
+                let needs_board = opts.policies.iter().any(|p| p.looks());
+                let mut peer = None;
+                if opts.policies.iter().any(|p| p.pomcp_factor().is_some()) {
+                    match pomcp::PomcpPeer::start() {
+                        Ok(p) => peer = Some(p),
+                        Err(e) => {
+                            *lock(fatal) = Some(e);
+                            return;
+                        }
+                    }
+                }
                 let mut station = if needs_board {
                     match station::Station::start(
                         s.noise_sigma,
@@ -164,7 +208,7 @@ pub fn run(
                 loop {
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(&index) = indices.get(k) else { break };
-                    let r = one_world(opts, index, station.as_mut(), realism);
+                    let r = one_world(opts, index, station.as_mut(), peer.as_mut(), realism);
                     lock(out).push(r);
                     let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
                     progress(n, indices.len());
@@ -202,6 +246,7 @@ fn one_world(
     opts: &BenchOptions,
     index: usize,
     station: Option<&mut station::Station>,
+    mut peer: Option<&mut pomcp::PomcpPeer>,
     realism: &Realism,
 ) -> Result<Vec<EpisodeRow>, String> {
     let seed = world_seed(opts.seed, index);
@@ -216,12 +261,10 @@ fn one_world(
     for &p in &opts.policies {
         let row = match p {
             Policy::Detour | Policy::Oracle => Ok(episode::offline(&g, index, p, costs)),
-            Policy::Glance | Policy::GlancePrior | Policy::LookOnce | Policy::Nbv => {
-                match station.as_deref_mut() {
-                    Some(st) => episode::run(st, &g, index, p, realism, costs),
-                    None => Err("no simulated board".into()),
-                }
-            }
+            _ => match station.as_deref_mut() {
+                Some(st) => episode::run(st, peer.as_deref_mut(), &g, index, p, realism, costs),
+                None => Err("no simulated board".into()),
+            },
         }
         .map_err(named)?;
         rows.push(row);

@@ -84,7 +84,7 @@ impl BenchReport {
         world_errors: Vec<String>,
         wall_s: f64,
     ) -> Self {
-        let names: Vec<String> = opts.policies.iter().map(|p| p.name().to_string()).collect();
+        let names: Vec<String> = opts.policies.iter().map(|p| p.name()).collect();
         let mut r = Self {
             suite: opts.suite.name.clone(),
             worlds_requested: opts.worlds,

@@ -31,7 +31,9 @@ pub struct ClosedLoopArgs {
     /// Seed of the run.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Policies, comma-separated (glance, glance-prior, detour, look-once, nbv, oracle).
+    /// Policies, comma-separated (glance, glance-prior, detour, look-once, nbv, pomcp,
+    /// pomcp-K, oracle; `pomcp-K` has K times glance's planning time, `pomcp` 1; they need
+    /// `pomdp-py`, `cargo xtask setup`).
     #[arg(
         long,
         value_delimiter = ',',
