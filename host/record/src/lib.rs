@@ -9,6 +9,7 @@
 //! | [`topics`] | the channels: topic names, glance's JSON records and their schemas |
 //! | [`scene`] | hypotheses as 2σ ellipses, plans as lines, the pose as frame transforms, images as `mono8` |
 //! | [`recorder`] | [`FoxgloveRecorder`], the [`glance_link::record::Recorder`] of `--record` and `--live` |
+//! | [`writer`] | its writer thread: the bounded queue, serialising and writing off the run's thread |
 //! | [`replay`](mod@replay) | `glance replay`: decoding, fusion and planning run again on a recording's frames and poses |
 //!
 //! The link and the simulator know only the `Recorder` trait
@@ -24,6 +25,8 @@ pub mod recorder;
 pub mod replay;
 pub mod scene;
 pub mod topics;
+pub mod writer;
 
 pub use recorder::{FoxgloveRecorder, RecordError};
 pub use replay::{replay, ReplayOptions, ReplayReport};
+pub use writer::WriterStats;

@@ -2,31 +2,36 @@
 //! `--live ADDR`, one Foxglove SDK context whose channels
 //! ([`crate::topics`]) go to an MCAP file, a WebSocket server, or both.
 //! Each message's log time is the wall clock when the run reported it.
+//!
+//! The run's thread only copies what it reports into the writer's queue;
+//! serialising, compressing and writing happen on the writer thread
+//! ([`crate::writer`]).
 
 use std::fs::File;
 use std::io::BufWriter;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use base64::Engine;
 use foxglove::messages::{FrameTransforms, Log, RawImage, SceneUpdate};
 use foxglove::{
-    Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata,
-    RawChannel, Schema, WebSocketServerHandle,
+    Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle, RawChannel, Schema,
+    WebSocketServerHandle,
 };
 
+use glance_link::daemon::brain::NoPlan;
 use glance_link::daemon::observation_event;
 use glance_link::link::WireObservation;
 use glance_link::record::{PlanOutcome, Recorder, Session, WireFrame};
-use glance_link::wire::world_hypotheses;
 use glance_link::LinkStats;
 use glance_model::fusion::WorldMap;
 use glance_model::geometry::Pose;
+use glance_planner::Plan;
 
-use crate::scene;
-use crate::topics::{self, PlanRecord, PlannerRecord, SessionRecord, WireRecord};
+use crate::topics::{self, PlanRecord, PlannerRecord, SessionRecord};
+use crate::writer::{self, Msg, PlanMsg, Shared, WriterStats};
 
 /// Uncompressed bytes per MCAP chunk: a truncated file loses at most the
 /// chunk being written (about one stereo pair of the demo).
@@ -54,29 +59,30 @@ pub enum RecordError {
     },
 }
 
-struct Channels {
-    session: Arc<RawChannel>,
-    wire: Arc<RawChannel>,
-    observation: Arc<RawChannel>,
-    plan: Arc<RawChannel>,
-    observation_ellipses: Channel<SceneUpdate>,
-    map: Channel<SceneUpdate>,
-    plan_path: Channel<SceneUpdate>,
-    tf: Channel<FrameTransforms>,
-    board_log: Channel<Log>,
-    events: Channel<Log>,
-    left: Channel<RawImage>,
-    right: Channel<RawImage>,
+/// The channels, owned by the writer thread.
+pub(crate) struct Channels {
+    pub(crate) session: Arc<RawChannel>,
+    pub(crate) wire: Arc<RawChannel>,
+    pub(crate) observation: Arc<RawChannel>,
+    pub(crate) plan: Arc<RawChannel>,
+    pub(crate) observation_ellipses: Channel<SceneUpdate>,
+    pub(crate) map: Channel<SceneUpdate>,
+    pub(crate) plan_path: Channel<SceneUpdate>,
+    pub(crate) tf: Channel<FrameTransforms>,
+    pub(crate) board_log: Channel<Log>,
+    pub(crate) events: Channel<Log>,
+    pub(crate) left: Channel<RawImage>,
+    pub(crate) right: Channel<RawImage>,
 }
 
 /// A recording (MCAP) and/or live view (Foxglove WebSocket) of a run.
 pub struct FoxgloveRecorder {
     // Kept for the channels' lifetime.
     _context: Arc<Context>,
-    ch: Channels,
+    writer: Mutex<Option<JoinHandle<()>>>,
+    shared: Arc<Shared>,
     mcap: Mutex<Option<(PathBuf, McapWriterHandle<BufWriter<File>>)>>,
     server: Mutex<Option<WebSocketServerHandle>>,
-    mount_height: Mutex<f64>,
 }
 
 /// Unix nanoseconds now (0 before 1970).
@@ -113,7 +119,7 @@ impl FoxgloveRecorder {
         };
         let mcap = match record {
             Some(path) => {
-                // zstd's fastest level: compression is the recorder's
+                // zstd's fastest level: compression is the writer's
                 // largest cost at the default level (3).
                 let options = McapWriteOptions::new()
                     .compression(Some(McapCompression::Zstd))
@@ -143,13 +149,12 @@ impl FoxgloveRecorder {
             ),
             None => None,
         };
-        let json = |t| {
-            json_channel(&ctx, t).map_err(|message| match (record, live) {
-                (Some(p), _) => file_err(p, message),
-                (None, Some(addr)) => RecordError::Live { addr, message },
-                (None, None) => file_err(Path::new(""), message),
-            })
+        let other_err = |message: String| match (record, live) {
+            (Some(p), _) => file_err(p, message),
+            (None, Some(addr)) => RecordError::Live { addr, message },
+            (None, None) => file_err(Path::new(""), message),
         };
+        let json = |t| json_channel(&ctx, t).map_err(other_err);
         let ch = Channels {
             session: json(topics::SESSION)?,
             wire: json(topics::WIRE)?,
@@ -164,12 +169,20 @@ impl FoxgloveRecorder {
             left: ctx.channel_builder(topics::CAMERA_LEFT).build(),
             right: ctx.channel_builder(topics::CAMERA_RIGHT).build(),
         };
+        let shared = Arc::new(Shared::default());
+        let writer = std::thread::Builder::new()
+            .name("glance-recorder".into())
+            .spawn({
+                let shared = shared.clone();
+                move || writer::run(ch, shared)
+            })
+            .map_err(|e| other_err(format!("writer thread: {e}")))?;
         Ok(Self {
             _context: ctx,
-            ch,
+            writer: Mutex::new(Some(writer)),
+            shared,
             mcap: Mutex::new(mcap),
             server: Mutex::new(server),
-            mount_height: Mutex::new(glance_model::rig::Rig::default().mount_height),
         })
     }
 
@@ -181,9 +194,22 @@ impl FoxgloveRecorder {
             .and_then(|s| s.as_ref().map(|s| s.port()))
     }
 
-    /// Close the MCAP file (its summary written) and stop the live view.
-    /// Returns the file and its size in bytes, when recording.
+    /// The writer's counts: messages written and dropped (a full queue),
+    /// the queue's peak, and (after [`finish`](Self::finish)) the writer
+    /// thread's CPU time.
+    pub fn stats(&self) -> WriterStats {
+        self.shared.stats()
+    }
+
+    /// Write everything queued, close the MCAP file (its summary written)
+    /// and stop the live view. Returns the file and its size in bytes,
+    /// when recording. Messages reported after it are dropped (and
+    /// counted).
     pub fn finish(&self) -> Result<Option<(PathBuf, u64)>, RecordError> {
+        // The writer ends once the queue is closed and drained.
+        self.shared.close();
+        let writer = self.writer.lock().ok().and_then(|mut w| w.take());
+        let joined = writer.map(|w| w.join());
         if let Ok(mut s) = self.server.lock() {
             if let Some(s) = s.take() {
                 drop(s.stop());
@@ -198,30 +224,17 @@ impl FoxgloveRecorder {
             message,
         };
         handle.close().map_err(|e| err(e.to_string()))?;
+        if let Some(Err(_)) = joined {
+            return Err(err("the recorder's writer thread panicked".into()));
+        }
         let size = std::fs::metadata(&path)
             .map_err(|e| err(e.to_string()))?
             .len();
         Ok(Some((path, size)))
     }
 
-    fn json<T: serde::Serialize>(ch: &RawChannel, t: u64, value: &T) {
-        if let Ok(bytes) = serde_json::to_vec(value) {
-            ch.log_with_meta(&bytes, PartialMetadata::with_log_time(t));
-        }
-    }
-
-    fn log(ch: &Channel<Log>, t: u64, level: u8, name: &str, message: &str) {
-        ch.log_with_time(
-            &Log {
-                timestamp: Some(scene::timestamp(t)),
-                level: i32::from(level.min(5)),
-                message: message.to_string(),
-                name: name.to_string(),
-                file: String::new(),
-                line: 0,
-            },
-            t,
-        );
+    fn send(&self, msg: Msg) {
+        self.shared.enqueue(msg);
     }
 }
 
@@ -231,21 +244,20 @@ impl Drop for FoxgloveRecorder {
     }
 }
 
-/// The JSON of a planning step (what `glance replay` computes again).
-pub fn plan_record(seq: u16, pose: &Pose, outcome: &PlanOutcome) -> PlanRecord {
+fn plan_record_from(
+    seq: u16,
+    pose: &Pose,
+    outcome: Result<(&Plan, &[String]), &NoPlan>,
+) -> PlanRecord {
     let (outcome_name, error, unseen, plan) = match outcome {
-        Ok((_, plan, unseen)) => (
+        Ok((plan, unseen)) => (
             "plan",
             None,
-            unseen.clone(),
+            unseen.to_vec(),
             serde_json::to_value(plan).ok(),
         ),
-        Err(glance_link::daemon::brain::NoPlan::NoGapSeen) => {
-            ("no_gap_seen", None, Vec::new(), None)
-        }
-        Err(glance_link::daemon::brain::NoPlan::Problem(e)) => {
-            ("problem", Some(e.clone()), Vec::new(), None)
-        }
+        Err(NoPlan::NoGapSeen) => ("no_gap_seen", None, Vec::new(), None),
+        Err(NoPlan::Problem(e)) => ("problem", Some(e.clone()), Vec::new(), None),
     };
     PlanRecord {
         seq,
@@ -255,6 +267,20 @@ pub fn plan_record(seq: u16, pose: &Pose, outcome: &PlanOutcome) -> PlanRecord {
         unseen,
         plan,
     }
+}
+
+/// The JSON of a planning step (what `glance replay` computes again).
+pub fn plan_record(seq: u16, pose: &Pose, outcome: &PlanOutcome) -> PlanRecord {
+    plan_record_from(
+        seq,
+        pose,
+        outcome.as_ref().map(|(_, p, u)| (p, u.as_slice())),
+    )
+}
+
+/// [`plan_record`] of a queued planning step.
+pub(crate) fn plan_record_of(seq: u16, pose: &Pose, plan: &PlanMsg) -> PlanRecord {
+    plan_record_from(seq, pose, plan.as_ref().map(|(p, u)| (p, u.as_slice())))
 }
 
 /// The observation's JSON (the daemon's `observation` event with every
@@ -267,21 +293,19 @@ pub fn observation_record(
     serde_json::to_value(observation_event(obs, pose, stats, true)).unwrap_or_default()
 }
 
+// Each method copies what it is told (a frame's bytes, the observation,
+// the map's hypotheses, the plan) and queues it; nothing is serialised here.
 impl Recorder for FoxgloveRecorder {
     fn wire(&self, f: &WireFrame<'_>) {
-        let t = now_nanos();
-        let rec = WireRecord {
-            bytes: base64::engine::general_purpose::STANDARD.encode(f.bytes),
+        self.send(Msg::Wire {
+            t: now_nanos(),
+            bytes: f.bytes.to_vec(),
             cut: f.cut,
-            link: f.stats.clone(),
-        };
-        Self::json(&self.ch.wire, t, &rec);
+            stats: f.stats.clone(),
+        });
     }
 
     fn session(&self, s: &Session<'_>) {
-        if let Ok(mut m) = self.mount_height.lock() {
-            *m = s.rig.mount_height;
-        }
         let rec = SessionRecord {
             protocol_version: s.hello.protocol_version,
             board: s.hello.board.as_str().to_string(),
@@ -294,62 +318,50 @@ impl Recorder for FoxgloveRecorder {
             prior: s.prior.cloned(),
             planner: PlannerRecord::from(s.options),
         };
-        Self::json(&self.ch.session, now_nanos(), &rec);
+        self.send(Msg::Session {
+            t: now_nanos(),
+            rec: Box::new(rec),
+        });
     }
 
     fn observation(&self, obs: &WireObservation, pose: &Pose, stats: &LinkStats) {
-        let t = now_nanos();
-        Self::json(
-            &self.ch.observation,
-            t,
-            &observation_record(obs, pose, stats),
-        );
-        let hyps: Vec<Vec<(f64, glance_model::gauss::Gaussian2)>> = obs
-            .mixtures
-            .iter()
-            .map(|m| world_hypotheses(pose, m))
-            .collect();
-        let update = scene::mixtures_update(
-            t,
-            "mixture ",
-            (1.0, 0.5, 0.0),
-            obs.mixtures.iter().zip(&hyps).map(|(m, hs)| {
-                (
-                    u32::from(m.segment_index),
-                    hs.iter().map(|(w, g)| (*w, g)).collect(),
-                )
-            }),
-        );
-        self.ch.observation_ellipses.log_with_time(&update, t);
+        self.send(Msg::Observation {
+            t: now_nanos(),
+            obs: obs.clone(),
+            pose: *pose,
+            stats: stats.clone(),
+        });
     }
 
     fn map(&self, _seq: u16, map: &WorldMap) {
         let t = now_nanos();
-        let update = scene::mixtures_update(
-            t,
-            "feature ",
-            (0.2, 0.5, 1.0),
-            map.features().map(|f| {
+        let features = map
+            .features()
+            .map(|f| {
                 (
                     f.id,
                     f.hypotheses
                         .iter()
-                        .map(|h| (h.weight, &h.position))
+                        .map(|h| (h.weight, h.position))
                         .collect(),
                 )
-            }),
-        );
-        self.ch.map.log_with_time(&update, t);
+            })
+            .collect();
+        self.send(Msg::Map { t, features });
     }
 
     fn plan(&self, seq: u16, pose: &Pose, outcome: &PlanOutcome) {
         let t = now_nanos();
-        Self::json(&self.ch.plan, t, &plan_record(seq, pose, outcome));
-        if let Ok((_, plan, _)) = outcome {
-            self.ch
-                .plan_path
-                .log_with_time(&scene::plan_update(t, pose, plan), t);
-        }
+        let plan = match outcome {
+            Ok((_, plan, unseen)) => Ok((plan.clone(), unseen.clone())),
+            Err(e) => Err(e.clone()),
+        };
+        self.send(Msg::Plan {
+            t,
+            seq,
+            pose: *pose,
+            plan: Box::new(plan),
+        });
     }
 
     fn board_log(&self, line: &str) {
@@ -360,26 +372,37 @@ impl Recorder for FoxgloveRecorder {
             Some("ERROR") => 4,
             _ => 2,
         };
-        Self::log(&self.ch.board_log, now_nanos(), level, "board", line);
+        self.send(Msg::Log {
+            t: now_nanos(),
+            board: true,
+            level,
+            text: line.to_string(),
+        });
     }
 
     fn event(&self, level: u8, text: &str) {
-        Self::log(&self.ch.events, now_nanos(), level, "glance", text);
+        self.send(Msg::Log {
+            t: now_nanos(),
+            board: false,
+            level,
+            text: text.to_string(),
+        });
     }
 
     fn images(&self, _frame_id: u32, width: u32, height: u32, left: &[u8], right: &[u8]) {
-        let t = now_nanos();
-        self.ch
-            .left
-            .log_with_time(&scene::mono8(t, width, height, left), t);
-        self.ch
-            .right
-            .log_with_time(&scene::mono8(t, width, height, right), t);
+        self.send(Msg::Images {
+            t: now_nanos(),
+            width,
+            height,
+            left: left.to_vec(),
+            right: right.to_vec(),
+        });
     }
 
     fn pose(&self, pose: &Pose) {
-        let t = now_nanos();
-        let h = self.mount_height.lock().map_or(0.5, |m| *m);
-        self.ch.tf.log_with_time(&scene::transforms(t, pose, h), t);
+        self.send(Msg::Pose {
+            t: now_nanos(),
+            pose: *pose,
+        });
     }
 }

@@ -50,7 +50,14 @@ pub fn as_recorder(r: &Option<Arc<FoxgloveRecorder>>) -> Option<Arc<dyn Recorder
 /// Close the recording and say where it is.
 pub fn finish(r: Option<Arc<FoxgloveRecorder>>) -> Result<(), String> {
     if let Some(r) = r {
-        if let Some((path, size)) = r.finish().map_err(|e| e.to_string())? {
+        let finished = r.finish().map_err(|e| e.to_string())?;
+        let dropped = r.stats().dropped;
+        if dropped > 0 {
+            eprintln!(
+                "glance: the recorder dropped {dropped} messages (its writer's queue was full); the recording is incomplete"
+            );
+        }
+        if let Some((path, size)) = finished {
             eprintln!("glance: recorded {} ({size} bytes)", path.display());
         }
     }
