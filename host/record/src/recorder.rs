@@ -406,3 +406,37 @@ impl Recorder for FoxgloveRecorder {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn finishing_writes_everything_queued_in_order() {
+        let path =
+            std::env::temp_dir().join(format!("glance-recorder-flush-{}.mcap", std::process::id()));
+        let rec = FoxgloveRecorder::start(Some(&path), None).unwrap();
+        for i in 0..5000 {
+            rec.event(2, &format!("event {i}"));
+        }
+        let (_, size) = rec.finish().unwrap().unwrap();
+        // Reported after finishing: dropped, and counted.
+        rec.event(2, "late");
+        let stats = rec.stats();
+        assert_eq!(stats.written, 5000);
+        assert_eq!(stats.dropped, 1);
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!(bytes.len() as u64, size);
+        let texts: Vec<String> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == topics::EVENTS)
+            .map(|m| String::from_utf8_lossy(&m.data).into_owned())
+            .collect();
+        assert_eq!(texts.len(), 5000);
+        for (i, t) in texts.iter().enumerate() {
+            assert!(t.contains(&format!("event {i}")), "{i}: {t}");
+        }
+        let _ = std::fs::remove_file(&path);
+    }
+}

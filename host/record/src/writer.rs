@@ -130,8 +130,9 @@ struct Queue {
 }
 
 /// The queue and the counters the run's thread and the writer share.
-#[derive(Default)]
 pub(crate) struct Shared {
+    max_messages: usize,
+    max_bytes: usize,
     queue: Mutex<Queue>,
     closed: Condvar,
     written: AtomicU64,
@@ -140,7 +141,26 @@ pub(crate) struct Shared {
     writer_cpu_ns: AtomicU64,
 }
 
+impl Default for Shared {
+    fn default() -> Self {
+        Self::with_limits(QUEUE_MAX_MESSAGES, QUEUE_MAX_BYTES)
+    }
+}
+
 impl Shared {
+    fn with_limits(max_messages: usize, max_bytes: usize) -> Self {
+        Self {
+            max_messages,
+            max_bytes,
+            queue: Mutex::default(),
+            closed: Condvar::new(),
+            written: AtomicU64::new(0),
+            dropped: AtomicU64::new(0),
+            peak: AtomicU64::new(0),
+            writer_cpu_ns: AtomicU64::new(0),
+        }
+    }
+
     /// A snapshot of the counters.
     pub(crate) fn stats(&self) -> WriterStats {
         WriterStats {
@@ -160,7 +180,7 @@ impl Shared {
             self.dropped.fetch_add(1, Ordering::Relaxed);
             return;
         };
-        if q.closed || q.msgs.len() >= QUEUE_MAX_MESSAGES || q.bytes + w > QUEUE_MAX_BYTES {
+        if q.closed || q.msgs.len() >= self.max_messages || q.bytes + w > self.max_bytes {
             drop(q);
             self.dropped.fetch_add(1, Ordering::Relaxed);
             return;
@@ -361,5 +381,53 @@ fn write(ch: &Channels, mount_height: &mut f64, msg: Msg) -> u64 {
                 .log_with_time(&scene::transforms(t, &pose, *mount_height), t);
             t
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(text: &str) -> Msg {
+        Msg::Log {
+            t: 1,
+            board: false,
+            level: 2,
+            text: text.into(),
+        }
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts_and_closing_drains_it() {
+        let q = Shared::with_limits(2, QUEUE_MAX_BYTES);
+        q.enqueue(event("a"));
+        q.enqueue(event("b"));
+        q.enqueue(event("c"));
+        assert_eq!(q.stats().dropped, 1);
+        assert_eq!(q.stats().peak_queued, 2);
+        assert_eq!(q.next_batch().len(), 2);
+        q.enqueue(event("d"));
+        q.close();
+        // Closed: what was queued is still written, nothing more is taken.
+        q.enqueue(event("e"));
+        assert_eq!(q.stats().dropped, 2);
+        assert_eq!(q.next_batch().len(), 1);
+        assert!(q.next_batch().is_empty());
+    }
+
+    #[test]
+    fn the_byte_bound_drops_a_large_message() {
+        let q = Shared::with_limits(100, 1000);
+        q.enqueue(Msg::Images {
+            t: 1,
+            width: 40,
+            height: 20,
+            left: vec![0; 800],
+            right: vec![0; 800],
+        });
+        q.enqueue(event("fits"));
+        assert_eq!(q.stats().dropped, 1);
+        q.close();
+        assert_eq!(q.next_batch().len(), 1);
     }
 }
