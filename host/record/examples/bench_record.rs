@@ -52,48 +52,61 @@ fn process_cpu_s() -> f64 {
     (f.get(11).unwrap_or(&0) + f.get(12).unwrap_or(&0)) as f64 / 100.0
 }
 
-/// A recorder that times each call (wall clock) of the one it wraps.
+/// The recorder's methods, in [`Timed::ns`]'s order.
+const METHODS: [&str; 9] = [
+    "wire",
+    "session",
+    "observation",
+    "map",
+    "plan",
+    "board_log",
+    "event",
+    "images",
+    "pose",
+];
+
+/// A recorder that times each call (wall clock) of the one it wraps, per
+/// method.
 struct Timed {
     inner: Arc<FoxgloveRecorder>,
-    ns: AtomicU64,
+    ns: [AtomicU64; METHODS.len()],
 }
 
 impl Timed {
-    fn time(&self, f: impl FnOnce(&FoxgloveRecorder)) {
+    fn time(&self, method: usize, f: impl FnOnce(&FoxgloveRecorder)) {
         let t = Instant::now();
         f(&self.inner);
-        self.ns
-            .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        self.ns[method].fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
     }
 }
 
 impl Recorder for Timed {
     fn wire(&self, x: &WireFrame<'_>) {
-        self.time(|r| r.wire(x));
+        self.time(0, |r| r.wire(x));
     }
     fn session(&self, s: &Session<'_>) {
-        self.time(|r| r.session(s));
+        self.time(1, |r| r.session(s));
     }
     fn observation(&self, o: &WireObservation, p: &Pose, s: &LinkStats) {
-        self.time(|r| r.observation(o, p, s));
+        self.time(2, |r| r.observation(o, p, s));
     }
     fn map(&self, seq: u16, m: &WorldMap) {
-        self.time(|r| r.map(seq, m));
+        self.time(3, |r| r.map(seq, m));
     }
     fn plan(&self, seq: u16, p: &Pose, o: &PlanOutcome) {
-        self.time(|r| r.plan(seq, p, o));
+        self.time(4, |r| r.plan(seq, p, o));
     }
     fn board_log(&self, l: &str) {
-        self.time(|r| r.board_log(l));
+        self.time(5, |r| r.board_log(l));
     }
     fn event(&self, level: u8, t: &str) {
-        self.time(|r| r.event(level, t));
+        self.time(6, |r| r.event(level, t));
     }
     fn images(&self, id: u32, w: u32, h: u32, left: &[u8], right: &[u8]) {
-        self.time(|r| r.images(id, w, h, left, right));
+        self.time(7, |r| r.images(id, w, h, left, right));
     }
     fn pose(&self, p: &Pose) {
-        self.time(|r| r.pose(p));
+        self.time(8, |r| r.pose(p));
     }
 }
 
@@ -104,6 +117,7 @@ struct Run {
     writer_cpu: f64,
     process_cpu: f64,
     calls: f64,
+    calls_by_method: Vec<f64>,
     bytes: u64,
     dropped: u64,
     peak_queued: u64,
@@ -133,7 +147,7 @@ fn daemon_run(n: u64, record: Option<&std::path::Path>) -> Run {
             let rec = Arc::new(FoxgloveRecorder::start(Some(path), None).unwrap());
             let timed = Arc::new(Timed {
                 inner: rec.clone(),
-                ns: AtomicU64::new(0),
+                ns: Default::default(),
             });
             daemon::run_recorded(&config, &mut pose, &mut events, stop, timed.clone()).unwrap();
             // The daemon's part ends here; finishing (the writer's queue
@@ -144,7 +158,12 @@ fn daemon_run(n: u64, record: Option<&std::path::Path>) -> Run {
             run.writer_cpu = st.writer_cpu_ns as f64 * 1e-9;
             run.dropped = st.dropped;
             run.peak_queued = st.peak_queued;
-            run.calls = timed.ns.load(Ordering::Relaxed) as f64 * 1e-9;
+            run.calls_by_method = timed
+                .ns
+                .iter()
+                .map(|x| x.load(Ordering::Relaxed) as f64 * 1e-9)
+                .collect();
+            run.calls = run.calls_by_method.iter().sum();
         }
         None => {
             daemon::run(&config, &mut pose, &mut events, stop).unwrap();
@@ -212,6 +231,17 @@ fn main() {
         .iter()
         .map(|r| r.calls / (r.daemon_cpu - r.calls))
         .collect();
+    let by_method: serde_json::Map<String, serde_json::Value> = METHODS
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let us: Vec<f64> = recorded
+                .iter()
+                .map(|r| r.calls_by_method.get(i).copied().unwrap_or(0.0) / n as f64 * 1e6)
+                .collect();
+            (m.to_string(), spread(&us)["median"].clone())
+        })
+        .collect();
     // The demo, recorded: its size per observation and per minute of the
     // robot's (simulated) time, the realised cost.
     let demo_path =
@@ -239,6 +269,7 @@ fn main() {
         "daemon_thread_extra_each_run": extra_daemon,
         "recorder_calls_ms_per_observation": spread(&per_obs_ms(&recorded, |r| r.calls)),
         "recorder_calls_fraction_of_daemon": spread(&calls_fraction),
+        "recorder_calls_us_per_observation_by_method": by_method,
         "writer_thread_ms_per_observation": spread(&per_obs_ms(&recorded, |r| r.writer_cpu)),
         "daemon_and_writer_extra_fraction": spread(&extra_both),
         "process_ms_per_observation_plain": spread(&per_obs_ms(&plain, |r| r.process_cpu)),

@@ -213,7 +213,9 @@ impl Shared {
             };
         }
         q.bytes = 0;
-        std::mem::take(&mut q.msgs)
+        // The next batch's room allocated here, on the writer's thread.
+        let room = q.msgs.len().next_power_of_two();
+        std::mem::replace(&mut q.msgs, Vec::with_capacity(room))
     }
 }
 
