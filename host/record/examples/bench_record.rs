@@ -1,7 +1,8 @@
 //! What recording costs: the daemon on the simulated board (the demo
 //! world, its prior map, planning after every observation), run with and
 //! without `--record`, `RUNS` pairs, the order within a pair alternating;
-//! and the demo recorded. Prints one JSON object.
+//! and the demo recorded. Prints one JSON object: medians over the runs,
+//! with the smallest and largest.
 //!
 //! ```sh
 //! cargo run --release -p glance-record --example bench_record [OBSERVATIONS] [RUNS]
@@ -11,17 +12,18 @@
 //! on the CPU):
 //!
 //! - the daemon's thread (link, fusion, planning, and the recorder's calls,
-//!   which only copy what they are told into the writer's queue): the
-//!   target is this thread's extra CPU with recording on, the median over
-//!   the pairs of (recorded − plain) / plain;
+//!   which only copy what they are told into the writer's queue), and its
+//!   extra with recording on, (recorded − plain) / plain per pair;
 //! - the recorder's writer thread (serialising, the MCAP writer, zstd),
-//!   reported separately, and the two together;
+//!   reported separately, and the two together against the plain run;
 //! - the whole process (`/proc/self/stat`, 10 ms ticks), the simulated
 //!   board's rendering and core included.
 //!
-//! The time spent inside the recorder's calls on the daemon's thread is
-//! also measured directly (wall clock around each call), a figure the
-//! noise of a shared machine does not drown.
+//! The recorder's calls are also timed directly on the daemon's thread
+//! (wall clock around each call, per method: an upper bound of their CPU),
+//! a figure the run-to-run noise of a shared machine does not drown; their
+//! time over the rest of the thread's is the daemon's extra CPU the target
+//! is checked on.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
