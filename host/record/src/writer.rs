@@ -1,7 +1,7 @@
 //! The recorder's writer thread and the bounded queue in front of it.
 //!
 //! The run's thread (the daemon's: link, fusion, planning) only copies what
-//! it reports into an owned [`Msg`] and queues it; serialising (JSON,
+//! it reports into an owned message and queues it; serialising (JSON,
 //! protobuf), the MCAP writer, zstd and the live view's sends all happen on
 //! the writer thread, in the order the messages were queued. The run's
 //! thread never wakes the writer: it appends to the queue under a lock the
