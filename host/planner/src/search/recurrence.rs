@@ -131,10 +131,18 @@ impl Search<'_> {
         // Region pruning: a whole cell of the viewpoint grid is skipped when
         // a lower bound over the cell (distances to the cell's box, the
         // most optimistic resolution of hypotheses) reaches the cut-off.
-        let mut members: Vec<usize> = Vec::with_capacity(t.n_v);
+        // Surviving cells with their bound per target, cheapest first; at
+        // the last observation the cut-off tightens as candidates are
+        // found, so later cells are checked again before their members.
+        let mut groups: Vec<(f64, u64, usize, [f64; MAX_GAPS])> = Vec::new();
         let from = self.heading_of(s);
         if exhaustive {
-            members.extend(0..t.n_v);
+            groups.push((
+                f64::NEG_INFINITY,
+                0,
+                usize::MAX,
+                [f64::NEG_INFINITY; MAX_GAPS],
+            ));
         } else {
             let mut cell_progs: Vec<Option<Vec<TargetCombo>>> = vec![None; n_g];
             for (ci, cell) in t.cells.iter().enumerate() {
@@ -152,6 +160,7 @@ impl Search<'_> {
                 }
                 let (m_lb, det_lb, thr_lb) = t.cell_costs(cell, p);
                 let mut lb = f64::INFINITY;
+                let mut per_g = [f64::INFINITY; MAX_GAPS];
                 for g in 0..n_g {
                     if count(g) == 0 {
                         continue;
@@ -162,16 +171,24 @@ impl Search<'_> {
                     // from the heading now to the members' arc towards g.
                     let (c, half) = cell.heading_arc[g];
                     let turn_lb = (turn(from, c) - half).max(0.0) / t.turn_rate;
-                    lb = lb.min(turn_lb + self.cell_bound(prog, g, cell, det_lb, &thr_lb));
+                    per_g[g] =
+                        m_lb + t.t_obs + turn_lb + self.cell_bound(prog, g, cell, det_lb, &thr_lb);
+                    lb = lb.min(per_g[g]);
                 }
-                if m_lb + t.t_obs + lb >= cutoff0 {
+                if lb >= cutoff0 {
                     n_cand += n_here;
                     n_pruned += n_here;
                 } else {
-                    members.extend_from_slice(&cell.members);
+                    groups.push((lb, n_here, ci, per_g));
                 }
             }
+            groups.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
+        let all: Vec<usize> = if exhaustive {
+            (0..t.n_v).collect()
+        } else {
+            Vec::new()
+        };
         // A candidate (viewpoint v, target gap g): the gap is undecided, the
         // viewpoint sees it, and it resolves the gap's unresolved features.
         let is_candidate = |v: usize, g: usize| {
@@ -192,52 +209,77 @@ impl Search<'_> {
             self.worlds(s)
         };
         let mut cut = cutoff0;
-        for &v in &members {
-            let mut valid_here = 0u64;
-            let mut turn_lb = f64::INFINITY;
-            for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
-                valid_here += 1;
-                turn_lb = turn_lb.min(turn(from, t.heading[v * n_g + g]));
-            }
-            if valid_here == 0 {
+        for (cell_lb, n_here, ci, per_g) in groups {
+            if cell_lb >= cut {
+                n_cand += n_here;
+                n_pruned += n_here;
                 continue;
             }
-            n_cand += valid_here;
-            if !exhaustive {
-                // Cheap bound first. Every observation from v costs at least the motion plus
-                // the relaxed bound at v plus the observation time, and at
-                // least the motion plus the state bound at v (observing
-                // from v is one of the choices of the state at v). The
-                // motion includes at least the turn from the heading now
-                // to the nearest heading of a target at v.
-                let c0 = t.motion(p, v)
-                    + turn_lb / t.turn_rate
-                    + (t.t_obs + self.relaxed_worlds(&state_worlds, v))
-                        .max(self.eval_worlds(&state_worlds, v));
-                if c0 >= cut {
-                    n_pruned += valid_here;
+            let members = if ci == usize::MAX {
+                &all[..]
+            } else {
+                &t.cells[ci].members[..]
+            };
+            for &v in members {
+                let mut valid_here = 0u64;
+                let mut turn_lb = f64::INFINITY;
+                for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
+                    valid_here += 1;
+                    turn_lb = turn_lb.min(turn(from, t.heading[v * n_g + g]));
+                }
+                if valid_here == 0 {
                     continue;
                 }
-            }
-            for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
-                if exhaustive && !self.cfg.check_bounds {
-                    cands.push((0.0, v, g));
-                    continue;
-                }
-                self.stats.bounds_computed += 1;
-                let newly = t.resolve_mask(v, g, unresolved);
-                let prog = progs
-                    .entry((g, newly))
-                    .or_insert_with(|| self.target_programs(s, g, newly));
-                let motion = self.observe_motion(s, p, v, g);
-                match self.bound_from_programs(prog, motion, v, g, cut) {
-                    Some(b) if last_level && b < cut => {
-                        best = b;
-                        choice = Choice::Observe(v, g);
-                        cut = tau.min(best);
+                n_cand += valid_here;
+                // Cheap bound first. Every observation from v costs at least the
+                // motion plus the relaxed bound at v plus the observation time,
+                // and at least the motion plus the state bound at v (observing
+                // from v is one of the choices of the state at v).
+                let at_v = if exhaustive {
+                    0.0
+                } else {
+                    (t.t_obs + self.relaxed_worlds(&state_worlds, v))
+                        .max(self.eval_worlds(&state_worlds, v))
+                };
+                if !exhaustive {
+                    // The motion includes at least the turn from the heading
+                    // now to the nearest heading of a target at v.
+                    let c0 = t.motion(p, v) + turn_lb / t.turn_rate + at_v;
+                    if c0 >= cut {
+                        n_pruned += valid_here;
+                        continue;
                     }
-                    Some(b) if exhaustive || b < cut => cands.push((b, v, g)),
-                    _ => n_pruned += 1,
+                }
+                for g in (0..n_g).filter(|&g| is_candidate(v, g)) {
+                    if exhaustive && !self.cfg.check_bounds {
+                        cands.push((0.0, v, g));
+                        continue;
+                    }
+                    // The cell's bound for this target.
+                    if per_g[g] >= cut {
+                        n_pruned += 1;
+                        continue;
+                    }
+                    let motion = self.observe_motion(s, p, v, g);
+                    // The same bound with the candidate's own turns.
+                    if !exhaustive && motion + at_v >= cut {
+                        n_pruned += 1;
+                        continue;
+                    }
+                    self.stats.bounds_computed += 1;
+                    let newly = t.resolve_mask(v, g, unresolved);
+                    let prog = progs
+                        .entry((g, newly))
+                        .or_insert_with(|| self.target_programs(s, g, newly));
+                    match self.bound_from_programs(prog, motion, v, g, cut) {
+                        Some(b) if last_level && b < cut => {
+                            best = b;
+                            choice = Choice::Observe(v, g);
+                            cut = tau.min(best);
+                        }
+                        Some(b) if exhaustive || b < cut => cands.push((b, v, g)),
+                        _ => n_pruned += 1,
+                    }
                 }
             }
         }
