@@ -7,8 +7,10 @@
 //! observations. Then scaling rows
 //! over candidates (100 → 10 000), depth (1 → 4) and targets (1 → 4) on
 //! generated Fig. 11-like scenes. Every row also has `cpu_ms`, the median
-//! thread CPU time (the one-core figure on a shared machine). Rows whose
-//! search hit the per-row budget are reported on stderr.
+//! thread CPU time (the one-core figure on a shared machine). Every scene
+//! and the depth rows run on one thread and on every core (`threads`; the
+//! scene rows say whether the plans are the same). Rows whose search hit
+//! the per-row budget are reported on stderr.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -166,7 +168,15 @@ fn main() {
         if let Some(m) = max_obs {
             problem.max_observations = m;
         }
+        let mut all = PlannerOptions::default();
+        all.threads = 0;
+        let cores = all.thread_count();
         let (wall, cpu, r) = timed(&problem, &PlannerOptions::default(), runs);
+        let (wall_all, _, r_all) = timed(&problem, &all, runs);
+        // The parallel search returns the sequential one's plan.
+        let same_plan = serde_json::to_string(&r.root).ok()
+            == serde_json::to_string(&r_all.root).ok()
+            && r.expected_cost == r_all.expected_cost;
         let work = exhaustive_estimate(&problem, &PlannerOptions::default());
         let exhaustive_cost = if !quick && work <= EXHAUSTIVE_BENCH {
             let ex = plan(&problem, &{
@@ -179,8 +189,9 @@ fn main() {
             None
         };
         eprintln!(
-            "bench planner: {name}: {} candidates, median wall {wall:.1} ms, cpu {cpu:.1} ms, expected {:.4} s, pruned {:?}, exhaustive {}",
+            "bench planner: {name}: {} candidates, median wall {wall:.1} ms (1 thread), {wall_all:.1} ms ({cores} threads{}), cpu {cpu:.1} ms, expected {:.4} s, pruned {:?}, exhaustive {}",
             r.candidate_viewpoints,
+            if same_plan { ", same plan" } else { ", DIFFERENT PLAN" },
             r.expected_cost,
             r.stats
                 .pruned_fraction_by_depth
@@ -200,6 +211,16 @@ fn main() {
             "candidates_by_depth": r.stats.candidates_by_depth,
             "pruned_fraction_by_depth": r.stats.pruned_fraction_by_depth,
         }));
+        scenes.push(json!({
+            "name": name,
+            "wall_ms": wall_all,
+            "threads": cores,
+            "same_plan_as_one_thread": same_plan,
+            "expected_cost": r_all.expected_cost,
+            "exhaustive_cost": exhaustive_cost,
+            "candidates_by_depth": r_all.stats.candidates_by_depth,
+            "pruned_fraction_by_depth": r_all.stats.pruned_fraction_by_depth,
+        }));
     }
     let mut rows = Vec::new();
     let mut cases: Vec<(usize, u32, usize)> = Vec::new();
@@ -214,23 +235,30 @@ fn main() {
     }
     for (c, d, t) in cases {
         let p = scaling_problem(c, d, t);
-        let mut o = PlannerOptions::default();
-        o.budget = Some(Duration::from_secs(if quick { 2 } else { 30 }));
-        let (wall, cpu, r) = timed(&p, &o, if quick { 1 } else { 3 });
-        eprintln!(
-            "bench planner: scaling candidates {} depth {d} targets {t}: wall {wall:.1} ms, cpu {cpu:.1} ms, plan depth {}, expected {:.3} s{}",
-            p.viewpoints.len(),
-            r.root.depth(),
-            r.expected_cost,
-            if r.proven_optimal { "" } else { " (budget ran out)" }
-        );
-        rows.push(json!({
-            "candidates": p.viewpoints.len(),
-            "depth": d,
-            "targets": t,
-            "wall_ms": wall,
-            "cpu_ms": cpu,
-        }));
+        // One thread, and every core for the depth rows.
+        let threads: &[usize] = if t == 2 && c == 300 { &[1, 0] } else { &[1] };
+        for &threads in threads {
+            let mut o = PlannerOptions::default();
+            o.budget = Some(Duration::from_secs(if quick { 2 } else { 30 }));
+            o.threads = threads;
+            let (wall, cpu, r) = timed(&p, &o, if quick { 1 } else { 3 });
+            eprintln!(
+                "bench planner: scaling candidates {} depth {d} targets {t} threads {}: wall {wall:.1} ms, cpu {cpu:.1} ms, plan depth {}, expected {:.3} s{}",
+                p.viewpoints.len(),
+                o.thread_count(),
+                r.root.depth(),
+                r.expected_cost,
+                if r.proven_optimal { "" } else { " (budget ran out)" }
+            );
+            rows.push(json!({
+                "candidates": p.viewpoints.len(),
+                "depth": d,
+                "targets": t,
+                "threads": o.thread_count(),
+                "wall_ms": wall,
+                "cpu_ms": cpu,
+            }));
+        }
     }
     let out = json!({ "scenes": scenes, "scaling": rows });
     if json_out {
@@ -238,8 +266,9 @@ fn main() {
     } else {
         for s in out["scenes"].as_array().into_iter().flatten() {
             println!(
-                "{:6} wall {:8.1} ms  expected {:.4} s  exhaustive {}  pruned {}",
+                "{:10} threads {} wall {:8.1} ms  expected {:.4} s  exhaustive {}  pruned {}",
                 s["name"].as_str().unwrap_or(""),
+                s["threads"],
                 s["wall_ms"].as_f64().unwrap_or(0.0),
                 s["expected_cost"].as_f64().unwrap_or(0.0),
                 s["exhaustive_cost"],
@@ -248,10 +277,11 @@ fn main() {
         }
         for r in out["scaling"].as_array().into_iter().flatten() {
             println!(
-                "candidates {:6} depth {} targets {}  wall {:9.1} ms",
+                "candidates {:6} depth {} targets {} threads {}  wall {:9.1} ms",
                 r["candidates"],
                 r["depth"],
                 r["targets"],
+                r["threads"],
                 r["wall_ms"].as_f64().unwrap_or(0.0)
             );
         }

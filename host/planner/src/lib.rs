@@ -28,6 +28,7 @@
 
 pub mod greedy;
 pub mod observability;
+mod par;
 pub mod paths;
 mod plan;
 pub mod problem;
@@ -63,6 +64,22 @@ pub struct PlannerOptions {
     /// Compare every candidate's lower bound with its exact value (forces
     /// the exhaustive search; counts violations in [`Stats`]).
     pub check_bounds: bool,
+    /// Threads of the branch and bound: 1 (the default) searches on the
+    /// calling thread, `n > 1` shares the root's candidates among `n`
+    /// threads, 0 uses every core ([`std::thread::available_parallelism`]).
+    /// The plan and its expected cost are the same for every value; the
+    /// exhaustive search always runs on one thread.
+    pub threads: usize,
+}
+
+impl PlannerOptions {
+    /// The number of threads [`Self::threads`] asks for (0: every core).
+    pub fn thread_count(&self) -> usize {
+        match self.threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        }
+    }
 }
 
 impl Default for PlannerOptions {
@@ -72,6 +89,7 @@ impl Default for PlannerOptions {
             budget: None,
             undecided_nodes: 3,
             check_bounds: false,
+            threads: 1,
         }
     }
 }
@@ -100,7 +118,7 @@ pub fn plan_with(
     options: &PlannerOptions,
 ) -> Plan {
     let start = Instant::now();
-    let tables = Tables::build(problem, obs);
+    let tables = Tables::build_threads(problem, obs, options.thread_count());
     plan_tables(problem, &tables, options, start)
 }
 
@@ -117,13 +135,19 @@ pub fn plan_tables(
         deadline: options.budget.map(|b| start + b),
         check_bounds: options.check_bounds,
     };
-    let mut search = Search::new(tables, cfg, problem.max_observations as usize);
+    let (expected_cost, mut search) = Search::solve_threads(
+        tables,
+        cfg,
+        problem.max_observations as usize,
+        options.thread_count(),
+    );
     let root = search.root();
     let initial_incumbent = search.best_terminal(&root, root.pos as usize).0;
-    let expected_cost = search.solve(&root);
     let mut stats = search.stats.clone();
     let node = plan::build(problem, &mut search, &root, 1.0);
-    stats.resolve_checks = tables.resolve_checks.get();
+    stats.resolve_checks = tables
+        .resolve_checks
+        .load(std::sync::atomic::Ordering::Relaxed);
     stats.wall_ms = start.elapsed().as_secs_f64() * 1e3;
     Plan {
         expected_cost,
@@ -266,5 +290,7 @@ pub fn first_look_bounds(
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_threads;
 #[cfg(test)]
 mod tests_walls;

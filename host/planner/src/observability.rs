@@ -19,8 +19,9 @@ use glance_model::visibility::{is_visible, Obstacle};
 
 use crate::problem::PlanningProblem;
 
-/// What the planner needs from the visibility and disambiguation models.
-pub trait Observability {
+/// What the planner needs from the visibility and disambiguation models
+/// (`Sync`: the parallel search asks from several threads).
+pub trait Observability: Sync {
     /// Whether the world point `p` (m) is seen by the rig at `pose`: in the
     /// field of view, in range, not occluded.
     fn visible(&self, pose: &Pose, p: &Vector2<f64>) -> bool;

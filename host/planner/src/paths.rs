@@ -11,7 +11,7 @@
 //! position's visible nodes computed once on first use. All lengths are
 //! metres, world frame.
 
-use std::cell::OnceCell;
+use std::sync::OnceLock;
 
 use nalgebra::Vector2;
 
@@ -35,7 +35,7 @@ pub struct Paths {
     /// No inflated obstacle near the positions: every move between two
     /// positions is its straight segment.
     straight: bool,
-    anchors: Vec<OnceCell<Anchor>>,
+    anchors: Vec<OnceLock<Anchor>>,
     /// Per position: reachable from the start.
     pub reachable: Vec<bool>,
     /// Per gap: its route is clear (its waypoints free, its legs straight
@@ -52,8 +52,10 @@ pub struct Paths {
 }
 
 impl Paths {
-    /// Build for `problem` with positions `pos` (viewpoints, then the start).
-    pub fn build(problem: &PlanningProblem, pos: &[V2]) -> Paths {
+    /// Build for `problem` with positions `pos` (viewpoints, then the
+    /// start), the path lengths to the routes computed on up to `threads`
+    /// threads.
+    pub fn build(problem: &PlanningProblem, pos: &[V2], threads: usize) -> Paths {
         let roadmap = problem.roadmap();
         let n_p = pos.len();
         let n_g = problem.gaps.len();
@@ -66,7 +68,7 @@ impl Paths {
             straight: !roadmap.touches_box(&lo, &hi),
             roadmap,
             pos: pos.to_vec(),
-            anchors: (0..n_p).map(|_| OnceCell::new()).collect(),
+            anchors: (0..n_p).map(|_| OnceLock::new()).collect(),
             reachable: vec![true; n_p],
             gap_clear: vec![true; n_g],
             approach: vec![f64::INFINITY; n_p * n_g],
@@ -75,7 +77,7 @@ impl Paths {
         };
         let start = n_p - 1;
         let start_ok = paths.roadmap.free_point(&pos[start]);
-        let from_start = paths.one_to_many(pos[start]);
+        let from_start = paths.one_to_many(threads, pos[start]);
         for (r, d) in paths.reachable.iter_mut().zip(&from_start) {
             *r = start_ok && d.is_finite();
         }
@@ -85,7 +87,7 @@ impl Paths {
                 && r.windows(2)
                     .all(|w| paths.roadmap.free_segment(&w[0], &w[1]));
             let to_first = match r.first() {
-                Some(first) if clear => paths.one_to_many(*first),
+                Some(first) if clear => paths.one_to_many(threads, *first),
                 _ => vec![f64::INFINITY; n_p],
             };
             paths.gap_clear[g] = clear && to_first[start].is_finite();
@@ -105,7 +107,7 @@ impl Paths {
                 }
                 paths.detour_legs = legs;
                 let to_first = match r.first() {
-                    Some(first) => paths.one_to_many(*first),
+                    Some(first) => paths.one_to_many(threads, *first),
                     None => vec![f64::INFINITY; n_p],
                 };
                 for (d, to) in paths.detour.iter_mut().zip(&to_first) {
@@ -122,17 +124,15 @@ impl Paths {
     }
 
     /// Path lengths (m) from every position to `target`.
-    fn one_to_many(&self, target: V2) -> Vec<f64> {
+    fn one_to_many(&self, threads: usize, target: V2) -> Vec<f64> {
         if !self.roadmap.free_point(&target) {
             return vec![f64::INFINITY; self.pos.len()];
         }
         let node_dist = self.roadmap.to_target(&self.roadmap.anchor(target));
-        (0..self.pos.len())
-            .map(|p| {
-                self.roadmap
-                    .distance_to(&self.pos[p], &target, &node_dist, || self.anchor(p).clone())
-            })
-            .collect()
+        crate::par::map(self.pos.len(), threads, |p| {
+            self.roadmap
+                .distance_to(&self.pos[p], &target, &node_dist, || self.anchor(p).clone())
+        })
     }
 
     /// Path length (m) of the move between positions `a` and `b`.

@@ -3,6 +3,9 @@
 //! predicted observation variances, the eq. 5 outcomes of first
 //! observations, and the viewpoint grid for region pruning.
 
+use std::sync::atomic::Ordering::Relaxed;
+use std::sync::atomic::{AtomicU32, AtomicU64, AtomicU8};
+
 use nalgebra::Vector2;
 
 use glance_model::gauss::Feature;
@@ -55,17 +58,19 @@ pub struct Tables<'a> {
     pub valid: Vec<bool>,
     /// Memo of the model.md §5 check, `resolve_memo[(v * n_g + g) * n_f + f]`:
     /// 0 not computed yet, 1 feature `f` not resolved from `v` looking at
-    /// `g`, 2 resolved.
-    resolve_memo: Vec<std::cell::Cell<u8>>,
+    /// `g`, 2 resolved (shared by the search's threads: a check two of
+    /// them ask for at once is run twice, with the same answer).
+    resolve_memo: Vec<AtomicU8>,
     /// Memo of the cell counts, `count_memo[(c * n_g + g) * 4 + need]`
     /// (`u32::MAX`: not computed yet); see [`Tables::cell_count`].
-    count_memo: Vec<std::cell::Cell<u32>>,
+    count_memo: Vec<AtomicU32>,
     /// The observability model the memo is filled from.
     obs: &'a dyn Observability,
     /// The problem's features (world frame).
     features: &'a [Feature],
-    /// model.md §5 checks run so far (statistics).
-    pub resolve_checks: std::cell::Cell<u64>,
+    /// model.md §5 checks run so far (statistics; with several threads a
+    /// check two threads asked for at once may be counted twice).
+    pub resolve_checks: AtomicU64,
     /// Heading (rad) of the rig at `v` looking at gap `g`.
     pub heading: Vec<f64>,
     /// Predicted width observation variance (m²) at `v` for gap `g` under
@@ -116,6 +121,11 @@ pub struct Cell {
     /// heading towards the gap; a turn from `h` to any of them is at least
     /// `turn(h, centre) − half width`.
     pub heading_arc: Vec<(f64, f64)>,
+    /// Lower bound (s) over the members of the detour's cost (straight
+    /// distances from the cell's box).
+    pub detour_lb: f64,
+    /// Lower bound (s) over the members of the drive through each gap.
+    pub through_lb: Vec<f64>,
 }
 
 fn box_distance(lo: &Vector2<f64>, hi: &Vector2<f64>, p: &Vector2<f64>) -> f64 {
@@ -132,8 +142,17 @@ pub fn hyp_index(n_g: usize, v: usize, g: usize, ha: usize, hb: usize) -> usize 
 impl<'a> Tables<'a> {
     /// Precompute everything for `problem` with the given observability
     /// model (the model.md §5 checks are left to first use).
-    #[allow(clippy::needless_range_loop)]
     pub fn build(problem: &'a PlanningProblem, obs: &'a dyn Observability) -> Tables<'a> {
+        Self::build_threads(problem, obs, 1)
+    }
+
+    /// [`Self::build`] on up to `threads` threads (the same tables).
+    #[allow(clippy::needless_range_loop)]
+    pub fn build_threads(
+        problem: &'a PlanningProblem,
+        obs: &'a dyn Observability,
+        threads: usize,
+    ) -> Tables<'a> {
         let n_v = problem.viewpoints.len();
         let n_g = problem.gaps.len();
         let mut pos = problem.viewpoints.clone();
@@ -169,7 +188,7 @@ impl<'a> Tables<'a> {
 
         // Collision-free path lengths (crate::paths): a blocked gap costs
         // `∞` to go through, an unreachable viewpoint is no candidate.
-        let paths = Paths::build(problem, &pos);
+        let paths = Paths::build(problem, &pos, threads);
         let mut through = Vec::with_capacity(pos.len() * n_g);
         let mut detour = Vec::with_capacity(pos.len());
         for p in 0..pos.len() {
@@ -202,24 +221,24 @@ impl<'a> Tables<'a> {
             }
         }
 
-        let mut valid = vec![false; n_v * n_g];
-        let mut heading = vec![0.0; n_v * n_g];
-        let mut obs_var = vec![f64::NAN; n_v * n_g * h2];
-        let mut first = vec![
-            Outcome {
-                passable: 0.0,
-                impassable: 0.0,
-                undecided: 1.0,
-                band_low: 0.0,
-                band_high: 0.0,
-                posterior_sigma: 0.0,
-                mean_sigma: 0.0,
-            };
-            n_v * n_g * h2
-        ];
+        // Per viewpoint (in parallel): heading, validity, predicted
+        // variances and first outcomes towards every gap.
         let (zb, zt) = problem.segment;
-        for v in 0..n_v {
+        let no_outcome = Outcome {
+            passable: 0.0,
+            impassable: 0.0,
+            undecided: 1.0,
+            band_low: 0.0,
+            band_high: 0.0,
+            posterior_sigma: 0.0,
+            mean_sigma: 0.0,
+        };
+        let rows = crate::par::map(n_v, threads, |v| {
             let vp = pos[v];
+            let mut valid = vec![false; n_g];
+            let mut heading = vec![0.0; n_g];
+            let mut obs_var = vec![f64::NAN; n_g * h2];
+            let mut first = vec![no_outcome; n_g * h2];
             for (g, [fa, fb]) in gap_features.iter().enumerate() {
                 if !(paths.reachable[v] && paths.gap_clear[g]) {
                     continue;
@@ -229,8 +248,7 @@ impl<'a> Tables<'a> {
                 // Look at the midpoint of the two mixtures' means.
                 let mid = (mixture_mean(fa_) + mixture_mean(fb_)) / 2.0;
                 let pose = Pose::looking_at(vp, mid);
-                let i = v * n_g + g;
-                heading[i] = pose.theta;
+                heading[g] = pose.theta;
                 let sees_all = |f: &Feature| {
                     f.hypotheses
                         .iter()
@@ -242,7 +260,7 @@ impl<'a> Tables<'a> {
                 let mut ok = true;
                 for (ha, a) in fa_.hypotheses.iter().enumerate() {
                     for (hb, b) in fb_.hypotheses.iter().enumerate() {
-                        let k = hyp_index(n_g, v, g, ha, hb);
+                        let k = g * h2 + ha * MAX_HYPOTHESES + hb;
                         match predicted_obs_var(
                             &problem.rig,
                             &pose,
@@ -263,9 +281,37 @@ impl<'a> Tables<'a> {
                         }
                     }
                 }
-                valid[i] = ok;
+                valid[g] = ok;
             }
+            (valid, heading, obs_var, first)
+        });
+        let mut valid = Vec::with_capacity(n_v * n_g);
+        let mut heading = Vec::with_capacity(n_v * n_g);
+        let mut obs_var = Vec::with_capacity(n_v * n_g * h2);
+        let mut first = Vec::with_capacity(n_v * n_g * h2);
+        for (va, he, ov, fi) in rows {
+            valid.extend(va);
+            heading.extend(he);
+            obs_var.extend(ov);
+            first.extend(fi);
         }
+        let gap_routes: Vec<(Vector2<f64>, f64)> = problem
+            .gaps
+            .iter()
+            .enumerate()
+            .map(|(gi, g)| {
+                let len = if paths.gap_clear[gi] {
+                    polyline_length(&g.route)
+                } else {
+                    f64::INFINITY
+                };
+                (g.route.first().copied().unwrap_or_default(), len)
+            })
+            .collect();
+        let detour_kind = match &problem.detour {
+            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), paths.detour_legs)),
+            Detour::Cost(c) => Err(*c),
+        };
         // Viewpoint grid: about 25 viewpoints per cell.
         let mut cells = Vec::new();
         if n_v > 0 {
@@ -328,6 +374,14 @@ impl<'a> Tables<'a> {
                         (c, half)
                     })
                     .collect();
+                let detour_lb = match detour_kind {
+                    Ok((first, len)) => (box_distance(&clo, &chi, &first) + len) / speed,
+                    Err(c) => c + box_distance(&clo, &chi, &pos[n_v]) / speed,
+                };
+                let through_lb = gap_routes
+                    .iter()
+                    .map(|(first, len)| (box_distance(&clo, &chi, first) + len) / speed)
+                    .collect();
                 cells.push(Cell {
                     lo: clo,
                     hi: chi,
@@ -335,26 +389,11 @@ impl<'a> Tables<'a> {
                     min_var,
                     min_var_pass,
                     heading_arc,
+                    detour_lb,
+                    through_lb,
                 });
             }
         }
-        let gap_routes = problem
-            .gaps
-            .iter()
-            .enumerate()
-            .map(|(gi, g)| {
-                let len = if paths.gap_clear[gi] {
-                    polyline_length(&g.route)
-                } else {
-                    f64::INFINITY
-                };
-                (g.route.first().copied().unwrap_or_default(), len)
-            })
-            .collect();
-        let detour_kind = match &problem.detour {
-            Detour::Route(r) => Ok((r.first().copied().unwrap_or_default(), paths.detour_legs)),
-            Detour::Cost(c) => Err(*c),
-        };
         let n_f = problem.features.len();
         let n_cells = cells.len();
         let mut min_obs_var = vec![f64::INFINITY; n_g * h2];
@@ -364,15 +403,13 @@ impl<'a> Tables<'a> {
             }
         }
         Tables {
-            resolve_memo: (0..n_v * n_g * n_f)
-                .map(|_| std::cell::Cell::new(0))
-                .collect(),
+            resolve_memo: (0..n_v * n_g * n_f).map(|_| AtomicU8::new(0)).collect(),
             count_memo: (0..n_cells * n_g * 4)
-                .map(|_| std::cell::Cell::new(u32::MAX))
+                .map(|_| AtomicU32::new(u32::MAX))
                 .collect(),
             obs,
             features: &problem.features,
-            resolve_checks: std::cell::Cell::new(0),
+            resolve_checks: AtomicU64::new(0),
             min_obs_var,
             cells,
             gap_routes,
@@ -404,7 +441,7 @@ impl<'a> Tables<'a> {
     pub fn resolves_feature(&self, v: usize, g: usize, f: usize) -> bool {
         let n_f = self.features.len();
         let i = (v * self.n_g() + g) * n_f + f;
-        match self.resolve_memo[i].get() {
+        match self.resolve_memo[i].load(Relaxed) {
             1 => return false,
             2 => return true,
             _ => {}
@@ -421,10 +458,10 @@ impl<'a> Tables<'a> {
                 .iter()
                 .all(|h| self.obs.visible(&pose, &h.position.mean))
             && {
-                self.resolve_checks.set(self.resolve_checks.get() + 1);
+                self.resolve_checks.fetch_add(1, Relaxed);
                 self.obs.resolves(&pose, feature)
             };
-        self.resolve_memo[i].set(if ok { 2 } else { 1 });
+        self.resolve_memo[i].store(if ok { 2 } else { 1 }, Relaxed);
         ok
     }
 
@@ -466,7 +503,7 @@ impl<'a> Tables<'a> {
     /// resolved (`need = need_a | need_b << 1`). Memoised.
     pub fn cell_count(&self, c: usize, g: usize, need: u32) -> u32 {
         let i = (c * self.n_g() + g) * 4 + (need as usize & 3);
-        let m = self.count_memo[i].get();
+        let m = self.count_memo[i].load(Relaxed);
         if m != u32::MAX {
             return m;
         }
@@ -483,7 +520,7 @@ impl<'a> Tables<'a> {
             .iter()
             .filter(|&&v| self.candidate(v, g, mask))
             .count() as u32;
-        self.count_memo[i].set(n);
+        self.count_memo[i].store(n, Relaxed);
         n
     }
 
@@ -495,21 +532,11 @@ impl<'a> Tables<'a> {
         self.prior[g][ha * MAX_HYPOTHESES + hb]
     }
 
-    /// Lower bounds over a cell of the motion time from `p` and of the
-    /// terminal costs (s): `(motion, detour, through per gap)`.
-    pub fn cell_costs(&self, cell: &Cell, p: Pos) -> (f64, f64, Vec<f64>) {
-        let s = self.speed;
-        let m = box_distance(&cell.lo, &cell.hi, &self.pos[p]) / s;
-        let det = match self.detour_kind {
-            Ok((first, len)) => (box_distance(&cell.lo, &cell.hi, &first) + len) / s,
-            Err(c) => c + box_distance(&cell.lo, &cell.hi, &self.pos[self.n_v]) / s,
-        };
-        let thr = self
-            .gap_routes
-            .iter()
-            .map(|(first, len)| (box_distance(&cell.lo, &cell.hi, first) + len) / s)
-            .collect();
-        (m, det, thr)
+    /// Lower bound over a cell of the motion time (s) from `p` (the
+    /// straight distance to the cell's box); the cell's terminal costs'
+    /// lower bounds are [`Cell::detour_lb`] and [`Cell::through_lb`].
+    pub fn cell_motion(&self, cell: &Cell, p: Pos) -> f64 {
+        box_distance(&cell.lo, &cell.hi, &self.pos[p]) / self.speed
     }
 
     /// Number of gaps.

@@ -25,7 +25,7 @@ fn wall(a: V2, b: V2) -> Obstacle {
 /// along a lattice column, one between the lattice and the gaps. The
 /// lattice keeps the points inside no wall; those within the clearance
 /// of one stay in it, unreachable.
-fn walled_problem(seed: u64, max_observations: u32) -> PlanningProblem {
+pub(crate) fn walled_problem(seed: u64, max_observations: u32) -> PlanningProblem {
     let mut p = random_problem(seed);
     let mut rng = SeededRng::new(seed ^ 0x0005_eed0_fa11);
     let y_gap = p.gaps[0].route[0].y;

@@ -1,4 +1,4 @@
-//! `glance plan SCENE [--json] [--svg FILE] [--exhaustive [--exhaustive-limit N]] [--budget-ms N]`:
+//! `glance plan SCENE [--json] [--svg FILE] [--exhaustive [--exhaustive-limit N]] [--budget-ms N] [--threads N]`:
 //! plan from a scene file and print the plan (text or JSON).
 
 use std::path::PathBuf;
@@ -37,6 +37,10 @@ pub struct PlanArgs {
     /// Slices of the undecided band of eq. 5.
     #[arg(long, default_value_t = 3)]
     pub undecided_nodes: usize,
+    /// Threads of the branch and bound (0, the default: every core; the
+    /// plan is the same for every value).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// Run `glance plan`.
@@ -51,6 +55,7 @@ pub fn run(args: PlanArgs) -> Result<(), String> {
     options.exhaustive = args.exhaustive;
     options.budget = args.budget_ms.map(Duration::from_millis);
     options.undecided_nodes = args.undecided_nodes;
+    options.threads = args.threads;
     if args.exhaustive {
         let limit = args
             .exhaustive_limit

@@ -101,7 +101,7 @@ impl Search<'_> {
                                 let var = t.min_obs_var[i];
                                 if var.is_finite() {
                                     let w = Width { mean: m, var: v };
-                                    q[g] = q[g].min(outcome(&w, var, t.robot_width).passable);
+                                    q[g] = q[g].min(self.outcome_of(&w, var).passable);
                                 }
                             }
                         }
@@ -143,14 +143,26 @@ impl Search<'_> {
         over: Option<(usize, f64)>,
     ) -> f64 {
         let t = self.t;
+        // The options known now are the same in every world (a gap known
+        // passable is passable under every remaining hypothesis), and so is
+        // the decision to observe before the world is known: the bound is
+        // `min(direct, t_obs + Σ_worlds weight · fill)`, each world's fill
+        // the cheapest end it allows after the observation.
+        let direct = match worlds.first() {
+            Some(w) => thr
+                .iter()
+                .enumerate()
+                .filter(|(g, _)| w.direct & (1 << g) != 0)
+                .fold(det, |d, (_, c)| d.min(*c)),
+            None => return 0.0,
+        };
+        if worlds.iter().all(|w| w.plus_t == 0) {
+            // Nothing to observe for: the best terminal action (weighted,
+            // as the exact value of the last level sums it).
+            return worlds.iter().map(|w| w.weight * direct).sum();
+        }
         let mut total = 0.0;
         for w in worlds {
-            let mut direct = det;
-            for (g, c) in thr.iter().enumerate() {
-                if w.direct & (1 << g) != 0 {
-                    direct = direct.min(*c);
-                }
-            }
             if w.plus_t == 0 {
                 total += w.weight * direct;
                 continue;
@@ -184,9 +196,9 @@ impl Search<'_> {
                 }
             }
             acc += rem.max(0.0) * direct;
-            total += w.weight * direct.min(t.t_obs + acc);
+            total += w.weight * acc;
         }
-        total
+        direct.min(t.t_obs + total)
     }
 
     /// Expected lower bound (s) of a set of worlds at position `p`.
@@ -400,10 +412,8 @@ impl Search<'_> {
         progs: &[TargetCombo],
         g: usize,
         cell: &crate::tables::Cell,
-        det: f64,
-        thr: &[f64],
     ) -> f64 {
-        let t = self.t;
+        let (det, thr) = (cell.detour_lb, &cell.through_lb[..]);
         let mut e = 0.0;
         let mut key = (usize::MAX, usize::MAX);
         let mut cap = 1.0;
@@ -422,7 +432,7 @@ impl Search<'_> {
                         cap = match c.measured {
                             _ if !var.is_finite() => c.p_star,
                             None => cell.min_var_pass[i].min(c.p_star),
-                            Some(w) => outcome(&w, var, t.robot_width).passable.min(c.p_star),
+                            Some(w) => self.outcome_of(&w, var).passable.min(c.p_star),
                         };
                     }
                     cap * self.eval_worlds_costs(&c.pass, det, thr, None)
@@ -495,7 +505,7 @@ impl Search<'_> {
                     if key != (c.ha, c.hb) || o.is_none() {
                         key = (c.ha, c.hb);
                         let oc = match c.measured {
-                            Some(w) => outcome(&w, t.obs_var[k], t.robot_width),
+                            Some(w) => self.outcome_of(&w, t.obs_var[k]),
                             None => t.first[k],
                         };
                         caps.clear();

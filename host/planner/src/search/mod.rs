@@ -20,7 +20,9 @@
 //! `P_passable ≤ P(w > W)`, the perfect-sensor value (`t → 0`).
 
 mod bounds;
+mod expand;
 mod outcome;
+mod parallel;
 mod recurrence;
 
 use std::time::Instant;
@@ -311,6 +313,13 @@ impl<'a> Search<'a> {
         )
     }
 
+    /// Eq. 5 outcome of observing width `w` with observation variance
+    /// `obs_var` (m²).
+    #[inline]
+    pub(crate) fn outcome_of(&self, w: &Width, obs_var: f64) -> Outcome {
+        outcome(w, obs_var, self.t.robot_width)
+    }
+
     fn through(&self, p: Pos, g: usize) -> f64 {
         self.t.through[p * self.t.n_g() + g]
     }
@@ -447,7 +456,7 @@ impl<'a> Search<'a> {
                         mean: f64::from_bits(m),
                         var: f64::from_bits(var),
                     };
-                    (w, outcome(&w, t.obs_var[k], t.robot_width))
+                    (w, self.outcome_of(&w, t.obs_var[k]))
                 }
                 _ => {
                     let w = t.prior[g][ha * MAX_HYPOTHESES + hb];
