@@ -7,6 +7,10 @@
 use super::*;
 use crate::paths::turn;
 
+/// A cell of the viewpoint grid with candidates: its bound (the smallest
+/// over its targets), its candidates, its index, its bound per target.
+pub(super) type Group = (f64, u64, usize, [f64; MAX_GAPS]);
+
 /// An OR node after its expansion.
 pub(super) enum Expanded {
     /// Answered without evaluating any observation.
@@ -88,7 +92,7 @@ impl Search<'_> {
         // Surviving cells with their bound per target, cheapest first; at
         // the last observation the cut-off tightens as candidates are
         // found, so later cells are checked again before their members.
-        let mut groups: Vec<(f64, u64, usize, [f64; MAX_GAPS])> = Vec::new();
+        let mut groups: Vec<Group> = Vec::new();
         let from = self.heading_of(s);
         if exhaustive {
             groups.push((
@@ -98,43 +102,9 @@ impl Search<'_> {
                 [f64::NEG_INFINITY; MAX_GAPS],
             ));
         } else {
-            let mut cell_progs: Vec<Option<Vec<TargetCombo>>> = vec![None; n_g];
-            for (ci, cell) in t.cells.iter().enumerate() {
-                let count = |g: usize| -> u64 {
-                    if status[g] != GapStatus::Undecided {
-                        return 0;
-                    }
-                    let [fa, fb] = t.gap_features[g];
-                    let need = ((unresolved >> fa) & 1) | (((unresolved >> fb) & 1) << 1);
-                    t.cell_count(ci, g, need) as u64
-                };
-                let n_here: u64 = (0..n_g).map(count).sum();
-                if n_here == 0 {
-                    continue;
-                }
-                let m_lb = t.cell_motion(cell, p);
-                let mut lb = f64::INFINITY;
-                let mut per_g = [f64::INFINITY; MAX_GAPS];
-                for g in 0..n_g {
-                    if count(g) == 0 {
-                        continue;
-                    }
-                    let prog =
-                        cell_progs[g].get_or_insert_with(|| self.target_programs(s, g, unresolved));
-                    // Every move into the cell to look at g turns at least
-                    // from the heading now to the members' arc towards g.
-                    let (c, half) = cell.heading_arc[g];
-                    let turn_lb = (turn(from, c) - half).max(0.0) / t.turn_rate;
-                    per_g[g] = m_lb + t.t_obs + turn_lb + self.cell_bound(prog, g, cell);
-                    lb = lb.min(per_g[g]);
-                }
-                if lb >= cutoff0 {
-                    n_cand += n_here;
-                    n_pruned += n_here;
-                } else {
-                    groups.push((lb, n_here, ci, per_g));
-                }
-            }
+            let (c, pr) = self.cell_groups(s, &status, unresolved, cutoff0, &mut groups);
+            n_cand += c;
+            n_pruned += pr;
             groups.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
         let all: Vec<usize> = if exhaustive {
@@ -247,5 +217,62 @@ impl Search<'_> {
             n_pruned,
             depth,
         })
+    }
+
+    /// The cells of the viewpoint grid holding candidates of `s`, with
+    /// their lower bound (the smallest over their targets) and per target,
+    /// pushed to `groups` unless the bound reaches `cutoff0`; returns the
+    /// candidates of the cells it pruned (counted, pruned).
+    pub(super) fn cell_groups(
+        &self,
+        s: &State,
+        status: &[GapStatus],
+        unresolved: u32,
+        cutoff0: f64,
+        groups: &mut Vec<Group>,
+    ) -> (u64, u64) {
+        let t = self.t;
+        let n_g = t.n_g();
+        let p = s.pos as usize;
+        let from = self.heading_of(s);
+        let (mut n_cand, mut n_pruned) = (0, 0);
+        let mut cell_progs: Vec<Option<Vec<TargetCombo>>> = vec![None; n_g];
+        for (ci, cell) in t.cells.iter().enumerate() {
+            let count = |g: usize| -> u64 {
+                if status[g] != GapStatus::Undecided {
+                    return 0;
+                }
+                let [fa, fb] = t.gap_features[g];
+                let need = ((unresolved >> fa) & 1) | (((unresolved >> fb) & 1) << 1);
+                t.cell_count(ci, g, need) as u64
+            };
+            let n_here: u64 = (0..n_g).map(count).sum();
+            if n_here == 0 {
+                continue;
+            }
+            let m_lb = t.cell_motion(cell, p);
+            let mut lb = f64::INFINITY;
+            let mut per_g = [f64::INFINITY; MAX_GAPS];
+            for g in 0..n_g {
+                if count(g) == 0 {
+                    continue;
+                }
+                let prog =
+                    cell_progs[g].get_or_insert_with(|| self.target_programs(s, g, unresolved));
+                // Every move into the cell to look at g turns at least
+                // from the heading now to the members' arc towards g.
+                let (c, half) = cell.heading_arc[g];
+                let turn_lb = (turn(from, c) - half).max(0.0) / t.turn_rate;
+                per_g[g] = m_lb + t.t_obs + turn_lb + self.cell_bound(prog, g, cell);
+                lb = lb.min(per_g[g]);
+            }
+            if lb >= cutoff0 {
+                n_cand += n_here;
+                n_pruned += n_here;
+            } else {
+                groups.push((lb, n_here, ci, per_g));
+            }
+        }
+        (n_cand, n_pruned)
     }
 }
