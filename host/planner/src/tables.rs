@@ -233,12 +233,16 @@ impl<'a> Tables<'a> {
             posterior_sigma: 0.0,
             mean_sigma: 0.0,
         };
-        let rows = crate::par::map(n_v, threads, |v| {
+        let mut valid = vec![false; n_v * n_g];
+        let mut heading = vec![0.0; n_v * n_g];
+        let mut obs_var = vec![f64::NAN; n_v * n_g * h2];
+        let mut first = vec![no_outcome; n_v * n_g * h2];
+        let row = |v: usize,
+                   valid: &mut [bool],
+                   heading: &mut [f64],
+                   obs_var: &mut [f64],
+                   first: &mut [Outcome]| {
             let vp = pos[v];
-            let mut valid = vec![false; n_g];
-            let mut heading = vec![0.0; n_g];
-            let mut obs_var = vec![f64::NAN; n_g * h2];
-            let mut first = vec![no_outcome; n_g * h2];
             for (g, [fa, fb]) in gap_features.iter().enumerate() {
                 if !(paths.reachable[v] && paths.gap_clear[g]) {
                     continue;
@@ -283,18 +287,44 @@ impl<'a> Tables<'a> {
                 }
                 valid[g] = ok;
             }
-            (valid, heading, obs_var, first)
+        };
+        // Contiguous blocks of viewpoints, one per thread, written in place.
+        let per = n_v.div_ceil(threads.clamp(1, n_v.max(1))).max(1);
+        std::thread::scope(|sc| {
+            if n_g == 0 {
+                return;
+            }
+            let blocks = valid
+                .chunks_mut(per * n_g)
+                .zip(heading.chunks_mut(per * n_g))
+                .zip(obs_var.chunks_mut(per * n_g * h2))
+                .zip(first.chunks_mut(per * n_g * h2))
+                .enumerate();
+            let mut last = None;
+            for (bi, (((va, he), ov), fi)) in blocks {
+                let job = move || {
+                    let n = va.len() / n_g;
+                    for j in 0..n {
+                        let (a, b) = (j * n_g, (j + 1) * n_g);
+                        let (c, d) = (j * n_g * h2, (j + 1) * n_g * h2);
+                        row(
+                            bi * per + j,
+                            &mut va[a..b],
+                            &mut he[a..b],
+                            &mut ov[c..d],
+                            &mut fi[c..d],
+                        );
+                    }
+                };
+                // The last block on the calling thread.
+                if let Some(prev) = last.replace(job) {
+                    sc.spawn(prev);
+                }
+            }
+            if let Some(mut job) = last {
+                job();
+            }
         });
-        let mut valid = Vec::with_capacity(n_v * n_g);
-        let mut heading = Vec::with_capacity(n_v * n_g);
-        let mut obs_var = Vec::with_capacity(n_v * n_g * h2);
-        let mut first = Vec::with_capacity(n_v * n_g * h2);
-        for (va, he, ov, fi) in rows {
-            valid.extend(va);
-            heading.extend(he);
-            obs_var.extend(ov);
-            first.extend(fi);
-        }
         let gap_routes: Vec<(Vector2<f64>, f64)> = problem
             .gaps
             .iter()

@@ -76,10 +76,16 @@ impl Search<'_> {
         self.stats.nodes_expanded += 1;
         let depth = self.depth(s).min(self.stats.candidates_by_depth.len() - 1);
         let unresolved = self.unresolved_mask(s);
+        // At the root, the cap of an upper bound known beforehand.
+        let cap = if self.depth(s) == 0 {
+            self.root_cap
+        } else {
+            f64::INFINITY
+        };
         let cutoff0 = if exhaustive {
             f64::INFINITY
         } else {
-            tau.min(best)
+            tau.min(best).min(cap)
         };
         // Bound programs per (target, newly resolved features).
         let mut progs: FxHashMap<(usize, u32), Vec<TargetCombo>> = FxHashMap::default();
@@ -198,7 +204,7 @@ impl Search<'_> {
                         Some(b) if last_level && b < cut => {
                             best = b;
                             choice = Choice::Observe(v, g);
-                            cut = tau.min(best);
+                            cut = tau.min(best).min(cap);
                         }
                         Some(b) if exhaustive || b < cut => cands.push((b, v, g)),
                         _ => n_pruned += 1,

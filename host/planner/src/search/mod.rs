@@ -209,6 +209,10 @@ pub struct Search<'a> {
     /// and variance bits, table index, slices).
     #[allow(clippy::type_complexity)]
     last_caps: std::cell::RefCell<Option<((u64, u64, usize, usize), Vec<f64>)>>,
+    /// An upper bound of the root's value known beforehand (a policy's
+    /// value with one observation fewer), a relative 10⁻⁹ above it: the
+    /// root's cut-off starts there ([`Self::solve_threads`]).
+    root_cap: f64,
     /// Counters.
     pub stats: Stats,
     /// Set when the deadline passed: results are feasible, not proven optimal.
@@ -268,6 +272,7 @@ impl<'a> Search<'a> {
             slice_cache: std::cell::RefCell::new(FxHashMap::default()),
             caps_buf: std::cell::RefCell::new(Vec::new()),
             last_caps: std::cell::RefCell::new(None),
+            root_cap: f64::INFINITY,
             stats: Stats {
                 candidates_by_depth: vec![0; d],
                 pruned_by_depth: vec![0; d],

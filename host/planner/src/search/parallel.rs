@@ -66,6 +66,14 @@ impl<'a> Search<'a> {
         threads: usize,
     ) -> (f64, Search<'a>) {
         let mut main = Search::new(t, cfg, max_obs);
+        // Iterative deepening: the optimum with one observation fewer is
+        // the value of a policy allowed here too, an upper bound that
+        // prunes from the first candidate on (not with a budget, whose
+        // results are not proven).
+        if !cfg.exhaustive && cfg.deadline.is_none() && max_obs >= 2 {
+            let (u, _) = Self::solve_threads(t, cfg, max_obs - 1, threads);
+            main.root_cap = u + u.abs() * 1e-9;
+        }
         let root = main.root();
         if threads <= 1 || cfg.exhaustive {
             let v = main.solve(&root);
@@ -85,7 +93,7 @@ impl<'a> Search<'a> {
             }
             Expanded::Open(o) => o,
         };
-        let incumbent = AtomicU64::new(terminal.to_bits());
+        let incumbent = AtomicU64::new(terminal.min(main.root_cap).to_bits());
         let next = AtomicUsize::new(0);
         let n_threads = threads.min(cands.len()).max(1);
         let workers: Vec<(Search<'a>, Vec<(usize, Val)>)> = std::thread::scope(|sc| {
@@ -139,6 +147,12 @@ impl<'a> Search<'a> {
         if let Some((_, i)) = win {
             let (_, v, g) = cands[i];
             choice = Choice::Observe(v, g);
+        }
+        if best > main.root_cap {
+            // Nothing found below the cap (only possible by rounding).
+            let mut again = Search::new(t, cfg, max_obs);
+            let v = again.solve(&root);
+            return (v, again);
         }
         let mut stats = main.stats.clone();
         stats.candidates_by_depth[depth] += n_cand;

@@ -88,12 +88,17 @@ impl Search<'_> {
             Expanded::Done(v) => return v,
             Expanded::Open(o) => o,
         };
+        let cap = if depth == 0 {
+            self.root_cap
+        } else {
+            f64::INFINITY
+        };
         let mut lb_rest = f64::INFINITY;
         for (idx, &(b, v, g)) in cands.iter().enumerate() {
             let cutoff = if exhaustive {
                 f64::INFINITY
             } else {
-                tau.min(best)
+                tau.min(best).min(cap)
             };
             if b >= cutoff {
                 n_pruned += (cands.len() - idx) as u64;
@@ -244,7 +249,14 @@ impl Search<'_> {
 
     /// Solve from the root; returns the optimal expected cost (s).
     pub fn solve(&mut self, root: &State) -> f64 {
-        let r = self.or_value(root, f64::INFINITY);
+        let mut r = self.or_value(root, f64::INFINITY);
+        if r.value > self.root_cap {
+            // Nothing found below the cap (only possible by rounding): the
+            // search again without it.
+            self.root_cap = f64::INFINITY;
+            self.memo.remove(root);
+            r = self.or_value(root, f64::INFINITY);
+        }
         self.finish_stats();
         r.value
     }
