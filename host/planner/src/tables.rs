@@ -289,7 +289,12 @@ impl<'a> Tables<'a> {
             }
         };
         // Contiguous blocks of viewpoints, one per thread, written in place.
-        let per = n_v.div_ceil(threads.clamp(1, n_v.max(1))).max(1);
+        let blocks = if n_v < crate::par::MIN_SHARED {
+            1
+        } else {
+            threads.clamp(1, n_v)
+        };
+        let per = n_v.div_ceil(blocks).max(1);
         std::thread::scope(|sc| {
             if n_g == 0 {
                 return;
