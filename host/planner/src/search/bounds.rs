@@ -101,7 +101,7 @@ impl Search<'_> {
                                 let var = t.min_obs_var[i];
                                 if var.is_finite() {
                                     let w = Width { mean: m, var: v };
-                                    q[g] = q[g].min(self.outcome_of(&w, var).passable);
+                                    q[g] = q[g].min(passable(&w, var, t.robot_width));
                                 }
                             }
                         }
@@ -432,7 +432,7 @@ impl Search<'_> {
                         cap = match c.measured {
                             _ if !var.is_finite() => c.p_star,
                             None => cell.min_var_pass[i].min(c.p_star),
-                            Some(w) => self.outcome_of(&w, var).passable.min(c.p_star),
+                            Some(w) => passable(&w, var, self.t.robot_width).min(c.p_star),
                         };
                     }
                     cap * self.eval_worlds_costs(&c.pass, det, thr, None)

@@ -33,7 +33,7 @@ use crate::tables::{hyp_index, Pos, Tables, MAX_FEATURES, MAX_GAPS, MAX_HYPOTHES
 use glance_model::width::{normal_cdf, outcome, Outcome, Width};
 
 use bounds::TargetCombo;
-use outcome::last_cap;
+use outcome::{last_cap, passable};
 pub use outcome::{normal_quantile, pass_cap, undecided_nodes, upper_slice_caps, PHI3};
 
 /// "Not resolved yet" in [`State::resolved`].

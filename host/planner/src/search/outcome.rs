@@ -2,10 +2,27 @@
 //! equal-probability slices, the caps on their passable probability, and
 //! the normal quantile behind both.
 
-use glance_model::width::{normal_cdf, outcome, Width};
+use glance_model::width::{normal_cdf, Width};
 
 /// `Φ(3)`: the posterior passability probability at the 3σ decision line.
 pub const PHI3: f64 = 0.998_650_101_968_369_9;
+
+/// Eq. 5's `P_passable` of observing `width` with variance `obs_var` (m²)
+/// for robot width `robot`: [`glance_model::width::outcome`]'s `passable`, bit for bit, without
+/// the impassable and undecided parts (one normal CDF instead of two).
+pub fn passable(width: &Width, obs_var: f64, robot: f64) -> f64 {
+    let p = width.predict(obs_var);
+    let s1 = p.posterior_var.max(0.0).sqrt();
+    let sw = p.mean_spread_var.max(0.0).sqrt();
+    let hi = robot + 3.0 * s1;
+    if sw > 0.0 {
+        1.0 - normal_cdf((hi - width.mean) / sw)
+    } else if width.mean > hi {
+        1.0
+    } else {
+        0.0
+    }
+}
 
 /// Perfect-sensor passability bound `min(1, P(w > W) / Φ(3))` of a width
 /// `N(mean, var)` for robot width `robot` (m).
@@ -198,7 +215,7 @@ pub fn upper_slice_caps(
 /// viewpoint (it falls as the variance grows, and rises with `m`).
 pub(super) fn last_cap(q: f64, m: f64, var: f64, robot: f64, best_var: Option<f64>) -> f64 {
     match best_var {
-        Some(bv) => q.min(outcome(&Width { mean: m, var }, bv, robot).passable),
+        Some(bv) => q.min(passable(&Width { mean: m, var }, bv, robot)),
         None => q,
     }
 }
