@@ -1,4 +1,5 @@
-//! The parallel branch and bound (model.md §6.7): the root's candidates,
+//! The parallel branch and bound (model.md §6.7), after the iterative
+//! deepening that gives the root its first cut-off: the root's candidates,
 //! sorted by bound, are shared out among threads that take the next one in
 //! turn; each thread has its own memo and shares the incumbent (the best
 //! exact value found so far, never above the best terminal action).
@@ -56,9 +57,12 @@ fn store_min(x: &AtomicU64, v: f64) {
 
 impl<'a> Search<'a> {
     /// Solve from the root on `threads` threads (1: [`Self::solve`] on
-    /// the calling thread; the exhaustive search always runs on one).
+    /// the calling thread; the exhaustive search always runs on one),
+    /// first solving the problem with one observation fewer for the root's
+    /// cut-off (iterative deepening, model.md §6.7; not with a deadline).
     /// Returns the optimal expected cost (s) and the search whose memo
-    /// holds the chosen plan, with the statistics of every thread.
+    /// holds the chosen plan, with the statistics of every thread of this
+    /// search (the shallower problems' searches are not counted).
     pub fn solve_threads(
         t: &'a Tables<'a>,
         cfg: SearchConfig,
