@@ -20,7 +20,9 @@
 //! `P_passable ≤ P(w > W)`, the perfect-sensor value (`t → 0`).
 
 mod bounds;
+mod expand;
 mod outcome;
+mod parallel;
 mod recurrence;
 
 use std::time::Instant;
@@ -31,7 +33,7 @@ use crate::tables::{hyp_index, Pos, Tables, MAX_FEATURES, MAX_GAPS, MAX_HYPOTHES
 use glance_model::width::{normal_cdf, outcome, Outcome, Width};
 
 use bounds::TargetCombo;
-use outcome::last_cap;
+use outcome::{last_cap, passable};
 pub use outcome::{normal_quantile, pass_cap, undecided_nodes, upper_slice_caps, PHI3};
 
 /// "Not resolved yet" in [`State::resolved`].
@@ -207,6 +209,10 @@ pub struct Search<'a> {
     /// and variance bits, table index, slices).
     #[allow(clippy::type_complexity)]
     last_caps: std::cell::RefCell<Option<((u64, u64, usize, usize), Vec<f64>)>>,
+    /// An upper bound of the root's value known beforehand (a policy's
+    /// value with one observation fewer), a relative 10⁻⁹ above it: the
+    /// root's cut-off starts there ([`Self::solve_threads`]).
+    root_cap: f64,
     /// Counters.
     pub stats: Stats,
     /// Set when the deadline passed: results are feasible, not proven optimal.
@@ -266,6 +272,7 @@ impl<'a> Search<'a> {
             slice_cache: std::cell::RefCell::new(FxHashMap::default()),
             caps_buf: std::cell::RefCell::new(Vec::new()),
             last_caps: std::cell::RefCell::new(None),
+            root_cap: f64::INFINITY,
             stats: Stats {
                 candidates_by_depth: vec![0; d],
                 pruned_by_depth: vec![0; d],
@@ -309,6 +316,13 @@ impl<'a> Search<'a> {
             v,
             self.t.heading[v * self.t.n_g() + g],
         )
+    }
+
+    /// Eq. 5 outcome of observing width `w` with observation variance
+    /// `obs_var` (m²).
+    #[inline]
+    pub(crate) fn outcome_of(&self, w: &Width, obs_var: f64) -> Outcome {
+        outcome(w, obs_var, self.t.robot_width)
     }
 
     fn through(&self, p: Pos, g: usize) -> f64 {
@@ -447,7 +461,7 @@ impl<'a> Search<'a> {
                         mean: f64::from_bits(m),
                         var: f64::from_bits(var),
                     };
-                    (w, outcome(&w, t.obs_var[k], t.robot_width))
+                    (w, self.outcome_of(&w, t.obs_var[k]))
                 }
                 _ => {
                     let w = t.prior[g][ha * MAX_HYPOTHESES + hb];
