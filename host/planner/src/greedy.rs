@@ -24,13 +24,7 @@ use crate::ModelObservability;
 pub fn next_best_view(problem: &PlanningProblem) -> PlanNode {
     let obs = ModelObservability::for_problem(problem);
     let t = Tables::build(problem, &obs);
-    let cfg = SearchConfig {
-        exhaustive: false,
-        undecided_nodes: 1,
-        deadline: None,
-        check_bounds: false,
-    };
-    let search = Search::new(&t, cfg, problem.max_observations as usize);
+    let search = one_look_search(&t, problem);
     let root = search.root();
     let p = root.pos as usize;
     let (best, choice) = search.best_terminal(&root, p);
@@ -49,16 +43,7 @@ pub fn next_best_view(problem: &PlanningProblem) -> PlanNode {
             if !t.valid[v * n_g + g] {
                 continue;
             }
-            let [fa, fb] = t.gap_features[g];
-            let (mut p_dec, mut p_pass) = (0.0, 0.0);
-            for ha in 0..t.n_hyp[fa] {
-                for hb in 0..t.n_hyp[fb] {
-                    let w = t.weights[fa][ha] * t.weights[fb][hb];
-                    let o = &t.first[hyp_index(n_g, v, g, ha, hb)];
-                    p_dec += w * (o.passable + o.impassable);
-                    p_pass += w * o.passable;
-                }
-            }
+            let (p_dec, p_pass) = look_chances(&t, v, g);
             let motion = search.observe_motion(&root, p, v, g);
             let look = motion + t.t_obs;
             let expected = look + p_pass * t.through[v * n_g + g] + (1.0 - p_pass) * t.detour[v];
@@ -85,4 +70,35 @@ pub fn next_best_view(problem: &PlanningProblem) -> PlanNode {
             branches: Vec::new(),
         },
     }
+}
+
+/// The search whose single steps the one-look policies read (the greedy
+/// baseline, [`crate::pomdp::export`]): pruning on, one undecided slice,
+/// no deadline.
+pub(crate) fn one_look_search<'a>(t: &'a Tables<'a>, problem: &PlanningProblem) -> Search<'a> {
+    let cfg = SearchConfig {
+        exhaustive: false,
+        undecided_nodes: 1,
+        deadline: None,
+        check_bounds: false,
+    };
+    Search::new(t, cfg, problem.max_observations as usize)
+}
+
+/// The chances `(P_dec, P_pass)` that a first look at gap `g` from
+/// viewpoint `v` decides it, and that it finds it passable (eq. 5 per
+/// pair of its edges' hypotheses, weighted).
+pub(crate) fn look_chances(t: &Tables, v: usize, g: usize) -> (f64, f64) {
+    let n_g = t.n_g();
+    let [fa, fb] = t.gap_features[g];
+    let (mut p_dec, mut p_pass) = (0.0, 0.0);
+    for ha in 0..t.n_hyp[fa] {
+        for hb in 0..t.n_hyp[fb] {
+            let w = t.weights[fa][ha] * t.weights[fb][hb];
+            let o = &t.first[hyp_index(n_g, v, g, ha, hb)];
+            p_dec += w * (o.passable + o.impassable);
+            p_pass += w * o.passable;
+        }
+    }
+    (p_dec, p_pass)
 }

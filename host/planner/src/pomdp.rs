@@ -20,9 +20,10 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::greedy::{look_chances, one_look_search};
 use crate::plan::{terminal_node, PlanNode};
 use crate::problem::PlanningProblem;
-use crate::search::{Choice, GapStatus, Search, SearchConfig};
+use crate::search::{Choice, GapStatus};
 use crate::tables::{hyp_index, Tables};
 use crate::ModelObservability;
 
@@ -119,13 +120,7 @@ impl PomdpExport {
 pub fn export(problem: &PlanningProblem, per_gap: usize) -> PomdpExport {
     let obs = ModelObservability::for_problem(problem);
     let t = Tables::build(problem, &obs);
-    let cfg = SearchConfig {
-        exhaustive: false,
-        undecided_nodes: 1,
-        deadline: None,
-        check_bounds: false,
-    };
-    let search = Search::new(&t, cfg, problem.max_observations as usize);
+    let search = one_look_search(&t, problem);
     let root = search.root();
     let here = root.pos as usize;
     let n_g = t.n_g();
@@ -140,18 +135,10 @@ pub fn export(problem: &PlanningProblem, per_gap: usize) -> PomdpExport {
             if search.gap_status(&root, g) != GapStatus::Undecided {
                 continue;
             }
-            let [fa, fb] = t.gap_features[g];
             let mut scored: Vec<(f64, usize)> = (0..t.n_v)
                 .filter(|&v| t.valid[v * n_g + g])
                 .filter_map(|v| {
-                    let mut p_dec = 0.0;
-                    for ha in 0..t.n_hyp[fa] {
-                        for hb in 0..t.n_hyp[fb] {
-                            let o = &t.first[hyp_index(n_g, v, g, ha, hb)];
-                            p_dec +=
-                                t.weights[fa][ha] * t.weights[fb][hb] * (o.passable + o.impassable);
-                        }
-                    }
+                    let (p_dec, _) = look_chances(&t, v, g);
                     let look = search.observe_motion(&root, here, v, g) + t.t_obs;
                     (look.is_finite() && look > 0.0).then_some((p_dec / look, v))
                 })
