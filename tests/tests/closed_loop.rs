@@ -196,10 +196,8 @@ fn one_gap(mean: f64) -> glance_planner::pomdp::PomdpModel {
             gap: 0,
             viewpoint: [0.0, 1.0],
             obs_var: vec![vec![1e-6], vec![1e-6]],
-            terminals: PomdpTerminals {
-                through: vec![19.0],
-                detour: 41.0,
-            },
+            through: vec![19.0],
+            detour: 41.0,
             motion: vec![1.0, 0.0],
         }],
     }

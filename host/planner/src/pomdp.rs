@@ -55,9 +55,10 @@ pub struct PomdpLook {
     pub viewpoint: [f64; 2],
     /// Predicted width measurement variance (m²) under `(ha, hb)`.
     pub obs_var: Vec<Vec<f64>>,
-    /// Terminal costs from the viewpoint.
-    #[serde(flatten)]
-    pub terminals: PomdpTerminals,
+    /// Time (s) through each gap to the goal from the viewpoint.
+    pub through: Vec<f64>,
+    /// Time (s) of the detour from the viewpoint.
+    pub detour: f64,
     /// Motion time with turns (s) to this look: `motion[0]` from the
     /// robot's place, `motion[1 + j]` from look `j`.
     pub motion: Vec<f64>,
@@ -169,7 +170,8 @@ pub fn export(problem: &PlanningProblem, per_gap: usize) -> PomdpExport {
                 gap: g,
                 viewpoint: [t.pos[v].x, t.pos[v].y],
                 obs_var,
-                terminals: terminals(v),
+                through: terminals(v).through,
+                detour: t.detour[v],
                 motion,
             }
         })
