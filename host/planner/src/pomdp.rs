@@ -125,10 +125,8 @@ pub fn export(problem: &PlanningProblem, per_gap: usize) -> PomdpExport {
     let root = search.root();
     let here = root.pos as usize;
     let n_g = t.n_g();
-    let terminals = |p: usize| PomdpTerminals {
-        through: (0..n_g).map(|g| t.through[p * n_g + g]).collect(),
-        detour: t.detour[p],
-    };
+    let through_from =
+        |p: usize| -> Vec<f64> { (0..n_g).map(|g| t.through[p * n_g + g]).collect() };
     // Pick the looks: (v, g) by the greedy score from here.
     let mut picked: Vec<(usize, usize)> = Vec::new();
     if problem.max_observations > 0 {
@@ -170,7 +168,7 @@ pub fn export(problem: &PlanningProblem, per_gap: usize) -> PomdpExport {
                 gap: g,
                 viewpoint: [t.pos[v].x, t.pos[v].y],
                 obs_var,
-                through: terminals(v).through,
+                through: through_from(v),
                 detour: t.detour[v],
                 motion,
             }
@@ -221,7 +219,10 @@ pub fn export(problem: &PlanningProblem, per_gap: usize) -> PomdpExport {
             looks_left: problem.max_observations,
             features: t.weights.clone(),
             gaps,
-            start: terminals(here),
+            start: PomdpTerminals {
+                through: through_from(here),
+                detour: t.detour[here],
+            },
             looks,
         },
         looks: look_nodes,

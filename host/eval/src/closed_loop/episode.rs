@@ -406,7 +406,7 @@ fn explore(brain: &Brain, pose: &Pose) -> Option<([f64; 2], f64)> {
 }
 
 /// Run a policy that looks (`glance`, `glance-prior`, `nbv`, `look-once`,
-/// `pomcp`, `pomcp-100`; the last two ask `peer`) on world `g` (index
+/// `pomcp-K`, which asks `peer`) on world `g` (index
 /// `index`) through `station`.
 pub fn run(
     station: &mut Station,

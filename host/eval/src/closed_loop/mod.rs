@@ -69,21 +69,14 @@ impl Policy {
     /// Its name on the command line and in the table.
     pub fn name(self) -> String {
         match self {
+            Policy::Glance => "glance".into(),
+            Policy::GlancePrior => "glance-prior".into(),
+            Policy::Detour => "detour".into(),
+            Policy::LookOnce => "look-once".into(),
+            Policy::Nbv => "nbv".into(),
+            Policy::Oracle => "oracle".into(),
             Policy::Pomcp(1) => "pomcp".into(),
             Policy::Pomcp(k) => format!("pomcp-{k}"),
-            other => other.fixed_name().into(),
-        }
-    }
-
-    fn fixed_name(self) -> &'static str {
-        match self {
-            Policy::Glance => "glance",
-            Policy::GlancePrior => "glance-prior",
-            Policy::Detour => "detour",
-            Policy::LookOnce => "look-once",
-            Policy::Nbv => "nbv",
-            Policy::Oracle => "oracle",
-            Policy::Pomcp(_) => "pomcp",
         }
     }
 

@@ -152,7 +152,7 @@ impl PomcpPeer {
 
 impl Drop for PomcpPeer {
     fn drop(&mut self) {
-        // Closing stdin ends the script's loop.
+        // The script keeps nothing between decisions: stop it.
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
@@ -169,9 +169,6 @@ pub struct PomcpPlan {
     pub expected: f64,
     /// Time taken (ms): the export and the peer's round trip.
     pub ms: f64,
-    /// glance's planning time on the same problem (ms), POMCP's budget
-    /// over `factor`.
-    pub glance_ms: f64,
 }
 
 /// Decide with POMCP from the robot at `pose`: glance's plan on the same
@@ -202,6 +199,5 @@ pub fn plan(
         node,
         expected,
         ms,
-        glance_ms,
     }))
 }
