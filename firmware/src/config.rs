@@ -7,6 +7,8 @@
 //! rows `v` are pixels with the centre of pixel `k` at coordinate `k`
 //! (so `cx = 159.5` is the centre of a 320-pixel row).
 
+use crate::matching::NoneModel;
+
 /// Parameters of the rectified, parallel stereo rig as the firmware uses them
 /// (f32; the host keeps an f64 twin in `glance_host::rig::Rig`).
 #[non_exhaustive]
@@ -173,6 +175,11 @@ pub struct Thresholds {
     /// Relaxation steps of the support (default 6; clamped to
     /// `0..=`[`MAX_SUPPORT_ITERATIONS`](crate::matching::MAX_SUPPORT_ITERATIONS)).
     pub support_iterations: u8,
+    /// The "none of these" model ([`NoneModel`]): the weights of the
+    /// logistic regression that gives each mixture's `p_none` (default
+    /// [`NoneModel::OFF`]: 0 whenever there is a hypothesis). `--set`
+    /// names `none_w0` … `none_w6`.
+    pub none: NoneModel,
 }
 
 impl Thresholds {
@@ -207,6 +214,7 @@ impl Thresholds {
         support_gap: 20,
         support_dg: 0.5,
         support_iterations: 6,
+        none: NoneModel::OFF,
     };
 
     /// Preset for real cameras (textured, slightly blurred edges), the one
@@ -305,7 +313,7 @@ impl Thresholds {
     }
 
     /// The field names [`set`](Self::set) accepts, in declaration order.
-    pub const NAMES: [&'static str; 29] = [
+    pub const NAMES: [&'static str; 36] = [
         "t_g",
         "gap",
         "n_min",
@@ -335,6 +343,13 @@ impl Thresholds {
         "support_gap",
         "support_dg",
         "support_iterations",
+        "none_w0",
+        "none_w1",
+        "none_w2",
+        "none_w3",
+        "none_w4",
+        "none_w5",
+        "none_w6",
     ];
 
     /// Set the field called `name` (as in the source; see
@@ -394,6 +409,12 @@ impl Thresholds {
             "support_gap" => self.support_gap = int(u16::MAX)?,
             "support_dg" => self.support_dg = real,
             "support_iterations" => self.support_iterations = int(255)? as u8,
+            _ if name.starts_with("none_w") => {
+                let i: usize = name["none_w".len()..]
+                    .parse()
+                    .map_err(|_| SetError::Unknown)?;
+                *self.none.w.get_mut(i).ok_or(SetError::Unknown)? = real;
+            }
             _ => return Err(SetError::Unknown),
         }
         Ok(())

@@ -16,7 +16,7 @@ use crate::edge::{scan_row, EdgePoint};
 use crate::matching::{
     best_left_scores_kept, best_left_scores_lent, match_segment_found_into,
     match_segment_kept_into, match_segment_replay_into, Candidate, CandidateCache, ColumnIndex,
-    Mixture, Support,
+    Mixture, NoneModel, Support,
 };
 use crate::segment::{LinkCounters, Linker, Segment, MAX_ROWS, MAX_WIDTH};
 
@@ -49,7 +49,14 @@ impl<E, F: FnMut(&Mixture) -> Result<(), E>> MixtureSink for FnSink<F> {
 
 /// Count mixture `m` of a frame into `counters` and `summary` and hand it
 /// to `sink` (a refusal is counted).
-fn emit<M: MixtureSink>(counters: &mut Counters, summary: &mut Summary, sink: &mut M, m: &Mixture) {
+fn emit<M: MixtureSink>(
+    th: &Thresholds,
+    counters: &mut Counters,
+    summary: &mut Summary,
+    sink: &mut M,
+    m: &mut Mixture,
+) {
+    m.p_none = th.none.p_none(m, th);
     let dropped = (m.candidates as u32).saturating_sub(m.hypotheses.len() as u32);
     counters.candidates_dropped = counters.candidates_dropped.saturating_add(dropped);
     if m.hypotheses.is_empty() {
@@ -254,6 +261,9 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                 support_gap: 0,
                 support_dg: 0.0,
                 support_iterations: 0,
+                none: NoneModel {
+                    w: [0.0; crate::matching::NONE_FEATURES],
+                },
             },
         })
     }
@@ -453,7 +463,13 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
             if support {
                 self.support.apply(i, &mut m);
             }
-            emit(&mut self.counters, &mut summary, sink, &m);
+            emit(
+                &self.config.thresholds,
+                &mut self.counters,
+                &mut summary,
+                sink,
+                &mut m,
+            );
         }
         self.counters.left = self.left.counters();
         self.counters.right = self.right.counters();
@@ -500,7 +516,13 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
                 &mut |_| {},
                 &mut m,
             );
-            emit(&mut self.counters, summary, sink, &m);
+            emit(
+                &self.config.thresholds,
+                &mut self.counters,
+                summary,
+                sink,
+                &mut m,
+            );
         }
     }
 

@@ -569,6 +569,9 @@ mod fuzz {
                 support_gap: n_min / 3,
                 support_dg: f[3] * f[4],
                 support_iterations: k / 16,
+                none: crate::matching::NoneModel {
+                    w: [f[5], f[6], f[7], f[8], f[9], f[0], f[1]],
+                },
             })
     }
 

@@ -53,6 +53,7 @@
 mod assemble;
 mod cache;
 mod columns;
+mod none;
 mod score;
 mod support;
 #[cfg(test)]
@@ -69,6 +70,9 @@ pub use cache::{
     CandidateCache, Kept, LentCandidates,
 };
 pub use columns::{ColumnIndex, Window, BANDED_WINDOW, BAND_ROWS};
+pub use none::{
+    features as none_features, NoneModel, LOGIT_MAX, NONE_FEATURES, NONE_FEATURE_NAMES,
+};
 pub use score::{candidate, column_vars, triangulate, Candidate, Gate};
 pub use support::{Support, MAX_SUPPORT_ITERATIONS};
 
@@ -175,6 +179,10 @@ pub struct Mixture {
     pub hypotheses: heapless::Vec<Hypothesis, MAX_HYPOTHESES>,
     /// Candidates that passed all gates (kept ones included).
     pub candidates: u16,
+    /// The probability that none of the hypotheses is the true match
+    /// ([`NoneModel`]; 1 without hypotheses). Set by the core as it emits
+    /// the mixture; the matchers leave it 0.
+    pub p_none: f32,
 }
 
 impl Mixture {
@@ -193,6 +201,7 @@ impl Mixture {
         },
         hypotheses: heapless::Vec::new(),
         candidates: 0,
+        p_none: 0.0,
     };
 
     /// Sum of the weights (1 unless there are no hypotheses).

@@ -131,6 +131,7 @@ fn mixture(index: u16, l: &Segment, hyps: &[(f32, f32)]) -> Mixture {
         geometry: SegmentGeometry::from(l),
         hypotheses,
         candidates: hyps.len() as u16,
+        p_none: 0.0,
     }
 }
 
