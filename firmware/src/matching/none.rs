@@ -36,7 +36,8 @@ pub const NONE_FEATURE_NAMES: [&str; NONE_FEATURES] = [
     "border cut",
 ];
 
-/// Logits are clamped to `±LOGIT_MAX` (`p_none` in about `[1e-7, 1 − 1e-7]`).
+/// Logits are clamped to `±LOGIT_MAX`: at or below `−LOGIT_MAX` `p_none` is
+/// exactly 0, otherwise it is in about `[1.1e-7, 1 − 1.1e-7]`.
 pub const LOGIT_MAX: f32 = 16.0;
 
 /// A logistic model of "none of these":
@@ -50,8 +51,8 @@ pub struct NoneModel {
 }
 
 impl NoneModel {
-    /// Off: every mixture with a hypothesis has `p_none = 1.1e-7` (zero on
-    /// the wire), as the paper's model assumes.
+    /// Off: every mixture with a hypothesis has `p_none = 0`, as the
+    /// paper's model assumes.
     pub const OFF: NoneModel = NoneModel {
         w: [-LOGIT_MAX, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     };
@@ -70,7 +71,11 @@ impl NoneModel {
         // A non-finite weight (never sent by a checked Configure) reads as
         // "no information": the clamp keeps the result a probability.
         let z = if z.is_finite() { z } else { 0.0 };
-        let z = z.clamp(-LOGIT_MAX, LOGIT_MAX);
+        if z <= -LOGIT_MAX {
+            // Saturated (and [`OFF`](Self::OFF)): exactly 0.
+            return 0.0;
+        }
+        let z = z.min(LOGIT_MAX);
         1.0 / (1.0 + libm::expf(-z))
     }
 }
@@ -150,7 +155,7 @@ mod tests {
     fn off_is_zero_for_a_match_and_one_without() {
         let th = Thresholds::DEFAULT;
         let p = NoneModel::OFF.p_none(&one(0.9, 1.0, 1, 200.0), &th);
-        assert!(p < 2e-7, "{p}");
+        assert_eq!(p, 0.0);
         assert_eq!(NoneModel::OFF.p_none(&Mixture::EMPTY, &th), 1.0);
     }
 

@@ -203,6 +203,7 @@ impl Geometry {
                 slope: f64::from(g.slope),
                 contrast: f64::from(g.contrast),
             }),
+            p_none: f64::from(m.p_none),
         })
     }
 }

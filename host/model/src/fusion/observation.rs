@@ -53,6 +53,11 @@ pub struct ObservedMixture {
     pub hypotheses: Vec<ObservedHypothesis>,
     /// Image geometry of the left segment, if reported.
     pub segment: Option<ObservedSegment>,
+    /// The probability that none of the hypotheses is the true match
+    /// (model.md §3.10; 0 when the source does not estimate it). The
+    /// hypotheses' weights are conditional on one of them being true.
+    #[serde(default)]
+    pub p_none: f64,
 }
 
 impl ObservedMixture {
@@ -64,6 +69,7 @@ impl ObservedMixture {
                 .map(|(weight, position)| ObservedHypothesis { weight, position })
                 .collect(),
             segment: None,
+            p_none: 0.0,
         }
     }
 
@@ -78,6 +84,7 @@ impl ObservedMixture {
         let mut m = Self {
             hypotheses: Vec::new(),
             segment: None,
+            p_none: 0.0,
         };
         for (w, mean, cov) in decoded {
             let w = w as f64;
