@@ -26,6 +26,12 @@ SGBM parameters: minDisparity 0, numDisparities = ndisp rounded up to a multiple
 blockSize 5, P1 = 8 * 5^2, P2 = 32 * 5^2, disp12MaxDiff 1, uniquenessRatio 10,
 speckleWindowSize 100, speckleRange 2, mode MODE_SGBM (OpenCV's documented defaults for grey
 images, as in its stereo_match sample).
+
+StereoBM (with every SGBM request, at the same pixels and under the same bad-1 rule as `bm_bad1`,
+`bm_invalid`): numDisparities as SGBM's, blockSize 9 (at least 5, odd, and 21 when the image is
+wider than 1000 px, as OpenCV's stereo_match sample scales it), prefilter XSOBEL cap 31,
+textureThreshold 10, uniquenessRatio 15, speckleWindowSize 100, speckleRange 32,
+disp12MaxDiff 1 (the sample's settings).
 """
 
 import json
@@ -58,6 +64,32 @@ def sgbm_disparity(left, right, ndisp):
     d = disp.astype(np.float32) / 16.0
     d[disp < 0] = np.nan
     return d, secs, num
+
+
+def bm_disparity(left, right, ndisp):
+    num = max(16, ((int(ndisp) + 15) // 16) * 16)
+    block = 21 if left.shape[1] > 1000 else 9
+    bm = cv2.StereoBM_create(numDisparities=num, blockSize=block)
+    bm.setPreFilterCap(31)
+    bm.setTextureThreshold(10)
+    bm.setUniquenessRatio(15)
+    bm.setSpeckleWindowSize(100)
+    bm.setSpeckleRange(32)
+    bm.setDisp12MaxDiff(1)
+    disp = bm.compute(left, right)
+    d = disp.astype(np.float32) / 16.0
+    d[disp < 0] = np.nan
+    return d
+
+
+def bad1_at(d, px, w, h):
+    """(bad-1, invalid) of disparity map `d` at the request's pixels."""
+    u = np.clip(px[:, 1].astype(np.int64), 0, w - 1)
+    v = np.clip(px[:, 2].astype(np.int64), 0, h - 1)
+    ds = d[v, u]
+    invalid = np.isnan(ds)
+    bad = invalid | (np.abs(np.nan_to_num(ds, nan=-1e9) - px[:, 3]) > 1.0)
+    return float(bad.mean()), float(invalid.mean())
 
 
 def fld_time(left, right, repeat):
@@ -109,7 +141,12 @@ def scene(req, sc):
                 if len(vals) == 0 or abs(float(np.median(vals)) - seg_gt[i]) > 1.0:
                     seg_bad += 1
             out["sgbm_bad1_segment"] = seg_bad / max(1, len(seg_gt))
+            out["bm_bad1"], out["bm_invalid"] = bad1_at(
+                bm_disparity(left, right, sc["ndisp"]), px, w, h
+            )
         else:
+            out["bm_bad1"] = None
+            out["bm_invalid"] = None
             out["sgbm_pixels"] = 0
             out["sgbm_bad1"] = None
             out["sgbm_invalid"] = None

@@ -181,9 +181,9 @@ pub use crate::segment::{LinkCounters, Segment, MAX_ROWS, MAX_WIDTH};
 pub const MAX_HYPOTHESES: usize = 4;
 
 /// Default active-chain capacity per camera for 320-pixel rows.
-pub const QVGA_CHAINS: usize = 96;
+pub const QVGA_CHAINS: usize = 128;
 /// Default segment capacity per camera for 320-pixel rows.
-pub const QVGA_SEGMENTS: usize = 96;
+pub const QVGA_SEGMENTS: usize = 256;
 
 /// The core for the default rig's 320-pixel rows (boards, simulator).
 pub type Qvga = StereoCore<320, QVGA_CHAINS, QVGA_SEGMENTS>;

@@ -63,7 +63,11 @@ impl NoneModel {
         if m.hypotheses.is_empty() {
             return 1.0;
         }
-        let x = features(m, th);
+        self.p_of(&features(m, th))
+    }
+
+    /// `p_none` for the features `x` of a mixture with hypotheses.
+    pub fn p_of(&self, x: &[f32; NONE_FEATURES]) -> f32 {
         let mut z = 0.0f32;
         for (w, x) in self.w.iter().zip(x.iter()) {
             z += w * x;

@@ -17,6 +17,8 @@
 //! | [`peer`] | the OpenCV peer script (SGBM bad-1, FLD throughput) |
 //! | [`overlay`] | the per-scene overlay |
 //! | [`preset`] | the firmware's named threshold presets, as the command line names them |
+//! | [`loo`] | the tuning protocol: constants chosen on some scenes, scored on others (in-sample and leave-one-scene-out) |
+//! | [`none`] | fitting and scoring "none of these" (the logistic model, Brier score, reliability diagram) |
 //! | [`multiview`] | several viewpoints: every pair of a multi-view set fused in one world frame, false matches resolved, the planner on real mixtures |
 //! | [`figures`] | the paper's figures 3, 5, 9, plans, and the demo's figures |
 //! | `testkit` | test fixtures (feature `testkit`): a synthetic pair of bars |
@@ -33,8 +35,10 @@ pub mod closed_loop;
 pub mod diagnose;
 pub mod figures;
 pub mod image;
+pub mod loo;
 pub mod metrics;
 pub mod multiview;
+pub mod none;
 pub mod occlusion;
 pub mod overlay;
 pub mod peer;

@@ -84,6 +84,12 @@ pub struct PeerResult {
     /// Pixels compared.
     #[serde(default)]
     pub sgbm_pixels: Option<usize>,
+    /// StereoBM bad-1 rate at the same pixels (invalid counts as bad).
+    #[serde(default)]
+    pub bm_bad1: Option<f64>,
+    /// Fraction of those pixels StereoBM left invalid.
+    #[serde(default)]
+    pub bm_invalid: Option<f64>,
     /// SGBM time for the pair, seconds.
     #[serde(default)]
     pub sgbm_seconds: Option<f64>,

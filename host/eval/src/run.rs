@@ -408,28 +408,12 @@ pub fn run_core(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calib::Calib;
     use crate::metrics::top_hypothesis;
-    use crate::scene::DisparityMap;
 
     /// A synthetic pair: dark bars on a bright background, the right image
     /// shifted by `d` px, width `w` (not an instance width, to test padding).
     fn bars(w: usize, h: usize, d: usize) -> Scene {
-        let (left, right) = crate::testkit::bars_pair(w, h, d);
-        let calib = Calib::parse("ndisp=32\ngt_file=x\ngt_encoding=png8_gray\n").unwrap();
-        Scene {
-            name: "bars".into(),
-            dir: ".".into(),
-            left,
-            right,
-            gt: DisparityMap {
-                width: w,
-                height: h,
-                data: vec![d as f32; w * h],
-            },
-            calib,
-            dmin: None,
-        }
+        crate::testkit::bars_scene(w, h, d)
     }
 
     #[test]
@@ -515,7 +499,7 @@ mod tests {
 
     /// At board scale: a 640×480 pair with 18 px disparity resampled to
     /// 320×240 runs in the board's instance and matches at 9 px; a frame
-    /// with more edges than the board's 96-segment table overflows there
+    /// with more edges than the board's segment table overflows there
     /// but not in the large instance of the same width.
     #[test]
     fn board_instance_matches_the_resampled_pair_and_has_the_board_capacity() {
@@ -542,15 +526,18 @@ mod tests {
             let best = top_hypothesis(&seg.hypotheses).unwrap();
             assert!((best.d - 9.0).abs() < 0.1, "{best:?}");
         }
-        // Two bands of 30 three-pixel bars, the second shifted by 5 px:
-        // 60 edges a row (within the row buffer) but 120 segments per
-        // camera, over the board's table.
-        let mut dense = bars(320, 40, 3);
+        // Bands of 20 rows of 50 three-pixel bars (period 6), each band
+        // shifted by 2 px: 100 edges a row (within the chain table) and 100
+        // segments per band and camera, enough bands to pass the board's
+        // segment table.
+        let bands = QVGA_SEGMENTS / 100 + 1;
+        let h = 20 * bands;
+        let mut dense = bars(320, h, 3);
         for img in [&mut dense.left, &mut dense.right] {
-            for v in 0..40 {
-                let shift = if v < 20 { 0 } else { 5 };
+            for v in 0..h {
+                let shift = 2 * (v / 20);
                 for u in 0..320 {
-                    let dark = (5..305).contains(&u) && (u - shift) % 10 < 3;
+                    let dark = (10..310).contains(&u) && (u + 6 - shift % 6) % 6 < 3;
                     img.data[v * 320 + u] = if dark { 40 } else { 200 };
                 }
             }

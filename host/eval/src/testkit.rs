@@ -25,3 +25,25 @@ pub fn bars_pair(w: usize, h: usize, d: usize) -> (GreyImage, GreyImage) {
     };
     (image(left), image(right))
 }
+
+/// [`bars_pair`] as a scene named `bars` with ground truth `d` everywhere
+/// and `ndisp` 32.
+#[allow(clippy::expect_used)]
+pub fn bars_scene(w: usize, h: usize, d: usize) -> crate::scene::Scene {
+    let (left, right) = bars_pair(w, h, d);
+    let calib = crate::calib::Calib::parse("ndisp=32\ngt_file=x\ngt_encoding=png8_gray\n")
+        .expect("a fixed, valid calib.txt");
+    crate::scene::Scene {
+        name: "bars".into(),
+        dir: ".".into(),
+        left,
+        right,
+        gt: crate::scene::DisparityMap {
+            width: w,
+            height: h,
+            data: vec![d as f32; w * h],
+        },
+        calib,
+        dmin: None,
+    }
+}

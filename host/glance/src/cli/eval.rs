@@ -45,51 +45,51 @@ pub struct CoreArgs {
     /// Per-edge variance floor σ_e², px²; default: the firmware's (the
     /// detector's measured quantization error).
     #[arg(long)]
-    sigma_e2: Option<f64>,
+    pub(crate) sigma_e2: Option<f64>,
     /// Correlated variance of a match (Thresholds::corr_var), px²;
     /// default: calibrated on the `--calibrate-on` scene in this run.
     #[arg(long)]
-    corr_var: Option<f64>,
+    pub(crate) corr_var: Option<f64>,
     /// Scene on which corr_var is calibrated (E[z²] = 1); when it is not
     /// among the inputs, the real-camera preset's value is used.
     #[arg(long, default_value = "motorcycle")]
-    calibrate_on: String,
+    pub(crate) calibrate_on: String,
     /// Override a firmware threshold, `name=value` (names as the fields of
     /// glance_firmware::Thresholds: t_g, gap, n_min, c_max, r_max, d_min,
     /// d_max, rho_min, dc_max, sigma_c, sigma_k, k, link_tol, rho_shorter,
     /// merge_d, t_g_right, n_min_right, r_max_right, c_max_right,
     /// gap_right, ...) over the `--preset`; repeatable.
     #[arg(long = "set", value_parser = parse_setting)]
-    set: Vec<(String, f64)>,
+    pub(crate) set: Vec<(String, f64)>,
     /// Timed runs of the core per scene (the best is reported).
     #[arg(long, default_value_t = 9)]
-    repeat: usize,
+    pub(crate) repeat: usize,
     /// Timed runs of FastLineDetector per scene (the best is reported).
     #[arg(long, default_value_t = 9)]
-    fld_repeat: u32,
+    pub(crate) fld_repeat: u32,
     /// Do not run the OpenCV peer (no SGBM, no FLD figures).
     #[arg(long)]
-    no_peer: bool,
+    pub(crate) no_peer: bool,
     /// Threshold preset the `--set` overrides apply over; default
     /// real-camera, or real-camera-board with `--board`.
     #[arg(long, value_enum)]
-    preset: Option<Preset>,
+    pub(crate) preset: Option<Preset>,
     /// At board scale: both images area-resampled to 320×240, the ground
     /// truth and disparity range scaled, the board's instance
     /// (glance_firmware::Qvga, 96 chains and 96 segments per camera).
     #[arg(long)]
-    board: bool,
+    pub(crate) board: bool,
     /// Rig calibration in place of each scene's calib.txt f, cx, cy and
     /// baseline: one OpenCV cv::FileStorage YAML file, or --calib LEFT
     /// --calib RIGHT for a ROS camera_info pair (its image size must be
     /// the scene's).
     #[arg(long = "calib", value_name = "FILE")]
-    calib: Vec<PathBuf>,
+    pub(crate) calib: Vec<PathBuf>,
 }
 
 impl CoreArgs {
     /// The preset in effect (see `--preset`).
-    fn preset(&self) -> Preset {
+    pub(crate) fn preset(&self) -> Preset {
         self.preset.unwrap_or(if self.board {
             Preset::RealCameraBoard
         } else {
@@ -114,6 +114,11 @@ pub struct StereoArgs {
     /// ground truth, outcome, hypotheses).
     #[arg(long)]
     csv_dir: Option<PathBuf>,
+    /// The tuning protocol instead: the right image's acceptance, corr_var
+    /// and the "none of these" model chosen on all scenes (in-sample) and,
+    /// for each scene, on the others (leave-one-scene-out); both tables.
+    #[arg(long)]
+    loo: bool,
     #[command(flatten)]
     core: CoreArgs,
 }
@@ -180,6 +185,10 @@ pub struct BenchArgs {
 /// Run an evaluation subcommand.
 pub fn run(cmd: EvalCommand) -> Result<(), String> {
     match cmd {
+        EvalCommand::Stereo(a) if a.loo => {
+            let out = super::loo::evaluate(&a.dirs, &a.core)?;
+            print_report(a.json, &out.json, &out.markdown)
+        }
         EvalCommand::Stereo(a) => {
             let out = stereo(&a.dirs, &a.core, a.svg_dir.as_deref(), true)?;
             if let Some(dir) = &a.csv_dir {
@@ -196,7 +205,7 @@ pub fn run(cmd: EvalCommand) -> Result<(), String> {
 }
 
 /// Print `json` (pretty) if `as_json`, else the `markdown` table.
-fn print_report(as_json: bool, json: &Value, markdown: &str) -> Result<(), String> {
+pub(crate) fn print_report(as_json: bool, json: &Value, markdown: &str) -> Result<(), String> {
     if as_json {
         println!(
             "{}",
@@ -302,13 +311,9 @@ fn num(x: Option<f64>, digits: usize) -> String {
     }
 }
 
-/// Run the evaluation (and, with `quality`, the SGBM comparison) on `dirs`.
-pub fn stereo(
-    dirs: &[PathBuf],
-    args: &CoreArgs,
-    svg_dir: Option<&Path>,
-    quality: bool,
-) -> Result<EvalOutput, String> {
+/// The scenes of `dirs` as `args` asks for them: with the `--calib` rig,
+/// at board scale with `--board`.
+pub fn load_scenes(dirs: &[PathBuf], args: &CoreArgs) -> Result<Vec<Scene>, String> {
     let dirs = scene_dirs(dirs)?;
     let mut scenes: Vec<Scene> = dirs
         .iter()
@@ -322,6 +327,17 @@ pub fn stereo(
     if args.board {
         scenes = scenes.iter().map(board_scene).collect();
     }
+    Ok(scenes)
+}
+
+/// Run the evaluation (and, with `quality`, the SGBM comparison) on `dirs`.
+pub fn stereo(
+    dirs: &[PathBuf],
+    args: &CoreArgs,
+    svg_dir: Option<&Path>,
+    quality: bool,
+) -> Result<EvalOutput, String> {
+    let scenes = load_scenes(dirs, args)?;
     let preset = args.preset();
     let mut opts = CoreOptions {
         preset,
@@ -429,8 +445,8 @@ pub fn stereo(
         ));
     }
     md.push('\n');
-    md.push_str("| scene | size | d range | segments | with_gt | recall | visible | recall (visible) | top-1 error | SGBM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s | right segments | unmatched | segments dropped L/R |\n");
-    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    md.push_str("| scene | size | d range | segments | with_gt | recall | visible | recall (visible) | top-1 error | SGBM bad-1 | BM bad-1 | mean true weight | z_std | \\|z\\| ≤ 2 | core Mpx/s | FLD Mpx/s | right segments | unmatched | segments dropped L/R |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     bench.push_str(
         "| scene | size | core ms/pair | core Mpx/s | FLD ms/pair | FLD Mpx/s | core / FLD | edge scan ms | linking ms | finish ms |\n",
     );
@@ -498,13 +514,16 @@ pub fn stereo(
             "core_scan_seconds": opt(stages.map(|t| t.scan)),
             "core_link_seconds": opt(stages.map(|t| t.link)),
             "core_finish_seconds": opt(stages.map(|t| t.finish)),
+            "bm_bad1": opt(p.and_then(|p| p.bm_bad1)),
+            "bm_invalid": opt(p.and_then(|p| p.bm_invalid)),
+            "recall_ceiling": fnum(glance_eval::loo::recall_ceiling(e)),
         });
         if let (Some(o), Value::Object(x)) = (obj.as_object_mut(), extra) {
             o.extend(x);
         }
         objs.push(obj);
         md.push_str(&format!(
-            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} |\n",
+            "| {} | {}×{} | {:.0}–{:.0} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} |\n",
             e.name,
             e.width,
             e.height,
@@ -517,6 +536,7 @@ pub fn stereo(
             pct(Some(m.recall_visible)),
             pct(Some(m.top1_error)),
             pct(p.and_then(|p| p.sgbm_bad1)),
+            pct(p.and_then(|p| p.bm_bad1)),
             num(Some(m.mean_true_weight), 3),
             num(Some(m.z_std), 2),
             pct(Some(m.z_within_2)),

@@ -9,6 +9,7 @@ pub mod daemon;
 pub mod demo;
 pub mod eval;
 pub mod figure;
+pub mod loo;
 pub mod multiview;
 pub mod plan;
 pub mod record;
