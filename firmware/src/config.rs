@@ -222,8 +222,9 @@ impl Thresholds {
     /// On real pairs a straight edge breaks into chains that differ
     /// between the views. Left segments (the observations) keep the
     /// default acceptance; the right image's are only candidates, so its
-    /// acceptance is looser (`n_min_right` 5, `r_max_right` 2 px,
-    /// `c_max_right` 0.3 px/row), every right piece is offered (overlap
+    /// acceptance is looser (`n_min_right` 5, `r_max_right` 1.5 px,
+    /// `c_max_right` 0.3 px/row; the tuning protocol's choice,
+    /// docs/evaluation.md), every right piece is offered (overlap
     /// gated against the shorter segment, `rho_shorter`), collinear pieces
     /// within 1 px of disparity are one hypothesis (`merge_d`), slopes
     /// may differ by 0.2 px/row (`dc_max`), and the weights lean less on
@@ -238,7 +239,9 @@ impl Thresholds {
     /// The error model adds a correlated variance per match (`corr_var`
     /// 0.0834 px², calibrated on the Middlebury motorcycle pair; the
     /// evaluation recalibrates it every run). No per-pixel cost beyond the
-    /// side intensities of each edge point. Measured on the Middlebury
+    /// side intensities of each edge point. "None of these" is the
+    /// protocol's in-sample fit at full size
+    /// ([`NoneModel`]). Measured on the Middlebury
     /// scenes (docs/evaluation.md, same left segments) against the contract's
     /// defaults: recall books 48.4→71.3 %, motorcycle 50.7→85.0 %, teddy
     /// 39.6→84.6 %, tsukuba 69.3→96.0 %; top-1 error 63.4→31.3,
@@ -250,7 +253,7 @@ impl Thresholds {
         rho_shorter: true,
         merge_d: 1.0,
         n_min_right: 5,
-        r_max_right: 2.0,
+        r_max_right: 1.5,
         c_max_right: 0.3,
         sigma_c: 0.1,
         sigma_k: 0.35,
@@ -259,27 +262,35 @@ impl Thresholds {
         uniqueness: 1.0,
         corr_var: 0.0834,
         support: 1.0,
+        none: NoneModel {
+            w: [1.3875, 0.7267, -0.4543, -2.8642, -0.4670, -0.3145, 1.9667],
+        },
         ..Thresholds::DEFAULT
     };
 
-    /// [`REAL_CAMERA`](Self::REAL_CAMERA) for a board's small segment
-    /// tables (96 per camera on the QVGA boards): the right image keeps the
-    /// left's acceptance (`n_min_right`, `r_max_right`, `c_max_right` 0),
-    /// everything else but the support is the real-camera matcher. The looser right
-    /// acceptance finds 3–4 times as many right segments on a textured QVGA
-    /// frame, which overflow a 96-entry table in the upper rows so that the
-    /// lower rows' left segments get no candidate at all (books at 320×240:
-    /// 17 mixtures of 58 left segments against 45 with this preset;
-    /// `boards/README.md`). The neighbourhood support is off: at board
-    /// scale it changes the top hypothesis of one segment in the four
-    /// Middlebury scenes (`glance eval stereo --board --set support=1`,
-    /// docs/evaluation.md) and would multiply the Cortex-M4's `finish` cost
-    /// (docs/measurements.md). What the daemon sends a board by default.
+    /// [`REAL_CAMERA`](Self::REAL_CAMERA) for a board's segment tables
+    /// (256 per camera on the QVGA boards) and resolution: the right
+    /// image's acceptance between the left's and the full-size preset's
+    /// (`n_min_right` 8, `r_max_right` 1.5 px, `c_max_right` 0.2 px/row),
+    /// `corr_var` 0.0822 px² and the "none of these" model, all chosen by
+    /// the tuning protocol on the developer scenes at board scale
+    /// (`glance eval stereo --board --loo`, docs/evaluation.md); the
+    /// full-size preset's acceptance finds 3–4 times as many right
+    /// segments on a textured QVGA frame and overflows even 256 entries.
+    /// The neighbourhood support is off: at board scale it changes the top
+    /// hypothesis of one segment in the four Middlebury scenes (`glance
+    /// eval stereo --board --set support=1`, docs/evaluation.md) and would
+    /// multiply the Cortex-M4's `finish` cost (docs/measurements.md). What
+    /// the daemon sends a board by default.
     pub const REAL_CAMERA_BOARD: Thresholds = Thresholds {
-        n_min_right: 0,
-        r_max_right: 0.0,
-        c_max_right: 0.0,
+        n_min_right: 8,
+        r_max_right: 1.5,
+        c_max_right: 0.2,
+        corr_var: 0.0822,
         support: 0.0,
+        none: NoneModel {
+            w: [3.9268, -0.0400, -0.3470, -0.1940, -1.2836, -0.7426, -0.0202],
+        },
         ..Thresholds::REAL_CAMERA
     };
 

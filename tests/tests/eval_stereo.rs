@@ -203,11 +203,12 @@ fn board_scale_eval_runs_on_a_real_scene_at_320_by_240() {
         obj["d_max"].as_f64(),
         Some(f64::from(board_d_max(ndisp, 384)))
     );
-    // The board's table holds at most 96 segments per camera.
+    // The board's table holds at most QVGA_SEGMENTS segments per camera.
+    let cap = glance_firmware::QVGA_SEGMENTS as u64;
     let segments = obj["segments"].as_u64().expect("segments");
-    assert!(segments > 20 && segments <= 96, "{obj}");
+    assert!(segments > 20 && segments <= cap, "{obj}");
     assert!(
-        obj["segments_right"].as_u64().expect("right") <= 96,
+        obj["segments_right"].as_u64().expect("right") <= cap,
         "{obj}"
     );
     for key in [

@@ -145,6 +145,12 @@ impl StereoArgs {
     pub fn evaluate(&self) -> Result<EvalOutput, String> {
         stereo(&self.dirs, &self.core, self.svg_dir.as_deref(), true)
     }
+
+    /// Run the tuning protocol these arguments describe (`--loo`'s
+    /// output, nothing printed).
+    pub fn evaluate_loo(&self) -> Result<super::loo::LooOutput, String> {
+        super::loo::evaluate(&self.dirs, &self.core)
+    }
 }
 
 /// Best stage times of a scene's timed runs, seconds: each stage's
