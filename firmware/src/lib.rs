@@ -104,10 +104,11 @@
 //!
 //! # Memory and speed
 //!
-//! Static memory (test `tests::static_memory_of_qvga_fits_32_kib`):
-//! [`Qvga`] holds two linkers of 96 chains and 96 segments, a 96-entry
-//! edge buffer, 96 uniqueness scores, the neighbourhood support's tables
-//! and the 96-slot column index of the right segments, under 32 KiB; one
+//! Static memory (test `tests::static_memory_of_qvga_fits_64_kib`):
+//! [`Qvga`] holds two linkers of 128 chains and 256 segments, a 128-entry
+//! edge buffer, 256 uniqueness scores, the neighbourhood support's tables
+//! and the 256-slot column index of the right segments, under 64 KiB (the
+//! STM32F446 has 128 KiB); one
 //! [`Mixture`] on the stack is 280 bytes; [`wire::send`] uses a 256-byte
 //! frame buffer on the stack. [`StereoCore::unconfigured`] is all zero
 //! bytes, so a board's `static` of it sits in `.bss` (no flash image).

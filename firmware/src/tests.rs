@@ -48,15 +48,15 @@ fn nees(h: &crate::Hypothesis, truth: [f32; 2]) -> f64 {
 }
 
 #[test]
-fn static_memory_of_qvga_fits_32_kib() {
+fn static_memory_of_qvga_fits_64_kib() {
     let sizes = [
         (
-            "Qvga (StereoCore<320, 96, 96>)",
+            "Qvga (StereoCore<320, 128, 256>)",
             core::mem::size_of::<Qvga>(),
         ),
         (
-            "Linker<96, 96>",
-            core::mem::size_of::<crate::segment::Linker<96, 96>>(),
+            "Linker<128, 256>",
+            core::mem::size_of::<crate::segment::Linker<128, 256>>(),
         ),
         ("Segment", core::mem::size_of::<crate::Segment>()),
         (
@@ -69,7 +69,7 @@ fn static_memory_of_qvga_fits_32_kib() {
     for (name, s) in sizes {
         println!("size_of {name}: {s} bytes");
     }
-    assert!(core::mem::size_of::<Qvga>() <= 32 * 1024);
+    assert!(core::mem::size_of::<Qvga>() <= 64 * 1024);
 }
 
 /// A vertical step edge at a known sub-pixel column with pixel noise: the

@@ -32,8 +32,11 @@ fn books_at_board_scale_fuse_three_positions_and_check_the_predictions() {
     let positions: Vec<(usize, f64)> = e.pairs.iter().map(|p| (p.position, p.offset_mm)).collect();
     assert_eq!(positions, vec![(0, -40.0), (1, 0.0), (2, 40.0)]);
     for p in &e.pairs {
-        // The board's table holds at most 96 segments per camera.
-        assert!(p.mixtures >= 20 && p.segments <= 96, "{p:?}");
+        // The board's table holds at most QVGA_SEGMENTS segments per camera.
+        assert!(
+            p.mixtures >= 20 && p.segments <= glance_firmware::QVGA_SEGMENTS,
+            "{p:?}"
+        );
     }
     assert_eq!(e.order, vec![1, 0, 2]);
     assert_eq!(e.steps.len(), 3);

@@ -15,10 +15,10 @@ pub enum Preset {
     /// size; the default of [`Preset::default`]).
     #[default]
     RealCamera,
-    /// `Config::REAL_CAMERA_BOARD`: the real-camera matcher with the left
-    /// image's acceptance for the right image and without the
-    /// neighbourhood support, so a board's 96-entry right segment table
-    /// does not overflow (what `glance daemon` sends by default).
+    /// `Config::REAL_CAMERA_BOARD`: the real-camera matcher with a right
+    /// acceptance, `corr_var` and "none of these" chosen at board scale and
+    /// without the neighbourhood support (what `glance daemon` sends by
+    /// default).
     RealCameraBoard,
 }
 

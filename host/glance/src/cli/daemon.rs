@@ -49,7 +49,7 @@ pub struct DaemonArgs {
     #[arg(long)]
     pub elf: Option<std::path::PathBuf>,
     /// The board's thresholds: `real-camera-board` (the firmware's preset
-    /// for real cameras sized for a board's 96-entry segment tables,
+    /// for real cameras sized for a board's 256-entry segment tables,
     /// `glance_firmware::Thresholds::REAL_CAMERA_BOARD`), `real-camera`
     /// (`Thresholds::REAL_CAMERA`, what `glance eval stereo` measures at
     /// full size with large tables; its looser right acceptance overflows a

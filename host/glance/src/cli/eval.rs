@@ -76,7 +76,7 @@ pub struct CoreArgs {
     pub(crate) preset: Option<Preset>,
     /// At board scale: both images area-resampled to 320×240, the ground
     /// truth and disparity range scaled, the board's instance
-    /// (glance_firmware::Qvga, 96 chains and 96 segments per camera).
+    /// (glance_firmware::Qvga, 128 chains and 256 segments per camera).
     #[arg(long)]
     pub(crate) board: bool,
     /// Rig calibration in place of each scene's calib.txt f, cx, cy and
@@ -436,7 +436,7 @@ pub fn stereo(
         "Preset {}{}.\n",
         preset.name(),
         if args.board {
-            " at board scale: 320×240 area-resampled pairs, ground truth = nearest known disparity in each pixel's footprint × 320/W, the board's instance StereoCore<320, 96, 96>; disparities and the 1 px tolerance in board pixels"
+            " at board scale: 320×240 area-resampled pairs, ground truth = nearest known disparity in each pixel's footprint × 320/W, the board's instance StereoCore<320, 128, 256>; disparities and the 1 px tolerance in board pixels"
         } else {
             ""
         }
