@@ -664,7 +664,7 @@ fn right_thresholds_replace_only_where_set() {
     .for_right();
     assert_eq!((t.t_g, t.n_min), (9, 4));
     let r = Thresholds::REAL_CAMERA.for_right();
-    assert_eq!((r.n_min, r.r_max, r.c_max), (5, 2.0, 0.3));
+    assert_eq!((r.n_min, r.r_max, r.c_max), (5, 1.5, 0.3));
     assert_eq!(r.t_g, Thresholds::DEFAULT.t_g);
 }
 
