@@ -28,6 +28,7 @@ fn feature(model: &DisambiguationModel, first: &Pose) -> Feature {
                 position: fg,
             },
         ],
+        p_none: 0.0,
     }
 }
 

@@ -73,13 +73,19 @@ pub struct Hypothesis {
 }
 
 /// A feature: an uncertain vertical segment on the floor plan, kept as a
-/// mixture of hypotheses whose weights sum to 1 (model.md §4).
+/// mixture of hypotheses whose weights sum to 1 (model.md §4), and the
+/// probability that its true position is none of them (§4.10).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Feature {
     /// Stable identifier within a map or scene.
     pub id: u32,
-    /// The mixture; weights sum to 1.
+    /// The mixture; weights sum to 1, conditional on one of them being the
+    /// true position.
     pub hypotheses: Vec<Hypothesis>,
+    /// The probability, in `[0, 1]`, that the true position is none of the
+    /// hypotheses (unknown; model.md §4.10). 0 for data without it.
+    #[serde(default)]
+    pub p_none: f64,
 }
 
 impl Feature {
@@ -91,6 +97,7 @@ impl Feature {
                 weight: 1.0,
                 position,
             }],
+            p_none: 0.0,
         }
     }
 

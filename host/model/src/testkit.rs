@@ -63,6 +63,7 @@ impl Scene {
                     position: self.false_obs,
                 },
             ],
+            p_none: 0.0,
         }
     }
 

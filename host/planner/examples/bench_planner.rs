@@ -109,6 +109,7 @@ fn scaling_problem(candidates: usize, depth: u32, targets: usize) -> PlanningPro
             features.push(Feature {
                 id,
                 hypotheses: hyps,
+                p_none: 0.0,
             });
             id += 1;
         }

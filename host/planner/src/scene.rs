@@ -197,6 +197,10 @@ pub struct SceneFeature {
     /// The mixture; may be empty when given under another gap.
     #[serde(default)]
     pub hypotheses: Vec<SceneHypothesis>,
+    /// The probability that its true position is none of the hypotheses
+    /// (model.md §4.10); 0 when not given.
+    #[serde(default)]
+    pub p_none: f64,
 }
 
 /// `[[gaps.features.hypotheses]]`.
@@ -393,6 +397,7 @@ impl Scene {
                 features.push(Feature {
                     id: f.id,
                     hypotheses: hyps,
+                    p_none: f.p_none,
                 });
             }
         }

@@ -34,6 +34,7 @@ fn feature(rng: &mut SeededRng, id: u32, at: Vector2<f64>) -> Feature {
     Feature {
         id,
         hypotheses: hyps,
+        p_none: 0.0,
     }
 }
 
@@ -398,6 +399,7 @@ fn planner_seam_uses_the_full_models() {
     let single = Feature {
         id: 1,
         hypotheses: vec![feature.hypotheses[0]],
+        p_none: 0.0,
     };
     assert!(full.resolves(&behind_box, &single));
     // Over a lattice they mostly agree (the minimal model checks the centre

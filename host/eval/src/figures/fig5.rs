@@ -81,6 +81,7 @@ pub fn features() -> Vec<(Feature, Vec<String>)> {
         let mut f = Feature {
             id: id as u32,
             hypotheses: hs,
+            p_none: 0.0,
         };
         f.normalize();
         out.push((f, labels));

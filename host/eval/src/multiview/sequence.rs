@@ -37,6 +37,7 @@ pub fn restricted(f: &Feature) -> Feature {
             .filter(|h| h.weight >= AMBIGUOUS_WEIGHT)
             .copied()
             .collect(),
+        p_none: f.p_none,
     };
     r.normalize();
     r

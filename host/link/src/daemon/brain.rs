@@ -181,6 +181,7 @@ impl Brain {
                             weight: 1.0,
                             position: edge_prior(g, side),
                         }],
+                        p_none: 0.0,
                     };
                     (expected(0), expected(1))
                 }
@@ -320,6 +321,7 @@ mod tests {
         Feature {
             id,
             hypotheses: hyps,
+            p_none: 0.0,
         }
     }
 

@@ -379,7 +379,11 @@ fn fast_feature_check_matches_the_reference_with_occluders() {
                 ),
             });
         }
-        let feature = Feature { id: 3, hypotheses };
+        let feature = Feature {
+            id: 3,
+            hypotheses,
+            p_none: 0.0,
+        };
         // A box somewhere between the viewpoint and the feature, half the time.
         let obstacles: Vec<Obstacle> = if rng.next_f64() < 0.5 {
             let c = v.position()

@@ -25,6 +25,11 @@
 //!    viewpoint cannot see it, the observation says nothing about it: it keeps
 //!    its Gaussian and its prior weight, and the confirmed pairs share the
 //!    rest of the mass `1 − Σ w_unseen`.
+//!    With "none of these" (a mixture's `p_none`, a feature's
+//!    [`Feature::p_none`]) the product has one more state, `∅`, and the
+//!    observation's "none" keeps unconfirmed hypotheses in proportion to
+//!    its `p_none` (`update` module, model.md §4.10); with every `p_none`
+//!    0 the update is the one described here, bit for bit.
 //! 6. **Prune** hypotheses below [`PRUNE_EPSILON`], keep at most
 //!    [`MAX_HYPOTHESES`], renormalise.
 //! 7. Observed mixtures associated with no feature become **new features**.
@@ -54,10 +59,12 @@
 //! the increment between the anchors ([`MapFeature::relative_to`]).
 
 mod observation;
+mod update;
 
 pub use observation::{
     pose_term, Observation, ObservedHypothesis, ObservedMixture, ObservedSegment,
 };
+pub use update::{none_density, sanitize_probability, visible_area};
 
 use nalgebra::{Matrix2, Matrix3, Vector2};
 use serde::{Deserialize, Serialize};
@@ -199,6 +206,12 @@ impl MapFeature {
         f
     }
 
+    /// The probability that the feature's true position is none of its
+    /// hypotheses (model.md §4.10).
+    pub fn p_none(&self) -> f64 {
+        self.feature.p_none
+    }
+
     /// The segment's heights above the floor, or [`DEFAULT_HEIGHTS`].
     pub fn heights_or_default(&self) -> (f64, f64) {
         self.heights.unwrap_or(DEFAULT_HEIGHTS)
@@ -295,13 +308,14 @@ impl WorldMap {
             .into_iter()
             .map(|h| (h, h.position.cov))
             .collect();
-        self.insert_tracked(tracked, heights, None)
+        self.insert_tracked((tracked, 0.0), heights, None)
     }
 
-    /// [`WorldMap::insert`] with each hypothesis's relative covariance.
+    /// [`WorldMap::insert`] with each hypothesis's relative covariance and
+    /// the feature's "none of these" probability.
     fn insert_tracked(
         &mut self,
-        hypotheses: Vec<Tracked>,
+        (hypotheses, p_none): (Vec<Tracked>, f64),
         heights: Option<(f64, f64)>,
         anchor: Option<Capture>,
     ) -> Option<u32> {
@@ -314,7 +328,11 @@ impl WorldMap {
         let (hypotheses, relative_cov) = hypotheses.into_iter().unzip();
         self.next_id = self.next_id.wrapping_add(1);
         self.features.push(MapFeature {
-            feature: Feature { id, hypotheses },
+            feature: Feature {
+                id,
+                hypotheses,
+                p_none,
+            },
             heights,
             observations: 1,
             relative_cov,
@@ -387,15 +405,13 @@ impl WorldMap {
             mixture_taken[mi] = true;
             feature_taken[fi] = true;
             let mf = &mut self.features[fi];
-            update_feature(
-                mf,
-                &tracked[mi],
-                &capture,
+            let ctx = update::UpdateContext {
+                capture: &capture,
                 rig,
                 obstacles,
-                &cfg,
-                &mut report,
-            );
+                cfg: &cfg,
+            };
+            update::update_feature(mf, &tracked[mi], obs.mixtures[mi].p_none, &ctx, &mut report);
             mf.observations = mf.observations.saturating_add(1);
             if let Some(h) = heights_of(&obs.mixtures[mi], &world[mi], obs, rig) {
                 mf.heights = Some(h);
@@ -408,7 +424,9 @@ impl WorldMap {
                 continue;
             }
             let heights = heights_of(&obs.mixtures[mi], hs, obs, rig);
-            if let Some(id) = self.insert_tracked(tracked[mi].clone(), heights, Some(capture)) {
+            let p_none = sanitize_probability(obs.mixtures[mi].p_none);
+            let new = (tracked[mi].clone(), p_none);
+            if let Some(id) = self.insert_tracked(new, heights, Some(capture)) {
                 report.created.push(id);
             }
         }
@@ -439,95 +457,6 @@ fn pairs<'a>(
 
 /// A hypothesis with its relative covariance (module docs).
 type Tracked = (Hypothesis, Matrix2<f64>);
-
-/// The relative covariance of the fusion of two hypotheses whose relative
-/// covariances are `a` and `b` (information form, as [`fuse_gaussians`]);
-/// `a` when singular.
-fn fuse_relative(a: &Matrix2<f64>, b: &Matrix2<f64>) -> Matrix2<f64> {
-    let g = |c: &Matrix2<f64>| Gaussian2::new(Vector2::zeros(), *c);
-    fuse_gaussians(&g(a), &g(b)).map_or(*a, |f| f.cov)
-}
-
-/// Steps 4–6 of the module docs for one associated (feature, mixture) pair.
-fn update_feature(
-    mf: &mut MapFeature,
-    observed: &[Tracked],
-    capture: &Capture,
-    rig: &Rig,
-    obstacles: &[Obstacle],
-    cfg: &FusionConfig,
-    report: &mut FusionReport,
-) {
-    let feature = &mf.feature;
-    // Re-anchoring at this capture: what the feature knew, relative to its
-    // old anchor, moves to this capture's frame with the pose uncertainty
-    // gained in between (module docs).
-    let increment = mf
-        .anchor
-        .map(|a| pose_increment(&a.pose_cov, &capture.pose_cov));
-    let relative = |i: usize| {
-        let h = &feature.hypotheses[i];
-        let own = mf
-            .relative_cov
-            .get(i)
-            .copied()
-            .filter(|_| mf.relative_cov.len() == feature.hypotheses.len())
-            .unwrap_or(h.position.cov);
-        match &increment {
-            Some(inc) => {
-                own + pose_term(
-                    &capture.pose,
-                    inc,
-                    &capture.pose.world_to_camera(&h.position.mean),
-                )
-            }
-            None => own,
-        }
-    };
-    let seen: Vec<Hypothesis> = observed.iter().map(|(h, _)| *h).collect();
-    let gated: Vec<_> = pairs(&feature.hypotheses, &seen, cfg.gate).collect();
-    let mut confirmed = vec![false; feature.hypotheses.len()];
-    for &(i, _, _, _) in &gated {
-        confirmed[i] = true;
-    }
-    let mut unseen: Vec<Tracked> = Vec::new();
-    for (i, h) in feature.hypotheses.iter().enumerate() {
-        if confirmed[i] {
-            continue;
-        }
-        if is_visible(rig, &capture.pose, &h.position.mean, obstacles) {
-            report.refuted += 1;
-        } else {
-            unseen.push((*h, relative(i)));
-        }
-    }
-    report.kept_unseen += unseen.len();
-    let unseen_mass: f64 = unseen.iter().map(|(h, _)| h.weight).sum();
-    let confirmed_mass = (1.0 - unseen_mass).max(0.0);
-    let total: f64 = gated.iter().map(|p| p.3).sum();
-    let mut next: Vec<Tracked> = gated
-        .iter()
-        .map(|&(i, j, position, l)| {
-            let h = Hypothesis {
-                weight: if total > 0.0 {
-                    confirmed_mass * l / total
-                } else {
-                    0.0
-                },
-                position,
-            };
-            (h, fuse_relative(&relative(i), &observed[j].1))
-        })
-        .collect();
-    next.extend(unseen);
-    report.pruned += prune(&mut next, cfg);
-    let (hypotheses, relative_cov) = next.into_iter().unzip();
-    mf.feature.hypotheses = hypotheses;
-    mf.relative_cov = relative_cov;
-    if mf.anchor.is_some() {
-        mf.anchor = Some(*capture);
-    }
-}
 
 /// Drop hypotheses below ε (after normalising), keep the heaviest
 /// `max_hypotheses`, renormalise. Returns how many were dropped. A feature
@@ -582,3 +511,6 @@ fn heights_of(
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod tests_none;

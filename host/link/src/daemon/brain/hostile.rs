@@ -206,7 +206,11 @@ proptest! {
             }
             prop_assume!(hypotheses.iter().all(|h| h.position.is_spd()));
             b.map.features.push(MapFeature {
-                feature: Feature { id, hypotheses },
+                feature: Feature {
+                    id,
+                    hypotheses,
+                    p_none: 0.0,
+                },
                 heights: Some((0.0, 1.0)),
                 observations: 1,
                 relative_cov: Vec::new(),
