@@ -292,6 +292,8 @@ pub fn first_look_bounds(
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
+mod tests_none;
+#[cfg(test)]
 mod tests_threads;
 #[cfg(test)]
 mod tests_walls;

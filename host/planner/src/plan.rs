@@ -201,6 +201,7 @@ pub(crate) fn build(
                         }
                         OutcomeKind::Settled(true) => ("settled_passable".to_string(), None),
                         OutcomeKind::Settled(false) => ("settled_impassable".to_string(), None),
+                        OutcomeKind::Unknown => ("unknown_edge".to_string(), None),
                     };
                     Branch {
                         probability: c.prob,

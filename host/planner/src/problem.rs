@@ -442,6 +442,9 @@ fn validate_feature(path: &str, f: &Feature) -> Result<(), ProblemError> {
             format!("at most {MAX_HYPOTHESES} hypotheses are supported"),
         ));
     }
+    if !(0.0..=1.0).contains(&f.p_none) {
+        return Err(err(format!("{path}.p_none"), "must be in [0, 1]"));
+    }
     let mut sum = 0.0;
     for (k, h) in f.hypotheses.iter().enumerate() {
         if !(0.0..=1.0).contains(&h.weight) {

@@ -46,6 +46,9 @@ pub struct Tables<'a> {
     pub n_hyp: Vec<usize>,
     /// Hypothesis weights per feature.
     pub weights: Vec<Vec<f64>>,
+    /// Per feature: the probability that its true position is none of its
+    /// hypotheses (model.md §4.10, §6.10), in `[0, 1]`.
+    pub p_none: Vec<f64>,
     /// `through[p * n_g + g]`: time (s) to go through gap `g` from position `p`.
     pub through: Vec<f64>,
     /// `detour[p]`: time (s) of the detour from position `p`.
@@ -172,6 +175,11 @@ impl<'a> Tables<'a> {
             .features
             .iter()
             .map(|f| f.hypotheses.len())
+            .collect();
+        let p_none: Vec<f64> = problem
+            .features
+            .iter()
+            .map(|f| glance_model::fusion::sanitize_probability(f.p_none))
             .collect();
         let weights: Vec<Vec<f64>> = problem
             .features
@@ -454,6 +462,7 @@ impl<'a> Tables<'a> {
             gap_features,
             n_hyp,
             weights,
+            p_none,
             through,
             detour,
             prior,

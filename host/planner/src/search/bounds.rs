@@ -257,9 +257,13 @@ impl Search<'_> {
             }
         }
         let mut out = Vec::new();
+        // The look settles the target's "none of these" (model.md §6.10);
+        // the bound keeps only the branches in which no edge is none.
+        let open = self.open_none(s, g);
         for_each_combo(t, mask, |w, assign| {
             let mut base = s.clone();
             base.obs_left = s.obs_left.saturating_sub(1);
+            base.settled_none |= open;
             for &(fi, h) in assign {
                 base.resolved[fi] = h as u8;
             }

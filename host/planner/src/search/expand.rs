@@ -201,7 +201,7 @@ impl Search<'_> {
                         .entry((g, newly))
                         .or_insert_with(|| self.target_programs(s, g, newly));
                     match self.bound_from_programs(prog, motion, v, g, cut) {
-                        Some(b) if last_level && b < cut => {
+                        Some(b) if last_level && b < cut && self.open_none(s, g) == 0 => {
                             best = b;
                             choice = Choice::Observe(v, g);
                             cut = tau.min(best).min(cap);

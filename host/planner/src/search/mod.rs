@@ -39,6 +39,11 @@ pub use outcome::{normal_quantile, pass_cap, undecided_nodes, upper_slice_caps, 
 /// "Not resolved yet" in [`State::resolved`].
 pub const UNRESOLVED: u8 = u8::MAX;
 
+/// The chance constraint of going through a gap (model.md §6.10): the
+/// probability that its width is unknown (an edge none of its hypotheses)
+/// may be at most the risk the 3σ rule of eq. 5 accepts, `1 − Φ(3)`.
+pub const UNKNOWN_RISK: f64 = 1.0 - PHI3;
+
 /// What is known about one gap's width.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum GapKnow {
@@ -77,6 +82,9 @@ pub struct State {
     /// The gap the rig looked at last from `pos` (its heading there), or
     /// [`UNRESOLVED`] at the start (the start heading).
     pub look: u8,
+    /// Features whose "none of these" a look has settled (bit per feature,
+    /// model.md §6.10); only features with `p_none > 0` are ever set.
+    pub settled_none: u32,
 }
 
 /// One world of the lower bound: a joint hypothesis with its weight.
@@ -112,6 +120,9 @@ pub enum OutcomeKind {
     },
     /// The width was decided by the hypotheses alone (no width branching).
     Settled(bool),
+    /// An edge of the gap is none of its hypotheses (model.md §6.10): the
+    /// gap's width is unknown and counts as impassable.
+    Unknown,
 }
 
 /// One child of an AND node.
@@ -294,6 +305,7 @@ impl<'a> Search<'a> {
             resolved: [UNRESOLVED; MAX_FEATURES],
             gaps: [GapKnow::Unmeasured; MAX_GAPS],
             look: UNRESOLVED,
+            settled_none: 0,
         }
     }
 
@@ -351,8 +363,38 @@ impl<'a> Search<'a> {
         }
     }
 
+    /// The features of gap `g` whose "none of these" is still open in `s`
+    /// (`p_none > 0`, not settled by a look), as a bit mask.
+    pub fn open_none(&self, s: &State, g: usize) -> u32 {
+        let mut m = 0;
+        for f in self.t.gap_features[g] {
+            if self.t.p_none[f] > 0.0 && s.settled_none & (1 << f) == 0 {
+                m |= 1 << f;
+            }
+        }
+        m
+    }
+
+    /// The probability that gap `g`'s width is unknown in `s`:
+    /// `1 − Π (1 − p_none)` over its features still open
+    /// ([`Self::open_none`]); 0 when none is.
+    pub fn unknown_chance(&self, s: &State, g: usize) -> f64 {
+        let open = self.open_none(s, g);
+        if open == 0 {
+            return 0.0;
+        }
+        let mut known = 1.0;
+        for f in self.t.gap_features[g] {
+            if open & (1 << f) != 0 {
+                known *= 1.0 - self.t.p_none[f];
+            }
+        }
+        1.0 - known
+    }
+
     /// Status of gap `g` in `s` (known passable only when passable under
-    /// every remaining hypothesis of its features).
+    /// every remaining hypothesis of its features and within the chance
+    /// constraint [`UNKNOWN_RISK`] on an unknown edge).
     pub fn gap_status(&self, s: &State, g: usize) -> GapStatus {
         match s.gaps[g] {
             GapKnow::Passable => GapStatus::Passable,
@@ -387,7 +429,11 @@ impl<'a> Search<'a> {
                         }
                     }
                 }
-                if all_pass {
+                if all_pass && self.unknown_chance(s, g) > UNKNOWN_RISK {
+                    // Passable by its hypotheses, but an edge may be none
+                    // of them: not driven blind, worth a look.
+                    GapStatus::Undecided
+                } else if all_pass {
                     GapStatus::Passable
                 } else if all_imp {
                     GapStatus::Impassable
@@ -504,6 +550,61 @@ impl<'a> Search<'a> {
                 }
             }
         });
+        self.unknown_children(s, v, g, &mut out);
         out
+    }
+
+    /// The "none of these" branches of observing gap `g` from `v`
+    /// (model.md §6.10): with the target's open features `O`
+    /// ([`Self::open_none`]), every child of `out` is scaled by
+    /// `Π_O (1 − p_f)` and settles them; for every nonempty `N ⊆ O` one more
+    /// child, probability `Π_N p_f Π_{O∖N} (1 − p_f)`, in which every gap
+    /// bounded by a feature of `N` is impassable (nothing else learnt).
+    fn unknown_children(&self, s: &State, v: usize, g: usize, out: &mut Vec<Child>) {
+        let open = self.open_none(s, g);
+        if open == 0 {
+            return;
+        }
+        let t = self.t;
+        let feats: Vec<usize> = t.gap_features[g]
+            .into_iter()
+            .filter(|&f| open & (1 << f) != 0)
+            .collect();
+        let known: f64 = feats.iter().map(|&f| 1.0 - t.p_none[f]).product();
+        for c in out.iter_mut() {
+            c.prob *= known;
+            c.state.settled_none |= open;
+        }
+        for subset in 1u32..(1 << feats.len()) {
+            let mut prob = 1.0;
+            let mut none = 0u32;
+            for (k, &f) in feats.iter().enumerate() {
+                if subset & (1 << k) != 0 {
+                    prob *= t.p_none[f];
+                    none |= 1 << f;
+                } else {
+                    prob *= 1.0 - t.p_none[f];
+                }
+            }
+            if prob <= 0.0 {
+                continue;
+            }
+            let mut state = s.clone();
+            state.pos = v as u32;
+            state.look = g as u8;
+            state.obs_left = s.obs_left.saturating_sub(1);
+            state.settled_none |= open;
+            for (gi, fs) in t.gap_features.iter().enumerate() {
+                if fs.iter().any(|&f| none & (1 << f) != 0) {
+                    state.gaps[gi] = GapKnow::Impassable;
+                }
+            }
+            out.push(Child {
+                prob,
+                hypotheses: Vec::new(),
+                outcome: OutcomeKind::Unknown,
+                state,
+            });
+        }
     }
 }
