@@ -270,26 +270,26 @@ impl Thresholds {
 
     /// [`REAL_CAMERA`](Self::REAL_CAMERA) for a board's segment tables
     /// (256 per camera on the QVGA boards) and resolution: the right
-    /// image's acceptance between the left's and the full-size preset's
-    /// (`n_min_right` 8, `r_max_right` 1.5 px, `c_max_right` 0.2 px/row),
-    /// `corr_var` 0.0822 px² and the "none of these" model, all chosen by
-    /// the tuning protocol on the developer scenes at board scale
-    /// (`glance eval stereo --board --loo`, docs/evaluation.md); the
-    /// full-size preset's acceptance finds 3–4 times as many right
-    /// segments on a textured QVGA frame and overflows even 256 entries.
+    /// image's acceptance (`n_min_right` 6, `r_max_right` 1.5 px,
+    /// `c_max_right` 0.3 px/row), `corr_var` 0.0824 px² and the "none of
+    /// these" model, all chosen by the tuning protocol on the developer
+    /// scenes at board scale (`glance eval stereo --board --loo`,
+    /// docs/evaluation.md); the full-size preset's acceptance (`n_min_right`
+    /// 5) finds more right segments than even 256 entries hold on the
+    /// textured frames.
     /// The neighbourhood support is off: at board scale it changes the top
     /// hypothesis of one segment in the four Middlebury scenes (`glance
     /// eval stereo --board --set support=1`, docs/evaluation.md) and would
     /// multiply the Cortex-M4's `finish` cost (docs/measurements.md). What
     /// the daemon sends a board by default.
     pub const REAL_CAMERA_BOARD: Thresholds = Thresholds {
-        n_min_right: 8,
+        n_min_right: 6,
         r_max_right: 1.5,
-        c_max_right: 0.2,
-        corr_var: 0.0822,
+        c_max_right: 0.3,
+        corr_var: 0.0824,
         support: 0.0,
         none: NoneModel {
-            w: [3.9268, -0.0400, -0.3470, -0.1940, -1.2836, -0.7426, -0.0202],
+            w: [2.7714, -0.0949, -0.3868, 0.3551, -0.9924, -0.8078, -0.0156],
         },
         ..Thresholds::REAL_CAMERA
     };

@@ -288,7 +288,23 @@ impl<const C: usize, const S: usize> Store<C, S> {
                     *slot = seg;
                     self.seg_len += 1;
                 } else {
+                    // Full: one segment is dropped either way, and it is
+                    // the one with the fewest edge points (the new one on
+                    // a tie), so a full table keeps the longest segments
+                    // of the frame, not its upper rows'.
                     c.segment_overflow = c.segment_overflow.saturating_add(1);
+                    let stored = self.segments.get_mut(..self.seg_len).unwrap_or(&mut []);
+                    let mut shortest: Option<&mut Segment> = None;
+                    for s in stored.iter_mut() {
+                        if shortest.as_ref().is_none_or(|m| s.n < m.n) {
+                            shortest = Some(s);
+                        }
+                    }
+                    if let Some(m) = shortest {
+                        if seg.n > m.n {
+                            *m = seg;
+                        }
+                    }
                 }
             }
             Err(Reject::Short) => c.rejected_short = c.rejected_short.saturating_add(1),

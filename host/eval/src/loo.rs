@@ -327,7 +327,10 @@ fn choose_corr_var(training: &[&Probe]) -> (f64, f64) {
         } else {
             counted.iter().sum::<f64>() / counted.len() as f64
         };
-        if spread < best.2 {
+        // A later exponent must do better by more than rounding: with
+        // scenes of one width (board scale) every exponent fits alike and
+        // the first is kept.
+        if spread < best.2 - 1e-9 {
             best = (kappa, e, spread);
         }
     }
