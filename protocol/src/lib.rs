@@ -7,7 +7,8 @@
 //!
 //! - [`message`]: the messages. Board → host [`BoardMessage`]: `Hello`
 //!   (version, name, firmware version, [`RigParams`], [`Capacities`]),
-//!   `ObservationBegin`, one [`Mixture`] per left segment,
+//!   `ObservationBegin`, one [`Mixture`] per left segment (with its
+//!   `p_none`),
 //!   `ObservationEnd` with [`Counters`], `Log`, `Error`, `Pong`.
 //!   Host → board [`HostMessage`]: `Configure(`[`Configuration`]`)`
 //!   ([`Thresholds`], [`RigSettings`] and [`MatchingSettings`]),
@@ -89,8 +90,11 @@ mod tests;
 /// Version 2: `Configure` carries a [`Configuration`] (thresholds and
 /// rig) instead of [`Thresholds`] alone. Version 3: the [`Configuration`]
 /// also carries [`MatchingSettings`] (every firmware tunable beyond the contract),
-/// so a host can set any firmware preset.
-pub const PROTOCOL_VERSION: u16 = 3;
+/// so a host can set any firmware preset. Version 4: a [`Mixture`] ends
+/// with `none_q16` (its `p_none`, "none of these", ×65535) and the
+/// [`MatchingSettings`] with the seven weights of the firmware's model of
+/// it (`Configure` fields 35–41).
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// `K`: the most hypotheses a mixture carries.
 pub const MAX_HYPOTHESES: usize = 4;
@@ -114,6 +118,6 @@ pub use message::{
     BoardMessage, Capacities, Configuration, Counters, ErrorCode, ErrorReport, FirmwareVersion,
     Hello, HostMessage, Log, MatchingSettings, Mixture, ObservationBegin, ObservationEnd, Polarity,
     Pong, RigParams, RigSettings, SegmentGeometry, Thresholds, WireMessage, CONFIG_FIELDS,
-    CONFIG_MATCHING_FIELD, CONFIG_RIG_FIELD,
+    CONFIG_MATCHING_FIELD, CONFIG_NONE_FIELD, CONFIG_RIG_FIELD,
 };
 pub use version::{check_version, VersionMismatch};

@@ -47,7 +47,8 @@
 //!
 //! Units: SI (metres) for positions, pixels and rows for image geometry,
 //! as model.md §1 says; fixed-point fields say their scale in their name
-//! (`_q6` = ×64, `_q12` = ×4096, `_q4` = ×16) and have `f32` accessors.
+//! (`_q6` = ×64, `_q12` = ×4096, `_q4` = ×16; `_q16` = ×65535, a
+//! probability in `[0, 1]`) and have `f32` accessors.
 
 use heapless::{String, Vec};
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
@@ -251,16 +252,18 @@ impl RigSettings {
 }
 
 /// The firmware's tunables beyond the contract's [`Thresholds`] (protocol
-/// version 3): the right image's acceptance, the linking window, how
-/// candidates are gated and merged, the side-intensity, uniqueness and
-/// correlated-error terms of the weight, and the neighbourhood support.
+/// version 3; the "none of these" weights since version 4): the right
+/// image's acceptance, the linking window, how candidates are gated and
+/// merged, the side-intensity, uniqueness and correlated-error terms of
+/// the weight, the neighbourhood support, and the logistic model of a
+/// mixture's `p_none` ([`Mixture::p_none`]).
 /// A firmware preset (the contract as written, or the real-camera preset) is a
 /// [`Thresholds`] and a [`MatchingSettings`]; "0: off" fields disable
 /// their term, "0: same as left" fields fall back to the left image's
 /// threshold. Ranges in brackets are what the firmware accepts; anything
 /// else is refused with [`ErrorCode::BAD_CONFIG`] and the field's index
-/// (18 = `link_tol`, …, 34 = `support_iterations`, see
-/// [`CONFIG_MATCHING_FIELD`]). Every `f32` must be finite.
+/// (18 = `link_tol`, …, 34 = `support_iterations`, 35–41 = `none_w0` …
+/// `none_w6`, see [`CONFIG_MATCHING_FIELD`]). Every `f32` must be finite.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct MatchingSettings {
@@ -309,20 +312,67 @@ pub struct MatchingSettings {
     pub support_dg: f32,
     /// 34 — relaxation steps of the support (`0..=16`).
     pub support_iterations: u8,
+    /// 35 — weight of the bias of the "none of these" model
+    /// (`-1000..=1000`, as are 36–41). The firmware's `NoneModel::OFF`
+    /// (every mixture's `p_none` exactly 0) is `-16` here and 0 in 36–41.
+    pub none_w0: f32,
+    /// 36 — weight of `ln(1 + candidates)`.
+    pub none_w1: f32,
+    /// 37 — weight of `ln(best score)`.
+    pub none_w2: f32,
+    /// 38 — weight of the best hypothesis's weight.
+    pub none_w3: f32,
+    /// 39 — weight of `ln(edge points)` of the left segment.
+    pub none_w4: f32,
+    /// 40 — weight of `ln(1 + |contrast|)` of the left segment.
+    pub none_w5: f32,
+    /// 41 — weight of the border cut (the fraction of the disparity range
+    /// whose right column is outside the right image).
+    pub none_w6: f32,
 }
 
-/// The body of [`HostMessage::Configure`] (protocol version 3): every
+impl MatchingSettings {
+    /// The weights of the "none of these" model, fields 35–41 in order.
+    pub fn none_w(&self) -> [f32; 7] {
+        [
+            self.none_w0,
+            self.none_w1,
+            self.none_w2,
+            self.none_w3,
+            self.none_w4,
+            self.none_w5,
+            self.none_w6,
+        ]
+    }
+
+    /// Set fields 35–41 from the weights in order.
+    pub fn set_none_w(&mut self, w: [f32; 7]) {
+        [
+            self.none_w0,
+            self.none_w1,
+            self.none_w2,
+            self.none_w3,
+            self.none_w4,
+            self.none_w5,
+            self.none_w6,
+        ] = w;
+    }
+}
+
+/// The body of [`HostMessage::Configure`] (protocol version 4): every
 /// firmware tunable — the contract's thresholds, the rig, and the matching
 /// settings beyond the contract — applied all or nothing. A refused value is
 /// answered with an [`ErrorReport`] of code [`ErrorCode::BAD_CONFIG`] whose
 /// `detail` is the field's index in declaration order: 0–11 the fields of
 /// [`Thresholds`], 12–17 those of [`RigSettings`] (12 = `f`, …,
-/// 17 = `sigma_e2`), 18–34 those of [`MatchingSettings`] (18 =
-/// `link_tol`, …, 34 = `support_iterations`).
+/// 17 = `sigma_e2`), 18–41 those of [`MatchingSettings`] (18 =
+/// `link_tol`, …, 34 = `support_iterations`, 35–41 = `none_w0` …
+/// `none_w6`).
 ///
-/// Wire size (postcard): 36 + 24 + 50 = 110 bytes for the firmware's
-/// presets (version 2's body, without `matching`, was 60 bytes); a frame
-/// of 119 bytes with tag, sequence number, CRC and COBS (69 in version 2).
+/// Wire size (postcard): 36 + 24 + 78 = 138 bytes for the firmware's
+/// presets (version 3's body, without the none-model weights, was 110
+/// bytes, version 2's, without `matching`, 60); a frame of 147 bytes with
+/// tag, sequence number, CRC and COBS (119 in version 3, 69 in version 2).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Configuration {
@@ -342,8 +392,14 @@ pub const CONFIG_RIG_FIELD: u32 = 12;
 /// [`ErrorCode::BAD_CONFIG`] report's `detail`.
 pub const CONFIG_MATCHING_FIELD: u32 = 18;
 
-/// Number of fields of a [`Configuration`] (indices `0..CONFIG_FIELDS`).
-pub const CONFIG_FIELDS: u32 = 35;
+/// Index of the first none-model weight (`none_w0`) of
+/// [`MatchingSettings`] in a [`ErrorCode::BAD_CONFIG`] report's `detail`
+/// (protocol version 4).
+pub const CONFIG_NONE_FIELD: u32 = 35;
+
+/// Number of fields of a [`Configuration`] (indices `0..CONFIG_FIELDS`;
+/// 35 in protocol version 3).
+pub const CONFIG_FIELDS: u32 = 42;
 
 /// `ObservationBegin`: the board starts sending the mixtures of one capture.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -462,6 +518,12 @@ impl SegmentGeometry {
 
 /// `Mixture`: one left segment and its stereo hypotheses (model.md §3), in the
 /// camera frame. An unambiguous segment has one hypothesis of weight 1.
+///
+/// Since protocol version 4 a mixture also carries `p_none`, the chance
+/// that none of its hypotheses is the true match (model.md §3.10), as
+/// `none_q16 = round(p_none × 65535)` (a varint: one byte when `p_none`
+/// is 0, as with the firmware's default model). The hypotheses' weights
+/// still sum to about 1: they are conditional on "one of these".
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct Mixture {
@@ -471,6 +533,35 @@ pub struct Mixture {
     pub segment: SegmentGeometry,
     /// Up to `K` hypotheses, best first; weights sum to about 1.
     pub hypotheses: Vec<WireHypothesis, MAX_HYPOTHESES>,
+    /// `p_none` ×65535 (protocol version 4): 0 = one of the hypotheses is
+    /// the true match, 65535 = none is. See [`Mixture::p_none`].
+    pub none_q16: u16,
+}
+
+impl Mixture {
+    /// The code of a probability `p` in `none_q16`: `round(p × 65535)`,
+    /// clamped to `[0, 65535]` (NaN becomes 0).
+    pub fn none_code(p: f32) -> u16 {
+        // `as` saturates and maps NaN to 0.
+        crate::fmath::roundf(p.clamp(0.0, 1.0) * 65535.0) as u16
+    }
+
+    /// Set `none_q16` from the probability `p_none` ([`Mixture::none_code`]).
+    pub fn set_p_none(&mut self, p_none: f32) {
+        self.none_q16 = Self::none_code(p_none);
+    }
+
+    /// This mixture with `none_q16` set from `p_none`.
+    pub fn with_p_none(mut self, p_none: f32) -> Self {
+        self.set_p_none(p_none);
+        self
+    }
+
+    /// The probability that none of the hypotheses is the true match, in
+    /// `[0, 1]` (exactly 0 for code 0, exactly 1 for 65535).
+    pub fn p_none(&self) -> f32 {
+        self.none_q16 as f32 / 65535.0
+    }
 }
 
 /// Counts of everything the firmware dropped, clipped or rejected during
@@ -544,7 +635,7 @@ impl ErrorCode {
     /// A [`HostMessage::Configure`] value was refused; `detail` is the
     /// index of the first bad field in declaration order of
     /// [`Configuration`] (0–11 [`Thresholds`], 12–17 [`RigSettings`],
-    /// 18–34 [`MatchingSettings`]).
+    /// 18–41 [`MatchingSettings`]).
     pub const BAD_CONFIG: ErrorCode = ErrorCode(2);
     /// A capture was requested while one is running; `detail` is the
     /// running capture's sequence number.

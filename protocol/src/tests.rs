@@ -80,6 +80,7 @@ fn sample_board_messages() -> Vec<BoardMessage> {
                 Polarity::Falling,
             ),
             hypotheses: hyps,
+            none_q16: Mixture::none_code(0.125),
         }),
         BoardMessage::ObservationEnd(ObservationEnd {
             seq: 7,
@@ -149,6 +150,13 @@ fn sample_matching() -> MatchingSettings {
         support_gap: 20,
         support_dg: 0.5,
         support_iterations: 6,
+        none_w0: -3.5,
+        none_w1: 0.75,
+        none_w2: -1.25,
+        none_w3: -2.0,
+        none_w4: -0.5,
+        none_w5: -0.125,
+        none_w6: 4.0,
     }
 }
 
@@ -268,8 +276,9 @@ fn mixture() -> impl Strategy<Value = Mixture> {
         any::<u16>(),
         any::<(u16, u16, u16, u32, i32, i32, u16, bool)>(),
         proptest::collection::vec(hypothesis(), 0..=MAX_HYPOTHESES),
+        any::<u16>(),
     )
-        .prop_map(|(segment_index, g, hs)| Mixture {
+        .prop_map(|(segment_index, g, hs, none_q16)| Mixture {
             segment_index,
             segment: SegmentGeometry {
                 v_top: g.0,
@@ -286,6 +295,7 @@ fn mixture() -> impl Strategy<Value = Mixture> {
                 },
             },
             hypotheses: HVec::from_slice(&hs).unwrap(),
+            none_q16,
         })
 }
 
@@ -369,11 +379,13 @@ fn matching_settings() -> impl Strategy<Value = MatchingSettings> {
     (
         any::<(bool, u16, u16, u16, u16, u8)>(),
         proptest::array::uniform11(finite_f32()),
+        proptest::array::uniform7(finite_f32()),
     )
         .prop_map(
             |(
                 (rho_shorter, t_g_right, n_min_right, gap_right, support_gap, support_iterations),
                 f,
+                w,
             )| {
                 MatchingSettings {
                     link_tol: f[0],
@@ -393,6 +405,13 @@ fn matching_settings() -> impl Strategy<Value = MatchingSettings> {
                     support_gap,
                     support_dg: f[10],
                     support_iterations,
+                    none_w0: w[0],
+                    none_w1: w[1],
+                    none_w2: w[2],
+                    none_w3: w[3],
+                    none_w4: w[4],
+                    none_w5: w[5],
+                    none_w6: w[6],
                 }
             },
         )
@@ -936,10 +955,12 @@ fn malformed_bodies() {
     }
     let got = decode_all(&mut dec, &raw_frame(tag::MIXTURE, 2, &body));
     assert_eq!(got, vec![Err(FrameError::Malformed(tag::MIXTURE))]);
-    // The same with 4 is fine.
+    // The same with 4 (and `none_q16`) is fine.
     body[postcard_bytes(&(0u16, SegmentGeometry::default())).len()] = 4;
     let n = body.len() - postcard_bytes(&h).len();
-    let got = decode_all(&mut dec, &raw_frame(tag::MIXTURE, 3, &body[..n]));
+    let mut four = body[..n].to_vec();
+    four.push(0);
+    let got = decode_all(&mut dec, &raw_frame(tag::MIXTURE, 3, &four));
     assert_eq!(oks(&got), 1);
     // A hypothesis with an out-of-range ρ code.
     let mut body = postcard_bytes(&(0u16, SegmentGeometry::default()));
@@ -1115,6 +1136,7 @@ fn worst_case_messages_fit() {
                 polarity: Polarity::Falling,
             },
             hypotheses: HVec::from_slice(&[h; MAX_HYPOTHESES]).unwrap(),
+            none_q16: u16::MAX,
         }),
         BoardMessage::ObservationEnd(ObservationEnd {
             seq: u16::MAX,
@@ -1160,6 +1182,7 @@ fn worst_case_messages_fit() {
             gap_right: u16::MAX,
             support_gap: u16::MAX,
             support_iterations: u8::MAX,
+            none_w0: nan,
             ..sample_matching()
         },
     });
@@ -1224,12 +1247,12 @@ fn std_helpers() {
     assert!(!std::format!("{h}").is_empty());
 }
 
-/// Protocol version 3's `Configure`: every field survives the round trip,
+/// Protocol version 4's `Configure`: every field survives the round trip,
 /// the body is the three structs' postcard encodings in order (the
-/// matching settings appended after version 2's body), and its size is
-/// what the docs say.
+/// matching settings appended after version 2's body, the none-model
+/// weights after version 3's), and its size is what the docs say.
 #[test]
-fn configure_v3_round_trips_every_field_and_appends_the_matching_settings() {
+fn configure_v4_round_trips_every_field_and_appends_the_none_weights() {
     let c = sample_configuration();
     let msg = HostMessage::Configure(c);
     let wire = encode(9, &msg);
@@ -1244,26 +1267,136 @@ fn configure_v3_round_trips_every_field_and_appends_the_matching_settings() {
     assert_eq!(back.matching, sample_matching());
     assert!(back.matching.rho_shorter);
     assert_eq!(back.matching.support_iterations, 6);
-    // The body: version 2's (thresholds, rig), then the matching settings.
+    assert_eq!(
+        back.matching.none_w(),
+        [-3.5, 0.75, -1.25, -2.0, -0.5, -0.125, 4.0]
+    );
+    // The body: version 2's (thresholds, rig), then version 3's matching
+    // settings, then the seven none-model weights.
     let v2 = postcard_bytes(&(sample_thresholds(), sample_rig()));
     let m = postcard_bytes(&sample_matching());
     let body = postcard_bytes(&c);
     assert_eq!(body.len(), v2.len() + m.len());
     assert_eq!(&body[..v2.len()], &v2[..]);
     assert_eq!(&body[v2.len()..], &m[..]);
-    // 11 f32, a bool and 5 small varints (1 byte each below 128).
-    assert_eq!(m.len(), 11 * 4 + 1 + 5);
-    assert_eq!((v2.len(), body.len()), (60, 110), "the sizes in the docs");
-    assert_eq!(wire.len(), 119, "the frame size in the docs");
-    // A version 2 body (no matching settings) is refused as malformed.
-    assert!(matches!(
-        HostMessage::read_body(tag::CONFIGURE, &v2),
-        Err(FrameError::Malformed(t)) if t == tag::CONFIGURE
-    ));
+    // 11 + 7 f32, a bool and 5 small varints (1 byte each below 128).
+    assert_eq!(m.len(), 18 * 4 + 1 + 5);
+    let v3 = &body[..body.len() - 7 * 4];
+    let mut w = std::vec::Vec::new();
+    for x in sample_matching().none_w() {
+        w.extend(x.to_le_bytes());
+    }
+    assert_eq!(&body[v3.len()..], &w[..], "the weights last, f32 LE");
+    assert_eq!(
+        (v2.len(), v3.len(), body.len()),
+        (60, 110, 138),
+        "the sizes in the docs"
+    );
+    assert_eq!(wire.len(), 147, "the frame size in the docs");
+    // A version 2 or 3 body is refused as malformed, never misread.
+    for old in [&v2[..], v3] {
+        assert!(matches!(
+            HostMessage::read_body(tag::CONFIGURE, old),
+            Err(FrameError::Malformed(t)) if t == tag::CONFIGURE
+        ));
+    }
     // A bool other than 0 or 1 is malformed, never a panic.
     let mut bad = body.clone();
     bad[v2.len() + 4] = 2;
     assert!(HostMessage::read_body(tag::CONFIGURE, &bad).is_err());
     assert_eq!(CONFIG_MATCHING_FIELD, CONFIG_RIG_FIELD + 6);
-    assert_eq!(CONFIG_FIELDS, CONFIG_MATCHING_FIELD + 17);
+    assert_eq!(CONFIG_NONE_FIELD, CONFIG_MATCHING_FIELD + 17);
+    assert_eq!(CONFIG_FIELDS, CONFIG_NONE_FIELD + 7);
+    // `set_none_w` is `none_w`'s inverse.
+    let mut s = sample_matching();
+    s.set_none_w([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
+    assert_eq!(s.none_w(), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
+    assert_eq!((s.none_w0, s.none_w6), (1.0, 7.0));
+}
+
+/// Protocol version 4's `Mixture`: `none_q16` last, a varint; its
+/// accessor and constructor; a version 3 body (without it) is malformed.
+#[test]
+fn mixture_v4_carries_p_none() {
+    let BoardMessage::Mixture(mix) = sample_board_messages()[2].clone() else {
+        panic!()
+    };
+    assert_eq!(mix.none_q16, 8192);
+    assert!((mix.p_none() - 0.125).abs() <= 0.5 / 65535.0);
+    let wire = encode(4, &BoardMessage::Mixture(mix.clone()));
+    let mut dec = FrameDecoder::<BoardMessage>::new();
+    let got = decode_all(&mut dec, &wire);
+    assert_eq!(
+        got,
+        vec![Ok(Frame {
+            seq: 4,
+            message: BoardMessage::Mixture(mix.clone())
+        })]
+    );
+    // The body: version 3's, then `none_q16` as a varint (8192: 2 bytes).
+    let v3 = postcard_bytes(&(mix.segment_index, mix.segment, &mix.hypotheses));
+    let body = postcard_bytes(&mix);
+    assert_eq!(&body[..v3.len()], &v3[..]);
+    assert_eq!(&body[v3.len()..], &[0x80, 0x40]);
+    // `p_none` = 0 (the firmware's default) costs one byte.
+    let off = mix.clone().with_p_none(0.0);
+    assert_eq!(off.none_q16, 0);
+    assert_eq!(off.p_none(), 0.0);
+    assert_eq!(postcard_bytes(&off).len(), v3.len() + 1);
+    assert_eq!(
+        encode(4, &BoardMessage::Mixture(off)).len() + 1,
+        wire.len(),
+        "one more byte on the wire for p_none = 1/8"
+    );
+    // A version 3 body is malformed, never misread (nor a trailing byte).
+    for bad in [v3.clone(), [&body[..], &[0]].concat()] {
+        let got = decode_all(&mut dec, &raw_frame(tag::MIXTURE, 5, &bad));
+        assert_eq!(got, vec![Err(FrameError::Malformed(tag::MIXTURE))]);
+    }
+    // The code: rounded, clamped; NaN is 0; the ends are exact.
+    assert_eq!(Mixture::none_code(0.0), 0);
+    assert_eq!(Mixture::none_code(1.0), u16::MAX);
+    assert_eq!(Mixture::none_code(0.5), 32768);
+    assert_eq!(Mixture::none_code(0.4 / 65535.0), 0);
+    assert_eq!(Mixture::none_code(0.6 / 65535.0), 1);
+    assert_eq!(Mixture::none_code(-0.5), 0);
+    assert_eq!(Mixture::none_code(2.0), u16::MAX);
+    assert_eq!(Mixture::none_code(f32::INFINITY), u16::MAX);
+    assert_eq!(Mixture::none_code(f32::NEG_INFINITY), 0);
+    assert_eq!(Mixture::none_code(f32::NAN), 0);
+    let mut m = Mixture::default();
+    m.set_p_none(1.0);
+    assert_eq!(m.p_none(), 1.0);
+    for q in [0u16, 1, 2, 8191, 32767, 65534, 65535] {
+        let m = Mixture {
+            none_q16: q,
+            ..Mixture::default()
+        };
+        assert!((0.0..=1.0).contains(&m.p_none()));
+        assert_eq!(Mixture::none_code(m.p_none()), q, "the code round-trips");
+    }
+}
+
+/// A version 3 board's `Hello` (the previous version) is refused by this
+/// (version 4) decoder with a `VersionMismatch` naming both versions,
+/// whether or not the rest of its body parses.
+#[test]
+fn version_3_hello_is_a_version_mismatch() {
+    assert_eq!(PROTOCOL_VERSION, 4);
+    let BoardMessage::Hello(mut hello) = sample_board_messages()[0].clone() else {
+        panic!()
+    };
+    hello.protocol_version = 3;
+    let mut dec = FrameDecoder::<BoardMessage>::new();
+    let got = decode_all(&mut dec, &encode(0, &BoardMessage::Hello(hello)));
+    let e = VersionMismatch { host: 4, board: 3 };
+    assert_eq!(got, vec![Err(FrameError::VersionMismatch(e))]);
+    let text = std::format!("{}", got[0].as_ref().unwrap_err());
+    assert!(text.contains("host speaks version 4"), "{text}");
+    assert!(text.contains("board speaks version 3"), "{text}");
+    // Only the version is read: a truncated v3 Hello says the same.
+    let got = decode_all(&mut dec, &raw_frame(tag::HELLO, 1, &[3]));
+    assert_eq!(got, vec![Err(FrameError::VersionMismatch(e))]);
+    assert_eq!(dec.stats().version_mismatch, 2);
+    assert_eq!(dec.stats().malformed, 0);
 }

@@ -119,7 +119,7 @@ impl<'b> BodyWriter<'b> {
             self.varint(sigma_z.into())?;
             self.zigzag(rho.into())?;
         }
-        Ok(())
+        self.varint(m.none_q16.into())
     }
 
     /// Append the postcard encoding of `value` to the body.
