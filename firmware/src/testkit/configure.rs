@@ -23,7 +23,8 @@ fn take<const N: usize>(data: &mut &[u8]) -> [u8; N] {
 /// the preset (`Config::DEFAULT`, `REAL_CAMERA`, `REAL_CAMERA_BOARD`) and
 /// the number of overrides (0–7); each override is a field index byte and
 /// four value bytes. A value byte with its top bit set makes a moderate
-/// value (`raw % 4096 / 256`, the field's type), else the raw bits.
+/// value (`raw % 4096 / 256`, the field's type; minus 8 for the
+/// none-model weights, fields 35–41), else the raw bits.
 pub fn configuration(data: &mut &[u8]) -> Configuration {
     let [head] = take::<1>(data);
     let mut c = match head % 3 {
@@ -90,6 +91,16 @@ pub fn set_field(c: &mut Configuration, index: u32, raw: u32, moderate: bool) {
         31 => m.support_radius = r,
         32 => m.support_gap = h,
         33 => m.support_dg = r,
-        _ => m.support_iterations = b,
+        34 => m.support_iterations = b,
+        // The none-model weights (protocol version 4), signed: a moderate
+        // value is in `[-8, 8)`.
+        _ => {
+            let mut w = m.none_w();
+            let i = (index.saturating_sub(35) as usize).min(w.len() - 1);
+            if let Some(x) = w.get_mut(i) {
+                *x = if moderate { r - 8.0 } else { r };
+            }
+            m.set_none_w(w);
+        }
     }
 }

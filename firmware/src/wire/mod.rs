@@ -32,20 +32,21 @@ use glance_protocol::{BoardMessage, FrameEncoder, FrameError, MAX_FRAME_LEN};
 
 use crate::config::{Config, Rig, Thresholds};
 use crate::core::{MixtureSink, StereoCore, Summary};
-use crate::matching::{Mixture, MAX_SUPPORT_ITERATIONS};
+use crate::matching::{Mixture, NoneModel, MAX_SUPPORT_ITERATIONS};
 use crate::segment::MAX_ROWS;
 use crate::MAX_HYPOTHESES;
 
 /// A `Configure` value the firmware refuses: `field` is the index of the
 /// first bad field in declaration order of [`proto::Configuration`]: 0–11
 /// the fields of [`proto::Thresholds`], 12–17 those of
-/// [`proto::RigSettings`], 18–34 those of [`proto::MatchingSettings`]
+/// [`proto::RigSettings`], 18–41 those of [`proto::MatchingSettings`]
 /// (the `detail` of an [`proto::ErrorCode::BAD_CONFIG`] report).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub struct BadConfig {
     /// Index of the first bad field (0 = `t_g`, …, 11 = `k`, 12 = `f`, …,
-    /// 17 = `sigma_e2`, 18 = `link_tol`, …, 34 = `support_iterations`).
+    /// 17 = `sigma_e2`, 18 = `link_tol`, …, 34 = `support_iterations`,
+    /// 35 = `none_w0`, …, 41 = `none_w6`).
     pub field: u32,
 }
 
@@ -177,9 +178,16 @@ impl Rig {
     }
 }
 
-/// The checks of [`Thresholds::from_wire_full`] on fields 18–34, in order.
-fn matching_checks(m: &proto::MatchingSettings) -> [bool; 17] {
+/// The largest `|w|` of a none-model weight a `Configure` may set: far
+/// beyond any fitted weight (features are logarithms and fractions), and
+/// small enough that `w · features` stays finite in `f32`.
+pub const MAX_NONE_WEIGHT: f32 = 1000.0;
+
+/// The checks of [`Thresholds::from_wire_full`] on fields 18–41, in order.
+fn matching_checks(m: &proto::MatchingSettings) -> [bool; 24] {
     let within = |x: f32, hi: f32| x.is_finite() && (0.0..=hi).contains(&x);
+    let weight = |w: f32| w.is_finite() && (-MAX_NONE_WEIGHT..=MAX_NONE_WEIGHT).contains(&w);
+    let w = m.none_w();
     [
         within(m.link_tol, 8.0),
         true,
@@ -198,13 +206,21 @@ fn matching_checks(m: &proto::MatchingSettings) -> [bool; 17] {
         m.support_gap as usize <= MAX_ROWS,
         within(m.support_dg, 16.0),
         m.support_iterations <= MAX_SUPPORT_ITERATIONS,
+        weight(w[0]),
+        weight(w[1]),
+        weight(w[2]),
+        weight(w[3]),
+        weight(w[4]),
+        weight(w[5]),
+        weight(w[6]),
     ]
 }
 
 impl Thresholds {
-    /// The settings beyond the contract in wire form (fields 18–34 of a
+    /// The settings beyond the contract in wire form (fields 18–41 of a
     /// `Configure`).
     pub fn matching_to_wire(&self) -> proto::MatchingSettings {
+        let [none_w0, none_w1, none_w2, none_w3, none_w4, none_w5, none_w6] = self.none.w;
         proto::MatchingSettings {
             link_tol: self.link_tol,
             rho_shorter: self.rho_shorter,
@@ -223,12 +239,19 @@ impl Thresholds {
             support_gap: self.support_gap,
             support_dg: self.support_dg,
             support_iterations: self.support_iterations,
+            none_w0,
+            none_w1,
+            none_w2,
+            none_w3,
+            none_w4,
+            none_w5,
+            none_w6,
         }
     }
 
     /// Every threshold from the wire, validated: the contract's
     /// ([`Thresholds::from_wire`], fields 0–11) and the settings beyond
-    /// the contract ([`proto::MatchingSettings`], fields 18–34): every `f32`
+    /// the contract ([`proto::MatchingSettings`], fields 18–41): every `f32`
     /// finite, and
     ///
     ///
@@ -251,10 +274,14 @@ impl Thresholds {
     /// | 32    | `support_gap`        | `0..=MAX_ROWS`      | rows        |
     /// | 33    | `support_dg`         | `0..=16`            | —           |
     /// | 34    | `support_iterations` | `0..=MAX_SUPPORT_ITERATIONS` (16) | steps |
+    /// | 35–41 | `none_w0` … `none_w6` | `-1000..=1000` ([`MAX_NONE_WEIGHT`]) | — |
     ///
     /// 0 switches a term off (or, for the right image's thresholds, means
     /// "the left image's"); the upper bounds are far beyond any useful value
-    /// and keep the arithmetic of the core in range.
+    /// and keep the arithmetic of the core in range. Fields 35–41 are the
+    /// weights of the "none of these" model ([`crate::matching::NoneModel`],
+    /// in the order of its features; [`NoneModel::OFF`](crate::matching::NoneModel::OFF)
+    /// is `-16, 0, …, 0`).
     pub fn from_wire_full(
         t: &proto::Thresholds,
         m: &proto::MatchingSettings,
@@ -280,6 +307,7 @@ impl Thresholds {
             support_gap: m.support_gap,
             support_dg: m.support_dg,
             support_iterations: m.support_iterations,
+            none: NoneModel { w: m.none_w() },
             ..spec
         })
     }
@@ -301,7 +329,7 @@ impl Config {
     /// and keeps its value.
     pub fn apply(&mut self, c: &proto::Configuration) -> Result<(), BadConfig> {
         // Field order of the report: thresholds (0–11), rig (12–17),
-        // matching settings (18–34).
+        // matching settings (18–41).
         Thresholds::from_wire(&c.thresholds)?;
         let rig = Rig::from_wire(&c.rig, self.rig.height)?;
         let thresholds = Thresholds::from_wire_full(&c.thresholds, &c.matching)?;
@@ -363,7 +391,9 @@ impl<const W: usize, const C: usize, const S: usize, const P: usize> StereoCore<
 
 impl Mixture {
     /// The wire form and the number of hypotheses that could not be
-    /// encoded (dropped; the others are renormalised to sum to 1).
+    /// encoded (dropped; the others are renormalised to sum to 1). Its
+    /// `none_q16` is [`Mixture::p_none`] as is (rounded, clamped): what
+    /// the core estimated before any hypothesis was dropped.
     pub fn to_wire(&self) -> (proto::Mixture, u32) {
         let mut out = proto::Mixture::default();
         let bad = self.to_wire_into(&mut out);
@@ -377,6 +407,7 @@ impl Mixture {
         out.segment = proto::SegmentGeometry::new(
             g.v_top, g.v_bot, g.n, g.v_mean, g.u, g.slope, g.contrast, g.polarity,
         );
+        out.set_p_none(self.p_none);
         out.hypotheses.clear();
         // Each hypothesis quantised once; its weight after renormalising.
         let mut shapes = [None; MAX_HYPOTHESES];

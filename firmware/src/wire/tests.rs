@@ -116,6 +116,66 @@ fn observation_round_trips_through_frames() {
         assert!((w - 1.0).abs() < 0.01);
         let (_, mean, _) = m.hypotheses[0].decode();
         assert!(mean[1] > 1.5 && mean[1] < 4.5);
+        // `NoneModel::OFF` (the default): "one of these", exactly.
+        assert_eq!((m.none_q16, m.p_none()), (0, 0.0));
+    }
+}
+
+/// Protocol version 4: each `Mixture` frame carries the core's `p_none`
+/// (rounded to 1/65535), set by a `Configure`'s none-model weights.
+#[test]
+fn mixtures_carry_p_none() {
+    let mut cfg = Config::DEFAULT;
+    let mut c = cfg.to_wire();
+    assert_eq!(c.matching.none_w(), crate::matching::NoneModel::OFF.w);
+    // A bias of 0 and nothing else: p_none = 1/2 for every mixture.
+    c.matching.none_w0 = 0.0;
+    cfg.apply(&c).unwrap();
+    assert_eq!(cfg.thresholds.none.w, [0.0; 7]);
+    // A model that looks at the features: the p_none the core computed.
+    let w = [-2.0, 0.5, -0.25, -1.0, -0.125, 0.25, 3.0];
+    for (model, expect_half) in [([0.0; 7], true), (w, false)] {
+        let mut c = Config::DEFAULT.to_wire();
+        c.matching.set_none_w(model);
+        let mut cfg = Config::DEFAULT;
+        cfg.apply(&c).unwrap();
+        let mut core = Qvga::new(cfg);
+        let mut uart = Uart {
+            bytes: Vec::new(),
+            fail_after: usize::MAX,
+        };
+        let (_, end) = capture(&mut core, &mut uart);
+        assert_eq!(end.mixtures_sent, 6);
+        let msgs: Vec<BoardMessage> = FrameDecoder::<BoardMessage>::new()
+            .feed(&uart.bytes)
+            .map(|f| f.unwrap().message)
+            .collect();
+        let mut seen = 0;
+        for m in &msgs {
+            let BoardMessage::Mixture(m) = m else {
+                continue;
+            };
+            seen += 1;
+            if expect_half {
+                assert_eq!(m.none_q16, 32768);
+            } else {
+                assert!(m.none_q16 > 0 && m.none_q16 < u16::MAX, "{}", m.none_q16);
+            }
+            assert!((0.0..=1.0).contains(&m.p_none()));
+        }
+        assert_eq!(seen, 6);
+    }
+    // `to_wire` of a core mixture: its p_none, rounded and clamped.
+    let mut m = crate::matching::Mixture::EMPTY;
+    for (p, q) in [
+        (0.0, 0),
+        (0.25, 16384),
+        (1.0, 65535),
+        (1.5, 65535),
+        (f32::NAN, 0),
+    ] {
+        m.p_none = p;
+        assert_eq!(m.to_wire().0.none_q16, q, "{p}");
     }
 }
 
@@ -151,7 +211,7 @@ fn configure_applies_or_names_the_bad_field() {
     assert_eq!(cfg.rig.height, 240, "the image height is the board's");
     assert_eq!(cfg.to_wire(), t);
     type Spoil = fn(&mut proto::Configuration);
-    let bad: [(usize, Spoil); 38] = [
+    let bad: [(usize, Spoil); 46] = [
         (0, |t| t.thresholds.t_g = 0),
         (2, |t| t.thresholds.n_min = 1),
         (4, |t| t.thresholds.r_max = f32::NAN),
@@ -191,6 +251,14 @@ fn configure_applies_or_names_the_bad_field() {
         (34, |t| {
             t.matching.support_iterations = MAX_SUPPORT_ITERATIONS + 1
         }),
+        (35, |t| t.matching.none_w0 = f32::NAN),
+        (35, |t| t.matching.none_w0 = -1000.5),
+        (36, |t| t.matching.none_w1 = f32::INFINITY),
+        (37, |t| t.matching.none_w2 = 1001.0),
+        (38, |t| t.matching.none_w3 = f32::NEG_INFINITY),
+        (39, |t| t.matching.none_w4 = f32::NAN),
+        (40, |t| t.matching.none_w5 = -2000.0),
+        (41, |t| t.matching.none_w6 = f32::MAX),
         // The first bad field is named when several are bad.
         (11, |t| {
             t.thresholds.k = 0;
@@ -233,7 +301,7 @@ fn configure_applies_or_names_the_bad_field() {
     assert_eq!(fresh.rig.sigma_e2, 0.963);
 }
 
-/// Protocol version 3: both presets travel whole. A board at
+/// Protocol versions 3 and 4: both presets travel whole. A board at
 /// `Config::DEFAULT` configured with `Config::REAL_CAMERA`'s
 /// `Configure` runs exactly `Config::REAL_CAMERA` (support included),
 /// and back; the edges of every range are accepted.
@@ -258,8 +326,9 @@ fn configure_sets_every_threshold_of_either_preset() {
     let HostMessage::Configure(c) = f.message else {
         panic!()
     };
-    // Body 110 B + tag, sequence number and CRC 7 B + COBS 2 B (v2: 69 B).
-    assert_eq!(bytes.len(), 119, "the frame size in the protocol docs");
+    // Body 138 B + tag, sequence number and CRC 7 B + COBS 2 B (v3: 119 B,
+    // v2: 69 B).
+    assert_eq!(bytes.len(), 147, "the frame size in the protocol docs");
     let mut board = Config::DEFAULT;
     board.apply(&c).unwrap();
     assert_eq!(board, Config::REAL_CAMERA);
@@ -283,11 +352,19 @@ fn configure_sets_every_threshold_of_either_preset() {
         support_gap: MAX_ROWS as u16,
         support_dg: 16.0,
         support_iterations: MAX_SUPPORT_ITERATIONS,
+        none_w0: -MAX_NONE_WEIGHT,
+        none_w1: MAX_NONE_WEIGHT,
+        none_w2: 0.0,
+        none_w3: -0.0,
+        none_w4: 1.0e-30,
+        none_w5: -999.9,
+        none_w6: 1000.0,
     };
     let mut c = Config::DEFAULT;
     c.apply(&edge).unwrap();
     assert_eq!(c.to_wire(), edge);
     assert_eq!(c.thresholds.t_g_right, 255);
+    assert_eq!(c.thresholds.none.w, edge.matching.none_w());
     edge.matching.n_min_right = 3;
     assert!(c.apply(&edge).is_ok());
     edge.matching.n_min_right = 0;
@@ -307,9 +384,10 @@ mod any_configure {
                 any::<(bool, u16, u16, u16, u16, u8)>(),
                 proptest::array::uniform11(f()),
             ),
+            proptest::array::uniform7(f()),
         )
             .prop_map(
-                |(((t_g, g, n_min, k), t), r, ((rs, tgr, nr, gr, sg, si), m))| {
+                |(((t_g, g, n_min, k), t), r, ((rs, tgr, nr, gr, sg, si), m), w)| {
                     proto::Configuration {
                         thresholds: proto::Thresholds {
                             t_g,
@@ -351,6 +429,13 @@ mod any_configure {
                             support_gap: sg,
                             support_dg: m[10],
                             support_iterations: si,
+                            none_w0: w[0],
+                            none_w1: w[1],
+                            none_w2: w[2],
+                            none_w3: w[3],
+                            none_w4: w[4],
+                            none_w5: w[5],
+                            none_w6: w[6],
                         },
                     }
                 },
