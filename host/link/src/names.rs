@@ -42,6 +42,13 @@ pub(crate) fn config_field_name(i: u32) -> &'static str {
         "matching.support_gap",
         "matching.support_dg",
         "matching.support_iterations",
+        "matching.none_w0",
+        "matching.none_w1",
+        "matching.none_w2",
+        "matching.none_w3",
+        "matching.none_w4",
+        "matching.none_w5",
+        "matching.none_w6",
     ];
     NAMES.get(i as usize).copied().unwrap_or("unknown field")
 }
@@ -78,6 +85,11 @@ mod tests {
         );
         assert_eq!(config_field_name(17), "rig.sigma_e2");
         assert_eq!(config_field_name(34), "matching.support_iterations");
+        assert_eq!(
+            config_field_name(glance_protocol::CONFIG_NONE_FIELD),
+            "matching.none_w0"
+        );
+        assert_eq!(config_field_name(41), "matching.none_w6");
         assert_eq!(
             config_field_name(glance_protocol::CONFIG_FIELDS),
             "unknown field"

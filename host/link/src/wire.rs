@@ -92,12 +92,20 @@ pub fn observed_segment(s: &SegmentGeometry) -> ObservedSegment {
 
 /// A mixture received from the board as the model's camera-frame mixture:
 /// its hypotheses through [`ObservedMixture::from_decoded`] (garbage
-/// dropped, renormalised) and its segment geometry. `None` when no usable
-/// hypothesis remains.
+/// dropped, renormalised), its segment geometry and its `p_none`
+/// ([`observed_p_none`]). `None` when no usable hypothesis remains.
 pub fn observed_mixture(m: &Mixture) -> Option<ObservedMixture> {
     let mut out = ObservedMixture::from_decoded(m.hypotheses.iter().map(|h| h.decode()))?;
     out.segment = Some(observed_segment(&m.segment));
+    out.p_none = observed_p_none(m);
     Some(out)
+}
+
+/// The model's `p_none` of a wire mixture: `none_q16 / 65535` in `f64`,
+/// in `[0, 1]` by construction (code 0, the firmware's default model, is
+/// exactly 0; 65535 exactly 1).
+pub fn observed_p_none(m: &Mixture) -> f64 {
+    (f64::from(m.none_q16) / f64::from(u16::MAX)).clamp(0.0, 1.0)
 }
 
 /// The model's observation of what the link received, captured at `pose`:
@@ -194,6 +202,17 @@ mod tests {
         let seg = o.segment.unwrap();
         assert_eq!((seg.v_top, seg.v_bottom), (40.0, 160.0));
         assert!((seg.column - 150.25).abs() < 0.05);
+        // `p_none`: 0 unless the board estimates it; its code read in f64.
+        assert_eq!(o.p_none, 0.0);
+        for (q, p) in [(0u16, 0.0), (32768, 32768.0 / 65535.0), (u16::MAX, 1.0)] {
+            m.none_q16 = q;
+            assert_eq!(observed_mixture(&m).unwrap().p_none, p);
+        }
+        m.set_p_none(0.3);
+        let p = observed_mixture(&m).unwrap().p_none;
+        assert!((p - 0.3).abs() <= 0.5 / 65535.0, "{p}");
+        // The hypotheses do not depend on it.
+        assert_eq!(observed_mixture(&m).unwrap().hypotheses, o.hypotheses);
         // A mixture with no hypotheses is refused.
         m.hypotheses.clear();
         assert!(observed_mixture(&m).is_none());

@@ -73,6 +73,9 @@ pub struct MixtureJson {
     pub rows: [u16; 2],
     /// The hypotheses, best first.
     pub hypotheses: Vec<HypothesisJson>,
+    /// The board's probability that none of the hypotheses is the true
+    /// match (protocol version 4; 0 with the firmware's default model).
+    pub p_none: f64,
     /// [`mixture_digest`] of the wire mixture: which mixture the board
     /// sent this is (the soak checks every accepted one against the board's).
     pub digest: u64,
@@ -236,6 +239,7 @@ pub fn observation_event(
                             ],
                         })
                         .collect(),
+                    p_none: crate::wire::observed_p_none(m),
                     digest: mixture_digest(m),
                 })
                 .collect()

@@ -43,6 +43,8 @@ fn hello(rig: RigParams) -> Hello {
 /// `rigs` (the last one again when they run out).
 struct MemBoard {
     rigs: VecDeque<RigParams>,
+    /// The protocol version its `Hello`s announce.
+    version: u16,
     host: FrameDecoder<HostMessage>,
     out: VecDeque<u8>,
     seq: u16,
@@ -83,7 +85,9 @@ impl Write for Shared {
                 } else {
                     b.rigs[0]
                 };
-                let frame = encode_frame_vec(b.seq, &BoardMessage::Hello(hello(rig))).unwrap();
+                let mut h = hello(rig);
+                h.protocol_version = b.version;
+                let frame = encode_frame_vec(b.seq, &BoardMessage::Hello(h)).unwrap();
                 b.seq += 1;
                 b.out.extend(frame);
             }
@@ -96,8 +100,13 @@ impl Write for Shared {
 }
 
 fn open(rigs: Vec<RigParams>) -> Result<Link, LinkError> {
+    open_version(rigs, PROTOCOL_VERSION)
+}
+
+fn open_version(rigs: Vec<RigParams>, version: u16) -> Result<Link, LinkError> {
     let board = Shared(Arc::new(Mutex::new(MemBoard {
         rigs: rigs.into(),
+        version,
         host: FrameDecoder::new(),
         out: VecDeque::new(),
         seq: 0,
@@ -133,6 +142,31 @@ fn a_good_hello_is_taken() {
     let link = open(vec![good_rig()]).unwrap();
     assert_eq!(link.hello().unwrap().rig, good_rig());
     assert_eq!(link.stats().frames_refused, 0);
+}
+
+/// A board of the previous protocol version (3: no `p_none` in its
+/// mixtures, no none-model weights in its `Configure`) or of a later one
+/// is refused at the handshake with an error naming both versions, never
+/// talked to.
+#[test]
+fn a_board_of_another_version_is_a_clear_error() {
+    assert_eq!(PROTOCOL_VERSION, 4);
+    for board in [3, PROTOCOL_VERSION + 1] {
+        let e = match open_version(vec![good_rig()], board) {
+            Err(e) => e,
+            Ok(_) => panic!("a version {board} board was accepted"),
+        };
+        let text = e.to_string();
+        assert!(
+            matches!(e, LinkError::Version(v) if v.board == board && v.host == PROTOCOL_VERSION),
+            "{text}"
+        );
+        assert!(text.contains("host speaks version 4"), "{text}");
+        assert!(
+            text.contains(&format!("board speaks version {board}")),
+            "{text}"
+        );
+    }
 }
 
 #[test]
@@ -226,6 +260,7 @@ fn an_unconfirmed_configuration_is_tried_again() {
     }
     let inner = Shared(Arc::new(Mutex::new(MemBoard {
         rigs: VecDeque::from([good_rig()]),
+        version: PROTOCOL_VERSION,
         host: FrameDecoder::new(),
         out: VecDeque::new(),
         seq: 0,

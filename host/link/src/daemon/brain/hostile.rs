@@ -58,8 +58,17 @@ fn wire_mixture(index: u16) -> impl Strategy<Value = Mixture> {
         proptest::collection::vec(wire_hypothesis(), 1..=4),
         0u16..240,
         0f32..320.0,
+        // `none_q16` (protocol version 4): "one of these" (0, the
+        // firmware's default), "none of these" (65535), or anything.
+        prop_oneof![
+            Just(0u16),
+            Just(1),
+            Just(u16::MAX - 1),
+            Just(u16::MAX),
+            any::<u16>()
+        ],
     )
-        .prop_map(move |(hs, top, col)| {
+        .prop_map(move |(hs, top, col, none_q16)| {
             let mut m = Mixture {
                 segment_index: index,
                 segment: SegmentGeometry::new(
@@ -72,6 +81,7 @@ fn wire_mixture(index: u16) -> impl Strategy<Value = Mixture> {
                     40.0,
                     Polarity::Rising,
                 ),
+                none_q16,
                 ..Default::default()
             };
             for h in hs.into_iter().flatten() {
@@ -178,7 +188,11 @@ proptest! {
             mixtures.sort_by_key(|m| m.segment_index);
             mixtures.dedup_by_key(|m| m.segment_index);
             let pose = Pose::new(dx, 0.0, (90.0 + dtheta).to_radians());
-            b.fuse(&observation(pose, &observation_of(mixtures)));
+            let obs = observation(pose, &observation_of(mixtures));
+            for m in &obs.mixtures {
+                prop_assert!((0.0..=1.0).contains(&m.p_none), "p_none {}", m.p_none);
+            }
+            b.fuse(&obs);
             check_map(&b.map)?;
             check_plan(&b, &pose)?;
         }
