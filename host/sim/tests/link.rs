@@ -79,6 +79,49 @@ fn a_refused_matching_setting_names_the_field() {
     );
 }
 
+/// Protocol version 4: the none-model weights are Configure fields 35–41,
+/// checked by the board like the others.
+#[test]
+fn a_refused_none_weight_names_the_field() {
+    let b = board(EmulatorConfig::default());
+    let mut c = link_config(&b);
+    let mut t = SIM_CONFIG.to_wire();
+    t.matching.none_w6 = f32::INFINITY;
+    c.configuration = Some(t);
+    let e = Link::open(c).err().expect("refused");
+    let text = e.to_string();
+    assert!(matches!(e, LinkError::Configure(_)), "{text}");
+    assert!(
+        text.contains("field 41 of Configure (matching.none_w6)"),
+        "{text}"
+    );
+}
+
+/// The board's `p_none` reaches the host: 0 with the default model
+/// (`NoneModel::OFF`), 1/2 for every mixture with a model of bias 0.
+#[test]
+fn a_configured_none_model_reaches_the_host() {
+    for (bias, code) in [(None, 0u16), (Some(0.0f32), 32768)] {
+        let b = board(EmulatorConfig::default());
+        let mut c = link_config(&b);
+        let mut t = SIM_CONFIG.to_wire();
+        if let Some(w0) = bias {
+            t.matching.none_w0 = w0;
+        }
+        c.configuration = Some(t);
+        let mut link = quiet(Link::open(c).unwrap());
+        let obs = link.capture().unwrap();
+        assert!(obs.mixtures.len() >= 5, "{}", obs.mixtures.len());
+        for m in &obs.mixtures {
+            assert_eq!(m.none_q16, code);
+        }
+        let model =
+            glance_link::wire::observation(glance_model::geometry::Pose::new(0.0, 0.0, 1.0), &obs);
+        let expect = f64::from(code) / 65535.0;
+        assert!(model.mixtures.iter().all(|m| m.p_none == expect));
+    }
+}
+
 #[test]
 fn handshake_and_capture_over_a_pty() {
     let b = board(EmulatorConfig::default());
@@ -98,26 +141,31 @@ fn handshake_and_capture_over_a_pty() {
     assert_eq!(st.frames_ok, sent.frames_sent);
 }
 
+/// A later board, and a board of the previous version (3: mixtures
+/// without `p_none`): refused at the handshake, naming both versions.
 #[test]
 fn another_protocol_version_is_a_clear_error() {
-    let mut config = EmulatorConfig::default();
-    config.protocol_version = glance_protocol::PROTOCOL_VERSION + 1;
-    let b = board(config);
-    let e = match Link::open(link_config(&b)) {
-        Err(e) => e,
-        Ok(_) => panic!("a board of another version was accepted"),
-    };
-    let text = e.to_string();
     let host = glance_protocol::PROTOCOL_VERSION;
-    assert!(matches!(e, LinkError::Version(_)), "{text}");
-    assert!(
-        text.contains(&format!("host speaks version {host}")),
-        "{text}"
-    );
-    assert!(
-        text.contains(&format!("board speaks version {}", host + 1)),
-        "{text}"
-    );
+    assert_eq!(host, 4);
+    for version in [host + 1, 3] {
+        let mut config = EmulatorConfig::default();
+        config.protocol_version = version;
+        let b = board(config);
+        let e = match Link::open(link_config(&b)) {
+            Err(e) => e,
+            Ok(_) => panic!("a board of version {version} was accepted"),
+        };
+        let text = e.to_string();
+        assert!(matches!(e, LinkError::Version(_)), "{text}");
+        assert!(
+            text.contains(&format!("host speaks version {host}")),
+            "{text}"
+        );
+        assert!(
+            text.contains(&format!("board speaks version {version}")),
+            "{text}"
+        );
+    }
 }
 
 #[test]
