@@ -244,6 +244,42 @@ fn a_refused_configure_names_the_field_and_keeps_the_previous_one() {
     assert_eq!(hello_of(&got[1]).rig.sigma_e2, 0.5, "all or nothing");
 }
 
+/// Protocol version 4: `Configure` fields 35–41 set the none model, whose
+/// `p_none` each `Mixture` then carries; a bad weight is refused by its
+/// index.
+#[test]
+fn configured_none_weights_set_each_mixtures_p_none() {
+    let mut set = Config::DEFAULT.to_wire();
+    set.matching.none_w0 = 0.0; // p_none = 1/2 whatever the features
+    let mut bad = set;
+    bad.matching.none_w3 = 1.0e4;
+    let (got, _) = serve(
+        &[
+            HostMessage::Configure(set),
+            HostMessage::Configure(bad),
+            HostMessage::Capture { seq: 2 },
+        ],
+        64,
+        &mut camera(),
+    );
+    match &got[0] {
+        BoardMessage::Error(e) => {
+            assert_eq!(e.code, ErrorCode::BAD_CONFIG);
+            assert_eq!(e.detail, 38, "matching.none_w3 is field 38");
+        }
+        other => panic!("no BAD_CONFIG: {other:?}"),
+    }
+    let codes: Vec<u16> = got
+        .iter()
+        .filter_map(|m| match m {
+            BoardMessage::Mixture(m) => Some(m.none_q16),
+            _ => None,
+        })
+        .collect();
+    assert!(codes.len() >= 2, "{got:?}");
+    assert!(codes.iter().all(|&q| q == 32768), "{codes:?}");
+}
+
 #[test]
 fn a_capture_streams_begin_mixtures_and_end() {
     let mut cam = camera();
@@ -261,6 +297,8 @@ fn a_capture_streams_begin_mixtures_and_end() {
         .collect();
     assert!(mixtures.len() >= 2, "{got:?}");
     assert!(mixtures.iter().all(|m| !m.hypotheses.is_empty()));
+    // The default "none of these" model is off: p_none is exactly 0.
+    assert!(mixtures.iter().all(|m| m.none_q16 == 0));
     assert!(mixtures
         .windows(2)
         .all(|w| w[0].segment_index < w[1].segment_index));
