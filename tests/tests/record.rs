@@ -149,31 +149,38 @@ fn record_damaged_files_replay_their_readable_part() {
 
 #[test]
 fn record_another_protocol_version_is_refused_naming_both() {
-    // A recording whose session says version v + 1, written with the same
-    // SDK the recorder uses.
-    let path = tmp("version.mcap");
-    let ctx = foxglove_context_file(&path);
-    drop(ctx);
-    let bytes = std::fs::read(&path).unwrap();
-    let e = replay(&bytes, &ReplayOptions::default()).unwrap_err();
+    // A recording whose session says version v + 1, or 3 (before the
+    // mixtures carried `p_none`), written with the same SDK the recorder
+    // uses.
     let v = glance_protocol::PROTOCOL_VERSION;
-    match &e {
-        ReplayError::Version { recorded, current } => {
-            assert_eq!((*recorded, *current), (v + 1, v));
+    assert_eq!(v, 4);
+    for recorded_version in [v + 1, 3] {
+        let path = tmp(&format!("version-{recorded_version}.mcap"));
+        let ctx = foxglove_context_file(&path, recorded_version);
+        drop(ctx);
+        let bytes = std::fs::read(&path).unwrap();
+        let e = replay(&bytes, &ReplayOptions::default()).unwrap_err();
+        match &e {
+            ReplayError::Version { recorded, current } => {
+                assert_eq!((*recorded, *current), (recorded_version, v));
+            }
+            e => panic!("{e}"),
         }
-        e => panic!("{e}"),
+        let text = e.to_string();
+        assert!(
+            text.contains(&format!("version {recorded_version},")),
+            "{text}"
+        );
+        assert!(text.contains(&format!("speaks version {v}:")), "{text}");
     }
-    let text = e.to_string();
-    assert!(text.contains(&format!("version {}", v + 1)), "{text}");
-    assert!(text.contains(&format!("version {v}")), "{text}");
 }
 
-/// An MCAP file with one session record of protocol version
-/// `PROTOCOL_VERSION + 1` (the rest of a real session's fields).
-fn foxglove_context_file(path: &Path) -> FoxgloveRecorder {
+/// An MCAP file with one session record of protocol version `version`
+/// (the rest of a real session's fields).
+fn foxglove_context_file(path: &Path, version: u16) -> FoxgloveRecorder {
     let rec = FoxgloveRecorder::start(Some(path), None).unwrap();
     let hello = glance_protocol::Hello {
-        protocol_version: glance_protocol::PROTOCOL_VERSION + 1,
+        protocol_version: version,
         board: heapless::String::try_from("test").unwrap(),
         firmware: Default::default(),
         rig: Default::default(),
