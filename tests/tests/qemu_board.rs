@@ -286,7 +286,7 @@ fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
     let Some(BoardMessage::Hello(hello)) = got.last() else {
         panic!("no Hello in {got:?}");
     };
-    assert_eq!(hello.protocol_version, 3);
+    assert_eq!(hello.protocol_version, glance_protocol::PROTOCOL_VERSION);
     assert_eq!(hello.rig, real.rig_params(320));
 
     let (begin, board_mixtures, board_end) = capture(&mut board, 11);
@@ -305,6 +305,29 @@ fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
     no_support.thresholds.support = 0.0;
     let (unsupported, _) = host_native(no_support, &left, &right, 11, begin.frame_id);
     assert_ne!(unsupported, native, "the support changed nothing");
+    // The preset's "none of these" model is off: every p_none is 0.
+    assert!(native.iter().all(|m| m.none_q16 == 0));
+
+    // Protocol version 4: a none model set by `Configure` (fields 35–41)
+    // gives the board's mixtures the host-native core's p_none, bit for
+    // bit (`expf`, `logf` are libm's on both).
+    let mut none = real;
+    none.thresholds.none.w = [-2.0, 0.5, -0.25, -1.0, -0.125, 0.25, 3.0];
+    board
+        .send(&HostMessage::Configure(none.to_wire()))
+        .expect("configure");
+    let (begin, board_none, _) = capture(&mut board, 13);
+    let (native_none, _) = host_native(none, &left, &right, 13, begin.frame_id);
+    assert_eq!(
+        board_none, native_none,
+        "p_none differs between board and host"
+    );
+    assert!(
+        board_none
+            .iter()
+            .any(|m| m.none_q16 > 0 && m.none_q16 < u16::MAX),
+        "the model gave no p_none strictly inside (0, 1)"
+    );
 
     // Reset: back to the boot configuration, DEFAULT.
     board.send(&HostMessage::Reset).expect("reset");
@@ -355,8 +378,16 @@ fn qemu_board_survives_garbage_bad_config_and_answers_ping() {
     t.matching.support_iterations = 17;
     assert_eq!(
         refused_field(t),
+        34,
+        "support_iterations is field 34 of Configuration"
+    );
+    // Protocol v4's none-model weights: fields 35–41.
+    let mut t = Config::REAL_CAMERA.to_wire();
+    t.matching.none_w6 = f32::INFINITY;
+    assert_eq!(
+        refused_field(t),
         glance_protocol::CONFIG_FIELDS - 1,
-        "support_iterations is the last field (34)"
+        "none_w6 is the last field (41)"
     );
     // A capture without a camera reports a camera error.
     board
