@@ -59,7 +59,7 @@ impl Default for Rig {
 }
 
 /// Thresholds of segment extraction (model.md §2) and stereo matching (model.md §3).
-/// All of them are on the wire (protocol version 3's `Configure`: the contract's in
+/// All of them are on the wire (protocol version 4's `Configure`: the contract's in
 /// `glance_protocol::Thresholds`, the others in
 /// `glance_protocol::MatchingSettings`; see [`crate::wire`]).
 #[non_exhaustive]
@@ -178,7 +178,8 @@ pub struct Thresholds {
     /// The "none of these" model ([`NoneModel`]): the weights of the
     /// logistic regression that gives each mixture's `p_none` (default
     /// [`NoneModel::OFF`]: 0 whenever there is a hypothesis). `--set`
-    /// names `none_w0` … `none_w6`.
+    /// names `none_w0` … `none_w6`; on the wire, `Configure` fields 35–41
+    /// (protocol version 4).
     pub none: NoneModel,
 }
 

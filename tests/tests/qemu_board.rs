@@ -250,9 +250,10 @@ fn capture(board: &mut QemuBoard, seq: u16) -> (ObservationBegin, Vec<Mixture>, 
     (begin, mixtures, *end)
 }
 
-/// Protocol version 3: a board booted with `Config::DEFAULT` and
+/// Protocol versions 3 and 4: a board booted with `Config::DEFAULT` and
 /// configured over the wire with `Config::REAL_CAMERA` (neighbourhood
-/// support on) runs exactly the host-native core of that configuration;
+/// support on) runs exactly the host-native core of that configuration,
+/// also with a "none of these" model set (version 4: the same `p_none`);
 /// `Reset` brings back the boot configuration.
 #[test]
 fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
