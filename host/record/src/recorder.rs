@@ -340,6 +340,7 @@ impl Recorder for FoxgloveRecorder {
             .map(|f| {
                 (
                     f.id,
+                    f.p_none,
                     f.hypotheses
                         .iter()
                         .map(|h| (h.weight, h.position))

@@ -11,9 +11,9 @@
 //! `rig`.
 
 use foxglove::messages::{
-    line_primitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms, LinePrimitive,
-    Point3, Pose as FoxglovePose, Quaternion, RawImage, SceneEntity, SceneEntityDeletion,
-    SceneUpdate, Timestamp, Vector3,
+    line_primitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms, KeyValuePair,
+    LinePrimitive, Point3, Pose as FoxglovePose, Quaternion, RawImage, SceneEntity,
+    SceneEntityDeletion, SceneUpdate, Timestamp, Vector3,
 };
 use glance_model::gauss::Gaussian2;
 use glance_model::geometry::Pose;
@@ -87,28 +87,37 @@ fn ellipse_disc(g: &Gaussian2, color: Color) -> Option<CylinderPrimitive> {
     })
 }
 
-/// One entity per mixture: its hypotheses' 2σ ellipses, more opaque the
-/// more weight. Replaces every entity of the previous update (`deletions`:
-/// all).
+/// One entity per mixture `(id, p_none, hypotheses)`: its hypotheses' 2σ
+/// ellipses, more opaque the more probable (weight × (1 − `p_none`)), and
+/// `p_none` (model.md §3.10) as the entity's metadata. Replaces every
+/// entity of the previous update (`deletions`: all).
 pub fn mixtures_update<'a>(
     nanos: u64,
     prefix: &str,
     rgb: (f64, f64, f64),
-    mixtures: impl Iterator<Item = (u32, Vec<(f64, &'a Gaussian2)>)>,
+    mixtures: impl Iterator<Item = (u32, f64, Vec<(f64, &'a Gaussian2)>)>,
 ) -> SceneUpdate {
     let ts = timestamp(nanos);
     let entities = mixtures
-        .map(|(id, hyps)| SceneEntity {
-            timestamp: Some(ts),
-            frame_id: WORLD_FRAME.into(),
-            id: format!("{prefix}{id}"),
-            cylinders: hyps
-                .into_iter()
-                .filter_map(|(w, g)| {
-                    ellipse_disc(g, rgba(rgb.0, rgb.1, rgb.2, 0.2 + 0.7 * w.clamp(0.0, 1.0)))
-                })
-                .collect(),
-            ..Default::default()
+        .map(|(id, p_none, hyps)| {
+            let known = (1.0 - p_none).clamp(0.0, 1.0);
+            SceneEntity {
+                timestamp: Some(ts),
+                frame_id: WORLD_FRAME.into(),
+                id: format!("{prefix}{id}"),
+                metadata: vec![KeyValuePair {
+                    key: "p_none".into(),
+                    value: format!("{p_none:.4}"),
+                }],
+                cylinders: hyps
+                    .into_iter()
+                    .filter_map(|(w, g)| {
+                        let a = 0.2 + 0.7 * (w * known).clamp(0.0, 1.0);
+                        ellipse_disc(g, rgba(rgb.0, rgb.1, rgb.2, a))
+                    })
+                    .collect(),
+                ..Default::default()
+            }
         })
         .collect();
     SceneUpdate {
@@ -240,6 +249,25 @@ pub fn mono8(nanos: u64, width: u32, height: u32, pixels: &[u8]) -> RawImage {
 mod tests {
     use super::*;
     use nalgebra::{Matrix2, Vector2};
+
+    /// A feature's `p_none` is its entity's metadata and fades its
+    /// ellipses: the same weight with `p_none` 0.5 is drawn fainter.
+    #[test]
+    fn p_none_is_metadata_and_fades_the_ellipses() {
+        let g = Gaussian2::new(Vector2::new(1.0, 2.0), Matrix2::new(0.04, 0.0, 0.0, 0.01));
+        let u = mixtures_update(
+            7,
+            "feature ",
+            (0.2, 0.5, 1.0),
+            [(1, 0.0, vec![(1.0, &g)]), (2, 0.5, vec![(1.0, &g)])].into_iter(),
+        );
+        assert_eq!(u.entities.len(), 2);
+        let alpha = |i: usize| u.entities[i].cylinders[0].color.as_ref().unwrap().a;
+        assert!((alpha(0) - 0.9).abs() < 1e-9 && (alpha(1) - 0.55).abs() < 1e-9);
+        assert_eq!(u.entities[1].metadata[0].key, "p_none");
+        assert_eq!(u.entities[1].metadata[0].value, "0.5000");
+        assert_eq!(u.entities[0].metadata[0].value, "0.0000");
+    }
 
     #[test]
     fn the_ellipse_is_at_two_sigma() {

@@ -61,7 +61,7 @@ pub(crate) enum Msg {
     /// The fused map: each feature's id and hypotheses.
     Map {
         t: u64,
-        features: Vec<(u32, Vec<(f64, Gaussian2)>)>,
+        features: Vec<(u32, f64, Vec<(f64, Gaussian2)>)>,
     },
     /// A planning step.
     Plan {
@@ -95,7 +95,7 @@ impl Msg {
         let body = match self {
             Msg::Wire { bytes, .. } => bytes.len(),
             Msg::Observation { obs, .. } => obs.mixtures.len() * 256,
-            Msg::Map { features, .. } => features.iter().map(|(_, h)| 64 * h.len()).sum(),
+            Msg::Map { features, .. } => features.iter().map(|(_, _, h)| 64 * h.len()).sum(),
             Msg::Log { text, .. } => text.len(),
             Msg::Images { left, right, .. } => left.len() + right.len(),
             Msg::Session { .. } | Msg::Plan { .. } | Msg::Pose { .. } => 0,
@@ -321,6 +321,7 @@ fn write(ch: &Channels, mount_height: &mut f64, msg: Msg) -> u64 {
                 obs.mixtures.iter().zip(&hyps).map(|(m, hs)| {
                     (
                         u32::from(m.segment_index),
+                        f64::from(m.p_none()),
                         hs.iter().map(|(w, g)| (*w, g)).collect(),
                     )
                 }),
@@ -335,7 +336,7 @@ fn write(ch: &Channels, mount_height: &mut f64, msg: Msg) -> u64 {
                 (0.2, 0.5, 1.0),
                 features
                     .iter()
-                    .map(|(id, hs)| (*id, hs.iter().map(|(w, g)| (*w, g)).collect())),
+                    .map(|(id, p, hs)| (*id, *p, hs.iter().map(|(w, g)| (*w, g)).collect())),
             );
             ch.map.log_with_time(&update, t);
             t
