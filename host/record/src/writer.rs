@@ -40,6 +40,10 @@ pub const QUEUE_MAX_BYTES: usize = 64 << 20;
 /// A plan step as queued: the plan and the unseen gaps, or why none.
 pub(crate) type PlanMsg = Result<(Plan, Vec<String>), NoPlan>;
 
+/// A map feature as the writer draws it: id, `p_none` and its hypotheses
+/// `(weight, world-frame Gaussian)`.
+pub(crate) type MapFeatureRecord = (u32, f64, Vec<(f64, Gaussian2)>);
+
 /// One thing the run reported, owned, with its log time (Unix ns).
 pub(crate) enum Msg {
     /// A frame received (or cut off).
@@ -58,10 +62,10 @@ pub(crate) enum Msg {
         pose: Pose,
         stats: LinkStats,
     },
-    /// The fused map: each feature's id and hypotheses.
+    /// The fused map: each feature's id, `p_none` and hypotheses.
     Map {
         t: u64,
-        features: Vec<(u32, f64, Vec<(f64, Gaussian2)>)>,
+        features: Vec<MapFeatureRecord>,
     },
     /// A planning step.
     Plan {
