@@ -1,6 +1,6 @@
 //! "None of these" in the update (model.md §4.10).
 
-use super::update::{update_feature, UpdateContext};
+use super::update::{relative_at, update_feature, UpdateContext};
 use super::*;
 use crate::geometry::Pose;
 use core::f64::consts::FRAC_PI_2;
@@ -18,28 +18,7 @@ fn reference_update(
     cfg: &FusionConfig,
 ) {
     let feature = &mf.feature;
-    let increment = mf
-        .anchor
-        .map(|a| pose_increment(&a.pose_cov, &capture.pose_cov));
-    let relative = |i: usize| {
-        let h = &feature.hypotheses[i];
-        let own = mf
-            .relative_cov
-            .get(i)
-            .copied()
-            .filter(|_| mf.relative_cov.len() == feature.hypotheses.len())
-            .unwrap_or(h.position.cov);
-        match &increment {
-            Some(inc) => {
-                own + pose_term(
-                    &capture.pose,
-                    inc,
-                    &capture.pose.world_to_camera(&h.position.mean),
-                )
-            }
-            None => own,
-        }
-    };
+    let relative = |i: usize| relative_at(mf, capture, i);
     let fuse_relative = |a: &Matrix2<f64>, b: &Matrix2<f64>| {
         let g = |c: &Matrix2<f64>| Gaussian2::new(Vector2::zeros(), *c);
         fuse_gaussians(&g(a), &g(b)).map_or(*a, |f| f.cov)

@@ -68,6 +68,32 @@ fn fuse_relative(a: &Matrix2<f64>, b: &Matrix2<f64>) -> Matrix2<f64> {
     super::fuse_gaussians(&g(a), &g(b)).map_or(*a, |f| f.cov)
 }
 
+/// Hypothesis `i`'s covariance relative to `capture`: re-anchoring at this
+/// capture, what the feature knew relative to its old anchor moves to this
+/// capture's frame with the pose uncertainty gained in between (module
+/// docs of `fusion`).
+pub(super) fn relative_at(mf: &MapFeature, capture: &Capture, i: usize) -> Matrix2<f64> {
+    let feature = &mf.feature;
+    let h = &feature.hypotheses[i];
+    let own = mf
+        .relative_cov
+        .get(i)
+        .copied()
+        .filter(|_| mf.relative_cov.len() == feature.hypotheses.len())
+        .unwrap_or(h.position.cov);
+    match mf.anchor {
+        Some(a) => {
+            let inc = pose_increment(&a.pose_cov, &capture.pose_cov);
+            own + pose_term(
+                &capture.pose,
+                &inc,
+                &capture.pose.world_to_camera(&h.position.mean),
+            )
+        }
+        None => own,
+    }
+}
+
 /// What the update needs to know besides the feature and the mixture.
 pub(super) struct UpdateContext<'a> {
     pub capture: &'a Capture,
@@ -89,31 +115,7 @@ pub(super) fn update_feature(
     let p = sanitize_probability(mf.feature.p_none);
     let q = sanitize_probability(q);
     let feature = &mf.feature;
-    // Re-anchoring at this capture: what the feature knew, relative to its
-    // old anchor, moves to this capture's frame with the pose uncertainty
-    // gained in between (module docs of `fusion`).
-    let increment = mf
-        .anchor
-        .map(|a| pose_increment(&a.pose_cov, &capture.pose_cov));
-    let relative = |i: usize| {
-        let h = &feature.hypotheses[i];
-        let own = mf
-            .relative_cov
-            .get(i)
-            .copied()
-            .filter(|_| mf.relative_cov.len() == feature.hypotheses.len())
-            .unwrap_or(h.position.cov);
-        match &increment {
-            Some(inc) => {
-                own + pose_term(
-                    &capture.pose,
-                    inc,
-                    &capture.pose.world_to_camera(&h.position.mean),
-                )
-            }
-            None => own,
-        }
-    };
+    let relative = |i: usize| relative_at(mf, capture, i);
     let seen: Vec<Hypothesis> = observed.iter().map(|(h, _)| *h).collect();
     let gated: Vec<_> = pairs(&feature.hypotheses, &seen, cfg.gate).collect();
     let mut confirmed = vec![false; feature.hypotheses.len()];
