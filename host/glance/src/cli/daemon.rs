@@ -165,8 +165,13 @@ mod tests {
         board.apply(&c).unwrap();
         assert_eq!(board, glance_firmware::Config::REAL_CAMERA_BOARD);
         assert_eq!(board.thresholds.support, 0.0);
-        assert_eq!(board.thresholds.n_min_right, 0);
+        assert_eq!(board.thresholds.n_min_right, 6);
         assert!(board.thresholds.uniqueness > 0.0);
+        // The "none of these" weights travel too (fields 35–41).
+        assert_ne!(
+            board.thresholds.none,
+            glance_firmware::matching::NoneModel::OFF
+        );
 
         let a = parse(&["--preset", "real-camera"]);
         let c = configuration(a.preset, a.sigma_e2).unwrap();
