@@ -306,8 +306,9 @@ fn qemu_board_configured_real_camera_streams_the_host_native_mixtures() {
     no_support.thresholds.support = 0.0;
     let (unsupported, _) = host_native(no_support, &left, &right, 11, begin.frame_id);
     assert_ne!(unsupported, native, "the support changed nothing");
-    // The preset's "none of these" model is off: every p_none is 0.
-    assert!(native.iter().all(|m| m.none_q16 == 0));
+    // The preset's "none of these" model is on: the board sends the
+    // host-native p_none (compared above), and it is not all 0.
+    assert!(native.iter().any(|m| m.none_q16 > 0));
 
     // Protocol version 4: a none model set by `Configure` (fields 35–41)
     // gives the board's mixtures the host-native core's p_none, bit for
