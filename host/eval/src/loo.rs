@@ -26,7 +26,7 @@
 use glance_firmware::matching::NoneModel;
 
 use super::diagnose::MissCause;
-use super::metrics::{score, Outcome};
+use super::metrics::score;
 use super::none::{self, NoneSample, NoneScore};
 use super::report::{with_diagnosis, SceneEval, CORR_VAR_RANGE};
 use super::run::{run_core, CoreOptions};
@@ -242,7 +242,7 @@ fn probe(scene: &Scene, opts: &CoreOptions) -> Result<Probe, String> {
         with_gt: e.metrics.with_gt,
         residuals,
         scale: width_scale(scene),
-        samples: none::samples(scene, &run),
+        samples: none::samples(&run, &e),
     })
 }
 
@@ -371,7 +371,7 @@ fn score_scene(scene: &Scene, base: &CoreOptions, c: &Choice) -> Result<Scored, 
     let opts = with_setting(base, &c.setting, c.corr_var * k, Some(&c.none));
     let (run, _) = run_core(scene, &opts, 0)?;
     let eval = with_diagnosis(scene, &run);
-    let samples = none::samples(scene, &run);
+    let samples = none::samples(&run, &eval);
     let p: Vec<f64> = samples.iter().map(|s| s.p_core).collect();
     Ok(Scored {
         choice: c.clone(),
@@ -385,20 +385,21 @@ pub fn counted(e: &SceneEval) -> bool {
     e.metrics.with_gt >= COUNTED_MIN
 }
 
-/// Segments with ground truth whose outcome is not a miss, over those with
-/// ground truth (recall), recomputed from the details (a check of the
-/// metrics).
-pub fn recall_of(e: &SceneEval) -> f64 {
-    let with: Vec<_> = e.details.iter().filter(|d| d.gt.is_some()).collect();
-    if with.is_empty() {
-        return 0.0;
-    }
-    with.iter().filter(|d| d.outcome != Outcome::Missed).count() as f64 / with.len() as f64
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metrics::Outcome;
+
+    /// Segments with ground truth whose outcome is not a miss, over those with
+    /// ground truth (recall), recomputed from the details (a check of the
+    /// metrics).
+    fn recall_of(e: &SceneEval) -> f64 {
+        let with: Vec<_> = e.details.iter().filter(|d| d.gt.is_some()).collect();
+        if with.is_empty() {
+            return 0.0;
+        }
+        with.iter().filter(|d| d.outcome != Outcome::Missed).count() as f64 / with.len() as f64
+    }
 
     #[test]
     fn calibration_solves_unit_mean_z_squared() {

@@ -15,10 +15,9 @@ use glance_firmware::Thresholds;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use super::metrics::{score, Outcome};
+use super::metrics::Outcome;
+use super::report::SceneEval;
 use super::run::CoreRun;
-use super::scene::Scene;
-use super::truth::{segment_truth, GT_WINDOW};
 
 /// One segment for the fit: its features and whether the truth is missing.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -31,20 +30,19 @@ pub struct NoneSample {
     pub p_core: f64,
 }
 
-/// The samples of one core run on a scene.
-pub fn samples(scene: &Scene, run: &CoreRun) -> Vec<NoneSample> {
+/// The samples of one core run, from its evaluation
+/// ([`evaluate`](super::report::evaluate) of the same run: one detail per
+/// segment, in the run's order).
+pub fn samples(run: &CoreRun, eval: &SceneEval) -> Vec<NoneSample> {
     let th: &Thresholds = &run.config.thresholds;
     run.segments
         .iter()
-        .filter(|s| !s.mixture.hypotheses.is_empty())
-        .filter_map(|s| {
-            let gt = segment_truth(&scene.gt, &s.line, GT_WINDOW)?.d;
-            let missing = score(&s.hypotheses, Some(gt)).outcome == Outcome::Missed;
-            Some(NoneSample {
-                x: none_features(&s.mixture, th),
-                missing,
-                p_core: f64::from(s.mixture.p_none),
-            })
+        .zip(&eval.details)
+        .filter(|(s, d)| !s.mixture.hypotheses.is_empty() && d.gt.is_some())
+        .map(|(s, d)| NoneSample {
+            x: none_features(&s.mixture, th),
+            missing: d.outcome == Outcome::Missed,
+            p_core: f64::from(s.mixture.p_none),
         })
         .collect()
 }
