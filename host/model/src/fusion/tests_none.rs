@@ -1,10 +1,10 @@
 //! "None of these" in the update (model.md §4.10).
 
-use super::update::{relative_at, update_feature, UpdateContext};
+use super::update::{fuse_relative, relative_at, update_feature, UpdateContext};
 use super::*;
 use crate::geometry::Pose;
 use core::f64::consts::FRAC_PI_2;
-use nalgebra::{Matrix2, Matrix3};
+use nalgebra::Matrix3;
 use proptest::prelude::*;
 
 /// The update without "none of these", as it was before `p_none`: the
@@ -19,10 +19,6 @@ fn reference_update(
 ) {
     let feature = &mf.feature;
     let relative = |i: usize| relative_at(mf, capture, i);
-    let fuse_relative = |a: &Matrix2<f64>, b: &Matrix2<f64>| {
-        let g = |c: &Matrix2<f64>| Gaussian2::new(Vector2::zeros(), *c);
-        fuse_gaussians(&g(a), &g(b)).map_or(*a, |f| f.cov)
-    };
     let seen: Vec<Hypothesis> = observed.iter().map(|(h, _)| *h).collect();
     let gated: Vec<_> = pairs(&feature.hypotheses, &seen, cfg.gate).collect();
     let mut confirmed = vec![false; feature.hypotheses.len()];

@@ -63,7 +63,7 @@ pub fn sanitize_probability(p: f64) -> f64 {
 /// The relative covariance of the fusion of two hypotheses whose relative
 /// covariances are `a` and `b` (information form, as
 /// [`super::fuse_gaussians`]); `a` when singular.
-fn fuse_relative(a: &Matrix2<f64>, b: &Matrix2<f64>) -> Matrix2<f64> {
+pub(super) fn fuse_relative(a: &Matrix2<f64>, b: &Matrix2<f64>) -> Matrix2<f64> {
     let g = |c: &Matrix2<f64>| Gaussian2::new(Vector2::zeros(), *c);
     super::fuse_gaussians(&g(a), &g(b)).map_or(*a, |f| f.cov)
 }
